@@ -1,0 +1,34 @@
+# asv-twin: every target creates and uses .venv itself.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+PIP    := $(VENV)/bin/pip
+STAMP  := $(VENV)/.installed
+OUT    ?= runs/demo
+
+.PHONY: setup test demo bench clean
+
+setup: $(STAMP)
+
+# torch first: the pinned CPU build lies on this machine's disk; a bare `torch` pulls CUDA.
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --upgrade pip
+	$(PIP) install torch==2.13.0
+	$(PIP) install -e '.[dev]'
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q tests
+
+demo: $(STAMP)
+	$(VENV)/bin/asv-twin simulate --scenario crossing_give_way --seed 1 --disturbances light --out $(OUT)/crossing_give_way
+	$(VENV)/bin/asv-twin simulate --scenario random --seed 7 --disturbances light --out $(OUT)/random_7
+	@echo "demo outputs in $(OUT)/ (metrics.json, trajectory.csv, figure.png, episode.rrd)"
+
+bench: $(STAMP)
+	$(VENV)/bin/asv-twin bench nmpc
+	$(PY) benchmarks/baseline_seeds.py --seeds 20
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache
