@@ -205,15 +205,20 @@ def capsule_distance_terms(
     return sqrt(dx * dx + dy * dy + eps) - radius
 
 
-def casadi_apf_cost(position: Any, slot: Any, t_s: float) -> Any:
-    """APF potential (CasADi) of one slot parameter column at prediction time t_s."""
+def casadi_apf_residual(position: Any, slot: Any, t_s: float) -> tuple[Any, Any]:
+    """(weight, residual) of one slot's APF at prediction time t_s (CasADi; slot = parameter column).
+
+    The potential ``weight * exp(-d / decay)`` is written ``weight * residual^2`` with
+    ``residual = exp(-d / (2 decay))``, so that it joins the weighted least-squares terms of the
+    NMPC cost (and its Gauss-Newton Hessian).
+    """
     import casadi as ca
 
     vx, vy = slot[5], slot[6]
     a = (slot[1] + vx * t_s, slot[2] + vy * t_s)
     b = (slot[3] + vx * t_s, slot[4] + vy * t_s)
     dist = capsule_distance_terms(position, a, b, slot[7], ca.fmin, ca.fmax, ca.sqrt, eps=_EPS_DIST)
-    return slot[0] * ca.exp(-dist / slot[8])
+    return slot[0], ca.exp(-0.5 * dist / slot[8])
 
 
 def bearing_rad(own_ne: Sequence[float], own_psi_rad: float, target_ne: Sequence[float]) -> float:

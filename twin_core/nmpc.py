@@ -34,7 +34,7 @@ from typing import Any, Literal, Sequence
 
 import numpy as np
 
-from twin_core.colav import APF_SLOT_SIZE, INACTIVE_SLOT, APFSlot, casadi_apf_cost
+from twin_core.colav import APF_SLOT_SIZE, INACTIVE_SLOT, APFSlot, casadi_apf_residual
 from twin_core.vessel import N_PARAMS, VesselLimits, VesselParams, casadi_rk4, wrap_angle
 
 log = logging.getLogger(__name__)
@@ -101,7 +101,14 @@ class NMPCConfig:
     solver: Literal["sqp", "ipopt"] = "sqp"
     jit: bool = field(default_factory=_default_jit)
     slack_formulation: Literal["eliminated", "explicit"] = "eliminated"
+    hessian: Literal["exact", "gauss-newton"] = "exact"
     max_iter: int = 50
+    # Stopping tolerances of the SQP: primal (dynamics residual, SI units) and dual (gradient of
+    # the Lagrangian, cost units per unit of decision variable; the cost is O(1..1e3), so 1e-3
+    # changes it by well under 1e-5 relative while saving the tail of linear convergence near
+    # an obstacle dead ahead, where the convexified Hessian of the APF saddle converges slowly).
+    tol_pr: float = 1e-6
+    tol_du: float = 1e-3
     cache_dir: str = field(default_factory=_default_cache_dir)
 
     def __post_init__(self) -> None:
@@ -113,6 +120,8 @@ class NMPCConfig:
             raise ValueError(f"max_obstacles must be >= 0, got {self.max_obstacles}")
         if self.solver not in ("sqp", "ipopt"):
             raise ValueError(f"solver must be 'sqp' or 'ipopt', got {self.solver!r}")
+        if self.hessian not in ("gauss-newton", "exact"):
+            raise ValueError(f"hessian must be 'gauss-newton' or 'exact', got {self.hessian!r}")
         if self.slack_formulation not in ("eliminated", "explicit"):
             raise ValueError(f"slack_formulation must be 'eliminated' or 'explicit', got {self.slack_formulation!r}")
 
@@ -194,25 +203,36 @@ def _build_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]
     Q, R, W = par["Q"], par["R"], par["W"]
     obstacles = ca.reshape(par["obstacles"], APF_SLOT_SIZE, cfg.max_obstacles) if cfg.max_obstacles else None
 
-    cost = 0
+    # The cost is a weighted sum of squared residuals: the state errors of eq. (9) (weights Q and
+    # W), the normalised inputs (R), the slacks (W) and the APF residuals (their field weights).
+    weights: list[Any] = []
+    residuals: list[Any] = []
     g_dyn: list[Any] = []
     g_slack: list[Any] = []
+    q_err = ca.vertcat(Q[2], Q[3], Q[5])
+    w_err = ca.vertcat(W[2], W[3], W[5])
     for k in range(n):
         x_next = casadi_rk4(X[k], U[k] * tau_scale, par["d"], par["model"], cfg.dt_s, cfg.rk4_substeps)
         g_dyn.append(X[k + 1] - x_next)
         err = ca.vertcat(par["psi_ref"][k] - X[k][2], par["u_ref"][k] - X[k][3], X[k][5])
-        q_err = ca.vertcat(Q[2], Q[3], Q[5])
-        w_err = ca.vertcat(W[2], W[3], W[5])
-        cost += ca.dot(q_err, err**2) + ca.dot(R, U[k] ** 2)
+        weights.append(R)
+        residuals.append(U[k])
         if cfg.slack_formulation == "explicit":
             xi = w[lay.xi_idx[k]]
-            cost += ca.dot(w_err, xi**2)
+            weights += [q_err, w_err]
+            residuals += [err, xi]
             g_slack += [err - xi, err + xi]
         else:
-            cost += ca.dot(w_err, err**2)
+            weights.append(q_err + w_err)
+            residuals.append(err)
         if obstacles is not None:
             for j in range(cfg.max_obstacles):
-                cost += casadi_apf_cost(X[k + 1][0:2], obstacles[:, j], (k + 1) * cfg.dt_s)
+                weight, residual = casadi_apf_residual(X[k + 1][0:2], obstacles[:, j], (k + 1) * cfg.dt_s)
+                weights.append(weight)
+                residuals.append(residual)
+    res = ca.vertcat(*residuals)
+    res_w = ca.vertcat(*weights)
+    cost = ca.dot(res_w, res**2)
     g_parts = []
     for k in range(n):
         g_parts.append(g_dyn[k])
@@ -240,13 +260,25 @@ def _build_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]
             "convexify_strategy": "eigen-clip",
             "max_iter_ls": 20,
             "max_iter": cfg.max_iter,
+            "tol_pr": cfg.tol_pr,
+            "tol_du": cfg.tol_du,
             "print_header": False,
             "print_iteration": False,
             "print_status": False,
             "print_time": False,
             "error_on_fail": False,
+            "calc_lam_p": False,
             **jit_opts,
         }
+        if cfg.hessian == "gauss-newton":
+            # H = 2 J'J of the residuals: positive semi-definite by construction, no convexification
+            lam_f = ca.SX.sym("lam_f")
+            lam_g = ca.SX.sym("lam_g", g.shape[0])
+            jac = ca.jacobian(res, w)
+            hess = lam_f * 2.0 * ca.mtimes(jac.T, ca.mtimes(ca.diag(res_w), jac))
+            opts["hess_lag"] = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [hess],
+                                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+            opts.pop("convexify_strategy")
         solver = ca.nlpsol("asv_nmpc", "sqpmethod", nlp, opts)
     else:
         opts = {
@@ -255,6 +287,7 @@ def _build_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]
             "ipopt.max_iter": max(cfg.max_iter, 100),
             "ipopt.warm_start_init_point": "yes",
             "print_time": False,
+            "calc_lam_p": False,
             "error_on_fail": False,
             **jit_opts,
         }
