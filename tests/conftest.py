@@ -1,0 +1,21 @@
+"""Shared fixtures. The NMPC solver is built (or loaded from the disk cache) once per process."""
+
+from __future__ import annotations
+
+import pytest
+
+from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
+from twin_core.vessel import VesselParams
+
+
+@pytest.fixture(scope="session")
+def telemetron() -> VesselParams:
+    return VesselParams.telemetron()
+
+
+@pytest.fixture()
+def mpc(telemetron: VesselParams) -> NMPC:
+    """A fresh controller around the shared default solver (no warm start carried over)."""
+    controller = NMPC(NMPCConfig(), telemetron, NMPCWeights.baseline())
+    controller.reset()
+    return controller

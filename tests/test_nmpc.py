@@ -1,0 +1,146 @@
+import math
+
+import numpy as np
+import pytest
+
+from twin_core.colav import APFSlot
+from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
+from twin_core.vessel import VesselParams, step, wrap_angle
+
+
+def _closed_loop(mpc, x, psi_des, u_des, steps, truth):
+    log = []
+    for _ in range(steps):
+        sol = mpc.solve(x, psi_des, u_des)
+        log.append(sol)
+        x = step(truth, x, sol.tau, mpc.config.dt_s, substeps=4)
+    return x, log
+
+
+def test_heading_step_is_tracked(mpc, telemetron):
+    x = np.array([0.0, 0.0, 0.0, 4.0, 0.0, 0.0])
+    x, log = _closed_loop(mpc, x, 0.8, 4.0, 60, telemetron)
+    assert all(s.success for s in log)
+    assert abs(wrap_angle(0.8 - x[2])) < math.radians(1.0)
+    assert abs(x[3] - 4.0) < 0.1 and abs(x[5]) < math.radians(0.5)
+    # the yaw-rate bound of 15 deg/s holds along the way
+    assert max(abs(s.states[1, 5]) for s in log) <= math.radians(15.0) + 1e-6
+
+
+def test_speed_step_is_tracked(mpc, telemetron):
+    x = np.array([0.0, 0.0, 0.5, 3.0, 0.0, 0.0])
+    x, log = _closed_loop(mpc, x, 0.5, 6.5, 60, telemetron)
+    assert all(s.success for s in log)
+    assert x[3] == pytest.approx(6.5, abs=0.1)
+    # thrust at the input bound while accelerating, then the steady value (50 u + 135 u^2)
+    assert log[0].tau[0] == pytest.approx(13100.0, rel=1e-3)
+    assert log[-1].tau[0] == pytest.approx(50.0 * 6.5 + 135.0 * 6.5**2, rel=0.03)
+
+
+def test_heading_error_is_wrapped(mpc):
+    """psi_des = -179 deg seen from psi = +179 deg is a 2 deg turn to starboard, not 358 to port."""
+    sol = mpc.solve([0.0, 0.0, math.radians(179.0), 4.0, 0.0, 0.0], math.radians(-179.0), 4.0)
+    assert sol.success
+    assert sol.tau[1] > 0.0  # positive yaw moment: turn to starboard
+    assert sol.states[-1, 2] == pytest.approx(math.radians(181.0), abs=math.radians(1.5))
+
+
+def test_solution_shapes_and_bounds(mpc):
+    sol = mpc.solve([0.0, 0.0, 0.0, 5.0, 0.0, 0.0], 1.2, 8.0)
+    n = mpc.config.horizon
+    assert sol.states.shape == (n + 1, 6) and sol.inputs.shape == (n, 2) and sol.slacks.shape == (n, 3)
+    assert sol.success and sol.iterations >= 1 and sol.solve_time_ms > 0.0 and sol.status
+    np.testing.assert_allclose(sol.states[0], [0.0, 0.0, 0.0, 5.0, 0.0, 0.0])
+    lim = mpc.limits
+    assert np.all(sol.inputs[:, 0] <= lim.tau_u_max_n + 1e-6) and np.all(sol.inputs[:, 0] >= lim.tau_u_min_n - 1e-6)
+    assert np.all(np.abs(sol.inputs[:, 1]) <= lim.tau_r_max_nm + 1e-6)
+    # the predicted trajectory obeys the model: re-simulate the planned inputs
+    x = sol.states[0]
+    for k in range(n):
+        x = step(VesselParams.telemetron(), x, sol.inputs[k], 1.0)
+        assert np.allclose(x[[0, 1, 3, 4, 5]], sol.states[k + 1][[0, 1, 3, 4, 5]], atol=1e-5)
+    # slacks equal |x~| (eq. 10f, g at the optimum)
+    np.testing.assert_allclose(sol.slacks[:, 1], np.abs(8.0 - sol.states[:-1, 3]), atol=1e-9)
+
+
+def test_run_time_changes_never_rebuild(mpc, telemetron):
+    solver = mpc.solver
+    x = [0.0, 0.0, 0.0, 5.0, 0.0, 0.0]
+    base = mpc.solve(x, 0.6, 5.0)
+    mpc.reset()
+    mpc.set_weights(NMPCWeights(Q=(0, 0, 8.0, 1.0, 0, 40.0), R=(0.05, 20.0), W=(0, 0, 2.0, 0.5, 0, 10.0)))
+    heavy_r = mpc.solve(x, 0.6, 5.0)
+    assert abs(heavy_r.tau[1]) < 0.5 * abs(base.tau[1])  # expensive yaw moment: gentler turn
+    mpc.reset()
+    mpc.set_weights(NMPCWeights.baseline())
+    mpc.set_model(VesselParams.from_vector(telemetron.to_vector() * 1.3))
+    heavier = mpc.solve(x, 0.0, 5.0)
+    assert heavier.tau[0] > base.tau[0] * 1.2 or heavier.tau[0] > 1.2 * (50 * 5 + 135 * 25)
+    mpc.reset()
+    mpc.set_model(telemetron)
+    mpc.set_disturbance([-800.0, 0.0, 0.0])
+    pushed = mpc.solve(x, 0.0, 5.0)
+    assert pushed.tau[0] == pytest.approx(50.0 * 5 + 135.0 * 25 + 800.0, rel=0.02)
+    mpc.set_disturbance([0.0, 0.0, 0.0])
+    mpc.set_obstacles([APFSlot(60.0, (60.0, 8.0), (60.0, 8.0), (0.0, 0.0), 10.0, 12.0)])
+    mpc.reset()
+    avoid = mpc.solve(x, 0.0, 5.0)
+    # an islet 60 m ahead, 8 m to starboard: slow down and turn to port
+    assert avoid.tau[1] < -500.0 and avoid.states[-1, 1] < -2.0 and avoid.tau[0] < 0.0
+    assert mpc.solver is solver  # the same compiled solver throughout
+
+
+def test_explicit_slacks_give_the_same_optimum(telemetron):
+    """Eq. (10f,g) with slack variables and their exact elimination have the same solution."""
+    x = [0.0, 0.0, 0.2, 3.0, 0.1, 0.02]
+    sols = {}
+    for form in ("explicit", "eliminated"):
+        mpc = NMPC(NMPCConfig(slack_formulation=form, jit=False), telemetron)
+        sols[form] = mpc.solve(x, 1.0, 6.0)
+        assert sols[form].success
+    a, b = sols["explicit"], sols["eliminated"]
+    np.testing.assert_allclose(a.inputs, b.inputs, rtol=1e-3, atol=2.0)
+    np.testing.assert_allclose(a.slacks, b.slacks, atol=1e-3)
+    assert a.cost == pytest.approx(b.cost, rel=1e-4)
+
+
+def test_ipopt_solves_the_same_ocp(telemetron):
+    x = [0.0, 0.0, 0.2, 3.0, 0.1, 0.02]
+    sqp = NMPC(NMPCConfig(jit=False), telemetron).solve(x, 1.0, 6.0)
+    ipopt = NMPC(NMPCConfig(solver="ipopt", jit=False), telemetron).solve(x, 1.0, 6.0)
+    assert ipopt.success
+    np.testing.assert_allclose(sqp.inputs, ipopt.inputs, rtol=2e-3, atol=5.0)
+
+
+def test_failure_is_reported_and_falls_back_to_the_shifted_plan(mpc):
+    x = np.array([0.0, 0.0, 0.0, 5.0, 0.0, 0.0])
+    good = mpc.solve(x, 0.5, 5.0)
+    assert good.success
+    bad = mpc.solve([np.nan, 0.0, 0.0, 5.0, 0.0, 0.0], 0.5, 5.0)
+    assert not bad.success and bad.used_fallback
+    np.testing.assert_allclose(bad.tau, good.inputs[1])  # the previous plan's next input
+    again = mpc.solve(x, 0.5, 5.0)
+    assert again.success  # and the controller recovers at the next step
+
+
+def test_heading_reversal_has_no_failed_solves(mpc, telemetron):
+    """The test on which SQP with default convexification diverged (measured-here.md)."""
+    x = np.array([0.0, 0.0, 0.0, 5.0, 0.0, 0.0])
+    failures = 0
+    for k in range(240):
+        sol = mpc.solve(x, math.pi if (k // 60) % 2 == 0 else 0.0, 5.0)
+        failures += int(not sol.success)
+        x = step(telemetron, x, sol.tau, 1.0, substeps=4)
+    assert failures == 0
+    assert abs(wrap_angle(x[2])) < math.radians(3.0)  # ends on the last reference, psi = 0
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="horizon"):
+        NMPCConfig(horizon=0)
+    with pytest.raises(ValueError, match="solver"):
+        NMPCConfig(solver="acados")
+    with pytest.raises(ValueError, match="Q must have 6"):
+        NMPCWeights(Q=(1.0,), R=(1.0, 1.0), W=(0.0,) * 6)
+    with pytest.raises(ValueError, match="non-negative"):
+        NMPCWeights(Q=(0.0,) * 6, R=(-1.0, 1.0), W=(0.0,) * 6)
