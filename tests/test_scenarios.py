@@ -35,17 +35,24 @@ def test_same_seed_same_scenario_and_yaml_round_trip(tmp_path):
         assert Scenario.load(path).to_dict() == named.to_dict()
 
 
+def _distance_to_route(route, point):
+    from twin_core.colav import segment_distance
+
+    return min(segment_distance(point, *route.leg(i)) for i in range(route.n_legs))
+
+
 def test_targets_and_statics_on_request():
     from twin_core.scenarios import RandomScenarioConfig
 
-    sc = random_scenario(5, config=RandomScenarioConfig(n_targets=2, n_statics=3))
-    assert len(sc.targets) == 2 and len(sc.statics) == 3
-    for t in sc.targets:
-        d = math.hypot(t.position_ne[0] - sc.start_state[0], t.position_ne[1] - sc.start_state[1])
-        assert 50.0 < d
-    for o in sc.statics:  # clear of the route itself
-        pts = np.linspace(np.array(sc.route.waypoints[0]), np.array(sc.route.waypoints[-1]), 5)
-        assert o.radius_m >= 10.0
+    for seed in range(10):
+        sc = random_scenario(seed, config=RandomScenarioConfig(n_targets=2, n_statics=3))
+        assert len(sc.targets) == 2 and len(sc.statics) == 3
+        for t in sc.targets:
+            # heading for a route point that lies 150-800 m along its track
+            along = [t.position_at(run_m / t.speed_mps) for run_m in range(150, 801)]
+            assert min(_distance_to_route(sc.route, p) for p in along) < 1.0
+        for o in sc.statics:  # beside the route, at least 25 m clear of it
+            assert _distance_to_route(sc.route, o.center_ne) - o.radius_m >= 25.0 - 1e-6
 
 
 def test_make_scenario_errors(tmp_path):

@@ -18,7 +18,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Sequence
 
-import numpy as np
 
 #: Parameters per APF slot in the NMPC's parameter vector.
 APF_SLOT_SIZE = 9
@@ -324,6 +323,3 @@ class ObstacleField:
     def advance(self, dt_s: float) -> None:
         self.targets = [t.advanced(dt_s) for t in self.targets]
 
-
-def slots_matrix(slots: Sequence[APFSlot]) -> np.ndarray:
-    return np.array([s.to_vector() for s in slots], dtype=float).reshape(len(slots), APF_SLOT_SIZE)

@@ -27,17 +27,14 @@ integrator queries.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Literal, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any, Sequence
 
 import numpy as np
 
 RHO_AIR_KG_M3 = 1.225
 RHO_WATER_KG_M3 = 1025.0
 G_MPS2 = 9.81
-
-Preset = Literal["off", "light", "heavy"]
-
 
 class GaussMarkov:
     """First-order Gauss-Markov process ``dx = -(x - mean)/T dt + sigma sqrt(2/T) dW``.
@@ -333,13 +330,3 @@ class Disturbance:
             tau = tau + mass_matrix(params) @ (np.array(with_c[3:]) - np.array(without[3:]))
         return tau
 
-
-def with_directions(config: DisturbanceConfig, wind_from_rad: float | None = None, current_to_rad: float | None = None,
-                    waves_from_rad: float | None = None) -> DisturbanceConfig:
-    """A copy with fixed directions (None keeps what the config has)."""
-    return replace(
-        config,
-        wind=replace(config.wind, direction_from_rad=wind_from_rad if wind_from_rad is not None else config.wind.direction_from_rad),
-        current=replace(config.current, direction_to_rad=current_to_rad if current_to_rad is not None else config.current.direction_to_rad),
-        waves=replace(config.waves, direction_from_rad=waves_from_rad if waves_from_rad is not None else config.waves.direction_from_rad),
-    )

@@ -452,7 +452,7 @@ class NMPC:
         p[s["obstacles"]] = self._obstacles.reshape(-1)  # slot-major, as ca.reshape(.., 9, m) reads it
         return p
 
-    def _initial_guess(self, x0: np.ndarray, u_ref: np.ndarray) -> np.ndarray:
+    def _initial_guess(self, x0: np.ndarray) -> np.ndarray:
         lay = self._lay
         if self._w0 is None:
             w0 = np.zeros(lay.nw)
@@ -479,7 +479,7 @@ class NMPC:
             return self._fallback("non-finite state or reference", 0, 0.0, x0)
         p = self.parameter_vector(x0, psi_ref, u_ref)
         lbx, ubx = self._bounds(x0)
-        w0 = self._initial_guess(x0, u_ref)
+        w0 = self._initial_guess(x0)
         started = time.perf_counter()
         try:
             out = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self._const["lbg"], ubg=self._const["ubg"],

@@ -17,7 +17,9 @@ from typing import Any, Callable
 import numpy as np
 import yaml
 
-from twin_core.colav import CircleObstacle, PolygonObstacle, StaticObstacle, TargetShip, static_obstacle_from_dict
+from twin_core.colav import (
+    CircleObstacle, PolygonObstacle, StaticObstacle, TargetShip, segment_distance, static_obstacle_from_dict,
+)
 from twin_core.disturbances import DisturbanceConfig
 from twin_core.guidance import Route
 from twin_core.vessel import VesselParams
@@ -161,14 +163,19 @@ def _crossing_target(rng: np.random.Generator, route: Route, cfg: RandomScenario
     return TargetShip(position_ne=(float(start[0]), float(start[1])), velocity_ne=(float(vel[0]), float(vel[1])))
 
 
-def _roadside_obstacle(rng: np.random.Generator, route: Route) -> CircleObstacle:
-    point, course, _ = _route_point(route, rng)
-    radius = float(rng.uniform(10.0, 40.0))
-    side = 1.0 if rng.uniform() < 0.5 else -1.0
-    offset = radius + float(rng.uniform(25.0, 60.0))
-    normal = np.array([-math.sin(course), math.cos(course)]) * side
-    c = point + offset * normal
-    return CircleObstacle(center_ne=(float(c[0]), float(c[1])), radius_m=radius)
+def _roadside_obstacle(rng: np.random.Generator, route: Route, clearance_m: float = 25.0) -> CircleObstacle:
+    """A circle beside the route, at least ``clearance_m`` from every leg (redrawn where a bend comes close)."""
+    for _ in range(50):
+        point, course, _ = _route_point(route, rng)
+        radius = float(rng.uniform(10.0, 40.0))
+        side = 1.0 if rng.uniform() < 0.5 else -1.0
+        offset = radius + float(rng.uniform(clearance_m, 60.0))
+        normal = np.array([-math.sin(course), math.cos(course)]) * side
+        c = point + offset * normal
+        centre = (float(c[0]), float(c[1]))
+        if min(segment_distance(centre, *route.leg(i)) for i in range(route.n_legs)) - radius >= clearance_m:
+            return CircleObstacle(center_ne=centre, radius_m=radius)
+    raise ValueError("could not place a static obstacle clear of this route")
 
 
 def crossing_give_way(seed: int = 0, disturbances: str | DisturbanceConfig = "off") -> Scenario:

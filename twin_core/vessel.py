@@ -13,7 +13,7 @@ code is evaluated with floats and :mod:`math` (simulation) and with CasADi symbo
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -152,9 +152,6 @@ class VesselParams:
         if missing:
             raise ValueError(f"missing parameter(s): {', '.join(missing)}")
         return cls.from_vector([values[n] for n in PARAM_NAMES], limits=limits)
-
-    def with_limits(self, limits: VesselLimits) -> "VesselParams":
-        return replace(self, limits=limits)
 
 
 # ---------------------------------------------------------------------------------------------
