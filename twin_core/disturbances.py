@@ -236,11 +236,11 @@ class Disturbance:
         self._current_on = c.speed_mps > 0.0
         self._waves_on = wv.hs_m > 0.0
 
-    def _draw_wave_components(self, rng: np.random.Generator) -> list[tuple[float, float, float, float]]:
-        """(amplitude m, omega rad/s, wavenumber 1/m, phase rad) from a Pierson-Moskowitz spectrum."""
+    def _draw_wave_components(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """Regular components of a Pierson-Moskowitz sea: amplitude (m), omega (rad/s), k (1/m), phase (rad)."""
         cfg = self.config.waves
         if cfg.hs_m <= 0.0 or cfg.n_components <= 0:
-            return []
+            return {"amp": np.zeros(0), "omega": np.zeros(0), "k": np.zeros(0), "phase": np.zeros(0)}
         wp = 2.0 * math.pi / cfg.peak_period_s
         omegas = np.linspace(0.6 * wp, 3.0 * wp, cfg.n_components)
         d_omega = float(omegas[1] - omegas[0]) if cfg.n_components > 1 else wp
@@ -248,9 +248,12 @@ class Disturbance:
         hs = cfg.hs_m
         # Pierson-Moskowitz in terms of Hs and the peak frequency
         spectrum = (5.0 / 16.0) * hs**2 * wp**4 / omegas**5 * np.exp(-1.25 * (wp / omegas) ** 4)
-        amps = np.sqrt(2.0 * spectrum * d_omega)
-        phases = rng.uniform(0.0, 2.0 * math.pi, size=omegas.shape)
-        return [(float(a), float(w), float(w * w / G_MPS2), float(ph)) for a, w, ph in zip(amps, omegas, phases)]
+        return {
+            "amp": np.sqrt(2.0 * spectrum * d_omega),
+            "omega": omegas,
+            "k": omegas**2 / G_MPS2,  # deep-water dispersion
+            "phase": rng.uniform(0.0, 2.0 * math.pi, size=omegas.shape),
+        }
 
     # --- processes -----------------------------------------------------------------------------
     def wind(self, t_s: float) -> tuple[float, float]:
@@ -284,21 +287,25 @@ class Disturbance:
         hs = self.significant_wave_height_m(t_s)
         x, y, n = wave_drift_force_body(cfg, hs, self.waves_from_rad, psi)
         gamma = relative_from_angle(self.waves_from_rad, psi)
-        # first order: box-barge Froude-Krylov per component, scaled with the current sea state,
-        # at the encounter frequency of a vessel moving at u through waves from angle gamma
-        scale = hs / cfg.hs_m if cfg.hs_m > 0.0 else 0.0
-        u = state[3]
-        rho_g = RHO_WATER_KG_M3 * G_MPS2
+        # first order: box-barge Froude-Krylov per component, scaled with the current sea state.
+        # The phase is that of the wave at the vessel's position, omega t - k . p, so the encounter
+        # frequency (faster in head seas) comes out of the motion itself, phase-continuously.
+        comp = self._wave_components
+        if comp["amp"].size == 0:
+            return x, y, n
+        scale = hs / cfg.hs_m
+        travel = self.waves_from_rad + math.pi
+        along = state[0] * math.cos(travel) + state[1] * math.sin(travel)
+        phase = comp["omega"] * t_s - comp["k"] * along + comp["phase"]
         cg, sg = math.cos(gamma), math.sin(gamma)
-        for amp, omega, k, phase in self._wave_components:
-            omega_e = omega + k * u * cg  # waves coming from ahead are met more often
-            phase_t = omega_e * t_s + phase
-            fx = 2.0 * math.sin(0.5 * k * cfg.length_m * abs(cg)) * cfg.beam_m * cfg.draft_m
-            fy = 2.0 * math.sin(0.5 * k * cfg.beam_m * abs(sg)) * cfg.length_m * cfg.draft_m
-            a = cfg.first_order_gain * scale * rho_g * amp
-            x -= a * fx * cg * math.cos(phase_t)
-            y -= a * fy * sg * math.cos(phase_t)
-            n -= a * fy * sg * math.sin(phase_t) * 0.1 * cfg.length_m
+        a = cfg.first_order_gain * scale * RHO_WATER_KG_M3 * G_MPS2 * comp["amp"]
+        fx = a * 2.0 * np.sin(0.5 * cfg.length_m * abs(cg) * comp["k"]) * (cfg.beam_m * cfg.draft_m)
+        fy = a * 2.0 * np.sin(0.5 * cfg.beam_m * abs(sg) * comp["k"]) * (cfg.length_m * cfg.draft_m)
+        cos_phase = np.cos(phase)
+        x -= cg * float(fx @ cos_phase)
+        y -= sg * float(fy @ cos_phase)
+        # yaw: the sway force's quadrature part acting at a lever of 0.1 L
+        n -= sg * 0.1 * cfg.length_m * float(fy @ np.sin(phase))
         return x, y, n
 
     def tau_d(self, t_s: float, state: Sequence[float]) -> tuple[float, float, float]:

@@ -277,7 +277,7 @@ def _build_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]
             jac = ca.jacobian(res, w)
             hess = lam_f * 2.0 * ca.mtimes(jac.T, ca.mtimes(ca.diag(res_w), jac))
             opts["hess_lag"] = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [hess],
-                                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+                                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"], jit_opts)
             opts.pop("convexify_strategy")
         solver = ca.nlpsol("asv_nmpc", "sqpmethod", nlp, opts)
     else:

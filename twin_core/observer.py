@@ -16,13 +16,12 @@ nu and the input that was held over the interval.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-from twin_core.vessel import VesselParams, mass_matrix, state_derivative_terms
+from twin_core.vessel import VesselParams, body_force_terms, mass_matrix
 
 _ZERO3 = (0.0, 0.0, 0.0)
 
@@ -71,11 +70,6 @@ class DisturbanceObserver:
         self._m = mass_matrix(params)
         self._zeta = d - self._k * (self._m @ self._nu)
 
-    def _model_force(self, nu: np.ndarray, tau: Sequence[float]) -> np.ndarray:
-        """tau - C(nu) nu - D(nu) nu, i.e. M nu_dot of the undisturbed model."""
-        terms = state_derivative_terms((0.0, 0.0, 0.0, nu[0], nu[1], nu[2]), tau[0], tau[1], _ZERO3, self._p, math.sin, math.cos)
-        return self._m @ np.array(terms[3:])
-
     def update(self, nu: Sequence[float], tau: Sequence[float], dt_s: float) -> np.ndarray:
         """Advance to a new measurement ``nu`` taken ``dt_s`` after the last, with ``tau`` held since."""
         nu_new = np.asarray(nu, dtype=float)
@@ -84,28 +78,36 @@ class DisturbanceObserver:
             return self.estimate
         if not dt_s > 0.0:
             raise ValueError(f"dt_s must be positive, got {dt_s}")
-        k = self._k
-        nu_old = self._nu
+        # scalar arithmetic: this runs at every control step and every telemetry sample
+        k0, k1, k2 = (float(v) for v in self._k)
+        p = self._p
+        m11, m22, m23, m32, m33 = p[0], p[1], p[2], p[3], p[4]
+        tau_u, tau_r = float(tau[0]), float(tau[1])
+        u0, v0, r0 = (float(v) for v in self._nu)
+        du, dv, dr = float(nu_new[0]) - u0, float(nu_new[1]) - v0, float(nu_new[2]) - r0
+
+        def zeta_dot(z: tuple[float, ...], frac: float) -> tuple[float, float, float]:
+            # -K zeta - K (K M nu + tau - C(nu) nu - D(nu) nu) on nu interpolated between the samples
+            u, v, r = u0 + frac * du, v0 + frac * dv, r0 + frac * dr
+            f_u, f_v, f_r = body_force_terms((u, v, r), tau_u, tau_r, _ZERO3, p)
+            return (
+                -k0 * z[0] - k0 * (k0 * m11 * u + f_u),
+                -k1 * z[1] - k1 * (k1 * (m22 * v + m23 * r) + f_v),
+                -k2 * z[2] - k2 * (k2 * (m32 * v + m33 * r) + f_r),
+            )
+
         n = self.config.substeps
         h = dt_s / n
-
-        def zeta_dot(z: np.ndarray, frac: float) -> np.ndarray:
-            nu_t = nu_old + frac * (nu_new - nu_old)
-            return -k * z - k * (k * (self._m @ nu_t) + self._model_force(nu_t, tau))
-
-        z = self._zeta
+        z = tuple(float(v) for v in self._zeta)
         for i in range(n):
-            f0 = i / n
-            fh = (i + 0.5) / n
-            f1 = (i + 1) / n
-            k1 = zeta_dot(z, f0)
-            k2 = zeta_dot(z + 0.5 * h * k1, fh)
-            k3 = zeta_dot(z + 0.5 * h * k2, fh)
-            k4 = zeta_dot(z + h * k3, f1)
-            z = z + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        self._zeta = z
+            f0, fh, f1 = i / n, (i + 0.5) / n, (i + 1) / n
+            a = zeta_dot(z, f0)
+            b = zeta_dot(tuple(zi + 0.5 * h * ai for zi, ai in zip(z, a)), fh)
+            c = zeta_dot(tuple(zi + 0.5 * h * bi for zi, bi in zip(z, b)), fh)
+            d = zeta_dot(tuple(zi + h * ci for zi, ci in zip(z, c)), f1)
+            z = tuple(zi + (h / 6.0) * (ai + 2.0 * bi + 2.0 * ci + di) for zi, ai, bi, ci, di in zip(z, a, b, c, d))
+        self._zeta = np.array(z)
         self._nu = nu_new
         if not np.all(np.isfinite(self.estimate)):
             self.reset(nu_new)
         return self.estimate
-

@@ -159,6 +159,36 @@ class VesselParams:
 # ---------------------------------------------------------------------------------------------
 
 
+def body_force_terms(
+    nu: Sequence[Any],
+    tau_u: Any,
+    tau_r: Any,
+    d: Sequence[Any],
+    p: Sequence[Any],
+    nu_current: Sequence[Any] = (0.0, 0.0),
+) -> tuple[Any, Any, Any]:
+    """``tau + d - C(nu) nu - D(nu_r) nu_r`` (= M nu_dot) on scalars; ``p`` in :data:`PARAM_NAMES` order.
+
+    ``nu_current`` = body-frame current velocity (u_c, v_c); damping acts on the relative
+    velocity nu_r = nu - nu_c (the current is irrotational, so r_c = 0). Coriolis C(nu) from eq. (24).
+    """
+    u, v, r = nu
+    m11, m22, m23 = p[0], p[1], p[2]
+    dlu, dlv, dlr, dqu, dqv, dqr, dcu, dcv, dcr = p[5:14]
+    u_r = u - nu_current[0]
+    v_r = v - nu_current[1]
+    # D(nu_r) nu_r, eq. (20)-(23), diagonal
+    damp_u = (dlu + dqu * abs(u_r) + dcu * u_r * u_r) * u_r
+    damp_v = (dlv + dqv * abs(v_r) + dcv * v_r * v_r) * v_r
+    damp_r = (dlr + dqr * abs(r) + dcr * r * r) * r
+    # C(nu) nu, eq. (24)
+    c13 = -(m22 * v + m23 * r)
+    cor_u = c13 * r
+    cor_v = m11 * u * r
+    cor_r = -c13 * u - m11 * u * v
+    return tau_u + d[0] - cor_u - damp_u, d[1] - cor_v - damp_v, tau_r + d[2] - cor_r - damp_r
+
+
 def state_derivative_terms(
     state: Sequence[Any],
     tau_u: Any,
@@ -169,42 +199,21 @@ def state_derivative_terms(
     cos: Callable[[Any], Any],
     nu_current: Sequence[Any] = (0.0, 0.0),
 ) -> tuple[Any, Any, Any, Any, Any, Any]:
-    """x_dot of eq. (5) on scalars; ``p`` in :data:`PARAM_NAMES` order.
-
-    ``nu_current`` = body-frame current velocity (u_c, v_c); damping acts on the relative
-    velocity nu_r = nu - nu_c (the current is irrotational, so r_c = 0). Kinematics use the
-    over-ground velocity nu (eq. 1-2). Coriolis C(nu) from eq. (24).
-    """
+    """x_dot of eq. (5) on scalars: kinematics eq. (1)-(2) with the over-ground velocity nu, and
+    ``nu_dot = M^-1 (tau + d - C(nu) nu - D(nu_r) nu_r)`` (:func:`body_force_terms`)."""
     _x, _y, psi, u, v, r = state
     m11, m22, m23, m32, m33 = p[0], p[1], p[2], p[3], p[4]
-    dlu, dlv, dlr, dqu, dqv, dqr, dcu, dcv, dcr = p[5:14]
-    u_r = u - nu_current[0]
-    v_r = v - nu_current[1]
     c_psi = cos(psi)
     s_psi = sin(psi)
-    # eq. (1)-(2): eta_dot = R(psi) nu
     x_dot = c_psi * u - s_psi * v
     y_dot = s_psi * u + c_psi * v
-    psi_dot = r
-    # D(nu_r) nu_r, eq. (20)-(23), diagonal
-    damp_u = (dlu + dqu * abs(u_r) + dcu * u_r * u_r) * u_r
-    damp_v = (dlv + dqv * abs(v_r) + dcv * v_r * v_r) * v_r
-    damp_r = (dlr + dqr * abs(r) + dcr * r * r) * r
-    # C(nu) nu, eq. (24)
-    c13 = -(m22 * v + m23 * r)
-    cor_u = c13 * r
-    cor_v = m11 * u * r
-    cor_r = -c13 * u - m11 * u * v
-    # right-hand side of M nu_dot = tau + d - C nu - D nu
-    f_u = tau_u + d[0] - cor_u - damp_u
-    f_v = d[1] - cor_v - damp_v
-    f_r = tau_r + d[2] - cor_r - damp_r
+    f_u, f_v, f_r = body_force_terms((u, v, r), tau_u, tau_r, d, p, nu_current)
     # M^-1 in closed form (block diagonal: m11 and the 2x2 sway-yaw block)
     det = m22 * m33 - m23 * m32
     u_dot = f_u / m11
     v_dot = (m33 * f_v - m23 * f_r) / det
     r_dot = (-m32 * f_v + m22 * f_r) / det
-    return x_dot, y_dot, psi_dot, u_dot, v_dot, r_dot
+    return x_dot, y_dot, r, u_dot, v_dot, r_dot
 
 
 def state_derivative(
