@@ -41,6 +41,9 @@ log = logging.getLogger(__name__)
 
 #: Rows of the state error of eq. (9) that are not identically zero: psi, u, r.
 ERROR_ROWS = (2, 3, 5)
+#: Input normalisation U = tau / TAU_SCALE, a structural constant of the OCP (Telemetron-class
+#: magnitudes); the admissible range itself (the bounds) is passed with every solve.
+TAU_SCALE = VesselLimits().tau_scale
 
 
 @dataclass(frozen=True)
@@ -196,10 +199,7 @@ def _build_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]
     w = ca.SX.sym("w", lay.nw)
     X = [w[lay.x_idx[k]] for k in range(n + 1)]
     U = [w[lay.u_idx[k]] for k in range(n)]
-    limits = VesselLimits()
-    # The normalisation is a structural constant: inputs are scaled by the Telemetron-class limits,
-    # while the admissible range (the bounds) is passed per solve.
-    tau_scale = ca.DM(limits.tau_scale)
+    tau_scale = ca.DM(TAU_SCALE)
     Q, R, W = par["Q"], par["R"], par["W"]
     obstacles = ca.reshape(par["obstacles"], APF_SLOT_SIZE, cfg.max_obstacles) if cfg.max_obstacles else None
 
@@ -209,8 +209,8 @@ def _build_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]
     residuals: list[Any] = []
     g_dyn: list[Any] = []
     g_slack: list[Any] = []
-    q_err = ca.vertcat(Q[2], Q[3], Q[5])
-    w_err = ca.vertcat(W[2], W[3], W[5])
+    q_err = ca.vertcat(*[Q[i] for i in ERROR_ROWS])
+    w_err = ca.vertcat(*[W[i] for i in ERROR_ROWS])
     for k in range(n):
         x_next = casadi_rk4(X[k], U[k] * tau_scale, par["d"], par["model"], cfg.dt_s, cfg.rk4_substeps)
         g_dyn.append(X[k + 1] - x_next)
@@ -420,15 +420,14 @@ class NMPC:
     def _bounds(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self._bounds_cache is None:
             lay, lim = self._lay, self.limits
-            scale = VesselLimits().tau_scale
             lbx = np.full(lay.nw, -np.inf)
             ubx = np.full(lay.nw, np.inf)
             for k in range(1, lay.n + 1):
                 lbx[lay.x_idx[k][3:]] = [lim.u_min_mps, -lim.v_max_mps, -lim.r_max_radps]
                 ubx[lay.x_idx[k][3:]] = [lim.u_max_mps, lim.v_max_mps, lim.r_max_radps]
             for k in range(lay.n):
-                lbx[lay.u_idx[k]] = lim.tau_lower / scale
-                ubx[lay.u_idx[k]] = lim.tau_upper / scale
+                lbx[lay.u_idx[k]] = lim.tau_lower / TAU_SCALE
+                ubx[lay.u_idx[k]] = lim.tau_upper / TAU_SCALE
                 if lay.n_slack:
                     lbx[lay.xi_idx[k]] = 0.0
             self._bounds_cache = (lbx, ubx)
@@ -529,9 +528,8 @@ class NMPC:
     def _unpack(self, w: np.ndarray, cost: float, status: str, iterations: int, elapsed_ms: float,
                 x0: np.ndarray, psi_ref: np.ndarray, u_ref: np.ndarray) -> NMPCSolution:
         lay = self._lay
-        scale = VesselLimits().tau_scale
         states = w[lay.x_idx]
-        inputs = w[lay.u_idx] * scale
+        inputs = w[lay.u_idx] * TAU_SCALE
         err = np.stack([psi_ref - states[:-1, 2], u_ref - states[:-1, 3], states[:-1, 5]], axis=1)
         slacks = w[lay.xi_idx] if lay.n_slack else np.abs(err)
         tau = self.limits.saturate(inputs[0])

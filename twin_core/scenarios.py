@@ -86,6 +86,10 @@ class Scenario:
         return cls.from_dict(data)
 
 
+def _disturbance_config(disturbances: str | DisturbanceConfig) -> DisturbanceConfig:
+    return disturbances if isinstance(disturbances, DisturbanceConfig) else DisturbanceConfig.preset(disturbances)
+
+
 def default_t_max_s(route: Route) -> float:
     """Time allowed: 1.5 x the nominal duration plus a minute for the start and the turns."""
     return 1.5 * route.nominal_duration_s() + 60.0
@@ -126,7 +130,7 @@ def random_scenario(seed: int, disturbances: str | DisturbanceConfig = "off",
     offset = rng.uniform(-cfg.start_offset_m, cfg.start_offset_m, size=2)
     psi0 = first_course + math.radians(float(rng.uniform(-cfg.start_heading_offset_deg, cfg.start_heading_offset_deg)))
     start = (float(offset[0]), float(offset[1]), float((psi0 + math.pi) % (2 * math.pi) - math.pi), float(speeds[0]), 0.0, 0.0)
-    dist_cfg = disturbances if isinstance(disturbances, DisturbanceConfig) else DisturbanceConfig.preset(disturbances)
+    dist_cfg = _disturbance_config(disturbances)
     targets = [_crossing_target(rng, route, cfg) for _ in range(cfg.n_targets)]
     statics = [_roadside_obstacle(rng, route) for _ in range(cfg.n_statics)]
     return Scenario(
@@ -191,7 +195,7 @@ def crossing_give_way(seed: int = 0, disturbances: str | DisturbanceConfig = "of
     target_speed = 4.0 + float(rng.uniform(-0.3, 0.3))
     target = TargetShip(position_ne=(cross_x, target_speed * t_meet), velocity_ne=(0.0, -target_speed), length_m=10.0, name="crossing")
     route = Route(((0.0, 0.0), (900.0, 0.0)), (speed,))
-    dist_cfg = disturbances if isinstance(disturbances, DisturbanceConfig) else DisturbanceConfig.preset(disturbances)
+    dist_cfg = _disturbance_config(disturbances)
     return Scenario(
         name="crossing_give_way", seed=int(seed), route=route, start_state=(0.0, 0.0, 0.0, speed, 0.0, 0.0),
         t_max_s=default_t_max_s(route), disturbances=dist_cfg, targets=[target],
@@ -200,7 +204,7 @@ def crossing_give_way(seed: int = 0, disturbances: str | DisturbanceConfig = "of
 
 def narrow_passage(seed: int = 0, disturbances: str | DisturbanceConfig = "off") -> Scenario:
     """A dog-leg route through a 60 m wide channel between two shoals (polygons)."""
-    dist_cfg = disturbances if isinstance(disturbances, DisturbanceConfig) else DisturbanceConfig.preset(disturbances)
+    dist_cfg = _disturbance_config(disturbances)
     west = PolygonObstacle(((250.0, -30.0), (650.0, -30.0), (650.0, -200.0), (250.0, -200.0)))
     east = PolygonObstacle(((250.0, 30.0), (250.0, 200.0), (650.0, 200.0), (650.0, 30.0)))
     islet = CircleObstacle(center_ne=(850.0, 120.0), radius_m=40.0)
@@ -213,7 +217,7 @@ def narrow_passage(seed: int = 0, disturbances: str | DisturbanceConfig = "off")
 
 def heading_reversal(seed: int = 0, disturbances: str | DisturbanceConfig = "off") -> Scenario:
     """Out and back: a 180 deg turn at the far waypoint (the solver's hardest case)."""
-    dist_cfg = disturbances if isinstance(disturbances, DisturbanceConfig) else DisturbanceConfig.preset(disturbances)
+    dist_cfg = _disturbance_config(disturbances)
     route = Route(((0.0, 0.0), (400.0, 0.0), (400.0, 60.0), (0.0, 60.0)), (5.0, 3.0, 5.0))
     return Scenario(
         name="heading_reversal", seed=int(seed), route=route, start_state=(0.0, 0.0, 0.0, 5.0, 0.0, 0.0),
