@@ -18,6 +18,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Sequence
 
+from twin_core.vessel import wrap_angle
+
 
 #: Parameters per APF slot in the NMPC's parameter vector.
 APF_SLOT_SIZE = 9
@@ -221,9 +223,9 @@ def casadi_apf_residual(position: Any, slot: Any, t_s: float) -> tuple[Any, Any]
 
 
 def bearing_rad(own_ne: Sequence[float], own_psi_rad: float, target_ne: Sequence[float]) -> float:
-    """Relative bearing of the target from our bow, (-pi, pi], positive to starboard."""
+    """Relative bearing of the target from our bow, [-pi, pi), positive to starboard."""
     absolute = math.atan2(target_ne[1] - own_ne[1], target_ne[0] - own_ne[0])
-    return (absolute - own_psi_rad + math.pi) % (2.0 * math.pi) - math.pi
+    return wrap_angle(absolute - own_psi_rad)
 
 
 def classify_encounter(
@@ -245,7 +247,7 @@ def classify_encounter(
     brg = bearing_rad(own_ne, own_psi_rad, target.position_ne)
     if target.speed_mps < 0.2:
         return Encounter.CROSSING_GIVE_WAY if brg > 0.0 else Encounter.CROSSING_STAND_ON
-    course_diff = (target.course_rad - own_psi_rad + math.pi) % (2.0 * math.pi) - math.pi
+    course_diff = wrap_angle(target.course_rad - own_psi_rad)
     if abs(brg) < math.radians(22.5) and abs(course_diff) > math.radians(157.5):
         return Encounter.HEAD_ON
     if abs(brg) < math.radians(67.5) and abs(course_diff) < math.radians(67.5):

@@ -32,6 +32,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from twin_core.vessel import mass_matrix, state_derivative_terms, wrap_angle
+
 RHO_AIR_KG_M3 = 1.225
 RHO_WATER_KG_M3 = 1025.0
 G_MPS2 = 9.81
@@ -173,7 +175,7 @@ class DisturbanceConfig:
 
 def relative_from_angle(direction_from_rad: float, psi_rad: float) -> float:
     """Angle (rad) a flow comes from, relative to the bow, positive to starboard."""
-    return (direction_from_rad - psi_rad + math.pi) % (2.0 * math.pi) - math.pi
+    return wrap_angle(direction_from_rad - psi_rad)
 
 
 def wind_force_body(cfg: WindConfig, wind_speed_mps: float, wind_from_rad: float, state: Sequence[float]) -> tuple[float, float, float]:
@@ -325,8 +327,6 @@ class Disturbance:
 
         The current's share is the damping difference D(nu) nu - D(nu_r) nu_r of the given model.
         """
-        from twin_core.vessel import mass_matrix, state_derivative_terms
-
         tau = np.array(self.tau_d(t_s, state))
         if self._current_on:
             p = params.to_vector()

@@ -63,11 +63,15 @@ class Route:
         a, b = self.leg(i)
         return math.atan2(b[1] - a[1], b[0] - a[0])
 
+    def leg_lengths_m(self) -> list[float]:
+        w = self.waypoints
+        return [math.hypot(w[i + 1][0] - w[i][0], w[i + 1][1] - w[i][1]) for i in range(self.n_legs)]
+
     def length_m(self) -> float:
-        return float(sum(np.linalg.norm(np.subtract(*self.leg(i)[::-1])) for i in range(self.n_legs)))
+        return float(sum(self.leg_lengths_m()))
 
     def nominal_duration_s(self) -> float:
-        return float(sum(np.linalg.norm(np.subtract(*self.leg(i)[::-1])) / self.speeds[i] for i in range(self.n_legs)))
+        return float(sum(length / speed for length, speed in zip(self.leg_lengths_m(), self.speeds)))
 
     def to_dict(self) -> dict[str, Any]:
         return {"waypoints": [list(w) for w in self.waypoints], "speeds": list(self.speeds)}

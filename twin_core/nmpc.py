@@ -350,7 +350,8 @@ def get_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]:
         return _SOLVER_CACHE[key]
 
 
-_OK_STATUSES = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+# "search direction too small" at a feasible point is a converged SQP (the step would not move it)
+_OK_STATUSES = {"Solve_Succeeded", "Solved_To_Acceptable_Level", "Search_Direction_Becomes_Too_Small"}
 _FEASIBILITY_TOL = 1e-5
 
 
@@ -495,26 +496,27 @@ class NMPC:
         viol = self._violation(g, w, lbx, ubx)
         finite = bool(np.all(np.isfinite(w)))
         success = finite and viol < _FEASIBILITY_TOL and (
-            bool(stats.get("success", False)) or status in _OK_STATUSES or status == "Search_Direction_Becomes_Too_Small"
+            bool(stats.get("success", False)) or status in _OK_STATUSES
         )
         if not success:
             return self._fallback(status if finite else f"{status} (non-finite iterate)", iterations, elapsed, x0)
-        sol = self._unpack(w, float(out["f"]), status, iterations, elapsed, x0, psi_ref, u_ref)
-        self._lam_x0 = self._shift(np.asarray(out["lam_x"]).reshape(-1), lay.stage, lay.nw)
-        lam_g = np.asarray(out["lam_g"]).reshape(-1)
-        self._lam_g0 = self._shift(lam_g, len(lam_g) // n, len(lam_g))
-        self._w0 = self._shift(w, lay.stage, lay.nw)
+        sol = self._unpack(w, float(out["f"]), status, iterations, elapsed, psi_ref, u_ref)
+        self._shift_warm_start(w, np.asarray(out["lam_x"]).reshape(-1), np.asarray(out["lam_g"]).reshape(-1))
         self._last = sol
         self._fallback_step = 0
         return sol
 
     @staticmethod
-    def _shift(v: np.ndarray, stage: int, total: int) -> np.ndarray:
-        """Drop the first stage, repeat the last one (warm start of the next solve)."""
-        out = np.empty(total)
-        out[: total - stage] = v[stage:]
-        out[total - stage:] = v[total - stage:]
-        return out
+    def _shift(v: np.ndarray, stage: int) -> np.ndarray:
+        """Drop the first stage, repeat the last one."""
+        return np.concatenate([v[stage:], v[len(v) - stage:]])
+
+    def _shift_warm_start(self, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> None:
+        """Primal and dual warm start of the next solve: the plan shifted by one stage."""
+        stage = self._lay.stage
+        self._w0 = self._shift(w, stage)
+        self._lam_x0 = self._shift(lam_x, stage)
+        self._lam_g0 = self._shift(lam_g, len(lam_g) // self._lay.n)
 
     def _violation(self, g: np.ndarray, w: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> float:
         lbg, ubg = self._const["lbg"], self._const["ubg"]
@@ -526,7 +528,7 @@ class NMPC:
         return float(max(vg.max(initial=0.0) / (1.0 + np.abs(w).max()), vx.max(initial=0.0)))
 
     def _unpack(self, w: np.ndarray, cost: float, status: str, iterations: int, elapsed_ms: float,
-                x0: np.ndarray, psi_ref: np.ndarray, u_ref: np.ndarray) -> NMPCSolution:
+                psi_ref: np.ndarray, u_ref: np.ndarray) -> NMPCSolution:
         lay = self._lay
         states = w[lay.x_idx]
         inputs = w[lay.u_idx] * TAU_SCALE
@@ -551,9 +553,7 @@ class NMPC:
             states = np.repeat(x0.reshape(1, 6), lay.n + 1, axis=0)
         # the next solve starts from the last good plan, shifted once more
         if self._w0 is not None:
-            self._w0 = self._shift(self._w0, lay.stage, lay.nw)
-            self._lam_x0 = self._shift(self._lam_x0, lay.stage, lay.nw)
-            self._lam_g0 = self._shift(self._lam_g0, len(self._lam_g0) // lay.n, len(self._lam_g0))
+            self._shift_warm_start(self._w0, self._lam_x0, self._lam_g0)
         tau = self.limits.saturate(inputs[0]) if np.all(np.isfinite(inputs[0])) else np.zeros(2)
         log.debug("NMPC solve failed (%s); falling back to the shifted previous plan", status)
         return NMPCSolution(tau=tau, states=states, inputs=inputs, slacks=np.zeros((lay.n, 3)), success=False,

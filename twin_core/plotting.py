@@ -49,8 +49,7 @@ def plot_episode(episode: Episode, path: str | Path, title: str | None = None) -
     ax.set_title("CTE")
 
     ax = axes[1, 0]
-    psi = np.unwrap(episode.states[:-1, 2])
-    psi_des = psi + np.angle(np.exp(1j * (episode.psi_des_rad - psi)))
+    psi, psi_des = episode.headings_unwrapped_rad()
     ax.plot(t, np.degrees(psi_des), "--", color="goldenrod", label="psi_des")
     ax.plot(t, np.degrees(psi), "k-", label="psi")
     ax.set_xlabel("t [s]")

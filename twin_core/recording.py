@@ -90,8 +90,7 @@ def write_episode_rrd(episode: Episode, path: str | Path, application_id: str = 
                    recording=rec)
 
     times = rr.TimeColumn(TIMELINE, duration=episode.t_s)
-    psi = np.unwrap(episode.states[:-1, 2])
-    psi_des = psi + np.angle(np.exp(1j * (episode.psi_des_rad - psi)))
+    psi, psi_des = episode.headings_unwrapped_rad()
     series = {
         "series/cte/cte_m": episode.cte_m,
         "series/heading/psi_deg": np.degrees(psi),

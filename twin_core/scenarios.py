@@ -22,7 +22,7 @@ from twin_core.colav import (
 )
 from twin_core.disturbances import DisturbanceConfig
 from twin_core.guidance import Route
-from twin_core.vessel import VesselParams
+from twin_core.vessel import VesselParams, wrap_angle
 
 
 @dataclass
@@ -129,7 +129,7 @@ def random_scenario(seed: int, disturbances: str | DisturbanceConfig = "off",
     first_course = route.leg_course_rad(0)
     offset = rng.uniform(-cfg.start_offset_m, cfg.start_offset_m, size=2)
     psi0 = first_course + math.radians(float(rng.uniform(-cfg.start_heading_offset_deg, cfg.start_heading_offset_deg)))
-    start = (float(offset[0]), float(offset[1]), float((psi0 + math.pi) % (2 * math.pi) - math.pi), float(speeds[0]), 0.0, 0.0)
+    start = (float(offset[0]), float(offset[1]), wrap_angle(psi0), float(speeds[0]), 0.0, 0.0)
     dist_cfg = _disturbance_config(disturbances)
     targets = [_crossing_target(rng, route, cfg) for _ in range(cfg.n_targets)]
     statics = [_roadside_obstacle(rng, route) for _ in range(cfg.n_statics)]
@@ -141,7 +141,7 @@ def random_scenario(seed: int, disturbances: str | DisturbanceConfig = "off",
 
 def _route_point(route: Route, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
     """A point on the route (position, leg course, along-route distance from the start)."""
-    lengths = [float(np.linalg.norm(np.subtract(*route.leg(i)[::-1]))) for i in range(route.n_legs)]
+    lengths = route.leg_lengths_m()
     total = sum(lengths)
     s = float(rng.uniform(0.3, 0.8)) * total
     acc = 0.0

@@ -79,6 +79,11 @@ class Episode:
     target_positions: np.ndarray  # (T+1, n_targets, 2)
     metrics: dict[str, Any]
 
+    def headings_unwrapped_rad(self) -> tuple[np.ndarray, np.ndarray]:
+        """(psi, psi_des) per step, unwrapped and on the same branch, for plotting."""
+        psi = np.unwrap(self.states[:-1, 2])
+        return psi, psi + np.angle(np.exp(1j * (self.psi_des_rad - psi)))
+
     def trajectory_columns(self) -> dict[str, np.ndarray]:
         """Columns of trajectory.csv (one row per control step, the state before the step)."""
         s = self.states[:-1]
