@@ -125,6 +125,189 @@ def cmd_scenario(args: argparse.Namespace) -> int:
     return 0
 
 
+def _env_config_from_args(args: argparse.Namespace):
+    from twin_core.rl.env import EnvConfig
+    from twin_core.rl.reward import RewardConfig
+
+    identification = args.identification or ("drift" if args.mode != "weights" else "none")
+    residual = args.residual_observation if args.residual_observation is not None else args.mode != "weights"
+    return EnvConfig(mode=args.mode, disturbances=args.disturbances, identification=identification,
+                     residual_observation=residual, alpha=args.alpha,
+                     reward=RewardConfig(fidelity_weight=args.fidelity_weight), jit=args.jit)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import shlex
+
+    from twin_core.rl.training import PPOConfig, TrainConfig, train
+
+    try:
+        env_cfg = _env_config_from_args(args)
+        cfg = TrainConfig(env=env_cfg, ppo=PPOConfig(learning_rate=args.learning_rate, n_steps=args.n_steps),
+                          timesteps=args.timesteps, envs=args.envs, seed=args.seed, out=args.out, run_dir=args.run_dir,
+                          checkpoint_every=args.checkpoint_every, resume=args.resume, progress_bar=not args.no_progress,
+                          final_eval_episodes=args.final_eval_episodes,
+                          command="asv-twin " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        card = train(cfg)
+    except FileNotFoundError as exc:
+        print(f"error: --resume: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    print(f"trained {card['timesteps']} steps in {card['wall_time_s']:.0f} s ({card['env_steps_per_s']} env steps/s); "
+          f"wrote {out.with_suffix('.zip')}, {out.with_suffix('.md')}, {out.with_suffix('.yaml')}")
+    if card.get("final_eval"):
+        fe = card["final_eval"]
+        print(f"held-out check ({fe['episodes']} episodes): CTE avg {fe['cte_avg_m']:.2f} m, goals {fe['goals_reached_pct']:.0f}%, "
+              f"failed solves {fe['infeasible_solves_total']}")
+    return 0
+
+
+def cmd_bench_train(args: argparse.Namespace) -> int:
+    from twin_core.rl.env import EnvConfig
+    from twin_core.rl.training import bench_train
+
+    identification = "drift" if args.mode != "weights" else "none"
+    cfg = EnvConfig(mode=args.mode, disturbances=args.disturbances, identification=identification,
+                    residual_observation=args.mode != "weights", jit=args.jit)
+    r = bench_train(cfg, envs=args.envs, timesteps=args.timesteps)
+    print(f"mode {args.mode}, disturbances {args.disturbances}: one env alone {r['single_env_steps_per_s']:.0f} env steps/s; "
+          f"PPO with {r['envs']} SubprocVecEnv workers {r['ppo_env_steps_per_s']:.0f} env steps/s "
+          f"({r['timesteps']} steps in {r['learn_s']:.1f} s, NMPC in the loop, updates included)")
+    if args.json:
+        write_json(Path(args.json), r)
+    return 0
+
+
+SUMMARY_ROWS: tuple[tuple[str, str, str, str], ...] = (
+    # label, aggregate key, format, better: "high" | "low" | "zero" (closest to 0)
+    ("reward avg", "reward_avg", ".2f", "high"),
+    ("reward std", "reward_std", ".2f", "low"),
+    ("CTE avg [m]", "cte_avg_m", ".2f", "low"),
+    ("CTE mean [m]", "cte_mean_m", ".2f", "zero"),
+    ("CTE std [m]", "cte_std_m", ".2f", "low"),
+    ("CTE max [m]", "cte_max_over_episodes_m", ".2f", "low"),
+    ("time steps", "steps", ".1f", "low"),
+    ("duration [s]", "duration_s", ".1f", "low"),
+    ("goals reached [%]", "goals_reached_pct", ".0f", "high"),
+    ("infeasible solves", "infeasible_solves_total", "d", "low"),
+    ("heading error avg [deg]", "heading_err_avg_deg", ".3f", "low"),
+    ("heading error mean [deg]", "heading_err_mean_deg", ".3f", "zero"),
+    ("heading error std [deg]", "heading_err_std_deg", ".3f", "low"),
+    ("heading error max [deg]", "heading_err_max_over_episodes_deg", ".2f", "low"),
+    ("surge error avg [m/s]", "surge_err_avg_mps", ".3f", "low"),
+    ("surge error mean [m/s]", "surge_err_mean_mps", ".3f", "zero"),
+    ("surge error std [m/s]", "surge_err_std_mps", ".3f", "low"),
+    ("surge error max [m/s]", "surge_err_max_over_episodes_mps", ".2f", "low"),
+    ("collisions", "collisions_total", "d", "low"),
+    ("min distance to obstacles [m]", "min_distance_m", ".1f", "high"),
+)
+
+
+def _fmt(value: Any, spec: str) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return format(int(value), spec) if spec == "d" else format(float(value), spec)
+
+
+def _better(values: list[Any], rule: str) -> str:
+    vals = [float(v) if v is not None else math.nan for v in values]
+    if len(vals) != 2 or not all(math.isfinite(v) for v in vals):
+        return ""
+    a, b = vals
+    if rule == "zero":
+        a, b = abs(a), abs(b)
+    if math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12):
+        return "="
+    first_better = a > b if rule == "high" else a < b
+    return "A" if first_better else "B"
+
+
+def format_summary_md(summaries: list[dict[str, Any]]) -> str:
+    """The paper's table layout: one row per metric, one column per controller."""
+    names = [s["controller"] for s in summaries]
+    spec = summaries[0]["spec"]
+    env = summaries[0]["env"]
+    lines = [f"# Evaluation: {' vs '.join(names)}", "",
+             f"{spec['episodes']} episodes, seeds {spec['seed']}..{spec['seed'] + spec['episodes'] - 1}, "
+             f"scenario {spec['scenario'] or 'random (training generator)'}, disturbances {env['disturbances']}, "
+             f"identification {env['identification']}.", ""]
+    header = "| metric | " + " | ".join(f"{chr(65 + i)}: {n}" for i, n in enumerate(names)) + " |"
+    compare = len(summaries) == 2
+    lines += [header + (" better |" if compare else ""), "|---" * (len(names) + 1 + compare) + "|"]
+    for label, key, fmt, rule in SUMMARY_ROWS:
+        values = [s["aggregate"].get(key) for s in summaries]
+        row = f"| {label} | " + " | ".join(_fmt(v, fmt) for v in values) + " |"
+        if compare:
+            row += f" {_better(values, rule)} |"
+        lines.append(row)
+    if any("colreg" in s for s in summaries):
+        lines += ["", "## COLREG (crossing give-way, rules 15/16)", "", "| | " + " | ".join(names) + " |",
+                  "|---" * (len(names) + 1) + "|"]
+        for label, key, fmt in (("compliant [%]", "compliant_pct", ".0f"), ("passed astern [%]", "passed_astern_pct", ".0f"),
+                                ("starboard action [%]", "starboard_action_pct", ".0f"), ("CPA min [m]", "cpa_min_m", ".1f"),
+                                ("CPA mean [m]", "cpa_mean_m", ".1f")):
+            lines.append(f"| {label} | " + " | ".join(_fmt(s.get("colreg", {}).get(key), fmt) for s in summaries) + " |")
+    for s in summaries:
+        ident = s.get("identification")
+        if not ident:
+            continue
+        for est in ("drl", "least_squares"):
+            if est not in ident:
+                continue
+            t5 = ident[est]
+            lines += ["", f"## Table 5 ({s['controller']}): {est.replace('_', ' ')} estimate vs ground truth, "
+                          f"{ident['episodes']} episodes", "",
+                      "| parameter | truth mean | estimate mean | estimate std | abs error | rel error [%] | rel error max [%] |"
+                      + (" identified [%] |" if est == "least_squares" else ""),
+                      "|---|---|---|---|---|---|---|" + ("---|" if est == "least_squares" else "")]
+            for r in t5["rows"]:
+                row = (f"| {r['parameter']} | {r['truth_mean']:.2f} | {r['estimate_mean']:.2f} | {r['estimate_std']:.2f} | "
+                       f"{r['abs_error']:.2f} | {_fmt(r['rel_error_pct'], '.2f')} | {_fmt(r['rel_error_max_pct'], '.2f')} |")
+                if est == "least_squares":
+                    row += f" {r['identified_pct']:.0f} |"
+                lines.append(row)
+            lines += ["", f"Mean relative error {t5['mean_rel_error_pct']:.2f}%, max (over parameters, of the mean) "
+                          f"{t5['max_rel_error_pct']:.2f}%, max in any episode {t5['max_rel_error_any_episode_pct']:.2f}% "
+                          "(relative errors over the parameters whose truth is not 0)."]
+        fid = ident.get("fidelity", {})
+        if fid:
+            lines += ["", f"## Twin fidelity ({s['controller']}): open-loop position error after "
+                          f"{spec['fidelity_horizon_s']:.0f} s", "", "| model | mean [m] | max [m] | mean / stale |",
+                      "|---|---|---|---|"]
+            for name, f in fid.items():
+                lines.append(f"| {name} | {f['mean_m']:.2f} | {f['max_m']:.2f} | {_fmt(f['ratio_to_stale'], '.3f')} |")
+    return "\n".join(lines) + "\n"
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from twin_core.rl.evaluation import EvalSpec, evaluate
+
+    controllers = list(args.compare) if args.compare else [args.policy or "baseline"]
+    for c in controllers:
+        if c not in ("baseline", "true-model") and not Path(c).exists():
+            print(f"error: --policy/--compare: {c!r} is neither baseline, true-model nor an existing policy file", file=sys.stderr)
+            return 2
+    try:
+        spec = EvalSpec(episodes=args.episodes, seed=args.seed, disturbances=args.disturbances, scenario=args.scenario,
+                        identification=args.identification, telemetry_noise=args.telemetry_noise == "on")
+        summaries = [evaluate(c, spec) for c in controllers]
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "summary.json", summaries[0] if len(summaries) == 1 else {"compare": summaries})
+    md = format_summary_md(summaries)
+    (out / "summary.md").write_text(md)
+    print(md)
+    print(f"wrote {out / 'summary.json'} and {out / 'summary.md'}")
+    return 0
+
+
 def _jit_flag(parser: argparse.ArgumentParser) -> None:
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--jit", dest="jit", action="store_true", default=None, help="JIT-compile the solver (default when gcc is present)")
@@ -158,6 +341,54 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", default=None, help="also write the rows to this JSON file")
     _jit_flag(b)
     b.set_defaults(func=cmd_bench_nmpc)
+
+    p = sub.add_parser("train", help="train a PPO agent that tunes the NMPC weights and/or its model (twin_core.rl)")
+    p.add_argument("--mode", choices=["weights", "model", "both"], default="weights")
+    p.add_argument("--disturbances", choices=["off", "light", "heavy"], default="off")
+    p.add_argument("--identification", choices=["none", "paper", "drift"], default=None,
+                   help="where the true vessel comes from (default: none for weights, drift otherwise)")
+    p.add_argument("--residual-observation", dest="residual_observation", action="store_true", default=None,
+                   help="add the model's prediction residuals to the observation (default on for model/both)")
+    p.add_argument("--no-residual-observation", dest="residual_observation", action="store_false")
+    p.add_argument("--fidelity-weight", type=float, default=0.0, help="weight of the prediction-residual reward term (0 = the paper's reward)")
+    p.add_argument("--alpha", type=float, default=0.25, help="model action range coefficient of eq. (26)-(27)")
+    p.add_argument("--timesteps", type=int, default=200_000)
+    p.add_argument("--envs", type=int, default=2, help="SubprocVecEnv workers")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--learning-rate", type=float, default=3e-4)
+    p.add_argument("--n-steps", type=int, default=1024, help="PPO rollout length per worker")
+    p.add_argument("--checkpoint-every", type=int, default=50_000, help="env steps between checkpoints")
+    p.add_argument("--resume", default=None, help="continue from this checkpoint .zip to --timesteps in all")
+    p.add_argument("--run-dir", default=None, help="checkpoints and logs (default runs/train/NAME)")
+    p.add_argument("--final-eval-episodes", type=int, default=20, help="held-out episodes for the model card (0: none)")
+    p.add_argument("--no-progress", action="store_true")
+    _jit_flag(p)
+    p.add_argument("--out", required=True, help="policy path without suffix: writes OUT.zip, OUT.md, OUT.yaml")
+    p.set_defaults(func=cmd_train)
+
+    b = bench_sub.add_parser("train", help="env steps/s with the NMPC in the loop: one env, and PPO over SubprocVecEnv")
+    b.add_argument("--mode", choices=["weights", "model", "both"], default="weights")
+    b.add_argument("--disturbances", choices=["off", "light", "heavy"], default="off")
+    b.add_argument("--envs", type=int, default=2)
+    b.add_argument("--timesteps", type=int, default=16_384)
+    b.add_argument("--json", default=None)
+    _jit_flag(b)
+    b.set_defaults(func=cmd_bench_train)
+
+    p = sub.add_parser("evaluate", help="evaluate controllers on seeded held-out episodes: the paper's Tables 1-5")
+    who = p.add_mutually_exclusive_group()
+    who.add_argument("--policy", default=None, help="baseline | true-model | a policy .zip from asv-twin train")
+    who.add_argument("--compare", nargs=2, metavar=("A", "B"), help="two controllers side by side")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=10_000, help="first scenario seed (episode i uses seed + i)")
+    p.add_argument("--disturbances", choices=["off", "light", "heavy"], default=None,
+                   help="default: the policy's training setting (off for baseline/true-model)")
+    p.add_argument("--scenario", default=None, help="a named scenario or YAML file instead of random ones")
+    p.add_argument("--identification", choices=["none", "paper", "drift"], default=None,
+                   help="true vessel per episode (default: the policy's setting); not none adds Table 5 and twin fidelity")
+    p.add_argument("--telemetry-noise", choices=["on", "off"], default="on", help="measurement noise on the identification data")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("scenario", help="write a scenario to YAML (edit it, then simulate --scenario FILE)")
     p.add_argument("--name", default="random")

@@ -13,6 +13,8 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from twin_core.vessel import wrap_angle
+
 
 def _series_stats(prefix: str, values: np.ndarray) -> dict[str, float]:
     if values.size == 0:
@@ -89,8 +91,10 @@ def aggregate(episodes: Iterable[dict[str, Any]]) -> dict[str, Any]:
         vals = np.array([e[key] for e in eps if key in e], dtype=float)
         vals = vals[np.isfinite(vals)]
         out[key] = float(np.mean(vals)) if vals.size else math.nan
-    # the largest CTE over all episodes, not the mean of maxima, is what Tables 1-4 call max
-    out["cte_max_over_episodes_m"] = float(max(e["cte_max_m"] for e in eps))
+    # the largest value over all episodes, not the mean of maxima, is what Tables 1-4 call max
+    for key, unit in (("cte", "m"), ("heading_err", "deg"), ("surge_err", "mps")):
+        vals = [e[f"{key}_max_{unit}"] for e in eps if math.isfinite(e.get(f"{key}_max_{unit}", math.nan))]
+        out[f"{key}_max_over_episodes_{unit}"] = float(max(vals)) if vals else math.nan
     out["goals_reached_pct"] = 100.0 * sum(bool(e["goal_reached"]) for e in eps) / len(eps)
     out["infeasible_solves_total"] = int(sum(e["infeasible_solves"] for e in eps))
     out["collisions_total"] = int(sum(e["collisions"] for e in eps))
@@ -101,3 +105,46 @@ def aggregate(episodes: Iterable[dict[str, Any]]) -> dict[str, Any]:
         out["reward_avg"] = float(rewards.mean())
         out["reward_std"] = float(rewards.std())
     return out
+
+
+def give_way_compliance(
+    own_states: np.ndarray,
+    target_positions_ne: np.ndarray,
+    target_velocity_ne: Sequence[float],
+    route_course_rad: float,
+    collision_distance_m: float = 10.0,
+    min_starboard_deg: float = 5.0,
+) -> dict[str, Any]:
+    """COLREG rules 15/16 for a crossing target on our starboard side, from one episode.
+
+    ``own_states`` (T, 6) and ``target_positions_ne`` (T, 2) at the same times. Compliant when
+    (a) the closest point of approach (CPA) stays beyond ``collision_distance_m``, (b) we pass
+    astern: where our track crosses the target's, the target is already past (our position along
+    the target's course, relative to the target, is negative), and (c) our action is to
+    starboard: before the CPA we turn at least ``min_starboard_deg`` to starboard of the route
+    and never more than that to port.
+    """
+    own = np.asarray(own_states, float)
+    tgt = np.asarray(target_positions_ne, float)
+    n = min(len(own), len(tgt))
+    own, tgt = own[:n], tgt[:n]
+    rel = own[:, :2] - tgt
+    dist = np.hypot(rel[:, 0], rel[:, 1])
+    k_cpa = int(np.argmin(dist))
+    v = np.asarray(target_velocity_ne, float)
+    v_hat = v / max(float(np.hypot(*v)), 1e-9)
+    along = rel @ v_hat  # our position along the target's course, relative to it
+    lateral = rel[:, 0] * v_hat[1] - rel[:, 1] * v_hat[0]  # which side of the target's track we are on
+    crossings = np.nonzero(np.sign(lateral[1:]) != np.sign(lateral[:-1]))[0]
+    passed_astern = bool(crossings.size) and bool(np.all(along[crossings] < 0.0))
+    deviation = np.degrees([wrap_angle(a - route_course_rad) for a in own[: k_cpa + 1, 2]])
+    starboard = bool(deviation.max(initial=0.0) >= min_starboard_deg and deviation.min(initial=0.0) > -min_starboard_deg)
+    return {
+        "cpa_m": float(dist[k_cpa]),
+        "cpa_time_s": float(k_cpa),
+        "crossed_target_track": bool(crossings.size),
+        "passed_astern": passed_astern,
+        "starboard_action": starboard,
+        "max_starboard_deviation_deg": float(deviation.max(initial=0.0)),
+        "colreg_compliant": bool(dist[k_cpa] > collision_distance_m and passed_astern and starboard),
+    }

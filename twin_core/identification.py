@@ -1,0 +1,321 @@
+"""Model-parameter estimators behind one interface, and the twin-fidelity measure.
+
+``Estimator.update(window) -> Estimate`` (parameters + per-parameter standard deviation):
+
+* :class:`LeastSquaresEstimator`: eq. (4), ``M nu_dot + C(nu) nu + D(nu) nu = tau + b``, is linear
+  in the 14 parameters. Integrated over short intervals of the telemetry (``M (nu(t1) - nu(t0)) +
+  int (C nu + D nu) dt = int tau dt + b (t1 - t0)``, trapezoidal on the samples, tau held between
+  samples) it needs no differentiated velocities, which is what makes 1-10 Hz data usable. A
+  constant body-frame force ``b`` per axis absorbs a steady disturbance. A Gaussian prior around
+  the stale model (relative standard deviation ``prior_rel_std``) keeps the parameters that the
+  data do not excite (nearly collinear damping terms at constant speed, unexcited yaw terms)
+  where they were, and the posterior standard deviation says which ones the data identified.
+* :class:`DRLEstimator`: a PPO policy trained in ``model`` mode (:mod:`twin_core.rl`) run over the
+  window, as it runs in the loop: at each 1 s step it sees eq. (11) plus the prediction residuals
+  of its own previous estimate, and its action is the model by eq. (26)-(27). The estimate is the
+  mean over the second half of the window, the uncertainty their standard deviation.
+
+:func:`open_loop_error`: the twin's use. From a measured state replay the recorded inputs for
+30 s with a model and compare the end position with the measured one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol, Sequence
+
+import numpy as np
+
+from twin_core.vessel import N_PARAMS, PARAM_NAMES, VesselParams, step as vessel_step
+
+
+@dataclass
+class TelemetryWindow:
+    """Samples of the vessel: ``states[i]`` (6) at ``t_s[i]``, ``inputs[i]`` (tau_u, tau_r) applied
+    from ``t_s[i]`` to ``t_s[i + 1]``. ``path_observations`` (n, 11), eq. (11) at each sample, is
+    what a DRL estimator needs on top (1 Hz, the agent's step)."""
+
+    t_s: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    path_observations: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.t_s = np.asarray(self.t_s, float).reshape(-1)
+        n = self.t_s.size
+        self.states = np.asarray(self.states, float).reshape(n, 6)
+        self.inputs = np.asarray(self.inputs, float).reshape(n, 2)
+        if n < 2:
+            raise ValueError("a telemetry window needs at least 2 samples")
+        if np.any(np.diff(self.t_s) <= 0.0):
+            raise ValueError("telemetry times must increase strictly")
+        if not (np.all(np.isfinite(self.states)) and np.all(np.isfinite(self.inputs))):
+            raise ValueError("telemetry states and inputs must be finite")
+
+    @property
+    def rate_hz(self) -> float:
+        return 1.0 / float(np.median(np.diff(self.t_s)))
+
+
+@dataclass
+class Estimate:
+    params: VesselParams
+    std: np.ndarray  # (14,) in PARAM_NAMES order
+    identified: np.ndarray  # (14,) bool: the data, not the prior, determine it
+
+    def to_dict(self) -> dict:
+        return {
+            "params": self.params.to_dict(),
+            "std": dict(zip(PARAM_NAMES, self.std.tolist())),
+            "identified": dict(zip(PARAM_NAMES, [bool(v) for v in self.identified])),
+        }
+
+
+class Estimator(Protocol):
+    def update(self, window: TelemetryWindow) -> Estimate: ...
+
+
+@dataclass(frozen=True)
+class TelemetryNoise:
+    """White measurement noise of a small vessel's GNSS/INS (standard deviations)."""
+
+    position_m: float = 0.3
+    heading_rad: float = math.radians(0.2)
+    speed_mps: float = 0.02
+    yaw_rate_radps: float = math.radians(0.1)
+
+    def apply(self, window: TelemetryWindow, seed: int) -> TelemetryWindow:
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7E1E]))
+        std = np.array([self.position_m, self.position_m, self.heading_rad, self.speed_mps, self.speed_mps,
+                        self.yaw_rate_radps])
+        states = window.states + rng.normal(size=window.states.shape) * std
+        return TelemetryWindow(window.t_s, states, window.inputs, window.path_observations)
+
+
+# ---------------------------------------------------------------------------------------------
+# Least squares on eq. (4)
+# ---------------------------------------------------------------------------------------------
+
+def _regressors(nu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per sample, the coefficients of the 14 parameters in C(nu) nu + D(nu) nu, one row per axis.
+
+    surge: -m22 v r - m23 r^2 + (d_l_u + d_q_u |u| + d_c_u u^2) u
+    sway:   m11 u r + (d_l_v + d_q_v |v| + d_c_v v^2) v
+    yaw:    m22 u v + m23 u r - m11 u v + (d_l_r + d_q_r |r| + d_c_r r^2) r
+    """
+    u, v, r = nu[:, 0], nu[:, 1], nu[:, 2]
+    n = nu.shape[0]
+    zu, zv, zr = (np.zeros((n, N_PARAMS)) for _ in range(3))
+    zu[:, 1] = -v * r
+    zu[:, 2] = -r * r
+    zu[:, 5], zu[:, 8], zu[:, 11] = u, np.abs(u) * u, u**3
+    zv[:, 0] = u * r
+    zv[:, 6], zv[:, 9], zv[:, 12] = v, np.abs(v) * v, v**3
+    zr[:, 1] = u * v
+    zr[:, 2] = u * r
+    zr[:, 0] = -u * v
+    zr[:, 7], zr[:, 10], zr[:, 13] = r, np.abs(r) * r, r**3
+    return zu, zv, zr
+
+
+#: prior standard deviation of the parameters whose stale value is 0 (kg m, or damping units)
+ZERO_PRIOR_STD = np.array([0, 0, 200.0, 200.0, 0, 0, 0, 0, 0, 0, 500.0, 50.0, 500.0, 0])
+
+
+@dataclass
+class LeastSquaresEstimator:
+    """Bayesian linear least squares on the integrated eq. (4); see the module docstring."""
+
+    prior: VesselParams = field(default_factory=VesselParams.telemetron)
+    prior_rel_std: float = 0.5
+    interval_s: float = 2.0
+    #: zero-phase low-pass (2nd-order Butterworth, forward and backward) of the measured velocities
+    #: before they enter the regressors; 0 = none. Noise in the velocity increments biases the
+    #: masses toward zero (errors in variables); the dynamics are far slower than 0.5 Hz.
+    filter_cutoff_hz: float = 0.5
+    estimate_bias: bool = True
+    #: a parameter counts as identified when its posterior std is below this fraction of the prior's
+    identified_ratio: float = 0.2
+
+    def _prior_std(self) -> np.ndarray:
+        p = self.prior.to_vector()
+        return np.where(p == 0.0, np.maximum(ZERO_PRIOR_STD, 1e-6), np.abs(p) * self.prior_rel_std)
+
+    def design(self, window: TelemetryWindow) -> tuple[np.ndarray, np.ndarray]:
+        """Rows (3 per interval: surge, sway, yaw) of A theta = y, with theta = [14 params, 3 biases]."""
+        t, nu, tau = window.t_s, window.states[:, 3:], window.inputs
+        nu, tau = self.filtered(window)
+        h = max(int(round(self.interval_s * window.rate_hz)), 1)
+        zu, zv, zr = _regressors(nu)
+        dt = np.diff(t)
+        rows_a: list[np.ndarray] = []
+        rows_y: list[np.ndarray] = []
+        starts = np.arange(0, t.size - h, h)
+        for i0 in starts:
+            i1 = i0 + h
+            w = dt[i0:i1]
+            T = float(t[i1] - t[i0])
+            trap = lambda z: 0.5 * ((z[i0:i1] + z[i0 + 1:i1 + 1]) * w[:, None]).sum(axis=0)  # noqa: E731
+            a_u, a_v, a_r = trap(zu), trap(zv), trap(zr)
+            du, dv, dr = nu[i1] - nu[i0]
+            a_u[0] += du
+            a_v[1] += dv
+            a_v[2] += dr
+            a_r[3] += dv
+            a_r[4] += dr
+            int_tau = (tau[i0:i1] * w[:, None]).sum(axis=0)
+            bias = np.zeros((3, 3))
+            if self.estimate_bias:
+                bias = -T * np.eye(3)
+            rows_a += [np.concatenate([a_u, bias[0]]), np.concatenate([a_v, bias[1]]), np.concatenate([a_r, bias[2]])]
+            rows_y += [np.array([int_tau[0]]), np.array([0.0]), np.array([int_tau[1]])]
+        if not rows_a:
+            raise ValueError(f"window too short for one {self.interval_s} s interval")
+        return np.array(rows_a), np.concatenate(rows_y)
+
+    def filtered(self, window: TelemetryWindow) -> tuple[np.ndarray, np.ndarray]:
+        """Velocities and inputs through the same zero-phase low-pass (the equation stays balanced)."""
+        nu, tau = window.states[:, 3:], window.inputs
+        nyquist = 0.5 * window.rate_hz
+        if self.filter_cutoff_hz <= 0.0 or self.filter_cutoff_hz >= nyquist or len(nu) < 16:
+            return nu, tau
+        from scipy.signal import butter, filtfilt
+
+        b, a = butter(2, self.filter_cutoff_hz / nyquist)
+        return filtfilt(b, a, nu, axis=0), filtfilt(b, a, tau, axis=0)
+
+    def update(self, window: TelemetryWindow) -> Estimate:
+        A, y = self.design(window)
+        theta0 = np.concatenate([self.prior.to_vector(), np.zeros(3)])
+        std0 = np.concatenate([self._prior_std(), np.full(3, 2000.0)])
+        # noise scale per axis from a first fit, then the weighted fit with the prior
+        sigma = np.ones(3)
+        for _ in range(2):
+            wrow = 1.0 / np.tile(sigma, A.shape[0] // 3)
+            Aw = A * wrow[:, None]
+            yw = y * wrow
+            H = Aw.T @ Aw + np.diag(1.0 / std0**2)
+            g = Aw.T @ yw + theta0 / std0**2
+            theta = np.linalg.solve(H, g)
+            res = (A @ theta - y).reshape(-1, 3)
+            sigma = np.maximum(np.sqrt(np.mean(res**2, axis=0)), 1e-6 * (1.0 + np.abs(y).reshape(-1, 3).mean(axis=0)))
+        cov = np.linalg.inv(H)
+        std = np.sqrt(np.diag(cov))[:N_PARAMS]
+        p = theta[:N_PARAMS].copy()
+        p[5:] = np.maximum(p[5:], 0.0)
+        for i in (0, 1, 4):
+            p[i] = max(p[i], 0.1 * self.prior.to_vector()[i])
+        if p[1] * p[4] - p[2] * p[3] <= 0.0:
+            p[2] = p[3] = 0.0
+        identified = std < self.identified_ratio * self._prior_std()
+        return Estimate(VesselParams.from_vector(p, limits=self.prior.limits), std, identified)
+
+
+# ---------------------------------------------------------------------------------------------
+# The DRL agent as an estimator
+# ---------------------------------------------------------------------------------------------
+
+class DRLEstimator:
+    """A ``model``-mode PPO policy (``asv-twin train --mode model``) as an :class:`Estimator`."""
+
+    def __init__(self, policy_path: str | Path | None = None, *, policy=None, env_config=None) -> None:
+        from twin_core.rl.actions import N_MODEL_ACTIONS
+
+        if policy is None:
+            from twin_core.rl.training import load_policy
+
+            policy, env_config, _card = load_policy(policy_path)
+        if not env_config.controls_model:
+            raise ValueError(f"policy of mode {env_config.mode!r} does not set the model; need mode model or both")
+        self.policy = policy
+        self.env_config = env_config
+        self.model_actions = env_config.model_action_config()
+        self.n_model = N_MODEL_ACTIONS
+
+    def update(self, window: TelemetryWindow) -> Estimate:
+        from twin_core.rl.actions import model_from_action
+        from twin_core.rl.observation import scaled_residual
+
+        if window.path_observations is None:
+            raise ValueError("the DRL estimator needs the eq. (11) observations of the window (path_observations)")
+        cfg = self.env_config
+        obs_path = np.asarray(window.path_observations, float)
+        n = min(len(obs_path), len(window.t_s))
+        model_action = np.zeros(self.n_model)
+        residuals: list[np.ndarray] = []
+        estimates = []
+        for k in range(n):
+            parts = [obs_path[k]]
+            if cfg.residual_observation:
+                recent = residuals[-cfg.residual_window:]
+                parts += [np.clip(np.mean(recent, axis=0), -1.0, 1.0) if recent else np.zeros(3), model_action]
+            obs = np.concatenate(parts).astype(np.float32)
+            action, _ = self.policy.predict(obs, deterministic=True)
+            model_action = np.clip(np.asarray(action, float)[-self.n_model:], -1.0, 1.0)
+            params = model_from_action(model_action, self.model_actions)
+            estimates.append(params.to_vector())
+            if k + 1 < len(window.t_s):
+                dt = float(window.t_s[k + 1] - window.t_s[k])
+                predicted = vessel_step(params, window.states[k], window.inputs[k], dt, substeps=4)
+                res = scaled_residual(window.states[k + 1][3:], predicted[3:], cfg.observation)
+                if np.all(np.isfinite(res)):
+                    residuals.append(res)
+        est = np.array(estimates)[n // 2:]
+        mean = est.mean(axis=0)
+        return Estimate(VesselParams.from_vector(mean), est.std(axis=0), np.zeros(N_PARAMS, dtype=bool))
+
+
+# ---------------------------------------------------------------------------------------------
+# Twin fidelity
+# ---------------------------------------------------------------------------------------------
+
+def open_loop_error(params: VesselParams, window: TelemetryWindow, horizon_s: float = 30.0,
+                    stride_s: float = 10.0, substeps_per_sample: int = 1) -> np.ndarray:
+    """End-position errors (m) of open-loop replays of ``horizon_s`` starting every ``stride_s``."""
+    t = window.t_s
+    errors = []
+    start = 0
+    while True:
+        end_t = t[start] + horizon_s
+        end = int(np.searchsorted(t, end_t - 1e-9))
+        if end >= t.size:
+            break
+        x = window.states[start].copy()
+        for i in range(start, end):
+            x = vessel_step(params, x, window.inputs[i], float(t[i + 1] - t[i]), substeps=substeps_per_sample)
+        errors.append(math.hypot(x[0] - window.states[end, 0], x[1] - window.states[end, 1]))
+        nxt = int(np.searchsorted(t, t[start] + stride_s - 1e-9))
+        start = max(nxt, start + 1)
+    return np.array(errors)
+
+
+def replay(true_params: VesselParams, x0: Sequence[float], inputs_1hz: np.ndarray, dt_s: float = 1.0,
+           rate_hz: float = 10.0, disturbance=None) -> TelemetryWindow:
+    """Telemetry at ``rate_hz`` of the true vessel under inputs held for ``dt_s`` each (what a gateway
+    streams); with the same inputs and start it retraces the closed-loop episode."""
+    sub = max(int(round(dt_s * rate_hz)), 1)
+    h = dt_s / sub
+    states = [np.asarray(x0, float)]
+    inputs = []
+    t = [0.0]
+    x = states[0]
+    for k, tau in enumerate(np.asarray(inputs_1hz, float)):
+        for j in range(sub):
+            tk = k * dt_s + j * h
+            d = disturbance.tau_d if disturbance is not None else None
+            nu_c = disturbance.current_body if disturbance is not None else (0.0, 0.0)
+            x = vessel_step(true_params, x, tau, h, d=d, nu_current=nu_c, t0=tk)
+            states.append(x)
+            inputs.append(tau)
+            t.append(tk + h)
+    inputs.append(inputs[-1] if inputs else np.zeros(2))
+    return TelemetryWindow(np.array(t), np.array(states), np.array(inputs))
+
+
+def relative_errors(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """|estimate - truth| / |truth| per parameter; NaN where the truth is 0 (no relative error)."""
+    truth = np.asarray(truth, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(truth != 0.0, np.abs(np.asarray(estimate) - truth) / np.abs(truth), np.nan)

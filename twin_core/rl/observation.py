@@ -1,0 +1,90 @@
+"""The observation of eq. (11), normalised to [-1, 1], and its identification extension.
+
+eq. (11): [x_s, y_s, psi, u, v, r, cte, psi_des, u_des, psi_err, u_err]. Absolute NED positions
+and headings do not generalise across routes, so positions and angles are taken relative to the
+route (:class:`ObservationRanges` documents each entry and its range):
+
+  x_s      distance still to go along the active leg to its end waypoint, [0, 800] m -> [-1, 1]
+  y_s      signed offset from the line of the next leg (the active one on the last leg), +-400 m
+  psi      heading relative to the active leg's course, +-pi
+  u, v, r  body velocities, +-10 m/s, +-4 m/s, +-15 deg/s
+  cte      cross-track error of the active leg (+ = starboard of it), +-50 m
+  psi_des  LOS heading reference relative to the leg's course, +-pi
+  u_des    surge reference, +-10 m/s
+  psi_err  psi_des - psi (wrapped), +-pi
+  u_err    u_des - u, +-5 m/s
+Every entry is divided by its range and clipped to [-1, 1].
+
+Extension (off reproduces the paper): the one-step prediction residuals of the controller's model,
+measured minus predicted body velocity after each 1 s step (the prediction starts from the
+measured state, with the applied input and no disturbance), averaged over the last few steps and
+scaled by (0.25 m/s, 0.1 m/s, 0.02 rad/s); in model mode also the model action in force, so the
+agent sees both its estimate and how wrong it is.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Sequence
+
+import numpy as np
+
+from twin_core.guidance import GuidanceOutput, Route, cross_track
+from twin_core.vessel import wrap_angle
+
+OBSERVATION_NAMES: tuple[str, ...] = ("x_s", "y_s", "psi", "u", "v", "r", "cte", "psi_des", "u_des", "psi_err", "u_err")
+RESIDUAL_NAMES: tuple[str, ...] = ("res_u", "res_v", "res_r")
+
+
+@dataclass(frozen=True)
+class ObservationRanges:
+    to_go_m: float = 800.0
+    next_leg_offset_m: float = 400.0
+    angle_rad: float = math.pi
+    u_mps: float = 10.0
+    v_mps: float = 4.0
+    r_radps: float = math.radians(15.0)
+    cte_m: float = 50.0
+    u_err_mps: float = 5.0
+    residual_scale: tuple[float, float, float] = (0.25, 0.1, 0.02)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def path_observation(state: Sequence[float], g: GuidanceOutput, route: Route,
+                     ranges: ObservationRanges | None = None) -> np.ndarray:
+    """Eq. (11) for ``state`` with the guidance output ``g`` computed at that state, in [-1, 1]^11."""
+    rg = ranges or ObservationRanges()
+    x = [float(v) for v in state]
+    i = g.leg_index
+    a, b = route.leg(i)
+    length = float(np.hypot(*(b - a)))
+    to_go = min(max(length - g.along_track_m, 0.0), rg.to_go_m)
+    j = min(i + 1, route.n_legs - 1)
+    na, nb = route.leg(j)
+    _, next_offset = cross_track(x[:2], na, nb)
+    course = route.leg_course_rad(i)
+    psi_err = wrap_angle(g.psi_des_rad - x[2])
+    raw = np.array([
+        2.0 * to_go / rg.to_go_m - 1.0,
+        next_offset / rg.next_leg_offset_m,
+        wrap_angle(x[2] - course) / rg.angle_rad,
+        x[3] / rg.u_mps,
+        x[4] / rg.v_mps,
+        x[5] / rg.r_radps,
+        g.cte_m / rg.cte_m,
+        wrap_angle(g.psi_des_rad - course) / rg.angle_rad,
+        g.u_des_mps / rg.u_mps,
+        psi_err / rg.angle_rad,
+        (g.u_des_mps - x[3]) / rg.u_err_mps,
+    ])
+    return np.clip(raw, -1.0, 1.0)
+
+
+def scaled_residual(nu_measured: Sequence[float], nu_predicted: Sequence[float],
+                    ranges: ObservationRanges | None = None) -> np.ndarray:
+    """(measured - predicted) body velocity divided by the residual scale (not clipped)."""
+    rg = ranges or ObservationRanges()
+    return (np.asarray(nu_measured, float) - np.asarray(nu_predicted, float)) / np.asarray(rg.residual_scale)

@@ -1,0 +1,303 @@
+"""PPO training of the NMPC-tuning / identification agent (stable-baselines3).
+
+``train(TrainConfig(...))`` runs PPO over ``envs`` :class:`~twin_core.rl.env.TwinEnv` workers in
+subprocesses (each with one torch thread), with a progress bar, periodic checkpoints (policy and
+reward-normalisation statistics), CSV and TensorBoard logs, and writes the policy ``OUT.zip`` with
+its model card beside it: ``OUT.yaml`` (machine-readable; the environment config that
+:func:`load_policy` needs) and ``OUT.md`` (the same for people). ``resume`` continues from a
+checkpoint to the same total number of timesteps.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import yaml
+
+from twin_core.rl.env import EnvConfig, TwinEnv
+
+POLICY_ARCH = (64, 64)
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyper-parameters (SB3 names). The defaults were what trained our shipped policies."""
+
+    learning_rate: float = 3e-4
+    n_steps: int = 1024  # per env, per rollout
+    batch_size: int = 256
+    n_epochs: int = 10
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    log_std_init: float = -1.0  # std 0.37 of a [-1, 1] action: explore around the start, not the bounds
+    net_arch: tuple[int, ...] = POLICY_ARCH
+    normalize_reward: bool = True
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    timesteps: int = 200_000
+    envs: int = 2
+    seed: int = 0
+    out: str = "models/policy"
+    run_dir: str | None = None  # checkpoints and logs; default runs/train/<name of out>
+    checkpoint_every: int = 50_000  # env steps (over all workers)
+    resume: str | None = None
+    progress_bar: bool = True
+    final_eval_episodes: int = 20
+    command: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.timesteps < 1:
+            raise ValueError(f"timesteps must be >= 1, got {self.timesteps}")
+        if self.envs < 1:
+            raise ValueError(f"envs must be >= 1, got {self.envs}")
+
+    def run_path(self) -> Path:
+        return Path(self.run_dir) if self.run_dir else Path("runs") / "train" / Path(self.out).name
+
+
+def _make_env(cfg: EnvConfig, rank: int, seed: int):
+    def init() -> TwinEnv:
+        import torch
+
+        torch.set_num_threads(1)
+        env = TwinEnv(cfg)
+        env.reset(seed=seed + 1000 * rank)
+        env.action_space.seed(seed + 1000 * rank)
+        return env
+
+    return init
+
+
+def make_vec_env(cfg: EnvConfig, n_envs: int, seed: int):
+    """K workers in subprocesses (an env step costs ~1 ms, well above SubprocVecEnv's overhead)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+
+    fns = [_make_env(cfg, i, seed) for i in range(n_envs)]
+    venv = SubprocVecEnv(fns, start_method="fork" if os.name == "posix" else "spawn") if n_envs > 1 else DummyVecEnv(fns)
+    return VecMonitor(venv)
+
+
+class EpisodeMetricsCallback:
+    """Logs the paper's training curves (Fig. 3 and 5): episode CTE, goals reached, heading error,
+    infeasible solves, reward, as means over the last 100 episodes."""
+
+    def __new__(cls, window: int = 100):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class _Callback(BaseCallback):
+            def __init__(self) -> None:
+                super().__init__()
+                self.recent: collections.deque = collections.deque(maxlen=window)
+                self.episodes = 0
+
+            def _on_step(self) -> bool:
+                for info in self.locals.get("infos", []):
+                    m = info.get("episode_metrics")
+                    if m is not None:
+                        self.recent.append(m)
+                        self.episodes += 1
+                return True
+
+            def _on_rollout_end(self) -> None:
+                if not self.recent:
+                    return
+                for key, value in summarize_recent(self.recent).items():
+                    self.logger.record(f"episode/{key}", value)
+                self.logger.record("episode/count", self.episodes)
+
+        return _Callback()
+
+
+def summarize_recent(episodes: Sequence[dict[str, Any]]) -> dict[str, float]:
+    eps = list(episodes)
+    return {
+        "cte_avg_m": float(np.mean([e["cte_avg_m"] for e in eps])),
+        "heading_err_avg_deg": float(np.mean([e["heading_err_avg_deg"] for e in eps])),
+        "goals_reached_pct": 100.0 * float(np.mean([bool(e["goal_reached"]) for e in eps])),
+        "infeasible_solves": float(np.mean([e["infeasible_solves"] for e in eps])),
+        "reward": float(np.mean([e.get("reward", math.nan) for e in eps])),
+    }
+
+
+def _ppo_kwargs(p: PPOConfig) -> dict[str, Any]:
+    return dict(
+        learning_rate=p.learning_rate, n_steps=p.n_steps, batch_size=p.batch_size, n_epochs=p.n_epochs, gamma=p.gamma,
+        gae_lambda=p.gae_lambda, clip_range=p.clip_range, ent_coef=p.ent_coef, vf_coef=p.vf_coef,
+        max_grad_norm=p.max_grad_norm,
+        policy_kwargs=dict(net_arch=dict(pi=list(p.net_arch), vf=list(p.net_arch)), log_std_init=p.log_std_init),
+    )
+
+
+def _find_vecnormalize(checkpoint: Path) -> Path | None:
+    steps = checkpoint.stem.split("_")[-2] if checkpoint.stem.endswith("_steps") else None
+    if steps is None:
+        return None
+    candidate = checkpoint.with_name(f"{checkpoint.stem.rsplit('_', 2)[0]}_vecnormalize_{steps}_steps.pkl")
+    return candidate if candidate.exists() else None
+
+
+def train(cfg: TrainConfig) -> dict[str, Any]:
+    """Train, save ``cfg.out``.zip with its model card, return the card."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, ProgressBarCallback
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(1)
+    run = cfg.run_path()
+    (run / "checkpoints").mkdir(parents=True, exist_ok=True)
+    out = Path(cfg.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    venv = make_vec_env(cfg.env, cfg.envs, cfg.seed)
+    resume = Path(cfg.resume) if cfg.resume else None
+    if cfg.ppo.normalize_reward:
+        vn_path = _find_vecnormalize(resume) if resume else None
+        if vn_path is not None:
+            venv = VecNormalize.load(str(vn_path), venv)
+        else:
+            venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=cfg.ppo.gamma)
+    if resume is not None:
+        if not resume.exists():
+            raise FileNotFoundError(f"checkpoint {resume} does not exist")
+        model = PPO.load(str(resume), env=venv, device="cpu")
+    else:
+        model = PPO("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0, **_ppo_kwargs(cfg.ppo))
+    model.set_logger(configure(str(run / "logs"), ["csv", "tensorboard"]))
+
+    callbacks = [
+        CheckpointCallback(save_freq=max(cfg.checkpoint_every // cfg.envs, 1), save_path=str(run / "checkpoints"),
+                           save_vecnormalize=cfg.ppo.normalize_reward),
+        EpisodeMetricsCallback(),
+    ]
+    if cfg.progress_bar:
+        callbacks.append(ProgressBarCallback())
+    done_before = int(model.num_timesteps)
+    remaining = max(cfg.timesteps - done_before, 0)
+    t0 = time.perf_counter()
+    if remaining:
+        model.learn(total_timesteps=remaining, callback=CallbackList(callbacks), reset_num_timesteps=False)
+    wall_s = time.perf_counter() - t0
+    venv.close()
+    model.save(str(out.with_suffix(".zip")))
+
+    card: dict[str, Any] = {
+        "name": out.name,
+        "command": cfg.command,
+        "mode": cfg.env.mode,
+        "seed": cfg.seed,
+        "timesteps": int(model.num_timesteps),
+        "timesteps_this_run": int(model.num_timesteps) - done_before,
+        "resumed_from": str(resume) if resume else None,
+        "envs": cfg.envs,
+        "wall_time_s": round(wall_s, 1),
+        "env_steps_per_s": round((int(model.num_timesteps) - done_before) / wall_s, 1) if wall_s > 0 else None,
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+        "policy": f"MlpPolicy {'x'.join(map(str, cfg.ppo.net_arch))} (pi and vf), actions in [-1, 1]",
+        "env": cfg.env.to_dict(),
+        "ppo": dataclasses.asdict(cfg.ppo),
+        "training_episodes_last_100": summarize_recent(callbacks[1].recent) if callbacks[1].recent else None,
+    }
+    if cfg.final_eval_episodes:
+        from twin_core.rl.evaluation import EvalSpec, evaluate
+
+        # held-out seeds of their own (the evaluation tables use 10000 + i; training draws >= 1e6)
+        summary = evaluate(str(out.with_suffix(".zip")), EvalSpec(episodes=cfg.final_eval_episodes, seed=90_000),
+                           policy=(model, cfg.env))
+        card["final_eval"] = {"episodes": cfg.final_eval_episodes, "seed": 90_000,
+                              **{k: summary["aggregate"].get(k) for k in CARD_METRICS}}
+    write_model_card(out, card)
+    return card
+
+
+CARD_METRICS = ("reward_avg", "cte_avg_m", "cte_max_over_episodes_m", "goals_reached_pct", "infeasible_solves_total",
+                "heading_err_avg_deg", "surge_err_avg_mps")
+
+
+def write_model_card(out: Path, card: dict[str, Any]) -> None:
+    from twin_core.cli import _clean
+
+    clean = _clean(card)
+    out.with_suffix(".yaml").write_text(yaml.safe_dump(clean, sort_keys=False))
+    lines = [f"# Model card: {card['name']}", "",
+             f"PPO policy (stable-baselines3) for the `{card['mode']}` mode of `twin_core.rl.TwinEnv`.", "",
+             "| | |", "|---|---|"]
+    for key in ("command", "seed", "timesteps", "envs", "wall_time_s", "env_steps_per_s", "machine", "policy", "resumed_from"):
+        value = card.get(key)
+        lines.append(f"| {key} | `{value}` |" if key == "command" else f"| {key} | {value} |")
+    env = card["env"]
+    lines += ["", "## Environment", "",
+              f"mode `{env['mode']}`, disturbances `{env['disturbances']}`, identification `{env['identification']}`, "
+              f"residual observation {env['residual_observation']}, alpha {env['alpha']}, "
+              f"fidelity reward weight {env['reward']['fidelity_weight']}.",
+              "The full environment config is in the YAML card beside this file (what `load_policy` reads)."]
+    for title, key in (("Training episodes (last 100)", "training_episodes_last_100"), ("Held-out check", "final_eval")):
+        if card.get(key):
+            lines += ["", f"## {title}", "", "| metric | value |", "|---|---|"]
+            lines += [f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |" for k, v in card[key].items()]
+    lines += ["", "Retrain with the command above; `asv-twin evaluate --policy "
+              f"models/{card['name']}.zip --episodes 100 --seed 10000` gives the evaluation tables.", ""]
+    out.with_suffix(".md").write_text("\n".join(lines))
+
+
+def load_policy(path: str | Path):
+    """(PPO model, EnvConfig) of a policy saved by :func:`train` (its YAML card beside it)."""
+    from stable_baselines3 import PPO
+
+    path = Path(path)
+    card_path = path.with_suffix(".yaml")
+    if not path.exists():
+        raise FileNotFoundError(f"policy {path} does not exist")
+    if not card_path.exists():
+        raise FileNotFoundError(f"policy {path} has no model card {card_path.name} beside it (it holds the env config)")
+    card = yaml.safe_load(card_path.read_text())
+    model = PPO.load(str(path), device="cpu")
+    return model, EnvConfig.from_dict(card["env"]), card
+
+
+def bench_train(env_cfg: EnvConfig, envs: int = 2, timesteps: int = 16_384, n_steps: int = 1024) -> dict[str, float]:
+    """Env steps per second: one env alone (no learning), and PPO learning over ``envs`` workers
+    (rollouts in subprocesses plus the gradient updates, i.e. what training achieves)."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
+
+    torch.set_num_threads(1)
+    env = TwinEnv(env_cfg)
+    env.reset(seed=0)
+    zero = np.zeros(env.action_space.shape, dtype=np.float32)
+    n, t0 = 0, time.perf_counter()
+    while n < 2000:
+        _obs, _r, term, trunc, _info = env.step(zero)
+        n += 1
+        if term or trunc:
+            env.reset()
+    single = n / (time.perf_counter() - t0)
+    venv = make_vec_env(env_cfg, envs, seed=0)
+    ppo = PPOConfig(n_steps=n_steps)
+    model = PPO("MlpPolicy", venv, seed=0, device="cpu", verbose=0, **_ppo_kwargs(ppo))
+    model.set_logger(configure(None, []))
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=timesteps)
+    learn_s = time.perf_counter() - t0
+    venv.close()
+    return {"single_env_steps_per_s": single, "ppo_env_steps_per_s": model.num_timesteps / learn_s,
+            "envs": envs, "timesteps": int(model.num_timesteps), "learn_s": learn_s}
