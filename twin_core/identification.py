@@ -28,7 +28,7 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from twin_core.vessel import N_PARAMS, PARAM_NAMES, VesselParams, step as vessel_step
+from twin_core.vessel import N_PARAMS, PARAM_NAMES, VesselParams, step as vessel_step, wrap_angle
 
 
 @dataclass
@@ -136,6 +136,14 @@ class LeastSquaresEstimator:
     #: masses toward zero (errors in variables); the dynamics are far slower than 0.5 Hz.
     filter_cutoff_hz: float = 0.5
     estimate_bias: bool = True
+    #: output-error refinement: simulate the body velocities over segments of this length from the
+    #: measured ones and fit the parameters to the measured velocities (0 = equation error only).
+    #: Measurement noise then sits in the residual only, not in the regressors, so it biases
+    #: nothing; the equation-error fit is the starting point.
+    refine_horizon_s: float = 5.0
+    refine_stride_s: float = 1.0
+    refine_max_evals: int = 400
+    smoothing_window_s: float = 1.0
     #: a parameter counts as identified when its posterior std is below this fraction of the prior's
     identified_ratio: float = 0.2
 
@@ -186,10 +194,122 @@ class LeastSquaresEstimator:
         b, a = butter(2, self.filter_cutoff_hz / nyquist)
         return filtfilt(b, a, nu, axis=0), filtfilt(b, a, tau, axis=0)
 
+    @staticmethod
+    def _segment_starts(window: TelemetryWindow, stride: int, h: int) -> np.ndarray:
+        """Segment starts midway between input changes (the NMPC holds tau for 1 s): there the
+        smoothed start velocity has no kink of a tau jump inside its fitting window."""
+        n = window.t_s.size
+        changes = np.nonzero(np.any(np.diff(window.inputs, axis=0) != 0.0, axis=1))[0] + 1
+        bounds = np.concatenate([[0], changes, [n - 1]])
+        mids = ((bounds[:-1] + bounds[1:]) // 2).astype(int)
+        if len(mids) < 2:
+            mids = np.arange(0, n, stride)
+        mids = mids[mids < n - h]
+        # at most one start per stride
+        keep, last = [], -stride
+        for m in mids:
+            if m - last >= stride:
+                keep.append(m)
+                last = m
+        return np.array(keep, dtype=int)
+
+    def smoothed_velocities(self, window: TelemetryWindow) -> np.ndarray:
+        """Start states of the output-error segments (see :func:`smooth_states`)."""
+        return smooth_states(window, self.smoothing_window_s)[:, 3:]
+
     def update(self, window: TelemetryWindow) -> Estimate:
-        A, y = self.design(window)
+        theta, cov = self._equation_error(window)
+        if self.refine_horizon_s > 0.0 and window.t_s[-1] - window.t_s[0] > self.refine_horizon_s:
+            theta, cov = self._output_error(window, theta)
+        std = np.sqrt(np.diag(cov))[:N_PARAMS]
+        p = theta[:N_PARAMS].copy()
+        p[5:] = np.maximum(p[5:], 0.0)
+        for i in (0, 1, 4):
+            p[i] = max(p[i], 0.1 * self.prior.to_vector()[i])
+        if p[1] * p[4] - p[2] * p[3] <= 0.0:
+            p[2] = p[3] = 0.0
+        identified = std < self.identified_ratio * self._prior_std()
+        return Estimate(VesselParams.from_vector(p, limits=self.prior.limits), std, identified)
+
+    def _prior(self) -> tuple[np.ndarray, np.ndarray]:
         theta0 = np.concatenate([self.prior.to_vector(), np.zeros(3)])
-        std0 = np.concatenate([self._prior_std(), np.full(3, 2000.0)])
+        std0 = np.concatenate([self._prior_std(), np.full(3, 2000.0 if self.estimate_bias else 1e-6)])
+        return theta0, std0
+
+    def _output_error(self, window: TelemetryWindow, theta_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        from scipy.optimize import least_squares
+
+        theta0, std0 = self._prior()
+        t = window.t_s
+        rate = window.rate_hz
+        nu_meas = window.states[:, 3:]
+        nu_start = self.smoothed_velocities(window)
+        h = max(int(round(self.refine_horizon_s * rate)), 1)
+        stride = max(int(round(self.refine_stride_s * rate)), 1)
+        starts = self._segment_starts(window, stride, h)
+        idx = starts[:, None] + np.arange(h + 1)[None, :]  # (S, h+1)
+        dts = np.diff(t)[idx[:, :-1]]  # (S, h)
+        taus = window.inputs[idx[:, :-1]]  # (S, h, 2)
+        target = nu_meas[idx[:, 1:]]  # (S, h, 3)
+        # noise scale per axis: the spread of the measured velocity about its smoothed version
+        sigma = np.maximum(np.std(nu_meas - nu_start, axis=0), np.array([1e-3, 1e-3, 1e-4]))
+
+        def simulate(theta: np.ndarray) -> np.ndarray:
+            p = theta[:N_PARAMS]
+            b = theta[N_PARAMS:]
+            m11, m22, m23, m32, m33 = p[0], p[1], p[2], p[3], p[4]
+            det = m22 * m33 - m23 * m32
+            nu = nu_start[starts].copy()
+            out = np.empty((len(starts), h, 3))
+
+            def f(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+                u, v, r = x[:, 0], x[:, 1], x[:, 2]
+                c13 = -(m22 * v + m23 * r)
+                fu = tau[:, 0] + b[0] - c13 * r - (p[5] + p[8] * np.abs(u) + p[11] * u * u) * u
+                fv = b[1] - m11 * u * r - (p[6] + p[9] * np.abs(v) + p[12] * v * v) * v
+                fr = tau[:, 1] + b[2] - (-c13 * u - m11 * u * v) - (p[7] + p[10] * np.abs(r) + p[13] * r * r) * r
+                return np.stack([fu / m11, (m33 * fv - m23 * fr) / det, (m22 * fr - m32 * fv) / det], axis=1)
+
+            for k in range(h):
+                dt = dts[:, k:k + 1]
+                tau = taus[:, k]
+                k1 = f(nu, tau)
+                k2 = f(nu + 0.5 * dt * k1, tau)
+                k3 = f(nu + 0.5 * dt * k2, tau)
+                k4 = f(nu + dt * k3, tau)
+                nu = nu + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+                out[:, k] = nu
+            return out
+
+        def residuals(z: np.ndarray) -> np.ndarray:
+            theta = theta0 + z * std0
+            with np.errstate(all="ignore"):
+                sim = simulate(theta)
+            r = ((sim - target) / sigma).reshape(-1)
+            r = np.where(np.isfinite(r), r, 1e3)
+            return np.concatenate([r, z])
+
+        z_start = (theta_start - theta0) / std0
+        lower = np.full_like(z_start, -np.inf)
+        lower[:N_PARAMS] = np.where(np.arange(N_PARAMS) >= 5, -theta0[:N_PARAMS] / std0[:N_PARAMS], -np.inf)
+        lower[[0, 1, 4]] = (0.1 * theta0[[0, 1, 4]] - theta0[[0, 1, 4]]) / std0[[0, 1, 4]]
+        z_start = np.clip(z_start, lower + 1e-9, np.inf)
+        sol = least_squares(residuals, z_start, bounds=(lower, np.full_like(lower, np.inf)), x_scale=1.0,
+                            max_nfev=self.refine_max_evals, method="trf")
+        theta = theta0 + sol.x * std0
+        J = sol.jac
+        n_res = J.shape[0] - len(sol.x)
+        # residuals of neighbouring samples in a segment are correlated: scale by the samples per
+        # segment for an honest (not over-confident) covariance
+        s2 = max(float(np.sum(sol.fun[:n_res] ** 2) / max(n_res - len(sol.x), 1)), 1e-12) * h
+        Jd = J[:n_res] / np.sqrt(s2)
+        H = Jd.T @ Jd + np.eye(len(sol.x))
+        cov_z = np.linalg.inv(H)
+        return theta, cov_z * np.outer(std0, std0)
+
+    def _equation_error(self, window: TelemetryWindow) -> tuple[np.ndarray, np.ndarray]:
+        A, y = self.design(window)
+        theta0, std0 = self._prior()
         # noise scale per axis from a first fit, then the weighted fit with the prior
         sigma = np.ones(3)
         for _ in range(2):
@@ -201,16 +321,7 @@ class LeastSquaresEstimator:
             theta = np.linalg.solve(H, g)
             res = (A @ theta - y).reshape(-1, 3)
             sigma = np.maximum(np.sqrt(np.mean(res**2, axis=0)), 1e-6 * (1.0 + np.abs(y).reshape(-1, 3).mean(axis=0)))
-        cov = np.linalg.inv(H)
-        std = np.sqrt(np.diag(cov))[:N_PARAMS]
-        p = theta[:N_PARAMS].copy()
-        p[5:] = np.maximum(p[5:], 0.0)
-        for i in (0, 1, 4):
-            p[i] = max(p[i], 0.1 * self.prior.to_vector()[i])
-        if p[1] * p[4] - p[2] * p[3] <= 0.0:
-            p[2] = p[3] = 0.0
-        identified = std < self.identified_ratio * self._prior_std()
-        return Estimate(VesselParams.from_vector(p, limits=self.prior.limits), std, identified)
+        return theta, np.linalg.inv(H)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -271,10 +382,28 @@ class DRLEstimator:
 # Twin fidelity
 # ---------------------------------------------------------------------------------------------
 
+def smooth_states(window: TelemetryWindow, window_s: float = 1.0) -> np.ndarray:
+    """The states through a local quadratic fit over about ``window_s`` (Savitzky-Golay; heading
+    unwrapped first): most of the measurement noise goes, the kinks where tau jumps stay."""
+    states = window.states.copy()
+    n = int(round(window_s * window.rate_hz)) // 2 * 2 + 1
+    if n < 5 or len(states) <= n:
+        return states
+    from scipy.signal import savgol_filter
+
+    states[:, 2] = np.unwrap(states[:, 2])
+    out = savgol_filter(states, n, 2, axis=0)
+    out[:, 2] = wrap_angle(out[:, 2])
+    return out
+
+
 def open_loop_error(params: VesselParams, window: TelemetryWindow, horizon_s: float = 30.0,
-                    stride_s: float = 10.0, substeps_per_sample: int = 1) -> np.ndarray:
-    """End-position errors (m) of open-loop replays of ``horizon_s`` starting every ``stride_s``."""
+                    stride_s: float = 10.0, substeps_per_sample: int = 1, smooth_start: bool = True) -> np.ndarray:
+    """End-position errors (m) of open-loop replays of ``horizon_s`` starting every ``stride_s``:
+    from the measured state (smoothed over 1 s, as a twin's state estimate would be, unless
+    ``smooth_start`` is off) with the recorded inputs, against the measured end position."""
     t = window.t_s
+    start_states = smooth_states(window) if smooth_start else window.states
     errors = []
     start = 0
     while True:
@@ -282,7 +411,7 @@ def open_loop_error(params: VesselParams, window: TelemetryWindow, horizon_s: fl
         end = int(np.searchsorted(t, end_t - 1e-9))
         if end >= t.size:
             break
-        x = window.states[start].copy()
+        x = start_states[start].copy()
         for i in range(start, end):
             x = vessel_step(params, x, window.inputs[i], float(t[i + 1] - t[i]), substeps=substeps_per_sample)
         errors.append(math.hypot(x[0] - window.states[end, 0], x[1] - window.states[end, 1]))
