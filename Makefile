@@ -29,6 +29,8 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(VENV)/bin/asv-twin bench nmpc
 	$(PY) benchmarks/baseline_seeds.py --seeds 20
+	$(PY) benchmarks/train_speed.py --mode weights
+	$(PY) benchmarks/train_speed.py --mode model
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

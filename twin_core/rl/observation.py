@@ -18,7 +18,7 @@ Every entry is divided by its range and clipped to [-1, 1].
 Extension (off reproduces the paper): the one-step prediction residuals of the controller's model,
 measured minus predicted body velocity after each 1 s step (the prediction starts from the
 measured state, with the applied input and no disturbance), averaged over the last few steps and
-scaled by (0.25 m/s, 0.1 m/s, 0.02 rad/s); in model mode also the model action in force, so the
+scaled by (0.1 m/s, 0.02 m/s, 0.005 rad/s); in model mode also the model action in force, so the
 agent sees both its estimate and how wrong it is.
 """
 
@@ -47,7 +47,7 @@ class ObservationRanges:
     r_radps: float = math.radians(15.0)
     cte_m: float = 50.0
     u_err_mps: float = 5.0
-    residual_scale: tuple[float, float, float] = (0.25, 0.1, 0.02)
+    residual_scale: tuple[float, float, float] = (0.1, 0.02, 0.005)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -1,0 +1,14 @@
+"""Training speed with the NMPC in the loop (same as `asv-twin bench train`): env steps/s of one env
+alone and of PPO over SubprocVecEnv workers, gradient updates included.
+
+    .venv/bin/python benchmarks/train_speed.py [--mode weights|model|both] [--disturbances light] [--envs 2]
+"""
+
+from __future__ import annotations
+
+import sys
+
+from twin_core.cli import main
+
+if __name__ == "__main__":
+    raise SystemExit(main(["bench", "train", *sys.argv[1:]]))
