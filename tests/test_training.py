@@ -69,9 +69,15 @@ def test_resume_continues_to_the_total(tiny_policy, tmp_path):
 
     resumed = dataclasses.replace(cfg, timesteps=768, resume=str(root / "run" / "checkpoints" / "rl_model_256_steps.zip"),
                                   out=str(tmp_path / "resumed"), run_dir=str(tmp_path / "run"), final_eval_episodes=0)
+    import shutil
+
+    shutil.copy(root / "tiny.yaml", tmp_path / "resumed.yaml")  # the card of the run being continued
     card = train(resumed)
     assert card["timesteps"] == 768 and card["timesteps_this_run"] == 512
     assert card["resumed_from"].endswith("rl_model_256_steps.zip")
+    assert [(h["from_timesteps"], h["to_timesteps"]) for h in card["history"]] == [(0, 512), (256, 768)]
+    assert card["wall_time_total_s"] >= card["wall_time_s"]
+    assert "## Training history" in (tmp_path / "resumed.md").read_text()
     with pytest.raises(FileNotFoundError):
         train(dataclasses.replace(resumed, resume=str(tmp_path / "missing.zip")))
 

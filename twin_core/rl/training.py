@@ -199,6 +199,15 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     venv.close()
     model.save(str(out.with_suffix(".zip")))
 
+    history: list[dict[str, Any]] = []
+    previous_card = out.with_suffix(".yaml")
+    if resume is not None and previous_card.exists():
+        prev = yaml.safe_load(previous_card.read_text()) or {}
+        history = list(prev.get("history") or [{"command": prev.get("command"), "from_timesteps": 0,
+                                                "to_timesteps": prev.get("timesteps"),
+                                                "wall_time_s": prev.get("wall_time_s", 0.0)}])
+    history.append({"command": cfg.command, "from_timesteps": done_before, "to_timesteps": int(model.num_timesteps),
+                    "wall_time_s": round(wall_s, 1)})
     card: dict[str, Any] = {
         "name": out.name,
         "command": cfg.command,
@@ -209,6 +218,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         "resumed_from": str(resume) if resume else None,
         "envs": cfg.envs,
         "wall_time_s": round(wall_s, 1),
+        "wall_time_total_s": round(sum(h["wall_time_s"] for h in history), 1),
+        "history": history,
         "env_steps_per_s": round((int(model.num_timesteps) - done_before) / wall_s, 1) if wall_s > 0 else None,
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
         "policy": f"MlpPolicy {'x'.join(map(str, cfg.ppo.net_arch))} (pi and vf), actions in [-1, 1]",
@@ -240,9 +251,14 @@ def write_model_card(out: Path, card: dict[str, Any]) -> None:
     lines = [f"# Model card: {card['name']}", "",
              f"PPO policy (stable-baselines3) for the `{card['mode']}` mode of `twin_core.rl.TwinEnv`.", "",
              "| | |", "|---|---|"]
-    for key in ("command", "seed", "timesteps", "envs", "wall_time_s", "env_steps_per_s", "machine", "policy", "resumed_from"):
+    for key in ("command", "seed", "timesteps", "envs", "wall_time_s", "wall_time_total_s", "env_steps_per_s", "machine",
+                "policy", "resumed_from"):
         value = card.get(key)
         lines.append(f"| {key} | `{value}` |" if key == "command" else f"| {key} | {value} |")
+    if len(card.get("history", [])) > 1:
+        lines += ["", "## Training history", "", "| command | steps | wall time s |", "|---|---|---|"]
+        lines += [f"| `{h['command']}` | {h['from_timesteps']} -> {h['to_timesteps']} | {h['wall_time_s']} |"
+                  for h in card["history"]]
     env = card["env"]
     lines += ["", "## Environment", "",
               f"mode `{env['mode']}`, disturbances `{env['disturbances']}`, identification `{env['identification']}`, "
