@@ -39,38 +39,57 @@ def test_aggregate_goal_rate_and_totals():
     assert agg["reward_avg"] == pytest.approx(2.5) and agg["reward_std"] == pytest.approx(7.5)
 
 
-def _crossing():
-    """Own ship north along y = 0 at 5 m/s (160 s); the target comes from the east heading west at
-    4 m/s and crosses our track at x = 400 at t = 80 s."""
-    t = np.arange(0.0, 160.0, 1.0)
-    own = np.zeros((t.size, 6))
-    own[:, 0] = 5.0 * t
-    return t, own
+def _track(course_deg, speed_mps, x0=0.0):
+    """Own ship from (x0, 0) steering the given course (deg from north, per second) at the given speed."""
+    course = np.radians(np.asarray(course_deg, float))
+    speed = np.broadcast_to(np.asarray(speed_mps, float), course.shape)
+    own = np.zeros((course.size, 6))
+    own[0, 0] = x0
+    for k in range(1, course.size):
+        own[k, 0] = own[k - 1, 0] + speed[k - 1] * np.cos(course[k - 1])
+        own[k, 1] = own[k - 1, 1] + speed[k - 1] * np.sin(course[k - 1])
+    own[:, 2] = course
+    own[:, 3] = speed
+    return own
+
+
+T = np.arange(0.0, 160.0, 1.0)
+# the target comes from the east heading west at 4 m/s and crosses our track (y = 0) at x = 400, t = 80 s
+TARGET = np.stack([np.full(T.size, 400.0), 320.0 - 4.0 * T], axis=1)
 
 
 def test_give_way_passing_astern_with_a_starboard_turn_is_compliant():
     from twin_core.metrics import give_way_compliance
 
-    t, own = _crossing()
-    target = np.stack([np.full(t.size, 400.0), 320.0 - 4.0 * t], axis=1)
-    # we turn to starboard (east) before the meeting and come back: pass behind the target
-    own[:, 2] = np.where((t > 40) & (t < 120), np.radians(30.0), 0.0)
-    own[:, 1] = np.cumsum(np.where((t > 40) & (t < 80), 1.5, np.where((t >= 80) & (t < 120), -1.5, 0.0)))
-    own[:, 0] = 5.0 * t - 45.0  # slowed a little by the turn: the target crosses first
-    r = give_way_compliance(own, target, (0.0, -4.0), 0.0)
+    # north at 5 m/s, 40 deg to starboard from t = 30 s to 70 s, then back towards the route
+    course = np.where(T < 30, 0.0, np.where(T < 70, 40.0, -30.0))
+    own = _track(course, 5.0)
+    r = give_way_compliance(own, TARGET, (0.0, -4.0), 0.0)
     assert r["crossed_target_track"] and r["passed_astern"] and r["starboard_action"] and r["colreg_compliant"]
-    dist = np.hypot(own[:, 0] - target[:, 0], own[:, 1] - target[:, 1])
+    assert not r["port_turn_first"] and r["max_starboard_deviation_deg"] == pytest.approx(40.0)
+    dist = np.hypot(own[:, 0] - TARGET[:, 0], own[:, 1] - TARGET[:, 1])
     assert r["cpa_m"] == pytest.approx(dist.min()) and r["cpa_time_s"] == float(np.argmin(dist))
+
+
+def test_give_way_by_slowing_down_is_compliant_and_crab_is_no_course_change():
+    from twin_core.metrics import give_way_compliance
+
+    # straight north, slowing from 5 to 2.5 m/s so the target crosses first; the heading is
+    # crabbed 10 deg to port (into a current), the course over ground stays north
+    speed = np.where((T > 20) & (T < 110), 2.5, 5.0)
+    own = _track(np.zeros(T.size), speed)
+    own[:, 2] = np.radians(-10.0)
+    r = give_way_compliance(own, TARGET, (0.0, -4.0), 0.0)
+    assert r["speed_action"] and not r["starboard_action"] and not r["port_turn_first"]
+    assert r["min_speed_ratio"] == pytest.approx(0.5) and r["passed_astern"] and r["colreg_compliant"]
 
 
 def test_give_way_crossing_ahead_or_turning_to_port_is_not_compliant():
     from twin_core.metrics import give_way_compliance
 
-    t, own = _crossing()
-    own[:, 0] = 5.0 * t + 60.0  # ahead of the target at the crossing
-    target = np.stack([np.full(t.size, 400.0), 320.0 - 4.0 * t], axis=1)
-    own[:, 2] = np.radians(10.0)
-    r = give_way_compliance(own, target, (0.0, -4.0), 0.0)
+    ahead = _track(np.zeros(T.size), 5.0, x0=100.0)  # at x = 400 at t = 60 s, the target still 80 m east
+    r = give_way_compliance(ahead, TARGET, (0.0, -4.0), 0.0)
     assert r["crossed_target_track"] and not r["passed_astern"] and not r["colreg_compliant"]
-    own[:, 2] = np.radians(-10.0)  # a port turn
-    assert not give_way_compliance(own, target, (0.0, -4.0), 0.0)["starboard_action"]
+    port = _track(np.where(T < 30, 0.0, -40.0), 5.0, x0=-100.0)  # a port turn (behind the target, still wrong)
+    r = give_way_compliance(port, TARGET, (0.0, -4.0), 0.0)
+    assert r["port_turn_first"] and not r["starboard_action"] and not r["colreg_compliant"]

@@ -179,3 +179,16 @@ def test_env_config_round_trips_through_a_dict():
         EnvConfig(mode="rudder")
     with pytest.raises(ValueError, match="unknown"):
         EnvConfig.from_dict({"mode": "weights", "horizon": 3})
+
+
+def test_paper_setting_starts_the_nmpc_from_a_wrong_model():
+    from twin_core.rl.env import PAPER_START_FACTORS
+
+    cfg = EnvConfig(mode="model", identification="paper")
+    env = TwinEnv(cfg)
+    env.reset(options={"scenario_seed": 10_000})
+    truth = VesselParams.telemetron()
+    assert env.scenario.true_params == truth
+    start = env.current_model().to_vector()
+    assert start == pytest.approx(truth.to_vector() * np.array(PAPER_START_FACTORS))
+    assert start[0] == pytest.approx(0.9 * 3980.0) and start[5] == pytest.approx(1.2 * 50.0)

@@ -90,3 +90,12 @@ def test_step_api_and_truth_differs_from_model(telemetron):
     assert ep.states.shape == (ep.metrics["steps"] + 1, 6)
     with pytest.raises(RuntimeError, match="episode is over"):
         loop.step()
+
+
+def test_apf_weights_follow_the_heading_weight():
+    from twin_core.nmpc import NMPCWeights
+    from twin_core.simulation import apf_weight_scale
+
+    assert apf_weight_scale(NMPCWeights.baseline()) == 1.0
+    w = NMPCWeights(Q=(0, 0, 80.0, 1, 0, 40), R=(0.05, 0.5), W=(0, 0, 20.0, 0.5, 0, 10))
+    assert apf_weight_scale(w) == pytest.approx(10.0)

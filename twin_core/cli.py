@@ -248,7 +248,9 @@ def format_summary_md(summaries: list[dict[str, Any]]) -> str:
         lines += ["", "## COLREG (crossing give-way, rules 15/16)", "", "| | " + " | ".join(names) + " |",
                   "|---" * (len(names) + 1) + "|"]
         for label, key, fmt in (("compliant [%]", "compliant_pct", ".0f"), ("passed astern [%]", "passed_astern_pct", ".0f"),
-                                ("starboard action [%]", "starboard_action_pct", ".0f"), ("CPA min [m]", "cpa_min_m", ".1f"),
+                                ("starboard course change [%]", "starboard_action_pct", ".0f"),
+                                ("speed reduction [%]", "speed_action_pct", ".0f"),
+                                ("port turn first [%]", "port_turn_first_pct", ".0f"), ("CPA min [m]", "cpa_min_m", ".1f"),
                                 ("CPA mean [m]", "cpa_mean_m", ".1f")):
             lines.append(f"| {label} | " + " | ".join(_fmt(s.get("colreg", {}).get(key), fmt) for s in summaries) + " |")
     for s in summaries:

@@ -113,16 +113,21 @@ def give_way_compliance(
     target_velocity_ne: Sequence[float],
     route_course_rad: float,
     collision_distance_m: float = 10.0,
-    min_starboard_deg: float = 5.0,
+    min_course_change_deg: float = 5.0,
+    min_speed_reduction: float = 0.25,
+    dt_s: float = 1.0,
 ) -> dict[str, Any]:
     """COLREG rules 15/16 for a crossing target on our starboard side, from one episode.
 
-    ``own_states`` (T, 6) and ``target_positions_ne`` (T, 2) at the same times. Compliant when
-    (a) the closest point of approach (CPA) stays beyond ``collision_distance_m``, (b) we pass
-    astern: where our track crosses the target's, the target is already past (our position along
-    the target's course, relative to the target, is negative), and (c) our action is to
-    starboard: before the CPA we turn at least ``min_starboard_deg`` to starboard of the route
-    and never more than that to port.
+    ``own_states`` (T, 6) and ``target_positions_ne`` (T, 2) at the same times, ``dt_s`` apart.
+    Compliant when (a) the closest point of approach (CPA) stays beyond ``collision_distance_m``,
+    (b) we pass astern: where our track crosses the target's, the target is already past (our
+    position along the target's course, relative to the target, is negative), and (c) we give way
+    by course or speed (rule 16 with rule 8: "alteration of course and/or speed"): before the CPA
+    the first change of our course over ground of at least ``min_course_change_deg`` off the route
+    is to starboard (never to port first), or our speed over ground drops by at least
+    ``min_speed_reduction``. Course over ground (over 10 s), not heading: a heading crabbed into a
+    current is no course change, and the first-order wave motion is no course change either.
     """
     own = np.asarray(own_states, float)
     tgt = np.asarray(target_positions_ne, float)
@@ -137,14 +142,27 @@ def give_way_compliance(
     lateral = rel[:, 0] * v_hat[1] - rel[:, 1] * v_hat[0]  # which side of the target's track we are on
     crossings = np.nonzero(np.sign(lateral[1:]) != np.sign(lateral[:-1]))[0]
     passed_astern = bool(crossings.size) and bool(np.all(along[crossings] < 0.0))
-    deviation = np.degrees([wrap_angle(a - route_course_rad) for a in own[: k_cpa + 1, 2]])
-    starboard = bool(deviation.max(initial=0.0) >= min_starboard_deg and deviation.min(initial=0.0) > -min_starboard_deg)
+    # course and speed over ground over a 10 s baseline: waves rock a 1 s course by several degrees
+    lag = max(int(round(10.0 / dt_s)), 1)
+    end = max(k_cpa, lag)
+    step = (own[lag: end + 1, :2] - own[: end + 1 - lag, :2]) / lag
+    cog_dev = np.degrees([wrap_angle(math.atan2(dy, dx) - route_course_rad) for dx, dy in step])
+    sog = np.hypot(step[:, 0], step[:, 1]) / dt_s
+    substantial = np.nonzero(np.abs(cog_dev) >= min_course_change_deg)[0]
+    port_first = bool(substantial.size) and bool(cog_dev[substantial[0]] < 0.0)
+    starboard = bool(substantial.size) and not port_first
+    initial_sog = float(np.median(sog[:5])) if sog.size else 0.0
+    slowed = bool(sog.size) and initial_sog > 0.0 and float(sog.min()) <= (1.0 - min_speed_reduction) * initial_sog
     return {
         "cpa_m": float(dist[k_cpa]),
-        "cpa_time_s": float(k_cpa),
+        "cpa_time_s": float(k_cpa * dt_s),
         "crossed_target_track": bool(crossings.size),
         "passed_astern": passed_astern,
         "starboard_action": starboard,
-        "max_starboard_deviation_deg": float(deviation.max(initial=0.0)),
-        "colreg_compliant": bool(dist[k_cpa] > collision_distance_m and passed_astern and starboard),
+        "speed_action": slowed,
+        "port_turn_first": port_first,
+        "max_starboard_deviation_deg": float(cog_dev.max(initial=0.0)),
+        "min_speed_ratio": float(sog.min() / initial_sog) if initial_sog > 0.0 else math.nan,
+        "colreg_compliant": bool(dist[k_cpa] > collision_distance_m and passed_astern and not port_first
+                                 and (starboard or slowed)),
     }

@@ -16,6 +16,7 @@ between steps) or whole (:meth:`ClosedLoop.run`).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,6 +42,12 @@ class SimulationConfig:
     apf: APFConfig = field(default_factory=APFConfig)
     use_observer: bool = True
     record_predictions: bool = True
+    #: scale the APF field weights with the heading weight (Q_psi + W_psi) relative to the manual
+    #: baseline's (1 for the baseline), so that a retuned, stiffer heading weight does not weaken
+    #: collision avoidance against it. Off by default: measured on 40 crossing give-way episodes
+    #: with the DRL weights it widens the CPA from 34 to 76 m but the vessel then slows and turns
+    #: to port first in 41% of them (COLREG compliance 95% -> 59%) and fails more solves.
+    apf_follows_heading_weight: bool = False
 
 
 @dataclass
@@ -94,6 +101,14 @@ class Episode:
             "d_hat_n_nm": self.d_hat[:, 2], "d_true_x_n": self.d_true[:, 0], "d_true_y_n": self.d_true[:, 1],
             "d_true_n_nm": self.d_true[:, 2], "solve_ok": self.solve_ok.astype(int), "solve_ms": self.solve_ms,
         }
+
+
+_BASELINE_HEADING_WEIGHT = NMPCWeights.baseline().Q[2] + NMPCWeights.baseline().W[2]
+
+
+def apf_weight_scale(weights: NMPCWeights) -> float:
+    """(Q_psi + W_psi) relative to the baseline's: the factor on the APF weights (see SimulationConfig)."""
+    return (weights.Q[2] + weights.W[2]) / _BASELINE_HEADING_WEIGHT
 
 
 class ClosedLoop:
@@ -166,7 +181,11 @@ class ClosedLoop:
         d_hat = self._d_hat()
         self.nmpc.set_disturbance(d_hat)
         if cfg.nmpc.max_obstacles:
-            self.nmpc.set_obstacles(self.field.slots(x, cfg.nmpc.max_obstacles))
+            slots = self.field.slots(x, cfg.nmpc.max_obstacles)
+            scale = apf_weight_scale(self.nmpc.weights) if cfg.apf_follows_heading_weight else 1.0
+            if scale != 1.0:
+                slots = [dataclasses.replace(slot, weight=slot.weight * scale) for slot in slots]
+            self.nmpc.set_obstacles(slots)
         sol = self.nmpc.solve(x, g.psi_des_rad, g.u_des_mps)
         if not sol.success:
             self.infeasible += 1

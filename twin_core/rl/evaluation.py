@@ -153,6 +153,8 @@ def evaluate(controller: str, spec: EvalSpec, policy: tuple[Any, EnvConfig] | No
             "cpa_mean_m": float(np.mean([c["cpa_m"] for c in colregs])),
             "passed_astern_pct": 100.0 * float(np.mean([c["passed_astern"] for c in colregs])),
             "starboard_action_pct": 100.0 * float(np.mean([c["starboard_action"] for c in colregs])),
+            "speed_action_pct": 100.0 * float(np.mean([c["speed_action"] for c in colregs])),
+            "port_turn_first_pct": 100.0 * float(np.mean([c["port_turn_first"] for c in colregs])),
         }
     if identification:
         summary["identification"] = identification_tables([r["identification"] for r in records if "identification" in r])
