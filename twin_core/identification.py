@@ -136,14 +136,17 @@ class LeastSquaresEstimator:
     #: masses toward zero (errors in variables); the dynamics are far slower than 0.5 Hz.
     filter_cutoff_hz: float = 0.5
     estimate_bias: bool = True
-    #: output-error refinement: simulate the body velocities over segments of this length from the
-    #: measured ones and fit the parameters to the measured velocities (0 = equation error only).
+    #: output-error refinement: simulate the vessel over segments of this length from the smoothed
+    #: measured state and fit the parameters to the measured states (0 = equation error only).
     #: Measurement noise then sits in the residual only, not in the regressors, so it biases
     #: nothing; the equation-error fit is the starting point.
     refine_horizon_s: float = 5.0
     refine_stride_s: float = 1.0
     refine_max_evals: int = 400
     smoothing_window_s: float = 1.0
+    #: choose among the equation-error fit, the output-error fit and the prior by their open-loop
+    #: position error over this horizon on the window (0 = always the last fit)
+    selection_horizon_s: float = 30.0
     #: a parameter counts as identified when its posterior std is below this fraction of the prior's
     identified_ratio: float = 0.2
 
@@ -213,23 +216,32 @@ class LeastSquaresEstimator:
                 last = m
         return np.array(keep, dtype=int)
 
-    def smoothed_velocities(self, window: TelemetryWindow) -> np.ndarray:
-        """Start states of the output-error segments (see :func:`smooth_states`)."""
-        return smooth_states(window, self.smoothing_window_s)[:, 3:]
-
     def update(self, window: TelemetryWindow) -> Estimate:
         theta, cov = self._equation_error(window)
+        candidates = [(self._admissible(theta), cov)]
         if self.refine_horizon_s > 0.0 and window.t_s[-1] - window.t_s[0] > self.refine_horizon_s:
             theta, cov = self._output_error(window, theta)
+            candidates.append((self._admissible(theta), cov))
+        params, cov = candidates[-1]
+        if self.selection_horizon_s > 0.0 and window.t_s[-1] - window.t_s[0] > self.selection_horizon_s + 1.0:
+            # keep what predicts the window best over the twin's horizon; the prior competes too, so
+            # a fit that went astray on poorly exciting data is never worse than the stale model
+            prior_cov = np.diag(np.concatenate([self._prior_std(), np.zeros(3)]) ** 2)
+            candidates.append((self.prior, prior_cov))
+            scores = [float(np.mean(open_loop_error(c, window, self.selection_horizon_s))) for c, _ in candidates]
+            params, cov = candidates[int(np.argmin(scores))]
         std = np.sqrt(np.diag(cov))[:N_PARAMS]
+        identified = std < self.identified_ratio * self._prior_std()
+        return Estimate(params, std, identified)
+
+    def _admissible(self, theta: np.ndarray) -> VesselParams:
         p = theta[:N_PARAMS].copy()
         p[5:] = np.maximum(p[5:], 0.0)
         for i in (0, 1, 4):
             p[i] = max(p[i], 0.1 * self.prior.to_vector()[i])
         if p[1] * p[4] - p[2] * p[3] <= 0.0:
             p[2] = p[3] = 0.0
-        identified = std < self.identified_ratio * self._prior_std()
-        return Estimate(VesselParams.from_vector(p, limits=self.prior.limits), std, identified)
+        return VesselParams.from_vector(p, limits=self.prior.limits)
 
     def _prior(self) -> tuple[np.ndarray, np.ndarray]:
         theta0 = np.concatenate([self.prior.to_vector(), np.zeros(3)])
@@ -242,51 +254,58 @@ class LeastSquaresEstimator:
         theta0, std0 = self._prior()
         t = window.t_s
         rate = window.rate_hz
-        nu_meas = window.states[:, 3:]
-        nu_start = self.smoothed_velocities(window)
+        meas = window.states
+        smooth = smooth_states(window, self.smoothing_window_s)
         h = max(int(round(self.refine_horizon_s * rate)), 1)
         stride = max(int(round(self.refine_stride_s * rate)), 1)
         starts = self._segment_starts(window, stride, h)
         idx = starts[:, None] + np.arange(h + 1)[None, :]  # (S, h+1)
         dts = np.diff(t)[idx[:, :-1]]  # (S, h)
         taus = window.inputs[idx[:, :-1]]  # (S, h, 2)
-        target = nu_meas[idx[:, 1:]]  # (S, h, 3)
-        # noise scale per axis: the spread of the measured velocity about its smoothed version
-        sigma = np.maximum(np.std(nu_meas - nu_start, axis=0), np.array([1e-3, 1e-3, 1e-4]))
+        target = meas[idx[:, 1:]]  # (S, h, 6)
+        # noise scale per state: the spread of the measurement about its smoothed version; the
+        # position and heading residuals carry the integrated velocity errors a twin cares about
+        spread = meas - smooth
+        spread[:, 2] = wrap_angle(spread[:, 2])
+        sigma = np.maximum(np.std(spread, axis=0), np.array([0.05, 0.05, 1e-4, 1e-3, 1e-3, 1e-4]))
 
         def simulate(theta: np.ndarray) -> np.ndarray:
             p = theta[:N_PARAMS]
             b = theta[N_PARAMS:]
             m11, m22, m23, m32, m33 = p[0], p[1], p[2], p[3], p[4]
             det = m22 * m33 - m23 * m32
-            nu = nu_start[starts].copy()
-            out = np.empty((len(starts), h, 3))
+            x = smooth[starts].copy()
+            out = np.empty((len(starts), h, 6))
 
-            def f(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
-                u, v, r = x[:, 0], x[:, 1], x[:, 2]
+            def f(s: np.ndarray, tau: np.ndarray) -> np.ndarray:
+                psi, u, v, r = s[:, 2], s[:, 3], s[:, 4], s[:, 5]
                 c13 = -(m22 * v + m23 * r)
                 fu = tau[:, 0] + b[0] - c13 * r - (p[5] + p[8] * np.abs(u) + p[11] * u * u) * u
                 fv = b[1] - m11 * u * r - (p[6] + p[9] * np.abs(v) + p[12] * v * v) * v
                 fr = tau[:, 1] + b[2] - (-c13 * u - m11 * u * v) - (p[7] + p[10] * np.abs(r) + p[13] * r * r) * r
-                return np.stack([fu / m11, (m33 * fv - m23 * fr) / det, (m22 * fr - m32 * fv) / det], axis=1)
+                c, sn = np.cos(psi), np.sin(psi)
+                return np.stack([u * c - v * sn, u * sn + v * c, r, fu / m11, (m33 * fv - m23 * fr) / det,
+                                 (m22 * fr - m32 * fv) / det], axis=1)
 
             for k in range(h):
                 dt = dts[:, k:k + 1]
                 tau = taus[:, k]
-                k1 = f(nu, tau)
-                k2 = f(nu + 0.5 * dt * k1, tau)
-                k3 = f(nu + 0.5 * dt * k2, tau)
-                k4 = f(nu + dt * k3, tau)
-                nu = nu + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-                out[:, k] = nu
+                k1 = f(x, tau)
+                k2 = f(x + 0.5 * dt * k1, tau)
+                k3 = f(x + 0.5 * dt * k2, tau)
+                k4 = f(x + dt * k3, tau)
+                x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+                out[:, k] = x
             return out
 
         def residuals(z: np.ndarray) -> np.ndarray:
             theta = theta0 + z * std0
             with np.errstate(all="ignore"):
-                sim = simulate(theta)
-            r = ((sim - target) / sigma).reshape(-1)
-            r = np.where(np.isfinite(r), r, 1e3)
+                err = simulate(theta) - target
+                err[..., 2] = wrap_angle(err[..., 2])
+            r = (err / sigma).reshape(-1)
+            # an absurd trial step (the vessel blows up in the simulation): a large, finite residual
+            r = np.clip(np.nan_to_num(r, nan=1e3, posinf=1e3, neginf=-1e3), -1e3, 1e3)
             return np.concatenate([r, z])
 
         z_start = (theta_start - theta0) / std0

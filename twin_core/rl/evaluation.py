@@ -134,7 +134,8 @@ def evaluate(controller: str, spec: EvalSpec, policy: tuple[Any, EnvConfig] | No
         colreg = crossing_check(ep)
         if colreg is not None:
             rec["colreg"] = colreg
-        if identification and len(ep.inputs) >= 2:
+        # the true model is the reference the estimators are measured against, not an estimator
+        if identification and controller != "true-model" and len(ep.inputs) >= 2:
             rec["identification"] = identify_episode(ep, spec, drl)
         records.append(rec)
     summary: dict[str, Any] = {
@@ -156,7 +157,7 @@ def evaluate(controller: str, spec: EvalSpec, policy: tuple[Any, EnvConfig] | No
             "speed_action_pct": 100.0 * float(np.mean([c["speed_action"] for c in colregs])),
             "port_turn_first_pct": 100.0 * float(np.mean([c["port_turn_first"] for c in colregs])),
         }
-    if identification:
+    if identification and controller != "true-model":
         summary["identification"] = identification_tables([r["identification"] for r in records if "identification" in r])
     return summary
 
