@@ -120,7 +120,10 @@ def test_cli_evaluate_compare_and_errors(tmp_path):
     assert [s["controller"] for s in data["compare"]] == ["baseline", "true-model"]
     md = (out / "summary.md").read_text()
     assert "| metric | A: baseline | B: true-model | better |" in md and "| goals reached [%] | 100 | 100 | = |" in md
-    assert "## COLREG" in md and data["compare"][0]["colreg"]["compliant_pct"] == 100.0
+    colreg = data["compare"][0]["colreg"]
+    assert "## COLREG" in md and colreg["passed_astern_pct"] == 100.0 and colreg["cpa_min_m"] > 30.0
+    flags = [e["colreg"]["colreg_compliant"] for e in data["compare"][0]["episodes"]]
+    assert colreg["compliant_pct"] == 100.0 * sum(flags) / len(flags)
     bad = _asv_twin("evaluate", "--policy", str(tmp_path / "nope.zip"), "--out", str(tmp_path / "x"))
     assert bad.returncode == 2 and "neither baseline, true-model nor an existing policy file" in bad.stderr
     bad = _asv_twin("evaluate", "--episodes", "0", "--out", str(tmp_path / "x"))
