@@ -223,12 +223,15 @@ class LeastSquaresEstimator:
             theta, cov = self._output_error(window, theta)
             candidates.append((self._admissible(theta), cov))
         params, cov = candidates[-1]
-        if self.selection_horizon_s > 0.0 and window.t_s[-1] - window.t_s[0] > self.selection_horizon_s + 1.0:
+        # the selection horizon, or half the window when that is shorter (a short window is where a
+        # fit goes astray most easily)
+        horizon = min(self.selection_horizon_s, 0.5 * float(window.t_s[-1] - window.t_s[0]))
+        if self.selection_horizon_s > 0.0 and horizon >= 5.0:
             # keep what predicts the window best over the twin's horizon; the prior competes too, so
             # a fit that went astray on poorly exciting data is never worse than the stale model
             prior_cov = np.diag(np.concatenate([self._prior_std(), np.zeros(3)]) ** 2)
             candidates.append((self.prior, prior_cov))
-            scores = [float(np.mean(open_loop_error(c, window, self.selection_horizon_s))) for c, _ in candidates]
+            scores = [float(np.mean(open_loop_error(c, window, horizon, stride_s=min(10.0, horizon)))) for c, _ in candidates]
             params, cov = candidates[int(np.argmin(scores))]
         std = np.sqrt(np.diag(cov))[:N_PARAMS]
         identified = std < self.identified_ratio * self._prior_std()
