@@ -1,15 +1,15 @@
 name: model-drift
 command: asv-twin train --mode model --identification drift --residual-observation
-  --fidelity-weight 2.0 --timesteps 1200000 --envs 2 --seed 3 --resume runs/train/model-drift/checkpoints/rl_model_600000_steps.zip
+  --fidelity-weight 2.0 --timesteps 1800000 --envs 2 --seed 3 --resume runs/train/model-drift/checkpoints/rl_model_1200000_steps.zip
   --out models/model-drift --no-progress
 mode: model
 seed: 3
-timesteps: 1200064
+timesteps: 1800064
 timesteps_this_run: 600064
-resumed_from: runs/train/model-drift/checkpoints/rl_model_600000_steps.zip
+resumed_from: runs/train/model-drift/checkpoints/rl_model_1200000_steps.zip
 envs: 2
-wall_time_s: 1482.2
-wall_time_total_s: 3031.4
+wall_time_s: 1364.1
+wall_time_total_s: 4395.5
 history:
 - command: asv-twin train --mode model --identification drift --residual-observation
     --fidelity-weight 2.0 --timesteps 600000 --envs 2 --seed 3 --out models/model-drift
@@ -23,7 +23,13 @@ history:
   from_timesteps: 600000
   to_timesteps: 1200064
   wall_time_s: 1482.2
-env_steps_per_s: 404.9
+- command: asv-twin train --mode model --identification drift --residual-observation
+    --fidelity-weight 2.0 --timesteps 1800000 --envs 2 --seed 3 --resume runs/train/model-drift/checkpoints/rl_model_1200000_steps.zip
+    --out models/model-drift --no-progress
+  from_timesteps: 1200000
+  to_timesteps: 1800064
+  wall_time_s: 1364.1
+env_steps_per_s: 439.9
 machine: x86_64, 2 cores
 policy: MlpPolicy 64x64 (pi and vf), actions in [-1, 1]
 env:
@@ -120,18 +126,18 @@ ppo:
   - 64
   normalize_reward: true
 training_episodes_last_100:
-  cte_avg_m: 1.7559523736553624
-  heading_err_avg_deg: 2.5690023850957937
+  cte_avg_m: 1.7660100660736882
+  heading_err_avg_deg: 2.5266709239900296
   goals_reached_pct: 100.0
   infeasible_solves: 0.05
-  reward: -260.1604815304997
+  reward: -87.70436060076685
 final_eval:
   episodes: 20
   seed: 90000
-  reward_avg: 39.08068817490654
-  cte_avg_m: 1.6417130575160557
-  cte_max_over_episodes_m: 24.87079278574928
+  reward_avg: 49.82310862157548
+  cte_avg_m: 1.7167734376140487
+  cte_max_over_episodes_m: 28.421865441870416
   goals_reached_pct: 100.0
   infeasible_solves_total: 0
-  heading_err_avg_deg: 2.1384603802364537
-  surge_err_avg_mps: 0.024420622425598636
+  heading_err_avg_deg: 2.2579893024471787
+  surge_err_avg_mps: 0.022757943783967182
