@@ -44,9 +44,10 @@ class SimulationConfig:
     record_predictions: bool = True
     #: scale the APF field weights with the heading weight (Q_psi + W_psi) relative to the manual
     #: baseline's (1 for the baseline), so that a retuned, stiffer heading weight does not weaken
-    #: collision avoidance against it. Off by default: measured on 40 crossing give-way episodes
-    #: with the DRL weights it widens the CPA from 34 to 76 m but the vessel then slows and turns
-    #: to port first in 41% of them (COLREG compliance 95% -> 59%) and fails more solves.
+    #: collision avoidance against it. Off by default: on crossing give-way episodes with the DRL
+    #: weights it widened the mean CPA from 34 m (40 episodes, off) to 76 m (100 episodes, on), but
+    #: the vessel then slowed and turned to port first in 41% of them (COLREG compliance 95% -> 59%)
+    #: and failed more solves (41 vs 18).
     apf_follows_heading_weight: bool = False
 
 
