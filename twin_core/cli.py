@@ -126,14 +126,17 @@ def cmd_scenario(args: argparse.Namespace) -> int:
 
 
 def _env_config_from_args(args: argparse.Namespace):
+    """The env of ``train`` and ``bench train``; a mode that sets the model defaults to the drift
+    setting with the residual observation."""
     from twin_core.rl.env import EnvConfig
     from twin_core.rl.reward import RewardConfig
 
-    identification = args.identification or ("drift" if args.mode != "weights" else "none")
-    residual = args.residual_observation if args.residual_observation is not None else args.mode != "weights"
+    identification = getattr(args, "identification", None) or ("drift" if args.mode != "weights" else "none")
+    residual = getattr(args, "residual_observation", None)
+    residual = residual if residual is not None else args.mode != "weights"
     return EnvConfig(mode=args.mode, disturbances=args.disturbances, identification=identification,
-                     residual_observation=residual, alpha=args.alpha,
-                     reward=RewardConfig(fidelity_weight=args.fidelity_weight), jit=args.jit)
+                     residual_observation=residual, alpha=getattr(args, "alpha", 0.25),
+                     reward=RewardConfig(fidelity_weight=getattr(args, "fidelity_weight", 0.0)), jit=args.jit)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -167,13 +170,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_train(args: argparse.Namespace) -> int:
-    from twin_core.rl.env import EnvConfig
     from twin_core.rl.training import bench_train
 
-    identification = "drift" if args.mode != "weights" else "none"
-    cfg = EnvConfig(mode=args.mode, disturbances=args.disturbances, identification=identification,
-                    residual_observation=args.mode != "weights", jit=args.jit)
-    r = bench_train(cfg, envs=args.envs, timesteps=args.timesteps)
+    r = bench_train(_env_config_from_args(args), envs=args.envs, timesteps=args.timesteps)
     print(f"mode {args.mode}, disturbances {args.disturbances}: one env alone {r['single_env_steps_per_s']:.0f} env steps/s; "
           f"PPO with {r['envs']} SubprocVecEnv workers {r['ppo_env_steps_per_s']:.0f} env steps/s "
           f"({r['timesteps']} steps in {r['learn_s']:.1f} s, NMPC in the loop, updates included)")

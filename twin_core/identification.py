@@ -369,31 +369,30 @@ class DRLEstimator:
 
     def update(self, window: TelemetryWindow) -> Estimate:
         from twin_core.rl.actions import model_from_action
-        from twin_core.rl.observation import scaled_residual
+        from twin_core.rl.observation import one_step_residual, residual_feature
 
         if window.path_observations is None:
             raise ValueError("the DRL estimator needs the eq. (11) observations of the window (path_observations)")
         cfg = self.env_config
         obs_path = np.asarray(window.path_observations, float)
         n = min(len(obs_path), len(window.t_s))
+        substeps = cfg.simulation_config().vessel_substeps  # the env's one-step prediction
         model_action = np.zeros(self.n_model)
         residuals: list[np.ndarray] = []
         estimates = []
         for k in range(n):
             parts = [obs_path[k]]
             if cfg.residual_observation:
-                recent = residuals[-cfg.residual_window:]
-                parts += [np.clip(np.mean(recent, axis=0), -1.0, 1.0) if recent else np.zeros(3), model_action]
+                parts += [residual_feature(residuals, cfg.residual_window), model_action]
             obs = np.concatenate(parts).astype(np.float32)
             action, _ = self.policy.predict(obs, deterministic=True)
             model_action = np.clip(np.asarray(action, float)[-self.n_model:], -1.0, 1.0)
             params = model_from_action(model_action, self.model_actions)
             estimates.append(params.to_vector())
             if k + 1 < len(window.t_s):
-                dt = float(window.t_s[k + 1] - window.t_s[k])
-                predicted = vessel_step(params, window.states[k], window.inputs[k], dt, substeps=4)
-                res = scaled_residual(window.states[k + 1][3:], predicted[3:], cfg.observation)
-                if np.all(np.isfinite(res)):
+                res = one_step_residual(params, window.states[k], window.inputs[k], window.states[k + 1],
+                                        float(window.t_s[k + 1] - window.t_s[k]), substeps, cfg.observation)
+                if res is not None:
                     residuals.append(res)
         est = np.array(estimates)[n // 2:]
         mean = est.mean(axis=0)

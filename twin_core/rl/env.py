@@ -39,11 +39,11 @@ from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
 from twin_core.rl.actions import (
     N_MODEL_ACTIONS, N_WEIGHT_ACTIONS, ModelActionConfig, WeightBounds, model_from_action, weights_from_action,
 )
-from twin_core.rl.observation import ObservationRanges, path_observation, scaled_residual
+from twin_core.rl.observation import ObservationRanges, one_step_residual, path_observation, residual_feature
 from twin_core.rl.reward import RewardConfig, reward_for_step
 from twin_core.scenarios import RandomScenarioConfig, Scenario, random_scenario
 from twin_core.simulation import ClosedLoop, SimulationConfig
-from twin_core.vessel import VesselParams, step as vessel_step
+from twin_core.vessel import VesselParams
 
 Mode = Literal["weights", "model", "both"]
 Identification = Literal["none", "paper", "drift"]
@@ -249,9 +249,7 @@ class TwinEnv(gym.Env):
         assert loop is not None and self.scenario is not None
         obs = path_observation(loop.state, loop.guidance_out, self.scenario.route, self.config.observation)
         if self.config.residual_observation:
-            window = self._residuals[-self.config.residual_window:]
-            res = np.clip(np.mean(window, axis=0), -1.0, 1.0) if window else np.zeros(3)
-            parts = [obs, res]
+            parts = [obs, residual_feature(self._residuals, self.config.residual_window)]
             if self.config.controls_model:
                 parts.append(self._model_action)
             obs = np.concatenate(parts)
@@ -268,10 +266,9 @@ class TwinEnv(gym.Env):
         info_step = loop.step()
         residual_sq = 0.0
         if cfg.residual_observation or cfg.reward.fidelity_weight > 0.0:
-            predicted = vessel_step(loop.controller_params, x_k, info_step.tau, self.sim_config.dt_s,
-                                    substeps=self.sim_config.vessel_substeps)
-            res = scaled_residual(info_step.state[3:], predicted[3:], cfg.observation)
-            if np.all(np.isfinite(res)):
+            res = one_step_residual(loop.controller_params, x_k, info_step.tau, info_step.state,
+                                    self.sim_config.dt_s, self.sim_config.vessel_substeps, cfg.observation)
+            if res is not None:
                 self._residuals.append(res)
                 residual_sq = float(np.mean(np.clip(res, -3.0, 3.0) ** 2))
         terms = reward_for_step(info_step, self.scenario.t_max_s, cfg.reward, residual_sq)

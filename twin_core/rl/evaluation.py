@@ -26,7 +26,6 @@ from twin_core.identification import (
 )
 from twin_core.nmpc import NMPC, NMPCWeights
 from twin_core.rl.env import EnvConfig, TwinEnv, draw_scenario
-from twin_core.rl.observation import path_observation
 from twin_core.rl.reward import reward_for_step
 from twin_core.scenarios import Scenario, make_scenario
 from twin_core.simulation import ClosedLoop, Episode
@@ -75,16 +74,13 @@ def _fixed_episode(scenario: Scenario, controller: str, cfg: EnvConfig, nmpc: NM
     model = scenario.true_params if controller == "true-model" else VesselParams.telemetron()
     loop = ClosedLoop(scenario, model, NMPCWeights.baseline(), cfg.simulation_config(), nmpc)
     total = 0.0
-    observations = []
     while not loop.done:
-        observations.append(path_observation(loop.state, loop.guidance_out, scenario.route, cfg.observation))
         total += reward_for_step(loop.step(), scenario.t_max_s, cfg.reward)["total"]
-    ep = loop.episode(total_reward=total)
-    ep.path_observations = np.array(observations)  # type: ignore[attr-defined]
-    return ep
+    return loop.episode(total_reward=total)
 
 
-def _policy_episode(env: TwinEnv, policy, scenario: Scenario) -> Episode:
+def _policy_episode(env: TwinEnv, policy, scenario: Scenario) -> tuple[Episode, np.ndarray]:
+    """The episode and the eq. (11) part of the observation at every step (what the DRL estimator replays)."""
     obs, _ = env.reset(options={"scenario": scenario})
     observations = []
     done = False
@@ -94,15 +90,13 @@ def _policy_episode(env: TwinEnv, policy, scenario: Scenario) -> Episode:
         obs, _reward, terminated, truncated, _info = env.step(action)
         done = terminated or truncated
     assert env.loop is not None
-    ep = env.loop.episode(total_reward=env.total_reward)
-    ep.path_observations = np.array(observations)  # type: ignore[attr-defined]
-    return ep
+    return env.loop.episode(total_reward=env.total_reward), np.array(observations)
 
 
-def telemetry_1hz(ep: Episode) -> TelemetryWindow:
+def telemetry_1hz(ep: Episode, path_observations: np.ndarray | None = None) -> TelemetryWindow:
     n = len(ep.inputs)
     inputs = np.vstack([ep.inputs, ep.inputs[-1:]]) if n else np.zeros((len(ep.states), 2))
-    return TelemetryWindow(np.arange(len(ep.states)) * 1.0, ep.states, inputs, getattr(ep, "path_observations", None))
+    return TelemetryWindow(np.arange(len(ep.states)) * 1.0, ep.states, inputs, path_observations)
 
 
 def crossing_check(ep: Episode) -> dict[str, Any] | None:
@@ -125,18 +119,22 @@ def evaluate(controller: str, spec: EvalSpec, policy: tuple[Any, EnvConfig] | No
     env = TwinEnv(cfg) if policy else None
     nmpc = env.nmpc if env else NMPC(cfg.simulation_config().nmpc)
     drl = DRLEstimator(policy=policy[0], env_config=cfg) if policy and cfg.controls_model else None
-    identification = cfg.identification != "none"
+    # the true model is the reference the estimators are measured against, not an estimator
+    estimate = cfg.identification != "none" and controller != "true-model"
     records: list[dict[str, Any]] = []
     for i in range(spec.episodes):
         scenario = episode_scenario(spec, cfg, i)
-        ep = _policy_episode(env, policy[0], scenario) if env else _fixed_episode(scenario, controller, cfg, nmpc)
+        observations = None
+        if env:
+            ep, observations = _policy_episode(env, policy[0], scenario)
+        else:
+            ep = _fixed_episode(scenario, controller, cfg, nmpc)
         rec: dict[str, Any] = {"seed": scenario.seed, "scenario": scenario.name, **ep.metrics}
         colreg = crossing_check(ep)
         if colreg is not None:
             rec["colreg"] = colreg
-        # the true model is the reference the estimators are measured against, not an estimator
-        if identification and controller != "true-model" and len(ep.inputs) >= 2:
-            rec["identification"] = identify_episode(ep, spec, drl)
+        if estimate and len(ep.inputs) >= 2:
+            rec["identification"] = identify_episode(ep, spec, drl, observations)
         records.append(rec)
     summary: dict[str, Any] = {
         "controller": controller,
@@ -157,7 +155,7 @@ def evaluate(controller: str, spec: EvalSpec, policy: tuple[Any, EnvConfig] | No
             "speed_action_pct": 100.0 * float(np.mean([c["speed_action"] for c in colregs])),
             "port_turn_first_pct": 100.0 * float(np.mean([c["port_turn_first"] for c in colregs])),
         }
-    if identification and controller != "true-model":
+    if estimate:
         summary["identification"] = identification_tables([r["identification"] for r in records if "identification" in r])
     return summary
 
@@ -166,7 +164,8 @@ def evaluate(controller: str, spec: EvalSpec, policy: tuple[Any, EnvConfig] | No
 # Identification: Table 5 and twin fidelity
 # ---------------------------------------------------------------------------------------------
 
-def identify_episode(ep: Episode, spec: EvalSpec, drl: DRLEstimator | None) -> dict[str, Any]:
+def identify_episode(ep: Episode, spec: EvalSpec, drl: DRLEstimator | None,
+                     path_observations: np.ndarray | None = None) -> dict[str, Any]:
     sc = ep.scenario
     truth = sc.true_params
     stale = VesselParams.telemetron()
@@ -181,7 +180,7 @@ def identify_episode(ep: Episode, spec: EvalSpec, drl: DRLEstimator | None) -> d
                             "identified": ls.identified.tolist()}
     models["least_squares"] = ls.params
     if drl is not None:
-        est = drl.update(telemetry_1hz(ep))
+        est = drl.update(telemetry_1hz(ep, path_observations))
         out["drl"] = {"estimate": est.params.to_vector().tolist(), "std": est.std.tolist()}
         models["drl"] = est.params
     out["fidelity_m"] = {}

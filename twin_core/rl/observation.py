@@ -31,7 +31,7 @@ from typing import Sequence
 import numpy as np
 
 from twin_core.guidance import GuidanceOutput, Route, cross_track
-from twin_core.vessel import wrap_angle
+from twin_core.vessel import VesselParams, step as vessel_step, wrap_angle
 
 OBSERVATION_NAMES: tuple[str, ...] = ("x_s", "y_s", "psi", "u", "v", "r", "cte", "psi_des", "u_des", "psi_err", "u_err")
 RESIDUAL_NAMES: tuple[str, ...] = ("res_u", "res_v", "res_r")
@@ -83,8 +83,17 @@ def path_observation(state: Sequence[float], g: GuidanceOutput, route: Route,
     return np.clip(raw, -1.0, 1.0)
 
 
-def scaled_residual(nu_measured: Sequence[float], nu_predicted: Sequence[float],
-                    ranges: ObservationRanges | None = None) -> np.ndarray:
-    """(measured - predicted) body velocity divided by the residual scale (not clipped)."""
+def one_step_residual(params: VesselParams, x_k: Sequence[float], tau: Sequence[float], x_next: Sequence[float],
+                      dt_s: float, substeps: int, ranges: ObservationRanges | None = None) -> np.ndarray | None:
+    """Measured minus predicted body velocity after one step (the prediction from ``x_k`` with
+    ``params``, ``tau`` and no disturbance), divided by the residual scale; None if not finite."""
     rg = ranges or ObservationRanges()
-    return (np.asarray(nu_measured, float) - np.asarray(nu_predicted, float)) / np.asarray(rg.residual_scale)
+    predicted = vessel_step(params, x_k, tau, dt_s, substeps=substeps)
+    res = (np.asarray(x_next, float)[3:] - predicted[3:]) / np.asarray(rg.residual_scale)
+    return res if np.all(np.isfinite(res)) else None
+
+
+def residual_feature(residuals: Sequence[np.ndarray], window: int) -> np.ndarray:
+    """The observation's residual entries: the mean of the last ``window`` residuals, in [-1, 1]."""
+    recent = residuals[-window:]
+    return np.clip(np.mean(recent, axis=0), -1.0, 1.0) if len(recent) else np.zeros(3)

@@ -94,35 +94,34 @@ def make_vec_env(cfg: EnvConfig, n_envs: int, seed: int):
     return VecMonitor(venv)
 
 
-class EpisodeMetricsCallback:
-    """Logs the paper's training curves (Fig. 3 and 5): episode CTE, goals reached, heading error,
-    infeasible solves, reward, as means over the last 100 episodes."""
+def episode_metrics_callback(window: int = 100):
+    """An SB3 callback that logs the paper's training curves (Fig. 3 and 5): episode CTE, goals
+    reached, heading error, infeasible solves, reward, as means over the last ``window`` episodes.
+    Its ``recent`` holds those episodes' metrics."""
+    from stable_baselines3.common.callbacks import BaseCallback
 
-    def __new__(cls, window: int = 100):
-        from stable_baselines3.common.callbacks import BaseCallback
+    class EpisodeMetricsCallback(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.recent: collections.deque = collections.deque(maxlen=window)
+            self.episodes = 0
 
-        class _Callback(BaseCallback):
-            def __init__(self) -> None:
-                super().__init__()
-                self.recent: collections.deque = collections.deque(maxlen=window)
-                self.episodes = 0
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", []):
+                m = info.get("episode_metrics")
+                if m is not None:
+                    self.recent.append(m)
+                    self.episodes += 1
+            return True
 
-            def _on_step(self) -> bool:
-                for info in self.locals.get("infos", []):
-                    m = info.get("episode_metrics")
-                    if m is not None:
-                        self.recent.append(m)
-                        self.episodes += 1
-                return True
+        def _on_rollout_end(self) -> None:
+            if not self.recent:
+                return
+            for key, value in summarize_recent(self.recent).items():
+                self.logger.record(f"episode/{key}", value)
+            self.logger.record("episode/count", self.episodes)
 
-            def _on_rollout_end(self) -> None:
-                if not self.recent:
-                    return
-                for key, value in summarize_recent(self.recent).items():
-                    self.logger.record(f"episode/{key}", value)
-                self.logger.record("episode/count", self.episodes)
-
-        return _Callback()
+    return EpisodeMetricsCallback()
 
 
 def summarize_recent(episodes: Sequence[dict[str, Any]]) -> dict[str, float]:
@@ -183,10 +182,11 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         model = PPO("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0, **_ppo_kwargs(cfg.ppo))
     model.set_logger(configure(str(run / "logs"), ["csv", "tensorboard"]))
 
+    episode_log = episode_metrics_callback()
     callbacks = [
         CheckpointCallback(save_freq=max(cfg.checkpoint_every // cfg.envs, 1), save_path=str(run / "checkpoints"),
                            save_vecnormalize=cfg.ppo.normalize_reward),
-        EpisodeMetricsCallback(),
+        episode_log,
     ]
     if cfg.progress_bar:
         callbacks.append(ProgressBarCallback())
@@ -225,7 +225,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         "policy": f"MlpPolicy {'x'.join(map(str, cfg.ppo.net_arch))} (pi and vf), actions in [-1, 1]",
         "env": cfg.env.to_dict(),
         "ppo": dataclasses.asdict(cfg.ppo),
-        "training_episodes_last_100": summarize_recent(callbacks[1].recent) if callbacks[1].recent else None,
+        "training_episodes_last_100": summarize_recent(episode_log.recent) if episode_log.recent else None,
     }
     if cfg.final_eval_episodes:
         from twin_core.rl.evaluation import EvalSpec, evaluate
