@@ -11,30 +11,8 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-import numpy as np
 
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.bool_):
-        return bool(value)
-    raise TypeError(f"not JSON serialisable: {type(value)}")
-
-
-def _clean(value: Any) -> Any:
-    """JSON has no inf/nan: write them as null."""
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, (float, np.floating)) and not math.isfinite(float(value)):
-        return None
-    return value
-
-
-def write_json(path: Path, data: Any) -> None:
-    path.write_text(json.dumps(_clean(data), indent=2, default=_json_default) + "\n")
+from twin_core.serialization import write_json
 
 
 def _load_weights(spec: str | None):

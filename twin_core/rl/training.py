@@ -244,9 +244,9 @@ CARD_METRICS = ("reward_avg", "cte_avg_m", "cte_max_over_episodes_m", "goals_rea
 
 
 def write_model_card(out: Path, card: dict[str, Any]) -> None:
-    from twin_core.cli import _clean
+    from twin_core.serialization import clean_for_json
 
-    clean = _clean(card)
+    clean = clean_for_json(card)
     out.with_suffix(".yaml").write_text(yaml.safe_dump(clean, sort_keys=False))
     lines = [f"# Model card: {card['name']}", "",
              f"PPO policy (stable-baselines3) for the `{card['mode']}` mode of `twin_core.rl.TwinEnv`.", "",
