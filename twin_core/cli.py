@@ -293,6 +293,9 @@ def _jit_flag(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--no-jit", dest="jit", action="store_false", help="do not JIT-compile the solver")
 
 
+COMMAND_GROUP = "asv_twin.commands"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="asv-twin", description="Digital twin of an autonomous surface vessel.")
     parser.add_argument("-v", "--verbose", action="store_true", help="log what happens (solver builds, cache)")
@@ -375,6 +378,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--disturbances", choices=["off", "light", "heavy"], default=None)
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_scenario)
+
+    # commands of the layers above (service, clients) plug in through an entry-point group, so
+    # that twin_core never imports them
+    from importlib.metadata import entry_points
+
+    for ep in sorted(entry_points(group=COMMAND_GROUP), key=lambda e: e.name):
+        ep.load()(sub)
     return parser
 
 

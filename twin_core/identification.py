@@ -419,10 +419,13 @@ def smooth_states(window: TelemetryWindow, window_s: float = 1.0) -> np.ndarray:
 
 
 def open_loop_error(params: VesselParams, window: TelemetryWindow, horizon_s: float = 30.0,
-                    stride_s: float = 10.0, substeps_per_sample: int = 1, smooth_start: bool = True) -> np.ndarray:
+                    stride_s: float = 10.0, substeps_per_sample: int = 1, smooth_start: bool = True,
+                    disturbance: np.ndarray | None = None) -> np.ndarray:
     """End-position errors (m) of open-loop replays of ``horizon_s`` starting every ``stride_s``:
     from the measured state (smoothed over 1 s, as a twin's state estimate would be, unless
-    ``smooth_start`` is off) with the recorded inputs, against the measured end position."""
+    ``smooth_start`` is off) with the recorded inputs, against the measured end position.
+    ``disturbance`` (n, 3), body-frame force estimates per sample (a disturbance observer's): each
+    replay holds the one at its start, as the NMPC does over its horizon; None = no disturbance."""
     t = window.t_s
     start_states = smooth_states(window) if smooth_start else window.states
     errors = []
@@ -433,8 +436,9 @@ def open_loop_error(params: VesselParams, window: TelemetryWindow, horizon_s: fl
         if end >= t.size:
             break
         x = start_states[start].copy()
+        d = None if disturbance is None else disturbance[start]
         for i in range(start, end):
-            x = vessel_step(params, x, window.inputs[i], float(t[i + 1] - t[i]), substeps=substeps_per_sample)
+            x = vessel_step(params, x, window.inputs[i], float(t[i + 1] - t[i]), d=d, substeps=substeps_per_sample)
         errors.append(math.hypot(x[0] - window.states[end, 0], x[1] - window.states[end, 1]))
         nxt = int(np.searchsorted(t, t[start] + stride_s - 1e-9))
         start = max(nxt, start + 1)

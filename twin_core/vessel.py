@@ -153,6 +153,24 @@ class VesselParams:
             raise ValueError(f"missing parameter(s): {', '.join(missing)}")
         return cls.from_vector([values[n] for n in PARAM_NAMES], limits=limits)
 
+    def to_grouped(self) -> dict[str, Any]:
+        """The API form: masses by name, each damping group as [u, v, r]."""
+        d = self.to_dict()
+        out: dict[str, Any] = {k: d[k] for k in PARAM_NAMES[:5]}
+        for group in ("d_l", "d_q", "d_c"):
+            out[group] = [d[f"{group}_{axis}"] for axis in "uvr"]
+        return out
+
+    @classmethod
+    def from_grouped(cls, data: dict[str, Any], limits: VesselLimits | None = None) -> "VesselParams":
+        flat = {k: float(data[k]) for k in PARAM_NAMES[:5]}
+        for group in ("d_l", "d_q", "d_c"):
+            values = list(data[group])
+            if len(values) != 3:
+                raise ValueError(f"{group} must have 3 entries [u, v, r], got {len(values)}")
+            flat.update({f"{group}_{axis}": float(v) for axis, v in zip("uvr", values)})
+        return cls.from_dict(flat, limits=limits)
+
 
 # ---------------------------------------------------------------------------------------------
 # Dynamics, written once on scalars (floats or CasADi symbols)

@@ -1,0 +1,132 @@
+"""``asv-twin gateway-sim`` (simulated vessels against a service) and ``asv-twin demo``."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import secrets
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def _step(text: str) -> tuple[float, float]:
+    try:
+        t, inc = text.split(":")
+        return float(t), float(inc)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"a fouling step is T_S:INCREMENT (e.g. 120:0.3), got {text!r}") from exc
+
+
+def register_gateway_sim(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("gateway-sim", help="simulated fouling vessels that stream telemetry to a running service")
+    p.add_argument("--url", default=os.environ.get("ASV_TWIN_URL", "http://127.0.0.1:8000"))
+    p.add_argument("--admin-token", default=os.environ.get("ASV_TWIN_ADMIN_TOKEN"),
+                   help="registers the vessels (default ASV_TWIN_ADMIN_TOKEN)")
+    p.add_argument("--vessels", type=int, default=3)
+    p.add_argument("--prefix", default="sim", help="vessel ids PREFIX-1 .. PREFIX-N (existing ones are replaced)")
+    p.add_argument("--fouling", type=float, default=0.3, help="damping growth per hour of vessel time (0.3 = +30%% in an hour)")
+    p.add_argument("--fouling-step", type=_step, action="append", default=[], metavar="T_S:INC",
+                   help="a step in damping at vessel time T_S (repeatable)")
+    p.add_argument("--speedup", type=float, default=20.0, help="vessel time per wall time (0 = as fast as possible)")
+    p.add_argument("--duration", type=float, default=600.0, help="vessel time to sail [s]")
+    p.add_argument("--rate-hz", type=float, default=10.0, help="telemetry rate (1-100 Hz)")
+    p.add_argument("--disturbances", choices=["off", "light", "heavy"], default="light")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-follow", action="store_true", help="the vessels' NMPC keeps its own model and weights")
+    p.set_defaults(func=gateway_sim)
+
+
+def gateway_sim(args: argparse.Namespace) -> int:
+    from clients.fleet import ROW_HEADER, fleet_configs, final_table, format_row, sail_fleet
+
+    if not args.admin_token:
+        print("gateway-sim: give --admin-token or set ASV_TWIN_ADMIN_TOKEN", file=sys.stderr)
+        return 2
+    cfgs = fleet_configs(args.vessels, args.fouling, args.rate_hz, args.disturbances, args.seed, tuple(args.fouling_step))
+    vessels = [(f"{args.prefix}-{i + 1}", c) for i, c in enumerate(cfgs)]
+    print(ROW_HEADER, flush=True)
+    fleet = sail_fleet(args.url, args.admin_token, vessels, args.duration, args.speedup, follow_twin=not args.no_follow,
+                       on_row=lambda vid, row: print(format_row(vid, row), flush=True) if int(row["t_s"]) % 60 == 0 else None)
+    print(final_table(fleet))
+    return 1 if any(fv.error for fv in fleet) else 0
+
+
+def register_demo(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="the service and two simulated fouling vessels for about two minutes")
+    p.add_argument("--data-dir", default="data")
+    p.add_argument("--wall-s", type=float, default=120.0, help="how long to sail (wall time)")
+    p.add_argument("--speedup", type=float, default=8.0)
+    p.add_argument("--disturbances", choices=["off", "light", "heavy"], default="off")
+    p.add_argument("--port", type=int, default=0, help="0 = a free port")
+    p.set_defaults(func=demo)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_healthy(url: str, timeout_s: float = 120.0, proc: subprocess.Popen | None = None) -> None:
+    import httpx
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"the service exited with code {proc.returncode}")
+        try:
+            if httpx.get(f"{url}/healthz", timeout=2.0).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        time.sleep(0.3)
+    raise TimeoutError(f"no healthy service at {url} within {timeout_s} s")
+
+
+def demo(args: argparse.Namespace) -> int:
+    from clients.fleet import ROW_HEADER, final_table, format_row, sail_fleet
+    from clients.simulated_vessel import FoulingSchedule, SimulatedVesselConfig
+
+    data = Path(args.data_dir).resolve()
+    port = args.port or free_port()
+    url = f"http://127.0.0.1:{port}"
+    token = "adm_" + secrets.token_urlsafe(24)
+    env = {**os.environ, "ASV_TWIN_DATA_DIR": str(data), "ASV_TWIN_ADMIN_TOKEN": token, "ASV_TWIN_RERUN": "save",
+           "ASV_TWIN_HOST": "127.0.0.1", "ASV_TWIN_PORT": str(port)}
+    log_path = data / "service.log"
+    data.mkdir(parents=True, exist_ok=True)
+    print(f"starting the service on {url} (store {data / 'asv-twin.db'}, log {log_path})", flush=True)
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "service.app:app", "--host", "127.0.0.1", "--port",
+                                 str(port)], env=env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        wait_healthy(url, proc=proc)
+        duration = args.wall_s * args.speedup
+        vessels = [
+            ("demo-gradual", SimulatedVesselConfig(seed=11, disturbances=args.disturbances,
+                                                   fouling=FoulingSchedule(rate_per_hour=0.6))),
+            ("demo-step", SimulatedVesselConfig(seed=12, disturbances=args.disturbances,
+                                                fouling=FoulingSchedule(steps=((120.0, 0.3),)))),
+        ]
+        print("demo-gradual: damping +60% per hour; demo-step: +30% at t = 120 s. "
+              f"{duration:.0f} s of vessel time at {args.speedup:g}x.\n", flush=True)
+        print(ROW_HEADER, flush=True)
+        fleet = sail_fleet(url, token, vessels, duration, args.speedup, poll_s=10.0,
+                           on_row=lambda vid, row: print(format_row(vid, row), flush=True) if int(row["t_s"]) % 60 == 0 else None)
+        print(final_table(fleet), flush=True)
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    rrds = sorted((data / "rerun").glob("*.rrd"))
+    print("\nRerun recordings (one per vessel):")
+    for p in rrds:
+        print(f"  {p}")
+    if rrds:
+        print(f"open them with: .venv/bin/rerun {' '.join(str(p) for p in rrds)}")
+    return 0

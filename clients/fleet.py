@@ -1,0 +1,135 @@
+"""Simulated fleets against a running service: register vessels, sail them, report the twin."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from clients.gateway import GatewayClient, ServiceError
+from clients.simulated_vessel import FoulingSchedule, RunReport, SimulatedVessel, SimulatedVesselConfig, run_vessel
+from twin_core.vessel import PARAM_NAMES, VesselParams
+
+
+@dataclass
+class FleetVessel:
+    vessel_id: str
+    config: SimulatedVesselConfig
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    report: RunReport | None = None
+    final_twin: dict[str, Any] | None = None
+    final_truth: VesselParams | None = None
+    error: str | None = None
+
+
+def register(admin: GatewayClient, vessel_id: str, replace: bool = True) -> str:
+    """Register ``vessel_id`` and return its gateway token; an existing one is deleted first
+    (its token is not recoverable) when ``replace``."""
+    try:
+        return admin.register(vessel_id, name=f"simulated {vessel_id}")["gateway_token"]
+    except ServiceError as exc:
+        if exc.status != 409 or not replace:
+            raise
+        admin.delete_vessel(vessel_id)
+        return admin.register(vessel_id, name=f"simulated {vessel_id}")["gateway_token"]
+
+
+def _row(vessel: SimulatedVessel, twin: dict[str, Any] | None, last: dict[str, Any]) -> dict[str, Any] | None:
+    from twin_core.twin import damping_force_error
+
+    if twin is None:
+        twin = last.get("twin")
+    if twin is None:
+        return None
+    last["twin"] = twin
+    est = VesselParams.from_grouped(twin["params"])
+    truth = vessel.true_params()
+    nu = np.array(vessel.recent_nu)
+    force = damping_force_error(est, truth, nu) if len(nu) else np.full(3, np.nan)
+    stale = damping_force_error(vessel.nominal, truth, nu) if len(nu) else np.full(3, np.nan)
+    err = twin.get("prediction_error") or {}
+    return {"t_s": vessel.t_s, "fouling": vessel.config.fouling.factor(vessel.t_s), "revision": twin["revision"],
+            "estimator": twin["estimator"], "force_err": force.tolist(), "stale_force_err": stale.tolist(),
+            "prediction_m": err.get("model_m"), "drift": twin.get("drift_detected")}
+
+
+def sail_fleet(url: str, admin_token: str, vessels: list[tuple[str, SimulatedVesselConfig]], duration_s: float,
+               speedup: float, poll_s: float = 10.0, follow_twin: bool = True, on_row=None) -> list[FleetVessel]:
+    """Each vessel in a thread of its own: register, send the route, sail ``duration_s``."""
+    admin = GatewayClient(url, admin_token)
+    fleet = [FleetVessel(vid, cfg) for vid, cfg in vessels]
+
+    def sail(fv: FleetVessel) -> None:
+        try:
+            token = register(admin, fv.vessel_id)
+            client = admin.with_token(token)
+            sim = SimulatedVessel(fv.config)
+            client.put_route(fv.vessel_id, sim.route.waypoints, sim.route.speeds)
+            last: dict[str, Any] = {}
+
+            def on_poll(vessel: SimulatedVessel, twin: dict[str, Any] | None) -> None:
+                row = _row(vessel, twin, last)
+                if row is not None:
+                    fv.rows.append(row)
+                    if on_row is not None:
+                        on_row(fv.vessel_id, row)
+
+            fv.report = run_vessel(client, fv.vessel_id, sim, duration_s, speedup=speedup, twin_poll_s=poll_s,
+                                   follow_twin=follow_twin, on_poll=on_poll)
+            fv.final_twin = client.get_twin(fv.vessel_id)
+            fv.final_truth = sim.true_params()
+            client.close()
+        except Exception as exc:  # noqa: BLE001 - report it with the others
+            fv.error = f"{type(exc).__name__}: {exc}"
+
+    threads = [threading.Thread(target=sail, args=(fv,), name=f"sim-{fv.vessel_id}") for fv in fleet]
+    for t in threads:
+        t.start()
+        time.sleep(0.2)
+    for t in threads:
+        t.join()
+    admin.close()
+    return fleet
+
+
+def fleet_configs(n: int, fouling_per_hour: float, rate_hz: float, disturbances: str, seed: int,
+                  steps: tuple[tuple[float, float], ...] = ()) -> list[SimulatedVesselConfig]:
+    return [SimulatedVesselConfig(seed=seed + i, rate_hz=rate_hz, disturbances=disturbances,
+                                  fouling=FoulingSchedule(fouling_per_hour, steps)) for i in range(n)]
+
+
+def final_table(fleet: list[FleetVessel]) -> str:
+    """Markdown: each vessel's true vs twin parameters at the end."""
+    lines = []
+    for fv in fleet:
+        if fv.error:
+            lines.append(f"\n{fv.vessel_id}: failed: {fv.error}")
+            continue
+        if fv.final_twin is None or fv.final_truth is None:
+            continue
+        twin = VesselParams.from_grouped(fv.final_twin["params"]).to_vector()
+        truth = fv.final_truth.to_vector()
+        lines.append(f"\n{fv.vessel_id} (revision {fv.final_twin['revision']}, estimator {fv.final_twin['estimator']}, "
+                     f"vessel time {fv.report.vessel_time_s if fv.report else 0:.0f} s)")
+        lines.append("| param | true | twin | error [%] |")
+        lines.append("|---|---|---|---|")
+        for name, a, b in zip(PARAM_NAMES, truth, twin):
+            rel = f"{100 * abs(b - a) / abs(a):.1f}" if a != 0 else "-"
+            lines.append(f"| {name} | {a:.4g} | {b:.4g} | {rel} |")
+    return "\n".join(lines)
+
+
+def format_row(vessel_id: str, row: dict[str, Any]) -> str:
+    f = row["force_err"]
+    s = row["stale_force_err"]
+    pm = row["prediction_m"]
+    return (f"| {vessel_id} | {row['t_s']:6.0f} | {row['fouling']:.3f} | {row['revision']:4d} | {row['estimator']:13s} | "
+            f"{100 * f[0]:5.1f} / {100 * f[1]:5.1f} | {100 * s[0]:5.1f} / {100 * s[1]:5.1f} | "
+            f"{'-' if pm is None else f'{pm:.2f}'} | {'yes' if row['drift'] else 'no'} |")
+
+
+ROW_HEADER = ("| vessel | t [s] | true damping factor | revision | estimator | twin surge/sway damping-force error [%] | "
+              "stale model's [%] | twin 30 s prediction error [m] | drift |\n|---|---|---|---|---|---|---|---|---|")

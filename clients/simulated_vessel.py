@@ -1,0 +1,215 @@
+"""A physical vessel for demos and tests: the true Telemetron whose hull fouls as it sails.
+
+The vessel is twin_core's physics (eq. 1-8, RK4) with the disturbances of
+:mod:`twin_core.disturbances`, sailing a closed route over and over with its own NMPC, LOS guidance
+and disturbance observer, like the real boat's autopilot. Its damping grows with fouling (a rate
+per hour, steps at given times, or both). It emits telemetry samples at ``rate_hz`` (the inputs held
+over each 1 s control step, as the controller applies them), with GNSS/INS-like noise, and takes
+the model and weights its controller uses from the twin (:meth:`SimulatedVessel.use_twin`).
+
+It speaks HTTP only through :mod:`clients.gateway` (see :func:`run_vessel`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from twin_core.disturbances import Disturbance, DisturbanceConfig
+from twin_core.guidance import LOSGuidance, Route
+from twin_core.identification import TelemetryNoise
+from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
+from twin_core.observer import DisturbanceObserver
+from twin_core.rl.env import DriftConfig
+from twin_core.vessel import VesselParams, step as vessel_step
+
+SAMPLE_FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")
+
+
+@dataclass(frozen=True)
+class FoulingSchedule:
+    """Damping factor of the hull over vessel time: ``1 + rate_per_hour * t / 3600`` plus each
+    step ``(t_s, increment)`` once ``t >= t_s``. Applies to every damping entry (d_l, d_q, d_c)."""
+
+    rate_per_hour: float = 0.0
+    steps: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.rate_per_hour) or self.rate_per_hour < 0.0:
+            raise ValueError(f"rate_per_hour must be finite and >= 0, got {self.rate_per_hour}")
+        for t, inc in self.steps:
+            if not (math.isfinite(t) and math.isfinite(inc)) or inc <= -1.0:
+                raise ValueError(f"fouling step ({t}, {inc}) must be finite with increment > -1")
+
+    def factor(self, t_s: float) -> float:
+        return 1.0 + self.rate_per_hour * max(t_s, 0.0) / 3600.0 + sum(inc for t, inc in self.steps if t_s >= t)
+
+
+def default_route(seed: int = 0) -> Route:
+    """A closed loop of about 1.6 km with a speed change and a turn on every leg (excites surge,
+    sway and yaw), rotated and scaled a little per seed so that vessels differ."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x0A7E]))
+    rot = float(rng.uniform(-math.pi, math.pi))
+    scale = float(rng.uniform(0.9, 1.1))
+    corners = np.array([(0.0, 0.0), (450.0, 0.0), (450.0, 300.0), (150.0, 380.0), (0.0, 250.0), (0.0, 0.0)]) * scale
+    c, s = math.cos(rot), math.sin(rot)
+    pts = corners @ np.array([[c, s], [-s, c]])
+    speeds = (3.0, 6.0, 4.0, 7.0, 5.0)
+    return Route(tuple((float(x), float(y)) for x, y in pts), speeds)
+
+
+@dataclass
+class SimulatedVesselConfig:
+    seed: int = 0
+    rate_hz: float = 10.0
+    control_dt_s: float = 1.0
+    disturbances: str = "light"
+    noise: bool = True
+    fouling: FoulingSchedule = field(default_factory=FoulingSchedule)
+    #: the clean hull; None = Telemetron
+    nominal: VesselParams | None = None
+    route: Route | None = None
+
+    def __post_init__(self) -> None:
+        if not (1.0 <= self.rate_hz <= 100.0):
+            raise ValueError(f"rate_hz must be in [1, 100], got {self.rate_hz}")
+        n = self.rate_hz * self.control_dt_s
+        if abs(n - round(n)) > 1e-9:
+            raise ValueError("rate_hz * control_dt_s must be a whole number of samples per control step")
+
+
+class SimulatedVessel:
+    def __init__(self, config: SimulatedVesselConfig | None = None, nmpc: NMPC | None = None) -> None:
+        self.config = cfg = config or SimulatedVesselConfig()
+        self.nominal = cfg.nominal or VesselParams.telemetron()
+        self.route = cfg.route or default_route(cfg.seed)
+        self.disturbance = Disturbance(DisturbanceConfig.preset(cfg.disturbances), cfg.seed)
+        self.nmpc = nmpc or NMPC(NMPCConfig())
+        self.nmpc.set_model(self.nominal)
+        self.nmpc.set_weights(NMPCWeights.baseline())
+        self.guidance = LOSGuidance(self.route)
+        self.observer = DisturbanceObserver(self.nominal)
+        a, b = self.route.leg(0)
+        course = math.atan2(b[1] - a[1], b[0] - a[0])
+        self.state = np.array([a[0], a[1], course, self.route.speeds[0], 0.0, 0.0])
+        self.observer.reset(self.state[3:])
+        self.t_s = 0.0
+        self.laps = 0
+        self._noise = TelemetryNoise()
+        self._rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), 0x5E45]))
+        self._noise_std = np.array([self._noise.position_m, self._noise.position_m, self._noise.heading_rad,
+                                    self._noise.speed_mps, self._noise.speed_mps, self._noise.yaw_rate_radps])
+        self.solver_failures = 0
+        self.recent_nu: deque[np.ndarray] = deque(maxlen=int(120 * cfg.rate_hz))  # the last 2 min of true velocities
+
+    def true_params(self, t_s: float | None = None) -> VesselParams:
+        f = self.config.fouling.factor(self.t_s if t_s is None else t_s)
+        return DriftConfig.apply(self.nominal, 1.0, f)
+
+    def use_twin(self, params: VesselParams | None = None, weights: NMPCWeights | None = None) -> None:
+        """The controller takes the twin's model and recommended weights."""
+        if params is not None:
+            self.nmpc.set_model(params)
+            self.observer.set_model(params)
+        if weights is not None:
+            self.nmpc.set_weights(weights)
+
+    def _sample(self, t: float, x: np.ndarray, tau: np.ndarray) -> dict[str, float]:
+        meas = x + (self._rng.normal(size=6) * self._noise_std if self.config.noise else 0.0)
+        psi = math.atan2(math.sin(meas[2]), math.cos(meas[2]))
+        return {"t": round(t, 6), "x": float(meas[0]), "y": float(meas[1]), "psi": psi, "u": float(meas[3]),
+                "v": float(meas[4]), "r": float(meas[5]), "tau_u": float(tau[0]), "tau_r": float(tau[1])}
+
+    def step(self) -> list[dict[str, float]]:
+        """One control step: guidance, NMPC, then ``rate_hz * control_dt_s`` physics steps; the
+        telemetry samples taken at the start of each (inputs applied from then on)."""
+        cfg = self.config
+        g = self.guidance.update(self.state, cfg.control_dt_s)
+        if g.finished:  # a closed route: start the next lap
+            self.guidance.reset()
+            self.laps += 1
+            g = self.guidance.update(self.state, cfg.control_dt_s)
+        self.nmpc.set_disturbance(self.observer.estimate)
+        sol = self.nmpc.solve(self.state, g.psi_des_rad, g.u_des_mps)
+        self.solver_failures += int(not sol.success)
+        tau = self.nominal.limits.saturate(sol.tau)
+        n = int(round(cfg.rate_hz * cfg.control_dt_s))
+        h = cfg.control_dt_s / n
+        samples = []
+        x = self.state
+        for j in range(n):
+            t = self.t_s + j * h
+            samples.append(self._sample(t, x, tau))
+            self.recent_nu.append(x[3:].copy())
+            x = vessel_step(self.true_params(t), x, tau, h, d=self.disturbance.tau_d,
+                            nu_current=self.disturbance.current_body, t0=t)
+        self.observer.update(x[3:], tau, cfg.control_dt_s)
+        self.state = x
+        self.t_s += cfg.control_dt_s
+        return samples
+
+
+def samples_to_arrays(samples: list[dict[str, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t (n), states (n, 6), inputs (n, 2)) of telemetry samples."""
+    a = np.array([[s[k] for k in SAMPLE_FIELDS] for s in samples], float).reshape(-1, len(SAMPLE_FIELDS))
+    return a[:, 0], a[:, 1:7], a[:, 7:9]
+
+
+@dataclass
+class RunReport:
+    vessel_id: str
+    vessel_time_s: float = 0.0
+    samples_sent: int = 0
+    twin_updates_applied: int = 0
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+
+def run_vessel(client: Any, vessel_id: str, vessel: SimulatedVessel, duration_s: float, speedup: float = 0.0,
+               batch_s: float = 1.0, twin_poll_s: float = 10.0, follow_twin: bool = True,
+               on_poll: Callable[[SimulatedVessel, dict[str, Any] | None], None] | None = None,
+               should_stop: Callable[[], bool] | None = None) -> RunReport:
+    """Sail ``duration_s`` of vessel time, posting telemetry through ``client``
+    (:class:`clients.gateway.GatewayClient`) every ``batch_s`` and taking the twin's model and
+    weights every ``twin_poll_s``. ``speedup`` paces vessel time at that multiple of wall time
+    (0 = as fast as it computes)."""
+    report = RunReport(vessel_id)
+    buffer: list[dict[str, float]] = []
+    wall0 = time.monotonic()
+    next_post = batch_s
+    next_poll = twin_poll_s
+    etag: str | None = None
+    while vessel.t_s < duration_s - 1e-9:
+        if should_stop is not None and should_stop():
+            break
+        buffer.extend(vessel.step())
+        if vessel.t_s >= next_post - 1e-9:
+            client.post_telemetry(vessel_id, buffer)
+            report.samples_sent += len(buffer)
+            buffer = []
+            next_post += batch_s
+        if vessel.t_s >= next_poll - 1e-9:
+            next_poll += twin_poll_s
+            twin = client.get_twin(vessel_id, etag=etag)
+            if twin is not None:
+                etag = str(twin["revision"])
+                if follow_twin:
+                    weights = client.get_weights(vessel_id)
+                    vessel.use_twin(VesselParams.from_grouped(twin["params"]),
+                                    NMPCWeights(Q=weights["Q"], R=weights["R"], W=weights["W"]))
+                    report.twin_updates_applied += 1
+            if on_poll is not None:
+                on_poll(vessel, twin)
+        if speedup > 0.0:
+            ahead = vessel.t_s / speedup - (time.monotonic() - wall0)
+            if ahead > 0.0:
+                time.sleep(ahead)
+    if buffer:
+        client.post_telemetry(vessel_id, buffer)
+        report.samples_sent += len(buffer)
+    report.vessel_time_s = vessel.t_s
+    return report

@@ -1,0 +1,262 @@
+"""API v1 routes: thin; the work is in the repository, the worker and twin_core."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response, WebSocket, WebSocketDisconnect
+from fastapi.responses import PlainTextResponse
+from sqlalchemy.exc import IntegrityError
+
+from service.app import Services
+from service.auth import Principal, hash_token, new_gateway_token
+from service.schemas import (IngestResponse, Page, PredictionOut, RouteIn, TelemetryBatch, TwinOut,
+                             VesselCreate, VesselCreated, VesselOut, WeightsOut)
+from service.worker import twin_message
+from twin_core.guidance import Route
+from twin_core.twin import TwinRevision
+from twin_core.vessel import VesselParams
+
+router = APIRouter()
+
+
+def services(request: Request) -> Services:
+    return request.app.state.services
+
+
+def _bearer(authorization: str | None) -> str | None:
+    if authorization and authorization[:7].lower() == "bearer ":
+        return authorization[7:].strip()
+    return None
+
+
+def principal(request: Request, authorization: Annotated[str | None, Header()] = None) -> Principal:
+    who = services(request).tokens.identify(_bearer(authorization))
+    if who is None:
+        raise HTTPException(401, "missing or invalid bearer token", headers={"WWW-Authenticate": "Bearer"})
+    return who
+
+
+def admin(who: Annotated[Principal, Depends(principal)]) -> Principal:
+    if who.role != "admin":
+        raise HTTPException(403, "this needs the admin token")
+    return who
+
+
+def vessel_access(vessel_id: str, request: Request, who: Annotated[Principal, Depends(principal)]) -> dict[str, Any]:
+    """The vessel, if this token may use it: 403 for another vessel's token, 404 if unknown."""
+    if not who.may_access(vessel_id):
+        raise HTTPException(403, f"this token is not for vessel {vessel_id!r}")
+    vessel = services(request).repo.get_vessel(vessel_id)
+    if vessel is None:
+        raise HTTPException(404, f"vessel {vessel_id!r} is not registered")
+    return vessel
+
+
+Vessel = Annotated[dict[str, Any], Depends(vessel_access)]
+Svc = Annotated[Services, Depends(services)]
+
+
+def _vessel_out(svc: Services, v: dict[str, Any]) -> dict[str, Any]:
+    count, last_t = svc.repo.telemetry_stats(v["vessel_id"])
+    rev = svc.repo.latest_revision(v["vessel_id"])
+    return {"vessel_id": v["vessel_id"], "name": v["name"], "model": v["model"], "params": v["params"],
+            "route": v["route"], "created_at": v["created_at"], "telemetry_count": count, "last_t": last_t,
+            "revision": rev["revision"] if rev else None}
+
+
+def _latest(svc: Services, vessel_id: str) -> dict[str, Any]:
+    rev = svc.repo.latest_revision(vessel_id)
+    if rev is None:
+        raise HTTPException(404, f"vessel {vessel_id!r} has no twin revision")
+    return rev
+
+
+# --- service ----------------------------------------------------------------------------------
+@router.get("/healthz")
+def healthz(svc: Svc) -> dict[str, Any]:
+    return {"status": "ok", "vessels": len(svc.repo.list_vessels())}
+
+
+@router.get("/metrics", response_class=PlainTextResponse)
+def metrics(svc: Svc) -> PlainTextResponse:
+    return PlainTextResponse(svc.metrics.render(), media_type="text/plain; version=0.0.4")
+
+
+# --- vessels ----------------------------------------------------------------------------------
+@router.post("/v1/vessels", status_code=201, response_model=VesselCreated)
+def create_vessel(body: VesselCreate, svc: Svc, _admin: Annotated[Principal, Depends(admin)]) -> dict[str, Any]:
+    try:
+        params = VesselParams.telemetron().to_dict() | (body.params or {})
+        model = VesselParams.from_dict(params)
+    except ValueError as exc:
+        raise HTTPException(422, f"params: {exc}") from exc
+    token = new_gateway_token()
+    try:
+        v = svc.repo.create_vessel(body.vessel_id, body.name, body.model, model.to_dict(), hash_token(token),
+                                   TwinRevision.initial(model).to_dict())
+    except IntegrityError as exc:
+        raise HTTPException(409, f"vessel {body.vessel_id!r} already exists") from exc
+    svc.worker.add_vessel(body.vessel_id)
+    return {**_vessel_out(svc, v), "gateway_token": token}
+
+
+@router.get("/v1/vessels", response_model=list[VesselOut])
+def list_vessels(svc: Svc, who: Annotated[Principal, Depends(principal)]) -> list[dict[str, Any]]:
+    return [_vessel_out(svc, v) for v in svc.repo.list_vessels() if who.may_access(v["vessel_id"])]
+
+
+@router.get("/v1/vessels/{vessel_id}", response_model=VesselOut)
+def get_vessel(vessel: Vessel, svc: Svc) -> dict[str, Any]:
+    return _vessel_out(svc, vessel)
+
+
+@router.delete("/v1/vessels/{vessel_id}", status_code=204)
+def delete_vessel(vessel_id: str, svc: Svc, _admin: Annotated[Principal, Depends(admin)]) -> Response:
+    if not svc.repo.delete_vessel(vessel_id):
+        raise HTTPException(404, f"vessel {vessel_id!r} is not registered")
+    svc.tokens.forget_vessel(vessel_id)
+    svc.worker.remove_vessel(vessel_id)
+    return Response(status_code=204)
+
+
+@router.put("/v1/vessels/{vessel_id}/route", response_model=VesselOut)
+def put_route(body: RouteIn, vessel: Vessel, svc: Svc) -> dict[str, Any]:
+    try:
+        route = Route(tuple(tuple(p) for p in body.waypoints), tuple(body.speeds))
+    except ValueError as exc:
+        raise HTTPException(422, f"route: {exc}") from exc
+    svc.repo.set_route(vessel["vessel_id"], route.to_dict())
+    svc.rerun.submit(vessel["vessel_id"], "route", route.to_dict())
+    svc.worker.request_pass(vessel["vessel_id"])
+    return _vessel_out(svc, svc.repo.get_vessel(vessel["vessel_id"]))
+
+
+# --- telemetry --------------------------------------------------------------------------------
+@router.post("/v1/vessels/{vessel_id}/telemetry", status_code=202, response_model=IngestResponse)
+def post_telemetry(body: TelemetryBatch, vessel: Vessel, svc: Svc) -> dict[str, Any]:
+    n = len(body.samples)
+    if n > svc.settings.max_batch_samples:
+        svc.metrics.inc("asv_twin_samples_rejected_total", n)
+        raise HTTPException(413, f"samples: {n} samples in one batch; at most {svc.settings.max_batch_samples}")
+    rows = [(s.t, s.x, s.y, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r) for s in body.samples]
+    result = svc.repo.insert_telemetry(vessel["vessel_id"], rows)
+    svc.metrics.inc("asv_twin_samples_ingested_total", result.accepted)
+    svc.metrics.inc("asv_twin_samples_duplicate_total", result.duplicates)
+    svc.worker.notify(vessel["vessel_id"], result.last_t)
+    return {"accepted": result.accepted, "duplicates": result.duplicates, "last_t": result.last_t}
+
+
+@router.get("/v1/vessels/{vessel_id}/telemetry", response_model=Page)
+def get_telemetry(vessel: Vessel, svc: Svc, since: Annotated[float | None, Query(allow_inf_nan=False)] = None,
+                  until: Annotated[float | None, Query(allow_inf_nan=False)] = None,
+                  limit: Annotated[int, Query(ge=1, le=10_000)] = 1000) -> dict[str, Any]:
+    """Samples with ``since < t <= until``, oldest first; ``next_since`` continues the listing."""
+    items = svc.repo.telemetry_page(vessel["vessel_id"], since, until, limit)
+    return {"items": items, "next_since": items[-1]["t"] if len(items) == limit else None}
+
+
+# --- the twin ---------------------------------------------------------------------------------
+def _twin_out(svc: Services, vessel_id: str, rev: dict[str, Any]) -> dict[str, Any]:
+    return {"vessel_id": vessel_id, "revision": rev["revision"], "updated_at": rev["updated_at"],
+            **twin_message(rev["body"]), "worker": svc.worker.status(vessel_id)}
+
+
+@router.get("/v1/vessels/{vessel_id}/twin", response_model=TwinOut,
+            responses={304: {"description": "the revision named in If-None-Match is still the latest"}})
+def get_twin(vessel: Vessel, svc: Svc, response: Response,
+             if_none_match: Annotated[str | None, Header()] = None) -> Any:
+    rev = _latest(svc, vessel["vessel_id"])
+    etag = f'"{rev["revision"]}"'
+    if if_none_match is not None and etag in [t.strip() for t in if_none_match.split(",")] + ["*"]:
+        return Response(status_code=304, headers={"ETag": etag})
+    response.headers["ETag"] = etag
+    return _twin_out(svc, vessel["vessel_id"], rev)
+
+
+@router.get("/v1/vessels/{vessel_id}/twin/history", response_model=Page)
+def twin_history(vessel: Vessel, svc: Svc, since: Annotated[int | None, Query(ge=0)] = None,
+                 limit: Annotated[int, Query(ge=1, le=1000)] = 100) -> dict[str, Any]:
+    """Revisions after ``since``, oldest first."""
+    rows = svc.repo.revision_history(vessel["vessel_id"], since, limit)
+    items = [{"revision": r["revision"], "updated_at": r["updated_at"], **twin_message(r["body"])} for r in rows]
+    return {"items": items, "next_since": items[-1]["revision"] if len(items) == limit else None}
+
+
+@router.get("/v1/vessels/{vessel_id}/weights", response_model=WeightsOut)
+def get_weights(vessel: Vessel, svc: Svc) -> dict[str, Any]:
+    rev = _latest(svc, vessel["vessel_id"])
+    w = rev["body"]["weights"]
+    return {"vessel_id": vessel["vessel_id"], "revision": rev["revision"], "Q": w["Q"], "R": w["R"], "W": w["W"]}
+
+
+@router.get("/v1/vessels/{vessel_id}/prediction", response_model=PredictionOut)
+async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query(ge=1, le=600)] = 10) -> dict[str, Any]:
+    """The NMPC's predicted trajectory (``horizon`` steps of 1 s) from the latest sample with the
+    twin's current model, weights and disturbance estimate."""
+    vid = vessel["vessel_id"]
+    rev = await asyncio.to_thread(_latest, svc, vid)
+    last = await asyncio.to_thread(svc.repo.latest_sample, vid)
+    if last is None:
+        raise HTTPException(409, f"vessel {vid!r} has sent no telemetry yet; a prediction starts from the latest sample")
+    state = [last[k] for k in ("x", "y", "psi", "u", "v", "r")]
+    job = {"revision": rev["body"], "state": state, "t_s": last["t"], "route": vessel["route"], "horizon": horizon}
+    result = await asyncio.wrap_future(svc.worker.predict(job))
+    svc.metrics.inc("asv_twin_nmpc_solves_total", result.get("solves", 0))
+    svc.metrics.inc("asv_twin_nmpc_solve_failures_total", result.get("solver_failures", 0))
+    return {"vessel_id": vid, "revision": rev["revision"], "horizon": horizon, "dt_s": 1.0, **result}
+
+
+# --- stream -----------------------------------------------------------------------------------
+@router.websocket("/v1/vessels/{vessel_id}/stream")
+async def stream(websocket: WebSocket, vessel_id: str) -> None:
+    """A JSON message on every new revision (``type: twin``) and prediction (``type: prediction``).
+    Token: ``Authorization: Bearer`` or ``?token=``. The client may send ``{"since": revision}`` to
+    get the stored revisions after that one first."""
+    svc: Services = websocket.app.state.services
+    token = _bearer(websocket.headers.get("authorization")) or websocket.query_params.get("token")
+    who = svc.tokens.identify(token)
+    if who is None:
+        await websocket.close(code=4401, reason="missing or invalid token")
+        return
+    if not who.may_access(vessel_id):
+        await websocket.close(code=4403, reason=f"this token is not for vessel {vessel_id!r}")
+        return
+    if svc.repo.get_vessel(vessel_id) is None:
+        await websocket.close(code=4404, reason=f"vessel {vessel_id!r} is not registered")
+        return
+    await websocket.accept()
+    queue = svc.hub.subscribe(vessel_id)
+
+    async def receive() -> None:
+        while True:
+            text = await websocket.receive_text()
+            try:
+                since = json.loads(text).get("since")
+                if since is not None and (not isinstance(since, int) or since < 0):
+                    raise ValueError
+            except (ValueError, AttributeError, TypeError):
+                await websocket.send_json({"type": "error", "message": 'send {"since": <revision number>}'})
+                continue
+            rows = await asyncio.to_thread(svc.repo.revision_history, vessel_id, since, 1000)
+            for r in rows:
+                await websocket.send_json({"type": "twin", "revision": r["revision"], "updated_at": r["updated_at"],
+                                           **twin_message(r["body"])})
+
+    async def send() -> None:
+        while True:
+            msg = await queue.get()
+            await websocket.send_json(msg)
+
+    tasks = [asyncio.create_task(receive()), asyncio.create_task(send())]
+    try:
+        await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+    except WebSocketDisconnect:
+        pass
+    finally:
+        for t in tasks:
+            t.cancel()
+        svc.hub.unsubscribe(vessel_id, queue)
+

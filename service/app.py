@@ -1,0 +1,147 @@
+"""The FastAPI application: ``service.app:app`` (settings from the environment), or
+:func:`create_app` with explicit settings."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import secrets
+import time
+from contextlib import asynccontextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from sqlalchemy import select
+
+from service.auth import TokenBook
+from service.db import make_engine, vessels
+from service.metrics import Metrics
+from service.repository import Repository
+from service.rerun_sink import RerunSink
+from service.settings import Settings
+from service.stream import StreamHub
+from service.worker import TwinWorker
+
+log = logging.getLogger("asv_twin")
+
+
+@dataclass
+class Services:
+    settings: Settings
+    repo: Repository
+    tokens: TokenBook
+    metrics: Metrics
+    hub: StreamHub
+    worker: TwinWorker
+    rerun: RerunSink
+
+
+def _admin_token(settings: Settings) -> str:
+    if settings.admin_token:
+        return settings.admin_token
+    path = Path(settings.data_dir) / "admin_token"
+    if path.exists():
+        return path.read_text().strip()
+    token = "adm_" + secrets.token_urlsafe(32)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.touch(mode=0o600)
+    path.write_text(token + "\n")
+    log.warning("no ASV_TWIN_ADMIN_TOKEN set: generated one in %s", path)
+    return token
+
+
+def format_loc(loc) -> str:
+    """('body', 'samples', 3, 'u') -> 'samples[3].u'."""
+    parts = [p for p in loc if p not in ("body", "query", "path", "header")]
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out or "body"
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        Path(settings.data_dir).mkdir(parents=True, exist_ok=True)
+        engine = make_engine(settings.sqlalchemy_url(), settings.sqlite_synchronous)
+        repo = Repository(engine)
+
+        def lookup(token_hash: str) -> str | None:
+            with engine.connect() as conn:
+                return conn.execute(select(vessels.c.vessel_id).where(vessels.c.token_hash == token_hash)).scalar()
+
+        metrics = Metrics()
+        hub = StreamHub(asyncio.get_running_loop(), metrics, settings.stream_queue_size)
+        rerun = RerunSink(settings.rerun, settings.data_dir, metrics, settings.rerun_grpc_port)
+        worker = TwinWorker(settings, repo, metrics, hub, rerun)
+        app.state.services = Services(settings, repo, TokenBook(_admin_token(settings), lookup), metrics, hub, worker, rerun)
+        for v in repo.list_vessels():
+            if v["route"]:
+                rerun.submit(v["vessel_id"], "route", v["route"])
+        worker.start()
+        log.info("asv-twin service up: store %s, rerun %s", settings.sqlalchemy_url(), settings.rerun)
+        try:
+            yield
+        finally:
+            worker.close()
+            rerun.close()
+            engine.dispose()
+
+    app = FastAPI(title="asv-twin", version="1.0", lifespan=lifespan,
+                  description="Digital twin service for autonomous surface vessels: telemetry in; the live model, "
+                              "recommended NMPC weights and predicted trajectories out.")
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError):
+        errors = []
+        for e in exc.errors():
+            msg = str(e.get("msg", ""))
+            if msg.startswith("Value error, "):
+                msg = msg[len("Value error, "):]
+            errors.append({"loc": list(e.get("loc", ())), "field": format_loc(e.get("loc", ())), "msg": msg,
+                           "type": e.get("type")})
+        m = request.app.state.services.metrics if hasattr(request.app.state, "services") else None
+        if m is not None and request.url.path.endswith("/telemetry"):
+            m.inc("asv_twin_samples_rejected_total")
+        message = "; ".join(f"{e['field']}: {e['msg']}" for e in errors[:5])
+        return JSONResponse(status_code=422, content={"detail": errors, "message": message})
+
+    @app.middleware("http")
+    async def _observe(request: Request, call_next):
+        started = time.perf_counter()
+        length = request.headers.get("content-length")
+        services = getattr(request.app.state, "services", None)
+        limit = services.settings.max_body_bytes if services else settings.max_body_bytes
+        if length is not None and length.isdigit() and int(length) > limit:
+            response = JSONResponse(status_code=413, content={"detail": f"body of {length} bytes exceeds {limit}",
+                                                              "message": f"request body too large (limit {limit} bytes)"})
+        else:
+            response = await call_next(request)
+        if services is not None:
+            route = request.scope.get("route")
+            path = getattr(route, "path", "unmatched")
+            services.metrics.inc("asv_twin_http_requests_total", method=request.method, route=path,
+                                 status=str(response.status_code))
+            services.metrics.inc("asv_twin_http_request_seconds_sum", time.perf_counter() - started)
+            services.metrics.inc("asv_twin_http_request_seconds_count")
+        return response
+
+    from service.api import router
+
+    app.include_router(router)
+    return app
+
+
+def __getattr__(name: str):
+    # ``service.app:app`` for uvicorn, built on first access so that importing this module
+    # (tests, create_app with explicit settings) reads no environment
+    if name == "app":
+        global app
+        app = create_app()
+        return app
+    raise AttributeError(name)

@@ -1,0 +1,29 @@
+"""``asv-twin serve``: the service under uvicorn."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("serve", help="run the twin service (FastAPI under uvicorn)")
+    p.add_argument("--host", default=None, help="bind address (default ASV_TWIN_HOST or 127.0.0.1)")
+    p.add_argument("--port", type=int, default=None, help="port (default ASV_TWIN_PORT or 8000)")
+    p.add_argument("--log-level", default="info")
+    p.set_defaults(func=serve)
+
+
+def serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from service.settings import Settings
+
+    if args.host:
+        os.environ["ASV_TWIN_HOST"] = args.host
+    if args.port:
+        os.environ["ASV_TWIN_PORT"] = str(args.port)
+    settings = Settings()
+    uvicorn.run("service.app:app", host=settings.host, port=settings.port, log_level=args.log_level,
+                timeout_graceful_shutdown=10)
+    return 0

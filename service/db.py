@@ -1,0 +1,62 @@
+"""Tables (SQLAlchemy Core) and the engine. SQLite by default (WAL); any SQLAlchemy URL works."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from sqlalchemy import JSON, Column, Float, ForeignKey, Integer, MetaData, String, Table, create_engine, event
+from sqlalchemy.engine import Engine
+
+metadata = MetaData()
+
+vessels = Table(
+    "vessels", metadata,
+    Column("vessel_id", String(64), primary_key=True),
+    Column("name", String(200), nullable=True),
+    Column("model", String(32), nullable=False),
+    Column("params", JSON, nullable=False),  # the registered (clean-hull) model, PARAM_NAMES dict
+    Column("token_hash", String(64), nullable=False, unique=True, index=True),
+    Column("route", JSON, nullable=True),
+    Column("created_at", Float, nullable=False),  # unix time, s
+)
+
+revisions = Table(
+    "twin_revisions", metadata,
+    Column("vessel_id", String(64), ForeignKey("vessels.vessel_id", ondelete="CASCADE"), primary_key=True),
+    Column("revision", Integer, primary_key=True),
+    Column("updated_at", Float, nullable=False),
+    Column("t_s", Float, nullable=True),  # vessel time of the last sample the revision has seen
+    Column("body", JSON, nullable=False),  # twin_core.twin.TwinRevision.to_dict()
+)
+
+telemetry = Table(
+    "telemetry", metadata,
+    Column("vessel_id", String(64), ForeignKey("vessels.vessel_id", ondelete="CASCADE"), primary_key=True),
+    Column("t", Float, primary_key=True),
+    *(Column(name, Float, nullable=False) for name in ("x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")),
+    Column("received_at", Float, nullable=False),
+    sqlite_with_rowid=False,
+)
+
+
+
+def make_engine(url: str, synchronous: str = "FULL") -> Engine:
+    if url.startswith("sqlite:///"):
+        path = Path(url[len("sqlite:///"):])
+        if str(path) not in ("", ":memory:"):
+            path.parent.mkdir(parents=True, exist_ok=True)
+        engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30.0}, pool_size=8,
+                               max_overflow=8)
+
+        @event.listens_for(engine, "connect")
+        def _pragmas(dbapi_conn, _record) -> None:  # noqa: ANN001
+            cur = dbapi_conn.cursor()
+            cur.execute("PRAGMA journal_mode=WAL")
+            cur.execute(f"PRAGMA synchronous={synchronous}")
+            cur.execute("PRAGMA foreign_keys=ON")
+            cur.execute("PRAGMA busy_timeout=30000")
+            cur.close()
+    else:
+        engine = create_engine(url, pool_pre_ping=True)
+    metadata.create_all(engine)
+    return engine

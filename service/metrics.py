@@ -1,0 +1,73 @@
+"""Counters and gauges, rendered as Prometheus text (exposition format 0.0.4)."""
+
+from __future__ import annotations
+
+import threading
+from collections import defaultdict
+
+_HELP = {
+    "asv_twin_http_requests_total": ("counter", "HTTP requests by method, route and status"),
+    "asv_twin_http_request_seconds_sum": ("counter", "total time spent answering HTTP requests"),
+    "asv_twin_http_request_seconds_count": ("counter", "HTTP requests timed"),
+    "asv_twin_samples_ingested_total": ("counter", "telemetry samples stored"),
+    "asv_twin_samples_duplicate_total": ("counter", "telemetry samples already stored (idempotent resend)"),
+    "asv_twin_samples_rejected_total": ("counter", "telemetry samples in rejected batches"),
+    "asv_twin_worker_passes_total": ("counter", "online-twin passes completed"),
+    "asv_twin_worker_faults_total": ("counter", "online-twin passes that failed, by vessel"),
+    "asv_twin_worker_pass_seconds_sum": ("counter", "compute time of online-twin passes"),
+    "asv_twin_worker_lag_seconds": ("gauge", "vessel time between the newest stored sample and the newest revision"),
+    "asv_twin_worker_queue": ("gauge", "vessels waiting for or in a worker pass"),
+    "asv_twin_revisions_total": ("counter", "twin revisions published"),
+    "asv_twin_nmpc_solves_total": ("counter", "NMPC solves (predictions)"),
+    "asv_twin_nmpc_solve_failures_total": ("counter", "NMPC solves that failed"),
+    "asv_twin_stream_messages_dropped_total": ("counter", "WebSocket messages dropped for slow clients"),
+    "asv_twin_stream_clients": ("gauge", "connected WebSocket clients"),
+    "asv_twin_rerun_dropped_total": ("counter", "Rerun log events dropped (sink busy)"),
+    "asv_twin_vessels": ("gauge", "registered vessels"),
+}
+
+
+def _labels(labels: dict[str, str]) -> str:
+    if not labels:
+        return ""
+    esc = {k: str(v).replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") for k, v in labels.items()}
+    return "{" + ",".join(f'{k}="{v}"' for k, v in sorted(esc.items())) + "}"
+
+
+class Metrics:
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._values: dict[str, dict[tuple, float]] = defaultdict(dict)
+
+    def inc(self, name: str, value: float = 1.0, **labels: str) -> None:
+        key = tuple(sorted(labels.items()))
+        with self._lock:
+            series = self._values[name]
+            series[key] = series.get(key, 0.0) + value
+
+    def set(self, name: str, value: float, **labels: str) -> None:
+        key = tuple(sorted(labels.items()))
+        with self._lock:
+            self._values[name][key] = float(value)
+
+    def remove(self, name: str, **labels: str) -> None:
+        key = tuple(sorted(labels.items()))
+        with self._lock:
+            self._values.get(name, {}).pop(key, None)
+
+    def get(self, name: str, **labels: str) -> float:
+        with self._lock:
+            return self._values.get(name, {}).get(tuple(sorted(labels.items())), 0.0)
+
+    def render(self) -> str:
+        lines: list[str] = []
+        with self._lock:
+            names = sorted(set(_HELP) | set(self._values))
+            for name in names:
+                kind, text = _HELP.get(name, ("untyped", name))
+                lines.append(f"# HELP {name} {text}")
+                lines.append(f"# TYPE {name} {kind}")
+                series = self._values.get(name) or {(): 0.0}
+                for key, value in sorted(series.items()):
+                    lines.append(f"{name}{_labels(dict(key))} {value:.17g}")
+        return "\n".join(lines) + "\n"

@@ -1,0 +1,137 @@
+"""Persistence behind one small class: vessels, twin revisions, the telemetry log."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+from sqlalchemy import delete, func, insert, select, update
+from sqlalchemy.engine import Engine
+
+from service.db import revisions, telemetry, vessels
+
+SAMPLE_COLUMNS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")
+
+
+@dataclass
+class IngestResult:
+    accepted: int
+    duplicates: int
+    last_t: float | None
+
+
+class Repository:
+    def __init__(self, engine: Engine) -> None:
+        self.engine = engine
+        self._insert_telemetry = self._make_insert_ignore()
+
+    def _make_insert_ignore(self):
+        dialect = self.engine.dialect.name
+        if dialect == "sqlite":
+            from sqlalchemy.dialects.sqlite import insert as dialect_insert
+        elif dialect == "postgresql":
+            from sqlalchemy.dialects.postgresql import insert as dialect_insert
+        else:
+            return insert(telemetry).prefix_with("IGNORE")  # MySQL / MariaDB
+        return dialect_insert(telemetry).on_conflict_do_nothing(index_elements=["vessel_id", "t"])
+
+    # --- vessels ------------------------------------------------------------------------------
+    def create_vessel(self, vessel_id: str, name: str | None, model: str, params: dict[str, float],
+                      token_hash: str, initial_revision: dict[str, Any]) -> dict[str, Any]:
+        now = time.time()
+        with self.engine.begin() as conn:
+            conn.execute(insert(vessels).values(vessel_id=vessel_id, name=name, model=model, params=params,
+                                                token_hash=token_hash, route=None, created_at=now))
+            conn.execute(insert(revisions).values(vessel_id=vessel_id, revision=1, updated_at=now, t_s=None,
+                                                  body=initial_revision))
+        return self.get_vessel(vessel_id)  # type: ignore[return-value]
+
+    def get_vessel(self, vessel_id: str) -> dict[str, Any] | None:
+        with self.engine.connect() as conn:
+            row = conn.execute(select(vessels).where(vessels.c.vessel_id == vessel_id)).mappings().first()
+        return dict(row) if row else None
+
+    def list_vessels(self) -> list[dict[str, Any]]:
+        with self.engine.connect() as conn:
+            rows = conn.execute(select(vessels).order_by(vessels.c.vessel_id)).mappings().all()
+        return [dict(r) for r in rows]
+
+    def delete_vessel(self, vessel_id: str) -> bool:
+        with self.engine.begin() as conn:
+            conn.execute(delete(telemetry).where(telemetry.c.vessel_id == vessel_id))
+            conn.execute(delete(revisions).where(revisions.c.vessel_id == vessel_id))
+            n = conn.execute(delete(vessels).where(vessels.c.vessel_id == vessel_id)).rowcount
+        return n > 0
+
+    def set_route(self, vessel_id: str, route: dict[str, Any]) -> None:
+        with self.engine.begin() as conn:
+            conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(route=route))
+
+    # --- telemetry ----------------------------------------------------------------------------
+    def insert_telemetry(self, vessel_id: str, rows: Sequence[Sequence[float]]) -> IngestResult:
+        """Rows of SAMPLE_COLUMNS, committed (durably) before this returns; (vessel, t) already
+        stored counts as a duplicate and is left as it was."""
+        now = time.time()
+        params = [{"vessel_id": vessel_id, "received_at": now, **dict(zip(SAMPLE_COLUMNS, r))} for r in rows]
+        with self.engine.begin() as conn:
+            accepted = int(conn.execute(self._insert_telemetry, params).rowcount)
+        return IngestResult(accepted, len(rows) - accepted, float(rows[-1][0]))
+
+    def telemetry_stats(self, vessel_id: str) -> tuple[int, float | None]:
+        with self.engine.connect() as conn:
+            n, last = conn.execute(select(func.count(), func.max(telemetry.c.t)).where(
+                telemetry.c.vessel_id == vessel_id)).one()
+        return int(n), (float(last) if last is not None else None)
+
+    def telemetry_page(self, vessel_id: str, since: float | None, until: float | None, limit: int) -> list[dict[str, float]]:
+        q = select(*(telemetry.c[c] for c in SAMPLE_COLUMNS)).where(telemetry.c.vessel_id == vessel_id)
+        if since is not None:
+            q = q.where(telemetry.c.t > since)
+        if until is not None:
+            q = q.where(telemetry.c.t <= until)
+        with self.engine.connect() as conn:
+            rows = conn.execute(q.order_by(telemetry.c.t).limit(limit)).all()
+        return [dict(zip(SAMPLE_COLUMNS, r)) for r in rows]
+
+    def latest_sample(self, vessel_id: str) -> dict[str, float] | None:
+        q = (select(*(telemetry.c[c] for c in SAMPLE_COLUMNS)).where(telemetry.c.vessel_id == vessel_id)
+             .order_by(telemetry.c.t.desc()).limit(1))
+        with self.engine.connect() as conn:
+            row = conn.execute(q).first()
+        return dict(zip(SAMPLE_COLUMNS, row)) if row else None
+
+    def telemetry_window(self, vessel_id: str, since: float) -> np.ndarray:
+        """(n, 9) array of SAMPLE_COLUMNS with t >= since, oldest first."""
+        q = (select(*(telemetry.c[c] for c in SAMPLE_COLUMNS))
+             .where(telemetry.c.vessel_id == vessel_id, telemetry.c.t >= since).order_by(telemetry.c.t))
+        with self.engine.connect() as conn:
+            rows = conn.execute(q).all()
+        return np.array(rows, dtype=float).reshape(-1, len(SAMPLE_COLUMNS))
+
+    # --- twin revisions -----------------------------------------------------------------------
+    def add_revision(self, vessel_id: str, body: dict[str, Any], t_s: float | None) -> tuple[int, float] | None:
+        """Store the next revision; None if the vessel is gone."""
+        now = time.time()
+        with self.engine.begin() as conn:
+            if conn.execute(select(vessels.c.vessel_id).where(vessels.c.vessel_id == vessel_id)).first() is None:
+                return None
+            last = conn.execute(select(func.max(revisions.c.revision)).where(revisions.c.vessel_id == vessel_id)).scalar()
+            rev = int(last or 0) + 1
+            conn.execute(insert(revisions).values(vessel_id=vessel_id, revision=rev, updated_at=now, t_s=t_s, body=body))
+        return rev, now
+
+    def latest_revision(self, vessel_id: str) -> dict[str, Any] | None:
+        q = (select(revisions).where(revisions.c.vessel_id == vessel_id).order_by(revisions.c.revision.desc()).limit(1))
+        with self.engine.connect() as conn:
+            row = conn.execute(q).mappings().first()
+        return dict(row) if row else None
+
+    def revision_history(self, vessel_id: str, since: int | None, limit: int) -> list[dict[str, Any]]:
+        q = select(revisions).where(revisions.c.vessel_id == vessel_id)
+        if since is not None:
+            q = q.where(revisions.c.revision > since)
+        with self.engine.connect() as conn:
+            rows = conn.execute(q.order_by(revisions.c.revision).limit(limit)).mappings().all()
+        return [dict(r) for r in rows]

@@ -1,0 +1,52 @@
+"""Service settings from the environment (``ASV_TWIN_*``); every one has a default that works."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+REPO_MODELS = Path(__file__).resolve().parent.parent / "models"
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="ASV_TWIN_", extra="ignore")
+
+    data_dir: Path = Path("data")
+    #: SQLAlchemy URL; default: SQLite file ``<data_dir>/asv-twin.db`` in WAL mode
+    database_url: str | None = None
+    #: SQLite ``synchronous``: FULL fsyncs every commit (acknowledged = on disk, even on power loss)
+    sqlite_synchronous: str = "FULL"
+    #: admin token; when unset one is generated at start and written to ``<data_dir>/admin_token``
+    admin_token: str | None = None
+    #: off | save (one .rrd per vessel under data_dir/rerun) | serve (gRPC server) | a gRPC URL to connect to
+    rerun: str = "off"
+    rerun_grpc_port: int = 9876
+    host: str = "127.0.0.1"
+    port: int = 8000
+    #: processes that run the online twin (estimators, policies); prediction requests get one more
+    workers: int = Field(1, ge=1, le=16)
+    weights_policy: Path | None = REPO_MODELS / "weights-disturbances.zip"
+    model_policy: Path | None = REPO_MODELS / "model-drift.zip"
+    #: vessel-time seconds of new telemetry that trigger a worker pass
+    update_interval_s: float = Field(10.0, gt=0)
+    #: the online twin (twin_core.twin.TwinConfig)
+    window_s: float = Field(300.0, gt=0)
+    estimation_interval_s: float = Field(60.0, gt=0)
+    max_batch_samples: int = Field(10_000, ge=1)
+    max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024)
+    #: latest telemetry kept in memory per vessel for the worker (the store keeps everything)
+    stream_queue_size: int = Field(256, ge=1)
+
+    @field_validator("rerun")
+    @classmethod
+    def _rerun_mode(cls, v: str) -> str:
+        if v in ("off", "save", "serve") or v.startswith(("rerun+http://", "rerun://", "http://", "https://")):
+            return v
+        raise ValueError("ASV_TWIN_RERUN must be off, save, serve or a gRPC URL (rerun+http://HOST:PORT/proxy)")
+
+    def sqlalchemy_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'asv-twin.db').as_posix()}"

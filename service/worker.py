@@ -1,0 +1,274 @@
+"""The online worker: per vessel, off the event loop, in worker processes.
+
+A scheduler thread decides which vessels are due (``update_interval_s`` of new vessel time, or
+new data that has stopped coming), reads each one's telemetry window from the store and hands it
+to a process pool (:func:`service.compute.twin_pass`). A finished pass becomes the next stored
+revision, a stream message and a Rerun update. At most one pass per vessel is in flight, and each
+pass takes the newest window, so a vessel whose data come faster than its passes run is coalesced,
+never queued without bound. A failing pass is logged, counted and shown in the vessel's status;
+the other vessels go on.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import threading
+import time
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from typing import Any
+
+from service import compute
+from service.metrics import Metrics
+from service.repository import Repository
+from service.rerun_sink import RerunSink
+from service.settings import Settings
+from service.stream import StreamHub
+
+log = logging.getLogger("asv_twin.worker")
+
+
+@dataclass
+class VesselWork:
+    last_t: float | None = None  # newest stored sample
+    processed_t: float | None = None  # newest sample a revision has seen
+    last_data_wall: float = 0.0
+    in_flight: bool = False
+    faults: int = 0
+    last_error: str | None = None
+    last_pass_s: float | None = None
+    passes: int = 0
+    last_prediction: dict[str, Any] | None = field(default=None, repr=False)
+
+    def status(self) -> dict[str, Any]:
+        lag = None
+        if self.last_t is not None:
+            lag = max(self.last_t - (self.processed_t if self.processed_t is not None else self.last_t), 0.0)
+        return {"in_flight": self.in_flight, "passes": self.passes, "faults": self.faults, "last_error": self.last_error,
+                "lag_s": lag, "last_pass_s": self.last_pass_s}
+
+
+class TwinWorker:
+    def __init__(self, settings: Settings, repo: Repository, metrics: Metrics, hub: StreamHub | None,
+                 rerun: RerunSink) -> None:
+        self.settings = settings
+        self.repo = repo
+        self.metrics = metrics
+        self.hub = hub
+        self.rerun = rerun
+        self._work: dict[str, VesselWork] = {}
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._ctx = multiprocessing.get_context("spawn")
+        self._pool = self._new_pool(settings.workers)
+        self._prediction_pool = self._new_pool(1)
+        self._thread = threading.Thread(target=self._loop, name="twin-scheduler", daemon=True)
+
+    def _new_pool(self, n: int) -> ProcessPoolExecutor:
+        s = self.settings
+        return ProcessPoolExecutor(max_workers=n, mp_context=self._ctx, initializer=compute.init_process,
+                                   initargs=(str(s.weights_policy) if s.weights_policy else None,
+                                             str(s.model_policy) if s.model_policy else None))
+
+    # --- life cycle ----------------------------------------------------------------------------
+    def start(self) -> None:
+        """Resume every stored vessel, warm the processes up, start scheduling."""
+        for v in self.repo.list_vessels():
+            count, last_t = self.repo.telemetry_stats(v["vessel_id"])
+            rev = self.repo.latest_revision(v["vessel_id"])
+            w = self._work.setdefault(v["vessel_id"], VesselWork())
+            w.last_t = last_t
+            w.processed_t = rev["t_s"] if rev else None
+            w.last_data_wall = 0.0  # whatever is unprocessed is due at once
+        for pool in (self._pool, self._prediction_pool):
+            pool.submit(compute.warm_up)
+        self.metrics.set("asv_twin_vessels", len(self._work))
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+        for pool in (self._pool, self._prediction_pool):
+            pool.shutdown(wait=False, cancel_futures=True)
+
+    # --- events from the API -----------------------------------------------------------------
+    def add_vessel(self, vessel_id: str) -> None:
+        with self._lock:
+            self._work[vessel_id] = VesselWork()
+            self.metrics.set("asv_twin_vessels", len(self._work))
+
+    def remove_vessel(self, vessel_id: str) -> None:
+        with self._lock:
+            self._work.pop(vessel_id, None)
+            self.metrics.set("asv_twin_vessels", len(self._work))
+        self.metrics.remove("asv_twin_worker_lag_seconds", vessel=vessel_id)
+
+    def notify(self, vessel_id: str, last_t: float | None) -> None:
+        """New telemetry stored up to ``last_t``."""
+        with self._lock:
+            w = self._work.setdefault(vessel_id, VesselWork())
+            if last_t is not None and (w.last_t is None or last_t > w.last_t):
+                w.last_t = last_t
+            w.last_data_wall = time.monotonic()
+            self._update_lag(vessel_id, w)
+        self._wake.set()
+
+    def request_pass(self, vessel_id: str) -> None:
+        """Run a pass soon even without new data (e.g. a new route)."""
+        with self._lock:
+            w = self._work.setdefault(vessel_id, VesselWork())
+            w.processed_t = None if w.processed_t is None else w.processed_t - self.settings.update_interval_s
+        self._wake.set()
+
+    def status(self, vessel_id: str) -> dict[str, Any] | None:
+        with self._lock:
+            w = self._work.get(vessel_id)
+            return w.status() if w else None
+
+    def last_prediction(self, vessel_id: str) -> dict[str, Any] | None:
+        with self._lock:
+            w = self._work.get(vessel_id)
+            return w.last_prediction if w else None
+
+    def predict(self, job: dict[str, Any]) -> Future:
+        """An on-demand prediction in the prediction process (never behind the estimators)."""
+        return self._submit(self._prediction_pool, compute.prediction, job, prediction_pool=True)
+
+    # --- scheduling ----------------------------------------------------------------------------
+    def _update_lag(self, vessel_id: str, w: VesselWork) -> None:
+        lag = w.status()["lag_s"]
+        if lag is not None:
+            self.metrics.set("asv_twin_worker_lag_seconds", lag, vessel=vessel_id)
+
+    def _due(self, w: VesselWork, now: float) -> bool:
+        if w.in_flight or w.last_t is None:
+            return False
+        if w.processed_t is None:
+            return True
+        new = w.last_t - w.processed_t
+        if new <= 0.0:
+            return False
+        # enough new vessel time, or the stream paused (process what there is)
+        return new >= self.settings.update_interval_s or now - w.last_data_wall > 2.0
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(timeout=0.5)
+            self._wake.clear()
+            now = time.monotonic()
+            with self._lock:
+                due = [vid for vid, w in self._work.items() if self._due(w, now)]
+                for vid in due:
+                    self._work[vid].in_flight = True
+                self.metrics.set("asv_twin_worker_queue", sum(w.in_flight for w in self._work.values()))
+            for vid in due:
+                try:
+                    self._start_pass(vid)
+                except Exception as exc:  # noqa: BLE001 - one vessel's fault stays with it
+                    self._fault(vid, exc)
+
+    def _start_pass(self, vessel_id: str) -> None:
+        vessel = self.repo.get_vessel(vessel_id)
+        rev = self.repo.latest_revision(vessel_id)
+        if vessel is None or rev is None:
+            self.remove_vessel(vessel_id)
+            return
+        last_t = self._work[vessel_id].last_t or 0.0
+        samples = self.repo.telemetry_window(vessel_id, since=last_t - self.settings.window_s - 1.0)
+        if len(samples) < 2:
+            with self._lock:
+                w = self._work.get(vessel_id)
+                if w:
+                    w.in_flight = False
+            return
+        s = self.settings
+        job = {"previous": rev["body"], "samples": samples, "route": vessel["route"],
+               "config": {"window_s": s.window_s, "estimation_interval_s": s.estimation_interval_s}}
+        fut = self._submit(self._pool, compute.twin_pass, job)
+        fut.add_done_callback(lambda f, vid=vessel_id, r=rev["revision"]: self._finish(vid, r, f))
+
+    def _submit(self, pool: ProcessPoolExecutor, fn, job: dict[str, Any], prediction_pool: bool = False) -> Future:
+        try:
+            return pool.submit(fn, job)
+        except BrokenProcessPool:
+            log.error("worker process pool broke; starting a new one")
+            new = self._new_pool(1 if prediction_pool else self.settings.workers)
+            if prediction_pool:
+                self._prediction_pool = new
+            else:
+                self._pool = new
+            return new.submit(fn, job)
+
+    def _finish(self, vessel_id: str, base_revision: int, fut: Future) -> None:
+        try:
+            result = fut.result()
+            if result["revision"] is None:
+                with self._lock:
+                    w = self._work.get(vessel_id)
+                    if w:
+                        w.in_flight = False
+                return
+            body = result["revision"]
+            stored = self.repo.add_revision(vessel_id, body, body.get("t_s"))
+            self.metrics.inc("asv_twin_worker_passes_total")
+            self.metrics.inc("asv_twin_worker_pass_seconds_sum", result["elapsed_s"])
+            self.metrics.inc("asv_twin_nmpc_solves_total", result.get("solves", 0))
+            self.metrics.inc("asv_twin_nmpc_solve_failures_total", result.get("solver_failures", 0))
+            with self._lock:
+                w = self._work.get(vessel_id)
+                if w is not None:
+                    w.in_flight = False
+                    w.processed_t = body.get("t_s")
+                    w.passes += 1
+                    w.last_error = None
+                    w.last_pass_s = result["elapsed_s"]
+                    w.last_prediction = result.get("prediction")
+                    self._update_lag(vessel_id, w)
+            if stored is None:
+                return
+            revision, updated_at = stored
+            self.metrics.inc("asv_twin_revisions_total")
+            if self.hub is not None:
+                self.hub.publish_threadsafe(vessel_id, {"type": "twin", "revision": revision, "updated_at": updated_at,
+                                                        **twin_message(body)})
+                if result.get("prediction") is not None:
+                    self.hub.publish_threadsafe(vessel_id, {"type": "prediction", "revision": revision,
+                                                            **result["prediction"]})
+            self.rerun.submit(vessel_id, "revision", {"revision": body, "revision_number": revision,
+                                                      "prediction": result.get("prediction"), "trail": result.get("trail")})
+        except Exception as exc:  # noqa: BLE001
+            self._fault(vessel_id, exc)
+        finally:
+            self._wake.set()
+
+    def _fault(self, vessel_id: str, exc: BaseException) -> None:
+        log.error("online twin pass for vessel %s failed: %s", vessel_id, exc, exc_info=exc)
+        self.metrics.inc("asv_twin_worker_faults_total", vessel=vessel_id)
+        with self._lock:
+            w = self._work.get(vessel_id)
+            if w is not None:
+                w.in_flight = False
+                w.faults += 1
+                w.last_error = f"{type(exc).__name__}: {exc}"[:500]
+                # try again after the next interval of data, not in a tight loop
+                w.processed_t = w.last_t
+
+
+def twin_message(body: dict[str, Any]) -> dict[str, Any]:
+    """The API view of a stored revision body (the parts a client reads)."""
+    from twin_core.vessel import VesselParams
+
+    return {
+        "t_s": body.get("t_s"),
+        "params": VesselParams.from_dict(body["params"]).to_grouped(),
+        "estimator": body.get("estimator", "nominal"),
+        "uncertainty": body.get("uncertainty"),
+        "disturbance_estimate": body.get("disturbance_estimate", [0.0, 0.0, 0.0]),
+        "prediction_error": body.get("prediction_error") or {},
+        "drift_detected": bool(body.get("drift_detected", False)),
+    }

@@ -1,0 +1,427 @@
+"""The online twin of one vessel: from streamed telemetry to the published model and weights.
+
+One :func:`update` call is one worker pass over a vessel's telemetry window:
+
+1. the disturbance observer runs over the window with the published model;
+2. the published model's open-loop prediction error on the latest data (30 s replays, as in
+   :func:`twin_core.identification.open_loop_error`, with the observer's estimate held over each)
+   is measured and compared with the error it had when it was published: a rise beyond
+   ``drift_ratio`` flags drift, and the estimators then look at the data since its onset only;
+3. when an estimation is due (every ``estimation_interval_s`` of vessel time, at once on drift),
+   the least-squares estimator and, with a route, the DRL model policy each propose a model; the
+   one that predicts the window best replaces the published model if it beats it by
+   ``min_improvement``. Parameters the data do not excite keep their prior (the published model),
+   and ``uncertainty.identified`` says which ones the data determined;
+4. with a route, the weights policy recommends Q, R, W for the latest state (eq. 11 -> eq. 17-19);
+   without one the manual baseline weights stand.
+
+The state carried from one pass to the next is the previous :class:`TwinRevision` only (plus the
+telemetry itself), so a restarted worker resumes from the last stored revision.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from twin_core.guidance import LOSGuidance, Route, cross_track
+from twin_core.identification import Estimate, LeastSquaresEstimator, TelemetryWindow, open_loop_error
+from twin_core.nmpc import NMPCWeights
+from twin_core.observer import DisturbanceObserver
+from twin_core.vessel import PARAM_NAMES, VesselParams
+
+ESTIMATORS = ("nominal", "least_squares", "drl")
+
+
+@dataclass(frozen=True)
+class TwinConfig:
+    """How the online twin treats a vessel's telemetry (vessel time, seconds)."""
+
+    window_s: float = 300.0  # telemetry the estimators see
+    error_window_s: float = 120.0  # latest telemetry the prediction error is measured on
+    min_window_s: float = 60.0  # no estimation on less
+    estimation_interval_s: float = 60.0
+    estimation_rate_hz: float = 10.0  # faster telemetry is decimated to this before estimation
+    prediction_horizon_s: float = 30.0
+    prediction_stride_s: float = 10.0
+    #: drift: the published model's error on the latest data over its error when it was published
+    drift_ratio: float = 1.5
+    drift_min_error_m: float = 1.0  # ... and at least this much (noise alone gives tenths of a metre)
+    #: a proposed model replaces the published one only if its error is below this fraction of it
+    min_improvement: float = 0.95
+    prior_rel_std: float = 0.5
+    max_gap_s: float = 5.0  # a longer gap in the telemetry starts a new window
+    #: which prediction error drift detection and model selection use: "with_disturbance_m" (the
+    #: model and the observer's disturbance estimate, what the NMPC predicts) or "model_m"
+    score: str = "model_m"
+
+    def __post_init__(self) -> None:
+        for name in ("window_s", "error_window_s", "min_window_s", "estimation_interval_s", "estimation_rate_hz",
+                     "prediction_horizon_s", "prediction_stride_s", "max_gap_s"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.score not in ("with_disturbance_m", "model_m"):
+            raise ValueError(f"score must be 'with_disturbance_m' or 'model_m', got {self.score!r}")
+        if self.min_window_s > self.window_s:
+            raise ValueError("min_window_s must not exceed window_s")
+
+
+@dataclass
+class TwinRevision:
+    """What the twin publishes; also all the state the next :func:`update` needs."""
+
+    params: VesselParams
+    weights: NMPCWeights
+    disturbance_estimate: np.ndarray  # body frame [N, N, N m]
+    estimator: str = "nominal"
+    uncertainty: dict[str, Any] | None = None
+    prediction_error: dict[str, Any] = field(default_factory=dict)
+    drift_detected: bool = False
+    t_s: float | None = None  # vessel time of the last sample this revision has seen
+    last_estimation_t_s: float | None = None
+    reference_error_m: float | None = None  # published model's error when it was published
+    window_start_t_s: float | None = None  # after drift: estimation windows start here
+    candidates: dict[str, Any] = field(default_factory=dict)  # the last estimation's proposals
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "params": self.params.to_dict(),
+            "weights": self.weights.to_dict(),
+            "disturbance_estimate": [float(v) for v in self.disturbance_estimate],
+            "estimator": self.estimator,
+            "uncertainty": self.uncertainty,
+            "prediction_error": self.prediction_error,
+            "drift_detected": bool(self.drift_detected),
+            "t_s": self.t_s,
+            "last_estimation_t_s": self.last_estimation_t_s,
+            "reference_error_m": self.reference_error_m,
+            "window_start_t_s": self.window_start_t_s,
+            "candidates": self.candidates,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "TwinRevision":
+        w = data["weights"]
+        return cls(
+            params=VesselParams.from_dict(data["params"]),
+            weights=NMPCWeights(Q=w["Q"], R=w["R"], W=w["W"]),
+            disturbance_estimate=np.asarray(data.get("disturbance_estimate", [0.0, 0.0, 0.0]), float),
+            estimator=data.get("estimator", "nominal"),
+            uncertainty=data.get("uncertainty"),
+            prediction_error=dict(data.get("prediction_error") or {}),
+            drift_detected=bool(data.get("drift_detected", False)),
+            t_s=data.get("t_s"),
+            last_estimation_t_s=data.get("last_estimation_t_s"),
+            reference_error_m=data.get("reference_error_m"),
+            window_start_t_s=data.get("window_start_t_s"),
+            candidates=dict(data.get("candidates") or {}),
+        )
+
+    @classmethod
+    def initial(cls, params: VesselParams) -> "TwinRevision":
+        return cls(params=params, weights=NMPCWeights.baseline(), disturbance_estimate=np.zeros(3))
+
+
+# ---------------------------------------------------------------------------------------------
+# Telemetry windows
+# ---------------------------------------------------------------------------------------------
+
+def contiguous_tail(t_s: np.ndarray, max_gap_s: float) -> int:
+    """Index where the last stretch without a gap longer than ``max_gap_s`` begins."""
+    gaps = np.flatnonzero(np.diff(t_s) > max_gap_s)
+    return int(gaps[-1] + 1) if gaps.size else 0
+
+
+def decimate(t_s: np.ndarray, states: np.ndarray, inputs: np.ndarray, rate_hz: float) -> TelemetryWindow:
+    """Every k-th sample so that the rate is at most ``rate_hz`` (inputs are piecewise constant,
+    so picking samples keeps them exact; states are instantaneous measurements)."""
+    dt = float(np.median(np.diff(t_s))) if t_s.size > 1 else 1.0
+    k = max(int(math.floor((1.0 / rate_hz) / dt + 1e-9)), 1)
+    return TelemetryWindow(t_s[::k], states[::k], inputs[::k])
+
+
+def resample_1hz(window: TelemetryWindow) -> TelemetryWindow:
+    """The sample at (or just after) each whole second: the agent's 1 s step."""
+    t = window.t_s
+    grid = np.arange(math.ceil(t[0]), math.floor(t[-1]) + 1.0)
+    idx = np.unique(np.clip(np.searchsorted(t, grid - 1e-6), 0, t.size - 1))
+    return TelemetryWindow(t[idx], window.states[idx], window.inputs[idx])
+
+
+def nearest_leg(route: Route, point: Sequence[float]) -> int:
+    """The leg whose segment is closest to ``point`` (where guidance resumes mid-route)."""
+    best, best_d = 0, math.inf
+    for i in range(route.n_legs):
+        a, b = route.leg(i)
+        s, e = cross_track(point, a, b)
+        length = float(np.hypot(*(b - a)))
+        d = abs(e) if 0.0 <= s <= length else min(math.hypot(point[0] - a[0], point[1] - a[1]),
+                                                  math.hypot(point[0] - b[0], point[1] - b[1]))
+        if d < best_d:
+            best, best_d = i, d
+    return best
+
+
+def path_observations(route: Route, window: TelemetryWindow) -> np.ndarray:
+    """Eq. (11) at every sample of a 1 Hz window, guidance resumed at the nearest leg."""
+    from twin_core.rl.observation import path_observation
+
+    guidance = LOSGuidance(route)
+    guidance.leg_index = nearest_leg(route, window.states[0, :2])
+    out = []
+    prev_t = window.t_s[0]
+    for t, x in zip(window.t_s, window.states):
+        g = guidance.update(x, dt_s=max(float(t - prev_t), 1e-3))
+        prev_t = t
+        out.append(path_observation(x, g, route))
+    return np.array(out)
+
+
+# ---------------------------------------------------------------------------------------------
+# Policies (loaded once per process by whoever runs the twin)
+# ---------------------------------------------------------------------------------------------
+
+class WeightsAdvisor:
+    """A ``weights``-mode policy: recommended NMPC weights for a state on a route."""
+
+    def __init__(self, policy_path: str) -> None:
+        from twin_core.rl.actions import N_WEIGHT_ACTIONS, weights_from_action
+        from twin_core.rl.training import load_policy
+
+        self.policy, self.env_config, _card = load_policy(policy_path)
+        if not self.env_config.controls_weights:
+            raise ValueError(f"policy {policy_path} of mode {self.env_config.mode!r} does not set weights")
+        self._n = N_WEIGHT_ACTIONS
+        self._map = weights_from_action
+
+    def recommend(self, route: Route, window: TelemetryWindow) -> NMPCWeights:
+        obs = path_observations(route, resample_1hz(window))[-1]
+        if self.env_config.residual_observation:
+            obs = np.concatenate([obs, np.zeros(self.env_config.observation_size() - obs.size)])
+        action, _ = self.policy.predict(obs.astype(np.float32), deterministic=True)
+        a01 = (np.clip(np.asarray(action, float)[: self._n], -1.0, 1.0) + 1.0) / 2.0
+        return self._map(a01, self.env_config.weight_bounds)
+
+
+# ---------------------------------------------------------------------------------------------
+# One pass
+# ---------------------------------------------------------------------------------------------
+
+def observed_disturbance(params: VesselParams, window: TelemetryWindow) -> np.ndarray:
+    """The disturbance observer's estimate (n, 3) at every sample of the window, run with ``params``
+    from a zero estimate at the window's start (it settles within about 10 s)."""
+    observer = DisturbanceObserver(params)
+    observer.reset(window.states[0, 3:])
+    out = np.zeros((window.t_s.size, 3))
+    out[0] = observer.estimate
+    for i in range(1, window.t_s.size):
+        observer.update(window.states[i, 3:], window.inputs[i - 1], float(window.t_s[i] - window.t_s[i - 1]))
+        out[i] = observer.estimate
+    return out
+
+
+def prediction_errors(params: VesselParams, window: TelemetryWindow, cfg: TwinConfig,
+                      d_hat: np.ndarray | None = None) -> dict[str, float | None]:
+    """Mean end-position errors (m) of ``cfg.prediction_horizon_s`` open-loop replays on the window:
+    the model alone (``model_m``, the rl issue's twin-fidelity measure) and the model with the
+    observer's disturbance estimate held over each replay (``with_disturbance_m``: what the twin
+    and its NMPC actually predict). None where the window holds no whole replay."""
+    d = observed_disturbance(params, window) if d_hat is None else d_hat
+    out: dict[str, float | None] = {}
+    for key, dist in (("model_m", None), ("with_disturbance_m", d)):
+        e = open_loop_error(params, window, cfg.prediction_horizon_s, cfg.prediction_stride_s, disturbance=dist)
+        out[key] = float(np.mean(e)) if e.size else None
+    return out
+
+
+def _tail(window: TelemetryWindow, seconds: float) -> TelemetryWindow:
+    start = int(np.searchsorted(window.t_s, window.t_s[-1] - seconds - 1e-9))
+    start = min(start, window.t_s.size - 2)
+    return TelemetryWindow(window.t_s[start:], window.states[start:], window.inputs[start:])
+
+
+def _uncertainty(est: Estimate) -> dict[str, Any]:
+    return {"std": dict(zip(PARAM_NAMES, [float(v) for v in est.std])),
+            "identified": dict(zip(PARAM_NAMES, [bool(v) for v in est.identified])),
+            "not_excited": [n for n, ok in zip(PARAM_NAMES, est.identified) if not ok]}
+
+
+def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: np.ndarray,
+           route: Route | None = None, config: TwinConfig | None = None,
+           drl_estimator: Any | None = None, weights_advisor: WeightsAdvisor | None = None,
+           force_estimation: bool = False) -> TwinRevision | None:
+    """One worker pass (see the module docstring) over the telemetry ``t_s`` (n), ``states``
+    (n, 6), ``inputs`` (n, 2), oldest first, covering at least the last ``config.window_s``.
+    Returns the next revision, or None when there is nothing new since ``previous``."""
+    cfg = config or TwinConfig()
+    t_s = np.asarray(t_s, float)
+    states = np.asarray(states, float).reshape(-1, 6)
+    inputs = np.asarray(inputs, float).reshape(-1, 2)
+    if t_s.size < 2 or (previous.t_s is not None and t_s[-1] <= previous.t_s):
+        return None
+    start_t = t_s[-1] - cfg.window_s
+    if previous.window_start_t_s is not None:  # drift: only what came after its onset
+        start_t = max(start_t, previous.window_start_t_s)
+    start = max(contiguous_tail(t_s, cfg.max_gap_s), int(np.searchsorted(t_s, start_t - 1e-9)))
+    start = min(start, t_s.size - 2)
+    window = decimate(t_s[start:], states[start:], inputs[start:], cfg.estimation_rate_hz)
+    span = float(window.t_s[-1] - window.t_s[0])
+
+    # 1-2. the published model, with its disturbance observer, on the latest data
+    d_hat = observed_disturbance(previous.params, window)
+    recent = _tail(window, cfg.error_window_s)
+    errors = prediction_errors(previous.params, recent, cfg, d_hat[-recent.t_s.size:])
+    err = errors[cfg.score]
+    reference = previous.reference_error_m
+    drift = False
+    if err is not None and reference is not None:
+        drift = err > max(cfg.drift_ratio * reference, reference + cfg.drift_min_error_m)
+    window_start = previous.window_start_t_s
+    if drift and not previous.drift_detected:
+        window_start = float(recent.t_s[0])  # the estimators look at the drifted data only
+
+    params, estimator, uncertainty = previous.params, previous.estimator, previous.uncertainty
+    candidates = previous.candidates
+    last_est = previous.last_estimation_t_s
+    reference_next = reference if reference is not None else err
+    due = last_est is None or window.t_s[-1] - last_est >= cfg.estimation_interval_s
+    if drift and window_start is not None:
+        window = decimate(*_since(t_s, states, inputs, window_start), cfg.estimation_rate_hz)
+        span = float(window.t_s[-1] - window.t_s[0])
+    if span >= cfg.min_window_s and (due or drift or force_estimation):
+        # 3. estimation on the window; candidates compete on the window with the published model
+        last_est = float(window.t_s[-1])
+        proposals: dict[str, tuple[VesselParams, Estimate]] = {}
+        ls = LeastSquaresEstimator(prior=previous.params, prior_rel_std=cfg.prior_rel_std).update(window)
+        proposals["least_squares"] = (ls.params, ls)
+        if drl_estimator is not None and route is not None:
+            w1 = resample_1hz(window)
+            w1.path_observations = path_observations(route, w1)
+            est = drl_estimator.update(w1)
+            proposals["drl"] = (est.params, est)
+        scores = {"published": prediction_errors(previous.params, window, cfg)[cfg.score]}
+        for name, (p, _e) in proposals.items():
+            scores[name] = prediction_errors(p, window, cfg)[cfg.score]
+        candidates = {"score": cfg.score, "scores_m": scores, "window_s": span,
+                      "params": {k: p.to_dict() for k, (p, _e) in proposals.items()}}
+        best = min(proposals, key=lambda k: math.inf if scores[k] is None else scores[k])
+        current = scores["published"]
+        if scores[best] is not None and current is not None and scores[best] < cfg.min_improvement * current:
+            params, estimator = proposals[best][0], best
+            uncertainty = _uncertainty(proposals[best][1])
+            d_hat = observed_disturbance(params, window)
+            tail = _tail(window, cfg.error_window_s)
+            errors = prediction_errors(params, tail, cfg, d_hat[-tail.t_s.size:])
+            err = errors[cfg.score]
+            reference_next = err if err is not None else scores[best]
+            drift = False
+            if span >= cfg.window_s - 1e-6:
+                window_start = None
+        elif reference is None:
+            reference_next = current
+        if uncertainty is None:
+            uncertainty = _uncertainty(ls)
+        # what this window excites, whichever model is published
+        uncertainty = {**uncertainty, "excited_now": [n for n, ok in zip(PARAM_NAMES, ls.identified) if ok]}
+    if window_start is not None and window.t_s[-1] - window_start >= cfg.window_s:
+        window_start = None  # the window holds only post-drift data anyway
+
+    # 4. weights
+    weights = previous.weights
+    if weights_advisor is not None and route is not None:
+        weights = weights_advisor.recommend(route, window)
+
+    prediction = {"horizon_s": cfg.prediction_horizon_s, "score": cfg.score, "position_m": err,
+                  **errors, "reference_m": reference_next, "window_s": float(recent.t_s[-1] - recent.t_s[0])}
+    return TwinRevision(
+        params=params, weights=weights, disturbance_estimate=d_hat[-1], estimator=estimator, uncertainty=uncertainty,
+        prediction_error=prediction, drift_detected=bool(drift), t_s=float(t_s[-1]), last_estimation_t_s=last_est,
+        reference_error_m=reference_next, window_start_t_s=window_start, candidates=candidates,
+    )
+
+
+def _since(t_s: np.ndarray, states: np.ndarray, inputs: np.ndarray, t0: float):
+    i = min(int(np.searchsorted(t_s, t0 - 1e-9)), t_s.size - 2)
+    return t_s[i:], states[i:], inputs[i:]
+
+
+def damping_force_error(estimate: VesselParams, truth: VesselParams, nu: np.ndarray) -> np.ndarray:
+    """Relative error per axis (surge, sway, yaw) of the damping force D(nu) nu at the velocities
+    ``nu`` (n, 3) sailed: rms(estimate - truth) / rms(truth). What the data can tell apart; the
+    individual linear/quadratic/cubic coefficients at one speed cannot be."""
+    from twin_core.vessel import damping_matrix
+
+    nu = np.asarray(nu, float).reshape(-1, 3)
+    f_est = np.array([damping_matrix(estimate, n) @ n for n in nu])
+    f_true = np.array([damping_matrix(truth, n) @ n for n in nu])
+    return np.sqrt(np.mean((f_est - f_true) ** 2, axis=0)) / np.maximum(np.sqrt(np.mean(f_true ** 2, axis=0)), 1e-12)
+
+
+@dataclass
+class Prediction:
+    t_s: np.ndarray  # (N+1,)
+    states: np.ndarray  # (N+1, 6)
+    inputs: np.ndarray  # (N, 2)
+    solver_status: str
+    solver_failures: int
+    solves: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"t": self.t_s.tolist(), "states": self.states.tolist(), "inputs": self.inputs.tolist(),
+                "solver_status": self.solver_status, "solver_failures": self.solver_failures}
+
+
+def predict(nmpc: Any, revision: TwinRevision, state: Sequence[float], t_s: float, route: Route | None,
+            horizon: int) -> Prediction:
+    """The NMPC's predicted trajectory from ``state`` with the twin's model, weights and
+    disturbance estimate. ``horizon`` steps of the NMPC's dt: up to its own horizon this is the
+    solution's plan; beyond it, the receding-horizon loop run on the twin model (one solve per step).
+    References from LOS guidance on the route, resumed at the nearest leg; without a route, hold the
+    current heading and speed."""
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    x = np.asarray(state, float).reshape(6).copy()
+    dt = nmpc.config.dt_s
+    nmpc.reset()
+    nmpc.set_model(revision.params)
+    nmpc.set_weights(revision.weights)
+    nmpc.set_disturbance(revision.disturbance_estimate)
+    nmpc.set_obstacles([])
+    guidance = None
+    if route is not None:
+        guidance = LOSGuidance(route)
+        guidance.leg_index = nearest_leg(route, x[:2])
+    hold = (float(x[2]), float(x[3]))
+
+    def refs(xk: np.ndarray) -> tuple[float, float]:
+        if guidance is None:
+            return hold
+        g = guidance.update(xk, dt)
+        return g.psi_des_rad, g.u_des_mps
+
+    first = nmpc.solve(x, *refs(x))
+    failures, solves = int(not first.success), 1
+    n_plan = nmpc.config.horizon
+    if horizon <= n_plan:
+        states, inputs = first.states[: horizon + 1], first.inputs[:horizon]
+    else:
+        from twin_core.vessel import step as vessel_step
+
+        states, inputs = [x.copy()], []
+        sol = first
+        for k in range(horizon):
+            if k > 0:
+                sol = nmpc.solve(x, *refs(x))
+                solves += 1
+                failures += int(not sol.success)
+            tau = sol.tau
+            x = vessel_step(revision.params, x, tau, dt, d=revision.disturbance_estimate, substeps=4)
+            states.append(x.copy())
+            inputs.append(np.asarray(tau, float))
+        states, inputs = np.array(states), np.array(inputs)
+    t = t_s + dt * np.arange(len(states))
+    return Prediction(t, np.asarray(states), np.asarray(inputs), first.status if first.success else f"failed: {first.status}",
+                      failures, solves)
