@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import secrets
-import socket
-import subprocess
 import sys
-import time
 from pathlib import Path
+
+from clients.local_service import free_port, wait_healthy  # noqa: F401 - re-exported for scripts
 
 
 def _step(text: str) -> tuple[float, float]:
@@ -64,46 +62,18 @@ def register_demo(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=demo)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_healthy(url: str, timeout_s: float = 120.0, proc: subprocess.Popen | None = None) -> None:
-    import httpx
-
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc is not None and proc.poll() is not None:
-            raise RuntimeError(f"the service exited with code {proc.returncode}")
-        try:
-            if httpx.get(f"{url}/healthz", timeout=2.0).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        time.sleep(0.3)
-    raise TimeoutError(f"no healthy service at {url} within {timeout_s} s")
-
-
 def demo(args: argparse.Namespace) -> int:
     from clients.fleet import ROW_HEADER, final_table, format_row, sail_fleet
     from clients.simulated_vessel import FoulingSchedule, SimulatedVesselConfig
 
+    from clients.local_service import LocalService
+
     data = Path(args.data_dir).resolve()
-    port = args.port or free_port()
-    url = f"http://127.0.0.1:{port}"
-    token = "adm_" + secrets.token_urlsafe(24)
-    env = {**os.environ, "ASV_TWIN_DATA_DIR": str(data), "ASV_TWIN_ADMIN_TOKEN": token, "ASV_TWIN_RERUN": "save",
-           "ASV_TWIN_HOST": "127.0.0.1", "ASV_TWIN_PORT": str(port)}
-    log_path = data / "service.log"
-    data.mkdir(parents=True, exist_ok=True)
-    print(f"starting the service on {url} (store {data / 'asv-twin.db'}, log {log_path})", flush=True)
-    with open(log_path, "w") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "service.app:app", "--host", "127.0.0.1", "--port",
-                                 str(port)], env=env, stdout=log, stderr=subprocess.STDOUT)
-    try:
-        wait_healthy(url, proc=proc)
+    service = LocalService(data, env={"ASV_TWIN_RERUN": "save"}, port=args.port or None, log_path=data / "service.log")
+    print(f"starting the service on {service.url} (store {data / 'asv-twin.db'}, log {service.log_path})", flush=True)
+    if service.log_path.exists():
+        service.log_path.unlink()
+    with service:
         duration = args.wall_s * args.speedup
         vessels = [
             ("demo-gradual", SimulatedVesselConfig(seed=11, disturbances=args.disturbances,
@@ -114,15 +84,9 @@ def demo(args: argparse.Namespace) -> int:
         print("demo-gradual: damping +60% per hour; demo-step: +30% at t = 120 s. "
               f"{duration:.0f} s of vessel time at {args.speedup:g}x.\n", flush=True)
         print(ROW_HEADER, flush=True)
-        fleet = sail_fleet(url, token, vessels, duration, args.speedup, poll_s=10.0,
+        fleet = sail_fleet(service.url, service.admin_token, vessels, duration, args.speedup, poll_s=10.0,
                            on_row=lambda vid, row: print(format_row(vid, row), flush=True) if int(row["t_s"]) % 60 == 0 else None)
         print(final_table(fleet), flush=True)
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
     rrds = sorted((data / "rerun").glob("*.rrd"))
     print("\nRerun recordings (one per vessel):")
     for p in rrds:

@@ -213,21 +213,24 @@ async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query
 @router.websocket("/v1/vessels/{vessel_id}/stream")
 async def stream(websocket: WebSocket, vessel_id: str) -> None:
     """A JSON message on every new revision (``type: twin``) and prediction (``type: prediction``).
-    Token: ``Authorization: Bearer`` or ``?token=``. The client may send ``{"since": revision}`` to
-    get the stored revisions after that one first."""
+    Token: ``Authorization: Bearer`` or ``?token=``; refused with close code 4401, 4403 or 4404.
+    The client may send ``{"since": revision}`` to get the stored revisions after that one first."""
     svc: Services = websocket.app.state.services
     token = _bearer(websocket.headers.get("authorization")) or websocket.query_params.get("token")
     who = svc.tokens.identify(token)
+    # accepted, then closed with an application code (4000 + the HTTP status): a browser's
+    # WebSocket sees close codes, never the status of a refused handshake
+    refusal = None
     if who is None:
-        await websocket.close(code=4401, reason="missing or invalid token")
-        return
-    if not who.may_access(vessel_id):
-        await websocket.close(code=4403, reason=f"this token is not for vessel {vessel_id!r}")
-        return
-    if svc.repo.get_vessel(vessel_id) is None:
-        await websocket.close(code=4404, reason=f"vessel {vessel_id!r} is not registered")
-        return
+        refusal = (4401, "missing or invalid token")
+    elif not who.may_access(vessel_id):
+        refusal = (4403, f"this token is not for vessel {vessel_id!r}")
+    elif svc.repo.get_vessel(vessel_id) is None:
+        refusal = (4404, f"vessel {vessel_id!r} is not registered")
     await websocket.accept()
+    if refusal is not None:
+        await websocket.close(code=refusal[0], reason=refusal[1])
+        return
     queue = svc.hub.subscribe(vessel_id)
 
     async def receive() -> None:

@@ -15,6 +15,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy import select
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.auth import TokenBook
 from service.db import make_engine, vessels
@@ -110,6 +111,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             m.inc("asv_twin_samples_rejected_total")
         message = "; ".join(f"{e['field']}: {e['msg']}" for e in errors[:5])
         return JSONResponse(status_code=422, content={"detail": errors, "message": message})
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException):
+        return JSONResponse(status_code=exc.status_code, content={"detail": exc.detail, "message": str(exc.detail)},
+                            headers=getattr(exc, "headers", None))
 
     @app.middleware("http")
     async def _observe(request: Request, call_next):

@@ -297,6 +297,9 @@ def _build_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]
 
 _SOLVER_CACHE: dict[str, tuple[Any, _Layout, dict[str, np.ndarray]]] = {}
 _SOLVER_LOCK = threading.Lock()
+#: one lock per cached solver: a CasADi Function keeps its work memory and stats() per object, so
+#: NMPC instances that share it in one process (threads) must not call it at the same time
+_CALL_LOCKS: dict[str, threading.Lock] = {}
 _FORMULATION_MODULES = ("nmpc.py", "vessel.py", "colav.py")
 
 
@@ -346,6 +349,7 @@ def get_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]:
         if key not in _SOLVER_CACHE:
             started = time.perf_counter()
             _SOLVER_CACHE[key] = _load_or_build(cfg)
+            _CALL_LOCKS[key] = threading.Lock()
             log.info("NMPC solver %s ready in %.2f s", key, time.perf_counter() - started)
         return _SOLVER_CACHE[key]
 
@@ -379,6 +383,7 @@ class NMPC:
     ) -> None:
         self.config = config or NMPCConfig()
         self.solver, self._lay, self._const = get_solver(self.config)
+        self._call_lock = _CALL_LOCKS[self.config.structure_key()]
         self.params = params or VesselParams.telemetron()
         self.limits = limits or self.params.limits
         self.weights = weights or NMPCWeights.baseline()
@@ -482,9 +487,10 @@ class NMPC:
         w0 = self._initial_guess(x0)
         started = time.perf_counter()
         try:
-            out = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self._const["lbg"], ubg=self._const["ubg"],
-                              lam_x0=self._lam_x0, lam_g0=self._lam_g0)
-            stats = self.solver.stats()
+            with self._call_lock:
+                out = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self._const["lbg"], ubg=self._const["ubg"],
+                                  lam_x0=self._lam_x0, lam_g0=self._lam_g0)
+                stats = self.solver.stats()
         except Exception as exc:  # noqa: BLE001 - a solver crash must never stop the loop
             elapsed = 1e3 * (time.perf_counter() - started)
             return self._fallback(f"solver exception: {exc}", 0, elapsed, x0)

@@ -44,7 +44,9 @@ class TwinConfig:
     error_window_s: float = 120.0  # latest telemetry the prediction error is measured on
     min_window_s: float = 60.0  # no estimation on less
     estimation_interval_s: float = 60.0
-    estimation_rate_hz: float = 10.0  # faster telemetry is decimated to this before estimation
+    #: faster telemetry is decimated to this before the pass (5 Hz: the least-squares fit is as good
+    #: as at 10 Hz on the simulated vessel, in a third of the time)
+    estimation_rate_hz: float = 5.0
     prediction_horizon_s: float = 30.0
     prediction_stride_s: float = 10.0
     #: drift: the published model's error on the latest data over its error when it was published
@@ -197,8 +199,13 @@ class WeightsAdvisor:
         self._n = N_WEIGHT_ACTIONS
         self._map = weights_from_action
 
-    def recommend(self, route: Route, window: TelemetryWindow) -> NMPCWeights:
-        obs = path_observations(route, resample_1hz(window))[-1]
+    def recommend(self, route: Route, state: Sequence[float]) -> NMPCWeights:
+        """Weights for the vessel at ``state`` on ``route`` (guidance resumed at the nearest leg)."""
+        from twin_core.rl.observation import path_observation
+
+        guidance = LOSGuidance(route)
+        guidance.leg_index = nearest_leg(route, state[:2])
+        obs = path_observation(state, guidance.update(state), route)
         if self.env_config.residual_observation:
             obs = np.concatenate([obs, np.zeros(self.env_config.observation_size() - obs.size)])
         action, _ = self.policy.predict(obs.astype(np.float32), deterministic=True)
@@ -223,15 +230,17 @@ def observed_disturbance(params: VesselParams, window: TelemetryWindow) -> np.nd
     return out
 
 
-def prediction_errors(params: VesselParams, window: TelemetryWindow, cfg: TwinConfig,
-                      d_hat: np.ndarray | None = None) -> dict[str, float | None]:
+def prediction_errors(params: VesselParams, window: TelemetryWindow, cfg: TwinConfig, d_hat: np.ndarray | None = None,
+                      keys: Sequence[str] = ("model_m", "with_disturbance_m")) -> dict[str, float | None]:
     """Mean end-position errors (m) of ``cfg.prediction_horizon_s`` open-loop replays on the window:
     the model alone (``model_m``, the rl issue's twin-fidelity measure) and the model with the
     observer's disturbance estimate held over each replay (``with_disturbance_m``: what the twin
     and its NMPC actually predict). None where the window holds no whole replay."""
-    d = observed_disturbance(params, window) if d_hat is None else d_hat
     out: dict[str, float | None] = {}
-    for key, dist in (("model_m", None), ("with_disturbance_m", d)):
+    for key in keys:
+        dist = None
+        if key == "with_disturbance_m":
+            dist = observed_disturbance(params, window) if d_hat is None else d_hat
         e = open_loop_error(params, window, cfg.prediction_horizon_s, cfg.prediction_stride_s, disturbance=dist)
         out[key] = float(np.mean(e)) if e.size else None
     return out
@@ -302,9 +311,9 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
             w1.path_observations = path_observations(route, w1)
             est = drl_estimator.update(w1)
             proposals["drl"] = (est.params, est)
-        scores = {"published": prediction_errors(previous.params, window, cfg)[cfg.score]}
+        scores = {"published": prediction_errors(previous.params, window, cfg, keys=(cfg.score,))[cfg.score]}
         for name, (p, _e) in proposals.items():
-            scores[name] = prediction_errors(p, window, cfg)[cfg.score]
+            scores[name] = prediction_errors(p, window, cfg, keys=(cfg.score,))[cfg.score]
         candidates = {"score": cfg.score, "scores_m": scores, "window_s": span,
                       "params": {k: p.to_dict() for k, (p, _e) in proposals.items()}}
         best = min(proposals, key=lambda k: math.inf if scores[k] is None else scores[k])
@@ -332,7 +341,7 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
     # 4. weights
     weights = previous.weights
     if weights_advisor is not None and route is not None:
-        weights = weights_advisor.recommend(route, window)
+        weights = weights_advisor.recommend(route, states[-1])
 
     prediction = {"horizon_s": cfg.prediction_horizon_s, "score": cfg.score, "position_m": err,
                   **errors, "reference_m": reference_next, "window_s": float(recent.t_s[-1] - recent.t_s[0])}

@@ -1,0 +1,241 @@
+"""Shared pieces of the service benchmarks (benchmarks/ingest.py, benchmarks/twin_latency.py).
+
+* :func:`running_service`: the service (``uvicorn service.app:app``) as a subprocess on 127.0.0.1
+  with its own temporary data dir and admin token, K vessels registered; stopped (and the data
+  dir removed) on exit.
+* :class:`Track`: synthetic but plausible Telemetron telemetry (5 m/s, a gentle weave, 10 Hz),
+  handed out as pre-serialised JSON batches with ``t`` increasing across batches.
+* small helpers: Prometheus scraping, CPU accounting of the service's process tree, percentiles,
+  a Markdown table.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import secrets
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+import httpx
+
+REPO = Path(__file__).resolve().parent.parent
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from clients.cli import free_port, wait_healthy  # noqa: E402
+
+JSON_HEADERS = {"content-type": "application/json"}
+
+
+# --- the service ------------------------------------------------------------------------------
+@dataclass
+class Service:
+    url: str
+    admin_token: str
+    proc: subprocess.Popen
+    data_dir: Path
+    log_path: Path
+    tokens: dict[str, str] = field(default_factory=dict)  # vessel_id -> gateway token
+
+    def headers(self, vessel_id: str | None = None) -> dict[str, str]:
+        token = self.tokens[vessel_id] if vessel_id is not None else self.admin_token
+        return {**JSON_HEADERS, "authorization": f"Bearer {token}"}
+
+    def register(self, vessel_ids: Sequence[str]) -> None:
+        with httpx.Client(base_url=self.url, timeout=30.0) as c:
+            for vid in vessel_ids:
+                r = c.post("/v1/vessels", json={"vessel_id": vid, "model": "telemetron"}, headers=self.headers())
+                if r.status_code != 201:
+                    raise RuntimeError(f"registering {vid}: {r.status_code} {r.text}")
+                self.tokens[vid] = r.json()["gateway_token"]
+
+    def telemetry_count(self, vessel_id: str) -> int:
+        r = httpx.get(f"{self.url}/v1/vessels/{vessel_id}", headers=self.headers(), timeout=60.0)
+        r.raise_for_status()
+        return int(r.json()["telemetry_count"])
+
+    def metrics(self) -> dict[str, float]:
+        """Prometheus text -> {name: value summed over its label sets}."""
+        text = httpx.get(f"{self.url}/metrics", timeout=30.0).text
+        out: dict[str, float] = {}
+        for line in text.splitlines():
+            if not line or line.startswith("#"):
+                continue
+            name_labels, _, value = line.rpartition(" ")
+            name = name_labels.split("{", 1)[0]
+            try:
+                out[name] = out.get(name, 0.0) + float(value)
+            except ValueError:
+                pass
+        return out
+
+    def cpu_seconds(self) -> dict[str, float]:
+        """CPU time (user + system) of the API process and of its children (the twin workers)."""
+        try:
+            import psutil
+        except ImportError:
+            return {}
+        try:
+            p = psutil.Process(self.proc.pid)
+            t = p.cpu_times()
+            api = t.user + t.system
+            workers = 0.0
+            for child in p.children(recursive=True):
+                try:
+                    ct = child.cpu_times()
+                    workers += ct.user + ct.system
+                except psutil.Error:
+                    pass
+            return {"api": api, "workers": workers}
+        except psutil.Error:
+            return {}
+
+    def log_tail(self, n: int = 40) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
+        except OSError:
+            return ""
+
+
+@contextmanager
+def running_service(vessels: Sequence[str] = (), *, synchronous: str = "FULL", env: dict[str, str] | None = None,
+                    startup_timeout_s: float = 180.0, keep_data: bool = False) -> Iterator[Service]:
+    """The service on a free 127.0.0.1 port, in a fresh temporary data dir, ``vessels`` registered."""
+    data_dir = Path(tempfile.mkdtemp(prefix="asv-twin-bench-"))
+    port = free_port()
+    token = "adm_" + secrets.token_urlsafe(24)
+    full_env = {**os.environ, "ASV_TWIN_DATA_DIR": str(data_dir), "ASV_TWIN_ADMIN_TOKEN": token,
+                "ASV_TWIN_RERUN": "off", "ASV_TWIN_SQLITE_SYNCHRONOUS": synchronous.upper(),
+                "ASV_TWIN_HOST": "127.0.0.1", "ASV_TWIN_PORT": str(port), **(env or {})}
+    log_path = data_dir / "service.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "service.app:app", "--host", "127.0.0.1",
+                                 "--port", str(port), "--log-level", "warning"],
+                                cwd=REPO, env=full_env, stdout=log, stderr=subprocess.STDOUT)
+    svc = Service(f"http://127.0.0.1:{port}", token, proc, data_dir, log_path)
+    try:
+        try:
+            wait_healthy(svc.url, startup_timeout_s, proc)
+        except (RuntimeError, TimeoutError):
+            print(svc.log_tail(), file=sys.stderr)
+            raise
+        svc.register(vessels)
+        yield svc
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        if keep_data:
+            print(f"service data and log kept in {data_dir}", file=sys.stderr)
+        else:
+            shutil.rmtree(data_dir, ignore_errors=True)
+
+
+# --- telemetry --------------------------------------------------------------------------------
+class Track:
+    """One vessel's telemetry: surge 5 m/s, a gentle weave (yaw rate 0.03 rad/s amplitude, 60 s
+    period), inputs roughly those that hold Telemetron on it, ``rate_hz`` samples, ``t`` strictly
+    increasing over the whole track. :meth:`next_body` gives the next batch as JSON bytes.
+
+    The motion is periodic in heading, so one period is tabulated (the heading, velocity and input
+    fields as ready JSON fragments, the position offsets as floats) and a sample costs one string
+    format of t, x and y: about 0.1 ms per 100-sample body, far below the HTTP client's cost."""
+
+    U = 5.0
+    R_AMP = 0.03
+    PERIOD_S = 60.0
+
+    def __init__(self, seed: int = 0, rate_hz: float = 10.0, t0: float = 0.0) -> None:
+        if not 0.0 < rate_hz <= 100.0:
+            raise ValueError("rate_hz must be in (0, 100]")
+        self.dt = 1.0 / rate_hz
+        self.k = 0  # next sample index
+        self.t0 = t0
+        self.x0 = 100.0 * seed
+        self.y0 = -50.0 * seed
+        phase = 2.0 * math.pi * ((seed * 0.37) % 1.0)
+        psi0 = ((seed * 1.1) % (2.0 * math.pi)) - math.pi
+        tau_u = (50.0 + 135.0 * self.U) * self.U  # Telemetron surge damping at 5 m/s: (d_l + d_q |u|) u
+        w = 2.0 * math.pi / self.PERIOD_S
+        self.n_period = max(int(round(self.PERIOD_S * rate_hz)), 1)
+        self._tails: list[str] = []
+        self._xoff: list[float] = []
+        self._yoff: list[float] = []
+        x = y = 0.0
+        for j in range(self.n_period):
+            a = w * (j * self.dt) + phase
+            r = self.R_AMP * math.sin(a)
+            psi = psi0 + self.R_AMP / w * (1.0 - math.cos(a))
+            psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
+            v = -0.02 * r / self.R_AMP  # a little sway in the turns
+            r_dot = self.R_AMP * w * math.cos(a)
+            tau_r = 19703.0 * r_dot + (1281.0 + 3224.0 * r * r) * r  # m33 r_dot + D_r(r) r
+            self._tails.append(f'"psi":{psi:.6f},"u":{self.U:.1f},"v":{v:.5f},"r":{r:.6f},'
+                               f'"tau_u":{tau_u:.2f},"tau_r":{tau_r:.3f}}}')
+            self._xoff.append(x)
+            self._yoff.append(y)
+            x += self.U * math.cos(psi) * self.dt
+            y += self.U * math.sin(psi) * self.dt
+        self._dx, self._dy = x, y  # displacement per period
+
+    @property
+    def t(self) -> float:
+        """t of the next sample."""
+        return self.t0 + self.k * self.dt
+
+    def next_body(self, n: int) -> bytes:
+        parts = []
+        dt, t0, n_per = self.dt, self.t0, self.n_period
+        for k in range(self.k, self.k + n):
+            p, j = divmod(k, n_per)
+            parts.append(f'{{"t":{t0 + k * dt:.3f},"x":{self.x0 + p * self._dx + self._xoff[j]:.3f},'
+                         f'"y":{self.y0 + p * self._dy + self._yoff[j]:.3f},{self._tails[j]}')
+        self.k += n
+        return ('{"samples":[' + ",".join(parts) + "]}").encode()
+
+    def next_samples(self, n: int) -> list[dict[str, float]]:
+        return json.loads(self.next_body(n))["samples"]
+
+
+# --- numbers ----------------------------------------------------------------------------------
+def percentile(values: Sequence[float], q: float) -> float:
+    """Linear-interpolated percentile (q in [0, 100]); nan for no values."""
+    if not values:
+        return float("nan")
+    s = sorted(values)
+    pos = (len(s) - 1) * q / 100.0
+    lo = int(math.floor(pos))
+    hi = min(lo + 1, len(s) - 1)
+    return s[lo] + (s[hi] - s[lo]) * (pos - lo)
+
+
+def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    def fmt(v: Any) -> str:
+        if isinstance(v, float):
+            if math.isnan(v):
+                return "n/a"
+            return f"{v:,.0f}" if abs(v) >= 100 else f"{v:.2f}"
+        return str(v)
+
+    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def write_json(path: str | None, data: Any) -> None:
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(data, indent=2) + "\n")
+        print(f"wrote {path}")

@@ -1,0 +1,79 @@
+"""Run the service as a child process on loopback (for the demo, tests and benchmarks)."""
+
+from __future__ import annotations
+
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_healthy(url: str, timeout_s: float = 120.0, proc: subprocess.Popen | None = None) -> None:
+    import httpx
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"the service exited with code {proc.returncode}")
+        try:
+            if httpx.get(f"{url}/healthz", timeout=2.0).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        time.sleep(0.2)
+    raise TimeoutError(f"no healthy service at {url} within {timeout_s} s")
+
+
+class LocalService:
+    """``uvicorn service.app:app`` on 127.0.0.1 with its store in ``data_dir``; ``env`` adds
+    ``ASV_TWIN_*`` settings. Restartable on the same port and store."""
+
+    def __init__(self, data_dir: str | Path, env: dict[str, str] | None = None, port: int | None = None,
+                 admin_token: str | None = None, log_path: str | Path | None = None) -> None:
+        self.data_dir = Path(data_dir).resolve()
+        self.port = port or free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.admin_token = admin_token or "adm_" + secrets.token_urlsafe(24)
+        self.env = {"ASV_TWIN_RERUN": "off", **(env or {})}
+        self.log_path = Path(log_path) if log_path else self.data_dir / "service.log"
+        self.proc: subprocess.Popen | None = None
+
+    def start(self, timeout_s: float = 180.0) -> "LocalService":
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        env = {**os.environ, **self.env, "ASV_TWIN_DATA_DIR": str(self.data_dir), "ASV_TWIN_ADMIN_TOKEN": self.admin_token,
+               "ASV_TWIN_HOST": "127.0.0.1", "ASV_TWIN_PORT": str(self.port)}
+        log = open(self.log_path, "a")
+        self.proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "service.app:app", "--host", "127.0.0.1",
+                                      "--port", str(self.port)], env=env, stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        wait_healthy(self.url, timeout_s, self.proc)
+        return self
+
+    def stop(self, kill: bool = False, timeout_s: float = 30.0) -> None:
+        """SIGTERM (graceful) or SIGKILL; waits for the process to go."""
+        if self.proc is None:
+            return
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGKILL if kill else signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.proc = None
+
+    def __enter__(self) -> "LocalService":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

@@ -1,0 +1,333 @@
+"""The service against a real uvicorn on loopback, through httpx (and a WebSocket client)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import threading
+import time
+
+import httpx
+import numpy as np
+import pytest
+
+from clients.gateway import GatewayClient, ServiceError
+from clients.local_service import LocalService
+from clients.simulated_vessel import FoulingSchedule, SimulatedVessel, SimulatedVesselConfig, run_vessel, samples_to_arrays
+from twin_core.identification import TelemetryWindow, open_loop_error
+from twin_core.rl.actions import WeightBounds
+from twin_core.twin import damping_force_error
+from twin_core.vessel import VesselParams
+
+pytestmark = pytest.mark.slow
+
+FAST_TWIN = {"ASV_TWIN_UPDATE_INTERVAL_S": "10", "ASV_TWIN_ESTIMATION_INTERVAL_S": "30", "ASV_TWIN_WINDOW_S": "300"}
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    svc = LocalService(tmp_path_factory.mktemp("service"), env=FAST_TWIN)
+    svc.start()
+    yield svc
+    svc.stop()
+
+
+@pytest.fixture(scope="module")
+def admin(service):
+    with GatewayClient(service.url, service.admin_token, retry=None) as c:
+        yield c
+
+
+def sample(t: float, **over) -> dict:
+    s = {"t": t, "x": 1.0 * t, "y": 0.0, "psi": 0.0, "u": 5.0, "v": 0.0, "r": 0.0, "tau_u": 3000.0, "tau_r": 0.0}
+    s.update(over)
+    return s
+
+
+def new_vessel(admin: GatewayClient, vessel_id: str) -> GatewayClient:
+    created = admin.register(vessel_id)
+    assert created["vessel_id"] == vessel_id and created["revision"] == 1
+    assert created["gateway_token"].startswith("gw_")
+    return admin.with_token(created["gateway_token"])
+
+
+# --- registration and auth -----------------------------------------------------------------------
+def test_register_conflict_and_token_shown_once(service, admin):
+    gw = new_vessel(admin, "reg-1")
+    with pytest.raises(ServiceError) as exc:
+        admin.register("reg-1")
+    assert exc.value.status == 409 and "already exists" in exc.value.message
+    v = gw.get_vessel("reg-1")
+    assert "gateway_token" not in v and v["telemetry_count"] == 0 and v["params"]["m11"] == pytest.approx(3980.0)
+    # the gateway sees only its own vessel in the list; the admin sees all
+    assert [x["vessel_id"] for x in gw.list_vessels()] == ["reg-1"]
+    assert "reg-1" in [x["vessel_id"] for x in admin.list_vessels()]
+
+
+def test_register_rejects_bad_ids_and_params(service, admin):
+    for bad in ("../etc", "a/b", "", "x" * 65, "ü-boat"):
+        r = httpx.post(f"{service.url}/v1/vessels", json={"vessel_id": bad},
+                       headers={"Authorization": f"Bearer {service.admin_token}"})
+        assert r.status_code == 422, bad
+        assert "vessel_id" in r.json()["message"]
+    r = httpx.post(f"{service.url}/v1/vessels", json={"vessel_id": "p-1", "params": {"m11": -5.0}},
+                   headers={"Authorization": f"Bearer {service.admin_token}"})
+    assert r.status_code == 422 and "params" in r.json()["detail"]
+    r = httpx.post(f"{service.url}/v1/vessels", json={"vessel_id": "p-2", "params": {"mass": 5.0}},
+                   headers={"Authorization": f"Bearer {service.admin_token}"})
+    assert r.status_code == 422 and "mass" in r.json()["message"]
+
+
+def test_auth_401_403(service, admin):
+    a = new_vessel(admin, "auth-a")
+    new_vessel(admin, "auth-b")
+    url = service.url
+    batch = {"samples": [sample(0.0)]}
+    # no token, a bad token
+    for headers in ({}, {"Authorization": "Bearer nope"}, {"Authorization": "Basic abc"}):
+        assert httpx.get(f"{url}/v1/vessels", headers=headers).status_code == 401
+        assert httpx.get(f"{url}/v1/vessels/auth-a/twin", headers=headers).status_code == 401
+        r = httpx.post(f"{url}/v1/vessels/auth-a/telemetry", json=batch, headers=headers)
+        assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"
+    # a's token on b: 403 everywhere, also for an unknown vessel (no existence oracle)
+    token_a = a._http.headers["authorization"]
+    for method, path, body in (("GET", "/v1/vessels/auth-b", None), ("GET", "/v1/vessels/auth-b/twin", None),
+                               ("POST", "/v1/vessels/auth-b/telemetry", batch),
+                               ("PUT", "/v1/vessels/auth-b/route", {"waypoints": [[0, 0], [100, 0]], "speeds": [3.0]}),
+                               ("GET", "/v1/vessels/auth-b/prediction", None), ("GET", "/v1/vessels/nobody/twin", None),
+                               ("POST", "/v1/vessels", {"vessel_id": "auth-c"}), ("DELETE", "/v1/vessels/auth-b", None)):
+        r = httpx.request(method, f"{url}{path}", json=body, headers={"Authorization": token_a})
+        assert r.status_code == 403, (method, path, r.status_code)
+    # the admin gets 404 for an unknown vessel
+    assert httpx.get(f"{url}/v1/vessels/nobody", headers={"Authorization": f"Bearer {service.admin_token}"}).status_code == 404
+    assert admin.get_vessel("auth-b")["telemetry_count"] == 0
+
+
+def test_websocket_auth(service, admin):
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    a = new_vessel(admin, "ws-auth-a")
+    new_vessel(admin, "ws-auth-b")
+    ws_url = service.url.replace("http://", "ws://")
+    token_a = a._http.headers["authorization"].split()[1]
+    for path, code in ((f"/v1/vessels/ws-auth-a/stream", 4401), (f"/v1/vessels/ws-auth-b/stream?token={token_a}", 4403)):
+        with pytest.raises(ConnectionClosed) as exc:
+            with connect(ws_url + path, open_timeout=10) as ws:
+                ws.recv(timeout=10)
+        assert exc.value.rcvd is not None and exc.value.rcvd.code == code
+
+
+# --- telemetry validation ------------------------------------------------------------------------
+def _post_raw(service, vessel_id, token, content: str, content_type: str = "application/json") -> httpx.Response:
+    return httpx.post(f"{service.url}/v1/vessels/{vessel_id}/telemetry", content=content,
+                      headers={"Authorization": f"Bearer {token}", "Content-Type": content_type})
+
+
+def test_bad_batches_rejected_whole_nothing_stored(service, admin):
+    created = admin.register("val-1")
+    token = created["gateway_token"]
+    good = [sample(float(t)) for t in range(5)]
+
+    def body(samples) -> str:
+        return json.dumps({"samples": samples}, allow_nan=True)
+
+    nan = [dict(s) for s in good]
+    nan[3]["u"] = math.nan
+    inf = [dict(s) for s in good]
+    inf[2]["tau_r"] = math.inf
+    missing = [dict(s) for s in good]
+    del missing[1]["psi"]
+    backwards = [dict(s) for s in good]
+    backwards[4]["t"] = 2.0
+    string = [dict(s) for s in good]
+    string[0]["x"] = "12.5"
+    too_fast = [dict(s) for s in good]
+    too_fast[1]["u"] = 80.0
+    extra = [dict(s) for s in good]
+    extra[2]["speed_over_ground"] = 5.0
+    cases = {
+        "samples[3].u": nan, "samples[2].tau_r": inf, "samples[1].psi": missing, "samples[4].t": backwards,
+        "samples[0].x": string, "samples[1].u": too_fast, "samples[2].speed_over_ground": extra,
+    }
+    for field, samples in cases.items():
+        r = _post_raw(service, "val-1", token, body(samples))
+        assert r.status_code == 422, (field, r.text)
+        assert field in r.json()["message"], (field, r.json()["message"])
+    r = _post_raw(service, "val-1", token, body([]))
+    assert r.status_code == 422 and "samples" in r.json()["message"]
+    r = _post_raw(service, "val-1", token, body([sample(float(t)) for t in range(10_001)]))
+    assert r.status_code == 413 and "10000" in r.json()["detail"]
+    r = _post_raw(service, "val-1", token, '{"samples": [')
+    assert r.status_code == 422
+    assert admin.get_vessel("val-1")["telemetry_count"] == 0
+    # the same good batch goes in
+    gw = admin.with_token(token)
+    assert gw.post_telemetry("val-1", good) == {"accepted": 5, "duplicates": 0, "last_t": 4.0}
+
+
+def test_telemetry_idempotent_paged_and_heading_wrapped(service, admin):
+    gw = new_vessel(admin, "tel-1")
+    first = [sample(0.1 * k) for k in range(250)]
+    assert gw.post_telemetry("tel-1", first)["accepted"] == 250
+    again = [sample(0.1 * k) for k in range(200, 300)]  # 50 resent, 50 new
+    ack = gw.post_telemetry("tel-1", again)
+    assert ack["accepted"] == 50 and ack["duplicates"] == 50 and ack["last_t"] == pytest.approx(29.9)
+    wrapped = gw.post_telemetry("tel-1", [sample(100.0, psi=4.0)])
+    assert wrapped["accepted"] == 1
+    v = gw.get_vessel("tel-1")
+    assert v["telemetry_count"] == 301 and v["last_t"] == pytest.approx(100.0)
+    page = gw.get_telemetry("tel-1", limit=120)
+    assert len(page["items"]) == 120 and page["items"][0]["t"] == 0.0
+    ts = [s["t"] for s in gw.all_telemetry("tel-1", page=120)]
+    assert len(ts) == 301 and all(b > a for a, b in zip(ts, ts[1:]))
+    last = gw.get_telemetry("tel-1", since=99.0)["items"]
+    assert len(last) == 1 and last[0]["psi"] == pytest.approx(4.0 - 2 * math.pi)
+    window = gw.get_telemetry("tel-1", since=1.0, until=2.0)["items"]
+    assert [round(s["t"], 1) for s in window] == [1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.7, 1.8, 1.9, 2.0]
+
+
+# --- the twin end to end -------------------------------------------------------------------------
+def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_restart(service, admin):
+    from websockets.sync.client import connect
+
+    vid = "drift-1"
+    gw = new_vessel(admin, vid)
+    token = gw._http.headers["authorization"].split()[1]
+    messages: list[dict] = []
+    stack = contextlib.ExitStack()
+    ws = stack.enter_context(connect(service.url.replace("http://", "ws://") + f"/v1/vessels/{vid}/stream?token={token}",
+                                     open_timeout=10))
+
+    def listen() -> None:
+        try:
+            while True:
+                messages.append(json.loads(ws.recv(timeout=300)))
+        except Exception:  # noqa: BLE001 - closed at the end of the test
+            return
+
+    listener = threading.Thread(target=listen, daemon=True)
+    listener.start()
+
+    # a hull 30% fouled from the start; the twin starts from the clean-hull model
+    sim = SimulatedVessel(SimulatedVesselConfig(seed=5, disturbances="off", fouling=FoulingSchedule(steps=((0.0, 0.3),))))
+    gw.put_route(vid, sim.route.waypoints, sim.route.speeds)
+    sent: list[dict] = []
+
+    class Recorder:
+        def post_telemetry(self, vessel_id, samples):
+            sent.extend(samples)
+            return gw.post_telemetry(vessel_id, samples)
+
+        def get_twin(self, vessel_id, etag=None):
+            return gw.get_twin(vessel_id, etag)
+
+        def get_weights(self, vessel_id):
+            return gw.get_weights(vessel_id)
+
+    run_vessel(Recorder(), vid, sim, duration_s=240.0, speedup=0.0, follow_twin=False)
+    last_t = sent[-1]["t"]
+    deadline = time.monotonic() + 240
+    twin = gw.get_twin(vid)
+    while time.monotonic() < deadline:
+        twin = gw.get_twin(vid)
+        if twin["t_s"] is not None and twin["t_s"] >= last_t - 1e-6 and twin["estimator"] != "nominal":
+            break
+        time.sleep(1.0)
+    assert twin["estimator"] in ("least_squares", "drl"), twin
+    assert twin["t_s"] == pytest.approx(last_t)
+
+    # the damping moved toward the truth, and the twin predicts the last 2 minutes better
+    est = VesselParams.from_grouped(twin["params"])
+    truth = sim.true_params()
+    t, X, U = samples_to_arrays(sent[-1200:])
+    force_twin = damping_force_error(est, truth, X[:, 3:])
+    force_stale = damping_force_error(sim.nominal, truth, X[:, 3:])
+    assert force_twin[0] < 0.5 * force_stale[0] and force_twin[1] < 0.5 * force_stale[1], (force_twin, force_stale)
+    window = TelemetryWindow(t, X, U)
+    err_twin = open_loop_error(est, window).mean()
+    err_stale = open_loop_error(sim.nominal, window).mean()
+    assert err_twin < 0.5 * err_stale, (err_twin, err_stale)
+    assert twin["prediction_error"]["model_m"] < err_stale
+    assert twin["uncertainty"] is not None and set(twin["uncertainty"]["identified"]) >= {"d_l_u", "m11"}
+    assert len(twin["disturbance_estimate"]) == 3 and twin["worker"]["faults"] == 0
+
+    # ETag / If-None-Match
+    assert gw.get_twin(vid, etag=str(twin["revision"])) is None
+    r = httpx.get(f"{service.url}/v1/vessels/{vid}/twin", headers={"Authorization": f"Bearer {token}"})
+    assert r.headers["etag"] == f'"{twin["revision"]}"'
+
+    # history: revisions in order, the first one the clean hull
+    hist = gw.twin_history(vid, limit=1000)["items"]
+    revs = [h["revision"] for h in hist]
+    assert revs == sorted(revs) and revs[0] == 1 and revs[-1] == twin["revision"]
+    assert hist[0]["params"]["d_l"] == pytest.approx(VesselParams.telemetron().to_grouped()["d_l"])
+
+    # weights: within the policy's bounds (eq. 17-19); zero rows stay zero
+    w = gw.get_weights(vid)
+    assert len(w["Q"]) == 6 and len(w["R"]) == 2 and len(w["W"]) == 6 and w["revision"] == twin["revision"]
+    bounds = WeightBounds()
+    acted = [w["Q"][2], w["Q"][3], w["Q"][5], w["R"][0], w["R"][1], w["W"][2], w["W"][3], w["W"][5]]
+    assert all(lo - 1e-9 <= a <= hi + 1e-9 for a, lo, hi in zip(acted, bounds.lower, bounds.upper)), acted
+
+    # prediction: from the latest sample, 1 s steps, the plan within the NMPC horizon or the loop beyond
+    for horizon in (10, 25):
+        p = gw.get_prediction(vid, horizon=horizon)
+        assert len(p["states"]) == horizon + 1 and len(p["inputs"]) == horizon
+        assert p["t"][0] == pytest.approx(last_t) and np.allclose(np.diff(p["t"]), 1.0)
+        assert p["states"][0][:2] == pytest.approx([sent[-1]["x"], sent[-1]["y"]])
+        assert p["solver_failures"] == 0 and not p["solver_status"].startswith("failed")
+        speed = np.hypot(*np.diff(np.array(p["states"])[:, :2], axis=0).T)
+        assert np.all(speed < 9.0) and np.all(speed > 1.0)  # m per 1 s step: it sails on
+    with pytest.raises(ServiceError) as exc:
+        gw.get_prediction(vid, horizon=0)
+    assert exc.value.status == 422 and "horizon" in exc.value.message
+
+    # the stream carried the new revisions and predictions
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and not any(m["type"] == "prediction" for m in messages):
+        time.sleep(0.2)
+    twin_msgs = [m for m in messages if m["type"] == "twin"]
+    assert twin_msgs and max(m["revision"] for m in twin_msgs) >= 2
+    assert any(m["type"] == "prediction" and len(m["states"]) == 11 for m in messages)
+    # replay on request
+    ws.send(json.dumps({"since": twin["revision"] - 1}))
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and not any(m["type"] == "twin" and m["revision"] == twin["revision"]
+                                                  for m in messages[len(twin_msgs):]):
+        time.sleep(0.2)
+    assert any(m["type"] == "twin" and m["revision"] == twin["revision"] for m in messages[len(twin_msgs):])
+    stack.close()
+
+    # metrics
+    text = gw.metrics()
+    ingested = [line for line in text.splitlines() if line.startswith("asv_twin_samples_ingested_total")]
+    assert ingested and float(ingested[0].split()[-1]) >= len(sent)
+    assert "asv_twin_worker_passes_total" in text and "asv_twin_worker_lag_seconds" in text
+
+    # restart: the same revision and every sample
+    service.stop()
+    service.start()
+    again = gw.get_twin(vid)
+    assert again["revision"] == twin["revision"] and again["params"] == twin["params"]
+    stored = gw.all_telemetry(vid, page=10_000)
+    assert len(stored) == len(sent)
+    assert np.allclose([s["t"] for s in stored], [s["t"] for s in sent])
+    assert np.allclose([s["tau_u"] for s in stored], [s["tau_u"] for s in sent])
+
+
+def test_delete_vessel(service, admin):
+    gw = new_vessel(admin, "del-1")
+    gw.post_telemetry("del-1", [sample(0.0), sample(1.0)])
+    with pytest.raises(ServiceError) as exc:
+        gw.delete_vessel("del-1")
+    assert exc.value.status == 403
+    admin.delete_vessel("del-1")
+    with pytest.raises(ServiceError) as exc:
+        admin.get_vessel("del-1")
+    assert exc.value.status == 404
+    # its token is gone with it
+    with pytest.raises(ServiceError) as exc:
+        gw.get_twin("del-1")
+    assert exc.value.status == 401
