@@ -99,6 +99,20 @@ class Service:
         except psutil.Error:
             return {}
 
+    def wait_workers_idle(self, timeout_s: float = 180.0, busy_below: float = 0.15) -> float:
+        """Wait until the service's processes use under ``busy_below`` of a core over a second (the
+        worker processes load torch, the policies and the NMPC solver after /healthz is already
+        up); returns the seconds waited."""
+        t0 = time.perf_counter()
+        last = sum(self.cpu_seconds().values())
+        while time.perf_counter() - t0 < timeout_s:
+            time.sleep(1.0)
+            now = sum(self.cpu_seconds().values())
+            if now - last < busy_below:
+                break
+            last = now
+        return time.perf_counter() - t0
+
     def log_tail(self, n: int = 40) -> str:
         try:
             return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
@@ -120,7 +134,8 @@ def running_service(vessels: Sequence[str] = (), *, synchronous: str = "FULL", e
     with open(log_path, "w") as log:
         proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "service.app:app", "--host", "127.0.0.1",
                                  "--port", str(port), "--log-level", "warning"],
-                                cwd=REPO, env=full_env, stdout=log, stderr=subprocess.STDOUT)
+                                # cwd: CasADi drops its JIT scratch files into the working directory
+                                cwd=data_dir, env=full_env, stdout=log, stderr=subprocess.STDOUT)
     svc = Service(f"http://127.0.0.1:{port}", token, proc, data_dir, log_path)
     try:
         try:
@@ -129,18 +144,50 @@ def running_service(vessels: Sequence[str] = (), *, synchronous: str = "FULL", e
             print(svc.log_tail(), file=sys.stderr)
             raise
         svc.register(vessels)
+        svc.wait_workers_idle()
         yield svc
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        _stop_tree(proc)
         if keep_data:
             print(f"service data and log kept in {data_dir}", file=sys.stderr)
         else:
             shutil.rmtree(data_dir, ignore_errors=True)
+
+
+def _stop_tree(proc: subprocess.Popen) -> None:
+    """SIGTERM the service, then whatever of its process tree outlived it (the twin worker
+    processes can: the pool is shut down with wait=False while a pass may be running)."""
+    children = []
+    try:
+        import psutil
+
+        children = psutil.Process(proc.pid).children(recursive=True)
+    except Exception:  # noqa: BLE001 - psutil missing or the service already gone
+        pass
+    proc.terminate()
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    if children:
+        import psutil
+
+        alive = [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+        if alive:
+            print(f"stopping {len(alive)} service child process(es) left behind: "
+                  f"{[c.pid for c in alive]}", file=sys.stderr)
+        for c in alive:
+            try:
+                c.terminate()
+            except psutil.Error:
+                pass
+        _, alive = psutil.wait_procs(alive, timeout=5)
+        for c in alive:
+            try:
+                c.kill()
+            except psutil.Error:
+                pass
 
 
 # --- telemetry --------------------------------------------------------------------------------
@@ -227,6 +274,8 @@ def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str
             if math.isnan(v):
                 return "n/a"
             return f"{v:,.0f}" if abs(v) >= 100 else f"{v:.2f}"
+        if isinstance(v, int) and not isinstance(v, bool):
+            return f"{v:,}"
         return str(v)
 
     lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]

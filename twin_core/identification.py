@@ -149,6 +149,12 @@ class LeastSquaresEstimator:
     selection_horizon_s: float = 30.0
     #: a parameter counts as identified when its posterior std is below this fraction of the prior's
     identified_ratio: float = 0.2
+    #: excitation (spread, 5th to 95th percentile, of the low-passed signal over the window) below
+    #: which a group of parameters is held at the prior: the fit would only explain noise with
+    #: them (errors in variables pull the masses to zero at constant speed, say)
+    min_surge_spread_mps: float = 0.5  # below: m11 held; of the surge damping only d_q_u moves
+    min_sway_spread_mps: float = 0.1  # below: m22, m23, m32 and the sway damping held
+    min_yaw_spread_radps: float = 0.02  # below: m33, m23, m32 and the yaw damping held
 
     def _prior_std(self) -> np.ndarray:
         p = self.prior.to_vector()
@@ -216,11 +222,38 @@ class LeastSquaresEstimator:
                 last = m
         return np.array(keep, dtype=int)
 
+    def excited(self, window: TelemetryWindow) -> np.ndarray:
+        """(14,) bool: which parameters the window's motion can determine (see the thresholds)."""
+        nu, _tau = self.filtered(window)
+        spread = np.percentile(nu, 95, axis=0) - np.percentile(nu, 5, axis=0)
+        free = np.ones(N_PARAMS, bool)
+        name = {n: i for i, n in enumerate(PARAM_NAMES)}
+        if spread[0] < self.min_surge_spread_mps:
+            for n in ("m11", "d_l_u", "d_c_u"):
+                free[name[n]] = False
+            if np.median(np.abs(nu[:, 0])) < 0.5:
+                free[name["d_q_u"]] = False
+        if spread[1] < self.min_sway_spread_mps:
+            for n in ("m22", "m23", "m32", "d_l_v", "d_q_v", "d_c_v"):
+                free[name[n]] = False
+        if spread[2] < self.min_yaw_spread_radps:
+            for n in ("m33", "m23", "m32", "d_l_r", "d_q_r", "d_c_r"):
+                free[name[n]] = False
+        return free
+
     def update(self, window: TelemetryWindow) -> Estimate:
-        theta, cov = self._equation_error(window)
+        excited = self.excited(window)
+        theta, cov = self._equation_error(window, excited)
+        # what the data excite, judged on the linear (equation-error) posterior: the output-error
+        # refinement moves only those parameters and leaves the others where the Bayesian fit put
+        # them (at the prior, up to their correlation with the excited ones). Freed, an unexcited
+        # parameter only fits noise: at constant speed the masses then collapse to their bound.
+        ee_std = np.sqrt(np.diag(cov))[:N_PARAMS]
+        identified = excited & (ee_std < self.identified_ratio * self._prior_std())
         candidates = [(self._admissible(theta), cov)]
-        if self.refine_horizon_s > 0.0 and window.t_s[-1] - window.t_s[0] > self.refine_horizon_s:
-            theta, cov = self._output_error(window, theta)
+        if (self.refine_horizon_s > 0.0 and window.t_s[-1] - window.t_s[0] > self.refine_horizon_s
+                and np.any(identified)):
+            theta, cov = self._output_error(window, theta, free=identified)
             candidates.append((self._admissible(theta), cov))
         params, cov = candidates[-1]
         # the selection horizon, or half the window when that is shorter (a short window is where a
@@ -233,8 +266,7 @@ class LeastSquaresEstimator:
             candidates.append((self.prior, prior_cov))
             scores = [float(np.mean(open_loop_error(c, window, horizon, stride_s=min(10.0, horizon)))) for c, _ in candidates]
             params, cov = candidates[int(np.argmin(scores))]
-        std = np.sqrt(np.diag(cov))[:N_PARAMS]
-        identified = std < self.identified_ratio * self._prior_std()
+        std = np.where(identified, np.sqrt(np.diag(cov))[:N_PARAMS], ee_std)
         return Estimate(params, std, identified)
 
     def _admissible(self, theta: np.ndarray) -> VesselParams:
@@ -251,7 +283,10 @@ class LeastSquaresEstimator:
         std0 = np.concatenate([self._prior_std(), np.full(3, 2000.0 if self.estimate_bias else 1e-6)])
         return theta0, std0
 
-    def _output_error(self, window: TelemetryWindow, theta_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _output_error(self, window: TelemetryWindow, theta_start: np.ndarray,
+                      free: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Output-error fit from ``theta_start``; only the parameters where ``free`` (14 bools) is
+        set move (the biases always do). Covariance: of the free ones from the fit, the others 0."""
         from scipy.optimize import least_squares
 
         theta0, std0 = self._prior()
@@ -301,7 +336,17 @@ class LeastSquaresEstimator:
                 out[:, k] = x
             return out
 
-        def residuals(z: np.ndarray) -> np.ndarray:
+        free_all = np.concatenate([np.ones(N_PARAMS, bool) if free is None else np.asarray(free, bool),
+                                   np.ones(len(theta0) - N_PARAMS, bool)])
+        z_fixed = (theta_start - theta0) / std0
+
+        def full(zf: np.ndarray) -> np.ndarray:
+            z = z_fixed.copy()
+            z[free_all] = zf
+            return z
+
+        def residuals(zf: np.ndarray) -> np.ndarray:
+            z = full(zf)
             theta = theta0 + z * std0
             with np.errstate(all="ignore"):
                 err = simulate(theta) - target
@@ -309,16 +354,16 @@ class LeastSquaresEstimator:
             r = (err / sigma).reshape(-1)
             # an absurd trial step (the vessel blows up in the simulation): a large, finite residual
             r = np.clip(np.nan_to_num(r, nan=1e3, posinf=1e3, neginf=-1e3), -1e3, 1e3)
-            return np.concatenate([r, z])
+            return np.concatenate([r, zf])
 
-        z_start = (theta_start - theta0) / std0
-        lower = np.full_like(z_start, -np.inf)
+        lower = np.full_like(z_fixed, -np.inf)
         lower[:N_PARAMS] = np.where(np.arange(N_PARAMS) >= 5, -theta0[:N_PARAMS] / std0[:N_PARAMS], -np.inf)
         lower[[0, 1, 4]] = (0.1 * theta0[[0, 1, 4]] - theta0[[0, 1, 4]]) / std0[[0, 1, 4]]
-        z_start = np.clip(z_start, lower + 1e-9, np.inf)
-        sol = least_squares(residuals, z_start, bounds=(lower, np.full_like(lower, np.inf)), x_scale=1.0,
+        z_fixed = np.maximum(z_fixed, lower + 1e-9)
+        lower = lower[free_all]
+        sol = least_squares(residuals, z_fixed[free_all], bounds=(lower, np.full_like(lower, np.inf)), x_scale=1.0,
                             max_nfev=self.refine_max_evals, method="trf")
-        theta = theta0 + sol.x * std0
+        theta = theta0 + full(sol.x) * std0
         J = sol.jac
         n_res = J.shape[0] - len(sol.x)
         # residuals of neighbouring samples in a segment are correlated: scale by the samples per
@@ -326,12 +371,16 @@ class LeastSquaresEstimator:
         s2 = max(float(np.sum(sol.fun[:n_res] ** 2) / max(n_res - len(sol.x), 1)), 1e-12) * h
         Jd = J[:n_res] / np.sqrt(s2)
         H = Jd.T @ Jd + np.eye(len(sol.x))
-        cov_z = np.linalg.inv(H)
+        cov_z = np.zeros((len(theta0), len(theta0)))
+        cov_z[np.ix_(free_all, free_all)] = np.linalg.inv(H)
         return theta, cov_z * np.outer(std0, std0)
 
-    def _equation_error(self, window: TelemetryWindow) -> tuple[np.ndarray, np.ndarray]:
+    def _equation_error(self, window: TelemetryWindow, excited: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         A, y = self.design(window)
         theta0, std0 = self._prior()
+        if excited is not None:  # held at the prior (a prior of negligible width)
+            std0 = std0.copy()
+            std0[:N_PARAMS] = np.where(excited, std0[:N_PARAMS], 1e-6 * std0[:N_PARAMS] + 1e-12)
         # noise scale per axis from a first fit, then the weighted fit with the prior
         sigma = np.ones(3)
         for _ in range(2):

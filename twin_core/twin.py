@@ -52,8 +52,10 @@ class TwinConfig:
     #: drift: the published model's error on the latest data over its error when it was published
     drift_ratio: float = 1.5
     drift_min_error_m: float = 1.0  # ... and at least this much (noise alone gives tenths of a metre)
-    #: a proposed model replaces the published one only if its error is below this fraction of it
-    min_improvement: float = 0.95
+    #: a proposed model replaces the published one only if its error is below this fraction of it.
+    #: The candidates are scored on the window they were fitted to: on clean-hull data a fit to the
+    #: noise beat the true model by 5-10%, a real +30% fouling gives ratios of 0.05-0.2.
+    min_improvement: float = 0.8
     prior_rel_std: float = 0.5
     max_gap_s: float = 5.0  # a longer gap in the telemetry starts a new window
     #: which prediction error drift detection and model selection use: "with_disturbance_m" (the

@@ -1,0 +1,214 @@
+"""Telemetry ingestion throughput of the service, and a durability check.
+
+Starts the service (its own temp data dir), registers K vessels and posts synthetic Telemetron
+telemetry (5 m/s, a gentle weave, 10 Hz, ``t`` increasing across batches) in batches from C
+concurrent connections (threads, one ``httpx.Client`` = one keep-alive connection each; the
+bodies are serialised before the clock starts and posted as ``content=``) for a fixed time after
+a warm-up. Reports acknowledged samples/s (median over 1-s buckets and overall), requests/s,
+per-request latency, the online-twin worker passes that ran meanwhile, CPU time of the API
+process, the worker processes and this client, and then checks that every acknowledged sample
+is stored (``telemetry_count`` per vessel == the sum of ``accepted``).
+
+    .venv/bin/python benchmarks/ingest.py [--vessels 4] [--concurrency 4] [--batch 100] [--seconds 20]
+        [--warmup 3] [--synchronous FULL [NORMAL]] [--out runs/bench/ingest.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import httpx
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _server import Service, Track, markdown_table, percentile, running_service, write_json  # noqa: E402
+
+
+class BodySource:
+    """One vessel's batches in t order: pre-built ones first, then built on demand (counted)."""
+
+    def __init__(self, track: Track, batch: int, prebuilt: int) -> None:
+        self.track = track
+        self.batch = batch
+        self.bodies = [track.next_body(batch) for _ in range(prebuilt)]
+        self.i = 0
+        self.built_late = 0
+        self.lock = threading.Lock()
+
+    def next(self) -> bytes:
+        with self.lock:
+            if self.i < len(self.bodies):
+                body = self.bodies[self.i]
+                self.bodies[self.i] = b""  # let it go
+                self.i += 1
+                return body
+            self.built_late += 1
+            return self.track.next_body(self.batch)
+
+
+def run_once(sync: str, args: argparse.Namespace) -> dict:
+    vessel_ids = [f"bench-{i + 1}" for i in range(args.vessels)]
+    with running_service(vessel_ids, synchronous=sync, keep_data=args.keep_data) as svc:
+        return _measure(svc, vessel_ids, sync, args)
+
+
+def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Namespace) -> dict:
+    total_s = args.warmup + args.seconds
+    per_vessel = math.ceil(total_s * args.max_rate / (len(vessel_ids) * args.batch)) + 1
+    t_build = time.perf_counter()
+    sources = {vid: BodySource(Track(seed=i + 1, rate_hz=args.rate_hz), args.batch, per_vessel)
+               for i, vid in enumerate(vessel_ids)}
+    print(f"[{sync}] pre-built {per_vessel * len(vessel_ids)} bodies of {args.batch} samples "
+          f"in {time.perf_counter() - t_build:.1f} s", flush=True)
+
+    # connection c posts for vessels c, c+C, ... (C <= K) or for vessel c mod K (C > K)
+    C, K = args.concurrency, len(vessel_ids)
+    assignment = [[vessel_ids[v] for v in range(c, K, C)] if C <= K else [vessel_ids[c % K]] for c in range(C)]
+
+    m0, cpu0 = svc.metrics(), svc.cpu_seconds()
+    records: list[list[tuple[float, float, int, int]]] = [[] for _ in range(C)]  # (sent, acked, accepted, dup)
+    accepted = defaultdict(int)
+    errors: list[str] = []
+    err_lock = threading.Lock()
+    start = time.perf_counter() + 0.2
+    measure_from = start + args.warmup
+    stop_at = measure_from + args.seconds
+    client_cpu0 = time.process_time()
+
+    def connection(c: int) -> None:
+        mine = assignment[c]
+        heads = {vid: svc.headers(vid) for vid in mine}
+        paths = {vid: f"/v1/vessels/{vid}/telemetry" for vid in mine}
+        rec = records[c]
+        got = defaultdict(int)
+        with httpx.Client(base_url=svc.url, timeout=args.timeout) as http:
+            while time.perf_counter() < start:
+                time.sleep(0.01)
+            n = 0
+            while True:
+                sent = time.perf_counter()
+                if sent >= stop_at:
+                    break
+                vid = mine[n % len(mine)]
+                n += 1
+                body = sources[vid].next()
+                try:
+                    r = http.post(paths[vid], content=body, headers=heads[vid])
+                except httpx.HTTPError as exc:
+                    with err_lock:
+                        errors.append(f"{vid}: {type(exc).__name__}: {exc}")
+                    continue
+                acked = time.perf_counter()
+                if r.status_code != 202:
+                    with err_lock:
+                        errors.append(f"{vid}: HTTP {r.status_code}: {r.text[:200]}")
+                    continue
+                ack = json.loads(r.content)
+                got[vid] += ack["accepted"]
+                rec.append((sent, acked, ack["accepted"], ack["duplicates"]))
+        with err_lock:
+            for vid, n_acc in got.items():
+                accepted[vid] += n_acc
+
+    threads = [threading.Thread(target=connection, args=(c,), name=f"conn-{c}") for c in range(C)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    ended = time.perf_counter()
+    client_cpu = time.process_time() - client_cpu0
+    m1, cpu1 = svc.metrics(), svc.cpu_seconds()
+
+    # measured window: acknowledgements in [measure_from, stop_at)
+    window = [r for rec in records for r in rec if measure_from <= r[1] < stop_at]
+    n_buckets = int(args.seconds)
+    buckets = [0] * n_buckets
+    for _, acked, acc, _ in window:
+        b = int(acked - measure_from)
+        if b < n_buckets:
+            buckets[b] += acc
+    lat_ms = [(a - s) * 1e3 for s, a, _, _ in window]
+    samples_window = sum(r[2] for r in window)
+
+    # durability: every acknowledged sample is stored (and nothing unacknowledged was counted)
+    stored = {vid: svc.telemetry_count(vid) for vid in vessel_ids}
+    lost = {vid: accepted[vid] - stored[vid] for vid in vessel_ids}
+    wall_s = ended - start
+    res = {
+        "synchronous": sync, "vessels": K, "concurrency": C, "batch": args.batch, "seconds": args.seconds,
+        "warmup_s": args.warmup,
+        "samples_per_s_median_1s": statistics.median(buckets) if buckets else float("nan"),
+        "samples_per_s_min_1s": min(buckets) if buckets else float("nan"),
+        "samples_per_s_overall": samples_window / args.seconds,
+        "requests_per_s": len(window) / args.seconds,
+        "latency_ms_p50": percentile(lat_ms, 50), "latency_ms_p99": percentile(lat_ms, 99),
+        "latency_ms_max": max(lat_ms) if lat_ms else float("nan"),
+        "buckets_samples_per_s": buckets,
+        "errors": len(errors), "error_examples": errors[:5],
+        "duplicates": sum(r[3] for rec in records for r in rec),
+        "acked_total": sum(accepted.values()), "stored_total": sum(stored.values()),
+        "lost_total": sum(v for v in lost.values() if v > 0),
+        "unacked_stored_total": sum(-v for v in lost.values() if v < 0),
+        "lost_by_vessel": lost,
+        "bodies_built_during_run": sum(s.built_late for s in sources.values()),
+        "worker_passes": m1.get("asv_twin_worker_passes_total", 0) - m0.get("asv_twin_worker_passes_total", 0),
+        "worker_faults": m1.get("asv_twin_worker_faults_total", 0) - m0.get("asv_twin_worker_faults_total", 0),
+        "wall_s": wall_s,
+        "cpu_s": {"api": cpu1.get("api", 0) - cpu0.get("api", 0),
+                  "workers": cpu1.get("workers", 0) - cpu0.get("workers", 0), "client": client_cpu},
+    }
+    print(f"[{sync}] {res['samples_per_s_median_1s']:,.0f} samples/s (median 1 s), "
+          f"{res['requests_per_s']:.0f} req/s, p99 {res['latency_ms_p99']:.1f} ms, lost {res['lost_total']}, "
+          f"errors {res['errors']}, worker passes {res['worker_passes']:.0f}", flush=True)
+    if errors:
+        print("  first errors:\n  " + "\n  ".join(errors[:5]), file=sys.stderr)
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--vessels", type=int, default=4)
+    p.add_argument("--concurrency", type=int, default=4, help="concurrent client connections")
+    p.add_argument("--batch", type=int, default=100, help="samples per request")
+    p.add_argument("--seconds", type=float, default=20.0, help="measured time")
+    p.add_argument("--warmup", type=float, default=3.0, help="posting before the measurement starts")
+    p.add_argument("--synchronous", nargs="+", default=["FULL"], type=str.upper, choices=["FULL", "NORMAL"],
+                   help="SQLite synchronous (ASV_TWIN_SQLITE_SYNCHRONOUS); several = one fresh service each")
+    p.add_argument("--rate-hz", type=float, default=10.0, help="sample rate of the synthetic vessels")
+    p.add_argument("--max-rate", type=float, default=40_000.0,
+                   help="samples/s to pre-build bodies for (beyond that they are built during the run)")
+    p.add_argument("--timeout", type=float, default=30.0, help="per-request timeout [s]")
+    p.add_argument("--keep-data", action="store_true", help="keep the service's temp data dir and log")
+    p.add_argument("--out", help="write the results as JSON here")
+    args = p.parse_args(argv)
+    if args.seconds < 1 or args.vessels < 1 or args.concurrency < 1 or args.batch < 1:
+        p.error("--seconds >= 1, --vessels, --concurrency and --batch >= 1")
+
+    results = [run_once(sync, args) for sync in args.synchronous]
+    headers = ["synchronous", "vessels", "conns", "batch", "samples/s (median 1 s)", "samples/s (min 1 s)",
+               "samples/s (overall)", "req/s", "p50 ms", "p99 ms", "errors", "lost", "worker passes",
+               "CPU s api / workers / client"]
+    rows = [[r["synchronous"], r["vessels"], r["concurrency"], r["batch"], r["samples_per_s_median_1s"],
+             r["samples_per_s_min_1s"], r["samples_per_s_overall"], r["requests_per_s"], r["latency_ms_p50"],
+             r["latency_ms_p99"], r["errors"], r["lost_total"], int(r["worker_passes"]),
+             f"{r['cpu_s']['api']:.1f} / {r['cpu_s']['workers']:.1f} / {r['cpu_s']['client']:.1f}"]
+            for r in results]
+    print()
+    print(markdown_table(headers, rows))
+    print(f"\n{args.seconds:g} s measured after {args.warmup:g} s warm-up; lost = acknowledged - stored "
+          "(telemetry_count); CPU over the whole run incl. warm-up.")
+    write_json(args.out, {"results": results, "args": vars(args)})
+    bad = any(r["lost_total"] or r["errors"] for r in results)
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,151 @@
+"""twin_core.twin (the online twin pass) and the simulated vessel it is tested against."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from clients.simulated_vessel import FoulingSchedule, SimulatedVessel, SimulatedVesselConfig, samples_to_arrays
+from twin_core import twin as tw
+from twin_core.guidance import Route
+from twin_core.identification import TelemetryWindow, open_loop_error
+from twin_core.vessel import PARAM_NAMES, VesselParams
+
+
+def sail(cfg: SimulatedVesselConfig, seconds: int) -> tuple[SimulatedVessel, np.ndarray, np.ndarray, np.ndarray]:
+    sim = SimulatedVessel(cfg)
+    samples = []
+    for _ in range(seconds):
+        samples += sim.step()
+    return (sim, *samples_to_arrays(samples))
+
+
+@pytest.fixture(scope="module")
+def fouled():
+    """5 minutes at 10 Hz of a hull 30% fouled from the start, calm water, sensor noise on."""
+    return sail(SimulatedVesselConfig(seed=3, disturbances="off", fouling=FoulingSchedule(steps=((0.0, 0.3),))), 300)
+
+
+def test_fouling_schedule():
+    f = FoulingSchedule(rate_per_hour=0.3, steps=((600.0, 0.1),))
+    assert f.factor(0.0) == 1.0
+    assert f.factor(1800.0) == pytest.approx(1.0 + 0.15 + 0.1)
+    assert f.factor(599.0) == pytest.approx(1.0 + 0.3 * 599 / 3600)
+    with pytest.raises(ValueError):
+        FoulingSchedule(rate_per_hour=-0.1)
+    sim = SimulatedVessel(SimulatedVesselConfig(fouling=f))
+    truth = sim.true_params(1800.0).to_vector()
+    nominal = VesselParams.telemetron().to_vector()
+    assert np.allclose(truth[5:], nominal[5:] * 1.25) and np.allclose(truth[:5], nominal[:5])
+
+
+def test_simulated_vessel_samples(fouled):
+    sim, t, X, U = fouled
+    assert len(t) == 3000 and np.allclose(np.diff(t), 0.1)
+    assert np.all(np.abs(X[:, 2]) <= math.pi)
+    # the inputs are held over each 1 s control step
+    assert np.all(U[0:10] == U[0]) and sim.solver_failures == 0
+    # it sails its route at the route's speeds (3 .. 7 m/s)
+    assert 2.0 < np.median(X[:, 3]) < 7.5
+
+
+def test_grouped_params_round_trip():
+    p = VesselParams.telemetron()
+    g = p.to_grouped()
+    assert g["d_l"] == [p.to_dict()["d_l_u"], p.to_dict()["d_l_v"], p.to_dict()["d_l_r"]]
+    assert np.allclose(VesselParams.from_grouped(g).to_vector(), p.to_vector())
+    with pytest.raises(ValueError):
+        VesselParams.from_grouped({**g, "d_q": [1.0, 2.0]})
+
+
+def test_one_pass_corrects_fouling(fouled):
+    sim, t, X, U = fouled
+    rev = tw.update(tw.TwinRevision.initial(sim.nominal), t, X, U, route=sim.route, force_estimation=True)
+    truth = sim.true_params()
+    assert rev.estimator == "least_squares"
+    force = tw.damping_force_error(rev.params, truth, X[:, 3:])
+    stale = tw.damping_force_error(sim.nominal, truth, X[:, 3:])
+    assert stale[0] == pytest.approx(0.3 / 1.3, rel=1e-6)  # the stale model is 1/1.3 of the truth
+    assert force[0] < 0.05 and force[1] < 0.05, force
+    window = TelemetryWindow(t, X, U)
+    ratio = open_loop_error(rev.params, window).mean() / open_loop_error(sim.nominal, window).mean()
+    assert ratio < 0.2, ratio
+    # the next pass starts from this one: nothing new -> nothing to do
+    assert tw.update(rev, t, X, U, route=sim.route) is None
+    # round trip through the store's form
+    again = tw.TwinRevision.from_dict(rev.to_dict())
+    assert np.allclose(again.params.to_vector(), rev.params.to_vector()) and again.estimator == rev.estimator
+
+
+def test_constant_speed_flags_unexcited_parameters_and_keeps_them():
+    """Straight ahead at one speed: no accelerations, no turns, one speed (where extra damping and a
+    steady force are the same thing). The estimator says that nothing is determined and leaves
+    every parameter where it was instead of drifting it (unchecked, noise pulled the masses to
+    a tenth of their value)."""
+    route = Route(((0.0, 0.0), (5000.0, 0.0)), (5.0,))
+    sim, t, X, U = sail(SimulatedVesselConfig(seed=4, disturbances="off", route=route,
+                                              fouling=FoulingSchedule(steps=((0.0, 0.3),))), 200)
+    rev = tw.update(tw.TwinRevision.initial(sim.nominal), t[200:], X[200:], U[200:], route=route, force_estimation=True)
+    assert set(rev.uncertainty["not_excited"]) == set(PARAM_NAMES)
+    assert rev.uncertainty["excited_now"] == []
+    assert np.allclose(rev.params.to_vector(), sim.nominal.to_vector(), rtol=0.02)
+    # a turning, accelerating window of the same hull does determine them (test_one_pass_corrects_fouling)
+
+
+def test_drift_triggers_estimation_on_the_data_after_it():
+    cfg = SimulatedVesselConfig(seed=6, disturbances="off", fouling=FoulingSchedule(steps=((150.0, 0.3),)))
+    sim, t, X, U = sail(cfg, 330)
+    before = t < 150
+    first = tw.update(tw.TwinRevision.initial(sim.nominal), t[before], X[before], U[before], route=sim.route)
+    # on clean-hull data the true (nominal) model stays: no fit to the noise beats it by 20%
+    assert first.estimator == "nominal" and not first.drift_detected and first.reference_error_m is not None
+    recent = TelemetryWindow(t[t >= 210], X[t >= 210], U[t >= 210])
+    stale_now = tw.prediction_errors(first.params, recent, tw.TwinConfig(), keys=("model_m",))["model_m"]
+    assert stale_now > 1.5 * first.reference_error_m  # what the pass sees as drift
+    # not due for a scheduled estimation, but drift starts one, on the data since its onset only
+    rev = tw.update(first, t, X, U, route=sim.route, config=tw.TwinConfig(estimation_interval_s=1e9))
+    assert rev.estimator == "least_squares" and not rev.drift_detected
+    assert rev.window_start_t_s == pytest.approx(210.0, abs=0.5)
+    assert rev.candidates["window_s"] == pytest.approx(120.0, abs=0.5)
+    assert rev.prediction_error["model_m"] < 0.3 * stale_now
+    force = tw.damping_force_error(rev.params, sim.true_params(), X[t >= 210, 3:])
+    assert force[0] < 0.05 and force[1] < 0.1, force
+
+
+def test_windows_gaps_rates_and_nearest_leg():
+    t = np.array([0.0, 1.0, 2.0, 10.0, 11.0, 12.0])
+    assert tw.contiguous_tail(t, 5.0) == 3 and tw.contiguous_tail(t, 10.0) == 0
+    t50 = np.arange(0.0, 10.0, 0.02)
+    w = tw.decimate(t50, np.zeros((t50.size, 6)), np.zeros((t50.size, 2)), 5.0)
+    assert np.allclose(np.diff(w.t_s), 0.2)
+    w1 = tw.resample_1hz(TelemetryWindow(t50, np.zeros((t50.size, 6)), np.zeros((t50.size, 2))))
+    assert np.allclose(w1.t_s, np.arange(0.0, 10.0))
+    route = Route(((0.0, 0.0), (100.0, 0.0), (100.0, 100.0)), (3.0, 3.0))
+    assert tw.nearest_leg(route, (50.0, 3.0)) == 0 and tw.nearest_leg(route, (97.0, 60.0)) == 1
+
+
+def test_predict_plan_and_rollout(mpc, fouled):
+    sim, t, X, U = fouled
+    rev = tw.TwinRevision.initial(sim.nominal)
+    p = tw.predict(mpc, rev, X[-1], float(t[-1]), sim.route, 10)
+    assert p.states.shape == (11, 6) and p.inputs.shape == (10, 2) and p.solves == 1 and p.solver_failures == 0
+    assert np.allclose(p.states[0], X[-1]) and np.allclose(np.diff(p.t_s), 1.0)
+    long = tw.predict(mpc, rev, X[-1], float(t[-1]), None, 30)  # no route: hold heading and speed
+    assert long.states.shape == (31, 6) and long.solves == 30
+    heading_change = abs(math.remainder(long.states[-1, 2] - X[-1, 2], 2 * math.pi))
+    assert heading_change < math.radians(10.0)
+    assert abs(long.states[-1, 3] - X[-1, 3]) < 0.5
+    with pytest.raises(ValueError):
+        tw.predict(mpc, rev, X[-1], 0.0, None, 0)
+
+
+@pytest.mark.parametrize("rate_hz", [1.0, 50.0])
+def test_telemetry_rates(rate_hz):
+    sim, t, X, U = sail(SimulatedVesselConfig(seed=7, rate_hz=rate_hz, disturbances="off",
+                                              fouling=FoulingSchedule(steps=((0.0, 0.3),))), 240)
+    rev = tw.update(tw.TwinRevision.initial(sim.nominal), t, X, U, route=sim.route, force_estimation=True)
+    force = tw.damping_force_error(rev.params, sim.true_params(), X[:, 3:])
+    assert rev.estimator == "least_squares" and force[0] < 0.05 and force[1] < 0.08, force
+    assert set(rev.uncertainty["identified"]) == set(PARAM_NAMES)
