@@ -256,6 +256,27 @@ class Track:
         return json.loads(self.next_body(n))["samples"]
 
 
+def machine_cpu_busy_s() -> float:
+    """CPU seconds all cores of this machine have spent busy so far (to tell how much of a run's
+    CPU went to processes other than the service and the client); nan without psutil."""
+    try:
+        import psutil
+    except ImportError:
+        return float("nan")
+    t = psutil.cpu_times()
+    return t.user + t.system + getattr(t, "nice", 0.0) + getattr(t, "irq", 0.0) + getattr(t, "softirq", 0.0)
+
+
+def parse_env(pairs: Sequence[str]) -> dict[str, str]:
+    out = {}
+    for item in pairs:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--env takes KEY=VALUE, got {item!r}")
+        out[key] = value
+    return out
+
+
 # --- numbers ----------------------------------------------------------------------------------
 def percentile(values: Sequence[float], q: float) -> float:
     """Linear-interpolated percentile (q in [0, 100]); nan for no values."""

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import sys
 import threading
@@ -29,7 +30,8 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _server import Service, Track, markdown_table, percentile, running_service, write_json  # noqa: E402
+from _server import (Service, Track, machine_cpu_busy_s, markdown_table, parse_env, percentile,  # noqa: E402
+                     running_service, write_json)
 
 
 class BodySource:
@@ -56,7 +58,7 @@ class BodySource:
 
 def run_once(sync: str, args: argparse.Namespace) -> dict:
     vessel_ids = [f"bench-{i + 1}" for i in range(args.vessels)]
-    with running_service(vessel_ids, synchronous=sync, keep_data=args.keep_data) as svc:
+    with running_service(vessel_ids, synchronous=sync, env=parse_env(args.env), keep_data=args.keep_data) as svc:
         return _measure(svc, vessel_ids, sync, args)
 
 
@@ -82,6 +84,8 @@ def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Name
     measure_from = start + args.warmup
     stop_at = measure_from + args.seconds
     client_cpu0 = time.process_time()
+    machine0 = machine_cpu_busy_s()
+    load0 = os.getloadavg()[0]
 
     def connection(c: int) -> None:
         mine = assignment[c]
@@ -126,6 +130,7 @@ def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Name
     ended = time.perf_counter()
     client_cpu = time.process_time() - client_cpu0
     m1, cpu1 = svc.metrics(), svc.cpu_seconds()
+    machine_busy = machine_cpu_busy_s() - machine0
 
     # measured window: acknowledgements in [measure_from, stop_at)
     window = [r for rec in records for r in rec if measure_from <= r[1] < stop_at]
@@ -142,6 +147,12 @@ def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Name
     stored = {vid: svc.telemetry_count(vid) for vid in vessel_ids}
     lost = {vid: accepted[vid] - stored[vid] for vid in vessel_ids}
     wall_s = ended - start
+    passes = m1.get("asv_twin_worker_passes_total", 0) - m0.get("asv_twin_worker_passes_total", 0)
+    pass_s = m1.get("asv_twin_worker_pass_seconds_sum", 0) - m0.get("asv_twin_worker_pass_seconds_sum", 0)
+    cpu = {"api": cpu1.get("api", 0) - cpu0.get("api", 0), "workers": cpu1.get("workers", 0) - cpu0.get("workers", 0),
+           "client": client_cpu}
+    cpu["other_processes"] = max(machine_busy - sum(cpu.values()), 0.0)
+    cpu["machine_cores"] = os.cpu_count()
     res = {
         "synchronous": sync, "vessels": K, "concurrency": C, "batch": args.batch, "seconds": args.seconds,
         "warmup_s": args.warmup,
@@ -159,11 +170,9 @@ def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Name
         "unacked_stored_total": sum(-v for v in lost.values() if v < 0),
         "lost_by_vessel": lost,
         "bodies_built_during_run": sum(s.built_late for s in sources.values()),
-        "worker_passes": m1.get("asv_twin_worker_passes_total", 0) - m0.get("asv_twin_worker_passes_total", 0),
+        "worker_passes": passes, "worker_pass_s_mean": pass_s / passes if passes else float("nan"),
         "worker_faults": m1.get("asv_twin_worker_faults_total", 0) - m0.get("asv_twin_worker_faults_total", 0),
-        "wall_s": wall_s,
-        "cpu_s": {"api": cpu1.get("api", 0) - cpu0.get("api", 0),
-                  "workers": cpu1.get("workers", 0) - cpu0.get("workers", 0), "client": client_cpu},
+        "wall_s": wall_s, "loadavg_1m_before": load0, "cpu_s": cpu, "env": args.env,
     }
     print(f"[{sync}] {res['samples_per_s_median_1s']:,.0f} samples/s (median 1 s), "
           f"{res['requests_per_s']:.0f} req/s, p99 {res['latency_ms_p99']:.1f} ms, lost {res['lost_total']}, "
@@ -186,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-rate", type=float, default=40_000.0,
                    help="samples/s to pre-build bodies for (beyond that they are built during the run)")
     p.add_argument("--timeout", type=float, default=30.0, help="per-request timeout [s]")
+    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
+                   help="extra service environment, e.g. ASV_TWIN_UPDATE_INTERVAL_S=1e9 (repeatable)")
     p.add_argument("--keep-data", action="store_true", help="keep the service's temp data dir and log")
     p.add_argument("--out", help="write the results as JSON here")
     args = p.parse_args(argv)
@@ -194,17 +205,19 @@ def main(argv: list[str] | None = None) -> int:
 
     results = [run_once(sync, args) for sync in args.synchronous]
     headers = ["synchronous", "vessels", "conns", "batch", "samples/s (median 1 s)", "samples/s (min 1 s)",
-               "samples/s (overall)", "req/s", "p50 ms", "p99 ms", "errors", "lost", "worker passes",
-               "CPU s api / workers / client"]
+               "samples/s (overall)", "req/s", "p50 ms", "p99 ms", "errors", "lost", "worker passes (mean s)",
+               "CPU s api / workers / client / other procs"]
     rows = [[r["synchronous"], r["vessels"], r["concurrency"], r["batch"], r["samples_per_s_median_1s"],
              r["samples_per_s_min_1s"], r["samples_per_s_overall"], r["requests_per_s"], r["latency_ms_p50"],
-             r["latency_ms_p99"], r["errors"], r["lost_total"], int(r["worker_passes"]),
-             f"{r['cpu_s']['api']:.1f} / {r['cpu_s']['workers']:.1f} / {r['cpu_s']['client']:.1f}"]
+             r["latency_ms_p99"], r["errors"], r["lost_total"],
+             f"{int(r['worker_passes'])} ({r['worker_pass_s_mean']:.1f})",
+             "{api:.1f} / {workers:.1f} / {client:.1f} / {other_processes:.1f}".format(**r["cpu_s"])]
             for r in results]
     print()
     print(markdown_table(headers, rows))
     print(f"\n{args.seconds:g} s measured after {args.warmup:g} s warm-up; lost = acknowledged - stored "
-          "(telemetry_count); CPU over the whole run incl. warm-up.")
+          "(telemetry_count); CPU seconds over the whole run incl. warm-up "
+          f"({results[0]['wall_s']:.0f} s wall x {os.cpu_count()} cores; 'other procs' = the rest of this machine).")
     write_json(args.out, {"results": results, "args": vars(args)})
     bad = any(r["lost_total"] or r["errors"] for r in results)
     return 1 if bad else 0

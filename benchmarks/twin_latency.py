@@ -1,0 +1,237 @@
+"""GET /v1/vessels/{id}/twin latency under concurrent readers while telemetry streams in.
+
+Starts the service, registers a few vessels, posts some telemetry and waits until every vessel
+has a twin revision from the online worker, then for a fixed time runs N concurrent readers
+(threads, one keep-alive ``httpx.Client`` each) doing GET /twin in a loop (``--think-ms`` between
+requests; 0 = closed loop, as fast as the service answers) while a background ingester (its own
+process, so that it does not share this process's GIL with the readers) posts batches at a steady
+rate. Reports GET latency p50/p95/p99/max, GETs/s, and the ingestion rate achieved.
+
+    .venv/bin/python benchmarks/twin_latency.py [--clients 50] [--vessels 4] [--seconds 20]
+        [--ingest-rate 10000] [--batch 100] [--think-ms 0] [--synchronous FULL] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+
+import httpx
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _server import (Service, Track, machine_cpu_busy_s, markdown_table, parse_env, percentile,  # noqa: E402
+                     running_service, write_json)
+
+SEED_SAMPLES = 600  # 60 s of vessel time per vessel before the measurement
+
+
+def ingester(url: str, tokens: dict[str, str], rate: float, batch: int, conns: int, start_at: float,
+             measure_from: float, stop_at: float, rate_hz: float, results) -> None:  # noqa: ANN001
+    """Posts ``rate`` samples/s in batches of ``batch`` from ``conns`` connections, round robin over
+    the vessels, on a fixed schedule (late requests go at once; the rate achieved is reported).
+    Times are ``time.time()`` (shared by the processes)."""
+    vids = sorted(tokens)
+    tracks = {vid: Track(seed=i + 1, rate_hz=rate_hz) for i, vid in enumerate(vids)}
+    for tr in tracks.values():
+        tr.k = SEED_SAMPLES  # go on from the seed telemetry
+    locks = {vid: threading.Lock() for vid in vids}
+    interval = batch / rate * conns  # per connection
+    out: list[list[tuple[float, float, int]]] = [[] for _ in range(conns)]
+    errors: list[str] = []
+
+    def conn(c: int) -> None:
+        with httpx.Client(base_url=url, timeout=30.0) as http:
+            k = 0
+            while True:
+                due = start_at + (c / conns + k) * interval
+                if due >= stop_at:
+                    break
+                delay = due - time.time()
+                if delay > 0:
+                    time.sleep(delay)
+                vid = vids[(k * conns + c) % len(vids)]
+                k += 1
+                with locks[vid]:
+                    body = tracks[vid].next_body(batch)
+                sent = time.time()
+                try:
+                    r = http.post(f"/v1/vessels/{vid}/telemetry", content=body,
+                                  headers={"content-type": "application/json", "authorization": f"Bearer {tokens[vid]}"})
+                except httpx.HTTPError as exc:
+                    errors.append(f"{type(exc).__name__}: {exc}")
+                    continue
+                if r.status_code != 202:
+                    errors.append(f"HTTP {r.status_code}: {r.text[:200]}")
+                    continue
+                out[c].append((sent, time.time(), json.loads(r.content)["accepted"]))
+
+    threads = [threading.Thread(target=conn, args=(c,)) for c in range(conns)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    window = [r for rec in out for r in rec if measure_from <= r[1] < stop_at]
+    lat = [(a - s) * 1e3 for s, a, _ in window]
+    results.put({"samples_per_s": sum(r[2] for r in window) / (stop_at - measure_from),
+                 "requests": len(window), "latency_ms_p50": percentile(lat, 50), "latency_ms_p99": percentile(lat, 99),
+                 "errors": len(errors), "error_examples": errors[:5]})
+
+
+def seed(svc: Service, vessel_ids: list[str], rate_hz: float, wait_s: float) -> float:
+    """SEED_SAMPLES per vessel, then wait until the worker has made a revision for each (>= 2)."""
+    t0 = time.perf_counter()
+    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+        for i, vid in enumerate(vessel_ids):
+            tr = Track(seed=i + 1, rate_hz=rate_hz)
+            for _ in range(SEED_SAMPLES // 100):
+                r = http.post(f"/v1/vessels/{vid}/telemetry", content=tr.next_body(100), headers=svc.headers(vid))
+                r.raise_for_status()
+        pending = set(vessel_ids)
+        while pending and time.perf_counter() - t0 < wait_s:
+            for vid in sorted(pending):
+                if http.get(f"/v1/vessels/{vid}/twin", headers=svc.headers(vid)).json().get("revision", 0) >= 2:
+                    pending.discard(vid)
+            time.sleep(0.5)
+    if pending:
+        print(f"no worker revision yet for {sorted(pending)} after {wait_s:.0f} s; measuring anyway", file=sys.stderr)
+    return time.perf_counter() - t0
+
+
+def run(args: argparse.Namespace) -> dict:
+    vessel_ids = [f"twin-{i + 1}" for i in range(args.vessels)]
+    with running_service(vessel_ids, synchronous=args.synchronous, env=parse_env(args.env),
+                         keep_data=args.keep_data) as svc:
+        waited = seed(svc, vessel_ids, args.rate_hz, args.seed_wait)
+        print(f"seeded {SEED_SAMPLES} samples per vessel, twins revised after {waited:.1f} s", flush=True)
+
+        m0, cpu0, machine0, load0 = svc.metrics(), svc.cpu_seconds(), machine_cpu_busy_s(), os.getloadavg()[0]
+        start_at = time.time() + 1.0
+        measure_from = start_at + args.warmup
+        stop_at = measure_from + args.seconds
+        results: multiprocessing.Queue = multiprocessing.get_context("spawn").Queue()
+        ing = None
+        if args.ingest_rate > 0:
+            ing = multiprocessing.get_context("spawn").Process(
+                target=ingester, name="ingester",
+                args=(svc.url, dict(svc.tokens), args.ingest_rate, args.batch, args.ingest_conns, start_at,
+                      measure_from, stop_at, args.rate_hz, results))
+            ing.start()
+
+        records: list[list[tuple[float, float]]] = [[] for _ in range(args.clients)]
+        statuses: dict[int, int] = {}
+        errors: list[str] = []
+        lock = threading.Lock()
+        think = args.think_ms / 1e3
+        client_cpu0 = time.process_time()
+
+        def reader(i: int) -> None:
+            vid = vessel_ids[i % len(vessel_ids)]
+            headers = {"authorization": f"Bearer {svc.tokens[vid]}"}
+            path = f"/v1/vessels/{vid}/twin"
+            rec = records[i]
+            with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+                delay = start_at + (i / args.clients) * max(think, 0.01) - time.time()
+                if delay > 0:
+                    time.sleep(delay)  # spread the first requests a little
+                while True:
+                    sent = time.time()
+                    if sent >= stop_at:
+                        break
+                    try:
+                        r = http.get(path, headers=headers)
+                        r.content  # noqa: B018 - read the body
+                    except httpx.HTTPError as exc:
+                        with lock:
+                            errors.append(f"{type(exc).__name__}: {exc}")
+                        continue
+                    done = time.time()
+                    if r.status_code == 200:
+                        rec.append((sent, done))
+                    else:
+                        with lock:
+                            statuses[r.status_code] = statuses.get(r.status_code, 0) + 1
+                            if len(errors) < 20:
+                                errors.append(f"HTTP {r.status_code}: {r.text[:200]}")
+                    if think:
+                        time.sleep(think)
+
+        threads = [threading.Thread(target=reader, args=(i,), name=f"reader-{i}") for i in range(args.clients)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        client_cpu = time.process_time() - client_cpu0
+        ing_res = results.get(timeout=60) if ing is not None else None
+        if ing is not None:
+            ing.join(timeout=10)
+        m1, cpu1 = svc.metrics(), svc.cpu_seconds()
+        machine_busy = machine_cpu_busy_s() - machine0
+
+    window = [r for rec in records for r in rec if measure_from <= r[1] < stop_at]
+    lat = [(d - s) * 1e3 for s, d in window]
+    passes = m1.get("asv_twin_worker_passes_total", 0) - m0.get("asv_twin_worker_passes_total", 0)
+    cpu = {"api": cpu1.get("api", 0) - cpu0.get("api", 0), "workers": cpu1.get("workers", 0) - cpu0.get("workers", 0),
+           "readers": client_cpu}
+    cpu["other_incl_ingester"] = max(machine_busy - sum(cpu.values()), 0.0)
+    return {
+        "clients": args.clients, "vessels": args.vessels, "think_ms": args.think_ms, "seconds": args.seconds,
+        "synchronous": args.synchronous, "gets": len(window), "gets_per_s": len(window) / args.seconds,
+        "latency_ms_p50": percentile(lat, 50), "latency_ms_p95": percentile(lat, 95),
+        "latency_ms_p99": percentile(lat, 99), "latency_ms_max": max(lat) if lat else float("nan"),
+        "get_errors": len(errors) + sum(statuses.values()), "get_statuses": statuses, "get_error_examples": errors[:5],
+        "ingest_target_samples_per_s": args.ingest_rate, "ingest": ing_res,
+        "worker_passes": passes, "revisions": m1.get("asv_twin_revisions_total", 0) - m0.get("asv_twin_revisions_total", 0),
+        "loadavg_1m_before": load0, "cpu_s": cpu, "env": args.env,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--clients", type=int, default=50, help="concurrent GET /twin readers")
+    p.add_argument("--vessels", type=int, default=4)
+    p.add_argument("--seconds", type=float, default=20.0, help="measured time")
+    p.add_argument("--warmup", type=float, default=2.0)
+    p.add_argument("--think-ms", type=float, default=0.0, help="pause of each reader between GETs (0 = closed loop)")
+    p.add_argument("--ingest-rate", type=float, default=10_000.0, help="background telemetry, samples/s (0 = none)")
+    p.add_argument("--batch", type=int, default=100, help="samples per telemetry post")
+    p.add_argument("--ingest-conns", type=int, default=2, help="connections of the background ingester")
+    p.add_argument("--rate-hz", type=float, default=10.0, help="sample rate of the synthetic vessels")
+    p.add_argument("--synchronous", default="FULL", type=str.upper, choices=["FULL", "NORMAL"])
+    p.add_argument("--seed-wait", type=float, default=90.0, help="longest wait for the first worker revisions [s]")
+    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="extra service environment")
+    p.add_argument("--keep-data", action="store_true")
+    p.add_argument("--target-p99-ms", type=float, default=20.0)
+    p.add_argument("--out", help="write the results as JSON here")
+    args = p.parse_args(argv)
+
+    r = run(args)
+    ing = r["ingest"] or {}
+    headers = ["readers", "think ms", "GET/s", "p50 ms", "p95 ms", "p99 ms", "max ms", "GET errors",
+               "ingest samples/s (target)", "ingest p50 / p99 ms", "worker passes",
+               "CPU s api / workers / readers / other"]
+    row = [r["clients"], r["think_ms"], r["gets_per_s"], r["latency_ms_p50"], r["latency_ms_p95"], r["latency_ms_p99"],
+           r["latency_ms_max"], r["get_errors"],
+           f"{ing.get('samples_per_s', 0):,.0f} ({r['ingest_target_samples_per_s']:,.0f})",
+           f"{ing.get('latency_ms_p50', float('nan')):.1f} / {ing.get('latency_ms_p99', float('nan')):.1f}",
+           int(r["worker_passes"]),
+           "{api:.1f} / {workers:.1f} / {readers:.1f} / {other_incl_ingester:.1f}".format(**r["cpu_s"])]
+    print()
+    print(markdown_table(headers, [row]))
+    verdict = "meets" if r["latency_ms_p99"] < args.target_p99_ms else "misses"
+    print(f"\n{args.seconds:g} s measured, SQLite synchronous={args.synchronous}; p99 {r['latency_ms_p99']:.1f} ms "
+          f"{verdict} the {args.target_p99_ms:g} ms target. Ingest errors: {ing.get('errors', 0)}.")
+    if r["get_error_examples"] or ing.get("error_examples"):
+        print("errors:", r["get_error_examples"][:3], ing.get("error_examples", [])[:3], file=sys.stderr)
+    write_json(args.out, {"result": r, "args": vars(args)})
+    return 0 if r["get_errors"] == 0 and not ing.get("errors") else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
