@@ -6,7 +6,7 @@ PIP    := $(VENV)/bin/pip
 STAMP  := $(VENV)/.installed
 OUT    ?= runs/demo
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test demo episodes bench clean
 
 setup: $(STAMP)
 
@@ -22,15 +22,21 @@ test: $(STAMP)
 	$(PY) -m pytest -q tests
 
 demo: $(STAMP)
+	$(VENV)/bin/asv-twin demo --data-dir data
+
+# one closed-loop episode per scenario, without the service
+episodes: $(STAMP)
 	$(VENV)/bin/asv-twin simulate --scenario crossing_give_way --seed 1 --disturbances light --out $(OUT)/crossing_give_way
 	$(VENV)/bin/asv-twin simulate --scenario random --seed 7 --disturbances light --out $(OUT)/random_7
-	@echo "demo outputs in $(OUT)/ (metrics.json, trajectory.csv, figure.png, episode.rrd)"
 
 bench: $(STAMP)
 	$(VENV)/bin/asv-twin bench nmpc
 	$(PY) benchmarks/baseline_seeds.py --seeds 20
 	$(PY) benchmarks/train_speed.py --mode weights
 	$(PY) benchmarks/train_speed.py --mode model
+	$(PY) benchmarks/ingest.py
+	$(PY) benchmarks/twin_latency.py
+	$(PY) benchmarks/drift.py
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) runs data .pytest_cache

@@ -331,3 +331,36 @@ def test_delete_vessel(service, admin):
     with pytest.raises(ServiceError) as exc:
         gw.get_twin("del-1")
     assert exc.value.status == 401
+
+
+def test_rerun_recording_per_vessel(tmp_path):
+    """ASV_TWIN_RERUN=save: one .rrd per vessel (recording id = vessel id) that the rerun CLI verifies,
+    with the map, parameter, prediction-error and disturbance entities in it."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    svc = LocalService(tmp_path / "svc", env={**FAST_TWIN, "ASV_TWIN_RERUN": "save"})
+    with svc:
+        admin = GatewayClient(svc.url, svc.admin_token)
+        gw = new_vessel(admin, "rr-1")
+        sim = SimulatedVessel(SimulatedVesselConfig(seed=8, disturbances="off"))
+        gw.put_route("rr-1", sim.route.waypoints, sim.route.speeds)
+        run_vessel(gw, "rr-1", sim, duration_s=40.0, speedup=0.0, follow_twin=False)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and (gw.get_twin("rr-1")["t_s"] or 0.0) < 39.0:
+            time.sleep(0.5)
+        assert gw.get_twin("rr-1")["revision"] >= 2
+        admin.close()
+    rrd = tmp_path / "svc" / "rerun" / "rr-1.rrd"
+    assert rrd.exists() and rrd.stat().st_size > 1000
+    rerun_cli = shutil.which("rerun", path=str(Path(sys.executable).parent))
+    assert rerun_cli is not None
+    out = subprocess.run([rerun_cli, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    printed = subprocess.run([rerun_cli, "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=120).stdout
+    assert '"rr-1"' in printed  # the recording id
+    for entity in ("/map/path", "/map/prediction", "/map/route", "/params/d_l_u", "/prediction_error/model_m",
+                   "/disturbance/x_n"):
+        assert entity in printed, entity
