@@ -130,7 +130,6 @@ def put_route(body: RouteIn, vessel: Vessel, svc: Svc) -> dict[str, Any]:
         raise HTTPException(422, f"route: {exc}") from exc
     svc.repo.set_route(vessel["vessel_id"], route.to_dict())
     svc.rerun.submit(vessel["vessel_id"], "route", route.to_dict())
-    svc.worker.request_pass(vessel["vessel_id"])
     return _vessel_out(svc, svc.repo.get_vessel(vessel["vessel_id"]))
 
 

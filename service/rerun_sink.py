@@ -136,8 +136,6 @@ class RerunSink:
         trail = np.asarray(payload.get("trail") or [], float).reshape(-1, 3)
         if trail.size:
             rec.log("map/path", rr.LineStrips2D([ned_to_view(trail[:, 1:3])], colors=[[20, 20, 20]], radii=[0.6]))
-            last = trail[-1]
-            pos = ned_to_view([last[1:3]])
         pred = payload.get("prediction")
         if pred is not None:
             states = np.asarray(pred["states"], float)

@@ -36,7 +36,7 @@ class Settings(BaseSettings):
     estimation_interval_s: float = Field(60.0, gt=0)
     max_batch_samples: int = Field(10_000, ge=1)
     max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024)
-    #: latest telemetry kept in memory per vessel for the worker (the store keeps everything)
+    #: messages queued per WebSocket client before the oldest is dropped
     stream_queue_size: int = Field(256, ge=1)
 
     @field_validator("rerun")

@@ -17,7 +17,7 @@ import threading
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from service import compute
@@ -40,7 +40,6 @@ class VesselWork:
     last_error: str | None = None
     last_pass_s: float | None = None
     passes: int = 0
-    last_prediction: dict[str, Any] | None = field(default=None, repr=False)
 
     def status(self) -> dict[str, Any]:
         lag = None
@@ -118,22 +117,10 @@ class TwinWorker:
             self._update_lag(vessel_id, w)
         self._wake.set()
 
-    def request_pass(self, vessel_id: str) -> None:
-        """Run a pass soon even without new data (e.g. a new route)."""
-        with self._lock:
-            w = self._work.setdefault(vessel_id, VesselWork())
-            w.processed_t = None if w.processed_t is None else w.processed_t - self.settings.update_interval_s
-        self._wake.set()
-
     def status(self, vessel_id: str) -> dict[str, Any] | None:
         with self._lock:
             w = self._work.get(vessel_id)
             return w.status() if w else None
-
-    def last_prediction(self, vessel_id: str) -> dict[str, Any] | None:
-        with self._lock:
-            w = self._work.get(vessel_id)
-            return w.last_prediction if w else None
 
     def predict(self, job: dict[str, Any]) -> Future:
         """An on-demand prediction in the prediction process (never behind the estimators)."""
@@ -227,7 +214,6 @@ class TwinWorker:
                     w.passes += 1
                     w.last_error = None
                     w.last_pass_s = result["elapsed_s"]
-                    w.last_prediction = result.get("prediction")
                     self._update_lag(vessel_id, w)
             if stored is None:
                 return
