@@ -202,7 +202,12 @@ async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query
         raise HTTPException(409, f"vessel {vid!r} has sent no telemetry yet; a prediction starts from the latest sample")
     state = [last[k] for k in ("x", "y", "psi", "u", "v", "r")]
     job = {"revision": rev["body"], "state": state, "t_s": last["t"], "route": vessel["route"], "horizon": horizon}
-    result = await asyncio.wrap_future(svc.worker.predict(job))
+    try:
+        result = await asyncio.wrap_future(svc.worker.predict(job))
+    except Exception as exc:  # noqa: BLE001 - this vessel's state, not the service, is at fault
+        svc.metrics.inc("asv_twin_prediction_faults_total", vessel=vid)
+        raise HTTPException(409, f"the twin of {vid!r} cannot predict from its current state: "
+                                 f"{type(exc).__name__}: {exc}") from exc
     svc.metrics.inc("asv_twin_nmpc_solves_total", result.get("solves", 0))
     svc.metrics.inc("asv_twin_nmpc_solve_failures_total", result.get("solver_failures", 0))
     return {"vessel_id": vid, "revision": rev["revision"], "horizon": horizon, "dt_s": 1.0, **result}

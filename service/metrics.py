@@ -18,6 +18,7 @@ _HELP = {
     "asv_twin_worker_lag_seconds": ("gauge", "vessel time between the newest stored sample and the newest revision"),
     "asv_twin_worker_queue": ("gauge", "vessels waiting for or in a worker pass"),
     "asv_twin_revisions_total": ("counter", "twin revisions published"),
+    "asv_twin_prediction_faults_total": ("counter", "on-demand predictions that failed, by vessel"),
     "asv_twin_nmpc_solves_total": ("counter", "NMPC solves (predictions)"),
     "asv_twin_nmpc_solve_failures_total": ("counter", "NMPC solves that failed"),
     "asv_twin_stream_messages_dropped_total": ("counter", "WebSocket messages dropped for slow clients"),

@@ -247,11 +247,11 @@ class TwinWorker:
 
 def twin_message(body: dict[str, Any]) -> dict[str, Any]:
     """The API view of a stored revision body (the parts a client reads)."""
-    from twin_core.vessel import VesselParams
+    from twin_core.vessel import group_params
 
     return {
         "t_s": body.get("t_s"),
-        "params": VesselParams.from_dict(body["params"]).to_grouped(),
+        "params": group_params(body["params"]),
         "estimator": body.get("estimator", "nominal"),
         "uncertainty": body.get("uncertainty"),
         "disturbance_estimate": body.get("disturbance_estimate", [0.0, 0.0, 0.0]),

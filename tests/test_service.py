@@ -364,3 +364,40 @@ def test_rerun_recording_per_vessel(tmp_path):
     for entity in ("/map/path", "/map/prediction", "/map/route", "/params/d_l_u", "/prediction_error/model_m",
                    "/disturbance/x_n"):
         assert entity in printed, entity
+
+
+def test_a_failing_vessel_never_stops_the_others(service, admin):
+    """A vessel whose stored twin state is corrupt (a negative mass, written behind the service's
+    back): its passes fail, are counted and shown in its status; the other vessel goes on."""
+    import sqlite3
+
+    bad, good = new_vessel(admin, "fault-bad"), new_vessel(admin, "fault-good")
+    body = admin.twin_history("fault-bad")["items"][0]
+    db = sqlite3.connect(service.data_dir / "asv-twin.db", timeout=30)
+    row = db.execute("SELECT body FROM twin_revisions WHERE vessel_id = 'fault-bad' AND revision = 1").fetchone()
+    stored = json.loads(row[0])
+    stored["params"]["m11"] = -1.0
+    db.execute("INSERT INTO twin_revisions (vessel_id, revision, updated_at, t_s, body) VALUES (?, 2, ?, NULL, ?)",
+               ("fault-bad", time.time(), json.dumps(stored)))
+    db.commit()
+    db.close()
+    assert body["revision"] == 1
+    for client, vid in ((bad, "fault-bad"), (good, "fault-good")):
+        sim = SimulatedVessel(SimulatedVesselConfig(seed=9, disturbances="off"))
+        run_vessel(client, vid, sim, duration_s=30.0, speedup=0.0, follow_twin=False)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        status = httpx.get(f"{service.url}/v1/vessels/fault-good/twin",
+                           headers={"Authorization": f"Bearer {service.admin_token}"}).json()
+        faults = admin.metrics()
+        if (status["t_s"] or 0.0) >= 29.0 and 'asv_twin_worker_faults_total{vessel="fault-bad"}' in faults:
+            break
+        time.sleep(0.5)
+    assert status["revision"] >= 2 and status["worker"]["faults"] == 0
+    line = [x for x in admin.metrics().splitlines() if x.startswith('asv_twin_worker_faults_total{vessel="fault-bad"}')]
+    assert line and float(line[0].split()[-1]) >= 1
+    r = httpx.get(f"{service.url}/v1/vessels/fault-bad/twin", headers={"Authorization": f"Bearer {service.admin_token}"})
+    assert r.status_code == 200 and r.json()["worker"]["faults"] >= 1 and "m11" in r.json()["worker"]["last_error"]
+    r = httpx.get(f"{service.url}/v1/vessels/fault-bad/prediction", headers={"Authorization": f"Bearer {service.admin_token}"})
+    assert r.status_code == 409 and "m11" in r.json()["message"]
+    assert admin.healthz()["status"] == "ok"

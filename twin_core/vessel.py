@@ -155,11 +155,7 @@ class VesselParams:
 
     def to_grouped(self) -> dict[str, Any]:
         """The API form: masses by name, each damping group as [u, v, r]."""
-        d = self.to_dict()
-        out: dict[str, Any] = {k: d[k] for k in PARAM_NAMES[:5]}
-        for group in ("d_l", "d_q", "d_c"):
-            out[group] = [d[f"{group}_{axis}"] for axis in "uvr"]
-        return out
+        return group_params(self.to_dict())
 
     @classmethod
     def from_grouped(cls, data: dict[str, Any], limits: VesselLimits | None = None) -> "VesselParams":
@@ -170,6 +166,15 @@ class VesselParams:
                 raise ValueError(f"{group} must have 3 entries [u, v, r], got {len(values)}")
             flat.update({f"{group}_{axis}": float(v) for axis, v in zip("uvr", values)})
         return cls.from_dict(flat, limits=limits)
+
+
+def group_params(flat: dict[str, float]) -> dict[str, Any]:
+    """PARAM_NAMES dict -> the API form (masses by name, each damping group as [u, v, r]), values
+    as they are (no validation: a stored record is shown even if it is not a valid model)."""
+    out: dict[str, Any] = {k: flat[k] for k in PARAM_NAMES[:5]}
+    for group in ("d_l", "d_q", "d_c"):
+        out[group] = [flat[f"{group}_{axis}"] for axis in "uvr"]
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
