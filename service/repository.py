@@ -34,8 +34,9 @@ class Repository:
         elif dialect == "postgresql":
             from sqlalchemy.dialects.postgresql import insert as dialect_insert
         else:
-            return insert(telemetry).prefix_with("IGNORE")  # MySQL / MariaDB
-        return dialect_insert(telemetry).on_conflict_do_nothing(index_elements=["vessel_id", "t"])
+            raise ValueError(f"telemetry needs SQLite or PostgreSQL (INSERT ... ON CONFLICT DO NOTHING), not {dialect}")
+        return (dialect_insert(telemetry).on_conflict_do_nothing(index_elements=["vessel_id", "t"])
+                .returning(telemetry.c.t))
 
     # --- vessels ------------------------------------------------------------------------------
     def create_vessel(self, vessel_id: str, name: str | None, model: str, params: dict[str, float],
@@ -76,7 +77,8 @@ class Repository:
         now = time.time()
         params = [{"vessel_id": vessel_id, "received_at": now, **dict(zip(SAMPLE_COLUMNS, r))} for r in rows]
         with self.engine.begin() as conn:
-            accepted = int(conn.execute(self._insert_telemetry, params).rowcount)
+            # RETURNING the rows actually inserted: executemany's rowcount is -1 on some drivers (psycopg)
+            accepted = len(conn.execute(self._insert_telemetry, params).all())
         return IngestResult(accepted, len(rows) - accepted, float(rows[-1][0]))
 
     def telemetry_stats(self, vessel_id: str) -> tuple[int, float | None]:
