@@ -20,10 +20,11 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 import httpx
 
@@ -31,7 +32,7 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from clients.cli import free_port, wait_healthy  # noqa: E402
+from clients.cli import free_port, wait_healthy
 
 JSON_HEADERS = {"content-type": "application/json"}
 
@@ -122,8 +123,10 @@ class Service:
 
 @contextmanager
 def running_service(vessels: Sequence[str] = (), *, synchronous: str = "FULL", env: dict[str, str] | None = None,
-                    startup_timeout_s: float = 180.0, keep_data: bool = False) -> Iterator[Service]:
-    """The service on a free 127.0.0.1 port, in a fresh temporary data dir, ``vessels`` registered."""
+                    startup_timeout_s: float = 180.0, keep_data: bool = False,
+                    app: str = "service.app:app") -> Iterator[Service]:
+    """The service (``app``, an ASGI import string for uvicorn) on a free 127.0.0.1 port, in a fresh
+    temporary data dir, ``vessels`` registered, its worker processes warmed up."""
     data_dir = Path(tempfile.mkdtemp(prefix="asv-twin-bench-"))
     port = free_port()
     token = "adm_" + secrets.token_urlsafe(24)
@@ -132,7 +135,7 @@ def running_service(vessels: Sequence[str] = (), *, synchronous: str = "FULL", e
                 "ASV_TWIN_HOST": "127.0.0.1", "ASV_TWIN_PORT": str(port), **(env or {})}
     log_path = data_dir / "service.log"
     with open(log_path, "w") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "service.app:app", "--host", "127.0.0.1",
+        proc = subprocess.Popen([sys.executable, "-m", "uvicorn", app, "--host", "127.0.0.1",
                                  "--port", str(port), "--log-level", "warning"],
                                 # cwd: CasADi drops its JIT scratch files into the working directory
                                 cwd=data_dir, env=full_env, stdout=log, stderr=subprocess.STDOUT)
@@ -216,7 +219,7 @@ class Track:
         psi0 = ((seed * 1.1) % (2.0 * math.pi)) - math.pi
         tau_u = (50.0 + 135.0 * self.U) * self.U  # Telemetron surge damping at 5 m/s: (d_l + d_q |u|) u
         w = 2.0 * math.pi / self.PERIOD_S
-        self.n_period = max(int(round(self.PERIOD_S * rate_hz)), 1)
+        self.n_period = max(round(self.PERIOD_S * rate_hz), 1)
         self._tails: list[str] = []
         self._xoff: list[float] = []
         self._yoff: list[float] = []
@@ -267,6 +270,15 @@ def machine_cpu_busy_s() -> float:
     return t.user + t.system + getattr(t, "nice", 0.0) + getattr(t, "irq", 0.0) + getattr(t, "softirq", 0.0)
 
 
+def code_version() -> str:
+    """``git describe`` of the tree under test (``-dirty`` with uncommitted changes)."""
+    try:
+        return subprocess.run(["git", "describe", "--always", "--dirty"], cwd=REPO, capture_output=True, text=True, check=False,
+                              timeout=10).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
 def parse_env(pairs: Sequence[str]) -> dict[str, str]:
     out = {}
     for item in pairs:
@@ -284,7 +296,7 @@ def percentile(values: Sequence[float], q: float) -> float:
         return float("nan")
     s = sorted(values)
     pos = (len(s) - 1) * q / 100.0
-    lo = int(math.floor(pos))
+    lo = math.floor(pos)
     hi = min(lo + 1, len(s) - 1)
     return s[lo] + (s[hi] - s[lo]) * (pos - lo)
 

@@ -30,8 +30,17 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _server import (Service, Track, machine_cpu_busy_s, markdown_table, parse_env, percentile,  # noqa: E402
-                     running_service, write_json)
+from _server import (
+    Service,
+    Track,
+    code_version,
+    machine_cpu_busy_s,
+    markdown_table,
+    parse_env,
+    percentile,
+    running_service,
+    write_json,
+)
 
 
 class BodySource:
@@ -58,7 +67,8 @@ class BodySource:
 
 def run_once(sync: str, args: argparse.Namespace) -> dict:
     vessel_ids = [f"bench-{i + 1}" for i in range(args.vessels)]
-    with running_service(vessel_ids, synchronous=sync, env=parse_env(args.env), keep_data=args.keep_data) as svc:
+    with running_service(vessel_ids, synchronous=sync, env=parse_env(args.env), keep_data=args.keep_data,
+                         app=args.app) as svc:
         return _measure(svc, vessel_ids, sync, args)
 
 
@@ -197,6 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=float, default=30.0, help="per-request timeout [s]")
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                    help="extra service environment, e.g. ASV_TWIN_UPDATE_INTERVAL_S=1e9 (repeatable)")
+    p.add_argument("--app", default="service.app:app",
+                   help="ASGI app to run (import string for uvicorn), to compare a variant of the service")
     p.add_argument("--keep-data", action="store_true", help="keep the service's temp data dir and log")
     p.add_argument("--out", help="write the results as JSON here")
     args = p.parse_args(argv)
@@ -218,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n{args.seconds:g} s measured after {args.warmup:g} s warm-up; lost = acknowledged - stored "
           "(telemetry_count); CPU seconds over the whole run incl. warm-up "
           f"({results[0]['wall_s']:.0f} s wall x {os.cpu_count()} cores; 'other procs' = the rest of this machine).")
-    write_json(args.out, {"results": results, "args": vars(args)})
+    write_json(args.out, {"results": results, "args": vars(args), "code": code_version()})
     bad = any(r["lost_total"] or r["errors"] for r in results)
     return 1 if bad else 0
 

@@ -26,14 +26,23 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _server import (Service, Track, machine_cpu_busy_s, markdown_table, parse_env, percentile,  # noqa: E402
-                     running_service, write_json)
+from _server import (
+    Service,
+    Track,
+    code_version,
+    machine_cpu_busy_s,
+    markdown_table,
+    parse_env,
+    percentile,
+    running_service,
+    write_json,
+)
 
 SEED_SAMPLES = 600  # 60 s of vessel time per vessel before the measurement
 
 
 def ingester(url: str, tokens: dict[str, str], rate: float, batch: int, conns: int, start_at: float,
-             measure_from: float, stop_at: float, rate_hz: float, results) -> None:  # noqa: ANN001
+             measure_from: float, stop_at: float, rate_hz: float, results) -> None:
     """Posts ``rate`` samples/s in batches of ``batch`` from ``conns`` connections, round robin over
     the vessels, on a fixed schedule (late requests go at once; the rate achieved is reported).
     Times are ``time.time()`` (shared by the processes)."""
@@ -107,7 +116,7 @@ def seed(svc: Service, vessel_ids: list[str], rate_hz: float, wait_s: float) -> 
 def run(args: argparse.Namespace) -> dict:
     vessel_ids = [f"twin-{i + 1}" for i in range(args.vessels)]
     with running_service(vessel_ids, synchronous=args.synchronous, env=parse_env(args.env),
-                         keep_data=args.keep_data) as svc:
+                         keep_data=args.keep_data, app=args.app) as svc:
         waited = seed(svc, vessel_ids, args.rate_hz, args.seed_wait)
         print(f"seeded {SEED_SAMPLES} samples per vessel, twins revised after {waited:.1f} s", flush=True)
 
@@ -206,6 +215,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--synchronous", default="FULL", type=str.upper, choices=["FULL", "NORMAL"])
     p.add_argument("--seed-wait", type=float, default=90.0, help="longest wait for the first worker revisions [s]")
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="extra service environment")
+    p.add_argument("--app", default="service.app:app",
+                   help="ASGI app to run (import string for uvicorn), to compare a variant of the service")
     p.add_argument("--keep-data", action="store_true")
     p.add_argument("--target-p99-ms", type=float, default=20.0)
     p.add_argument("--out", help="write the results as JSON here")
@@ -229,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{verdict} the {args.target_p99_ms:g} ms target. Ingest errors: {ing.get('errors', 0)}.")
     if r["get_error_examples"] or ing.get("error_examples"):
         print("errors:", r["get_error_examples"][:3], ing.get("error_examples", [])[:3], file=sys.stderr)
-    write_json(args.out, {"result": r, "args": vars(args)})
+    write_json(args.out, {"result": r, "args": vars(args), "code": code_version()})
     return 0 if r["get_errors"] == 0 and not ing.get("errors") else 1
 
 
