@@ -7,12 +7,14 @@ import json
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response, WebSocket, WebSocketDisconnect
-from fastapi.responses import PlainTextResponse
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, PlainTextResponse
+from pydantic import ValidationError
 from sqlalchemy.exc import IntegrityError
 
 from service.app import Services
 from service.auth import Principal, hash_token, new_gateway_token
-from service.schemas import (IngestResponse, Page, PredictionOut, RouteIn, TelemetryBatch, TwinOut,
+from service.schemas import (IngestResponse, Page, PredictionOut, RouteIn, TelemetryBatch, TelemetryPage, TwinOut,
                              VesselCreate, VesselCreated, VesselOut, WeightsOut)
 from service.worker import twin_message
 from twin_core.guidance import Route
@@ -22,7 +24,7 @@ from twin_core.vessel import VesselParams
 router = APIRouter()
 
 
-def services(request: Request) -> Services:
+async def services(request: Request) -> Services:
     return request.app.state.services
 
 
@@ -32,27 +34,36 @@ def _bearer(authorization: str | None) -> str | None:
     return None
 
 
-def principal(request: Request, authorization: Annotated[str | None, Header()] = None) -> Principal:
-    who = services(request).tokens.identify(_bearer(authorization))
+async def principal(request: Request, authorization: Annotated[str | None, Header()] = None) -> Principal:
+    who = request.app.state.services.tokens.identify(_bearer(authorization))
     if who is None:
         raise HTTPException(401, "missing or invalid bearer token", headers={"WWW-Authenticate": "Bearer"})
     return who
 
 
-def admin(who: Annotated[Principal, Depends(principal)]) -> Principal:
+async def admin(who: Annotated[Principal, Depends(principal)]) -> Principal:
     if who.role != "admin":
         raise HTTPException(403, "this needs the admin token")
     return who
 
 
-def vessel_access(vessel_id: str, request: Request, who: Annotated[Principal, Depends(principal)]) -> dict[str, Any]:
-    """The vessel, if this token may use it: 403 for another vessel's token, 404 if unknown."""
+def authorize(svc: Services, authorization: str | None, vessel_id: str) -> dict[str, Any]:
+    """The vessel, if this token may use it: 401 without a valid token, 403 for another vessel's
+    token (whether or not that vessel exists), 404 if unknown."""
+    who = svc.tokens.identify(_bearer(authorization))
+    if who is None:
+        raise HTTPException(401, "missing or invalid bearer token", headers={"WWW-Authenticate": "Bearer"})
     if not who.may_access(vessel_id):
         raise HTTPException(403, f"this token is not for vessel {vessel_id!r}")
-    vessel = services(request).repo.get_vessel(vessel_id)
+    vessel = svc.directory.vessel(vessel_id)
     if vessel is None:
         raise HTTPException(404, f"vessel {vessel_id!r} is not registered")
     return vessel
+
+
+async def vessel_access(vessel_id: str, request: Request,
+                        authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    return authorize(request.app.state.services, authorization, vessel_id)
 
 
 Vessel = Annotated[dict[str, Any], Depends(vessel_access)]
@@ -68,7 +79,7 @@ def _vessel_out(svc: Services, v: dict[str, Any]) -> dict[str, Any]:
 
 
 def _latest(svc: Services, vessel_id: str) -> dict[str, Any]:
-    rev = svc.repo.latest_revision(vessel_id)
+    rev = svc.directory.twin(vessel_id)
     if rev is None:
         raise HTTPException(404, f"vessel {vessel_id!r} has no twin revision")
     return rev
@@ -99,6 +110,7 @@ def create_vessel(body: VesselCreate, svc: Svc, _admin: Annotated[Principal, Dep
                                    TwinRevision.initial(model).to_dict())
     except IntegrityError as exc:
         raise HTTPException(409, f"vessel {body.vessel_id!r} already exists") from exc
+    svc.directory.put_vessel(v)
     svc.worker.add_vessel(body.vessel_id)
     return {**_vessel_out(svc, v), "gateway_token": token}
 
@@ -118,6 +130,7 @@ def delete_vessel(vessel_id: str, svc: Svc, _admin: Annotated[Principal, Depends
     if not svc.repo.delete_vessel(vessel_id):
         raise HTTPException(404, f"vessel {vessel_id!r} is not registered")
     svc.tokens.forget_vessel(vessel_id)
+    svc.directory.remove(vessel_id)
     svc.worker.remove_vessel(vessel_id)
     return Response(status_code=204)
 
@@ -129,26 +142,58 @@ def put_route(body: RouteIn, vessel: Vessel, svc: Svc) -> dict[str, Any]:
     except ValueError as exc:
         raise HTTPException(422, f"route: {exc}") from exc
     svc.repo.set_route(vessel["vessel_id"], route.to_dict())
+    updated = svc.repo.get_vessel(vessel["vessel_id"])
+    svc.directory.put_vessel(updated)
     svc.rerun.submit(vessel["vessel_id"], "route", route.to_dict())
-    return _vessel_out(svc, svc.repo.get_vessel(vessel["vessel_id"]))
+    return _vessel_out(svc, updated)
 
 
 # --- telemetry --------------------------------------------------------------------------------
-@router.post("/v1/vessels/{vessel_id}/telemetry", status_code=202, response_model=IngestResponse)
-def post_telemetry(body: TelemetryBatch, vessel: Vessel, svc: Svc) -> dict[str, Any]:
-    n = len(body.samples)
+def _batch_schema() -> dict[str, Any]:
+    schema = TelemetryBatch.model_json_schema(ref_template="#/components/schemas/{model}")
+    schema.pop("$defs", None)
+    return schema
+
+
+@router.post("/v1/vessels/{vessel_id}/telemetry", status_code=202, response_model=IngestResponse,
+             openapi_extra={"requestBody": {"required": True,
+                                            "content": {"application/json": {"schema": _batch_schema()}}}},
+             responses={413: {"description": "more than 10,000 samples, or a body over the size limit"},
+                        415: {"description": "not application/json"},
+                        503: {"description": "the store could not take the batch now; nothing was stored, send it again"}})
+async def post_telemetry(vessel_id: str, request: Request) -> Any:
+    """A batch of samples, validated whole and stored durably before the 202 (idempotent on t).
+    The body is parsed here rather than by the framework: this is the hot path."""
+    svc: Services = request.app.state.services
+    vessel = authorize(svc, request.headers.get("authorization"), vessel_id)
+    content_type = request.headers.get("content-type", "")
+    if content_type.split(";")[0].strip().lower() != "application/json":
+        raise HTTPException(415, f"Content-Type must be application/json, got {content_type!r}")
+    raw = await request.body()
+    try:
+        batch = TelemetryBatch.model_validate_json(raw)
+    except ValidationError as exc:
+        svc.metrics.inc("asv_twin_samples_rejected_total")
+        raise RequestValidationError([{**e, "loc": ("body", *e["loc"])} for e in exc.errors()]) from exc
+    n = len(batch.samples)
     if n > svc.settings.max_batch_samples:
         svc.metrics.inc("asv_twin_samples_rejected_total", n)
         raise HTTPException(413, f"samples: {n} samples in one batch; at most {svc.settings.max_batch_samples}")
-    rows = [(s.t, s.x, s.y, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r) for s in body.samples]
-    result = svc.repo.insert_telemetry(vessel["vessel_id"], rows)
+    rows = [(s.t, s.x, s.y, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r) for s in batch.samples]
+    try:
+        result = await asyncio.wrap_future(svc.writer.submit(vessel["vessel_id"], rows))
+    except Exception as exc:  # noqa: BLE001 - a store that cannot write now: nothing acknowledged
+        svc.metrics.inc("asv_twin_store_errors_total")
+        raise HTTPException(503, f"the store could not take the batch ({type(exc).__name__}); nothing was stored, "
+                                 "send it again", headers={"Retry-After": "1"}) from exc
     svc.metrics.inc("asv_twin_samples_ingested_total", result.accepted)
     svc.metrics.inc("asv_twin_samples_duplicate_total", result.duplicates)
     svc.worker.notify(vessel["vessel_id"], result.last_t)
-    return {"accepted": result.accepted, "duplicates": result.duplicates, "last_t": result.last_t}
+    return JSONResponse(status_code=202, content={"accepted": result.accepted, "duplicates": result.duplicates,
+                                                  "last_t": result.last_t})
 
 
-@router.get("/v1/vessels/{vessel_id}/telemetry", response_model=Page)
+@router.get("/v1/vessels/{vessel_id}/telemetry", response_model=TelemetryPage)
 def get_telemetry(vessel: Vessel, svc: Svc, since: Annotated[float | None, Query(allow_inf_nan=False)] = None,
                   until: Annotated[float | None, Query(allow_inf_nan=False)] = None,
                   limit: Annotated[int, Query(ge=1, le=10_000)] = 1000) -> dict[str, Any]:
@@ -165,14 +210,15 @@ def _twin_out(svc: Services, vessel_id: str, rev: dict[str, Any]) -> dict[str, A
 
 @router.get("/v1/vessels/{vessel_id}/twin", response_model=TwinOut,
             responses={304: {"description": "the revision named in If-None-Match is still the latest"}})
-def get_twin(vessel: Vessel, svc: Svc, response: Response,
-             if_none_match: Annotated[str | None, Header()] = None) -> Any:
-    rev = _latest(svc, vessel["vessel_id"])
+async def get_twin(vessel_id: str, request: Request) -> Any:
+    svc: Services = request.app.state.services
+    authorize(svc, request.headers.get("authorization"), vessel_id)
+    rev = _latest(svc, vessel_id)
     etag = f'"{rev["revision"]}"'
+    if_none_match = request.headers.get("if-none-match")
     if if_none_match is not None and etag in [t.strip() for t in if_none_match.split(",")] + ["*"]:
         return Response(status_code=304, headers={"ETag": etag})
-    response.headers["ETag"] = etag
-    return _twin_out(svc, vessel["vessel_id"], rev)
+    return JSONResponse(_twin_out(svc, vessel_id, rev), headers={"ETag": etag})
 
 
 @router.get("/v1/vessels/{vessel_id}/twin/history", response_model=Page)

@@ -19,6 +19,8 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.auth import TokenBook
 from service.db import make_engine, vessels
+from service.directory import VesselDirectory
+from service.ingest import TelemetryWriter
 from service.metrics import Metrics
 from service.repository import Repository
 from service.rerun_sink import RerunSink
@@ -33,11 +35,68 @@ log = logging.getLogger("asv_twin")
 class Services:
     settings: Settings
     repo: Repository
+    directory: VesselDirectory
+    writer: TelemetryWriter
     tokens: TokenBook
     metrics: Metrics
     hub: StreamHub
     worker: TwinWorker
     rerun: RerunSink
+
+
+class BodyTooLarge(Exception):
+    pass
+
+
+class ObserveMiddleware:
+    """Plain ASGI (a BaseHTTPMiddleware costs a task and a stream per request): refuses bodies
+    over the limit with 413 (declared or streamed), counts requests by route template and status."""
+
+    def __init__(self, app, settings: Settings) -> None:
+        self.app = app
+        self.settings = settings
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = time.perf_counter()
+        limit = self.settings.max_body_bytes
+        state = {"status": 500, "started": False, "received": 0}
+
+        async def limited_receive():
+            message = await receive()
+            if message["type"] == "http.request":
+                state["received"] += len(message.get("body", b""))
+                if state["received"] > limit:
+                    raise BodyTooLarge
+            return message
+
+        async def observed_send(message) -> None:
+            if message["type"] == "http.response.start":
+                state["status"] = message["status"]
+                state["started"] = True
+            await send(message)
+
+        length = dict(scope.get("headers") or ()).get(b"content-length", b"")
+        try:
+            if length.isdigit() and int(length) > limit:
+                raise BodyTooLarge
+            await self.app(scope, limited_receive, observed_send)
+        except BodyTooLarge:
+            if not state["started"]:
+                response = JSONResponse(status_code=413, content={
+                    "detail": f"request body over {limit} bytes", "message": f"request body too large (limit {limit} bytes)"})
+                await response(scope, receive, observed_send)
+        app_state = scope.get("app").state if scope.get("app") is not None else None
+        services = getattr(app_state, "services", None)
+        if services is not None:
+            route = scope.get("route")
+            m = services.metrics
+            m.inc("asv_twin_http_requests_total", method=scope["method"], route=getattr(route, "path", "unmatched"),
+                  status=str(state["status"]))
+            m.inc("asv_twin_http_request_seconds_sum", time.perf_counter() - started)
+            m.inc("asv_twin_http_request_seconds_count")
 
 
 def _admin_token(settings: Settings) -> str:
@@ -79,8 +138,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         metrics = Metrics()
         hub = StreamHub(asyncio.get_running_loop(), metrics, settings.stream_queue_size)
         rerun = RerunSink(settings.rerun, settings.data_dir, metrics, settings.rerun_grpc_port)
-        worker = TwinWorker(settings, repo, metrics, hub, rerun)
-        app.state.services = Services(settings, repo, TokenBook(_admin_token(settings), lookup), metrics, hub, worker, rerun)
+        directory = VesselDirectory(repo)
+        writer = TelemetryWriter(repo)
+        worker = TwinWorker(settings, repo, metrics, hub, rerun, directory)
+        app.state.services = Services(settings, repo, directory, writer, TokenBook(_admin_token(settings), lookup),
+                                      metrics, hub, worker, rerun)
         for v in repo.list_vessels():
             if v["route"]:
                 rerun.submit(v["vessel_id"], "route", v["route"])
@@ -90,6 +152,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             yield
         finally:
             worker.close()
+            writer.close()
             rerun.close()
             engine.dispose()
 
@@ -117,25 +180,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse(status_code=exc.status_code, content={"detail": exc.detail, "message": str(exc.detail)},
                             headers=getattr(exc, "headers", None))
 
-    @app.middleware("http")
-    async def _observe(request: Request, call_next):
-        started = time.perf_counter()
-        length = request.headers.get("content-length")
-        services = getattr(request.app.state, "services", None)
-        limit = services.settings.max_body_bytes if services else settings.max_body_bytes
-        if length is not None and length.isdigit() and int(length) > limit:
-            response = JSONResponse(status_code=413, content={"detail": f"body of {length} bytes exceeds {limit}",
-                                                              "message": f"request body too large (limit {limit} bytes)"})
-        else:
-            response = await call_next(request)
-        if services is not None:
-            route = request.scope.get("route")
-            path = getattr(route, "path", "unmatched")
-            services.metrics.inc("asv_twin_http_requests_total", method=request.method, route=path,
-                                 status=str(response.status_code))
-            services.metrics.inc("asv_twin_http_request_seconds_sum", time.perf_counter() - started)
-            services.metrics.inc("asv_twin_http_request_seconds_count")
-        return response
+    app.add_middleware(ObserveMiddleware, settings=settings)
 
     from service.api import router
 

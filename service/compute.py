@@ -17,10 +17,14 @@ _PROCESS: dict[str, Any] = {}
 
 def init_process(weights_policy: str | None, model_policy: str | None) -> None:
     """Process initializer: one torch thread, and where the policies are (loaded on first use)."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
     torch.set_num_threads(1)
+    # behind the API: requests first, passes with what is left
+    try:
+        os.nice(5)
+    except OSError:
+        pass
     _PROCESS["weights_policy"] = weights_policy
     _PROCESS["model_policy"] = model_policy
 

@@ -13,6 +13,8 @@ from sqlalchemy.engine import Engine
 from service.db import revisions, telemetry, vessels
 
 SAMPLE_COLUMNS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")
+_SQLITE_INSERT = (f"INSERT OR IGNORE INTO telemetry (vessel_id, {', '.join(SAMPLE_COLUMNS)}, received_at) "
+                  f"VALUES ({', '.join('?' * (len(SAMPLE_COLUMNS) + 2))})")
 
 
 @dataclass
@@ -74,12 +76,38 @@ class Repository:
     def insert_telemetry(self, vessel_id: str, rows: Sequence[Sequence[float]]) -> IngestResult:
         """Rows of SAMPLE_COLUMNS, committed (durably) before this returns; (vessel, t) already
         stored counts as a duplicate and is left as it was."""
+        return self.insert_telemetry_many([(vessel_id, rows)])[0]
+
+    def insert_telemetry_many(self, batches: Sequence[tuple[str, Sequence[Sequence[float]]]]) -> list[IngestResult]:
+        """Several batches in one transaction (one fsync), each counted on its own."""
         now = time.time()
-        params = [{"vessel_id": vessel_id, "received_at": now, **dict(zip(SAMPLE_COLUMNS, r))} for r in rows]
+        if self.engine.dialect.name == "sqlite":
+            # the DB-API directly: executemany of tuples is about 3x cheaper than the Core insert
+            raw = self.engine.raw_connection()
+            try:
+                conn = raw.driver_connection
+                cur = conn.cursor()
+                out = []
+                for vessel_id, rows in batches:
+                    before = conn.total_changes
+                    cur.executemany(_SQLITE_INSERT, [(vessel_id, *r, now) for r in rows])
+                    accepted = conn.total_changes - before
+                    out.append(IngestResult(accepted, len(rows) - accepted, float(rows[-1][0])))
+                conn.commit()
+                return out
+            except BaseException:
+                raw.driver_connection.rollback()
+                raise
+            finally:
+                raw.close()
+        out = []
         with self.engine.begin() as conn:
-            # RETURNING the rows actually inserted: executemany's rowcount is -1 on some drivers (psycopg)
-            accepted = len(conn.execute(self._insert_telemetry, params).all())
-        return IngestResult(accepted, len(rows) - accepted, float(rows[-1][0]))
+            for vessel_id, rows in batches:
+                params = [{"vessel_id": vessel_id, "received_at": now, **dict(zip(SAMPLE_COLUMNS, r))} for r in rows]
+                # RETURNING the rows actually inserted: executemany's rowcount is -1 on psycopg
+                accepted = len(conn.execute(self._insert_telemetry, params).all())
+                out.append(IngestResult(accepted, len(rows) - accepted, float(rows[-1][0])))
+        return out
 
     def telemetry_stats(self, vessel_id: str) -> tuple[int, float | None]:
         with self.engine.connect() as conn:

@@ -177,3 +177,8 @@ class PredictionOut(BaseModel):
 class Page(BaseModel):
     items: list[dict[str, Any]]
     next_since: float | int | None
+
+
+class TelemetryPage(BaseModel):
+    items: list[Sample]
+    next_since: float | None = Field(None, description="pass as since= for the next page; null on the last")

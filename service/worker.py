@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import threading
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from service import compute
+from service.directory import VesselDirectory
 from service.metrics import Metrics
 from service.repository import Repository
 from service.rerun_sink import RerunSink
@@ -35,6 +37,7 @@ class VesselWork:
     last_t: float | None = None  # newest stored sample
     processed_t: float | None = None  # newest sample a revision has seen
     last_data_wall: float = 0.0
+    last_pass_wall: float = 0.0
     in_flight: bool = False
     faults: int = 0
     last_error: str | None = None
@@ -51,9 +54,10 @@ class VesselWork:
 
 class TwinWorker:
     def __init__(self, settings: Settings, repo: Repository, metrics: Metrics, hub: StreamHub | None,
-                 rerun: RerunSink) -> None:
+                 rerun: RerunSink, directory: VesselDirectory | None = None) -> None:
         self.settings = settings
         self.repo = repo
+        self.directory = directory
         self.metrics = metrics
         self.hub = hub
         self.rerun = rerun
@@ -62,6 +66,10 @@ class TwinWorker:
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._ctx = multiprocessing.get_context("spawn")
+        # the passes are numpy-heavy loops: one BLAS/OpenMP thread each, or they take every core
+        # from the API (spawned processes inherit the environment; it must be set before they start)
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
         self._pool = self._new_pool(settings.workers)
         self._prediction_pool = self._new_pool(1)
         self._thread = threading.Thread(target=self._loop, name="twin-scheduler", daemon=True)
@@ -93,7 +101,13 @@ class TwinWorker:
         if self._thread.is_alive():
             self._thread.join(timeout=5.0)
         for pool in (self._pool, self._prediction_pool):
+            processes = list(getattr(pool, "_processes", {}).values())
             pool.shutdown(wait=False, cancel_futures=True)
+            # a pass in progress is abandoned: its revision was never stored, the next start redoes it
+            for proc in processes:
+                proc.terminate()
+            for proc in processes:
+                proc.join(timeout=5.0)
 
     # --- events from the API -----------------------------------------------------------------
     def add_vessel(self, vessel_id: str) -> None:
@@ -135,6 +149,8 @@ class TwinWorker:
     def _due(self, w: VesselWork, now: float) -> bool:
         if w.in_flight or w.last_t is None:
             return False
+        if now - w.last_pass_wall < self.settings.min_pass_gap_s:
+            return False
         if w.processed_t is None:
             return True
         new = w.last_t - w.processed_t
@@ -152,6 +168,7 @@ class TwinWorker:
                 due = [vid for vid, w in self._work.items() if self._due(w, now)]
                 for vid in due:
                     self._work[vid].in_flight = True
+                    self._work[vid].last_pass_wall = now
                 self.metrics.set("asv_twin_worker_queue", sum(w.in_flight for w in self._work.values()))
             for vid in due:
                 try:
@@ -218,6 +235,9 @@ class TwinWorker:
             if stored is None:
                 return
             revision, updated_at = stored
+            if self.directory is not None:
+                self.directory.set_twin(vessel_id, {"revision": revision, "updated_at": updated_at,
+                                                    "t_s": body.get("t_s"), "body": body})
             self.metrics.inc("asv_twin_revisions_total")
             if self.hub is not None:
                 self.hub.publish_threadsafe(vessel_id, {"type": "twin", "revision": revision, "updated_at": updated_at,

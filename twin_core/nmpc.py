@@ -26,6 +26,7 @@ import logging
 import math
 import os
 import shutil
+import tempfile
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -248,7 +249,9 @@ def _build_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]
         jit_opts = {
             "jit": True,
             "compiler": "shell",
-            "jit_options": {"compiler": "gcc", "flags": ["-O2"], "verbose": False},
+            # scratch files in the temp dir, not in whatever directory the process runs in
+            "jit_options": {"compiler": "gcc", "flags": ["-O2"], "verbose": False,
+                            "directory": os.path.join(tempfile.gettempdir(), "")},
             "jit_name": "asv_nmpc_jit",
             "jit_temp_suffix": True,
             "jit_serialize": "embed",
