@@ -15,14 +15,15 @@ import numpy as np
 _PROCESS: dict[str, Any] = {}
 
 
-def init_process(weights_policy: str | None, model_policy: str | None) -> None:
-    """Process initializer: one torch thread, and where the policies are (loaded on first use)."""
+def init_process(weights_policy: str | None, model_policy: str | None, nice: int = 10) -> None:
+    """Process initializer: one torch thread, a lower CPU priority than the API's, and where the
+    policies are (loaded on first use)."""
     import torch
 
     torch.set_num_threads(1)
     # behind the API: requests first, passes with what is left
     try:
-        os.nice(5)
+        os.nice(nice)
     except OSError:
         pass
     _PROCESS["weights_policy"] = weights_policy

@@ -31,6 +31,8 @@ class Settings(BaseSettings):
     model_policy: Path | None = REPO_MODELS / "model-drift.zip"
     #: vessel-time seconds of new telemetry that trigger a worker pass
     update_interval_s: float = Field(10.0, gt=0)
+    #: niceness of the worker processes (the API's requests go first)
+    worker_nice: int = Field(10, ge=0, le=19)
     #: wall time between two passes of one vessel (a fast stream does not monopolise the workers)
     min_pass_gap_s: float = Field(1.0, ge=0)
     #: the online twin (twin_core.twin.TwinConfig)

@@ -78,7 +78,7 @@ class TwinWorker:
         s = self.settings
         return ProcessPoolExecutor(max_workers=n, mp_context=self._ctx, initializer=compute.init_process,
                                    initargs=(str(s.weights_policy) if s.weights_policy else None,
-                                             str(s.model_policy) if s.model_policy else None))
+                                             str(s.model_policy) if s.model_policy else None, s.worker_nice))
 
     # --- life cycle ----------------------------------------------------------------------------
     def start(self) -> None:
