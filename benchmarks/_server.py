@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import secrets
 import shutil
 import subprocess
 import sys
@@ -32,7 +30,7 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from clients.cli import free_port, wait_healthy
+from clients.local_service import LocalService  # noqa: E402
 
 JSON_HEADERS = {"content-type": "application/json"}
 
@@ -115,10 +113,7 @@ class Service:
         return time.perf_counter() - t0
 
     def log_tail(self, n: int = 40) -> str:
-        try:
-            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
-        except OSError:
-            return ""
+        return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:]) if self.log_path.exists() else ""
 
 
 @contextmanager
@@ -128,69 +123,24 @@ def running_service(vessels: Sequence[str] = (), *, synchronous: str = "FULL", e
     """The service (``app``, an ASGI import string for uvicorn) on a free 127.0.0.1 port, in a fresh
     temporary data dir, ``vessels`` registered, its worker processes warmed up."""
     data_dir = Path(tempfile.mkdtemp(prefix="asv-twin-bench-"))
-    port = free_port()
-    token = "adm_" + secrets.token_urlsafe(24)
-    full_env = {**os.environ, "ASV_TWIN_DATA_DIR": str(data_dir), "ASV_TWIN_ADMIN_TOKEN": token,
-                "ASV_TWIN_RERUN": "off", "ASV_TWIN_SQLITE_SYNCHRONOUS": synchronous.upper(),
-                "ASV_TWIN_HOST": "127.0.0.1", "ASV_TWIN_PORT": str(port), **(env or {})}
-    log_path = data_dir / "service.log"
-    with open(log_path, "w") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "uvicorn", app, "--host", "127.0.0.1",
-                                 "--port", str(port), "--log-level", "warning"],
-                                # cwd: CasADi drops its JIT scratch files into the working directory
-                                cwd=data_dir, env=full_env, stdout=log, stderr=subprocess.STDOUT)
-    svc = Service(f"http://127.0.0.1:{port}", token, proc, data_dir, log_path)
+    local = LocalService(data_dir, env={"ASV_TWIN_SQLITE_SYNCHRONOUS": synchronous.upper(), **(env or {})}, app=app,
+                         log_level="warning")
     try:
         try:
-            wait_healthy(svc.url, startup_timeout_s, proc)
+            local.start(startup_timeout_s)
         except (RuntimeError, TimeoutError):
-            print(svc.log_tail(), file=sys.stderr)
+            print(local.log_tail(), file=sys.stderr)
             raise
+        svc = Service(local.url, local.admin_token, local.proc, data_dir, local.log_path)
         svc.register(vessels)
         svc.wait_workers_idle()
         yield svc
     finally:
-        _stop_tree(proc)
+        local.stop()
         if keep_data:
             print(f"service data and log kept in {data_dir}", file=sys.stderr)
         else:
             shutil.rmtree(data_dir, ignore_errors=True)
-
-
-def _stop_tree(proc: subprocess.Popen) -> None:
-    """SIGTERM the service, then whatever of its process tree outlived it (the twin worker
-    processes can: the pool is shut down with wait=False while a pass may be running)."""
-    children = []
-    try:
-        import psutil
-
-        children = psutil.Process(proc.pid).children(recursive=True)
-    except Exception:  # noqa: BLE001 - psutil missing or the service already gone
-        pass
-    proc.terminate()
-    try:
-        proc.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-    if children:
-        import psutil
-
-        alive = [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
-        if alive:
-            print(f"stopping {len(alive)} service child process(es) left behind: "
-                  f"{[c.pid for c in alive]}", file=sys.stderr)
-        for c in alive:
-            try:
-                c.terminate()
-            except psutil.Error:
-                pass
-        _, alive = psutil.wait_procs(alive, timeout=5)
-        for c in alive:
-            try:
-                c.kill()
-            except psutil.Error:
-                pass
 
 
 # --- telemetry --------------------------------------------------------------------------------

@@ -7,7 +7,6 @@ import os
 import sys
 from pathlib import Path
 
-from clients.local_service import free_port, wait_healthy  # noqa: F401 - re-exported for scripts
 
 
 def _step(text: str) -> tuple[float, float]:

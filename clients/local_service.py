@@ -39,8 +39,11 @@ class LocalService:
     ``ASV_TWIN_*`` settings. Restartable on the same port and store."""
 
     def __init__(self, data_dir: str | Path, env: dict[str, str] | None = None, port: int | None = None,
-                 admin_token: str | None = None, log_path: str | Path | None = None) -> None:
+                 admin_token: str | None = None, log_path: str | Path | None = None,
+                 app: str = "service.app:app", log_level: str = "info") -> None:
         self.data_dir = Path(data_dir).resolve()
+        self.app = app
+        self.log_level = log_level
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.admin_token = admin_token or "adm_" + secrets.token_urlsafe(24)
@@ -53,8 +56,9 @@ class LocalService:
         env = {**os.environ, **self.env, "ASV_TWIN_DATA_DIR": str(self.data_dir), "ASV_TWIN_ADMIN_TOKEN": self.admin_token,
                "ASV_TWIN_HOST": "127.0.0.1", "ASV_TWIN_PORT": str(self.port)}
         log = open(self.log_path, "a")
-        self.proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "service.app:app", "--host", "127.0.0.1",
-                                      "--port", str(self.port)], env=env, stdout=log, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen([sys.executable, "-m", "uvicorn", self.app, "--host", "127.0.0.1", "--port",
+                                      str(self.port), "--log-level", self.log_level],
+                                     env=env, stdout=log, stderr=subprocess.STDOUT)
         log.close()
         wait_healthy(self.url, timeout_s, self.proc)
         return self
@@ -71,6 +75,12 @@ class LocalService:
                 self.proc.kill()
                 self.proc.wait()
         self.proc = None
+
+    def log_tail(self, n: int = 40) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
+        except OSError:
+            return ""
 
     def __enter__(self) -> "LocalService":
         return self.start()

@@ -112,7 +112,7 @@ def test_websocket_auth(service, admin):
     new_vessel(admin, "ws-auth-b")
     ws_url = service.url.replace("http://", "ws://")
     token_a = a._http.headers["authorization"].split()[1]
-    for path, code in ((f"/v1/vessels/ws-auth-a/stream", 4401), (f"/v1/vessels/ws-auth-b/stream?token={token_a}", 4403)):
+    for path, code in (("/v1/vessels/ws-auth-a/stream", 4401), (f"/v1/vessels/ws-auth-b/stream?token={token_a}", 4403)):
         with pytest.raises(ConnectionClosed) as exc:
             with connect(ws_url + path, open_timeout=10) as ws:
                 ws.recv(timeout=10)
