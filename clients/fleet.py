@@ -61,6 +61,7 @@ def sail_fleet(url: str, admin_token: str, vessels: list[tuple[str, SimulatedVes
     """Each vessel in a thread of its own: register, send the route, sail ``duration_s``."""
     admin = GatewayClient(url, admin_token)
     fleet = [FleetVessel(vid, cfg) for vid, cfg in vessels]
+    row_lock = threading.Lock()  # one vessel's row at a time on the console
 
     def sail(fv: FleetVessel) -> None:
         try:
@@ -75,7 +76,8 @@ def sail_fleet(url: str, admin_token: str, vessels: list[tuple[str, SimulatedVes
                 if row is not None:
                     fv.rows.append(row)
                     if on_row is not None:
-                        on_row(fv.vessel_id, row)
+                        with row_lock:
+                            on_row(fv.vessel_id, row)
 
             fv.report = run_vessel(client, fv.vessel_id, sim, duration_s, speedup=speedup, twin_poll_s=poll_s,
                                    follow_twin=follow_twin, on_poll=on_poll)
