@@ -72,16 +72,19 @@ def warm_up() -> bool:
 
 def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
     """job: ``previous`` (TwinRevision dict), ``samples`` (n, 9: t x y psi u v r tau_u tau_r),
-    ``route`` (dict or None), ``config`` (TwinConfig fields), ``prediction_horizon``."""
+    ``route`` (dict or None), ``registered`` (the clean-hull params dict), ``config`` (TwinConfig
+    fields), ``prediction_horizon``."""
     from twin_core.twin import TwinConfig, TwinRevision, predict, update
+    from twin_core.vessel import VesselParams
 
     started = time.perf_counter()
     previous = TwinRevision.from_dict(job["previous"])
     samples = np.asarray(job["samples"], float)
     route = _route(job.get("route"))
     cfg = TwinConfig(**job.get("config", {}))
+    registered = VesselParams.from_dict(job["registered"]) if job.get("registered") else None
     rev = update(previous, samples[:, 0], samples[:, 1:7], samples[:, 7:9], route=route, config=cfg,
-                 drl_estimator=_drl_estimator(), weights_advisor=_weights_advisor())
+                 drl_estimator=_drl_estimator(), weights_advisor=_weights_advisor(), registered=registered)
     out: dict[str, Any] = {"revision": None, "elapsed_s": 0.0, "solves": 0, "solver_failures": 0}
     if rev is not None:
         out["revision"] = rev.to_dict()

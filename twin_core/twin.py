@@ -33,7 +33,7 @@ from twin_core.nmpc import NMPCWeights
 from twin_core.observer import DisturbanceObserver
 from twin_core.vessel import PARAM_NAMES, VesselParams
 
-ESTIMATORS = ("nominal", "least_squares", "drl")
+ESTIMATORS = ("nominal", "least_squares", "drl")  # what TwinRevision.estimator says published the model
 
 
 @dataclass(frozen=True)
@@ -50,8 +50,10 @@ class TwinConfig:
     prediction_horizon_s: float = 30.0
     prediction_stride_s: float = 10.0
     #: drift: the published model's error on the latest data over its error when it was published
-    drift_ratio: float = 1.5
-    drift_min_error_m: float = 1.0  # ... and at least this much (noise alone gives tenths of a metre)
+    #: (the error of a right model varies about 2x with the manoeuvres in the window: a ratio of 1.5
+    #: flagged a model with 3% force error as drifted; a +30% fouling raises it 5-20x)
+    drift_ratio: float = 2.0
+    drift_min_error_m: float = 3.0  # ... and by at least this much
     #: a proposed model replaces the published one only if its error is below this fraction of it.
     #: The candidates are scored on the window they were fitted to: on clean-hull data a fit to the
     #: noise beat the true model by 5-10%, a real +30% fouling gives ratios of 0.05-0.2.
@@ -263,9 +265,11 @@ def _uncertainty(est: Estimate) -> dict[str, Any]:
 def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: np.ndarray,
            route: Route | None = None, config: TwinConfig | None = None,
            drl_estimator: Any | None = None, weights_advisor: WeightsAdvisor | None = None,
-           force_estimation: bool = False) -> TwinRevision | None:
+           force_estimation: bool = False, registered: VesselParams | None = None) -> TwinRevision | None:
     """One worker pass (see the module docstring) over the telemetry ``t_s`` (n), ``states``
     (n, 6), ``inputs`` (n, 2), oldest first, covering at least the last ``config.window_s``.
+    ``registered``: the vessel's clean-hull model; least squares then also fits from it as the
+    prior, so that a poor published model is not the only starting point (errors would compound).
     Returns the next revision, or None when there is nothing new since ``previous``."""
     cfg = config or TwinConfig()
     t_s = np.asarray(t_s, float)
@@ -308,6 +312,9 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
         proposals: dict[str, tuple[VesselParams, Estimate]] = {}
         ls = LeastSquaresEstimator(prior=previous.params, prior_rel_std=cfg.prior_rel_std).update(window)
         proposals["least_squares"] = (ls.params, ls)
+        if registered is not None and not np.allclose(registered.to_vector(), previous.params.to_vector()):
+            fresh = LeastSquaresEstimator(prior=registered, prior_rel_std=cfg.prior_rel_std).update(window)
+            proposals["least_squares_from_registered"] = (fresh.params, fresh)
         if drl_estimator is not None and route is not None:
             w1 = resample_1hz(window)
             w1.path_observations = path_observations(route, w1)
@@ -321,7 +328,7 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
         best = min(proposals, key=lambda k: math.inf if scores[k] is None else scores[k])
         current = scores["published"]
         if scores[best] is not None and current is not None and scores[best] < cfg.min_improvement * current:
-            params, estimator = proposals[best][0], best
+            params, estimator = proposals[best][0], "least_squares" if best.startswith("least_squares") else best
             uncertainty = _uncertainty(proposals[best][1])
             d_hat = observed_disturbance(params, window)
             tail = _tail(window, cfg.error_window_s)
