@@ -226,15 +226,22 @@ def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_rest
         def get_weights(self, vessel_id):
             return gw.get_weights(vessel_id)
 
+    def caught_up(extra=lambda twin: True, timeout_s: float = 240.0) -> dict:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            twin = gw.get_twin(vid)
+            if twin["t_s"] is not None and twin["t_s"] >= sent[-1]["t"] - 1e-6 and extra(twin):
+                return twin
+            time.sleep(0.5)
+        return gw.get_twin(vid)
+
+    # 4 minutes as fast as the vessel computes, then (the worker caught up: a proposal waits for
+    # newer data to be judged on) 2 more
     run_vessel(Recorder(), vid, sim, duration_s=240.0, speedup=0.0, follow_twin=False)
+    caught_up()
+    run_vessel(Recorder(), vid, sim, duration_s=360.0, speedup=0.0, follow_twin=False)
     last_t = sent[-1]["t"]
-    deadline = time.monotonic() + 240
-    twin = gw.get_twin(vid)
-    while time.monotonic() < deadline:
-        twin = gw.get_twin(vid)
-        if twin["t_s"] is not None and twin["t_s"] >= last_t - 1e-6 and twin["estimator"] != "nominal":
-            break
-        time.sleep(1.0)
+    twin = caught_up(lambda twin: twin["estimator"] != "nominal")
     assert twin["estimator"] in ("least_squares", "drl"), twin
     assert twin["t_s"] == pytest.approx(last_t)
 

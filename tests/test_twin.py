@@ -60,11 +60,24 @@ def test_grouped_params_round_trip():
         VesselParams.from_grouped({**g, "d_q": [1.0, 2.0]})
 
 
-def test_one_pass_corrects_fouling(fouled):
+def estimate_then_validate(sim, t, X, U, validation_s: float = 60.0):
+    """Pass 1 on all but the last ``validation_s`` (an estimation: a pending proposal), pass 2 on
+    everything (the proposal judged on the data it was not fitted to)."""
+    head = t <= t[-1] - validation_s
+    first = tw.update(tw.TwinRevision.initial(sim.nominal), t[head], X[head], U[head], route=sim.route,
+                      force_estimation=True)
+    return first, tw.update(first, t, X, U, route=sim.route)
+
+
+def test_estimate_validate_publish_corrects_fouling(fouled):
     sim, t, X, U = fouled
-    rev = tw.update(tw.TwinRevision.initial(sim.nominal), t, X, U, route=sim.route, force_estimation=True)
+    first, rev = estimate_then_validate(sim, t, X, U)
+    assert first.estimator == "nominal" and first.pending is not None and first.pending["source"] == "least_squares"
+    assert 239.5 < first.pending["fitted_until_t_s"] < 240.0
+    assert rev.estimator == "least_squares" and rev.pending is None
+    assert rev.candidates["validation"]["accepted"] is True
+    assert rev.candidates["validation"]["proposal_m"] < 0.2 * rev.candidates["validation"]["published_m"]
     truth = sim.true_params()
-    assert rev.estimator == "least_squares"
     force = tw.damping_force_error(rev.params, truth, X[:, 3:])
     stale = tw.damping_force_error(sim.nominal, truth, X[:, 3:])
     assert stale[0] == pytest.approx(0.3 / 1.3, rel=1e-6)  # the stale model is 1/1.3 of the truth
@@ -77,6 +90,28 @@ def test_one_pass_corrects_fouling(fouled):
     # round trip through the store's form
     again = tw.TwinRevision.from_dict(rev.to_dict())
     assert np.allclose(again.params.to_vector(), rev.params.to_vector()) and again.estimator == rev.estimator
+    # without validation the proposal is published at once
+    at_once = tw.update(tw.TwinRevision.initial(sim.nominal), t, X, U, route=sim.route, force_estimation=True,
+                        config=tw.TwinConfig(validation_s=0.0))
+    assert at_once.estimator == "least_squares" and at_once.pending is None
+
+
+def test_a_proposal_that_does_not_carry_over_is_dropped(fouled):
+    """Judged on newer data from a hull it was not fitted to (here: the clean one), the proposal
+    loses and the published model stays."""
+    sim, t, X, U = fouled
+    head = t <= 239.9
+    first = tw.update(tw.TwinRevision.initial(sim.nominal), t[head], X[head], U[head], route=sim.route,
+                      force_estimation=True)
+    assert first.pending is not None
+    clean, tc, Xc, Uc = sail(SimulatedVesselConfig(seed=3, disturbances="off"), 300)
+    later = tc > t[head][-1]
+    t2 = np.concatenate([t[head], tc[later]])
+    X2 = np.concatenate([X[head], Xc[later]])
+    U2 = np.concatenate([U[head], Uc[later]])
+    cfg = tw.TwinConfig(estimation_interval_s=1e9)
+    rev = tw.update(first, t2, X2, U2, route=sim.route, config=cfg)
+    assert rev.candidates["validation"]["accepted"] is False and rev.estimator == "nominal"
 
 
 def test_constant_speed_flags_unexcited_parameters_and_keeps_them():
@@ -89,28 +124,37 @@ def test_constant_speed_flags_unexcited_parameters_and_keeps_them():
                                               fouling=FoulingSchedule(steps=((0.0, 0.3),))), 200)
     rev = tw.update(tw.TwinRevision.initial(sim.nominal), t[200:], X[200:], U[200:], route=route, force_estimation=True)
     assert set(rev.uncertainty["not_excited"]) == set(PARAM_NAMES)
-    assert rev.uncertainty["excited_now"] == []
+    assert rev.uncertainty["excited_now"] == [] and rev.pending is None
     assert np.allclose(rev.params.to_vector(), sim.nominal.to_vector(), rtol=0.02)
     # a turning, accelerating window of the same hull does determine them (test_one_pass_corrects_fouling)
 
 
 def test_drift_triggers_estimation_on_the_data_after_it():
     cfg = SimulatedVesselConfig(seed=6, disturbances="off", fouling=FoulingSchedule(steps=((150.0, 0.3),)))
-    sim, t, X, U = sail(cfg, 330)
+    sim, t, X, U = sail(cfg, 400)
     before = t < 150
     first = tw.update(tw.TwinRevision.initial(sim.nominal), t[before], X[before], U[before], route=sim.route)
     # on clean-hull data the true (nominal) model stays: no fit to the noise beats it by 20%
     assert first.estimator == "nominal" and not first.drift_detected and first.reference_error_m is not None
-    recent = TelemetryWindow(t[t >= 210], X[t >= 210], U[t >= 210])
+    recent = TelemetryWindow(t[(t >= 210) & (t <= 330)], X[(t >= 210) & (t <= 330)], U[(t >= 210) & (t <= 330)])
     stale_now = tw.prediction_errors(first.params, recent, tw.TwinConfig(), keys=("model_m",))["model_m"]
-    assert stale_now > 1.5 * first.reference_error_m  # what the pass sees as drift
+    assert stale_now > 2.0 * first.reference_error_m + 3.0  # what the pass sees as drift
     # not due for a scheduled estimation, but drift starts one, on the data since its onset only
-    rev = tw.update(first, t, X, U, route=sim.route, config=tw.TwinConfig(estimation_interval_s=1e9))
-    assert rev.estimator == "least_squares" and not rev.drift_detected
+    no_schedule = tw.TwinConfig(estimation_interval_s=1e9)
+    upto = t <= 330
+    rev = tw.update(first, t[upto], X[upto], U[upto], route=sim.route, config=no_schedule)
+    assert rev.drift_detected and rev.pending is not None and rev.estimator == "nominal"
     assert rev.window_start_t_s == pytest.approx(210.0, abs=0.5)
     assert rev.candidates["window_s"] == pytest.approx(120.0, abs=0.5)
-    assert rev.prediction_error["model_m"] < 0.3 * stale_now
-    force = tw.damping_force_error(rev.params, sim.true_params(), X[t >= 210, 3:])
+    # while it waits, drift does not start another estimation
+    wait = t <= 350
+    waiting = tw.update(rev, t[wait], X[wait], U[wait], route=sim.route, config=no_schedule)
+    assert waiting.pending == rev.pending
+    # a minute later the proposal has predicted the new data: published, drift cleared
+    final = tw.update(waiting, t, X, U, route=sim.route, config=no_schedule)
+    assert final.estimator == "least_squares" and not final.drift_detected
+    assert final.prediction_error["model_m"] < 0.3 * stale_now
+    force = tw.damping_force_error(final.params, sim.true_params(), X[t >= 210, 3:])
     assert force[0] < 0.05 and force[1] < 0.1, force
 
 
@@ -144,8 +188,8 @@ def test_predict_plan_and_rollout(mpc, fouled):
 @pytest.mark.parametrize("rate_hz", [1.0, 50.0])
 def test_telemetry_rates(rate_hz):
     sim, t, X, U = sail(SimulatedVesselConfig(seed=7, rate_hz=rate_hz, disturbances="off",
-                                              fouling=FoulingSchedule(steps=((0.0, 0.3),))), 240)
-    rev = tw.update(tw.TwinRevision.initial(sim.nominal), t, X, U, route=sim.route, force_estimation=True)
+                                              fouling=FoulingSchedule(steps=((0.0, 0.3),))), 300)
+    _first, rev = estimate_then_validate(sim, t, X, U)
     force = tw.damping_force_error(rev.params, sim.true_params(), X[:, 3:])
     assert rev.estimator == "least_squares" and force[0] < 0.05 and force[1] < 0.08, force
     assert set(rev.uncertainty["identified"]) == set(PARAM_NAMES)

@@ -9,8 +9,9 @@ One :func:`update` call is one worker pass over a vessel's telemetry window:
    ``drift_ratio`` flags drift, and the estimators then look at the data since its onset only;
 3. when an estimation is due (every ``estimation_interval_s`` of vessel time, at once on drift),
    the least-squares estimator and, with a route, the DRL model policy each propose a model; the
-   one that predicts the window best replaces the published model if it beats it by
-   ``min_improvement``. Parameters the data do not excite keep their prior (the published model),
+   one that predicts the window best becomes the pending proposal if it beats the published model
+   there by ``min_improvement``, and is published once it also does so on the next
+   ``validation_s`` of telemetry, which it was not fitted to. Parameters the data do not excite keep their prior (the published model),
    and ``uncertainty.identified`` says which ones the data determined;
 4. with a route, the weights policy recommends Q, R, W for the latest state (eq. 11 -> eq. 17-19);
    without one the manual baseline weights stand.
@@ -59,12 +60,17 @@ class TwinConfig:
     #: noise beat the true model by 5-10%, a real +30% fouling gives ratios of 0.05-0.2.
     min_improvement: float = 0.8
     prior_rel_std: float = 0.5
+    #: a proposal is published only after it also predicts this much newer telemetry 20% better
+    #: than the published model (0 = publish at once, judged on its own window only)
+    validation_s: float = 60.0
     max_gap_s: float = 5.0  # a longer gap in the telemetry starts a new window
     #: which prediction error drift detection and model selection use: "with_disturbance_m" (the
     #: model and the observer's disturbance estimate, what the NMPC predicts) or "model_m"
     score: str = "model_m"
 
     def __post_init__(self) -> None:
+        if self.validation_s < 0.0:
+            raise ValueError(f"validation_s must be >= 0, got {self.validation_s}")
         for name in ("window_s", "error_window_s", "min_window_s", "estimation_interval_s", "estimation_rate_hz",
                      "prediction_horizon_s", "prediction_stride_s", "max_gap_s"):
             if not getattr(self, name) > 0.0:
@@ -91,6 +97,8 @@ class TwinRevision:
     reference_error_m: float | None = None  # published model's error when it was published
     window_start_t_s: float | None = None  # after drift: estimation windows start here
     candidates: dict[str, Any] = field(default_factory=dict)  # the last estimation's proposals
+    #: the best proposal of the last estimation, waiting to be judged on newer data
+    pending: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -106,6 +114,7 @@ class TwinRevision:
             "reference_error_m": self.reference_error_m,
             "window_start_t_s": self.window_start_t_s,
             "candidates": self.candidates,
+            "pending": self.pending,
         }
 
     @classmethod
@@ -124,6 +133,7 @@ class TwinRevision:
             reference_error_m=data.get("reference_error_m"),
             window_start_t_s=data.get("window_start_t_s"),
             candidates=dict(data.get("candidates") or {}),
+            pending=data.get("pending"),
         )
 
     @classmethod
@@ -299,45 +309,73 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
         window_start = float(recent.t_s[0])  # the estimators look at the drifted data only
 
     params, estimator, uncertainty = previous.params, previous.estimator, previous.uncertainty
-    candidates = previous.candidates
+    candidates = dict(previous.candidates)
+    pending = previous.pending
     last_est = previous.last_estimation_t_s
     reference_next = reference if reference is not None else err
+
+    def publish(new_params: VesselParams, source: str, new_uncertainty: dict[str, Any] | None) -> None:
+        nonlocal params, estimator, uncertainty, d_hat, errors, err, reference_next, drift
+        params, estimator, uncertainty = new_params, source, new_uncertainty
+        full = decimate(t_s[start:], states[start:], inputs[start:], cfg.estimation_rate_hz)
+        d_hat = observed_disturbance(params, full)
+        tail = _tail(full, cfg.error_window_s)
+        errors = prediction_errors(params, tail, cfg, d_hat[-tail.t_s.size:])
+        err = errors[cfg.score]
+        reference_next = err
+        drift = False
+
+    # 3a. a proposal from an earlier pass, judged on the data that came after it was fitted: a fit
+    # that explained its own window by absorbing a disturbance does not carry over to new data
+    if pending is not None and t_s[-1] - pending["fitted_until_t_s"] >= cfg.validation_s - 1e-6:
+        fresh = decimate(*_since(t_s, states, inputs, pending["fitted_until_t_s"]), cfg.estimation_rate_hz)
+        proposal = VesselParams.from_dict(pending["params"])
+        e_new = prediction_errors(proposal, fresh, cfg, keys=(cfg.score,))[cfg.score]
+        e_pub = prediction_errors(previous.params, fresh, cfg, keys=(cfg.score,))[cfg.score]
+        accepted = e_new is not None and e_pub is not None and e_new < cfg.min_improvement * e_pub
+        candidates["validation"] = {"source": pending["source"], "proposal_m": e_new, "published_m": e_pub,
+                                    "window_s": float(fresh.t_s[-1] - fresh.t_s[0]), "accepted": bool(accepted)}
+        if accepted:
+            publish(proposal, pending["source"], pending.get("uncertainty"))
+            if window_start is not None and span >= cfg.window_s - 1e-6:
+                window_start = None
+        pending = None
+
     due = last_est is None or window.t_s[-1] - last_est >= cfg.estimation_interval_s
     if drift and window_start is not None:
         window = decimate(*_since(t_s, states, inputs, window_start), cfg.estimation_rate_hz)
         span = float(window.t_s[-1] - window.t_s[0])
-    if span >= cfg.min_window_s and (due or drift or force_estimation):
-        # 3. estimation on the window; candidates compete on the window with the published model
+    # (no new estimation while a proposal waits for its verdict: during drift every pass would
+    # replace it and none would ever be judged)
+    if span >= cfg.min_window_s and ((due or drift) and pending is None or force_estimation):
+        # 3b. estimation on the window; the proposals compete on it with the published model
         last_est = float(window.t_s[-1])
         proposals: dict[str, tuple[VesselParams, Estimate]] = {}
-        ls = LeastSquaresEstimator(prior=previous.params, prior_rel_std=cfg.prior_rel_std).update(window)
+        ls = LeastSquaresEstimator(prior=params, prior_rel_std=cfg.prior_rel_std).update(window)
         proposals["least_squares"] = (ls.params, ls)
-        if registered is not None and not np.allclose(registered.to_vector(), previous.params.to_vector()):
-            fresh = LeastSquaresEstimator(prior=registered, prior_rel_std=cfg.prior_rel_std).update(window)
-            proposals["least_squares_from_registered"] = (fresh.params, fresh)
+        if registered is not None and not np.allclose(registered.to_vector(), params.to_vector()):
+            fresh_fit = LeastSquaresEstimator(prior=registered, prior_rel_std=cfg.prior_rel_std).update(window)
+            proposals["least_squares_from_registered"] = (fresh_fit.params, fresh_fit)
         if drl_estimator is not None and route is not None:
             w1 = resample_1hz(window)
             w1.path_observations = path_observations(route, w1)
             est = drl_estimator.update(w1)
             proposals["drl"] = (est.params, est)
-        scores = {"published": prediction_errors(previous.params, window, cfg, keys=(cfg.score,))[cfg.score]}
+        scores = {"published": prediction_errors(params, window, cfg, keys=(cfg.score,))[cfg.score]}
         for name, (p, _e) in proposals.items():
             scores[name] = prediction_errors(p, window, cfg, keys=(cfg.score,))[cfg.score]
-        candidates = {"score": cfg.score, "scores_m": scores, "window_s": span,
-                      "params": {k: p.to_dict() for k, (p, _e) in proposals.items()}}
+        candidates.update({"score": cfg.score, "scores_m": scores, "window_s": span,
+                           "params": {k: p.to_dict() for k, (p, _e) in proposals.items()}})
         best = min(proposals, key=lambda k: math.inf if scores[k] is None else scores[k])
         current = scores["published"]
         if scores[best] is not None and current is not None and scores[best] < cfg.min_improvement * current:
-            params, estimator = proposals[best][0], "least_squares" if best.startswith("least_squares") else best
-            uncertainty = _uncertainty(proposals[best][1])
-            d_hat = observed_disturbance(params, window)
-            tail = _tail(window, cfg.error_window_s)
-            errors = prediction_errors(params, tail, cfg, d_hat[-tail.t_s.size:])
-            err = errors[cfg.score]
-            reference_next = err if err is not None else scores[best]
-            drift = False
-            if span >= cfg.window_s - 1e-6:
-                window_start = None
+            source = "least_squares" if best.startswith("least_squares") else best
+            if cfg.validation_s > 0.0:
+                pending = {"params": proposals[best][0].to_dict(), "source": source,
+                           "uncertainty": _uncertainty(proposals[best][1]), "fitted_until_t_s": float(t_s[-1]),
+                           "in_sample_m": scores[best]}
+            else:
+                publish(proposals[best][0], source, _uncertainty(proposals[best][1]))
         elif reference is None:
             reference_next = current
         if uncertainty is None:
@@ -357,7 +395,7 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
     return TwinRevision(
         params=params, weights=weights, disturbance_estimate=d_hat[-1], estimator=estimator, uncertainty=uncertainty,
         prediction_error=prediction, drift_detected=bool(drift), t_s=float(t_s[-1]), last_estimation_t_s=last_est,
-        reference_error_m=reference_next, window_start_t_s=window_start, candidates=candidates,
+        reference_error_m=reference_next, window_start_t_s=window_start, candidates=candidates, pending=pending,
     )
 
 
