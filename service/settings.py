@@ -38,6 +38,8 @@ class Settings(BaseSettings):
     #: the online twin (twin_core.twin.TwinConfig)
     window_s: float = Field(300.0, gt=0)
     estimation_interval_s: float = Field(60.0, gt=0)
+    #: > 0: a proposed model must also predict this much newer telemetry better before it is published
+    validation_s: float = Field(0.0, ge=0)
     max_batch_samples: int = Field(10_000, ge=1)
     max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024)
     #: messages queued per WebSocket client before the oldest is dropped

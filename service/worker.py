@@ -192,7 +192,8 @@ class TwinWorker:
             return
         s = self.settings
         job = {"previous": rev["body"], "samples": samples, "route": vessel["route"], "registered": vessel["params"],
-               "config": {"window_s": s.window_s, "estimation_interval_s": s.estimation_interval_s}}
+               "config": {"window_s": s.window_s, "estimation_interval_s": s.estimation_interval_s,
+                          "validation_s": s.validation_s}}
         fut = self._submit(self._pool, compute.twin_pass, job)
         fut.add_done_callback(lambda f, vid=vessel_id, r=rev["revision"]: self._finish(vid, r, f))
 

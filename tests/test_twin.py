@@ -60,13 +60,16 @@ def test_grouped_params_round_trip():
         VesselParams.from_grouped({**g, "d_q": [1.0, 2.0]})
 
 
-def estimate_then_validate(sim, t, X, U, validation_s: float = 60.0):
-    """Pass 1 on all but the last ``validation_s`` (an estimation: a pending proposal), pass 2 on
-    everything (the proposal judged on the data it was not fitted to)."""
-    head = t <= t[-1] - validation_s
+VALIDATED = tw.TwinConfig(validation_s=60.0)
+
+
+def estimate_then_validate(sim, t, X, U):
+    """Pass 1 on all but the last 60 s (an estimation: a pending proposal), pass 2 on everything
+    (the proposal judged on the data it was not fitted to)."""
+    head = t <= t[-1] - VALIDATED.validation_s
     first = tw.update(tw.TwinRevision.initial(sim.nominal), t[head], X[head], U[head], route=sim.route,
-                      force_estimation=True)
-    return first, tw.update(first, t, X, U, route=sim.route)
+                      force_estimation=True, config=VALIDATED)
+    return first, tw.update(first, t, X, U, route=sim.route, config=VALIDATED)
 
 
 def test_estimate_validate_publish_corrects_fouling(fouled):
@@ -90,9 +93,8 @@ def test_estimate_validate_publish_corrects_fouling(fouled):
     # round trip through the store's form
     again = tw.TwinRevision.from_dict(rev.to_dict())
     assert np.allclose(again.params.to_vector(), rev.params.to_vector()) and again.estimator == rev.estimator
-    # without validation the proposal is published at once
-    at_once = tw.update(tw.TwinRevision.initial(sim.nominal), t, X, U, route=sim.route, force_estimation=True,
-                        config=tw.TwinConfig(validation_s=0.0))
+    # without validation (the default) the proposal is published at once
+    at_once = tw.update(tw.TwinRevision.initial(sim.nominal), t, X, U, route=sim.route, force_estimation=True)
     assert at_once.estimator == "least_squares" and at_once.pending is None
 
 
@@ -102,14 +104,14 @@ def test_a_proposal_that_does_not_carry_over_is_dropped(fouled):
     sim, t, X, U = fouled
     head = t <= 239.9
     first = tw.update(tw.TwinRevision.initial(sim.nominal), t[head], X[head], U[head], route=sim.route,
-                      force_estimation=True)
+                      force_estimation=True, config=VALIDATED)
     assert first.pending is not None
     clean, tc, Xc, Uc = sail(SimulatedVesselConfig(seed=3, disturbances="off"), 300)
     later = tc > t[head][-1]
     t2 = np.concatenate([t[head], tc[later]])
     X2 = np.concatenate([X[head], Xc[later]])
     U2 = np.concatenate([U[head], Uc[later]])
-    cfg = tw.TwinConfig(estimation_interval_s=1e9)
+    cfg = tw.TwinConfig(estimation_interval_s=1e9, validation_s=60.0)
     rev = tw.update(first, t2, X2, U2, route=sim.route, config=cfg)
     assert rev.candidates["validation"]["accepted"] is False and rev.estimator == "nominal"
 
@@ -140,7 +142,7 @@ def test_drift_triggers_estimation_on_the_data_after_it():
     stale_now = tw.prediction_errors(first.params, recent, tw.TwinConfig(), keys=("model_m",))["model_m"]
     assert stale_now > 2.0 * first.reference_error_m + 3.0  # what the pass sees as drift
     # not due for a scheduled estimation, but drift starts one, on the data since its onset only
-    no_schedule = tw.TwinConfig(estimation_interval_s=1e9)
+    no_schedule = tw.TwinConfig(estimation_interval_s=1e9, validation_s=60.0)
     upto = t <= 330
     rev = tw.update(first, t[upto], X[upto], U[upto], route=sim.route, config=no_schedule)
     assert rev.drift_detected and rev.pending is not None and rev.estimator == "nominal"

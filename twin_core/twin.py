@@ -9,9 +9,9 @@ One :func:`update` call is one worker pass over a vessel's telemetry window:
    ``drift_ratio`` flags drift, and the estimators then look at the data since its onset only;
 3. when an estimation is due (every ``estimation_interval_s`` of vessel time, at once on drift),
    the least-squares estimator and, with a route, the DRL model policy each propose a model; the
-   one that predicts the window best becomes the pending proposal if it beats the published model
-   there by ``min_improvement``, and is published once it also does so on the next
-   ``validation_s`` of telemetry, which it was not fitted to. Parameters the data do not excite keep their prior (the published model),
+   one that predicts the window best replaces the published model if it beats it there by
+   ``min_improvement`` (with ``validation_s`` > 0: only once it also does so on that much newer
+   telemetry, which it was not fitted to). Parameters the data do not excite keep their prior (the published model),
    and ``uncertainty.identified`` says which ones the data determined;
 4. with a route, the weights policy recommends Q, R, W for the latest state (eq. 11 -> eq. 17-19);
    without one the manual baseline weights stand.
@@ -60,9 +60,12 @@ class TwinConfig:
     #: noise beat the true model by 5-10%, a real +30% fouling gives ratios of 0.05-0.2.
     min_improvement: float = 0.8
     prior_rel_std: float = 0.5
-    #: a proposal is published only after it also predicts this much newer telemetry 20% better
-    #: than the published model (0 = publish at once, judged on its own window only)
-    validation_s: float = 60.0
+    #: > 0: a proposal is published only after it also predicts this much newer telemetry (which
+    #: it was not fitted to) 20% better than the published model. 0 (default): published at once,
+    #: judged on its own window. On the drift benchmark (+30% step, calm water) validation over 60 s
+    #: delayed the targets from 190-250 s to 410-420 s after the step, and under light disturbances
+    #: it did not stop a distorted model either (it did predict the disturbed vessel better).
+    validation_s: float = 0.0
     max_gap_s: float = 5.0  # a longer gap in the telemetry starts a new window
     #: which prediction error drift detection and model selection use: "with_disturbance_m" (the
     #: model and the observer's disturbance estimate, what the NMPC predicts) or "model_m"
