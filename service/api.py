@@ -14,6 +14,7 @@ from sqlalchemy.exc import IntegrityError
 
 from service.app import Services
 from service.auth import Principal, hash_token, new_gateway_token
+from service.repository import UnknownVessel
 from service.schemas import (IngestResponse, Page, PredictionOut, RouteIn, TelemetryBatch, TelemetryPage, TwinOut,
                              VesselCreate, VesselCreated, VesselOut, WeightsOut)
 from service.worker import twin_message
@@ -34,11 +35,15 @@ def _bearer(authorization: str | None) -> str | None:
     return None
 
 
-async def principal(request: Request, authorization: Annotated[str | None, Header()] = None) -> Principal:
-    who = request.app.state.services.tokens.identify(_bearer(authorization))
+def _identify(svc: Services, authorization: str | None) -> Principal:
+    who = svc.tokens.identify(_bearer(authorization))
     if who is None:
         raise HTTPException(401, "missing or invalid bearer token", headers={"WWW-Authenticate": "Bearer"})
     return who
+
+
+async def principal(request: Request, authorization: Annotated[str | None, Header()] = None) -> Principal:
+    return _identify(request.app.state.services, authorization)
 
 
 async def admin(who: Annotated[Principal, Depends(principal)]) -> Principal:
@@ -50,9 +55,7 @@ async def admin(who: Annotated[Principal, Depends(principal)]) -> Principal:
 def authorize(svc: Services, authorization: str | None, vessel_id: str) -> dict[str, Any]:
     """The vessel, if this token may use it: 401 without a valid token, 403 for another vessel's
     token (whether or not that vessel exists), 404 if unknown."""
-    who = svc.tokens.identify(_bearer(authorization))
-    if who is None:
-        raise HTTPException(401, "missing or invalid bearer token", headers={"WWW-Authenticate": "Bearer"})
+    who = _identify(svc, authorization)
     if not who.may_access(vessel_id):
         raise HTTPException(403, f"this token is not for vessel {vessel_id!r}")
     vessel = svc.directory.vessel(vessel_id)
@@ -182,6 +185,8 @@ async def post_telemetry(vessel_id: str, request: Request) -> Any:
     rows = [(s.t, s.x, s.y, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r) for s in batch.samples]
     try:
         result = await asyncio.wrap_future(svc.writer.submit(vessel["vessel_id"], rows))
+    except UnknownVessel as exc:
+        raise HTTPException(404, f"vessel {vessel_id!r} is not registered") from exc
     except Exception as exc:  # noqa: BLE001 - a store that cannot write now: nothing acknowledged
         svc.metrics.inc("asv_twin_store_errors_total")
         raise HTTPException(503, f"the store could not take the batch ({type(exc).__name__}); nothing was stored, "

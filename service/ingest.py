@@ -11,7 +11,7 @@ import threading
 from concurrent.futures import Future
 from typing import Sequence
 
-from service.repository import IngestResult, Repository
+from service.repository import IngestResult, Repository, UnknownVessel
 
 log = logging.getLogger("asv_twin.ingest")
 
@@ -50,13 +50,16 @@ class TelemetryWriter:
                     break
                 group.append(nxt)
             try:
-                results: list[IngestResult] = self.repo.insert_telemetry_many([(v, rows) for v, rows, _f in group])
+                results: list[IngestResult | UnknownVessel] = self.repo.insert_telemetry_many([(v, rows) for v, rows, _f in group])
             except Exception as exc:  # noqa: BLE001 - reported to every waiting request
                 log.error("telemetry transaction of %d batches failed: %s", len(group), exc)
                 for _v, _rows, fut in group:
                     fut.set_exception(exc)
             else:
                 for (_v, _rows, fut), res in zip(group, results):
-                    fut.set_result(res)
+                    if isinstance(res, Exception):
+                        fut.set_exception(res)
+                    else:
+                        fut.set_result(res)
             if stop:
                 return

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sqlite3
 import time
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -15,6 +16,10 @@ from service.db import revisions, telemetry, vessels
 SAMPLE_COLUMNS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")
 _SQLITE_INSERT = (f"INSERT OR IGNORE INTO telemetry (vessel_id, {', '.join(SAMPLE_COLUMNS)}, received_at) "
                   f"VALUES ({', '.join('?' * (len(SAMPLE_COLUMNS) + 2))})")
+
+
+class UnknownVessel(LookupError):
+    pass
 
 
 @dataclass
@@ -76,10 +81,15 @@ class Repository:
     def insert_telemetry(self, vessel_id: str, rows: Sequence[Sequence[float]]) -> IngestResult:
         """Rows of SAMPLE_COLUMNS, committed (durably) before this returns; (vessel, t) already
         stored counts as a duplicate and is left as it was."""
-        return self.insert_telemetry_many([(vessel_id, rows)])[0]
+        result = self.insert_telemetry_many([(vessel_id, rows)])[0]
+        if isinstance(result, Exception):
+            raise result
+        return result
 
-    def insert_telemetry_many(self, batches: Sequence[tuple[str, Sequence[Sequence[float]]]]) -> list[IngestResult]:
-        """Several batches in one transaction (one fsync), each counted on its own."""
+    def insert_telemetry_many(self, batches: Sequence[tuple[str, Sequence[Sequence[float]]]]
+                              ) -> list[IngestResult | UnknownVessel]:
+        """Several batches in one transaction (one fsync), each counted on its own; a batch for a
+        vessel that is gone fails alone (SQLite; elsewhere the transaction fails)."""
         now = time.time()
         if self.engine.dialect.name == "sqlite":
             # the DB-API directly: executemany of tuples is about 3x cheaper than the Core insert
@@ -90,7 +100,11 @@ class Repository:
                 out = []
                 for vessel_id, rows in batches:
                     before = conn.total_changes
-                    cur.executemany(_SQLITE_INSERT, [(vessel_id, *r, now) for r in rows])
+                    try:
+                        cur.executemany(_SQLITE_INSERT, [(vessel_id, *r, now) for r in rows])
+                    except sqlite3.IntegrityError as exc:  # the vessel was deleted meanwhile: only this batch
+                        out.append(UnknownVessel(f"vessel {vessel_id!r} is not registered ({exc})"))
+                        continue
                     accepted = conn.total_changes - before
                     out.append(IngestResult(accepted, len(rows) - accepted, float(rows[-1][0])))
                 conn.commit()
