@@ -408,3 +408,57 @@ def test_a_failing_vessel_never_stops_the_others(service, admin):
     r = httpx.get(f"{service.url}/v1/vessels/fault-bad/prediction", headers={"Authorization": f"Bearer {service.admin_token}"})
     assert r.status_code == 409 and "m11" in r.json()["message"]
     assert admin.healthz()["status"] == "ok"
+
+
+def test_async_client_and_openapi(service, admin):
+    import asyncio
+
+    from clients.gateway import AsyncGatewayClient
+
+    async def run() -> tuple[dict, dict, dict]:
+        async with AsyncGatewayClient(service.url, service.admin_token) as a:
+            created = await a.register("async-1")
+        async with AsyncGatewayClient(service.url, created["gateway_token"], batch_size=40) as g:
+            ack = await g.post_telemetry("async-1", [sample(0.1 * k) for k in range(100)])  # 3 requests
+            page = await g.get_telemetry("async-1", limit=1000)
+            twin = await g.get_twin("async-1")
+        return ack, page, twin
+
+    ack, page, twin = asyncio.run(run())
+    assert ack == {"accepted": 100, "duplicates": 0, "last_t": pytest.approx(9.9)}
+    assert len(page["items"]) == 100 and twin["vessel_id"] == "async-1" and twin["revision"] >= 1
+    spec = httpx.get(f"{service.url}/openapi.json").json()
+    paths = spec["paths"]
+    for path, method in (("/v1/vessels", "post"), ("/v1/vessels/{vessel_id}/telemetry", "post"),
+                         ("/v1/vessels/{vessel_id}/twin", "get"), ("/v1/vessels/{vessel_id}/twin/history", "get"),
+                         ("/v1/vessels/{vessel_id}/weights", "get"), ("/v1/vessels/{vessel_id}/prediction", "get"),
+                         ("/v1/vessels/{vessel_id}/route", "put"), ("/healthz", "get"), ("/metrics", "get")):
+        assert method in paths[path], (path, method)
+    body = paths["/v1/vessels/{vessel_id}/telemetry"]["post"]["requestBody"]["content"]["application/json"]["schema"]
+    assert body["properties"]["samples"]["items"]["$ref"] == "#/components/schemas/Sample"
+    assert set(spec["components"]["schemas"]["Sample"]["required"]) == {"t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r"}
+    assert httpx.get(f"{service.url}/docs").status_code == 200
+
+
+def test_gateway_client_retries_then_reports():
+    """The retry policy, against a transport that answers 503 (Retry-After 0) twice, then 202;
+    and a 422 that is not retried but raised with the service's message."""
+    calls = []
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        calls.append(request.url.path)
+        if len(calls) <= 2:
+            return httpx.Response(503, headers={"Retry-After": "0"}, json={"detail": "busy", "message": "busy"})
+        if json.loads(request.content)["samples"][0]["t"] < 0:
+            return httpx.Response(422, json={"detail": [], "message": "samples[0].t: Input should be >= 0"})
+        return httpx.Response(202, json={"accepted": 1, "duplicates": 0, "last_t": 1.0})
+
+    from clients.gateway import RetryPolicy
+
+    with GatewayClient("http://127.0.0.1:9", "tok", retry=RetryPolicy(attempts=4, backoff_s=0.0),
+                       transport=httpx.MockTransport(handler)) as c:
+        assert c.post_telemetry("v", [sample(1.0)]) == {"accepted": 1, "duplicates": 0, "last_t": 1.0}
+        assert len(calls) == 3
+        with pytest.raises(ServiceError) as exc:
+            c.post_telemetry("v", [sample(-1.0)])
+        assert exc.value.status == 422 and "samples[0].t" in exc.value.message and len(calls) == 4
