@@ -84,7 +84,7 @@ class TwinWorker:
     def start(self) -> None:
         """Resume every stored vessel, warm the processes up, start scheduling."""
         for v in self.repo.list_vessels():
-            count, last_t = self.repo.telemetry_stats(v["vessel_id"])
+            _count, last_t = self.repo.telemetry_stats(v["vessel_id"])
             rev = self.repo.latest_revision(v["vessel_id"])
             w = self._work.setdefault(v["vessel_id"], VesselWork())
             w.last_t = last_t
@@ -195,7 +195,7 @@ class TwinWorker:
                "config": {"window_s": s.window_s, "estimation_interval_s": s.estimation_interval_s,
                           "validation_s": s.validation_s}}
         fut = self._submit(self._pool, compute.twin_pass, job)
-        fut.add_done_callback(lambda f, vid=vessel_id, r=rev["revision"]: self._finish(vid, r, f))
+        fut.add_done_callback(lambda f, vid=vessel_id: self._finish(vid, f))
 
     def _submit(self, pool: ProcessPoolExecutor, fn, job: dict[str, Any], prediction_pool: bool = False) -> Future:
         try:
@@ -209,7 +209,7 @@ class TwinWorker:
                 self._pool = new
             return new.submit(fn, job)
 
-    def _finish(self, vessel_id: str, base_revision: int, fut: Future) -> None:
+    def _finish(self, vessel_id: str, fut: Future) -> None:
         try:
             result = fut.result()
             if result["revision"] is None:
