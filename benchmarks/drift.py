@@ -34,31 +34,13 @@ sys.path.insert(0, str(ROOT))
 from clients.gateway import GatewayClient  # noqa: E402
 from clients.local_service import LocalService  # noqa: E402
 from clients.fleet import register  # noqa: E402
-from clients.simulated_vessel import (FoulingSchedule, SimulatedVessel, SimulatedVesselConfig, run_vessel,  # noqa: E402
-                                      samples_to_arrays)
+from clients.simulated_vessel import (FoulingSchedule, RecordingClient, SimulatedVessel,  # noqa: E402
+                                      SimulatedVesselConfig, run_vessel, samples_to_arrays)
 from twin_core.identification import TelemetryWindow, open_loop_error  # noqa: E402
 from twin_core.twin import damping_force_error  # noqa: E402
 from twin_core.vessel import VesselParams  # noqa: E402
 
 STEP_T_S = 60.0
-
-
-class Recording:
-    """The gateway client, keeping what the vessel sent."""
-
-    def __init__(self, client: GatewayClient) -> None:
-        self.client = client
-        self.sent: list[dict] = []
-
-    def post_telemetry(self, vessel_id, samples):
-        self.sent.extend(samples)
-        return self.client.post_telemetry(vessel_id, samples)
-
-    def get_twin(self, vessel_id, etag=None):
-        return self.client.get_twin(vessel_id, etag)
-
-    def get_weights(self, vessel_id):
-        return self.client.get_weights(vessel_id)
 
 
 def score(twin: dict, vessel: SimulatedVessel, sent: list[dict], rate_hz: float) -> dict:
@@ -78,7 +60,7 @@ def score(twin: dict, vessel: SimulatedVessel, sent: list[dict], rate_hz: float)
 def run_case(service: LocalService, vessel_id: str, rate_hz: float, disturbances: str, duration_s: float,
              speedup: float, seed: int) -> dict:
     admin = GatewayClient(service.url, service.admin_token)
-    client = Recording(admin.with_token(register(admin, vessel_id)))
+    client = RecordingClient(admin.with_token(register(admin, vessel_id)))
     sim = SimulatedVessel(SimulatedVesselConfig(seed=seed, rate_hz=rate_hz, disturbances=disturbances,
                                                 fouling=FoulingSchedule(steps=((STEP_T_S, 0.3),))))
     client.client.put_route(vessel_id, sim.route.waypoints, sim.route.speeds)

@@ -37,7 +37,7 @@ def register_gateway_sim(sub: argparse._SubParsersAction) -> None:
 
 
 def gateway_sim(args: argparse.Namespace) -> int:
-    from clients.fleet import ROW_HEADER, fleet_configs, final_table, format_row, sail_fleet
+    from clients.fleet import ROW_HEADER, fleet_configs, final_table, print_each_minute, sail_fleet
 
     if not args.admin_token:
         print("gateway-sim: give --admin-token or set ASV_TWIN_ADMIN_TOKEN", file=sys.stderr)
@@ -46,7 +46,7 @@ def gateway_sim(args: argparse.Namespace) -> int:
     vessels = [(f"{args.prefix}-{i + 1}", c) for i, c in enumerate(cfgs)]
     print(ROW_HEADER, flush=True)
     fleet = sail_fleet(args.url, args.admin_token, vessels, args.duration, args.speedup, follow_twin=not args.no_follow,
-                       on_row=lambda vid, row: print(format_row(vid, row), flush=True) if int(row["t_s"]) % 60 == 0 else None)
+                       on_row=print_each_minute)
     print(final_table(fleet))
     return 1 if any(fv.error for fv in fleet) else 0
 
@@ -62,7 +62,7 @@ def register_demo(sub: argparse._SubParsersAction) -> None:
 
 
 def demo(args: argparse.Namespace) -> int:
-    from clients.fleet import ROW_HEADER, final_table, format_row, sail_fleet
+    from clients.fleet import ROW_HEADER, final_table, print_each_minute, sail_fleet
     from clients.simulated_vessel import FoulingSchedule, SimulatedVesselConfig
 
     from clients.local_service import LocalService
@@ -84,7 +84,7 @@ def demo(args: argparse.Namespace) -> int:
               f"{duration:.0f} s of vessel time at {args.speedup:g}x.\n", flush=True)
         print(ROW_HEADER, flush=True)
         fleet = sail_fleet(service.url, service.admin_token, vessels, duration, args.speedup, poll_s=10.0,
-                           on_row=lambda vid, row: print(format_row(vid, row), flush=True) if int(row["t_s"]) % 60 == 0 else None)
+                           on_row=print_each_minute)
         print(final_table(fleet), flush=True)
     rrds = sorted((data / "rerun").glob("*.rrd"))
     print("\nRerun recordings (one per vessel):")

@@ -133,5 +133,11 @@ def format_row(vessel_id: str, row: dict[str, Any]) -> str:
             f"{'-' if pm is None else f'{pm:.2f}'} | {'yes' if row['drift'] else 'no'} |")
 
 
+def print_each_minute(vessel_id: str, row: dict[str, Any]) -> None:
+    """``on_row`` for the console: one row per vessel every 60 s of vessel time."""
+    if int(row["t_s"]) % 60 == 0:
+        print(format_row(vessel_id, row), flush=True)
+
+
 ROW_HEADER = ("| vessel | t [s] | true damping factor | revision | estimator | twin surge/sway damping-force error [%] | "
               "stale model's [%] | twin 30 s prediction error [m] | drift |\n|---|---|---|---|---|---|---|---|---|")

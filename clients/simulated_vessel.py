@@ -26,9 +26,10 @@ from twin_core.identification import TelemetryNoise
 from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
 from twin_core.observer import DisturbanceObserver
 from twin_core.rl.env import DriftConfig
+from twin_core.twin import TELEMETRY_FIELDS
 from twin_core.vessel import VesselParams, step as vessel_step
 
-SAMPLE_FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")
+SAMPLE_FIELDS = TELEMETRY_FIELDS
 
 
 @dataclass(frozen=True)
@@ -152,6 +153,24 @@ class SimulatedVessel:
         self.state = x
         self.t_s += cfg.control_dt_s
         return samples
+
+
+class RecordingClient:
+    """A gateway client that keeps every sample it posts (for scoring the twin against them)."""
+
+    def __init__(self, client: Any) -> None:
+        self.client = client
+        self.sent: list[dict[str, float]] = []
+
+    def post_telemetry(self, vessel_id: str, samples: list[dict[str, float]]) -> dict[str, Any]:
+        self.sent.extend(samples)
+        return self.client.post_telemetry(vessel_id, samples)
+
+    def get_twin(self, vessel_id: str, etag: str | None = None) -> dict[str, Any] | None:
+        return self.client.get_twin(vessel_id, etag)
+
+    def get_weights(self, vessel_id: str) -> dict[str, Any]:
+        return self.client.get_weights(vessel_id)
 
 
 def samples_to_arrays(samples: list[dict[str, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

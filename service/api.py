@@ -176,11 +176,11 @@ async def post_telemetry(vessel_id: str, request: Request) -> Any:
     try:
         batch = TelemetryBatch.model_validate_json(raw)
     except ValidationError as exc:
-        svc.metrics.inc("asv_twin_samples_rejected_total")
+        svc.metrics.inc("asv_twin_batches_rejected_total")
         raise RequestValidationError([{**e, "loc": ("body", *e["loc"])} for e in exc.errors()]) from exc
     n = len(batch.samples)
     if n > svc.settings.max_batch_samples:
-        svc.metrics.inc("asv_twin_samples_rejected_total", n)
+        svc.metrics.inc("asv_twin_batches_rejected_total")
         raise HTTPException(413, f"samples: {n} samples in one batch; at most {svc.settings.max_batch_samples}")
     rows = [(s.t, s.x, s.y, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r) for s in batch.samples]
     try:
@@ -280,7 +280,7 @@ async def stream(websocket: WebSocket, vessel_id: str) -> None:
         refusal = (4401, "missing or invalid token")
     elif not who.may_access(vessel_id):
         refusal = (4403, f"this token is not for vessel {vessel_id!r}")
-    elif svc.repo.get_vessel(vessel_id) is None:
+    elif svc.directory.vessel(vessel_id) is None:
         refusal = (4404, f"vessel {vessel_id!r} is not registered")
     await websocket.accept()
     if refusal is not None:

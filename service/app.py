@@ -169,9 +169,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 msg = msg[len("Value error, "):]
             errors.append({"loc": list(e.get("loc", ())), "field": format_loc(e.get("loc", ())), "msg": msg,
                            "type": e.get("type")})
-        m = request.app.state.services.metrics if hasattr(request.app.state, "services") else None
-        if m is not None and request.url.path.endswith("/telemetry"):
-            m.inc("asv_twin_samples_rejected_total")
         message = "; ".join(f"{e['field']}: {e['msg']}" for e in errors[:5])
         return JSONResponse(status_code=422, content={"detail": errors, "message": message})
 

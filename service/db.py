@@ -7,6 +7,8 @@ from pathlib import Path
 from sqlalchemy import JSON, Column, Float, ForeignKey, Integer, MetaData, String, Table, create_engine, event
 from sqlalchemy.engine import Engine
 
+from twin_core.twin import TELEMETRY_FIELDS
+
 metadata = MetaData()
 
 vessels = Table(
@@ -33,7 +35,7 @@ telemetry = Table(
     "telemetry", metadata,
     Column("vessel_id", String(64), ForeignKey("vessels.vessel_id", ondelete="CASCADE"), primary_key=True),
     Column("t", Float, primary_key=True),
-    *(Column(name, Float, nullable=False) for name in ("x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")),
+    *(Column(name, Float, nullable=False) for name in TELEMETRY_FIELDS[1:]),
     Column("received_at", Float, nullable=False),
     sqlite_with_rowid=False,
 )

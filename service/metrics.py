@@ -11,7 +11,7 @@ _HELP = {
     "asv_twin_http_request_seconds_count": ("counter", "HTTP requests timed"),
     "asv_twin_samples_ingested_total": ("counter", "telemetry samples stored"),
     "asv_twin_samples_duplicate_total": ("counter", "telemetry samples already stored (idempotent resend)"),
-    "asv_twin_samples_rejected_total": ("counter", "telemetry samples in rejected batches"),
+    "asv_twin_batches_rejected_total": ("counter", "telemetry batches rejected whole (422, 413)"),
     "asv_twin_worker_passes_total": ("counter", "online-twin passes completed"),
     "asv_twin_worker_faults_total": ("counter", "online-twin passes that failed, by vessel"),
     "asv_twin_worker_pass_seconds_sum": ("counter", "compute time of online-twin passes"),

@@ -12,8 +12,9 @@ from sqlalchemy import delete, func, insert, select, update
 from sqlalchemy.engine import Engine
 
 from service.db import revisions, telemetry, vessels
+from twin_core.twin import TELEMETRY_FIELDS
 
-SAMPLE_COLUMNS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")
+SAMPLE_COLUMNS = TELEMETRY_FIELDS
 _SQLITE_INSERT = (f"INSERT OR IGNORE INTO telemetry (vessel_id, {', '.join(SAMPLE_COLUMNS)}, received_at) "
                   f"VALUES ({', '.join('?' * (len(SAMPLE_COLUMNS) + 2))})")
 
@@ -78,18 +79,12 @@ class Repository:
             conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(route=route))
 
     # --- telemetry ----------------------------------------------------------------------------
-    def insert_telemetry(self, vessel_id: str, rows: Sequence[Sequence[float]]) -> IngestResult:
-        """Rows of SAMPLE_COLUMNS, committed (durably) before this returns; (vessel, t) already
-        stored counts as a duplicate and is left as it was."""
-        result = self.insert_telemetry_many([(vessel_id, rows)])[0]
-        if isinstance(result, Exception):
-            raise result
-        return result
-
     def insert_telemetry_many(self, batches: Sequence[tuple[str, Sequence[Sequence[float]]]]
                               ) -> list[IngestResult | UnknownVessel]:
-        """Several batches in one transaction (one fsync), each counted on its own; a batch for a
-        vessel that is gone fails alone (SQLite; elsewhere the transaction fails)."""
+        """Rows of SAMPLE_COLUMNS per vessel, several batches in one transaction (one fsync),
+        committed before this returns, each counted on its own: a (vessel, t) already stored is a
+        duplicate and left as it was. A batch for a vessel that is gone fails alone (SQLite;
+        elsewhere the transaction fails)."""
         now = time.time()
         if self.engine.dialect.name == "sqlite":
             # the DB-API directly: executemany of tuples is about 3x cheaper than the Core insert

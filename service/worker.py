@@ -177,8 +177,8 @@ class TwinWorker:
                     self._fault(vid, exc)
 
     def _start_pass(self, vessel_id: str) -> None:
-        vessel = self.repo.get_vessel(vessel_id)
-        rev = self.repo.latest_revision(vessel_id)
+        vessel = self.directory.vessel(vessel_id) if self.directory else self.repo.get_vessel(vessel_id)
+        rev = self.directory.twin(vessel_id) if self.directory else self.repo.latest_revision(vessel_id)
         if vessel is None or rev is None:
             self.remove_vessel(vessel_id)
             return

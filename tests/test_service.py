@@ -14,7 +14,8 @@ import pytest
 
 from clients.gateway import GatewayClient, ServiceError
 from clients.local_service import LocalService
-from clients.simulated_vessel import FoulingSchedule, SimulatedVessel, SimulatedVesselConfig, run_vessel, samples_to_arrays
+from clients.simulated_vessel import (FoulingSchedule, RecordingClient, SimulatedVessel, SimulatedVesselConfig,
+                                      run_vessel, samples_to_arrays)
 from twin_core.identification import TelemetryWindow, open_loop_error
 from twin_core.rl.actions import WeightBounds
 from twin_core.twin import damping_force_error
@@ -213,18 +214,8 @@ def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_rest
     # a hull 30% fouled from the start; the twin starts from the clean-hull model
     sim = SimulatedVessel(SimulatedVesselConfig(seed=5, disturbances="off", fouling=FoulingSchedule(steps=((0.0, 0.3),))))
     gw.put_route(vid, sim.route.waypoints, sim.route.speeds)
-    sent: list[dict] = []
-
-    class Recorder:
-        def post_telemetry(self, vessel_id, samples):
-            sent.extend(samples)
-            return gw.post_telemetry(vessel_id, samples)
-
-        def get_twin(self, vessel_id, etag=None):
-            return gw.get_twin(vessel_id, etag)
-
-        def get_weights(self, vessel_id):
-            return gw.get_weights(vessel_id)
+    recorder = RecordingClient(gw)
+    sent = recorder.sent
 
     def caught_up(extra=lambda twin: True, timeout_s: float = 240.0) -> dict:
         deadline = time.monotonic() + timeout_s
@@ -237,9 +228,9 @@ def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_rest
 
     # 4 minutes as fast as the vessel computes, then (the worker caught up: a proposal waits for
     # newer data to be judged on) 2 more
-    run_vessel(Recorder(), vid, sim, duration_s=240.0, speedup=0.0, follow_twin=False)
+    run_vessel(recorder, vid, sim, duration_s=240.0, speedup=0.0, follow_twin=False)
     caught_up()
-    run_vessel(Recorder(), vid, sim, duration_s=360.0, speedup=0.0, follow_twin=False)
+    run_vessel(recorder, vid, sim, duration_s=360.0, speedup=0.0, follow_twin=False)
     last_t = sent[-1]["t"]
     twin = caught_up(lambda twin: twin["estimator"] != "nominal")
     assert twin["estimator"] in ("least_squares", "drl"), twin

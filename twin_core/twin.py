@@ -34,7 +34,8 @@ from twin_core.nmpc import NMPCWeights
 from twin_core.observer import DisturbanceObserver
 from twin_core.vessel import PARAM_NAMES, VesselParams
 
-ESTIMATORS = ("nominal", "least_squares", "drl")  # what TwinRevision.estimator says published the model
+#: the fields of one telemetry sample, in the order of every array and table of them
+TELEMETRY_FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")
 
 
 @dataclass(frozen=True)
@@ -295,7 +296,7 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
         start_t = max(start_t, previous.window_start_t_s)
     start = max(contiguous_tail(t_s, cfg.max_gap_s), int(np.searchsorted(t_s, start_t - 1e-9)))
     start = min(start, t_s.size - 2)
-    window = decimate(t_s[start:], states[start:], inputs[start:], cfg.estimation_rate_hz)
+    window = full = decimate(t_s[start:], states[start:], inputs[start:], cfg.estimation_rate_hz)
     span = float(window.t_s[-1] - window.t_s[0])
 
     # 1-2. the published model, with its disturbance observer, on the latest data
@@ -320,7 +321,6 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
     def publish(new_params: VesselParams, source: str, new_uncertainty: dict[str, Any] | None) -> None:
         nonlocal params, estimator, uncertainty, d_hat, errors, err, reference_next, drift
         params, estimator, uncertainty = new_params, source, new_uncertainty
-        full = decimate(t_s[start:], states[start:], inputs[start:], cfg.estimation_rate_hz)
         d_hat = observed_disturbance(params, full)
         tail = _tail(full, cfg.error_window_s)
         errors = prediction_errors(params, tail, cfg, d_hat[-tail.t_s.size:])
