@@ -64,7 +64,7 @@ class Service:
 
     def metrics(self) -> dict[str, float]:
         """Prometheus text -> {name: value summed over its label sets}."""
-        text = httpx.get(f"{self.url}/metrics", timeout=30.0).text
+        text = httpx.get(f"{self.url}/metrics", headers=self.headers(), timeout=30.0).text
         out: dict[str, float] = {}
         for line in text.splitlines():
             if not line or line.startswith("#"):

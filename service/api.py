@@ -4,25 +4,47 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
+import time
+import uuid
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Depends, Header, HTTPException, Path, Query, Request, Response, WebSocket, WebSocketDisconnect
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pydantic import ValidationError
 from sqlalchemy.exc import IntegrityError
 
 from service.app import Services
-from service.auth import Principal, hash_token, new_gateway_token
-from service.repository import UnknownVessel
-from service.schemas import (IngestResponse, Page, PredictionOut, RouteIn, TelemetryBatch, TelemetryPage, TwinOut,
-                             VesselCreate, VesselCreated, VesselOut, WeightsOut)
+from service.auth import Principal, hash_token, new_gateway_token, new_read_token
+from service.ratelimit import RateLimiter
+from service.repository import UnknownVessel, store_error_reason
+from service.schemas import (VESSEL_ID_PATTERN, ErrorOut, GatewayTokenOut, IngestResponse, Page, PredictionOut,
+                             ReadTokenCreate, ReadTokenCreated, ReadTokenOut, RouteIn, TelemetryBatch, TelemetryPage,
+                             TwinOut, VesselCreate, VesselCreated, VesselOut, WeightsOut)
 from service.worker import twin_message
 from twin_core.guidance import Route
 from twin_core.twin import TwinRevision
 from twin_core.vessel import VesselParams
 
-router = APIRouter()
+#: every refusal has the ErrorOut body; a 422 or 4xx names the field in ``message``
+ERRORS: dict[int | str, dict[str, Any]] = {
+    "4XX": {"model": ErrorOut, "description": "refused: `message` is `<field>: <reason>` (401 no or a wrong token, "
+                                              "403 not this token's vessel, 404 unknown, 422 invalid, "
+                                              "429 rate limited, with Retry-After)"},
+}
+router = APIRouter(responses=ERRORS)
+
+VesselId = Annotated[str, Path(pattern=VESSEL_ID_PATTERN, description="1-64 of A-Z a-z 0-9 _ . - (a letter or digit first)")]
+_VESSEL_ID = re.compile(VESSEL_ID_PATTERN)
+
+
+class FieldError(HTTPException):
+    """An HTTP refusal that names the part of the request at fault (``field``)."""
+
+    def __init__(self, status: int, field: str, reason: str, headers: dict[str, str] | None = None) -> None:
+        super().__init__(status, reason, headers=headers)
+        self.field = field
 
 
 async def services(request: Request) -> Services:
@@ -35,41 +57,68 @@ def _bearer(authorization: str | None) -> str | None:
     return None
 
 
-def _identify(svc: Services, authorization: str | None) -> Principal:
-    who = svc.tokens.identify(_bearer(authorization))
+def identify(svc: Services, token: str | None, client: str | None) -> Principal:
+    """The token's principal, within its rate limit: 401 for a missing or wrong token (429 once a
+    client address sends too many of those), 429 over the token's own limit."""
+    who = svc.tokens.identify(token)
     if who is None:
-        raise HTTPException(401, "missing or invalid bearer token", headers={"WWW-Authenticate": "Bearer"})
+        wait = svc.auth_failures.acquire(client or "?")
+        if wait > 0.0:
+            svc.metrics.inc("asv_twin_rate_limited_total", kind="auth_failures")
+            raise FieldError(429, "authorization", f"too many requests without a valid token from {client}; "
+                             f"retry in {wait:.1f} s", headers={"Retry-After": RateLimiter.retry_after(wait)})
+        svc.metrics.inc("asv_twin_auth_failures_total")
+        raise FieldError(401, "authorization", "missing or invalid bearer token", headers={"WWW-Authenticate": "Bearer"})
+    wait = svc.rate_limit.acquire(who.key)
+    if wait > 0.0:
+        svc.metrics.inc("asv_twin_rate_limited_total", kind="token")
+        raise FieldError(429, "authorization", f"rate limit of this token ({svc.rate_limit.rate:g} requests/s) "
+                         f"exceeded; retry in {wait:.1f} s", headers={"Retry-After": RateLimiter.retry_after(wait)})
     return who
 
 
+def _client(request: Request | WebSocket) -> str | None:
+    return request.client.host if request.client else None
+
+
 async def principal(request: Request, authorization: Annotated[str | None, Header()] = None) -> Principal:
-    return _identify(request.app.state.services, authorization)
+    return identify(request.app.state.services, _bearer(authorization), _client(request))
 
 
 async def admin(who: Annotated[Principal, Depends(principal)]) -> Principal:
     if who.role != "admin":
-        raise HTTPException(403, "this needs the admin token")
+        raise FieldError(403, "authorization", "this needs the admin token")
     return who
 
 
-def authorize(svc: Services, authorization: str | None, vessel_id: str) -> dict[str, Any]:
-    """The vessel, if this token may use it: 401 without a valid token, 403 for another vessel's
-    token (whether or not that vessel exists), 404 if unknown."""
-    who = _identify(svc, authorization)
-    if not who.may_access(vessel_id):
-        raise HTTPException(403, f"this token is not for vessel {vessel_id!r}")
+def authorize(svc: Services, request: Request, vessel_id: str, write: bool = False) -> tuple[Principal, dict[str, Any]]:
+    """The principal and the vessel, if this token may read (or ``write``) it: 401 without a
+    valid token, 422 for an id that cannot be one, 403 for another vessel's token or a read-only
+    token writing (whether or not that vessel exists), 404 if unknown."""
+    who = identify(svc, _bearer(request.headers.get("authorization")), _client(request))
+    if not _VESSEL_ID.match(vessel_id):
+        raise FieldError(422, "vessel_id", f"{vessel_id[:80]!r} is not a vessel id (1-64 of A-Z a-z 0-9 _ . -, "
+                                           "a letter or digit first)")
+    if not who.may_read(vessel_id):
+        raise FieldError(403, "authorization", f"this token is not for vessel {vessel_id!r}")
+    if write and not who.may_write(vessel_id):
+        raise FieldError(403, "authorization", f"this token may read vessel {vessel_id!r} but not write to it")
     vessel = svc.directory.vessel(vessel_id)
     if vessel is None:
-        raise HTTPException(404, f"vessel {vessel_id!r} is not registered")
-    return vessel
+        raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} is not registered")
+    return who, vessel
 
 
-async def vessel_access(vessel_id: str, request: Request,
-                        authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
-    return authorize(request.app.state.services, authorization, vessel_id)
+async def vessel_access(vessel_id: VesselId, request: Request) -> dict[str, Any]:
+    return authorize(request.app.state.services, request, vessel_id)[1]
+
+
+async def vessel_write(vessel_id: VesselId, request: Request) -> tuple[Principal, dict[str, Any]]:
+    return authorize(request.app.state.services, request, vessel_id, write=True)
 
 
 Vessel = Annotated[dict[str, Any], Depends(vessel_access)]
+WritableVessel = Annotated[tuple[Principal, dict[str, Any]], Depends(vessel_write)]
 Svc = Annotated[Services, Depends(services)]
 
 
@@ -84,18 +133,22 @@ def _vessel_out(svc: Services, v: dict[str, Any]) -> dict[str, Any]:
 def _latest(svc: Services, vessel_id: str) -> dict[str, Any]:
     rev = svc.directory.twin(vessel_id)
     if rev is None:
-        raise HTTPException(404, f"vessel {vessel_id!r} has no twin revision")
+        raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} has no twin revision")
     return rev
 
 
 # --- service ----------------------------------------------------------------------------------
 @router.get("/healthz")
-def healthz(svc: Svc) -> dict[str, Any]:
-    return {"status": "ok", "vessels": len(svc.repo.list_vessels())}
+def healthz() -> dict[str, Any]:
+    """Liveness, without a token (says nothing about the vessels)."""
+    return {"status": "ok"}
 
 
 @router.get("/metrics", response_class=PlainTextResponse)
-def metrics(svc: Svc) -> PlainTextResponse:
+def metrics(svc: Svc, who: Annotated[Principal, Depends(principal)]) -> PlainTextResponse:
+    """Prometheus text; the admin token or a fleet-wide read-only token (the labels name vessels)."""
+    if not who.fleet_wide:
+        raise FieldError(403, "authorization", "/metrics needs the admin token or a fleet-wide read-only token")
     return PlainTextResponse(svc.metrics.render(), media_type="text/plain; version=0.0.4")
 
 
@@ -106,13 +159,13 @@ def create_vessel(body: VesselCreate, svc: Svc, _admin: Annotated[Principal, Dep
         params = VesselParams.telemetron().to_dict() | (body.params or {})
         model = VesselParams.from_dict(params)
     except ValueError as exc:
-        raise HTTPException(422, f"params: {exc}") from exc
+        raise FieldError(422, "params", str(exc)) from exc
     token = new_gateway_token()
     try:
         v = svc.repo.create_vessel(body.vessel_id, body.name, body.model, model.to_dict(), hash_token(token),
                                    TwinRevision.initial(model).to_dict())
     except IntegrityError as exc:
-        raise HTTPException(409, f"vessel {body.vessel_id!r} already exists") from exc
+        raise FieldError(409, "vessel_id", f"vessel {body.vessel_id!r} already exists") from exc
     svc.directory.put_vessel(v)
     svc.worker.add_vessel(body.vessel_id)
     return {**_vessel_out(svc, v), "gateway_token": token}
@@ -120,7 +173,8 @@ def create_vessel(body: VesselCreate, svc: Svc, _admin: Annotated[Principal, Dep
 
 @router.get("/v1/vessels", response_model=list[VesselOut])
 def list_vessels(svc: Svc, who: Annotated[Principal, Depends(principal)]) -> list[dict[str, Any]]:
-    return [_vessel_out(svc, v) for v in svc.repo.list_vessels() if who.may_access(v["vessel_id"])]
+    """The vessels this token may read."""
+    return [_vessel_out(svc, v) for v in svc.repo.list_vessels() if who.may_read(v["vessel_id"])]
 
 
 @router.get("/v1/vessels/{vessel_id}", response_model=VesselOut)
@@ -129,26 +183,73 @@ def get_vessel(vessel: Vessel, svc: Svc) -> dict[str, Any]:
 
 
 @router.delete("/v1/vessels/{vessel_id}", status_code=204)
-def delete_vessel(vessel_id: str, svc: Svc, _admin: Annotated[Principal, Depends(admin)]) -> Response:
+def delete_vessel(vessel_id: VesselId, svc: Svc, _admin: Annotated[Principal, Depends(admin)]) -> Response:
+    """The vessel, its telemetry, revisions and tokens."""
     if not svc.repo.delete_vessel(vessel_id):
-        raise HTTPException(404, f"vessel {vessel_id!r} is not registered")
-    svc.tokens.forget_vessel(vessel_id)
+        raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} is not registered")
+    svc.tokens.forget(vessel_id=vessel_id)
     svc.directory.remove(vessel_id)
     svc.worker.remove_vessel(vessel_id)
     return Response(status_code=204)
 
 
 @router.put("/v1/vessels/{vessel_id}/route", response_model=VesselOut)
-def put_route(body: RouteIn, vessel: Vessel, svc: Svc) -> dict[str, Any]:
+def put_route(body: RouteIn, access: WritableVessel, svc: Svc) -> dict[str, Any]:
+    vessel = access[1]
     try:
         route = Route(tuple(tuple(p) for p in body.waypoints), tuple(body.speeds))
     except ValueError as exc:
-        raise HTTPException(422, f"route: {exc}") from exc
+        raise FieldError(422, "waypoints", str(exc)) from exc
     svc.repo.set_route(vessel["vessel_id"], route.to_dict())
     updated = svc.repo.get_vessel(vessel["vessel_id"])
     svc.directory.put_vessel(updated)
     svc.rerun.submit(vessel["vessel_id"], "route", route.to_dict())
     return _vessel_out(svc, updated)
+
+
+# --- tokens -----------------------------------------------------------------------------------
+@router.post("/v1/vessels/{vessel_id}/token", response_model=GatewayTokenOut)
+def rotate_gateway_token(access: WritableVessel, svc: Svc) -> dict[str, Any]:
+    """A new gateway token for the vessel (the admin, or the vessel's gateway itself); the old one
+    stops working at once."""
+    who, vessel = access
+    if who.role not in ("admin", "gateway"):
+        raise FieldError(403, "authorization", "a read-only token cannot rotate the gateway token")
+    token = new_gateway_token()
+    if not svc.repo.set_gateway_token(vessel["vessel_id"], hash_token(token)):
+        raise FieldError(404, "vessel_id", f"vessel {vessel['vessel_id']!r} is not registered")
+    svc.tokens.forget(vessel_id=vessel["vessel_id"])
+    # (read-only tokens of the vessel were dropped from the cache too; the store still has them)
+    return {"vessel_id": vessel["vessel_id"], "gateway_token": token}
+
+
+@router.post("/v1/tokens", status_code=201, response_model=ReadTokenCreated)
+def create_read_token(body: ReadTokenCreate, svc: Svc, _admin: Annotated[Principal, Depends(admin)]) -> dict[str, Any]:
+    """A read-only token for one vessel (``vessel_id``) or for the whole fleet (no ``vessel_id``)."""
+    if body.vessel_id is not None and svc.directory.vessel(body.vessel_id) is None:
+        raise FieldError(404, "vessel_id", f"vessel {body.vessel_id!r} is not registered")
+    token = new_read_token()
+    row = svc.repo.create_read_token(uuid.uuid4().hex, hash_token(token), body.vessel_id, body.label)
+    return {**_token_out(row), "token": token}
+
+
+def _token_out(row: dict[str, Any]) -> dict[str, Any]:
+    return {k: row[k] for k in ("token_id", "vessel_id", "label", "created_at")}
+
+
+@router.get("/v1/tokens", response_model=list[ReadTokenOut])
+def list_read_tokens(svc: Svc, _admin: Annotated[Principal, Depends(admin)]) -> list[dict[str, Any]]:
+    return [_token_out(r) for r in svc.repo.list_read_tokens()]
+
+
+@router.delete("/v1/tokens/{token_id}", status_code=204)
+def revoke_read_token(token_id: Annotated[str, Path(pattern=r"^[0-9a-f]{32}$")], svc: Svc,
+                      _admin: Annotated[Principal, Depends(admin)]) -> Response:
+    token_hash = svc.repo.delete_read_token(token_id)
+    if token_hash is None:
+        raise FieldError(404, "token_id", f"no read-only token {token_id!r}")
+    svc.tokens.forget(token_hash=token_hash)
+    return Response(status_code=204)
 
 
 # --- telemetry --------------------------------------------------------------------------------
@@ -161,36 +262,38 @@ def _batch_schema() -> dict[str, Any]:
 @router.post("/v1/vessels/{vessel_id}/telemetry", status_code=202, response_model=IngestResponse,
              openapi_extra={"requestBody": {"required": True,
                                             "content": {"application/json": {"schema": _batch_schema()}}}},
-             responses={413: {"description": "more than 10,000 samples, or a body over the size limit"},
-                        415: {"description": "not application/json"},
-                        503: {"description": "the store could not take the batch now; nothing was stored, send it again"}})
-async def post_telemetry(vessel_id: str, request: Request) -> Any:
+             responses={413: {"model": ErrorOut, "description": "more than 10,000 samples, or a body over the size limit"},
+                        415: {"model": ErrorOut, "description": "not application/json"},
+                        503: {"model": ErrorOut, "description": "the store could not take the batch now; nothing was "
+                                                                 "stored, send it again (after Retry-After)"}})
+async def post_telemetry(vessel_id: VesselId, request: Request) -> Any:
     """A batch of samples, validated whole and stored durably before the 202 (idempotent on t).
     The body is parsed here rather than by the framework: this is the hot path."""
     svc: Services = request.app.state.services
-    vessel = authorize(svc, request.headers.get("authorization"), vessel_id)
+    _who, vessel = authorize(svc, request, vessel_id, write=True)
     content_type = request.headers.get("content-type", "")
     if content_type.split(";")[0].strip().lower() != "application/json":
-        raise HTTPException(415, f"Content-Type must be application/json, got {content_type!r}")
+        raise FieldError(415, "content-type", f"must be application/json, got {content_type[:80]!r}")
     raw = await request.body()
     try:
-        batch = TelemetryBatch.model_validate_json(raw)
+        batch = TelemetryBatch.model_validate_json(raw, context={"max_t": time.time() + svc.settings.max_clock_skew_s})
     except ValidationError as exc:
         svc.metrics.inc("asv_twin_batches_rejected_total")
         raise RequestValidationError([{**e, "loc": ("body", *e["loc"])} for e in exc.errors()]) from exc
     n = len(batch.samples)
     if n > svc.settings.max_batch_samples:
         svc.metrics.inc("asv_twin_batches_rejected_total")
-        raise HTTPException(413, f"samples: {n} samples in one batch; at most {svc.settings.max_batch_samples}")
+        raise FieldError(413, "samples", f"{n} samples in one batch; at most {svc.settings.max_batch_samples}")
     rows = [(s.t, s.x, s.y, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r) for s in batch.samples]
     try:
         result = await asyncio.wrap_future(svc.writer.submit(vessel["vessel_id"], rows))
     except UnknownVessel as exc:
-        raise HTTPException(404, f"vessel {vessel_id!r} is not registered") from exc
+        raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} is not registered") from exc
     except Exception as exc:  # noqa: BLE001 - a store that cannot write now: nothing acknowledged
-        svc.metrics.inc("asv_twin_store_errors_total")
-        raise HTTPException(503, f"the store could not take the batch ({type(exc).__name__}); nothing was stored, "
-                                 "send it again", headers={"Retry-After": "1"}) from exc
+        svc.metrics.inc("asv_twin_store_errors_total", reason=store_error_reason(exc))
+        raise FieldError(503, "store", f"the store could not take the batch ({store_error_reason(exc)}: "
+                                       f"{str(exc)[:200]}); nothing was stored, send it again",
+                         headers={"Retry-After": "1"}) from exc
     svc.metrics.inc("asv_twin_samples_ingested_total", result.accepted)
     svc.metrics.inc("asv_twin_samples_duplicate_total", result.duplicates)
     svc.worker.notify(vessel["vessel_id"], result.last_t)
@@ -215,9 +318,9 @@ def _twin_out(svc: Services, vessel_id: str, rev: dict[str, Any]) -> dict[str, A
 
 @router.get("/v1/vessels/{vessel_id}/twin", response_model=TwinOut,
             responses={304: {"description": "the revision named in If-None-Match is still the latest"}})
-async def get_twin(vessel_id: str, request: Request) -> Any:
+async def get_twin(vessel_id: VesselId, request: Request) -> Any:
     svc: Services = request.app.state.services
-    authorize(svc, request.headers.get("authorization"), vessel_id)
+    authorize(svc, request, vessel_id)
     rev = _latest(svc, vessel_id)
     etag = f'"{rev["revision"]}"'
     if_none_match = request.headers.get("if-none-match")
@@ -250,15 +353,16 @@ async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query
     rev = await asyncio.to_thread(_latest, svc, vid)
     last = await asyncio.to_thread(svc.repo.latest_sample, vid)
     if last is None:
-        raise HTTPException(409, f"vessel {vid!r} has sent no telemetry yet; a prediction starts from the latest sample")
+        raise FieldError(409, "telemetry", f"vessel {vid!r} has sent no telemetry yet; a prediction starts from "
+                                           "the latest sample")
     state = [last[k] for k in ("x", "y", "psi", "u", "v", "r")]
     job = {"revision": rev["body"], "state": state, "t_s": last["t"], "route": vessel["route"], "horizon": horizon}
     try:
         result = await asyncio.wrap_future(svc.worker.predict(job))
     except Exception as exc:  # noqa: BLE001 - this vessel's state, not the service, is at fault
         svc.metrics.inc("asv_twin_prediction_faults_total", vessel=vid)
-        raise HTTPException(409, f"the twin of {vid!r} cannot predict from its current state: "
-                                 f"{type(exc).__name__}: {exc}") from exc
+        raise FieldError(409, "twin", f"the twin of {vid!r} cannot predict from its current state: "
+                                      f"{type(exc).__name__}: {str(exc)[:300]}") from exc
     svc.metrics.inc("asv_twin_nmpc_solves_total", result.get("solves", 0))
     svc.metrics.inc("asv_twin_nmpc_solve_failures_total", result.get("solver_failures", 0))
     return {"vessel_id": vid, "revision": rev["revision"], "horizon": horizon, "dt_s": 1.0, **result}
@@ -268,20 +372,24 @@ async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query
 @router.websocket("/v1/vessels/{vessel_id}/stream")
 async def stream(websocket: WebSocket, vessel_id: str) -> None:
     """A JSON message on every new revision (``type: twin``) and prediction (``type: prediction``).
-    Token: ``Authorization: Bearer`` or ``?token=``; refused with close code 4401, 4403 or 4404.
+    Token: ``Authorization: Bearer`` or ``?token=``; refused with close code 4401, 4403, 4404,
+    4422 or 4429 (4000 + the HTTP status it would have had).
     The client may send ``{"since": revision}`` to get the stored revisions after that one first."""
     svc: Services = websocket.app.state.services
     token = _bearer(websocket.headers.get("authorization")) or websocket.query_params.get("token")
-    who = svc.tokens.identify(token)
-    # accepted, then closed with an application code (4000 + the HTTP status): a browser's
-    # WebSocket sees close codes, never the status of a refused handshake
+    # accepted, then closed with an application code (4000 + the HTTP status: 4401, 4403, 4404,
+    # 4422, 4429): a browser's WebSocket sees close codes, never the status of a refused handshake
     refusal = None
-    if who is None:
-        refusal = (4401, "missing or invalid token")
-    elif not who.may_access(vessel_id):
-        refusal = (4403, f"this token is not for vessel {vessel_id!r}")
-    elif svc.directory.vessel(vessel_id) is None:
-        refusal = (4404, f"vessel {vessel_id!r} is not registered")
+    try:
+        who = identify(svc, token, _client(websocket))
+        if not _VESSEL_ID.match(vessel_id):
+            raise FieldError(422, "vessel_id", "not a vessel id")
+        if not who.may_read(vessel_id):
+            raise FieldError(403, "authorization", f"this token is not for vessel {vessel_id!r}")
+        if svc.directory.vessel(vessel_id) is None:
+            raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} is not registered")
+    except FieldError as exc:
+        refusal = (4000 + exc.status_code, f"{exc.field}: {exc.detail}"[:120])
     await websocket.accept()
     if refusal is not None:
         await websocket.close(code=refusal[0], reason=refusal[1])

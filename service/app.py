@@ -14,14 +14,14 @@ from pathlib import Path
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from sqlalchemy import select
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.auth import TokenBook
-from service.db import make_engine, vessels
+from service.db import make_engine
 from service.directory import VesselDirectory
 from service.ingest import TelemetryWriter
 from service.metrics import Metrics
+from service.ratelimit import RateLimiter
 from service.repository import Repository
 from service.rerun_sink import RerunSink
 from service.settings import Settings
@@ -38,6 +38,8 @@ class Services:
     directory: VesselDirectory
     writer: TelemetryWriter
     tokens: TokenBook
+    rate_limit: RateLimiter
+    auth_failures: RateLimiter
     metrics: Metrics
     hub: StreamHub
     worker: TwinWorker
@@ -86,7 +88,8 @@ class ObserveMiddleware:
         except BodyTooLarge:
             if not state["started"]:
                 response = JSONResponse(status_code=413, content={
-                    "detail": f"request body over {limit} bytes", "message": f"request body too large (limit {limit} bytes)"})
+                    "detail": f"request body over {limit} bytes", "field": "body",
+                    "message": f"body: request body too large (limit {limit} bytes)"})
                 await response(scope, receive, observed_send)
         app_state = scope.get("app").state if scope.get("app") is not None else None
         services = getattr(app_state, "services", None)
@@ -131,17 +134,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         engine = make_engine(settings.sqlalchemy_url(), settings.sqlite_synchronous)
         repo = Repository(engine)
 
-        def lookup(token_hash: str) -> str | None:
-            with engine.connect() as conn:
-                return conn.execute(select(vessels.c.vessel_id).where(vessels.c.token_hash == token_hash)).scalar()
-
         metrics = Metrics()
         hub = StreamHub(asyncio.get_running_loop(), metrics, settings.stream_queue_size)
         rerun = RerunSink(settings.rerun, settings.data_dir, metrics, settings.rerun_grpc_port)
         directory = VesselDirectory(repo)
         writer = TelemetryWriter(repo)
         worker = TwinWorker(settings, repo, metrics, hub, rerun, directory)
-        app.state.services = Services(settings, repo, directory, writer, TokenBook(_admin_token(settings), lookup),
+        app.state.services = Services(settings, repo, directory, writer, TokenBook(_admin_token(settings), repo.token_owner),
+                                      RateLimiter(settings.rate_limit_per_s, settings.rate_limit_burst),
+                                      RateLimiter(settings.auth_failures_per_s, settings.auth_failures_burst),
                                       metrics, hub, worker, rerun)
         for v in repo.list_vessels():
             if v["route"]:
@@ -170,11 +171,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             errors.append({"loc": list(e.get("loc", ())), "field": format_loc(e.get("loc", ())), "msg": msg,
                            "type": e.get("type")})
         message = "; ".join(f"{e['field']}: {e['msg']}" for e in errors[:5])
-        return JSONResponse(status_code=422, content={"detail": errors, "message": message})
+        return JSONResponse(status_code=422, content={"detail": errors, "message": message,
+                                                      "field": errors[0]["field"] if errors else None})
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException):
-        return JSONResponse(status_code=exc.status_code, content={"detail": exc.detail, "message": str(exc.detail)},
+        field = getattr(exc, "field", None)
+        detail = str(exc.detail)
+        if field is None and exc.status_code in (404, 405) and request.url.path.startswith("/v1/vessels/"):
+            # no route matched: a vessel id with a '/' in it, or a path that does not exist
+            field = "path"
+            detail = (f"{request.method} {request.url.path[:200]!r} is not an endpoint ({exc.detail}); vessel ids "
+                      "are 1-64 of A-Z a-z 0-9 _ . - and cannot hold '/'")
+        message = f"{field}: {detail}" if field else detail
+        return JSONResponse(status_code=exc.status_code, content={"detail": detail, "message": message, "field": field},
                             headers=getattr(exc, "headers", None))
 
     app.add_middleware(ObserveMiddleware, settings=settings)

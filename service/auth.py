@@ -1,17 +1,32 @@
-"""Bearer tokens: the admin token (from the environment) and one gateway token per vessel,
-stored as SHA-256 hashes (the tokens are 256-bit random, so a plain hash cannot be brute-forced)
-and compared in constant time."""
+"""Bearer tokens and who they are.
+
+* the admin token (``ASV_TWIN_ADMIN_TOKEN``): everything, including registering and deleting
+  vessels and issuing read-only tokens;
+* one gateway token per vessel: reads that vessel and writes its telemetry and route; it can be
+  rotated (the old one stops working at once);
+* read-only tokens, for one vessel or for the fleet (a fleet reader may also scrape /metrics).
+
+Tokens are 256-bit random strings, stored only as SHA-256 hashes (a plain hash of a random
+256-bit secret cannot be brute-forced). The admin token is compared in constant time
+(``hmac.compare_digest``); the others are found by their hash, so a lookup's timing tells
+nothing about the token itself."""
 
 from __future__ import annotations
 
 import hashlib
 import hmac
 import secrets
+import threading
 from dataclasses import dataclass
+from typing import Callable
 
 
 def new_gateway_token() -> str:
     return "gw_" + secrets.token_urlsafe(32)
+
+
+def new_read_token() -> str:
+    return "ro_" + secrets.token_urlsafe(32)
 
 
 def hash_token(token: str) -> str:
@@ -20,35 +35,49 @@ def hash_token(token: str) -> str:
 
 @dataclass(frozen=True)
 class Principal:
-    role: str  # "admin" | "gateway"
-    vessel_id: str | None = None
+    role: str  # "admin" | "gateway" | "reader"
+    vessel_id: str | None = None  # the gateway's or reader's vessel; None: admin, or a fleet reader
+    key: str = ""  # the token's hash: what rate limits count by
 
-    def may_access(self, vessel_id: str) -> bool:
-        return self.role == "admin" or self.vessel_id == vessel_id
+    def may_read(self, vessel_id: str) -> bool:
+        return self.role == "admin" or self.vessel_id == vessel_id or (self.role == "reader" and self.vessel_id is None)
+
+    def may_write(self, vessel_id: str) -> bool:
+        return self.role == "admin" or (self.role == "gateway" and self.vessel_id == vessel_id)
+
+    @property
+    def fleet_wide(self) -> bool:
+        return self.role == "admin" or (self.role == "reader" and self.vessel_id is None)
 
 
 class TokenBook:
-    """Who a bearer token is. Gateway hashes come from the store (and are cached here)."""
+    """Who a bearer token is. Gateway and reader hashes come from the store (cached here; every
+    change of a token goes through :meth:`forget`)."""
 
-    def __init__(self, admin_token: str, lookup_gateway) -> None:
+    def __init__(self, admin_token: str, lookup: Callable[[str], tuple[str, str | None] | None]) -> None:
         self._admin_hash = hash_token(admin_token)
-        self._lookup = lookup_gateway  # token_hash -> vessel_id | None
-        self._cache: dict[str, str] = {}
+        self._lookup = lookup  # token_hash -> (role, vessel_id) | None
+        self._cache: dict[str, Principal] = {}
+        self._lock = threading.Lock()
 
     def identify(self, token: str | None) -> Principal | None:
         if not token:
             return None
         h = hash_token(token)
         if hmac.compare_digest(h, self._admin_hash):
-            return Principal("admin")
-        vessel = self._cache.get(h)
-        if vessel is None:
-            vessel = self._lookup(h)
-            if vessel is None:
+            return Principal("admin", None, h)
+        who = self._cache.get(h)
+        if who is None:
+            found = self._lookup(h)
+            if found is None:
                 return None
-            self._cache[h] = vessel
-        return Principal("gateway", vessel)
+            who = Principal(found[0], found[1], h)
+            with self._lock:
+                self._cache[h] = who
+        return who
 
-    def forget_vessel(self, vessel_id: str) -> None:
-        for h in [h for h, v in self._cache.items() if v == vessel_id]:
-            del self._cache[h]
+    def forget(self, token_hash: str | None = None, vessel_id: str | None = None) -> None:
+        """Drop a token (by hash) or every token of a vessel from the cache."""
+        with self._lock:
+            for h in [h for h, p in self._cache.items() if h == token_hash or (vessel_id and p.vessel_id == vessel_id)]:
+                del self._cache[h]

@@ -22,6 +22,17 @@ vessels = Table(
     Column("created_at", Float, nullable=False),  # unix time, s
 )
 
+#: read-only tokens (the gateway token of a vessel is in ``vessels.token_hash``)
+read_tokens = Table(
+    "read_tokens", metadata,
+    Column("token_id", String(32), primary_key=True),
+    Column("token_hash", String(64), nullable=False, unique=True, index=True),
+    # the one vessel the token may read; NULL: every vessel (and /metrics)
+    Column("vessel_id", String(64), ForeignKey("vessels.vessel_id", ondelete="CASCADE"), nullable=True),
+    Column("label", String(200), nullable=True),
+    Column("created_at", Float, nullable=False),
+)
+
 revisions = Table(
     "twin_revisions", metadata,
     Column("vessel_id", String(64), ForeignKey("vessels.vessel_id", ondelete="CASCADE"), primary_key=True),

@@ -11,7 +11,7 @@ import numpy as np
 from sqlalchemy import delete, func, insert, select, update
 from sqlalchemy.engine import Engine
 
-from service.db import revisions, telemetry, vessels
+from service.db import read_tokens, revisions, telemetry, vessels
 from twin_core.twin import TELEMETRY_FIELDS
 
 SAMPLE_COLUMNS = TELEMETRY_FIELDS
@@ -21,6 +21,18 @@ _SQLITE_INSERT = (f"INSERT OR IGNORE INTO telemetry (vessel_id, {', '.join(SAMPL
 
 class UnknownVessel(LookupError):
     pass
+
+
+def store_error_reason(exc: BaseException) -> str:
+    """A short label for why the store refused a write: locked, full, io or the exception type."""
+    text = str(exc).lower()
+    if "locked" in text or "busy" in text:
+        return "locked"
+    if "full" in text or "no space" in text or "quota" in text:
+        return "full"
+    if "i/o" in text or "disk" in text or "readonly" in text or "read-only" in text:
+        return "io"
+    return type(exc).__name__
 
 
 @dataclass
@@ -69,6 +81,7 @@ class Repository:
 
     def delete_vessel(self, vessel_id: str) -> bool:
         with self.engine.begin() as conn:
+            conn.execute(delete(read_tokens).where(read_tokens.c.vessel_id == vessel_id))
             conn.execute(delete(telemetry).where(telemetry.c.vessel_id == vessel_id))
             conn.execute(delete(revisions).where(revisions.c.vessel_id == vessel_id))
             n = conn.execute(delete(vessels).where(vessels.c.vessel_id == vessel_id)).rowcount
@@ -77,6 +90,41 @@ class Repository:
     def set_route(self, vessel_id: str, route: dict[str, Any]) -> None:
         with self.engine.begin() as conn:
             conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(route=route))
+
+    # --- tokens -------------------------------------------------------------------------------
+    def token_owner(self, token_hash: str) -> tuple[str, str | None] | None:
+        """(role, vessel_id) of a token hash: ("gateway", id), ("reader", id or None), or None."""
+        with self.engine.connect() as conn:
+            vid = conn.execute(select(vessels.c.vessel_id).where(vessels.c.token_hash == token_hash)).scalar()
+            if vid is not None:
+                return "gateway", vid
+            row = conn.execute(select(read_tokens.c.vessel_id).where(read_tokens.c.token_hash == token_hash)).first()
+        return ("reader", row[0]) if row is not None else None
+
+    def set_gateway_token(self, vessel_id: str, token_hash: str) -> bool:
+        with self.engine.begin() as conn:
+            n = conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(token_hash=token_hash)).rowcount
+        return n > 0
+
+    def create_read_token(self, token_id: str, token_hash: str, vessel_id: str | None, label: str | None) -> dict[str, Any]:
+        row = {"token_id": token_id, "token_hash": token_hash, "vessel_id": vessel_id, "label": label,
+               "created_at": time.time()}
+        with self.engine.begin() as conn:
+            conn.execute(insert(read_tokens).values(**row))
+        return row
+
+    def list_read_tokens(self) -> list[dict[str, Any]]:
+        with self.engine.connect() as conn:
+            rows = conn.execute(select(read_tokens).order_by(read_tokens.c.created_at)).mappings().all()
+        return [dict(r) for r in rows]
+
+    def delete_read_token(self, token_id: str) -> str | None:
+        """The deleted token's hash, or None if there was none."""
+        with self.engine.begin() as conn:
+            h = conn.execute(select(read_tokens.c.token_hash).where(read_tokens.c.token_id == token_id)).scalar()
+            if h is not None:
+                conn.execute(delete(read_tokens).where(read_tokens.c.token_id == token_id))
+        return h
 
     # --- telemetry ----------------------------------------------------------------------------
     def insert_telemetry_many(self, batches: Sequence[tuple[str, Sequence[Sequence[float]]]]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from twin_core.vessel import PARAM_NAMES
 
@@ -57,12 +57,58 @@ class TelemetryBatch(BaseModel):
     samples: list[Sample] = Field(..., min_length=1)
 
     @model_validator(mode="after")
-    def _increasing(self) -> "TelemetryBatch":
-        for i in range(1, len(self.samples)):
-            if not self.samples[i].t > self.samples[i - 1].t:
+    def _increasing(self, info: ValidationInfo) -> "TelemetryBatch":
+        s = self.samples
+        for i in range(1, len(s)):
+            if not s[i].t > s[i - 1].t:
                 raise ValueError(f"samples[{i}].t: t must increase strictly within a batch "
-                                 f"({self.samples[i].t} after {self.samples[i - 1].t})")
+                                 f"({s[i].t} after {s[i - 1].t})")
+        # the service passes max_t (its clock + the allowed skew); t increases, so the last tells
+        max_t = (info.context or {}).get("max_t")
+        if max_t is not None and s and s[-1].t > max_t:
+            i = next(k for k in range(len(s)) if s[k].t > max_t)
+            raise ValueError(f"samples[{i}].t: {s[i].t} is in the future (the vessel clock counts from the unix "
+                             f"epoch or later, so t cannot exceed the service's unix time + the allowed skew, {max_t:.0f})")
         return self
+
+
+class ErrorItem(BaseModel):
+    loc: list[str | int]
+    field: str
+    msg: str
+    type: str | None = None
+
+
+class ErrorOut(BaseModel):
+    """Every refusal (4xx, 503): ``message`` is ``"<field>: <reason>"``."""
+
+    detail: str | list[ErrorItem]
+    message: str
+    field: str | None = None
+
+
+class ReadTokenCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    #: the vessel the token may read; absent or null: every vessel (and /metrics)
+    vessel_id: str | None = Field(None, pattern=VESSEL_ID_PATTERN)
+    label: str | None = Field(None, max_length=200)
+
+
+class ReadTokenOut(BaseModel):
+    token_id: str
+    vessel_id: str | None
+    label: str | None
+    created_at: float
+
+
+class ReadTokenCreated(ReadTokenOut):
+    token: str = Field(..., description="shown once; stored hashed")
+
+
+class GatewayTokenOut(BaseModel):
+    vessel_id: str
+    gateway_token: str = Field(..., description="the new token, shown once; the old one no longer works")
 
 
 class IngestResponse(BaseModel):

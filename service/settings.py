@@ -40,6 +40,15 @@ class Settings(BaseSettings):
     estimation_interval_s: float = Field(60.0, gt=0)
     #: > 0: a proposed model must also predict this much newer telemetry better before it is published
     validation_s: float = Field(0.0, ge=0)
+    #: requests per second (on average) per token, and at once; 0 switches the limit off
+    rate_limit_per_s: float = Field(100.0, ge=0)
+    rate_limit_burst: int = Field(200, ge=1)
+    #: requests with a missing or wrong token, per second and at once, per client address
+    auth_failures_per_s: float = Field(2.0, ge=0)
+    auth_failures_burst: int = Field(60, ge=1)
+    #: how far ahead of the service's clock a sample's t may be (t is on the vessel's clock, counted
+    #: from an epoch no later than the unix epoch: seconds since the gateway started, or unix time)
+    max_clock_skew_s: float = Field(3600.0, gt=0)
     max_batch_samples: int = Field(10_000, ge=1)
     max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024)
     #: messages queued per WebSocket client before the oldest is dropped

@@ -87,3 +87,35 @@ def test_relative_errors_skip_zero_truths():
 def test_drl_estimator_needs_a_model_policy():
     with pytest.raises(ValueError, match="does not set the model"):
         DRLEstimator(policy=object(), env_config=EnvConfig(mode="weights"))
+
+
+def test_open_loop_error_replays_all_windows_at_once_like_one_at_a_time(fouled_episode):
+    """The batched replays give what replaying each start with the scalar step gives, with and
+    without a held disturbance, on a window with uneven sample spacing."""
+    import math
+
+    from twin_core.identification import smooth_states
+    from twin_core.vessel import step
+
+    scenario, _, full = fouled_episode
+    keep = np.ones(full.t_s.size, bool)
+    keep[7::13] = False  # uneven spacing
+    w = TelemetryWindow(full.t_s[keep][:2500], full.states[keep][:2500], full.inputs[keep][:2500])
+    rng = np.random.default_rng(0)
+    dist = rng.normal(0.0, [300.0, 200.0, 500.0], size=(w.t_s.size, 3))
+    params = VesselParams.telemetron()
+    start_states = smooth_states(w)
+    for d in (None, dist):
+        got = open_loop_error(params, w, 30.0, 10.0, disturbance=d)
+        want, start = [], 0
+        while True:
+            end = int(np.searchsorted(w.t_s, w.t_s[start] + 30.0 - 1e-9))
+            if end >= w.t_s.size:
+                break
+            x = start_states[start].copy()
+            for i in range(start, end):
+                x = step(params, x, w.inputs[i], float(w.t_s[i + 1] - w.t_s[i]), d=None if d is None else d[start])
+            want.append(math.hypot(x[0] - w.states[end, 0], x[1] - w.states[end, 1]))
+            start = max(int(np.searchsorted(w.t_s, w.t_s[start] + 10.0 - 1e-9)), start + 1)
+        assert len(got) == len(want) > 10
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)

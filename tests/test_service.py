@@ -74,7 +74,7 @@ def test_register_rejects_bad_ids_and_params(service, admin):
         assert "vessel_id" in r.json()["message"]
     r = httpx.post(f"{service.url}/v1/vessels", json={"vessel_id": "p-1", "params": {"m11": -5.0}},
                    headers={"Authorization": f"Bearer {service.admin_token}"})
-    assert r.status_code == 422 and "params" in r.json()["detail"]
+    assert r.status_code == 422 and r.json()["message"].startswith("params: ")
     r = httpx.post(f"{service.url}/v1/vessels", json={"vessel_id": "p-2", "params": {"mass": 5.0}},
                    headers={"Authorization": f"Bearer {service.admin_token}"})
     assert r.status_code == 422 and "mass" in r.json()["message"]
@@ -298,8 +298,8 @@ def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_rest
     assert any(m["type"] == "twin" and m["revision"] == twin["revision"] for m in messages[len(twin_msgs):])
     stack.close()
 
-    # metrics
-    text = gw.metrics()
+    # metrics (the admin's: they name every vessel)
+    text = admin.metrics()
     ingested = [line for line in text.splitlines() if line.startswith("asv_twin_samples_ingested_total")]
     assert ingested and float(ingested[0].split()[-1]) >= len(sent)
     assert "asv_twin_worker_passes_total" in text and "asv_twin_worker_lag_seconds" in text

@@ -28,7 +28,7 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from twin_core.vessel import N_PARAMS, PARAM_NAMES, VesselParams, step as vessel_step, wrap_angle
+from twin_core.vessel import N_PARAMS, PARAM_NAMES, VesselParams, step as vessel_step, step_many as vessel_step_many, wrap_angle
 
 
 @dataclass
@@ -477,21 +477,31 @@ def open_loop_error(params: VesselParams, window: TelemetryWindow, horizon_s: fl
     replay holds the one at its start, as the NMPC does over its horizon; None = no disturbance."""
     t = window.t_s
     start_states = smooth_states(window) if smooth_start else window.states
-    errors = []
+    starts, ends = [], []
     start = 0
     while True:
-        end_t = t[start] + horizon_s
-        end = int(np.searchsorted(t, end_t - 1e-9))
+        end = int(np.searchsorted(t, t[start] + horizon_s - 1e-9))
         if end >= t.size:
             break
-        x = start_states[start].copy()
-        d = None if disturbance is None else disturbance[start]
-        for i in range(start, end):
-            x = vessel_step(params, x, window.inputs[i], float(t[i + 1] - t[i]), d=d, substeps=substeps_per_sample)
-        errors.append(math.hypot(x[0] - window.states[end, 0], x[1] - window.states[end, 1]))
+        starts.append(start)
+        ends.append(end)
         nxt = int(np.searchsorted(t, t[start] + stride_s - 1e-9))
         start = max(nxt, start + 1)
-    return np.array(errors)
+    if not starts:
+        return np.zeros(0)
+    # every replay at once, one sample step at a time (a replay that has reached its end stays put)
+    s0, e0 = np.array(starts), np.array(ends)
+    x = start_states[s0].copy()
+    d = None if disturbance is None else np.asarray(disturbance, float)[s0]
+    dt_all = np.diff(t)
+    for k in range(int((e0 - s0).max())):
+        i = s0 + k
+        active = i < e0
+        j = np.minimum(i, t.size - 2)
+        nxt = vessel_step_many(params, x, window.inputs[j], np.where(active, dt_all[j], 1.0), d=d,
+                               substeps=substeps_per_sample)
+        x = np.where(active[:, None], nxt, x)
+    return np.hypot(x[:, 0] - window.states[e0, 0], x[:, 1] - window.states[e0, 1])
 
 
 def replay(true_params: VesselParams, x0: Sequence[float], inputs_1hz: np.ndarray, dt_s: float = 1.0,

@@ -44,6 +44,7 @@ class TwinConfig:
 
     window_s: float = 300.0  # telemetry the estimators see
     error_window_s: float = 120.0  # latest telemetry the prediction error is measured on
+    observer_settle_s: float = 30.0  # the disturbance observer starts this long before the error window
     min_window_s: float = 60.0  # no estimation on less
     estimation_interval_s: float = 60.0
     #: faster telemetry is decimated to this before the pass (5 Hz: the least-squares fit is as good
@@ -300,7 +301,8 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
     span = float(window.t_s[-1] - window.t_s[0])
 
     # 1-2. the published model, with its disturbance observer, on the latest data
-    d_hat = observed_disturbance(previous.params, window)
+    # (the observer runs on the error window and the time it needs to settle before it)
+    d_hat = observed_disturbance(previous.params, _tail(window, cfg.error_window_s + cfg.observer_settle_s))
     recent = _tail(window, cfg.error_window_s)
     errors = prediction_errors(previous.params, recent, cfg, d_hat[-recent.t_s.size:])
     err = errors[cfg.score]
@@ -321,7 +323,7 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
     def publish(new_params: VesselParams, source: str, new_uncertainty: dict[str, Any] | None) -> None:
         nonlocal params, estimator, uncertainty, d_hat, errors, err, reference_next, drift
         params, estimator, uncertainty = new_params, source, new_uncertainty
-        d_hat = observed_disturbance(params, full)
+        d_hat = observed_disturbance(params, _tail(full, cfg.error_window_s + cfg.observer_settle_s))
         tail = _tail(full, cfg.error_window_s)
         errors = prediction_errors(params, tail, cfg, d_hat[-tail.t_s.size:])
         err = errors[cfg.score]

@@ -333,6 +333,34 @@ def step(
     return np.array(state)
 
 
+def step_many(params: VesselParams, states: np.ndarray, tau: np.ndarray, dt: np.ndarray,
+              d: np.ndarray | None = None, substeps: int = 1) -> np.ndarray:
+    """:func:`step` for k states at once (the same equations on arrays): ``states`` (k, 6),
+    ``tau`` (k, 2) (saturated here), ``dt`` (k,) positive, ``d`` (k, 3) body-frame disturbances
+    held over the step or None. Returns (k, 6) with the heading wrapped to [-pi, pi)."""
+    if substeps < 1:
+        raise ValueError(f"substeps must be >= 1, got {substeps}")
+    tau = np.clip(np.asarray(tau, float).reshape(-1, 2), params.limits.tau_lower, params.limits.tau_upper)
+    x = [c for c in np.asarray(states, float).reshape(-1, 6).T]
+    dd = [np.zeros(len(x[0]))] * 3 if d is None else [c for c in np.asarray(d, float).reshape(-1, 3).T]
+    p = [float(v) for v in params.to_vector()]
+    h = np.asarray(dt, float) / substeps
+    zero = (0.0, 0.0)
+
+    def f(s: list[np.ndarray]) -> tuple[np.ndarray, ...]:
+        return state_derivative_terms(s, tau[:, 0], tau[:, 1], dd, p, np.sin, np.cos, zero)
+
+    for _ in range(substeps):
+        k1 = f(x)
+        k2 = f([a + 0.5 * h * b for a, b in zip(x, k1)])
+        k3 = f([a + 0.5 * h * b for a, b in zip(x, k2)])
+        k4 = f([a + h * b for a, b in zip(x, k3)])
+        x = [a + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+    out = np.stack(x, axis=1)
+    out[:, 2] = wrap_angle(out[:, 2])
+    return out
+
+
 def coriolis_matrix(params: VesselParams, nu: Sequence[float]) -> np.ndarray:
     """C(nu) of eq. (24)."""
     u, v, r = (float(s) for s in nu)
