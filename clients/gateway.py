@@ -111,6 +111,22 @@ class _Endpoints:
         return _Request("GET", f"/v1/vessels/{vessel_id}/prediction", params={"horizon": horizon})
 
     @staticmethod
+    def rotate_token(vessel_id: str) -> _Request:
+        return _Request("POST", f"/v1/vessels/{vessel_id}/token")
+
+    @staticmethod
+    def create_read_token(vessel_id: str | None = None, label: str | None = None) -> _Request:
+        return _Request("POST", "/v1/tokens", json={"vessel_id": vessel_id, "label": label}, ok=(201,))
+
+    @staticmethod
+    def list_read_tokens() -> _Request:
+        return _Request("GET", "/v1/tokens")
+
+    @staticmethod
+    def revoke_read_token(token_id: str) -> _Request:
+        return _Request("DELETE", f"/v1/tokens/{token_id}", ok=(204,))
+
+    @staticmethod
     def healthz() -> _Request:
         return _Request("GET", "/healthz")
 
@@ -231,6 +247,20 @@ class GatewayClient:
     def get_prediction(self, vessel_id: str, horizon: int = 10) -> dict[str, Any]:
         return self._call(_Endpoints.get_prediction(vessel_id, horizon))
 
+    def rotate_token(self, vessel_id: str) -> dict[str, Any]:
+        """A new gateway token for the vessel; the old one stops working (the admin or the gateway)."""
+        return self._call(_Endpoints.rotate_token(vessel_id))
+
+    def create_read_token(self, vessel_id: str | None = None, label: str | None = None) -> dict[str, Any]:
+        """A read-only token for one vessel, or for the fleet (admin)."""
+        return self._call(_Endpoints.create_read_token(vessel_id, label))
+
+    def list_read_tokens(self) -> list[dict[str, Any]]:
+        return self._call(_Endpoints.list_read_tokens())
+
+    def revoke_read_token(self, token_id: str) -> None:
+        return self._call(_Endpoints.revoke_read_token(token_id))
+
     def healthz(self) -> dict[str, Any]:
         return self._call(_Endpoints.healthz())
 
@@ -314,6 +344,18 @@ class AsyncGatewayClient:
 
     async def get_prediction(self, vessel_id: str, horizon: int = 10) -> dict[str, Any]:
         return await self._call(_Endpoints.get_prediction(vessel_id, horizon))
+
+    async def rotate_token(self, vessel_id: str) -> dict[str, Any]:
+        return await self._call(_Endpoints.rotate_token(vessel_id))
+
+    async def create_read_token(self, vessel_id: str | None = None, label: str | None = None) -> dict[str, Any]:
+        return await self._call(_Endpoints.create_read_token(vessel_id, label))
+
+    async def list_read_tokens(self) -> list[dict[str, Any]]:
+        return await self._call(_Endpoints.list_read_tokens())
+
+    async def revoke_read_token(self, token_id: str) -> None:
+        return await self._call(_Endpoints.revoke_read_token(token_id))
 
     async def healthz(self) -> dict[str, Any]:
         return await self._call(_Endpoints.healthz())

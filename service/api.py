@@ -144,7 +144,8 @@ def healthz() -> dict[str, Any]:
     return {"status": "ok"}
 
 
-@router.get("/metrics", response_class=PlainTextResponse)
+@router.get("/metrics", responses={200: {"description": "Prometheus text exposition format",
+                                         "content": {"text/plain": {"schema": {"type": "string"}}}}})
 def metrics(svc: Svc, who: Annotated[Principal, Depends(principal)]) -> PlainTextResponse:
     """Prometheus text; the admin token or a fleet-wide read-only token (the labels name vessels)."""
     if not who.fleet_wide:

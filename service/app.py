@@ -187,6 +187,29 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse(status_code=exc.status_code, content={"detail": detail, "message": message, "field": field},
                             headers=getattr(exc, "headers", None))
 
+    def openapi() -> dict:
+        # the bearer token as a security scheme (not as a header parameter of each operation)
+        if app.openapi_schema is None:
+            from fastapi.openapi.utils import get_openapi
+
+            schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+            schema.setdefault("components", {}).setdefault("securitySchemes", {})["bearer"] = {
+                "type": "http", "scheme": "bearer",
+                "description": "the admin token, a vessel's gateway token or a read-only token"}
+            for path, item in schema["paths"].items():
+                for op in item.values():
+                    params = [p for p in op.get("parameters", [])
+                              if not (p["in"] == "header" and p["name"].lower() == "authorization")]
+                    if params:
+                        op["parameters"] = params
+                    else:
+                        op.pop("parameters", None)
+                    if path != "/healthz":
+                        op["security"] = [{"bearer": []}]
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi
     app.add_middleware(ObserveMiddleware, settings=settings)
 
     from service.api import router

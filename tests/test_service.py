@@ -80,46 +80,6 @@ def test_register_rejects_bad_ids_and_params(service, admin):
     assert r.status_code == 422 and "mass" in r.json()["message"]
 
 
-def test_auth_401_403(service, admin):
-    a = new_vessel(admin, "auth-a")
-    new_vessel(admin, "auth-b")
-    url = service.url
-    batch = {"samples": [sample(0.0)]}
-    # no token, a bad token
-    for headers in ({}, {"Authorization": "Bearer nope"}, {"Authorization": "Basic abc"}):
-        assert httpx.get(f"{url}/v1/vessels", headers=headers).status_code == 401
-        assert httpx.get(f"{url}/v1/vessels/auth-a/twin", headers=headers).status_code == 401
-        r = httpx.post(f"{url}/v1/vessels/auth-a/telemetry", json=batch, headers=headers)
-        assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"
-    # a's token on b: 403 everywhere, also for an unknown vessel (no existence oracle)
-    token_a = a._http.headers["authorization"]
-    for method, path, body in (("GET", "/v1/vessels/auth-b", None), ("GET", "/v1/vessels/auth-b/twin", None),
-                               ("POST", "/v1/vessels/auth-b/telemetry", batch),
-                               ("PUT", "/v1/vessels/auth-b/route", {"waypoints": [[0, 0], [100, 0]], "speeds": [3.0]}),
-                               ("GET", "/v1/vessels/auth-b/prediction", None), ("GET", "/v1/vessels/nobody/twin", None),
-                               ("POST", "/v1/vessels", {"vessel_id": "auth-c"}), ("DELETE", "/v1/vessels/auth-b", None)):
-        r = httpx.request(method, f"{url}{path}", json=body, headers={"Authorization": token_a})
-        assert r.status_code == 403, (method, path, r.status_code)
-    # the admin gets 404 for an unknown vessel
-    assert httpx.get(f"{url}/v1/vessels/nobody", headers={"Authorization": f"Bearer {service.admin_token}"}).status_code == 404
-    assert admin.get_vessel("auth-b")["telemetry_count"] == 0
-
-
-def test_websocket_auth(service, admin):
-    from websockets.exceptions import ConnectionClosed
-    from websockets.sync.client import connect
-
-    a = new_vessel(admin, "ws-auth-a")
-    new_vessel(admin, "ws-auth-b")
-    ws_url = service.url.replace("http://", "ws://")
-    token_a = a._http.headers["authorization"].split()[1]
-    for path, code in (("/v1/vessels/ws-auth-a/stream", 4401), (f"/v1/vessels/ws-auth-b/stream?token={token_a}", 4403)):
-        with pytest.raises(ConnectionClosed) as exc:
-            with connect(ws_url + path, open_timeout=10) as ws:
-                ws.recv(timeout=10)
-        assert exc.value.rcvd is not None and exc.value.rcvd.code == code
-
-
 # --- telemetry validation ------------------------------------------------------------------------
 def _post_raw(service, vessel_id, token, content: str, content_type: str = "application/json") -> httpx.Response:
     return httpx.post(f"{service.url}/v1/vessels/{vessel_id}/telemetry", content=content,

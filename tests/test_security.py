@@ -1,0 +1,192 @@
+"""Access control against a real service: who may call what (every endpoint of the OpenAPI
+document, and the WebSocket), read-only tokens, token rotation and revocation, rate limits."""
+
+from __future__ import annotations
+
+import time
+
+import httpx
+import pytest
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+from clients.gateway import GatewayClient
+from clients.local_service import LocalService
+
+NO_LIMITS = {"ASV_TWIN_RATE_LIMIT_PER_S": "0", "ASV_TWIN_AUTH_FAILURES_PER_S": "0"}
+ADMIN_ONLY = {("post", "/v1/vessels"), ("delete", "/v1/vessels/{vessel_id}"), ("post", "/v1/tokens"),
+              ("get", "/v1/tokens"), ("delete", "/v1/tokens/{token_id}")}
+WRITES = {("post", "/v1/vessels/{vessel_id}/telemetry"), ("put", "/v1/vessels/{vessel_id}/route"),
+          ("post", "/v1/vessels/{vessel_id}/token")}
+OPEN = {("get", "/healthz")}
+BODIES = {
+    "/v1/vessels": {"vessel_id": "sec-new"},
+    "/v1/vessels/{vessel_id}/telemetry": {"samples": [{"t": 1.0, "x": 0.0, "y": 0.0, "psi": 0.0, "u": 1.0, "v": 0.0,
+                                                        "r": 0.0, "tau_u": 100.0, "tau_r": 0.0}]},
+    "/v1/vessels/{vessel_id}/route": {"waypoints": [[0, 0], [100, 0]], "speeds": [2.0]},
+    "/v1/tokens": {"label": "x"},
+}
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    svc = LocalService(tmp_path_factory.mktemp("security"), env=NO_LIMITS)
+    svc.start()
+    yield svc
+    svc.stop()
+
+
+@pytest.fixture(scope="module")
+def fleet(service):
+    """Vessels sec-a and sec-b with their gateway tokens, a reader of sec-a, a fleet reader."""
+    with GatewayClient(service.url, service.admin_token, retry=None) as admin:
+        tokens = {v: admin.register(v)["gateway_token"] for v in ("sec-a", "sec-b")}
+        tokens["reader-a"] = admin.create_read_token("sec-a", "dashboard a")["token"]
+        tokens["reader-fleet"] = admin.create_read_token(None, "prometheus")["token"]
+    tokens["admin"] = service.admin_token
+    return tokens
+
+
+def operations(service) -> list[tuple[str, str]]:
+    spec = httpx.get(f"{service.url}/openapi.json").json()
+    return [(method, path) for path, item in spec["paths"].items() for method in item]
+
+
+def call(service, method: str, path: str, vessel: str, token: str | None) -> httpx.Response:
+    url = service.url + path.replace("{vessel_id}", vessel).replace("{token_id}", "0" * 32)
+    headers = {"Authorization": f"Bearer {token}"} if token is not None else {}
+    return httpx.request(method.upper(), url, json=BODIES.get(path), headers=headers, timeout=60.0)
+
+
+def test_every_endpoint_refuses_missing_and_wrong_tokens(service, fleet):
+    ops = operations(service)
+    assert len(ops) >= 15
+    for method, path in ops:
+        if (method, path) in OPEN:
+            continue
+        for token in (None, "nope", "gw_" + "A" * 43, fleet["admin"] + "x"):
+            r = call(service, method, path, "sec-a", token)
+            assert r.status_code == 401, (method, path, token, r.status_code, r.text)
+            assert r.json()["field"] == "authorization" and r.headers["www-authenticate"] == "Bearer"
+    assert httpx.get(f"{service.url}/healthz").json() == {"status": "ok"}
+
+
+@pytest.mark.parametrize("who", ["sec-a", "reader-a", "reader-fleet"])
+def test_each_token_reaches_only_what_it_may(service, fleet, who):
+    """403 (never 401, never the data) for another vessel, for admin operations and, for a reader,
+    for writes; /metrics for the admin and a fleet reader only."""
+    token = fleet[who]
+    for method, path in operations(service):
+        if (method, path) in OPEN:
+            continue
+        for vessel in ("sec-a", "sec-b", "not-registered"):
+            own = vessel == "sec-a" or who == "reader-fleet"
+            if path == "/metrics":
+                allowed = who == "reader-fleet"
+            elif "{vessel_id}" not in path:
+                allowed = (method, path) not in ADMIN_ONLY  # GET /v1/vessels: filtered (below)
+            else:
+                allowed = (method, path) not in ADMIN_ONLY and own and ((method, path) not in WRITES or who == "sec-a")
+            if (method, path) == ("post", "/v1/vessels/{vessel_id}/token") and allowed:
+                continue  # rotation is tested below (it would invalidate this token)
+            r = call(service, method, path, vessel, token)
+            if allowed:
+                assert r.status_code not in (401, 403), (who, method, path, vessel, r.status_code, r.text)
+            else:
+                assert r.status_code == 403, (who, method, path, vessel, r.status_code, r.text)
+                assert r.json()["message"].startswith("authorization: ")
+    listed = [v["vessel_id"] for v in httpx.get(f"{service.url}/v1/vessels",
+                                                 headers={"Authorization": f"Bearer {token}"}).json()]
+    assert listed == (["sec-a", "sec-b"] if who == "reader-fleet" else ["sec-a"])
+
+
+def test_websocket_refusals_and_reader_access(service, fleet):
+    ws = service.url.replace("http://", "ws://")
+    for path, code in ((f"/v1/vessels/sec-a/stream", 4401), (f"/v1/vessels/sec-a/stream?token=nope", 4401),
+                       (f"/v1/vessels/sec-b/stream?token={fleet['sec-a']}", 4403),
+                       (f"/v1/vessels/sec-b/stream?token={fleet['reader-a']}", 4403),
+                       (f"/v1/vessels/nobody/stream?token={fleet['admin']}", 4404),
+                       (f"/v1/vessels/%C3%BC-boat/stream?token={fleet['admin']}", 4422)):
+        with pytest.raises(ConnectionClosed) as exc:
+            with connect(ws + path, open_timeout=10) as conn:
+                conn.recv(timeout=10)
+        assert exc.value.rcvd is not None and exc.value.rcvd.code == code, path
+    # a reader may listen: it gets the stored revisions it asks for
+    with connect(ws + f"/v1/vessels/sec-a/stream?token={fleet['reader-a']}", open_timeout=10) as conn:
+        conn.send('{"since": 0}')
+        assert '"revision":1' in conn.recv(timeout=10).replace(" ", "")
+
+
+def test_rotation_and_revocation_take_effect_at_once(service, fleet):
+    with GatewayClient(service.url, service.admin_token, retry=None) as admin:
+        old = admin.register("sec-rot")["gateway_token"]
+        reader = admin.create_read_token("sec-rot", "to revoke")
+    head = lambda t: {"Authorization": f"Bearer {t}"}  # noqa: E731
+    url = f"{service.url}/v1/vessels/sec-rot"
+    assert httpx.get(url, headers=head(old)).status_code == 200
+    # the gateway rotates its own token
+    r = httpx.post(f"{url}/token", headers=head(old))
+    assert r.status_code == 200
+    new = r.json()["gateway_token"]
+    assert new.startswith("gw_") and new != old
+    assert httpx.get(url, headers=head(old)).status_code == 401
+    assert httpx.get(url, headers=head(new)).status_code == 200
+    # the admin rotates it again
+    newer = httpx.post(f"{url}/token", headers=head(service.admin_token)).json()["gateway_token"]
+    assert httpx.get(url, headers=head(new)).status_code == 401
+    assert httpx.post(f"{url}/telemetry", json=BODIES["/v1/vessels/{vessel_id}/telemetry"],
+                      headers=head(newer)).status_code == 202
+    # a reader cannot rotate; revoked, it is refused
+    assert httpx.post(f"{url}/token", headers=head(reader["token"])).status_code == 403
+    listed = httpx.get(f"{service.url}/v1/tokens", headers=head(service.admin_token)).json()
+    assert reader["token_id"] in [t["token_id"] for t in listed] and all("token" not in t for t in listed)
+    assert httpx.get(url, headers=head(reader["token"])).status_code == 200
+    assert httpx.delete(f"{service.url}/v1/tokens/{reader['token_id']}", headers=head(service.admin_token)).status_code == 204
+    assert httpx.get(url, headers=head(reader["token"])).status_code == 401
+    assert httpx.delete(f"{service.url}/v1/tokens/{reader['token_id']}", headers=head(service.admin_token)).status_code == 404
+    # deleting the vessel ends its gateway token
+    assert httpx.delete(url, headers=head(service.admin_token)).status_code == 204
+    assert httpx.get(url, headers=head(newer)).status_code == 401
+
+
+def test_tokens_are_stored_hashed(service, fleet):
+    raw = (service.data_dir / "asv-twin.db").read_bytes()
+    for token in (fleet["sec-a"], fleet["reader-a"], fleet["reader-fleet"]):
+        assert token.encode() not in raw
+    wal = service.data_dir / "asv-twin.db-wal"
+    if wal.exists():
+        assert fleet["sec-a"].encode() not in wal.read_bytes()
+
+
+def test_rate_limits_answer_429_with_retry_after(tmp_path):
+    env = {"ASV_TWIN_RATE_LIMIT_PER_S": "2", "ASV_TWIN_RATE_LIMIT_BURST": "5",
+           "ASV_TWIN_AUTH_FAILURES_PER_S": "0.5", "ASV_TWIN_AUTH_FAILURES_BURST": "3"}
+    with LocalService(tmp_path / "svc", env=env) as svc:
+        admin = {"Authorization": f"Bearer {svc.admin_token}"}
+        token = httpx.post(f"{svc.url}/v1/vessels", json={"vessel_id": "rl-a"}, headers=admin).json()["gateway_token"]
+        gw = {"Authorization": f"Bearer {token}"}
+        codes = [httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=gw).status_code for _ in range(8)]
+        assert codes[:4] == [200] * 4 and 429 in codes[4:]
+        r = httpx.get(f"{svc.url}/v1/vessels/rl-a/twin", headers=gw)
+        assert r.status_code == 429 and r.json()["message"].startswith("authorization: rate limit")
+        wait = int(r.headers["retry-after"])
+        assert 1 <= wait <= 2
+        # another token has its own bucket
+        assert httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=admin).status_code == 200
+        # the stream is limited by the same bucket
+        with pytest.raises(ConnectionClosed) as exc:
+            with connect(svc.url.replace("http://", "ws://") + f"/v1/vessels/rl-a/stream?token={token}",
+                         open_timeout=10) as conn:
+                conn.recv(timeout=10)
+        assert exc.value.rcvd.code == 4429
+        time.sleep(wait + 0.1)
+        assert httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=gw).status_code == 200
+        # guessing tokens: 401 three times, then 429 for that address
+        codes = [httpx.get(f"{svc.url}/v1/vessels/rl-a", headers={"Authorization": f"Bearer guess{i}"}).status_code
+                 for i in range(5)]
+        assert codes[:3] == [401] * 3 and codes[3:] == [429, 429]
+        # a valid token from that address still works
+        assert httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=admin).status_code == 200
+        metrics = httpx.get(f"{svc.url}/metrics", headers=admin).text
+        assert 'asv_twin_rate_limited_total{kind="token"}' in metrics
+        assert 'asv_twin_rate_limited_total{kind="auth_failures"}' in metrics
