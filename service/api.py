@@ -357,7 +357,7 @@ async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query
         raise FieldError(409, "telemetry", f"vessel {vid!r} has sent no telemetry yet; a prediction starts from "
                                            "the latest sample")
     state = [last[k] for k in ("x", "y", "psi", "u", "v", "r")]
-    job = {"revision": rev["body"], "state": state, "t_s": last["t"], "route": vessel["route"], "horizon": horizon}
+    job = {"vessel_id": vid, "revision": rev["body"], "state": state, "t_s": last["t"], "route": vessel["route"], "horizon": horizon}
     try:
         result = await asyncio.wrap_future(svc.worker.predict(job))
     except Exception as exc:  # noqa: BLE001 - this vessel's state, not the service, is at fault

@@ -131,7 +131,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         Path(settings.data_dir).mkdir(parents=True, exist_ok=True)
-        engine = make_engine(settings.sqlalchemy_url(), settings.sqlite_synchronous)
+        engine = make_engine(settings.sqlalchemy_url(), settings.sqlite_synchronous, settings.sqlite_busy_timeout_s,
+                             settings.sqlite_max_bytes)
         repo = Repository(engine)
 
         metrics = Metrics()

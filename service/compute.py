@@ -20,6 +20,7 @@ def init_process(weights_policy: str | None, model_policy: str | None, nice: int
     policies are (loaded on first use)."""
     import torch
 
+    _die_with_parent()
     torch.set_num_threads(1)
     # behind the API: requests first, passes with what is left
     try:
@@ -28,6 +29,33 @@ def init_process(weights_policy: str | None, model_policy: str | None, nice: int
         pass
     _PROCESS["weights_policy"] = weights_policy
     _PROCESS["model_policy"] = model_policy
+
+
+def _die_with_parent() -> None:
+    """Linux: the kernel ends this process when the service's process dies (a kill -9 leaves no
+    worker behind to hold the store or the CPU)."""
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        if os.getppid() == 1:  # the parent was already gone before the call
+            os._exit(0)
+    except (OSError, AttributeError):
+        pass
+
+
+def _checked_prediction(vessel_id: str | None, *args):
+    """twin_core.twin.predict, refusing a trajectory that is not finite."""
+    from service import faults
+    from twin_core.twin import predict
+
+    faults.check("nmpc", vessel_id)
+    pred = predict(_nmpc(), *args)
+    if not (np.all(np.isfinite(pred.states)) and np.all(np.isfinite(pred.inputs))):
+        raise FloatingPointError(f"the predicted trajectory is not finite (solver: {pred.solver_status})")
+    return pred
 
 
 def _weights_advisor():
@@ -74,7 +102,8 @@ def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
     """job: ``previous`` (TwinRevision dict), ``samples`` (n, 9: t x y psi u v r tau_u tau_r),
     ``route`` (dict or None), ``registered`` (the clean-hull params dict), ``config`` (TwinConfig
     fields), ``prediction_horizon``."""
-    from twin_core.twin import TwinConfig, TwinRevision, predict, update
+    from service.faults import FailingEstimator
+    from twin_core.twin import TwinConfig, TwinRevision, update
     from twin_core.vessel import VesselParams
 
     started = time.perf_counter()
@@ -83,14 +112,23 @@ def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
     route = _route(job.get("route"))
     cfg = TwinConfig(**job.get("config", {}))
     registered = VesselParams.from_dict(job["registered"]) if job.get("registered") else None
+    vessel_id = job.get("vessel_id")
+    drl = _drl_estimator()
     rev = update(previous, samples[:, 0], samples[:, 1:7], samples[:, 7:9], route=route, config=cfg,
-                 drl_estimator=_drl_estimator(), weights_advisor=_weights_advisor(), registered=registered)
-    out: dict[str, Any] = {"revision": None, "elapsed_s": 0.0, "solves": 0, "solver_failures": 0}
+                 drl_estimator=FailingEstimator(drl, vessel_id) if drl is not None else None,
+                 weights_advisor=_weights_advisor(), registered=registered)
+    out: dict[str, Any] = {"revision": None, "elapsed_s": 0.0, "solves": 0, "solver_failures": 0,
+                           "prediction": None, "prediction_error": None}
     if rev is not None:
         out["revision"] = rev.to_dict()
-        pred = predict(_nmpc(), rev, samples[-1, 1:7], float(samples[-1, 0]), route, int(job.get("prediction_horizon", 10)))
-        out["prediction"] = pred.to_dict()
-        out["solves"], out["solver_failures"] = pred.solves, pred.solver_failures
+        try:  # the revision stands without its prediction (reported)
+            pred = _checked_prediction(vessel_id, rev, samples[-1, 1:7], float(samples[-1, 0]), route,
+                                       int(job.get("prediction_horizon", 10)))
+        except Exception as exc:  # noqa: BLE001
+            out["prediction_error"] = f"{type(exc).__name__}: {exc}"[:300]
+        else:
+            out["prediction"] = pred.to_dict()
+            out["solves"], out["solver_failures"] = pred.solves, pred.solver_failures
         # the path since the last revision at about 1 Hz, for the live view
         new = samples[samples[:, 0] > (previous.t_s if previous.t_s is not None else -np.inf)]
         step = max(int(round(len(new) / max(new[-1, 0] - new[0, 0], 1e-9))) if len(new) > 1 else 1, 1)
@@ -100,9 +138,10 @@ def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def prediction(job: dict[str, Any]) -> dict[str, Any]:
-    """job: ``revision`` (TwinRevision dict), ``state`` (6), ``t_s``, ``route``, ``horizon``."""
-    from twin_core.twin import TwinRevision, predict
+    """job: ``vessel_id``, ``revision`` (TwinRevision dict), ``state`` (6), ``t_s``, ``route``, ``horizon``."""
+    from twin_core.twin import TwinRevision
 
     rev = TwinRevision.from_dict(job["revision"])
-    pred = predict(_nmpc(), rev, job["state"], float(job["t_s"]), _route(job.get("route")), int(job["horizon"]))
+    pred = _checked_prediction(job.get("vessel_id"), rev, job["state"], float(job["t_s"]), _route(job.get("route")),
+                               int(job["horizon"]))
     return {**pred.to_dict(), "solves": pred.solves}

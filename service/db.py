@@ -53,12 +53,12 @@ telemetry = Table(
 
 
 
-def make_engine(url: str, synchronous: str = "FULL") -> Engine:
+def make_engine(url: str, synchronous: str = "FULL", busy_timeout_s: float = 5.0, max_bytes: int = 0) -> Engine:
     if url.startswith("sqlite:///"):
         path = Path(url[len("sqlite:///"):])
         if str(path) not in ("", ":memory:"):
             path.parent.mkdir(parents=True, exist_ok=True)
-        engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30.0}, pool_size=8,
+        engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": busy_timeout_s}, pool_size=8,
                                max_overflow=8)
 
         @event.listens_for(engine, "connect")
@@ -67,7 +67,11 @@ def make_engine(url: str, synchronous: str = "FULL") -> Engine:
             cur.execute("PRAGMA journal_mode=WAL")
             cur.execute(f"PRAGMA synchronous={synchronous}")
             cur.execute("PRAGMA foreign_keys=ON")
-            cur.execute("PRAGMA busy_timeout=30000")
+            cur.execute(f"PRAGMA busy_timeout={int(busy_timeout_s * 1000)}")
+            if max_bytes > 0:
+                page = cur.execute("PRAGMA page_size").fetchone()[0]
+                # SQLite then answers SQLITE_FULL ("database or disk is full"), as on a full disk
+                cur.execute(f"PRAGMA max_page_count={max(int(max_bytes // page), 1)}")
             cur.close()
     else:
         engine = create_engine(url, pool_pre_ping=True)

@@ -197,6 +197,7 @@ class TwinOut(BaseModel):
     disturbance_estimate: list[float]
     prediction_error: dict[str, Any]
     drift_detected: bool
+    estimator_errors: dict[str, str] = Field(default_factory=dict)
     worker: dict[str, Any] | None = None
 
 

@@ -18,6 +18,10 @@ class Settings(BaseSettings):
     database_url: str | None = None
     #: SQLite ``synchronous``: FULL fsyncs every commit (acknowledged = on disk, even on power loss)
     sqlite_synchronous: str = "FULL"
+    #: how long a write waits for a database another process has locked, before the request gets a 503
+    sqlite_busy_timeout_s: float = Field(5.0, ge=0)
+    #: a quota on the SQLite file (bytes; 0: none): beyond it writes fail as on a full disk (503)
+    sqlite_max_bytes: int = Field(0, ge=0)
     #: admin token; when unset one is generated at start and written to ``<data_dir>/admin_token``
     admin_token: str | None = None
     #: off | save (one .rrd per vessel under data_dir/rerun) | serve (gRPC server) | a gRPC URL to connect to

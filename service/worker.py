@@ -12,6 +12,7 @@ the other vessels go on.
 from __future__ import annotations
 
 import logging
+import math
 import multiprocessing
 import os
 import threading
@@ -43,13 +44,15 @@ class VesselWork:
     last_error: str | None = None
     last_pass_s: float | None = None
     passes: int = 0
+    prediction_error: str | None = None  # why the last pass has no prediction
 
     def status(self) -> dict[str, Any]:
         lag = None
         if self.last_t is not None:
             lag = max(self.last_t - (self.processed_t if self.processed_t is not None else self.last_t), 0.0)
         return {"in_flight": self.in_flight, "passes": self.passes, "faults": self.faults, "last_error": self.last_error,
-                "lag_s": lag, "last_pass_s": self.last_pass_s}
+                "lag_s": lag, "last_pass_s": self.last_pass_s,
+                "prediction_error": self.prediction_error}
 
 
 class TwinWorker:
@@ -191,7 +194,7 @@ class TwinWorker:
                     w.in_flight = False
             return
         s = self.settings
-        job = {"previous": rev["body"], "samples": samples, "route": vessel["route"], "registered": vessel["params"],
+        job = {"vessel_id": vessel_id, "previous": rev["body"], "samples": samples, "route": vessel["route"], "registered": vessel["params"],
                "config": {"window_s": s.window_s, "estimation_interval_s": s.estimation_interval_s,
                           "validation_s": s.validation_s}}
         fut = self._submit(self._pool, compute.twin_pass, job)
@@ -219,6 +222,14 @@ class TwinWorker:
                         w.in_flight = False
                 return
             body = result["revision"]
+            bad = non_finite(body)
+            if bad:
+                raise FloatingPointError(f"the pass gave non-finite values ({', '.join(bad[:5])}); the twin keeps "
+                                         "its last revision")
+            if result.get("prediction_error"):
+                self.metrics.inc("asv_twin_prediction_faults_total", vessel=vessel_id)
+            for name in (body.get("candidates") or {}).get("errors") or {}:
+                self.metrics.inc("asv_twin_estimator_errors_total", estimator=name)
             stored = self.repo.add_revision(vessel_id, body, body.get("t_s"))
             self.metrics.inc("asv_twin_worker_passes_total")
             self.metrics.inc("asv_twin_worker_pass_seconds_sum", result["elapsed_s"])
@@ -231,6 +242,7 @@ class TwinWorker:
                     w.processed_t = body.get("t_s")
                     w.passes += 1
                     w.last_error = None
+                    w.prediction_error = result.get("prediction_error")
                     w.last_pass_s = result["elapsed_s"]
                     self._update_lag(vessel_id, w)
             if stored is None:
@@ -266,6 +278,17 @@ class TwinWorker:
                 w.processed_t = w.last_t
 
 
+def non_finite(value: Any, path: str = "") -> list[str]:
+    """Paths of the NaN and infinite numbers in a JSON-like value (none may be stored or served)."""
+    if isinstance(value, float):
+        return [] if math.isfinite(value) else [path or "value"]
+    if isinstance(value, dict):
+        return [p for k, v in value.items() for p in non_finite(v, f"{path}.{k}" if path else str(k))]
+    if isinstance(value, (list, tuple)):
+        return [p for i, v in enumerate(value) for p in non_finite(v, f"{path}[{i}]")]
+    return []
+
+
 def twin_message(body: dict[str, Any]) -> dict[str, Any]:
     """The API view of a stored revision body (the parts a client reads)."""
     from twin_core.vessel import group_params
@@ -278,4 +301,6 @@ def twin_message(body: dict[str, Any]) -> dict[str, Any]:
         "disturbance_estimate": body.get("disturbance_estimate", [0.0, 0.0, 0.0]),
         "prediction_error": body.get("prediction_error") or {},
         "drift_detected": bool(body.get("drift_detected", False)),
+        #: estimators that failed in the latest estimation (name -> error); the others competed
+        "estimator_errors": (body.get("candidates") or {}).get("errors") or {},
     }

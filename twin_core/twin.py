@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -308,7 +308,9 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
     err = errors[cfg.score]
     reference = previous.reference_error_m
     drift = False
-    if err is not None and reference is not None:
+    if err is not None and not math.isfinite(err):
+        drift = True  # the published model's replay blows up: it must be replaced
+    elif err is not None and reference is not None:
         drift = err > max(cfg.drift_ratio * reference, reference + cfg.drift_min_error_m)
     window_start = previous.window_start_t_s
     if drift and not previous.drift_detected:
@@ -356,24 +358,43 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
         # 3b. estimation on the window; the proposals compete on it with the published model
         last_est = float(window.t_s[-1])
         proposals: dict[str, tuple[VesselParams, Estimate]] = {}
-        ls = LeastSquaresEstimator(prior=params, prior_rel_std=cfg.prior_rel_std).update(window)
-        proposals["least_squares"] = (ls.params, ls)
+        failures: dict[str, str] = {}
+
+        def propose(name: str, run: Callable[[], Estimate]) -> Estimate | None:
+            # one estimator's failure (an exception, a non-finite model) leaves the others to compete
+            try:
+                est = run()
+                if not np.all(np.isfinite(est.params.to_vector())):
+                    raise FloatingPointError("non-finite parameters")
+            except Exception as exc:  # noqa: BLE001 - reported in the revision's candidates.errors
+                failures[name] = f"{type(exc).__name__}: {exc}"[:300]
+                return None
+            proposals[name] = (est.params, est)
+            return est
+
+        ls = propose("least_squares", lambda: LeastSquaresEstimator(prior=params, prior_rel_std=cfg.prior_rel_std)
+                     .update(window))
         if registered is not None and not np.allclose(registered.to_vector(), params.to_vector()):
-            fresh_fit = LeastSquaresEstimator(prior=registered, prior_rel_std=cfg.prior_rel_std).update(window)
-            proposals["least_squares_from_registered"] = (fresh_fit.params, fresh_fit)
+            propose("least_squares_from_registered", lambda: LeastSquaresEstimator(
+                prior=registered, prior_rel_std=cfg.prior_rel_std).update(window))
         if drl_estimator is not None and route is not None:
-            w1 = resample_1hz(window)
-            w1.path_observations = path_observations(route, w1)
-            est = drl_estimator.update(w1)
-            proposals["drl"] = (est.params, est)
+            def drl() -> Estimate:
+                w1 = resample_1hz(window)
+                w1.path_observations = path_observations(route, w1)
+                return drl_estimator.update(w1)
+
+            propose("drl", drl)
         scores = {"published": prediction_errors(params, window, cfg, keys=(cfg.score,))[cfg.score]}
         for name, (p, _e) in proposals.items():
             scores[name] = prediction_errors(p, window, cfg, keys=(cfg.score,))[cfg.score]
-        candidates.update({"score": cfg.score, "scores_m": scores, "window_s": span,
+        # a model whose replay is not finite scores as no score at all
+        scores = {k: (v if v is not None and math.isfinite(v) else None) for k, v in scores.items()}
+        candidates.update({"score": cfg.score, "scores_m": scores, "window_s": span, "errors": failures,
                            "params": {k: p.to_dict() for k, (p, _e) in proposals.items()}})
-        best = min(proposals, key=lambda k: math.inf if scores[k] is None else scores[k])
+        best = min(proposals, key=lambda k: math.inf if scores[k] is None else scores[k], default=None)
         current = scores["published"]
-        if scores[best] is not None and current is not None and scores[best] < cfg.min_improvement * current:
+        # (a published model without a score here has a replay that is not finite: any finite one wins)
+        if best is not None and scores[best] is not None and (current is None or scores[best] < cfg.min_improvement * current):
             source = "least_squares" if best.startswith("least_squares") else best
             if cfg.validation_s > 0.0:
                 pending = {"params": proposals[best][0].to_dict(), "source": source,
@@ -383,10 +404,10 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
                 publish(proposals[best][0], source, _uncertainty(proposals[best][1]))
         elif reference is None:
             reference_next = current
-        if uncertainty is None:
+        if uncertainty is None and ls is not None:
             uncertainty = _uncertainty(ls)
-        # what this window excites, whichever model is published
-        uncertainty = {**uncertainty, "excited_now": [n for n, ok in zip(PARAM_NAMES, ls.identified) if ok]}
+        if ls is not None:  # what this window excites, whichever model is published
+            uncertainty = {**(uncertainty or {}), "excited_now": [n for n, ok in zip(PARAM_NAMES, ls.identified) if ok]}
     if window_start is not None and window.t_s[-1] - window_start >= cfg.window_s:
         window_start = None  # the window holds only post-drift data anyway
 
