@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import re
 import secrets
 import time
 from contextlib import asynccontextmanager
@@ -116,9 +117,14 @@ def _admin_token(settings: Settings) -> str:
     return token
 
 
+#: errors listed in a 422 (a batch of 10,000 bad samples would otherwise answer megabytes)
+MAX_ERRORS_LISTED = 20
+_NAMED_MESSAGE = re.compile(r"^(samples\[\d+\]\.\w+): (.*)$", re.S)
+
+
 def format_loc(loc) -> str:
     """('body', 'samples', 3, 'u') -> 'samples[3].u'."""
-    parts = [p for p in loc if p not in ("body", "query", "path", "header")]
+    parts = list(loc[1:] if loc and loc[0] in ("body", "query", "path", "header") else loc)
     out = ""
     for p in parts:
         out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
@@ -165,13 +171,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError):
         errors = []
-        for e in exc.errors():
+        all_errors = exc.errors()
+        for e in all_errors[:MAX_ERRORS_LISTED]:
             msg = str(e.get("msg", ""))
             if msg.startswith("Value error, "):
                 msg = msg[len("Value error, "):]
-            errors.append({"loc": list(e.get("loc", ())), "field": format_loc(e.get("loc", ())), "msg": msg,
-                           "type": e.get("type")})
+            field = format_loc(e.get("loc", ()))
+            named = _NAMED_MESSAGE.match(msg)
+            if named and field == "body":  # a whole-batch check that names the sample itself
+                field, msg = named.group(1), named.group(2)
+            errors.append({"loc": list(e.get("loc", ())), "field": field, "msg": msg, "type": e.get("type")})
         message = "; ".join(f"{e['field']}: {e['msg']}" for e in errors[:5])
+        if len(all_errors) > len(errors):
+            message += f" (and {len(all_errors) - len(errors)} more errors)"
         return JSONResponse(status_code=422, content={"detail": errors, "message": message,
                                                       "field": errors[0]["field"] if errors else None})
 

@@ -48,7 +48,8 @@ class Sample(BaseModel):
     @field_validator("psi")
     @classmethod
     def _wrap_heading(cls, v: float) -> float:
-        return (v + math.pi) % (2.0 * math.pi) - math.pi
+        w = (v + math.pi) % (2.0 * math.pi) - math.pi
+        return w - 2.0 * math.pi if w >= math.pi else w  # (just below -pi the modulo rounds up to +pi)
 
 
 class TelemetryBatch(BaseModel):

@@ -91,23 +91,15 @@ def post_json(client, vessel: Vessel, content, headers: dict[str, str] | None = 
                        headers={**vessel.headers, "Content-Type": "application/json", **(headers or {})})
 
 
-def assert_refused(r: httpx.Response, status: int, field: str, *, batch_level: bool = False,
+def assert_refused(r: httpx.Response, status: int, field: str, *,
                    contains: str | None = None) -> dict:
-    """``status``, and a message ``"<field>: <reason>"`` with ``field`` in the body.
-
-    ``batch_level``: the error comes from TelemetryBatch's model validator (t order, t in the
-    future). pydantic gives those the location of the whole body, so the service currently says
-    ``field: "body"`` and ``message: "body: samples[i].t: ..."``; both that and the plain form
-    ``"samples[i].t: ..."`` are accepted here."""
+    """``status``, and a message ``"<field>: <reason>"`` with ``field`` in the body (also for the
+    whole-batch checks, t order and t in the future: they name the sample)."""
     assert r.status_code == status, r.text
     body = r.json()
     assert set(body) >= {"detail", "message", "field"}, body
     msg = body["message"]
-    if batch_level and msg.startswith("body: "):
-        assert body["field"] == "body", body
-        msg = msg[len("body: "):]
-    else:
-        assert body["field"] == field, body
+    assert body["field"] == field, body
     assert msg.startswith(f"{field}: "), body
     if contains is not None:
         assert contains in body["message"], body
@@ -128,7 +120,6 @@ class Row:
     body: Callable[[], bytes]
     status: int
     field: str
-    batch_level: bool = False
     contains: str | None = None
 
 
@@ -188,15 +179,15 @@ ROWS += [
                      contains="Extra inputs are not permitted"), id="extra-top-level-key"),
     # t
     pytest.param(Row(_ts(-1.0, 1.0, 2.0), 422, "samples[0].t", contains="greater than or equal to 0"), id="negative-t"),
-    pytest.param(Row(_ts(1.0, 2.0, 1.5, 3.0), 422, "samples[2].t", batch_level=True, contains="increase strictly"),
+    pytest.param(Row(_ts(1.0, 2.0, 1.5, 3.0), 422, "samples[2].t", contains="increase strictly"),
                  id="t-decreasing"),
-    pytest.param(Row(_ts(1.0, 2.0, 2.0, 3.0), 422, "samples[2].t", batch_level=True, contains="increase strictly"),
+    pytest.param(Row(_ts(1.0, 2.0, 2.0, 3.0), 422, "samples[2].t", contains="increase strictly"),
                  id="t-duplicate-in-batch"),
-    pytest.param(Row(_ts(3.0, 2.0, 1.0), 422, "samples[1].t", batch_level=True, contains="increase strictly"),
+    pytest.param(Row(_ts(3.0, 2.0, 1.0), 422, "samples[1].t", contains="increase strictly"),
                  id="t-reversed"),
     pytest.param(Row(lambda: _ts(time.time() - 1.0, time.time() + 10 * 86400)(), 422, "samples[1].t",
-                     batch_level=True, contains="future"), id="t-ten-days-in-the-future"),
-    pytest.param(Row(lambda: _ts(time.time() + 7200.0)(), 422, "samples[0].t", batch_level=True, contains="future"),
+                     contains="future"), id="t-ten-days-in-the-future"),
+    pytest.param(Row(lambda: _ts(time.time() + 7200.0)(), 422, "samples[0].t", contains="future"),
                  id="t-two-hours-in-the-future"),
     pytest.param(Row(_ts(1.0, 2.0e10), 422, "samples[1].t", contains="less than or equal to"), id="t-beyond-limit"),
     # physical ranges (service.schemas.LIMITS)
@@ -217,7 +208,7 @@ ROWS += [
     pytest.param(Row(lambda: b'{"samples": []}', 422, "samples", contains="at least 1 item"), id="empty-batch"),
     pytest.param(Row(lambda: b"{}", 422, "samples", contains="Field required"), id="empty-object"),
     pytest.param(Row(lambda: b'{"samples": null}', 422, "samples"), id="samples-null"),
-    pytest.param(Row(lambda: b'{"samples": {"t": 1.0}}', 422, "samples", contains="valid list"), id="samples-object"),
+    pytest.param(Row(lambda: b'{"samples": {"t": 1.0}}', 422, "samples", contains="valid array"), id="samples-object"),
     pytest.param(Row(lambda: batch(good_samples(10_001)), 413, "samples", contains="at most 10000"),
                  id="10001-samples"),
     # not JSON, or not a JSON object
@@ -238,7 +229,7 @@ ROWS += [
 @pytest.mark.parametrize("row", ROWS)
 def test_bad_batch_refused_named_and_nothing_stored(client, admin_headers, vessel, row: Row):
     r = post_json(client, vessel, row.body())
-    assert_refused(r, row.status, row.field, batch_level=row.batch_level, contains=row.contains)
+    assert_refused(r, row.status, row.field, contains=row.contains)
     assert count(client, admin_headers, vessel.vessel_id) == 0
     assert_still_takes_good_batch(client, admin_headers, vessel)
 
@@ -249,7 +240,7 @@ def test_every_bad_row_in_turn_then_a_good_batch_counts(client, admin_headers, v
     for param in ROWS:
         row = param.values[0]
         r = post_json(client, vessel, row.body())
-        assert_refused(r, row.status, row.field, batch_level=row.batch_level, contains=row.contains)
+        assert_refused(r, row.status, row.field, contains=row.contains)
     assert count(client, admin_headers, vessel.vessel_id) == 0
     assert_still_takes_good_batch(client, admin_headers, vessel)
 

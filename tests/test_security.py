@@ -102,7 +102,7 @@ def test_each_token_reaches_only_what_it_may(service, fleet, who):
 
 def test_websocket_refusals_and_reader_access(service, fleet):
     ws = service.url.replace("http://", "ws://")
-    for path, code in ((f"/v1/vessels/sec-a/stream", 4401), (f"/v1/vessels/sec-a/stream?token=nope", 4401),
+    for path, code in (("/v1/vessels/sec-a/stream", 4401), ("/v1/vessels/sec-a/stream?token=nope", 4401),
                        (f"/v1/vessels/sec-b/stream?token={fleet['sec-a']}", 4403),
                        (f"/v1/vessels/sec-b/stream?token={fleet['reader-a']}", 4403),
                        (f"/v1/vessels/nobody/stream?token={fleet['admin']}", 4404),

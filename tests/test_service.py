@@ -66,68 +66,6 @@ def test_register_conflict_and_token_shown_once(service, admin):
     assert "reg-1" in [x["vessel_id"] for x in admin.list_vessels()]
 
 
-def test_register_rejects_bad_ids_and_params(service, admin):
-    for bad in ("../etc", "a/b", "", "x" * 65, "ü-boat"):
-        r = httpx.post(f"{service.url}/v1/vessels", json={"vessel_id": bad},
-                       headers={"Authorization": f"Bearer {service.admin_token}"})
-        assert r.status_code == 422, bad
-        assert "vessel_id" in r.json()["message"]
-    r = httpx.post(f"{service.url}/v1/vessels", json={"vessel_id": "p-1", "params": {"m11": -5.0}},
-                   headers={"Authorization": f"Bearer {service.admin_token}"})
-    assert r.status_code == 422 and r.json()["message"].startswith("params: ")
-    r = httpx.post(f"{service.url}/v1/vessels", json={"vessel_id": "p-2", "params": {"mass": 5.0}},
-                   headers={"Authorization": f"Bearer {service.admin_token}"})
-    assert r.status_code == 422 and "mass" in r.json()["message"]
-
-
-# --- telemetry validation ------------------------------------------------------------------------
-def _post_raw(service, vessel_id, token, content: str, content_type: str = "application/json") -> httpx.Response:
-    return httpx.post(f"{service.url}/v1/vessels/{vessel_id}/telemetry", content=content,
-                      headers={"Authorization": f"Bearer {token}", "Content-Type": content_type})
-
-
-def test_bad_batches_rejected_whole_nothing_stored(service, admin):
-    created = admin.register("val-1")
-    token = created["gateway_token"]
-    good = [sample(float(t)) for t in range(5)]
-
-    def body(samples) -> str:
-        return json.dumps({"samples": samples}, allow_nan=True)
-
-    nan = [dict(s) for s in good]
-    nan[3]["u"] = math.nan
-    inf = [dict(s) for s in good]
-    inf[2]["tau_r"] = math.inf
-    missing = [dict(s) for s in good]
-    del missing[1]["psi"]
-    backwards = [dict(s) for s in good]
-    backwards[4]["t"] = 2.0
-    string = [dict(s) for s in good]
-    string[0]["x"] = "12.5"
-    too_fast = [dict(s) for s in good]
-    too_fast[1]["u"] = 80.0
-    extra = [dict(s) for s in good]
-    extra[2]["speed_over_ground"] = 5.0
-    cases = {
-        "samples[3].u": nan, "samples[2].tau_r": inf, "samples[1].psi": missing, "samples[4].t": backwards,
-        "samples[0].x": string, "samples[1].u": too_fast, "samples[2].speed_over_ground": extra,
-    }
-    for field, samples in cases.items():
-        r = _post_raw(service, "val-1", token, body(samples))
-        assert r.status_code == 422, (field, r.text)
-        assert field in r.json()["message"], (field, r.json()["message"])
-    r = _post_raw(service, "val-1", token, body([]))
-    assert r.status_code == 422 and "samples" in r.json()["message"]
-    r = _post_raw(service, "val-1", token, body([sample(float(t)) for t in range(10_001)]))
-    assert r.status_code == 413 and "10000" in r.json()["detail"]
-    r = _post_raw(service, "val-1", token, '{"samples": [')
-    assert r.status_code == 422
-    assert admin.get_vessel("val-1")["telemetry_count"] == 0
-    # the same good batch goes in
-    gw = admin.with_token(token)
-    assert gw.post_telemetry("val-1", good) == {"accepted": 5, "duplicates": 0, "last_t": 4.0}
-
-
 def test_telemetry_idempotent_paged_and_heading_wrapped(service, admin):
     gw = new_vessel(admin, "tel-1")
     first = [sample(0.1 * k) for k in range(250)]

@@ -1,0 +1,296 @@
+"""Properties of the telemetry validation layer (service.schemas.Sample, TelemetryBatch, LIMITS)
+and of service.app.format_loc, without a server: what is inside the limits validates (heading
+wrapped), what is outside fails naming ``samples[i].<field>``, t must increase and may not run
+ahead of ``max_t``, and no input makes the parser raise anything but a ValidationError."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+from pydantic import ValidationError
+
+from service.app import format_loc
+from service.schemas import LIMITS, Sample, TelemetryBatch
+
+FIELDS = tuple(LIMITS)  # t x y psi u v r tau_u tau_r
+assert set(FIELDS) == set(Sample.model_fields)
+TWO_PI = 2.0 * math.pi
+#: the one float whose heading wraps to +pi instead of into [-pi, pi): see test_heading_just_below_minus_pi
+BELOW_MINUS_PI = math.nextafter(-math.pi, -math.inf)
+#: format_loc drops these words wherever they stand in a location: see test_format_loc_keeps_a_key_named_like_a_source
+SOURCES = ("body", "query", "path", "header")
+
+# no example database (no .hypothesis/ folder in the checkout); modest numbers of examples
+PROPS = settings(max_examples=150, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def in_range(name: str) -> st.SearchStrategy[float]:
+    lo, hi = LIMITS[name]
+    return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
+
+
+valid_sample = st.fixed_dictionaries({name: in_range(name) for name in FIELDS})
+
+
+def out_of_range(name: str) -> st.SearchStrategy:
+    """Values that the field ``name`` must refuse: outside LIMITS, not finite, not a number."""
+    lo, hi = LIMITS[name]
+    return st.one_of(
+        st.floats(min_value=hi, exclude_min=True, allow_infinity=False, allow_nan=False),
+        st.floats(max_value=lo, exclude_max=True, allow_infinity=False, allow_nan=False).filter(lambda v: v < lo),
+        st.integers(min_value=math.floor(hi) + 1, max_value=10**30),
+        st.integers(min_value=-(10**30), max_value=math.ceil(lo) - 1),
+        st.integers(min_value=10**309, max_value=10**320),  # beyond a double: parsed as inf
+        st.sampled_from([math.nan, math.inf, -math.inf]),
+        st.text(max_size=20),  # "12.5" included: the schema is strict
+        st.booleans(),
+        st.none(),
+        st.lists(st.floats(lo, hi), max_size=2),
+    )
+
+
+def increasing_ts(min_size: int = 1, max_size: int = 30) -> st.SearchStrategy[list[float]]:
+    lo, hi = LIMITS["t"]
+    return st.lists(st.floats(lo, hi, allow_nan=False), min_size=min_size, max_size=max_size,
+                    unique_by=lambda v: v + 0.0).map(sorted)  # +0.0: -0.0 and 0.0 are the same t
+
+
+def good(t: float) -> dict:
+    return {"t": t, "x": 1.0, "y": -1.0, "psi": 0.25, "u": 4.0, "v": 0.0, "r": 0.0, "tau_u": 1000.0, "tau_r": 0.0}
+
+
+def as_json(samples: list[dict], **top) -> str:
+    return json.dumps({"samples": samples, **top}, allow_nan=True)
+
+
+def batch_error(text: str | bytes, context: dict | None = None) -> list[dict]:
+    with pytest.raises(ValidationError) as exc:
+        TelemetryBatch.model_validate_json(text, context=context)
+    return exc.value.errors(include_url=False)
+
+
+def model_error_message(errors: list[dict]) -> str:
+    """The message of an error of TelemetryBatch's model validator (which has no location)."""
+    assert len(errors) == 1, errors
+    (e,) = errors
+    assert e["type"] == "value_error" and e["loc"] == (), e
+    assert e["msg"].startswith("Value error, "), e
+    return e["msg"][len("Value error, "):]
+
+
+def heading_ok(psi_in: float, psi_out: float) -> bool:
+    """psi_out in [-pi, pi) and equal to psi_in modulo 2 pi within 1e-12."""
+    return -math.pi <= psi_out < math.pi and abs(math.remainder(psi_out - psi_in, TWO_PI)) <= 1e-12
+
+
+# --- inside the limits ------------------------------------------------------------------------
+@PROPS
+@given(valid_sample)
+@example({**good(0.0), "psi": TWO_PI}).via("the limits of psi")
+@example({**good(0.0), "psi": -TWO_PI}).via("the limits of psi")
+@example({**good(0.0), "psi": math.pi}).via("pi wraps to -pi")
+@example({**good(0.0), "psi": -math.pi}).via("-pi stays")
+@example({**good(0.0), "psi": math.nextafter(math.pi, 0.0)}).via("just below pi")
+@example({name: LIMITS[name][0] for name in FIELDS}).via("every lower limit")
+@example({name: LIMITS[name][1] for name in FIELDS}).via("every upper limit")
+def test_values_inside_limits_validate_heading_wrapped(d: dict):
+    for s in (Sample.model_validate(d), Sample.model_validate_json(json.dumps(d))):
+        out = s.model_dump()
+        assert set(out) == set(FIELDS)
+        if d["psi"] != BELOW_MINUS_PI:  # the one known exception, pinned by test_heading_just_below_minus_pi
+            assert heading_ok(d["psi"], out["psi"]), (d["psi"], out["psi"])
+        assert {k: v for k, v in out.items() if k != "psi"} == {k: v for k, v in d.items() if k != "psi"}
+        # wrapping a wrapped heading keeps it (what GET .../telemetry does when it re-validates)
+        assert Sample.model_validate(out).psi == pytest.approx(out["psi"], abs=1e-12)
+
+
+def test_heading_just_below_minus_pi():
+    psi = Sample.model_validate({**good(1.0), "psi": BELOW_MINUS_PI}).psi
+    assert heading_ok(BELOW_MINUS_PI, psi), psi
+
+
+# --- one field outside its limits -------------------------------------------------------------
+@st.composite
+def batch_with_one_bad_field(draw):
+    n = draw(st.integers(1, 6))
+    i = draw(st.integers(0, n - 1))
+    name = draw(st.sampled_from(FIELDS))
+    bad = draw(out_of_range(name))
+    samples = [good(float(k + 1)) for k in range(n)]
+    samples[i][name] = bad
+    return samples, i, name, bad
+
+
+@PROPS
+@given(batch_with_one_bad_field())
+@example(([{**good(1.0), "u": "12.5"}], 0, "u", "12.5")).via("a number as a string")
+@example(([good(1.0), {**good(2.0), "psi": 7.0}], 1, "psi", 7.0)).via("psi beyond 2 pi")
+@example(([good(1.0), {**good(2.0), "t": -0.5}], 1, "t", -0.5)).via("negative t")
+def test_one_bad_field_is_named(case):
+    samples, i, name, bad = case
+    errors = batch_error(as_json(samples))
+    assert len(errors) == 1, errors
+    assert errors[0]["loc"] == ("samples", i, name), (errors, bad)
+    assert format_loc(("body", *errors[0]["loc"])) == f"samples[{i}].{name}"
+    # and one sample alone, as a Sample
+    with pytest.raises(ValidationError) as exc:
+        Sample.model_validate_json(json.dumps(samples[i], allow_nan=True))
+    assert [e["loc"] for e in exc.value.errors()] == [(name,)]
+
+
+@PROPS
+@given(st.integers(1, 6).flatmap(lambda n: st.tuples(st.just(n), st.integers(0, n - 1), st.sampled_from(FIELDS))))
+def test_missing_field_is_named(case):
+    n, i, name = case
+    samples = [good(float(k + 1)) for k in range(n)]
+    del samples[i][name]
+    errors = batch_error(as_json(samples))
+    assert [(e["loc"], e["type"]) for e in errors] == [(("samples", i, name), "missing")]
+    assert format_loc(("body", *errors[0]["loc"])) == f"samples[{i}].{name}"
+
+
+@PROPS
+@given(st.integers(1, 6).flatmap(lambda n: st.tuples(st.just(n), st.integers(0, n - 1))),
+       st.text(min_size=1, max_size=12).filter(lambda k: k not in FIELDS and k not in SOURCES),
+       st.none() | st.floats(allow_nan=False) | st.text(max_size=5))
+def test_extra_field_is_named(case, key, value):
+    n, i = case
+    samples = [good(float(k + 1)) for k in range(n)]
+    samples[i][key] = value
+    errors = batch_error(as_json(samples))
+    assert [(e["loc"], e["type"]) for e in errors] == [(("samples", i, key), "extra_forbidden")]
+    assert format_loc(("body", *errors[0]["loc"])) == f"samples[{i}].{key}"
+
+
+# --- the order of t ---------------------------------------------------------------------------
+@PROPS
+@given(increasing_ts())
+def test_strictly_increasing_t_validates(ts):
+    b = TelemetryBatch.model_validate_json(as_json([good(t) for t in ts]))
+    assert [s.t for s in b.samples] == ts
+
+
+@st.composite
+def ts_with_a_non_increasing_pair(draw):
+    ts = draw(increasing_ts(min_size=2))
+    j = draw(st.integers(1, len(ts) - 1))
+    ts[j] = draw(st.sampled_from([ts[j - 1]]) | st.floats(LIMITS["t"][0], ts[j - 1], allow_nan=False))
+    if draw(st.booleans()):  # and anything after it
+        ts[j + 1:] = draw(st.lists(st.floats(*LIMITS["t"], allow_nan=False), min_size=len(ts) - j - 1,
+                                   max_size=len(ts) - j - 1))
+    return ts
+
+
+@PROPS
+@given(ts_with_a_non_increasing_pair())
+@example([1.0, 1.0]).via("a duplicate")
+@example([0.0, -0.0]).via("-0.0 is 0.0")
+@example([5.0, 4.0, 3.0]).via("decreasing")
+def test_non_increasing_t_fails_naming_the_first_offender(ts):
+    first = next(k for k in range(1, len(ts)) if not ts[k] > ts[k - 1])
+    msg = model_error_message(batch_error(as_json([good(t) for t in ts])))
+    assert msg.startswith(f"samples[{first}].t: t must increase strictly"), msg
+
+
+# --- t ahead of the service's clock (context max_t) -------------------------------------------
+@PROPS
+@given(increasing_ts(), st.data())
+def test_t_beyond_max_t_fails_naming_the_first_sample_beyond(ts, data):
+    max_t = data.draw(st.floats(-1.0, ts[-1], exclude_max=True, allow_nan=False).filter(lambda m: m < ts[-1]),
+                      label="max_t")
+    first = next(k for k in range(len(ts)) if ts[k] > max_t)
+    msg = model_error_message(batch_error(as_json([good(t) for t in ts]), context={"max_t": max_t}))
+    assert msg.startswith(f"samples[{first}].t: {ts[first]} is in the future"), msg
+
+
+@PROPS
+@given(increasing_ts(), st.data())
+def test_t_up_to_max_t_validates(ts, data):
+    max_t = data.draw(st.floats(ts[-1], 2.0e10, allow_nan=False), label="max_t")
+    b = TelemetryBatch.model_validate_json(as_json([good(t) for t in ts]), context={"max_t": max_t})
+    assert [s.t for s in b.samples] == ts
+
+
+@PROPS
+@given(ts_with_a_non_increasing_pair(), st.floats(0.0, 1.0e10))
+def test_order_is_checked_before_the_clock(ts, max_t):
+    first = next(k for k in range(1, len(ts)) if not ts[k] > ts[k - 1])
+    msg = model_error_message(batch_error(as_json([good(t) for t in ts]), context={"max_t": max_t}))
+    assert msg.startswith(f"samples[{first}].t: t must increase strictly"), msg
+
+
+# --- format_loc -------------------------------------------------------------------------------
+identifier = st.from_regex(r"\A[a-z_][a-z0-9_]{0,10}\Z").filter(lambda k: k not in SOURCES)
+
+
+@PROPS
+@given(identifier, st.lists(st.integers(0, 10**6) | identifier, max_size=4), st.sampled_from(["body", "query", "path"]))
+def test_format_loc(head, rest, where):
+    expected = head + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in rest)
+    assert format_loc((where, head, *rest)) == expected
+    assert format_loc((head, *rest)) == expected
+
+
+@pytest.mark.parametrize("key", SOURCES)
+def test_format_loc_keeps_a_key_named_like_a_source(key):
+    errors = batch_error(as_json([{**good(1.0), key: 1.0}]))
+    assert errors[0]["loc"] == ("samples", 0, key)
+    assert format_loc(("body", *errors[0]["loc"])) == f"samples[0].{key}"
+
+
+def test_format_loc_of_the_whole_body():
+    assert format_loc(("body",)) == "body"
+    assert format_loc(()) == "body"
+    assert format_loc(("body", "samples")) == "samples"
+    assert format_loc(("body", "samples", 3, "u")) == "samples[3].u"
+
+
+# --- nothing but ValidationError, whatever the bytes ------------------------------------------
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=10),
+    lambda children: st.lists(children, max_size=5) | st.dictionaries(st.text(max_size=8), children, max_size=5),
+    max_leaves=30)
+
+# near-valid: a "samples" list of objects with mostly the right keys and arbitrary JSON values
+near_valid_sample = st.dictionaries(st.sampled_from(FIELDS) | st.text(max_size=5),
+                                    st.floats() | st.integers() | json_values, max_size=11)
+near_valid = st.fixed_dictionaries({"samples": st.lists(near_valid_sample | valid_sample, max_size=6)},
+                                   optional={"extra": json_values})
+
+
+@st.composite
+def mutated_valid_text(draw):
+    text = as_json([good(float(k)) for k in range(1, draw(st.integers(1, 4)) + 1)])
+    for _ in range(draw(st.integers(1, 4))):
+        pos = draw(st.integers(0, len(text)))
+        cut = draw(st.integers(0, 3))
+        text = text[:pos] + draw(st.text(max_size=3)) + text[pos + cut:]
+    return text
+
+
+def parse_or_validation_error(raw: str | bytes, context: dict | None) -> None:
+    try:
+        b = TelemetryBatch.model_validate_json(raw, context=context)
+    except ValidationError:
+        return
+    # whatever passed is a batch by the rules
+    assert b.samples and all(b.samples[k].t > b.samples[k - 1].t for k in range(1, len(b.samples)))
+    assert all(-math.pi <= s.psi <= math.pi for s in b.samples)
+
+
+@settings(PROPS, max_examples=200)
+@given(st.one_of(st.text(), st.binary(), json_values.map(lambda v: json.dumps(v, allow_nan=True)),
+                 near_valid.map(lambda v: json.dumps(v, allow_nan=True)), mutated_valid_text()),
+       st.sampled_from([None, {}, {"max_t": 5.0}, {"max_t": 2.0e9}]))
+@example(b"\xff\xfe\x00", None)
+@example('{"samples": ' + "[" * 10_000, None)
+@example('{"samples": [' + "{}," * 1000 + "{}]}", {"max_t": 1.0})
+@example("[]", None)
+@example("null", None)
+@example('{"samples": [{"t": 1e999}]}', None)
+def test_arbitrary_input_raises_only_validation_error(raw, context):
+    parse_or_validation_error(raw, context)
