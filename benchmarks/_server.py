@@ -3,8 +3,6 @@
 * :func:`running_service`: the service (``uvicorn service.app:app``) as a subprocess on 127.0.0.1
   with its own temporary data dir and admin token, K vessels registered; stopped (and the data
   dir removed) on exit.
-* :class:`Track`: synthetic but plausible Telemetron telemetry (5 m/s, a gentle weave, 10 Hz),
-  handed out as pre-serialised JSON batches with ``t`` increasing across batches.
 * small helpers: Prometheus scraping, CPU accounting of the service's process tree, percentiles,
   a Markdown table.
 """
@@ -121,10 +119,11 @@ def running_service(vessels: Sequence[str] = (), *, synchronous: str = "FULL", e
                     startup_timeout_s: float = 180.0, keep_data: bool = False,
                     app: str = "service.app:app") -> Iterator[Service]:
     """The service (``app``, an ASGI import string for uvicorn) on a free 127.0.0.1 port, in a fresh
-    temporary data dir, ``vessels`` registered, its worker processes warmed up."""
+    temporary data dir, ``vessels`` registered, its worker processes warmed up. The per-token rate
+    limit is off unless ``env`` sets it (the benchmarks measure capacity, not the limit)."""
     data_dir = Path(tempfile.mkdtemp(prefix="asv-twin-bench-"))
-    local = LocalService(data_dir, env={"ASV_TWIN_SQLITE_SYNCHRONOUS": synchronous.upper(), **(env or {})}, app=app,
-                         log_level="warning")
+    local = LocalService(data_dir, env={"ASV_TWIN_SQLITE_SYNCHRONOUS": synchronous.upper(), "ASV_TWIN_RATE_LIMIT_PER_S": "0",
+                                        **(env or {})}, app=app, log_level="warning")
     try:
         try:
             local.start(startup_timeout_s)
@@ -141,72 +140,6 @@ def running_service(vessels: Sequence[str] = (), *, synchronous: str = "FULL", e
             print(f"service data and log kept in {data_dir}", file=sys.stderr)
         else:
             shutil.rmtree(data_dir, ignore_errors=True)
-
-
-# --- telemetry --------------------------------------------------------------------------------
-class Track:
-    """One vessel's telemetry: surge 5 m/s, a gentle weave (yaw rate 0.03 rad/s amplitude, 60 s
-    period), inputs roughly those that hold Telemetron on it, ``rate_hz`` samples, ``t`` strictly
-    increasing over the whole track. :meth:`next_body` gives the next batch as JSON bytes.
-
-    The motion is periodic in heading, so one period is tabulated (the heading, velocity and input
-    fields as ready JSON fragments, the position offsets as floats) and a sample costs one string
-    format of t, x and y: about 0.1 ms per 100-sample body, far below the HTTP client's cost."""
-
-    U = 5.0
-    R_AMP = 0.03
-    PERIOD_S = 60.0
-
-    def __init__(self, seed: int = 0, rate_hz: float = 10.0, t0: float = 0.0) -> None:
-        if not 0.0 < rate_hz <= 100.0:
-            raise ValueError("rate_hz must be in (0, 100]")
-        self.dt = 1.0 / rate_hz
-        self.k = 0  # next sample index
-        self.t0 = t0
-        self.x0 = 100.0 * seed
-        self.y0 = -50.0 * seed
-        phase = 2.0 * math.pi * ((seed * 0.37) % 1.0)
-        psi0 = ((seed * 1.1) % (2.0 * math.pi)) - math.pi
-        tau_u = (50.0 + 135.0 * self.U) * self.U  # Telemetron surge damping at 5 m/s: (d_l + d_q |u|) u
-        w = 2.0 * math.pi / self.PERIOD_S
-        self.n_period = max(round(self.PERIOD_S * rate_hz), 1)
-        self._tails: list[str] = []
-        self._xoff: list[float] = []
-        self._yoff: list[float] = []
-        x = y = 0.0
-        for j in range(self.n_period):
-            a = w * (j * self.dt) + phase
-            r = self.R_AMP * math.sin(a)
-            psi = psi0 + self.R_AMP / w * (1.0 - math.cos(a))
-            psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
-            v = -0.02 * r / self.R_AMP  # a little sway in the turns
-            r_dot = self.R_AMP * w * math.cos(a)
-            tau_r = 19703.0 * r_dot + (1281.0 + 3224.0 * r * r) * r  # m33 r_dot + D_r(r) r
-            self._tails.append(f'"psi":{psi:.6f},"u":{self.U:.1f},"v":{v:.5f},"r":{r:.6f},'
-                               f'"tau_u":{tau_u:.2f},"tau_r":{tau_r:.3f}}}')
-            self._xoff.append(x)
-            self._yoff.append(y)
-            x += self.U * math.cos(psi) * self.dt
-            y += self.U * math.sin(psi) * self.dt
-        self._dx, self._dy = x, y  # displacement per period
-
-    @property
-    def t(self) -> float:
-        """t of the next sample."""
-        return self.t0 + self.k * self.dt
-
-    def next_body(self, n: int) -> bytes:
-        parts = []
-        dt, t0, n_per = self.dt, self.t0, self.n_period
-        for k in range(self.k, self.k + n):
-            p, j = divmod(k, n_per)
-            parts.append(f'{{"t":{t0 + k * dt:.3f},"x":{self.x0 + p * self._dx + self._xoff[j]:.3f},'
-                         f'"y":{self.y0 + p * self._dy + self._yoff[j]:.3f},{self._tails[j]}')
-        self.k += n
-        return ('{"samples":[' + ",".join(parts) + "]}").encode()
-
-    def next_samples(self, n: int) -> list[dict[str, float]]:
-        return json.loads(self.next_body(n))["samples"]
 
 
 def machine_cpu_busy_s() -> float:

@@ -26,9 +26,8 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _server import (
+from _server import (  # noqa: E402
     Service,
-    Track,
     code_version,
     machine_cpu_busy_s,
     markdown_table,
@@ -37,6 +36,7 @@ from _server import (
     running_service,
     write_json,
 )
+from clients.synthetic_track import Track  # noqa: E402  (importing _server put the repo on sys.path)
 
 SEED_SAMPLES = 600  # 60 s of vessel time per vessel before the measurement
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -76,11 +77,16 @@ class RerunSink:
     def close(self) -> None:
         if self._thread is None:
             return
-        self._queue.put((None, "stop", {}))
+        try:
+            self._queue.put((None, "stop", {}), timeout=2.0)
+        except queue.Full:
+            pass
         self._thread.join(timeout=10.0)
+        # at most 5 s for all recordings together: a viewer that went away must not hold up shutdown
+        deadline = time.monotonic() + 5.0
         for rec in self._recordings.values():
             try:
-                rec.flush(timeout_sec=5.0)
+                rec.flush(timeout_sec=max(deadline - time.monotonic(), 0.01))
                 rec.disconnect()
             except Exception:  # noqa: BLE001 - a viewer that went away is not our failure
                 log.exception("closing a Rerun recording")
