@@ -62,3 +62,28 @@ def test_model_error_shows_up_in_the_estimate(telemetron):
     u = x[3]
     extra_drag = 0.3 * (50.0 + 135.0 * u) * u
     assert est[0] == np.float64(est[0]) and abs(est[0] + extra_drag) < 0.02 * extra_drag
+
+
+def test_run_over_a_window_equals_updating_sample_by_sample():
+    """The vectorised pass over a window gives what update() gives at every sample (uneven
+    sample spacing, changing inputs, a wrong model so that the estimate moves)."""
+    rng = np.random.default_rng(3)
+    n = 400
+    dt = rng.uniform(0.05, 0.3, n - 1)
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    nu = np.stack([5.0 + 0.5 * np.sin(0.1 * t), 0.2 * np.sin(0.05 * t), 0.05 * np.cos(0.07 * t)], axis=1)
+    tau = np.stack([3000.0 + 500.0 * np.sin(0.2 * t), 800.0 * np.cos(0.1 * t)], axis=1)
+    model = VesselParams.telemetron()
+    ref = DisturbanceObserver(model)
+    ref.reset(nu[0])
+    want = [ref.estimate]
+    for i in range(1, n):
+        want.append(ref.update(nu[i], tau[i - 1], float(dt[i - 1])))
+    fast = DisturbanceObserver(model)
+    fast.reset(nu[0])
+    got = fast.run(nu, tau, dt)
+    np.testing.assert_allclose(got, np.array(want), rtol=1e-9, atol=1e-6)
+    assert np.max(np.abs(got[-1])) > 100.0  # it did estimate something
+    # the observer carries on from where the run ended
+    np.testing.assert_allclose(fast.update(nu[-1] * 1.01, tau[-1], 0.1), ref.update(nu[-1] * 1.01, tau[-1], 0.1),
+                               rtol=1e-9, atol=1e-6)

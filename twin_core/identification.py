@@ -475,8 +475,14 @@ def open_loop_error(params: VesselParams, window: TelemetryWindow, horizon_s: fl
     ``smooth_start`` is off) with the recorded inputs, against the measured end position.
     ``disturbance`` (n, 3), body-frame force estimates per sample (a disturbance observer's): each
     replay holds the one at its start, as the NMPC does over its horizon; None = no disturbance."""
+    return open_loop_errors(params, window, horizon_s, stride_s, [disturbance], substeps_per_sample, smooth_start)[0]
+
+
+def open_loop_errors(params: VesselParams, window: TelemetryWindow, horizon_s: float, stride_s: float,
+                     disturbances: Sequence[np.ndarray | None], substeps_per_sample: int = 1,
+                     smooth_start: bool = True) -> list[np.ndarray]:
+    """:func:`open_loop_error` for several disturbance choices at once (one batch of replays)."""
     t = window.t_s
-    start_states = smooth_states(window) if smooth_start else window.states
     starts, ends = [], []
     start = 0
     while True:
@@ -488,11 +494,15 @@ def open_loop_error(params: VesselParams, window: TelemetryWindow, horizon_s: fl
         nxt = int(np.searchsorted(t, t[start] + stride_s - 1e-9))
         start = max(nxt, start + 1)
     if not starts:
-        return np.zeros(0)
-    # every replay at once, one sample step at a time (a replay that has reached its end stays put)
-    s0, e0 = np.array(starts), np.array(ends)
+        return [np.zeros(0) for _ in disturbances]
+    start_states = smooth_states(window) if smooth_start else window.states
+    # every replay of every choice at once, one sample step at a time (a replay that has reached
+    # its end stays put)
+    sets = len(disturbances)
+    s0, e0 = np.tile(np.array(starts), sets), np.tile(np.array(ends), sets)
     x = start_states[s0].copy()
-    d = None if disturbance is None else np.asarray(disturbance, float)[s0]
+    d = np.concatenate([np.zeros((len(starts), 3)) if dist is None else np.asarray(dist, float)[np.array(starts)]
+                        for dist in disturbances])
     dt_all = np.diff(t)
     for k in range(int((e0 - s0).max())):
         i = s0 + k
@@ -501,7 +511,8 @@ def open_loop_error(params: VesselParams, window: TelemetryWindow, horizon_s: fl
         nxt = vessel_step_many(params, x, window.inputs[j], np.where(active, dt_all[j], 1.0), d=d,
                                substeps=substeps_per_sample)
         x = np.where(active[:, None], nxt, x)
-    return np.hypot(x[:, 0] - window.states[e0, 0], x[:, 1] - window.states[e0, 1])
+    err = np.hypot(x[:, 0] - window.states[e0, 0], x[:, 1] - window.states[e0, 1])
+    return list(err.reshape(sets, len(starts)))
 
 
 def replay(true_params: VesselParams, x0: Sequence[float], inputs_1hz: np.ndarray, dt_s: float = 1.0,

@@ -70,6 +70,69 @@ class DisturbanceObserver:
         self._m = mass_matrix(params)
         self._zeta = d - self._k * (self._m @ self._nu)
 
+    def run(self, nu: np.ndarray, tau: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
+        """The estimates (n, 3) at the measurements ``nu`` (n, 3), ``tau[i]`` held from measurement i
+        to i + 1, ``dt_s`` (n - 1) between them: the same as :meth:`update` for i = 1 .. n - 1 after
+        :meth:`reset` at ``nu[0]`` (done here, keeping the current estimate), vectorised. zeta_dot
+        is linear in zeta, so each RK4 sub-step is the affine map zeta -> A zeta + B: A from K h
+        alone, B from the forces at the sub-step's points, which do not depend on zeta. Only the
+        recursion over the samples remains a loop, on three numbers."""
+        nu = np.asarray(nu, dtype=float).reshape(-1, 3)
+        tau = np.asarray(tau, dtype=float).reshape(-1, 2)[: max(nu.shape[0] - 1, 0)]
+        dt = np.asarray(dt_s, dtype=float).reshape(-1)[: max(nu.shape[0] - 1, 0)]
+        self.reset(nu[0], self.estimate)
+        n = nu.shape[0]
+        out = np.empty((n, 3))
+        out[0] = self.estimate
+        if n == 1:
+            return out
+        if not np.all(dt > 0.0):
+            raise ValueError(f"dt_s must be positive, got {dt[~(dt > 0.0)][:3]}")
+        k = self._k
+        p = self._p
+        m11, m22, m23, m32, m33 = p[0], p[1], p[2], p[3], p[4]
+        nu0, dnu = nu[:-1], nu[1:] - nu[:-1]
+        subs = self.config.substeps
+
+        def g(frac: float) -> np.ndarray:  # (n-1, 3): zeta_dot + K zeta at a point of the intervals
+            u, v, r = (nu0[:, j] + frac * dnu[:, j] for j in range(3))
+            f_u, f_v, f_r = body_force_terms((u, v, r), tau[:, 0], tau[:, 1], _ZERO3, p)
+            return np.stack([-k[0] * (k[0] * m11 * u + f_u), -k[1] * (k[1] * (m22 * v + m23 * r) + f_v),
+                             -k[2] * (k[2] * (m32 * v + m33 * r) + f_r)], axis=1)
+
+        points = [g(j / (2 * subs)) for j in range(2 * subs + 1)]
+        h = (dt / subs)[:, None]
+        lam = -k[None, :]
+        x = lam * h
+        a_step = 1.0 + x + x * x / 2.0 + x ** 3 / 6.0 + x ** 4 / 24.0
+        a_all = np.ones_like(x)
+        b_all = np.zeros_like(x)
+        for i in range(subs):
+            g0, gh, g1 = points[2 * i], points[2 * i + 1], points[2 * i + 2]
+            ka = g0
+            kb = lam * (0.5 * h * ka) + gh
+            kc = lam * (0.5 * h * kb) + gh
+            kd = lam * (h * kc) + g1
+            b_step = (h / 6.0) * (ka + 2.0 * kb + 2.0 * kc + kd)
+            a_all, b_all = a_step * a_all, a_step * b_all + b_step
+        z = [float(v) for v in self._zeta]
+        zs = np.empty((n, 3))
+        zs[0] = z
+        a_l, b_l = a_all.tolist(), b_all.tolist()
+        for i in range(n - 1):
+            a, b = a_l[i], b_l[i]
+            z = [a[0] * z[0] + b[0], a[1] * z[1] + b[1], a[2] * z[2] + b[2]]
+            zs[i + 1] = z
+        d = zs + k[None, :] * (nu @ self._m.T)
+        if not np.all(np.isfinite(d)):  # the sample-by-sample path resets on a non-finite estimate
+            self.reset(nu[0], out[0])
+            for i in range(1, n):
+                out[i] = self.update(nu[i], tau[i - 1], float(dt[i - 1]))
+            return out
+        self._zeta = np.array(z)
+        self._nu = nu[-1].copy()
+        return np.clip(d, -self._limit, self._limit)
+
     def update(self, nu: Sequence[float], tau: Sequence[float], dt_s: float) -> np.ndarray:
         """Advance to a new measurement ``nu`` taken ``dt_s`` after the last, with ``tau`` held since."""
         nu_new = np.asarray(nu, dtype=float)

@@ -29,7 +29,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from twin_core.guidance import LOSGuidance, Route, cross_track
-from twin_core.identification import Estimate, LeastSquaresEstimator, TelemetryWindow, open_loop_error
+from twin_core.identification import Estimate, LeastSquaresEstimator, TelemetryWindow, open_loop_errors
 from twin_core.nmpc import NMPCWeights
 from twin_core.observer import DisturbanceObserver
 from twin_core.vessel import PARAM_NAMES, VesselParams
@@ -241,12 +241,7 @@ def observed_disturbance(params: VesselParams, window: TelemetryWindow) -> np.nd
     from a zero estimate at the window's start (it settles within about 10 s)."""
     observer = DisturbanceObserver(params)
     observer.reset(window.states[0, 3:])
-    out = np.zeros((window.t_s.size, 3))
-    out[0] = observer.estimate
-    for i in range(1, window.t_s.size):
-        observer.update(window.states[i, 3:], window.inputs[i - 1], float(window.t_s[i] - window.t_s[i - 1]))
-        out[i] = observer.estimate
-    return out
+    return observer.run(window.states[:, 3:], window.inputs, np.diff(window.t_s))
 
 
 def prediction_errors(params: VesselParams, window: TelemetryWindow, cfg: TwinConfig, d_hat: np.ndarray | None = None,
@@ -255,14 +250,14 @@ def prediction_errors(params: VesselParams, window: TelemetryWindow, cfg: TwinCo
     the model alone (``model_m``, the rl issue's twin-fidelity measure) and the model with the
     observer's disturbance estimate held over each replay (``with_disturbance_m``: what the twin
     and its NMPC actually predict). None where the window holds no whole replay."""
-    out: dict[str, float | None] = {}
+    dists = []
     for key in keys:
         dist = None
         if key == "with_disturbance_m":
             dist = observed_disturbance(params, window) if d_hat is None else d_hat
-        e = open_loop_error(params, window, cfg.prediction_horizon_s, cfg.prediction_stride_s, disturbance=dist)
-        out[key] = float(np.mean(e)) if e.size else None
-    return out
+        dists.append(dist)
+    errors = open_loop_errors(params, window, cfg.prediction_horizon_s, cfg.prediction_stride_s, dists)
+    return {key: (float(np.mean(e)) if e.size else None) for key, e in zip(keys, errors)}
 
 
 def _tail(window: TelemetryWindow, seconds: float) -> TelemetryWindow:
