@@ -146,7 +146,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         rerun = RerunSink(settings.rerun, settings.data_dir, metrics, settings.rerun_grpc_port)
         directory = VesselDirectory(repo)
         writer = TelemetryWriter(repo)
-        worker = TwinWorker(settings, repo, metrics, hub, rerun, directory)
+        worker = TwinWorker(settings, repo, metrics, hub, rerun, directory, writer)
         app.state.services = Services(settings, repo, directory, writer, TokenBook(_admin_token(settings), repo.token_owner),
                                       RateLimiter(settings.rate_limit_per_s, settings.rate_limit_burst),
                                       RateLimiter(settings.auth_failures_per_s, settings.auth_failures_burst),

@@ -116,11 +116,13 @@ def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
     drl = _drl_estimator()
     rev = update(previous, samples[:, 0], samples[:, 1:7], samples[:, 7:9], route=route, config=cfg,
                  drl_estimator=FailingEstimator(drl, vessel_id) if drl is not None else None,
-                 weights_advisor=_weights_advisor(), registered=registered)
+                 weights_advisor=_weights_advisor(), registered=registered,
+                 allow_estimation=bool(job.get("allow_estimation", True)))
     out: dict[str, Any] = {"revision": None, "elapsed_s": 0.0, "solves": 0, "solver_failures": 0,
                            "prediction": None, "prediction_error": None}
     if rev is not None:
         out["revision"] = rev.to_dict()
+        out["estimated"] = rev.last_estimation_t_s != previous.last_estimation_t_s
         try:  # the revision stands without its prediction (reported)
             pred = _checked_prediction(vessel_id, rev, samples[-1, 1:7], float(samples[-1, 0]), route,
                                        int(job.get("prediction_horizon", 10)))

@@ -1,7 +1,10 @@
-"""The telemetry writer: one thread that owns the store's writes of telemetry, and commits every
-batch waiting at that moment in one transaction (group commit). A request hands its rows over
-and gets its acknowledgement once that transaction is on disk; an error in the transaction fails
-every batch in it (none is acknowledged, so the gateways send them again)."""
+"""The store's writer: one thread that owns the hot writes, telemetry and twin revisions. Every
+telemetry batch waiting at a moment is committed in one transaction (group commit); a request
+hands its rows over and gets its acknowledgement once that transaction is on disk. An error in
+the transaction fails every batch in it (none is acknowledged, so the gateways send them again).
+Revisions go through the same thread, between groups: with one writer in the process no write
+waits on SQLite's lock (its busy handler backs off by up to 100 ms at a time, and a revision
+writer competing with a hundred group commits a second waited seconds for its turn)."""
 
 from __future__ import annotations
 
@@ -9,7 +12,7 @@ import logging
 import queue
 import threading
 from concurrent.futures import Future
-from typing import Sequence
+from typing import Any, Callable, Sequence
 
 from service.repository import IngestResult, Repository, UnknownVessel
 
@@ -21,45 +24,64 @@ class TelemetryWriter:
         self.repo = repo
         self.max_group = max_group
         self._queue: queue.Queue = queue.Queue()
-        self._thread = threading.Thread(target=self._run, name="telemetry-writer", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="store-writer", daemon=True)
         self._thread.start()
 
     def submit(self, vessel_id: str, rows: Sequence[Sequence[float]]) -> Future:
+        """Telemetry rows of one vessel; the future's result is an IngestResult."""
         fut: Future = Future()
-        self._queue.put((vessel_id, rows, fut))
+        self._queue.put(("telemetry", (vessel_id, rows), fut))
+        return fut
+
+    def call(self, fn: Callable[[], Any]) -> Future:
+        """Any other write, run on the writer thread in turn (``fn()``'s result or exception)."""
+        fut: Future = Future()
+        self._queue.put(("call", fn, fut))
         return fut
 
     def close(self, timeout_s: float = 10.0) -> None:
         self._queue.put(None)
         self._thread.join(timeout=timeout_s)
 
+    def _commit(self, group: list[tuple[tuple[str, Sequence[Sequence[float]]], Future]]) -> None:
+        try:
+            results: list[IngestResult | UnknownVessel] = self.repo.insert_telemetry_many([b for b, _f in group])
+        except Exception as exc:  # noqa: BLE001 - reported to every waiting request
+            log.error("telemetry transaction of %d batches failed: %s", len(group), exc)
+            for _b, fut in group:
+                fut.set_exception(exc)
+        else:
+            for (_b, fut), res in zip(group, results):
+                if isinstance(res, Exception):
+                    fut.set_exception(res)
+                else:
+                    fut.set_result(res)
+
     def _run(self) -> None:
+        pending = None
         while True:
-            item = self._queue.get()
+            item = pending if pending is not None else self._queue.get()
+            pending = None
             if item is None:
                 return
-            group = [item]
-            stop = False
+            kind, payload, fut = item
+            if kind == "call":
+                try:
+                    fut.set_result(payload())
+                except Exception as exc:  # noqa: BLE001
+                    fut.set_exception(exc)
+                continue
+            group = [(payload, fut)]
             while len(group) < self.max_group:
                 try:
                     nxt = self._queue.get_nowait()
                 except queue.Empty:
                     break
-                if nxt is None:
-                    stop = True
+                if nxt is None or nxt[0] != "telemetry":
+                    pending = nxt if nxt is not None else None
+                    if nxt is None:
+                        self._commit(group)
+                        return
                     break
-                group.append(nxt)
-            try:
-                results: list[IngestResult | UnknownVessel] = self.repo.insert_telemetry_many([(v, rows) for v, rows, _f in group])
-            except Exception as exc:  # noqa: BLE001 - reported to every waiting request
-                log.error("telemetry transaction of %d batches failed: %s", len(group), exc)
-                for _v, _rows, fut in group:
-                    fut.set_exception(exc)
-            else:
-                for (_v, _rows, fut), res in zip(group, results):
-                    if isinstance(res, Exception):
-                        fut.set_exception(res)
-                    else:
-                        fut.set_result(res)
-            if stop:
-                return
+                group.append((nxt[1], nxt[2]))
+            self._commit(group)

@@ -17,6 +17,9 @@ _HELP = {
     "asv_twin_worker_pass_seconds_sum": ("counter", "compute time of online-twin passes"),
     "asv_twin_worker_lag_seconds": ("gauge", "vessel time between the newest stored sample and the newest revision"),
     "asv_twin_worker_queue": ("gauge", "vessels waiting for or in a worker pass"),
+    "asv_twin_worker_delay_seconds": ("histogram", "wall time from a vessel's pass falling due to its revision"),
+    "asv_twin_worker_estimations_deferred_total": ("counter", "due estimations put off to a later pass (the "
+                                                              "estimation slots were busy)"),
     "asv_twin_revisions_total": ("counter", "twin revisions published"),
     "asv_twin_prediction_faults_total": ("counter", "predictions (on demand or in a pass) that failed, by vessel"),
     "asv_twin_estimator_errors_total": ("counter", "estimations in which an estimator failed (the others competed)"),
@@ -55,6 +58,17 @@ class Metrics:
         with self._lock:
             self._values[name][key] = float(value)
 
+    def observe(self, name: str, value: float, buckets: tuple[float, ...]) -> None:
+        """A histogram (``name_bucket{le=...}``, ``name_sum``, ``name_count``)."""
+        with self._lock:
+            series = self._values[name + "_bucket"]
+            for le in (*buckets, float("inf")):  # cumulative, every bucket present
+                key = (("le", "+Inf" if le == float("inf") else f"{le:g}"),)
+                series[key] = series.get(key, 0.0) + (1.0 if value <= le else 0.0)
+            for suffix, v in (("_sum", value), ("_count", 1.0)):
+                s = self._values[name + suffix]
+                s[()] = s.get((), 0.0) + v
+
     def remove(self, name: str, **labels: str) -> None:
         key = tuple(sorted(labels.items()))
         with self._lock:
@@ -67,11 +81,20 @@ class Metrics:
     def render(self) -> str:
         lines: list[str] = []
         with self._lock:
-            names = sorted(set(_HELP) | set(self._values))
+            histograms = {n for n, (kind, _t) in _HELP.items() if kind == "histogram"}
+            parts = {f"{h}{suffix}" for h in histograms for suffix in ("_bucket", "_sum", "_count")}
+            names = sorted((set(_HELP) | set(self._values)) - parts)
             for name in names:
                 kind, text = _HELP.get(name, ("untyped", name))
                 lines.append(f"# HELP {name} {text}")
                 lines.append(f"# TYPE {name} {kind}")
+                if kind == "histogram":
+                    buckets = self._values.get(f"{name}_bucket") or {(("le", "+Inf"),): 0.0}
+                    for key, value in sorted(buckets.items(), key=lambda kv: float(dict(kv[0])["le"])):
+                        lines.append(f"{name}_bucket{_labels(dict(key))} {value:.17g}")
+                    for suffix in ("_sum", "_count"):
+                        lines.append(f"{name}{suffix} {(self._values.get(name + suffix) or {}).get((), 0.0):.17g}")
+                    continue
                 series = self._values.get(name) or {(): 0.0}
                 for key, value in sorted(series.items()):
                     lines.append(f"{name}{_labels(dict(key))} {value:.17g}")

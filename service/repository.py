@@ -19,6 +19,9 @@ _SQLITE_INSERT = (f"INSERT OR IGNORE INTO telemetry (vessel_id, {', '.join(SAMPL
                   f"VALUES ({', '.join('?' * (len(SAMPLE_COLUMNS) + 2))})")
 
 
+_SQLITE_WINDOW = f"SELECT {', '.join(SAMPLE_COLUMNS)} FROM telemetry WHERE vessel_id = ? AND t >= ? ORDER BY t"
+
+
 class UnknownVessel(LookupError):
     pass
 
@@ -191,6 +194,15 @@ class Repository:
 
     def telemetry_window(self, vessel_id: str, since: float) -> np.ndarray:
         """(n, 9) array of SAMPLE_COLUMNS with t >= since, oldest first."""
+        if self.engine.dialect.name == "sqlite":
+            # the DB-API directly: the Core's row objects cost 10x more on the 3,000 rows of a
+            # pass window, in the API's process, ten times a second with a hundred vessels
+            raw = self.engine.raw_connection()
+            try:
+                rows = raw.driver_connection.execute(_SQLITE_WINDOW, (vessel_id, since)).fetchall()
+            finally:
+                raw.close()
+            return np.array(rows, dtype=float).reshape(-1, len(SAMPLE_COLUMNS))
         q = (select(*(telemetry.c[c] for c in SAMPLE_COLUMNS))
              .where(telemetry.c.vessel_id == vessel_id, telemetry.c.t >= since).order_by(telemetry.c.t))
         with self.engine.connect() as conn:

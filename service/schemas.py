@@ -192,6 +192,7 @@ class TwinOut(BaseModel):
     revision: int
     updated_at: float
     t_s: float | None
+    last_estimation_t_s: float | None = Field(None, description="vessel time of the latest estimation's data")
     params: GroupedParams
     estimator: str
     uncertainty: dict[str, Any] | None = None

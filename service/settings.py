@@ -30,13 +30,16 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = 8000
     #: processes that run the online twin (estimators, policies); prediction requests get one more
-    workers: int = Field(1, ge=1, le=16)
+    workers: int = Field(2, ge=1, le=16)
     weights_policy: Path | None = REPO_MODELS / "weights-disturbances.zip"
     model_policy: Path | None = REPO_MODELS / "model-drift.zip"
     #: vessel-time seconds of new telemetry that trigger a worker pass
     update_interval_s: float = Field(10.0, gt=0)
     #: niceness of the worker processes (the API's requests go first)
     worker_nice: int = Field(10, ge=0, le=19)
+    #: the share of the worker processes' time that estimations may take when many vessels are
+    #: due (the rest keeps every vessel's light passes, its drift check and weights, on time)
+    estimation_share: float = Field(0.5, gt=0, le=1)
     #: wall time between two passes of one vessel (a fast stream does not monopolise the workers)
     min_pass_gap_s: float = Field(1.0, ge=0)
     #: the online twin (twin_core.twin.TwinConfig)

@@ -15,8 +15,10 @@ import logging
 import math
 import multiprocessing
 import os
+import queue
 import threading
 import time
+import zlib
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -24,6 +26,7 @@ from typing import Any
 
 from service import compute
 from service.directory import VesselDirectory
+from service.ingest import TelemetryWriter
 from service.metrics import Metrics
 from service.repository import Repository
 from service.rerun_sink import RerunSink
@@ -31,6 +34,9 @@ from service.settings import Settings
 from service.stream import StreamHub
 
 log = logging.getLogger("asv_twin.worker")
+
+#: buckets of asv_twin_worker_delay_seconds (s)
+DELAY_BUCKETS_S = (0.05, 0.1, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 30.0, 60.0)
 
 
 @dataclass
@@ -45,6 +51,9 @@ class VesselWork:
     last_pass_s: float | None = None
     passes: int = 0
     prediction_error: str | None = None  # why the last pass has no prediction
+    dispatched_at: float = 0.0  # when the pass in flight fell due (monotonic)
+    estimating: bool = False  # the pass in flight holds an estimation slot
+    deferred: int = 0  # due estimations put off in a row
 
     def status(self) -> dict[str, Any]:
         lag = None
@@ -52,15 +61,16 @@ class VesselWork:
             lag = max(self.last_t - (self.processed_t if self.processed_t is not None else self.last_t), 0.0)
         return {"in_flight": self.in_flight, "passes": self.passes, "faults": self.faults, "last_error": self.last_error,
                 "lag_s": lag, "last_pass_s": self.last_pass_s,
-                "prediction_error": self.prediction_error}
+                "prediction_error": self.prediction_error, "estimations_deferred": self.deferred}
 
 
 class TwinWorker:
     def __init__(self, settings: Settings, repo: Repository, metrics: Metrics, hub: StreamHub | None,
-                 rerun: RerunSink, directory: VesselDirectory | None = None) -> None:
+                 rerun: RerunSink, directory: VesselDirectory | None = None, writer: TelemetryWriter | None = None) -> None:
         self.settings = settings
         self.repo = repo
         self.directory = directory
+        self.writer = writer  # the store's writer thread (revisions are written in its turn)
         self.metrics = metrics
         self.hub = hub
         self.rerun = rerun
@@ -73,9 +83,19 @@ class TwinWorker:
         # from the API (spawned processes inherit the environment; it must be set before they start)
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, "1")
+        #: passes in flight that may estimate: one process is always left for the light passes
+        self.estimation_slots = max(settings.workers - 1, 1)
+        # ... and together they use at most ``estimation_share`` of the worker time: after an
+        # estimation of e s the next may start (1 / share - 1) e later (no wait when share is 1)
+        self._next_estimation_at = 0.0
         self._pool = self._new_pool(settings.workers)
         self._prediction_pool = self._new_pool(1)
         self._thread = threading.Thread(target=self._loop, name="twin-scheduler", daemon=True)
+        # finished passes are published (stored, streamed, logged) on a thread of their own: a
+        # done-callback runs on the process pool's manager thread, which meanwhile feeds no work
+        # to the processes (publishing there held a hundred vessels' passes up by seconds)
+        self._finished: queue.Queue = queue.Queue()
+        self._publisher = threading.Thread(target=self._publish_loop, name="twin-publisher", daemon=True)
 
     def _new_pool(self, n: int) -> ProcessPoolExecutor:
         s = self.settings
@@ -97,12 +117,16 @@ class TwinWorker:
             pool.submit(compute.warm_up)
         self.metrics.set("asv_twin_vessels", len(self._work))
         self._thread.start()
+        self._publisher.start()
 
     def close(self) -> None:
         self._stop.set()
         self._wake.set()
         if self._thread.is_alive():
             self._thread.join(timeout=5.0)
+        self._finished.put(None)
+        if self._publisher.is_alive():
+            self._publisher.join(timeout=5.0)
         for pool in (self._pool, self._prediction_pool):
             processes = list(getattr(pool, "_processes", {}).values())
             pool.shutdown(wait=False, cancel_futures=True)
@@ -149,18 +173,25 @@ class TwinWorker:
         if lag is not None:
             self.metrics.set("asv_twin_worker_lag_seconds", lag, vessel=vessel_id)
 
-    def _due(self, w: VesselWork, now: float) -> bool:
+    def _phase_s(self, vessel_id: str) -> float:
+        """Where in the update interval this vessel's passes fall (spread by its id, so that a
+        fleet that started, or resumed after a restart, together does not come due together)."""
+        return (zlib.crc32(vessel_id.encode()) % 1000) / 1000.0 * self.settings.update_interval_s
+
+    def _due(self, vessel_id: str, w: VesselWork, now: float) -> bool:
         if w.in_flight or w.last_t is None:
             return False
         if now - w.last_pass_wall < self.settings.min_pass_gap_s:
             return False
         if w.processed_t is None:
             return True
-        new = w.last_t - w.processed_t
-        if new <= 0.0:
+        if w.last_t <= w.processed_t:
             return False
-        # enough new vessel time, or the stream paused (process what there is)
-        return new >= self.settings.update_interval_s or now - w.last_data_wall > 2.0
+        # the vessel's clock crossed its next pass time (one per update interval, at its own
+        # phase), or the stream paused (process what there is)
+        interval, phase = self.settings.update_interval_s, self._phase_s(vessel_id)
+        crossed = math.floor((w.last_t + phase) / interval) > math.floor((w.processed_t + phase) / interval)
+        return crossed or now - w.last_data_wall > 2.0
 
     def _loop(self) -> None:
         while not self._stop.is_set():
@@ -168,18 +199,46 @@ class TwinWorker:
             self._wake.clear()
             now = time.monotonic()
             with self._lock:
-                due = [vid for vid, w in self._work.items() if self._due(w, now)]
+                due = [vid for vid, w in self._work.items() if self._due(vid, w, now)]
+                # estimations are the costly part of a pass (about 1 s against 50 ms): at most
+                # ``estimation_slots`` passes in flight may estimate, the vessels whose estimation
+                # was put off longest first; the other due passes track only, and stay due
+                free = self.estimation_slots - sum(w.estimating for w in self._work.values())
+                if now < self._next_estimation_at:
+                    free = 0
+                wants = sorted((vid for vid in due if self._estimation_due(vid)),
+                               key=lambda vid: -self._work[vid].deferred)
+                granted = set(wants[:max(free, 0)])
                 for vid in due:
-                    self._work[vid].in_flight = True
-                    self._work[vid].last_pass_wall = now
+                    w = self._work[vid]
+                    w.in_flight = True
+                    w.last_pass_wall = w.dispatched_at = now
+                    w.estimating = vid in granted
+                    if w.estimating:
+                        w.deferred = 0
+                    elif vid in wants:
+                        w.deferred += 1
+                        self.metrics.inc("asv_twin_worker_estimations_deferred_total")
                 self.metrics.set("asv_twin_worker_queue", sum(w.in_flight for w in self._work.values()))
-            for vid in due:
+            # (a pass that is not due to estimate may still find drift and estimate at once)
+            for vid in sorted(due, key=lambda v: not self._work[v].estimating):
                 try:
-                    self._start_pass(vid)
+                    self._start_pass(vid, allow_estimation=self._work[vid].estimating or vid not in wants)
                 except Exception as exc:  # noqa: BLE001 - one vessel's fault stays with it
                     self._fault(vid, exc)
 
-    def _start_pass(self, vessel_id: str) -> None:
+    def _estimation_due(self, vessel_id: str) -> bool:
+        """Would this vessel's next pass estimate (interval passed, drift, or never estimated)?"""
+        rev = self.directory.twin(vessel_id) if self.directory else self.repo.latest_revision(vessel_id)
+        w = self._work[vessel_id]
+        if rev is None or w.last_t is None:
+            return False
+        body = rev["body"]
+        last_est = body.get("last_estimation_t_s")
+        return bool(body.get("drift_detected")) or last_est is None or \
+            w.last_t - last_est >= self.settings.estimation_interval_s
+
+    def _start_pass(self, vessel_id: str, allow_estimation: bool = True) -> None:
         vessel = self.directory.vessel(vessel_id) if self.directory else self.repo.get_vessel(vessel_id)
         rev = self.directory.twin(vessel_id) if self.directory else self.repo.latest_revision(vessel_id)
         if vessel is None or rev is None:
@@ -191,14 +250,14 @@ class TwinWorker:
             with self._lock:
                 w = self._work.get(vessel_id)
                 if w:
-                    w.in_flight = False
+                    w.in_flight = w.estimating = False
             return
         s = self.settings
         job = {"vessel_id": vessel_id, "previous": rev["body"], "samples": samples, "route": vessel["route"], "registered": vessel["params"],
                "config": {"window_s": s.window_s, "estimation_interval_s": s.estimation_interval_s,
-                          "validation_s": s.validation_s}}
+                          "validation_s": s.validation_s}, "allow_estimation": allow_estimation}
         fut = self._submit(self._pool, compute.twin_pass, job)
-        fut.add_done_callback(lambda f, vid=vessel_id: self._finish(vid, f))
+        fut.add_done_callback(lambda f, vid=vessel_id: self._finished.put((vid, f)))
 
     def _submit(self, pool: ProcessPoolExecutor, fn, job: dict[str, Any], prediction_pool: bool = False) -> Future:
         try:
@@ -212,6 +271,13 @@ class TwinWorker:
                 self._pool = new
             return new.submit(fn, job)
 
+    def _publish_loop(self) -> None:
+        while True:
+            item = self._finished.get()
+            if item is None:
+                return
+            self._finish(*item)
+
     def _finish(self, vessel_id: str, fut: Future) -> None:
         try:
             result = fut.result()
@@ -219,7 +285,7 @@ class TwinWorker:
                 with self._lock:
                     w = self._work.get(vessel_id)
                     if w:
-                        w.in_flight = False
+                        w.in_flight = w.estimating = False
                 return
             body = result["revision"]
             bad = non_finite(body)
@@ -230,7 +296,10 @@ class TwinWorker:
                 self.metrics.inc("asv_twin_prediction_faults_total", vessel=vessel_id)
             for name in (body.get("candidates") or {}).get("errors") or {}:
                 self.metrics.inc("asv_twin_estimator_errors_total", estimator=name)
-            stored = self.repo.add_revision(vessel_id, body, body.get("t_s"))
+            if self.writer is not None:
+                stored = self.writer.call(lambda: self.repo.add_revision(vessel_id, body, body.get("t_s"))).result(timeout=60)
+            else:
+                stored = self.repo.add_revision(vessel_id, body, body.get("t_s"))
             self.metrics.inc("asv_twin_worker_passes_total")
             self.metrics.inc("asv_twin_worker_pass_seconds_sum", result["elapsed_s"])
             self.metrics.inc("asv_twin_nmpc_solves_total", result.get("solves", 0))
@@ -238,7 +307,13 @@ class TwinWorker:
             with self._lock:
                 w = self._work.get(vessel_id)
                 if w is not None:
-                    w.in_flight = False
+                    now = time.monotonic()
+                    self.metrics.observe("asv_twin_worker_delay_seconds", now - w.dispatched_at, DELAY_BUCKETS_S)
+                    if result.get("estimated"):
+                        share = self.settings.estimation_share
+                        self._next_estimation_at = max(self._next_estimation_at,
+                                                       now + result["elapsed_s"] * (1.0 / share - 1.0))
+                    w.in_flight = w.estimating = False
                     w.processed_t = body.get("t_s")
                     w.passes += 1
                     w.last_error = None
@@ -271,7 +346,7 @@ class TwinWorker:
         with self._lock:
             w = self._work.get(vessel_id)
             if w is not None:
-                w.in_flight = False
+                w.in_flight = w.estimating = False
                 w.faults += 1
                 w.last_error = f"{type(exc).__name__}: {exc}"[:500]
                 # try again after the next interval of data, not in a tight loop
@@ -295,6 +370,7 @@ def twin_message(body: dict[str, Any]) -> dict[str, Any]:
 
     return {
         "t_s": body.get("t_s"),
+        "last_estimation_t_s": body.get("last_estimation_t_s"),
         "params": group_params(body["params"]),
         "estimator": body.get("estimator", "nominal"),
         "uncertainty": body.get("uncertainty"),

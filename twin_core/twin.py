@@ -275,9 +275,11 @@ def _uncertainty(est: Estimate) -> dict[str, Any]:
 def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: np.ndarray,
            route: Route | None = None, config: TwinConfig | None = None,
            drl_estimator: Any | None = None, weights_advisor: WeightsAdvisor | None = None,
-           force_estimation: bool = False, registered: VesselParams | None = None) -> TwinRevision | None:
+           force_estimation: bool = False, registered: VesselParams | None = None,
+           allow_estimation: bool = True) -> TwinRevision | None:
     """One worker pass (see the module docstring) over the telemetry ``t_s`` (n), ``states``
     (n, 6), ``inputs`` (n, 2), oldest first, covering at least the last ``config.window_s``.
+    ``allow_estimation`` False: no estimation in this pass, even when one is due (it stays due).
     ``registered``: the vessel's clean-hull model; least squares then also fits from it as the
     prior, so that a poor published model is not the only starting point (errors would compound).
     Returns the next revision, or None when there is nothing new since ``previous``."""
@@ -349,7 +351,8 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
         span = float(window.t_s[-1] - window.t_s[0])
     # (no new estimation while a proposal waits for its verdict: during drift every pass would
     # replace it and none would ever be judged)
-    if span >= cfg.min_window_s and ((due or drift) and pending is None or force_estimation):
+    # (``allow_estimation`` off: a caller with more vessels than compute defers it to a later pass)
+    if span >= cfg.min_window_s and allow_estimation and ((due or drift) and pending is None or force_estimation):
         # 3b. estimation on the window; the proposals compete on it with the published model
         last_est = float(window.t_s[-1])
         proposals: dict[str, tuple[VesselParams, Estimate]] = {}

@@ -1,0 +1,268 @@
+"""Fleet load: N vessels streaming telemetry in real time, with the online workers running.
+
+Starts the service (its own temp data dir, default settings: rate limits on, 2 worker processes),
+registers N vessels with a route each and streams synthetic Telemetron telemetry for each at
+``--rate-hz``, posted as one batch every ``--batch-s`` seconds per vessel (a gateway's batching),
+the vessels' phases spread over the period, all from one asyncio client. Every ``--sample-s`` it
+reads the service's memory (RSS of its process tree) and /metrics. Reports:
+
+* ingestion: samples/s and requests/s acknowledged, p50/p99/max request latency, lost samples
+  (acknowledged minus stored, per vessel, after the run);
+* the workers: delay from a vessel's pass falling due to its revision (asv_twin_worker_delay_seconds,
+  the "worker lag"), p50/p99 over the run after warm-up; the vessel time of telemetry not yet in
+  a revision (asv_twin_worker_lag_seconds: up to the update interval by design); passes/s; how
+  stale each vessel's latest estimation is at the end, and the estimations put off;
+* memory: RSS after warm-up, peak, at the end, and its growth over the second half of the run.
+
+    .venv/bin/python benchmarks/load.py [--vessels 100] [--rate-hz 10] [--batch-s 1] [--seconds 300]
+        [--warmup 30] [--workers 2] [--out runs/bench/load.json]
+
+Targets (issue 5): zero lost, p99 ingest latency < 50 ms, worker lag (delay) p99 < 2 s, memory flat.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _server import code_version, markdown_table, percentile, running_service  # noqa: E402
+
+from clients.synthetic_track import Track  # noqa: E402  (importing _server put the repo on sys.path)
+
+
+def tree_rss_mb(pid: int) -> float:
+    """Resident memory of a process and all its descendants (MB), from /proc."""
+    parents: dict[int, int] = {}
+    rss: dict[int, float] = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+            parents[int(d.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+            for line in (d / "status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    rss[int(d.name)] = float(line.split()[1]) / 1024.0
+        except (OSError, ValueError, IndexError):
+            continue
+    tree, frontier = {pid}, [pid]
+    while frontier:
+        p = frontier.pop()
+        for child, parent in parents.items():
+            if parent == p and child not in tree:
+                tree.add(child)
+                frontier.append(child)
+    return sum(rss.get(p, 0.0) for p in tree)
+
+
+def scrape(text: str) -> dict[str, Any]:
+    """The parts of /metrics the report needs."""
+    out: dict[str, Any] = {"lag": [], "buckets": {}, "counters": {}}
+    for line in text.splitlines():
+        if not line or line.startswith("#"):
+            continue
+        name_labels, _, value = line.rpartition(" ")
+        v = float(value)
+        name = name_labels.split("{", 1)[0]
+        if name == "asv_twin_worker_lag_seconds":
+            out["lag"].append(v)
+        elif name == "asv_twin_worker_delay_seconds_bucket":
+            le = name_labels.split('le="', 1)[1].split('"', 1)[0]
+            out["buckets"][math.inf if le == "+Inf" else float(le)] = v
+        else:
+            out["counters"][name] = out["counters"].get(name, 0.0) + v
+    return out
+
+
+def histogram_quantile(before: dict[float, float], after: dict[float, float], q: float) -> float:
+    """Upper bound of the bucket holding the q-quantile of the observations between two scrapes."""
+    les = sorted(after)
+    counts = [after[le] - before.get(le, 0.0) for le in les]
+    total = counts[-1] if counts else 0.0
+    if total <= 0:
+        return float("nan")
+    for le, c in zip(les, counts):
+        if c >= q * total:
+            return le
+    return math.inf
+
+
+def route_for(track: Track) -> dict[str, Any]:
+    """A straight route along the track's mean heading, from its start."""
+    first = track.next_samples(1)[0]
+    track.k = 0
+    mean_psi = first["psi"] + Track.R_AMP / (2.0 * math.pi / Track.PERIOD_S)
+    x0, y0 = first["x"], first["y"]
+    return {"waypoints": [[x0, y0], [x0 + 20_000.0 * math.cos(mean_psi), y0 + 20_000.0 * math.sin(mean_psi)]],
+            "speeds": [Track.U]}
+
+
+async def stream_fleet(url: str, tokens: dict[str, str], rate_hz: float, batch_s: float, seconds: float,
+                       warmup_s: float, on_sample) -> dict[str, Any]:
+    vids = list(tokens)
+    n_batch = max(int(round(rate_hz * batch_s)), 1)
+    tracks = {vid: Track(seed=i + 1, rate_hz=rate_hz) for i, vid in enumerate(vids)}
+    acked = {vid: 0 for vid in vids}
+    latencies: list[tuple[float, float]] = []  # (time since start, s)
+    failures: dict[str, int] = {}
+    start = time.monotonic() + 1.0
+    end = start + warmup_s + seconds
+    limits = httpx.Limits(max_connections=len(vids), max_keepalive_connections=len(vids))
+    async with httpx.AsyncClient(base_url=url, timeout=30.0, limits=limits) as client:
+        async def vessel(i: int, vid: str) -> None:
+            headers = {"authorization": f"Bearer {tokens[vid]}", "content-type": "application/json"}
+            k = 0
+            while True:
+                due = start + (i / len(vids)) * batch_s + k * batch_s
+                if due >= end:
+                    return
+                await asyncio.sleep(max(due - time.monotonic(), 0.0))
+                body = tracks[vid].next_body(n_batch)
+                sent = time.monotonic()
+                for attempt in range(5):
+                    try:
+                        r = await client.post(f"/v1/vessels/{vid}/telemetry", content=body, headers=headers)
+                    except httpx.TransportError as exc:
+                        failures[type(exc).__name__] = failures.get(type(exc).__name__, 0) + 1
+                        await asyncio.sleep(0.2)
+                        continue
+                    if r.status_code == 202:
+                        acked[vid] += r.json()["accepted"] + r.json()["duplicates"]
+                        break
+                    failures[str(r.status_code)] = failures.get(str(r.status_code), 0) + 1
+                    await asyncio.sleep(float(r.headers.get("retry-after", "0.2")))
+                latencies.append((sent - start, time.monotonic() - sent))
+                k += 1
+
+        async def monitor() -> None:
+            while time.monotonic() < end:
+                await on_sample(client, time.monotonic() - start)
+                await asyncio.sleep(min(5.0, max(end - time.monotonic(), 0.0)) or 0.01)
+
+        await asyncio.gather(monitor(), *(vessel(i, vid) for i, vid in enumerate(vids)))
+    return {"acked": acked, "latencies": latencies, "failures": failures, "n_batch": n_batch}
+
+
+def run_load(vessels: int = 100, rate_hz: float = 10.0, batch_s: float = 1.0, seconds: float = 300.0,
+             warmup_s: float = 30.0, workers: int = 2, sample_s: float = 5.0,
+             env: dict[str, str] | None = None) -> dict[str, Any]:
+    vids = [f"load-{i:03d}" for i in range(vessels)]
+    service_env = {"ASV_TWIN_WORKERS": str(workers), "ASV_TWIN_RATE_LIMIT_PER_S": "100", **(env or {})}
+    with running_service(vids, env=service_env) as svc:
+        admin = {"authorization": f"Bearer {svc.admin_token}"}
+        with httpx.Client(base_url=svc.url, timeout=60.0) as c:
+            for i, vid in enumerate(vids):
+                r = c.put(f"/v1/vessels/{vid}/route", json=route_for(Track(seed=i + 1, rate_hz=rate_hz)),
+                          headers={"authorization": f"Bearer {svc.tokens[vid]}"})
+                r.raise_for_status()
+        samples: list[dict[str, Any]] = []
+
+        async def on_sample(client: httpx.AsyncClient, t: float) -> None:
+            text = (await client.get("/metrics", headers=admin)).text
+            samples.append({"t": t, "rss_mb": tree_rss_mb(svc.proc.pid), **scrape(text)})
+
+        started = time.time()
+        cpu0, own0 = svc.cpu_seconds(), time.process_time()
+        result = asyncio.run(stream_fleet(svc.url, svc.tokens, rate_hz, batch_s, seconds, warmup_s, on_sample))
+        wall = time.time() - started
+        cpu1, own1 = svc.cpu_seconds(), time.process_time()
+        cpu = {k: (cpu1[k] - cpu0[k]) / wall for k in cpu1} | {"client": (own1 - own0) / wall}
+        with httpx.Client(base_url=svc.url, timeout=300.0, headers=admin) as c:
+            stored = {v["vessel_id"]: v["telemetry_count"] for v in c.get("/v1/vessels").json()}
+            twins = {vid: c.get(f"/v1/vessels/{vid}/twin").json() for vid in vids}
+            final = scrape(c.get("/metrics").text)
+            final["rss_mb"] = tree_rss_mb(svc.proc.pid)
+    lat = [x for t, x in result["latencies"] if t >= warmup_s]
+    measured = [s for s in samples if s["t"] >= warmup_s]
+    first = measured[0] if measured else samples[0]
+    half = [s for s in measured if s["t"] >= warmup_s + seconds / 2.0]
+    lags = [v for s in measured for v in s["lag"]]
+    lost = {vid: result["acked"][vid] - stored.get(vid, 0) for vid in vids}
+    staleness = [tw["t_s"] - tw["last_estimation_t_s"] for tw in twins.values()
+                 if tw.get("t_s") is not None and tw.get("last_estimation_t_s") is not None]
+    never = sum(1 for tw in twins.values() if tw.get("last_estimation_t_s") is None)
+    passes = final["counters"].get("asv_twin_worker_passes_total", 0.0) - first["counters"].get("asv_twin_worker_passes_total", 0.0)
+    span = max((samples[-1]["t"] if samples else 0.0) - first["t"], 1e-9)
+    rss = [s["rss_mb"] for s in measured] + [final["rss_mb"]]
+    report = {
+        "code": code_version(), "vessels": vessels, "rate_hz": rate_hz, "batch_s": batch_s, "seconds": seconds,
+        "warmup_s": warmup_s, "workers": workers, "wall_s": wall,
+        "samples_per_s": sum(result["acked"].values()) / (seconds + warmup_s),
+        "requests_per_s": len(result["latencies"]) / (seconds + warmup_s),
+        "latency_ms": {"p50": 1e3 * percentile(lat, 50), "p99": 1e3 * percentile(lat, 99), "max": 1e3 * max(lat, default=math.nan)},
+        "acked": sum(result["acked"].values()), "stored": sum(stored.get(v, 0) for v in vids),
+        "lost": sum(max(x, 0) for x in lost.values()), "failures": result["failures"],
+        "worker_delay_s": {"p50": histogram_quantile(first["buckets"], final["buckets"], 0.50),
+                           "p99": histogram_quantile(first["buckets"], final["buckets"], 0.99),
+                           "max_bucket": histogram_quantile(first["buckets"], final["buckets"], 1.0),
+                           "histogram": {("+Inf" if le == math.inf else f"{le:g}"): final["buckets"][le] - first["buckets"].get(le, 0.0)
+                                         for le in sorted(final["buckets"])}},
+        "unprocessed_vessel_time_s": {"p50": percentile(lags, 50), "p99": percentile(lags, 99), "max": max(lags, default=math.nan)},
+        "passes_per_s": passes / span,
+        "pass_compute_s_mean": ((final["counters"].get("asv_twin_worker_pass_seconds_sum", 0.0)
+                                 - first["counters"].get("asv_twin_worker_pass_seconds_sum", 0.0)) / passes) if passes else math.nan,
+        "cpu_cores": cpu,
+        "estimation_staleness_s": {"p50": percentile(staleness, 50), "max": max(staleness, default=math.nan),
+                                   "never_estimated": never},
+        "estimations_deferred": final["counters"].get("asv_twin_worker_estimations_deferred_total", 0.0),
+        "worker_faults": final["counters"].get("asv_twin_worker_faults_total", 0.0),
+        "rss_mb": {"after_warmup": first["rss_mb"], "peak": max(rss), "end": final["rss_mb"],
+                   "growth_second_half": (final["rss_mb"] - half[0]["rss_mb"]) if half else math.nan},
+        "timeline": [{"t": round(s["t"], 1), "rss_mb": round(s["rss_mb"], 1),
+                      "lag_max_s": round(max(s["lag"], default=0.0), 2)} for s in samples],
+    }
+    report["targets"] = {
+        "zero lost": report["lost"] == 0,
+        "p99 ingest < 50 ms": report["latency_ms"]["p99"] < 50.0,
+        "worker lag p99 < 2 s": report["worker_delay_s"]["p99"] <= 2.0,
+        "memory flat (< 10% growth over the second half)": report["rss_mb"]["growth_second_half"] < 0.1 * first["rss_mb"],
+    }
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--vessels", type=int, default=100)
+    ap.add_argument("--rate-hz", type=float, default=10.0)
+    ap.add_argument("--batch-s", type=float, default=1.0)
+    ap.add_argument("--seconds", type=float, default=300.0)
+    ap.add_argument("--warmup", type=float, default=30.0)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=Path("runs/bench/load.json"))
+    args = ap.parse_args(argv)
+    r = run_load(args.vessels, args.rate_hz, args.batch_s, args.seconds, args.warmup, args.workers)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(r, indent=2) + "\n")
+    print(markdown_table(
+        ["vessels x Hz", "samples/s", "req/s", "p50 / p99 / max ms", "lost", "worker lag p50 / p99 [s]",
+         "unprocessed vessel time p99 / max [s]", "passes/s", "estimation staleness p50 / max [s]",
+         "RSS warm / peak / end [MB]"],
+        [[f"{args.vessels} x {args.rate_hz:g}", r["samples_per_s"], r["requests_per_s"],
+          f"{r['latency_ms']['p50']:.1f} / {r['latency_ms']['p99']:.1f} / {r['latency_ms']['max']:.0f}", r["lost"],
+          f"<= {r['worker_delay_s']['p50']:g} / <= {r['worker_delay_s']['p99']:g}",
+          f"{r['unprocessed_vessel_time_s']['p99']:.1f} / {r['unprocessed_vessel_time_s']['max']:.1f}",
+          f"{r['passes_per_s']:.1f}",
+          f"{r['estimation_staleness_s']['p50']:.0f} / {r['estimation_staleness_s']['max']:.0f}",
+          f"{r['rss_mb']['after_warmup']:.0f} / {r['rss_mb']['peak']:.0f} / {r['rss_mb']['end']:.0f}"]]))
+    print(f"CPU (cores): " + ", ".join(f"{k} {v:.2f}" for k, v in r["cpu_cores"].items())
+          + f"; mean pass compute {r['pass_compute_s_mean'] * 1e3:.0f} ms")
+    print(f"failures: {r['failures'] or 'none'}; estimations put off: {r['estimations_deferred']:.0f}; "
+          f"worker faults: {r['worker_faults']:.0f}; RSS growth over the second half: {r['rss_mb']['growth_second_half']:.0f} MB")
+    for name, ok in r["targets"].items():
+        print(f"{'met' if ok else 'NOT MET'}: {name}")
+    print(f"(report in {args.out}; code {r['code']})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
