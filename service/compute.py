@@ -117,7 +117,8 @@ def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
     rev = update(previous, samples[:, 0], samples[:, 1:7], samples[:, 7:9], route=route, config=cfg,
                  drl_estimator=FailingEstimator(drl, vessel_id) if drl is not None else None,
                  weights_advisor=_weights_advisor(), registered=registered,
-                 allow_estimation=bool(job.get("allow_estimation", True)))
+                 allow_estimation=bool(job.get("allow_estimation", True)),
+                 force_estimation=bool(job.get("force_estimation", False)))
     out: dict[str, Any] = {"revision": None, "elapsed_s": 0.0, "solves": 0, "solver_failures": 0,
                            "prediction": None, "prediction_error": None}
     if rev is not None:

@@ -201,15 +201,20 @@ class TwinWorker:
             with self._lock:
                 due = [vid for vid, w in self._work.items() if self._due(vid, w, now)]
                 # estimations are the costly part of a pass (about 1 s against 50 ms): at most
-                # ``estimation_slots`` passes in flight may estimate, the vessels whose estimation
-                # was put off longest first; the other due passes track only, and stay due
+                # ``estimation_slots`` passes in flight may estimate, and together they take at
+                # most ``estimation_share`` of the time; the vessels whose estimation was put off
+                # longest go first. A due pass without a slot tracks only; its vessel keeps its
+                # place, and gets an estimation-only pass as soon as a slot is free (also when no
+                # new data came meanwhile)
                 free = self.estimation_slots - sum(w.estimating for w in self._work.values())
                 if now < self._next_estimation_at:
                     free = 0
-                wants = sorted((vid for vid in due if self._estimation_due(vid)),
+                waiting = [vid for vid, w in self._work.items() if w.deferred and not w.in_flight and vid not in due]
+                wants = sorted([vid for vid in due if self._estimation_due(vid)] + waiting,
                                key=lambda vid: -self._work[vid].deferred)
                 granted = set(wants[:max(free, 0)])
-                for vid in due:
+                catch_up = [vid for vid in waiting if vid in granted]
+                for vid in due + catch_up:
                     w = self._work[vid]
                     w.in_flight = True
                     w.last_pass_wall = w.dispatched_at = now
@@ -221,9 +226,10 @@ class TwinWorker:
                         self.metrics.inc("asv_twin_worker_estimations_deferred_total")
                 self.metrics.set("asv_twin_worker_queue", sum(w.in_flight for w in self._work.values()))
             # (a pass that is not due to estimate may still find drift and estimate at once)
-            for vid in sorted(due, key=lambda v: not self._work[v].estimating):
+            for vid in sorted(due + catch_up, key=lambda v: not self._work[v].estimating):
                 try:
-                    self._start_pass(vid, allow_estimation=self._work[vid].estimating or vid not in wants)
+                    self._start_pass(vid, allow_estimation=self._work[vid].estimating or vid not in wants,
+                                     force_estimation=vid in catch_up)
                 except Exception as exc:  # noqa: BLE001 - one vessel's fault stays with it
                     self._fault(vid, exc)
 
@@ -238,7 +244,7 @@ class TwinWorker:
         return bool(body.get("drift_detected")) or last_est is None or \
             w.last_t - last_est >= self.settings.estimation_interval_s
 
-    def _start_pass(self, vessel_id: str, allow_estimation: bool = True) -> None:
+    def _start_pass(self, vessel_id: str, allow_estimation: bool = True, force_estimation: bool = False) -> None:
         vessel = self.directory.vessel(vessel_id) if self.directory else self.repo.get_vessel(vessel_id)
         rev = self.directory.twin(vessel_id) if self.directory else self.repo.latest_revision(vessel_id)
         if vessel is None or rev is None:
@@ -255,7 +261,8 @@ class TwinWorker:
         s = self.settings
         job = {"vessel_id": vessel_id, "previous": rev["body"], "samples": samples, "route": vessel["route"], "registered": vessel["params"],
                "config": {"window_s": s.window_s, "estimation_interval_s": s.estimation_interval_s,
-                          "validation_s": s.validation_s}, "allow_estimation": allow_estimation}
+                          "validation_s": s.validation_s}, "allow_estimation": allow_estimation,
+               "force_estimation": force_estimation}
         fut = self._submit(self._pool, compute.twin_pass, job)
         fut.add_done_callback(lambda f, vid=vessel_id: self._finished.put((vid, f)))
 

@@ -266,7 +266,7 @@ def test_model_nan_estimator_and_nmpc_faults_stay_with_their_vessel(tmp_path):
                 assert post(svc, v, tokens[v], tracks[v].next_body(100)).status_code == 202
 
         def estimated(v: str) -> bool:
-            return any(r.get("estimator_errors") is not None and r["t_s"] and r["t_s"] > 65 for r in history(svc, v))
+            return any((r["last_estimation_t_s"] or 0.0) >= 60.0 for r in history(svc, v))
 
         wait_for(lambda: all(estimated(v) for v in ("f-ok", "f-est", "f-nmpc")), 180, "passes past the estimation")
         ok, est, nmpc = twin(svc, "f-ok"), twin(svc, "f-est"), twin(svc, "f-nmpc")

@@ -287,8 +287,8 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
     t_s = np.asarray(t_s, float)
     states = np.asarray(states, float).reshape(-1, 6)
     inputs = np.asarray(inputs, float).reshape(-1, 2)
-    if t_s.size < 2 or (previous.t_s is not None and t_s[-1] <= previous.t_s):
-        return None
+    if t_s.size < 2 or (previous.t_s is not None and t_s[-1] <= previous.t_s and not force_estimation):
+        return None  # nothing new (unless an estimation is asked for: one that was put off)
     start_t = t_s[-1] - cfg.window_s
     if previous.window_start_t_s is not None:  # drift: only what came after its onset
         start_t = max(start_t, previous.window_start_t_s)
