@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/ingest.py
 	$(PY) benchmarks/twin_latency.py
 	$(PY) benchmarks/drift.py
+	$(PY) benchmarks/load.py
 
 clean:
 	rm -rf $(VENV) runs data .pytest_cache

@@ -108,7 +108,7 @@ def route_for(track: Track) -> dict[str, Any]:
 
 
 async def stream_fleet(url: str, tokens: dict[str, str], rate_hz: float, batch_s: float, seconds: float,
-                       warmup_s: float, on_sample) -> dict[str, Any]:
+                       warmup_s: float, on_sample, sample_s: float = 5.0) -> dict[str, Any]:
     vids = list(tokens)
     n_batch = max(int(round(rate_hz * batch_s)), 1)
     tracks = {vid: Track(seed=i + 1, rate_hz=rate_hz) for i, vid in enumerate(vids)}
@@ -147,7 +147,7 @@ async def stream_fleet(url: str, tokens: dict[str, str], rate_hz: float, batch_s
         async def monitor() -> None:
             while time.monotonic() < end:
                 await on_sample(client, time.monotonic() - start)
-                await asyncio.sleep(min(5.0, max(end - time.monotonic(), 0.0)) or 0.01)
+                await asyncio.sleep(min(sample_s, max(end - time.monotonic(), 0.0)) or 0.01)
 
         await asyncio.gather(monitor(), *(vessel(i, vid) for i, vid in enumerate(vids)))
     return {"acked": acked, "latencies": latencies, "failures": failures, "n_batch": n_batch}
@@ -173,7 +173,7 @@ def run_load(vessels: int = 100, rate_hz: float = 10.0, batch_s: float = 1.0, se
 
         started = time.time()
         cpu0, own0 = svc.cpu_seconds(), time.process_time()
-        result = asyncio.run(stream_fleet(svc.url, svc.tokens, rate_hz, batch_s, seconds, warmup_s, on_sample))
+        result = asyncio.run(stream_fleet(svc.url, svc.tokens, rate_hz, batch_s, seconds, warmup_s, on_sample, sample_s))
         wall = time.time() - started
         cpu1, own1 = svc.cpu_seconds(), time.process_time()
         cpu = {k: (cpu1[k] - cpu0[k]) / wall for k in cpu1} | {"client": (own1 - own0) / wall}
@@ -216,6 +216,7 @@ def run_load(vessels: int = 100, rate_hz: float = 10.0, batch_s: float = 1.0, se
                                    "never_estimated": never},
         "estimations_deferred": final["counters"].get("asv_twin_worker_estimations_deferred_total", 0.0),
         "worker_faults": final["counters"].get("asv_twin_worker_faults_total", 0.0),
+        "revised_vessels": sum(1 for tw in twins.values() if tw["revision"] > 1),
         "rss_mb": {"after_warmup": first["rss_mb"], "peak": max(rss), "end": final["rss_mb"],
                    "growth_second_half": (final["rss_mb"] - half[0]["rss_mb"]) if half else math.nan},
         "timeline": [{"t": round(s["t"], 1), "rss_mb": round(s["rss_mb"], 1),

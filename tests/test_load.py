@@ -1,0 +1,27 @@
+"""The fleet load benchmark (benchmarks/load.py), short: 12 vessels x 10 Hz for 20 s with the
+online workers running. What must hold at any size holds here: nothing acknowledged is lost,
+every vessel is revised, the worker neither faults nor stalls. (The timing targets are measured
+by the full benchmark, not asserted here.)"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+
+from load import run_load  # noqa: E402
+
+
+def test_short_fleet_load_loses_nothing_and_keeps_every_vessel_revised():
+    r = run_load(vessels=12, rate_hz=10.0, batch_s=1.0, seconds=20.0, warmup_s=10.0, workers=2, sample_s=5.0)
+    assert r["acked"] == 12 * 10 * 30 and r["stored"] == r["acked"] and r["lost"] == 0
+    assert r["failures"] == {}
+    assert r["worker_faults"] == 0
+    # every vessel was revised during the run, and passes kept coming (one per vessel per 10 s)
+    assert r["revised_vessels"] == 12
+    assert r["passes_per_s"] > 0.5
+    count = r["worker_delay_s"]["histogram"]["+Inf"]
+    assert count >= 12
+    # memory did not run away (the service's processes: API, 2 twin workers, 1 prediction worker)
+    assert r["rss_mb"]["peak"] < 4000
