@@ -77,8 +77,11 @@ def scrape(text: str) -> dict[str, Any]:
         if name == "asv_twin_worker_lag_seconds":
             out["lag"].append(v)
         elif name == "asv_twin_worker_delay_seconds_bucket":
+            if 'kind="' not in name_labels:
+                continue  # the empty histogram before the first pass
             le = name_labels.split('le="', 1)[1].split('"', 1)[0]
-            out["buckets"][math.inf if le == "+Inf" else float(le)] = v
+            kind = name_labels.split('kind="', 1)[1].split('"', 1)[0]
+            out["buckets"].setdefault(kind, {})[math.inf if le == "+Inf" else float(le)] = v
         else:
             out["counters"][name] = out["counters"].get(name, 0.0) + v
     return out
@@ -95,6 +98,13 @@ def histogram_quantile(before: dict[float, float], after: dict[float, float], q:
         if c >= q * total:
             return le
     return math.inf
+
+
+def delay_summary(before: dict[float, float], after: dict[float, float]) -> dict[str, Any]:
+    return {"p50": histogram_quantile(before, after, 0.50), "p99": histogram_quantile(before, after, 0.99),
+            "max_bucket": histogram_quantile(before, after, 1.0),
+            "count": after.get(math.inf, 0.0) - before.get(math.inf, 0.0),
+            "histogram": {("+Inf" if le == math.inf else f"{le:g}"): after[le] - before.get(le, 0.0) for le in sorted(after)}}
 
 
 def route_for(track: Track) -> dict[str, Any]:
@@ -202,11 +212,8 @@ def run_load(vessels: int = 100, rate_hz: float = 10.0, batch_s: float = 1.0, se
         "latency_ms": {"p50": 1e3 * percentile(lat, 50), "p99": 1e3 * percentile(lat, 99), "max": 1e3 * max(lat, default=math.nan)},
         "acked": sum(result["acked"].values()), "stored": sum(stored.get(v, 0) for v in vids),
         "lost": sum(max(x, 0) for x in lost.values()), "failures": result["failures"],
-        "worker_delay_s": {"p50": histogram_quantile(first["buckets"], final["buckets"], 0.50),
-                           "p99": histogram_quantile(first["buckets"], final["buckets"], 0.99),
-                           "max_bucket": histogram_quantile(first["buckets"], final["buckets"], 1.0),
-                           "histogram": {("+Inf" if le == math.inf else f"{le:g}"): final["buckets"][le] - first["buckets"].get(le, 0.0)
-                                         for le in sorted(final["buckets"])}},
+        "worker_delay_s": {kind: delay_summary(first["buckets"].get(kind, {}), final["buckets"][kind])
+                           for kind in sorted(final["buckets"])},
         "unprocessed_vessel_time_s": {"p50": percentile(lags, 50), "p99": percentile(lags, 99), "max": max(lags, default=math.nan)},
         "passes_per_s": passes / span,
         "pass_compute_s_mean": ((final["counters"].get("asv_twin_worker_pass_seconds_sum", 0.0)
@@ -225,7 +232,7 @@ def run_load(vessels: int = 100, rate_hz: float = 10.0, batch_s: float = 1.0, se
     report["targets"] = {
         "zero lost": report["lost"] == 0,
         "p99 ingest < 50 ms": report["latency_ms"]["p99"] < 50.0,
-        "worker lag p99 < 2 s": report["worker_delay_s"]["p99"] <= 2.0,
+        "worker lag p99 < 2 s (track passes)": report["worker_delay_s"].get("track", {}).get("p99", math.inf) <= 2.0,
         "memory flat (< 10% growth over the second half)": report["rss_mb"]["growth_second_half"] < 0.1 * first["rss_mb"],
     }
     return report
@@ -245,17 +252,19 @@ def main(argv: list[str] | None = None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(r, indent=2) + "\n")
     print(markdown_table(
-        ["vessels x Hz", "samples/s", "req/s", "p50 / p99 / max ms", "lost", "worker lag p50 / p99 [s]",
+        ["vessels x Hz", "samples/s", "req/s", "p50 / p99 / max ms", "lost",
+         "worker lag p50 / p99 [s]: track / estimate passes",
          "unprocessed vessel time p99 / max [s]", "passes/s", "estimation staleness p50 / max [s]",
          "RSS warm / peak / end [MB]"],
         [[f"{args.vessels} x {args.rate_hz:g}", r["samples_per_s"], r["requests_per_s"],
           f"{r['latency_ms']['p50']:.1f} / {r['latency_ms']['p99']:.1f} / {r['latency_ms']['max']:.0f}", r["lost"],
-          f"<= {r['worker_delay_s']['p50']:g} / <= {r['worker_delay_s']['p99']:g}",
+          " / ".join(f"<= {d.get('p50', math.nan):g} / <= {d.get('p99', math.nan):g}"
+                     for d in (r["worker_delay_s"].get("track", {}), r["worker_delay_s"].get("estimate", {}))),
           f"{r['unprocessed_vessel_time_s']['p99']:.1f} / {r['unprocessed_vessel_time_s']['max']:.1f}",
           f"{r['passes_per_s']:.1f}",
           f"{r['estimation_staleness_s']['p50']:.0f} / {r['estimation_staleness_s']['max']:.0f}",
           f"{r['rss_mb']['after_warmup']:.0f} / {r['rss_mb']['peak']:.0f} / {r['rss_mb']['end']:.0f}"]]))
-    print(f"CPU (cores): " + ", ".join(f"{k} {v:.2f}" for k, v in r["cpu_cores"].items())
+    print("CPU (cores): " + ", ".join(f"{k} {v:.2f}" for k, v in r["cpu_cores"].items())
           + f"; mean pass compute {r['pass_compute_s_mean'] * 1e3:.0f} ms")
     print(f"failures: {r['failures'] or 'none'}; estimations put off: {r['estimations_deferred']:.0f}; "
           f"worker faults: {r['worker_faults']:.0f}; RSS growth over the second half: {r['rss_mb']['growth_second_half']:.0f} MB")

@@ -17,7 +17,9 @@ _HELP = {
     "asv_twin_worker_pass_seconds_sum": ("counter", "compute time of online-twin passes"),
     "asv_twin_worker_lag_seconds": ("gauge", "vessel time between the newest stored sample and the newest revision"),
     "asv_twin_worker_queue": ("gauge", "vessels waiting for or in a worker pass"),
-    "asv_twin_worker_delay_seconds": ("histogram", "wall time from a vessel's pass falling due to its revision"),
+    "asv_twin_worker_delay_seconds": ("histogram", "wall time from a vessel's pass falling due to its revision, by "
+                                                   "kind: track (drift check, disturbance, weights) or estimate "
+                                                   "(also a new model fit)"),
     "asv_twin_worker_estimations_deferred_total": ("counter", "due estimations put off to a later pass (the "
                                                               "estimation slots were busy)"),
     "asv_twin_revisions_total": ("counter", "twin revisions published"),
@@ -58,16 +60,17 @@ class Metrics:
         with self._lock:
             self._values[name][key] = float(value)
 
-    def observe(self, name: str, value: float, buckets: tuple[float, ...]) -> None:
+    def observe(self, name: str, value: float, buckets: tuple[float, ...], **labels: str) -> None:
         """A histogram (``name_bucket{le=...}``, ``name_sum``, ``name_count``)."""
+        base = tuple(sorted(labels.items()))
         with self._lock:
             series = self._values[name + "_bucket"]
             for le in (*buckets, float("inf")):  # cumulative, every bucket present
-                key = (("le", "+Inf" if le == float("inf") else f"{le:g}"),)
+                key = tuple(sorted((*base, ("le", "+Inf" if le == float("inf") else f"{le:g}"))))
                 series[key] = series.get(key, 0.0) + (1.0 if value <= le else 0.0)
             for suffix, v in (("_sum", value), ("_count", 1.0)):
                 s = self._values[name + suffix]
-                s[()] = s.get((), 0.0) + v
+                s[base] = s.get(base, 0.0) + v
 
     def remove(self, name: str, **labels: str) -> None:
         key = tuple(sorted(labels.items()))
@@ -90,10 +93,16 @@ class Metrics:
                 lines.append(f"# TYPE {name} {kind}")
                 if kind == "histogram":
                     buckets = self._values.get(f"{name}_bucket") or {(("le", "+Inf"),): 0.0}
-                    for key, value in sorted(buckets.items(), key=lambda kv: float(dict(kv[0])["le"])):
+
+                    def order(kv):
+                        labels = dict(kv[0])
+                        return sorted((k, v) for k, v in labels.items() if k != "le"), float(labels["le"])
+
+                    for key, value in sorted(buckets.items(), key=order):
                         lines.append(f"{name}_bucket{_labels(dict(key))} {value:.17g}")
                     for suffix in ("_sum", "_count"):
-                        lines.append(f"{name}{suffix} {(self._values.get(name + suffix) or {}).get((), 0.0):.17g}")
+                        for key, value in sorted((self._values.get(name + suffix) or {(): 0.0}).items()):
+                            lines.append(f"{name}{suffix}{_labels(dict(key))} {value:.17g}")
                     continue
                 series = self._values.get(name) or {(): 0.0}
                 for key, value in sorted(series.items()):

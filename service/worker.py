@@ -315,7 +315,8 @@ class TwinWorker:
                 w = self._work.get(vessel_id)
                 if w is not None:
                     now = time.monotonic()
-                    self.metrics.observe("asv_twin_worker_delay_seconds", now - w.dispatched_at, DELAY_BUCKETS_S)
+                    self.metrics.observe("asv_twin_worker_delay_seconds", now - w.dispatched_at, DELAY_BUCKETS_S,
+                                         kind="estimate" if result.get("estimated") else "track")
                     if result.get("estimated"):
                         share = self.settings.estimation_share
                         self._next_estimation_at = max(self._next_estimation_at,

@@ -21,7 +21,6 @@ def test_short_fleet_load_loses_nothing_and_keeps_every_vessel_revised():
     # every vessel was revised during the run, and passes kept coming (one per vessel per 10 s)
     assert r["revised_vessels"] == 12
     assert r["passes_per_s"] > 0.5
-    count = r["worker_delay_s"]["histogram"]["+Inf"]
-    assert count >= 12
+    assert r["worker_delay_s"]["track"]["count"] >= 12
     # memory did not run away (the service's processes: API, 2 twin workers, 1 prediction worker)
     assert r["rss_mb"]["peak"] < 4000
