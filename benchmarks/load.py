@@ -1,6 +1,6 @@
 """Fleet load: N vessels streaming telemetry in real time, with the online workers running.
 
-Starts the service (its own temp data dir, default settings: rate limits on, 2 worker processes),
+Starts the service (its own temp data dir, default settings: rate limits on, 3 worker processes),
 registers N vessels with a route each and streams synthetic Telemetron telemetry for each at
 ``--rate-hz``, posted as one batch every ``--batch-s`` seconds per vessel (a gateway's batching),
 the vessels' phases spread over the period, all from one asyncio client. Every ``--sample-s`` it
@@ -15,7 +15,7 @@ reads the service's memory (RSS of its process tree) and /metrics. Reports:
 * memory: RSS after warm-up, peak, at the end, and its growth over the second half of the run.
 
     .venv/bin/python benchmarks/load.py [--vessels 100] [--rate-hz 10] [--batch-s 1] [--seconds 300]
-        [--warmup 30] [--workers 2] [--out runs/bench/load.json]
+        [--warmup 30] [--workers 3] [--out runs/bench/load.json]
 
 Targets (issue 5): zero lost, p99 ingest latency < 50 ms, worker lag (delay) p99 < 2 s, memory flat.
 """
@@ -164,7 +164,7 @@ async def stream_fleet(url: str, tokens: dict[str, str], rate_hz: float, batch_s
 
 
 def run_load(vessels: int = 100, rate_hz: float = 10.0, batch_s: float = 1.0, seconds: float = 300.0,
-             warmup_s: float = 30.0, workers: int = 2, sample_s: float = 5.0,
+             warmup_s: float = 30.0, workers: int = 3, sample_s: float = 5.0,
              env: dict[str, str] | None = None) -> dict[str, Any]:
     vids = [f"load-{i:03d}" for i in range(vessels)]
     service_env = {"ASV_TWIN_WORKERS": str(workers), "ASV_TWIN_RATE_LIMIT_PER_S": "100", **(env or {})}
@@ -245,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch-s", type=float, default=1.0)
     ap.add_argument("--seconds", type=float, default=300.0)
     ap.add_argument("--warmup", type=float, default=30.0)
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=3)
     ap.add_argument("--out", type=Path, default=Path("runs/bench/load.json"))
     args = ap.parse_args(argv)
     r = run_load(args.vessels, args.rate_hz, args.batch_s, args.seconds, args.warmup, args.workers)

@@ -30,7 +30,7 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = 8000
     #: processes that run the online twin (estimators, policies); prediction requests get one more
-    workers: int = Field(2, ge=1, le=16)
+    workers: int = Field(3, ge=1, le=16)
     weights_policy: Path | None = REPO_MODELS / "weights-disturbances.zip"
     model_policy: Path | None = REPO_MODELS / "model-drift.zip"
     #: vessel-time seconds of new telemetry that trigger a worker pass

@@ -83,8 +83,9 @@ class TwinWorker:
         # from the API (spawned processes inherit the environment; it must be set before they start)
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, "1")
-        #: passes in flight that may estimate: one process is always left for the light passes
-        self.estimation_slots = max(settings.workers - 1, 1)
+        #: passes in flight that may estimate (one in three processes, at least one): the other
+        #: processes are left for the light passes
+        self.estimation_slots = max(settings.workers // 3, 1)
         # ... and together they use at most ``estimation_share`` of the worker time: after an
         # estimation of e s the next may start (1 / share - 1) e later (no wait when share is 1)
         self._next_estimation_at = 0.0

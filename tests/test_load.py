@@ -14,7 +14,7 @@ from load import run_load  # noqa: E402
 
 
 def test_short_fleet_load_loses_nothing_and_keeps_every_vessel_revised():
-    r = run_load(vessels=12, rate_hz=10.0, batch_s=1.0, seconds=20.0, warmup_s=10.0, workers=2, sample_s=5.0)
+    r = run_load(vessels=12, rate_hz=10.0, batch_s=1.0, seconds=20.0, warmup_s=10.0, workers=3, sample_s=5.0)
     assert r["acked"] == 12 * 10 * 30 and r["stored"] == r["acked"] and r["lost"] == 0
     assert r["failures"] == {}
     assert r["worker_faults"] == 0
@@ -22,5 +22,5 @@ def test_short_fleet_load_loses_nothing_and_keeps_every_vessel_revised():
     assert r["revised_vessels"] == 12
     assert r["passes_per_s"] > 0.5
     assert r["worker_delay_s"]["track"]["count"] >= 12
-    # memory did not run away (the service's processes: API, 2 twin workers, 1 prediction worker)
+    # memory did not run away (the service's processes: API, 3 twin workers, 1 prediction worker)
     assert r["rss_mb"]["peak"] < 4000
