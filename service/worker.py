@@ -214,6 +214,8 @@ class TwinWorker:
                 wants = sorted([vid for vid in due if self._estimation_due(vid)] + waiting,
                                key=lambda vid: -self._work[vid].deferred)
                 granted = set(wants[:max(free, 0)])
+                # slots left over go to the other due passes: they may estimate if they find drift
+                granted |= set([vid for vid in due if vid not in wants][:max(free - len(granted), 0)])
                 catch_up = [vid for vid in waiting if vid in granted]
                 for vid in due + catch_up:
                     w = self._work[vid]
@@ -226,11 +228,11 @@ class TwinWorker:
                         w.deferred += 1
                         self.metrics.inc("asv_twin_worker_estimations_deferred_total")
                 self.metrics.set("asv_twin_worker_queue", sum(w.in_flight for w in self._work.values()))
-            # (a pass that is not due to estimate may still find drift and estimate at once)
+            # (only a pass with a slot estimates: one without that finds drift flags it, and the
+            # vessel's next pass asks for a slot)
             for vid in sorted(due + catch_up, key=lambda v: not self._work[v].estimating):
                 try:
-                    self._start_pass(vid, allow_estimation=self._work[vid].estimating or vid not in wants,
-                                     force_estimation=vid in catch_up)
+                    self._start_pass(vid, allow_estimation=self._work[vid].estimating, force_estimation=vid in catch_up)
                 except Exception as exc:  # noqa: BLE001 - one vessel's fault stays with it
                     self._fault(vid, exc)
 
