@@ -33,7 +33,7 @@ class Settings(BaseSettings):
     workers: int = Field(3, ge=1, le=16)
     weights_policy: Path | None = REPO_MODELS / "weights-disturbances.zip"
     model_policy: Path | None = REPO_MODELS / "model-drift.zip"
-    #: vessel-time seconds of new telemetry that trigger a worker pass
+    #: a worker pass per vessel every this many seconds of vessel time (each vessel at its own phase)
     update_interval_s: float = Field(10.0, gt=0)
     #: niceness of the worker processes (the API's requests go first)
     worker_nice: int = Field(10, ge=0, le=19)
