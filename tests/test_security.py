@@ -159,18 +159,20 @@ def test_tokens_are_stored_hashed(service, fleet):
 
 
 def test_rate_limits_answer_429_with_retry_after(tmp_path):
-    env = {"ASV_TWIN_RATE_LIMIT_PER_S": "2", "ASV_TWIN_RATE_LIMIT_BURST": "5",
-           "ASV_TWIN_AUTH_FAILURES_PER_S": "0.5", "ASV_TWIN_AUTH_FAILURES_BURST": "3"}
+    # slow refills (a token every 4 s, 5 s), so that a slow machine does not refill a bucket
+    # between the requests that empty it and the ones that must find it empty
+    env = {"ASV_TWIN_RATE_LIMIT_PER_S": "0.25", "ASV_TWIN_RATE_LIMIT_BURST": "5",
+           "ASV_TWIN_AUTH_FAILURES_PER_S": "0.2", "ASV_TWIN_AUTH_FAILURES_BURST": "3"}
     with LocalService(tmp_path / "svc", env=env) as svc:
         admin = {"Authorization": f"Bearer {svc.admin_token}"}
         token = httpx.post(f"{svc.url}/v1/vessels", json={"vessel_id": "rl-a"}, headers=admin).json()["gateway_token"]
         gw = {"Authorization": f"Bearer {token}"}
         codes = [httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=gw).status_code for _ in range(8)]
-        assert codes[:4] == [200] * 4 and 429 in codes[4:]
+        assert codes == [200] * 5 + [429] * 3
         r = httpx.get(f"{svc.url}/v1/vessels/rl-a/twin", headers=gw)
         assert r.status_code == 429 and r.json()["message"].startswith("authorization: rate limit")
         wait = int(r.headers["retry-after"])
-        assert 1 <= wait <= 2
+        assert 1 <= wait <= 4
         # another token has its own bucket
         assert httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=admin).status_code == 200
         # the stream is limited by the same bucket
