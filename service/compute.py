@@ -99,9 +99,11 @@ def warm_up() -> bool:
 
 
 def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
-    """job: ``previous`` (TwinRevision dict), ``samples`` (n, 9: t x y psi u v r tau_u tau_r),
-    ``route`` (dict or None), ``registered`` (the clean-hull params dict), ``config`` (TwinConfig
-    fields), ``prediction_horizon``."""
+    """job: ``vessel_id``, ``previous`` (TwinRevision dict), ``samples`` (n, 9: t x y psi u v r
+    tau_u tau_r), ``route`` (dict or None), ``registered`` (the clean-hull params dict), ``config``
+    (TwinConfig fields), ``prediction_horizon``, ``allow_estimation`` / ``force_estimation`` (the
+    scheduler's estimation budget). Returns the revision (or None), whether it estimated, the
+    prediction or why there is none, the compute time."""
     from service.faults import FailingEstimator
     from twin_core.twin import TwinConfig, TwinRevision, update
     from twin_core.vessel import VesselParams
