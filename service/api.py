@@ -91,11 +91,12 @@ async def admin(who: Annotated[Principal, Depends(principal)]) -> Principal:
     return who
 
 
-def authorize(svc: Services, request: Request, vessel_id: str, write: bool = False) -> tuple[Principal, dict[str, Any]]:
+def authorize(svc: Services, token: str | None, client: str | None, vessel_id: str,
+              write: bool = False) -> tuple[Principal, dict[str, Any]]:
     """The principal and the vessel, if this token may read (or ``write``) it: 401 without a
     valid token, 422 for an id that cannot be one, 403 for another vessel's token or a read-only
     token writing (whether or not that vessel exists), 404 if unknown."""
-    who = identify(svc, _bearer(request.headers.get("authorization")), _client(request))
+    who = identify(svc, token, client)
     if not _VESSEL_ID.match(vessel_id):
         raise FieldError(422, "vessel_id", f"{vessel_id[:80]!r} is not a vessel id (1-64 of A-Z a-z 0-9 _ . -, "
                                            "a letter or digit first)")
@@ -109,12 +110,17 @@ def authorize(svc: Services, request: Request, vessel_id: str, write: bool = Fal
     return who, vessel
 
 
+def authorize_request(request: Request, vessel_id: str, write: bool = False) -> tuple[Principal, dict[str, Any]]:
+    return authorize(request.app.state.services, _bearer(request.headers.get("authorization")), _client(request),
+                     vessel_id, write)
+
+
 async def vessel_access(vessel_id: VesselId, request: Request) -> dict[str, Any]:
-    return authorize(request.app.state.services, request, vessel_id)[1]
+    return authorize_request(request, vessel_id)[1]
 
 
 async def vessel_write(vessel_id: VesselId, request: Request) -> tuple[Principal, dict[str, Any]]:
-    return authorize(request.app.state.services, request, vessel_id, write=True)
+    return authorize_request(request, vessel_id, write=True)
 
 
 Vessel = Annotated[dict[str, Any], Depends(vessel_access)]
@@ -271,7 +277,7 @@ async def post_telemetry(vessel_id: VesselId, request: Request) -> Any:
     """A batch of samples, validated whole and stored durably before the 202 (idempotent on t).
     The body is parsed here rather than by the framework: this is the hot path."""
     svc: Services = request.app.state.services
-    _who, vessel = authorize(svc, request, vessel_id, write=True)
+    _who, vessel = authorize_request(request, vessel_id, write=True)
     content_type = request.headers.get("content-type", "")
     if content_type.split(";")[0].strip().lower() != "application/json":
         raise FieldError(415, "content-type", f"must be application/json, got {content_type[:80]!r}")
@@ -291,8 +297,9 @@ async def post_telemetry(vessel_id: VesselId, request: Request) -> Any:
     except UnknownVessel as exc:
         raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} is not registered") from exc
     except Exception as exc:  # noqa: BLE001 - a store that cannot write now: nothing acknowledged
-        svc.metrics.inc("asv_twin_store_errors_total", reason=store_error_reason(exc))
-        raise FieldError(503, "store", f"the store could not take the batch ({store_error_reason(exc)}: "
+        reason = store_error_reason(exc)
+        svc.metrics.inc("asv_twin_store_errors_total", reason=reason)
+        raise FieldError(503, "store", f"the store could not take the batch ({reason}: "
                                        f"{str(exc)[:200]}); nothing was stored, send it again",
                          headers={"Retry-After": "1"}) from exc
     svc.metrics.inc("asv_twin_samples_ingested_total", result.accepted)
@@ -321,7 +328,7 @@ def _twin_out(svc: Services, vessel_id: str, rev: dict[str, Any]) -> dict[str, A
             responses={304: {"description": "the revision named in If-None-Match is still the latest"}})
 async def get_twin(vessel_id: VesselId, request: Request) -> Any:
     svc: Services = request.app.state.services
-    authorize(svc, request, vessel_id)
+    authorize_request(request, vessel_id)
     rev = _latest(svc, vessel_id)
     etag = f'"{rev["revision"]}"'
     if_none_match = request.headers.get("if-none-match")
@@ -382,13 +389,7 @@ async def stream(websocket: WebSocket, vessel_id: str) -> None:
     # 4422, 4429): a browser's WebSocket sees close codes, never the status of a refused handshake
     refusal = None
     try:
-        who = identify(svc, token, _client(websocket))
-        if not _VESSEL_ID.match(vessel_id):
-            raise FieldError(422, "vessel_id", "not a vessel id")
-        if not who.may_read(vessel_id):
-            raise FieldError(403, "authorization", f"this token is not for vessel {vessel_id!r}")
-        if svc.directory.vessel(vessel_id) is None:
-            raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} is not registered")
+        authorize(svc, token, _client(websocket), vessel_id)
     except FieldError as exc:
         refusal = (4000 + exc.status_code, f"{exc.field}: {exc.detail}"[:120])
     await websocket.accept()

@@ -77,11 +77,11 @@ class TelemetryWriter:
                     nxt = self._queue.get_nowait()
                 except queue.Empty:
                     break
-                if nxt is None or nxt[0] != "telemetry":
-                    pending = nxt if nxt is not None else None
-                    if nxt is None:
-                        self._commit(group)
-                        return
+                if nxt is None:  # closing: commit what is here, then stop
+                    self._commit(group)
+                    return
+                if nxt[0] != "telemetry":  # a call: after this group
+                    pending = nxt
                     break
                 group.append((nxt[1], nxt[2]))
             self._commit(group)

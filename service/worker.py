@@ -33,6 +33,7 @@ from service.repository import Repository
 from service.rerun_sink import RerunSink
 from service.settings import Settings
 from service.stream import StreamHub
+from twin_core.twin import estimation_due
 
 log = logging.getLogger("asv_twin.worker")
 
@@ -244,9 +245,8 @@ class TwinWorker:
         if rev is None or w.last_t is None:
             return False
         body = rev["body"]
-        last_est = body.get("last_estimation_t_s")
-        return bool(body.get("drift_detected")) or last_est is None or \
-            w.last_t - last_est >= self.settings.estimation_interval_s
+        return bool(body.get("drift_detected")) or estimation_due(body.get("last_estimation_t_s"), w.last_t,
+                                                                  self.settings.estimation_interval_s)
 
     def _start_pass(self, vessel_id: str, allow_estimation: bool = True, force_estimation: bool = False) -> None:
         vessel = self.directory.vessel(vessel_id) if self.directory else self.repo.get_vessel(vessel_id)

@@ -345,7 +345,7 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
                 window_start = None
         pending = None
 
-    due = last_est is None or window.t_s[-1] - last_est >= cfg.estimation_interval_s
+    due = estimation_due(last_est, float(window.t_s[-1]), cfg.estimation_interval_s)
     if drift and window_start is not None:
         window = decimate(*_since(t_s, states, inputs, window_start), cfg.estimation_rate_hz)
         span = float(window.t_s[-1] - window.t_s[0])
@@ -421,6 +421,12 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
         prediction_error=prediction, drift_detected=bool(drift), t_s=float(t_s[-1]), last_estimation_t_s=last_est,
         reference_error_m=reference_next, window_start_t_s=window_start, candidates=candidates, pending=pending,
     )
+
+
+def estimation_due(last_estimation_t_s: float | None, t_s: float, interval_s: float) -> bool:
+    """An estimation interval has passed since the last estimation, or there was none yet (a
+    pass also estimates on drift)."""
+    return last_estimation_t_s is None or t_s - last_estimation_t_s >= interval_s
 
 
 def _since(t_s: np.ndarray, states: np.ndarray, inputs: np.ndarray, t0: float):
