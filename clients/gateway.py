@@ -58,13 +58,28 @@ class _Endpoints:
     """Request specs, one per endpoint (shared by the sync and the async client)."""
 
     @staticmethod
-    def register(vessel_id: str, name: str | None = None, params: dict[str, float] | None = None) -> _Request:
+    def register(vessel_id: str, name: str | None = None, params: dict[str, float] | None = None,
+                 origin: tuple[float, float] | None = None) -> _Request:
         body: dict[str, Any] = {"vessel_id": vessel_id, "model": "telemetron"}
         if name is not None:
             body["name"] = name
         if params is not None:
             body["params"] = params
+        if origin is not None:
+            body["origin"] = {"lat": float(origin[0]), "lon": float(origin[1])}
         return _Request("POST", "/v1/vessels", json=body, ok=(201,))
+
+    @staticmethod
+    def set_origin(vessel_id: str, lat_deg: float, lon_deg: float) -> _Request:
+        return _Request("PUT", f"/v1/vessels/{vessel_id}/origin", json={"lat": float(lat_deg), "lon": float(lon_deg)})
+
+    @staticmethod
+    def post_targets(vessel_id: str, targets: Sequence[dict[str, Any]]) -> _Request:
+        return _Request("POST", f"/v1/vessels/{vessel_id}/targets", json={"targets": list(targets)}, ok=(202,))
+
+    @staticmethod
+    def get_targets(vessel_id: str) -> _Request:
+        return _Request("GET", f"/v1/vessels/{vessel_id}/targets")
 
     @staticmethod
     def list_vessels() -> _Request:
@@ -196,8 +211,18 @@ class GatewayClient:
         return _result(req, response)
 
     # endpoints
-    def register(self, vessel_id: str, name: str | None = None, params: dict[str, float] | None = None) -> dict[str, Any]:
-        return self._call(_Endpoints.register(vessel_id, name, params))
+    def register(self, vessel_id: str, name: str | None = None, params: dict[str, float] | None = None,
+                 origin: tuple[float, float] | None = None) -> dict[str, Any]:
+        return self._call(_Endpoints.register(vessel_id, name, params, origin))
+
+    def set_origin(self, vessel_id: str, lat_deg: float, lon_deg: float) -> dict[str, Any]:
+        return self._call(_Endpoints.set_origin(vessel_id, lat_deg, lon_deg))
+
+    def post_targets(self, vessel_id: str, targets: Sequence[dict[str, Any]]) -> dict[str, Any]:
+        return self._call(_Endpoints.post_targets(vessel_id, targets))
+
+    def get_targets(self, vessel_id: str) -> dict[str, Any]:
+        return self._call(_Endpoints.get_targets(vessel_id))
 
     def list_vessels(self) -> list[dict[str, Any]]:
         return self._call(_Endpoints.list_vessels())
@@ -305,8 +330,18 @@ class AsyncGatewayClient:
             break
         return _result(req, response)
 
-    async def register(self, vessel_id: str, name: str | None = None, params: dict[str, float] | None = None) -> dict[str, Any]:
-        return await self._call(_Endpoints.register(vessel_id, name, params))
+    async def register(self, vessel_id: str, name: str | None = None, params: dict[str, float] | None = None,
+                       origin: tuple[float, float] | None = None) -> dict[str, Any]:
+        return await self._call(_Endpoints.register(vessel_id, name, params, origin))
+
+    async def set_origin(self, vessel_id: str, lat_deg: float, lon_deg: float) -> dict[str, Any]:
+        return await self._call(_Endpoints.set_origin(vessel_id, lat_deg, lon_deg))
+
+    async def post_targets(self, vessel_id: str, targets: Sequence[dict[str, Any]]) -> dict[str, Any]:
+        return await self._call(_Endpoints.post_targets(vessel_id, targets))
+
+    async def get_targets(self, vessel_id: str) -> dict[str, Any]:
+        return await self._call(_Endpoints.get_targets(vessel_id))
 
     async def list_vessels(self) -> list[dict[str, Any]]:
         return await self._call(_Endpoints.list_vessels())
