@@ -9,20 +9,24 @@ import time
 import uuid
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Header, HTTPException, Path, Query, Request, Response, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response, WebSocket, WebSocketDisconnect
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pydantic import ValidationError
 from sqlalchemy.exc import IntegrityError
 
 from service.app import Services
+from service.errors import FieldError
 from service.auth import Principal, hash_token, new_gateway_token, new_read_token
 from service.ratelimit import RateLimiter
 from service.repository import UnknownVessel, store_error_reason
-from service.schemas import (VESSEL_ID_PATTERN, ErrorOut, GatewayTokenOut, IngestResponse, Page, PredictionOut,
-                             ReadTokenCreate, ReadTokenCreated, ReadTokenOut, RouteIn, TelemetryBatch, TelemetryPage,
-                             TwinOut, VesselCreate, VesselCreated, VesselOut, WeightsOut)
+from service.positions import add_latlon, latlon_of_states, ned_positions, origin_of
+from service.schemas import (VESSEL_ID_PATTERN, ErrorOut, GatewayTokenOut, IngestResponse, OriginIn, Page, PredictionOut,
+                             ReadTokenCreate, ReadTokenCreated, ReadTokenOut, RouteIn, TargetsAck, TargetsIn, TargetsOut,
+                             TelemetryBatch, TelemetryPage, TwinOut, VesselCreate, VesselCreated, VesselOut, WeightsOut)
+from service.targets import active_ships, is_active
 from service.worker import twin_message
+from twin_core.geodesy import Origin, reexpress
 from twin_core.guidance import Route
 from twin_core.twin import TwinRevision
 from twin_core.vessel import VesselParams
@@ -37,14 +41,6 @@ router = APIRouter(responses=ERRORS)
 
 VesselId = Annotated[str, Path(pattern=VESSEL_ID_PATTERN, description="1-64 of A-Z a-z 0-9 _ . - (a letter or digit first)")]
 _VESSEL_ID = re.compile(VESSEL_ID_PATTERN)
-
-
-class FieldError(HTTPException):
-    """An HTTP refusal that names the part of the request at fault (``field``)."""
-
-    def __init__(self, status: int, field: str, reason: str, headers: dict[str, str] | None = None) -> None:
-        super().__init__(status, reason, headers=headers)
-        self.field = field
 
 
 async def services(request: Request) -> Services:
@@ -132,8 +128,14 @@ def _vessel_out(svc: Services, v: dict[str, Any]) -> dict[str, Any]:
     count, last_t = svc.repo.telemetry_stats(v["vessel_id"])
     rev = svc.repo.latest_revision(v["vessel_id"])
     return {"vessel_id": v["vessel_id"], "name": v["name"], "model": v["model"], "params": v["params"],
-            "route": v["route"], "created_at": v["created_at"], "telemetry_count": count, "last_t": last_t,
-            "revision": rev["revision"] if rev else None}
+            "route": v["route"], "origin": v.get("origin"), "created_at": v["created_at"], "telemetry_count": count,
+            "last_t": last_t, "revision": rev["revision"] if rev else None}
+
+
+def _origin_lock(svc: Services, vessel_id: str) -> asyncio.Lock:
+    """Held from reading a vessel's origin to storing what was converted with it, and while the
+    origin changes: a lat/lon batch is never stored in a frame that was just replaced."""
+    return svc.origin_locks.setdefault(vessel_id, asyncio.Lock())
 
 
 def _latest(svc: Services, vessel_id: str) -> dict[str, Any]:
@@ -170,7 +172,8 @@ def create_vessel(body: VesselCreate, svc: Svc, _admin: Annotated[Principal, Dep
     token = new_gateway_token()
     try:
         v = svc.repo.create_vessel(body.vessel_id, body.name, body.model, model.to_dict(), hash_token(token),
-                                   TwinRevision.initial(model).to_dict())
+                                   TwinRevision.initial(model).to_dict(),
+                                   body.origin.model_dump() if body.origin is not None else None)
     except IntegrityError as exc:
         raise FieldError(409, "vessel_id", f"vessel {body.vessel_id!r} already exists") from exc
     svc.directory.put_vessel(v)
@@ -210,8 +213,33 @@ def put_route(body: RouteIn, access: WritableVessel, svc: Svc) -> dict[str, Any]
     svc.repo.set_route(vessel["vessel_id"], route.to_dict())
     updated = svc.repo.get_vessel(vessel["vessel_id"])
     svc.directory.put_vessel(updated)
-    svc.rerun.submit(vessel["vessel_id"], "route", route.to_dict())
+    svc.rerun.submit(vessel["vessel_id"], "route", {**route.to_dict(), "origin": updated.get("origin")})
     return _vessel_out(svc, updated)
+
+
+@router.put("/v1/vessels/{vessel_id}/origin", response_model=VesselOut)
+async def put_origin(vessel_id: VesselId, body: OriginIn, request: Request) -> dict[str, Any]:
+    """Where the vessel's NED frame is (the admin or the vessel's gateway). A vessel without an
+    origin gets one: its x/y stay as they are and gain lat/lon. A vessel that had one is moved to
+    the new frame: its stored telemetry, route and targets are re-expressed about the new origin
+    (the same points on the water), so that lat/lon in and out stay right."""
+    svc: Services = request.app.state.services
+    who, vessel = authorize_request(request, vessel_id, write=True)
+    if who.role not in ("admin", "gateway"):
+        raise FieldError(403, "authorization", "a read-only token cannot change the origin")
+    new = Origin(body.lat, body.lon)
+    async with _origin_lock(svc, vessel_id):
+        old = origin_of(svc.directory.vessel(vessel_id) or vessel)
+        move = None if old is None or old == new else (lambda x, y: reexpress(x, y, old, new))
+        ok = await asyncio.wrap_future(svc.writer.call(lambda: svc.repo.set_origin(vessel_id, new.to_dict(), move)))
+        if not ok:
+            raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} is not registered")
+        updated = await asyncio.to_thread(svc.repo.get_vessel, vessel_id)
+        svc.directory.put_vessel(updated)
+        svc.directory.put_targets(vessel_id, await asyncio.to_thread(svc.repo.list_targets, vessel_id))
+    if updated.get("route"):
+        svc.rerun.submit(vessel_id, "route", {**updated["route"], "origin": updated["origin"]})
+    return await asyncio.to_thread(_vessel_out, svc, updated)
 
 
 # --- tokens -----------------------------------------------------------------------------------
@@ -291,11 +319,19 @@ async def post_telemetry(vessel_id: VesselId, request: Request) -> Any:
     if n > svc.settings.max_batch_samples:
         svc.metrics.inc("asv_twin_batches_rejected_total")
         raise FieldError(413, "samples", f"{n} samples in one batch; at most {svc.settings.max_batch_samples}")
-    rows = [(s.t, s.x, s.y, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r) for s in batch.samples]
     try:
-        result = await asyncio.wrap_future(svc.writer.submit(vessel["vessel_id"], rows))
+        if any(s.x is None for s in batch.samples):  # lat/lon: into the frame of the vessel's origin
+            async with _origin_lock(svc, vessel_id):
+                current = svc.directory.vessel(vessel_id) or vessel
+                x, y = ned_positions(batch.samples, origin_of(current), "samples", vessel_id)
+                result = await _store_samples(svc, vessel_id, batch.samples, x, y)
+        else:
+            result = await _store_samples(svc, vessel_id, batch.samples, [s.x for s in batch.samples],
+                                          [s.y for s in batch.samples])
     except UnknownVessel as exc:
         raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} is not registered") from exc
+    except FieldError:
+        raise
     except Exception as exc:  # noqa: BLE001 - a store that cannot write now: nothing acknowledged
         reason = store_error_reason(exc)
         svc.metrics.inc("asv_twin_store_errors_total", reason=reason)
@@ -309,19 +345,29 @@ async def post_telemetry(vessel_id: VesselId, request: Request) -> Any:
                                                   "last_t": result.last_t})
 
 
+async def _store_samples(svc: Services, vessel_id: str, samples, x: list[float], y: list[float]):
+    rows = [(s.t, xi, yi, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r) for s, xi, yi in zip(samples, x, y)]
+    return await asyncio.wrap_future(svc.writer.submit(vessel_id, rows))
+
+
 @router.get("/v1/vessels/{vessel_id}/telemetry", response_model=TelemetryPage)
 def get_telemetry(vessel: Vessel, svc: Svc, since: Annotated[float | None, Query(allow_inf_nan=False)] = None,
                   until: Annotated[float | None, Query(allow_inf_nan=False)] = None,
                   limit: Annotated[int, Query(ge=1, le=10_000)] = 1000) -> dict[str, Any]:
-    """Samples with ``since < t <= until``, oldest first; ``next_since`` continues the listing."""
-    items = svc.repo.telemetry_page(vessel["vessel_id"], since, until, limit)
+    """Samples with ``since < t <= until``, oldest first (with lat/lon when the vessel has an
+    origin); ``next_since`` continues the listing."""
+    items = add_latlon(svc.repo.telemetry_page(vessel["vessel_id"], since, until, limit), origin_of(vessel))
     return {"items": items, "next_since": items[-1]["t"] if len(items) == limit else None}
 
 
 # --- the twin ---------------------------------------------------------------------------------
+def _origin(svc: Services, vessel_id: str) -> Origin | None:
+    return origin_of(svc.directory.vessel(vessel_id) or {})
+
+
 def _twin_out(svc: Services, vessel_id: str, rev: dict[str, Any]) -> dict[str, Any]:
     return {"vessel_id": vessel_id, "revision": rev["revision"], "updated_at": rev["updated_at"],
-            **twin_message(rev["body"]), "worker": svc.worker.status(vessel_id)}
+            **twin_message(rev["body"], _origin(svc, vessel_id)), "worker": svc.worker.status(vessel_id)}
 
 
 @router.get("/v1/vessels/{vessel_id}/twin", response_model=TwinOut,
@@ -342,7 +388,8 @@ def twin_history(vessel: Vessel, svc: Svc, since: Annotated[int | None, Query(ge
                  limit: Annotated[int, Query(ge=1, le=1000)] = 100) -> dict[str, Any]:
     """Revisions after ``since``, oldest first."""
     rows = svc.repo.revision_history(vessel["vessel_id"], since, limit)
-    items = [{"revision": r["revision"], "updated_at": r["updated_at"], **twin_message(r["body"])} for r in rows]
+    origin = origin_of(vessel)
+    items = [{"revision": r["revision"], "updated_at": r["updated_at"], **twin_message(r["body"], origin)} for r in rows]
     return {"items": items, "next_since": items[-1]["revision"] if len(items) == limit else None}
 
 
@@ -356,7 +403,8 @@ def get_weights(vessel: Vessel, svc: Svc) -> dict[str, Any]:
 @router.get("/v1/vessels/{vessel_id}/prediction", response_model=PredictionOut)
 async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query(ge=1, le=600)] = 10) -> dict[str, Any]:
     """The NMPC's predicted trajectory (``horizon`` steps of 1 s) from the latest sample with the
-    twin's current model, weights and disturbance estimate."""
+    twin's current model, weights and disturbance estimate, keeping clear of the vessel's AIS
+    targets that have not expired; with lat/lon of each state when the vessel has an origin."""
     vid = vessel["vessel_id"]
     rev = await asyncio.to_thread(_latest, svc, vid)
     last = await asyncio.to_thread(svc.repo.latest_sample, vid)
@@ -364,7 +412,9 @@ async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query
         raise FieldError(409, "telemetry", f"vessel {vid!r} has sent no telemetry yet; a prediction starts from "
                                            "the latest sample")
     state = [last[k] for k in ("x", "y", "psi", "u", "v", "r")]
-    job = {"vessel_id": vid, "revision": rev["body"], "state": state, "t_s": last["t"], "route": vessel["route"], "horizon": horizon}
+    targets = active_ships(await asyncio.to_thread(svc.directory.targets, vid), last["t"], svc.settings.target_ttl_s)
+    job = {"vessel_id": vid, "revision": rev["body"], "state": state, "t_s": last["t"], "route": vessel["route"],
+           "horizon": horizon, "targets": targets}
     try:
         result = await asyncio.wrap_future(svc.worker.predict(job))
     except Exception as exc:  # noqa: BLE001 - this vessel's state, not the service, is at fault
@@ -373,7 +423,52 @@ async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query
                                       f"{type(exc).__name__}: {str(exc)[:300]}") from exc
     svc.metrics.inc("asv_twin_nmpc_solves_total", result.get("solves", 0))
     svc.metrics.inc("asv_twin_nmpc_solve_failures_total", result.get("solver_failures", 0))
-    return {"vessel_id": vid, "revision": rev["revision"], "horizon": horizon, "dt_s": 1.0, **result}
+    return {"vessel_id": vid, "revision": rev["revision"], "horizon": horizon, "dt_s": 1.0, **result,
+            "geodetic": latlon_of_states(result["states"], origin_of(vessel)), "targets": targets}
+
+
+# --- AIS targets ------------------------------------------------------------------------------
+@router.post("/v1/vessels/{vessel_id}/targets", status_code=202, response_model=TargetsAck)
+def post_targets(body: TargetsIn, access: WritableVessel, svc: Svc) -> dict[str, Any]:
+    """Reports of other ships (AIS targets; x/y, or lat/lon about the vessel's origin), on the
+    vessel's telemetry clock. Each target keeps its newest report; the NMPC's predictions keep
+    clear of those reported within ``ASV_TWIN_TARGET_TTL_S`` of the vessel's latest sample, and
+    older ones are forgotten."""
+    vessel = access[1]
+    vid = vessel["vessel_id"]
+    x, y = ned_positions(body.targets, origin_of(svc.directory.vessel(vid) or vessel), "targets", vid)
+    reports = [{**t.model_dump(exclude={"lat", "lon"}), "x": xi, "y": yi} for t, xi, yi in zip(body.targets, x, y)]
+    try:
+        accepted, stale = svc.repo.upsert_targets(vid, reports)
+    except IntegrityError as exc:
+        raise FieldError(404, "vessel_id", f"vessel {vid!r} is not registered") from exc
+    now_t = _vessel_time(svc, vid)
+    if now_t is not None:
+        svc.repo.delete_targets_before(vid, now_t - svc.settings.target_ttl_s)
+    rows = svc.repo.list_targets(vid)
+    svc.directory.put_targets(vid, rows)
+    t_ref = now_t if now_t is not None else max(r["t"] for r in rows)
+    return {"accepted": accepted, "stale": stale,
+            "active": sum(is_active(r, t_ref, svc.settings.target_ttl_s) for r in rows)}
+
+
+def _vessel_time(svc: Services, vessel_id: str) -> float | None:
+    last = svc.repo.latest_sample(vessel_id)
+    return last["t"] if last is not None else None
+
+
+@router.get("/v1/vessels/{vessel_id}/targets", response_model=TargetsOut)
+def get_targets(vessel: Vessel, svc: Svc) -> dict[str, Any]:
+    """The vessel's AIS targets (the newest report of each, with lat/lon when it has an origin),
+    their age at the vessel's latest sample, and whether predictions still keep clear of them."""
+    vid = vessel["vessel_id"]
+    rows = [dict(r) for r in svc.directory.targets(vid)]
+    now_t = _vessel_time(svc, vid)
+    t_ref = now_t if now_t is not None else max((r["t"] for r in rows), default=None)
+    ttl = svc.settings.target_ttl_s
+    out = [{k: r[k] for k in ("target_id", "t", "x", "y", "sog_mps", "cog_rad", "length_m", "name")}
+           | {"age_s": t_ref - r["t"], "active": is_active(r, t_ref, ttl)} for r in rows]
+    return {"vessel_id": vid, "t_s": now_t, "ttl_s": ttl, "targets": add_latlon(out, origin_of(vessel))}
 
 
 # --- stream -----------------------------------------------------------------------------------
@@ -409,9 +504,10 @@ async def stream(websocket: WebSocket, vessel_id: str) -> None:
                 await websocket.send_json({"type": "error", "message": 'send {"since": <revision number>}'})
                 continue
             rows = await asyncio.to_thread(svc.repo.revision_history, vessel_id, since, 1000)
+            origin = _origin(svc, vessel_id)
             for r in rows:
                 await websocket.send_json({"type": "twin", "revision": r["revision"], "updated_at": r["updated_at"],
-                                           **twin_message(r["body"])})
+                                           **twin_message(r["body"], origin)})
 
     async def send() -> None:
         while True:

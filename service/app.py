@@ -9,7 +9,7 @@ import re
 import secrets
 import time
 from contextlib import asynccontextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field as dataclass_field
 from pathlib import Path
 
 from fastapi import FastAPI, Request
@@ -45,6 +45,8 @@ class Services:
     hub: StreamHub
     worker: TwinWorker
     rerun: RerunSink
+    #: per vessel, held while lat/lon is converted with its origin and stored, or the origin changes
+    origin_locks: dict[str, asyncio.Lock] = dataclass_field(default_factory=dict)
 
 
 class BodyTooLarge(Exception):
@@ -120,6 +122,8 @@ def _admin_token(settings: Settings) -> str:
 #: errors listed in a 422 (a batch of 10,000 bad samples would otherwise answer megabytes)
 MAX_ERRORS_LISTED = 20
 _NAMED_MESSAGE = re.compile(r"^(samples\[\d+\]\.\w+): (.*)$", re.S)
+#: a check across the fields of one item (a sample's position) names the field it is about
+_FIELD_MESSAGE = re.compile(r"^(\w+): (.*)$", re.S)
 
 
 def format_loc(loc) -> str:
@@ -129,6 +133,22 @@ def format_loc(loc) -> str:
     for p in parts:
         out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
     return out or "body"
+
+
+def name_error(e: dict) -> tuple[str, str]:
+    """(field, reason) of one pydantic error: its location, or the sample or field that a check
+    across fields names at the start of its message."""
+    msg = str(e.get("msg", ""))
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, "):]
+    field = format_loc(e.get("loc", ()))
+    named = _NAMED_MESSAGE.match(msg)
+    item = _FIELD_MESSAGE.match(msg)
+    if named and field == "body":  # a whole-batch check that names the sample itself
+        return named.group(1), named.group(2)
+    if item and field.endswith("]") and e.get("type") == "value_error":  # a check across one item's fields
+        return f"{field}.{item.group(1)}", item.group(2)
+    return field, msg
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -153,7 +173,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                       metrics, hub, worker, rerun)
         for v in repo.list_vessels():
             if v["route"]:
-                rerun.submit(v["vessel_id"], "route", v["route"])
+                rerun.submit(v["vessel_id"], "route", {**v["route"], "origin": v.get("origin")})
         worker.start()
         log.info("asv-twin service up: store %s, rerun %s", settings.sqlalchemy_url(), settings.rerun)
         try:
@@ -173,13 +193,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         errors = []
         all_errors = exc.errors()
         for e in all_errors[:MAX_ERRORS_LISTED]:
-            msg = str(e.get("msg", ""))
-            if msg.startswith("Value error, "):
-                msg = msg[len("Value error, "):]
-            field = format_loc(e.get("loc", ()))
-            named = _NAMED_MESSAGE.match(msg)
-            if named and field == "body":  # a whole-batch check that names the sample itself
-                field, msg = named.group(1), named.group(2)
+            field, msg = name_error(e)
             errors.append({"loc": list(e.get("loc", ())), "field": field, "msg": msg, "type": e.get("type")})
         message = "; ".join(f"{e['field']}: {e['msg']}" for e in errors[:5])
         if len(all_errors) > len(errors):

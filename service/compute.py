@@ -46,13 +46,15 @@ def _die_with_parent() -> None:
         pass
 
 
-def _checked_prediction(vessel_id: str | None, *args):
-    """twin_core.twin.predict, refusing a trajectory that is not finite."""
+def _checked_prediction(vessel_id: str | None, *args, targets: list[dict[str, Any]] | None = None):
+    """twin_core.twin.predict (``targets``: TargetShip dicts at the start time), refusing a
+    trajectory that is not finite."""
     from service import faults
+    from twin_core.colav import TargetShip
     from twin_core.twin import predict
 
     faults.check("nmpc", vessel_id)
-    pred = predict(_nmpc(), *args)
+    pred = predict(_nmpc(), *args, targets=[TargetShip.from_dict(t) for t in targets or []])
     if not (np.all(np.isfinite(pred.states)) and np.all(np.isfinite(pred.inputs))):
         raise FloatingPointError(f"the predicted trajectory is not finite (solver: {pred.solver_status})")
     return pred
@@ -101,9 +103,11 @@ def warm_up() -> bool:
 def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
     """job: ``vessel_id``, ``previous`` (TwinRevision dict), ``samples`` (n, 9: t x y psi u v r
     tau_u tau_r), ``route`` (dict or None), ``registered`` (the clean-hull params dict), ``config``
-    (TwinConfig fields), ``prediction_horizon``, ``allow_estimation`` / ``force_estimation`` (the
-    scheduler's estimation budget). Returns the revision (or None), whether it estimated, the
-    prediction or why there is none, the compute time."""
+    (TwinConfig fields), ``prediction_horizon``, ``targets`` (TargetShip dicts at the last sample's
+    t), ``origin`` (the vessel's, or None), ``allow_estimation`` / ``force_estimation`` (the
+    scheduler's estimation budget). Returns the revision (or None; its body has the ``position``
+    of the last sample, with the origin its x/y are about), whether it estimated, the prediction
+    or why there is none, the compute time."""
     from service.faults import FailingEstimator
     from twin_core.twin import TwinConfig, TwinRevision, update
     from twin_core.vessel import VesselParams
@@ -124,11 +128,13 @@ def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {"revision": None, "elapsed_s": 0.0, "solves": 0, "solver_failures": 0,
                            "prediction": None, "prediction_error": None}
     if rev is not None:
-        out["revision"] = rev.to_dict()
+        last = samples[-1]
+        out["revision"] = {**rev.to_dict(), "position": {"t": float(last[0]), "x": float(last[1]), "y": float(last[2]),
+                                                         "psi": float(last[3]), "origin": job.get("origin")}}
         out["estimated"] = rev.last_estimation_t_s != previous.last_estimation_t_s
         try:  # the revision stands without its prediction (reported)
             pred = _checked_prediction(vessel_id, rev, samples[-1, 1:7], float(samples[-1, 0]), route,
-                                       int(job.get("prediction_horizon", 10)))
+                                       int(job.get("prediction_horizon", 10)), targets=job.get("targets"))
         except Exception as exc:  # noqa: BLE001
             out["prediction_error"] = f"{type(exc).__name__}: {exc}"[:300]
         else:
@@ -143,10 +149,11 @@ def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def prediction(job: dict[str, Any]) -> dict[str, Any]:
-    """job: ``vessel_id``, ``revision`` (TwinRevision dict), ``state`` (6), ``t_s``, ``route``, ``horizon``."""
+    """job: ``vessel_id``, ``revision`` (TwinRevision dict), ``state`` (6), ``t_s``, ``route``, ``horizon``,
+    ``targets`` (TargetShip dicts at ``t_s``)."""
     from twin_core.twin import TwinRevision
 
     rev = TwinRevision.from_dict(job["revision"])
     pred = _checked_prediction(job.get("vessel_id"), rev, job["state"], float(job["t_s"]), _route(job.get("route")),
-                               int(job["horizon"]))
+                               int(job["horizon"]), targets=job.get("targets"))
     return {**pred.to_dict(), "solves": pred.solves}

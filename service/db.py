@@ -20,6 +20,24 @@ vessels = Table(
     Column("token_hash", String(64), nullable=False, unique=True, index=True),
     Column("route", JSON, nullable=True),
     Column("created_at", Float, nullable=False),  # unix time, s
+    # the geodetic point of the vessel's NED origin, {"lat": deg, "lon": deg}; NULL: x/y only
+    Column("origin", JSON, nullable=True),
+)
+
+#: other ships (AIS targets) per vessel, the newest report of each; positions NED about the
+#: vessel's origin, ``t`` on the vessel's telemetry clock
+targets = Table(
+    "targets", metadata,
+    Column("vessel_id", String(64), ForeignKey("vessels.vessel_id", ondelete="CASCADE"), primary_key=True),
+    Column("target_id", String(64), primary_key=True),
+    Column("t", Float, nullable=False),
+    Column("x", Float, nullable=False),
+    Column("y", Float, nullable=False),
+    Column("sog_mps", Float, nullable=False),
+    Column("cog_rad", Float, nullable=False),
+    Column("length_m", Float, nullable=False),
+    Column("name", String(64), nullable=True),
+    Column("received_at", Float, nullable=False),
 )
 
 #: read-only tokens (the gateway token of a vessel is in ``vessels.token_hash``)
@@ -76,4 +94,20 @@ def make_engine(url: str, synchronous: str = "FULL", busy_timeout_s: float = 5.0
     else:
         engine = create_engine(url, pool_pre_ping=True)
     metadata.create_all(engine)
+    _add_missing_columns(engine)
     return engine
+
+
+def _add_missing_columns(engine: Engine) -> None:
+    """A store made by an earlier version: add the columns it lacks (nullable ones only), so that
+    upgrading keeps every vessel and sample."""
+    from sqlalchemy import inspect, text
+
+    inspector = inspect(engine)
+    for table in metadata.sorted_tables:
+        present = {c["name"] for c in inspector.get_columns(table.name)}
+        for column in table.columns:
+            if column.name not in present and column.nullable:
+                kind = column.type.compile(dialect=engine.dialect)
+                with engine.begin() as conn:
+                    conn.execute(text(f'ALTER TABLE {table.name} ADD COLUMN "{column.name}" {kind}'))

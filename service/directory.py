@@ -1,5 +1,5 @@
-"""What the hot paths (telemetry in, twin out) read without a query: the registered vessels and
-each one's latest revision. The store stays the truth; this process is its only writer and keeps
+"""What the hot paths (telemetry in, twin out, the worker's passes) read without a query: the
+registered vessels, each one's latest revision and its AIS target reports. The store stays the truth; this process is its only writer and keeps
 the two in step (a miss reads the store)."""
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ class VesselDirectory:
         self._lock = threading.Lock()
         self._vessels: dict[str, dict[str, Any]] = {v["vessel_id"]: v for v in repo.list_vessels()}
         self._twins: dict[str, dict[str, Any]] = {}
+        self._targets: dict[str, list[dict[str, Any]]] = {}
 
     def vessel(self, vessel_id: str) -> dict[str, Any] | None:
         return self._vessels.get(vessel_id)
@@ -28,6 +29,20 @@ class VesselDirectory:
         with self._lock:
             self._vessels.pop(vessel_id, None)
             self._twins.pop(vessel_id, None)
+            self._targets.pop(vessel_id, None)
+
+    def targets(self, vessel_id: str) -> list[dict[str, Any]]:
+        """The stored target reports of the vessel (the newest of each target)."""
+        rows = self._targets.get(vessel_id)
+        if rows is None:
+            rows = self.repo.list_targets(vessel_id)
+            self.put_targets(vessel_id, rows)
+        return rows
+
+    def put_targets(self, vessel_id: str, rows: list[dict[str, Any]]) -> None:
+        with self._lock:
+            if vessel_id in self._vessels:
+                self._targets[vessel_id] = rows
 
     def twin(self, vessel_id: str) -> dict[str, Any] | None:
         """The latest revision row: revision, updated_at, t_s, body."""

@@ -5,13 +5,13 @@ from __future__ import annotations
 import sqlite3
 import time
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
-from sqlalchemy import delete, func, insert, select, update
+from sqlalchemy import bindparam, delete, func, insert, select, update
 from sqlalchemy.engine import Engine
 
-from service.db import read_tokens, revisions, telemetry, vessels
+from service.db import read_tokens, revisions, targets, telemetry, vessels
 from twin_core.twin import TELEMETRY_FIELDS
 
 SAMPLE_COLUMNS = TELEMETRY_FIELDS
@@ -63,11 +63,12 @@ class Repository:
 
     # --- vessels ------------------------------------------------------------------------------
     def create_vessel(self, vessel_id: str, name: str | None, model: str, params: dict[str, float],
-                      token_hash: str, initial_revision: dict[str, Any]) -> dict[str, Any]:
+                      token_hash: str, initial_revision: dict[str, Any], origin: dict[str, float] | None = None
+                      ) -> dict[str, Any]:
         now = time.time()
         with self.engine.begin() as conn:
             conn.execute(insert(vessels).values(vessel_id=vessel_id, name=name, model=model, params=params,
-                                                token_hash=token_hash, route=None, created_at=now))
+                                                token_hash=token_hash, route=None, created_at=now, origin=origin))
             conn.execute(insert(revisions).values(vessel_id=vessel_id, revision=1, updated_at=now, t_s=None,
                                                   body=initial_revision))
         return self.get_vessel(vessel_id)  # type: ignore[return-value]
@@ -85,6 +86,7 @@ class Repository:
     def delete_vessel(self, vessel_id: str) -> bool:
         with self.engine.begin() as conn:
             conn.execute(delete(read_tokens).where(read_tokens.c.vessel_id == vessel_id))
+            conn.execute(delete(targets).where(targets.c.vessel_id == vessel_id))
             conn.execute(delete(telemetry).where(telemetry.c.vessel_id == vessel_id))
             conn.execute(delete(revisions).where(revisions.c.vessel_id == vessel_id))
             n = conn.execute(delete(vessels).where(vessels.c.vessel_id == vessel_id)).rowcount
@@ -93,6 +95,70 @@ class Repository:
     def set_route(self, vessel_id: str, route: dict[str, Any]) -> None:
         with self.engine.begin() as conn:
             conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(route=route))
+
+    def set_origin(self, vessel_id: str, origin: dict[str, float], move: Callable[[np.ndarray, np.ndarray],
+                   tuple[np.ndarray, np.ndarray]] | None) -> bool:
+        """Set the vessel's origin. ``move`` (x, y) -> (x, y) re-expresses what is stored (telemetry,
+        route, targets) in the new frame, in the same transaction; None leaves positions as they
+        are. False if the vessel is gone."""
+        with self.engine.begin() as conn:
+            row = conn.execute(select(vessels.c.route).where(vessels.c.vessel_id == vessel_id)).first()
+            if row is None:
+                return False
+            if move is not None:
+                for table in (telemetry, targets):
+                    key = table.c.t if table is telemetry else table.c.target_id
+                    rows = conn.execute(select(key, table.c.x, table.c.y).where(table.c.vessel_id == vessel_id)).all()
+                    if rows:
+                        x, y = move(np.array([r[1] for r in rows], float), np.array([r[2] for r in rows], float))
+                        conn.execute(update(table).where(table.c.vessel_id == vessel_id, key == bindparam("k"))
+                                     .values(x=bindparam("nx"), y=bindparam("ny")),
+                                     [{"k": r[0], "nx": float(a), "ny": float(b)} for r, a, b in zip(rows, x, y)])
+                route = row[0]
+                if route:
+                    wps = np.asarray(route["waypoints"], float)
+                    x, y = move(wps[:, 0], wps[:, 1])
+                    route = {**route, "waypoints": np.stack([x, y], axis=1).tolist()}
+                    conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(route=route))
+            conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(origin=origin))
+        return True
+
+    # --- targets ------------------------------------------------------------------------------
+    def upsert_targets(self, vessel_id: str, reports: Sequence[dict[str, Any]]) -> tuple[int, int]:
+        """Keep each target's newest report: (accepted, stale) counts."""
+        now = time.time()
+        accepted = stale = 0
+        with self.engine.begin() as conn:
+            stored = dict(conn.execute(select(targets.c.target_id, targets.c.t).where(targets.c.vessel_id == vessel_id)).all())
+            newest: dict[str, dict[str, Any]] = {}
+            for r in reports:
+                seen = newest.get(r["target_id"], {}).get("t", stored.get(r["target_id"]))
+                if seen is not None and not r["t"] > seen:
+                    stale += 1
+                    continue
+                if r["target_id"] in newest:
+                    stale += 1  # superseded within this request
+                newest[r["target_id"]] = r
+            for tid, r in newest.items():
+                values = {k: r[k] for k in ("t", "x", "y", "sog_mps", "cog_rad", "length_m", "name")}
+                if tid in stored:
+                    conn.execute(update(targets).where(targets.c.vessel_id == vessel_id, targets.c.target_id == tid)
+                                 .values(**values, received_at=now))
+                else:
+                    conn.execute(insert(targets).values(vessel_id=vessel_id, target_id=tid, **values, received_at=now))
+                accepted += 1
+        return accepted, stale
+
+    def list_targets(self, vessel_id: str) -> list[dict[str, Any]]:
+        with self.engine.connect() as conn:
+            rows = conn.execute(select(targets).where(targets.c.vessel_id == vessel_id)
+                                .order_by(targets.c.target_id)).mappings().all()
+        return [dict(r) for r in rows]
+
+    def delete_targets_before(self, vessel_id: str, t: float) -> int:
+        """Forget the targets last reported before vessel time ``t``."""
+        with self.engine.begin() as conn:
+            return conn.execute(delete(targets).where(targets.c.vessel_id == vessel_id, targets.c.t < t)).rowcount
 
     # --- tokens -------------------------------------------------------------------------------
     def token_owner(self, token_hash: str) -> tuple[str, str | None] | None:

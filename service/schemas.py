@@ -16,6 +16,8 @@ LIMITS = {
     "t": (0.0, 1.0e10),  # s, vessel clock (0 = wherever the gateway starts counting, or unix time)
     "x": (-1.0e7, 1.0e7),  # m north of the vessel's origin
     "y": (-1.0e7, 1.0e7),  # m east
+    "lat": (-90.0, 90.0),  # deg north (instead of x, y: needs the vessel's origin)
+    "lon": (-180.0, 180.0),  # deg east
     "psi": (-2.0 * math.pi, 2.0 * math.pi),  # rad; wrapped to [-pi, pi) on the way in
     "u": (-10.0, 30.0),  # m/s
     "v": (-15.0, 15.0),  # m/s
@@ -25,19 +27,37 @@ LIMITS = {
 }
 
 
-def _bounded(name: str):
+def _bounded(name: str, required: bool = True):
     lo, hi = LIMITS[name]
-    return Field(..., ge=lo, le=hi, allow_inf_nan=False)
+    # an optional field defaults to None but is still typed float: an explicit null is refused
+    return Field(... if required else None, ge=lo, le=hi, allow_inf_nan=False)
+
+
+def _one_position(model: BaseModel) -> None:
+    """x and y, or lat and lon: one pair, whole. Messages start with the field they name."""
+    xy = (model.x is not None, model.y is not None)
+    geo = (model.lat is not None, model.lon is not None)
+    if any(geo) and any(xy):
+        raise ValueError(f"{'lat' if geo[0] else 'lon'}: give x and y, or lat and lon, not both")
+    if any(geo):
+        if not all(geo):
+            raise ValueError(f"{'lon' if geo[0] else 'lat'}: Field required (lat and lon come together)")
+        return
+    if not all(xy):
+        raise ValueError(f"{'y' if xy[0] else 'x'}: Field required (a position is x and y, or lat and lon)")
 
 
 class Sample(BaseModel):
-    """One telemetry sample: NED pose, body velocities and the inputs applied from ``t`` on."""
+    """One telemetry sample: the position (NED ``x``/``y`` in m, or ``lat``/``lon`` in deg about
+    the vessel's origin), heading, body velocities and the inputs applied from ``t`` on."""
 
     model_config = ConfigDict(extra="forbid", strict=True)
 
     t: float = _bounded("t")
-    x: float = _bounded("x")
-    y: float = _bounded("y")
+    x: float = _bounded("x", required=False)
+    y: float = _bounded("y", required=False)
+    lat: float = _bounded("lat", required=False)
+    lon: float = _bounded("lon", required=False)
     psi: float = _bounded("psi")
     u: float = _bounded("u")
     v: float = _bounded("v")
@@ -50,6 +70,27 @@ class Sample(BaseModel):
     def _wrap_heading(cls, v: float) -> float:
         w = (v + math.pi) % (2.0 * math.pi) - math.pi
         return w - 2.0 * math.pi if w >= math.pi else w  # (just below -pi the modulo rounds up to +pi)
+
+    @model_validator(mode="after")
+    def _position(self) -> "Sample":
+        _one_position(self)
+        return self
+
+
+class SampleOut(BaseModel):
+    """A stored sample: NED position, and its latitude/longitude when the vessel has an origin."""
+
+    t: float
+    x: float
+    y: float
+    psi: float
+    u: float
+    v: float
+    r: float
+    tau_u: float
+    tau_r: float
+    lat: float | None = None
+    lon: float | None = None
 
 
 class TelemetryBatch(BaseModel):
@@ -118,12 +159,23 @@ class IngestResponse(BaseModel):
     last_t: float | None
 
 
+class OriginIn(BaseModel):
+    """The geodetic point of the vessel's NED origin (WGS84, on the sea surface)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    lat: float = Field(..., ge=-90.0, le=90.0, allow_inf_nan=False, description="deg north")
+    lon: float = Field(..., ge=-180.0, le=180.0, allow_inf_nan=False, description="deg east")
+
+
 class VesselCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     vessel_id: str = Field(..., pattern=VESSEL_ID_PATTERN)
     name: str | None = Field(None, max_length=200)
     model: Literal["telemetron"] = "telemetron"
+    #: where the vessel's NED frame is on the Earth; without it, positions are x/y only
+    origin: OriginIn | None = None
     #: overrides of the Telemetron values, by PARAM_NAMES
     params: dict[str, float] | None = None
 
@@ -166,6 +218,7 @@ class VesselOut(BaseModel):
     model: str
     params: dict[str, float]
     route: dict[str, Any] | None
+    origin: dict[str, float] | None = Field(None, description="{lat, lon} of the NED origin, deg")
     created_at: float
     telemetry_count: int
     last_t: float | None
@@ -187,11 +240,23 @@ class GroupedParams(BaseModel):
     d_c: list[float]
 
 
+class PositionOut(BaseModel):
+    """Where the vessel was at ``t``: NED metres, heading, and lat/lon when it has an origin."""
+
+    t: float
+    x: float
+    y: float
+    psi: float
+    lat: float | None = None
+    lon: float | None = None
+
+
 class TwinOut(BaseModel):
     vessel_id: str
     revision: int
     updated_at: float
     t_s: float | None
+    position: PositionOut | None = Field(None, description="the last sample the revision has seen")
     last_estimation_t_s: float | None = Field(None, description="vessel time of the latest estimation's data")
     params: GroupedParams
     estimator: str
@@ -221,6 +286,10 @@ class PredictionOut(BaseModel):
     inputs: list[list[float]]
     solver_status: str
     solver_failures: int
+    geodetic: list[list[float]] | None = Field(None, description="[lat, lon] (deg) of each state, when the "
+                                                                 "vessel has an origin")
+    targets: list[dict[str, Any]] = Field(default_factory=list, description="the AIS targets the NMPC kept "
+                                                                            "clear of, at the first t")
 
 
 class Page(BaseModel):
@@ -228,6 +297,64 @@ class Page(BaseModel):
     next_since: float | int | None
 
 
+class TargetIn(BaseModel):
+    """One report of another ship (an AIS target): where it was at ``t`` (the vessel's telemetry
+    clock), its course and speed over ground; predicted at constant velocity from there."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    target_id: str = Field(..., pattern=r"^[A-Za-z0-9_.\-]{1,64}$", description="e.g. the MMSI")
+    t: float = _bounded("t")
+    x: float = _bounded("x", required=False)
+    y: float = _bounded("y", required=False)
+    lat: float = _bounded("lat", required=False)
+    lon: float = _bounded("lon", required=False)
+    sog_mps: float = Field(..., ge=0.0, le=60.0, allow_inf_nan=False, description="speed over ground, m/s")
+    cog_rad: float = Field(..., ge=-2.0 * math.pi, le=2.0 * math.pi, allow_inf_nan=False,
+                           description="course over ground, rad from north, clockwise")
+    length_m: float = Field(10.0, gt=0.0, le=500.0, allow_inf_nan=False)
+    name: str | None = Field(None, max_length=64)
+
+    @model_validator(mode="after")
+    def _position(self) -> "TargetIn":
+        _one_position(self)
+        return self
+
+
+class TargetsIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    targets: list[TargetIn] = Field(..., min_length=1, max_length=1000)
+
+
+class TargetsAck(BaseModel):
+    accepted: int = Field(..., description="reports newer than the stored one of their target")
+    stale: int = Field(..., description="reports not newer than the stored one (left as it was)")
+    active: int = Field(..., description="targets the prediction now keeps clear of")
+
+
+class TargetOut(BaseModel):
+    target_id: str
+    t: float
+    x: float
+    y: float
+    lat: float | None = None
+    lon: float | None = None
+    sog_mps: float
+    cog_rad: float
+    length_m: float
+    name: str | None
+    age_s: float = Field(..., description="vessel time since the report")
+    active: bool = Field(..., description="younger than the expiry (ASV_TWIN_TARGET_TTL_S)")
+
+
+class TargetsOut(BaseModel):
+    vessel_id: str
+    t_s: float | None = Field(..., description="the vessel time the ages count to (its latest sample)")
+    ttl_s: float
+    targets: list[TargetOut]
+
+
 class TelemetryPage(BaseModel):
-    items: list[Sample]
+    items: list[SampleOut]
     next_since: float | None = Field(None, description="pass as since= for the next page; null on the last")

@@ -58,6 +58,8 @@ class Settings(BaseSettings):
     max_clock_skew_s: float = Field(3600.0, gt=0)
     max_batch_samples: int = Field(10_000, ge=1)
     max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024)
+    #: an AIS target not reported for this long (vessel time, s) is no longer an obstacle
+    target_ttl_s: float = Field(180.0, gt=0)
     #: messages queued per WebSocket client before the oldest is dropped
     stream_queue_size: int = Field(256, ge=1)
 

@@ -29,10 +29,13 @@ from service import compute
 from service.directory import VesselDirectory
 from service.ingest import TelemetryWriter
 from service.metrics import Metrics
+from service.positions import latlon_of_states, origin_of, position_out
 from service.repository import Repository
 from service.rerun_sink import RerunSink
 from service.settings import Settings
 from service.stream import StreamHub
+from service.targets import active_ships
+from twin_core.geodesy import Origin
 from twin_core.twin import estimation_due
 
 log = logging.getLogger("asv_twin.worker")
@@ -263,10 +266,12 @@ class TwinWorker:
                     w.in_flight = w.estimating = False
             return
         s = self.settings
+        reports = self.directory.targets(vessel_id) if self.directory else self.repo.list_targets(vessel_id)
         job = {"vessel_id": vessel_id, "previous": rev["body"], "samples": samples, "route": vessel["route"], "registered": vessel["params"],
                "config": {"window_s": s.window_s, "estimation_interval_s": s.estimation_interval_s,
                           "validation_s": s.validation_s}, "allow_estimation": allow_estimation,
-               "force_estimation": force_estimation}
+               "force_estimation": force_estimation, "origin": vessel.get("origin"),
+               "targets": active_ships(reports, float(samples[-1, 0]), s.target_ttl_s)}
         fut = self._submit(self._pool, compute.twin_pass, job)
         fut.add_done_callback(lambda f, vid=vessel_id: self._finished.put((vid, f)))
 
@@ -339,14 +344,18 @@ class TwinWorker:
                 self.directory.set_twin(vessel_id, {"revision": revision, "updated_at": updated_at,
                                                     "t_s": body.get("t_s"), "body": body})
             self.metrics.inc("asv_twin_revisions_total")
+            vessel = (self.directory.vessel(vessel_id) if self.directory else None) or {}
+            origin = origin_of(vessel)
+            prediction = result.get("prediction")
             if self.hub is not None:
                 self.hub.publish_threadsafe(vessel_id, {"type": "twin", "revision": revision, "updated_at": updated_at,
-                                                        **twin_message(body)})
-                if result.get("prediction") is not None:
-                    self.hub.publish_threadsafe(vessel_id, {"type": "prediction", "revision": revision,
-                                                            **result["prediction"]})
+                                                        **twin_message(body, origin)})
+                if prediction is not None:
+                    self.hub.publish_threadsafe(vessel_id, {"type": "prediction", "revision": revision, **prediction,
+                                                            "geodetic": latlon_of_states(prediction["states"], origin)})
             self.rerun.submit(vessel_id, "revision", {"revision": body, "revision_number": revision,
-                                                      "prediction": result.get("prediction"), "trail": result.get("trail")})
+                                                      "prediction": prediction, "trail": result.get("trail"),
+                                                      "origin": vessel.get("origin")})
         except Exception as exc:  # noqa: BLE001
             self._fault(vessel_id, exc)
         finally:
@@ -376,12 +385,14 @@ def non_finite(value: Any, path: str = "") -> list[str]:
     return []
 
 
-def twin_message(body: dict[str, Any]) -> dict[str, Any]:
-    """The API view of a stored revision body (the parts a client reads)."""
+def twin_message(body: dict[str, Any], origin: Origin | None = None) -> dict[str, Any]:
+    """The API view of a stored revision body (the parts a client reads); its position in the
+    frame of the vessel's ``origin`` now, with lat/lon when there is one."""
     from twin_core.vessel import group_params
 
     return {
         "t_s": body.get("t_s"),
+        "position": position_out(body.get("position"), origin),
         "last_estimation_t_s": body.get("last_estimation_t_s"),
         "params": group_params(body["params"]),
         "estimator": body.get("estimator", "nominal"),

@@ -226,6 +226,35 @@ ROWS += [
 ]
 
 
+def _geo(i: int, drop: tuple[str, ...] = ("x", "y"), **over) -> Callable[[], bytes]:
+    """Three good samples, sample ``i`` with ``drop`` removed and ``over`` set (lat/lon)."""
+    def make() -> bytes:
+        s = good_samples(3)
+        for name in drop:
+            del s[i][name]
+        s[i].update(over)
+        return batch(s)
+    return make
+
+
+# lat/lon instead of x/y (the vessels of these tests have no origin)
+ROWS += [
+    pytest.param(Row(_geo(1, lat=91.0, lon=10.0), 422, "samples[1].lat", contains="less than or equal to 90"),
+                 id="lat-91"),
+    pytest.param(Row(_geo(1, lat=63.0, lon=-180.5), 422, "samples[1].lon", contains="greater than or equal to -180"),
+                 id="lon-minus-180.5"),
+    pytest.param(Row(_geo(2, lat=63.0), 422, "samples[2].lon", contains="Field required"), id="lat-without-lon"),
+    pytest.param(Row(_geo(0, drop=("x",), lon=10.0), 422, "samples[0].lon", contains="not both"), id="y-and-lon"),
+    pytest.param(Row(_geo(0, drop=(), lat=63.0, lon=10.0), 422, "samples[0].lat", contains="not both"),
+                 id="x-y-and-lat-lon"),
+    pytest.param(Row(_geo(0, drop=("x", "y")), 422, "samples[0].x", contains="Field required"), id="no-position"),
+    pytest.param(Row(_geo(0, lat=math.nan, lon=10.0), 422, "samples[0].lat", contains="finite number"), id="nan-lat"),
+    pytest.param(Row(_geo(2, lat=None, lon=10.0), 422, "samples[2].lat", contains="valid number"), id="null-lat"),
+    pytest.param(Row(_geo(2, lat=63.0, lon=10.0), 422, "samples[2].lat", contains="has no origin"),
+                 id="lat-lon-without-origin"),
+]
+
+
 @pytest.mark.parametrize("row", ROWS)
 def test_bad_batch_refused_named_and_nothing_stored(client, admin_headers, vessel, row: Row):
     r = post_json(client, vessel, row.body())
@@ -260,8 +289,8 @@ def test_t_within_the_clock_skew_is_accepted(client, admin_headers, vessel):
 
 
 def test_limits_themselves_are_accepted(client, admin_headers, vessel):
-    lo = {k: v[0] for k, v in LIMITS.items() if k != "t"}
-    hi = {k: v[1] for k, v in LIMITS.items() if k != "t"}
+    lo = {k: LIMITS[k][0] for k in FIELDS if k != "t"}
+    hi = {k: LIMITS[k][1] for k in FIELDS if k != "t"}
     r = post_json(client, vessel, batch([sample(0.0, **lo), sample(1.0, **hi)]))
     assert r.status_code == 202, r.text
     assert count(client, admin_headers, vessel.vessel_id) == 2

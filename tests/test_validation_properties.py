@@ -13,11 +13,13 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
-from service.app import format_loc
+from service.app import format_loc, name_error
 from service.schemas import LIMITS, Sample, TelemetryBatch
 
-FIELDS = tuple(LIMITS)  # t x y psi u v r tau_u tau_r
-assert set(FIELDS) == set(Sample.model_fields)
+FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")  # a sample with its position as x/y
+GEO = ("lat", "lon")  # the position instead as latitude/longitude
+assert set(FIELDS) | set(GEO) == set(Sample.model_fields) == set(LIMITS)
+POSITION = ("x", "y")  # required as a pair (or lat/lon instead): a check across fields names them
 TWO_PI = 2.0 * math.pi
 #: the one float whose heading wraps to +pi instead of into [-pi, pi): see test_heading_just_below_minus_pi
 BELOW_MINUS_PI = math.nextafter(-math.pi, -math.inf)
@@ -99,13 +101,24 @@ def heading_ok(psi_in: float, psi_out: float) -> bool:
 @example({name: LIMITS[name][1] for name in FIELDS}).via("every upper limit")
 def test_values_inside_limits_validate_heading_wrapped(d: dict):
     for s in (Sample.model_validate(d), Sample.model_validate_json(json.dumps(d))):
-        out = s.model_dump()
+        out = s.model_dump(exclude_none=True)
         assert set(out) == set(FIELDS)
         if d["psi"] != BELOW_MINUS_PI:  # the one known exception, pinned by test_heading_just_below_minus_pi
             assert heading_ok(d["psi"], out["psi"]), (d["psi"], out["psi"])
         assert {k: v for k, v in out.items() if k != "psi"} == {k: v for k, v in d.items() if k != "psi"}
         # wrapping a wrapped heading keeps it (what GET .../telemetry does when it re-validates)
         assert Sample.model_validate(out).psi == pytest.approx(out["psi"], abs=1e-12)
+
+
+@PROPS
+@given(valid_sample, st.floats(*LIMITS["lat"]), st.floats(*LIMITS["lon"]))
+def test_lat_lon_instead_of_x_y_validates(d: dict, lat: float, lon: float):
+    geo = {**{k: v for k, v in d.items() if k not in POSITION}, "lat": lat, "lon": lon}
+    s = Sample.model_validate_json(json.dumps(geo))
+    assert (s.x, s.y, s.lat, s.lon) == (None, None, lat, lon)
+    for extra in ({"x": d["x"]}, {"y": d["y"]}, {"x": d["x"], "y": d["y"]}):  # never both kinds
+        with pytest.raises(ValidationError, match="not both"):
+            Sample.model_validate_json(json.dumps({**geo, **extra}))
 
 
 def test_heading_just_below_minus_pi():
@@ -149,8 +162,13 @@ def test_missing_field_is_named(case):
     samples = [good(float(k + 1)) for k in range(n)]
     del samples[i][name]
     errors = batch_error(as_json(samples))
-    assert [(e["loc"], e["type"]) for e in errors] == [(("samples", i, name), "missing")]
-    assert format_loc(("body", *errors[0]["loc"])) == f"samples[{i}].{name}"
+    if name in POSITION:  # the sample's position check names the field at the start of its message
+        assert [(e["loc"], e["type"]) for e in errors] == [(("samples", i), "value_error")]
+    else:
+        assert [(e["loc"], e["type"]) for e in errors] == [(("samples", i, name), "missing")]
+    field, reason = name_error({**errors[0], "loc": ("body", *errors[0]["loc"])})
+    assert field == f"samples[{i}].{name}"
+    assert "Field required" in reason
 
 
 @PROPS
@@ -256,7 +274,7 @@ json_values = st.recursive(
     max_leaves=30)
 
 # near-valid: a "samples" list of objects with mostly the right keys and arbitrary JSON values
-near_valid_sample = st.dictionaries(st.sampled_from(FIELDS) | st.text(max_size=5),
+near_valid_sample = st.dictionaries(st.sampled_from(FIELDS + GEO) | st.text(max_size=5),
                                     st.floats() | st.integers() | json_values, max_size=11)
 near_valid = st.fixed_dictionaries({"samples": st.lists(near_valid_sample | valid_sample, max_size=6)},
                                    optional={"extra": json_values})
@@ -280,6 +298,8 @@ def parse_or_validation_error(raw: str | bytes, context: dict | None) -> None:
     # whatever passed is a batch by the rules
     assert b.samples and all(b.samples[k].t > b.samples[k - 1].t for k in range(1, len(b.samples)))
     assert all(-math.pi <= s.psi <= math.pi for s in b.samples)
+    # and has one whole position each: x and y, or lat and lon
+    assert all((s.x is None) == (s.y is None) != (s.lat is None) == (s.lon is None) for s in b.samples)
 
 
 @settings(PROPS, max_examples=200)

@@ -28,6 +28,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from twin_core.colav import ObstacleField, TargetShip
 from twin_core.guidance import LOSGuidance, Route, cross_track
 from twin_core.identification import Estimate, LeastSquaresEstimator, TelemetryWindow, open_loop_errors
 from twin_core.nmpc import NMPCWeights
@@ -461,12 +462,13 @@ class Prediction:
 
 
 def predict(nmpc: Any, revision: TwinRevision, state: Sequence[float], t_s: float, route: Route | None,
-            horizon: int) -> Prediction:
+            horizon: int, targets: Sequence[TargetShip] = ()) -> Prediction:
     """The NMPC's predicted trajectory from ``state`` with the twin's model, weights and
     disturbance estimate. ``horizon`` steps of the NMPC's dt: up to its own horizon this is the
     solution's plan; beyond it, the receding-horizon loop run on the twin model (one solve per step).
     References from LOS guidance on the route, resumed at the nearest leg; without a route, hold the
-    current heading and speed."""
+    current heading and speed. ``targets`` (other ships at ``t_s``, moving at constant velocity) are
+    the APF obstacles of every solve, as in the closed loop of twin_core.simulation."""
     if horizon < 1:
         raise ValueError(f"horizon must be >= 1, got {horizon}")
     x = np.asarray(state, float).reshape(6).copy()
@@ -475,7 +477,9 @@ def predict(nmpc: Any, revision: TwinRevision, state: Sequence[float], t_s: floa
     nmpc.set_model(revision.params)
     nmpc.set_weights(revision.weights)
     nmpc.set_disturbance(revision.disturbance_estimate)
-    nmpc.set_obstacles([])
+    obstacles = ObstacleField(targets=list(targets))
+    slots = nmpc.config.max_obstacles
+    nmpc.set_obstacles(obstacles.slots(x, slots))
     guidance = None
     if route is not None:
         guidance = LOSGuidance(route)
@@ -500,11 +504,13 @@ def predict(nmpc: Any, revision: TwinRevision, state: Sequence[float], t_s: floa
         sol = first
         for k in range(horizon):
             if k > 0:
+                nmpc.set_obstacles(obstacles.slots(x, slots))
                 sol = nmpc.solve(x, *refs(x))
                 solves += 1
                 failures += int(not sol.success)
             tau = sol.tau
             x = vessel_step(revision.params, x, tau, dt, d=revision.disturbance_estimate, substeps=4)
+            obstacles.advance(dt)
             states.append(x.copy())
             inputs.append(np.asarray(tau, float))
         states, inputs = np.array(states), np.array(inputs)
