@@ -218,13 +218,13 @@ def put_route(body: RouteIn, access: WritableVessel, svc: Svc) -> dict[str, Any]
 
 
 @router.put("/v1/vessels/{vessel_id}/origin", response_model=VesselOut)
-async def put_origin(vessel_id: VesselId, body: OriginIn, request: Request) -> dict[str, Any]:
+async def put_origin(body: OriginIn, access: WritableVessel, svc: Svc) -> dict[str, Any]:
     """Where the vessel's NED frame is (the admin or the vessel's gateway). A vessel without an
     origin gets one: its x/y stay as they are and gain lat/lon. A vessel that had one is moved to
     the new frame: its stored telemetry, route and targets are re-expressed about the new origin
     (the same points on the water), so that lat/lon in and out stay right."""
-    svc: Services = request.app.state.services
-    who, vessel = authorize_request(request, vessel_id, write=True)
+    who, vessel = access
+    vessel_id = vessel["vessel_id"]
     if who.role not in ("admin", "gateway"):
         raise FieldError(403, "authorization", "a read-only token cannot change the origin")
     new = Origin(body.lat, body.lon)

@@ -17,7 +17,8 @@ NO_LIMITS = {"ASV_TWIN_RATE_LIMIT_PER_S": "0", "ASV_TWIN_AUTH_FAILURES_PER_S": "
 ADMIN_ONLY = {("post", "/v1/vessels"), ("delete", "/v1/vessels/{vessel_id}"), ("post", "/v1/tokens"),
               ("get", "/v1/tokens"), ("delete", "/v1/tokens/{token_id}")}
 WRITES = {("post", "/v1/vessels/{vessel_id}/telemetry"), ("put", "/v1/vessels/{vessel_id}/route"),
-          ("post", "/v1/vessels/{vessel_id}/token")}
+          ("post", "/v1/vessels/{vessel_id}/token"), ("put", "/v1/vessels/{vessel_id}/origin"),
+          ("post", "/v1/vessels/{vessel_id}/targets")}
 OPEN = {("get", "/healthz")}
 BODIES = {
     "/v1/vessels": {"vessel_id": "sec-new"},
@@ -25,6 +26,9 @@ BODIES = {
                                                         "r": 0.0, "tau_u": 100.0, "tau_r": 0.0}]},
     "/v1/vessels/{vessel_id}/route": {"waypoints": [[0, 0], [100, 0]], "speeds": [2.0]},
     "/v1/tokens": {"label": "x"},
+    "/v1/vessels/{vessel_id}/origin": {"lat": 63.43, "lon": 10.39},
+    "/v1/vessels/{vessel_id}/targets": {"targets": [{"target_id": "257000001", "t": 1.0, "x": 50.0, "y": 0.0,
+                                                     "sog_mps": 1.0, "cog_rad": 0.0}]},
 }
 
 
