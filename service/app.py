@@ -223,6 +223,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             schema.setdefault("components", {}).setdefault("securitySchemes", {})["bearer"] = {
                 "type": "http", "scheme": "bearer",
                 "description": "the admin token, a vessel's gateway token or a read-only token"}
+            # the telemetry body is declared by hand (its route parses the body itself): its models
+            from service.schemas import TelemetryBatch
+
+            batch = TelemetryBatch.model_json_schema(ref_template="#/components/schemas/{model}")
+            schema["components"].setdefault("schemas", {}).update(batch.get("$defs", {}))
             for path, item in schema["paths"].items():
                 for op in item.values():
                     params = [p for p in op.get("parameters", [])

@@ -33,6 +33,10 @@ def _bounded(name: str, required: bool = True):
     return Field(... if required else None, ge=lo, le=hi, allow_inf_nan=False)
 
 
+#: in the JSON schema: a position is x and y, or lat and lon (never both)
+POSITION_SCHEMA = {"oneOf": [{"required": ["x", "y"]}, {"required": ["lat", "lon"]}]}
+
+
 def _one_position(model: BaseModel) -> None:
     """x and y, or lat and lon: one pair, whole. Messages start with the field they name."""
     xy = (model.x is not None, model.y is not None)
@@ -51,7 +55,7 @@ class Sample(BaseModel):
     """One telemetry sample: the position (NED ``x``/``y`` in m, or ``lat``/``lon`` in deg about
     the vessel's origin), heading, body velocities and the inputs applied from ``t`` on."""
 
-    model_config = ConfigDict(extra="forbid", strict=True)
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra=POSITION_SCHEMA)
 
     t: float = _bounded("t")
     x: float = _bounded("x", required=False)
@@ -301,7 +305,7 @@ class TargetIn(BaseModel):
     """One report of another ship (an AIS target): where it was at ``t`` (the vessel's telemetry
     clock), its course and speed over ground; predicted at constant velocity from there."""
 
-    model_config = ConfigDict(extra="forbid", strict=True)
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra=POSITION_SCHEMA)
 
     target_id: str = Field(..., pattern=r"^[A-Za-z0-9_.\-]{1,64}$", description="e.g. the MMSI")
     t: float = _bounded("t")

@@ -325,7 +325,9 @@ def test_async_client_and_openapi(service, admin):
         assert method in paths[path], (path, method)
     body = paths["/v1/vessels/{vessel_id}/telemetry"]["post"]["requestBody"]["content"]["application/json"]["schema"]
     assert body["properties"]["samples"]["items"]["$ref"] == "#/components/schemas/Sample"
-    assert set(spec["components"]["schemas"]["Sample"]["required"]) == {"t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r"}
+    sample_schema = spec["components"]["schemas"]["Sample"]
+    assert set(sample_schema["required"]) == {"t", "psi", "u", "v", "r", "tau_u", "tau_r"}
+    assert sample_schema["oneOf"] == [{"required": ["x", "y"]}, {"required": ["lat", "lon"]}]  # the position
     assert httpx.get(f"{service.url}/docs").status_code == 200
 
 
