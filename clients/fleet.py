@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 
 from clients.gateway import GatewayClient, ServiceError
-from clients.simulated_vessel import FoulingSchedule, RunReport, SimulatedVessel, SimulatedVesselConfig, run_vessel
+from clients.simulated_vessel import (FoulingSchedule, LatLonClient, RunReport, SimulatedVessel, SimulatedVesselConfig,
+                                      run_vessel)
 from twin_core.vessel import PARAM_NAMES, VesselParams
 
 
@@ -25,16 +26,17 @@ class FleetVessel:
     error: str | None = None
 
 
-def register(admin: GatewayClient, vessel_id: str, replace: bool = True) -> str:
-    """Register ``vessel_id`` and return its gateway token; an existing one is deleted first
-    (its token is not recoverable) when ``replace``."""
+def register(admin: GatewayClient, vessel_id: str, replace: bool = True,
+             origin: tuple[float, float] | None = None) -> str:
+    """Register ``vessel_id`` (with its NED ``origin``, lat/lon deg, if given) and return its
+    gateway token; an existing one is deleted first (its token is not recoverable) when ``replace``."""
     try:
-        return admin.register(vessel_id, name=f"simulated {vessel_id}")["gateway_token"]
+        return admin.register(vessel_id, name=f"simulated {vessel_id}", origin=origin)["gateway_token"]
     except ServiceError as exc:
         if exc.status != 409 or not replace:
             raise
         admin.delete_vessel(vessel_id)
-        return admin.register(vessel_id, name=f"simulated {vessel_id}")["gateway_token"]
+        return admin.register(vessel_id, name=f"simulated {vessel_id}", origin=origin)["gateway_token"]
 
 
 def _row(vessel: SimulatedVessel, twin: dict[str, Any] | None, last: dict[str, Any]) -> dict[str, Any] | None:
@@ -65,7 +67,7 @@ def sail_fleet(url: str, admin_token: str, vessels: list[tuple[str, SimulatedVes
 
     def sail(fv: FleetVessel) -> None:
         try:
-            token = register(admin, fv.vessel_id)
+            token = register(admin, fv.vessel_id, origin=fv.config.origin)
             client = admin.with_token(token)
             sim = SimulatedVessel(fv.config)
             client.put_route(fv.vessel_id, sim.route.waypoints, sim.route.speeds)
@@ -79,7 +81,8 @@ def sail_fleet(url: str, admin_token: str, vessels: list[tuple[str, SimulatedVes
                         with row_lock:
                             on_row(fv.vessel_id, row)
 
-            fv.report = run_vessel(client, fv.vessel_id, sim, duration_s, speedup=speedup, twin_poll_s=poll_s,
+            gateway = LatLonClient(client, fv.config.origin) if fv.config.send_latlon else client
+            fv.report = run_vessel(gateway, fv.vessel_id, sim, duration_s, speedup=speedup, twin_poll_s=poll_s,
                                    follow_twin=follow_twin, on_poll=on_poll)
             fv.final_twin = client.get_twin(fv.vessel_id)
             fv.final_truth = sim.true_params()
@@ -98,9 +101,14 @@ def sail_fleet(url: str, admin_token: str, vessels: list[tuple[str, SimulatedVes
 
 
 def fleet_configs(n: int, fouling_per_hour: float, rate_hz: float, disturbances: str, seed: int,
-                  steps: tuple[tuple[float, float], ...] = ()) -> list[SimulatedVesselConfig]:
+                  steps: tuple[tuple[float, float], ...] = (), origin: tuple[float, float] | None = None,
+                  send_latlon: bool = False) -> list[SimulatedVesselConfig]:
+    """``n`` vessels; with an ``origin`` (lat, lon deg) each gets its own, 0.02 deg of latitude
+    (about 2.2 km) north of the one before, so that their routes lie apart on a map."""
     return [SimulatedVesselConfig(seed=seed + i, rate_hz=rate_hz, disturbances=disturbances,
-                                  fouling=FoulingSchedule(fouling_per_hour, steps)) for i in range(n)]
+                                  fouling=FoulingSchedule(fouling_per_hour, steps),
+                                  origin=(origin[0] + 0.02 * i, origin[1]) if origin else None,
+                                  send_latlon=send_latlon) for i in range(n)]
 
 
 def final_table(fleet: list[FleetVessel]) -> str:

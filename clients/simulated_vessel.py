@@ -75,8 +75,14 @@ class SimulatedVesselConfig:
     #: the clean hull; None = Telemetron
     nominal: VesselParams | None = None
     route: Route | None = None
+    #: (lat, lon) in deg of the vessel's NED origin (registered with the service), or None
+    origin: tuple[float, float] | None = None
+    #: post positions as lat/lon (about ``origin``) instead of x/y, as a GNSS-fed gateway does
+    send_latlon: bool = False
 
     def __post_init__(self) -> None:
+        if self.send_latlon and self.origin is None:
+            raise ValueError("send_latlon needs an origin")
         if not (1.0 <= self.rate_hz <= 100.0):
             raise ValueError(f"rate_hz must be in [1, 100], got {self.rate_hz}")
         n = self.rate_hz * self.control_dt_s
@@ -171,6 +177,30 @@ class RecordingClient:
 
     def get_weights(self, vessel_id: str) -> dict[str, Any]:
         return self.client.get_weights(vessel_id)
+
+
+class LatLonClient:
+    """A gateway client that posts the vessel's x/y samples as lat/lon about ``origin`` (what a
+    gateway with a GNSS receiver sends); everything else passes through."""
+
+    def __init__(self, client: Any, origin: tuple[float, float]) -> None:
+        from twin_core.geodesy import Origin
+
+        self.client = client
+        self.origin = Origin(*origin)
+
+    def post_telemetry(self, vessel_id: str, samples: list[dict[str, float]]) -> dict[str, Any]:
+        from twin_core.geodesy import ned_to_geodetic
+
+        if not samples:
+            return self.client.post_telemetry(vessel_id, samples)
+        lat, lon = ned_to_geodetic([s["x"] for s in samples], [s["y"] for s in samples], self.origin)
+        geo = [{**{k: v for k, v in s.items() if k not in ("x", "y")}, "lat": float(a), "lon": float(b)}
+               for s, a, b in zip(samples, lat, lon)]
+        return self.client.post_telemetry(vessel_id, geo)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.client, name)
 
 
 def samples_to_arrays(samples: list[dict[str, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
