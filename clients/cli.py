@@ -93,3 +93,83 @@ def demo(args: argparse.Namespace) -> int:
     if rrds:
         print(f"open them with: .venv/bin/rerun {' '.join(str(p) for p in rrds)}")
     return 0
+
+
+def register_gateway_nmea(sub: argparse._SubParsersAction) -> None:
+    from clients.nmea import ActuatorMap
+
+    defaults = ActuatorMap()
+    p = sub.add_parser("gateway-nmea", help="NMEA 0183 (and AIS) from a file, stdin, TCP or UDP to a running service",
+                       description="Reads NMEA 0183 (RMC, GGA, HDT, ROT, VTG, RPM, RSA and AIVDM/AIVDO), posts the "
+                                   "vessel's telemetry and its AIS targets. A file or stdin is read to its end; a "
+                                   "stream runs until SIGINT/SIGTERM (what is pending is posted first). Rules: "
+                                   "clients/nmea.py and clients/ais.py.")
+    p.add_argument("--source", required=True, metavar="FILE|-|tcp://HOST:PORT|udp://HOST:PORT",
+                   help="a file, - (stdin), tcp://HOST:PORT (connect to an NMEA server), udp://HOST:PORT (bind, listen)")
+    p.add_argument("--vessel", required=True, help="the vessel id (registered; without an origin, the first fix sets it)")
+    p.add_argument("--token", default=os.environ.get("ASV_TWIN_TOKEN"),
+                   help="the vessel's gateway token (default ASV_TWIN_TOKEN)")
+    p.add_argument("--url", default=os.environ.get("ASV_TWIN_URL", "http://127.0.0.1:8000"),
+                   help="the service (default ASV_TWIN_URL, else http://127.0.0.1:8000)")
+    p.add_argument("--batch-size", type=int, default=50, help="post every N samples (default 50)")
+    p.add_argument("--batch-interval-s", type=float, default=1.0, help="... or every T s of wall time (default 1)")
+    p.add_argument("--once", action="store_true", help="tcp://: stop when the server closes (default: reconnect)")
+    p.add_argument("--max-age-s", type=float, default=5.0,
+                   help="vessel time a heading, rate of turn, course, rpm or rudder angle stays usable (default 5 s)")
+    p.add_argument("--rpm-max", type=float, default=defaults.rpm_max, help=f"rpm of full thrust (default {defaults.rpm_max:g})")
+    p.add_argument("--tau-u-max", type=float, default=defaults.tau_u_max_n,
+                   help=f"surge force at full rpm ahead, N (default {defaults.tau_u_max_n:g})")
+    p.add_argument("--tau-u-astern-max", type=float, default=defaults.tau_u_astern_max_n,
+                   help=f"surge force at full rpm astern, N (default {defaults.tau_u_astern_max_n:g})")
+    p.add_argument("--rudder-max-deg", type=float, default=defaults.rudder_max_deg,
+                   help=f"rudder angle of the full yaw moment, deg (default {defaults.rudder_max_deg:g})")
+    p.add_argument("--tau-r-max", type=float, default=defaults.tau_r_max_nm,
+                   help=f"full yaw moment, N m (default {defaults.tau_r_max_nm:g})")
+    p.add_argument("--own-mmsi", type=int, help="the vessel's MMSI: not a target (default: learned from AIVDO)")
+    p.add_argument("--target-ttl-s", type=float, default=180.0,
+                   help="an AIS target not heard for this vessel time is dropped (default 180 s)")
+    p.set_defaults(func=gateway_nmea)
+
+
+def _say(text: str) -> None:
+    print(text, flush=True)
+
+
+def gateway_nmea(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from clients.ais import AisTracker
+    from clients.gateway import GatewayClient
+    from clients.nmea import ActuatorMap, NmeaGateway, NmeaParser, open_source, summary
+
+    if not args.token:
+        print("gateway-nmea: give --token or set ASV_TWIN_TOKEN (the vessel's gateway token)", file=sys.stderr)
+        return 2
+    try:
+        actuators = ActuatorMap(rpm_max=args.rpm_max, tau_u_max_n=args.tau_u_max, tau_u_astern_max_n=args.tau_u_astern_max,
+                                rudder_max_deg=args.rudder_max_deg, tau_r_max_nm=args.tau_r_max)
+        source = open_source(args.source, once=args.once, log=_say)
+        tracker = AisTracker(own_mmsi=args.own_mmsi, ttl_s=args.target_ttl_s)
+        parser = NmeaParser(actuators, max_age_s=args.max_age_s, on_ais=tracker.feed)
+        client = GatewayClient(args.url, args.token)
+        gateway = NmeaGateway(client, args.vessel, parser, tracker, batch_size=args.batch_size,
+                              batch_interval_s=args.batch_interval_s, log=_say)
+    except ValueError as exc:
+        print(f"gateway-nmea: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    previous = {s: signal.signal(s, lambda signum, frame: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with client:
+            report = gateway.run(source, stop)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if stop.is_set():
+        print("gateway-nmea: stopped; what was pending has been posted")
+    print(summary(report, parser, tracker, source), flush=True)
+    if report.error:
+        print(f"gateway-nmea: {report.error}", file=sys.stderr)
+        return 1
+    return 0
