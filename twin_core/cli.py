@@ -6,11 +6,9 @@ import argparse
 import csv
 import json
 import logging
-import math
 import sys
 from pathlib import Path
-from typing import Any, Sequence
-
+from typing import Sequence
 
 from twin_core.serialization import write_json
 
@@ -159,110 +157,8 @@ def cmd_bench_train(args: argparse.Namespace) -> int:
     return 0
 
 
-SUMMARY_ROWS: tuple[tuple[str, str, str, str], ...] = (
-    # label, aggregate key, format, better: "high" | "low" | "zero" (closest to 0)
-    ("reward avg", "reward_avg", ".2f", "high"),
-    ("reward std", "reward_std", ".2f", "low"),
-    ("CTE avg [m]", "cte_avg_m", ".2f", "low"),
-    ("CTE mean [m]", "cte_mean_m", ".2f", "zero"),
-    ("CTE std [m]", "cte_std_m", ".2f", "low"),
-    ("CTE max [m]", "cte_max_over_episodes_m", ".2f", "low"),
-    ("time steps", "steps", ".1f", "low"),
-    ("duration [s]", "duration_s", ".1f", "low"),
-    ("goals reached [%]", "goals_reached_pct", ".0f", "high"),
-    ("infeasible solves", "infeasible_solves_total", "d", "low"),
-    ("heading error avg [deg]", "heading_err_avg_deg", ".3f", "low"),
-    ("heading error mean [deg]", "heading_err_mean_deg", ".3f", "zero"),
-    ("heading error std [deg]", "heading_err_std_deg", ".3f", "low"),
-    ("heading error max [deg]", "heading_err_max_over_episodes_deg", ".2f", "low"),
-    ("surge error avg [m/s]", "surge_err_avg_mps", ".3f", "low"),
-    ("surge error mean [m/s]", "surge_err_mean_mps", ".3f", "zero"),
-    ("surge error std [m/s]", "surge_err_std_mps", ".3f", "low"),
-    ("surge error max [m/s]", "surge_err_max_over_episodes_mps", ".2f", "low"),
-    ("collisions", "collisions_total", "d", "low"),
-    ("min distance to obstacles [m]", "min_distance_m", ".1f", "high"),
-)
-
-
-def _fmt(value: Any, spec: str) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "-"
-    return format(int(value), spec) if spec == "d" else format(float(value), spec)
-
-
-def _better(values: list[Any], rule: str) -> str:
-    vals = [float(v) if v is not None else math.nan for v in values]
-    if len(vals) != 2 or not all(math.isfinite(v) for v in vals):
-        return ""
-    a, b = vals
-    if rule == "zero":
-        a, b = abs(a), abs(b)
-    if math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12):
-        return "="
-    first_better = a > b if rule == "high" else a < b
-    return "A" if first_better else "B"
-
-
-def format_summary_md(summaries: list[dict[str, Any]]) -> str:
-    """The paper's table layout: one row per metric, one column per controller."""
-    names = [s["controller"] for s in summaries]
-    spec = summaries[0]["spec"]
-    env = summaries[0]["env"]
-    lines = [f"# Evaluation: {' vs '.join(names)}", "",
-             f"{spec['episodes']} episodes, seeds {spec['seed']}..{spec['seed'] + spec['episodes'] - 1}, "
-             f"scenario {spec['scenario'] or 'random (training generator)'}, disturbances {env['disturbances']}, "
-             f"identification {env['identification']}.", ""]
-    header = "| metric | " + " | ".join(f"{chr(65 + i)}: {n}" for i, n in enumerate(names)) + " |"
-    compare = len(summaries) == 2
-    lines += [header + (" better |" if compare else ""), "|---" * (len(names) + 1 + compare) + "|"]
-    for label, key, fmt, rule in SUMMARY_ROWS:
-        values = [s["aggregate"].get(key) for s in summaries]
-        row = f"| {label} | " + " | ".join(_fmt(v, fmt) for v in values) + " |"
-        if compare:
-            row += f" {_better(values, rule)} |"
-        lines.append(row)
-    if any("colreg" in s for s in summaries):
-        lines += ["", "## COLREG (crossing give-way, rules 15/16)", "", "| | " + " | ".join(names) + " |",
-                  "|---" * (len(names) + 1) + "|"]
-        for label, key, fmt in (("compliant [%]", "compliant_pct", ".0f"), ("passed astern [%]", "passed_astern_pct", ".0f"),
-                                ("starboard course change [%]", "starboard_action_pct", ".0f"),
-                                ("speed reduction [%]", "speed_action_pct", ".0f"),
-                                ("port turn first [%]", "port_turn_first_pct", ".0f"), ("CPA min [m]", "cpa_min_m", ".1f"),
-                                ("CPA mean [m]", "cpa_mean_m", ".1f")):
-            lines.append(f"| {label} | " + " | ".join(_fmt(s.get("colreg", {}).get(key), fmt) for s in summaries) + " |")
-    for s in summaries:
-        ident = s.get("identification")
-        if not ident:
-            continue
-        for est in ("drl", "least_squares"):
-            if est not in ident:
-                continue
-            t5 = ident[est]
-            lines += ["", f"## Table 5 ({s['controller']}): {est.replace('_', ' ')} estimate vs ground truth, "
-                          f"{ident['episodes']} episodes", "",
-                      "| parameter | truth mean | estimate mean | estimate std | abs error | rel error [%] | rel error max [%] |"
-                      + (" identified [%] |" if est == "least_squares" else ""),
-                      "|---|---|---|---|---|---|---|" + ("---|" if est == "least_squares" else "")]
-            for r in t5["rows"]:
-                row = (f"| {r['parameter']} | {r['truth_mean']:.2f} | {r['estimate_mean']:.2f} | {r['estimate_std']:.2f} | "
-                       f"{r['abs_error']:.2f} | {_fmt(r['rel_error_pct'], '.2f')} | {_fmt(r['rel_error_max_pct'], '.2f')} |")
-                if est == "least_squares":
-                    row += f" {r['identified_pct']:.0f} |"
-                lines.append(row)
-            lines += ["", f"Mean relative error {t5['mean_rel_error_pct']:.2f}%, max (over parameters, of the mean) "
-                          f"{t5['max_rel_error_pct']:.2f}%, max in any episode {t5['max_rel_error_any_episode_pct']:.2f}% "
-                          "(relative errors over the parameters whose truth is not 0)."]
-        fid = ident.get("fidelity", {})
-        if fid:
-            lines += ["", f"## Twin fidelity ({s['controller']}): open-loop position error after "
-                          f"{spec['fidelity_horizon_s']:.0f} s", "", "| model | mean [m] | max [m] | mean / stale |",
-                      "|---|---|---|---|"]
-            for name, f in fid.items():
-                lines.append(f"| {name} | {f['mean_m']:.2f} | {f['max_m']:.2f} | {_fmt(f['ratio_to_stale'], '.3f')} |")
-    return "\n".join(lines) + "\n"
-
-
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from twin_core.report import controller_dirnames, episode_writer, format_summary_md
     from twin_core.rl.evaluation import EvalSpec, evaluate
 
     controllers = list(args.compare) if args.compare else [args.policy or "baseline"]
@@ -270,20 +166,39 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if c not in ("baseline", "true-model") and not Path(c).exists():
             print(f"error: --policy/--compare: {c!r} is neither baseline, true-model nor an existing policy file", file=sys.stderr)
             return 2
+    out = Path(args.out)
+    episodes_dir = out / "episodes"
     try:
         spec = EvalSpec(episodes=args.episodes, seed=args.seed, disturbances=args.disturbances, scenario=args.scenario,
                         identification=args.identification, telemetry_noise=args.telemetry_noise == "on")
-        summaries = [evaluate(c, spec) for c in controllers]
+        summaries = [evaluate(c, spec, on_episode=episode_writer(episodes_dir / d))
+                     for c, d in zip(controllers, controller_dirnames(controllers))]
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     write_json(out / "summary.json", summaries[0] if len(summaries) == 1 else {"compare": summaries})
     md = format_summary_md(summaries)
     (out / "summary.md").write_text(md)
     print(md)
-    print(f"wrote {out / 'summary.json'} and {out / 'summary.md'}")
+    print(f"wrote {out / 'summary.json'} and {out / 'summary.md'}, and each episode's trajectory and scenario under "
+          f"{episodes_dir} (asv-twin report {out} draws them)")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from twin_core.report import ReportError, make_report
+
+    try:
+        written = make_report(args.dir, args.out, training=args.training, episodes=args.episode,
+                              note=lambda text: print(f"note: {text}"))
+    except ReportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error: cannot write the report: {exc}", file=sys.stderr)
+        return 2
+    for path in written:
+        print(f"wrote {path}")
     return 0
 
 
@@ -369,8 +284,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--identification", choices=["none", "paper", "drift"], default=None,
                    help="true vessel per episode (default: the policy's setting); not none adds Table 5 and twin fidelity")
     p.add_argument("--telemetry-noise", choices=["on", "off"], default="on", help="measurement noise on the identification data")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, help="writes summary.json, summary.md and episodes/CONTROLLER/SEED.csv|.yaml")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("report", help="the paper's figures (training curves, paths) and tables from an evaluate --out directory")
+    p.add_argument("dir", help="an asv-twin evaluate --out directory (summary.json, episodes/)")
+    p.add_argument("--out", default=None, help="where to write (default DIR/report)")
+    p.add_argument("--training", nargs="+", action="extend", default=[], metavar="RUN_DIR",
+                   help="training run dirs with episodes.csv (default: the evaluated policies' run_dir)")
+    p.add_argument("--episode", type=int, action="append", default=None, metavar="SEED",
+                   help="draw this episode (repeatable; default: the first and the largest CTE difference)")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("scenario", help="write a scenario to YAML (edit it, then simulate --scenario FILE)")
     p.add_argument("--name", default="random")

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -107,8 +107,10 @@ def crossing_check(ep: Episode) -> dict[str, Any] | None:
                                            sc.route.leg_course_rad(0))
 
 
-def evaluate(controller: str, spec: EvalSpec, policy: tuple[Any, EnvConfig] | None = None) -> dict[str, Any]:
-    """Run the episodes of ``spec`` with ``controller``; see the module docstring."""
+def evaluate(controller: str, spec: EvalSpec, policy: tuple[Any, EnvConfig] | None = None,
+             on_episode: Callable[[Episode], None] | None = None) -> dict[str, Any]:
+    """Run the episodes of ``spec`` with ``controller``; see the module docstring. ``on_episode``
+    is called with each finished episode (its trajectory; e.g. to write it), in seed order."""
     if policy is None and controller not in FIXED_CONTROLLERS:
         from twin_core.rl.training import load_policy
 
@@ -129,6 +131,8 @@ def evaluate(controller: str, spec: EvalSpec, policy: tuple[Any, EnvConfig] | No
             ep, observations = _policy_episode(env, policy[0], scenario)
         else:
             ep = _fixed_episode(scenario, controller, cfg, nmpc)
+        if on_episode is not None:
+            on_episode(ep)
         rec: dict[str, Any] = {"seed": scenario.seed, "scenario": scenario.name, **ep.metrics}
         colreg = crossing_check(ep)
         if colreg is not None:

@@ -2,15 +2,18 @@
 
 ``train(TrainConfig(...))`` runs PPO over ``envs`` :class:`~twin_core.rl.env.TwinEnv` workers in
 subprocesses (each with one torch thread), with a progress bar, periodic checkpoints (policy and
-reward-normalisation statistics), CSV and TensorBoard logs, and writes the policy ``OUT.zip`` with
-its model card beside it: ``OUT.yaml`` (machine-readable; the environment config that
-:func:`load_policy` needs) and ``OUT.md`` (the same for people). ``resume`` continues from a
-checkpoint to the same total number of timesteps.
+reward-normalisation statistics), CSV and TensorBoard logs, one row per finished training episode
+in ``RUN_DIR/episodes.csv`` (the raw data of the paper's Fig. 3/5 curves; see :class:`EpisodeLog`),
+and writes the policy ``OUT.zip`` with its model card beside it: ``OUT.yaml`` (machine-readable; the
+environment config that :func:`load_policy` needs, and ``run_dir`` relative to the card's folder)
+and ``OUT.md`` (the same for people). ``resume`` continues from a checkpoint to the same total
+number of timesteps, and continues ``episodes.csv`` from the checkpoint's timestep.
 """
 
 from __future__ import annotations
 
 import collections
+import csv
 import dataclasses
 import math
 import os
@@ -94,17 +97,59 @@ def make_vec_env(cfg: EnvConfig, n_envs: int, seed: int):
     return VecMonitor(venv)
 
 
-def episode_metrics_callback(window: int = 100):
+EPISODE_COLUMNS: tuple[str, ...] = (
+    "timesteps", "episode", "reward", "cte_avg_m", "cte_max_m", "goal_reached", "heading_err_avg_deg",
+    "surge_err_avg_mps", "infeasible_solves", "steps", "termination",
+)
+
+
+class EpisodeLog:
+    """``episodes.csv`` of a training run: one row per finished episode, :data:`EPISODE_COLUMNS`.
+
+    ``timesteps`` is the run's env-step count (over all workers) when the episode ended,
+    ``episode`` its 1-based index, ``goal_reached`` 0/1, ``reward`` the episode's total
+    (unnormalised) reward, ``cte_avg_m`` [m], ``heading_err_avg_deg`` [deg], ``surge_err_avg_mps``
+    [m/s], ``steps`` its control steps (1 s each). Opening keeps the rows up to ``start_timesteps``
+    (those a run resumed from that checkpoint continues; 0 for a fresh run: a new file) and
+    appends from there, so that ``timesteps`` never goes back.
+    """
+
+    def __init__(self, path: str | Path, start_timesteps: int = 0) -> None:
+        self.path = Path(path)
+        kept: list[dict[str, str]] = []
+        if start_timesteps > 0 and self.path.exists():
+            with self.path.open(newline="") as fh:
+                kept = [row for row in csv.DictReader(fh) if int(row["timesteps"]) <= start_timesteps]
+        with self.path.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=EPISODE_COLUMNS, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(kept)
+        self.episodes = int(kept[-1]["episode"]) if kept else 0
+
+    def append(self, timesteps: int, metrics: dict[str, Any]) -> None:
+        """One finished episode (``metrics`` as in ``info["episode_metrics"]``), written at once."""
+        self.episodes += 1
+        row = {"timesteps": int(timesteps), "episode": self.episodes, "goal_reached": int(bool(metrics["goal_reached"]))}
+        for key in EPISODE_COLUMNS:
+            if key not in row:
+                value = metrics.get(key, math.nan)
+                row[key] = f"{value:.6g}" if isinstance(value, float) else value
+        with self.path.open("a", newline="") as fh:
+            csv.DictWriter(fh, fieldnames=EPISODE_COLUMNS).writerow(row)
+
+
+def episode_metrics_callback(window: int = 100, log: EpisodeLog | None = None):
     """An SB3 callback that logs the paper's training curves (Fig. 3 and 5): episode CTE, goals
-    reached, heading error, infeasible solves, reward, as means over the last ``window`` episodes.
-    Its ``recent`` holds those episodes' metrics."""
+    reached, heading error, infeasible solves, reward, as means over the last ``window`` episodes,
+    and, given ``log``, every finished episode as a row of ``episodes.csv``. Its ``recent`` holds
+    the last ``window`` episodes' metrics."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class EpisodeMetricsCallback(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
             self.recent: collections.deque = collections.deque(maxlen=window)
-            self.episodes = 0
+            self.episodes = log.episodes if log else 0
 
         def _on_step(self) -> bool:
             for info in self.locals.get("infos", []):
@@ -112,6 +157,8 @@ def episode_metrics_callback(window: int = 100):
                 if m is not None:
                     self.recent.append(m)
                     self.episodes += 1
+                    if log is not None:
+                        log.append(self.num_timesteps, m)
             return True
 
         def _on_rollout_end(self) -> None:
@@ -182,7 +229,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         model = PPO("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0, **_ppo_kwargs(cfg.ppo))
     model.set_logger(configure(str(run / "logs"), ["csv", "tensorboard"]))
 
-    episode_log = episode_metrics_callback()
+    done_before = int(model.num_timesteps)
+    episode_log = episode_metrics_callback(log=EpisodeLog(run / "episodes.csv", start_timesteps=done_before))
     callbacks = [
         CheckpointCallback(save_freq=max(cfg.checkpoint_every // cfg.envs, 1), save_path=str(run / "checkpoints"),
                            save_vecnormalize=cfg.ppo.normalize_reward),
@@ -190,7 +238,6 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     ]
     if cfg.progress_bar:
         callbacks.append(ProgressBarCallback())
-    done_before = int(model.num_timesteps)
     remaining = max(cfg.timesteps - done_before, 0)
     t0 = time.perf_counter()
     if remaining:
@@ -217,6 +264,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         "timesteps_this_run": int(model.num_timesteps) - done_before,
         "resumed_from": str(resume) if resume else None,
         "envs": cfg.envs,
+        "run_dir": _relative_to(run, out.parent),
         "wall_time_s": round(wall_s, 1),
         "wall_time_total_s": round(sum(h["wall_time_s"] for h in history), 1),
         "history": history,
@@ -239,6 +287,14 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     return card
 
 
+def _relative_to(path: Path, base: Path) -> str:
+    """``path`` relative to ``base`` (so that a card and its run dir can move together), else absolute."""
+    try:
+        return os.path.relpath(path.resolve(), base.resolve())
+    except ValueError:  # another drive
+        return str(path.resolve())
+
+
 CARD_METRICS = ("reward_avg", "cte_avg_m", "cte_max_over_episodes_m", "goals_reached_pct", "infeasible_solves_total",
                 "heading_err_avg_deg", "surge_err_avg_mps")
 
@@ -251,8 +307,8 @@ def write_model_card(out: Path, card: dict[str, Any]) -> None:
     lines = [f"# Model card: {card['name']}", "",
              f"PPO policy (stable-baselines3) for the `{card['mode']}` mode of `twin_core.rl.TwinEnv`.", "",
              "| | |", "|---|---|"]
-    for key in ("command", "seed", "timesteps", "envs", "wall_time_s", "wall_time_total_s", "env_steps_per_s", "machine",
-                "policy", "resumed_from"):
+    for key in ("command", "seed", "timesteps", "envs", "run_dir", "wall_time_s", "wall_time_total_s", "env_steps_per_s",
+                "machine", "policy", "resumed_from"):
         value = card.get(key)
         lines.append(f"| {key} | `{value}` |" if key == "command" else f"| {key} | {value} |")
     if len(card.get("history", [])) > 1:
