@@ -17,6 +17,16 @@ def _step(text: str) -> tuple[float, float]:
         raise argparse.ArgumentTypeError(f"a fouling step is T_S:INCREMENT (e.g. 120:0.3), got {text!r}") from exc
 
 
+def _latlon(text: str) -> tuple[float, float]:
+    try:
+        lat, lon = (float(v) for v in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"an origin is LAT,LON in degrees (e.g. 63.44,10.40), got {text!r}") from exc
+    if not (abs(lat) <= 90.0 and abs(lon) <= 180.0):
+        raise argparse.ArgumentTypeError(f"an origin needs |lat| <= 90 and |lon| <= 180, got {text!r}")
+    return lat, lon
+
+
 def register_gateway_sim(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("gateway-sim", help="simulated fouling vessels that stream telemetry to a running service")
     p.add_argument("--url", default=os.environ.get("ASV_TWIN_URL", "http://127.0.0.1:8000"))
@@ -33,6 +43,9 @@ def register_gateway_sim(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--disturbances", choices=["off", "light", "heavy"], default="light")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-follow", action="store_true", help="the vessels' NMPC keeps its own model and weights")
+    p.add_argument("--origin", type=_latlon, default=None, metavar="LAT,LON",
+                   help="register the vessels with NED origins (deg; each 0.02 deg north of the one before)")
+    p.add_argument("--latlon", action="store_true", help="post positions as lat/lon (needs --origin)")
     p.set_defaults(func=gateway_sim)
 
 
@@ -42,7 +55,11 @@ def gateway_sim(args: argparse.Namespace) -> int:
     if not args.admin_token:
         print("gateway-sim: give --admin-token or set ASV_TWIN_ADMIN_TOKEN", file=sys.stderr)
         return 2
-    cfgs = fleet_configs(args.vessels, args.fouling, args.rate_hz, args.disturbances, args.seed, tuple(args.fouling_step))
+    if args.latlon and args.origin is None:
+        print("gateway-sim: --latlon needs --origin LAT,LON", file=sys.stderr)
+        return 2
+    cfgs = fleet_configs(args.vessels, args.fouling, args.rate_hz, args.disturbances, args.seed, tuple(args.fouling_step),
+                         origin=args.origin, send_latlon=args.latlon)
     vessels = [(f"{args.prefix}-{i + 1}", c) for i, c in enumerate(cfgs)]
     print(ROW_HEADER, flush=True)
     fleet = sail_fleet(args.url, args.admin_token, vessels, args.duration, args.speedup, follow_twin=not args.no_follow,
@@ -61,6 +78,10 @@ def register_demo(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=demo)
 
 
+#: the demo vessels' NED origins (lat, lon deg): two spots of Trondheimsfjorden, 2 km apart
+DEMO_ORIGINS = ((63.4460, 10.3700), (63.4460, 10.4100))
+
+
 def demo(args: argparse.Namespace) -> int:
     from clients.fleet import ROW_HEADER, final_table, print_each_minute, sail_fleet
     from clients.simulated_vessel import FoulingSchedule, SimulatedVesselConfig
@@ -75,12 +96,14 @@ def demo(args: argparse.Namespace) -> int:
     with service:
         duration = args.wall_s * args.speedup
         vessels = [
+            # in Trondheimsfjorden: demo-gradual's gateway sends lat/lon, demo-step's x/y in its frame
             ("demo-gradual", SimulatedVesselConfig(seed=11, disturbances=args.disturbances,
-                                                   fouling=FoulingSchedule(rate_per_hour=0.6))),
+                                                   fouling=FoulingSchedule(rate_per_hour=0.6),
+                                                   origin=DEMO_ORIGINS[0], send_latlon=True)),
             ("demo-step", SimulatedVesselConfig(seed=12, disturbances=args.disturbances,
-                                                fouling=FoulingSchedule(steps=((120.0, 0.3),)))),
+                                                fouling=FoulingSchedule(steps=((120.0, 0.3),)), origin=DEMO_ORIGINS[1])),
         ]
-        print("demo-gradual: damping +60% per hour; demo-step: +30% at t = 120 s. "
+        print("demo-gradual: damping +60% per hour, lat/lon telemetry; demo-step: +30% at t = 120 s, x/y telemetry. "
               f"{duration:.0f} s of vessel time at {args.speedup:g}x.\n", flush=True)
         print(ROW_HEADER, flush=True)
         fleet = sail_fleet(service.url, service.admin_token, vessels, duration, args.speedup, poll_s=10.0,
