@@ -1,50 +1,96 @@
-"""Live views in Rerun: one recording per vessel (recording id = vessel id), fed from a thread of
-its own through a bounded queue, so that a slow or vanished viewer never blocks the service.
+"""Live views in Rerun: the whole fleet in one recording (application ``asv-twin``, recording id
+``fleet``), fed from a thread of its own through a bounded queue, so that a slow or vanished viewer
+never blocks the service.
 
-Per vessel: the map (route, path, pose, predicted horizon; NED drawn east right, north up) and time
-series of the parameter estimates relative to their first values, the prediction error and the
-disturbance estimate, on the timeline ``vessel_time`` (s).
+Entities, per vessel ``<vid>``:
 
-Sinks (``ASV_TWIN_RERUN``): ``save`` writes ``<data_dir>/rerun/<vessel_id>.rrd``; ``serve`` starts
-one gRPC server (``rerun --connect rerun+http://HOST:PORT/proxy``) that every vessel's recording
-streams to; a URL connects each recording to a running viewer there.
+* ``map/<vid>/route``, ``waypoints``, ``path``, ``vessel`` (+ ``vessel/heading``), ``prediction``:
+  the NED plane drawn east right, north up (twin_core.recording.ned_to_view). A vessel with an
+  origin is placed by a transform on ``map/<vid>`` in the frame of the first origin the sink saw
+  (the fleet's frame); a vessel without one stays in its own frame.
+* ``geo/<vid>/route``, ``path``, ``vessel``, ``prediction``: the same in lat/lon, while the vessel
+  has an origin.
+* time series: ``cte/<vid>`` (the cross-track error of every trail point from the vessel's route,
+  m), ``prediction_error/<vid>/<key>`` (m), ``params/<vid>/<name>`` (estimate / first value),
+  ``disturbance/<vid>/<axis>`` (N, N m), and ``events/<vid>`` (a new model, drift).
+
+All on the timeline ``vessel_time`` (each vessel's own clock, s); everything but the cross-track
+error also carries Rerun's ``log_time`` (the service's wall clock), the timeline to pick in the
+viewer when vessels' clocks differ. The default layout is :func:`service.dashboard.fleet_blueprint`,
+sent again when a vessel appears, the first origin arrives or a route moves the map's bounds.
+
+Sinks (``ASV_TWIN_RERUN``): ``save`` writes ``<data_dir>/rerun/fleet.rrd`` (a previous one is kept
+as ``rerun/previous/fleet-<time>.rrd``); ``serve`` starts a gRPC server (``rerun --connect
+rerun+http://HOST:PORT/proxy``, or a web viewer pointed at it); a URL connects to a viewer there.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from service.dashboard import PREDICTION_COLOR, ROUTE_COLOR, fleet_blueprint, vessel_color
 from service.metrics import Metrics
+from twin_core.geodesy import Origin, geodetic_to_ned, latlon_list, reexpress
+from twin_core.guidance import Route, cross_track
 from twin_core.recording import ned_to_view
+from twin_core.twin import nearest_leg
 from twin_core.vessel import PARAM_NAMES
 
 log = logging.getLogger("asv_twin.rerun")
 TIMELINE = "vessel_time"
+APPLICATION_ID = "asv-twin"
+RECORDING_ID = "fleet"
+#: the path is logged in pages of PATH_PAGE revisions' trails, each page to one of PATH_SLOTS
+#: entities ``path/<slot>`` in turn: the maps show the last PATH_PAGE * PATH_SLOTS revisions' path
+#: (at 10 s per revision: 20 minutes) up to the time cursor, each point stored about PATH_PAGE / 2
+#: times, and a vessel has PATH_SLOTS path entities however long it sails
+PATH_PAGE = 10
+PATH_SLOTS = 12
+#: ``save`` mode: how many previous runs' recordings are kept in ``rerun/previous/``
+KEEP_PREVIOUS = 5
+PREDICTION_KEYS = {"model_m": "twin model", "with_disturbance_m": "+ disturbance", "reference_m": "drift reference"}
+DISTURBANCE_AXES = {"x_n": "X [N]", "y_n": "Y [N]", "n_nm": "N [N m]"}
 
 
-def vessel_blueprint():
-    """Map on the left; parameters, prediction error and disturbance on the right."""
-    import rerun.blueprint as rrb
+def _ui(points: float) -> float:
+    return -abs(points)  # Rerun: a negative radius is in UI points, so lines stay visible at any zoom
 
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial2DView(origin="map", name="map (east right, north up)"),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="params", name="parameter estimate / first value"),
-                rrb.TimeSeriesView(origin="prediction_error", name="30 s prediction error [m]"),
-                rrb.TimeSeriesView(origin="disturbance", name="disturbance estimate [N, N m]"),
-            ),
-            column_shares=[3, 2],
-        ),
-        collapse_panels=True,
-    )
+
+@dataclass
+class _Vessel:
+    vessel_id: str
+    index: int
+    route: Route | None = None
+    origin: Origin | None = None
+    revisions: int = 0  # logged so far (the path's page)
+    page: list = field(default_factory=list)  # the current page's path points (x, y), NED about ``origin``
+    last_t: float = 0.0
+    anchor: tuple[float, float] | None = None  # a first position (NED), for the bounds of a route-less vessel
+    first_params: np.ndarray | None = None
+    last_event: tuple[Any, ...] | None = None
+    geo_logged: bool = False
+
+    @property
+    def color(self) -> list[int]:
+        return list(vessel_color(self.index))
+
+
+def cross_track_errors(route: Route, points_ne: np.ndarray) -> np.ndarray:
+    """Signed cross-track error (m, positive to starboard) of each point from its nearest leg."""
+    out = np.empty(len(points_ne))
+    for k, p in enumerate(points_ne):
+        a, b = route.leg(nearest_leg(route, p))
+        out[k] = cross_track(p, a, b)[1]
+    return out
 
 
 class RerunSink:
@@ -54,8 +100,10 @@ class RerunSink:
         self.metrics = metrics
         self.grpc_port = grpc_port
         self.server_url: str | None = None
-        self._recordings: dict[str, Any] = {}
-        self._first_params: dict[str, np.ndarray] = {}
+        self._rec: Any = None
+        self._vessels: dict[str, _Vessel] = {}
+        self._fleet_origin: Origin | None = None
+        self._blueprint_key: Any = None
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
         self._thread: threading.Thread | None = None
         if mode != "off":
@@ -65,6 +113,11 @@ class RerunSink:
     @property
     def enabled(self) -> bool:
         return self.mode != "off"
+
+    @property
+    def path(self) -> Path:
+        """The recording's file in ``save`` mode."""
+        return self.dir / f"{RECORDING_ID}.rrd"
 
     def submit(self, vessel_id: str, kind: str, payload: dict[str, Any]) -> None:
         if not self.enabled:
@@ -82,84 +135,240 @@ class RerunSink:
         except queue.Full:
             pass
         self._thread.join(timeout=10.0)
-        # at most 5 s for all recordings together: a viewer that went away must not hold up shutdown
-        deadline = time.monotonic() + 5.0
-        for rec in self._recordings.values():
-            try:
-                rec.flush(timeout_sec=max(deadline - time.monotonic(), 0.01))
-                rec.disconnect()
+        if self._rec is not None:
+            try:  # at most 5 s: a viewer that went away must not hold up shutdown
+                self._rec.flush(timeout_sec=5.0)
+                self._rec.disconnect()
             except Exception:  # noqa: BLE001 - a viewer that went away is not our failure
-                log.exception("closing a Rerun recording")
-        self._recordings.clear()
+                log.exception("closing the Rerun recording")
+            self._rec = None
 
     # --- the sink thread -----------------------------------------------------------------------
     def _run(self) -> None:
+        try:
+            self._open()
+        except Exception:  # noqa: BLE001 - no viewer is no reason to stop the service
+            log.exception("the Rerun sink %r could not start; Rerun logging is off", self.mode)
         while True:
             vessel_id, kind, payload = self._queue.get()
             if kind == "stop":
                 return
+            if self._rec is None:
+                continue
             try:
-                rec = self._recording(vessel_id)
-                getattr(self, f"_log_{kind}")(rec, vessel_id, payload)
+                self._handle(vessel_id, kind, payload)
             except Exception:  # noqa: BLE001
                 log.exception("Rerun logging for vessel %s failed", vessel_id)
 
-    def _recording(self, vessel_id: str):
-        rec = self._recordings.get(vessel_id)
-        if rec is not None:
-            return rec
+    def _open(self) -> None:
         import rerun as rr
 
-        rec = rr.RecordingStream("asv-twin", recording_id=vessel_id)
-        bp = vessel_blueprint()
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=RECORDING_ID)
+        bp = fleet_blueprint([])
         if self.mode == "save":
             self.dir.mkdir(parents=True, exist_ok=True)
-            rec.save(str(self.dir / f"{vessel_id}.rrd"), default_blueprint=bp)
+            if self.path.exists():  # a previous run's recording is kept, out of the way
+                stamp = time.strftime("%Y%m%dT%H%M%S", time.localtime(self.path.stat().st_mtime))
+                previous = self.dir / "previous"
+                previous.mkdir(exist_ok=True)
+                self.path.replace(previous / f"{RECORDING_ID}-{stamp}.rrd")
+                for old in sorted(previous.glob(f"{RECORDING_ID}-*.rrd"))[:-KEEP_PREVIOUS]:
+                    old.unlink()
+            rec.save(str(self.path), default_blueprint=bp)
         elif self.mode == "serve":
-            if self.server_url is None:
-                self.server_url = rec.serve_grpc(grpc_port=self.grpc_port, default_blueprint=bp)
-                log.info("Rerun gRPC server at %s (rerun --connect %s)", self.server_url, self.server_url)
-            else:
-                rec.connect_grpc(self.server_url, default_blueprint=bp)
+            self.server_url = rec.serve_grpc(grpc_port=self.grpc_port, default_blueprint=bp)
+            log.info("Rerun gRPC server at %s (rerun --connect %s)", self.server_url, self.server_url)
         else:
             rec.connect_grpc(self.mode, default_blueprint=bp)
-        self._recordings[vessel_id] = rec
-        return rec
+        rec.send_recording_name("asv-twin fleet")
+        self._rec = rec
 
-    def _log_route(self, rec, vessel_id: str, payload: dict[str, Any]) -> None:
+    def _handle(self, vessel_id: str, kind: str, payload: dict[str, Any]) -> None:
+        v = self._vessels.get(vessel_id)
+        new = v is None
+        if v is None:
+            v = self._vessels[vessel_id] = _Vessel(vessel_id, len(self._vessels))
+            self._log_styles(v)
+        before = (v.origin, v.route, v.anchor)
+        self._set_origin(v, Origin.from_dict(payload.get("origin")))
+        getattr(self, f"_log_{kind}")(v, payload)
+        if new or (v.origin, v.route, v.anchor) != before:  # what the layout depends on
+            self._send_blueprint_if_changed()
+
+    # --- origins ---------------------------------------------------------------------------------
+    def _set_origin(self, v: _Vessel, origin: Origin | None) -> None:
+        """A vessel's origin changed (or came, or went): move its frame on the map. Its path so far
+        is in the old frame, so the NED map's is cleared (the chart's lat/lon stay right)."""
+        if origin == v.origin:
+            return
         import rerun as rr
 
-        wps = ned_to_view(payload["waypoints"])
-        rec.log("map/route", rr.LineStrips2D([wps], colors=[[230, 180, 40]], radii=[1.0]), static=True)
-        rec.log("map/waypoints", rr.Points2D(wps, radii=[4.0], colors=[[230, 180, 40]]), static=True)
+        rec, vid = self._rec, v.vessel_id
+        rec.set_time(TIMELINE, duration=v.last_t)
+        if v.revisions:
+            rec.log(f"map/{vid}/path", rr.Clear(recursive=True))
+        if v.page and v.origin is not None and origin is not None:
+            p = np.array(v.page)
+            v.page = np.stack(reexpress(p[:, 0], p[:, 1], v.origin, origin), axis=1).tolist()
+        else:
+            v.page = []
+        if origin is None and v.geo_logged:
+            rec.log(f"geo/{vid}/route", rr.GeoLineStrings(lat_lon=[]), static=True)
+            rec.log(f"geo/{vid}", rr.Clear(recursive=True))
+            v.geo_logged = False
+        v.origin = origin
+        v.anchor = None
+        if origin is not None and self._fleet_origin is None:
+            self._fleet_origin = origin
+        east, north_up = self._offset(v)
+        rec.log(f"map/{vid}", rr.Transform3D(translation=[east, north_up, 0.0]), static=True)
 
-    def _log_revision(self, rec, vessel_id: str, payload: dict[str, Any]) -> None:
+    def _offset(self, v: _Vessel) -> np.ndarray:
+        """Where the vessel's NED origin lies in the map's view coordinates: in the fleet's frame
+        (the first origin seen; the NED frames' small rotation against each other is neglected),
+        or at 0 for a vessel without an origin."""
+        if v.origin is None or self._fleet_origin is None:
+            return np.zeros(2)
+        n, e = geodetic_to_ned(v.origin.lat_deg, v.origin.lon_deg, self._fleet_origin)
+        return np.array([float(e), -float(n)])
+
+    # --- the default layout ----------------------------------------------------------------------
+    def _send_blueprint_if_changed(self) -> None:
+        vessels = tuple(self._vessels)
+        geo = any(v.origin is not None for v in self._vessels.values())
+        view_pts, geo_pts = [], []
+        for v in self._vessels.values():
+            ne = np.array(v.route.waypoints) if v.route is not None else (
+                np.array([v.anchor]) if v.anchor is not None else np.zeros((0, 2)))
+            if len(ne):
+                view_pts.append(ned_to_view(ne) + self._offset(v))
+                if v.origin is not None:
+                    geo_pts.append(np.array(latlon_list(ne, v.origin)))
+        map_bounds = geo_box = None
+        if view_pts:
+            p = np.concatenate(view_pts)
+            map_bounds = _box(p[:, 0], p[:, 1], margin=0.1, min_span=200.0)
+        if geo and geo_pts:
+            g = np.concatenate(geo_pts)
+            geo_box = _box(g[:, 0], g[:, 1], margin=0.05, min_span=1e-3)
+        key = (vessels, geo, None if map_bounds is None else tuple(round(b) for b in map_bounds),
+               None if geo_box is None else tuple(round(b, 5) for b in geo_box))
+        if key == self._blueprint_key:
+            return
+        self._blueprint_key = key
+        self._rec.send_blueprint(fleet_blueprint(vessels, geo, map_bounds, geo_box),
+                                 make_active=True, make_default=True)
+
+    # --- logging -----------------------------------------------------------------------------------
+    def _log_styles(self, v: _Vessel) -> None:
+        """A new vessel's series: names and its colour (static, once)."""
         import rerun as rr
 
+        rec, vid, color = self._rec, v.vessel_id, v.color
+        rec.log(f"cte/{vid}", rr.SeriesLines(colors=[color], names=[vid], widths=[2.0]), static=True)
+        shades = {"model_m": color, "with_disturbance_m": [(c + 255) // 2 for c in color],
+                  "reference_m": [150, 150, 150]}
+        for key, label in PREDICTION_KEYS.items():
+            style = rr.SeriesLines(colors=[shades[key]], names=[f"{vid} {label}"],
+                                   widths=[2.0 if key == "model_m" else 1.5])
+            rec.log(f"prediction_error/{vid}/{key}", style, static=True)
+        for axis, label in DISTURBANCE_AXES.items():
+            rec.log(f"disturbance/{vid}/{axis}", rr.SeriesLines(names=[label]), static=True)
+
+    def _log_route(self, v: _Vessel, payload: dict[str, Any]) -> None:
+        import rerun as rr
+
+        rec, vid = self._rec, v.vessel_id
+        v.route = Route.from_dict(payload)
+        wps = np.array(v.route.waypoints)
+        view = ned_to_view(wps)
+        rec.log(f"map/{vid}/route", rr.LineStrips2D([view], colors=[ROUTE_COLOR], radii=[_ui(1.5)]), static=True)
+        rec.log(f"map/{vid}/waypoints", rr.Points2D(view, radii=[_ui(3.5)], colors=[ROUTE_COLOR]), static=True)
+        if v.origin is not None:
+            rec.log(f"geo/{vid}/route", rr.GeoLineStrings(lat_lon=[latlon_list(wps, v.origin)], colors=[ROUTE_COLOR],
+                                                          radii=[_ui(1.5)]), static=True)
+            v.geo_logged = True
+
+    def _log_revision(self, v: _Vessel, payload: dict[str, Any]) -> None:
+        import rerun as rr
+
+        rec, vid = self._rec, v.vessel_id
         body = payload["revision"]
-        t = body.get("t_s") or 0.0
-        rec.set_time(TIMELINE, duration=float(t))
+        t = float(body.get("t_s") or 0.0)
+        rec.set_time(TIMELINE, duration=t)
+        v.last_t = t
         trail = np.asarray(payload.get("trail") or [], float).reshape(-1, 3)
-        if trail.size:
-            rec.log("map/path", rr.LineStrips2D([ned_to_view(trail[:, 1:3])], colors=[[20, 20, 20]], radii=[0.6]))
+        trail = trail[np.isfinite(trail).all(axis=1)]
+        if len(trail) and v.route is not None:
+            rec.send_columns(f"cte/{vid}", indexes=[rr.TimeColumn(TIMELINE, duration=trail[:, 0])],
+                             columns=rr.Scalars.columns(scalars=cross_track_errors(v.route, trail[:, 1:3])))
+        slot = (v.revisions // PATH_PAGE) % PATH_SLOTS
+        if v.revisions % PATH_PAGE == 0:  # a new page starts where the last one ended
+            v.page = v.page[-1:]
+        v.revisions += 1
+        v.page.extend(trail[:, 1:3].tolist())
+        if v.anchor is None and v.page:
+            v.anchor = tuple(v.page[0])
+        path = np.array(v.page).reshape(-1, 2)
+        if len(trail):
+            rec.log(f"map/{vid}/path/{slot}", rr.LineStrips2D([ned_to_view(path)], colors=[v.color], radii=[_ui(2.0)]))
+            if v.origin is not None:
+                rec.log(f"geo/{vid}/path/{slot}", rr.GeoLineStrings(lat_lon=[latlon_list(path, v.origin)],
+                                                                    colors=[v.color], radii=[_ui(2.0)]))
+
         pred = payload.get("prediction")
-        if pred is not None:
-            states = np.asarray(pred["states"], float)
-            pos = ned_to_view([states[0, :2]])
-            heading = np.array([[np.sin(states[0, 2]), -np.cos(states[0, 2])]]) * 12.0
-            rec.log("map/vessel", rr.Points2D(pos, radii=[3.0], colors=[[30, 90, 220]]))
-            rec.log("map/vessel/heading", rr.Arrows2D(origins=pos, vectors=heading, colors=[[30, 90, 220]]))
-            rec.log("map/prediction", rr.LineStrips2D([ned_to_view(states[:, :2])], colors=[[40, 200, 90]], radii=[0.8]))
+        states = np.asarray(pred["states"], float).reshape(-1, 6) if pred is not None else np.zeros((0, 6))
+        position = states[0, :2] if len(states) else (path[-1] if len(path) else None)
+        if position is not None:
+            pos = ned_to_view([position])
+            rec.log(f"map/{vid}/vessel", rr.Points2D(pos, radii=[_ui(5.0)], colors=[v.color], labels=[vid],
+                                                     show_labels=True))
+        if len(states):
+            psi = states[0, 2]
+            bow = [[25.0 * math.sin(psi), -25.0 * math.cos(psi)]]  # 25 m along the heading, in the view frame
+            rec.log(f"map/{vid}/vessel/heading", rr.Arrows2D(origins=pos, vectors=bow, colors=[v.color], radii=[_ui(1.5)]))
+            rec.log(f"map/{vid}/prediction", rr.LineStrips2D([ned_to_view(states[:, :2])], colors=[PREDICTION_COLOR],
+                                                             radii=[_ui(2.5)], draw_order=[40.0]))  # over the marker
+        if v.origin is not None:
+            if position is not None:
+                rec.log(f"geo/{vid}/vessel", rr.GeoPoints(lat_lon=latlon_list([position], v.origin), colors=[v.color],
+                                                          radii=[_ui(5.0)]))
+            if len(states):
+                rec.log(f"geo/{vid}/prediction", rr.GeoLineStrings(lat_lon=[latlon_list(states[:, :2], v.origin)],
+                                                                   colors=[PREDICTION_COLOR], radii=[_ui(2.5)]))
+            v.geo_logged = True
+
         params = np.array([body["params"][n] for n in PARAM_NAMES], float)
-        first = self._first_params.setdefault(vessel_id, params)
-        for name, value, ref in zip(PARAM_NAMES, params, first):
+        if v.first_params is None:
+            v.first_params = params
+        for name, value, ref in zip(PARAM_NAMES, params, v.first_params):
             if ref != 0.0:
-                rec.log(f"params/{name}", rr.Scalars(float(value / ref)))
+                rec.log(f"params/{vid}/{name}", rr.Scalars(float(value / ref)))
         err = body.get("prediction_error") or {}
-        for key in ("model_m", "with_disturbance_m", "reference_m"):
+        for key in PREDICTION_KEYS:
             if err.get(key) is not None:
-                rec.log(f"prediction_error/{key}", rr.Scalars(float(err[key])))
-        for axis, value in zip(("x_n", "y_n", "n_nm"), body.get("disturbance_estimate") or []):
-            rec.log(f"disturbance/{axis}", rr.Scalars(float(value)))
-        rec.log("events", rr.TextLog(f"revision {payload.get('revision_number')}: estimator {body.get('estimator')}"
-                                      + (" DRIFT" if body.get("drift_detected") else "")))
+                rec.log(f"prediction_error/{vid}/{key}", rr.Scalars(float(err[key])))
+        for axis, value in zip(DISTURBANCE_AXES, body.get("disturbance_estimate") or []):
+            rec.log(f"disturbance/{vid}/{axis}", rr.Scalars(float(value)))
+
+        event = (body.get("estimator"), bool(body.get("drift_detected")))
+        if event != v.last_event:
+            if v.last_event is None:
+                text = f"{vid}: revision {payload.get('revision_number')}, model from {event[0]}"
+            elif event[1] != v.last_event[1]:
+                text = (f"{vid}: revision {payload.get('revision_number')}: "
+                        + ("DRIFT detected" if event[1] else "drift cleared"))
+            else:
+                text = f"{vid}: revision {payload.get('revision_number')}: new model from {event[0]}"
+            rec.log(f"events/{vid}", rr.TextLog(text, level="WARN" if event[1] else "INFO"))
+            v.last_event = event
+
+
+def _box(a: np.ndarray, b: np.ndarray, margin: float, min_span: float) -> tuple[float, float, float, float]:
+    """(a_min, a_max, b_min, b_max) with a relative margin, each span at least ``min_span``."""
+    out: list[float] = []
+    for c in (a, b):
+        lo, hi = float(np.min(c)), float(np.max(c))
+        pad = max((hi - lo) * margin, (min_span - (hi - lo)) / 2.0, 0.0)
+        out += [lo - pad, hi + pad]
+    return out[0], out[1], out[2], out[3]

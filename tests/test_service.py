@@ -229,9 +229,10 @@ def test_delete_vessel(service, admin):
     assert exc.value.status == 401
 
 
-def test_rerun_recording_per_vessel(tmp_path):
-    """ASV_TWIN_RERUN=save: one .rrd per vessel (recording id = vessel id) that the rerun CLI verifies,
-    with the map, parameter, prediction-error and disturbance entities in it."""
+def test_rerun_fleet_recording(tmp_path):
+    """ASV_TWIN_RERUN=save: the whole fleet in one .rrd (recording id "fleet") that the rerun CLI
+    verifies, with the vessel's map (NED and, as it has an origin, lat/lon), cross-track error,
+    parameter, prediction-error and disturbance entities in it."""
     import shutil
     import subprocess
     import sys
@@ -240,7 +241,7 @@ def test_rerun_recording_per_vessel(tmp_path):
     svc = LocalService(tmp_path / "svc", env={**FAST_TWIN, "ASV_TWIN_RERUN": "save"})
     with svc:
         admin = GatewayClient(svc.url, svc.admin_token)
-        gw = new_vessel(admin, "rr-1")
+        gw = admin.with_token(admin.register("rr-1", origin=(63.43, 10.39))["gateway_token"])
         sim = SimulatedVessel(SimulatedVesselConfig(seed=8, disturbances="off"))
         gw.put_route("rr-1", sim.route.waypoints, sim.route.speeds)
         run_vessel(gw, "rr-1", sim, duration_s=40.0, speedup=0.0, follow_twin=False)
@@ -249,16 +250,18 @@ def test_rerun_recording_per_vessel(tmp_path):
             time.sleep(0.5)
         assert gw.get_twin("rr-1")["revision"] >= 2
         admin.close()
-    rrd = tmp_path / "svc" / "rerun" / "rr-1.rrd"
+    rrd = tmp_path / "svc" / "rerun" / "fleet.rrd"
     assert rrd.exists() and rrd.stat().st_size > 1000
+    assert sorted(p.name for p in rrd.parent.glob("*.rrd")) == ["fleet.rrd"]
     rerun_cli = shutil.which("rerun", path=str(Path(sys.executable).parent))
     assert rerun_cli is not None
     out = subprocess.run([rerun_cli, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     printed = subprocess.run([rerun_cli, "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=120).stdout
-    assert '"rr-1"' in printed  # the recording id
-    for entity in ("/map/path", "/map/prediction", "/map/route", "/params/d_l_u", "/prediction_error/model_m",
-                   "/disturbance/x_n"):
+    assert '"fleet"' in printed  # the recording id
+    for entity in ("/map/rr-1/path/0", "/map/rr-1/prediction", "/map/rr-1/route", "/map/rr-1/vessel",
+                   "/geo/rr-1/route", "/geo/rr-1/path/0", "/geo/rr-1/prediction", "/cte/rr-1", "/params/rr-1/d_l_u",
+                   "/prediction_error/rr-1/model_m", "/disturbance/rr-1/x_n", "/events/rr-1"):
         assert entity in printed, entity
 
 
