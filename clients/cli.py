@@ -110,7 +110,7 @@ def demo(args: argparse.Namespace) -> int:
                            on_row=print_each_minute)
         print(final_table(fleet), flush=True)
     rrds = sorted((data / "rerun").glob("*.rrd"))
-    print("\nRerun recordings (one per vessel):")
+    print("\nRerun recording of the fleet:")
     for p in rrds:
         print(f"  {p}")
     if rrds:

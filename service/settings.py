@@ -24,7 +24,7 @@ class Settings(BaseSettings):
     sqlite_max_bytes: int = Field(0, ge=0)
     #: admin token; when unset one is generated at start and written to ``<data_dir>/admin_token``
     admin_token: str | None = None
-    #: off | save (one .rrd per vessel under data_dir/rerun) | serve (gRPC server) | a gRPC URL to connect to
+    #: off | save (the fleet's recording, data_dir/rerun/fleet.rrd) | serve (gRPC server) | a gRPC URL to connect to
     rerun: str = "off"
     rerun_grpc_port: int = 9876
     host: str = "127.0.0.1"
