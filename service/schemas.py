@@ -81,20 +81,25 @@ class Sample(BaseModel):
         return self
 
 
-class SampleOut(BaseModel):
-    """A stored sample: NED position, and its latitude/longitude when the vessel has an origin."""
+class PositionOut(BaseModel):
+    """Where the vessel was at ``t``: NED metres, heading, and lat/lon when it has an origin."""
 
     t: float
     x: float
     y: float
     psi: float
+    lat: float | None = None
+    lon: float | None = None
+
+
+class SampleOut(PositionOut):
+    """A stored sample: NED position, and its latitude/longitude when the vessel has an origin."""
+
     u: float
     v: float
     r: float
     tau_u: float
     tau_r: float
-    lat: float | None = None
-    lon: float | None = None
 
 
 class TelemetryBatch(BaseModel):
@@ -242,17 +247,6 @@ class GroupedParams(BaseModel):
     d_l: list[float]
     d_q: list[float]
     d_c: list[float]
-
-
-class PositionOut(BaseModel):
-    """Where the vessel was at ``t``: NED metres, heading, and lat/lon when it has an origin."""
-
-    t: float
-    x: float
-    y: float
-    psi: float
-    lat: float | None = None
-    lon: float | None = None
 
 
 class TwinOut(BaseModel):
