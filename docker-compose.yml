@@ -1,7 +1,8 @@
 # The service and a gateway simulator (3 fouling vessels, 20x speed-up, 600 s of vessel time).
 #   ASV_TWIN_ADMIN_TOKEN=$(openssl rand -hex 24) docker compose up --build
 # The API is published on 127.0.0.1:8000 only; the SQLite store and the Rerun recordings
-# (ASV_TWIN_RERUN=save: one .rrd per vessel under /data/rerun) live in the named volume.
+# (ASV_TWIN_RERUN=save: the fleet's recording, /data/rerun/fleet.rrd) live in the named volume.
+# The simulated vessels sail off Trondheim and report their positions as lat/lon.
 
 x-image: &image
   build: .
@@ -30,7 +31,7 @@ services:
   gateway:
     <<: *image
     command: ["asv-twin", "gateway-sim", "--url", "http://service:8000", "--vessels", "3", "--fouling", "0.3",
-              "--speedup", "20", "--duration", "600"]
+              "--speedup", "20", "--duration", "600", "--origin", "63.44,10.38", "--latlon"]
     environment:
       ASV_TWIN_ADMIN_TOKEN: ${ASV_TWIN_ADMIN_TOKEN:-change-me}
     depends_on:
