@@ -254,7 +254,7 @@ def serve_env(grpc_port: int) -> dict[str, str]:
     return {**FAST_TWIN, "ASV_TWIN_RERUN": "serve", "ASV_TWIN_RERUN_GRPC_PORT": str(grpc_port)}
 
 
-def demo_fleet(n: int, with_origin: int, fouling: bool = False) -> list[tuple[str, Any]]:
+def demo_fleet(n: int, with_origin: int, fouling: bool = False, disturbances: str = "light") -> list[tuple[str, Any]]:
     """``n`` vessels; the first ``with_origin`` registered with an origin, about 1.2 km apart
     (east-west) off Trondheim, the others without (their NED frames on the map's origin). With
     ``fouling``, the second one's damping steps up by 30% at t = 100 s and the others' grows by 60%
@@ -266,7 +266,7 @@ def demo_fleet(n: int, with_origin: int, fouling: bool = False) -> list[tuple[st
             return FoulingSchedule()
         return FoulingSchedule(steps=((100.0, 0.3),)) if i == 1 else FoulingSchedule(rate_per_hour=0.6)
 
-    return [(f"vessel-{i + 1}", SimulatedVesselConfig(seed=21 + i, disturbances="light", fouling=hull(i),
+    return [(f"vessel-{i + 1}", SimulatedVesselConfig(seed=21 + i, disturbances=disturbances, fouling=hull(i),
                                                       origin=(63.44, 10.38 + 0.024 * i) if i < with_origin else None))
             for i in range(n)]
 
@@ -278,6 +278,8 @@ def main() -> int:
     ap.add_argument("--vessels", type=int, default=3)
     ap.add_argument("--with-origin", type=int, default=2, help="how many of them have an origin (lat/lon)")
     ap.add_argument("--duration", type=float, default=300.0, help="vessel time to sail [s]")
+    ap.add_argument("--disturbances", choices=["off", "light", "heavy"], default="off",
+                    help="the vessels' weather (under light disturbances their 30 s open-loop errors are tens of m)")
     ap.add_argument("--speedup", type=float, default=8.0, help="vessel time per wall time (0: as fast as it computes, "
                     "when the twin's passes fall behind: fewer revisions)")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "images" / "dashboard.png")
@@ -293,7 +295,8 @@ def main() -> int:
         t0 = time.monotonic()
         with LocalService(Path(tmp) / "svc", env=serve_env(grpc_port)) as svc:
             t_up = time.monotonic()
-            fleet = sail_fleet(svc.url, svc.admin_token, demo_fleet(args.vessels, args.with_origin, fouling=True),
+            fleet = sail_fleet(svc.url, svc.admin_token, demo_fleet(args.vessels, args.with_origin, fouling=True,
+                                                                          disturbances=args.disturbances),
                                args.duration, speedup=args.speedup, follow_twin=True)
             failed = [f"{fv.vessel_id}: {fv.error}" for fv in fleet if fv.error]
             if failed:
