@@ -13,7 +13,7 @@ from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response, 
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pydantic import ValidationError
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.exc import IntegrityError, OperationalError
 
 from service.app import Services
 from service.errors import FieldError
@@ -132,6 +132,14 @@ def _vessel_out(svc: Services, v: dict[str, Any]) -> dict[str, Any]:
             "last_t": last_t, "revision": rev["revision"] if rev else None}
 
 
+def store_refusal(svc: Services, exc: BaseException, what: str) -> FieldError:
+    """The 503 for a write the store could not take now (locked, full, I/O): nothing of it stored."""
+    reason = store_error_reason(exc)
+    svc.metrics.inc("asv_twin_store_errors_total", reason=reason)
+    return FieldError(503, "store", f"the store could not take {what} ({reason}: {str(exc)[:200]}); nothing was "
+                                    "stored, send it again", headers={"Retry-After": "1"})
+
+
 def _origin_lock(svc: Services, vessel_id: str) -> asyncio.Lock:
     """Held from reading a vessel's origin to storing what was converted with it, and while the
     origin changes: a lat/lon batch is never stored in a frame that was just replaced."""
@@ -210,7 +218,10 @@ def put_route(body: RouteIn, access: WritableVessel, svc: Svc) -> dict[str, Any]
         route = Route(tuple(tuple(p) for p in body.waypoints), tuple(body.speeds))
     except ValueError as exc:
         raise FieldError(422, "waypoints", str(exc)) from exc
-    svc.repo.set_route(vessel["vessel_id"], route.to_dict())
+    try:
+        svc.repo.set_route(vessel["vessel_id"], route.to_dict())
+    except OperationalError as exc:
+        raise store_refusal(svc, exc, "the route") from exc
     updated = svc.repo.get_vessel(vessel["vessel_id"])
     svc.directory.put_vessel(updated)
     svc.rerun.submit(vessel["vessel_id"], "route", {**route.to_dict(), "origin": updated.get("origin")})
@@ -231,7 +242,10 @@ async def put_origin(body: OriginIn, access: WritableVessel, svc: Svc) -> dict[s
     async with _origin_lock(svc, vessel_id):
         old = origin_of(svc.directory.vessel(vessel_id) or vessel)
         move = None if old is None or old == new else (lambda x, y: reexpress(x, y, old, new))
-        ok = await asyncio.wrap_future(svc.writer.call(lambda: svc.repo.set_origin(vessel_id, new.to_dict(), move)))
+        try:
+            ok = await asyncio.wrap_future(svc.writer.call(lambda: svc.repo.set_origin(vessel_id, new.to_dict(), move)))
+        except OperationalError as exc:
+            raise store_refusal(svc, exc, "the origin") from exc
         if not ok:
             raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} is not registered")
         updated = await asyncio.to_thread(svc.repo.get_vessel, vessel_id)
@@ -333,11 +347,7 @@ async def post_telemetry(vessel_id: VesselId, request: Request) -> Any:
     except FieldError:
         raise
     except Exception as exc:  # noqa: BLE001 - a store that cannot write now: nothing acknowledged
-        reason = store_error_reason(exc)
-        svc.metrics.inc("asv_twin_store_errors_total", reason=reason)
-        raise FieldError(503, "store", f"the store could not take the batch ({reason}: "
-                                       f"{str(exc)[:200]}); nothing was stored, send it again",
-                         headers={"Retry-After": "1"}) from exc
+        raise store_refusal(svc, exc, "the batch") from exc
     svc.metrics.inc("asv_twin_samples_ingested_total", result.accepted)
     svc.metrics.inc("asv_twin_samples_duplicate_total", result.duplicates)
     svc.worker.notify(vessel["vessel_id"], result.last_t)
@@ -442,6 +452,8 @@ def post_targets(body: TargetsIn, access: WritableVessel, svc: Svc) -> dict[str,
         accepted, stale = svc.repo.upsert_targets(vid, reports)
     except IntegrityError as exc:
         raise FieldError(404, "vessel_id", f"vessel {vid!r} is not registered") from exc
+    except OperationalError as exc:
+        raise store_refusal(svc, exc, "the targets") from exc
     now_t = _vessel_time(svc, vid)
     if now_t is not None:
         svc.repo.delete_targets_before(vid, now_t - svc.settings.target_ttl_s)

@@ -185,6 +185,17 @@ def test_locked_database_gives_503_then_recovers(tmp_path):
             assert r.status_code == 503, r.text
             assert r.headers["retry-after"] == "1"
             assert r.json()["field"] == "store" and "locked" in r.json()["message"]
+            # so do the other writes of a gateway: a 503 naming the store, never a 500
+            headers = {"Authorization": f"Bearer {token}"}
+            for method, path, json_body in (
+                    ("PUT", "origin", {"lat": 63.4, "lon": 10.4}),
+                    ("PUT", "route", {"waypoints": [[0, 0], [100, 0]], "speeds": [2.0]}),
+                    ("POST", "targets", {"targets": [{"target_id": "1", "t": 1.0, "x": 0.0, "y": 0.0, "sog_mps": 0.0,
+                                                      "cog_rad": 0.0}]})):
+                w = httpx.request(method, f"{svc.url}/v1/vessels/lock-1/{path}", json=json_body, headers=headers,
+                                  timeout=30.0)
+                assert w.status_code == 503 and w.json()["field"] == "store", (path, w.text)
+                assert "locked" in w.json()["message"] and w.headers["retry-after"] == "1"
             # reads go on: the twin from memory, the telemetry from the WAL snapshot
             assert twin(svc, "lock-1")["revision"] >= 1
             assert httpx.get(f"{svc.url}/healthz").status_code == 200
@@ -195,6 +206,8 @@ def test_locked_database_gives_503_then_recovers(tmp_path):
         # nothing of the refused batch was stored: sent again, all of it is accepted
         r = post(svc, "lock-1", token, body)
         assert r.status_code == 202 and r.json()["accepted"] == 50 and r.json()["duplicates"] == 0
+        vessel = httpx.get(f"{svc.url}/v1/vessels/lock-1", headers={"Authorization": f"Bearer {token}"}).json()
+        assert vessel["origin"] is None and vessel["route"] is None  # the refused writes left nothing
         assert metric(svc, 'asv_twin_store_errors_total{reason="locked"}') >= 1
 
 
