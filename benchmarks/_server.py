@@ -47,10 +47,13 @@ class Service:
         token = self.tokens[vessel_id] if vessel_id is not None else self.admin_token
         return {**JSON_HEADERS, "authorization": f"Bearer {token}"}
 
-    def register(self, vessel_ids: Sequence[str]) -> None:
+    def register(self, vessel_ids: Sequence[str], origin: tuple[float, float] | None = None) -> None:
+        body: dict[str, Any] = {"model": "telemetron"}
+        if origin is not None:
+            body["origin"] = {"lat": origin[0], "lon": origin[1]}
         with httpx.Client(base_url=self.url, timeout=30.0) as c:
             for vid in vessel_ids:
-                r = c.post("/v1/vessels", json={"vessel_id": vid, "model": "telemetron"}, headers=self.headers())
+                r = c.post("/v1/vessels", json={"vessel_id": vid, **body}, headers=self.headers())
                 if r.status_code != 201:
                     raise RuntimeError(f"registering {vid}: {r.status_code} {r.text}")
                 self.tokens[vid] = r.json()["gateway_token"]
@@ -117,9 +120,10 @@ class Service:
 @contextmanager
 def running_service(vessels: Sequence[str] = (), *, synchronous: str = "FULL", env: dict[str, str] | None = None,
                     startup_timeout_s: float = 180.0, keep_data: bool = False,
-                    app: str = "service.app:app") -> Iterator[Service]:
+                    app: str = "service.app:app", origin: tuple[float, float] | None = None) -> Iterator[Service]:
     """The service (``app``, an ASGI import string for uvicorn) on a free 127.0.0.1 port, in a fresh
-    temporary data dir, ``vessels`` registered, its worker processes warmed up. The per-token rate
+    temporary data dir, ``vessels`` registered (with ``origin``, lat/lon deg, if given), its worker
+    processes warmed up. The per-token rate
     limit is off unless ``env`` sets it (the benchmarks measure capacity, not the limit)."""
     data_dir = Path(tempfile.mkdtemp(prefix="asv-twin-bench-"))
     local = LocalService(data_dir, env={"ASV_TWIN_SQLITE_SYNCHRONOUS": synchronous.upper(), "ASV_TWIN_RATE_LIMIT_PER_S": "0",
@@ -131,7 +135,7 @@ def running_service(vessels: Sequence[str] = (), *, synchronous: str = "FULL", e
             print(local.log_tail(), file=sys.stderr)
             raise
         svc = Service(local.url, local.admin_token, local.proc, data_dir, local.log_path)
-        svc.register(vessels)
+        svc.register(vessels, origin)
         svc.wait_workers_idle()
         yield svc
     finally:

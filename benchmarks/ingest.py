@@ -10,7 +10,7 @@ process, the worker processes and this client, and then checks that every acknow
 is stored (``telemetry_count`` per vessel == the sum of ``accepted``).
 
     .venv/bin/python benchmarks/ingest.py [--vessels 4] [--concurrency 4] [--batch 100] [--seconds 20]
-        [--warmup 3] [--synchronous FULL [NORMAL]] [--out runs/bench/ingest.json]
+        [--warmup 3] [--synchronous FULL [NORMAL]] [--latlon] [--out runs/bench/ingest.json]
 """
 
 from __future__ import annotations
@@ -65,10 +65,14 @@ class BodySource:
             return self.track.next_body(self.batch)
 
 
+#: --latlon: the vessels' origin (lat, lon deg); the samples carry lat/lon about it
+LATLON_ORIGIN = (63.44, 10.38)
+
+
 def run_once(sync: str, args: argparse.Namespace) -> dict:
     vessel_ids = [f"bench-{i + 1}" for i in range(args.vessels)]
     with running_service(vessel_ids, synchronous=sync, env=parse_env(args.env), keep_data=args.keep_data,
-                         app=args.app) as svc:
+                         app=args.app, origin=LATLON_ORIGIN if args.latlon else None) as svc:
         return _measure(svc, vessel_ids, sync, args)
 
 
@@ -76,7 +80,8 @@ def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Name
     total_s = args.warmup + args.seconds
     per_vessel = math.ceil(total_s * args.max_rate / (len(vessel_ids) * args.batch)) + 1
     t_build = time.perf_counter()
-    sources = {vid: BodySource(Track(seed=i + 1, rate_hz=args.rate_hz), args.batch, per_vessel)
+    origin = LATLON_ORIGIN if args.latlon else None
+    sources = {vid: BodySource(Track(seed=i + 1, rate_hz=args.rate_hz, origin=origin), args.batch, per_vessel)
                for i, vid in enumerate(vessel_ids)}
     print(f"[{sync}] pre-built {per_vessel * len(vessel_ids)} bodies of {args.batch} samples "
           f"in {time.perf_counter() - t_build:.1f} s", flush=True)
@@ -202,6 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--synchronous", nargs="+", default=["FULL"], type=str.upper, choices=["FULL", "NORMAL"],
                    help="SQLite synchronous (ASV_TWIN_SQLITE_SYNCHRONOUS); several = one fresh service each")
     p.add_argument("--rate-hz", type=float, default=10.0, help="sample rate of the synthetic vessels")
+    p.add_argument("--latlon", action="store_true", help="vessels with an origin, samples with lat/lon instead of x/y")
     p.add_argument("--max-rate", type=float, default=40_000.0,
                    help="samples/s to pre-build bodies for (beyond that they are built during the run)")
     p.add_argument("--timeout", type=float, default=30.0, help="per-request timeout [s]")

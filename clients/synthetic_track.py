@@ -19,10 +19,13 @@ class Track:
     R_AMP = 0.03
     PERIOD_S = 60.0
 
-    def __init__(self, seed: int = 0, rate_hz: float = 10.0, t0: float = 0.0) -> None:
+    def __init__(self, seed: int = 0, rate_hz: float = 10.0, t0: float = 0.0,
+                 origin: tuple[float, float] | None = None) -> None:
+        """``origin`` (lat, lon deg): the positions go out as lat/lon about it instead of x/y."""
         if not 0.0 < rate_hz <= 100.0:
             raise ValueError("rate_hz must be in (0, 100]")
         self.dt = 1.0 / rate_hz
+        self.origin = origin
         self.k = 0  # next sample index
         self.t0 = t0
         self.x0 = 100.0 * seed
@@ -60,10 +63,19 @@ class Track:
     def next_body(self, n: int) -> bytes:
         parts = []
         dt, t0, n_per = self.dt, self.t0, self.n_period
-        for k in range(self.k, self.k + n):
-            p, j = divmod(k, n_per)
-            parts.append(f'{{"t":{t0 + k * dt:.3f},"x":{self.x0 + p * self._dx + self._xoff[j]:.3f},'
-                         f'"y":{self.y0 + p * self._dy + self._yoff[j]:.3f},{self._tails[j]}')
+        ks = range(self.k, self.k + n)
+        xs = [self.x0 + (k // n_per) * self._dx + self._xoff[k % n_per] for k in ks]
+        ys = [self.y0 + (k // n_per) * self._dy + self._yoff[k % n_per] for k in ks]
+        if self.origin is None:
+            for k, x, y in zip(ks, xs, ys):
+                parts.append(f'{{"t":{t0 + k * dt:.3f},"x":{x:.3f},"y":{y:.3f},{self._tails[k % n_per]}')
+        else:
+            import numpy as np
+            import pymap3d
+
+            lat, lon, _h = pymap3d.ned2geodetic(np.array(xs), np.array(ys), 0.0, self.origin[0], self.origin[1], 0.0)
+            for k, a, b in zip(ks, lat, lon):
+                parts.append(f'{{"t":{t0 + k * dt:.3f},"lat":{a:.9f},"lon":{b:.9f},{self._tails[k % n_per]}')
         self.k += n
         return ('{"samples":[' + ",".join(parts) + "]}").encode()
 
