@@ -3,6 +3,7 @@ fleet sailing through it, Rerun's web viewer on loopback pointed at the service'
 headless Chromium (driven over the DevTools protocol) taking screenshots until our data shows.
 
     .venv/bin/python benchmarks/dashboard.py                     # 3 vessels, 300 s: docs/images/dashboard.png
+    (vessel-1 also gets an AIS target: a ship at anchor beside its route)
     .venv/bin/python benchmarks/dashboard.py --vessels 2 --duration 60 --out /tmp/dash.png
 
 Reported: the wall time to sail, until the viewer showed the data, and the pixel counts of the
@@ -271,8 +272,31 @@ def demo_fleet(n: int, with_origin: int, fouling: bool = False, disturbances: st
             for i in range(n)]
 
 
+def anchored_ship(url: str, admin_token: str, vessel_id: str, route_ne: list, stop: threading.Event,
+                  every_s: float = 2.0) -> None:
+    """An AIS target for ``vessel_id``: a 40 m ship at anchor 30 m starboard of the middle of its
+    route's second leg, reported (as an AIS class A ship at anchor would be, on the vessel's clock)
+    until ``stop``; the twin's predictions plan around it and the maps show it."""
+    import httpx
+    import numpy as np
+
+    (a, b) = np.array(route_ne[1], float), np.array(route_ne[2], float)
+    along = (b - a) / np.linalg.norm(b - a)
+    spot = (a + b) / 2.0 + 30.0 * np.array([-along[1], along[0]])  # starboard of the leg's direction
+    headers = {"Authorization": f"Bearer {admin_token}"}
+    with httpx.Client(base_url=url, headers=headers, timeout=10.0) as c:
+        while not stop.wait(every_s):
+            r = c.get(f"/v1/vessels/{vessel_id}")
+            if r.status_code != 200 or r.json()["last_t"] is None:
+                continue
+            c.post(f"/v1/vessels/{vessel_id}/targets", json={"targets": [{
+                "target_id": "257000001", "t": r.json()["last_t"], "x": float(spot[0]), "y": float(spot[1]),
+                "sog_mps": 0.0, "cog_rad": 0.0, "length_m": 40.0, "name": "AT ANCHOR"}]})
+
+
 def main() -> int:
     from clients.fleet import sail_fleet
+    from clients.simulated_vessel import SimulatedVessel
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--vessels", type=int, default=3)
@@ -295,9 +319,13 @@ def main() -> int:
         t0 = time.monotonic()
         with LocalService(Path(tmp) / "svc", env=serve_env(grpc_port)) as svc:
             t_up = time.monotonic()
-            fleet = sail_fleet(svc.url, svc.admin_token, demo_fleet(args.vessels, args.with_origin, fouling=True,
-                                                                          disturbances=args.disturbances),
-                               args.duration, speedup=args.speedup, follow_twin=True)
+            vessels = demo_fleet(args.vessels, args.with_origin, fouling=True, disturbances=args.disturbances)
+            stop = threading.Event()
+            ship = threading.Thread(target=anchored_ship, daemon=True, args=(
+                svc.url, svc.admin_token, vessels[0][0], SimulatedVessel(vessels[0][1]).route.waypoints, stop))
+            ship.start()
+            fleet = sail_fleet(svc.url, svc.admin_token, vessels, args.duration, speedup=args.speedup, follow_twin=True)
+            stop.set()
             failed = [f"{fv.vessel_id}: {fv.error}" for fv in fleet if fv.error]
             if failed:
                 print("\n".join(failed), file=sys.stderr)

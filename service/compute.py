@@ -144,6 +144,7 @@ def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
         new = samples[samples[:, 0] > (previous.t_s if previous.t_s is not None else -np.inf)]
         step = max(int(round(len(new) / max(new[-1, 0] - new[0, 0], 1e-9))) if len(new) > 1 else 1, 1)
         out["trail"] = new[::step, :3].tolist()
+        out["targets"] = job.get("targets") or []  # what the prediction kept clear of, for the live view
     out["elapsed_s"] = time.perf_counter() - started
     return out
 

@@ -42,6 +42,7 @@ VESSEL_COLORS: tuple[tuple[int, int, int], ...] = (
 )
 ROUTE_COLOR = (230, 180, 40)
 PREDICTION_COLOR = (40, 200, 90)
+TARGET_COLOR = (220, 40, 40)  # AIS targets
 
 #: the panel size the chart's zoom is chosen for (points; the left column of a 1600 x 1000 window)
 CHART_PANEL = (900.0, 330.0)

@@ -5,10 +5,11 @@ never blocks the service.
 Entities, per vessel ``<vid>``:
 
 * ``map/<vid>/route``, ``waypoints``, ``path``, ``vessel`` (+ ``vessel/heading``), ``prediction``:
-  the NED plane drawn east right, north up (twin_core.recording.ned_to_view). A vessel with an
+  the NED plane drawn east right, north up (twin_core.recording.ned_to_view); ``targets``: the AIS
+  targets the pass's prediction kept clear of. A vessel with an
   origin is placed by a transform on ``map/<vid>`` in the frame of the first origin the sink saw
   (the fleet's frame); a vessel without one stays in its own frame.
-* ``geo/<vid>/route``, ``path``, ``vessel``, ``prediction``: the same in lat/lon, while the vessel
+* ``geo/<vid>/route``, ``path``, ``vessel``, ``prediction``, ``targets``: the same in lat/lon, while the vessel
   has an origin.
 * time series: ``cte/<vid>`` (the cross-track error of every trail point from the vessel's route,
   m), ``prediction_error/<vid>/<key>`` (m), ``params/<vid>/<name>`` (estimate / first value),
@@ -37,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from service.dashboard import PREDICTION_COLOR, ROUTE_COLOR, fleet_blueprint, vessel_color
+from service.dashboard import PREDICTION_COLOR, ROUTE_COLOR, TARGET_COLOR, fleet_blueprint, vessel_color
 from service.metrics import Metrics
 from twin_core.geodesy import Origin, geodetic_to_ned, latlon_list, reexpress
 from twin_core.guidance import Route, cross_track
@@ -78,6 +79,7 @@ class _Vessel:
     first_params: np.ndarray | None = None
     last_event: tuple[Any, ...] | None = None
     geo_logged: bool = False
+    targets_logged: bool = False  # AIS targets on the map now
 
     @property
     def color(self) -> list[int]:
@@ -275,6 +277,23 @@ class RerunSink:
         for axis, label in DISTURBANCE_AXES.items():
             rec.log(f"disturbance/{vid}/{axis}", rr.SeriesLines(names=[label]), static=True)
 
+    def _log_targets(self, v: _Vessel, targets: list[dict[str, Any]]) -> None:
+        """The AIS targets the pass's prediction kept clear of (TargetShip dicts at the revision's
+        t), red, named; none: the markers are emptied."""
+        import rerun as rr
+
+        rec, vid = self._rec, v.vessel_id
+        if not targets and not v.targets_logged:
+            return
+        ne = np.array([t["position"] for t in targets], float).reshape(-1, 2)
+        names = [str(t.get("name", "")) for t in targets]
+        rec.log(f"map/{vid}/targets", rr.Points2D(ned_to_view(ne), radii=[_ui(4.0)], colors=[TARGET_COLOR], labels=names,
+                                                  show_labels=True))
+        if v.origin is not None:
+            rec.log(f"geo/{vid}/targets", rr.GeoPoints(lat_lon=latlon_list(ne, v.origin) if len(ne) else np.zeros((0, 2)),
+                                                       colors=[TARGET_COLOR], radii=[_ui(4.0)]))
+        v.targets_logged = bool(targets)
+
     def _log_route(self, v: _Vessel, payload: dict[str, Any]) -> None:
         import rerun as rr
 
@@ -337,6 +356,7 @@ class RerunSink:
                 rec.log(f"geo/{vid}/prediction", rr.GeoLineStrings(lat_lon=[latlon_list(states[:, :2], v.origin)],
                                                                    colors=[PREDICTION_COLOR], radii=[_ui(2.5)]))
             v.geo_logged = True
+        self._log_targets(v, payload.get("targets") or [])
 
         params = np.array([body["params"][n] for n in PARAM_NAMES], float)
         if v.first_params is None:

@@ -355,7 +355,7 @@ class TwinWorker:
                                                             "geodetic": latlon_of_states(prediction["states"], origin)})
             self.rerun.submit(vessel_id, "revision", {"revision": body, "revision_number": revision,
                                                       "prediction": prediction, "trail": result.get("trail"),
-                                                      "origin": vessel.get("origin")})
+                                                      "origin": vessel.get("origin"), "targets": result.get("targets")})
         except Exception as exc:  # noqa: BLE001
             self._fault(vessel_id, exc)
         finally:

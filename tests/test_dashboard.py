@@ -114,7 +114,8 @@ def test_the_sink_logs_the_whole_fleet_into_one_recording(tmp_path):
     for n in range(1, 4):
         t = 10.0 * n
         trail = np.array([[t - 10 + k, 5.0 * (t - 10 + k), 3.0] for k in range(10)])
-        sink._handle("a", "revision", _revision(t, trail, origin, n))
+        ships = [{"name": "257000001", "position": [200.0, 40.0], "velocity": [0.0, -2.0], "length_m": 20.0}]
+        sink._handle("a", "revision", {**_revision(t, trail, origin, n), "targets": ships if n < 3 else []})
         sink._handle("b", "revision", _revision(t, trail, None, n))
     assert rec.blueprints == 2  # nothing about the layout changed
     paths = {p for p, _kind, _static in rec.logged}
@@ -124,6 +125,10 @@ def test_the_sink_logs_the_whole_fleet_into_one_recording(tmp_path):
                 f"events/{vid}"} <= paths, vid
     assert {"geo/a/route", "geo/a/path/0", "geo/a/vessel", "geo/a/prediction"} <= paths
     assert not any(p.startswith("geo/b") for p in paths)
+    # AIS targets on both maps while there are any, then emptied; "b" never had one
+    assert [k for p, k, _ in rec.logged if p == "map/a/targets"] == ["Points2D"] * 3
+    assert [k for p, k, _ in rec.logged if p == "geo/a/targets"] == ["GeoPoints"] * 3
+    assert "map/b/targets" not in paths
     assert "prediction_error/a/reference_m" not in {p for p, k, _ in rec.logged if k == "Scalars"}  # None: not logged
     # the cross-track error of every trail point: 3 m east of a route that heads north
     _idx, cols = rec.columns["cte/a"]
