@@ -26,7 +26,7 @@ from service.schemas import (VESSEL_ID_PATTERN, ErrorOut, GatewayTokenOut, Inges
                              TelemetryBatch, TelemetryPage, TwinOut, VesselCreate, VesselCreated, VesselOut, WeightsOut)
 from service.targets import active_ships, is_active
 from service.worker import twin_message
-from twin_core.geodesy import Origin, reexpress
+from twin_core.geodesy import Origin, geodetic_to_ned, latlon_list, reexpress
 from twin_core.guidance import Route
 from twin_core.twin import TwinRevision
 from twin_core.vessel import VesselParams
@@ -127,8 +127,12 @@ Svc = Annotated[Services, Depends(services)]
 def _vessel_out(svc: Services, v: dict[str, Any]) -> dict[str, Any]:
     count, last_t = svc.repo.telemetry_stats(v["vessel_id"])
     rev = svc.repo.latest_revision(v["vessel_id"])
+    origin = origin_of(v)
+    route = v["route"]
+    if route and origin is not None:
+        route = {**route, "waypoints_latlon": latlon_list(route["waypoints"], origin)}
     return {"vessel_id": v["vessel_id"], "name": v["name"], "model": v["model"], "params": v["params"],
-            "route": v["route"], "origin": v.get("origin"), "created_at": v["created_at"], "telemetry_count": count,
+            "route": route, "origin": v.get("origin"), "created_at": v["created_at"], "telemetry_count": count,
             "last_t": last_t, "revision": rev["revision"] if rev else None}
 
 
@@ -214,8 +218,16 @@ def delete_vessel(vessel_id: VesselId, svc: Svc, _admin: Annotated[Principal, De
 @router.put("/v1/vessels/{vessel_id}/route", response_model=VesselOut)
 def put_route(body: RouteIn, access: WritableVessel, svc: Svc) -> dict[str, Any]:
     vessel = access[1]
+    points = body.waypoints
+    if points is None:  # lat/lon: into the vessel's frame
+        origin = origin_of(svc.directory.vessel(vessel["vessel_id"]) or vessel)
+        if origin is None:
+            raise FieldError(422, "waypoints_latlon", f"vessel {vessel['vessel_id']!r} has no origin: PUT "
+                                                      f"/v1/vessels/{vessel['vessel_id']}/origin first, or send waypoints in m")
+        x, y = geodetic_to_ned([p[0] for p in body.waypoints_latlon], [p[1] for p in body.waypoints_latlon], origin)
+        points = list(zip(x.tolist(), y.tolist()))
     try:
-        route = Route(tuple(tuple(p) for p in body.waypoints), tuple(body.speeds))
+        route = Route(tuple(tuple(p) for p in points), tuple(body.speeds))
     except ValueError as exc:
         raise FieldError(422, "waypoints", str(exc)) from exc
     try:

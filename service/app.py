@@ -121,9 +121,9 @@ def _admin_token(settings: Settings) -> str:
 
 #: errors listed in a 422 (a batch of 10,000 bad samples would otherwise answer megabytes)
 MAX_ERRORS_LISTED = 20
-_NAMED_MESSAGE = re.compile(r"^(samples\[\d+\]\.\w+): (.*)$", re.S)
-#: a check across the fields of one item (a sample's position) names the field it is about
-_FIELD_MESSAGE = re.compile(r"^(\w+): (.*)$", re.S)
+#: a check of ours across fields (a ValueError) starts its message with the field it is about:
+#: ``speeds``, ``waypoints[3]``, ``samples[2].t`` (about the body), ``lat`` (about one sample)
+_NAMED_MESSAGE = re.compile(r"^([a-z_]+(?:\[\d+\])?(?:\.[a-z_]+)?): (.*)$", re.S)
 
 
 def format_loc(loc) -> str:
@@ -142,12 +142,11 @@ def name_error(e: dict) -> tuple[str, str]:
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
     field = format_loc(e.get("loc", ()))
-    named = _NAMED_MESSAGE.match(msg)
-    item = _FIELD_MESSAGE.match(msg)
-    if named and field == "body":  # a whole-batch check that names the sample itself
+    named = _NAMED_MESSAGE.match(msg) if e.get("type") == "value_error" else None
+    if named and field == "body":  # a whole-body check (a batch's t order, a route's shape)
         return named.group(1), named.group(2)
-    if item and field.endswith("]") and e.get("type") == "value_error":  # a check across one item's fields
-        return f"{field}.{item.group(1)}", item.group(2)
+    if named and field.endswith("]") and re.fullmatch(r"[a-z_]+", named.group(1)):  # one item's fields
+        return f"{field}.{named.group(1)}", named.group(2)
     return field, msg
 
 

@@ -203,21 +203,30 @@ class VesselCreate(BaseModel):
 
 
 class RouteIn(BaseModel):
+    """Waypoints in NED metres (``waypoints``: [x north, y east]) or, for a vessel with an origin,
+    in degrees (``waypoints_latlon``: [lat, lon]); one speed per leg."""
+
     model_config = ConfigDict(extra="forbid")
 
-    waypoints: list[tuple[float, float]] = Field(..., min_length=2, max_length=1000)
+    waypoints: list[tuple[float, float]] | None = Field(None, min_length=2, max_length=1000)
+    waypoints_latlon: list[tuple[float, float]] | None = Field(None, min_length=2, max_length=1000)
     speeds: list[float] = Field(..., min_length=1, max_length=999)
 
     @model_validator(mode="after")
     def _shape(self) -> "RouteIn":
-        if len(self.speeds) != len(self.waypoints) - 1:
-            raise ValueError(f"speeds: need one speed per leg ({len(self.waypoints) - 1}), got {len(self.speeds)}")
-        for i, (x, y) in enumerate(self.waypoints):
-            if not (math.isfinite(x) and math.isfinite(y)) or max(abs(x), abs(y)) > 1.0e7:
+        if (self.waypoints is None) == (self.waypoints_latlon is None):
+            raise ValueError("waypoints: give waypoints ([x, y] m) or waypoints_latlon ([lat, lon] deg), one of them")
+        points = self.waypoints if self.waypoints is not None else self.waypoints_latlon
+        if len(self.speeds) != len(points) - 1:
+            raise ValueError(f"speeds: need one speed per leg ({len(points) - 1}), got {len(self.speeds)}")
+        for i, (a, b) in enumerate(points):
+            if self.waypoints is not None and not (math.isfinite(a) and math.isfinite(b) and max(abs(a), abs(b)) <= 1.0e7):
                 raise ValueError(f"waypoints[{i}]: coordinates must be finite metres within 1e7")
-        for i, s in enumerate(self.speeds):
-            if not (math.isfinite(s) and 0.0 < s <= 30.0):
-                raise ValueError(f"speeds[{i}]: must be in (0, 30] m/s, got {s}")
+            if self.waypoints_latlon is not None and not (abs(a) <= 90.0 and abs(b) <= 180.0):  # (NaN fails too)
+                raise ValueError(f"waypoints_latlon[{i}]: must be [lat, lon] with |lat| <= 90 and |lon| <= 180 deg")
+        for i, v in enumerate(self.speeds):
+            if not (math.isfinite(v) and 0.0 < v <= 30.0):
+                raise ValueError(f"speeds[{i}]: must be in (0, 30] m/s, got {v}")
         return self
 
 

@@ -308,3 +308,29 @@ def test_a_store_of_the_previous_version_gains_the_origin_column(tmp_path):
     db = sqlite3.connect(path)
     assert db.execute("SELECT vessel_id, origin FROM vessels").fetchall() == [("old-1", None)]
     assert {r[1] for r in db.execute("PRAGMA table_info(targets)")} >= {"target_id", "t", "x", "y", "sog_mps"}
+
+
+def test_a_route_in_lat_lon_and_out_in_both(service, admin):
+    created = admin.register("geo-route", origin=(TRONDHEIM.lat_deg, TRONDHEIM.lon_deg))
+    gw = admin.with_token(created["gateway_token"])
+    ne = [(0.0, 0.0), (800.0, 100.0), (1200.0, -300.0)]
+    latlon = [[float(a), float(b)] for a, b in zip(*ned_to_geodetic([p[0] for p in ne], [p[1] for p in ne], TRONDHEIM))]
+    r = gw._http.put("/v1/vessels/geo-route/route", json={"waypoints_latlon": latlon, "speeds": [5.0, 4.0]})
+    assert r.status_code == 200, r.text
+    route = r.json()["route"]
+    assert np.allclose(route["waypoints"], ne, atol=1e-6)  # stored in the vessel's frame
+    assert np.allclose(route["waypoints_latlon"], latlon, atol=1e-10)  # and served in both
+    assert np.allclose(gw.get_vessel("geo-route")["route"]["waypoints_latlon"], latlon, atol=1e-10)
+    for body, field in (({"waypoints_latlon": latlon, "waypoints": ne, "speeds": [5.0, 4.0]}, "waypoints"),
+                        ({"speeds": [5.0]}, "waypoints"),
+                        ({"waypoints_latlon": latlon, "speeds": [5.0]}, "speeds"),
+                        ({"waypoints_latlon": [[63.0, 10.0], [91.0, 10.0]], "speeds": [5.0]}, "waypoints_latlon[1]"),
+                        ({"waypoints": [[0.0, 0.0], [2e7, 0.0]], "speeds": [5.0]}, "waypoints[1]")):
+        r = gw._http.put("/v1/vessels/geo-route/route", json=body)
+        assert r.status_code == 422 and r.json()["field"] == field, (body, r.text)
+    no_origin = admin.register("geo-route-2")
+    r = admin.with_token(no_origin["gateway_token"])._http.put(
+        "/v1/vessels/geo-route-2/route", json={"waypoints_latlon": latlon, "speeds": [5.0, 4.0]})
+    assert r.status_code == 422 and r.json()["field"] == "waypoints_latlon" and "no origin" in r.json()["message"]
+    assert "waypoints_latlon" not in (admin.with_token(no_origin["gateway_token"]).put_route(
+        "geo-route-2", ne, [5.0, 4.0])["route"])  # x/y only without an origin
