@@ -451,29 +451,36 @@ async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query
 
 # --- AIS targets ------------------------------------------------------------------------------
 @router.post("/v1/vessels/{vessel_id}/targets", status_code=202, response_model=TargetsAck)
-def post_targets(body: TargetsIn, access: WritableVessel, svc: Svc) -> dict[str, Any]:
+async def post_targets(body: TargetsIn, access: WritableVessel, svc: Svc) -> dict[str, Any]:
     """Reports of other ships (AIS targets; x/y, or lat/lon about the vessel's origin), on the
     vessel's telemetry clock. Each target keeps its newest report; the NMPC's predictions keep
     clear of those reported within ``ASV_TWIN_TARGET_TTL_S`` of the vessel's latest sample, and
     older ones are forgotten."""
     vessel = access[1]
     vid = vessel["vessel_id"]
-    x, y = ned_positions(body.targets, origin_of(svc.directory.vessel(vid) or vessel), "targets", vid)
-    reports = [{**t.model_dump(exclude={"lat", "lon"}), "x": xi, "y": yi} for t, xi, yi in zip(body.targets, x, y)]
-    try:
-        accepted, stale = svc.repo.upsert_targets(vid, reports)
-    except IntegrityError as exc:
-        raise FieldError(404, "vessel_id", f"vessel {vid!r} is not registered") from exc
-    except OperationalError as exc:
-        raise store_refusal(svc, exc, "the targets") from exc
-    now_t = _vessel_time(svc, vid)
-    if now_t is not None:
-        svc.repo.delete_targets_before(vid, now_t - svc.settings.target_ttl_s)
-    rows = svc.repo.list_targets(vid)
+    async with _origin_lock(svc, vid):
+        x, y = ned_positions(body.targets, origin_of(svc.directory.vessel(vid) or vessel), "targets", vid)
+        reports = [{**t.model_dump(exclude={"lat", "lon"}), "x": xi, "y": yi} for t, xi, yi in zip(body.targets, x, y)]
+        try:
+            accepted, stale, rows, now_t = await asyncio.to_thread(_store_targets, svc, vid, reports)
+        except IntegrityError as exc:
+            raise FieldError(404, "vessel_id", f"vessel {vid!r} is not registered") from exc
+        except OperationalError as exc:
+            raise store_refusal(svc, exc, "the targets") from exc
     svc.directory.put_targets(vid, rows)
     t_ref = now_t if now_t is not None else max(r["t"] for r in rows)
     return {"accepted": accepted, "stale": stale,
             "active": sum(is_active(r, t_ref, svc.settings.target_ttl_s) for r in rows)}
+
+
+def _store_targets(svc: Services, vid: str, reports: list[dict[str, Any]]):
+    """Keep the newest reports, forget those older than the expiry: (accepted, stale, the stored
+    reports, the vessel time they count to)."""
+    accepted, stale = svc.repo.upsert_targets(vid, reports)
+    now_t = _vessel_time(svc, vid)
+    if now_t is not None:
+        svc.repo.delete_targets_before(vid, now_t - svc.settings.target_ttl_s)
+    return accepted, stale, svc.repo.list_targets(vid), now_t
 
 
 def _vessel_time(svc: Services, vessel_id: str) -> float | None:
