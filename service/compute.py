@@ -106,9 +106,11 @@ def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
     (TwinConfig fields), ``prediction_horizon``, ``targets`` (TargetShip dicts at the last sample's
     t), ``origin`` (the vessel's, or None), ``allow_estimation`` / ``force_estimation`` (the
     scheduler's estimation budget). Returns the revision (or None; its body has the ``position``
-    of the last sample, with the origin its x/y are about), whether it estimated, the prediction
+    of the last sample, with the origin its x/y are about and its lat/lon), whether it estimated, the prediction
     or why there is none, the compute time."""
     from service.faults import FailingEstimator
+    from service.positions import position_at
+    from twin_core.geodesy import Origin
     from twin_core.twin import TwinConfig, TwinRevision, update
     from twin_core.vessel import VesselParams
 
@@ -129,8 +131,8 @@ def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
                            "prediction": None, "prediction_error": None}
     if rev is not None:
         last = samples[-1]
-        out["revision"] = {**rev.to_dict(), "position": {"t": float(last[0]), "x": float(last[1]), "y": float(last[2]),
-                                                         "psi": float(last[3]), "origin": job.get("origin")}}
+        out["revision"] = {**rev.to_dict(), "position": position_at(float(last[0]), float(last[1]), float(last[2]),
+                                                                    float(last[3]), Origin.from_dict(job.get("origin")))}
         out["estimated"] = rev.last_estimation_t_s != previous.last_estimation_t_s
         try:  # the revision stands without its prediction (reported)
             pred = _checked_prediction(vessel_id, rev, samples[-1, 1:7], float(samples[-1, 0]), route,

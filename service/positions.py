@@ -8,7 +8,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from service.errors import FieldError
-from twin_core.geodesy import Origin, geodetic_to_ned, ned_to_geodetic, reexpress
+from twin_core.geodesy import Origin, geodetic_to_ned, latlon_list, reexpress
 
 
 def origin_of(vessel: dict[str, Any]) -> Origin | None:
@@ -35,19 +35,21 @@ def ned_positions(items: Sequence[Any], origin: Origin | None, collection: str, 
 def add_latlon(rows: list[dict[str, Any]], origin: Origin | None) -> list[dict[str, Any]]:
     """Rows with x/y get lat/lon (deg) too, in place, when there is an origin."""
     if origin is not None and rows:
-        lat, lon = ned_to_geodetic([r["x"] for r in rows], [r["y"] for r in rows], origin)
-        for r, a, b in zip(rows, np.atleast_1d(lat), np.atleast_1d(lon)):
-            r["lat"], r["lon"] = float(a), float(b)
+        for r, (lat, lon) in zip(rows, latlon_list([[r["x"], r["y"]] for r in rows], origin)):
+            r["lat"], r["lon"] = lat, lon
     return rows
 
 
 def latlon_of_states(states: Sequence[Sequence[float]], origin: Origin | None) -> list[list[float]] | None:
     """[[lat, lon], ...] of states whose first two entries are x, y; None without an origin."""
-    if origin is None:
-        return None
-    p = np.asarray(states, float).reshape(len(states), -1)
-    lat, lon = ned_to_geodetic(p[:, 0], p[:, 1], origin)
-    return np.stack([np.atleast_1d(lat), np.atleast_1d(lon)], axis=1).tolist()
+    return None if origin is None else latlon_list(states, origin)
+
+
+def position_at(t: float, x: float, y: float, psi: float, origin: Origin | None) -> dict[str, Any]:
+    """A position as a revision stores it: about ``origin`` (kept with it), with lat/lon when
+    there is one, so that serving it needs no conversion while the origin stays."""
+    position = {"t": t, "x": x, "y": y, "psi": psi, "origin": origin.to_dict() if origin is not None else None}
+    return add_latlon([position], origin)[0]
 
 
 def position_out(position: dict[str, Any] | None, current: Origin | None) -> dict[str, Any] | None:
@@ -56,8 +58,10 @@ def position_out(position: dict[str, Any] | None, current: Origin | None) -> dic
     if position is None:
         return None
     then = Origin.from_dict(position.get("origin"))
+    if then == current and (current is None or "lat" in position):  # as stored: converted when published
+        return {k: position[k] for k in ("t", "x", "y", "psi", "lat", "lon") if k in position}
     x, y = position["x"], position["y"]
-    if then is not None and current is not None and then != current:
+    if then is not None and current is not None:  # the origin moved since
         nx, ny = reexpress(x, y, then, current)
         x, y = float(nx), float(ny)
     out = {"t": position["t"], "x": x, "y": y, "psi": position["psi"]}

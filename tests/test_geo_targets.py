@@ -183,6 +183,7 @@ def test_moving_the_origin_keeps_every_stored_point_on_the_water(service, admin)
                                "cog_rad": math.pi}])
     before = gw.get_telemetry("geo-3")["items"]
     target_before = gw.get_targets("geo-3")["targets"][0]
+    twin_before = wait_for(lambda: (lambda tw: tw if tw["t_s"] == before[-1]["t"] else None)(gw.get_twin("geo-3")))
     new = Origin(63.44, 10.40)
     moved = gw.set_origin("geo-3", new.lat_deg, new.lon_deg)
     assert moved["origin"] == {"lat": 63.44, "lon": 10.40}
@@ -192,6 +193,11 @@ def test_moving_the_origin_keeps_every_stored_point_on_the_water(service, admin)
         assert b["x"] == pytest.approx(a["x"] - 1114.7, abs=1.0)  # 0.01 deg of latitude further north
     x, y = reexpress(np.array([2000.0]), np.array([500.0]), TRONDHEIM, new)
     assert moved["route"]["waypoints"][1] == pytest.approx([float(x[0]), float(y[0])], abs=1e-6)
+    # the twin's position was stored about the old origin: served in the new frame, same lat/lon
+    pos_before, pos_after = twin_before["position"], gw.get_twin("geo-3")["position"]
+    assert pos_after["lat"] == pytest.approx(pos_before["lat"], abs=1e-10)
+    assert pos_after["lon"] == pytest.approx(pos_before["lon"], abs=1e-10)
+    assert pos_after["x"] == pytest.approx(after[-1]["x"], abs=1e-6) and pos_after["y"] == pytest.approx(after[-1]["y"], abs=1e-6)
     target_after = gw.get_targets("geo-3")["targets"][0]
     assert target_after["lat"] == pytest.approx(target_before["lat"], abs=1e-10)
     assert target_after["x"] == pytest.approx(target_before["x"] - 1114.7, abs=1.0)
