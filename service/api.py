@@ -144,6 +144,11 @@ def store_refusal(svc: Services, exc: BaseException, what: str) -> FieldError:
                                     "stored, send it again", headers={"Retry-After": "1"})
 
 
+def _origin(svc: Services, vessel_id: str, known: dict[str, Any] | None = None) -> Origin | None:
+    """The vessel's origin now: the directory's (updated by PUT .../origin), else ``known``'s."""
+    return origin_of(svc.directory.vessel(vessel_id) or known or {})
+
+
 def _origin_lock(svc: Services, vessel_id: str) -> asyncio.Lock:
     """Held from reading a vessel's origin to storing what was converted with it, and while the
     origin changes: a lat/lon batch is never stored in a frame that was just replaced."""
@@ -220,7 +225,7 @@ def put_route(body: RouteIn, access: WritableVessel, svc: Svc) -> dict[str, Any]
     vessel = access[1]
     points = body.waypoints
     if points is None:  # lat/lon: into the vessel's frame
-        origin = origin_of(svc.directory.vessel(vessel["vessel_id"]) or vessel)
+        origin = _origin(svc, vessel["vessel_id"], vessel)
         if origin is None:
             raise FieldError(422, "waypoints_latlon", f"vessel {vessel['vessel_id']!r} has no origin: PUT "
                                                       f"/v1/vessels/{vessel['vessel_id']}/origin first, or send waypoints in m")
@@ -252,7 +257,7 @@ async def put_origin(body: OriginIn, access: WritableVessel, svc: Svc) -> dict[s
         raise FieldError(403, "authorization", "a read-only token cannot change the origin")
     new = Origin(body.lat, body.lon)
     async with _origin_lock(svc, vessel_id):
-        old = origin_of(svc.directory.vessel(vessel_id) or vessel)
+        old = _origin(svc, vessel_id, vessel)
         move = None if old is None or old == new else (lambda x, y: reexpress(x, y, old, new))
         try:
             ok = await asyncio.wrap_future(svc.writer.call(lambda: svc.repo.set_origin(vessel_id, new.to_dict(), move)))
@@ -348,8 +353,7 @@ async def post_telemetry(vessel_id: VesselId, request: Request) -> Any:
     try:
         if any(s.x is None for s in batch.samples):  # lat/lon: into the frame of the vessel's origin
             async with _origin_lock(svc, vessel_id):
-                current = svc.directory.vessel(vessel_id) or vessel
-                x, y = ned_positions(batch.samples, origin_of(current), "samples", vessel_id)
+                x, y = ned_positions(batch.samples, _origin(svc, vessel_id, vessel), "samples", vessel_id)
                 result = await _store_samples(svc, vessel_id, batch.samples, x, y)
         else:
             result = await _store_samples(svc, vessel_id, batch.samples, [s.x for s in batch.samples],
@@ -383,10 +387,6 @@ def get_telemetry(vessel: Vessel, svc: Svc, since: Annotated[float | None, Query
 
 
 # --- the twin ---------------------------------------------------------------------------------
-def _origin(svc: Services, vessel_id: str) -> Origin | None:
-    return origin_of(svc.directory.vessel(vessel_id) or {})
-
-
 def _twin_out(svc: Services, vessel_id: str, rev: dict[str, Any]) -> dict[str, Any]:
     return {"vessel_id": vessel_id, "revision": rev["revision"], "updated_at": rev["updated_at"],
             **twin_message(rev["body"], _origin(svc, vessel_id)), "worker": svc.worker.status(vessel_id)}
@@ -459,7 +459,7 @@ async def post_targets(body: TargetsIn, access: WritableVessel, svc: Svc) -> dic
     vessel = access[1]
     vid = vessel["vessel_id"]
     async with _origin_lock(svc, vid):
-        x, y = ned_positions(body.targets, origin_of(svc.directory.vessel(vid) or vessel), "targets", vid)
+        x, y = ned_positions(body.targets, _origin(svc, vid, vessel), "targets", vid)
         reports = [{**t.model_dump(exclude={"lat", "lon"}), "x": xi, "y": yi} for t, xi, yi in zip(body.targets, x, y)]
         try:
             accepted, stale, rows, now_t = await asyncio.to_thread(_store_targets, svc, vid, reports)
