@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from clients.local_service import LocalService  # noqa: E402
+from clients.local_service import LocalService
 
 JSON_HEADERS = {"content-type": "application/json"}
 
@@ -118,16 +118,27 @@ class Service:
 
 
 @contextmanager
-def running_service(vessels: Sequence[str] = (), *, synchronous: str = "FULL", env: dict[str, str] | None = None,
-                    startup_timeout_s: float = 180.0, keep_data: bool = False,
-                    app: str = "service.app:app", origin: tuple[float, float] | None = None) -> Iterator[Service]:
+def running_service(
+    vessels: Sequence[str] = (),
+    *,
+    synchronous: str = "FULL",
+    env: dict[str, str] | None = None,
+    startup_timeout_s: float = 180.0,
+    keep_data: bool = False,
+    app: str = "service.app:app",
+    origin: tuple[float, float] | None = None,
+) -> Iterator[Service]:
     """The service (``app``, an ASGI import string for uvicorn) on a free 127.0.0.1 port, in a fresh
     temporary data dir, ``vessels`` registered (with ``origin``, lat/lon deg, if given), its worker
     processes warmed up. The per-token rate
     limit is off unless ``env`` sets it (the benchmarks measure capacity, not the limit)."""
     data_dir = Path(tempfile.mkdtemp(prefix="asv-twin-bench-"))
-    local = LocalService(data_dir, env={"ASV_TWIN_SQLITE_SYNCHRONOUS": synchronous.upper(), "ASV_TWIN_RATE_LIMIT_PER_S": "0",
-                                        **(env or {})}, app=app, log_level="warning")
+    local = LocalService(
+        data_dir,
+        env={"ASV_TWIN_SQLITE_SYNCHRONOUS": synchronous.upper(), "ASV_TWIN_RATE_LIMIT_PER_S": "0", **(env or {})},
+        app=app,
+        log_level="warning",
+    )
     try:
         try:
             local.start(startup_timeout_s)
@@ -160,8 +171,17 @@ def machine_cpu_busy_s() -> float:
 def code_version() -> str:
     """``git describe`` of the tree under test (``-dirty`` with uncommitted changes)."""
     try:
-        return subprocess.run(["git", "describe", "--always", "--dirty"], cwd=REPO, capture_output=True, text=True, check=False,
-                              timeout=10).stdout.strip() or "unknown"
+        return (
+            subprocess.run(
+                ["git", "describe", "--always", "--dirty"],
+                cwd=REPO,
+                capture_output=True,
+                text=True,
+                check=False,
+                timeout=10,
+            ).stdout.strip()
+            or "unknown"
+        )
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 

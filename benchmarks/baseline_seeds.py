@@ -40,20 +40,35 @@ def main() -> None:
         per_seed[preset] = rows
         summary[preset] = {**aggregate(rows), "wall_s": wall, "sim_steps_per_s": sum(r["steps"] for r in rows) / wall}
         print(f"\n### disturbances: {preset}\n")
-        print("| seed | end | steps | CTE avg m | CTE max m | heading err avg deg | surge err avg m/s | WP reached/passed | failed solves | NMPC median ms |")
+        print(
+            "| seed | end | steps | CTE avg m | CTE max m | heading err avg deg | surge err avg m/s | "
+            "WP reached/passed | failed solves | NMPC median ms |"
+        )
         print("|---|---|---|---|---|---|---|---|---|---|")
         for r in rows:
-            print(f"| {r['seed']} | {r['termination']} | {r['steps']} | {r['cte_avg_m']:.2f} | {r['cte_max_m']:.2f} | "
-                  f"{r['heading_err_avg_deg']:.2f} | {r['surge_err_avg_mps']:.3f} | {r['waypoints_reached']}/{r['waypoints_passed']} | "
-                  f"{r['infeasible_solves']} | {r['nmpc_solve_ms_median']:.2f} |")
+            print(
+                f"| {r['seed']} | {r['termination']} | {r['steps']} | {r['cte_avg_m']:.2f} | {r['cte_max_m']:.2f} | "
+                f"{r['heading_err_avg_deg']:.2f} | {r['surge_err_avg_mps']:.3f} | "
+                f"{r['waypoints_reached']}/{r['waypoints_passed']} | "
+                f"{r['infeasible_solves']} | {r['nmpc_solve_ms_median']:.2f} |"
+            )
 
     print("\n### summary (means over seeds; CTE max = largest over all episodes)\n")
-    cols = [("goals reached %", "goals_reached_pct", ".0f"), ("CTE avg m", "cte_avg_m", ".2f"), ("CTE mean m", "cte_mean_m", ".2f"),
-            ("CTE std m", "cte_std_m", ".2f"), ("CTE max m", "cte_max_over_episodes_m", ".2f"), ("steps", "steps", ".0f"),
-            ("failed solves", "infeasible_solves_total", "d"), ("heading err avg deg", "heading_err_avg_deg", ".2f"),
-            ("heading err max deg", "heading_err_max_deg", ".2f"), ("surge err avg m/s", "surge_err_avg_mps", ".3f"),
-            ("surge err max m/s", "surge_err_max_mps", ".3f"), ("NMPC median ms", "nmpc_solve_ms_median", ".2f"),
-            ("sim steps/s", "sim_steps_per_s", ".0f")]
+    cols = [
+        ("goals reached %", "goals_reached_pct", ".0f"),
+        ("CTE avg m", "cte_avg_m", ".2f"),
+        ("CTE mean m", "cte_mean_m", ".2f"),
+        ("CTE std m", "cte_std_m", ".2f"),
+        ("CTE max m", "cte_max_over_episodes_m", ".2f"),
+        ("steps", "steps", ".0f"),
+        ("failed solves", "infeasible_solves_total", "d"),
+        ("heading err avg deg", "heading_err_avg_deg", ".2f"),
+        ("heading err max deg", "heading_err_max_deg", ".2f"),
+        ("surge err avg m/s", "surge_err_avg_mps", ".3f"),
+        ("surge err max m/s", "surge_err_max_mps", ".3f"),
+        ("NMPC median ms", "nmpc_solve_ms_median", ".2f"),
+        ("sim steps/s", "sim_steps_per_s", ".0f"),
+    ]
     print("| disturbances | " + " | ".join(c[0] for c in cols) + " |")
     print("|---|" + "---|" * len(cols))
     for preset, agg in summary.items():

@@ -33,23 +33,32 @@ import threading
 import time
 import urllib.parse
 import urllib.request
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from clients.local_service import LocalService, free_port  # noqa: E402
-from service.dashboard import PREDICTION_COLOR, ROUTE_COLOR, vessel_color  # noqa: E402
+from clients.local_service import LocalService, free_port
+from service.dashboard import PREDICTION_COLOR, ROUTE_COLOR, vessel_color
 
 CHROMIUM_FLAGS = (
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
     "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
-    "--remote-debugging-address=127.0.0.1", "--remote-debugging-port=0",
+    "--remote-debugging-address=127.0.0.1",
+    "--remote-debugging-port=0",
 )
 WINDOW = (1600, 1000)
 #: the service's settings for a quick twin (a revision every 10 s of vessel time)
@@ -75,10 +84,20 @@ class HeadlessChromium:
 
         self.profile = tempfile.mkdtemp(prefix="asv-chromium-")
         self.window = window
-        self.proc = subprocess.Popen([binary, *CHROMIUM_FLAGS, f"--user-data-dir={self.profile}",
-                                      f"--window-size={window[0]},{window[1]}", "about:blank"],
-                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                     text=True, errors="replace")
+        self.proc = subprocess.Popen(
+            [
+                binary,
+                *CHROMIUM_FLAGS,
+                f"--user-data-dir={self.profile}",
+                f"--window-size={window[0]},{window[1]}",
+                "about:blank",
+            ],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            errors="replace",
+        )
         lines: queue.Queue = queue.Queue()
         # chromium logs a lot to stderr (no D-Bus here): keep reading it, or it blocks on a full pipe
         threading.Thread(target=lambda: [lines.put(x) for x in self.proc.stderr], daemon=True).start()
@@ -90,8 +109,9 @@ class HeadlessChromium:
                 line = lines.get(timeout=max(deadline - time.monotonic(), 0.01))
             except queue.Empty:
                 self.close()
-                raise RuntimeError("chromium printed no DevTools address within "
-                                   f"{start_timeout_s:.0f} s:\n" + "".join(seen[-20:])) from None
+                raise RuntimeError(
+                    f"chromium printed no DevTools address within {start_timeout_s:.0f} s:\n" + "".join(seen[-20:])
+                ) from None
             seen.append(line)
             m = re.search(r"DevTools listening on (ws://\S+)", line)
             if m:
@@ -102,8 +122,9 @@ class HeadlessChromium:
         self._stack = contextlib.ExitStack()
         self.ws = self._stack.enter_context(connect(page["webSocketDebuggerUrl"], max_size=None, open_timeout=30))
         self._id = 0
-        self.call("Emulation.setDeviceMetricsOverride", width=window[0], height=window[1], deviceScaleFactor=1,
-                  mobile=False)
+        self.call(
+            "Emulation.setDeviceMetricsOverride", width=window[0], height=window[1], deviceScaleFactor=1, mobile=False
+        )
 
     def call(self, method: str, timeout_s: float = 60.0, **params: Any) -> dict[str, Any]:
         self._id += 1
@@ -136,7 +157,7 @@ class HeadlessChromium:
                     self.proc.wait()
             shutil.rmtree(self.profile, ignore_errors=True)
 
-    def __enter__(self) -> "HeadlessChromium":
+    def __enter__(self) -> HeadlessChromium:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -150,10 +171,19 @@ class WebViewer:
     def __init__(self, grpc_url: str, port: int | None = None) -> None:
         self.port = port or free_port()
         self.grpc_url = grpc_url
-        self.proc = subprocess.Popen([sys.executable, "-c", (
-            "import time, rerun as rr\n"
-            f"rr.serve_web_viewer(web_port={self.port}, open_browser=False, connect_to={grpc_url!r})\n"
-            "time.sleep(86400)\n")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                (
+                    "import time, rerun as rr\n"
+                    f"rr.serve_web_viewer(web_port={self.port}, open_browser=False, connect_to={grpc_url!r})\n"
+                    "time.sleep(86400)\n"
+                ),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         deadline = time.monotonic() + 60
         while True:
             try:
@@ -168,15 +198,17 @@ class WebViewer:
     @property
     def url(self) -> str:
         # no welcome screen (its examples' manifest is fetched from the internet: a toast when offline)
-        return (f"http://127.0.0.1:{self.port}/?url={urllib.parse.quote(self.grpc_url, safe='')}"
-                "&hide_welcome_screen&persist=0")
+        return (
+            f"http://127.0.0.1:{self.port}/?url={urllib.parse.quote(self.grpc_url, safe='')}"
+            "&hide_welcome_screen&persist=0"
+        )
 
     def close(self) -> None:
         if self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait()
 
-    def __enter__(self) -> "WebViewer":
+    def __enter__(self) -> WebViewer:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -199,9 +231,12 @@ class DashboardCheck:
         """Our data is drawn: the routes' amber on the map, and each vessel's colour on the map
         (its marker, label and path) and in the plots (its lines: more than the legends' dots);
         and the image is not blank."""
-        return (self.distinct_colors >= 200 and self.route_px_map >= min_route_px
-                and all(n >= min_vessel_map_px for n in self.vessel_px_map)
-                and all(n >= min_vessel_plot_px for n in self.vessel_px_plots))
+        return (
+            self.distinct_colors >= 200
+            and self.route_px_map >= min_route_px
+            and all(n >= min_vessel_map_px for n in self.vessel_px_map)
+            and all(n >= min_vessel_plot_px for n in self.vessel_px_plots)
+        )
 
 
 def check_dashboard(png: bytes, n_vessels: int, tolerance: int = 40) -> DashboardCheck:
@@ -219,15 +254,24 @@ def check_dashboard(png: bytes, n_vessels: int, tolerance: int = 40) -> Dashboar
 
     flat = img.reshape(-1, 3)
     distinct = len(np.unique(flat[:, 0].astype(np.int32) << 16 | flat[:, 1].astype(np.int32) << 8 | flat[:, 2]))
-    return DashboardCheck(distinct, count(map_px, ROUTE_COLOR), count(map_px, PREDICTION_COLOR),
-                          [count(map_px, vessel_color(i)) for i in range(n_vessels)],
-                          [count(plot_px, vessel_color(i)) for i in range(n_vessels)])
+    return DashboardCheck(
+        distinct,
+        count(map_px, ROUTE_COLOR),
+        count(map_px, PREDICTION_COLOR),
+        [count(map_px, vessel_color(i)) for i in range(n_vessels)],
+        [count(plot_px, vessel_color(i)) for i in range(n_vessels)],
+    )
 
 
-def screenshot_when_rendered(chromium: HeadlessChromium, url: str, n_vessels: int, timeout_s: float = 120.0,
-                             settle_s: float = 0.0, every_s: float = 3.0,
-                             accept: Callable[[DashboardCheck], bool] | None = None,
-                             ) -> tuple[bytes, DashboardCheck, float]:
+def screenshot_when_rendered(
+    chromium: HeadlessChromium,
+    url: str,
+    n_vessels: int,
+    timeout_s: float = 120.0,
+    settle_s: float = 0.0,
+    every_s: float = 3.0,
+    accept: Callable[[DashboardCheck], bool] | None = None,
+) -> tuple[bytes, DashboardCheck, float]:
     """Open ``url`` and take screenshots until the check passes (then, after ``settle_s`` more for
     late data, a last one); returns the last screenshot, its check and the seconds until it passed.
     Raises TimeoutError (with the last counts) when it never does; the last screenshot is on it."""
@@ -267,13 +311,23 @@ def demo_fleet(n: int, with_origin: int, fouling: bool = False, disturbances: st
             return FoulingSchedule()
         return FoulingSchedule(steps=((100.0, 0.3),)) if i == 1 else FoulingSchedule(rate_per_hour=0.6)
 
-    return [(f"vessel-{i + 1}", SimulatedVesselConfig(seed=21 + i, disturbances=disturbances, fouling=hull(i),
-                                                      origin=(63.44, 10.38 + 0.024 * i) if i < with_origin else None))
-            for i in range(n)]
+    return [
+        (
+            f"vessel-{i + 1}",
+            SimulatedVesselConfig(
+                seed=21 + i,
+                disturbances=disturbances,
+                fouling=hull(i),
+                origin=(63.44, 10.38 + 0.024 * i) if i < with_origin else None,
+            ),
+        )
+        for i in range(n)
+    ]
 
 
-def anchored_ship(url: str, admin_token: str, vessel_id: str, route_ne: list, stop: threading.Event,
-                  every_s: float = 2.0) -> None:
+def anchored_ship(
+    url: str, admin_token: str, vessel_id: str, route_ne: list, stop: threading.Event, every_s: float = 2.0
+) -> None:
     """An AIS target for ``vessel_id``: a 40 m ship at anchor 30 m starboard of the middle of its
     route's second leg, reported (as an AIS class A ship at anchor would be, on the vessel's clock)
     until ``stop``; the twin's predictions plan around it and the maps show it."""
@@ -289,9 +343,23 @@ def anchored_ship(url: str, admin_token: str, vessel_id: str, route_ne: list, st
             r = c.get(f"/v1/vessels/{vessel_id}")
             if r.status_code != 200 or r.json()["last_t"] is None:
                 continue
-            c.post(f"/v1/vessels/{vessel_id}/targets", json={"targets": [{
-                "target_id": "257000001", "t": r.json()["last_t"], "x": float(spot[0]), "y": float(spot[1]),
-                "sog_mps": 0.0, "cog_rad": 0.0, "length_m": 40.0, "name": "AT ANCHOR"}]})
+            c.post(
+                f"/v1/vessels/{vessel_id}/targets",
+                json={
+                    "targets": [
+                        {
+                            "target_id": "257000001",
+                            "t": r.json()["last_t"],
+                            "x": float(spot[0]),
+                            "y": float(spot[1]),
+                            "sog_mps": 0.0,
+                            "cog_rad": 0.0,
+                            "length_m": 40.0,
+                            "name": "AT ANCHOR",
+                        }
+                    ]
+                },
+            )
 
 
 def main() -> int:
@@ -302,10 +370,19 @@ def main() -> int:
     ap.add_argument("--vessels", type=int, default=3)
     ap.add_argument("--with-origin", type=int, default=2, help="how many of them have an origin (lat/lon)")
     ap.add_argument("--duration", type=float, default=300.0, help="vessel time to sail [s]")
-    ap.add_argument("--disturbances", choices=["off", "light", "heavy"], default="off",
-                    help="the vessels' weather (under light disturbances their 30 s open-loop errors are tens of m)")
-    ap.add_argument("--speedup", type=float, default=8.0, help="vessel time per wall time (0: as fast as it computes, "
-                    "when the twin's passes fall behind: fewer revisions)")
+    ap.add_argument(
+        "--disturbances",
+        choices=["off", "light", "heavy"],
+        default="off",
+        help="the vessels' weather (under light disturbances their 30 s open-loop errors are tens of m)",
+    )
+    ap.add_argument(
+        "--speedup",
+        type=float,
+        default=8.0,
+        help="vessel time per wall time (0: as fast as it computes, "
+        "when the twin's passes fall behind: fewer revisions)",
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "images" / "dashboard.png")
     ap.add_argument("--timeout", type=float, default=240.0, help="how long to wait for the viewer [s]")
     ap.add_argument("--settle", type=float, default=20.0, help="wait this long after the data first shows [s]")
@@ -321,8 +398,11 @@ def main() -> int:
             t_up = time.monotonic()
             vessels = demo_fleet(args.vessels, args.with_origin, fouling=True, disturbances=args.disturbances)
             stop = threading.Event()
-            ship = threading.Thread(target=anchored_ship, daemon=True, args=(
-                svc.url, svc.admin_token, vessels[0][0], SimulatedVessel(vessels[0][1]).route.waypoints, stop))
+            ship = threading.Thread(
+                target=anchored_ship,
+                daemon=True,
+                args=(svc.url, svc.admin_token, vessels[0][0], SimulatedVessel(vessels[0][1]).route.waypoints, stop),
+            )
             ship.start()
             fleet = sail_fleet(svc.url, svc.admin_token, vessels, args.duration, speedup=args.speedup, follow_twin=True)
             stop.set()
@@ -333,12 +413,15 @@ def main() -> int:
             time.sleep(12.0)  # the last passes
             t_sailed = time.monotonic()
             with WebViewer(f"rerun+http://127.0.0.1:{grpc_port}/proxy") as viewer, HeadlessChromium(binary) as chromium:
-                png, check, seen = screenshot_when_rendered(chromium, viewer.url, args.vessels, timeout_s=args.timeout,
-                                                            settle_s=args.settle)
+                png, check, seen = screenshot_when_rendered(
+                    chromium, viewer.url, args.vessels, timeout_s=args.timeout, settle_s=args.settle
+                )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_bytes(_compact_png(png))
-    print(f"service up {t_up - t0:.1f} s; sailed {args.vessels} vessels x {args.duration:.0f} s in "
-          f"{t_sailed - t_up:.1f} s (speedup {args.speedup:g}); the viewer showed them after {seen:.1f} s")
+    print(
+        f"service up {t_up - t0:.1f} s; sailed {args.vessels} vessels x {args.duration:.0f} s in "
+        f"{t_sailed - t_up:.1f} s (speedup {args.speedup:g}); the viewer showed them after {seen:.1f} s"
+    )
     print(f"check: {check} -> {'ok' if check.ok() else 'FAILED'}")
     print(f"wrote {args.out} ({args.out.stat().st_size / 1024:.0f} KiB)")
     return 0 if check.ok() else 1

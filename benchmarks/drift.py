@@ -31,14 +31,20 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from clients.gateway import GatewayClient  # noqa: E402
-from clients.local_service import LocalService  # noqa: E402
-from clients.fleet import register  # noqa: E402
-from clients.simulated_vessel import (FoulingSchedule, RecordingClient, SimulatedVessel,  # noqa: E402
-                                      SimulatedVesselConfig, run_vessel, samples_to_arrays)
-from twin_core.identification import TelemetryWindow, open_loop_error  # noqa: E402
-from twin_core.twin import damping_force_error  # noqa: E402
-from twin_core.vessel import VesselParams  # noqa: E402
+from clients.fleet import register
+from clients.gateway import GatewayClient
+from clients.local_service import LocalService
+from clients.simulated_vessel import (
+    FoulingSchedule,
+    RecordingClient,
+    SimulatedVessel,
+    SimulatedVesselConfig,
+    run_vessel,
+    samples_to_arrays,
+)
+from twin_core.identification import TelemetryWindow, open_loop_error
+from twin_core.twin import damping_force_error
+from twin_core.vessel import VesselParams
 
 STEP_T_S = 60.0
 
@@ -52,17 +58,36 @@ def score(twin: dict, vessel: SimulatedVessel, sent: list[dict], rate_hz: float)
     e_twin = float(open_loop_error(est, window).mean())
     e_stale = float(open_loop_error(vessel.nominal, window).mean())
     force = damping_force_error(est, truth, X[:, 3:])
-    return {"t_s": vessel.t_s, "revision": twin["revision"], "estimator": twin["estimator"], "twin_m": e_twin,
-            "stale_m": e_stale, "ratio": e_twin / e_stale, "surge_force_err": float(force[0]),
-            "sway_force_err": float(force[1]), "yaw_force_err": float(force[2]), "twin_t_s": twin["t_s"]}
+    return {
+        "t_s": vessel.t_s,
+        "revision": twin["revision"],
+        "estimator": twin["estimator"],
+        "twin_m": e_twin,
+        "stale_m": e_stale,
+        "ratio": e_twin / e_stale,
+        "surge_force_err": float(force[0]),
+        "sway_force_err": float(force[1]),
+        "yaw_force_err": float(force[2]),
+        "twin_t_s": twin["t_s"],
+    }
 
 
-def run_case(service: LocalService, vessel_id: str, rate_hz: float, disturbances: str, duration_s: float,
-             speedup: float, seed: int) -> dict:
+def run_case(
+    service: LocalService,
+    vessel_id: str,
+    rate_hz: float,
+    disturbances: str,
+    duration_s: float,
+    speedup: float,
+    seed: int,
+) -> dict:
     admin = GatewayClient(service.url, service.admin_token)
     client = RecordingClient(admin.with_token(register(admin, vessel_id)))
-    sim = SimulatedVessel(SimulatedVesselConfig(seed=seed, rate_hz=rate_hz, disturbances=disturbances,
-                                                fouling=FoulingSchedule(steps=((STEP_T_S, 0.3),))))
+    sim = SimulatedVessel(
+        SimulatedVesselConfig(
+            seed=seed, rate_hz=rate_hz, disturbances=disturbances, fouling=FoulingSchedule(steps=((STEP_T_S, 0.3),))
+        )
+    )
     client.client.put_route(vessel_id, sim.route.waypoints, sim.route.speeds)
     rows: list[dict] = []
     last_twin: dict = {}
@@ -82,17 +107,25 @@ def run_case(service: LocalService, vessel_id: str, rate_hz: float, disturbances
     if final is not None and final["twin_t_s"] is not None:
         lag = final["t_s"] - final["twin_t_s"]
     admin.close()
-    return {"vessel_id": vessel_id, "rate_hz": rate_hz, "disturbances": disturbances, "wall_s": wall,
-            "met_after_step_s": (met[0]["t_s"] - STEP_T_S) if met else None, "final": final, "twin_lag_s": lag,
-            "rows": rows}
+    return {
+        "vessel_id": vessel_id,
+        "rate_hz": rate_hz,
+        "disturbances": disturbances,
+        "wall_s": wall,
+        "met_after_step_s": (met[0]["t_s"] - STEP_T_S) if met else None,
+        "final": final,
+        "twin_lag_s": lag,
+        "rows": rows,
+    }
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rates", type=float, nargs="+", default=[10.0, 1.0, 50.0])
     ap.add_argument("--disturbances", nargs="+", default=["off"], choices=["off", "light", "heavy"])
-    ap.add_argument("--also-light", action="store_true", default=True,
-                    help="add a 10 Hz run with light disturbances (default on)")
+    ap.add_argument(
+        "--also-light", action="store_true", default=True, help="add a 10 Hz run with light disturbances (default on)"
+    )
     ap.add_argument("--no-light", dest="also_light", action="store_false")
     ap.add_argument("--duration", type=float, default=STEP_T_S + 600.0, help="vessel time [s]")
     ap.add_argument("--speedup", type=float, default=10.0)
@@ -108,19 +141,28 @@ def main() -> int:
             res = run_case(service, f"drift-{i}", rate, dist, args.duration, args.speedup, args.seed + i)
             results.append(res)
             f = res["final"] or {}
-            print(f"{rate:g} Hz {dist}: met after {res['met_after_step_s']} s; final ratio {f.get('ratio', float('nan')):.3f}, "
-                  f"surge {100 * f.get('surge_force_err', float('nan')):.1f}%, sway {100 * f.get('sway_force_err', float('nan')):.1f}%",
-                  flush=True)
-    print("\n| telemetry | disturbances | targets met after the step [s] | final 30 s error twin / stale [m] | ratio | "
-          "surge / sway / yaw damping-force error [%] | estimator | twin lag [s] | wall [s] |")
+            print(
+                f"{rate:g} Hz {dist}: met after {res['met_after_step_s']} s; "
+                f"final ratio {f.get('ratio', float('nan')):.3f}, "
+                f"surge {100 * f.get('surge_force_err', float('nan')):.1f}%, "
+                f"sway {100 * f.get('sway_force_err', float('nan')):.1f}%",
+                flush=True,
+            )
+    print(
+        "\n| telemetry | disturbances | targets met after the step [s] | final 30 s error twin / stale [m] | ratio | "
+        "surge / sway / yaw damping-force error [%] | estimator | twin lag [s] | wall [s] |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in results:
         f = r["final"] or {}
         met = "not within the run" if r["met_after_step_s"] is None else f"{r['met_after_step_s']:.0f}"
-        print(f"| {r['rate_hz']:g} Hz | {r['disturbances']} | {met} | {f.get('twin_m', np.nan):.2f} / {f.get('stale_m', np.nan):.2f} | "
-              f"{f.get('ratio', np.nan):.3f} | {100 * f.get('surge_force_err', np.nan):.1f} / {100 * f.get('sway_force_err', np.nan):.1f} / "
-              f"{100 * f.get('yaw_force_err', np.nan):.1f} | {f.get('estimator')} | "
-              f"{'-' if r['twin_lag_s'] is None else round(r['twin_lag_s'], 1)} | {r['wall_s']:.0f} |")
+        print(
+            f"| {r['rate_hz']:g} Hz | {r['disturbances']} | {met} | "
+            f"{f.get('twin_m', np.nan):.2f} / {f.get('stale_m', np.nan):.2f} | {f.get('ratio', np.nan):.3f} | "
+            f"{100 * f.get('surge_force_err', np.nan):.1f} / {100 * f.get('sway_force_err', np.nan):.1f} / "
+            f"{100 * f.get('yaw_force_err', np.nan):.1f} | {f.get('estimator')} | "
+            f"{'-' if r['twin_lag_s'] is None else round(r['twin_lag_s'], 1)} | {r['wall_s']:.0f} |"
+        )
     if args.out:
         Path(args.out).write_text(json.dumps(results, indent=1))
     return 0

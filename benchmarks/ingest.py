@@ -30,7 +30,7 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _server import (  # noqa: E402
+from _server import (
     Service,
     code_version,
     machine_cpu_busy_s,
@@ -40,7 +40,8 @@ from _server import (  # noqa: E402
     running_service,
     write_json,
 )
-from clients.synthetic_track import Track  # noqa: E402  (importing _server put the repo on sys.path)
+
+from clients.synthetic_track import Track
 
 
 class BodySource:
@@ -71,8 +72,14 @@ LATLON_ORIGIN = (63.44, 10.38)
 
 def run_once(sync: str, args: argparse.Namespace) -> dict:
     vessel_ids = [f"bench-{i + 1}" for i in range(args.vessels)]
-    with running_service(vessel_ids, synchronous=sync, env=parse_env(args.env), keep_data=args.keep_data,
-                         app=args.app, origin=LATLON_ORIGIN if args.latlon else None) as svc:
+    with running_service(
+        vessel_ids,
+        synchronous=sync,
+        env=parse_env(args.env),
+        keep_data=args.keep_data,
+        app=args.app,
+        origin=LATLON_ORIGIN if args.latlon else None,
+    ) as svc:
         return _measure(svc, vessel_ids, sync, args)
 
 
@@ -81,10 +88,15 @@ def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Name
     per_vessel = math.ceil(total_s * args.max_rate / (len(vessel_ids) * args.batch)) + 1
     t_build = time.perf_counter()
     origin = LATLON_ORIGIN if args.latlon else None
-    sources = {vid: BodySource(Track(seed=i + 1, rate_hz=args.rate_hz, origin=origin), args.batch, per_vessel)
-               for i, vid in enumerate(vessel_ids)}
-    print(f"[{sync}] pre-built {per_vessel * len(vessel_ids)} bodies of {args.batch} samples "
-          f"in {time.perf_counter() - t_build:.1f} s", flush=True)
+    sources = {
+        vid: BodySource(Track(seed=i + 1, rate_hz=args.rate_hz, origin=origin), args.batch, per_vessel)
+        for i, vid in enumerate(vessel_ids)
+    }
+    print(
+        f"[{sync}] pre-built {per_vessel * len(vessel_ids)} bodies of {args.batch} samples "
+        f"in {time.perf_counter() - t_build:.1f} s",
+        flush=True,
+    )
 
     # connection c posts for vessels c, c+C, ... (C <= K) or for vessel c mod K (C > K)
     C, K = args.concurrency, len(vessel_ids)
@@ -164,34 +176,51 @@ def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Name
     wall_s = ended - start
     passes = m1.get("asv_twin_worker_passes_total", 0) - m0.get("asv_twin_worker_passes_total", 0)
     pass_s = m1.get("asv_twin_worker_pass_seconds_sum", 0) - m0.get("asv_twin_worker_pass_seconds_sum", 0)
-    cpu = {"api": cpu1.get("api", 0) - cpu0.get("api", 0), "workers": cpu1.get("workers", 0) - cpu0.get("workers", 0),
-           "client": client_cpu}
+    cpu = {
+        "api": cpu1.get("api", 0) - cpu0.get("api", 0),
+        "workers": cpu1.get("workers", 0) - cpu0.get("workers", 0),
+        "client": client_cpu,
+    }
     cpu["other_processes"] = max(machine_busy - sum(cpu.values()), 0.0)
     cpu["machine_cores"] = os.cpu_count()
     res = {
-        "synchronous": sync, "vessels": K, "concurrency": C, "batch": args.batch, "seconds": args.seconds,
+        "synchronous": sync,
+        "vessels": K,
+        "concurrency": C,
+        "batch": args.batch,
+        "seconds": args.seconds,
         "warmup_s": args.warmup,
         "samples_per_s_median_1s": statistics.median(buckets) if buckets else float("nan"),
         "samples_per_s_min_1s": min(buckets) if buckets else float("nan"),
         "samples_per_s_overall": samples_window / args.seconds,
         "requests_per_s": len(window) / args.seconds,
-        "latency_ms_p50": percentile(lat_ms, 50), "latency_ms_p99": percentile(lat_ms, 99),
+        "latency_ms_p50": percentile(lat_ms, 50),
+        "latency_ms_p99": percentile(lat_ms, 99),
         "latency_ms_max": max(lat_ms) if lat_ms else float("nan"),
         "buckets_samples_per_s": buckets,
-        "errors": len(errors), "error_examples": errors[:5],
+        "errors": len(errors),
+        "error_examples": errors[:5],
         "duplicates": sum(r[3] for rec in records for r in rec),
-        "acked_total": sum(accepted.values()), "stored_total": sum(stored.values()),
+        "acked_total": sum(accepted.values()),
+        "stored_total": sum(stored.values()),
         "lost_total": sum(v for v in lost.values() if v > 0),
         "unacked_stored_total": sum(-v for v in lost.values() if v < 0),
         "lost_by_vessel": lost,
         "bodies_built_during_run": sum(s.built_late for s in sources.values()),
-        "worker_passes": passes, "worker_pass_s_mean": pass_s / passes if passes else float("nan"),
+        "worker_passes": passes,
+        "worker_pass_s_mean": pass_s / passes if passes else float("nan"),
         "worker_faults": m1.get("asv_twin_worker_faults_total", 0) - m0.get("asv_twin_worker_faults_total", 0),
-        "wall_s": wall_s, "loadavg_1m_before": load0, "cpu_s": cpu, "env": args.env,
+        "wall_s": wall_s,
+        "loadavg_1m_before": load0,
+        "cpu_s": cpu,
+        "env": args.env,
     }
-    print(f"[{sync}] {res['samples_per_s_median_1s']:,.0f} samples/s (median 1 s), "
-          f"{res['requests_per_s']:.0f} req/s, p99 {res['latency_ms_p99']:.1f} ms, lost {res['lost_total']}, "
-          f"errors {res['errors']}, worker passes {res['worker_passes']:.0f}", flush=True)
+    print(
+        f"[{sync}] {res['samples_per_s_median_1s']:,.0f} samples/s (median 1 s), "
+        f"{res['requests_per_s']:.0f} req/s, p99 {res['latency_ms_p99']:.1f} ms, lost {res['lost_total']}, "
+        f"errors {res['errors']}, worker passes {res['worker_passes']:.0f}",
+        flush=True,
+    )
     if errors:
         print("  first errors:\n  " + "\n  ".join(errors[:5]), file=sys.stderr)
     return res
@@ -204,17 +233,35 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batch", type=int, default=100, help="samples per request")
     p.add_argument("--seconds", type=float, default=20.0, help="measured time")
     p.add_argument("--warmup", type=float, default=3.0, help="posting before the measurement starts")
-    p.add_argument("--synchronous", nargs="+", default=["FULL"], type=str.upper, choices=["FULL", "NORMAL"],
-                   help="SQLite synchronous (ASV_TWIN_SQLITE_SYNCHRONOUS); several = one fresh service each")
+    p.add_argument(
+        "--synchronous",
+        nargs="+",
+        default=["FULL"],
+        type=str.upper,
+        choices=["FULL", "NORMAL"],
+        help="SQLite synchronous (ASV_TWIN_SQLITE_SYNCHRONOUS); several = one fresh service each",
+    )
     p.add_argument("--rate-hz", type=float, default=10.0, help="sample rate of the synthetic vessels")
     p.add_argument("--latlon", action="store_true", help="vessels with an origin, samples with lat/lon instead of x/y")
-    p.add_argument("--max-rate", type=float, default=40_000.0,
-                   help="samples/s to pre-build bodies for (beyond that they are built during the run)")
+    p.add_argument(
+        "--max-rate",
+        type=float,
+        default=40_000.0,
+        help="samples/s to pre-build bodies for (beyond that they are built during the run)",
+    )
     p.add_argument("--timeout", type=float, default=30.0, help="per-request timeout [s]")
-    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
-                   help="extra service environment, e.g. ASV_TWIN_UPDATE_INTERVAL_S=1e9 (repeatable)")
-    p.add_argument("--app", default="service.app:app",
-                   help="ASGI app to run (import string for uvicorn), to compare a variant of the service")
+    p.add_argument(
+        "--env",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="extra service environment, e.g. ASV_TWIN_UPDATE_INTERVAL_S=1e9 (repeatable)",
+    )
+    p.add_argument(
+        "--app",
+        default="service.app:app",
+        help="ASGI app to run (import string for uvicorn), to compare a variant of the service",
+    )
     p.add_argument("--keep-data", action="store_true", help="keep the service's temp data dir and log")
     p.add_argument("--out", help="write the results as JSON here")
     args = p.parse_args(argv)
@@ -222,20 +269,48 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--seconds >= 1, --vessels, --concurrency and --batch >= 1")
 
     results = [run_once(sync, args) for sync in args.synchronous]
-    headers = ["synchronous", "vessels", "conns", "batch", "samples/s (median 1 s)", "samples/s (min 1 s)",
-               "samples/s (overall)", "req/s", "p50 ms", "p99 ms", "errors", "lost", "worker passes (mean s)",
-               "CPU s api / workers / client / other procs"]
-    rows = [[r["synchronous"], r["vessels"], r["concurrency"], r["batch"], r["samples_per_s_median_1s"],
-             r["samples_per_s_min_1s"], r["samples_per_s_overall"], r["requests_per_s"], r["latency_ms_p50"],
-             r["latency_ms_p99"], r["errors"], r["lost_total"],
-             f"{int(r['worker_passes'])} ({r['worker_pass_s_mean']:.1f})",
-             "{api:.1f} / {workers:.1f} / {client:.1f} / {other_processes:.1f}".format(**r["cpu_s"])]
-            for r in results]
+    headers = [
+        "synchronous",
+        "vessels",
+        "conns",
+        "batch",
+        "samples/s (median 1 s)",
+        "samples/s (min 1 s)",
+        "samples/s (overall)",
+        "req/s",
+        "p50 ms",
+        "p99 ms",
+        "errors",
+        "lost",
+        "worker passes (mean s)",
+        "CPU s api / workers / client / other procs",
+    ]
+    rows = [
+        [
+            r["synchronous"],
+            r["vessels"],
+            r["concurrency"],
+            r["batch"],
+            r["samples_per_s_median_1s"],
+            r["samples_per_s_min_1s"],
+            r["samples_per_s_overall"],
+            r["requests_per_s"],
+            r["latency_ms_p50"],
+            r["latency_ms_p99"],
+            r["errors"],
+            r["lost_total"],
+            f"{int(r['worker_passes'])} ({r['worker_pass_s_mean']:.1f})",
+            "{api:.1f} / {workers:.1f} / {client:.1f} / {other_processes:.1f}".format(**r["cpu_s"]),
+        ]
+        for r in results
+    ]
     print()
     print(markdown_table(headers, rows))
-    print(f"\n{args.seconds:g} s measured after {args.warmup:g} s warm-up; lost = acknowledged - stored "
-          "(telemetry_count); CPU seconds over the whole run incl. warm-up "
-          f"({results[0]['wall_s']:.0f} s wall x {os.cpu_count()} cores; 'other procs' = the rest of this machine).")
+    print(
+        f"\n{args.seconds:g} s measured after {args.warmup:g} s warm-up; lost = acknowledged - stored "
+        "(telemetry_count); CPU seconds over the whole run incl. warm-up "
+        f"({results[0]['wall_s']:.0f} s wall x {os.cpu_count()} cores; 'other procs' = the rest of this machine)."
+    )
     write_json(args.out, {"results": results, "args": vars(args), "code": code_version()})
     bad = any(r["lost_total"] or r["errors"] for r in results)
     return 1 if bad else 0

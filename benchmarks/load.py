@@ -35,9 +35,9 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _server import code_version, markdown_table, percentile, running_service  # noqa: E402
+from _server import code_version, markdown_table, percentile, running_service
 
-from clients.synthetic_track import Track  # noqa: E402  (importing _server put the repo on sys.path)
+from clients.synthetic_track import Track
 
 
 def tree_rss_mb(pid: int) -> float:
@@ -94,17 +94,22 @@ def histogram_quantile(before: dict[float, float], after: dict[float, float], q:
     total = counts[-1] if counts else 0.0
     if total <= 0:
         return float("nan")
-    for le, c in zip(les, counts):
+    for le, c in zip(les, counts, strict=True):
         if c >= q * total:
             return le
     return math.inf
 
 
 def delay_summary(before: dict[float, float], after: dict[float, float]) -> dict[str, Any]:
-    return {"p50": histogram_quantile(before, after, 0.50), "p99": histogram_quantile(before, after, 0.99),
-            "max_bucket": histogram_quantile(before, after, 1.0),
-            "count": after.get(math.inf, 0.0) - before.get(math.inf, 0.0),
-            "histogram": {("+Inf" if le == math.inf else f"{le:g}"): after[le] - before.get(le, 0.0) for le in sorted(after)}}
+    return {
+        "p50": histogram_quantile(before, after, 0.50),
+        "p99": histogram_quantile(before, after, 0.99),
+        "max_bucket": histogram_quantile(before, after, 1.0),
+        "count": after.get(math.inf, 0.0) - before.get(math.inf, 0.0),
+        "histogram": {
+            ("+Inf" if le == math.inf else f"{le:g}"): after[le] - before.get(le, 0.0) for le in sorted(after)
+        },
+    }
 
 
 def route_for(track: Track) -> dict[str, Any]:
@@ -113,12 +118,22 @@ def route_for(track: Track) -> dict[str, Any]:
     track.k = 0
     mean_psi = first["psi"] + Track.R_AMP / (2.0 * math.pi / Track.PERIOD_S)
     x0, y0 = first["x"], first["y"]
-    return {"waypoints": [[x0, y0], [x0 + 20_000.0 * math.cos(mean_psi), y0 + 20_000.0 * math.sin(mean_psi)]],
-            "speeds": [Track.U]}
+    return {
+        "waypoints": [[x0, y0], [x0 + 20_000.0 * math.cos(mean_psi), y0 + 20_000.0 * math.sin(mean_psi)]],
+        "speeds": [Track.U],
+    }
 
 
-async def stream_fleet(url: str, tokens: dict[str, str], rate_hz: float, batch_s: float, seconds: float,
-                       warmup_s: float, on_sample, sample_s: float = 5.0) -> dict[str, Any]:
+async def stream_fleet(
+    url: str,
+    tokens: dict[str, str],
+    rate_hz: float,
+    batch_s: float,
+    seconds: float,
+    warmup_s: float,
+    on_sample,
+    sample_s: float = 5.0,
+) -> dict[str, Any]:
     vids = list(tokens)
     n_batch = max(int(round(rate_hz * batch_s)), 1)
     tracks = {vid: Track(seed=i + 1, rate_hz=rate_hz) for i, vid in enumerate(vids)}
@@ -129,6 +144,7 @@ async def stream_fleet(url: str, tokens: dict[str, str], rate_hz: float, batch_s
     end = start + warmup_s + seconds
     limits = httpx.Limits(max_connections=len(vids), max_keepalive_connections=len(vids))
     async with httpx.AsyncClient(base_url=url, timeout=30.0, limits=limits) as client:
+
         async def vessel(i: int, vid: str) -> None:
             headers = {"authorization": f"Bearer {tokens[vid]}", "content-type": "application/json"}
             k = 0
@@ -139,7 +155,7 @@ async def stream_fleet(url: str, tokens: dict[str, str], rate_hz: float, batch_s
                 await asyncio.sleep(max(due - time.monotonic(), 0.0))
                 body = tracks[vid].next_body(n_batch)
                 sent = time.monotonic()
-                for attempt in range(5):
+                for _attempt in range(5):
                     try:
                         r = await client.post(f"/v1/vessels/{vid}/telemetry", content=body, headers=headers)
                     except httpx.TransportError as exc:
@@ -163,17 +179,27 @@ async def stream_fleet(url: str, tokens: dict[str, str], rate_hz: float, batch_s
     return {"acked": acked, "latencies": latencies, "failures": failures, "n_batch": n_batch}
 
 
-def run_load(vessels: int = 100, rate_hz: float = 10.0, batch_s: float = 1.0, seconds: float = 300.0,
-             warmup_s: float = 30.0, workers: int = 3, sample_s: float = 5.0,
-             env: dict[str, str] | None = None) -> dict[str, Any]:
+def run_load(
+    vessels: int = 100,
+    rate_hz: float = 10.0,
+    batch_s: float = 1.0,
+    seconds: float = 300.0,
+    warmup_s: float = 30.0,
+    workers: int = 3,
+    sample_s: float = 5.0,
+    env: dict[str, str] | None = None,
+) -> dict[str, Any]:
     vids = [f"load-{i:03d}" for i in range(vessels)]
     service_env = {"ASV_TWIN_WORKERS": str(workers), "ASV_TWIN_RATE_LIMIT_PER_S": "100", **(env or {})}
     with running_service(vids, env=service_env) as svc:
         admin = {"authorization": f"Bearer {svc.admin_token}"}
         with httpx.Client(base_url=svc.url, timeout=60.0) as c:
             for i, vid in enumerate(vids):
-                r = c.put(f"/v1/vessels/{vid}/route", json=route_for(Track(seed=i + 1, rate_hz=rate_hz)),
-                          headers={"authorization": f"Bearer {svc.tokens[vid]}"})
+                r = c.put(
+                    f"/v1/vessels/{vid}/route",
+                    json=route_for(Track(seed=i + 1, rate_hz=rate_hz)),
+                    headers={"authorization": f"Bearer {svc.tokens[vid]}"},
+                )
                 r.raise_for_status()
         samples: list[dict[str, Any]] = []
 
@@ -183,7 +209,9 @@ def run_load(vessels: int = 100, rate_hz: float = 10.0, batch_s: float = 1.0, se
 
         started = time.time()
         cpu0, own0 = svc.cpu_seconds(), time.process_time()
-        result = asyncio.run(stream_fleet(svc.url, svc.tokens, rate_hz, batch_s, seconds, warmup_s, on_sample, sample_s))
+        result = asyncio.run(
+            stream_fleet(svc.url, svc.tokens, rate_hz, batch_s, seconds, warmup_s, on_sample, sample_s)
+        )
         wall = time.time() - started
         cpu1, own1 = svc.cpu_seconds(), time.process_time()
         cpu = {k: (cpu1[k] - cpu0[k]) / wall for k in cpu1} | {"client": (own1 - own0) / wall}
@@ -198,42 +226,82 @@ def run_load(vessels: int = 100, rate_hz: float = 10.0, batch_s: float = 1.0, se
     half = [s for s in measured if s["t"] >= warmup_s + seconds / 2.0]
     lags = [v for s in measured for v in s["lag"]]
     lost = {vid: result["acked"][vid] - stored.get(vid, 0) for vid in vids}
-    staleness = [tw["t_s"] - tw["last_estimation_t_s"] for tw in twins.values()
-                 if tw.get("t_s") is not None and tw.get("last_estimation_t_s") is not None]
+    staleness = [
+        tw["t_s"] - tw["last_estimation_t_s"]
+        for tw in twins.values()
+        if tw.get("t_s") is not None and tw.get("last_estimation_t_s") is not None
+    ]
     never = sum(1 for tw in twins.values() if tw.get("last_estimation_t_s") is None)
-    passes = final["counters"].get("asv_twin_worker_passes_total", 0.0) - first["counters"].get("asv_twin_worker_passes_total", 0.0)
+    passes = final["counters"].get("asv_twin_worker_passes_total", 0.0) - first["counters"].get(
+        "asv_twin_worker_passes_total", 0.0
+    )
     span = max((samples[-1]["t"] if samples else 0.0) - first["t"], 1e-9)
     rss = [s["rss_mb"] for s in measured] + [final["rss_mb"]]
     report = {
-        "code": code_version(), "vessels": vessels, "rate_hz": rate_hz, "batch_s": batch_s, "seconds": seconds,
-        "warmup_s": warmup_s, "workers": workers, "wall_s": wall,
+        "code": code_version(),
+        "vessels": vessels,
+        "rate_hz": rate_hz,
+        "batch_s": batch_s,
+        "seconds": seconds,
+        "warmup_s": warmup_s,
+        "workers": workers,
+        "wall_s": wall,
         "samples_per_s": sum(result["acked"].values()) / (seconds + warmup_s),
         "requests_per_s": len(result["latencies"]) / (seconds + warmup_s),
-        "latency_ms": {"p50": 1e3 * percentile(lat, 50), "p99": 1e3 * percentile(lat, 99), "max": 1e3 * max(lat, default=math.nan)},
-        "acked": sum(result["acked"].values()), "stored": sum(stored.get(v, 0) for v in vids),
-        "lost": sum(max(x, 0) for x in lost.values()), "failures": result["failures"],
-        "worker_delay_s": {kind: delay_summary(first["buckets"].get(kind, {}), final["buckets"][kind])
-                           for kind in sorted(final["buckets"])},
-        "unprocessed_vessel_time_s": {"p50": percentile(lags, 50), "p99": percentile(lags, 99), "max": max(lags, default=math.nan)},
+        "latency_ms": {
+            "p50": 1e3 * percentile(lat, 50),
+            "p99": 1e3 * percentile(lat, 99),
+            "max": 1e3 * max(lat, default=math.nan),
+        },
+        "acked": sum(result["acked"].values()),
+        "stored": sum(stored.get(v, 0) for v in vids),
+        "lost": sum(max(x, 0) for x in lost.values()),
+        "failures": result["failures"],
+        "worker_delay_s": {
+            kind: delay_summary(first["buckets"].get(kind, {}), final["buckets"][kind])
+            for kind in sorted(final["buckets"])
+        },
+        "unprocessed_vessel_time_s": {
+            "p50": percentile(lags, 50),
+            "p99": percentile(lags, 99),
+            "max": max(lags, default=math.nan),
+        },
         "passes_per_s": passes / span,
-        "pass_compute_s_mean": ((final["counters"].get("asv_twin_worker_pass_seconds_sum", 0.0)
-                                 - first["counters"].get("asv_twin_worker_pass_seconds_sum", 0.0)) / passes) if passes else math.nan,
+        "pass_compute_s_mean": (
+            (
+                final["counters"].get("asv_twin_worker_pass_seconds_sum", 0.0)
+                - first["counters"].get("asv_twin_worker_pass_seconds_sum", 0.0)
+            )
+            / passes
+        )
+        if passes
+        else math.nan,
         "cpu_cores": cpu,
-        "estimation_staleness_s": {"p50": percentile(staleness, 50), "max": max(staleness, default=math.nan),
-                                   "never_estimated": never},
+        "estimation_staleness_s": {
+            "p50": percentile(staleness, 50),
+            "max": max(staleness, default=math.nan),
+            "never_estimated": never,
+        },
         "estimations_deferred": final["counters"].get("asv_twin_worker_estimations_deferred_total", 0.0),
         "worker_faults": final["counters"].get("asv_twin_worker_faults_total", 0.0),
         "revised_vessels": sum(1 for tw in twins.values() if tw["revision"] > 1),
-        "rss_mb": {"after_warmup": first["rss_mb"], "peak": max(rss), "end": final["rss_mb"],
-                   "growth_second_half": (final["rss_mb"] - half[0]["rss_mb"]) if half else math.nan},
-        "timeline": [{"t": round(s["t"], 1), "rss_mb": round(s["rss_mb"], 1),
-                      "lag_max_s": round(max(s["lag"], default=0.0), 2)} for s in samples],
+        "rss_mb": {
+            "after_warmup": first["rss_mb"],
+            "peak": max(rss),
+            "end": final["rss_mb"],
+            "growth_second_half": (final["rss_mb"] - half[0]["rss_mb"]) if half else math.nan,
+        },
+        "timeline": [
+            {"t": round(s["t"], 1), "rss_mb": round(s["rss_mb"], 1), "lag_max_s": round(max(s["lag"], default=0.0), 2)}
+            for s in samples
+        ],
     }
     report["targets"] = {
         "zero lost": report["lost"] == 0,
         "p99 ingest < 50 ms": report["latency_ms"]["p99"] < 50.0,
         "worker lag p99 < 2 s (track passes)": report["worker_delay_s"].get("track", {}).get("p99", math.inf) <= 2.0,
-        "memory flat (< 10% growth over the second half)": report["rss_mb"]["growth_second_half"] < 0.1 * first["rss_mb"],
+        "memory flat (< 10% growth over the second half)": report["rss_mb"]["growth_second_half"]
+        < 0.1 * first["rss_mb"],
     }
     return report
 
@@ -251,23 +319,49 @@ def main(argv: list[str] | None = None) -> int:
     r = run_load(args.vessels, args.rate_hz, args.batch_s, args.seconds, args.warmup, args.workers)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(r, indent=2) + "\n")
-    print(markdown_table(
-        ["vessels x Hz", "samples/s", "req/s", "p50 / p99 / max ms", "lost",
-         "worker lag p50 / p99 [s]: track / estimate passes",
-         "unprocessed vessel time p99 / max [s]", "passes/s", "estimation staleness p50 / max [s]",
-         "RSS warm / peak / end [MB]"],
-        [[f"{args.vessels} x {args.rate_hz:g}", r["samples_per_s"], r["requests_per_s"],
-          f"{r['latency_ms']['p50']:.1f} / {r['latency_ms']['p99']:.1f} / {r['latency_ms']['max']:.0f}", r["lost"],
-          " / ".join(f"<= {d.get('p50', math.nan):g} / <= {d.get('p99', math.nan):g}"
-                     for d in (r["worker_delay_s"].get("track", {}), r["worker_delay_s"].get("estimate", {}))),
-          f"{r['unprocessed_vessel_time_s']['p99']:.1f} / {r['unprocessed_vessel_time_s']['max']:.1f}",
-          f"{r['passes_per_s']:.1f}",
-          f"{r['estimation_staleness_s']['p50']:.0f} / {r['estimation_staleness_s']['max']:.0f}",
-          f"{r['rss_mb']['after_warmup']:.0f} / {r['rss_mb']['peak']:.0f} / {r['rss_mb']['end']:.0f}"]]))
-    print("CPU (cores): " + ", ".join(f"{k} {v:.2f}" for k, v in r["cpu_cores"].items())
-          + f"; mean pass compute {r['pass_compute_s_mean'] * 1e3:.0f} ms")
-    print(f"failures: {r['failures'] or 'none'}; estimations put off: {r['estimations_deferred']:.0f}; "
-          f"worker faults: {r['worker_faults']:.0f}; RSS growth over the second half: {r['rss_mb']['growth_second_half']:.0f} MB")
+    print(
+        markdown_table(
+            [
+                "vessels x Hz",
+                "samples/s",
+                "req/s",
+                "p50 / p99 / max ms",
+                "lost",
+                "worker lag p50 / p99 [s]: track / estimate passes",
+                "unprocessed vessel time p99 / max [s]",
+                "passes/s",
+                "estimation staleness p50 / max [s]",
+                "RSS warm / peak / end [MB]",
+            ],
+            [
+                [
+                    f"{args.vessels} x {args.rate_hz:g}",
+                    r["samples_per_s"],
+                    r["requests_per_s"],
+                    f"{r['latency_ms']['p50']:.1f} / {r['latency_ms']['p99']:.1f} / {r['latency_ms']['max']:.0f}",
+                    r["lost"],
+                    " / ".join(
+                        f"<= {d.get('p50', math.nan):g} / <= {d.get('p99', math.nan):g}"
+                        for d in (r["worker_delay_s"].get("track", {}), r["worker_delay_s"].get("estimate", {}))
+                    ),
+                    f"{r['unprocessed_vessel_time_s']['p99']:.1f} / {r['unprocessed_vessel_time_s']['max']:.1f}",
+                    f"{r['passes_per_s']:.1f}",
+                    f"{r['estimation_staleness_s']['p50']:.0f} / {r['estimation_staleness_s']['max']:.0f}",
+                    f"{r['rss_mb']['after_warmup']:.0f} / {r['rss_mb']['peak']:.0f} / {r['rss_mb']['end']:.0f}",
+                ]
+            ],
+        )
+    )
+    print(
+        "CPU (cores): "
+        + ", ".join(f"{k} {v:.2f}" for k, v in r["cpu_cores"].items())
+        + f"; mean pass compute {r['pass_compute_s_mean'] * 1e3:.0f} ms"
+    )
+    print(
+        f"failures: {r['failures'] or 'none'}; estimations put off: {r['estimations_deferred']:.0f}; "
+        f"worker faults: {r['worker_faults']:.0f}; "
+        f"RSS growth over the second half: {r['rss_mb']['growth_second_half']:.0f} MB"
+    )
     for name, ok in r["targets"].items():
         print(f"{'met' if ok else 'NOT MET'}: {name}")
     print(f"(report in {args.out}; code {r['code']})")

@@ -1,6 +1,6 @@
 """NMPC solve time (same as `asv-twin bench nmpc`): heading-reversal test, 0 and 5 obstacles, SQP vs IPOPT.
 
-    .venv/bin/python benchmarks/nmpc_speed.py [--repeats 3] [--json out.json]
+.venv/bin/python benchmarks/nmpc_speed.py [--repeats 3] [--json out.json]
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _server import (  # noqa: E402
+from _server import (
     Service,
     code_version,
     machine_cpu_busy_s,
@@ -36,13 +36,24 @@ from _server import (  # noqa: E402
     running_service,
     write_json,
 )
-from clients.synthetic_track import Track  # noqa: E402  (importing _server put the repo on sys.path)
+
+from clients.synthetic_track import Track
 
 SEED_SAMPLES = 600  # 60 s of vessel time per vessel before the measurement
 
 
-def ingester(url: str, tokens: dict[str, str], rate: float, batch: int, conns: int, start_at: float,
-             measure_from: float, stop_at: float, rate_hz: float, results) -> None:
+def ingester(
+    url: str,
+    tokens: dict[str, str],
+    rate: float,
+    batch: int,
+    conns: int,
+    start_at: float,
+    measure_from: float,
+    stop_at: float,
+    rate_hz: float,
+    results,
+) -> None:
     """Posts ``rate`` samples/s in batches of ``batch`` from ``conns`` connections, round robin over
     the vessels, on a fixed schedule (late requests go at once; the rate achieved is reported).
     Times are ``time.time()`` (shared by the processes)."""
@@ -71,8 +82,11 @@ def ingester(url: str, tokens: dict[str, str], rate: float, batch: int, conns: i
                     body = tracks[vid].next_body(batch)
                 sent = time.time()
                 try:
-                    r = http.post(f"/v1/vessels/{vid}/telemetry", content=body,
-                                  headers={"content-type": "application/json", "authorization": f"Bearer {tokens[vid]}"})
+                    r = http.post(
+                        f"/v1/vessels/{vid}/telemetry",
+                        content=body,
+                        headers={"content-type": "application/json", "authorization": f"Bearer {tokens[vid]}"},
+                    )
                 except httpx.HTTPError as exc:
                     errors.append(f"{type(exc).__name__}: {exc}")
                     continue
@@ -88,9 +102,16 @@ def ingester(url: str, tokens: dict[str, str], rate: float, batch: int, conns: i
         t.join()
     window = [r for rec in out for r in rec if measure_from <= r[1] < stop_at]
     lat = [(a - s) * 1e3 for s, a, _ in window]
-    results.put({"samples_per_s": sum(r[2] for r in window) / (stop_at - measure_from),
-                 "requests": len(window), "latency_ms_p50": percentile(lat, 50), "latency_ms_p99": percentile(lat, 99),
-                 "errors": len(errors), "error_examples": errors[:5]})
+    results.put(
+        {
+            "samples_per_s": sum(r[2] for r in window) / (stop_at - measure_from),
+            "requests": len(window),
+            "latency_ms_p50": percentile(lat, 50),
+            "latency_ms_p99": percentile(lat, 99),
+            "errors": len(errors),
+            "error_examples": errors[:5],
+        }
+    )
 
 
 def seed(svc: Service, vessel_ids: list[str], rate_hz: float, wait_s: float) -> float:
@@ -115,8 +136,9 @@ def seed(svc: Service, vessel_ids: list[str], rate_hz: float, wait_s: float) -> 
 
 def run(args: argparse.Namespace) -> dict:
     vessel_ids = [f"twin-{i + 1}" for i in range(args.vessels)]
-    with running_service(vessel_ids, synchronous=args.synchronous, env=parse_env(args.env),
-                         keep_data=args.keep_data, app=args.app) as svc:
+    with running_service(
+        vessel_ids, synchronous=args.synchronous, env=parse_env(args.env), keep_data=args.keep_data, app=args.app
+    ) as svc:
         waited = seed(svc, vessel_ids, args.rate_hz, args.seed_wait)
         print(f"seeded {SEED_SAMPLES} samples per vessel, twins revised after {waited:.1f} s", flush=True)
 
@@ -128,9 +150,21 @@ def run(args: argparse.Namespace) -> dict:
         ing = None
         if args.ingest_rate > 0:
             ing = multiprocessing.get_context("spawn").Process(
-                target=ingester, name="ingester",
-                args=(svc.url, dict(svc.tokens), args.ingest_rate, args.batch, args.ingest_conns, start_at,
-                      measure_from, stop_at, args.rate_hz, results))
+                target=ingester,
+                name="ingester",
+                args=(
+                    svc.url,
+                    dict(svc.tokens),
+                    args.ingest_rate,
+                    args.batch,
+                    args.ingest_conns,
+                    start_at,
+                    measure_from,
+                    stop_at,
+                    args.rate_hz,
+                    results,
+                ),
+            )
             ing.start()
 
         records: list[list[tuple[float, float]]] = [[] for _ in range(args.clients)]
@@ -186,18 +220,34 @@ def run(args: argparse.Namespace) -> dict:
     window = [r for rec in records for r in rec if measure_from <= r[1] < stop_at]
     lat = [(d - s) * 1e3 for s, d in window]
     passes = m1.get("asv_twin_worker_passes_total", 0) - m0.get("asv_twin_worker_passes_total", 0)
-    cpu = {"api": cpu1.get("api", 0) - cpu0.get("api", 0), "workers": cpu1.get("workers", 0) - cpu0.get("workers", 0),
-           "readers": client_cpu}
+    cpu = {
+        "api": cpu1.get("api", 0) - cpu0.get("api", 0),
+        "workers": cpu1.get("workers", 0) - cpu0.get("workers", 0),
+        "readers": client_cpu,
+    }
     cpu["other_incl_ingester"] = max(machine_busy - sum(cpu.values()), 0.0)
     return {
-        "clients": args.clients, "vessels": args.vessels, "think_ms": args.think_ms, "seconds": args.seconds,
-        "synchronous": args.synchronous, "gets": len(window), "gets_per_s": len(window) / args.seconds,
-        "latency_ms_p50": percentile(lat, 50), "latency_ms_p95": percentile(lat, 95),
-        "latency_ms_p99": percentile(lat, 99), "latency_ms_max": max(lat) if lat else float("nan"),
-        "get_errors": len(errors) + sum(statuses.values()), "get_statuses": statuses, "get_error_examples": errors[:5],
-        "ingest_target_samples_per_s": args.ingest_rate, "ingest": ing_res,
-        "worker_passes": passes, "revisions": m1.get("asv_twin_revisions_total", 0) - m0.get("asv_twin_revisions_total", 0),
-        "loadavg_1m_before": load0, "cpu_s": cpu, "env": args.env,
+        "clients": args.clients,
+        "vessels": args.vessels,
+        "think_ms": args.think_ms,
+        "seconds": args.seconds,
+        "synchronous": args.synchronous,
+        "gets": len(window),
+        "gets_per_s": len(window) / args.seconds,
+        "latency_ms_p50": percentile(lat, 50),
+        "latency_ms_p95": percentile(lat, 95),
+        "latency_ms_p99": percentile(lat, 99),
+        "latency_ms_max": max(lat) if lat else float("nan"),
+        "get_errors": len(errors) + sum(statuses.values()),
+        "get_statuses": statuses,
+        "get_error_examples": errors[:5],
+        "ingest_target_samples_per_s": args.ingest_rate,
+        "ingest": ing_res,
+        "worker_passes": passes,
+        "revisions": m1.get("asv_twin_revisions_total", 0) - m0.get("asv_twin_revisions_total", 0),
+        "loadavg_1m_before": load0,
+        "cpu_s": cpu,
+        "env": args.env,
     }
 
 
@@ -215,8 +265,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--synchronous", default="FULL", type=str.upper, choices=["FULL", "NORMAL"])
     p.add_argument("--seed-wait", type=float, default=90.0, help="longest wait for the first worker revisions [s]")
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="extra service environment")
-    p.add_argument("--app", default="service.app:app",
-                   help="ASGI app to run (import string for uvicorn), to compare a variant of the service")
+    p.add_argument(
+        "--app",
+        default="service.app:app",
+        help="ASGI app to run (import string for uvicorn), to compare a variant of the service",
+    )
     p.add_argument("--keep-data", action="store_true")
     p.add_argument("--target-p99-ms", type=float, default=20.0)
     p.add_argument("--out", help="write the results as JSON here")
@@ -224,20 +277,41 @@ def main(argv: list[str] | None = None) -> int:
 
     r = run(args)
     ing = r["ingest"] or {}
-    headers = ["readers", "think ms", "GET/s", "p50 ms", "p95 ms", "p99 ms", "max ms", "GET errors",
-               "ingest samples/s (target)", "ingest p50 / p99 ms", "worker passes",
-               "CPU s api / workers / readers / other"]
-    row = [r["clients"], r["think_ms"], r["gets_per_s"], r["latency_ms_p50"], r["latency_ms_p95"], r["latency_ms_p99"],
-           r["latency_ms_max"], r["get_errors"],
-           f"{ing.get('samples_per_s', 0):,.0f} ({r['ingest_target_samples_per_s']:,.0f})",
-           f"{ing.get('latency_ms_p50', float('nan')):.1f} / {ing.get('latency_ms_p99', float('nan')):.1f}",
-           int(r["worker_passes"]),
-           "{api:.1f} / {workers:.1f} / {readers:.1f} / {other_incl_ingester:.1f}".format(**r["cpu_s"])]
+    headers = [
+        "readers",
+        "think ms",
+        "GET/s",
+        "p50 ms",
+        "p95 ms",
+        "p99 ms",
+        "max ms",
+        "GET errors",
+        "ingest samples/s (target)",
+        "ingest p50 / p99 ms",
+        "worker passes",
+        "CPU s api / workers / readers / other",
+    ]
+    row = [
+        r["clients"],
+        r["think_ms"],
+        r["gets_per_s"],
+        r["latency_ms_p50"],
+        r["latency_ms_p95"],
+        r["latency_ms_p99"],
+        r["latency_ms_max"],
+        r["get_errors"],
+        f"{ing.get('samples_per_s', 0):,.0f} ({r['ingest_target_samples_per_s']:,.0f})",
+        f"{ing.get('latency_ms_p50', float('nan')):.1f} / {ing.get('latency_ms_p99', float('nan')):.1f}",
+        int(r["worker_passes"]),
+        "{api:.1f} / {workers:.1f} / {readers:.1f} / {other_incl_ingester:.1f}".format(**r["cpu_s"]),
+    ]
     print()
     print(markdown_table(headers, [row]))
     verdict = "meets" if r["latency_ms_p99"] < args.target_p99_ms else "misses"
-    print(f"\n{args.seconds:g} s measured, SQLite synchronous={args.synchronous}; p99 {r['latency_ms_p99']:.1f} ms "
-          f"{verdict} the {args.target_p99_ms:g} ms target. Ingest errors: {ing.get('errors', 0)}.")
+    print(
+        f"\n{args.seconds:g} s measured, SQLite synchronous={args.synchronous}; p99 {r['latency_ms_p99']:.1f} ms "
+        f"{verdict} the {args.target_p99_ms:g} ms target. Ingest errors: {ing.get('errors', 0)}."
+    )
     if r["get_error_examples"] or ing.get("error_examples"):
         print("errors:", r["get_error_examples"][:3], ing.get("error_examples", [])[:3], file=sys.stderr)
     write_json(args.out, {"result": r, "args": vars(args), "code": code_version()})

@@ -48,8 +48,9 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from pyais.exceptions import AISBaseException
 from pyais.messages import NMEAMessage
@@ -87,8 +88,14 @@ class Target:
 
     def to_json(self) -> dict[str, Any]:
         """The service's target JSON: SI units, course in rad from north, clockwise, in [0, 2 pi)."""
-        out: dict[str, Any] = {"target_id": str(self.mmsi), "t": self.t, "lat": self.lat, "lon": self.lon,
-                               "sog_mps": self.sog_kn * KNOT_MPS, "cog_rad": math.radians(self.cog_deg % 360.0)}
+        out: dict[str, Any] = {
+            "target_id": str(self.mmsi),
+            "t": self.t,
+            "lat": self.lat,
+            "lon": self.lon,
+            "sog_mps": self.sog_kn * KNOT_MPS,
+            "cog_rad": math.radians(self.cog_deg % 360.0),
+        }
         if self.length_m is not None:
             out["length_m"] = self.length_m
         if self.name:
@@ -112,8 +119,13 @@ class AisTracker:
     which a target not refreshed is dropped; ``fragment_timeout_s``: wall time [s] a multi-fragment
     message may take to complete; ``clock``: that wall clock [s]."""
 
-    def __init__(self, own_mmsi: int | None = None, ttl_s: float = 180.0, fragment_timeout_s: float = 2.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        own_mmsi: int | None = None,
+        ttl_s: float = 180.0,
+        fragment_timeout_s: float = 2.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         if not ttl_s > 0 or not fragment_timeout_s > 0:
             raise ValueError(f"ttl_s and fragment_timeout_s must be > 0 s, got {ttl_s} and {fragment_timeout_s}")
         self.own_mmsi = own_mmsi

@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 
-
 def _step(text: str) -> tuple[float, float]:
     try:
         t, inc = text.split(":")
@@ -30,27 +29,43 @@ def _latlon(text: str) -> tuple[float, float]:
 def register_gateway_sim(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("gateway-sim", help="simulated fouling vessels that stream telemetry to a running service")
     p.add_argument("--url", default=os.environ.get("ASV_TWIN_URL", "http://127.0.0.1:8000"))
-    p.add_argument("--admin-token", default=os.environ.get("ASV_TWIN_ADMIN_TOKEN"),
-                   help="registers the vessels (default ASV_TWIN_ADMIN_TOKEN)")
+    p.add_argument(
+        "--admin-token",
+        default=os.environ.get("ASV_TWIN_ADMIN_TOKEN"),
+        help="registers the vessels (default ASV_TWIN_ADMIN_TOKEN)",
+    )
     p.add_argument("--vessels", type=int, default=3)
     p.add_argument("--prefix", default="sim", help="vessel ids PREFIX-1 .. PREFIX-N (existing ones are replaced)")
-    p.add_argument("--fouling", type=float, default=0.3, help="damping growth per hour of vessel time (0.3 = +30%% in an hour)")
-    p.add_argument("--fouling-step", type=_step, action="append", default=[], metavar="T_S:INC",
-                   help="a step in damping at vessel time T_S (repeatable)")
+    p.add_argument(
+        "--fouling", type=float, default=0.3, help="damping growth per hour of vessel time (0.3 = +30%% in an hour)"
+    )
+    p.add_argument(
+        "--fouling-step",
+        type=_step,
+        action="append",
+        default=[],
+        metavar="T_S:INC",
+        help="a step in damping at vessel time T_S (repeatable)",
+    )
     p.add_argument("--speedup", type=float, default=20.0, help="vessel time per wall time (0 = as fast as possible)")
     p.add_argument("--duration", type=float, default=600.0, help="vessel time to sail [s]")
     p.add_argument("--rate-hz", type=float, default=10.0, help="telemetry rate (1-100 Hz)")
     p.add_argument("--disturbances", choices=["off", "light", "heavy"], default="light")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-follow", action="store_true", help="the vessels' NMPC keeps its own model and weights")
-    p.add_argument("--origin", type=_latlon, default=None, metavar="LAT,LON",
-                   help="register the vessels with NED origins (deg; each 0.02 deg north of the one before)")
+    p.add_argument(
+        "--origin",
+        type=_latlon,
+        default=None,
+        metavar="LAT,LON",
+        help="register the vessels with NED origins (deg; each 0.02 deg north of the one before)",
+    )
     p.add_argument("--latlon", action="store_true", help="post positions as lat/lon (needs --origin)")
     p.set_defaults(func=gateway_sim)
 
 
 def gateway_sim(args: argparse.Namespace) -> int:
-    from clients.fleet import ROW_HEADER, fleet_configs, final_table, print_each_minute, sail_fleet
+    from clients.fleet import ROW_HEADER, final_table, fleet_configs, print_each_minute, sail_fleet
 
     if not args.admin_token:
         print("gateway-sim: give --admin-token or set ASV_TWIN_ADMIN_TOKEN", file=sys.stderr)
@@ -58,12 +73,27 @@ def gateway_sim(args: argparse.Namespace) -> int:
     if args.latlon and args.origin is None:
         print("gateway-sim: --latlon needs --origin LAT,LON", file=sys.stderr)
         return 2
-    cfgs = fleet_configs(args.vessels, args.fouling, args.rate_hz, args.disturbances, args.seed, tuple(args.fouling_step),
-                         origin=args.origin, send_latlon=args.latlon)
+    cfgs = fleet_configs(
+        args.vessels,
+        args.fouling,
+        args.rate_hz,
+        args.disturbances,
+        args.seed,
+        tuple(args.fouling_step),
+        origin=args.origin,
+        send_latlon=args.latlon,
+    )
     vessels = [(f"{args.prefix}-{i + 1}", c) for i, c in enumerate(cfgs)]
     print(ROW_HEADER, flush=True)
-    fleet = sail_fleet(args.url, args.admin_token, vessels, args.duration, args.speedup, follow_twin=not args.no_follow,
-                       on_row=print_each_minute)
+    fleet = sail_fleet(
+        args.url,
+        args.admin_token,
+        vessels,
+        args.duration,
+        args.speedup,
+        follow_twin=not args.no_follow,
+        on_row=print_each_minute,
+    )
     print(final_table(fleet))
     return 1 if any(fv.error for fv in fleet) else 0
 
@@ -84,9 +114,8 @@ DEMO_ORIGINS = ((63.4460, 10.3700), (63.4460, 10.4100))
 
 def demo(args: argparse.Namespace) -> int:
     from clients.fleet import ROW_HEADER, final_table, print_each_minute, sail_fleet
-    from clients.simulated_vessel import FoulingSchedule, SimulatedVesselConfig
-
     from clients.local_service import LocalService
+    from clients.simulated_vessel import FoulingSchedule, SimulatedVesselConfig
 
     data = Path(args.data_dir).resolve()
     service = LocalService(data, env={"ASV_TWIN_RERUN": "save"}, port=args.port or None, log_path=data / "service.log")
@@ -97,17 +126,35 @@ def demo(args: argparse.Namespace) -> int:
         duration = args.wall_s * args.speedup
         vessels = [
             # in Trondheimsfjorden: demo-gradual's gateway sends lat/lon, demo-step's x/y in its frame
-            ("demo-gradual", SimulatedVesselConfig(seed=11, disturbances=args.disturbances,
-                                                   fouling=FoulingSchedule(rate_per_hour=0.6),
-                                                   origin=DEMO_ORIGINS[0], send_latlon=True)),
-            ("demo-step", SimulatedVesselConfig(seed=12, disturbances=args.disturbances,
-                                                fouling=FoulingSchedule(steps=((120.0, 0.3),)), origin=DEMO_ORIGINS[1])),
+            (
+                "demo-gradual",
+                SimulatedVesselConfig(
+                    seed=11,
+                    disturbances=args.disturbances,
+                    fouling=FoulingSchedule(rate_per_hour=0.6),
+                    origin=DEMO_ORIGINS[0],
+                    send_latlon=True,
+                ),
+            ),
+            (
+                "demo-step",
+                SimulatedVesselConfig(
+                    seed=12,
+                    disturbances=args.disturbances,
+                    fouling=FoulingSchedule(steps=((120.0, 0.3),)),
+                    origin=DEMO_ORIGINS[1],
+                ),
+            ),
         ]
-        print("demo-gradual: damping +60% per hour, lat/lon telemetry; demo-step: +30% at t = 120 s, x/y telemetry. "
-              f"{duration:.0f} s of vessel time at {args.speedup:g}x.\n", flush=True)
+        print(
+            "demo-gradual: damping +60% per hour, lat/lon telemetry; demo-step: +30% at t = 120 s, x/y telemetry. "
+            f"{duration:.0f} s of vessel time at {args.speedup:g}x.\n",
+            flush=True,
+        )
         print(ROW_HEADER, flush=True)
-        fleet = sail_fleet(service.url, service.admin_token, vessels, duration, args.speedup, poll_s=10.0,
-                           on_row=print_each_minute)
+        fleet = sail_fleet(
+            service.url, service.admin_token, vessels, duration, args.speedup, poll_s=10.0, on_row=print_each_minute
+        )
         print(final_table(fleet), flush=True)
     rrds = sorted((data / "rerun").glob("*.rrd"))
     print("\nRerun recording of the fleet:")
@@ -122,35 +169,74 @@ def register_gateway_nmea(sub: argparse._SubParsersAction) -> None:
     from clients.nmea import ActuatorMap
 
     defaults = ActuatorMap()
-    p = sub.add_parser("gateway-nmea", help="NMEA 0183 (and AIS) from a file, stdin, TCP or UDP to a running service",
-                       description="Reads NMEA 0183 (RMC, GGA, HDT, ROT, VTG, RPM, RSA and AIVDM/AIVDO), posts the "
-                                   "vessel's telemetry and its AIS targets. A file or stdin is read to its end; a "
-                                   "stream runs until SIGINT/SIGTERM (what is pending is posted first). Rules: "
-                                   "clients/nmea.py and clients/ais.py.")
-    p.add_argument("--source", required=True, metavar="FILE|-|tcp://HOST:PORT|udp://HOST:PORT",
-                   help="a file, - (stdin), tcp://HOST:PORT (connect to an NMEA server), udp://HOST:PORT (bind, listen)")
-    p.add_argument("--vessel", required=True, help="the vessel id (registered; without an origin, the first fix sets it)")
-    p.add_argument("--token", default=os.environ.get("ASV_TWIN_TOKEN"),
-                   help="the vessel's gateway token (default ASV_TWIN_TOKEN)")
-    p.add_argument("--url", default=os.environ.get("ASV_TWIN_URL", "http://127.0.0.1:8000"),
-                   help="the service (default ASV_TWIN_URL, else http://127.0.0.1:8000)")
+    p = sub.add_parser(
+        "gateway-nmea",
+        help="NMEA 0183 (and AIS) from a file, stdin, TCP or UDP to a running service",
+        description="Reads NMEA 0183 (RMC, GGA, HDT, ROT, VTG, RPM, RSA and AIVDM/AIVDO), posts the "
+        "vessel's telemetry and its AIS targets. A file or stdin is read to its end; a "
+        "stream runs until SIGINT/SIGTERM (what is pending is posted first). Rules: "
+        "clients/nmea.py and clients/ais.py.",
+    )
+    p.add_argument(
+        "--source",
+        required=True,
+        metavar="FILE|-|tcp://HOST:PORT|udp://HOST:PORT",
+        help="a file, - (stdin), tcp://HOST:PORT (connect to an NMEA server), udp://HOST:PORT (bind, listen)",
+    )
+    p.add_argument(
+        "--vessel", required=True, help="the vessel id (registered; without an origin, the first fix sets it)"
+    )
+    p.add_argument(
+        "--token", default=os.environ.get("ASV_TWIN_TOKEN"), help="the vessel's gateway token (default ASV_TWIN_TOKEN)"
+    )
+    p.add_argument(
+        "--url",
+        default=os.environ.get("ASV_TWIN_URL", "http://127.0.0.1:8000"),
+        help="the service (default ASV_TWIN_URL, else http://127.0.0.1:8000)",
+    )
     p.add_argument("--batch-size", type=int, default=50, help="post every N samples (default 50)")
     p.add_argument("--batch-interval-s", type=float, default=1.0, help="... or every T s of wall time (default 1)")
     p.add_argument("--once", action="store_true", help="tcp://: stop when the server closes (default: reconnect)")
-    p.add_argument("--max-age-s", type=float, default=5.0,
-                   help="vessel time a heading, rate of turn, course, rpm or rudder angle stays usable (default 5 s)")
-    p.add_argument("--rpm-max", type=float, default=defaults.rpm_max, help=f"rpm of full thrust (default {defaults.rpm_max:g})")
-    p.add_argument("--tau-u-max", type=float, default=defaults.tau_u_max_n,
-                   help=f"surge force at full rpm ahead, N (default {defaults.tau_u_max_n:g})")
-    p.add_argument("--tau-u-astern-max", type=float, default=defaults.tau_u_astern_max_n,
-                   help=f"surge force at full rpm astern, N (default {defaults.tau_u_astern_max_n:g})")
-    p.add_argument("--rudder-max-deg", type=float, default=defaults.rudder_max_deg,
-                   help=f"rudder angle of the full yaw moment, deg (default {defaults.rudder_max_deg:g})")
-    p.add_argument("--tau-r-max", type=float, default=defaults.tau_r_max_nm,
-                   help=f"full yaw moment, N m (default {defaults.tau_r_max_nm:g})")
+    p.add_argument(
+        "--max-age-s",
+        type=float,
+        default=5.0,
+        help="vessel time a heading, rate of turn, course, rpm or rudder angle stays usable (default 5 s)",
+    )
+    p.add_argument(
+        "--rpm-max", type=float, default=defaults.rpm_max, help=f"rpm of full thrust (default {defaults.rpm_max:g})"
+    )
+    p.add_argument(
+        "--tau-u-max",
+        type=float,
+        default=defaults.tau_u_max_n,
+        help=f"surge force at full rpm ahead, N (default {defaults.tau_u_max_n:g})",
+    )
+    p.add_argument(
+        "--tau-u-astern-max",
+        type=float,
+        default=defaults.tau_u_astern_max_n,
+        help=f"surge force at full rpm astern, N (default {defaults.tau_u_astern_max_n:g})",
+    )
+    p.add_argument(
+        "--rudder-max-deg",
+        type=float,
+        default=defaults.rudder_max_deg,
+        help=f"rudder angle of the full yaw moment, deg (default {defaults.rudder_max_deg:g})",
+    )
+    p.add_argument(
+        "--tau-r-max",
+        type=float,
+        default=defaults.tau_r_max_nm,
+        help=f"full yaw moment, N m (default {defaults.tau_r_max_nm:g})",
+    )
     p.add_argument("--own-mmsi", type=int, help="the vessel's MMSI: not a target (default: learned from AIVDO)")
-    p.add_argument("--target-ttl-s", type=float, default=180.0,
-                   help="an AIS target not heard for this vessel time is dropped (default 180 s)")
+    p.add_argument(
+        "--target-ttl-s",
+        type=float,
+        default=180.0,
+        help="an AIS target not heard for this vessel time is dropped (default 180 s)",
+    )
     p.set_defaults(func=gateway_nmea)
 
 
@@ -170,14 +256,26 @@ def gateway_nmea(args: argparse.Namespace) -> int:
         print("gateway-nmea: give --token or set ASV_TWIN_TOKEN (the vessel's gateway token)", file=sys.stderr)
         return 2
     try:
-        actuators = ActuatorMap(rpm_max=args.rpm_max, tau_u_max_n=args.tau_u_max, tau_u_astern_max_n=args.tau_u_astern_max,
-                                rudder_max_deg=args.rudder_max_deg, tau_r_max_nm=args.tau_r_max)
+        actuators = ActuatorMap(
+            rpm_max=args.rpm_max,
+            tau_u_max_n=args.tau_u_max,
+            tau_u_astern_max_n=args.tau_u_astern_max,
+            rudder_max_deg=args.rudder_max_deg,
+            tau_r_max_nm=args.tau_r_max,
+        )
         source = open_source(args.source, once=args.once, log=_say)
         tracker = AisTracker(own_mmsi=args.own_mmsi, ttl_s=args.target_ttl_s)
         parser = NmeaParser(actuators, max_age_s=args.max_age_s, on_ais=tracker.feed)
         client = GatewayClient(args.url, args.token)
-        gateway = NmeaGateway(client, args.vessel, parser, tracker, batch_size=args.batch_size,
-                              batch_interval_s=args.batch_interval_s, log=_say)
+        gateway = NmeaGateway(
+            client,
+            args.vessel,
+            parser,
+            tracker,
+            batch_size=args.batch_size,
+            batch_interval_s=args.batch_interval_s,
+            log=_say,
+        )
     except ValueError as exc:
         print(f"gateway-nmea: {exc}", file=sys.stderr)
         return 2

@@ -10,8 +10,14 @@ from typing import Any
 import numpy as np
 
 from clients.gateway import GatewayClient, ServiceError
-from clients.simulated_vessel import (FoulingSchedule, LatLonClient, RunReport, SimulatedVessel, SimulatedVesselConfig,
-                                      run_vessel)
+from clients.simulated_vessel import (
+    FoulingSchedule,
+    LatLonClient,
+    RunReport,
+    SimulatedVessel,
+    SimulatedVesselConfig,
+    run_vessel,
+)
 from twin_core.vessel import PARAM_NAMES, VesselParams
 
 
@@ -26,8 +32,9 @@ class FleetVessel:
     error: str | None = None
 
 
-def register(admin: GatewayClient, vessel_id: str, replace: bool = True,
-             origin: tuple[float, float] | None = None) -> str:
+def register(
+    admin: GatewayClient, vessel_id: str, replace: bool = True, origin: tuple[float, float] | None = None
+) -> str:
     """Register ``vessel_id`` (with its NED ``origin``, lat/lon deg, if given) and return its
     gateway token; an existing one is deleted first (its token is not recoverable) when ``replace``."""
     try:
@@ -53,13 +60,28 @@ def _row(vessel: SimulatedVessel, twin: dict[str, Any] | None, last: dict[str, A
     force = damping_force_error(est, truth, nu) if len(nu) else np.full(3, np.nan)
     stale = damping_force_error(vessel.nominal, truth, nu) if len(nu) else np.full(3, np.nan)
     err = twin.get("prediction_error") or {}
-    return {"t_s": vessel.t_s, "fouling": vessel.config.fouling.factor(vessel.t_s), "revision": twin["revision"],
-            "estimator": twin["estimator"], "force_err": force.tolist(), "stale_force_err": stale.tolist(),
-            "prediction_m": err.get("model_m"), "drift": twin.get("drift_detected")}
+    return {
+        "t_s": vessel.t_s,
+        "fouling": vessel.config.fouling.factor(vessel.t_s),
+        "revision": twin["revision"],
+        "estimator": twin["estimator"],
+        "force_err": force.tolist(),
+        "stale_force_err": stale.tolist(),
+        "prediction_m": err.get("model_m"),
+        "drift": twin.get("drift_detected"),
+    }
 
 
-def sail_fleet(url: str, admin_token: str, vessels: list[tuple[str, SimulatedVesselConfig]], duration_s: float,
-               speedup: float, poll_s: float = 10.0, follow_twin: bool = True, on_row=None) -> list[FleetVessel]:
+def sail_fleet(
+    url: str,
+    admin_token: str,
+    vessels: list[tuple[str, SimulatedVesselConfig]],
+    duration_s: float,
+    speedup: float,
+    poll_s: float = 10.0,
+    follow_twin: bool = True,
+    on_row=None,
+) -> list[FleetVessel]:
     """Each vessel in a thread of its own: register, send the route, sail ``duration_s``."""
     admin = GatewayClient(url, admin_token)
     fleet = [FleetVessel(vid, cfg) for vid, cfg in vessels]
@@ -82,8 +104,16 @@ def sail_fleet(url: str, admin_token: str, vessels: list[tuple[str, SimulatedVes
                             on_row(fv.vessel_id, row)
 
             gateway = LatLonClient(client, fv.config.origin) if fv.config.send_latlon else client
-            fv.report = run_vessel(gateway, fv.vessel_id, sim, duration_s, speedup=speedup, twin_poll_s=poll_s,
-                                   follow_twin=follow_twin, on_poll=on_poll)
+            fv.report = run_vessel(
+                gateway,
+                fv.vessel_id,
+                sim,
+                duration_s,
+                speedup=speedup,
+                twin_poll_s=poll_s,
+                follow_twin=follow_twin,
+                on_poll=on_poll,
+            )
             fv.final_twin = client.get_twin(fv.vessel_id)
             fv.final_truth = sim.true_params()
             client.close()
@@ -100,15 +130,29 @@ def sail_fleet(url: str, admin_token: str, vessels: list[tuple[str, SimulatedVes
     return fleet
 
 
-def fleet_configs(n: int, fouling_per_hour: float, rate_hz: float, disturbances: str, seed: int,
-                  steps: tuple[tuple[float, float], ...] = (), origin: tuple[float, float] | None = None,
-                  send_latlon: bool = False) -> list[SimulatedVesselConfig]:
+def fleet_configs(
+    n: int,
+    fouling_per_hour: float,
+    rate_hz: float,
+    disturbances: str,
+    seed: int,
+    steps: tuple[tuple[float, float], ...] = (),
+    origin: tuple[float, float] | None = None,
+    send_latlon: bool = False,
+) -> list[SimulatedVesselConfig]:
     """``n`` vessels; with an ``origin`` (lat, lon deg) each gets its own, 0.02 deg of latitude
     (about 2.2 km) north of the one before, so that their routes lie apart on a map."""
-    return [SimulatedVesselConfig(seed=seed + i, rate_hz=rate_hz, disturbances=disturbances,
-                                  fouling=FoulingSchedule(fouling_per_hour, steps),
-                                  origin=(origin[0] + 0.02 * i, origin[1]) if origin else None,
-                                  send_latlon=send_latlon) for i in range(n)]
+    return [
+        SimulatedVesselConfig(
+            seed=seed + i,
+            rate_hz=rate_hz,
+            disturbances=disturbances,
+            fouling=FoulingSchedule(fouling_per_hour, steps),
+            origin=(origin[0] + 0.02 * i, origin[1]) if origin else None,
+            send_latlon=send_latlon,
+        )
+        for i in range(n)
+    ]
 
 
 def final_table(fleet: list[FleetVessel]) -> str:
@@ -122,11 +166,13 @@ def final_table(fleet: list[FleetVessel]) -> str:
             continue
         twin = VesselParams.from_grouped(fv.final_twin["params"]).to_vector()
         truth = fv.final_truth.to_vector()
-        lines.append(f"\n{fv.vessel_id} (revision {fv.final_twin['revision']}, estimator {fv.final_twin['estimator']}, "
-                     f"vessel time {fv.report.vessel_time_s if fv.report else 0:.0f} s)")
+        lines.append(
+            f"\n{fv.vessel_id} (revision {fv.final_twin['revision']}, estimator {fv.final_twin['estimator']}, "
+            f"vessel time {fv.report.vessel_time_s if fv.report else 0:.0f} s)"
+        )
         lines.append("| param | true | twin | error [%] |")
         lines.append("|---|---|---|---|")
-        for name, a, b in zip(PARAM_NAMES, truth, twin):
+        for name, a, b in zip(PARAM_NAMES, truth, twin, strict=True):
             rel = f"{100 * abs(b - a) / abs(a):.1f}" if a != 0 else "-"
             lines.append(f"| {name} | {a:.4g} | {b:.4g} | {rel} |")
     return "\n".join(lines)
@@ -136,9 +182,11 @@ def format_row(vessel_id: str, row: dict[str, Any]) -> str:
     f = row["force_err"]
     s = row["stale_force_err"]
     pm = row["prediction_m"]
-    return (f"| {vessel_id} | {row['t_s']:6.0f} | {row['fouling']:.3f} | {row['revision']:4d} | {row['estimator']:13s} | "
-            f"{100 * f[0]:5.1f} / {100 * f[1]:5.1f} | {100 * s[0]:5.1f} / {100 * s[1]:5.1f} | "
-            f"{'-' if pm is None else f'{pm:.2f}'} | {'yes' if row['drift'] else 'no'} |")
+    return (
+        f"| {vessel_id} | {row['t_s']:6.0f} | {row['fouling']:.3f} | {row['revision']:4d} | {row['estimator']:13s} | "
+        f"{100 * f[0]:5.1f} / {100 * f[1]:5.1f} | {100 * s[0]:5.1f} / {100 * s[1]:5.1f} | "
+        f"{'-' if pm is None else f'{pm:.2f}'} | {'yes' if row['drift'] else 'no'} |"
+    )
 
 
 def print_each_minute(vessel_id: str, row: dict[str, Any]) -> None:
@@ -147,5 +195,7 @@ def print_each_minute(vessel_id: str, row: dict[str, Any]) -> None:
         print(format_row(vessel_id, row), flush=True)
 
 
-ROW_HEADER = ("| vessel | t [s] | true damping factor | revision | estimator | twin surge/sway damping-force error [%] | "
-              "stale model's [%] | twin 30 s prediction error [m] | drift |\n|---|---|---|---|---|---|---|---|---|")
+ROW_HEADER = (
+    "| vessel | t [s] | true damping factor | revision | estimator | twin surge/sway damping-force error [%] | "
+    "stale model's [%] | twin 30 s prediction error [m] | drift |\n|---|---|---|---|---|---|---|---|---|"
+)

@@ -11,8 +11,9 @@ from __future__ import annotations
 import asyncio
 import random
 import time
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import httpx
 
@@ -41,7 +42,7 @@ class RetryPolicy:
                 return min(float(response.headers["retry-after"]), self.max_backoff_s)
             except ValueError:
                 pass
-        return min(self.backoff_s * 2 ** attempt, self.max_backoff_s) * (0.5 + random.random())
+        return min(self.backoff_s * 2**attempt, self.max_backoff_s) * (0.5 + random.random())
 
 
 @dataclass(frozen=True)
@@ -58,8 +59,12 @@ class _Endpoints:
     """Request specs, one per endpoint (shared by the sync and the async client)."""
 
     @staticmethod
-    def register(vessel_id: str, name: str | None = None, params: dict[str, float] | None = None,
-                 origin: tuple[float, float] | None = None) -> _Request:
+    def register(
+        vessel_id: str,
+        name: str | None = None,
+        params: dict[str, float] | None = None,
+        origin: tuple[float, float] | None = None,
+    ) -> _Request:
         body: dict[str, Any] = {"vessel_id": vessel_id, "model": "telemetron"}
         if name is not None:
             body["name"] = name
@@ -95,15 +100,20 @@ class _Endpoints:
 
     @staticmethod
     def put_route(vessel_id: str, waypoints: Sequence[Sequence[float]], speeds: Sequence[float]) -> _Request:
-        return _Request("PUT", f"/v1/vessels/{vessel_id}/route",
-                        json={"waypoints": [list(map(float, p)) for p in waypoints], "speeds": [float(s) for s in speeds]})
+        return _Request(
+            "PUT",
+            f"/v1/vessels/{vessel_id}/route",
+            json={"waypoints": [list(map(float, p)) for p in waypoints], "speeds": [float(s) for s in speeds]},
+        )
 
     @staticmethod
     def post_telemetry(vessel_id: str, samples: Sequence[dict[str, float]]) -> _Request:
         return _Request("POST", f"/v1/vessels/{vessel_id}/telemetry", json={"samples": list(samples)}, ok=(202,))
 
     @staticmethod
-    def get_telemetry(vessel_id: str, since: float | None = None, until: float | None = None, limit: int = 1000) -> _Request:
+    def get_telemetry(
+        vessel_id: str, since: float | None = None, until: float | None = None, limit: int = 1000
+    ) -> _Request:
         params = {k: v for k, v in (("since", since), ("until", until), ("limit", limit)) if v is not None}
         return _Request("GET", f"/v1/vessels/{vessel_id}/telemetry", params=params)
 
@@ -167,14 +177,22 @@ def _result(req: _Request, response: httpx.Response) -> Any:
 
 def batches(samples: Sequence[dict[str, float]], size: int) -> Iterable[Sequence[dict[str, float]]]:
     for i in range(0, len(samples), size):
-        yield samples[i:i + size]
+        yield samples[i : i + size]
 
 
 class GatewayClient:
     """Synchronous client. ``token``: the admin token or a vessel's gateway token."""
 
-    def __init__(self, base_url: str, token: str | None = None, *, timeout_s: float = 30.0,
-                 retry: RetryPolicy | None = None, batch_size: int = 1000, transport: httpx.BaseTransport | None = None) -> None:
+    def __init__(
+        self,
+        base_url: str,
+        token: str | None = None,
+        *,
+        timeout_s: float = 30.0,
+        retry: RetryPolicy | None = None,
+        batch_size: int = 1000,
+        transport: httpx.BaseTransport | None = None,
+    ) -> None:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self._http = httpx.Client(base_url=base_url, headers=headers, timeout=timeout_s, transport=transport)
         self.retry = retry or RetryPolicy()
@@ -183,22 +201,29 @@ class GatewayClient:
     def close(self) -> None:
         self._http.close()
 
-    def __enter__(self) -> "GatewayClient":
+    def __enter__(self) -> GatewayClient:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def with_token(self, token: str) -> "GatewayClient":
+    def with_token(self, token: str) -> GatewayClient:
         """A client for the same service with another token (e.g. a vessel's, after registering it)."""
-        return GatewayClient(str(self._http.base_url), token, timeout_s=self._http.timeout.read or 30.0,
-                             retry=self.retry, batch_size=self.batch_size)
+        return GatewayClient(
+            str(self._http.base_url),
+            token,
+            timeout_s=self._http.timeout.read or 30.0,
+            retry=self.retry,
+            batch_size=self.batch_size,
+        )
 
     def _call(self, req: _Request) -> Any:
         response: httpx.Response | None = None
         for attempt in range(self.retry.attempts):
             try:
-                response = self._http.request(req.method, req.path, json=req.json, params=req.params, headers=req.headers)
+                response = self._http.request(
+                    req.method, req.path, json=req.json, params=req.params, headers=req.headers
+                )
             except httpx.TransportError:
                 if attempt + 1 == self.retry.attempts:
                     raise
@@ -211,8 +236,13 @@ class GatewayClient:
         return _result(req, response)
 
     # endpoints
-    def register(self, vessel_id: str, name: str | None = None, params: dict[str, float] | None = None,
-                 origin: tuple[float, float] | None = None) -> dict[str, Any]:
+    def register(
+        self,
+        vessel_id: str,
+        name: str | None = None,
+        params: dict[str, float] | None = None,
+        origin: tuple[float, float] | None = None,
+    ) -> dict[str, Any]:
         return self._call(_Endpoints.register(vessel_id, name, params, origin))
 
     def set_origin(self, vessel_id: str, lat_deg: float, lon_deg: float) -> dict[str, Any]:
@@ -233,7 +263,9 @@ class GatewayClient:
     def delete_vessel(self, vessel_id: str) -> None:
         return self._call(_Endpoints.delete_vessel(vessel_id))
 
-    def put_route(self, vessel_id: str, waypoints: Sequence[Sequence[float]], speeds: Sequence[float]) -> dict[str, Any]:
+    def put_route(
+        self, vessel_id: str, waypoints: Sequence[Sequence[float]], speeds: Sequence[float]
+    ) -> dict[str, Any]:
         return self._call(_Endpoints.put_route(vessel_id, waypoints, speeds))
 
     def post_telemetry(self, vessel_id: str, samples: Sequence[dict[str, float]]) -> dict[str, Any]:
@@ -246,8 +278,9 @@ class GatewayClient:
             total["last_t"] = ack["last_t"]
         return total
 
-    def get_telemetry(self, vessel_id: str, since: float | None = None, until: float | None = None,
-                      limit: int = 1000) -> dict[str, Any]:
+    def get_telemetry(
+        self, vessel_id: str, since: float | None = None, until: float | None = None, limit: int = 1000
+    ) -> dict[str, Any]:
         return self._call(_Endpoints.get_telemetry(vessel_id, since, until, limit))
 
     def all_telemetry(self, vessel_id: str, page: int = 10_000) -> list[dict[str, float]]:
@@ -296,9 +329,16 @@ class GatewayClient:
 class AsyncGatewayClient:
     """The same endpoints, async (``await client.post_telemetry(...)``)."""
 
-    def __init__(self, base_url: str, token: str | None = None, *, timeout_s: float = 30.0,
-                 retry: RetryPolicy | None = None, batch_size: int = 1000,
-                 transport: httpx.AsyncBaseTransport | None = None) -> None:
+    def __init__(
+        self,
+        base_url: str,
+        token: str | None = None,
+        *,
+        timeout_s: float = 30.0,
+        retry: RetryPolicy | None = None,
+        batch_size: int = 1000,
+        transport: httpx.AsyncBaseTransport | None = None,
+    ) -> None:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self._http = httpx.AsyncClient(base_url=base_url, headers=headers, timeout=timeout_s, transport=transport)
         self.retry = retry or RetryPolicy()
@@ -307,7 +347,7 @@ class AsyncGatewayClient:
     async def aclose(self) -> None:
         await self._http.aclose()
 
-    async def __aenter__(self) -> "AsyncGatewayClient":
+    async def __aenter__(self) -> AsyncGatewayClient:
         return self
 
     async def __aexit__(self, *exc: object) -> None:
@@ -317,8 +357,9 @@ class AsyncGatewayClient:
         response: httpx.Response | None = None
         for attempt in range(self.retry.attempts):
             try:
-                response = await self._http.request(req.method, req.path, json=req.json, params=req.params,
-                                                    headers=req.headers)
+                response = await self._http.request(
+                    req.method, req.path, json=req.json, params=req.params, headers=req.headers
+                )
             except httpx.TransportError:
                 if attempt + 1 == self.retry.attempts:
                     raise
@@ -330,8 +371,13 @@ class AsyncGatewayClient:
             break
         return _result(req, response)
 
-    async def register(self, vessel_id: str, name: str | None = None, params: dict[str, float] | None = None,
-                       origin: tuple[float, float] | None = None) -> dict[str, Any]:
+    async def register(
+        self,
+        vessel_id: str,
+        name: str | None = None,
+        params: dict[str, float] | None = None,
+        origin: tuple[float, float] | None = None,
+    ) -> dict[str, Any]:
         return await self._call(_Endpoints.register(vessel_id, name, params, origin))
 
     async def set_origin(self, vessel_id: str, lat_deg: float, lon_deg: float) -> dict[str, Any]:
@@ -352,7 +398,9 @@ class AsyncGatewayClient:
     async def delete_vessel(self, vessel_id: str) -> None:
         return await self._call(_Endpoints.delete_vessel(vessel_id))
 
-    async def put_route(self, vessel_id: str, waypoints: Sequence[Sequence[float]], speeds: Sequence[float]) -> dict[str, Any]:
+    async def put_route(
+        self, vessel_id: str, waypoints: Sequence[Sequence[float]], speeds: Sequence[float]
+    ) -> dict[str, Any]:
         return await self._call(_Endpoints.put_route(vessel_id, waypoints, speeds))
 
     async def post_telemetry(self, vessel_id: str, samples: Sequence[dict[str, float]]) -> dict[str, Any]:
@@ -364,8 +412,9 @@ class AsyncGatewayClient:
             total["last_t"] = ack["last_t"]
         return total
 
-    async def get_telemetry(self, vessel_id: str, since: float | None = None, until: float | None = None,
-                            limit: int = 1000) -> dict[str, Any]:
+    async def get_telemetry(
+        self, vessel_id: str, since: float | None = None, until: float | None = None, limit: int = 1000
+    ) -> dict[str, Any]:
         return await self._call(_Endpoints.get_telemetry(vessel_id, since, until, limit))
 
     async def get_twin(self, vessel_id: str, etag: str | None = None) -> dict[str, Any] | None:

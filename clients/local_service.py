@@ -38,9 +38,16 @@ class LocalService:
     """``uvicorn service.app:app`` on 127.0.0.1 with its store in ``data_dir``; ``env`` adds
     ``ASV_TWIN_*`` settings. Restartable on the same port and store."""
 
-    def __init__(self, data_dir: str | Path, env: dict[str, str] | None = None, port: int | None = None,
-                 admin_token: str | None = None, log_path: str | Path | None = None,
-                 app: str = "service.app:app", log_level: str = "info") -> None:
+    def __init__(
+        self,
+        data_dir: str | Path,
+        env: dict[str, str] | None = None,
+        port: int | None = None,
+        admin_token: str | None = None,
+        log_path: str | Path | None = None,
+        app: str = "service.app:app",
+        log_level: str = "info",
+    ) -> None:
         self.data_dir = Path(data_dir).resolve()
         self.app = app
         self.log_level = log_level
@@ -51,14 +58,34 @@ class LocalService:
         self.log_path = Path(log_path) if log_path else self.data_dir / "service.log"
         self.proc: subprocess.Popen | None = None
 
-    def start(self, timeout_s: float = 180.0) -> "LocalService":
+    def start(self, timeout_s: float = 180.0) -> LocalService:
         self.data_dir.mkdir(parents=True, exist_ok=True)
-        env = {**os.environ, **self.env, "ASV_TWIN_DATA_DIR": str(self.data_dir), "ASV_TWIN_ADMIN_TOKEN": self.admin_token,
-               "ASV_TWIN_HOST": "127.0.0.1", "ASV_TWIN_PORT": str(self.port)}
-        log = open(self.log_path, "a")
-        self.proc = subprocess.Popen([sys.executable, "-m", "uvicorn", self.app, "--host", "127.0.0.1", "--port",
-                                      str(self.port), "--log-level", self.log_level],
-                                     env=env, stdout=log, stderr=subprocess.STDOUT)
+        env = {
+            **os.environ,
+            **self.env,
+            "ASV_TWIN_DATA_DIR": str(self.data_dir),
+            "ASV_TWIN_ADMIN_TOKEN": self.admin_token,
+            "ASV_TWIN_HOST": "127.0.0.1",
+            "ASV_TWIN_PORT": str(self.port),
+        }
+        log = open(self.log_path, "a")  # noqa: SIM115 - the child holds it; closed here once started
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "uvicorn",
+                self.app,
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(self.port),
+                "--log-level",
+                self.log_level,
+            ],
+            env=env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
         log.close()
         wait_healthy(self.url, timeout_s, self.proc)
         return self
@@ -82,7 +109,7 @@ class LocalService:
         except OSError:
             return ""
 
-    def __enter__(self) -> "LocalService":
+    def __enter__(self) -> LocalService:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

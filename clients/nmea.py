@@ -102,8 +102,9 @@ import sys
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable, Iterator, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 from urllib.parse import urlsplit
 
 import pynmea2
@@ -119,8 +120,17 @@ STATIONARY_SOG_KN = 0.2
 #: a sentence ends with ``*hh``: two hex digits, the XOR of the characters between ``$``/``!`` and ``*``
 CHECKSUM_RE = re.compile(r"\*[0-9A-Fa-f]{2}$")
 #: counters of lines skipped, fixes dropped and samples approximated (``NmeaParser.stats`` keys)
-SKIP_REASONS = ("blank", "not_nmea", "partial", "no_checksum", "bad_checksum", "unparsable", "unknown_type",
-                "proprietary", "void")
+SKIP_REASONS = (
+    "blank",
+    "not_nmea",
+    "partial",
+    "no_checksum",
+    "bad_checksum",
+    "unparsable",
+    "unknown_type",
+    "proprietary",
+    "void",
+)
 DROP_REASONS = ("no_heading", "no_velocity", "no_date", "non_increasing")
 APPROXIMATIONS = ("r_from_heading", "r_unknown", "tau_u_zero", "tau_r_zero")
 MAX_LINE_CHARS = 1024
@@ -244,8 +254,12 @@ class NmeaParser:
     without a time stays usable; ``on_ais(sentence, clock)``: receives each AIS sentence with the
     vessel clock [s] (or None before the first fix)."""
 
-    def __init__(self, actuators: ActuatorMap | None = None, max_age_s: float = 5.0,
-                 on_ais: Callable[[str, float | None], None] | None = None) -> None:
+    def __init__(
+        self,
+        actuators: ActuatorMap | None = None,
+        max_age_s: float = 5.0,
+        on_ais: Callable[[str, float | None], None] | None = None,
+    ) -> None:
         if not max_age_s > 0:
             raise ValueError(f"max_age_s must be > 0 s, got {max_age_s}")
         self.actuators = actuators or ActuatorMap()
@@ -268,7 +282,7 @@ class NmeaParser:
         text = line.strip()
         if text.startswith("\\"):  # NMEA 4 tag block
             end = text.find("\\", 1)
-            text = text[end + 1:] if end > 0 else ""
+            text = text[end + 1 :] if end > 0 else ""
         if not text:
             self.stats["blank"] += 1
             return []
@@ -357,8 +371,9 @@ class NmeaParser:
             self._set("rot", _number(msg, "rate_of_turn"))
         elif kind == "VTG":
             knots, kmh = _optional(msg, "spd_over_grnd_kts"), _optional(msg, "spd_over_grnd_kmph")
-            course = _course(knots if knots is not None else kmh / 1.852 if kmh is not None else None,
-                             _optional(msg, "true_track"))
+            course = _course(
+                knots if knots is not None else kmh / 1.852 if kmh is not None else None, _optional(msg, "true_track")
+            )
             if course is None:
                 raise _Void("spd_over_grnd")
             self._set("course", course)
@@ -370,8 +385,11 @@ class NmeaParser:
             number = int(_field(msg, "engine_no") or 0)
             self._rpm[(source, number)] = _Value(_number(msg, "speed"), self.clock)
         elif kind == "RSA":
-            angles = [_number(msg, a) for a, s in (("rsa_starboard", "rsa_starboard_status"),
-                                                   ("rsa_port", "rsa_port_status")) if _field(msg, s) == "A"]
+            angles = [
+                _number(msg, a)
+                for a, s in (("rsa_starboard", "rsa_starboard_status"), ("rsa_port", "rsa_port_status"))
+                if _field(msg, s) == "A"
+            ]
             if not angles:
                 raise _Void("rsa status")
             self._set("rudder", sum(angles) / len(angles))
@@ -451,8 +469,19 @@ class NmeaParser:
             self.stats["r_unknown"] += 1
         self._prev = (t, psi)
         self.stats["samples"] += 1
-        return [{"t": t, "lat": fix.lat, "lon": fix.lon, "psi": psi, "u": u, "v": v, "r": r,
-                 "tau_u": self._tau_u(t), "tau_r": self._tau_r(t)}]
+        return [
+            {
+                "t": t,
+                "lat": fix.lat,
+                "lon": fix.lon,
+                "psi": psi,
+                "u": u,
+                "v": v,
+                "r": r,
+                "tau_u": self._tau_u(t),
+                "tau_r": self._tau_r(t),
+            }
+        ]
 
     def _tau_u(self, t: float) -> float:
         readings = {key: self._fresh(v, t) for key, v in self._rpm.items()}
@@ -523,7 +552,7 @@ class FileSource(Source):
         self.path = path
 
     def lines(self, stop: threading.Event) -> Iterator[Line | None]:
-        stream = sys.stdin.buffer if self.path == "-" else open(self.path, "rb")
+        stream = sys.stdin.buffer if self.path == "-" else open(self.path, "rb")  # noqa: SIM115 - closed in the finally below
         splitter = LineSplitter()
         try:
             fd = stream.fileno()
@@ -549,9 +578,17 @@ class TcpSource(Source):
     once data arrives); with ``once`` it stops at the end of the first connection instead (and a
     failed connect raises ConnectionError)."""
 
-    def __init__(self, host: str, port: int, once: bool = False, tick_s: float = 0.2, backoff_s: float = 0.5,
-                 max_backoff_s: float = 10.0, connect_timeout_s: float = 5.0,
-                 log: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        once: bool = False,
+        tick_s: float = 0.2,
+        backoff_s: float = 0.5,
+        max_backoff_s: float = 10.0,
+        connect_timeout_s: float = 5.0,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
         super().__init__(tick_s)
         self.host, self.port, self.once = host, port, once
         self.backoff_s, self.max_backoff_s, self.connect_timeout_s = backoff_s, max_backoff_s, connect_timeout_s
@@ -642,7 +679,9 @@ def open_source(spec: str, once: bool = False, log: Callable[[str], None] | None
             raise ValueError(f"--source {spec!r}: {exc}") from exc
         if not url.hostname or port is None:
             raise ValueError(f"--source {spec!r}: give {url.scheme}://HOST:PORT")
-        return TcpSource(url.hostname, port, once=once, log=log) if url.scheme == "tcp" else UdpSource(url.hostname, port)
+        return (
+            TcpSource(url.hostname, port, once=once, log=log) if url.scheme == "tcp" else UdpSource(url.hostname, port)
+        )
     if spec != "-" and not os.path.isfile(spec):
         raise ValueError(f"--source {spec!r}: no such file (or give -, tcp://HOST:PORT or udp://HOST:PORT)")
     return FileSource(spec)
@@ -667,8 +706,16 @@ class NmeaGateway:
     """Lines from a :class:`Source` through ``parser`` (and AIS through ``tracker``) to the
     service: a batch every ``batch_size`` samples or ``batch_interval_s`` [s] of wall time."""
 
-    def __init__(self, client: "GatewayClient", vessel_id: str, parser: NmeaParser, tracker: "AisTracker",
-                 batch_size: int = 50, batch_interval_s: float = 1.0, log: Callable[[str], None] = print) -> None:
+    def __init__(
+        self,
+        client: GatewayClient,
+        vessel_id: str,
+        parser: NmeaParser,
+        tracker: AisTracker,
+        batch_size: int = 50,
+        batch_interval_s: float = 1.0,
+        log: Callable[[str], None] = print,
+    ) -> None:
         if batch_size < 1 or not batch_interval_s > 0:
             raise ValueError(f"batch_size must be >= 1 and batch_interval_s > 0, got {batch_size}, {batch_interval_s}")
         self.client, self.vessel_id, self.parser, self.tracker = client, vessel_id, parser, tracker
@@ -729,12 +776,13 @@ class NmeaGateway:
             self.report.accepted += ack["accepted"]
             self.report.duplicates += ack["duplicates"]
             if ack["accepted"] + ack["duplicates"] != len(samples):
-                raise _Unacknowledged(f"{self._doing}: the service acknowledged "
-                                      f"{ack['accepted'] + ack['duplicates']} of them")
+                raise _Unacknowledged(
+                    f"{self._doing}: the service acknowledged {ack['accepted'] + ack['duplicates']} of them"
+                )
         if self._has_origin and self.tracker.has_updates():
             targets = self.tracker.take_updated()
             for i in range(0, len(targets), MAX_TARGETS_PER_POST):
-                chunk = targets[i:i + MAX_TARGETS_PER_POST]
+                chunk = targets[i : i + MAX_TARGETS_PER_POST]
                 self._doing = f"posting {len(chunk)} AIS targets"
                 self.client.post_targets(self.vessel_id, chunk)
                 self.report.targets_posted += len(chunk)
@@ -744,7 +792,7 @@ class _Unacknowledged(Exception):
     """The service took a batch but did not acknowledge every sample of it."""
 
 
-def summary(report: GatewayReport, parser: NmeaParser, tracker: "AisTracker", source: Source) -> str:
+def summary(report: GatewayReport, parser: NmeaParser, tracker: AisTracker, source: Source) -> str:
     """The end-of-run summary: samples and targets posted, lines skipped and fixes dropped by reason."""
     s, a = parser.stats, tracker.stats
 
@@ -761,9 +809,25 @@ def summary(report: GatewayReport, parser: NmeaParser, tracker: "AisTracker", so
         f"skipped: {counts(s, SKIP_REASONS)}",
         f"fixes: {s['fixes']}, samples {s['samples']}; dropped: {counts(s, DROP_REASONS)}",
         f"approximated: {counts(s, APPROXIMATIONS)}",
-        "AIS: " + counts(a, ["messages", "position_reports", "static_reports", "other_types", "own_ship", "no_clock",
-                             "not_available", "expired", "no_checksum", "bad_checksum", "unparsable",
-                             "undecodable", "fragments_dropped"]),
+        "AIS: "
+        + counts(
+            a,
+            [
+                "messages",
+                "position_reports",
+                "static_reports",
+                "other_types",
+                "own_ship",
+                "no_clock",
+                "not_available",
+                "expired",
+                "no_checksum",
+                "bad_checksum",
+                "unparsable",
+                "undecodable",
+                "fragments_dropped",
+            ],
+        ),
     ]
     if source.stats:
         lines.append("source: " + counts(source.stats, sorted(source.stats)))

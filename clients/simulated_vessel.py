@@ -15,8 +15,9 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -27,7 +28,8 @@ from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
 from twin_core.observer import DisturbanceObserver
 from twin_core.rl.env import DriftConfig
 from twin_core.twin import TELEMETRY_FIELDS
-from twin_core.vessel import VesselParams, step as vessel_step
+from twin_core.vessel import VesselParams
+from twin_core.vessel import step as vessel_step
 
 SAMPLE_FIELDS = TELEMETRY_FIELDS
 
@@ -109,8 +111,16 @@ class SimulatedVessel:
         self.laps = 0
         self._noise = TelemetryNoise()
         self._rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), 0x5E45]))
-        self._noise_std = np.array([self._noise.position_m, self._noise.position_m, self._noise.heading_rad,
-                                    self._noise.speed_mps, self._noise.speed_mps, self._noise.yaw_rate_radps])
+        self._noise_std = np.array(
+            [
+                self._noise.position_m,
+                self._noise.position_m,
+                self._noise.heading_rad,
+                self._noise.speed_mps,
+                self._noise.speed_mps,
+                self._noise.yaw_rate_radps,
+            ]
+        )
         self.solver_failures = 0
         self.recent_nu: deque[np.ndarray] = deque(maxlen=int(120 * cfg.rate_hz))  # the last 2 min of true velocities
 
@@ -129,8 +139,17 @@ class SimulatedVessel:
     def _sample(self, t: float, x: np.ndarray, tau: np.ndarray) -> dict[str, float]:
         meas = x + (self._rng.normal(size=6) * self._noise_std if self.config.noise else 0.0)
         psi = math.atan2(math.sin(meas[2]), math.cos(meas[2]))
-        return {"t": round(t, 6), "x": float(meas[0]), "y": float(meas[1]), "psi": psi, "u": float(meas[3]),
-                "v": float(meas[4]), "r": float(meas[5]), "tau_u": float(tau[0]), "tau_r": float(tau[1])}
+        return {
+            "t": round(t, 6),
+            "x": float(meas[0]),
+            "y": float(meas[1]),
+            "psi": psi,
+            "u": float(meas[3]),
+            "v": float(meas[4]),
+            "r": float(meas[5]),
+            "tau_u": float(tau[0]),
+            "tau_r": float(tau[1]),
+        }
 
     def step(self) -> list[dict[str, float]]:
         """One control step: guidance, NMPC, then ``rate_hz * control_dt_s`` physics steps; the
@@ -153,8 +172,9 @@ class SimulatedVessel:
             t = self.t_s + j * h
             samples.append(self._sample(t, x, tau))
             self.recent_nu.append(x[3:].copy())
-            x = vessel_step(self.true_params(t), x, tau, h, d=self.disturbance.tau_d,
-                            nu_current=self.disturbance.current_body, t0=t)
+            x = vessel_step(
+                self.true_params(t), x, tau, h, d=self.disturbance.tau_d, nu_current=self.disturbance.current_body, t0=t
+            )
         self.observer.update(x[3:], tau, cfg.control_dt_s)
         self.state = x
         self.t_s += cfg.control_dt_s
@@ -195,8 +215,10 @@ class LatLonClient:
         if not samples:
             return self.client.post_telemetry(vessel_id, samples)
         lat, lon = ned_to_geodetic([s["x"] for s in samples], [s["y"] for s in samples], self.origin)
-        geo = [{**{k: v for k, v in s.items() if k not in ("x", "y")}, "lat": float(a), "lon": float(b)}
-               for s, a, b in zip(samples, lat, lon)]
+        geo = [
+            {**{k: v for k, v in s.items() if k not in ("x", "y")}, "lat": float(a), "lon": float(b)}
+            for s, a, b in zip(samples, lat, lon, strict=True)
+        ]
         return self.client.post_telemetry(vessel_id, geo)
 
     def __getattr__(self, name: str) -> Any:
@@ -218,10 +240,18 @@ class RunReport:
     history: list[dict[str, Any]] = field(default_factory=list)
 
 
-def run_vessel(client: Any, vessel_id: str, vessel: SimulatedVessel, duration_s: float, speedup: float = 0.0,
-               batch_s: float = 1.0, twin_poll_s: float = 10.0, follow_twin: bool = True,
-               on_poll: Callable[[SimulatedVessel, dict[str, Any] | None], None] | None = None,
-               should_stop: Callable[[], bool] | None = None) -> RunReport:
+def run_vessel(
+    client: Any,
+    vessel_id: str,
+    vessel: SimulatedVessel,
+    duration_s: float,
+    speedup: float = 0.0,
+    batch_s: float = 1.0,
+    twin_poll_s: float = 10.0,
+    follow_twin: bool = True,
+    on_poll: Callable[[SimulatedVessel, dict[str, Any] | None], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> RunReport:
     """Sail ``duration_s`` of vessel time, posting telemetry through ``client``
     (:class:`clients.gateway.GatewayClient`) every ``batch_s`` and taking the twin's model and
     weights every ``twin_poll_s``. ``speedup`` paces vessel time at that multiple of wall time
@@ -248,8 +278,10 @@ def run_vessel(client: Any, vessel_id: str, vessel: SimulatedVessel, duration_s:
                 etag = str(twin["revision"])
                 if follow_twin:
                     weights = client.get_weights(vessel_id)
-                    vessel.use_twin(VesselParams.from_grouped(twin["params"]),
-                                    NMPCWeights(Q=weights["Q"], R=weights["R"], W=weights["W"]))
+                    vessel.use_twin(
+                        VesselParams.from_grouped(twin["params"]),
+                        NMPCWeights(Q=weights["Q"], R=weights["R"], W=weights["W"]),
+                    )
                     report.twin_updates_applied += 1
             if on_poll is not None:
                 on_poll(vessel, twin)

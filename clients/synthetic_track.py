@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+
 class Track:
     """One vessel's telemetry: surge 5 m/s, a gentle weave (yaw rate 0.03 rad/s amplitude, 60 s
     period), inputs roughly those that hold Telemetron on it, ``rate_hz`` samples, ``t`` strictly
@@ -19,8 +20,9 @@ class Track:
     R_AMP = 0.03
     PERIOD_S = 60.0
 
-    def __init__(self, seed: int = 0, rate_hz: float = 10.0, t0: float = 0.0,
-                 origin: tuple[float, float] | None = None) -> None:
+    def __init__(
+        self, seed: int = 0, rate_hz: float = 10.0, t0: float = 0.0, origin: tuple[float, float] | None = None
+    ) -> None:
         """``origin`` (lat, lon deg): the positions go out as lat/lon about it instead of x/y."""
         if not 0.0 < rate_hz <= 100.0:
             raise ValueError("rate_hz must be in (0, 100]")
@@ -47,8 +49,9 @@ class Track:
             v = -0.02 * r / self.R_AMP  # a little sway in the turns
             r_dot = self.R_AMP * w * math.cos(a)
             tau_r = 19703.0 * r_dot + (1281.0 + 3224.0 * r * r) * r  # m33 r_dot + D_r(r) r
-            self._tails.append(f'"psi":{psi:.6f},"u":{self.U:.1f},"v":{v:.5f},"r":{r:.6f},'
-                               f'"tau_u":{tau_u:.2f},"tau_r":{tau_r:.3f}}}')
+            self._tails.append(
+                f'"psi":{psi:.6f},"u":{self.U:.1f},"v":{v:.5f},"r":{r:.6f},"tau_u":{tau_u:.2f},"tau_r":{tau_r:.3f}}}'
+            )
             self._xoff.append(x)
             self._yoff.append(y)
             x += self.U * math.cos(psi) * self.dt
@@ -67,14 +70,14 @@ class Track:
         xs = [self.x0 + (k // n_per) * self._dx + self._xoff[k % n_per] for k in ks]
         ys = [self.y0 + (k // n_per) * self._dy + self._yoff[k % n_per] for k in ks]
         if self.origin is None:
-            for k, x, y in zip(ks, xs, ys):
+            for k, x, y in zip(ks, xs, ys, strict=True):
                 parts.append(f'{{"t":{t0 + k * dt:.3f},"x":{x:.3f},"y":{y:.3f},{self._tails[k % n_per]}')
         else:
             import numpy as np
             import pymap3d
 
             lat, lon, _h = pymap3d.ned2geodetic(np.array(xs), np.array(ys), 0.0, self.origin[0], self.origin[1], 0.0)
-            for k, a, b in zip(ks, lat, lon):
+            for k, a, b in zip(ks, lat, lon, strict=True):
                 parts.append(f'{{"t":{t0 + k * dt:.3f},"lat":{a:.9f},"lon":{b:.9f},{self._tails[k % n_per]}')
         self.k += n
         return ('{"samples":[' + ",".join(parts) + "]}").encode()

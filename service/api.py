@@ -16,14 +16,34 @@ from pydantic import ValidationError
 from sqlalchemy.exc import IntegrityError, OperationalError
 
 from service.app import Services
-from service.errors import FieldError
 from service.auth import Principal, hash_token, new_gateway_token, new_read_token
+from service.errors import FieldError
+from service.positions import add_latlon, latlon_of_states, ned_positions, origin_of
 from service.ratelimit import RateLimiter
 from service.repository import UnknownVessel, store_error_reason
-from service.positions import add_latlon, latlon_of_states, ned_positions, origin_of
-from service.schemas import (VESSEL_ID_PATTERN, ErrorOut, GatewayTokenOut, IngestResponse, OriginIn, Page, PredictionOut,
-                             ReadTokenCreate, ReadTokenCreated, ReadTokenOut, RouteIn, TargetsAck, TargetsIn, TargetsOut,
-                             TelemetryBatch, TelemetryPage, TwinOut, VesselCreate, VesselCreated, VesselOut, WeightsOut)
+from service.schemas import (
+    VESSEL_ID_PATTERN,
+    ErrorOut,
+    GatewayTokenOut,
+    IngestResponse,
+    OriginIn,
+    Page,
+    PredictionOut,
+    ReadTokenCreate,
+    ReadTokenCreated,
+    ReadTokenOut,
+    RouteIn,
+    TargetsAck,
+    TargetsIn,
+    TargetsOut,
+    TelemetryBatch,
+    TelemetryPage,
+    TwinOut,
+    VesselCreate,
+    VesselCreated,
+    VesselOut,
+    WeightsOut,
+)
 from service.targets import active_ships, is_active
 from service.worker import twin_message
 from twin_core.geodesy import Origin, geodetic_to_ned, latlon_list, reexpress
@@ -33,13 +53,18 @@ from twin_core.vessel import VesselParams
 
 #: every refusal has the ErrorOut body; a 422 or 4xx names the field in ``message``
 ERRORS: dict[int | str, dict[str, Any]] = {
-    "4XX": {"model": ErrorOut, "description": "refused: `message` is `<field>: <reason>` (401 no or a wrong token, "
-                                              "403 not this token's vessel, 404 unknown, 422 invalid, "
-                                              "429 rate limited, with Retry-After)"},
+    "4XX": {
+        "model": ErrorOut,
+        "description": "refused: `message` is `<field>: <reason>` (401 no or a wrong token, "
+        "403 not this token's vessel, 404 unknown, 422 invalid, "
+        "429 rate limited, with Retry-After)",
+    },
 }
 router = APIRouter(responses=ERRORS)
 
-VesselId = Annotated[str, Path(pattern=VESSEL_ID_PATTERN, description="1-64 of A-Z a-z 0-9 _ . - (a letter or digit first)")]
+VesselId = Annotated[
+    str, Path(pattern=VESSEL_ID_PATTERN, description="1-64 of A-Z a-z 0-9 _ . - (a letter or digit first)")
+]
 _VESSEL_ID = re.compile(VESSEL_ID_PATTERN)
 
 
@@ -61,15 +86,25 @@ def identify(svc: Services, token: str | None, client: str | None) -> Principal:
         wait = svc.auth_failures.acquire(client or "?")
         if wait > 0.0:
             svc.metrics.inc("asv_twin_rate_limited_total", kind="auth_failures")
-            raise FieldError(429, "authorization", f"too many requests without a valid token from {client}; "
-                             f"retry in {wait:.1f} s", headers={"Retry-After": RateLimiter.retry_after(wait)})
+            raise FieldError(
+                429,
+                "authorization",
+                f"too many requests without a valid token from {client}; retry in {wait:.1f} s",
+                headers={"Retry-After": RateLimiter.retry_after(wait)},
+            )
         svc.metrics.inc("asv_twin_auth_failures_total")
-        raise FieldError(401, "authorization", "missing or invalid bearer token", headers={"WWW-Authenticate": "Bearer"})
+        raise FieldError(
+            401, "authorization", "missing or invalid bearer token", headers={"WWW-Authenticate": "Bearer"}
+        )
     wait = svc.rate_limit.acquire(who.key)
     if wait > 0.0:
         svc.metrics.inc("asv_twin_rate_limited_total", kind="token")
-        raise FieldError(429, "authorization", f"rate limit of this token ({svc.rate_limit.rate:g} requests/s) "
-                         f"exceeded; retry in {wait:.1f} s", headers={"Retry-After": RateLimiter.retry_after(wait)})
+        raise FieldError(
+            429,
+            "authorization",
+            f"rate limit of this token ({svc.rate_limit.rate:g} requests/s) exceeded; retry in {wait:.1f} s",
+            headers={"Retry-After": RateLimiter.retry_after(wait)},
+        )
     return who
 
 
@@ -87,15 +122,19 @@ async def admin(who: Annotated[Principal, Depends(principal)]) -> Principal:
     return who
 
 
-def authorize(svc: Services, token: str | None, client: str | None, vessel_id: str,
-              write: bool = False) -> tuple[Principal, dict[str, Any]]:
+def authorize(
+    svc: Services, token: str | None, client: str | None, vessel_id: str, write: bool = False
+) -> tuple[Principal, dict[str, Any]]:
     """The principal and the vessel, if this token may read (or ``write``) it: 401 without a
     valid token, 422 for an id that cannot be one, 403 for another vessel's token or a read-only
     token writing (whether or not that vessel exists), 404 if unknown."""
     who = identify(svc, token, client)
     if not _VESSEL_ID.match(vessel_id):
-        raise FieldError(422, "vessel_id", f"{vessel_id[:80]!r} is not a vessel id (1-64 of A-Z a-z 0-9 _ . -, "
-                                           "a letter or digit first)")
+        raise FieldError(
+            422,
+            "vessel_id",
+            f"{vessel_id[:80]!r} is not a vessel id (1-64 of A-Z a-z 0-9 _ . -, a letter or digit first)",
+        )
     if not who.may_read(vessel_id):
         raise FieldError(403, "authorization", f"this token is not for vessel {vessel_id!r}")
     if write and not who.may_write(vessel_id):
@@ -107,8 +146,9 @@ def authorize(svc: Services, token: str | None, client: str | None, vessel_id: s
 
 
 def authorize_request(request: Request, vessel_id: str, write: bool = False) -> tuple[Principal, dict[str, Any]]:
-    return authorize(request.app.state.services, _bearer(request.headers.get("authorization")), _client(request),
-                     vessel_id, write)
+    return authorize(
+        request.app.state.services, _bearer(request.headers.get("authorization")), _client(request), vessel_id, write
+    )
 
 
 async def vessel_access(vessel_id: VesselId, request: Request) -> dict[str, Any]:
@@ -131,17 +171,30 @@ def _vessel_out(svc: Services, v: dict[str, Any]) -> dict[str, Any]:
     route = v["route"]
     if route and origin is not None:
         route = {**route, "waypoints_latlon": latlon_list(route["waypoints"], origin)}
-    return {"vessel_id": v["vessel_id"], "name": v["name"], "model": v["model"], "params": v["params"],
-            "route": route, "origin": v.get("origin"), "created_at": v["created_at"], "telemetry_count": count,
-            "last_t": last_t, "revision": rev["revision"] if rev else None}
+    return {
+        "vessel_id": v["vessel_id"],
+        "name": v["name"],
+        "model": v["model"],
+        "params": v["params"],
+        "route": route,
+        "origin": v.get("origin"),
+        "created_at": v["created_at"],
+        "telemetry_count": count,
+        "last_t": last_t,
+        "revision": rev["revision"] if rev else None,
+    }
 
 
 def store_refusal(svc: Services, exc: BaseException, what: str) -> FieldError:
     """The 503 for a write the store could not take now (locked, full, I/O): nothing of it stored."""
     reason = store_error_reason(exc)
     svc.metrics.inc("asv_twin_store_errors_total", reason=reason)
-    return FieldError(503, "store", f"the store could not take {what} ({reason}: {str(exc)[:200]}); nothing was "
-                                    "stored, send it again", headers={"Retry-After": "1"})
+    return FieldError(
+        503,
+        "store",
+        f"the store could not take {what} ({reason}: {str(exc)[:200]}); nothing was stored, send it again",
+        headers={"Retry-After": "1"},
+    )
 
 
 def _origin(svc: Services, vessel_id: str, known: dict[str, Any] | None = None) -> Origin | None:
@@ -169,8 +222,15 @@ def healthz() -> dict[str, Any]:
     return {"status": "ok"}
 
 
-@router.get("/metrics", responses={200: {"description": "Prometheus text exposition format",
-                                         "content": {"text/plain": {"schema": {"type": "string"}}}}})
+@router.get(
+    "/metrics",
+    responses={
+        200: {
+            "description": "Prometheus text exposition format",
+            "content": {"text/plain": {"schema": {"type": "string"}}},
+        }
+    },
+)
 def metrics(svc: Svc, who: Annotated[Principal, Depends(principal)]) -> PlainTextResponse:
     """Prometheus text; the admin token or a fleet-wide read-only token (the labels name vessels)."""
     if not who.fleet_wide:
@@ -188,9 +248,15 @@ def create_vessel(body: VesselCreate, svc: Svc, _admin: Annotated[Principal, Dep
         raise FieldError(422, "params", str(exc)) from exc
     token = new_gateway_token()
     try:
-        v = svc.repo.create_vessel(body.vessel_id, body.name, body.model, model.to_dict(), hash_token(token),
-                                   TwinRevision.initial(model).to_dict(),
-                                   body.origin.model_dump() if body.origin is not None else None)
+        v = svc.repo.create_vessel(
+            body.vessel_id,
+            body.name,
+            body.model,
+            model.to_dict(),
+            hash_token(token),
+            TwinRevision.initial(model).to_dict(),
+            body.origin.model_dump() if body.origin is not None else None,
+        )
     except IntegrityError as exc:
         raise FieldError(409, "vessel_id", f"vessel {body.vessel_id!r} already exists") from exc
     svc.directory.put_vessel(v)
@@ -227,10 +293,14 @@ def put_route(body: RouteIn, access: WritableVessel, svc: Svc) -> dict[str, Any]
     if points is None:  # lat/lon: into the vessel's frame
         origin = _origin(svc, vessel["vessel_id"], vessel)
         if origin is None:
-            raise FieldError(422, "waypoints_latlon", f"vessel {vessel['vessel_id']!r} has no origin: PUT "
-                                                      f"/v1/vessels/{vessel['vessel_id']}/origin first, or send waypoints in m")
+            raise FieldError(
+                422,
+                "waypoints_latlon",
+                f"vessel {vessel['vessel_id']!r} has no origin: PUT "
+                f"/v1/vessels/{vessel['vessel_id']}/origin first, or send waypoints in m",
+            )
         x, y = geodetic_to_ned([p[0] for p in body.waypoints_latlon], [p[1] for p in body.waypoints_latlon], origin)
-        points = list(zip(x.tolist(), y.tolist()))
+        points = list(zip(x.tolist(), y.tolist(), strict=True))
     try:
         route = Route(tuple(tuple(p) for p in points), tuple(body.speeds))
     except ValueError as exc:
@@ -309,8 +379,9 @@ def list_read_tokens(svc: Svc, _admin: Annotated[Principal, Depends(admin)]) -> 
 
 
 @router.delete("/v1/tokens/{token_id}", status_code=204)
-def revoke_read_token(token_id: Annotated[str, Path(pattern=r"^[0-9a-f]{32}$")], svc: Svc,
-                      _admin: Annotated[Principal, Depends(admin)]) -> Response:
+def revoke_read_token(
+    token_id: Annotated[str, Path(pattern=r"^[0-9a-f]{32}$")], svc: Svc, _admin: Annotated[Principal, Depends(admin)]
+) -> Response:
     token_hash = svc.repo.delete_read_token(token_id)
     if token_hash is None:
         raise FieldError(404, "token_id", f"no read-only token {token_id!r}")
@@ -325,13 +396,21 @@ def _batch_schema() -> dict[str, Any]:
     return schema
 
 
-@router.post("/v1/vessels/{vessel_id}/telemetry", status_code=202, response_model=IngestResponse,
-             openapi_extra={"requestBody": {"required": True,
-                                            "content": {"application/json": {"schema": _batch_schema()}}}},
-             responses={413: {"model": ErrorOut, "description": "more than 10,000 samples, or a body over the size limit"},
-                        415: {"model": ErrorOut, "description": "not application/json"},
-                        503: {"model": ErrorOut, "description": "the store could not take the batch now; nothing was "
-                                                                 "stored, send it again (after Retry-After)"}})
+@router.post(
+    "/v1/vessels/{vessel_id}/telemetry",
+    status_code=202,
+    response_model=IngestResponse,
+    openapi_extra={"requestBody": {"required": True, "content": {"application/json": {"schema": _batch_schema()}}}},
+    responses={
+        413: {"model": ErrorOut, "description": "more than 10,000 samples, or a body over the size limit"},
+        415: {"model": ErrorOut, "description": "not application/json"},
+        503: {
+            "model": ErrorOut,
+            "description": "the store could not take the batch now; nothing was "
+            "stored, send it again (after Retry-After)",
+        },
+    },
+)
 async def post_telemetry(vessel_id: VesselId, request: Request) -> Any:
     """A batch of samples, validated whole and stored durably before the 202 (idempotent on t).
     The body is parsed here rather than by the framework: this is the hot path."""
@@ -356,30 +435,36 @@ async def post_telemetry(vessel_id: VesselId, request: Request) -> Any:
                 x, y = ned_positions(batch.samples, _origin(svc, vessel_id, vessel), "samples", vessel_id)
                 result = await _store_samples(svc, vessel_id, batch.samples, x, y)
         else:
-            result = await _store_samples(svc, vessel_id, batch.samples, [s.x for s in batch.samples],
-                                          [s.y for s in batch.samples])
+            result = await _store_samples(
+                svc, vessel_id, batch.samples, [s.x for s in batch.samples], [s.y for s in batch.samples]
+            )
     except UnknownVessel as exc:
         raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} is not registered") from exc
     except FieldError:
         raise
-    except Exception as exc:  # noqa: BLE001 - a store that cannot write now: nothing acknowledged
+    except Exception as exc:
         raise store_refusal(svc, exc, "the batch") from exc
     svc.metrics.inc("asv_twin_samples_ingested_total", result.accepted)
     svc.metrics.inc("asv_twin_samples_duplicate_total", result.duplicates)
     svc.worker.notify(vessel["vessel_id"], result.last_t)
-    return JSONResponse(status_code=202, content={"accepted": result.accepted, "duplicates": result.duplicates,
-                                                  "last_t": result.last_t})
+    return JSONResponse(
+        status_code=202, content={"accepted": result.accepted, "duplicates": result.duplicates, "last_t": result.last_t}
+    )
 
 
 async def _store_samples(svc: Services, vessel_id: str, samples, x: list[float], y: list[float]):
-    rows = [(s.t, xi, yi, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r) for s, xi, yi in zip(samples, x, y)]
+    rows = [(s.t, xi, yi, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r) for s, xi, yi in zip(samples, x, y, strict=True)]
     return await asyncio.wrap_future(svc.writer.submit(vessel_id, rows))
 
 
 @router.get("/v1/vessels/{vessel_id}/telemetry", response_model=TelemetryPage)
-def get_telemetry(vessel: Vessel, svc: Svc, since: Annotated[float | None, Query(allow_inf_nan=False)] = None,
-                  until: Annotated[float | None, Query(allow_inf_nan=False)] = None,
-                  limit: Annotated[int, Query(ge=1, le=10_000)] = 1000) -> dict[str, Any]:
+def get_telemetry(
+    vessel: Vessel,
+    svc: Svc,
+    since: Annotated[float | None, Query(allow_inf_nan=False)] = None,
+    until: Annotated[float | None, Query(allow_inf_nan=False)] = None,
+    limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
+) -> dict[str, Any]:
     """Samples with ``since < t <= until``, oldest first (with lat/lon when the vessel has an
     origin); ``next_since`` continues the listing."""
     items = add_latlon(svc.repo.telemetry_page(vessel["vessel_id"], since, until, limit), origin_of(vessel))
@@ -388,12 +473,20 @@ def get_telemetry(vessel: Vessel, svc: Svc, since: Annotated[float | None, Query
 
 # --- the twin ---------------------------------------------------------------------------------
 def _twin_out(svc: Services, vessel_id: str, rev: dict[str, Any]) -> dict[str, Any]:
-    return {"vessel_id": vessel_id, "revision": rev["revision"], "updated_at": rev["updated_at"],
-            **twin_message(rev["body"], _origin(svc, vessel_id)), "worker": svc.worker.status(vessel_id)}
+    return {
+        "vessel_id": vessel_id,
+        "revision": rev["revision"],
+        "updated_at": rev["updated_at"],
+        **twin_message(rev["body"], _origin(svc, vessel_id)),
+        "worker": svc.worker.status(vessel_id),
+    }
 
 
-@router.get("/v1/vessels/{vessel_id}/twin", response_model=TwinOut,
-            responses={304: {"description": "the revision named in If-None-Match is still the latest"}})
+@router.get(
+    "/v1/vessels/{vessel_id}/twin",
+    response_model=TwinOut,
+    responses={304: {"description": "the revision named in If-None-Match is still the latest"}},
+)
 async def get_twin(vessel_id: VesselId, request: Request) -> Any:
     svc: Services = request.app.state.services
     authorize_request(request, vessel_id)
@@ -406,12 +499,18 @@ async def get_twin(vessel_id: VesselId, request: Request) -> Any:
 
 
 @router.get("/v1/vessels/{vessel_id}/twin/history", response_model=Page)
-def twin_history(vessel: Vessel, svc: Svc, since: Annotated[int | None, Query(ge=0)] = None,
-                 limit: Annotated[int, Query(ge=1, le=1000)] = 100) -> dict[str, Any]:
+def twin_history(
+    vessel: Vessel,
+    svc: Svc,
+    since: Annotated[int | None, Query(ge=0)] = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+) -> dict[str, Any]:
     """Revisions after ``since``, oldest first."""
     rows = svc.repo.revision_history(vessel["vessel_id"], since, limit)
     origin = origin_of(vessel)
-    items = [{"revision": r["revision"], "updated_at": r["updated_at"], **twin_message(r["body"], origin)} for r in rows]
+    items = [
+        {"revision": r["revision"], "updated_at": r["updated_at"], **twin_message(r["body"], origin)} for r in rows
+    ]
     return {"items": items, "next_since": items[-1]["revision"] if len(items) == limit else None}
 
 
@@ -431,22 +530,40 @@ async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query
     rev = await asyncio.to_thread(_latest, svc, vid)
     last = await asyncio.to_thread(svc.repo.latest_sample, vid)
     if last is None:
-        raise FieldError(409, "telemetry", f"vessel {vid!r} has sent no telemetry yet; a prediction starts from "
-                                           "the latest sample")
+        raise FieldError(
+            409, "telemetry", f"vessel {vid!r} has sent no telemetry yet; a prediction starts from the latest sample"
+        )
     state = [last[k] for k in ("x", "y", "psi", "u", "v", "r")]
     targets = active_ships(await asyncio.to_thread(svc.directory.targets, vid), last["t"], svc.settings.target_ttl_s)
-    job = {"vessel_id": vid, "revision": rev["body"], "state": state, "t_s": last["t"], "route": vessel["route"],
-           "horizon": horizon, "targets": targets}
+    job = {
+        "vessel_id": vid,
+        "revision": rev["body"],
+        "state": state,
+        "t_s": last["t"],
+        "route": vessel["route"],
+        "horizon": horizon,
+        "targets": targets,
+    }
     try:
         result = await asyncio.wrap_future(svc.worker.predict(job))
-    except Exception as exc:  # noqa: BLE001 - this vessel's state, not the service, is at fault
+    except Exception as exc:
         svc.metrics.inc("asv_twin_prediction_faults_total", vessel=vid)
-        raise FieldError(409, "twin", f"the twin of {vid!r} cannot predict from its current state: "
-                                      f"{type(exc).__name__}: {str(exc)[:300]}") from exc
+        raise FieldError(
+            409,
+            "twin",
+            f"the twin of {vid!r} cannot predict from its current state: {type(exc).__name__}: {str(exc)[:300]}",
+        ) from exc
     svc.metrics.inc("asv_twin_nmpc_solves_total", result.get("solves", 0))
     svc.metrics.inc("asv_twin_nmpc_solve_failures_total", result.get("solver_failures", 0))
-    return {"vessel_id": vid, "revision": rev["revision"], "horizon": horizon, "dt_s": 1.0, **result,
-            "geodetic": latlon_of_states(result["states"], origin_of(vessel)), "targets": targets}
+    return {
+        "vessel_id": vid,
+        "revision": rev["revision"],
+        "horizon": horizon,
+        "dt_s": 1.0,
+        **result,
+        "geodetic": latlon_of_states(result["states"], origin_of(vessel)),
+        "targets": targets,
+    }
 
 
 # --- AIS targets ------------------------------------------------------------------------------
@@ -460,7 +577,10 @@ async def post_targets(body: TargetsIn, access: WritableVessel, svc: Svc) -> dic
     vid = vessel["vessel_id"]
     async with _origin_lock(svc, vid):
         x, y = ned_positions(body.targets, _origin(svc, vid, vessel), "targets", vid)
-        reports = [{**t.model_dump(exclude={"lat", "lon"}), "x": xi, "y": yi} for t, xi, yi in zip(body.targets, x, y)]
+        reports = [
+            {**t.model_dump(exclude={"lat", "lon"}), "x": xi, "y": yi}
+            for t, xi, yi in zip(body.targets, x, y, strict=True)
+        ]
         try:
             accepted, stale, rows, now_t = await asyncio.to_thread(_store_targets, svc, vid, reports)
         except IntegrityError as exc:
@@ -469,8 +589,11 @@ async def post_targets(body: TargetsIn, access: WritableVessel, svc: Svc) -> dic
             raise store_refusal(svc, exc, "the targets") from exc
     svc.directory.put_targets(vid, rows)
     t_ref = now_t if now_t is not None else max(r["t"] for r in rows)
-    return {"accepted": accepted, "stale": stale,
-            "active": sum(is_active(r, t_ref, svc.settings.target_ttl_s) for r in rows)}
+    return {
+        "accepted": accepted,
+        "stale": stale,
+        "active": sum(is_active(r, t_ref, svc.settings.target_ttl_s) for r in rows),
+    }
 
 
 def _store_targets(svc: Services, vid: str, reports: list[dict[str, Any]]):
@@ -497,8 +620,11 @@ def get_targets(vessel: Vessel, svc: Svc) -> dict[str, Any]:
     now_t = _vessel_time(svc, vid)
     t_ref = now_t if now_t is not None else max((r["t"] for r in rows), default=None)
     ttl = svc.settings.target_ttl_s
-    out = [{k: r[k] for k in ("target_id", "t", "x", "y", "sog_mps", "cog_rad", "length_m", "name")}
-           | {"age_s": t_ref - r["t"], "active": is_active(r, t_ref, ttl)} for r in rows]
+    out = [
+        {k: r[k] for k in ("target_id", "t", "x", "y", "sog_mps", "cog_rad", "length_m", "name")}
+        | {"age_s": t_ref - r["t"], "active": is_active(r, t_ref, ttl)}
+        for r in rows
+    ]
     return {"vessel_id": vid, "t_s": now_t, "ttl_s": ttl, "targets": add_latlon(out, origin_of(vessel))}
 
 
@@ -537,8 +663,14 @@ async def stream(websocket: WebSocket, vessel_id: str) -> None:
             rows = await asyncio.to_thread(svc.repo.revision_history, vessel_id, since, 1000)
             origin = _origin(svc, vessel_id)
             for r in rows:
-                await websocket.send_json({"type": "twin", "revision": r["revision"], "updated_at": r["updated_at"],
-                                           **twin_message(r["body"], origin)})
+                await websocket.send_json(
+                    {
+                        "type": "twin",
+                        "revision": r["revision"],
+                        "updated_at": r["updated_at"],
+                        **twin_message(r["body"], origin),
+                    }
+                )
 
     async def send() -> None:
         while True:
@@ -554,4 +686,3 @@ async def stream(websocket: WebSocket, vessel_id: str) -> None:
         for t in tasks:
             t.cancel()
         svc.hub.unsubscribe(vessel_id, queue)
-

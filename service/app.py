@@ -9,7 +9,8 @@ import re
 import secrets
 import time
 from contextlib import asynccontextmanager
-from dataclasses import dataclass, field as dataclass_field
+from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 from pathlib import Path
 
 from fastapi import FastAPI, Request
@@ -90,17 +91,26 @@ class ObserveMiddleware:
             await self.app(scope, limited_receive, observed_send)
         except BodyTooLarge:
             if not state["started"]:
-                response = JSONResponse(status_code=413, content={
-                    "detail": f"request body over {limit} bytes", "field": "body",
-                    "message": f"body: request body too large (limit {limit} bytes)"})
+                response = JSONResponse(
+                    status_code=413,
+                    content={
+                        "detail": f"request body over {limit} bytes",
+                        "field": "body",
+                        "message": f"body: request body too large (limit {limit} bytes)",
+                    },
+                )
                 await response(scope, receive, observed_send)
         app_state = scope.get("app").state if scope.get("app") is not None else None
         services = getattr(app_state, "services", None)
         if services is not None:
             route = scope.get("route")
             m = services.metrics
-            m.inc("asv_twin_http_requests_total", method=scope["method"], route=getattr(route, "path", "unmatched"),
-                  status=str(state["status"]))
+            m.inc(
+                "asv_twin_http_requests_total",
+                method=scope["method"],
+                route=getattr(route, "path", "unmatched"),
+                status=str(state["status"]),
+            )
             m.inc("asv_twin_http_request_seconds_sum", time.perf_counter() - started)
             m.inc("asv_twin_http_request_seconds_count")
 
@@ -140,7 +150,7 @@ def name_error(e: dict) -> tuple[str, str]:
     across fields names at the start of its message."""
     msg = str(e.get("msg", ""))
     if msg.startswith("Value error, "):
-        msg = msg[len("Value error, "):]
+        msg = msg[len("Value error, ") :]
     field = format_loc(e.get("loc", ()))
     named = _NAMED_MESSAGE.match(msg) if e.get("type") == "value_error" else None
     if named and field == "body":  # a whole-body check (a batch's t order, a route's shape)
@@ -156,8 +166,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         Path(settings.data_dir).mkdir(parents=True, exist_ok=True)
-        engine = make_engine(settings.sqlalchemy_url(), settings.sqlite_synchronous, settings.sqlite_busy_timeout_s,
-                             settings.sqlite_max_bytes)
+        engine = make_engine(
+            settings.sqlalchemy_url(),
+            settings.sqlite_synchronous,
+            settings.sqlite_busy_timeout_s,
+            settings.sqlite_max_bytes,
+        )
         repo = Repository(engine)
 
         metrics = Metrics()
@@ -166,10 +180,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         directory = VesselDirectory(repo)
         writer = TelemetryWriter(repo)
         worker = TwinWorker(settings, repo, metrics, hub, rerun, directory, writer)
-        app.state.services = Services(settings, repo, directory, writer, TokenBook(_admin_token(settings), repo.token_owner),
-                                      RateLimiter(settings.rate_limit_per_s, settings.rate_limit_burst),
-                                      RateLimiter(settings.auth_failures_per_s, settings.auth_failures_burst),
-                                      metrics, hub, worker, rerun)
+        app.state.services = Services(
+            settings,
+            repo,
+            directory,
+            writer,
+            TokenBook(_admin_token(settings), repo.token_owner),
+            RateLimiter(settings.rate_limit_per_s, settings.rate_limit_burst),
+            RateLimiter(settings.auth_failures_per_s, settings.auth_failures_burst),
+            metrics,
+            hub,
+            worker,
+            rerun,
+        )
         for v in repo.list_vessels():
             if v["route"]:
                 rerun.submit(v["vessel_id"], "route", {**v["route"], "origin": v.get("origin")})
@@ -183,9 +206,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             rerun.close()
             engine.dispose()
 
-    app = FastAPI(title="asv-twin", version="1.0", lifespan=lifespan,
-                  description="Digital twin service for autonomous surface vessels: telemetry in; the live model, "
-                              "recommended NMPC weights and predicted trajectories out.")
+    app = FastAPI(
+        title="asv-twin",
+        version="1.0",
+        lifespan=lifespan,
+        description="Digital twin service for autonomous surface vessels: telemetry in; the live model, "
+        "recommended NMPC weights and predicted trajectories out.",
+    )
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError):
@@ -197,8 +224,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         message = "; ".join(f"{e['field']}: {e['msg']}" for e in errors[:5])
         if len(all_errors) > len(errors):
             message += f" (and {len(all_errors) - len(errors)} more errors)"
-        return JSONResponse(status_code=422, content={"detail": errors, "message": message,
-                                                      "field": errors[0]["field"] if errors else None})
+        return JSONResponse(
+            status_code=422,
+            content={"detail": errors, "message": message, "field": errors[0]["field"] if errors else None},
+        )
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException):
@@ -207,11 +236,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if field is None and exc.status_code in (404, 405) and request.url.path.startswith("/v1/vessels/"):
             # no route matched: a vessel id with a '/' in it, or a path that does not exist
             field = "path"
-            detail = (f"{request.method} {request.url.path[:200]!r} is not an endpoint ({exc.detail}); vessel ids "
-                      "are 1-64 of A-Z a-z 0-9 _ . - and cannot hold '/'")
+            detail = (
+                f"{request.method} {request.url.path[:200]!r} is not an endpoint ({exc.detail}); vessel ids "
+                "are 1-64 of A-Z a-z 0-9 _ . - and cannot hold '/'"
+            )
         message = f"{field}: {detail}" if field else detail
-        return JSONResponse(status_code=exc.status_code, content={"detail": detail, "message": message, "field": field},
-                            headers=getattr(exc, "headers", None))
+        return JSONResponse(
+            status_code=exc.status_code,
+            content={"detail": detail, "message": message, "field": field},
+            headers=getattr(exc, "headers", None),
+        )
 
     def openapi() -> dict:
         # the bearer token as a security scheme (not as a header parameter of each operation)
@@ -220,8 +254,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
             schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
             schema.setdefault("components", {}).setdefault("securitySchemes", {})["bearer"] = {
-                "type": "http", "scheme": "bearer",
-                "description": "the admin token, a vessel's gateway token or a read-only token"}
+                "type": "http",
+                "scheme": "bearer",
+                "description": "the admin token, a vessel's gateway token or a read-only token",
+            }
             # the telemetry body is declared by hand (its route parses the body itself): its models
             from service.schemas import TelemetryBatch
 
@@ -229,8 +265,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             schema["components"].setdefault("schemas", {}).update(batch.get("$defs", {}))
             for path, item in schema["paths"].items():
                 for op in item.values():
-                    params = [p for p in op.get("parameters", [])
-                              if not (p["in"] == "header" and p["name"].lower() == "authorization")]
+                    params = [
+                        p
+                        for p in op.get("parameters", [])
+                        if not (p["in"] == "header" and p["name"].lower() == "authorization")
+                    ]
                     if params:
                         op["parameters"] = params
                     else:

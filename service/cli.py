@@ -24,6 +24,11 @@ def serve(args: argparse.Namespace) -> int:
     if args.port:
         os.environ["ASV_TWIN_PORT"] = str(args.port)
     settings = Settings()
-    uvicorn.run("service.app:app", host=settings.host, port=settings.port, log_level=args.log_level,
-                timeout_graceful_shutdown=10)
+    uvicorn.run(
+        "service.app:app",
+        host=settings.host,
+        port=settings.port,
+        log_level=args.log_level,
+        timeout_graceful_shutdown=10,
+    )
     return 0

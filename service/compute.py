@@ -122,21 +122,46 @@ def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
     registered = VesselParams.from_dict(job["registered"]) if job.get("registered") else None
     vessel_id = job.get("vessel_id")
     drl = _drl_estimator()
-    rev = update(previous, samples[:, 0], samples[:, 1:7], samples[:, 7:9], route=route, config=cfg,
-                 drl_estimator=FailingEstimator(drl, vessel_id) if drl is not None else None,
-                 weights_advisor=_weights_advisor(), registered=registered,
-                 allow_estimation=bool(job.get("allow_estimation", True)),
-                 force_estimation=bool(job.get("force_estimation", False)))
-    out: dict[str, Any] = {"revision": None, "elapsed_s": 0.0, "solves": 0, "solver_failures": 0,
-                           "prediction": None, "prediction_error": None}
+    rev = update(
+        previous,
+        samples[:, 0],
+        samples[:, 1:7],
+        samples[:, 7:9],
+        route=route,
+        config=cfg,
+        drl_estimator=FailingEstimator(drl, vessel_id) if drl is not None else None,
+        weights_advisor=_weights_advisor(),
+        registered=registered,
+        allow_estimation=bool(job.get("allow_estimation", True)),
+        force_estimation=bool(job.get("force_estimation", False)),
+    )
+    out: dict[str, Any] = {
+        "revision": None,
+        "elapsed_s": 0.0,
+        "solves": 0,
+        "solver_failures": 0,
+        "prediction": None,
+        "prediction_error": None,
+    }
     if rev is not None:
         last = samples[-1]
-        out["revision"] = {**rev.to_dict(), "position": position_at(float(last[0]), float(last[1]), float(last[2]),
-                                                                    float(last[3]), Origin.from_dict(job.get("origin")))}
+        out["revision"] = {
+            **rev.to_dict(),
+            "position": position_at(
+                float(last[0]), float(last[1]), float(last[2]), float(last[3]), Origin.from_dict(job.get("origin"))
+            ),
+        }
         out["estimated"] = rev.last_estimation_t_s != previous.last_estimation_t_s
         try:  # the revision stands without its prediction (reported)
-            pred = _checked_prediction(vessel_id, rev, samples[-1, 1:7], float(samples[-1, 0]), route,
-                                       int(job.get("prediction_horizon", 10)), targets=job.get("targets"))
+            pred = _checked_prediction(
+                vessel_id,
+                rev,
+                samples[-1, 1:7],
+                float(samples[-1, 0]),
+                route,
+                int(job.get("prediction_horizon", 10)),
+                targets=job.get("targets"),
+            )
         except Exception as exc:  # noqa: BLE001
             out["prediction_error"] = f"{type(exc).__name__}: {exc}"[:300]
         else:
@@ -157,6 +182,13 @@ def prediction(job: dict[str, Any]) -> dict[str, Any]:
     from twin_core.twin import TwinRevision
 
     rev = TwinRevision.from_dict(job["revision"])
-    pred = _checked_prediction(job.get("vessel_id"), rev, job["state"], float(job["t_s"]), _route(job.get("route")),
-                               int(job["horizon"]), targets=job.get("targets"))
+    pred = _checked_prediction(
+        job.get("vessel_id"),
+        rev,
+        job["state"],
+        float(job["t_s"]),
+        _route(job.get("route")),
+        int(job["horizon"]),
+        targets=job.get("targets"),
+    )
     return {**pred.to_dict(), "solves": pred.solves}

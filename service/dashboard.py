@@ -37,8 +37,16 @@ from collections.abc import Sequence
 #: the colours of the vessels, in the order they appear (path, marker and plot lines); none is
 #: close to the route's amber or the predicted horizon's green
 VESSEL_COLORS: tuple[tuple[int, int, int], ...] = (
-    (30, 90, 220), (215, 40, 60), (150, 60, 200), (20, 150, 190), (120, 80, 40),
-    (220, 60, 170), (70, 70, 70), (0, 110, 100), (110, 140, 255), (170, 20, 110),
+    (30, 90, 220),
+    (215, 40, 60),
+    (150, 60, 200),
+    (20, 150, 190),
+    (120, 80, 40),
+    (220, 60, 170),
+    (70, 70, 70),
+    (0, 110, 100),
+    (110, 140, 255),
+    (170, 20, 110),
 )
 ROUTE_COLOR = (230, 180, 40)
 PREDICTION_COLOR = (40, 200, 90)
@@ -52,8 +60,9 @@ def vessel_color(index: int) -> tuple[int, int, int]:
     return VESSEL_COLORS[index % len(VESSEL_COLORS)]
 
 
-def chart_zoom(lat_range: tuple[float, float], lon_range: tuple[float, float],
-               panel: tuple[float, float] = CHART_PANEL) -> float:
+def chart_zoom(
+    lat_range: tuple[float, float], lon_range: tuple[float, float], panel: tuple[float, float] = CHART_PANEL
+) -> float:
     """The web-Mercator zoom level at which the lat/lon box fits the panel (with a margin)."""
     lon_span = max(lon_range[1] - lon_range[0], 1e-6)
 
@@ -67,9 +76,12 @@ def chart_zoom(lat_range: tuple[float, float], lon_range: tuple[float, float],
     return float(max(min(zx, zy, 19.0) - 0.5, 1.0))
 
 
-def fleet_blueprint(vessels: Sequence[str], geo: bool = False,
-                    map_bounds: tuple[float, float, float, float] | None = None,
-                    geo_box: tuple[float, float, float, float] | None = None):
+def fleet_blueprint(
+    vessels: Sequence[str],
+    geo: bool = False,
+    map_bounds: tuple[float, float, float, float] | None = None,
+    geo_box: tuple[float, float, float, float] | None = None,
+):
     """The default blueprint for a fleet of ``vessels`` (ids, in the order of their colours).
 
     ``geo``: some vessel has an origin (the ``geo/`` entities exist: a chart above the NED map).
@@ -81,11 +93,23 @@ def fleet_blueprint(vessels: Sequence[str], geo: bool = False,
 
     vessels = list(vessels)
     ned_map = rrb.Spatial2DView(
-        origin="map", name="NED map [m] (east right, north up)",
-        visual_bounds=(rrb.VisualBounds2D(x_range=map_bounds[0:2], y_range=map_bounds[2:4])
-                       if map_bounds is not None else None))
-    events = rrb.TextLogView(origin="events", name="events", columns=rrb.TextLogColumns(text_log_columns=[
-        TextLogColumn("LogLevel"), TextLogColumn("Body"), TextLogColumn("EntityPath", visible=False)]))
+        origin="map",
+        name="NED map [m] (east right, north up)",
+        visual_bounds=(
+            rrb.VisualBounds2D(x_range=map_bounds[0:2], y_range=map_bounds[2:4]) if map_bounds is not None else None
+        ),
+    )
+    events = rrb.TextLogView(
+        origin="events",
+        name="events",
+        columns=rrb.TextLogColumns(
+            text_log_columns=[
+                TextLogColumn("LogLevel"),
+                TextLogColumn("Body"),
+                TextLogColumn("EntityPath", visible=False),
+            ]
+        ),
+    )
     if geo:
         zoom = chart_zoom(geo_box[0:2], geo_box[2:4]) if geo_box is not None else None
         chart = rrb.MapView(origin="geo", name="chart (lat/lon)", zoom=zoom)
@@ -95,25 +119,41 @@ def fleet_blueprint(vessels: Sequence[str], geo: bool = False,
 
     cte = rrb.TimeSeriesView(origin="cte", name="cross-track error [m]", axis_x=_whole_timeline())
     if vessels:
-        prediction = rrb.TimeSeriesView(origin="prediction_error", name="30 s prediction error, twin model [m]",
-                                        contents=[f"+ /prediction_error/{v}/model_m" for v in vessels],
-                                        axis_x=_whole_timeline())
-        tabs = rrb.Tabs(*[rrb.Vertical(
-            rrb.TimeSeriesView(origin=f"params/{v}", name=f"{v}: parameter estimate / first value",
-                               axis_x=_whole_timeline()),
-            rrb.TimeSeriesView(origin=f"disturbance/{v}", name=f"{v}: disturbance estimate [N, N m]",
-                               axis_x=_whole_timeline()),
-            rrb.TimeSeriesView(origin=f"prediction_error/{v}", name=f"{v}: 30 s prediction error [m]",
-                               axis_x=_whole_timeline()),
-            name=v) for v in vessels], active_tab=0)
+        prediction = rrb.TimeSeriesView(
+            origin="prediction_error",
+            name="30 s prediction error, twin model [m]",
+            contents=[f"+ /prediction_error/{v}/model_m" for v in vessels],
+            axis_x=_whole_timeline(),
+        )
+        tabs = rrb.Tabs(
+            *[
+                rrb.Vertical(
+                    rrb.TimeSeriesView(
+                        origin=f"params/{v}", name=f"{v}: parameter estimate / first value", axis_x=_whole_timeline()
+                    ),
+                    rrb.TimeSeriesView(
+                        origin=f"disturbance/{v}", name=f"{v}: disturbance estimate [N, N m]", axis_x=_whole_timeline()
+                    ),
+                    rrb.TimeSeriesView(
+                        origin=f"prediction_error/{v}", name=f"{v}: 30 s prediction error [m]", axis_x=_whole_timeline()
+                    ),
+                    name=v,
+                )
+                for v in vessels
+            ],
+            active_tab=0,
+        )
         right = rrb.Vertical(cte, prediction, tabs, row_shares=[2, 2, 5])
     else:
-        prediction = rrb.TimeSeriesView(origin="prediction_error", name="30 s prediction error [m]",
-                                        axis_x=_whole_timeline())
+        prediction = rrb.TimeSeriesView(
+            origin="prediction_error", name="30 s prediction error [m]", axis_x=_whole_timeline()
+        )
         right = rrb.Vertical(cte, prediction)
-    return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[3, 2]),
-                         rrb.TimePanel(timeline="vessel_time", play_state="following", state="collapsed"),
-                         collapse_panels=True)
+    return rrb.Blueprint(
+        rrb.Horizontal(left, right, column_shares=[3, 2]),
+        rrb.TimePanel(timeline="vessel_time", play_state="following", state="collapsed"),
+        collapse_panels=True,
+    )
 
 
 def _whole_timeline():

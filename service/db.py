@@ -12,7 +12,8 @@ from twin_core.twin import TELEMETRY_FIELDS
 metadata = MetaData()
 
 vessels = Table(
-    "vessels", metadata,
+    "vessels",
+    metadata,
     Column("vessel_id", String(64), primary_key=True),
     Column("name", String(200), nullable=True),
     Column("model", String(32), nullable=False),
@@ -27,7 +28,8 @@ vessels = Table(
 #: other ships (AIS targets) per vessel, the newest report of each; positions NED about the
 #: vessel's origin, ``t`` on the vessel's telemetry clock
 targets = Table(
-    "targets", metadata,
+    "targets",
+    metadata,
     Column("vessel_id", String(64), ForeignKey("vessels.vessel_id", ondelete="CASCADE"), primary_key=True),
     Column("target_id", String(64), primary_key=True),
     Column("t", Float, nullable=False),
@@ -42,7 +44,8 @@ targets = Table(
 
 #: read-only tokens (the gateway token of a vessel is in ``vessels.token_hash``)
 read_tokens = Table(
-    "read_tokens", metadata,
+    "read_tokens",
+    metadata,
     Column("token_id", String(32), primary_key=True),
     Column("token_hash", String(64), nullable=False, unique=True, index=True),
     # the one vessel the token may read; NULL: every vessel (and /metrics)
@@ -52,7 +55,8 @@ read_tokens = Table(
 )
 
 revisions = Table(
-    "twin_revisions", metadata,
+    "twin_revisions",
+    metadata,
     Column("vessel_id", String(64), ForeignKey("vessels.vessel_id", ondelete="CASCADE"), primary_key=True),
     Column("revision", Integer, primary_key=True),
     Column("updated_at", Float, nullable=False),
@@ -61,7 +65,8 @@ revisions = Table(
 )
 
 telemetry = Table(
-    "telemetry", metadata,
+    "telemetry",
+    metadata,
     Column("vessel_id", String(64), ForeignKey("vessels.vessel_id", ondelete="CASCADE"), primary_key=True),
     Column("t", Float, primary_key=True),
     *(Column(name, Float, nullable=False) for name in TELEMETRY_FIELDS[1:]),
@@ -70,17 +75,17 @@ telemetry = Table(
 )
 
 
-
 def make_engine(url: str, synchronous: str = "FULL", busy_timeout_s: float = 5.0, max_bytes: int = 0) -> Engine:
     if url.startswith("sqlite:///"):
-        path = Path(url[len("sqlite:///"):])
+        path = Path(url[len("sqlite:///") :])
         if str(path) not in ("", ":memory:"):
             path.parent.mkdir(parents=True, exist_ok=True)
-        engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": busy_timeout_s}, pool_size=8,
-                               max_overflow=8)
+        engine = create_engine(
+            url, connect_args={"check_same_thread": False, "timeout": busy_timeout_s}, pool_size=8, max_overflow=8
+        )
 
         @event.listens_for(engine, "connect")
-        def _pragmas(dbapi_conn, _record) -> None:  # noqa: ANN001
+        def _pragmas(dbapi_conn, _record) -> None:
             cur = dbapi_conn.cursor()
             cur.execute("PRAGMA journal_mode=WAL")
             cur.execute(f"PRAGMA synchronous={synchronous}")

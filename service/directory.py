@@ -1,6 +1,6 @@
 """What the hot paths (telemetry in, twin out, the worker's passes) read without a query: the
-registered vessels, each one's latest revision and its AIS target reports. The store stays the truth; this process is its only writer and keeps
-the two in step (a miss reads the store)."""
+registered vessels, each one's latest revision and its AIS target reports. The store stays the
+truth; this process is its only writer and keeps the two in step (a miss reads the store)."""
 
 from __future__ import annotations
 

@@ -11,8 +11,9 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from service.repository import IngestResult, Repository, UnknownVessel
 
@@ -51,7 +52,7 @@ class TelemetryWriter:
             for _b, fut in group:
                 fut.set_exception(exc)
         else:
-            for (_b, fut), res in zip(group, results):
+            for (_b, fut), res in zip(group, results, strict=True):
                 if isinstance(res, Exception):
                     fut.set_exception(res)
                 else:

@@ -17,11 +17,16 @@ _HELP = {
     "asv_twin_worker_pass_seconds_sum": ("counter", "compute time of online-twin passes"),
     "asv_twin_worker_lag_seconds": ("gauge", "vessel time between the newest stored sample and the newest revision"),
     "asv_twin_worker_queue": ("gauge", "vessels waiting for or in a worker pass"),
-    "asv_twin_worker_delay_seconds": ("histogram", "wall time from a vessel's pass falling due to its revision, by "
-                                                   "kind: track (drift check, disturbance, weights) or estimate "
-                                                   "(also a new model fit)"),
-    "asv_twin_worker_estimations_deferred_total": ("counter", "due estimations put off to a later pass (the "
-                                                              "estimation slots were busy)"),
+    "asv_twin_worker_delay_seconds": (
+        "histogram",
+        "wall time from a vessel's pass falling due to its revision, by "
+        "kind: track (drift check, disturbance, weights) or estimate "
+        "(also a new model fit)",
+    ),
+    "asv_twin_worker_estimations_deferred_total": (
+        "counter",
+        "due estimations put off to a later pass (the estimation slots were busy)",
+    ),
     "asv_twin_revisions_total": ("counter", "twin revisions published"),
     "asv_twin_prediction_faults_total": ("counter", "predictions (on demand or in a pass) that failed, by vessel"),
     "asv_twin_estimator_errors_total": ("counter", "estimations in which an estimator failed (the others competed)"),

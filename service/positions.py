@@ -3,7 +3,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -15,7 +16,9 @@ def origin_of(vessel: dict[str, Any]) -> Origin | None:
     return Origin.from_dict(vessel.get("origin"))
 
 
-def ned_positions(items: Sequence[Any], origin: Origin | None, collection: str, vessel_id: str) -> tuple[list[float], list[float]]:
+def ned_positions(
+    items: Sequence[Any], origin: Origin | None, collection: str, vessel_id: str
+) -> tuple[list[float], list[float]]:
     """The (x, y) of each item (a Sample or TargetIn): its own x/y, or its lat/lon converted
     about ``origin`` (refused, naming the first such item, when the vessel has none)."""
     x = [it.x for it in items]
@@ -23,11 +26,14 @@ def ned_positions(items: Sequence[Any], origin: Origin | None, collection: str, 
     geo = [i for i, it in enumerate(items) if it.x is None]
     if geo:
         if origin is None:
-            raise FieldError(422, f"{collection}[{geo[0]}].lat",
-                             f"vessel {vessel_id!r} has no origin, so lat/lon cannot be placed in its frame: register it "
-                             f"with an origin or PUT /v1/vessels/{vessel_id}/origin first, or send x/y")
+            raise FieldError(
+                422,
+                f"{collection}[{geo[0]}].lat",
+                f"vessel {vessel_id!r} has no origin, so lat/lon cannot be placed in its frame: register it "
+                f"with an origin or PUT /v1/vessels/{vessel_id}/origin first, or send x/y",
+            )
         n, e = geodetic_to_ned([items[i].lat for i in geo], [items[i].lon for i in geo], origin)
-        for i, a, b in zip(geo, np.atleast_1d(n), np.atleast_1d(e)):
+        for i, a, b in zip(geo, np.atleast_1d(n), np.atleast_1d(e), strict=True):
             x[i], y[i] = float(a), float(b)
     return x, y
 
@@ -35,7 +41,7 @@ def ned_positions(items: Sequence[Any], origin: Origin | None, collection: str, 
 def add_latlon(rows: list[dict[str, Any]], origin: Origin | None) -> list[dict[str, Any]]:
     """Rows with x/y get lat/lon (deg) too, in place, when there is an origin."""
     if origin is not None and rows:
-        for r, (lat, lon) in zip(rows, latlon_list([[r["x"], r["y"]] for r in rows], origin)):
+        for r, (lat, lon) in zip(rows, latlon_list([[r["x"], r["y"]] for r in rows], origin), strict=True):
             r["lat"], r["lon"] = lat, lon
     return rows
 

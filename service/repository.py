@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import sqlite3
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 from sqlalchemy import bindparam, delete, func, insert, select, update
@@ -15,8 +16,10 @@ from service.db import read_tokens, revisions, targets, telemetry, vessels
 from twin_core.twin import TELEMETRY_FIELDS
 
 SAMPLE_COLUMNS = TELEMETRY_FIELDS
-_SQLITE_INSERT = (f"INSERT OR IGNORE INTO telemetry (vessel_id, {', '.join(SAMPLE_COLUMNS)}, received_at) "
-                  f"VALUES ({', '.join('?' * (len(SAMPLE_COLUMNS) + 2))})")
+_SQLITE_INSERT = (
+    f"INSERT OR IGNORE INTO telemetry (vessel_id, {', '.join(SAMPLE_COLUMNS)}, received_at) "
+    f"VALUES ({', '.join('?' * (len(SAMPLE_COLUMNS) + 2))})"
+)
 
 
 _SQLITE_WINDOW = f"SELECT {', '.join(SAMPLE_COLUMNS)} FROM telemetry WHERE vessel_id = ? AND t >= ? ORDER BY t"
@@ -58,19 +61,40 @@ class Repository:
             from sqlalchemy.dialects.postgresql import insert as dialect_insert
         else:
             raise ValueError(f"telemetry needs SQLite or PostgreSQL (INSERT ... ON CONFLICT DO NOTHING), not {dialect}")
-        return (dialect_insert(telemetry).on_conflict_do_nothing(index_elements=["vessel_id", "t"])
-                .returning(telemetry.c.t))
+        return (
+            dialect_insert(telemetry).on_conflict_do_nothing(index_elements=["vessel_id", "t"]).returning(telemetry.c.t)
+        )
 
     # --- vessels ------------------------------------------------------------------------------
-    def create_vessel(self, vessel_id: str, name: str | None, model: str, params: dict[str, float],
-                      token_hash: str, initial_revision: dict[str, Any], origin: dict[str, float] | None = None
-                      ) -> dict[str, Any]:
+    def create_vessel(
+        self,
+        vessel_id: str,
+        name: str | None,
+        model: str,
+        params: dict[str, float],
+        token_hash: str,
+        initial_revision: dict[str, Any],
+        origin: dict[str, float] | None = None,
+    ) -> dict[str, Any]:
         now = time.time()
         with self.engine.begin() as conn:
-            conn.execute(insert(vessels).values(vessel_id=vessel_id, name=name, model=model, params=params,
-                                                token_hash=token_hash, route=None, created_at=now, origin=origin))
-            conn.execute(insert(revisions).values(vessel_id=vessel_id, revision=1, updated_at=now, t_s=None,
-                                                  body=initial_revision))
+            conn.execute(
+                insert(vessels).values(
+                    vessel_id=vessel_id,
+                    name=name,
+                    model=model,
+                    params=params,
+                    token_hash=token_hash,
+                    route=None,
+                    created_at=now,
+                    origin=origin,
+                )
+            )
+            conn.execute(
+                insert(revisions).values(
+                    vessel_id=vessel_id, revision=1, updated_at=now, t_s=None, body=initial_revision
+                )
+            )
         return self.get_vessel(vessel_id)  # type: ignore[return-value]
 
     def get_vessel(self, vessel_id: str) -> dict[str, Any] | None:
@@ -96,8 +120,12 @@ class Repository:
         with self.engine.begin() as conn:
             conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(route=route))
 
-    def set_origin(self, vessel_id: str, origin: dict[str, float], move: Callable[[np.ndarray, np.ndarray],
-                   tuple[np.ndarray, np.ndarray]] | None) -> bool:
+    def set_origin(
+        self,
+        vessel_id: str,
+        origin: dict[str, float],
+        move: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None,
+    ) -> bool:
         """Set the vessel's origin. ``move`` (x, y) -> (x, y) re-expresses what is stored (telemetry,
         route, targets) in the new frame, in the same transaction; None leaves positions as they
         are. False if the vessel is gone."""
@@ -111,9 +139,12 @@ class Repository:
                     rows = conn.execute(select(key, table.c.x, table.c.y).where(table.c.vessel_id == vessel_id)).all()
                     if rows:
                         x, y = move(np.array([r[1] for r in rows], float), np.array([r[2] for r in rows], float))
-                        conn.execute(update(table).where(table.c.vessel_id == vessel_id, key == bindparam("k"))
-                                     .values(x=bindparam("nx"), y=bindparam("ny")),
-                                     [{"k": r[0], "nx": float(a), "ny": float(b)} for r, a, b in zip(rows, x, y)])
+                        conn.execute(
+                            update(table)
+                            .where(table.c.vessel_id == vessel_id, key == bindparam("k"))
+                            .values(x=bindparam("nx"), y=bindparam("ny")),
+                            [{"k": r[0], "nx": float(a), "ny": float(b)} for r, a, b in zip(rows, x, y, strict=True)],
+                        )
                 route = row[0]
                 if route:
                     wps = np.asarray(route["waypoints"], float)
@@ -129,7 +160,9 @@ class Repository:
         now = time.time()
         accepted = stale = 0
         with self.engine.begin() as conn:
-            stored = dict(conn.execute(select(targets.c.target_id, targets.c.t).where(targets.c.vessel_id == vessel_id)).all())
+            stored = dict(
+                conn.execute(select(targets.c.target_id, targets.c.t).where(targets.c.vessel_id == vessel_id)).all()
+            )
             newest: dict[str, dict[str, Any]] = {}
             for r in reports:
                 seen = newest.get(r["target_id"], {}).get("t", stored.get(r["target_id"]))
@@ -142,8 +175,11 @@ class Repository:
             for tid, r in newest.items():
                 values = {k: r[k] for k in ("t", "x", "y", "sog_mps", "cog_rad", "length_m", "name")}
                 if tid in stored:
-                    conn.execute(update(targets).where(targets.c.vessel_id == vessel_id, targets.c.target_id == tid)
-                                 .values(**values, received_at=now))
+                    conn.execute(
+                        update(targets)
+                        .where(targets.c.vessel_id == vessel_id, targets.c.target_id == tid)
+                        .values(**values, received_at=now)
+                    )
                 else:
                     conn.execute(insert(targets).values(vessel_id=vessel_id, target_id=tid, **values, received_at=now))
                 accepted += 1
@@ -151,8 +187,11 @@ class Repository:
 
     def list_targets(self, vessel_id: str) -> list[dict[str, Any]]:
         with self.engine.connect() as conn:
-            rows = conn.execute(select(targets).where(targets.c.vessel_id == vessel_id)
-                                .order_by(targets.c.target_id)).mappings().all()
+            rows = (
+                conn.execute(select(targets).where(targets.c.vessel_id == vessel_id).order_by(targets.c.target_id))
+                .mappings()
+                .all()
+            )
         return [dict(r) for r in rows]
 
     def delete_targets_before(self, vessel_id: str, t: float) -> int:
@@ -172,12 +211,21 @@ class Repository:
 
     def set_gateway_token(self, vessel_id: str, token_hash: str) -> bool:
         with self.engine.begin() as conn:
-            n = conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(token_hash=token_hash)).rowcount
+            n = conn.execute(
+                update(vessels).where(vessels.c.vessel_id == vessel_id).values(token_hash=token_hash)
+            ).rowcount
         return n > 0
 
-    def create_read_token(self, token_id: str, token_hash: str, vessel_id: str | None, label: str | None) -> dict[str, Any]:
-        row = {"token_id": token_id, "token_hash": token_hash, "vessel_id": vessel_id, "label": label,
-               "created_at": time.time()}
+    def create_read_token(
+        self, token_id: str, token_hash: str, vessel_id: str | None, label: str | None
+    ) -> dict[str, Any]:
+        row = {
+            "token_id": token_id,
+            "token_hash": token_hash,
+            "vessel_id": vessel_id,
+            "label": label,
+            "created_at": time.time(),
+        }
         with self.engine.begin() as conn:
             conn.execute(insert(read_tokens).values(**row))
         return row
@@ -196,8 +244,9 @@ class Repository:
         return h
 
     # --- telemetry ----------------------------------------------------------------------------
-    def insert_telemetry_many(self, batches: Sequence[tuple[str, Sequence[Sequence[float]]]]
-                              ) -> list[IngestResult | UnknownVessel]:
+    def insert_telemetry_many(
+        self, batches: Sequence[tuple[str, Sequence[Sequence[float]]]]
+    ) -> list[IngestResult | UnknownVessel]:
         """Rows of SAMPLE_COLUMNS per vessel, several batches in one transaction (one fsync),
         committed before this returns, each counted on its own: a (vessel, t) already stored is a
         duplicate and left as it was. A batch for a vessel that is gone fails alone (SQLite;
@@ -229,7 +278,10 @@ class Repository:
         out = []
         with self.engine.begin() as conn:
             for vessel_id, rows in batches:
-                params = [{"vessel_id": vessel_id, "received_at": now, **dict(zip(SAMPLE_COLUMNS, r))} for r in rows]
+                params = [
+                    {"vessel_id": vessel_id, "received_at": now, **dict(zip(SAMPLE_COLUMNS, r, strict=True))}
+                    for r in rows
+                ]
                 # RETURNING the rows actually inserted: executemany's rowcount is -1 on psycopg
                 accepted = len(conn.execute(self._insert_telemetry, params).all())
                 out.append(IngestResult(accepted, len(rows) - accepted, float(rows[-1][0])))
@@ -237,11 +289,14 @@ class Repository:
 
     def telemetry_stats(self, vessel_id: str) -> tuple[int, float | None]:
         with self.engine.connect() as conn:
-            n, last = conn.execute(select(func.count(), func.max(telemetry.c.t)).where(
-                telemetry.c.vessel_id == vessel_id)).one()
+            n, last = conn.execute(
+                select(func.count(), func.max(telemetry.c.t)).where(telemetry.c.vessel_id == vessel_id)
+            ).one()
         return int(n), (float(last) if last is not None else None)
 
-    def telemetry_page(self, vessel_id: str, since: float | None, until: float | None, limit: int) -> list[dict[str, float]]:
+    def telemetry_page(
+        self, vessel_id: str, since: float | None, until: float | None, limit: int
+    ) -> list[dict[str, float]]:
         q = select(*(telemetry.c[c] for c in SAMPLE_COLUMNS)).where(telemetry.c.vessel_id == vessel_id)
         if since is not None:
             q = q.where(telemetry.c.t > since)
@@ -249,14 +304,18 @@ class Repository:
             q = q.where(telemetry.c.t <= until)
         with self.engine.connect() as conn:
             rows = conn.execute(q.order_by(telemetry.c.t).limit(limit)).all()
-        return [dict(zip(SAMPLE_COLUMNS, r)) for r in rows]
+        return [dict(zip(SAMPLE_COLUMNS, r, strict=True)) for r in rows]
 
     def latest_sample(self, vessel_id: str) -> dict[str, float] | None:
-        q = (select(*(telemetry.c[c] for c in SAMPLE_COLUMNS)).where(telemetry.c.vessel_id == vessel_id)
-             .order_by(telemetry.c.t.desc()).limit(1))
+        q = (
+            select(*(telemetry.c[c] for c in SAMPLE_COLUMNS))
+            .where(telemetry.c.vessel_id == vessel_id)
+            .order_by(telemetry.c.t.desc())
+            .limit(1)
+        )
         with self.engine.connect() as conn:
             row = conn.execute(q).first()
-        return dict(zip(SAMPLE_COLUMNS, row)) if row else None
+        return dict(zip(SAMPLE_COLUMNS, row, strict=True)) if row else None
 
     def telemetry_window(self, vessel_id: str, since: float) -> np.ndarray:
         """(n, 9) array of SAMPLE_COLUMNS with t >= since, oldest first."""
@@ -269,8 +328,11 @@ class Repository:
             finally:
                 raw.close()
             return np.array(rows, dtype=float).reshape(-1, len(SAMPLE_COLUMNS))
-        q = (select(*(telemetry.c[c] for c in SAMPLE_COLUMNS))
-             .where(telemetry.c.vessel_id == vessel_id, telemetry.c.t >= since).order_by(telemetry.c.t))
+        q = (
+            select(*(telemetry.c[c] for c in SAMPLE_COLUMNS))
+            .where(telemetry.c.vessel_id == vessel_id, telemetry.c.t >= since)
+            .order_by(telemetry.c.t)
+        )
         with self.engine.connect() as conn:
             rows = conn.execute(q).all()
         return np.array(rows, dtype=float).reshape(-1, len(SAMPLE_COLUMNS))
@@ -282,13 +344,17 @@ class Repository:
         with self.engine.begin() as conn:
             if conn.execute(select(vessels.c.vessel_id).where(vessels.c.vessel_id == vessel_id)).first() is None:
                 return None
-            last = conn.execute(select(func.max(revisions.c.revision)).where(revisions.c.vessel_id == vessel_id)).scalar()
+            last = conn.execute(
+                select(func.max(revisions.c.revision)).where(revisions.c.vessel_id == vessel_id)
+            ).scalar()
             rev = int(last or 0) + 1
-            conn.execute(insert(revisions).values(vessel_id=vessel_id, revision=rev, updated_at=now, t_s=t_s, body=body))
+            conn.execute(
+                insert(revisions).values(vessel_id=vessel_id, revision=rev, updated_at=now, t_s=t_s, body=body)
+            )
         return rev, now
 
     def latest_revision(self, vessel_id: str) -> dict[str, Any] | None:
-        q = (select(revisions).where(revisions.c.vessel_id == vessel_id).order_by(revisions.c.revision.desc()).limit(1))
+        q = select(revisions).where(revisions.c.vessel_id == vessel_id).order_by(revisions.c.revision.desc()).limit(1)
         with self.engine.connect() as conn:
             row = conn.execute(q).mappings().first()
         return dict(row) if row else None

@@ -96,7 +96,9 @@ def cross_track_errors(route: Route, points_ne: np.ndarray) -> np.ndarray:
 
 
 class RerunSink:
-    def __init__(self, mode: str, data_dir: Path, metrics: Metrics, grpc_port: int = 9876, queue_size: int = 1000) -> None:
+    def __init__(
+        self, mode: str, data_dir: Path, metrics: Metrics, grpc_port: int = 9876, queue_size: int = 1000
+    ) -> None:
         self.mode = mode
         self.dir = Path(data_dir) / "rerun"
         self.metrics = metrics
@@ -141,7 +143,7 @@ class RerunSink:
             try:  # at most 5 s: a viewer that went away must not hold up shutdown
                 self._rec.flush(timeout_sec=5.0)
                 self._rec.disconnect()
-            except Exception:  # noqa: BLE001 - a viewer that went away is not our failure
+            except Exception:
                 log.exception("closing the Rerun recording")
             self._rec = None
 
@@ -149,7 +151,7 @@ class RerunSink:
     def _run(self) -> None:
         try:
             self._open()
-        except Exception:  # noqa: BLE001 - no viewer is no reason to stop the service
+        except Exception:
             log.exception("the Rerun sink %r could not start; Rerun logging is off", self.mode)
         while True:
             vessel_id, kind, payload = self._queue.get()
@@ -159,7 +161,7 @@ class RerunSink:
                 continue
             try:
                 self._handle(vessel_id, kind, payload)
-            except Exception:  # noqa: BLE001
+            except Exception:
                 log.exception("Rerun logging for vessel %s failed", vessel_id)
 
     def _open(self) -> None:
@@ -240,8 +242,11 @@ class RerunSink:
         geo = any(v.origin is not None for v in self._vessels.values())
         view_pts, geo_pts = [], []
         for v in self._vessels.values():
-            ne = np.array(v.route.waypoints) if v.route is not None else (
-                np.array([v.anchor]) if v.anchor is not None else np.zeros((0, 2)))
+            ne = (
+                np.array(v.route.waypoints)
+                if v.route is not None
+                else (np.array([v.anchor]) if v.anchor is not None else np.zeros((0, 2)))
+            )
             if len(ne):
                 view_pts.append(ned_to_view(ne) + self._offset(v))
                 if v.origin is not None:
@@ -253,13 +258,18 @@ class RerunSink:
         if geo and geo_pts:
             g = np.concatenate(geo_pts)
             geo_box = _box(g[:, 0], g[:, 1], margin=0.05, min_span=1e-3)
-        key = (vessels, geo, None if map_bounds is None else tuple(round(b) for b in map_bounds),
-               None if geo_box is None else tuple(round(b, 5) for b in geo_box))
+        key = (
+            vessels,
+            geo,
+            None if map_bounds is None else tuple(round(b) for b in map_bounds),
+            None if geo_box is None else tuple(round(b, 5) for b in geo_box),
+        )
         if key == self._blueprint_key:
             return
         self._blueprint_key = key
-        self._rec.send_blueprint(fleet_blueprint(vessels, geo, map_bounds, geo_box),
-                                 make_active=True, make_default=True)
+        self._rec.send_blueprint(
+            fleet_blueprint(vessels, geo, map_bounds, geo_box), make_active=True, make_default=True
+        )
 
     # --- logging -----------------------------------------------------------------------------------
     def _log_styles(self, v: _Vessel) -> None:
@@ -268,11 +278,15 @@ class RerunSink:
 
         rec, vid, color = self._rec, v.vessel_id, v.color
         rec.log(f"cte/{vid}", rr.SeriesLines(colors=[color], names=[vid], widths=[2.0]), static=True)
-        shades = {"model_m": color, "with_disturbance_m": [(c + 255) // 2 for c in color],
-                  "reference_m": [150, 150, 150]}
+        shades = {
+            "model_m": color,
+            "with_disturbance_m": [(c + 255) // 2 for c in color],
+            "reference_m": [150, 150, 150],
+        }
         for key, label in PREDICTION_KEYS.items():
-            style = rr.SeriesLines(colors=[shades[key]], names=[f"{vid} {label}"],
-                                   widths=[2.0 if key == "model_m" else 1.5])
+            style = rr.SeriesLines(
+                colors=[shades[key]], names=[f"{vid} {label}"], widths=[2.0 if key == "model_m" else 1.5]
+            )
             rec.log(f"prediction_error/{vid}/{key}", style, static=True)
         for axis, label in DISTURBANCE_AXES.items():
             rec.log(f"disturbance/{vid}/{axis}", rr.SeriesLines(names=[label]), static=True)
@@ -287,11 +301,19 @@ class RerunSink:
             return
         ne = np.array([t["position"] for t in targets], float).reshape(-1, 2)
         names = [str(t.get("name", "")) for t in targets]
-        rec.log(f"map/{vid}/targets", rr.Points2D(ned_to_view(ne), radii=[_ui(4.0)], colors=[TARGET_COLOR], labels=names,
-                                                  show_labels=True))
+        rec.log(
+            f"map/{vid}/targets",
+            rr.Points2D(ned_to_view(ne), radii=[_ui(4.0)], colors=[TARGET_COLOR], labels=names, show_labels=True),
+        )
         if v.origin is not None:
-            rec.log(f"geo/{vid}/targets", rr.GeoPoints(lat_lon=latlon_list(ne, v.origin) if len(ne) else np.zeros((0, 2)),
-                                                       colors=[TARGET_COLOR], radii=[_ui(4.0)]))
+            rec.log(
+                f"geo/{vid}/targets",
+                rr.GeoPoints(
+                    lat_lon=latlon_list(ne, v.origin) if len(ne) else np.zeros((0, 2)),
+                    colors=[TARGET_COLOR],
+                    radii=[_ui(4.0)],
+                ),
+            )
         v.targets_logged = bool(targets)
 
     def _log_route(self, v: _Vessel, payload: dict[str, Any]) -> None:
@@ -304,8 +326,11 @@ class RerunSink:
         rec.log(f"map/{vid}/route", rr.LineStrips2D([view], colors=[ROUTE_COLOR], radii=[_ui(1.5)]), static=True)
         rec.log(f"map/{vid}/waypoints", rr.Points2D(view, radii=[_ui(3.5)], colors=[ROUTE_COLOR]), static=True)
         if v.origin is not None:
-            rec.log(f"geo/{vid}/route", rr.GeoLineStrings(lat_lon=[latlon_list(wps, v.origin)], colors=[ROUTE_COLOR],
-                                                          radii=[_ui(1.5)]), static=True)
+            rec.log(
+                f"geo/{vid}/route",
+                rr.GeoLineStrings(lat_lon=[latlon_list(wps, v.origin)], colors=[ROUTE_COLOR], radii=[_ui(1.5)]),
+                static=True,
+            )
             v.geo_logged = True
 
     def _log_revision(self, v: _Vessel, payload: dict[str, Any]) -> None:
@@ -319,8 +344,11 @@ class RerunSink:
         trail = np.asarray(payload.get("trail") or [], float).reshape(-1, 3)
         trail = trail[np.isfinite(trail).all(axis=1)]
         if len(trail) and v.route is not None:
-            rec.send_columns(f"cte/{vid}", indexes=[rr.TimeColumn(TIMELINE, duration=trail[:, 0])],
-                             columns=rr.Scalars.columns(scalars=cross_track_errors(v.route, trail[:, 1:3])))
+            rec.send_columns(
+                f"cte/{vid}",
+                indexes=[rr.TimeColumn(TIMELINE, duration=trail[:, 0])],
+                columns=rr.Scalars.columns(scalars=cross_track_errors(v.route, trail[:, 1:3])),
+            )
         slot = (v.revisions // PATH_PAGE) % PATH_SLOTS
         if v.revisions % PATH_PAGE == 0:  # a new page starts where the last one ended
             v.page = v.page[-1:]
@@ -332,43 +360,59 @@ class RerunSink:
         if len(trail):
             rec.log(f"map/{vid}/path/{slot}", rr.LineStrips2D([ned_to_view(path)], colors=[v.color], radii=[_ui(2.0)]))
             if v.origin is not None:
-                rec.log(f"geo/{vid}/path/{slot}", rr.GeoLineStrings(lat_lon=[latlon_list(path, v.origin)],
-                                                                    colors=[v.color], radii=[_ui(2.0)]))
+                rec.log(
+                    f"geo/{vid}/path/{slot}",
+                    rr.GeoLineStrings(lat_lon=[latlon_list(path, v.origin)], colors=[v.color], radii=[_ui(2.0)]),
+                )
 
         pred = payload.get("prediction")
         states = np.asarray(pred["states"], float).reshape(-1, 6) if pred is not None else np.zeros((0, 6))
         position = states[0, :2] if len(states) else (path[-1] if len(path) else None)
         if position is not None:
             pos = ned_to_view([position])
-            rec.log(f"map/{vid}/vessel", rr.Points2D(pos, radii=[_ui(5.0)], colors=[v.color], labels=[vid],
-                                                     show_labels=True))
+            rec.log(
+                f"map/{vid}/vessel",
+                rr.Points2D(pos, radii=[_ui(5.0)], colors=[v.color], labels=[vid], show_labels=True),
+            )
         if len(states):
             psi = states[0, 2]
             bow = [[25.0 * math.sin(psi), -25.0 * math.cos(psi)]]  # 25 m along the heading, in the view frame
-            rec.log(f"map/{vid}/vessel/heading", rr.Arrows2D(origins=pos, vectors=bow, colors=[v.color], radii=[_ui(1.5)]))
-            rec.log(f"map/{vid}/prediction", rr.LineStrips2D([ned_to_view(states[:, :2])], colors=[PREDICTION_COLOR],
-                                                             radii=[_ui(2.5)], draw_order=[40.0]))  # over the marker
+            rec.log(
+                f"map/{vid}/vessel/heading", rr.Arrows2D(origins=pos, vectors=bow, colors=[v.color], radii=[_ui(1.5)])
+            )
+            rec.log(
+                f"map/{vid}/prediction",
+                rr.LineStrips2D(
+                    [ned_to_view(states[:, :2])], colors=[PREDICTION_COLOR], radii=[_ui(2.5)], draw_order=[40.0]
+                ),
+            )  # over the marker
         if v.origin is not None:
             if position is not None:
-                rec.log(f"geo/{vid}/vessel", rr.GeoPoints(lat_lon=latlon_list([position], v.origin), colors=[v.color],
-                                                          radii=[_ui(5.0)]))
+                rec.log(
+                    f"geo/{vid}/vessel",
+                    rr.GeoPoints(lat_lon=latlon_list([position], v.origin), colors=[v.color], radii=[_ui(5.0)]),
+                )
             if len(states):
-                rec.log(f"geo/{vid}/prediction", rr.GeoLineStrings(lat_lon=[latlon_list(states[:, :2], v.origin)],
-                                                                   colors=[PREDICTION_COLOR], radii=[_ui(2.5)]))
+                rec.log(
+                    f"geo/{vid}/prediction",
+                    rr.GeoLineStrings(
+                        lat_lon=[latlon_list(states[:, :2], v.origin)], colors=[PREDICTION_COLOR], radii=[_ui(2.5)]
+                    ),
+                )
             v.geo_logged = True
         self._log_targets(v, payload.get("targets") or [])
 
         params = np.array([body["params"][n] for n in PARAM_NAMES], float)
         if v.first_params is None:
             v.first_params = params
-        for name, value, ref in zip(PARAM_NAMES, params, v.first_params):
+        for name, value, ref in zip(PARAM_NAMES, params, v.first_params, strict=True):
             if ref != 0.0:
                 rec.log(f"params/{vid}/{name}", rr.Scalars(float(value / ref)))
         err = body.get("prediction_error") or {}
         for key in PREDICTION_KEYS:
             if err.get(key) is not None:
                 rec.log(f"prediction_error/{vid}/{key}", rr.Scalars(float(err[key])))
-        for axis, value in zip(DISTURBANCE_AXES, body.get("disturbance_estimate") or []):
+        for axis, value in zip(DISTURBANCE_AXES, body.get("disturbance_estimate") or [], strict=False):
             rec.log(f"disturbance/{vid}/{axis}", rr.Scalars(float(value)))
 
         event = (body.get("estimator"), bool(body.get("drift_detected")))
@@ -376,8 +420,9 @@ class RerunSink:
             if v.last_event is None:
                 text = f"{vid}: revision {payload.get('revision_number')}, model from {event[0]}"
             elif event[1] != v.last_event[1]:
-                text = (f"{vid}: revision {payload.get('revision_number')}: "
-                        + ("DRIFT detected" if event[1] else "drift cleared"))
+                text = f"{vid}: revision {payload.get('revision_number')}: " + (
+                    "DRIFT detected" if event[1] else "drift cleared"
+                )
             else:
                 text = f"{vid}: revision {payload.get('revision_number')}: new model from {event[0]}"
             rec.log(f"events/{vid}", rr.TextLog(text, level="WARN" if event[1] else "INFO"))

@@ -76,7 +76,7 @@ class Sample(BaseModel):
         return w - 2.0 * math.pi if w >= math.pi else w  # (just below -pi the modulo rounds up to +pi)
 
     @model_validator(mode="after")
-    def _position(self) -> "Sample":
+    def _position(self) -> Sample:
         _one_position(self)
         return self
 
@@ -108,18 +108,21 @@ class TelemetryBatch(BaseModel):
     samples: list[Sample] = Field(..., min_length=1)
 
     @model_validator(mode="after")
-    def _increasing(self, info: ValidationInfo) -> "TelemetryBatch":
+    def _increasing(self, info: ValidationInfo) -> TelemetryBatch:
         s = self.samples
         for i in range(1, len(s)):
             if not s[i].t > s[i - 1].t:
-                raise ValueError(f"samples[{i}].t: t must increase strictly within a batch "
-                                 f"({s[i].t} after {s[i - 1].t})")
+                raise ValueError(
+                    f"samples[{i}].t: t must increase strictly within a batch ({s[i].t} after {s[i - 1].t})"
+                )
         # the service passes max_t (its clock + the allowed skew); t increases, so the last tells
         max_t = (info.context or {}).get("max_t")
         if max_t is not None and s and s[-1].t > max_t:
             i = next(k for k in range(len(s)) if s[k].t > max_t)
-            raise ValueError(f"samples[{i}].t: {s[i].t} is in the future (the vessel clock counts from the unix "
-                             f"epoch or later, so t cannot exceed the service's unix time + the allowed skew, {max_t:.0f})")
+            raise ValueError(
+                f"samples[{i}].t: {s[i].t} is in the future (the vessel clock counts from the unix "
+                f"epoch or later, so t cannot exceed the service's unix time + the allowed skew, {max_t:.0f})"
+            )
         return self
 
 
@@ -213,14 +216,16 @@ class RouteIn(BaseModel):
     speeds: list[float] = Field(..., min_length=1, max_length=999)
 
     @model_validator(mode="after")
-    def _shape(self) -> "RouteIn":
+    def _shape(self) -> RouteIn:
         if (self.waypoints is None) == (self.waypoints_latlon is None):
             raise ValueError("waypoints: give waypoints ([x, y] m) or waypoints_latlon ([lat, lon] deg), one of them")
         points = self.waypoints if self.waypoints is not None else self.waypoints_latlon
         if len(self.speeds) != len(points) - 1:
             raise ValueError(f"speeds: need one speed per leg ({len(points) - 1}), got {len(self.speeds)}")
         for i, (a, b) in enumerate(points):
-            if self.waypoints is not None and not (math.isfinite(a) and math.isfinite(b) and max(abs(a), abs(b)) <= 1.0e7):
+            if self.waypoints is not None and not (
+                math.isfinite(a) and math.isfinite(b) and max(abs(a), abs(b)) <= 1.0e7
+            ):
                 raise ValueError(f"waypoints[{i}]: coordinates must be finite metres within 1e7")
             if self.waypoints_latlon is not None and not (abs(a) <= 90.0 and abs(b) <= 180.0):  # (NaN fails too)
                 raise ValueError(f"waypoints_latlon[{i}]: must be [lat, lon] with |lat| <= 90 and |lon| <= 180 deg")
@@ -293,10 +298,12 @@ class PredictionOut(BaseModel):
     inputs: list[list[float]]
     solver_status: str
     solver_failures: int
-    geodetic: list[list[float]] | None = Field(None, description="[lat, lon] (deg) of each state, when the "
-                                                                 "vessel has an origin")
-    targets: list[dict[str, Any]] = Field(default_factory=list, description="the AIS targets the NMPC kept "
-                                                                            "clear of, at the first t")
+    geodetic: list[list[float]] | None = Field(
+        None, description="[lat, lon] (deg) of each state, when the vessel has an origin"
+    )
+    targets: list[dict[str, Any]] = Field(
+        default_factory=list, description="the AIS targets the NMPC kept clear of, at the first t"
+    )
 
 
 class Page(BaseModel):
@@ -317,13 +324,18 @@ class TargetIn(BaseModel):
     lat: float = _bounded("lat", required=False)
     lon: float = _bounded("lon", required=False)
     sog_mps: float = Field(..., ge=0.0, le=60.0, allow_inf_nan=False, description="speed over ground, m/s")
-    cog_rad: float = Field(..., ge=-2.0 * math.pi, le=2.0 * math.pi, allow_inf_nan=False,
-                           description="course over ground, rad from north, clockwise")
+    cog_rad: float = Field(
+        ...,
+        ge=-2.0 * math.pi,
+        le=2.0 * math.pi,
+        allow_inf_nan=False,
+        description="course over ground, rad from north, clockwise",
+    )
     length_m: float = Field(10.0, gt=0.0, le=500.0, allow_inf_nan=False)
     name: str | None = Field(None, max_length=64)
 
     @model_validator(mode="after")
-    def _position(self) -> "TargetIn":
+    def _position(self) -> TargetIn:
         _one_position(self)
         return self
 

@@ -10,7 +10,8 @@ anchor, so the default 180 s drops a ship whose transmissions stopped.
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from twin_core.colav import TargetShip
 

@@ -4,10 +4,10 @@ A scheduler thread decides which vessels are due (once per ``update_interval_s``
 at a phase of its own, or when new data has stopped coming), reads each one's telemetry window
 from the store and hands it to a process pool (:func:`service.compute.twin_pass`); the costly
 estimations are budgeted (slots, a share of the time, longest-waiting first). A finished pass
-becomes the next stored revision, a stream message and a Rerun update. At most one pass per vessel is in flight, and each
-pass takes the newest window, so a vessel whose data come faster than its passes run is coalesced,
-never queued without bound. A failing pass is logged, counted and shown in the vessel's status;
-the other vessels go on.
+becomes the next stored revision, a stream message and a Rerun update. At most one pass per
+vessel is in flight, and each pass takes the newest window, so a vessel whose data come faster
+than its passes run is coalesced, never queued without bound. A failing pass is logged, counted
+and shown in the vessel's status; the other vessels go on.
 """
 
 from __future__ import annotations
@@ -64,14 +64,29 @@ class VesselWork:
         lag = None
         if self.last_t is not None:
             lag = max(self.last_t - (self.processed_t if self.processed_t is not None else self.last_t), 0.0)
-        return {"in_flight": self.in_flight, "passes": self.passes, "faults": self.faults, "last_error": self.last_error,
-                "lag_s": lag, "last_pass_s": self.last_pass_s,
-                "prediction_error": self.prediction_error, "estimations_deferred": self.deferred}
+        return {
+            "in_flight": self.in_flight,
+            "passes": self.passes,
+            "faults": self.faults,
+            "last_error": self.last_error,
+            "lag_s": lag,
+            "last_pass_s": self.last_pass_s,
+            "prediction_error": self.prediction_error,
+            "estimations_deferred": self.deferred,
+        }
 
 
 class TwinWorker:
-    def __init__(self, settings: Settings, repo: Repository, metrics: Metrics, hub: StreamHub | None,
-                 rerun: RerunSink, directory: VesselDirectory | None = None, writer: TelemetryWriter | None = None) -> None:
+    def __init__(
+        self,
+        settings: Settings,
+        repo: Repository,
+        metrics: Metrics,
+        hub: StreamHub | None,
+        rerun: RerunSink,
+        directory: VesselDirectory | None = None,
+        writer: TelemetryWriter | None = None,
+    ) -> None:
         self.settings = settings
         self.repo = repo
         self.directory = directory
@@ -105,9 +120,16 @@ class TwinWorker:
 
     def _new_pool(self, n: int) -> ProcessPoolExecutor:
         s = self.settings
-        return ProcessPoolExecutor(max_workers=n, mp_context=self._ctx, initializer=compute.init_process,
-                                   initargs=(str(s.weights_policy) if s.weights_policy else None,
-                                             str(s.model_policy) if s.model_policy else None, s.worker_nice))
+        return ProcessPoolExecutor(
+            max_workers=n,
+            mp_context=self._ctx,
+            initializer=compute.init_process,
+            initargs=(
+                str(s.weights_policy) if s.weights_policy else None,
+                str(s.model_policy) if s.model_policy else None,
+                s.worker_nice,
+            ),
+        )
 
     # --- life cycle ----------------------------------------------------------------------------
     def start(self) -> None:
@@ -216,11 +238,13 @@ class TwinWorker:
                 if now < self._next_estimation_at:
                     free = 0
                 waiting = [vid for vid, w in self._work.items() if w.deferred and not w.in_flight and vid not in due]
-                wants = sorted([vid for vid in due if self._estimation_due(vid)] + waiting,
-                               key=lambda vid: -self._work[vid].deferred)
-                granted = set(wants[:max(free, 0)])
+                wants = sorted(
+                    [vid for vid in due if self._estimation_due(vid)] + waiting,
+                    key=lambda vid: -self._work[vid].deferred,
+                )
+                granted = set(wants[: max(free, 0)])
                 # slots left over go to the other due passes: they may estimate if they find drift
-                granted |= set([vid for vid in due if vid not in wants][:max(free - len(granted), 0)])
+                granted |= set([vid for vid in due if vid not in wants][: max(free - len(granted), 0)])
                 catch_up = [vid for vid in waiting if vid in granted]
                 for vid in due + catch_up:
                     w = self._work[vid]
@@ -248,8 +272,9 @@ class TwinWorker:
         if rev is None or w.last_t is None:
             return False
         body = rev["body"]
-        return bool(body.get("drift_detected")) or estimation_due(body.get("last_estimation_t_s"), w.last_t,
-                                                                  self.settings.estimation_interval_s)
+        return bool(body.get("drift_detected")) or estimation_due(
+            body.get("last_estimation_t_s"), w.last_t, self.settings.estimation_interval_s
+        )
 
     def _start_pass(self, vessel_id: str, allow_estimation: bool = True, force_estimation: bool = False) -> None:
         vessel = self.directory.vessel(vessel_id) if self.directory else self.repo.get_vessel(vessel_id)
@@ -267,11 +292,22 @@ class TwinWorker:
             return
         s = self.settings
         reports = self.directory.targets(vessel_id) if self.directory else self.repo.list_targets(vessel_id)
-        job = {"vessel_id": vessel_id, "previous": rev["body"], "samples": samples, "route": vessel["route"], "registered": vessel["params"],
-               "config": {"window_s": s.window_s, "estimation_interval_s": s.estimation_interval_s,
-                          "validation_s": s.validation_s}, "allow_estimation": allow_estimation,
-               "force_estimation": force_estimation, "origin": vessel.get("origin"),
-               "targets": active_ships(reports, float(samples[-1, 0]), s.target_ttl_s)}
+        job = {
+            "vessel_id": vessel_id,
+            "previous": rev["body"],
+            "samples": samples,
+            "route": vessel["route"],
+            "registered": vessel["params"],
+            "config": {
+                "window_s": s.window_s,
+                "estimation_interval_s": s.estimation_interval_s,
+                "validation_s": s.validation_s,
+            },
+            "allow_estimation": allow_estimation,
+            "force_estimation": force_estimation,
+            "origin": vessel.get("origin"),
+            "targets": active_ships(reports, float(samples[-1, 0]), s.target_ttl_s),
+        }
         fut = self._submit(self._pool, compute.twin_pass, job)
         fut.add_done_callback(lambda f, vid=vessel_id: self._finished.put((vid, f)))
 
@@ -306,14 +342,17 @@ class TwinWorker:
             body = result["revision"]
             bad = non_finite(body)
             if bad:
-                raise FloatingPointError(f"the pass gave non-finite values ({', '.join(bad[:5])}); the twin keeps "
-                                         "its last revision")
+                raise FloatingPointError(
+                    f"the pass gave non-finite values ({', '.join(bad[:5])}); the twin keeps its last revision"
+                )
             if result.get("prediction_error"):
                 self.metrics.inc("asv_twin_prediction_faults_total", vessel=vessel_id)
             for name in (body.get("candidates") or {}).get("errors") or {}:
                 self.metrics.inc("asv_twin_estimator_errors_total", estimator=name)
             if self.writer is not None:
-                stored = self.writer.call(lambda: self.repo.add_revision(vessel_id, body, body.get("t_s"))).result(timeout=60)
+                stored = self.writer.call(lambda: self.repo.add_revision(vessel_id, body, body.get("t_s"))).result(
+                    timeout=60
+                )
             else:
                 stored = self.repo.add_revision(vessel_id, body, body.get("t_s"))
             self.metrics.inc("asv_twin_worker_passes_total")
@@ -324,12 +363,17 @@ class TwinWorker:
                 w = self._work.get(vessel_id)
                 if w is not None:
                     now = time.monotonic()
-                    self.metrics.observe("asv_twin_worker_delay_seconds", now - w.dispatched_at, DELAY_BUCKETS_S,
-                                         kind="estimate" if result.get("estimated") else "track")
+                    self.metrics.observe(
+                        "asv_twin_worker_delay_seconds",
+                        now - w.dispatched_at,
+                        DELAY_BUCKETS_S,
+                        kind="estimate" if result.get("estimated") else "track",
+                    )
                     if result.get("estimated"):
                         share = self.settings.estimation_share
-                        self._next_estimation_at = max(self._next_estimation_at,
-                                                       now + result["elapsed_s"] * (1.0 / share - 1.0))
+                        self._next_estimation_at = max(
+                            self._next_estimation_at, now + result["elapsed_s"] * (1.0 / share - 1.0)
+                        )
                     w.in_flight = w.estimating = False
                     w.processed_t = body.get("t_s")
                     w.passes += 1
@@ -341,21 +385,40 @@ class TwinWorker:
                 return
             revision, updated_at = stored
             if self.directory is not None:
-                self.directory.set_twin(vessel_id, {"revision": revision, "updated_at": updated_at,
-                                                    "t_s": body.get("t_s"), "body": body})
+                self.directory.set_twin(
+                    vessel_id, {"revision": revision, "updated_at": updated_at, "t_s": body.get("t_s"), "body": body}
+                )
             self.metrics.inc("asv_twin_revisions_total")
             vessel = (self.directory.vessel(vessel_id) if self.directory else None) or {}
             origin = origin_of(vessel)
             prediction = result.get("prediction")
             if self.hub is not None:
-                self.hub.publish_threadsafe(vessel_id, {"type": "twin", "revision": revision, "updated_at": updated_at,
-                                                        **twin_message(body, origin)})
+                self.hub.publish_threadsafe(
+                    vessel_id,
+                    {"type": "twin", "revision": revision, "updated_at": updated_at, **twin_message(body, origin)},
+                )
                 if prediction is not None:
-                    self.hub.publish_threadsafe(vessel_id, {"type": "prediction", "revision": revision, **prediction,
-                                                            "geodetic": latlon_of_states(prediction["states"], origin)})
-            self.rerun.submit(vessel_id, "revision", {"revision": body, "revision_number": revision,
-                                                      "prediction": prediction, "trail": result.get("trail"),
-                                                      "origin": vessel.get("origin"), "targets": result.get("targets")})
+                    self.hub.publish_threadsafe(
+                        vessel_id,
+                        {
+                            "type": "prediction",
+                            "revision": revision,
+                            **prediction,
+                            "geodetic": latlon_of_states(prediction["states"], origin),
+                        },
+                    )
+            self.rerun.submit(
+                vessel_id,
+                "revision",
+                {
+                    "revision": body,
+                    "revision_number": revision,
+                    "prediction": prediction,
+                    "trail": result.get("trail"),
+                    "origin": vessel.get("origin"),
+                    "targets": result.get("targets"),
+                },
+            )
         except Exception as exc:  # noqa: BLE001
             self._fault(vessel_id, exc)
         finally:

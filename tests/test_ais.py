@@ -23,8 +23,16 @@ def pos(mmsi: int = MMSI, kind: int = 1, **over) -> dict:
 
 
 def static5(mmsi: int = MMSI) -> dict:
-    return {"type": 5, "mmsi": mmsi, "shipname": "NORDIC STAR", "callsign": "LA1234", "to_bow": 20, "to_stern": 12,
-            "to_port": 4, "to_starboard": 5}
+    return {
+        "type": 5,
+        "mmsi": mmsi,
+        "shipname": "NORDIC STAR",
+        "callsign": "LA1234",
+        "to_bow": 20,
+        "to_stern": 12,
+        "to_port": 4,
+        "to_starboard": 5,
+    }
 
 
 def feed(tracker: AisTracker, sentences: list[str], t: float | None = 1000.0) -> None:
@@ -44,10 +52,14 @@ def test_class_a_position_report_to_service_json():
     tr = AisTracker()
     feed(tr, vdm(pos()))
     [target] = tr.take_updated()
-    assert target == {"target_id": "257000001", "t": 1000.0, "lat": pytest.approx(59.95, abs=2e-6),
-                      "lon": pytest.approx(-10.7, abs=2e-6),
-                      "sog_mps": pytest.approx(6.327667, abs=1e-6),  # 12.3 kn * 1852 / 3600
-                      "cog_rad": pytest.approx(0.795870, abs=1e-6)}  # 45.6 deg
+    assert target == {
+        "target_id": "257000001",
+        "t": 1000.0,
+        "lat": pytest.approx(59.95, abs=2e-6),
+        "lon": pytest.approx(-10.7, abs=2e-6),
+        "sog_mps": pytest.approx(6.327667, abs=1e-6),  # 12.3 kn * 1852 / 3600
+        "cog_rad": pytest.approx(0.795870, abs=1e-6),
+    }  # 45.6 deg
     assert tr.targets[MMSI].heading_deg == 44.0
     assert tr.take_updated() == []  # nothing new since
     assert tr.stats["messages"] == 1 and tr.stats["position_reports"] == 1
@@ -60,7 +72,9 @@ def test_class_b_type_18_and_long_range_27():
     out = {x["target_id"]: x for x in tr.take_updated()}
     assert out["211000002"]["cog_rad"] == pytest.approx(3 * math.pi / 2)
     assert out["211000002"]["sog_mps"] == pytest.approx(1.543333, abs=1e-6)
-    assert out["211000003"]["lat"] == pytest.approx(59.5) and out["211000003"]["sog_mps"] == pytest.approx(5.144444, abs=1e-6)
+    assert out["211000003"]["lat"] == pytest.approx(59.5) and out["211000003"]["sog_mps"] == pytest.approx(
+        5.144444, abs=1e-6
+    )
 
 
 def test_type_5_in_two_fragments_gives_name_and_length():
@@ -132,8 +146,14 @@ def test_fragments_time_out():
 
 def test_not_available_values():
     tr = AisTracker()
-    feed(tr, vdm(pos(lat=91.0)) + vdm(pos(lon=181.0)) + vdm(pos(speed=102.3)) + vdm(pos(course=360.0, speed=5.0))
-         + vdm({"type": 27, "mmsi": 5, "lat": 50.0, "lon": 3.0, "speed": 63, "course": 100}))
+    feed(
+        tr,
+        vdm(pos(lat=91.0))
+        + vdm(pos(lon=181.0))
+        + vdm(pos(speed=102.3))
+        + vdm(pos(course=360.0, speed=5.0))
+        + vdm({"type": 27, "mmsi": 5, "lat": 50.0, "lon": 3.0, "speed": 63, "course": 100}),
+    )
     assert tr.stats["not_available"] == 5 and tr.targets == {}
     # no course, (almost) no speed: at rest, course = its true heading
     feed(tr, vdm(pos(course=360.0, speed=0.1, heading=90)))
@@ -188,7 +208,12 @@ def test_bad_missing_checksum_and_garbage_counted_and_skipped():
     body, checksum = good.rsplit("*", 1)
     flipped = body[:20] + ("A" if body[20] != "A" else "B") + body[21:] + "*" + checksum
     feed(tr, [flipped, body, "!AIVDM,x,1,,A,1,0*5E", "!AIVDM,1,1,,A,w,0*51", "!AIVDM,1,1,,A,1,0*17"])
-    assert (tr.stats["bad_checksum"], tr.stats["no_checksum"], tr.stats["unparsable"], tr.stats["undecodable"]) == (1, 1, 1, 2)
+    assert (tr.stats["bad_checksum"], tr.stats["no_checksum"], tr.stats["unparsable"], tr.stats["undecodable"]) == (
+        1,
+        1,
+        1,
+        2,
+    )
     assert tr.targets == {}
     feed(tr, [good])
     assert set(tr.targets) == {MMSI}

@@ -21,20 +21,49 @@ def _run(*args, timeout=300):
 
 def test_simulate_writes_the_four_outputs(tmp_path):
     out = tmp_path / "run"
-    res = _run("simulate", "--scenario", "crossing_give_way", "--seed", "2", "--disturbances", "light", "--out", str(out))
+    res = _run(
+        "simulate", "--scenario", "crossing_give_way", "--seed", "2", "--disturbances", "light", "--out", str(out)
+    )
     assert res.returncode == 0, res.stderr
     assert "crossing_give_way seed 2 (light): goal" in res.stdout
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["termination"] == "goal" and metrics["collisions"] == 0
-    for key in ("cte_avg_m", "cte_mean_m", "cte_std_m", "cte_max_m", "heading_err_avg_deg", "surge_err_max_mps", "steps",
-                "duration_s", "goal_reached", "waypoints_reached", "waypoints_passed", "infeasible_solves",
-                "min_distance_m", "collisions", "groundings", "nmpc_solve_ms_median"):
+    for key in (
+        "cte_avg_m",
+        "cte_mean_m",
+        "cte_std_m",
+        "cte_max_m",
+        "heading_err_avg_deg",
+        "surge_err_max_mps",
+        "steps",
+        "duration_s",
+        "goal_reached",
+        "waypoints_reached",
+        "waypoints_passed",
+        "infeasible_solves",
+        "min_distance_m",
+        "collisions",
+        "groundings",
+        "nmpc_solve_ms_median",
+    ):
         assert key in metrics
     with (out / "trajectory.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == metrics["steps"]
-    assert {"t_s", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps", "tau_u_n", "tau_r_nm", "psi_des_rad", "u_des_mps",
-            "cte_m"} <= set(rows[0])
+    assert {
+        "t_s",
+        "x_m",
+        "y_m",
+        "psi_rad",
+        "u_mps",
+        "v_mps",
+        "r_radps",
+        "tau_u_n",
+        "tau_r_nm",
+        "psi_des_rad",
+        "u_des_mps",
+        "cte_m",
+    } <= set(rows[0])
     assert float(rows[1]["t_s"]) == 1.0
     png = (out / "figure.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
@@ -42,8 +71,13 @@ def test_simulate_writes_the_four_outputs(tmp_path):
     assert rrd.stat().st_size > 10_000
     rerun = shutil.which("rerun", path=str(BIN)) or shutil.which("rerun")
     if rerun:
-        verify = subprocess.run([rerun, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120,
-                                env={**os.environ, "RERUN_TELEMETRY_ENABLED": "false"})
+        verify = subprocess.run(
+            [rerun, "rrd", "verify", str(rrd)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env={**os.environ, "RERUN_TELEMETRY_ENABLED": "false"},
+        )
         assert verify.returncode == 0, verify.stderr + verify.stdout
     # the scenario that ran is saved and replays to the same result
     again = tmp_path / "again"

@@ -1,8 +1,15 @@
 import pytest
 
 from twin_core.colav import (
-    APFConfig, CircleObstacle, Encounter, ObstacleField, PolygonObstacle, TargetShip, classify_encounter,
-    segment_distance, target_slot,
+    APFConfig,
+    CircleObstacle,
+    Encounter,
+    ObstacleField,
+    PolygonObstacle,
+    TargetShip,
+    classify_encounter,
+    segment_distance,
+    target_slot,
 )
 
 
@@ -24,12 +31,12 @@ OWN = ((0.0, 0.0), 0.0, (5.0, 0.0))  # at the origin heading north at 5 m/s
 @pytest.mark.parametrize(
     "target, expected",
     [
-        (TargetShip((300.0, 300.0), (0.0, -4.0)), Encounter.CROSSING_GIVE_WAY),   # from starboard, heading west
-        (TargetShip((300.0, -300.0), (0.0, 4.0)), Encounter.CROSSING_STAND_ON),   # from port, heading east
+        (TargetShip((300.0, 300.0), (0.0, -4.0)), Encounter.CROSSING_GIVE_WAY),  # from starboard, heading west
+        (TargetShip((300.0, -300.0), (0.0, 4.0)), Encounter.CROSSING_STAND_ON),  # from port, heading east
         (TargetShip((500.0, 5.0), (-4.0, 0.0)), Encounter.HEAD_ON),
-        (TargetShip((200.0, 10.0), (2.0, 0.0)), Encounter.OVERTAKING),            # slower, same course, ahead
-        (TargetShip((-300.0, 0.0), (-4.0, 0.0)), Encounter.SAFE),                 # astern and opening
-        (TargetShip((3000.0, 0.0), (-4.0, 0.0)), Encounter.SAFE),                 # beyond range
+        (TargetShip((200.0, 10.0), (2.0, 0.0)), Encounter.OVERTAKING),  # slower, same course, ahead
+        (TargetShip((-300.0, 0.0), (-4.0, 0.0)), Encounter.SAFE),  # astern and opening
+        (TargetShip((3000.0, 0.0), (-4.0, 0.0)), Encounter.SAFE),  # beyond range
     ],
 )
 def test_colreg_classification(target, expected):

@@ -23,8 +23,15 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from benchmarks.dashboard import (HeadlessChromium, WebViewer, check_dashboard, chromium_binary,  # noqa: E402
-                                  demo_fleet, screenshot_when_rendered, serve_env)
+from benchmarks.dashboard import (  # noqa: E402 - after the sys.path insert above
+    HeadlessChromium,
+    WebViewer,
+    check_dashboard,
+    chromium_binary,
+    demo_fleet,
+    screenshot_when_rendered,
+    serve_env,
+)
 from service.dashboard import fleet_blueprint  # noqa: E402
 from service.metrics import Metrics  # noqa: E402
 from service.rerun_sink import RerunSink, cross_track_errors  # noqa: E402
@@ -46,8 +53,9 @@ def test_the_layout_has_a_chart_only_with_origins_and_a_tab_per_vessel():
     offline = _views(fleet_blueprint(["a", "b"], geo=False))
     assert [v for v in offline if v[0] == "MapView"] == []
     assert ("Spatial2DView", "/map", "NED map [m] (east right, north up)") in offline
-    with_geo = _views(fleet_blueprint(["a", "b"], geo=True, map_bounds=(0, 500, -400, 0),
-                                      geo_box=(63.4, 63.41, 10.3, 10.32)))
+    with_geo = _views(
+        fleet_blueprint(["a", "b"], geo=True, map_bounds=(0, 500, -400, 0), geo_box=(63.4, 63.41, 10.3, 10.32))
+    )
     kinds = [v[0] for v in with_geo]
     assert kinds.count("MapView") == 1 and kinds.count("Spatial2DView") == 1  # the NED map stays (offline)
     origins = {v[1] for v in with_geo}
@@ -93,13 +101,23 @@ class _Recording:
 
 
 def _revision(t: float, trail: np.ndarray, origin: dict | None, n: int) -> dict[str, Any]:
-    body = {"t_s": t, "params": {p: 1.0 + 0.01 * n for p in PARAM_NAMES}, "estimator": "nominal",
-            "prediction_error": {"model_m": 1.0, "with_disturbance_m": 0.8, "reference_m": None},
-            "disturbance_estimate": [10.0, 0.0, 1.0], "drift_detected": n >= 3}
+    body = {
+        "t_s": t,
+        "params": {p: 1.0 + 0.01 * n for p in PARAM_NAMES},
+        "estimator": "nominal",
+        "prediction_error": {"model_m": 1.0, "with_disturbance_m": 0.8, "reference_m": None},
+        "disturbance_estimate": [10.0, 0.0, 1.0],
+        "drift_detected": n >= 3,
+    }
     x, y = trail[-1, 1], trail[-1, 2]
     states = [[x + 5.0 * k, y, 0.0, 5.0, 0.0, 0.0] for k in range(11)]
-    return {"revision": body, "revision_number": n, "trail": trail.tolist(), "origin": origin,
-            "prediction": {"t": list(range(11)), "states": states}}
+    return {
+        "revision": body,
+        "revision_number": n,
+        "trail": trail.tolist(),
+        "origin": origin,
+        "prediction": {"t": list(range(11)), "states": states},
+    }
 
 
 def test_the_sink_logs_the_whole_fleet_into_one_recording(tmp_path):
@@ -120,9 +138,17 @@ def test_the_sink_logs_the_whole_fleet_into_one_recording(tmp_path):
     assert rec.blueprints == 2  # nothing about the layout changed
     paths = {p for p, _kind, _static in rec.logged}
     for vid in ("a", "b"):
-        assert {f"map/{vid}/route", f"map/{vid}/path/0", f"map/{vid}/vessel", f"map/{vid}/prediction",
-                f"cte/{vid}", f"params/{vid}/d_l_u", f"prediction_error/{vid}/model_m", f"disturbance/{vid}/x_n",
-                f"events/{vid}"} <= paths, vid
+        assert {
+            f"map/{vid}/route",
+            f"map/{vid}/path/0",
+            f"map/{vid}/vessel",
+            f"map/{vid}/prediction",
+            f"cte/{vid}",
+            f"params/{vid}/d_l_u",
+            f"prediction_error/{vid}/model_m",
+            f"disturbance/{vid}/x_n",
+            f"events/{vid}",
+        } <= paths, vid
     assert {"geo/a/route", "geo/a/path/0", "geo/a/vessel", "geo/a/prediction"} <= paths
     assert not any(p.startswith("geo/b") for p in paths)
     # AIS targets on both maps while there are any, then emptied; "b" never had one
@@ -163,8 +189,10 @@ def _chromium_or_skip() -> str:
     if binary is not None:
         return binary
     required = [k for k in ("CI", "ASV_TWIN_REQUIRE_BROWSER") if os.environ.get(k, "").lower() in ("1", "true", "yes")]
-    message = ("no Chromium for the dashboard's browser test: apt-get install -y chromium "
-               "(or set ASV_TWIN_CHROMIUM to a Chromium/Chrome binary)")
+    message = (
+        "no Chromium for the dashboard's browser test: apt-get install -y chromium "
+        "(or set ASV_TWIN_CHROMIUM to a Chromium/Chrome binary)"
+    )
     if required:
         pytest.fail(f"{message}; it is required here ({', '.join(required)} is set)")
     pytest.skip(message)
@@ -196,7 +224,8 @@ def test_the_web_viewer_draws_the_fleet_from_a_running_service(tmp_path):
         with HeadlessChromium(binary) as chromium:
             with WebViewer(f"rerun+http://127.0.0.1:{free_port()}/proxy") as empty:  # a server nobody serves
                 empty_png, empty_check, _ = screenshot_when_rendered(
-                    chromium, empty.url, len(vessels), timeout_s=60, accept=lambda c: c.distinct_colors >= 200)
+                    chromium, empty.url, len(vessels), timeout_s=60, accept=lambda c: c.distinct_colors >= 200
+                )
                 time.sleep(3.0)
                 empty_check = check_dashboard(chromium.screenshot(), len(vessels))
             (tmp_path / "empty.png").write_bytes(empty_png)

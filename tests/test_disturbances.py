@@ -4,7 +4,12 @@ import numpy as np
 import pytest
 
 from twin_core.disturbances import (
-    CurrentConfig, Disturbance, DisturbanceConfig, GaussMarkov, WindConfig, wind_force_body,
+    CurrentConfig,
+    Disturbance,
+    DisturbanceConfig,
+    GaussMarkov,
+    WindConfig,
+    wind_force_body,
 )
 from twin_core.vessel import VesselParams, step
 
@@ -64,8 +69,9 @@ def test_wind_force_directions():
 
 def test_current_enters_through_relative_velocity():
     """With no thrust, a vessel in a current ends up drifting with it (damping acts on nu - nu_c)."""
-    cfg = DisturbanceConfig(current=CurrentConfig(speed_mps=0.8, direction_to_rad=math.pi / 2, direction_sigma_rad=0.0),
-                            name="current")
+    cfg = DisturbanceConfig(
+        current=CurrentConfig(speed_mps=0.8, direction_to_rad=math.pi / 2, direction_sigma_rad=0.0), name="current"
+    )
     dist = Disturbance(cfg, 0)
     params = VesselParams.telemetron()
     x = np.zeros(6)
@@ -85,6 +91,6 @@ def test_current_enters_through_relative_velocity():
 def test_light_disturbance_magnitudes_are_moderate():
     dist = Disturbance(DisturbanceConfig.preset("light"), 3)
     forces = np.array([dist.tau_d(float(t), [0, 0, 0.0, 4.0, 0, 0]) for t in range(600)])
-    assert np.abs(forces[:, 0]).max() < 2000.0   # a fraction of the 13.1 kN thrust
-    assert np.abs(forces[:, 2]).max() < 1500.0   # below the 2.58 kN m yaw authority
-    assert np.std(forces[:, 1]) > 1.0            # and not constant: waves and gusts vary
+    assert np.abs(forces[:, 0]).max() < 2000.0  # a fraction of the 13.1 kN thrust
+    assert np.abs(forces[:, 2]).max() < 1500.0  # below the 2.58 kN m yaw authority
+    assert np.std(forces[:, 1]) > 1.0  # and not constant: waves and gusts vary

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import os
 import signal
-import sqlite3
 import socket
+import sqlite3
 import subprocess
 import sys
 import threading
@@ -21,8 +21,12 @@ import pytest
 from clients.local_service import LocalService, free_port
 from clients.synthetic_track import Track
 
-FAST = {"ASV_TWIN_UPDATE_INTERVAL_S": "5", "ASV_TWIN_ESTIMATION_INTERVAL_S": "30", "ASV_TWIN_MIN_PASS_GAP_S": "0.2",
-        "ASV_TWIN_RATE_LIMIT_PER_S": "0"}
+FAST = {
+    "ASV_TWIN_UPDATE_INTERVAL_S": "5",
+    "ASV_TWIN_ESTIMATION_INTERVAL_S": "30",
+    "ASV_TWIN_MIN_PASS_GAP_S": "0.2",
+    "ASV_TWIN_RATE_LIMIT_PER_S": "0",
+}
 
 
 def head(token: str) -> dict[str, str]:
@@ -36,8 +40,12 @@ def register(svc: LocalService, vessel_id: str, **extra) -> str:
 
 
 def post(svc: LocalService, vessel_id: str, token: str, body: bytes, timeout: float = 30.0) -> httpx.Response:
-    return httpx.post(f"{svc.url}/v1/vessels/{vessel_id}/telemetry", content=body, timeout=timeout,
-                      headers={**head(token), "Content-Type": "application/json"})
+    return httpx.post(
+        f"{svc.url}/v1/vessels/{vessel_id}/telemetry",
+        content=body,
+        timeout=timeout,
+        headers={**head(token), "Content-Type": "application/json"},
+    )
 
 
 def stored_t(svc: LocalService, vessel_id: str) -> list[float]:
@@ -59,8 +67,12 @@ def twin(svc: LocalService, vessel_id: str) -> dict:
 
 
 def history(svc: LocalService, vessel_id: str) -> list[dict]:
-    r = httpx.get(f"{svc.url}/v1/vessels/{vessel_id}/twin/history", params={"limit": 1000},
-                  headers=head(svc.admin_token), timeout=30.0)
+    r = httpx.get(
+        f"{svc.url}/v1/vessels/{vessel_id}/twin/history",
+        params={"limit": 1000},
+        headers=head(svc.admin_token),
+        timeout=30.0,
+    )
     return r.json()["items"]
 
 
@@ -126,8 +138,11 @@ def test_kill_9_during_heavy_ingestion_loses_nothing_acknowledged(tmp_path):
                 k0 = tracks[v].k
                 body = tracks[v].next_body(200)
                 try:
-                    r = c.post(f"{svc.url}/v1/vessels/{v}/telemetry", content=body,
-                               headers={**head(tokens[v]), "Content-Type": "application/json"})
+                    r = c.post(
+                        f"{svc.url}/v1/vessels/{v}/telemetry",
+                        content=body,
+                        headers={**head(tokens[v]), "Content-Type": "application/json"},
+                    )
                 except httpx.TransportError:
                     return  # the service is gone: this batch was not acknowledged
                 if r.status_code == 202:
@@ -188,12 +203,17 @@ def test_locked_database_gives_503_then_recovers(tmp_path):
             # so do the other writes of a gateway: a 503 naming the store, never a 500
             headers = {"Authorization": f"Bearer {token}"}
             for method, path, json_body in (
-                    ("PUT", "origin", {"lat": 63.4, "lon": 10.4}),
-                    ("PUT", "route", {"waypoints": [[0, 0], [100, 0]], "speeds": [2.0]}),
-                    ("POST", "targets", {"targets": [{"target_id": "1", "t": 1.0, "x": 0.0, "y": 0.0, "sog_mps": 0.0,
-                                                      "cog_rad": 0.0}]})):
-                w = httpx.request(method, f"{svc.url}/v1/vessels/lock-1/{path}", json=json_body, headers=headers,
-                                  timeout=30.0)
+                ("PUT", "origin", {"lat": 63.4, "lon": 10.4}),
+                ("PUT", "route", {"waypoints": [[0, 0], [100, 0]], "speeds": [2.0]}),
+                (
+                    "POST",
+                    "targets",
+                    {"targets": [{"target_id": "1", "t": 1.0, "x": 0.0, "y": 0.0, "sog_mps": 0.0, "cog_rad": 0.0}]},
+                ),
+            ):
+                w = httpx.request(
+                    method, f"{svc.url}/v1/vessels/lock-1/{path}", json=json_body, headers=headers, timeout=30.0
+                )
                 assert w.status_code == 503 and w.json()["field"] == "store", (path, w.text)
                 assert "locked" in w.json()["message"] and w.headers["retry-after"] == "1"
             # reads go on: the twin from memory, the telemetry from the WAL snapshot
@@ -268,9 +288,13 @@ def test_model_nan_estimator_and_nmpc_faults_stay_with_their_vessel(tmp_path):
     with LocalService(tmp_path / "svc", env=env) as svc:
         route = {"waypoints": [[0.0, 0.0], [0.0, -5000.0]], "speeds": [5.0]}
         tokens = {}
-        for v, extra in (("f-ok", {}), ("f-est", {}), ("f-nmpc", {}),
-                         # a model that blows up: surge time constant m11 / d_l_u = 10 ns
-                         ("f-nan", {"params": {"m11": 1e-3, "d_l_u": 1e5}})):
+        for v, extra in (
+            ("f-ok", {}),
+            ("f-est", {}),
+            ("f-nmpc", {}),
+            # a model that blows up: surge time constant m11 / d_l_u = 10 ns
+            ("f-nan", {"params": {"m11": 1e-3, "d_l_u": 1e5}}),
+        ):
             tokens[v] = register(svc, v, **extra)
             assert httpx.put(f"{svc.url}/v1/vessels/{v}/route", json=route, headers=head(tokens[v])).status_code == 200
         tracks = {v: Track(seed=i + 2) for i, v in enumerate(tokens)}
@@ -285,16 +309,24 @@ def test_model_nan_estimator_and_nmpc_faults_stay_with_their_vessel(tmp_path):
         ok, est, nmpc = twin(svc, "f-ok"), twin(svc, "f-est"), twin(svc, "f-nmpc")
         assert ok["worker"]["faults"] == 0 and ok["estimator_errors"] == {}
         # the estimator's failure is reported; the least-squares estimators still competed
-        assert any("injected fault: estimator" in (r["estimator_errors"] or {}).get("drl", "") for r in history(svc, "f-est"))
+        assert any(
+            "injected fault: estimator" in (r["estimator_errors"] or {}).get("drl", "") for r in history(svc, "f-est")
+        )
         assert est["worker"]["faults"] == 0 and est["revision"] > 1
         # the NMPC's: passes publish without a prediction, requests get a 409
         assert nmpc["revision"] > 1 and "injected fault: nmpc" in nmpc["worker"]["prediction_error"]
         r = httpx.get(f"{svc.url}/v1/vessels/f-nmpc/prediction", headers=head(tokens["f-nmpc"]), timeout=60)
         assert r.status_code == 409 and r.json()["field"] == "twin" and "nmpc" in r.json()["message"]
-        assert httpx.get(f"{svc.url}/v1/vessels/f-ok/prediction", headers=head(tokens["f-ok"]), timeout=60).status_code == 200
+        assert (
+            httpx.get(f"{svc.url}/v1/vessels/f-ok/prediction", headers=head(tokens["f-ok"]), timeout=60).status_code
+            == 200
+        )
         # the model that blows up: no non-finite revision is stored or served; it is reported
-        wait_for(lambda: twin(svc, "f-nan")["worker"]["faults"] >= 1 or twin(svc, "f-nan")["revision"] > 1, 60,
-                 "the blown-up model's pass is refused or replaced")
+        wait_for(
+            lambda: twin(svc, "f-nan")["worker"]["faults"] >= 1 or twin(svc, "f-nan")["revision"] > 1,
+            60,
+            "the blown-up model's pass is refused or replaced",
+        )
         nan = twin(svc, "f-nan")
         assert nan["worker"]["faults"] >= 1 or nan["estimator"] != "nominal"
         if nan["worker"]["faults"]:
@@ -341,8 +373,12 @@ def _raw_websocket(url: str, path: str) -> socket.socket:
     s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1024)
     s.connect((host, int(port)))
     key = base64.b64encode(os.urandom(16)).decode()
-    s.sendall((f"GET {path} HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+    s.sendall(
+        (
+            f"GET {path} HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n"
+        ).encode()
+    )
     reply = b""
     while b"\r\n\r\n" not in reply:
         reply += s.recv(1)
@@ -374,10 +410,17 @@ def test_slow_and_vanished_stream_clients_never_block_ingestion(tmp_path):
 
 def test_a_rerun_viewer_that_goes_away_blocks_nothing(tmp_path):
     port = free_port()
-    viewer = subprocess.Popen([sys.executable, "-c", (
-        "import time, rerun as rr\n"
-        f"rr.init('viewer-stand-in'); rr.serve_grpc(grpc_port={port}, server_memory_limit='10MB')\n"
-        "time.sleep(600)\n")])
+    viewer = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            (
+                "import time, rerun as rr\n"
+                f"rr.init('viewer-stand-in'); rr.serve_grpc(grpc_port={port}, server_memory_limit='10MB')\n"
+                "time.sleep(600)\n"
+            ),
+        ]
+    )
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:

@@ -57,16 +57,17 @@ def test_reexpress_keeps_the_point_on_the_water():
 
 @pytest.mark.parametrize("lat, lon", [(90.5, 0.0), (-91.0, 0.0), (0.0, 180.01), (math.nan, 0.0), (0.0, math.inf)])
 def test_origin_outside_the_earth_is_refused(lat, lon):
-    with pytest.raises(ValueError, match="lat|lon"):
+    with pytest.raises(ValueError, match=r"lat|lon"):
         Origin(lat, lon)
 
 
 # --- the service --------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def service(tmp_path_factory):
-    svc = LocalService(tmp_path_factory.mktemp("geo"), env={"ASV_TWIN_UPDATE_INTERVAL_S": "1",
-                                                            "ASV_TWIN_TARGET_TTL_S": "60",
-                                                            "ASV_TWIN_RATE_LIMIT_PER_S": "0"}).start()
+    svc = LocalService(
+        tmp_path_factory.mktemp("geo"),
+        env={"ASV_TWIN_UPDATE_INTERVAL_S": "1", "ASV_TWIN_TARGET_TTL_S": "60", "ASV_TWIN_RATE_LIMIT_PER_S": "0"},
+    ).start()
     yield svc
     svc.stop()
 
@@ -112,17 +113,19 @@ def test_lat_lon_in_and_out(service, admin):
     assert gw.post_telemetry("geo-1", sent)["accepted"] == 40
     items = gw.get_telemetry("geo-1", limit=100)["items"]
     assert len(items) == 40
-    for k, (s, item) in enumerate(zip(sent, items)):
+    for k, (s, item) in enumerate(zip(sent, items, strict=True)):
         assert item["x"] == pytest.approx(5.0 * k, abs=1e-6) and item["y"] == pytest.approx(0.0, abs=1e-6)
         assert item["lat"] == pytest.approx(s["lat"], abs=1e-10) and item["lon"] == pytest.approx(s["lon"], abs=1e-10)
     # the twin's position and the prediction, in lat/lon too
     twin = wait_for(lambda: (lambda tw: tw if tw["t_s"] == sent[-1]["t"] else None)(gw.get_twin("geo-1")))
     pos = twin["position"]
     assert pos["t"] == sent[-1]["t"] and pos["x"] == pytest.approx(195.0, abs=1e-6)
-    assert pos["lat"] == pytest.approx(sent[-1]["lat"], abs=1e-10) and pos["lon"] == pytest.approx(sent[-1]["lon"], abs=1e-10)
+    assert pos["lat"] == pytest.approx(sent[-1]["lat"], abs=1e-10) and pos["lon"] == pytest.approx(
+        sent[-1]["lon"], abs=1e-10
+    )
     pred = gw.get_prediction("geo-1", horizon=10)
     assert len(pred["geodetic"]) == len(pred["states"]) == 11
-    for (lat, lon), state in zip(pred["geodetic"], pred["states"]):
+    for (lat, lon), state in zip(pred["geodetic"], pred["states"], strict=True):
         n, e = geodetic_to_ned(lat, lon, TRONDHEIM)
         assert float(n) == pytest.approx(state[0], abs=1e-6) and float(e) == pytest.approx(state[1], abs=1e-6)
     assert pred["geodetic"][-1][0] > pred["geodetic"][0][0]  # heading north
@@ -136,6 +139,7 @@ def test_stream_positions_carry_lat_lon(service, admin):
     url = service.url.replace("http://", "ws://") + f"/v1/vessels/geo-ws/stream?token={created['gateway_token']}"
     got: dict[str, dict] = {}
     with connect(url, open_timeout=10) as ws:
+
         def listen() -> None:
             try:
                 while len(got) < 2:
@@ -158,7 +162,11 @@ def test_lat_lon_needs_an_origin_and_an_origin_can_be_set_later(service, admin):
     gw = admin.with_token(created["gateway_token"])
     with pytest.raises(ServiceError) as exc:
         gw.post_telemetry("geo-2", straight_samples(3, TRONDHEIM))
-    assert exc.value.status == 422 and exc.value.message.startswith("samples[0].lat: ") and "no origin" in exc.value.message
+    assert (
+        exc.value.status == 422
+        and exc.value.message.startswith("samples[0].lat: ")
+        and "no origin" in exc.value.message
+    )
     assert gw.get_vessel("geo-2")["telemetry_count"] == 0
     # x/y first, then an origin: x/y stay, lat/lon appear
     gw.post_telemetry("geo-2", straight_samples(5, None))
@@ -179,8 +187,9 @@ def test_moving_the_origin_keeps_every_stored_point_on_the_water(service, admin)
     gw = admin.with_token(created["gateway_token"])
     gw.post_telemetry("geo-3", straight_samples(20, TRONDHEIM))
     gw.put_route("geo-3", [(0.0, 0.0), (2000.0, 500.0)], [5.0])
-    gw.post_targets("geo-3", [{"target_id": "257000003", "t": 1010.0, "x": 300.0, "y": 40.0, "sog_mps": 2.0,
-                               "cog_rad": math.pi}])
+    gw.post_targets(
+        "geo-3", [{"target_id": "257000003", "t": 1010.0, "x": 300.0, "y": 40.0, "sog_mps": 2.0, "cog_rad": math.pi}]
+    )
     before = gw.get_telemetry("geo-3")["items"]
     target_before = gw.get_targets("geo-3")["targets"][0]
     twin_before = wait_for(lambda: (lambda tw: tw if tw["t_s"] == before[-1]["t"] else None)(gw.get_twin("geo-3")))
@@ -188,7 +197,7 @@ def test_moving_the_origin_keeps_every_stored_point_on_the_water(service, admin)
     moved = gw.set_origin("geo-3", new.lat_deg, new.lon_deg)
     assert moved["origin"] == {"lat": 63.44, "lon": 10.40}
     after = gw.get_telemetry("geo-3")["items"]
-    for a, b in zip(before, after):
+    for a, b in zip(before, after, strict=True):
         assert b["lat"] == pytest.approx(a["lat"], abs=1e-10) and b["lon"] == pytest.approx(a["lon"], abs=1e-10)
         assert b["x"] == pytest.approx(a["x"] - 1114.7, abs=1.0)  # 0.01 deg of latitude further north
     x, y = reexpress(np.array([2000.0]), np.array([500.0]), TRONDHEIM, new)
@@ -197,7 +206,9 @@ def test_moving_the_origin_keeps_every_stored_point_on_the_water(service, admin)
     pos_before, pos_after = twin_before["position"], gw.get_twin("geo-3")["position"]
     assert pos_after["lat"] == pytest.approx(pos_before["lat"], abs=1e-10)
     assert pos_after["lon"] == pytest.approx(pos_before["lon"], abs=1e-10)
-    assert pos_after["x"] == pytest.approx(after[-1]["x"], abs=1e-6) and pos_after["y"] == pytest.approx(after[-1]["y"], abs=1e-6)
+    assert pos_after["x"] == pytest.approx(after[-1]["x"], abs=1e-6) and pos_after["y"] == pytest.approx(
+        after[-1]["y"], abs=1e-6
+    )
     target_after = gw.get_targets("geo-3")["targets"][0]
     assert target_after["lat"] == pytest.approx(target_before["lat"], abs=1e-10)
     assert target_after["x"] == pytest.approx(target_before["x"] - 1114.7, abs=1.0)
@@ -206,8 +217,12 @@ def test_moving_the_origin_keeps_every_stored_point_on_the_water(service, admin)
 def test_origin_refusals(service, admin):
     created = admin.register("geo-4")
     gw = admin.with_token(created["gateway_token"])
-    for body, field in (({"lat": 95.0, "lon": 0.0}, "lat"), ({"lat": 0.0}, "lon"), ({"lat": 0.0, "lon": "10"}, "lon"),
-                        ({"lat": 0.0, "lon": 0.0, "h": 1.0}, "h")):
+    for body, field in (
+        ({"lat": 95.0, "lon": 0.0}, "lat"),
+        ({"lat": 0.0}, "lon"),
+        ({"lat": 0.0, "lon": "10"}, "lon"),
+        ({"lat": 0.0, "lon": 0.0, "h": 1.0}, "h"),
+    ):
         r = gw._http.put("/v1/vessels/geo-4/origin", json=body)
         assert r.status_code == 422 and r.json()["field"] == field, r.text
     with pytest.raises(ServiceError) as exc:
@@ -228,19 +243,33 @@ def test_targets_newest_report_expiry_and_refusals(service, admin):
     gw = admin.with_token(created["gateway_token"])
     gw.post_telemetry("ais-1", straight_samples(10, TRONDHEIM))  # vessel time 1000..1009
     lat, lon = ned_to_geodetic(400.0, 100.0, TRONDHEIM)
-    ack = gw.post_targets("ais-1", [
-        {"target_id": "257000001", "t": 1008.0, "lat": float(lat), "lon": float(lon), "sog_mps": 3.0, "cog_rad": math.pi / 2,
-         "length_m": 25.0, "name": "FERRY"},
-        {"target_id": "257000002", "t": 1005.0, "x": -200.0, "y": 0.0, "sog_mps": 0.0, "cog_rad": 0.0},
-        {"target_id": "257000002", "t": 1004.0, "x": -210.0, "y": 0.0, "sog_mps": 0.0, "cog_rad": 0.0},  # older
-    ])
+    ack = gw.post_targets(
+        "ais-1",
+        [
+            {
+                "target_id": "257000001",
+                "t": 1008.0,
+                "lat": float(lat),
+                "lon": float(lon),
+                "sog_mps": 3.0,
+                "cog_rad": math.pi / 2,
+                "length_m": 25.0,
+                "name": "FERRY",
+            },
+            {"target_id": "257000002", "t": 1005.0, "x": -200.0, "y": 0.0, "sog_mps": 0.0, "cog_rad": 0.0},
+            {"target_id": "257000002", "t": 1004.0, "x": -210.0, "y": 0.0, "sog_mps": 0.0, "cog_rad": 0.0},  # older
+        ],
+    )
     assert ack == {"accepted": 2, "stale": 1, "active": 2}
-    assert gw.post_targets("ais-1", [{"target_id": "257000001", "t": 1008.0, "x": 0.0, "y": 0.0, "sog_mps": 0.0,
-                                      "cog_rad": 0.0}]) == {"accepted": 0, "stale": 1, "active": 2}
+    assert gw.post_targets(
+        "ais-1", [{"target_id": "257000001", "t": 1008.0, "x": 0.0, "y": 0.0, "sog_mps": 0.0, "cog_rad": 0.0}]
+    ) == {"accepted": 0, "stale": 1, "active": 2}
     listed = {t["target_id"]: t for t in gw.get_targets("ais-1")["targets"]}
     ferry = listed["257000001"]
     assert (ferry["x"], ferry["y"]) == pytest.approx((400.0, 100.0), abs=1e-6)
-    assert ferry["lat"] == pytest.approx(float(lat), abs=1e-10) and ferry["name"] == "FERRY" and ferry["length_m"] == 25.0
+    assert (
+        ferry["lat"] == pytest.approx(float(lat), abs=1e-10) and ferry["name"] == "FERRY" and ferry["length_m"] == 25.0
+    )
     assert ferry["age_s"] == pytest.approx(1.0) and ferry["active"]
     assert listed["257000002"]["x"] == -200.0 and listed["257000002"]["length_m"] == 10.0
     # in the prediction: moved at its course and speed to the first t (1 s east at 3 m/s)
@@ -254,13 +283,20 @@ def test_targets_newest_report_expiry_and_refusals(service, admin):
     assert listed["257000001"]["active"] and not listed["257000002"]["active"]
     assert [s["name"] for s in gw.get_prediction("ais-1", horizon=2)["targets"]] == ["257000001"]
     # a report posted after a while forgets those older than the TTL
-    gw.post_targets("ais-1", [{"target_id": "257000009", "t": 1065.0, "x": 0.0, "y": 900.0, "sog_mps": 1.0, "cog_rad": 0.0}])
+    gw.post_targets(
+        "ais-1", [{"target_id": "257000009", "t": 1065.0, "x": 0.0, "y": 900.0, "sog_mps": 1.0, "cog_rad": 0.0}]
+    )
     assert sorted(t["target_id"] for t in gw.get_targets("ais-1")["targets"]) == ["257000001", "257000009"]
 
-    for bad, field in (({"sog_mps": -1.0}, "targets[0].sog_mps"), ({"cog_rad": 7.0}, "targets[0].cog_rad"),
-                       ({"target_id": "a/b"}, "targets[0].target_id"), ({"x": 1e8}, "targets[0].x"),
-                       ({"lat": 1.0}, "targets[0].lat"), ({"length_m": 0.0}, "targets[0].length_m"),
-                       ({"speed": 1.0}, "targets[0].speed")):
+    for bad, field in (
+        ({"sog_mps": -1.0}, "targets[0].sog_mps"),
+        ({"cog_rad": 7.0}, "targets[0].cog_rad"),
+        ({"target_id": "a/b"}, "targets[0].target_id"),
+        ({"x": 1e8}, "targets[0].x"),
+        ({"lat": 1.0}, "targets[0].lat"),
+        ({"length_m": 0.0}, "targets[0].length_m"),
+        ({"speed": 1.0}, "targets[0].speed"),
+    ):
         report = {"target_id": "1", "t": 1.0, "x": 0.0, "y": 0.0, "sog_mps": 1.0, "cog_rad": 0.0, **bad}
         r = gw._http.post("/v1/vessels/ais-1/targets", json={"targets": [report]})
         assert r.status_code == 422 and r.json()["field"] == field, (bad, r.text)
@@ -268,12 +304,14 @@ def test_targets_newest_report_expiry_and_refusals(service, admin):
     assert r.status_code == 422 and r.json()["field"] == "targets"
     no_origin = admin.register("ais-2")
     r = admin.with_token(no_origin["gateway_token"])._http.post(
-        "/v1/vessels/ais-2/targets", json={"targets": [{"target_id": "1", "t": 1.0, "lat": 63.0, "lon": 10.0,
-                                                         "sog_mps": 1.0, "cog_rad": 0.0}]})
+        "/v1/vessels/ais-2/targets",
+        json={"targets": [{"target_id": "1", "t": 1.0, "lat": 63.0, "lon": 10.0, "sog_mps": 1.0, "cog_rad": 0.0}]},
+    )
     assert r.status_code == 422 and r.json()["field"] == "targets[0].lat" and "no origin" in r.json()["message"]
     with pytest.raises(ServiceError) as exc:
-        admin.with_token(no_origin["gateway_token"]).post_targets("ais-1", [{"target_id": "1", "t": 1.0, "x": 0.0,
-                                                                             "y": 0.0, "sog_mps": 0.0, "cog_rad": 0.0}])
+        admin.with_token(no_origin["gateway_token"]).post_targets(
+            "ais-1", [{"target_id": "1", "t": 1.0, "x": 0.0, "y": 0.0, "sog_mps": 0.0, "cog_rad": 0.0}]
+        )
     assert exc.value.status == 403
 
 
@@ -291,8 +329,20 @@ def test_the_prediction_keeps_clear_of_a_target(service, admin):
 
     free = gw.get_prediction("ais-3", horizon=60)
     assert closest(free) < 11.0 and free["targets"] == []
-    gw.post_targets("ais-3", [{"target_id": "257000004", "t": 1019.0, "x": 245.0, "y": 10.0, "sog_mps": 0.0,
-                               "cog_rad": 0.0, "length_m": 20.0}])
+    gw.post_targets(
+        "ais-3",
+        [
+            {
+                "target_id": "257000004",
+                "t": 1019.0,
+                "x": 245.0,
+                "y": 10.0,
+                "sog_mps": 0.0,
+                "cog_rad": 0.0,
+                "length_m": 20.0,
+            }
+        ],
+    )
     avoiding = gw.get_prediction("ais-3", horizon=60)
     assert [s["name"] for s in avoiding["targets"]] == ["257000004"]
     assert closest(avoiding) > closest(free) + 10.0, (closest(avoiding), closest(free))
@@ -305,8 +355,10 @@ def test_a_store_of_the_previous_version_gains_the_origin_column(tmp_path):
 
     path = tmp_path / "old.db"
     db = sqlite3.connect(path)
-    db.execute("CREATE TABLE vessels (vessel_id VARCHAR(64) PRIMARY KEY, name VARCHAR(200), model VARCHAR(32) NOT NULL, "
-               "params JSON NOT NULL, token_hash VARCHAR(64) NOT NULL UNIQUE, route JSON, created_at FLOAT NOT NULL)")
+    db.execute(
+        "CREATE TABLE vessels (vessel_id VARCHAR(64) PRIMARY KEY, name VARCHAR(200), model VARCHAR(32) NOT NULL, "
+        "params JSON NOT NULL, token_hash VARCHAR(64) NOT NULL UNIQUE, route JSON, created_at FLOAT NOT NULL)"
+    )
     db.execute("INSERT INTO vessels VALUES ('old-1', NULL, 'telemetron', '{}', 'h', NULL, 1.0)")
     db.commit()
     db.close()
@@ -320,23 +372,31 @@ def test_a_route_in_lat_lon_and_out_in_both(service, admin):
     created = admin.register("geo-route", origin=(TRONDHEIM.lat_deg, TRONDHEIM.lon_deg))
     gw = admin.with_token(created["gateway_token"])
     ne = [(0.0, 0.0), (800.0, 100.0), (1200.0, -300.0)]
-    latlon = [[float(a), float(b)] for a, b in zip(*ned_to_geodetic([p[0] for p in ne], [p[1] for p in ne], TRONDHEIM))]
+    latlon = [
+        [float(a), float(b)]
+        for a, b in zip(*ned_to_geodetic([p[0] for p in ne], [p[1] for p in ne], TRONDHEIM), strict=True)
+    ]
     r = gw._http.put("/v1/vessels/geo-route/route", json={"waypoints_latlon": latlon, "speeds": [5.0, 4.0]})
     assert r.status_code == 200, r.text
     route = r.json()["route"]
     assert np.allclose(route["waypoints"], ne, atol=1e-6)  # stored in the vessel's frame
     assert np.allclose(route["waypoints_latlon"], latlon, atol=1e-10)  # and served in both
     assert np.allclose(gw.get_vessel("geo-route")["route"]["waypoints_latlon"], latlon, atol=1e-10)
-    for body, field in (({"waypoints_latlon": latlon, "waypoints": ne, "speeds": [5.0, 4.0]}, "waypoints"),
-                        ({"speeds": [5.0]}, "waypoints"),
-                        ({"waypoints_latlon": latlon, "speeds": [5.0]}, "speeds"),
-                        ({"waypoints_latlon": [[63.0, 10.0], [91.0, 10.0]], "speeds": [5.0]}, "waypoints_latlon[1]"),
-                        ({"waypoints": [[0.0, 0.0], [2e7, 0.0]], "speeds": [5.0]}, "waypoints[1]")):
+    for body, field in (
+        ({"waypoints_latlon": latlon, "waypoints": ne, "speeds": [5.0, 4.0]}, "waypoints"),
+        ({"speeds": [5.0]}, "waypoints"),
+        ({"waypoints_latlon": latlon, "speeds": [5.0]}, "speeds"),
+        ({"waypoints_latlon": [[63.0, 10.0], [91.0, 10.0]], "speeds": [5.0]}, "waypoints_latlon[1]"),
+        ({"waypoints": [[0.0, 0.0], [2e7, 0.0]], "speeds": [5.0]}, "waypoints[1]"),
+    ):
         r = gw._http.put("/v1/vessels/geo-route/route", json=body)
         assert r.status_code == 422 and r.json()["field"] == field, (body, r.text)
     no_origin = admin.register("geo-route-2")
     r = admin.with_token(no_origin["gateway_token"])._http.put(
-        "/v1/vessels/geo-route-2/route", json={"waypoints_latlon": latlon, "speeds": [5.0, 4.0]})
+        "/v1/vessels/geo-route-2/route", json={"waypoints_latlon": latlon, "speeds": [5.0, 4.0]}
+    )
     assert r.status_code == 422 and r.json()["field"] == "waypoints_latlon" and "no origin" in r.json()["message"]
-    assert "waypoints_latlon" not in (admin.with_token(no_origin["gateway_token"]).put_route(
-        "geo-route-2", ne, [5.0, 4.0])["route"])  # x/y only without an origin
+    assert (
+        "waypoints_latlon"
+        not in (admin.with_token(no_origin["gateway_token"]).put_route("geo-route-2", ne, [5.0, 4.0])["route"])
+    )  # x/y only without an origin

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from twin_core.identification import (
-    DRLEstimator, LeastSquaresEstimator, TelemetryNoise, TelemetryWindow, open_loop_error, relative_errors, replay,
+    DRLEstimator,
+    LeastSquaresEstimator,
+    TelemetryNoise,
+    TelemetryWindow,
+    open_loop_error,
+    relative_errors,
+    replay,
 )
 from twin_core.rl.env import EnvConfig, draw_scenario
 from twin_core.simulation import ClosedLoop, SimulationConfig
@@ -97,7 +103,7 @@ def test_open_loop_error_replays_all_windows_at_once_like_one_at_a_time(fouled_e
     from twin_core.identification import smooth_states
     from twin_core.vessel import step
 
-    scenario, _, full = fouled_episode
+    _scenario, _, full = fouled_episode
     keep = np.ones(full.t_s.size, bool)
     keep[7::13] = False  # uneven spacing
     w = TelemetryWindow(full.t_s[keep][:2500], full.states[keep][:2500], full.inputs[keep][:2500])

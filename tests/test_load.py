@@ -10,7 +10,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 
-from load import run_load  # noqa: E402
+from load import run_load
 
 
 def test_short_fleet_load_loses_nothing_and_keeps_every_vessel_revised():

@@ -11,8 +11,11 @@ from twin_core.rl.env import TwinEnv
 from twin_core.rl.training import load_policy
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
-SHIPPED = {"weights": ("weights", "off", "none"), "weights-disturbances": ("weights", "light", "none"),
-           "model-drift": ("model", "off", "drift")}
+SHIPPED = {
+    "weights": ("weights", "off", "none"),
+    "weights-disturbances": ("weights", "light", "none"),
+    "model-drift": ("model", "off", "drift"),
+}
 
 
 @pytest.mark.parametrize("name", sorted(SHIPPED))

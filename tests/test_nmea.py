@@ -17,8 +17,19 @@ import pytest
 
 from clients.ais import AisTracker
 from clients.gateway import ServiceError
-from clients.nmea import (ActuatorMap, FileSource, Line, LineSplitter, NmeaGateway, NmeaParser, TcpSource, UdpSource,
-                          open_source, summary, wrap_pi)
+from clients.nmea import (
+    ActuatorMap,
+    FileSource,
+    Line,
+    LineSplitter,
+    NmeaGateway,
+    NmeaParser,
+    TcpSource,
+    UdpSource,
+    open_source,
+    summary,
+    wrap_pi,
+)
 
 # 2024-05-17 12:34:56.5 UTC: 19860 days after 1970-01-01 (54 years with 13 leap days, + 137 days
 # of 2024) -> 19860 * 86400 + 12 * 3600 + 34 * 60 + 56.5
@@ -27,8 +38,17 @@ LAT0 = 59.0 + 57.123456 / 60.0  # 5957.123456 N
 LON0 = -(10.0 + 43.654321 / 60.0)  # 01043.654321 W
 
 
-def rmc(hms: str = "123456.50", date: str = "170524", lat: str = "5957.123456", ns: str = "N",
-        lon: str = "01043.654321", ew: str = "W", sog: str = "10.0", cog: str = "90.0", status: str = "A") -> str:
+def rmc(
+    hms: str = "123456.50",
+    date: str = "170524",
+    lat: str = "5957.123456",
+    ns: str = "N",
+    lon: str = "01043.654321",
+    ew: str = "W",
+    sog: str = "10.0",
+    cog: str = "90.0",
+    status: str = "A",
+) -> str:
     return str(pynmea2.RMC("GP", "RMC", (hms, status, lat, ns, lon, ew, sog, cog, date, "", "", "A")))
 
 
@@ -45,7 +65,9 @@ def rot(deg_per_min: float, status: str = "A") -> str:
 
 
 def vtg(cog: float, sog_kn: float) -> str:
-    return str(pynmea2.VTG("GP", "VTG", (f"{cog:.1f}", "T", "", "M", f"{sog_kn:.2f}", "N", f"{sog_kn * 1.852:.2f}", "K", "A")))
+    return str(
+        pynmea2.VTG("GP", "VTG", (f"{cog:.1f}", "T", "", "M", f"{sog_kn:.2f}", "N", f"{sog_kn * 1.852:.2f}", "K", "A"))
+    )
 
 
 def rpm(source: str, number: int, n: float, status: str = "A") -> str:
@@ -140,9 +162,16 @@ def test_inputs_zero_and_counted_without_rpm_and_rsa():
 
 # --- fixes: merging, order, incomplete ----------------------------------------------------------
 def test_rmc_and_gga_of_one_second_merge_and_gga_takes_the_rmc_date():
-    lines = [gga(hms(0), lat="5957.000000"), rmc(hms(0)), hdt(90.0),  # GGA first, then RMC of the same second
-             gga(hms(1), lat="5957.600000"), hdt(91.0),  # GGA alone: the date of the last RMC
-             rmc(hms(2)), gga(hms(2), lat="5958.200000"), hdt(92.0)]
+    lines = [
+        gga(hms(0), lat="5957.000000"),
+        rmc(hms(0)),
+        hdt(90.0),  # GGA first, then RMC of the same second
+        gga(hms(1), lat="5957.600000"),
+        hdt(91.0),  # GGA alone: the date of the last RMC
+        rmc(hms(2)),
+        gga(hms(2), lat="5958.200000"),
+        hdt(92.0),
+    ]
     p, out = run(lines)
     assert [s["t"] for s in out] == [T0, T0 + 1.0, T0 + 2.0]
     assert out[0]["lat"] == pytest.approx(LAT0)  # the later sentence of the fix (RMC) gives its position
@@ -151,7 +180,7 @@ def test_rmc_and_gga_of_one_second_merge_and_gga_takes_the_rmc_date():
 
 
 def test_gga_after_midnight_rolls_the_date():
-    p, out = run([rmc("235959.00", date="170524"), hdt(1.0), gga("000000.00"), hdt(2.0)])
+    _p, out = run([rmc("235959.00", date="170524"), hdt(1.0), gga("000000.00"), hdt(2.0)])
     # 2024-05-17 23:59:59 = 19860 * 86400 + 86399
     assert [s["t"] for s in out] == [1715990399.0, 1715990400.0]
 
@@ -209,15 +238,34 @@ def test_every_refusal_reason_counted_never_raised():
     def with_checksum(body: str) -> str:
         return f"${body}*{pynmea2.NMEASentence.checksum(body):02X}"
 
-    lines = ["", "   ", "hello world", "\x00\xff garbage", with_checksum("GPXYZ,1,2"),
-             str(pynmea2.GSV("GP", "GSV", ("1", "1", "00"))), with_checksum("PGRME,15.0,M,45.0,M,25.0,M"),
-             rmc(status="V"), gga(hms(0), qual="0"), with_checksum("GPRMC,abc,A,5957.1,N,01043.6,W,1.0,2.0,170524,,,A"),
-             with_checksum("GPRMC,123456.50,A,5957.1,X,01043.6,W,1.0,2.0,170524,,,A"), "$G,1*5A",
-             str(pynmea2.HDT("HE", "HDT", ("", "T"))), "$GPRMC,1234" + hdt(7.0), rmc()]
+    lines = [
+        "",
+        "   ",
+        "hello world",
+        "\x00\xff garbage",
+        with_checksum("GPXYZ,1,2"),
+        str(pynmea2.GSV("GP", "GSV", ("1", "1", "00"))),
+        with_checksum("PGRME,15.0,M,45.0,M,25.0,M"),
+        rmc(status="V"),
+        gga(hms(0), qual="0"),
+        with_checksum("GPRMC,abc,A,5957.1,N,01043.6,W,1.0,2.0,170524,,,A"),
+        with_checksum("GPRMC,123456.50,A,5957.1,X,01043.6,W,1.0,2.0,170524,,,A"),
+        "$G,1*5A",
+        str(pynmea2.HDT("HE", "HDT", ("", "T"))),
+        "$GPRMC,1234" + hdt(7.0),
+        rmc(),
+    ]
     p, out = run(lines)
     st = p.stats
-    assert (st["blank"], st["not_nmea"], st["unknown_type"], st["proprietary"], st["void"], st["unparsable"],
-            st["partial"]) == (2, 2, 2, 1, 3, 3, 1)
+    assert (
+        st["blank"],
+        st["not_nmea"],
+        st["unknown_type"],
+        st["proprietary"],
+        st["void"],
+        st["unparsable"],
+        st["partial"],
+    ) == (2, 2, 2, 1, 3, 3, 1)
     assert st["lines"] == len(lines)
     assert len(out) == 1 and out[0]["psi"] == pytest.approx(math.radians(7.0))  # the HDT after the cut sentence
 
@@ -239,7 +287,7 @@ def test_line_splitter_reassembles_any_chunking():
     data = (rmc() + "\r\n" + hdt(3.0) + "\r\n" + rot(1.0)).encode()
     for size in (1, 2, 7, 13, len(data)):
         sp = LineSplitter()
-        lines = [ln for i in range(0, len(data), size) for ln in sp.feed(data[i:i + size])]
+        lines = [ln for i in range(0, len(data), size) for ln in sp.feed(data[i : i + size])]
         assert [ln.text.strip() for ln in lines] == [rmc(), hdt(3.0)] and all(ln.terminated for ln in lines)
         assert sp.rest() == Line(rot(1.0), False) and sp.rest() is None
     sp = LineSplitter()
@@ -293,7 +341,7 @@ class _Chunky(socketserver.BaseRequestHandler):
         server.connections += 1
         data = server.script[k] if k < len(server.script) else b""
         for i in range(0, len(data), 7):
-            self.request.sendall(data[i:i + 7])
+            self.request.sendall(data[i : i + 7])
             time.sleep(0.001)
 
 
@@ -413,15 +461,23 @@ def track(n: int) -> list[str]:
 def ais_line(mmsi: int = 257000001) -> str:
     from pyais import encode_dict
 
-    return encode_dict({"type": 1, "mmsi": mmsi, "lat": 59.95, "lon": -10.7, "speed": 8.0, "course": 180.0,
-                        "heading": 181}, talker_id="AI", sentence_type="VDM")[0]
+    return encode_dict(
+        {"type": 1, "mmsi": mmsi, "lat": 59.95, "lon": -10.7, "speed": 8.0, "course": 180.0, "heading": 181},
+        talker_id="AI",
+        sentence_type="VDM",
+    )[0]
 
 
 def gateway(client, batch_size: int = 2):
     tracker = AisTracker()
     parser = NmeaParser(on_ais=tracker.feed)
-    return NmeaGateway(client, "v1", parser, tracker, batch_size=batch_size, batch_interval_s=3600.0,
-                       log=lambda _text: None), parser, tracker
+    return (
+        NmeaGateway(
+            client, "v1", parser, tracker, batch_size=batch_size, batch_interval_s=3600.0, log=lambda _text: None
+        ),
+        parser,
+        tracker,
+    )
 
 
 def test_gateway_sets_origin_batches_and_posts_targets():
@@ -453,8 +509,9 @@ def test_gateway_errors_name_the_batch_and_the_service_message():
     refusal = ServiceError(422, "samples[0].lat: lat must be in [-90, 90]")
     gw, _p, _t = gateway(FakeClient(refuse=refusal))
     report = gw.run(ListSource(track(3)))
-    assert report.error == (f"posting 2 samples (t {T0:.3f} .. {T0 + 1:.3f}): 422: "
-                            "samples[0].lat: lat must be in [-90, 90]")
+    assert report.error == (
+        f"posting 2 samples (t {T0:.3f} .. {T0 + 1:.3f}): 422: samples[0].lat: lat must be in [-90, 90]"
+    )
     gw, _p, _t = gateway(FakeClient(ack_short=True))
     assert "the service acknowledged 1 of them" in gw.run(ListSource(track(3))).error
 
@@ -471,7 +528,7 @@ def test_hostile_field_values_never_raise_nor_give_non_finite_samples():
         fields = good[1:].split("*")[0].split(",")
         for i in range(1, len(fields)):
             for value in hostile:
-                bad = fields[:i] + [value] + fields[i + 1:]
+                bad = [*fields[:i], value, *fields[i + 1 :]]
                 samples += p.feed(with_checksum(",".join(bad)))
                 samples += p.feed(rmc(hms(len(samples) + k * 1000 + i)))  # a newer fix to complete the last
                 samples += p.feed(hdt(10.0))

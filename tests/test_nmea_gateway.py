@@ -32,6 +32,7 @@ MMSI = 257123456
 
 def nmea_lat_lon(lat: float, lon: float) -> tuple[str, str, str, str]:
     """Degrees -> NMEA ddmm.mmmmmmm (7 decimals of minutes: 0.2 mm) and hemispheres."""
+
     def dm(value: float, width: int) -> str:
         deg = int(abs(value))
         return f"{deg:0{width}d}{(abs(value) - deg) * 60.0:010.7f}"
@@ -64,18 +65,35 @@ def write_log(path, t0: float) -> dict:
         hms, date = utc(t[i])
         la, ns, lo, ew = nmea_lat_lon(float(lat[i]), float(lon[i]))
         cog = f"{math.degrees(chi[i]) % 360.0:.5f}"
-        block = [str(pynmea2.RMC("GP", "RMC", (hms, "A", la, ns, lo, ew, f"{sog_kn:.6f}", cog, date, "", "", "A"))),
-                 str(pynmea2.GGA("GP", "GGA", (hms, la, ns, lo, ew, "4", "12", "0.6", "2.0", "M", "18.0", "M", "", ""))),
-                 str(pynmea2.HDT("HE", "HDT", (f"{math.degrees(psi[i]) % 360.0:.5f}", "T"))),
-                 str(pynmea2.ROT("HE", "ROT", (f"{math.degrees(R_RAD_S) * 60.0:.4f}", "A"))),
-                 str(pynmea2.RPM("ER", "RPM", ("S", "1", f"{RPM:.1f}", "0.0", "A"))),
-                 str(pynmea2.RSA("II", "RSA", (f"{RUDDER_DEG:.1f}", "A", "", "")))]
+        block = [
+            str(pynmea2.RMC("GP", "RMC", (hms, "A", la, ns, lo, ew, f"{sog_kn:.6f}", cog, date, "", "", "A"))),
+            str(pynmea2.GGA("GP", "GGA", (hms, la, ns, lo, ew, "4", "12", "0.6", "2.0", "M", "18.0", "M", "", ""))),
+            str(pynmea2.HDT("HE", "HDT", (f"{math.degrees(psi[i]) % 360.0:.5f}", "T"))),
+            str(pynmea2.ROT("HE", "ROT", (f"{math.degrees(R_RAD_S) * 60.0:.4f}", "A"))),
+            str(pynmea2.RPM("ER", "RPM", ("S", "1", f"{RPM:.1f}", "0.0", "A"))),
+            str(pynmea2.RSA("II", "RSA", (f"{RUDDER_DEG:.1f}", "A", "", ""))),
+        ]
         if i % 20 == 5:
-            block += encode_dict({"type": 1, "mmsi": MMSI, "lat": float(tlat), "lon": float(tlon), "speed": 6.0,
-                                  "course": 200.0, "heading": 199}, talker_id="AI", sentence_type="VDM")
+            block += encode_dict(
+                {
+                    "type": 1,
+                    "mmsi": MMSI,
+                    "lat": float(tlat),
+                    "lon": float(tlon),
+                    "speed": 6.0,
+                    "course": 200.0,
+                    "heading": 199,
+                },
+                talker_id="AI",
+                sentence_type="VDM",
+            )
         if i == 7:
-            block += encode_dict({"type": 5, "mmsi": MMSI, "shipname": "TEST TARGET", "to_bow": 22, "to_stern": 8},
-                                 talker_id="AI", sentence_type="VDM", seq_id=1)
+            block += encode_dict(
+                {"type": 5, "mmsi": MMSI, "shipname": "TEST TARGET", "to_bow": 22, "to_stern": 8},
+                talker_id="AI",
+                sentence_type="VDM",
+                seq_id=1,
+            )
         if i == 30:
             body, checksum = block[2].split("*")  # $HEHDT,<heading>,T: a digit of the heading changed
             block.append(body[:7] + ("9" if body[7] != "9" else "8") + body[8:] + "*" + checksum)
@@ -100,9 +118,24 @@ def test_gateway_nmea_file_into_the_service(service, tmp_path):
     token = created["gateway_token"]
     t0 = math.floor(time.time()) - 1800.0 + 0.5
     sailed = write_log(tmp_path / "log.nmea", t0)
-    cmd = [sys.executable, "-m", "twin_core.cli", "gateway-nmea", "--source", str(tmp_path / "log.nmea"),
-           "--vessel", "nmea-1", "--token", token, "--url", service.url, "--batch-size", "25",
-           "--batch-interval-s", "600"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "twin_core.cli",
+        "gateway-nmea",
+        "--source",
+        str(tmp_path / "log.nmea"),
+        "--vessel",
+        "nmea-1",
+        "--token",
+        token,
+        "--url",
+        service.url,
+        "--batch-size",
+        "25",
+        "--batch-interval-s",
+        "600",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stdout + proc.stderr + service.log_tail()
     out = proc.stdout
@@ -135,7 +168,9 @@ def test_gateway_nmea_file_into_the_service(service, tmp_path):
     [target] = targets
     assert target["target_id"] == str(MMSI) and target["name"] == "TEST TARGET" and target["length_m"] == 30.0
     assert target["t"] == pytest.approx(sailed["t"][105])  # the last report, in the block of fix 105
-    assert target["sog_mps"] == pytest.approx(6.0 * 1852.0 / 3600.0) and target["cog_rad"] == pytest.approx(math.radians(200.0))
+    assert target["sog_mps"] == pytest.approx(6.0 * 1852.0 / 3600.0) and target["cog_rad"] == pytest.approx(
+        math.radians(200.0)
+    )
     tx, ty = geodetic_to_ned(target["lat"], target["lon"], origin)
     assert math.hypot(float(tx) - sailed["target"][0], float(ty) - sailed["target"][1]) < 0.5  # AIS: 1e-4 min
 
@@ -151,9 +186,25 @@ def test_gateway_nmea_unacknowledged_batch_exits_1(service, tmp_path):
         token = admin.register("nmea-2")["gateway_token"]
     # a log from 2 hours in the future: beyond the service's allowed clock skew
     write_log(tmp_path / "future.nmea", math.floor(time.time()) + 7200.0)
-    proc = subprocess.run([sys.executable, "-m", "twin_core.cli", "gateway-nmea", "--source", str(tmp_path / "future.nmea"),
-                           "--vessel", "nmea-2", "--token", token, "--url", service.url],
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "twin_core.cli",
+            "gateway-nmea",
+            "--source",
+            str(tmp_path / "future.nmea"),
+            "--vessel",
+            "nmea-2",
+            "--token",
+            token,
+            "--url",
+            service.url,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert "posting 50 samples" in proc.stderr and "422" in proc.stderr and "in the future" in proc.stderr
 
@@ -176,10 +227,27 @@ def test_gateway_nmea_tcp_stream_until_sigterm(service, tmp_path):
     server = socketserver.ThreadingTCPServer(("127.0.0.1", 0), Talker)
     server.daemon_threads = True
     threading.Thread(target=server.serve_forever, daemon=True).start()
-    proc = subprocess.Popen([sys.executable, "-m", "twin_core.cli", "gateway-nmea", "--source",
-                             f"tcp://127.0.0.1:{server.server_address[1]}", "--vessel", "nmea-3", "--token", token,
-                             "--url", service.url, "--batch-interval-s", "0.2"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "twin_core.cli",
+            "gateway-nmea",
+            "--source",
+            f"tcp://127.0.0.1:{server.server_address[1]}",
+            "--vessel",
+            "nmea-3",
+            "--token",
+            token,
+            "--url",
+            service.url,
+            "--batch-interval-s",
+            "0.2",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         with GatewayClient(service.url, token) as gw:
             deadline = time.monotonic() + 30.0

@@ -85,5 +85,6 @@ def test_run_over_a_window_equals_updating_sample_by_sample():
     np.testing.assert_allclose(got, np.array(want), rtol=1e-9, atol=1e-6)
     assert np.max(np.abs(got[-1])) > 100.0  # it did estimate something
     # the observer carries on from where the run ended
-    np.testing.assert_allclose(fast.update(nu[-1] * 1.01, tau[-1], 0.1), ref.update(nu[-1] * 1.01, tau[-1], 0.1),
-                               rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(
+        fast.update(nu[-1] * 1.01, tau[-1], 0.1), ref.update(nu[-1] * 1.01, tau[-1], 0.1), rtol=1e-9, atol=1e-6
+    )

@@ -8,19 +8,29 @@ import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
 from schemathesis.checks import not_a_server_error
-from schemathesis.specs.openapi.checks import (content_type_conformance, response_headers_conformance,
-                                               response_schema_conformance, status_code_conformance)
+from schemathesis.specs.openapi.checks import (
+    content_type_conformance,
+    response_headers_conformance,
+    response_schema_conformance,
+    status_code_conformance,
+)
 
 from clients.local_service import LocalService
 
-CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_headers_conformance,
-          response_schema_conformance]
+CHECKS = [
+    not_a_server_error,
+    status_code_conformance,
+    content_type_conformance,
+    response_headers_conformance,
+    response_schema_conformance,
+]
 
 
 @pytest.fixture(scope="module")
 def contract_service(tmp_path_factory):
-    svc = LocalService(tmp_path_factory.mktemp("contract"),
-                       env={"ASV_TWIN_RATE_LIMIT_PER_S": "0", "ASV_TWIN_AUTH_FAILURES_PER_S": "0"})
+    svc = LocalService(
+        tmp_path_factory.mktemp("contract"), env={"ASV_TWIN_RATE_LIMIT_PER_S": "0", "ASV_TWIN_AUTH_FAILURES_PER_S": "0"}
+    )
     svc.start()
     # vessels for the generated ids to find now and then, one with telemetry (predictions run)
     import httpx
@@ -28,8 +38,10 @@ def contract_service(tmp_path_factory):
     head = {"Authorization": f"Bearer {svc.admin_token}"}
     for vid in ("a", "0", "contract-1"):
         httpx.post(f"{svc.url}/v1/vessels", json={"vessel_id": vid}, headers=head).raise_for_status()
-    samples = [{"t": float(t), "x": 5.0 * t, "y": 0.0, "psi": 0.0, "u": 5.0, "v": 0.0, "r": 0.0, "tau_u": 3000.0,
-                "tau_r": 0.0} for t in range(30)]
+    samples = [
+        {"t": float(t), "x": 5.0 * t, "y": 0.0, "psi": 0.0, "u": 5.0, "v": 0.0, "r": 0.0, "tau_u": 3000.0, "tau_r": 0.0}
+        for t in range(30)
+    ]
     httpx.post(f"{svc.url}/v1/vessels/a/telemetry", json={"samples": samples}, headers=head).raise_for_status()
     yield svc
     svc.stop()
@@ -47,9 +59,9 @@ def _check_every_operation(service, headers: dict[str, str] | None, modes, max_e
     for result in api.get_all_operations():
         operation = result.ok()
         for mode in modes:
+
             @given(case=operation.as_strategy(generation_mode=mode))
-            @settings(max_examples=max_examples, deadline=None, suppress_health_check=list(HealthCheck),
-                      database=None)
+            @settings(max_examples=max_examples, deadline=None, suppress_health_check=list(HealthCheck), database=None)
             def run(case) -> None:
                 nonlocal sent
                 sent += 1
@@ -66,8 +78,12 @@ def _check_every_operation(service, headers: dict[str, str] | None, modes, max_e
 def test_generated_requests_get_declared_responses(contract_service):
     from schemathesis import GenerationMode
 
-    sent = _check_every_operation(contract_service, {"Authorization": f"Bearer {contract_service.admin_token}"},
-                                  (GenerationMode.POSITIVE, GenerationMode.NEGATIVE), 25)
+    sent = _check_every_operation(
+        contract_service,
+        {"Authorization": f"Bearer {contract_service.admin_token}"},
+        (GenerationMode.POSITIVE, GenerationMode.NEGATIVE),
+        25,
+    )
     assert sent > 300
 
 

@@ -17,7 +17,12 @@ import yaml
 
 from twin_core.cli import main
 from twin_core.report import (
-    ReportError, choose_episodes, load_training_curves, make_report, read_trajectory, rolling_mean_std,
+    ReportError,
+    choose_episodes,
+    load_training_curves,
+    make_report,
+    read_trajectory,
+    rolling_mean_std,
 )
 from twin_core.rl.evaluation import EvalSpec, evaluate
 from twin_core.rl.training import EPISODE_COLUMNS, EpisodeLog
@@ -36,8 +41,24 @@ def _asv_twin(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
 def trained(tmp_path_factory) -> tuple[Path, Path]:
     """(policy .zip, run dir) of 2048 real PPO steps (8 rollouts of 256, one env), ~10 s."""
     root = tmp_path_factory.mktemp("train")
-    res = _asv_twin("train", "--mode", "weights", "--timesteps", "2048", "--n-steps", "256", "--envs", "1",
-                    "--final-eval-episodes", "0", "--no-progress", "--run-dir", str(root / "run"), "--out", str(root / "tiny"))
+    res = _asv_twin(
+        "train",
+        "--mode",
+        "weights",
+        "--timesteps",
+        "2048",
+        "--n-steps",
+        "256",
+        "--envs",
+        "1",
+        "--final-eval-episodes",
+        "0",
+        "--no-progress",
+        "--run-dir",
+        str(root / "run"),
+        "--out",
+        str(root / "tiny"),
+    )
     assert res.returncode == 0, res.stderr
     return root / "tiny.zip", root / "run"
 
@@ -66,7 +87,7 @@ def test_train_writes_one_row_per_episode_and_the_run_dir_in_the_card(trained):
         rows = list(reader)
     assert len(rows) >= 3  # episodes of random routes last 30-600 steps
     steps = [int(r["timesteps"]) for r in rows]
-    assert steps == sorted(steps) and 0 < steps[0] and steps[-1] <= 2048
+    assert steps == sorted(steps) and steps[0] > 0 and steps[-1] <= 2048
     assert [int(r["episode"]) for r in rows] == list(range(1, len(rows) + 1))
     # one env: an episode ends exactly its length after the one before it
     assert [int(r["steps"]) for r in rows] == np.diff([0, *steps]).tolist()
@@ -81,15 +102,38 @@ def test_episode_log_resumes_from_the_checkpoint_step(tmp_path):
     path = tmp_path / "episodes.csv"
     log = EpisodeLog(path)
     for t, reward in ((100, 1.0), (250, 2.0), (400, 3.0)):
-        log.append(t, {"reward": reward, "cte_avg_m": 1.5, "goal_reached": True, "heading_err_avg_deg": 2.0,
-                       "infeasible_solves": 0, "steps": 100, "termination": "goal"})
+        log.append(
+            t,
+            {
+                "reward": reward,
+                "cte_avg_m": 1.5,
+                "goal_reached": True,
+                "heading_err_avg_deg": 2.0,
+                "infeasible_solves": 0,
+                "steps": 100,
+                "termination": "goal",
+            },
+        )
     resumed = EpisodeLog(path, start_timesteps=300)  # the checkpoint at 300: the episode at 400 is replayed
     assert resumed.episodes == 2
-    resumed.append(390, {"reward": 4.0, "cte_avg_m": 0.5, "goal_reached": False, "heading_err_avg_deg": 1.0,
-                         "infeasible_solves": 2, "steps": 140, "termination": "t_max"})
+    resumed.append(
+        390,
+        {
+            "reward": 4.0,
+            "cte_avg_m": 0.5,
+            "goal_reached": False,
+            "heading_err_avg_deg": 1.0,
+            "infeasible_solves": 2,
+            "steps": 140,
+            "termination": "t_max",
+        },
+    )
     rows = list(csv.DictReader(path.open()))
     assert [(r["timesteps"], r["episode"], r["reward"], r["goal_reached"]) for r in rows] == [
-        ("100", "1", "1", "1"), ("250", "2", "2", "1"), ("390", "3", "4", "0")]
+        ("100", "1", "1", "1"),
+        ("250", "2", "2", "1"),
+        ("390", "3", "4", "0"),
+    ]
     assert rows[0]["surge_err_avg_mps"] == "nan"  # a metric the episode lacked
     curves = load_training_curves(tmp_path)
     assert curves is not None and curves.label == f"{tmp_path.name} (3 episodes)"
@@ -127,8 +171,13 @@ def test_trajectory_csv_round_trips_against_the_episode(evaluated, tmp_path):
     ep = episodes[0]
     tr = read_trajectory(tmp_path / "10000.csv", tmp_path / "10000.yaml")
     np.testing.assert_array_equal(tr.t_s, ep.t_s)
-    for got, want in ((tr.states, ep.states), (tr.psi_des_rad, ep.psi_des_rad), (tr.u_des_mps, ep.u_des_mps),
-                      (tr.cte_m, ep.cte_m), (tr.target_positions, ep.target_positions)):
+    for got, want in (
+        (tr.states, ep.states),
+        (tr.psi_des_rad, ep.psi_des_rad),
+        (tr.u_des_mps, ep.u_des_mps),
+        (tr.cte_m, ep.cte_m),
+        (tr.target_positions, ep.target_positions),
+    ):
         assert got.shape == want.shape
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-12)  # %.6g
     np.testing.assert_allclose(tr.headings_unwrapped_rad(), ep.headings_unwrapped_rad(), rtol=1e-5, atol=1e-6)
@@ -162,7 +211,7 @@ def test_report_draws_training_curves_paths_and_tables(evaluated, trained):
         assert img.std() > 0.05
         blue = ((img[..., 2] > 0.8) & (img[..., 0] < 0.2) & (img[..., 1] < 0.2)).sum()  # the two CTE curves
         assert blue > 1000, blue
-        assert ((img.min(axis=2) < 0.2)).mean() > 0.005  # the black paths and states
+        assert (img.min(axis=2) < 0.2).mean() > 0.005  # the black paths and states
 
     md = (out / "tables.md").read_text()
     agg = [s["aggregate"] for s in summaries]
@@ -179,8 +228,12 @@ def test_report_draws_training_curves_paths_and_tables(evaluated, trained):
 
 def test_report_one_controller_without_training_and_chosen_episode(tmp_path, capsys):
     ev = tmp_path / "ev"
-    assert main(["evaluate", "--policy", "baseline", "--episodes", "2", "--scenario", "crossing_give_way",
-                 "--out", str(ev)]) == 0
+    assert (
+        main(
+            ["evaluate", "--policy", "baseline", "--episodes", "2", "--scenario", "crossing_give_way", "--out", str(ev)]
+        )
+        == 0
+    )
     capsys.readouterr()
     assert main(["report", str(ev), "--episode", "10001", "--out", str(tmp_path / "rep")]) == 0
     stdout = capsys.readouterr().out
@@ -200,7 +253,8 @@ def test_progress_csv_fallback_is_labelled(tmp_path, evaluated):
     (run / "logs").mkdir(parents=True)
     (run / "logs" / "progress.csv").write_text(
         "time/total_timesteps,train/loss,episode/reward,episode/cte_avg_m,episode/goals_reached_pct,episode/heading_err_avg_deg\n"
-        "1024,0.5,,,,\n2048,0.4,-50,8,20,3\n3072,0.3,10,4,60,2\n")
+        "1024,0.5,,,,\n2048,0.4,-50,8,20,3\n3072,0.3,10,4,60,2\n"
+    )
     curves = load_training_curves(run)
     assert curves is not None and "progress.csv" in curves.label and curves.std == {}
     np.testing.assert_allclose(curves.timesteps, [2048, 3072])
@@ -230,8 +284,15 @@ def test_errors_name_the_file_and_exit_2(tmp_path, evaluated, capsys):
     broken = tmp_path / "broken"
     shutil.copytree(evaluated, broken, ignore=shutil.ignore_patterns("report"))
     (broken / "episodes" / "baseline" / "10000.csv").write_text("t_s,x_m\n0,1\n")
-    cases.append(([str(broken), "--episode", "10000"], f"{broken / 'episodes' / 'baseline' / '10000.csv'}: not a trajectory CSV"))
-    cases.append(([str(evaluated), "--training", str(tmp_path / "no-run")], f"--training {tmp_path / 'no-run'}: no such directory"))
+    cases.append(
+        ([str(broken), "--episode", "10000"], f"{broken / 'episodes' / 'baseline' / '10000.csv'}: not a trajectory CSV")
+    )
+    cases.append(
+        (
+            [str(evaluated), "--training", str(tmp_path / "no-run")],
+            f"--training {tmp_path / 'no-run'}: no such directory",
+        )
+    )
     for args, message in cases:
         assert main(["report", *args, "--out", str(tmp_path / "out")]) == 2, args
         err = capsys.readouterr().err

@@ -10,12 +10,21 @@ import pytest
 from twin_core.guidance import LOSGuidance, Route, WaypointEvent
 from twin_core.nmpc import NMPCWeights
 from twin_core.rl.actions import (
-    ModelActionConfig, WeightBounds, action_from_model, model_from_action, weights_from_action,
+    ModelActionConfig,
+    WeightBounds,
+    action_from_model,
+    model_from_action,
+    weights_from_action,
 )
 from twin_core.rl.env import DriftConfig, EnvConfig, TwinEnv, draw_scenario
 from twin_core.rl.observation import path_observation
 from twin_core.rl.reward import (
-    RewardConfig, goal_passed_reward, goal_reached_reward, path_reward, solver_error_reward, step_reward,
+    RewardConfig,
+    goal_passed_reward,
+    goal_reached_reward,
+    path_reward,
+    solver_error_reward,
+    step_reward,
 )
 from twin_core.vessel import VesselParams
 
@@ -35,15 +44,34 @@ def test_event_and_solver_terms_by_hand():
     assert solver_error_reward(0.0, 100.0, cfg) == pytest.approx(-100.0)
     assert goal_reached_reward(2.0, cfg) == pytest.approx(10.0 / 5.0)
     assert goal_passed_reward(3.0, cfg) == pytest.approx(-4.5)
-    terms = step_reward(t_s=50.0, t_max_s=100.0, u_mps=4.0, u_des_mps=5.0, heading_err_rad=math.radians(60.0), cte_m=1.0,
-                        solver_failed=True, events=[WaypointEvent("reached", 1, 2.0), WaypointEvent("passed", 2, 3.0)],
-                        cfg=cfg, residual_sq=0.5)
+    terms = step_reward(
+        t_s=50.0,
+        t_max_s=100.0,
+        u_mps=4.0,
+        u_des_mps=5.0,
+        heading_err_rad=math.radians(60.0),
+        cte_m=1.0,
+        solver_failed=True,
+        events=[WaypointEvent("reached", 1, 2.0), WaypointEvent("passed", 2, 3.0)],
+        cfg=cfg,
+        residual_sq=0.5,
+    )
     assert terms["path"] == pytest.approx(0.3)
     assert terms["goal_reached"] == pytest.approx(2.0) and terms["goal_passed"] == pytest.approx(-4.5)
     assert terms["fidelity"] == 0.0  # off by default: the paper's reward
     assert terms["total"] == pytest.approx(0.3 - 10.0 / 0.35 + 2.0 - 4.5)
-    with_fidelity = step_reward(t_s=0.0, t_max_s=100.0, u_mps=5.0, u_des_mps=5.0, heading_err_rad=0.0, cte_m=0.0,
-                                solver_failed=False, events=[], cfg=RewardConfig(fidelity_weight=2.0), residual_sq=0.5)
+    with_fidelity = step_reward(
+        t_s=0.0,
+        t_max_s=100.0,
+        u_mps=5.0,
+        u_des_mps=5.0,
+        heading_err_rad=0.0,
+        cte_m=0.0,
+        solver_failed=False,
+        events=[],
+        cfg=RewardConfig(fidelity_weight=2.0),
+        residual_sq=0.5,
+    )
     assert with_fidelity["total"] == pytest.approx(1.0 - 1.0)
 
 
@@ -63,7 +91,14 @@ def test_weight_action_map_at_0_half_and_1():
         w = weights_from_action(np.full(8, a), b)
         assert (w.Q[2], w.Q[3], w.Q[5], w.R[0], w.R[1], w.W[2], w.W[3], w.W[5]) == pytest.approx(tuple(expected))
         base = NMPCWeights.baseline()
-        assert (w.Q[0], w.Q[1], w.Q[4], w.W[0], w.W[1], w.W[4]) == (base.Q[0], base.Q[1], base.Q[4], base.W[0], base.W[1], base.W[4])
+        assert (w.Q[0], w.Q[1], w.Q[4], w.W[0], w.W[1], w.W[4]) == (
+            base.Q[0],
+            base.Q[1],
+            base.Q[4],
+            base.W[0],
+            base.W[1],
+            base.W[4],
+        )
     assert weights_from_action(np.full(8, 7.0), b).Q[2] == pytest.approx(hi[0])  # clipped to [0, 1]
     # the manual baseline lies inside the bounds
     base = NMPCWeights.baseline()
@@ -106,15 +141,19 @@ def test_observation_by_hand():
     assert obs[6] == pytest.approx(5.0 / 50.0)
     assert obs[8] == pytest.approx(0.5) and obs[10] == pytest.approx(0.0)
     assert obs[9] == pytest.approx((g.psi_des_rad - 0.1) / math.pi)
-    far = path_observation((100.0, 900.0, 3.0, 15.0, -9.0, 1.0), LOSGuidance(route).update((100.0, 900.0, 3.0, 15.0, -9.0, 1.0)), route)
+    far = path_observation(
+        (100.0, 900.0, 3.0, 15.0, -9.0, 1.0), LOSGuidance(route).update((100.0, 900.0, 3.0, 15.0, -9.0, 1.0)), route
+    )
     assert np.all(np.abs(far) <= 1.0) and far[6] == 1.0  # clipped
 
 
 # --- environment ---------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("mode,residual,n_act,n_obs", [("weights", False, 8, 11), ("model", True, 14, 28),
-                                                        ("both", True, 22, 28), ("model", False, 14, 11)])
+@pytest.mark.parametrize(
+    "mode,residual,n_act,n_obs",
+    [("weights", False, 8, 11), ("model", True, 14, 28), ("both", True, 22, 28), ("model", False, 14, 11)],
+)
 def test_spaces_per_mode(mode, residual, n_act, n_obs):
     env = TwinEnv(EnvConfig(mode=mode, residual_observation=residual))
     assert env.action_space.shape == (n_act,) and env.observation_space.shape == (n_obs,)
@@ -144,10 +183,10 @@ def test_episode_is_deterministic_and_observations_stay_in_range():
 
 def test_zero_weight_action_runs_an_episode_to_the_goal():
     env = TwinEnv(EnvConfig(mode="weights"))
-    obs, _ = env.reset(options={"scenario_seed": 10_002})
+    env.reset(options={"scenario_seed": 10_002})
     total, done, info = 0.0, False, {}
     while not done:
-        obs, r, term, trunc, info = env.step(np.zeros(8, np.float32))
+        _obs, r, term, trunc, info = env.step(np.zeros(8, np.float32))
         total += r
         done = term or trunc
     m = info["episode_metrics"]
@@ -162,7 +201,10 @@ def test_drift_truth_is_seeded_and_within_the_prior():
     nominal = VesselParams.telemetron().to_vector()
     truths = [draw_scenario(cfg, s).true_params for s in range(10_000, 10_020)]
     assert draw_scenario(cfg, 10_005).true_params == truths[5]
-    ratios = np.array([t.to_vector() for t in truths])[:, [0, 1, 4, 5, 6, 7, 8, 9, 13]] / nominal[[0, 1, 4, 5, 6, 7, 8, 9, 13]]
+    ratios = (
+        np.array([t.to_vector() for t in truths])[:, [0, 1, 4, 5, 6, 7, 8, 9, 13]]
+        / nominal[[0, 1, 4, 5, 6, 7, 8, 9, 13]]
+    )
     assert np.all(ratios[:, :3] >= 0.95) and np.all(ratios[:, :3] <= 1.15)
     assert np.all(ratios[:, 3:] >= 1.0) and np.all(ratios[:, 3:] <= 1.5)
     assert all(t.m11 == t.m22 for t in truths)  # no Munk moment from the drift itself
@@ -172,8 +214,13 @@ def test_drift_truth_is_seeded_and_within_the_prior():
 
 
 def test_env_config_round_trips_through_a_dict():
-    cfg = EnvConfig(mode="model", disturbances="light", identification="drift", residual_observation=True,
-                    reward=RewardConfig(fidelity_weight=0.5))
+    cfg = EnvConfig(
+        mode="model",
+        disturbances="light",
+        identification="drift",
+        residual_observation=True,
+        reward=RewardConfig(fidelity_weight=0.5),
+    )
     assert EnvConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError, match="mode"):
         EnvConfig(mode="rudder")

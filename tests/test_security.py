@@ -14,21 +14,34 @@ from clients.gateway import GatewayClient
 from clients.local_service import LocalService
 
 NO_LIMITS = {"ASV_TWIN_RATE_LIMIT_PER_S": "0", "ASV_TWIN_AUTH_FAILURES_PER_S": "0"}
-ADMIN_ONLY = {("post", "/v1/vessels"), ("delete", "/v1/vessels/{vessel_id}"), ("post", "/v1/tokens"),
-              ("get", "/v1/tokens"), ("delete", "/v1/tokens/{token_id}")}
-WRITES = {("post", "/v1/vessels/{vessel_id}/telemetry"), ("put", "/v1/vessels/{vessel_id}/route"),
-          ("post", "/v1/vessels/{vessel_id}/token"), ("put", "/v1/vessels/{vessel_id}/origin"),
-          ("post", "/v1/vessels/{vessel_id}/targets")}
+ADMIN_ONLY = {
+    ("post", "/v1/vessels"),
+    ("delete", "/v1/vessels/{vessel_id}"),
+    ("post", "/v1/tokens"),
+    ("get", "/v1/tokens"),
+    ("delete", "/v1/tokens/{token_id}"),
+}
+WRITES = {
+    ("post", "/v1/vessels/{vessel_id}/telemetry"),
+    ("put", "/v1/vessels/{vessel_id}/route"),
+    ("post", "/v1/vessels/{vessel_id}/token"),
+    ("put", "/v1/vessels/{vessel_id}/origin"),
+    ("post", "/v1/vessels/{vessel_id}/targets"),
+}
 OPEN = {("get", "/healthz")}
 BODIES = {
     "/v1/vessels": {"vessel_id": "sec-new"},
-    "/v1/vessels/{vessel_id}/telemetry": {"samples": [{"t": 1.0, "x": 0.0, "y": 0.0, "psi": 0.0, "u": 1.0, "v": 0.0,
-                                                        "r": 0.0, "tau_u": 100.0, "tau_r": 0.0}]},
+    "/v1/vessels/{vessel_id}/telemetry": {
+        "samples": [
+            {"t": 1.0, "x": 0.0, "y": 0.0, "psi": 0.0, "u": 1.0, "v": 0.0, "r": 0.0, "tau_u": 100.0, "tau_r": 0.0}
+        ]
+    },
     "/v1/vessels/{vessel_id}/route": {"waypoints": [[0, 0], [100, 0]], "speeds": [2.0]},
     "/v1/tokens": {"label": "x"},
     "/v1/vessels/{vessel_id}/origin": {"lat": 63.43, "lon": 10.39},
-    "/v1/vessels/{vessel_id}/targets": {"targets": [{"target_id": "257000001", "t": 1.0, "x": 50.0, "y": 0.0,
-                                                     "sog_mps": 1.0, "cog_rad": 0.0}]},
+    "/v1/vessels/{vessel_id}/targets": {
+        "targets": [{"target_id": "257000001", "t": 1.0, "x": 50.0, "y": 0.0, "sog_mps": 1.0, "cog_rad": 0.0}]
+    },
 }
 
 
@@ -99,21 +112,25 @@ def test_each_token_reaches_only_what_it_may(service, fleet, who):
             else:
                 assert r.status_code == 403, (who, method, path, vessel, r.status_code, r.text)
                 assert r.json()["message"].startswith("authorization: ")
-    listed = [v["vessel_id"] for v in httpx.get(f"{service.url}/v1/vessels",
-                                                 headers={"Authorization": f"Bearer {token}"}).json()]
+    listed = [
+        v["vessel_id"]
+        for v in httpx.get(f"{service.url}/v1/vessels", headers={"Authorization": f"Bearer {token}"}).json()
+    ]
     assert listed == (["sec-a", "sec-b"] if who == "reader-fleet" else ["sec-a"])
 
 
 def test_websocket_refusals_and_reader_access(service, fleet):
     ws = service.url.replace("http://", "ws://")
-    for path, code in (("/v1/vessels/sec-a/stream", 4401), ("/v1/vessels/sec-a/stream?token=nope", 4401),
-                       (f"/v1/vessels/sec-b/stream?token={fleet['sec-a']}", 4403),
-                       (f"/v1/vessels/sec-b/stream?token={fleet['reader-a']}", 4403),
-                       (f"/v1/vessels/nobody/stream?token={fleet['admin']}", 4404),
-                       (f"/v1/vessels/%C3%BC-boat/stream?token={fleet['admin']}", 4422)):
-        with pytest.raises(ConnectionClosed) as exc:
-            with connect(ws + path, open_timeout=10) as conn:
-                conn.recv(timeout=10)
+    for path, code in (
+        ("/v1/vessels/sec-a/stream", 4401),
+        ("/v1/vessels/sec-a/stream?token=nope", 4401),
+        (f"/v1/vessels/sec-b/stream?token={fleet['sec-a']}", 4403),
+        (f"/v1/vessels/sec-b/stream?token={fleet['reader-a']}", 4403),
+        (f"/v1/vessels/nobody/stream?token={fleet['admin']}", 4404),
+        (f"/v1/vessels/%C3%BC-boat/stream?token={fleet['admin']}", 4422),
+    ):
+        with pytest.raises(ConnectionClosed) as exc, connect(ws + path, open_timeout=10) as conn:
+            conn.recv(timeout=10)
         assert exc.value.rcvd is not None and exc.value.rcvd.code == code, path
     # a reader may listen: it gets the stored revisions it asks for
     with connect(ws + f"/v1/vessels/sec-a/stream?token={fleet['reader-a']}", open_timeout=10) as conn:
@@ -138,16 +155,26 @@ def test_rotation_and_revocation_take_effect_at_once(service, fleet):
     # the admin rotates it again
     newer = httpx.post(f"{url}/token", headers=head(service.admin_token)).json()["gateway_token"]
     assert httpx.get(url, headers=head(new)).status_code == 401
-    assert httpx.post(f"{url}/telemetry", json=BODIES["/v1/vessels/{vessel_id}/telemetry"],
-                      headers=head(newer)).status_code == 202
+    assert (
+        httpx.post(
+            f"{url}/telemetry", json=BODIES["/v1/vessels/{vessel_id}/telemetry"], headers=head(newer)
+        ).status_code
+        == 202
+    )
     # a reader cannot rotate; revoked, it is refused
     assert httpx.post(f"{url}/token", headers=head(reader["token"])).status_code == 403
     listed = httpx.get(f"{service.url}/v1/tokens", headers=head(service.admin_token)).json()
     assert reader["token_id"] in [t["token_id"] for t in listed] and all("token" not in t for t in listed)
     assert httpx.get(url, headers=head(reader["token"])).status_code == 200
-    assert httpx.delete(f"{service.url}/v1/tokens/{reader['token_id']}", headers=head(service.admin_token)).status_code == 204
+    assert (
+        httpx.delete(f"{service.url}/v1/tokens/{reader['token_id']}", headers=head(service.admin_token)).status_code
+        == 204
+    )
     assert httpx.get(url, headers=head(reader["token"])).status_code == 401
-    assert httpx.delete(f"{service.url}/v1/tokens/{reader['token_id']}", headers=head(service.admin_token)).status_code == 404
+    assert (
+        httpx.delete(f"{service.url}/v1/tokens/{reader['token_id']}", headers=head(service.admin_token)).status_code
+        == 404
+    )
     # deleting the vessel ends its gateway token
     assert httpx.delete(url, headers=head(service.admin_token)).status_code == 204
     assert httpx.get(url, headers=head(newer)).status_code == 401
@@ -165,8 +192,12 @@ def test_tokens_are_stored_hashed(service, fleet):
 def test_rate_limits_answer_429_with_retry_after(tmp_path):
     # slow refills (a token every 4 s, 5 s), so that a slow machine does not refill a bucket
     # between the requests that empty it and the ones that must find it empty
-    env = {"ASV_TWIN_RATE_LIMIT_PER_S": "0.25", "ASV_TWIN_RATE_LIMIT_BURST": "5",
-           "ASV_TWIN_AUTH_FAILURES_PER_S": "0.2", "ASV_TWIN_AUTH_FAILURES_BURST": "3"}
+    env = {
+        "ASV_TWIN_RATE_LIMIT_PER_S": "0.25",
+        "ASV_TWIN_RATE_LIMIT_BURST": "5",
+        "ASV_TWIN_AUTH_FAILURES_PER_S": "0.2",
+        "ASV_TWIN_AUTH_FAILURES_BURST": "3",
+    }
     with LocalService(tmp_path / "svc", env=env) as svc:
         admin = {"Authorization": f"Bearer {svc.admin_token}"}
         token = httpx.post(f"{svc.url}/v1/vessels", json={"vessel_id": "rl-a"}, headers=admin).json()["gateway_token"]
@@ -180,16 +211,21 @@ def test_rate_limits_answer_429_with_retry_after(tmp_path):
         # another token has its own bucket
         assert httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=admin).status_code == 200
         # the stream is limited by the same bucket
-        with pytest.raises(ConnectionClosed) as exc:
-            with connect(svc.url.replace("http://", "ws://") + f"/v1/vessels/rl-a/stream?token={token}",
-                         open_timeout=10) as conn:
-                conn.recv(timeout=10)
+        with (
+            pytest.raises(ConnectionClosed) as exc,
+            connect(
+                svc.url.replace("http://", "ws://") + f"/v1/vessels/rl-a/stream?token={token}", open_timeout=10
+            ) as conn,
+        ):
+            conn.recv(timeout=10)
         assert exc.value.rcvd.code == 4429
         time.sleep(wait + 0.1)
         assert httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=gw).status_code == 200
         # guessing tokens: 401 three times, then 429 for that address
-        codes = [httpx.get(f"{svc.url}/v1/vessels/rl-a", headers={"Authorization": f"Bearer guess{i}"}).status_code
-                 for i in range(5)]
+        codes = [
+            httpx.get(f"{svc.url}/v1/vessels/rl-a", headers={"Authorization": f"Bearer guess{i}"}).status_code
+            for i in range(5)
+        ]
         assert codes[:3] == [401] * 3 and codes[3:] == [429, 429]
         # a valid token from that address still works
         assert httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=admin).status_code == 200

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import math
 import threading
@@ -14,8 +15,14 @@ import pytest
 
 from clients.gateway import GatewayClient, ServiceError
 from clients.local_service import LocalService
-from clients.simulated_vessel import (FoulingSchedule, RecordingClient, SimulatedVessel, SimulatedVesselConfig,
-                                      run_vessel, samples_to_arrays)
+from clients.simulated_vessel import (
+    FoulingSchedule,
+    RecordingClient,
+    SimulatedVessel,
+    SimulatedVesselConfig,
+    run_vessel,
+    samples_to_arrays,
+)
 from twin_core.identification import TelemetryWindow, open_loop_error
 from twin_core.rl.actions import WeightBounds
 from twin_core.twin import damping_force_error
@@ -80,7 +87,7 @@ def test_telemetry_idempotent_paged_and_heading_wrapped(service, admin):
     page = gw.get_telemetry("tel-1", limit=120)
     assert len(page["items"]) == 120 and page["items"][0]["t"] == 0.0
     ts = [s["t"] for s in gw.all_telemetry("tel-1", page=120)]
-    assert len(ts) == 301 and all(b > a for a, b in zip(ts, ts[1:]))
+    assert len(ts) == 301 and all(b > a for a, b in itertools.pairwise(ts))
     last = gw.get_telemetry("tel-1", since=99.0)["items"]
     assert len(last) == 1 and last[0]["psi"] == pytest.approx(4.0 - 2 * math.pi)
     window = gw.get_telemetry("tel-1", since=1.0, until=2.0)["items"]
@@ -96,8 +103,9 @@ def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_rest
     token = gw._http.headers["authorization"].split()[1]
     messages: list[dict] = []
     stack = contextlib.ExitStack()
-    ws = stack.enter_context(connect(service.url.replace("http://", "ws://") + f"/v1/vessels/{vid}/stream?token={token}",
-                                     open_timeout=10))
+    ws = stack.enter_context(
+        connect(service.url.replace("http://", "ws://") + f"/v1/vessels/{vid}/stream?token={token}", open_timeout=10)
+    )
 
     def listen() -> None:
         try:
@@ -110,7 +118,9 @@ def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_rest
     listener.start()
 
     # a hull 30% fouled from the start; the twin starts from the clean-hull model
-    sim = SimulatedVessel(SimulatedVesselConfig(seed=5, disturbances="off", fouling=FoulingSchedule(steps=((0.0, 0.3),))))
+    sim = SimulatedVessel(
+        SimulatedVesselConfig(seed=5, disturbances="off", fouling=FoulingSchedule(steps=((0.0, 0.3),)))
+    )
     gw.put_route(vid, sim.route.waypoints, sim.route.speeds)
     recorder = RecordingClient(gw)
     sent = recorder.sent
@@ -165,7 +175,7 @@ def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_rest
     assert len(w["Q"]) == 6 and len(w["R"]) == 2 and len(w["W"]) == 6 and w["revision"] == twin["revision"]
     bounds = WeightBounds()
     acted = [w["Q"][2], w["Q"][3], w["Q"][5], w["R"][0], w["R"][1], w["W"][2], w["W"][3], w["W"][5]]
-    assert all(lo - 1e-9 <= a <= hi + 1e-9 for a, lo, hi in zip(acted, bounds.lower, bounds.upper)), acted
+    assert all(lo - 1e-9 <= a <= hi + 1e-9 for a, lo, hi in zip(acted, bounds.lower, bounds.upper, strict=True)), acted
 
     # prediction: from the latest sample, 1 s steps, the plan within the NMPC horizon or the loop beyond
     for horizon in (10, 25):
@@ -190,10 +200,11 @@ def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_rest
     # replay on request
     ws.send(json.dumps({"since": twin["revision"] - 1}))
     deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and not any(m["type"] == "twin" and m["revision"] == twin["revision"]
-                                                  for m in messages[len(twin_msgs):]):
+    while time.monotonic() < deadline and not any(
+        m["type"] == "twin" and m["revision"] == twin["revision"] for m in messages[len(twin_msgs) :]
+    ):
         time.sleep(0.2)
-    assert any(m["type"] == "twin" and m["revision"] == twin["revision"] for m in messages[len(twin_msgs):])
+    assert any(m["type"] == "twin" and m["revision"] == twin["revision"] for m in messages[len(twin_msgs) :])
     stack.close()
 
     # metrics (the admin's: they name every vessel)
@@ -259,9 +270,20 @@ def test_rerun_fleet_recording(tmp_path):
     assert out.returncode == 0, out.stderr
     printed = subprocess.run([rerun_cli, "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=120).stdout
     assert '"fleet"' in printed  # the recording id
-    for entity in ("/map/rr-1/path/0", "/map/rr-1/prediction", "/map/rr-1/route", "/map/rr-1/vessel",
-                   "/geo/rr-1/route", "/geo/rr-1/path/0", "/geo/rr-1/prediction", "/cte/rr-1", "/params/rr-1/d_l_u",
-                   "/prediction_error/rr-1/model_m", "/disturbance/rr-1/x_n", "/events/rr-1"):
+    for entity in (
+        "/map/rr-1/path/0",
+        "/map/rr-1/prediction",
+        "/map/rr-1/route",
+        "/map/rr-1/vessel",
+        "/geo/rr-1/route",
+        "/geo/rr-1/path/0",
+        "/geo/rr-1/prediction",
+        "/cte/rr-1",
+        "/params/rr-1/d_l_u",
+        "/prediction_error/rr-1/model_m",
+        "/disturbance/rr-1/x_n",
+        "/events/rr-1",
+    ):
         assert entity in printed, entity
 
 
@@ -276,8 +298,10 @@ def test_a_failing_vessel_never_stops_the_others(service, admin):
     row = db.execute("SELECT body FROM twin_revisions WHERE vessel_id = 'fault-bad' AND revision = 1").fetchone()
     stored = json.loads(row[0])
     stored["params"]["m11"] = -1.0
-    db.execute("INSERT INTO twin_revisions (vessel_id, revision, updated_at, t_s, body) VALUES (?, 2, ?, NULL, ?)",
-               ("fault-bad", time.time(), json.dumps(stored)))
+    db.execute(
+        "INSERT INTO twin_revisions (vessel_id, revision, updated_at, t_s, body) VALUES (?, 2, ?, NULL, ?)",
+        ("fault-bad", time.time(), json.dumps(stored)),
+    )
     db.commit()
     db.close()
     assert body["revision"] == 1
@@ -286,8 +310,9 @@ def test_a_failing_vessel_never_stops_the_others(service, admin):
         run_vessel(client, vid, sim, duration_s=30.0, speedup=0.0, follow_twin=False)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
-        status = httpx.get(f"{service.url}/v1/vessels/fault-good/twin",
-                           headers={"Authorization": f"Bearer {service.admin_token}"}).json()
+        status = httpx.get(
+            f"{service.url}/v1/vessels/fault-good/twin", headers={"Authorization": f"Bearer {service.admin_token}"}
+        ).json()
         faults = admin.metrics()
         if (status["t_s"] or 0.0) >= 29.0 and 'asv_twin_worker_faults_total{vessel="fault-bad"}' in faults:
             break
@@ -295,9 +320,13 @@ def test_a_failing_vessel_never_stops_the_others(service, admin):
     assert status["revision"] >= 2 and status["worker"]["faults"] == 0
     line = [x for x in admin.metrics().splitlines() if x.startswith('asv_twin_worker_faults_total{vessel="fault-bad"}')]
     assert line and float(line[0].split()[-1]) >= 1
-    r = httpx.get(f"{service.url}/v1/vessels/fault-bad/twin", headers={"Authorization": f"Bearer {service.admin_token}"})
+    r = httpx.get(
+        f"{service.url}/v1/vessels/fault-bad/twin", headers={"Authorization": f"Bearer {service.admin_token}"}
+    )
     assert r.status_code == 200 and r.json()["worker"]["faults"] >= 1 and "m11" in r.json()["worker"]["last_error"]
-    r = httpx.get(f"{service.url}/v1/vessels/fault-bad/prediction", headers={"Authorization": f"Bearer {service.admin_token}"})
+    r = httpx.get(
+        f"{service.url}/v1/vessels/fault-bad/prediction", headers={"Authorization": f"Bearer {service.admin_token}"}
+    )
     assert r.status_code == 409 and "m11" in r.json()["message"]
     assert admin.healthz()["status"] == "ok"
 
@@ -321,10 +350,17 @@ def test_async_client_and_openapi(service, admin):
     assert len(page["items"]) == 100 and twin["vessel_id"] == "async-1" and twin["revision"] >= 1
     spec = httpx.get(f"{service.url}/openapi.json").json()
     paths = spec["paths"]
-    for path, method in (("/v1/vessels", "post"), ("/v1/vessels/{vessel_id}/telemetry", "post"),
-                         ("/v1/vessels/{vessel_id}/twin", "get"), ("/v1/vessels/{vessel_id}/twin/history", "get"),
-                         ("/v1/vessels/{vessel_id}/weights", "get"), ("/v1/vessels/{vessel_id}/prediction", "get"),
-                         ("/v1/vessels/{vessel_id}/route", "put"), ("/healthz", "get"), ("/metrics", "get")):
+    for path, method in (
+        ("/v1/vessels", "post"),
+        ("/v1/vessels/{vessel_id}/telemetry", "post"),
+        ("/v1/vessels/{vessel_id}/twin", "get"),
+        ("/v1/vessels/{vessel_id}/twin/history", "get"),
+        ("/v1/vessels/{vessel_id}/weights", "get"),
+        ("/v1/vessels/{vessel_id}/prediction", "get"),
+        ("/v1/vessels/{vessel_id}/route", "put"),
+        ("/healthz", "get"),
+        ("/metrics", "get"),
+    ):
         assert method in paths[path], (path, method)
     body = paths["/v1/vessels/{vessel_id}/telemetry"]["post"]["requestBody"]["content"]["application/json"]["schema"]
     assert body["properties"]["samples"]["items"]["$ref"] == "#/components/schemas/Sample"
@@ -349,8 +385,12 @@ def test_gateway_client_retries_then_reports():
 
     from clients.gateway import RetryPolicy
 
-    with GatewayClient("http://127.0.0.1:9", "tok", retry=RetryPolicy(attempts=4, backoff_s=0.0),
-                       transport=httpx.MockTransport(handler)) as c:
+    with GatewayClient(
+        "http://127.0.0.1:9",
+        "tok",
+        retry=RetryPolicy(attempts=4, backoff_s=0.0),
+        transport=httpx.MockTransport(handler),
+    ) as c:
         assert c.post_telemetry("v", [sample(1.0)]) == {"accepted": 1, "duplicates": 0, "last_t": 1.0}
         assert len(calls) == 3
         with pytest.raises(ServiceError) as exc:

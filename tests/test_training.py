@@ -28,10 +28,19 @@ def _asv_twin(*args, timeout=600):
 def tiny_policy(tmp_path_factory):
     """512 steps of real PPO (2 rollouts of 256), model mode with the residual observation."""
     root = tmp_path_factory.mktemp("train")
-    cfg = TrainConfig(env=EnvConfig(mode="model", identification="drift", residual_observation=True),
-                      ppo=PPOConfig(n_steps=256, batch_size=64, n_epochs=2), timesteps=512, envs=1, seed=3,
-                      out=str(root / "tiny"), run_dir=str(root / "run"), checkpoint_every=256, progress_bar=False,
-                      final_eval_episodes=1, command="test")
+    cfg = TrainConfig(
+        env=EnvConfig(mode="model", identification="drift", residual_observation=True),
+        ppo=PPOConfig(n_steps=256, batch_size=64, n_epochs=2),
+        timesteps=512,
+        envs=1,
+        seed=3,
+        out=str(root / "tiny"),
+        run_dir=str(root / "run"),
+        checkpoint_every=256,
+        progress_bar=False,
+        final_eval_episodes=1,
+        command="test",
+    )
     card = train(cfg)
     return root, cfg, card
 
@@ -47,15 +56,22 @@ def test_training_changes_the_policy_and_writes_card_logs_checkpoints(tiny_polic
     assert card["timesteps"] == 512 and card["seed"] == 3 and card["command"] == "test"
     assert card["final_eval"]["episodes"] == 1 and card["wall_time_s"] > 0
     assert sorted(p.name for p in (root / "run" / "checkpoints").glob("rl_model_*_steps.zip")) == [
-        "rl_model_256_steps.zip", "rl_model_512_steps.zip"]
+        "rl_model_256_steps.zip",
+        "rl_model_512_steps.zip",
+    ]
     progress = (root / "run" / "logs" / "progress.csv").read_text()
     assert "episode/cte_avg_m" in progress or "train/loss" in progress
     assert list((root / "run" / "logs").glob("events.out.tfevents.*"))
     model, env_cfg, loaded_card = load_policy(root / "tiny.zip")
     assert env_cfg == cfg.env and loaded_card["timesteps"] == 512
     # the same seed's untrained initialisation differs from what was saved: learning happened
-    fresh = PPO("MlpPolicy", TwinEnv(cfg.env), seed=3, device="cpu",
-                policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.0))
+    fresh = PPO(
+        "MlpPolicy",
+        TwinEnv(cfg.env),
+        seed=3,
+        device="cpu",
+        policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.0),
+    )
     trained_w = model.policy.state_dict()
     fresh_w = fresh.policy.state_dict()
     assert any(not np.allclose(trained_w[k].numpy(), fresh_w[k].numpy()) for k in trained_w)
@@ -67,8 +83,14 @@ def test_resume_continues_to_the_total(tiny_policy, tmp_path):
     root, cfg, _ = tiny_policy
     import dataclasses
 
-    resumed = dataclasses.replace(cfg, timesteps=768, resume=str(root / "run" / "checkpoints" / "rl_model_256_steps.zip"),
-                                  out=str(tmp_path / "resumed"), run_dir=str(tmp_path / "run"), final_eval_episodes=0)
+    resumed = dataclasses.replace(
+        cfg,
+        timesteps=768,
+        resume=str(root / "run" / "checkpoints" / "rl_model_256_steps.zip"),
+        out=str(tmp_path / "resumed"),
+        run_dir=str(tmp_path / "run"),
+        final_eval_episodes=0,
+    )
     import shutil
 
     shutil.copy(root / "tiny.yaml", tmp_path / "resumed.yaml")  # the card of the run being continued
@@ -102,10 +124,26 @@ def test_evaluation_is_deterministic(tiny_policy):
 def test_baseline_evaluation_reports_the_paper_columns():
     s = evaluate("baseline", EvalSpec(episodes=2, seed=10_000))
     agg = s["aggregate"]
-    for key in ("reward_avg", "reward_std", "cte_avg_m", "cte_mean_m", "cte_std_m", "cte_max_over_episodes_m", "steps",
-                "duration_s", "goals_reached_pct", "infeasible_solves_total", "heading_err_avg_deg", "heading_err_mean_deg",
-                "heading_err_std_deg", "heading_err_max_over_episodes_deg", "surge_err_avg_mps", "surge_err_mean_mps",
-                "surge_err_std_mps", "surge_err_max_over_episodes_mps"):
+    for key in (
+        "reward_avg",
+        "reward_std",
+        "cte_avg_m",
+        "cte_mean_m",
+        "cte_std_m",
+        "cte_max_over_episodes_m",
+        "steps",
+        "duration_s",
+        "goals_reached_pct",
+        "infeasible_solves_total",
+        "heading_err_avg_deg",
+        "heading_err_mean_deg",
+        "heading_err_std_deg",
+        "heading_err_max_over_episodes_deg",
+        "surge_err_avg_mps",
+        "surge_err_mean_mps",
+        "surge_err_std_mps",
+        "surge_err_max_over_episodes_mps",
+    ):
         assert key in agg and np.isfinite(agg[key]), key
     assert agg["goals_reached_pct"] == 100.0 and agg["episodes"] == 2
     assert "identification" not in s
@@ -113,8 +151,20 @@ def test_baseline_evaluation_reports_the_paper_columns():
 
 def test_cli_evaluate_compare_and_errors(tmp_path):
     out = tmp_path / "cmp"
-    res = _asv_twin("evaluate", "--compare", "baseline", "true-model", "--episodes", "2", "--scenario", "crossing_give_way",
-                    "--disturbances", "light", "--out", str(out))
+    res = _asv_twin(
+        "evaluate",
+        "--compare",
+        "baseline",
+        "true-model",
+        "--episodes",
+        "2",
+        "--scenario",
+        "crossing_give_way",
+        "--disturbances",
+        "light",
+        "--out",
+        str(out),
+    )
     assert res.returncode == 0, res.stderr
     data = json.loads((out / "summary.json").read_text())
     assert [s["controller"] for s in data["compare"]] == ["baseline", "true-model"]
@@ -132,8 +182,24 @@ def test_cli_evaluate_compare_and_errors(tmp_path):
 
 def test_cli_train_writes_policy_and_card(tmp_path):
     out = tmp_path / "cli_policy"
-    res = _asv_twin("train", "--mode", "weights", "--timesteps", "256", "--n-steps", "128", "--envs", "2",
-                    "--final-eval-episodes", "0", "--no-progress", "--run-dir", str(tmp_path / "run"), "--out", str(out))
+    res = _asv_twin(
+        "train",
+        "--mode",
+        "weights",
+        "--timesteps",
+        "256",
+        "--n-steps",
+        "128",
+        "--envs",
+        "2",
+        "--final-eval-episodes",
+        "0",
+        "--no-progress",
+        "--run-dir",
+        str(tmp_path / "run"),
+        "--out",
+        str(out),
+    )
     assert res.returncode == 0, res.stderr
     card = yaml.safe_load(out.with_suffix(".yaml").read_text())
     assert card["timesteps"] == 256 and card["envs"] == 2 and card["env"]["mode"] == "weights"

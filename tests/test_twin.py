@@ -67,8 +67,15 @@ def estimate_then_validate(sim, t, X, U):
     """Pass 1 on all but the last 60 s (an estimation: a pending proposal), pass 2 on everything
     (the proposal judged on the data it was not fitted to)."""
     head = t <= t[-1] - VALIDATED.validation_s
-    first = tw.update(tw.TwinRevision.initial(sim.nominal), t[head], X[head], U[head], route=sim.route,
-                      force_estimation=True, config=VALIDATED)
+    first = tw.update(
+        tw.TwinRevision.initial(sim.nominal),
+        t[head],
+        X[head],
+        U[head],
+        route=sim.route,
+        force_estimation=True,
+        config=VALIDATED,
+    )
     return first, tw.update(first, t, X, U, route=sim.route, config=VALIDATED)
 
 
@@ -103,10 +110,17 @@ def test_a_proposal_that_does_not_carry_over_is_dropped(fouled):
     loses and the published model stays."""
     sim, t, X, U = fouled
     head = t <= 239.9
-    first = tw.update(tw.TwinRevision.initial(sim.nominal), t[head], X[head], U[head], route=sim.route,
-                      force_estimation=True, config=VALIDATED)
+    first = tw.update(
+        tw.TwinRevision.initial(sim.nominal),
+        t[head],
+        X[head],
+        U[head],
+        route=sim.route,
+        force_estimation=True,
+        config=VALIDATED,
+    )
     assert first.pending is not None
-    clean, tc, Xc, Uc = sail(SimulatedVesselConfig(seed=3, disturbances="off"), 300)
+    _clean, tc, Xc, Uc = sail(SimulatedVesselConfig(seed=3, disturbances="off"), 300)
     later = tc > t[head][-1]
     t2 = np.concatenate([t[head], tc[later]])
     X2 = np.concatenate([X[head], Xc[later]])
@@ -122,8 +136,10 @@ def test_constant_speed_flags_unexcited_parameters_and_keeps_them():
     every parameter where it was instead of drifting it (unchecked, noise pulled the masses to
     a tenth of their value)."""
     route = Route(((0.0, 0.0), (5000.0, 0.0)), (5.0,))
-    sim, t, X, U = sail(SimulatedVesselConfig(seed=4, disturbances="off", route=route,
-                                              fouling=FoulingSchedule(steps=((0.0, 0.3),))), 200)
+    sim, t, X, U = sail(
+        SimulatedVesselConfig(seed=4, disturbances="off", route=route, fouling=FoulingSchedule(steps=((0.0, 0.3),))),
+        200,
+    )
     rev = tw.update(tw.TwinRevision.initial(sim.nominal), t[200:], X[200:], U[200:], route=route, force_estimation=True)
     assert set(rev.uncertainty["not_excited"]) == set(PARAM_NAMES)
     assert rev.uncertainty["excited_now"] == [] and rev.pending is None
@@ -173,7 +189,7 @@ def test_windows_gaps_rates_and_nearest_leg():
 
 
 def test_predict_plan_and_rollout(mpc, fouled):
-    sim, t, X, U = fouled
+    sim, t, X, _U = fouled
     rev = tw.TwinRevision.initial(sim.nominal)
     p = tw.predict(mpc, rev, X[-1], float(t[-1]), sim.route, 10)
     assert p.states.shape == (11, 6) and p.inputs.shape == (10, 2) and p.solves == 1 and p.solver_failures == 0
@@ -189,8 +205,12 @@ def test_predict_plan_and_rollout(mpc, fouled):
 
 @pytest.mark.parametrize("rate_hz", [1.0, 50.0])
 def test_telemetry_rates(rate_hz):
-    sim, t, X, U = sail(SimulatedVesselConfig(seed=7, rate_hz=rate_hz, disturbances="off",
-                                              fouling=FoulingSchedule(steps=((0.0, 0.3),))), 300)
+    sim, t, X, U = sail(
+        SimulatedVesselConfig(
+            seed=7, rate_hz=rate_hz, disturbances="off", fouling=FoulingSchedule(steps=((0.0, 0.3),))
+        ),
+        300,
+    )
     _first, rev = estimate_then_validate(sim, t, X, U)
     force = tw.damping_force_error(rev.params, sim.true_params(), X[:, 3:])
     assert rev.estimator == "least_squares" and force[0] < 0.05 and force[1] < 0.08, force

@@ -57,8 +57,9 @@ def out_of_range(name: str) -> st.SearchStrategy:
 
 def increasing_ts(min_size: int = 1, max_size: int = 30) -> st.SearchStrategy[list[float]]:
     lo, hi = LIMITS["t"]
-    return st.lists(st.floats(lo, hi, allow_nan=False), min_size=min_size, max_size=max_size,
-                    unique_by=lambda v: v + 0.0).map(sorted)  # +0.0: -0.0 and 0.0 are the same t
+    return st.lists(
+        st.floats(lo, hi, allow_nan=False), min_size=min_size, max_size=max_size, unique_by=lambda v: v + 0.0
+    ).map(sorted)  # +0.0: -0.0 and 0.0 are the same t
 
 
 def good(t: float) -> dict:
@@ -81,7 +82,7 @@ def model_error_message(errors: list[dict]) -> str:
     (e,) = errors
     assert e["type"] == "value_error" and e["loc"] == (), e
     assert e["msg"].startswith("Value error, "), e
-    return e["msg"][len("Value error, "):]
+    return e["msg"][len("Value error, ") :]
 
 
 def heading_ok(psi_in: float, psi_out: float) -> bool:
@@ -172,9 +173,11 @@ def test_missing_field_is_named(case):
 
 
 @PROPS
-@given(st.integers(1, 6).flatmap(lambda n: st.tuples(st.just(n), st.integers(0, n - 1))),
-       st.text(min_size=1, max_size=12).filter(lambda k: k not in FIELDS and k not in SOURCES),
-       st.none() | st.floats(allow_nan=False) | st.text(max_size=5))
+@given(
+    st.integers(1, 6).flatmap(lambda n: st.tuples(st.just(n), st.integers(0, n - 1))),
+    st.text(min_size=1, max_size=12).filter(lambda k: k not in FIELDS and k not in SOURCES),
+    st.none() | st.floats(allow_nan=False) | st.text(max_size=5),
+)
 def test_extra_field_is_named(case, key, value):
     n, i = case
     samples = [good(float(k + 1)) for k in range(n)]
@@ -198,8 +201,9 @@ def ts_with_a_non_increasing_pair(draw):
     j = draw(st.integers(1, len(ts) - 1))
     ts[j] = draw(st.sampled_from([ts[j - 1]]) | st.floats(LIMITS["t"][0], ts[j - 1], allow_nan=False))
     if draw(st.booleans()):  # and anything after it
-        ts[j + 1:] = draw(st.lists(st.floats(*LIMITS["t"], allow_nan=False), min_size=len(ts) - j - 1,
-                                   max_size=len(ts) - j - 1))
+        ts[j + 1 :] = draw(
+            st.lists(st.floats(*LIMITS["t"], allow_nan=False), min_size=len(ts) - j - 1, max_size=len(ts) - j - 1)
+        )
     return ts
 
 
@@ -218,8 +222,9 @@ def test_non_increasing_t_fails_naming_the_first_offender(ts):
 @PROPS
 @given(increasing_ts(), st.data())
 def test_t_beyond_max_t_fails_naming_the_first_sample_beyond(ts, data):
-    max_t = data.draw(st.floats(-1.0, ts[-1], exclude_max=True, allow_nan=False).filter(lambda m: m < ts[-1]),
-                      label="max_t")
+    max_t = data.draw(
+        st.floats(-1.0, ts[-1], exclude_max=True, allow_nan=False).filter(lambda m: m < ts[-1]), label="max_t"
+    )
     first = next(k for k in range(len(ts)) if ts[k] > max_t)
     msg = model_error_message(batch_error(as_json([good(t) for t in ts]), context={"max_t": max_t}))
     assert msg.startswith(f"samples[{first}].t: {ts[first]} is in the future"), msg
@@ -271,13 +276,16 @@ def test_format_loc_of_the_whole_body():
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=10),
     lambda children: st.lists(children, max_size=5) | st.dictionaries(st.text(max_size=8), children, max_size=5),
-    max_leaves=30)
+    max_leaves=30,
+)
 
 # near-valid: a "samples" list of objects with mostly the right keys and arbitrary JSON values
-near_valid_sample = st.dictionaries(st.sampled_from(FIELDS + GEO) | st.text(max_size=5),
-                                    st.floats() | st.integers() | json_values, max_size=11)
-near_valid = st.fixed_dictionaries({"samples": st.lists(near_valid_sample | valid_sample, max_size=6)},
-                                   optional={"extra": json_values})
+near_valid_sample = st.dictionaries(
+    st.sampled_from(FIELDS + GEO) | st.text(max_size=5), st.floats() | st.integers() | json_values, max_size=11
+)
+near_valid = st.fixed_dictionaries(
+    {"samples": st.lists(near_valid_sample | valid_sample, max_size=6)}, optional={"extra": json_values}
+)
 
 
 @st.composite
@@ -286,7 +294,7 @@ def mutated_valid_text(draw):
     for _ in range(draw(st.integers(1, 4))):
         pos = draw(st.integers(0, len(text)))
         cut = draw(st.integers(0, 3))
-        text = text[:pos] + draw(st.text(max_size=3)) + text[pos + cut:]
+        text = text[:pos] + draw(st.text(max_size=3)) + text[pos + cut :]
     return text
 
 
@@ -303,9 +311,16 @@ def parse_or_validation_error(raw: str | bytes, context: dict | None) -> None:
 
 
 @settings(PROPS, max_examples=200)
-@given(st.one_of(st.text(), st.binary(), json_values.map(lambda v: json.dumps(v, allow_nan=True)),
-                 near_valid.map(lambda v: json.dumps(v, allow_nan=True)), mutated_valid_text()),
-       st.sampled_from([None, {}, {"max_t": 5.0}, {"max_t": 2.0e9}]))
+@given(
+    st.one_of(
+        st.text(),
+        st.binary(),
+        json_values.map(lambda v: json.dumps(v, allow_nan=True)),
+        near_valid.map(lambda v: json.dumps(v, allow_nan=True)),
+        mutated_valid_text(),
+    ),
+    st.sampled_from([None, {}, {"max_t": 5.0}, {"max_t": 2.0e9}]),
+)
 @example(b"\xff\xfe\x00", None)
 @example('{"samples": ' + "[" * 10_000, None)
 @example('{"samples": [' + "{}," * 1000 + "{}]}", {"max_t": 1.0})

@@ -1,3 +1,4 @@
+import itertools
 import math
 
 import casadi as ca
@@ -5,14 +6,35 @@ import numpy as np
 import pytest
 
 from twin_core.vessel import (
-    PARAM_NAMES, VesselLimits, VesselParams, casadi_state_derivative, coriolis_matrix, damping_matrix, mass_matrix,
-    state_derivative, step,
+    PARAM_NAMES,
+    VesselLimits,
+    VesselParams,
+    casadi_state_derivative,
+    coriolis_matrix,
+    damping_matrix,
+    mass_matrix,
+    state_derivative,
+    step,
 )
 
 
 def test_telemetron_ground_truth_and_vector_order(telemetron):
-    assert PARAM_NAMES == ("m11", "m22", "m23", "m32", "m33", "d_l_u", "d_l_v", "d_l_r", "d_q_u", "d_q_v", "d_q_r",
-                           "d_c_u", "d_c_v", "d_c_r")
+    assert PARAM_NAMES == (
+        "m11",
+        "m22",
+        "m23",
+        "m32",
+        "m33",
+        "d_l_u",
+        "d_l_v",
+        "d_l_r",
+        "d_q_u",
+        "d_q_v",
+        "d_q_r",
+        "d_c_u",
+        "d_c_v",
+        "d_c_r",
+    )
     v = telemetron.to_vector()
     assert v.tolist() == [3980.0, 3980.0, 0.0, 0.0, 19703.0, 50.0, 200.0, 1281.0, 135.0, 2000.0, 0.0, 0.0, 0.0, 3224.0]
     assert VesselParams.from_vector(v) == telemetron
@@ -31,8 +53,16 @@ def test_telemetron_ground_truth_and_vector_order(telemetron):
     ],
 )
 def test_validation_names_the_field(telemetron, change, message):
-    fields = dict(m11=telemetron.m11, m22=telemetron.m22, m23=0.0, m32=0.0, m33=telemetron.m33,
-                  d_l=telemetron.d_l, d_q=telemetron.d_q, d_c=telemetron.d_c)
+    fields = dict(
+        m11=telemetron.m11,
+        m22=telemetron.m22,
+        m23=0.0,
+        m32=0.0,
+        m33=telemetron.m33,
+        d_l=telemetron.d_l,
+        d_q=telemetron.d_q,
+        d_c=telemetron.d_c,
+    )
     fields.update(change)
     with pytest.raises(ValueError, match=message):
         VesselParams(**fields)
@@ -62,19 +92,33 @@ def test_derivative_matches_hand_computation(telemetron):
 
 
 def test_derivative_with_off_diagonal_mass_by_hand():
-    p = VesselParams(m11=3980.0, m22=3980.0, m23=100.0, m32=100.0, m33=19703.0, d_l=(50.0, 200.0, 1281.0),
-                     d_q=(135.0, 2000.0, 0.0), d_c=(0.0, 0.0, 3224.0))
+    p = VesselParams(
+        m11=3980.0,
+        m22=3980.0,
+        m23=100.0,
+        m32=100.0,
+        m33=19703.0,
+        d_l=(50.0, 200.0, 1281.0),
+        d_q=(135.0, 2000.0, 0.0),
+        d_c=(0.0, 0.0, 3224.0),
+    )
     xd = state_derivative(p, [0.0, 0.0, 0.3, 2.0, 0.5, 0.1], [1000.0, 200.0], [50.0, -30.0, 10.0])
     det = 3980.0 * 19703.0 - 100.0 * 100.0
     f_u = 1000.0 + 50.0 + 200.0 - 640.0  # Coriolis row 1: -(3980*0.5 + 100*0.1)*0.1 = -200
     f_v = -30.0 - 796.0 - 600.0
     f_r = 200.0 + 10.0 - 20.0 - 131.324  # Coriolis row 3: (1990 + 10)*2 - 3980 = 20
-    np.testing.assert_allclose(xd[3:], [f_u / 3980.0, (19703.0 * f_v - 100.0 * f_r) / det, (-100.0 * f_v + 3980.0 * f_r) / det],
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        xd[3:], [f_u / 3980.0, (19703.0 * f_v - 100.0 * f_r) / det, (-100.0 * f_v + 3980.0 * f_r) / det], rtol=1e-12
+    )
     # M nu_dot = tau + d - C nu - D nu, with the matrix forms of eq. (24) and (20)-(25)
     nu = np.array([2.0, 0.5, 0.1])
     lhs = mass_matrix(p) @ xd[3:]
-    rhs = np.array([1000.0, 0.0, 200.0]) + np.array([50.0, -30.0, 10.0]) - coriolis_matrix(p, nu) @ nu - damping_matrix(p, nu) @ nu
+    rhs = (
+        np.array([1000.0, 0.0, 200.0])
+        + np.array([50.0, -30.0, 10.0])
+        - coriolis_matrix(p, nu) @ nu
+        - damping_matrix(p, nu) @ nu
+    )
     np.testing.assert_allclose(lhs, rhs, rtol=1e-10)
 
 
@@ -86,8 +130,12 @@ def test_casadi_and_numpy_dynamics_are_the_same_code(telemetron):
         xs = rng.normal(size=6) * [50, 50, 2, 3, 1, 0.2]
         ts = rng.normal(size=2) * [5000, 1000]
         ds = rng.normal(size=3) * 300
-        np.testing.assert_allclose(np.array(f(xs, ts, ds, telemetron.to_vector())).ravel(),
-                                   state_derivative(telemetron, xs, ts, ds), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            np.array(f(xs, ts, ds, telemetron.to_vector())).ravel(),
+            state_derivative(telemetron, xs, ts, ds),
+            rtol=1e-12,
+            atol=1e-12,
+        )
 
 
 def test_rk4_error_shrinks_as_dt_to_the_fourth(telemetron):
@@ -109,7 +157,7 @@ def test_free_deceleration_is_physical(telemetron):
     for _ in range(120):
         x = step(telemetron, x, [0.0, 0.0], 1.0, substeps=4)
         speeds.append(x[3])
-    assert all(b < a for a, b in zip(speeds, speeds[1:])), "speed must decay monotonically without thrust"
+    assert all(b < a for a, b in itertools.pairwise(speeds)), "speed must decay monotonically without thrust"
     assert 0.0 < speeds[-1] < 0.5
     assert abs(x[1]) < 1e-9 and abs(x[4]) < 1e-12 and abs(x[5]) < 1e-12  # straight line, no sway or yaw
     # the distance run equals the integral of the speed (kinematics)

@@ -56,7 +56,9 @@ def bench_obstacles() -> list[APFSlot]:
     ]
 
 
-def heading_reversal_run(mpc: NMPC, steps: int = 240, with_obstacles: bool = False) -> tuple[np.ndarray, int, np.ndarray]:
+def heading_reversal_run(
+    mpc: NMPC, steps: int = 240, with_obstacles: bool = False
+) -> tuple[np.ndarray, int, np.ndarray]:
     truth = VesselParams.telemetron()
     x = np.array([0.0, 0.0, 0.0, 5.0, 0.0, 0.0])
     mpc.reset()
@@ -67,8 +69,16 @@ def heading_reversal_run(mpc: NMPC, steps: int = 240, with_obstacles: bool = Fal
     for k in range(steps):
         if with_obstacles:
             # the moving field advances with time, as a tracked target would
-            mpc.set_obstacles([replace(s, a_ne=(s.a_ne[0] + s.velocity_ne[0] * k, s.a_ne[1] + s.velocity_ne[1] * k),
-                                       b_ne=(s.b_ne[0] + s.velocity_ne[0] * k, s.b_ne[1] + s.velocity_ne[1] * k)) for s in slots])
+            mpc.set_obstacles(
+                [
+                    replace(
+                        s,
+                        a_ne=(s.a_ne[0] + s.velocity_ne[0] * k, s.a_ne[1] + s.velocity_ne[1] * k),
+                        b_ne=(s.b_ne[0] + s.velocity_ne[0] * k, s.b_ne[1] + s.velocity_ne[1] * k),
+                    )
+                    for s in slots
+                ]
+            )
         psi_des = math.pi if (k // 60) % 2 == 0 else 0.0
         sol = mpc.solve(x, psi_des, 5.0)
         times.append(sol.solve_time_ms)
@@ -88,7 +98,9 @@ def pin_to_one_core() -> str:
         return "not pinned (sched_setaffinity unavailable)"
 
 
-def run_nmpc_benchmark(steps: int = 240, repeats: int = 1, include_ipopt: bool = True, jit: bool | None = None) -> list[BenchResult]:
+def run_nmpc_benchmark(
+    steps: int = 240, repeats: int = 1, include_ipopt: bool = True, jit: bool | None = None
+) -> list[BenchResult]:
     results = []
     solvers = ["sqp", "ipopt"] if include_ipopt else ["sqp"]
     for solver in solvers:
@@ -105,12 +117,21 @@ def run_nmpc_benchmark(steps: int = 240, repeats: int = 1, include_ipopt: bool =
                 fails += f
             t = np.concatenate(all_t)
             it = np.concatenate(all_it)
-            results.append(BenchResult(
-                name="heading_reversal" + ("+5obstacles" if with_obstacles else ""), solver=solver, jit=cfg.jit,
-                obstacles=5 if with_obstacles else 0, steps=int(t.size), median_ms=float(np.median(t)),
-                p99_ms=float(np.percentile(t, 99)), max_ms=float(t.max()), failures=fails,
-                iterations_median=float(np.median(it)), build_s=build_s,
-            ))
+            results.append(
+                BenchResult(
+                    name="heading_reversal" + ("+5obstacles" if with_obstacles else ""),
+                    solver=solver,
+                    jit=cfg.jit,
+                    obstacles=5 if with_obstacles else 0,
+                    steps=int(t.size),
+                    median_ms=float(np.median(t)),
+                    p99_ms=float(np.percentile(t, 99)),
+                    max_ms=float(t.max()),
+                    failures=fails,
+                    iterations_median=float(np.median(it)),
+                    build_s=build_s,
+                )
+            )
     return results
 
 
@@ -119,12 +140,20 @@ P99_TARGET_MS = 10.0
 
 
 def format_results(results: list[BenchResult]) -> str:
-    lines = ["| test | solver | jit | median ms | p99 ms | max ms | failures | iters (median) | target |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| test | solver | jit | median ms | p99 ms | max ms | failures | iters (median) | target |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in results:
-        target = f"median <= {TARGETS[r.obstacles]} ms, p99 < {P99_TARGET_MS} ms, 0 failures" if r.solver == "sqp" else "reference"
-        lines.append(f"| {r.name} | {r.solver} | {r.jit} | {r.median_ms:.3f} | {r.p99_ms:.2f} | {r.max_ms:.2f} | {r.failures} | "
-                     f"{r.iterations_median:.0f} | {target} |")
+        target = (
+            f"median <= {TARGETS[r.obstacles]} ms, p99 < {P99_TARGET_MS} ms, 0 failures"
+            if r.solver == "sqp"
+            else "reference"
+        )
+        lines.append(
+            f"| {r.name} | {r.solver} | {r.jit} | {r.median_ms:.3f} | {r.p99_ms:.2f} | {r.max_ms:.2f} | {r.failures} | "
+            f"{r.iterations_median:.0f} | {target} |"
+        )
     by = {(r.solver, r.obstacles): r for r in results}
     for obstacles in (0, 5):
         if ("sqp", obstacles) in by and ("ipopt", obstacles) in by:
@@ -136,5 +165,6 @@ def format_results(results: list[BenchResult]) -> str:
 def meets_targets(results: list[BenchResult]) -> bool:
     return all(
         r.median_ms <= TARGETS[r.obstacles] and r.p99_ms < P99_TARGET_MS and r.failures == 0
-        for r in results if r.solver == "sqp"
+        for r in results
+        if r.solver == "sqp"
     )

@@ -7,8 +7,8 @@ import csv
 import json
 import logging
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from twin_core.serialization import write_json
 
@@ -47,13 +47,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     episode = simulate(scenario, weights=weights, config=config)
     scenario.save(out / "scenario.yaml")
     metrics = dict(episode.metrics)
-    metrics.update(scenario=scenario.name, seed=scenario.seed, disturbances=scenario.disturbances.name, weights=weights.to_dict())
+    metrics.update(
+        scenario=scenario.name, seed=scenario.seed, disturbances=scenario.disturbances.name, weights=weights.to_dict()
+    )
     write_json(out / "metrics.json", metrics)
     cols = episode.trajectory_columns()
     with (out / "trajectory.csv").open("w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(list(cols))
-        for row in zip(*cols.values()):
+        for row in zip(*cols.values(), strict=True):
             writer.writerow([f"{v:.6g}" for v in row])
     written = ["metrics.json", "trajectory.csv", "scenario.yaml"]
     if not args.no_figure:
@@ -67,10 +69,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         write_episode_rrd(episode, out / "episode.rrd")
         written.append("episode.rrd")
     m = episode.metrics
-    print(f"{scenario.name} seed {scenario.seed} ({scenario.disturbances.name}): {m['termination']} after {m['steps']} steps; "
-          f"CTE avg {m['cte_avg_m']:.2f} m, max {m['cte_max_m']:.2f} m; heading err avg {m['heading_err_avg_deg']:.2f} deg; "
-          f"failed solves {m['infeasible_solves']}; min distance {m['min_distance_m']:.1f} m; "
-          f"NMPC median {m['nmpc_solve_ms_median']:.2f} ms")
+    print(
+        f"{scenario.name} seed {scenario.seed} ({scenario.disturbances.name}): "
+        f"{m['termination']} after {m['steps']} steps; CTE avg {m['cte_avg_m']:.2f} m, max {m['cte_max_m']:.2f} m; "
+        f"heading err avg {m['heading_err_avg_deg']:.2f} deg; "
+        f"failed solves {m['infeasible_solves']}; min distance {m['min_distance_m']:.1f} m; "
+        f"NMPC median {m['nmpc_solve_ms_median']:.2f} ms"
+    )
     print(f"wrote {', '.join(written)} to {out}")
     return 0
 
@@ -110,9 +115,15 @@ def _env_config_from_args(args: argparse.Namespace):
     identification = getattr(args, "identification", None) or ("drift" if args.mode != "weights" else "none")
     residual = getattr(args, "residual_observation", None)
     residual = residual if residual is not None else args.mode != "weights"
-    return EnvConfig(mode=args.mode, disturbances=args.disturbances, identification=identification,
-                     residual_observation=residual, alpha=getattr(args, "alpha", 0.25),
-                     reward=RewardConfig(fidelity_weight=getattr(args, "fidelity_weight", 0.0)), jit=args.jit)
+    return EnvConfig(
+        mode=args.mode,
+        disturbances=args.disturbances,
+        identification=identification,
+        residual_observation=residual,
+        alpha=getattr(args, "alpha", 0.25),
+        reward=RewardConfig(fidelity_weight=getattr(args, "fidelity_weight", 0.0)),
+        jit=args.jit,
+    )
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -122,11 +133,20 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     try:
         env_cfg = _env_config_from_args(args)
-        cfg = TrainConfig(env=env_cfg, ppo=PPOConfig(learning_rate=args.learning_rate, n_steps=args.n_steps),
-                          timesteps=args.timesteps, envs=args.envs, seed=args.seed, out=args.out, run_dir=args.run_dir,
-                          checkpoint_every=args.checkpoint_every, resume=args.resume, progress_bar=not args.no_progress,
-                          final_eval_episodes=args.final_eval_episodes,
-                          command="asv-twin " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+        cfg = TrainConfig(
+            env=env_cfg,
+            ppo=PPOConfig(learning_rate=args.learning_rate, n_steps=args.n_steps),
+            timesteps=args.timesteps,
+            envs=args.envs,
+            seed=args.seed,
+            out=args.out,
+            run_dir=args.run_dir,
+            checkpoint_every=args.checkpoint_every,
+            resume=args.resume,
+            progress_bar=not args.no_progress,
+            final_eval_episodes=args.final_eval_episodes,
+            command="asv-twin " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+        )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -136,12 +156,17 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"error: --resume: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)
-    print(f"trained {card['timesteps']} steps in {card['wall_time_s']:.0f} s ({card['env_steps_per_s']} env steps/s); "
-          f"wrote {out.with_suffix('.zip')}, {out.with_suffix('.md')}, {out.with_suffix('.yaml')}")
+    print(
+        f"trained {card['timesteps']} steps in {card['wall_time_s']:.0f} s ({card['env_steps_per_s']} env steps/s); "
+        f"wrote {out.with_suffix('.zip')}, {out.with_suffix('.md')}, {out.with_suffix('.yaml')}"
+    )
     if card.get("final_eval"):
         fe = card["final_eval"]
-        print(f"held-out check ({fe['episodes']} episodes): CTE avg {fe['cte_avg_m']:.2f} m, goals {fe['goals_reached_pct']:.0f}%, "
-              f"failed solves {fe['infeasible_solves_total']}")
+        print(
+            f"held-out check ({fe['episodes']} episodes): CTE avg {fe['cte_avg_m']:.2f} m, "
+            f"goals {fe['goals_reached_pct']:.0f}%, "
+            f"failed solves {fe['infeasible_solves_total']}"
+        )
     return 0
 
 
@@ -149,9 +174,12 @@ def cmd_bench_train(args: argparse.Namespace) -> int:
     from twin_core.rl.training import bench_train
 
     r = bench_train(_env_config_from_args(args), envs=args.envs, timesteps=args.timesteps)
-    print(f"mode {args.mode}, disturbances {args.disturbances}: one env alone {r['single_env_steps_per_s']:.0f} env steps/s; "
-          f"PPO with {r['envs']} SubprocVecEnv workers {r['ppo_env_steps_per_s']:.0f} env steps/s "
-          f"({r['timesteps']} steps in {r['learn_s']:.1f} s, NMPC in the loop, updates included)")
+    print(
+        f"mode {args.mode}, disturbances {args.disturbances}: "
+        f"one env alone {r['single_env_steps_per_s']:.0f} env steps/s; "
+        f"PPO with {r['envs']} SubprocVecEnv workers {r['ppo_env_steps_per_s']:.0f} env steps/s "
+        f"({r['timesteps']} steps in {r['learn_s']:.1f} s, NMPC in the loop, updates included)"
+    )
     if args.json:
         write_json(Path(args.json), r)
     return 0
@@ -164,15 +192,26 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     controllers = list(args.compare) if args.compare else [args.policy or "baseline"]
     for c in controllers:
         if c not in ("baseline", "true-model") and not Path(c).exists():
-            print(f"error: --policy/--compare: {c!r} is neither baseline, true-model nor an existing policy file", file=sys.stderr)
+            print(
+                f"error: --policy/--compare: {c!r} is neither baseline, true-model nor an existing policy file",
+                file=sys.stderr,
+            )
             return 2
     out = Path(args.out)
     episodes_dir = out / "episodes"
     try:
-        spec = EvalSpec(episodes=args.episodes, seed=args.seed, disturbances=args.disturbances, scenario=args.scenario,
-                        identification=args.identification, telemetry_noise=args.telemetry_noise == "on")
-        summaries = [evaluate(c, spec, on_episode=episode_writer(episodes_dir / d))
-                     for c, d in zip(controllers, controller_dirnames(controllers))]
+        spec = EvalSpec(
+            episodes=args.episodes,
+            seed=args.seed,
+            disturbances=args.disturbances,
+            scenario=args.scenario,
+            identification=args.identification,
+            telemetry_noise=args.telemetry_noise == "on",
+        )
+        summaries = [
+            evaluate(c, spec, on_episode=episode_writer(episodes_dir / d))
+            for c, d in zip(controllers, controller_dirnames(controllers), strict=True)
+        ]
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -180,8 +219,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     md = format_summary_md(summaries)
     (out / "summary.md").write_text(md)
     print(md)
-    print(f"wrote {out / 'summary.json'} and {out / 'summary.md'}, and each episode's trajectory and scenario under "
-          f"{episodes_dir} (asv-twin report {out} draws them)")
+    print(
+        f"wrote {out / 'summary.json'} and {out / 'summary.md'}, and each episode's trajectory and scenario under "
+        f"{episodes_dir} (asv-twin report {out} draws them)"
+    )
     return 0
 
 
@@ -189,8 +230,9 @@ def cmd_report(args: argparse.Namespace) -> int:
     from twin_core.report import ReportError, make_report
 
     try:
-        written = make_report(args.dir, args.out, training=args.training, episodes=args.episode,
-                              note=lambda text: print(f"note: {text}"))
+        written = make_report(
+            args.dir, args.out, training=args.training, episodes=args.episode, note=lambda text: print(f"note: {text}")
+        )
     except ReportError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -204,7 +246,13 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def _jit_flag(parser: argparse.ArgumentParser) -> None:
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--jit", dest="jit", action="store_true", default=None, help="JIT-compile the solver (default when gcc is present)")
+    group.add_argument(
+        "--jit",
+        dest="jit",
+        action="store_true",
+        default=None,
+        help="JIT-compile the solver (default when gcc is present)",
+    )
     group.add_argument("--no-jit", dest="jit", action="store_false", help="do not JIT-compile the solver")
 
 
@@ -216,11 +264,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log what happens (solver builds, cache)")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("simulate", help="run one closed-loop episode and write metrics, trajectory, figure and a Rerun recording")
-    p.add_argument("--scenario", default="random", help="random | crossing_give_way | narrow_passage | heading_reversal | FILE.yaml")
+    p = sub.add_parser(
+        "simulate", help="run one closed-loop episode and write metrics, trajectory, figure and a Rerun recording"
+    )
+    p.add_argument(
+        "--scenario",
+        default="random",
+        help="random | crossing_give_way | narrow_passage | heading_reversal | FILE.yaml",
+    )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--disturbances", choices=["off", "light", "heavy"], default=None,
-                   help="environmental disturbances (default: off, or what the scenario file says)")
+    p.add_argument(
+        "--disturbances",
+        choices=["off", "light", "heavy"],
+        default=None,
+        help="environmental disturbances (default: off, or what the scenario file says)",
+    )
     p.add_argument("--weights", default=None, help='NMPC weights as JSON {"Q": [6], "R": [2], "W": [6]} or a JSON file')
     p.add_argument("--solver", choices=["sqp", "ipopt"], default="sqp")
     _jit_flag(p)
@@ -242,12 +300,26 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train a PPO agent that tunes the NMPC weights and/or its model (twin_core.rl)")
     p.add_argument("--mode", choices=["weights", "model", "both"], default="weights")
     p.add_argument("--disturbances", choices=["off", "light", "heavy"], default="off")
-    p.add_argument("--identification", choices=["none", "paper", "drift"], default=None,
-                   help="where the true vessel comes from (default: none for weights, drift otherwise)")
-    p.add_argument("--residual-observation", dest="residual_observation", action="store_true", default=None,
-                   help="add the model's prediction residuals to the observation (default on for model/both)")
+    p.add_argument(
+        "--identification",
+        choices=["none", "paper", "drift"],
+        default=None,
+        help="where the true vessel comes from (default: none for weights, drift otherwise)",
+    )
+    p.add_argument(
+        "--residual-observation",
+        dest="residual_observation",
+        action="store_true",
+        default=None,
+        help="add the model's prediction residuals to the observation (default on for model/both)",
+    )
     p.add_argument("--no-residual-observation", dest="residual_observation", action="store_false")
-    p.add_argument("--fidelity-weight", type=float, default=0.0, help="weight of the prediction-residual reward term (0 = the paper's reward)")
+    p.add_argument(
+        "--fidelity-weight",
+        type=float,
+        default=0.0,
+        help="weight of the prediction-residual reward term (0 = the paper's reward)",
+    )
     p.add_argument("--alpha", type=float, default=0.25, help="model action range coefficient of eq. (26)-(27)")
     p.add_argument("--timesteps", type=int, default=200_000)
     p.add_argument("--envs", type=int, default=2, help="SubprocVecEnv workers")
@@ -278,22 +350,48 @@ def build_parser() -> argparse.ArgumentParser:
     who.add_argument("--compare", nargs=2, metavar=("A", "B"), help="two controllers side by side")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=10_000, help="first scenario seed (episode i uses seed + i)")
-    p.add_argument("--disturbances", choices=["off", "light", "heavy"], default=None,
-                   help="default: the policy's training setting (off for baseline/true-model)")
+    p.add_argument(
+        "--disturbances",
+        choices=["off", "light", "heavy"],
+        default=None,
+        help="default: the policy's training setting (off for baseline/true-model)",
+    )
     p.add_argument("--scenario", default=None, help="a named scenario or YAML file instead of random ones")
-    p.add_argument("--identification", choices=["none", "paper", "drift"], default=None,
-                   help="true vessel per episode (default: the policy's setting); not none adds Table 5 and twin fidelity")
-    p.add_argument("--telemetry-noise", choices=["on", "off"], default="on", help="measurement noise on the identification data")
-    p.add_argument("--out", required=True, help="writes summary.json, summary.md and episodes/CONTROLLER/SEED.csv|.yaml")
+    p.add_argument(
+        "--identification",
+        choices=["none", "paper", "drift"],
+        default=None,
+        help="true vessel per episode (default: the policy's setting); not none adds Table 5 and twin fidelity",
+    )
+    p.add_argument(
+        "--telemetry-noise", choices=["on", "off"], default="on", help="measurement noise on the identification data"
+    )
+    p.add_argument(
+        "--out", required=True, help="writes summary.json, summary.md and episodes/CONTROLLER/SEED.csv|.yaml"
+    )
     p.set_defaults(func=cmd_evaluate)
 
-    p = sub.add_parser("report", help="the paper's figures (training curves, paths) and tables from an evaluate --out directory")
+    p = sub.add_parser(
+        "report", help="the paper's figures (training curves, paths) and tables from an evaluate --out directory"
+    )
     p.add_argument("dir", help="an asv-twin evaluate --out directory (summary.json, episodes/)")
     p.add_argument("--out", default=None, help="where to write (default DIR/report)")
-    p.add_argument("--training", nargs="+", action="extend", default=[], metavar="RUN_DIR",
-                   help="training run dirs with episodes.csv (default: the evaluated policies' run_dir)")
-    p.add_argument("--episode", type=int, action="append", default=None, metavar="SEED",
-                   help="draw this episode (repeatable; default: the first and the largest CTE difference)")
+    p.add_argument(
+        "--training",
+        nargs="+",
+        action="extend",
+        default=[],
+        metavar="RUN_DIR",
+        help="training run dirs with episodes.csv (default: the evaluated policies' run_dir)",
+    )
+    p.add_argument(
+        "--episode",
+        type=int,
+        action="append",
+        default=None,
+        metavar="SEED",
+        help="draw this episode (repeatable; default: the first and the largest CTE difference)",
+    )
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("scenario", help="write a scenario to YAML (edit it, then simulate --scenario FILE)")
@@ -315,7 +413,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
+    )
     return int(args.func(args))
 
 

@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 from twin_core.vessel import wrap_angle
-
 
 #: Parameters per APF slot in the NMPC's parameter vector.
 APF_SLOT_SIZE = 9
@@ -114,14 +114,19 @@ class TargetShip:
     def speed_mps(self) -> float:
         return math.hypot(*self.velocity_ne)
 
-    def advanced(self, dt_s: float) -> "TargetShip":
+    def advanced(self, dt_s: float) -> TargetShip:
         return TargetShip(self.position_at(dt_s), self.velocity_ne, self.length_m, self.name)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "position": list(self.position_ne), "velocity": list(self.velocity_ne), "length_m": self.length_m}
+        return {
+            "name": self.name,
+            "position": list(self.position_ne),
+            "velocity": list(self.velocity_ne),
+            "length_m": self.length_m,
+        }
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "TargetShip":
+    def from_dict(cls, data: dict[str, Any]) -> TargetShip:
         return cls(
             position_ne=tuple(float(v) for v in data["position"]),
             velocity_ne=tuple(float(v) for v in data["velocity"]),
@@ -130,7 +135,7 @@ class TargetShip:
         )
 
 
-class Encounter(str, enum.Enum):
+class Encounter(enum.StrEnum):
     """COLREG situation as seen from the own ship."""
 
     SAFE = "safe"
@@ -288,11 +293,21 @@ def static_slots(obstacles: Iterable[StaticObstacle], config: APFConfig) -> list
     slots: list[APFSlot] = []
     for obstacle in obstacles:
         if isinstance(obstacle, CircleObstacle):
-            slots.append(APFSlot(config.static_weight, obstacle.center_ne, obstacle.center_ne, (0.0, 0.0),
-                                 obstacle.radius_m + config.static_margin_m, config.static_decay_m))
+            slots.append(
+                APFSlot(
+                    config.static_weight,
+                    obstacle.center_ne,
+                    obstacle.center_ne,
+                    (0.0, 0.0),
+                    obstacle.radius_m + config.static_margin_m,
+                    config.static_decay_m,
+                )
+            )
         else:
             for a, b in obstacle.edges():
-                slots.append(APFSlot(config.static_weight, a, b, (0.0, 0.0), config.static_margin_m, config.static_decay_m))
+                slots.append(
+                    APFSlot(config.static_weight, a, b, (0.0, 0.0), config.static_margin_m, config.static_decay_m)
+                )
     return slots
 
 
@@ -320,8 +335,10 @@ class ObstacleField:
         return min((o.distance_m(point_ne) for o in self.statics), default=math.inf)
 
     def min_target_distance_m(self, point_ne: Sequence[float]) -> float:
-        return min((math.hypot(point_ne[0] - t.position_ne[0], point_ne[1] - t.position_ne[1]) for t in self.targets), default=math.inf)
+        return min(
+            (math.hypot(point_ne[0] - t.position_ne[0], point_ne[1] - t.position_ne[1]) for t in self.targets),
+            default=math.inf,
+        )
 
     def advance(self, dt_s: float) -> None:
         self.targets = [t.advanced(dt_s) for t in self.targets]
-

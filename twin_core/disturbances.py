@@ -27,8 +27,9 @@ integrator queries.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -38,6 +39,7 @@ RHO_AIR_KG_M3 = 1.225
 RHO_WATER_KG_M3 = 1025.0
 G_MPS2 = 9.81
 
+
 class GaussMarkov:
     """First-order Gauss-Markov process ``dx = -(x - mean)/T dt + sigma sqrt(2/T) dW``.
 
@@ -45,8 +47,17 @@ class GaussMarkov:
     Values outside ``[lower, upper]`` are clipped (a speed never goes negative).
     """
 
-    def __init__(self, mean: float, sigma: float, time_constant_s: float, rng: np.random.Generator,
-                 grid_s: float = 1.0, lower: float = -math.inf, upper: float = math.inf, x0: float | None = None) -> None:
+    def __init__(
+        self,
+        mean: float,
+        sigma: float,
+        time_constant_s: float,
+        rng: np.random.Generator,
+        grid_s: float = 1.0,
+        lower: float = -math.inf,
+        upper: float = math.inf,
+        x0: float | None = None,
+    ) -> None:
         if not time_constant_s > 0.0:
             raise ValueError(f"time_constant_s must be positive, got {time_constant_s}")
         if sigma < 0.0:
@@ -64,7 +75,9 @@ class GaussMarkov:
     def _extend(self, index: int) -> None:
         while len(self._values) <= index:
             last = self._values[-1]
-            self._values.append(self.mean + self._phi * (last - self.mean) + self._noise * float(self._rng.standard_normal()))
+            self._values.append(
+                self.mean + self._phi * (last - self.mean) + self._noise * float(self._rng.standard_normal())
+            )
 
     def value(self, t_s: float) -> float:
         if t_s < 0.0:
@@ -134,7 +147,7 @@ class DisturbanceConfig:
     name: str = "custom"
 
     @classmethod
-    def preset(cls, name: str) -> "DisturbanceConfig":
+    def preset(cls, name: str) -> DisturbanceConfig:
         """``off``: calm; ``light``: 5 m/s wind, 0.25 m/s current, Hs 0.3 m; ``heavy``: 9 m/s, 0.5 m/s, Hs 0.7 m."""
         if name == "off":
             return cls(name="off")
@@ -162,7 +175,7 @@ class DisturbanceConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any] | str) -> "DisturbanceConfig":
+    def from_dict(cls, data: dict[str, Any] | str) -> DisturbanceConfig:
         if isinstance(data, str):
             return cls.preset(data)
         return cls(
@@ -178,7 +191,9 @@ def relative_from_angle(direction_from_rad: float, psi_rad: float) -> float:
     return wrap_angle(direction_from_rad - psi_rad)
 
 
-def wind_force_body(cfg: WindConfig, wind_speed_mps: float, wind_from_rad: float, state: Sequence[float]) -> tuple[float, float, float]:
+def wind_force_body(
+    cfg: WindConfig, wind_speed_mps: float, wind_from_rad: float, state: Sequence[float]
+) -> tuple[float, float, float]:
     """Body-frame wind force and moment [X (N), Y (N), N (N m)] from the relative wind."""
     psi, u, v = state[2], state[3], state[4]
     # air velocity over ground (it blows TOWARD from+pi), then seen from the moving hull in body axes
@@ -198,7 +213,9 @@ def wind_force_body(cfg: WindConfig, wind_speed_mps: float, wind_from_rad: float
     return x, y, n
 
 
-def wave_drift_force_body(cfg: WaveConfig, hs_m: float, waves_from_rad: float, psi_rad: float) -> tuple[float, float, float]:
+def wave_drift_force_body(
+    cfg: WaveConfig, hs_m: float, waves_from_rad: float, psi_rad: float
+) -> tuple[float, float, float]:
     """Mean second-order wave drift force, along the direction the waves travel."""
     gamma = relative_from_angle(waves_from_rad, psi_rad)
     scale = 0.5 * RHO_WATER_KG_M3 * G_MPS2 * cfg.length_m * (0.5 * hs_m) ** 2
@@ -227,11 +244,17 @@ class Disturbance:
         self.current_to_mean_rad = c.direction_to_rad if c.direction_to_rad is not None else float(directions[1])
         # waves mostly come from near the wind direction (a wind sea), +-30 deg
         wave_offset = float(rngs[0].uniform(-math.radians(30.0), math.radians(30.0)))
-        self.waves_from_rad = wv.direction_from_rad if wv.direction_from_rad is not None else self.wind_from_mean_rad + wave_offset
+        self.waves_from_rad = (
+            wv.direction_from_rad if wv.direction_from_rad is not None else self.wind_from_mean_rad + wave_offset
+        )
         self._wind_speed = GaussMarkov(w.speed_mps, w.speed_sigma_mps, w.speed_time_constant_s, rngs[1], lower=0.0)
-        self._wind_dir = GaussMarkov(self.wind_from_mean_rad, w.direction_sigma_rad, w.direction_time_constant_s, rngs[2])
+        self._wind_dir = GaussMarkov(
+            self.wind_from_mean_rad, w.direction_sigma_rad, w.direction_time_constant_s, rngs[2]
+        )
         self._current_speed = GaussMarkov(c.speed_mps, c.speed_sigma_mps, c.speed_time_constant_s, rngs[3], lower=0.0)
-        self._current_dir = GaussMarkov(self.current_to_mean_rad, c.direction_sigma_rad, c.direction_time_constant_s, rngs[4])
+        self._current_dir = GaussMarkov(
+            self.current_to_mean_rad, c.direction_sigma_rad, c.direction_time_constant_s, rngs[4]
+        )
         self._hs = GaussMarkov(wv.hs_m, wv.hs_sigma_m, wv.hs_time_constant_s, rngs[5], lower=0.0)
         self._wave_components = self._draw_wave_components(rngs[6])
         self._wind_on = w.speed_mps > 0.0
@@ -336,4 +359,3 @@ class Disturbance:
             without = state_derivative_terms(state, 0.0, 0.0, zero, p, math.sin, math.cos)
             tau = tau + mass_matrix(params) @ (np.array(with_c[3:]) - np.array(without[3:]))
         return tau
-

@@ -37,7 +37,7 @@ class Origin:
         return {"lat": self.lat_deg, "lon": self.lon_deg}
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any] | None) -> "Origin | None":
+    def from_dict(cls, data: dict[str, Any] | None) -> Origin | None:
         if data is None:
             return None
         return cls(float(data["lat"]), float(data["lon"]))
@@ -45,8 +45,9 @@ class Origin:
 
 def geodetic_to_ned(lat_deg: Any, lon_deg: Any, origin: Origin) -> tuple[np.ndarray, np.ndarray]:
     """Latitudes/longitudes (scalars or arrays, deg) -> (north x, east y) in metres from ``origin``."""
-    n, e, _d = pymap3d.geodetic2ned(np.asarray(lat_deg, float), np.asarray(lon_deg, float), 0.0,
-                                    origin.lat_deg, origin.lon_deg, 0.0)
+    n, e, _d = pymap3d.geodetic2ned(
+        np.asarray(lat_deg, float), np.asarray(lon_deg, float), 0.0, origin.lat_deg, origin.lon_deg, 0.0
+    )
     return np.asarray(n, float), np.asarray(e, float)
 
 

@@ -18,8 +18,9 @@ Either switches to the next leg. The goal is the last waypoint reached.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -71,13 +72,13 @@ class Route:
         return float(sum(self.leg_lengths_m()))
 
     def nominal_duration_s(self) -> float:
-        return float(sum(length / speed for length, speed in zip(self.leg_lengths_m(), self.speeds)))
+        return float(sum(length / speed for length, speed in zip(self.leg_lengths_m(), self.speeds, strict=True)))
 
     def to_dict(self) -> dict[str, Any]:
         return {"waypoints": [list(w) for w in self.waypoints], "speeds": list(self.speeds)}
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "Route":
+    def from_dict(cls, data: dict[str, Any]) -> Route:
         return cls(waypoints=tuple(tuple(w) for w in data["waypoints"]), speeds=tuple(data["speeds"]))
 
 

@@ -22,13 +22,21 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 
-from twin_core.vessel import N_PARAMS, PARAM_NAMES, VesselParams, step as vessel_step, step_many as vessel_step_many, wrap_angle
+from twin_core.vessel import (
+    N_PARAMS,
+    PARAM_NAMES,
+    VesselParams,
+    wrap_angle,
+)
+from twin_core.vessel import step as vessel_step
+from twin_core.vessel import step_many as vessel_step_many
 
 
 @dataclass
@@ -68,8 +76,8 @@ class Estimate:
     def to_dict(self) -> dict:
         return {
             "params": self.params.to_dict(),
-            "std": dict(zip(PARAM_NAMES, self.std.tolist())),
-            "identified": dict(zip(PARAM_NAMES, [bool(v) for v in self.identified])),
+            "std": dict(zip(PARAM_NAMES, self.std.tolist(), strict=True)),
+            "identified": dict(zip(PARAM_NAMES, [bool(v) for v in self.identified], strict=True)),
         }
 
 
@@ -88,8 +96,9 @@ class TelemetryNoise:
 
     def apply(self, window: TelemetryWindow, seed: int) -> TelemetryWindow:
         rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7E1E]))
-        std = np.array([self.position_m, self.position_m, self.heading_rad, self.speed_mps, self.speed_mps,
-                        self.yaw_rate_radps])
+        std = np.array(
+            [self.position_m, self.position_m, self.heading_rad, self.speed_mps, self.speed_mps, self.yaw_rate_radps]
+        )
         states = window.states + rng.normal(size=window.states.shape) * std
         return TelemetryWindow(window.t_s, states, window.inputs, window.path_observations)
 
@@ -97,6 +106,7 @@ class TelemetryNoise:
 # ---------------------------------------------------------------------------------------------
 # Least squares on eq. (4)
 # ---------------------------------------------------------------------------------------------
+
 
 def _regressors(nu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per sample, the coefficients of the 14 parameters in C(nu) nu + D(nu) nu, one row per axis.
@@ -174,8 +184,7 @@ class LeastSquaresEstimator:
             i1 = i0 + h
             w = dt[i0:i1]
             T = float(t[i1] - t[i0])
-            trap = lambda z: 0.5 * ((z[i0:i1] + z[i0 + 1:i1 + 1]) * w[:, None]).sum(axis=0)  # noqa: E731
-            a_u, a_v, a_r = trap(zu), trap(zv), trap(zr)
+            a_u, a_v, a_r = (0.5 * ((z[i0:i1] + z[i0 + 1 : i1 + 1]) * w[:, None]).sum(axis=0) for z in (zu, zv, zr))
             du, dv, dr = nu[i1] - nu[i0]
             a_u[0] += du
             a_v[1] += dv
@@ -251,8 +260,11 @@ class LeastSquaresEstimator:
         ee_std = np.sqrt(np.diag(cov))[:N_PARAMS]
         identified = excited & (ee_std < self.identified_ratio * self._prior_std())
         candidates = [(self._admissible(theta), cov)]
-        if (self.refine_horizon_s > 0.0 and window.t_s[-1] - window.t_s[0] > self.refine_horizon_s
-                and np.any(identified)):
+        if (
+            self.refine_horizon_s > 0.0
+            and window.t_s[-1] - window.t_s[0] > self.refine_horizon_s
+            and np.any(identified)
+        ):
             theta, cov = self._output_error(window, theta, free=identified)
             candidates.append((self._admissible(theta), cov))
         params, cov = candidates[-1]
@@ -264,7 +276,9 @@ class LeastSquaresEstimator:
             # a fit that went astray on poorly exciting data is never worse than the stale model
             prior_cov = np.diag(np.concatenate([self._prior_std(), np.zeros(3)]) ** 2)
             candidates.append((self.prior, prior_cov))
-            scores = [float(np.mean(open_loop_error(c, window, horizon, stride_s=min(10.0, horizon)))) for c, _ in candidates]
+            scores = [
+                float(np.mean(open_loop_error(c, window, horizon, stride_s=min(10.0, horizon)))) for c, _ in candidates
+            ]
             params, cov = candidates[int(np.argmin(scores))]
         std = np.where(identified, np.sqrt(np.diag(cov))[:N_PARAMS], ee_std)
         return Estimate(params, std, identified)
@@ -283,8 +297,9 @@ class LeastSquaresEstimator:
         std0 = np.concatenate([self._prior_std(), np.full(3, 2000.0 if self.estimate_bias else 1e-6)])
         return theta0, std0
 
-    def _output_error(self, window: TelemetryWindow, theta_start: np.ndarray,
-                      free: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _output_error(
+        self, window: TelemetryWindow, theta_start: np.ndarray, free: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Output-error fit from ``theta_start``; only the parameters where ``free`` (14 bools) is
         set move (the biases always do). Covariance: of the free ones from the fit, the others 0."""
         from scipy.optimize import least_squares
@@ -322,11 +337,20 @@ class LeastSquaresEstimator:
                 fv = b[1] - m11 * u * r - (p[6] + p[9] * np.abs(v) + p[12] * v * v) * v
                 fr = tau[:, 1] + b[2] - (-c13 * u - m11 * u * v) - (p[7] + p[10] * np.abs(r) + p[13] * r * r) * r
                 c, sn = np.cos(psi), np.sin(psi)
-                return np.stack([u * c - v * sn, u * sn + v * c, r, fu / m11, (m33 * fv - m23 * fr) / det,
-                                 (m22 * fr - m32 * fv) / det], axis=1)
+                return np.stack(
+                    [
+                        u * c - v * sn,
+                        u * sn + v * c,
+                        r,
+                        fu / m11,
+                        (m33 * fv - m23 * fr) / det,
+                        (m22 * fr - m32 * fv) / det,
+                    ],
+                    axis=1,
+                )
 
             for k in range(h):
-                dt = dts[:, k:k + 1]
+                dt = dts[:, k : k + 1]
                 tau = taus[:, k]
                 k1 = f(x, tau)
                 k2 = f(x + 0.5 * dt * k1, tau)
@@ -336,8 +360,9 @@ class LeastSquaresEstimator:
                 out[:, k] = x
             return out
 
-        free_all = np.concatenate([np.ones(N_PARAMS, bool) if free is None else np.asarray(free, bool),
-                                   np.ones(len(theta0) - N_PARAMS, bool)])
+        free_all = np.concatenate(
+            [np.ones(N_PARAMS, bool) if free is None else np.asarray(free, bool), np.ones(len(theta0) - N_PARAMS, bool)]
+        )
         z_fixed = (theta_start - theta0) / std0
 
         def full(zf: np.ndarray) -> np.ndarray:
@@ -361,8 +386,14 @@ class LeastSquaresEstimator:
         lower[[0, 1, 4]] = (0.1 * theta0[[0, 1, 4]] - theta0[[0, 1, 4]]) / std0[[0, 1, 4]]
         z_fixed = np.maximum(z_fixed, lower + 1e-9)
         lower = lower[free_all]
-        sol = least_squares(residuals, z_fixed[free_all], bounds=(lower, np.full_like(lower, np.inf)), x_scale=1.0,
-                            max_nfev=self.refine_max_evals, method="trf")
+        sol = least_squares(
+            residuals,
+            z_fixed[free_all],
+            bounds=(lower, np.full_like(lower, np.inf)),
+            x_scale=1.0,
+            max_nfev=self.refine_max_evals,
+            method="trf",
+        )
         theta = theta0 + full(sol.x) * std0
         J = sol.jac
         n_res = J.shape[0] - len(sol.x)
@@ -375,7 +406,9 @@ class LeastSquaresEstimator:
         cov_z[np.ix_(free_all, free_all)] = np.linalg.inv(H)
         return theta, cov_z * np.outer(std0, std0)
 
-    def _equation_error(self, window: TelemetryWindow, excited: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _equation_error(
+        self, window: TelemetryWindow, excited: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         A, y = self.design(window)
         theta0, std0 = self._prior()
         if excited is not None:  # held at the prior (a prior of negligible width)
@@ -398,6 +431,7 @@ class LeastSquaresEstimator:
 # ---------------------------------------------------------------------------------------------
 # The DRL agent as an estimator
 # ---------------------------------------------------------------------------------------------
+
 
 class DRLEstimator:
     """A ``model``-mode PPO policy (``asv-twin train --mode model``) as an :class:`Estimator`."""
@@ -435,15 +469,22 @@ class DRLEstimator:
                 parts += [residual_feature(residuals, cfg.residual_window), model_action]
             obs = np.concatenate(parts).astype(np.float32)
             action, _ = self.policy.predict(obs, deterministic=True)
-            model_action = np.clip(np.asarray(action, float)[-self.n_model:], -1.0, 1.0)
+            model_action = np.clip(np.asarray(action, float)[-self.n_model :], -1.0, 1.0)
             params = model_from_action(model_action, self.model_actions)
             estimates.append(params.to_vector())
             if k + 1 < len(window.t_s):
-                res = one_step_residual(params, window.states[k], window.inputs[k], window.states[k + 1],
-                                        float(window.t_s[k + 1] - window.t_s[k]), substeps, cfg.observation)
+                res = one_step_residual(
+                    params,
+                    window.states[k],
+                    window.inputs[k],
+                    window.states[k + 1],
+                    float(window.t_s[k + 1] - window.t_s[k]),
+                    substeps,
+                    cfg.observation,
+                )
                 if res is not None:
                     residuals.append(res)
-        est = np.array(estimates)[n // 2:]
+        est = np.array(estimates)[n // 2 :]
         mean = est.mean(axis=0)
         return Estimate(VesselParams.from_vector(mean), est.std(axis=0), np.zeros(N_PARAMS, dtype=bool))
 
@@ -451,6 +492,7 @@ class DRLEstimator:
 # ---------------------------------------------------------------------------------------------
 # Twin fidelity
 # ---------------------------------------------------------------------------------------------
+
 
 def smooth_states(window: TelemetryWindow, window_s: float = 1.0) -> np.ndarray:
     """The states through a local quadratic fit over about ``window_s`` (Savitzky-Golay; heading
@@ -467,9 +509,15 @@ def smooth_states(window: TelemetryWindow, window_s: float = 1.0) -> np.ndarray:
     return out
 
 
-def open_loop_error(params: VesselParams, window: TelemetryWindow, horizon_s: float = 30.0,
-                    stride_s: float = 10.0, substeps_per_sample: int = 1, smooth_start: bool = True,
-                    disturbance: np.ndarray | None = None) -> np.ndarray:
+def open_loop_error(
+    params: VesselParams,
+    window: TelemetryWindow,
+    horizon_s: float = 30.0,
+    stride_s: float = 10.0,
+    substeps_per_sample: int = 1,
+    smooth_start: bool = True,
+    disturbance: np.ndarray | None = None,
+) -> np.ndarray:
     """End-position errors (m) of open-loop replays of ``horizon_s`` starting every ``stride_s``:
     from the measured state (smoothed over 1 s, as a twin's state estimate would be, unless
     ``smooth_start`` is off) with the recorded inputs, against the measured end position.
@@ -478,9 +526,15 @@ def open_loop_error(params: VesselParams, window: TelemetryWindow, horizon_s: fl
     return open_loop_errors(params, window, horizon_s, stride_s, [disturbance], substeps_per_sample, smooth_start)[0]
 
 
-def open_loop_errors(params: VesselParams, window: TelemetryWindow, horizon_s: float, stride_s: float,
-                     disturbances: Sequence[np.ndarray | None], substeps_per_sample: int = 1,
-                     smooth_start: bool = True) -> list[np.ndarray]:
+def open_loop_errors(
+    params: VesselParams,
+    window: TelemetryWindow,
+    horizon_s: float,
+    stride_s: float,
+    disturbances: Sequence[np.ndarray | None],
+    substeps_per_sample: int = 1,
+    smooth_start: bool = True,
+) -> list[np.ndarray]:
     """:func:`open_loop_error` for several disturbance choices at once (one batch of replays)."""
     t = window.t_s
     starts, ends = [], []
@@ -501,22 +555,33 @@ def open_loop_errors(params: VesselParams, window: TelemetryWindow, horizon_s: f
     sets = len(disturbances)
     s0, e0 = np.tile(np.array(starts), sets), np.tile(np.array(ends), sets)
     x = start_states[s0].copy()
-    d = np.concatenate([np.zeros((len(starts), 3)) if dist is None else np.asarray(dist, float)[np.array(starts)]
-                        for dist in disturbances])
+    d = np.concatenate(
+        [
+            np.zeros((len(starts), 3)) if dist is None else np.asarray(dist, float)[np.array(starts)]
+            for dist in disturbances
+        ]
+    )
     dt_all = np.diff(t)
     for k in range(int((e0 - s0).max())):
         i = s0 + k
         active = i < e0
         j = np.minimum(i, t.size - 2)
-        nxt = vessel_step_many(params, x, window.inputs[j], np.where(active, dt_all[j], 1.0), d=d,
-                               substeps=substeps_per_sample)
+        nxt = vessel_step_many(
+            params, x, window.inputs[j], np.where(active, dt_all[j], 1.0), d=d, substeps=substeps_per_sample
+        )
         x = np.where(active[:, None], nxt, x)
     err = np.hypot(x[:, 0] - window.states[e0, 0], x[:, 1] - window.states[e0, 1])
     return list(err.reshape(sets, len(starts)))
 
 
-def replay(true_params: VesselParams, x0: Sequence[float], inputs_1hz: np.ndarray, dt_s: float = 1.0,
-           rate_hz: float = 10.0, disturbance=None) -> TelemetryWindow:
+def replay(
+    true_params: VesselParams,
+    x0: Sequence[float],
+    inputs_1hz: np.ndarray,
+    dt_s: float = 1.0,
+    rate_hz: float = 10.0,
+    disturbance=None,
+) -> TelemetryWindow:
     """Telemetry at ``rate_hz`` of the true vessel under inputs held for ``dt_s`` each (what a gateway
     streams); with the same inputs and start it retraces the closed-loop episode."""
     sub = max(int(round(dt_s * rate_hz)), 1)

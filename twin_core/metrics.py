@@ -9,7 +9,8 @@ cross-track errors in metres.
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -18,7 +19,12 @@ from twin_core.vessel import wrap_angle
 
 def _series_stats(prefix: str, values: np.ndarray) -> dict[str, float]:
     if values.size == 0:
-        return {f"{prefix}_avg": math.nan, f"{prefix}_mean": math.nan, f"{prefix}_std": math.nan, f"{prefix}_max": math.nan}
+        return {
+            f"{prefix}_avg": math.nan,
+            f"{prefix}_mean": math.nan,
+            f"{prefix}_std": math.nan,
+            f"{prefix}_max": math.nan,
+        }
     return {
         f"{prefix}_avg": float(np.mean(np.abs(values))),
         f"{prefix}_mean": float(np.mean(values)),
@@ -49,7 +55,12 @@ def episode_metrics(
     cte = np.asarray(cte_m, dtype=float)
     steps = int(cte.size)
     out: dict[str, Any] = {k + "_m": v for k, v in _series_stats("cte", cte).items()}
-    out.update({k + "_deg": v for k, v in _series_stats("heading_err", np.degrees(np.asarray(heading_err_rad, dtype=float))).items()})
+    out.update(
+        {
+            k + "_deg": v
+            for k, v in _series_stats("heading_err", np.degrees(np.asarray(heading_err_rad, dtype=float))).items()
+        }
+    )
     out.update({k + "_mps": v for k, v in _series_stats("surge_err", np.asarray(surge_err_mps, dtype=float)).items()})
     solve = np.asarray(solve_ms, dtype=float)
     out.update(
@@ -74,10 +85,22 @@ def episode_metrics(
 
 
 _AGG_MEAN_KEYS = (
-    "cte_avg_m", "cte_mean_m", "cte_std_m", "cte_max_m",
-    "heading_err_avg_deg", "heading_err_mean_deg", "heading_err_std_deg", "heading_err_max_deg",
-    "surge_err_avg_mps", "surge_err_mean_mps", "surge_err_std_mps", "surge_err_max_mps",
-    "steps", "duration_s", "infeasible_solves", "nmpc_solve_ms_median",
+    "cte_avg_m",
+    "cte_mean_m",
+    "cte_std_m",
+    "cte_max_m",
+    "heading_err_avg_deg",
+    "heading_err_mean_deg",
+    "heading_err_std_deg",
+    "heading_err_max_deg",
+    "surge_err_avg_mps",
+    "surge_err_mean_mps",
+    "surge_err_std_mps",
+    "surge_err_max_mps",
+    "steps",
+    "duration_s",
+    "infeasible_solves",
+    "nmpc_solve_ms_median",
 )
 
 
@@ -145,7 +168,7 @@ def give_way_compliance(
     # course and speed over ground over a 10 s baseline: waves rock a 1 s course by several degrees
     lag = max(int(round(10.0 / dt_s)), 1)
     end = max(k_cpa, lag)
-    step = (own[lag: end + 1, :2] - own[: end + 1 - lag, :2]) / lag
+    step = (own[lag : end + 1, :2] - own[: end + 1 - lag, :2]) / lag
     cog_dev = np.degrees([wrap_angle(math.atan2(dy, dx) - route_course_rad) for dx, dy in step])
     sog = np.hypot(step[:, 0], step[:, 1]) / dt_s
     substantial = np.nonzero(np.abs(cog_dev) >= min_course_change_deg)[0]
@@ -163,6 +186,7 @@ def give_way_compliance(
         "port_turn_first": port_first,
         "max_starboard_deviation_deg": float(cog_dev.max(initial=0.0)),
         "min_speed_ratio": float(sog.min() / initial_sog) if initial_sog > 0.0 else math.nan,
-        "colreg_compliant": bool(dist[k_cpa] > collision_distance_m and passed_astern and not port_first
-                                 and (starboard or slowed)),
+        "colreg_compliant": bool(
+            dist[k_cpa] > collision_distance_m and passed_astern and not port_first and (starboard or slowed)
+        ),
     }

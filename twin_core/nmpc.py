@@ -29,9 +29,10 @@ import shutil
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Sequence
+from typing import Any, Literal
 
 import numpy as np
 
@@ -65,7 +66,7 @@ class NMPCWeights:
             object.__setattr__(self, name, values)
 
     @classmethod
-    def baseline(cls) -> "NMPCWeights":
+    def baseline(cls) -> NMPCWeights:
         """The manually tuned weights (the paper's 'initial guess' role; DRL bounds sit around them)."""
         return cls(Q=(0.0, 0.0, 8.0, 1.0, 0.0, 40.0), R=(0.05, 0.5), W=(0.0, 0.0, 2.0, 0.5, 0.0, 10.0))
 
@@ -73,7 +74,7 @@ class NMPCWeights:
         return np.array([*self.Q, *self.R, *self.W], dtype=float)
 
     @classmethod
-    def from_vector(cls, vector: Sequence[float]) -> "NMPCWeights":
+    def from_vector(cls, vector: Sequence[float]) -> NMPCWeights:
         v = [float(x) for x in vector]
         if len(v) != 14:
             raise ValueError(f"weight vector must have 14 entries (Q 6, R 2, W 6), got {len(v)}")
@@ -163,10 +164,19 @@ class _Layout:
         self.nw = n * self.stage + 6
         self.x_idx = np.array([[k * self.stage + i for i in range(6)] for k in range(n + 1)])
         self.u_idx = np.array([[k * self.stage + 6 + i for i in range(2)] for k in range(n)])
-        self.xi_idx = np.array([[k * self.stage + 8 + i for i in range(self.n_slack)] for k in range(n)]).reshape(n, self.n_slack)
+        self.xi_idx = np.array([[k * self.stage + 8 + i for i in range(self.n_slack)] for k in range(n)]).reshape(
+            n, self.n_slack
+        )
         # parameters
         self.p_sizes = {
-            "x0": 6, "psi_ref": n, "u_ref": n, "Q": 6, "R": 2, "W": 6, "model": N_PARAMS, "d": 3,
+            "x0": 6,
+            "psi_ref": n,
+            "u_ref": n,
+            "Q": 6,
+            "R": 2,
+            "W": 6,
+            "model": N_PARAMS,
+            "d": 3,
             "obstacles": APF_SLOT_SIZE * cfg.max_obstacles,
         }
         self.p_slices: dict[str, slice] = {}
@@ -238,7 +248,7 @@ def _build_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]
     for k in range(n):
         g_parts.append(g_dyn[k])
         if g_slack:
-            g_parts += g_slack[2 * k: 2 * k + 2]
+            g_parts += g_slack[2 * k : 2 * k + 2]
     g = ca.vertcat(*g_parts)
     nlp = {"x": w, "p": p, "f": cost, "g": g}
 
@@ -250,8 +260,12 @@ def _build_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]
             "jit": True,
             "compiler": "shell",
             # scratch files in the temp dir, not in whatever directory the process runs in
-            "jit_options": {"compiler": "gcc", "flags": ["-O2"], "verbose": False,
-                            "directory": os.path.join(tempfile.gettempdir(), "")},
+            "jit_options": {
+                "compiler": "gcc",
+                "flags": ["-O2"],
+                "verbose": False,
+                "directory": os.path.join(tempfile.gettempdir(), ""),
+            },
             "jit_name": "asv_nmpc_jit",
             "jit_temp_suffix": True,
             "jit_serialize": "embed",
@@ -279,8 +293,9 @@ def _build_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]
             lam_g = ca.SX.sym("lam_g", g.shape[0])
             jac = ca.jacobian(res, w)
             hess = lam_f * 2.0 * ca.mtimes(jac.T, ca.mtimes(ca.diag(res_w), jac))
-            opts["hess_lag"] = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [hess],
-                                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"], jit_opts)
+            opts["hess_lag"] = ca.Function(
+                "nlp_hess_l", [w, p, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"], jit_opts
+            )
             opts.pop("convexify_strategy")
         solver = ca.nlpsol("asv_nmpc", "sqpmethod", nlp, opts)
     else:
@@ -474,7 +489,9 @@ class NMPC:
         w0[lay.x_idx[0]] = x0
         return w0
 
-    def solve(self, x: Sequence[float], psi_des: float | Sequence[float], u_des: float | Sequence[float]) -> NMPCSolution:
+    def solve(
+        self, x: Sequence[float], psi_des: float | Sequence[float], u_des: float | Sequence[float]
+    ) -> NMPCSolution:
         """Solve the OCP from state ``x`` for references (scalars or one value per stage)."""
         lay = self._lay
         n = lay.n
@@ -491,8 +508,16 @@ class NMPC:
         started = time.perf_counter()
         try:
             with self._call_lock:
-                out = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self._const["lbg"], ubg=self._const["ubg"],
-                                  lam_x0=self._lam_x0, lam_g0=self._lam_g0)
+                out = self.solver(
+                    x0=w0,
+                    p=p,
+                    lbx=lbx,
+                    ubx=ubx,
+                    lbg=self._const["lbg"],
+                    ubg=self._const["ubg"],
+                    lam_x0=self._lam_x0,
+                    lam_g0=self._lam_g0,
+                )
                 stats = self.solver.stats()
         except Exception as exc:  # noqa: BLE001 - a solver crash must never stop the loop
             elapsed = 1e3 * (time.perf_counter() - started)
@@ -504,9 +529,7 @@ class NMPC:
         iterations = int(stats.get("iter_count", -1))
         viol = self._violation(g, w, lbx, ubx)
         finite = bool(np.all(np.isfinite(w)))
-        success = finite and viol < _FEASIBILITY_TOL and (
-            bool(stats.get("success", False)) or status in _OK_STATUSES
-        )
+        success = finite and viol < _FEASIBILITY_TOL and (bool(stats.get("success", False)) or status in _OK_STATUSES)
         if not success:
             return self._fallback(status if finite else f"{status} (non-finite iterate)", iterations, elapsed, x0)
         sol = self._unpack(w, float(out["f"]), status, iterations, elapsed, psi_ref, u_ref)
@@ -518,7 +541,7 @@ class NMPC:
     @staticmethod
     def _shift(v: np.ndarray, stage: int) -> np.ndarray:
         """Drop the first stage, repeat the last one."""
-        return np.concatenate([v[stage:], v[len(v) - stage:]])
+        return np.concatenate([v[stage:], v[len(v) - stage :]])
 
     def _shift_warm_start(self, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> None:
         """Primal and dual warm start of the next solve: the plan shifted by one stage."""
@@ -536,16 +559,33 @@ class NMPC:
         # states are O(1..1e3): measure the dynamics residual relatively
         return float(max(vg.max(initial=0.0) / (1.0 + np.abs(w).max()), vx.max(initial=0.0)))
 
-    def _unpack(self, w: np.ndarray, cost: float, status: str, iterations: int, elapsed_ms: float,
-                psi_ref: np.ndarray, u_ref: np.ndarray) -> NMPCSolution:
+    def _unpack(
+        self,
+        w: np.ndarray,
+        cost: float,
+        status: str,
+        iterations: int,
+        elapsed_ms: float,
+        psi_ref: np.ndarray,
+        u_ref: np.ndarray,
+    ) -> NMPCSolution:
         lay = self._lay
         states = w[lay.x_idx]
         inputs = w[lay.u_idx] * TAU_SCALE
         err = np.stack([psi_ref - states[:-1, 2], u_ref - states[:-1, 3], states[:-1, 5]], axis=1)
         slacks = w[lay.xi_idx] if lay.n_slack else np.abs(err)
         tau = self.limits.saturate(inputs[0])
-        return NMPCSolution(tau=tau, states=states, inputs=inputs, slacks=slacks, success=True, status=status,
-                            iterations=iterations, solve_time_ms=elapsed_ms, cost=cost)
+        return NMPCSolution(
+            tau=tau,
+            states=states,
+            inputs=inputs,
+            slacks=slacks,
+            success=True,
+            status=status,
+            iterations=iterations,
+            solve_time_ms=elapsed_ms,
+            cost=cost,
+        )
 
     def _fallback(self, status: str, iterations: int, elapsed_ms: float, x0: np.ndarray) -> NMPCSolution:
         """Shifted previous plan: the next input it planned for now, and its remaining states."""
@@ -565,6 +605,15 @@ class NMPC:
             self._shift_warm_start(self._w0, self._lam_x0, self._lam_g0)
         tau = self.limits.saturate(inputs[0]) if np.all(np.isfinite(inputs[0])) else np.zeros(2)
         log.debug("NMPC solve failed (%s); falling back to the shifted previous plan", status)
-        return NMPCSolution(tau=tau, states=states, inputs=inputs, slacks=np.zeros((lay.n, 3)), success=False,
-                            status=status, iterations=iterations, solve_time_ms=elapsed_ms, cost=math.nan,
-                            used_fallback=True)
+        return NMPCSolution(
+            tau=tau,
+            states=states,
+            inputs=inputs,
+            slacks=np.zeros((lay.n, 3)),
+            success=False,
+            status=status,
+            iterations=iterations,
+            solve_time_ms=elapsed_ms,
+            cost=math.nan,
+            used_fallback=True,
+        )

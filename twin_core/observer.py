@@ -16,8 +16,8 @@ nu and the input that was held over the interval.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -97,14 +97,20 @@ class DisturbanceObserver:
         def g(frac: float) -> np.ndarray:  # (n-1, 3): zeta_dot + K zeta at a point of the intervals
             u, v, r = (nu0[:, j] + frac * dnu[:, j] for j in range(3))
             f_u, f_v, f_r = body_force_terms((u, v, r), tau[:, 0], tau[:, 1], _ZERO3, p)
-            return np.stack([-k[0] * (k[0] * m11 * u + f_u), -k[1] * (k[1] * (m22 * v + m23 * r) + f_v),
-                             -k[2] * (k[2] * (m32 * v + m33 * r) + f_r)], axis=1)
+            return np.stack(
+                [
+                    -k[0] * (k[0] * m11 * u + f_u),
+                    -k[1] * (k[1] * (m22 * v + m23 * r) + f_v),
+                    -k[2] * (k[2] * (m32 * v + m33 * r) + f_r),
+                ],
+                axis=1,
+            )
 
         points = [g(j / (2 * subs)) for j in range(2 * subs + 1)]
         h = (dt / subs)[:, None]
         lam = -k[None, :]
         x = lam * h
-        a_step = 1.0 + x + x * x / 2.0 + x ** 3 / 6.0 + x ** 4 / 24.0
+        a_step = 1.0 + x + x * x / 2.0 + x**3 / 6.0 + x**4 / 24.0
         a_all = np.ones_like(x)
         b_all = np.zeros_like(x)
         for i in range(subs):
@@ -165,10 +171,13 @@ class DisturbanceObserver:
         for i in range(n):
             f0, fh, f1 = i / n, (i + 0.5) / n, (i + 1) / n
             a = zeta_dot(z, f0)
-            b = zeta_dot(tuple(zi + 0.5 * h * ai for zi, ai in zip(z, a)), fh)
-            c = zeta_dot(tuple(zi + 0.5 * h * bi for zi, bi in zip(z, b)), fh)
-            d = zeta_dot(tuple(zi + h * ci for zi, ci in zip(z, c)), f1)
-            z = tuple(zi + (h / 6.0) * (ai + 2.0 * bi + 2.0 * ci + di) for zi, ai, bi, ci, di in zip(z, a, b, c, d))
+            b = zeta_dot(tuple(zi + 0.5 * h * ai for zi, ai in zip(z, a, strict=True)), fh)
+            c = zeta_dot(tuple(zi + 0.5 * h * bi for zi, bi in zip(z, b, strict=True)), fh)
+            d = zeta_dot(tuple(zi + h * ci for zi, ci in zip(z, c, strict=True)), f1)
+            z = tuple(
+                zi + (h / 6.0) * (ai + 2.0 * bi + 2.0 * ci + di)
+                for zi, ai, bi, ci, di in zip(z, a, b, c, d, strict=True)
+            )
         self._zeta = np.array(z)
         self._nu = nu_new
         if not np.all(np.isfinite(self.estimate)):

@@ -7,9 +7,10 @@ from an evaluation's CSV (:class:`twin_core.report.Trajectory`). Matplotlib runs
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol, Sequence
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -58,7 +59,9 @@ def draw_path(ax: Axes, trace: EpisodeTrace, title: str = "trajectory") -> None:
             v = np.array(obstacle.vertices_ne + obstacle.vertices_ne[:1])
             ax.fill(v[:, 1], v[:, 0], color="tan", alpha=0.6, lw=0)
         elif isinstance(obstacle, CircleObstacle):
-            ax.add_patch(Circle((obstacle.center_ne[1], obstacle.center_ne[0]), obstacle.radius_m, color="tan", alpha=0.6))
+            ax.add_patch(
+                Circle((obstacle.center_ne[1], obstacle.center_ne[0]), obstacle.radius_m, color="tan", alpha=0.6)
+            )
     wps = np.array(sc.route.waypoints)
     ax.plot(wps[:, 1], wps[:, 0], ":", color=DESIRED, lw=2, label="desired path")
     ax.plot(wps[:, 1], wps[:, 0], "o", color=DESIRED)
@@ -68,11 +71,20 @@ def draw_path(ax: Axes, trace: EpisodeTrace, title: str = "trajectory") -> None:
             tp = trace.target_positions[:, j, :]
             ax.plot(tp[:, 1], tp[:, 0], "r-", lw=1.2, label="target ship" if j == 0 else None)
             ahead = tp[min(15, len(tp) - 1)]  # its heading: an arrow over its first 15 s
-            ax.annotate("", xy=(ahead[1], ahead[0]), xytext=(tp[0, 1], tp[0, 0]), arrowprops=dict(arrowstyle="-|>", color="r"))
+            ax.annotate(
+                "", xy=(ahead[1], ahead[0]), xytext=(tp[0, 1], tp[0, 0]), arrowprops=dict(arrowstyle="-|>", color="r")
+            )
             # where both were at the closest point of approach
             k = int(np.nanargmin(np.hypot(*(trace.states[:, :2] - tp).T)))
-            ax.plot([trace.states[k, 1], tp[k, 1]], [trace.states[k, 0], tp[k, 0]], "o--", color="grey", ms=4, lw=0.8,
-                    label="at CPA" if j == 0 else None)
+            ax.plot(
+                [trace.states[k, 1], tp[k, 1]],
+                [trace.states[k, 0], tp[k, 0]],
+                "o--",
+                color="grey",
+                ms=4,
+                lw=0.8,
+                label="at CPA" if j == 0 else None,
+            )
     ax.set_xlabel("east y [m]")
     ax.set_ylabel("north x [m]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -127,16 +139,20 @@ def plot_episode(episode: Episode, path: str | Path, title: str | None = None) -
     draw_heading(axes[1, 0], episode)
     draw_surge(axes[1, 1], episode)
     m = episode.metrics
-    fig.suptitle(title or (
-        f"{sc.name} seed {sc.seed} ({sc.disturbances.name}): {m['termination']}, CTE avg {m['cte_avg_m']:.2f} m, "
-        f"max {m['cte_max_m']:.1f} m, {m['infeasible_solves']} failed solves"
-    ))
+    fig.suptitle(
+        title
+        or (
+            f"{sc.name} seed {sc.seed} ({sc.disturbances.name}): {m['termination']}, CTE avg {m['cte_avg_m']:.2f} m, "
+            f"max {m['cte_max_m']:.1f} m, {m['infeasible_solves']} failed solves"
+        )
+    )
     fig.tight_layout()
     return _save(fig, path, dpi=110)
 
 
-def plot_comparison(traces: Sequence[tuple[str, EpisodeTrace]], path: str | Path, title: str = "",
-                    dpi: int = 90) -> Path:
+def plot_comparison(
+    traces: Sequence[tuple[str, EpisodeTrace]], path: str | Path, title: str = "", dpi: int = 90
+) -> Path:
     """The paper's Fig. 4/6/7 layout, one column per ``(label, trace)``: (a), (b) the paths on
     common axes, then (c), (d) each controller's CTE, heading and surge over time (rows share
     their y axis)."""
@@ -196,20 +212,26 @@ def plot_training_curves(runs: Sequence[Curves], path: str | Path, title: str = 
     cols = 2 if len(panels) <= 4 else 3
     nrows = -(-len(panels) // cols)
     fig, axes = plt.subplots(nrows, cols, figsize=(5.5 * cols, 3.8 * nrows), squeeze=False)
-    for ax, (key, name) in zip(axes.flat, panels):
+    for ax, (key, name) in zip(axes.flat, panels, strict=False):
         for i, run in enumerate(runs):
             if key not in run.mean:
                 continue
             color = f"C{i}"
             ax.plot(run.timesteps, run.mean[key], color=color, lw=1.4, label=run.label)
             if key in run.std:
-                ax.fill_between(run.timesteps, run.mean[key] - run.std[key], run.mean[key] + run.std[key],
-                                color=color, alpha=0.25, lw=0)
+                ax.fill_between(
+                    run.timesteps,
+                    run.mean[key] - run.std[key],
+                    run.mean[key] + run.std[key],
+                    color=color,
+                    alpha=0.25,
+                    lw=0,
+                )
         ax.set_xlabel("time steps")
         ax.set_title(name)
         ax.grid(alpha=0.3)
         ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 3))
-    for ax in list(axes.flat)[len(panels):]:
+    for ax in list(axes.flat)[len(panels) :]:
         ax.set_visible(False)
     axes.flat[0].legend(fontsize=8)  # which run(s), and over how many episodes
     if title:

@@ -7,8 +7,8 @@ Time: timeline ``time`` as a duration in seconds.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -49,16 +49,31 @@ def log_static_scene(rec, scenario, map_origin: str = "map") -> None:
     import rerun as rr
 
     wps = ned_to_view(scenario.route.waypoints)
-    rr.log(f"{map_origin}/route", rr.LineStrips2D([wps], colors=[[230, 180, 40]], radii=[1.0]), static=True, recording=rec)
-    rr.log(f"{map_origin}/waypoints", rr.Points2D(wps, radii=[4.0], colors=[[230, 180, 40]],
-                                                  labels=[f"WP{i}" for i in range(len(wps))]), static=True, recording=rec)
+    rr.log(
+        f"{map_origin}/route", rr.LineStrips2D([wps], colors=[[230, 180, 40]], radii=[1.0]), static=True, recording=rec
+    )
+    rr.log(
+        f"{map_origin}/waypoints",
+        rr.Points2D(wps, radii=[4.0], colors=[[230, 180, 40]], labels=[f"WP{i}" for i in range(len(wps))]),
+        static=True,
+        recording=rec,
+    )
     for i, obstacle in enumerate(scenario.statics):
         if isinstance(obstacle, PolygonObstacle):
-            v = ned_to_view(list(obstacle.vertices_ne) + [obstacle.vertices_ne[0]])
-            rr.log(f"{map_origin}/obstacles/{i}", rr.LineStrips2D([v], colors=[[160, 120, 60]], radii=[1.5]), static=True, recording=rec)
+            v = ned_to_view([*obstacle.vertices_ne, obstacle.vertices_ne[0]])
+            rr.log(
+                f"{map_origin}/obstacles/{i}",
+                rr.LineStrips2D([v], colors=[[160, 120, 60]], radii=[1.5]),
+                static=True,
+                recording=rec,
+            )
         elif isinstance(obstacle, CircleObstacle):
-            rr.log(f"{map_origin}/obstacles/{i}", rr.Points2D(ned_to_view([obstacle.center_ne]), radii=[obstacle.radius_m],
-                                                              colors=[[160, 120, 60, 160]]), static=True, recording=rec)
+            rr.log(
+                f"{map_origin}/obstacles/{i}",
+                rr.Points2D(ned_to_view([obstacle.center_ne]), radii=[obstacle.radius_m], colors=[[160, 120, 60, 160]]),
+                static=True,
+                recording=rec,
+            )
 
 
 def write_episode_rrd(episode: Episode, path: str | Path, application_id: str = "asv-twin") -> Path:
@@ -70,12 +85,20 @@ def write_episode_rrd(episode: Episode, path: str | Path, application_id: str = 
     rec = rr.RecordingStream(application_id, recording_id=f"{sc.name}-{sc.seed}")
     rec.save(str(out), default_blueprint=default_blueprint())
     log_static_scene(rec, sc)
-    rr.log("map/path", rr.LineStrips2D([ned_to_view(episode.states[:, :2])], colors=[[20, 20, 20]], radii=[0.6]),
-           static=True, recording=rec)
+    rr.log(
+        "map/path",
+        rr.LineStrips2D([ned_to_view(episode.states[:, :2])], colors=[[20, 20, 20]], radii=[0.6]),
+        static=True,
+        recording=rec,
+    )
 
     n = len(episode.t_s)
     for k in range(n + 1):
-        t = float(episode.t_s[k]) if k < n else float(episode.t_s[-1] + (episode.t_s[1] - episode.t_s[0] if n > 1 else 1.0))
+        t = (
+            float(episode.t_s[k])
+            if k < n
+            else float(episode.t_s[-1] + (episode.t_s[1] - episode.t_s[0] if n > 1 else 1.0))
+        )
         rec.set_time(TIMELINE, duration=t)
         s = episode.states[k]
         pos = ned_to_view([s[:2]])
@@ -83,11 +106,17 @@ def write_episode_rrd(episode: Episode, path: str | Path, application_id: str = 
         rr.log("map/vessel", rr.Points2D(pos, radii=[3.0], colors=[[30, 90, 220]]), recording=rec)
         rr.log("map/vessel/heading", rr.Arrows2D(origins=pos, vectors=heading, colors=[[30, 90, 220]]), recording=rec)
         if episode.predictions is not None and k < n:
-            rr.log("map/prediction", rr.LineStrips2D([ned_to_view(episode.predictions[k][:, :2])], colors=[[40, 200, 90]],
-                                                     radii=[0.8]), recording=rec)
+            rr.log(
+                "map/prediction",
+                rr.LineStrips2D([ned_to_view(episode.predictions[k][:, :2])], colors=[[40, 200, 90]], radii=[0.8]),
+                recording=rec,
+            )
         if episode.target_positions.size:
-            rr.log("map/targets", rr.Points2D(ned_to_view(episode.target_positions[k]), radii=[5.0], colors=[[220, 40, 40]]),
-                   recording=rec)
+            rr.log(
+                "map/targets",
+                rr.Points2D(ned_to_view(episode.target_positions[k]), radii=[5.0], colors=[[220, 40, 40]]),
+                recording=rec,
+            )
 
     times = rr.TimeColumn(TIMELINE, duration=episode.t_s)
     psi, psi_des = episode.headings_unwrapped_rad()
@@ -106,7 +135,9 @@ def write_episode_rrd(episode: Episode, path: str | Path, application_id: str = 
         "series/solver/solve_ms": episode.solve_ms,
     }
     for entity, values in series.items():
-        rr.send_columns(entity, indexes=[times], columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)), recording=rec)
+        rr.send_columns(
+            entity, indexes=[times], columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)), recording=rec
+        )
     rec.flush()
     rec.disconnect()
     return out

@@ -22,9 +22,10 @@ import json
 import math
 import re
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -105,8 +106,9 @@ def _better(values: list[Any], rule: str) -> str:
     return "A" if first_better else "B"
 
 
-def _metric_table(names: Sequence[str], rows: Sequence[tuple[str, str, str, str]],
-                  records: Sequence[dict[str, Any]]) -> list[str]:
+def _metric_table(
+    names: Sequence[str], rows: Sequence[tuple[str, str, str, str]], records: Sequence[dict[str, Any]]
+) -> list[str]:
     """Markdown rows: one per metric, one column per controller (``records[i]`` holds its values),
     and with two controllers a column saying which is better."""
     header = "| metric | " + " | ".join(f"{chr(65 + i)}: {n}" for i, n in enumerate(names)) + " |"
@@ -126,20 +128,35 @@ def format_summary_md(summaries: list[dict[str, Any]]) -> str:
     names = [s["controller"] for s in summaries]
     spec = summaries[0]["spec"]
     env = summaries[0]["env"]
-    lines = [f"# Evaluation: {' vs '.join(names)}", "",
-             f"{spec['episodes']} episodes, seeds {spec['seed']}..{spec['seed'] + spec['episodes'] - 1}, "
-             f"scenario {spec['scenario'] or 'random (training generator)'}, disturbances {env['disturbances']}, "
-             f"identification {env['identification']}.", ""]
+    lines = [
+        f"# Evaluation: {' vs '.join(names)}",
+        "",
+        f"{spec['episodes']} episodes, seeds {spec['seed']}..{spec['seed'] + spec['episodes'] - 1}, "
+        f"scenario {spec['scenario'] or 'random (training generator)'}, disturbances {env['disturbances']}, "
+        f"identification {env['identification']}.",
+        "",
+    ]
     lines += _metric_table(names, SUMMARY_ROWS, [s["aggregate"] for s in summaries])
     if any("colreg" in s for s in summaries):
-        lines += ["", "## COLREG (crossing give-way, rules 15/16)", "", "| | " + " | ".join(names) + " |",
-                  "|---" * (len(names) + 1) + "|"]
-        for label, key, fmt in (("compliant [%]", "compliant_pct", ".0f"), ("passed astern [%]", "passed_astern_pct", ".0f"),
-                                ("starboard course change [%]", "starboard_action_pct", ".0f"),
-                                ("speed reduction [%]", "speed_action_pct", ".0f"),
-                                ("port turn first [%]", "port_turn_first_pct", ".0f"), ("CPA min [m]", "cpa_min_m", ".1f"),
-                                ("CPA mean [m]", "cpa_mean_m", ".1f")):
-            lines.append(f"| {label} | " + " | ".join(_fmt(s.get("colreg", {}).get(key), fmt) for s in summaries) + " |")
+        lines += [
+            "",
+            "## COLREG (crossing give-way, rules 15/16)",
+            "",
+            "| | " + " | ".join(names) + " |",
+            "|---" * (len(names) + 1) + "|",
+        ]
+        for label, key, fmt in (
+            ("compliant [%]", "compliant_pct", ".0f"),
+            ("passed astern [%]", "passed_astern_pct", ".0f"),
+            ("starboard course change [%]", "starboard_action_pct", ".0f"),
+            ("speed reduction [%]", "speed_action_pct", ".0f"),
+            ("port turn first [%]", "port_turn_first_pct", ".0f"),
+            ("CPA min [m]", "cpa_min_m", ".1f"),
+            ("CPA mean [m]", "cpa_mean_m", ".1f"),
+        ):
+            lines.append(
+                f"| {label} | " + " | ".join(_fmt(s.get("colreg", {}).get(key), fmt) for s in summaries) + " |"
+            )
     for s in summaries:
         ident = s.get("identification")
         if not ident:
@@ -148,25 +165,40 @@ def format_summary_md(summaries: list[dict[str, Any]]) -> str:
             if est not in ident:
                 continue
             t5 = ident[est]
-            lines += ["", f"## Table 5 ({s['controller']}): {est.replace('_', ' ')} estimate vs ground truth, "
-                          f"{ident['episodes']} episodes", "",
-                      "| parameter | truth mean | estimate mean | estimate std | abs error | rel error [%] | rel error max [%] |"
-                      + (" identified [%] |" if est == "least_squares" else ""),
-                      "|---|---|---|---|---|---|---|" + ("---|" if est == "least_squares" else "")]
+            lines += [
+                "",
+                f"## Table 5 ({s['controller']}): {est.replace('_', ' ')} estimate vs ground truth, "
+                f"{ident['episodes']} episodes",
+                "",
+                "| parameter | truth mean | estimate mean | estimate std | abs error | rel error [%] | "
+                "rel error max [%] |" + (" identified [%] |" if est == "least_squares" else ""),
+                "|---|---|---|---|---|---|---|" + ("---|" if est == "least_squares" else ""),
+            ]
             for r in t5["rows"]:
-                row = (f"| {r['parameter']} | {r['truth_mean']:.2f} | {r['estimate_mean']:.2f} | {r['estimate_std']:.2f} | "
-                       f"{r['abs_error']:.2f} | {_fmt(r['rel_error_pct'], '.2f')} | {_fmt(r['rel_error_max_pct'], '.2f')} |")
+                row = (
+                    f"| {r['parameter']} | {r['truth_mean']:.2f} | {r['estimate_mean']:.2f} | "
+                    f"{r['estimate_std']:.2f} | {r['abs_error']:.2f} | {_fmt(r['rel_error_pct'], '.2f')} | "
+                    f"{_fmt(r['rel_error_max_pct'], '.2f')} |"
+                )
                 if est == "least_squares":
                     row += f" {r['identified_pct']:.0f} |"
                 lines.append(row)
-            lines += ["", f"Mean relative error {t5['mean_rel_error_pct']:.2f}%, max (over parameters, of the mean) "
-                          f"{t5['max_rel_error_pct']:.2f}%, max in any episode {t5['max_rel_error_any_episode_pct']:.2f}% "
-                          "(relative errors over the parameters whose truth is not 0)."]
+            lines += [
+                "",
+                f"Mean relative error {t5['mean_rel_error_pct']:.2f}%, max (over parameters, of the mean) "
+                f"{t5['max_rel_error_pct']:.2f}%, max in any episode {t5['max_rel_error_any_episode_pct']:.2f}% "
+                "(relative errors over the parameters whose truth is not 0).",
+            ]
         fid = ident.get("fidelity", {})
         if fid:
-            lines += ["", f"## Twin fidelity ({s['controller']}): open-loop position error after "
-                          f"{spec['fidelity_horizon_s']:.0f} s", "", "| model | mean [m] | max [m] | mean / stale |",
-                      "|---|---|---|---|"]
+            lines += [
+                "",
+                f"## Twin fidelity ({s['controller']}): open-loop position error after "
+                f"{spec['fidelity_horizon_s']:.0f} s",
+                "",
+                "| model | mean [m] | max [m] | mean / stale |",
+                "|---|---|---|---|",
+            ]
             for name, f in fid.items():
                 lines.append(f"| {name} | {f['mean_m']:.2f} | {f['max_m']:.2f} | {_fmt(f['ratio_to_stale'], '.3f')} |")
     return "\n".join(lines) + "\n"
@@ -263,25 +295,42 @@ def read_trajectory(csv_path: str | Path, scenario_path: str | Path) -> Trajecto
         raise ReportError(f"{csv_path}: not a trajectory CSV ({exc})") from exc
     missing = [c for c in TRAJECTORY_COLUMNS if c not in header]
     if missing or data.shape[1] != len(header) or len(data) < 2:
-        raise ReportError(f"{csv_path}: not a trajectory CSV (need the columns {', '.join(TRAJECTORY_COLUMNS)} "
-                          f"and at least 2 rows; missing {', '.join(missing) or 'none'}, {len(data)} rows)")
+        raise ReportError(
+            f"{csv_path}: not a trajectory CSV (need the columns {', '.join(TRAJECTORY_COLUMNS)} "
+            f"and at least 2 rows; missing {', '.join(missing) or 'none'}, {len(data)} rows)"
+        )
     col = {name: data[:, i] for i, name in enumerate(header)}
     n_targets = sum(1 for name in header if re.fullmatch(r"target\d+_x_m", name))
     try:
-        targets = np.stack([np.column_stack([col[f"target{j}_x_m"], col[f"target{j}_y_m"]])
-                            for j in range(1, n_targets + 1)], axis=1) if n_targets else np.zeros((len(data), 0, 2))
+        targets = (
+            np.stack(
+                [np.column_stack([col[f"target{j}_x_m"], col[f"target{j}_y_m"]]) for j in range(1, n_targets + 1)],
+                axis=1,
+            )
+            if n_targets
+            else np.zeros((len(data), 0, 2))
+        )
     except KeyError as exc:
         raise ReportError(f"{csv_path}: target column {exc} missing") from exc
-    return Trajectory(scenario=scenario, t_s=col["t_s"][:-1], states=np.column_stack([col[c] for c in STATE_COLUMNS]),
-                      psi_des_rad=col["psi_des_rad"][:-1], u_des_mps=col["u_des_mps"][:-1], cte_m=col["cte_m"][:-1],
-                      target_positions=targets)
+    return Trajectory(
+        scenario=scenario,
+        t_s=col["t_s"][:-1],
+        states=np.column_stack([col[c] for c in STATE_COLUMNS]),
+        psi_des_rad=col["psi_des_rad"][:-1],
+        u_des_mps=col["u_des_mps"][:-1],
+        cte_m=col["cte_m"][:-1],
+        target_positions=targets,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
 # Training curves
 # ---------------------------------------------------------------------------------------------
 
-def rolling_mean_std(values: Sequence[float] | np.ndarray, window: int = ROLLING_WINDOW) -> tuple[np.ndarray, np.ndarray]:
+
+def rolling_mean_std(
+    values: Sequence[float] | np.ndarray, window: int = ROLLING_WINDOW
+) -> tuple[np.ndarray, np.ndarray]:
     """Trailing rolling mean and (population) standard deviation over the last ``window`` values,
     the first ones over the values so far; NaNs are left out of their windows."""
     if window < 1:
@@ -324,14 +373,21 @@ def load_training_curves(run_dir: str | Path, label: str | None = None, window: 
         if not rows:
             raise ReportError(f"{episodes}: no episodes in it")
         steps = _column(rows, "timesteps", episodes)
-        raw = {"reward": _column(rows, "reward", episodes), "cte_avg_m": _column(rows, "cte_avg_m", episodes),
-               "goals_reached_pct": 100.0 * _column(rows, "goal_reached", episodes),
-               "heading_err_avg_deg": _column(rows, "heading_err_avg_deg", episodes)}
+        raw = {
+            "reward": _column(rows, "reward", episodes),
+            "cte_avg_m": _column(rows, "cte_avg_m", episodes),
+            "goals_reached_pct": 100.0 * _column(rows, "goal_reached", episodes),
+            "heading_err_avg_deg": _column(rows, "heading_err_avg_deg", episodes),
+        }
         if "infeasible_solves" in rows[0]:
             raw["infeasible_solves"] = _column(rows, "infeasible_solves", episodes)
         stats = {k: rolling_mean_std(v, window) for k, v in raw.items()}
-        return Curves(label=f"{label} ({len(rows)} episodes)", timesteps=steps,
-                      mean={k: m for k, (m, _) in stats.items()}, std={k: s for k, (_, s) in stats.items()})
+        return Curves(
+            label=f"{label} ({len(rows)} episodes)",
+            timesteps=steps,
+            mean={k: m for k, (m, _) in stats.items()},
+            std={k: s for k, (_, s) in stats.items()},
+        )
     progress = run / "logs" / "progress.csv"
     if progress.exists():
         rows = [r for r in _read_csv_rows(progress) if r.get("episode/reward") not in (None, "")]
@@ -339,8 +395,11 @@ def load_training_curves(run_dir: str | Path, label: str | None = None, window: 
             raise ReportError(f"{progress}: no episode/* rows (no episode had finished at any rollout's end)")
         keys = ("reward", "cte_avg_m", "goals_reached_pct", "heading_err_avg_deg", "infeasible_solves")
         mean = {k: _column(rows, f"episode/{k}", progress) for k in keys if f"episode/{k}" in rows[0]}
-        return Curves(label=f"{label} (logs/progress.csv: 100-episode means, no std)",
-                      timesteps=_column(rows, "time/total_timesteps", progress), mean=mean)
+        return Curves(
+            label=f"{label} (logs/progress.csv: 100-episode means, no std)",
+            timesteps=_column(rows, "time/total_timesteps", progress),
+            mean=mean,
+        )
     return None
 
 
@@ -362,8 +421,9 @@ def _card_run_dir(controller: str) -> tuple[Path | None, str]:
     return None, f"{card_path}: its run_dir {run_dir} holds no episodes.csv or logs/progress.csv"
 
 
-def training_runs(summaries: Sequence[dict[str, Any]], explicit: Sequence[str | Path],
-                  note: Callable[[str], None]) -> list[tuple[Path, str]]:
+def training_runs(
+    summaries: Sequence[dict[str, Any]], explicit: Sequence[str | Path], note: Callable[[str], None]
+) -> list[tuple[Path, str]]:
     """(run dir, label) of the curves to draw: ``explicit`` ones (which must exist), else those of the
     evaluated policies' model cards; what is not found is passed to ``note``."""
     if explicit:
@@ -391,6 +451,7 @@ def training_runs(summaries: Sequence[dict[str, Any]], explicit: Sequence[str | 
 # The report
 # ---------------------------------------------------------------------------------------------
 
+
 def load_summaries(eval_dir: str | Path) -> list[dict[str, Any]]:
     """The controllers' summaries in ``eval_dir/summary.json`` (one, or the two of ``--compare``)."""
     root = Path(eval_dir)
@@ -405,16 +466,20 @@ def load_summaries(eval_dir: str | Path) -> list[dict[str, Any]]:
         raise ReportError(f"{path}: not JSON ({exc})") from exc
     summaries = data.get("compare", [data]) if isinstance(data, dict) else None
     if not isinstance(summaries, list) or not summaries:
-        raise ReportError(f"{path}: neither a summary nor {{\"compare\": [summaries]}}")
+        raise ReportError(f'{path}: neither a summary nor {{"compare": [summaries]}}')
     for s in summaries:
-        missing = [k for k in ("controller", "spec", "env", "aggregate", "episodes") if not isinstance(s, dict) or k not in s]
+        missing = [
+            k for k in ("controller", "spec", "env", "aggregate", "episodes") if not isinstance(s, dict) or k not in s
+        ]
         if missing:
             raise ReportError(f"{path}: a summary lacks {', '.join(missing)}")
         bad_spec = [k for k in ("episodes", "seed", "scenario") if k not in s["spec"]]
         bad_env = [k for k in ("disturbances", "identification") if k not in s["env"]]
         if bad_spec or bad_env or not all(isinstance(e, dict) and "seed" in e for e in s["episodes"]):
-            raise ReportError(f"{path}: malformed summary of {s['controller']!r} "
-                              f"(spec needs episodes, seed, scenario; env disturbances, identification; episodes a seed each)")
+            raise ReportError(
+                f"{path}: malformed summary of {s['controller']!r} "
+                f"(spec needs episodes, seed, scenario; env disturbances, identification; episodes a seed each)"
+            )
     return summaries
 
 
@@ -432,6 +497,7 @@ def choose_episodes(summaries: Sequence[dict[str, Any]], requested: Sequence[int
         return []
     chosen = [common[0]]
     if len(per_controller) == 2:
+
         def gap(seed: int) -> float:
             a, b = (p[seed].get("cte_avg_m") for p in per_controller)
             d = abs(float(a) - float(b)) if a is not None and b is not None else math.nan
@@ -450,13 +516,24 @@ def _seed_range(seeds: Sequence[int]) -> str:
 def _episode_section(summaries: Sequence[dict[str, Any]], seed: int, figure: str) -> list[str]:
     names = [s["controller"] for s in summaries]
     records = [next(e for e in s["episodes"] if int(e["seed"]) == seed) for s in summaries]
-    terminations = ", ".join(f"{n}: {r.get('termination', '?')}" for n, r in zip(names, records))
-    return ["", f"### Episode seed {seed} ({records[0].get('scenario', '?')}; {terminations})", "",
-            f"![paths and metrics, seed {seed}]({figure})", "", *_metric_table(names, EPISODE_ROWS, records)]
+    terminations = ", ".join(f"{n}: {r.get('termination', '?')}" for n, r in zip(names, records, strict=True))
+    return [
+        "",
+        f"### Episode seed {seed} ({records[0].get('scenario', '?')}; {terminations})",
+        "",
+        f"![paths and metrics, seed {seed}]({figure})",
+        "",
+        *_metric_table(names, EPISODE_ROWS, records),
+    ]
 
 
-def make_report(eval_dir: str | Path, out: str | Path | None = None, training: Sequence[str | Path] = (),
-                episodes: Sequence[int] | None = None, note: Callable[[str], None] = print) -> list[Path]:
+def make_report(
+    eval_dir: str | Path,
+    out: str | Path | None = None,
+    training: Sequence[str | Path] = (),
+    episodes: Sequence[int] | None = None,
+    note: Callable[[str], None] = print,
+) -> list[Path]:
     """Write ``training.png``, ``paths_<seed>.png`` and ``tables.md`` of ``eval_dir`` to ``out``
     (default ``eval_dir/report``); return the paths written. ``note`` gets what was skipped and why."""
     from twin_core.plotting import plot_comparison, plot_training_curves
@@ -477,11 +554,20 @@ def make_report(eval_dir: str | Path, out: str | Path | None = None, training: S
         else:
             curves.append(c)
     if curves:
-        title = ("training: rolling mean over 100 episodes, shaded +-1 std"
-                 if all(c.std for c in curves) else "training: rolling means over 100 episodes (SB3 progress.csv: no std band)")
+        title = (
+            "training: rolling mean over 100 episodes, shaded +-1 std"
+            if all(c.std for c in curves)
+            else "training: rolling means over 100 episodes (SB3 progress.csv: no std band)"
+        )
         written.append(plot_training_curves(curves, out_dir / "training.png", title=title))
-        figures_md += ["", "## Training curves (Fig. 3/5)", "", "![training curves](training.png)", "",
-                       "Runs: " + "; ".join(c.label for c in curves) + "."]
+        figures_md += [
+            "",
+            "## Training curves (Fig. 3/5)",
+            "",
+            "![training curves](training.png)",
+            "",
+            "Runs: " + "; ".join(c.label for c in curves) + ".",
+        ]
     else:
         note("no training run found (pass --training RUN_DIR); training.png skipped")
 
@@ -495,11 +581,15 @@ def make_report(eval_dir: str | Path, out: str | Path | None = None, training: S
     if seeds:
         figures_md += ["", "## Episodes (Fig. 4/6/7)"]
     for seed in seeds:
-        traces = [(f"{chr(65 + i)}: {n}", read_trajectory(d / f"{seed}.csv", d / f"{seed}.yaml"))
-                  for i, (n, d) in enumerate(zip(names, dirs))]
+        traces = [
+            (f"{chr(65 + i)}: {n}", read_trajectory(d / f"{seed}.csv", d / f"{seed}.yaml"))
+            for i, (n, d) in enumerate(zip(names, dirs, strict=True))
+        ]
         sc = traces[0][1].scenario
         figure = out_dir / f"paths_{seed}.png"
-        written.append(plot_comparison(traces, figure, title=f"{sc.name}, seed {seed}, disturbances {sc.disturbances.name}"))
+        written.append(
+            plot_comparison(traces, figure, title=f"{sc.name}, seed {seed}, disturbances {sc.disturbances.name}")
+        )
         figures_md += _episode_section(summaries, seed, figure.name)
 
     tables = out_dir / "tables.md"

@@ -10,15 +10,21 @@ that crosses the route; static obstacles beside the route, clear of it.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import yaml
 
 from twin_core.colav import (
-    CircleObstacle, PolygonObstacle, StaticObstacle, TargetShip, segment_distance, static_obstacle_from_dict,
+    CircleObstacle,
+    PolygonObstacle,
+    StaticObstacle,
+    TargetShip,
+    segment_distance,
+    static_obstacle_from_dict,
 )
 from twin_core.disturbances import DisturbanceConfig
 from twin_core.guidance import Route
@@ -58,7 +64,7 @@ class Scenario:
         }
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "Scenario":
+    def from_dict(cls, data: dict[str, Any]) -> Scenario:
         missing = [k for k in ("route", "start_state") if k not in data]
         if missing:
             raise ValueError(f"scenario is missing: {', '.join(missing)}")
@@ -72,14 +78,16 @@ class Scenario:
             disturbances=DisturbanceConfig.from_dict(data.get("disturbances", "off")),
             statics=[static_obstacle_from_dict(o) for o in data.get("statics", [])],
             targets=[TargetShip.from_dict(t) for t in data.get("targets", [])],
-            true_params=VesselParams.from_dict(data["true_params"]) if "true_params" in data else VesselParams.telemetron(),
+            true_params=VesselParams.from_dict(data["true_params"])
+            if "true_params" in data
+            else VesselParams.telemetron(),
         )
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
 
     @classmethod
-    def load(cls, path: str | Path) -> "Scenario":
+    def load(cls, path: str | Path) -> Scenario:
         data = yaml.safe_load(Path(path).read_text())
         if not isinstance(data, dict):
             raise ValueError(f"{path}: a scenario file must hold a mapping")
@@ -109,8 +117,9 @@ class RandomScenarioConfig:
     n_statics: int = 0
 
 
-def random_scenario(seed: int, disturbances: str | DisturbanceConfig = "off",
-                    config: RandomScenarioConfig | None = None) -> Scenario:
+def random_scenario(
+    seed: int, disturbances: str | DisturbanceConfig = "off", config: RandomScenarioConfig | None = None
+) -> Scenario:
     """A seeded random path-following scenario (same seed, same scenario)."""
     cfg = config or RandomScenarioConfig()
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5CE7]))
@@ -134,8 +143,14 @@ def random_scenario(seed: int, disturbances: str | DisturbanceConfig = "off",
     targets = [_crossing_target(rng, route, cfg) for _ in range(cfg.n_targets)]
     statics = [_roadside_obstacle(rng, route) for _ in range(cfg.n_statics)]
     return Scenario(
-        name="random", seed=int(seed), route=route, start_state=start, t_max_s=default_t_max_s(route),
-        disturbances=dist_cfg, statics=statics, targets=targets,
+        name="random",
+        seed=int(seed),
+        route=route,
+        start_state=start,
+        t_max_s=default_t_max_s(route),
+        disturbances=dist_cfg,
+        statics=statics,
+        targets=targets,
     )
 
 
@@ -193,12 +208,19 @@ def crossing_give_way(seed: int = 0, disturbances: str | DisturbanceConfig = "of
     cross_x = 400.0
     t_meet = cross_x / speed
     target_speed = 4.0 + float(rng.uniform(-0.3, 0.3))
-    target = TargetShip(position_ne=(cross_x, target_speed * t_meet), velocity_ne=(0.0, -target_speed), length_m=10.0, name="crossing")
+    target = TargetShip(
+        position_ne=(cross_x, target_speed * t_meet), velocity_ne=(0.0, -target_speed), length_m=10.0, name="crossing"
+    )
     route = Route(((0.0, 0.0), (900.0, 0.0)), (speed,))
     dist_cfg = _disturbance_config(disturbances)
     return Scenario(
-        name="crossing_give_way", seed=int(seed), route=route, start_state=(0.0, 0.0, 0.0, speed, 0.0, 0.0),
-        t_max_s=default_t_max_s(route), disturbances=dist_cfg, targets=[target],
+        name="crossing_give_way",
+        seed=int(seed),
+        route=route,
+        start_state=(0.0, 0.0, 0.0, speed, 0.0, 0.0),
+        t_max_s=default_t_max_s(route),
+        disturbances=dist_cfg,
+        targets=[target],
     )
 
 
@@ -210,8 +232,13 @@ def narrow_passage(seed: int = 0, disturbances: str | DisturbanceConfig = "off")
     islet = CircleObstacle(center_ne=(850.0, 120.0), radius_m=40.0)
     route = Route(((0.0, 0.0), (200.0, 0.0), (700.0, 0.0), (1000.0, 60.0)), (4.0, 4.0, 5.0))
     return Scenario(
-        name="narrow_passage", seed=int(seed), route=route, start_state=(0.0, 0.0, 0.0, 4.0, 0.0, 0.0),
-        t_max_s=default_t_max_s(route), disturbances=dist_cfg, statics=[west, east, islet],
+        name="narrow_passage",
+        seed=int(seed),
+        route=route,
+        start_state=(0.0, 0.0, 0.0, 4.0, 0.0, 0.0),
+        t_max_s=default_t_max_s(route),
+        disturbances=dist_cfg,
+        statics=[west, east, islet],
     )
 
 
@@ -220,8 +247,12 @@ def heading_reversal(seed: int = 0, disturbances: str | DisturbanceConfig = "off
     dist_cfg = _disturbance_config(disturbances)
     route = Route(((0.0, 0.0), (400.0, 0.0), (400.0, 60.0), (0.0, 60.0)), (5.0, 3.0, 5.0))
     return Scenario(
-        name="heading_reversal", seed=int(seed), route=route, start_state=(0.0, 0.0, 0.0, 5.0, 0.0, 0.0),
-        t_max_s=default_t_max_s(route), disturbances=dist_cfg,
+        name="heading_reversal",
+        seed=int(seed),
+        route=route,
+        start_state=(0.0, 0.0, 0.0, 5.0, 0.0, 0.0),
+        t_max_s=default_t_max_s(route),
+        disturbances=dist_cfg,
     )
 
 

@@ -29,7 +29,8 @@ from twin_core.guidance import GuidanceOutput, LOSConfig, LOSGuidance, WaypointE
 from twin_core.nmpc import NMPC, NMPCConfig, NMPCSolution, NMPCWeights
 from twin_core.observer import DisturbanceObserver, ObserverConfig
 from twin_core.scenarios import Scenario
-from twin_core.vessel import VesselParams, step as vessel_step, wrap_angle
+from twin_core.vessel import VesselParams, wrap_angle
+from twin_core.vessel import step as vessel_step
 
 
 @dataclass(frozen=True)
@@ -96,11 +97,26 @@ class Episode:
         """Columns of trajectory.csv (one row per control step, the state before the step)."""
         s = self.states[:-1]
         return {
-            "t_s": self.t_s, "x_m": s[:, 0], "y_m": s[:, 1], "psi_rad": s[:, 2], "u_mps": s[:, 3], "v_mps": s[:, 4],
-            "r_radps": s[:, 5], "tau_u_n": self.inputs[:, 0], "tau_r_nm": self.inputs[:, 1], "psi_des_rad": self.psi_des_rad,
-            "u_des_mps": self.u_des_mps, "cte_m": self.cte_m, "d_hat_x_n": self.d_hat[:, 0], "d_hat_y_n": self.d_hat[:, 1],
-            "d_hat_n_nm": self.d_hat[:, 2], "d_true_x_n": self.d_true[:, 0], "d_true_y_n": self.d_true[:, 1],
-            "d_true_n_nm": self.d_true[:, 2], "solve_ok": self.solve_ok.astype(int), "solve_ms": self.solve_ms,
+            "t_s": self.t_s,
+            "x_m": s[:, 0],
+            "y_m": s[:, 1],
+            "psi_rad": s[:, 2],
+            "u_mps": s[:, 3],
+            "v_mps": s[:, 4],
+            "r_radps": s[:, 5],
+            "tau_u_n": self.inputs[:, 0],
+            "tau_r_nm": self.inputs[:, 1],
+            "psi_des_rad": self.psi_des_rad,
+            "u_des_mps": self.u_des_mps,
+            "cte_m": self.cte_m,
+            "d_hat_x_n": self.d_hat[:, 0],
+            "d_hat_y_n": self.d_hat[:, 1],
+            "d_hat_n_nm": self.d_hat[:, 2],
+            "d_true_x_n": self.d_true[:, 0],
+            "d_true_y_n": self.d_true[:, 1],
+            "d_true_n_nm": self.d_true[:, 2],
+            "solve_ok": self.solve_ok.astype(int),
+            "solve_ms": self.solve_ms,
         }
 
 
@@ -161,8 +177,24 @@ class ClosedLoop:
         self.min_target_distance_m = self.field.min_target_distance_m(self.state[:2])
         self.min_static_distance_m = self.field.min_static_distance_m(self.state[:2])
         self.guidance_out = self.guidance.update(self.state)
-        self._rec: dict[str, list[Any]] = {k: [] for k in (
-            "t", "state", "tau", "psi_des", "u_des", "cte", "d_hat", "d_true", "ok", "ms", "it", "pred", "targets")}
+        self._rec: dict[str, list[Any]] = {
+            k: []
+            for k in (
+                "t",
+                "state",
+                "tau",
+                "psi_des",
+                "u_des",
+                "cte",
+                "d_hat",
+                "d_true",
+                "ok",
+                "ms",
+                "it",
+                "pred",
+                "targets",
+            )
+        }
         self._rec["state"].append(self.state.copy())
         self._rec["targets"].append(self._target_positions())
         return self.guidance_out
@@ -206,8 +238,16 @@ class ClosedLoop:
             rec["pred"].append(sol.states.copy())
 
         dist = self.disturbance
-        x_next = vessel_step(self.true_params, x, tau, cfg.dt_s, d=dist.tau_d, nu_current=dist.current_body,
-                             substeps=cfg.vessel_substeps, t0=self.t_s)
+        x_next = vessel_step(
+            self.true_params,
+            x,
+            tau,
+            cfg.dt_s,
+            d=dist.tau_d,
+            nu_current=dist.current_body,
+            substeps=cfg.vessel_substeps,
+            t0=self.t_s,
+        )
         self.t_s += cfg.dt_s
         self.k += 1
         self.field.advance(cfg.dt_s)
@@ -239,8 +279,18 @@ class ClosedLoop:
             termination = "t_max"
         self.done = termination is not None
         self.termination = termination
-        return StepInfo(self.t_s, x_next, tau, sol, self.guidance_out, self.guidance_out.events, collision, grounding,
-                        self.done, termination)
+        return StepInfo(
+            self.t_s,
+            x_next,
+            tau,
+            sol,
+            self.guidance_out,
+            self.guidance_out.events,
+            collision,
+            grounding,
+            self.done,
+            termination,
+        )
 
     def run(self) -> Episode:
         while not self.done:
@@ -253,14 +303,23 @@ class ClosedLoop:
         n = len(rec["t"])
         psi_des = np.array(rec["psi_des"])
         u_des = np.array(rec["u_des"])
-        heading_err = np.array([wrap_angle(a - b) for a, b in zip(psi_des, states[:n, 2])])
+        heading_err = np.array([wrap_angle(a - b) for a, b in zip(psi_des, states[:n, 2], strict=True)])
         surge_err = u_des - states[:n, 3]
         m = metrics_mod.episode_metrics(
-            cte_m=rec["cte"], heading_err_rad=heading_err, surge_err_mps=surge_err, dt_s=self.config.dt_s,
-            goal_reached=self.guidance.goal_reached, waypoints_reached=self.guidance.waypoints_reached,
-            waypoints_passed=self.guidance.waypoints_passed, infeasible_solves=self.infeasible, solve_ms=rec["ms"],
-            min_target_distance_m=self.min_target_distance_m, min_static_distance_m=self.min_static_distance_m,
-            collisions=self.collisions, groundings=self.groundings, termination=self.termination or "running",
+            cte_m=rec["cte"],
+            heading_err_rad=heading_err,
+            surge_err_mps=surge_err,
+            dt_s=self.config.dt_s,
+            goal_reached=self.guidance.goal_reached,
+            waypoints_reached=self.guidance.waypoints_reached,
+            waypoints_passed=self.guidance.waypoints_passed,
+            infeasible_solves=self.infeasible,
+            solve_ms=rec["ms"],
+            min_target_distance_m=self.min_target_distance_m,
+            min_static_distance_m=self.min_static_distance_m,
+            collisions=self.collisions,
+            groundings=self.groundings,
+            termination=self.termination or "running",
             total_reward=total_reward,
         )
         return Episode(
@@ -282,8 +341,12 @@ class ClosedLoop:
         )
 
 
-def simulate(scenario: Scenario, controller_params: VesselParams | None = None, weights: NMPCWeights | None = None,
-             config: SimulationConfig | None = None, nmpc: NMPC | None = None) -> Episode:
+def simulate(
+    scenario: Scenario,
+    controller_params: VesselParams | None = None,
+    weights: NMPCWeights | None = None,
+    config: SimulationConfig | None = None,
+    nmpc: NMPC | None = None,
+) -> Episode:
     """Run one whole episode."""
     return ClosedLoop(scenario, controller_params, weights, config, nmpc).run()
-

@@ -23,8 +23,9 @@ telemetry itself), so a restarted worker resumes from the last stored revision.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -77,8 +78,16 @@ class TwinConfig:
     def __post_init__(self) -> None:
         if self.validation_s < 0.0:
             raise ValueError(f"validation_s must be >= 0, got {self.validation_s}")
-        for name in ("window_s", "error_window_s", "min_window_s", "estimation_interval_s", "estimation_rate_hz",
-                     "prediction_horizon_s", "prediction_stride_s", "max_gap_s"):
+        for name in (
+            "window_s",
+            "error_window_s",
+            "min_window_s",
+            "estimation_interval_s",
+            "estimation_rate_hz",
+            "prediction_horizon_s",
+            "prediction_stride_s",
+            "max_gap_s",
+        ):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.score not in ("with_disturbance_m", "model_m"):
@@ -124,7 +133,7 @@ class TwinRevision:
         }
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "TwinRevision":
+    def from_dict(cls, data: dict[str, Any]) -> TwinRevision:
         w = data["weights"]
         return cls(
             params=VesselParams.from_dict(data["params"]),
@@ -143,13 +152,14 @@ class TwinRevision:
         )
 
     @classmethod
-    def initial(cls, params: VesselParams) -> "TwinRevision":
+    def initial(cls, params: VesselParams) -> TwinRevision:
         return cls(params=params, weights=NMPCWeights.baseline(), disturbance_estimate=np.zeros(3))
 
 
 # ---------------------------------------------------------------------------------------------
 # Telemetry windows
 # ---------------------------------------------------------------------------------------------
+
 
 def contiguous_tail(t_s: np.ndarray, max_gap_s: float) -> int:
     """Index where the last stretch without a gap longer than ``max_gap_s`` begins."""
@@ -180,8 +190,11 @@ def nearest_leg(route: Route, point: Sequence[float]) -> int:
         a, b = route.leg(i)
         s, e = cross_track(point, a, b)
         length = float(np.hypot(*(b - a)))
-        d = abs(e) if 0.0 <= s <= length else min(math.hypot(point[0] - a[0], point[1] - a[1]),
-                                                  math.hypot(point[0] - b[0], point[1] - b[1]))
+        d = (
+            abs(e)
+            if 0.0 <= s <= length
+            else min(math.hypot(point[0] - a[0], point[1] - a[1]), math.hypot(point[0] - b[0], point[1] - b[1]))
+        )
         if d < best_d:
             best, best_d = i, d
     return best
@@ -195,7 +208,7 @@ def path_observations(route: Route, window: TelemetryWindow) -> np.ndarray:
     guidance.leg_index = nearest_leg(route, window.states[0, :2])
     out = []
     prev_t = window.t_s[0]
-    for t, x in zip(window.t_s, window.states):
+    for t, x in zip(window.t_s, window.states, strict=True):
         g = guidance.update(x, dt_s=max(float(t - prev_t), 1e-3))
         prev_t = t
         out.append(path_observation(x, g, route))
@@ -205,6 +218,7 @@ def path_observations(route: Route, window: TelemetryWindow) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # Policies (loaded once per process by whoever runs the twin)
 # ---------------------------------------------------------------------------------------------
+
 
 class WeightsAdvisor:
     """A ``weights``-mode policy: recommended NMPC weights for a state on a route."""
@@ -237,6 +251,7 @@ class WeightsAdvisor:
 # One pass
 # ---------------------------------------------------------------------------------------------
 
+
 def observed_disturbance(params: VesselParams, window: TelemetryWindow) -> np.ndarray:
     """The disturbance observer's estimate (n, 3) at every sample of the window, run with ``params``
     from a zero estimate at the window's start (it settles within about 10 s)."""
@@ -245,8 +260,13 @@ def observed_disturbance(params: VesselParams, window: TelemetryWindow) -> np.nd
     return observer.run(window.states[:, 3:], window.inputs, np.diff(window.t_s))
 
 
-def prediction_errors(params: VesselParams, window: TelemetryWindow, cfg: TwinConfig, d_hat: np.ndarray | None = None,
-                      keys: Sequence[str] = ("model_m", "with_disturbance_m")) -> dict[str, float | None]:
+def prediction_errors(
+    params: VesselParams,
+    window: TelemetryWindow,
+    cfg: TwinConfig,
+    d_hat: np.ndarray | None = None,
+    keys: Sequence[str] = ("model_m", "with_disturbance_m"),
+) -> dict[str, float | None]:
     """Mean end-position errors (m) of ``cfg.prediction_horizon_s`` open-loop replays on the window:
     the model alone (``model_m``, the rl issue's twin-fidelity measure) and the model with the
     observer's disturbance estimate held over each replay (``with_disturbance_m``: what the twin
@@ -258,7 +278,7 @@ def prediction_errors(params: VesselParams, window: TelemetryWindow, cfg: TwinCo
             dist = observed_disturbance(params, window) if d_hat is None else d_hat
         dists.append(dist)
     errors = open_loop_errors(params, window, cfg.prediction_horizon_s, cfg.prediction_stride_s, dists)
-    return {key: (float(np.mean(e)) if e.size else None) for key, e in zip(keys, errors)}
+    return {key: (float(np.mean(e)) if e.size else None) for key, e in zip(keys, errors, strict=True)}
 
 
 def _tail(window: TelemetryWindow, seconds: float) -> TelemetryWindow:
@@ -268,16 +288,26 @@ def _tail(window: TelemetryWindow, seconds: float) -> TelemetryWindow:
 
 
 def _uncertainty(est: Estimate) -> dict[str, Any]:
-    return {"std": dict(zip(PARAM_NAMES, [float(v) for v in est.std])),
-            "identified": dict(zip(PARAM_NAMES, [bool(v) for v in est.identified])),
-            "not_excited": [n for n, ok in zip(PARAM_NAMES, est.identified) if not ok]}
+    return {
+        "std": dict(zip(PARAM_NAMES, [float(v) for v in est.std], strict=True)),
+        "identified": dict(zip(PARAM_NAMES, [bool(v) for v in est.identified], strict=True)),
+        "not_excited": [n for n, ok in zip(PARAM_NAMES, est.identified, strict=True) if not ok],
+    }
 
 
-def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: np.ndarray,
-           route: Route | None = None, config: TwinConfig | None = None,
-           drl_estimator: Any | None = None, weights_advisor: WeightsAdvisor | None = None,
-           force_estimation: bool = False, registered: VesselParams | None = None,
-           allow_estimation: bool = True) -> TwinRevision | None:
+def update(
+    previous: TwinRevision,
+    t_s: np.ndarray,
+    states: np.ndarray,
+    inputs: np.ndarray,
+    route: Route | None = None,
+    config: TwinConfig | None = None,
+    drl_estimator: Any | None = None,
+    weights_advisor: WeightsAdvisor | None = None,
+    force_estimation: bool = False,
+    registered: VesselParams | None = None,
+    allow_estimation: bool = True,
+) -> TwinRevision | None:
     """One worker pass (see the module docstring) over the telemetry ``t_s`` (n), ``states``
     (n, 6), ``inputs`` (n, 2), oldest first, covering at least the last ``config.window_s``.
     ``allow_estimation`` False: no estimation in this pass, even when one is due (it stays due).
@@ -302,7 +332,7 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
     # (the observer runs on the error window and the time it needs to settle before it)
     d_hat = observed_disturbance(previous.params, _tail(window, cfg.error_window_s + cfg.observer_settle_s))
     recent = _tail(window, cfg.error_window_s)
-    errors = prediction_errors(previous.params, recent, cfg, d_hat[-recent.t_s.size:])
+    errors = prediction_errors(previous.params, recent, cfg, d_hat[-recent.t_s.size :])
     err = errors[cfg.score]
     reference = previous.reference_error_m
     drift = False
@@ -325,7 +355,7 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
         params, estimator, uncertainty = new_params, source, new_uncertainty
         d_hat = observed_disturbance(params, _tail(full, cfg.error_window_s + cfg.observer_settle_s))
         tail = _tail(full, cfg.error_window_s)
-        errors = prediction_errors(params, tail, cfg, d_hat[-tail.t_s.size:])
+        errors = prediction_errors(params, tail, cfg, d_hat[-tail.t_s.size :])
         err = errors[cfg.score]
         reference_next = err
         drift = False
@@ -338,8 +368,13 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
         e_new = prediction_errors(proposal, fresh, cfg, keys=(cfg.score,))[cfg.score]
         e_pub = prediction_errors(previous.params, fresh, cfg, keys=(cfg.score,))[cfg.score]
         accepted = e_new is not None and e_pub is not None and e_new < cfg.min_improvement * e_pub
-        candidates["validation"] = {"source": pending["source"], "proposal_m": e_new, "published_m": e_pub,
-                                    "window_s": float(fresh.t_s[-1] - fresh.t_s[0]), "accepted": bool(accepted)}
+        candidates["validation"] = {
+            "source": pending["source"],
+            "proposal_m": e_new,
+            "published_m": e_pub,
+            "window_s": float(fresh.t_s[-1] - fresh.t_s[0]),
+            "accepted": bool(accepted),
+        }
         if accepted:
             publish(proposal, pending["source"], pending.get("uncertainty"))
             if window_start is not None and span >= cfg.window_s - 1e-6:
@@ -353,7 +388,7 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
     # (no new estimation while a proposal waits for its verdict: during drift every pass would
     # replace it and none would ever be judged)
     # (``allow_estimation`` off: a caller with more vessels than compute defers it to a later pass)
-    if span >= cfg.min_window_s and allow_estimation and ((due or drift) and pending is None or force_estimation):
+    if span >= cfg.min_window_s and allow_estimation and (((due or drift) and pending is None) or force_estimation):
         # 3b. estimation on the window; the proposals compete on it with the published model
         last_est = float(window.t_s[-1])
         proposals: dict[str, tuple[VesselParams, Estimate]] = {}
@@ -371,12 +406,16 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
             proposals[name] = (est.params, est)
             return est
 
-        ls = propose("least_squares", lambda: LeastSquaresEstimator(prior=params, prior_rel_std=cfg.prior_rel_std)
-                     .update(window))
+        ls = propose(
+            "least_squares", lambda: LeastSquaresEstimator(prior=params, prior_rel_std=cfg.prior_rel_std).update(window)
+        )
         if registered is not None and not np.allclose(registered.to_vector(), params.to_vector()):
-            propose("least_squares_from_registered", lambda: LeastSquaresEstimator(
-                prior=registered, prior_rel_std=cfg.prior_rel_std).update(window))
+            propose(
+                "least_squares_from_registered",
+                lambda: LeastSquaresEstimator(prior=registered, prior_rel_std=cfg.prior_rel_std).update(window),
+            )
         if drl_estimator is not None and route is not None:
+
             def drl() -> Estimate:
                 w1 = resample_1hz(window)
                 w1.path_observations = path_observations(route, w1)
@@ -388,17 +427,32 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
             scores[name] = prediction_errors(p, window, cfg, keys=(cfg.score,))[cfg.score]
         # a model whose replay is not finite scores as no score at all
         scores = {k: (v if v is not None and math.isfinite(v) else None) for k, v in scores.items()}
-        candidates.update({"score": cfg.score, "scores_m": scores, "window_s": span, "errors": failures,
-                           "params": {k: p.to_dict() for k, (p, _e) in proposals.items()}})
+        candidates.update(
+            {
+                "score": cfg.score,
+                "scores_m": scores,
+                "window_s": span,
+                "errors": failures,
+                "params": {k: p.to_dict() for k, (p, _e) in proposals.items()},
+            }
+        )
         best = min(proposals, key=lambda k: math.inf if scores[k] is None else scores[k], default=None)
         current = scores["published"]
         # (a published model without a score here has a replay that is not finite: any finite one wins)
-        if best is not None and scores[best] is not None and (current is None or scores[best] < cfg.min_improvement * current):
+        if (
+            best is not None
+            and scores[best] is not None
+            and (current is None or scores[best] < cfg.min_improvement * current)
+        ):
             source = "least_squares" if best.startswith("least_squares") else best
             if cfg.validation_s > 0.0:
-                pending = {"params": proposals[best][0].to_dict(), "source": source,
-                           "uncertainty": _uncertainty(proposals[best][1]), "fitted_until_t_s": float(t_s[-1]),
-                           "in_sample_m": scores[best]}
+                pending = {
+                    "params": proposals[best][0].to_dict(),
+                    "source": source,
+                    "uncertainty": _uncertainty(proposals[best][1]),
+                    "fitted_until_t_s": float(t_s[-1]),
+                    "in_sample_m": scores[best],
+                }
             else:
                 publish(proposals[best][0], source, _uncertainty(proposals[best][1]))
         elif reference is None:
@@ -406,7 +460,10 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
         if uncertainty is None and ls is not None:
             uncertainty = _uncertainty(ls)
         if ls is not None:  # what this window excites, whichever model is published
-            uncertainty = {**(uncertainty or {}), "excited_now": [n for n, ok in zip(PARAM_NAMES, ls.identified) if ok]}
+            uncertainty = {
+                **(uncertainty or {}),
+                "excited_now": [n for n, ok in zip(PARAM_NAMES, ls.identified, strict=True) if ok],
+            }
     if window_start is not None and window.t_s[-1] - window_start >= cfg.window_s:
         window_start = None  # the window holds only post-drift data anyway
 
@@ -415,12 +472,28 @@ def update(previous: TwinRevision, t_s: np.ndarray, states: np.ndarray, inputs: 
     if weights_advisor is not None and route is not None:
         weights = weights_advisor.recommend(route, states[-1])
 
-    prediction = {"horizon_s": cfg.prediction_horizon_s, "score": cfg.score, "position_m": err,
-                  **errors, "reference_m": reference_next, "window_s": float(recent.t_s[-1] - recent.t_s[0])}
+    prediction = {
+        "horizon_s": cfg.prediction_horizon_s,
+        "score": cfg.score,
+        "position_m": err,
+        **errors,
+        "reference_m": reference_next,
+        "window_s": float(recent.t_s[-1] - recent.t_s[0]),
+    }
     return TwinRevision(
-        params=params, weights=weights, disturbance_estimate=d_hat[-1], estimator=estimator, uncertainty=uncertainty,
-        prediction_error=prediction, drift_detected=bool(drift), t_s=float(t_s[-1]), last_estimation_t_s=last_est,
-        reference_error_m=reference_next, window_start_t_s=window_start, candidates=candidates, pending=pending,
+        params=params,
+        weights=weights,
+        disturbance_estimate=d_hat[-1],
+        estimator=estimator,
+        uncertainty=uncertainty,
+        prediction_error=prediction,
+        drift_detected=bool(drift),
+        t_s=float(t_s[-1]),
+        last_estimation_t_s=last_est,
+        reference_error_m=reference_next,
+        window_start_t_s=window_start,
+        candidates=candidates,
+        pending=pending,
     )
 
 
@@ -444,7 +517,7 @@ def damping_force_error(estimate: VesselParams, truth: VesselParams, nu: np.ndar
     nu = np.asarray(nu, float).reshape(-1, 3)
     f_est = np.array([damping_matrix(estimate, n) @ n for n in nu])
     f_true = np.array([damping_matrix(truth, n) @ n for n in nu])
-    return np.sqrt(np.mean((f_est - f_true) ** 2, axis=0)) / np.maximum(np.sqrt(np.mean(f_true ** 2, axis=0)), 1e-12)
+    return np.sqrt(np.mean((f_est - f_true) ** 2, axis=0)) / np.maximum(np.sqrt(np.mean(f_true**2, axis=0)), 1e-12)
 
 
 @dataclass
@@ -457,12 +530,24 @@ class Prediction:
     solves: int
 
     def to_dict(self) -> dict[str, Any]:
-        return {"t": self.t_s.tolist(), "states": self.states.tolist(), "inputs": self.inputs.tolist(),
-                "solver_status": self.solver_status, "solver_failures": self.solver_failures}
+        return {
+            "t": self.t_s.tolist(),
+            "states": self.states.tolist(),
+            "inputs": self.inputs.tolist(),
+            "solver_status": self.solver_status,
+            "solver_failures": self.solver_failures,
+        }
 
 
-def predict(nmpc: Any, revision: TwinRevision, state: Sequence[float], t_s: float, route: Route | None,
-            horizon: int, targets: Sequence[TargetShip] = ()) -> Prediction:
+def predict(
+    nmpc: Any,
+    revision: TwinRevision,
+    state: Sequence[float],
+    t_s: float,
+    route: Route | None,
+    horizon: int,
+    targets: Sequence[TargetShip] = (),
+) -> Prediction:
     """The NMPC's predicted trajectory from ``state`` with the twin's model, weights and
     disturbance estimate. ``horizon`` steps of the NMPC's dt: up to its own horizon this is the
     solution's plan; beyond it, the receding-horizon loop run on the twin model (one solve per step).
@@ -515,5 +600,11 @@ def predict(nmpc: Any, revision: TwinRevision, state: Sequence[float], t_s: floa
             inputs.append(np.asarray(tau, float))
         states, inputs = np.array(states), np.array(inputs)
     t = t_s + dt * np.arange(len(states))
-    return Prediction(t, np.asarray(states), np.asarray(inputs), first.status if first.success else f"failed: {first.status}",
-                      failures, solves)
+    return Prediction(
+        t,
+        np.asarray(states),
+        np.asarray(inputs),
+        first.status if first.success else f"failed: {first.status}",
+        failures,
+        solves,
+    )

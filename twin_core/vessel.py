@@ -13,17 +13,28 @@ code is evaluated with floats and :mod:`math` (simulation) and with CasADi symbo
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
 #: Flat parameter order and names, as used by the API, files and logs (DESIGN.md).
 PARAM_NAMES: tuple[str, ...] = (
-    "m11", "m22", "m23", "m32", "m33",
-    "d_l_u", "d_l_v", "d_l_r",
-    "d_q_u", "d_q_v", "d_q_r",
-    "d_c_u", "d_c_v", "d_c_r",
+    "m11",
+    "m22",
+    "m23",
+    "m32",
+    "m33",
+    "d_l_u",
+    "d_l_v",
+    "d_l_r",
+    "d_q_u",
+    "d_q_v",
+    "d_q_r",
+    "d_c_u",
+    "d_c_v",
+    "d_c_r",
 )
 N_PARAMS = len(PARAM_NAMES)
 STATE_NAMES: tuple[str, ...] = ("x", "y", "psi", "u", "v", "r")
@@ -100,23 +111,27 @@ class VesselParams:
         for name in ("m11", "m22", "m23", "m32", "m33"):
             object.__setattr__(self, name, float(getattr(self, name)))
         values = self.to_vector()
-        for name, value in zip(PARAM_NAMES, values):
+        for name, value in zip(PARAM_NAMES, values, strict=True):
             if not math.isfinite(value):
                 raise ValueError(f"{name} must be finite, got {value}")
         for name in ("m11", "m22", "m33"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{name} must be positive (a mass or inertia), got {getattr(self, name)}")
-        for name, value in zip(PARAM_NAMES[5:], values[5:]):
+        for name, value in zip(PARAM_NAMES[5:], values[5:], strict=True):
             if value < 0.0:
                 raise ValueError(f"{name} must be non-negative (damping), got {value}")
         if self.m22 * self.m33 - self.m23 * self.m32 <= 0.0:
             raise ValueError("mass matrix must be positive definite: m22*m33 - m23*m32 must be > 0")
 
     @classmethod
-    def telemetron(cls) -> "VesselParams":
+    def telemetron(cls) -> VesselParams:
         """Ground-truth Telemetron model (reference/telemetron.md)."""
         return cls(
-            m11=3980.0, m22=3980.0, m23=0.0, m32=0.0, m33=19703.0,
+            m11=3980.0,
+            m22=3980.0,
+            m23=0.0,
+            m32=0.0,
+            m33=19703.0,
             d_l=(50.0, 200.0, 1281.0),
             d_q=(135.0, 2000.0, 0.0),
             d_c=(0.0, 0.0, 3224.0),
@@ -130,21 +145,29 @@ class VesselParams:
         )
 
     @classmethod
-    def from_vector(cls, vector: Sequence[float], limits: VesselLimits | None = None) -> "VesselParams":
+    def from_vector(cls, vector: Sequence[float], limits: VesselLimits | None = None) -> VesselParams:
         values = [float(v) for v in vector]
         if len(values) != N_PARAMS:
-            raise ValueError(f"parameter vector must have {N_PARAMS} entries ({', '.join(PARAM_NAMES)}), got {len(values)}")
+            raise ValueError(
+                f"parameter vector must have {N_PARAMS} entries ({', '.join(PARAM_NAMES)}), got {len(values)}"
+            )
         return cls(
-            m11=values[0], m22=values[1], m23=values[2], m32=values[3], m33=values[4],
-            d_l=tuple(values[5:8]), d_q=tuple(values[8:11]), d_c=tuple(values[11:14]),
+            m11=values[0],
+            m22=values[1],
+            m23=values[2],
+            m32=values[3],
+            m33=values[4],
+            d_l=tuple(values[5:8]),
+            d_q=tuple(values[8:11]),
+            d_c=tuple(values[11:14]),
             limits=limits or VesselLimits(),
         )
 
     def to_dict(self) -> dict[str, float]:
-        return dict(zip(PARAM_NAMES, self.to_vector().tolist()))
+        return dict(zip(PARAM_NAMES, self.to_vector().tolist(), strict=True))
 
     @classmethod
-    def from_dict(cls, values: dict[str, float], limits: VesselLimits | None = None) -> "VesselParams":
+    def from_dict(cls, values: dict[str, float], limits: VesselLimits | None = None) -> VesselParams:
         unknown = set(values) - set(PARAM_NAMES)
         if unknown:
             raise ValueError(f"unknown parameter name(s): {', '.join(sorted(unknown))}")
@@ -158,13 +181,13 @@ class VesselParams:
         return group_params(self.to_dict())
 
     @classmethod
-    def from_grouped(cls, data: dict[str, Any], limits: VesselLimits | None = None) -> "VesselParams":
+    def from_grouped(cls, data: dict[str, Any], limits: VesselLimits | None = None) -> VesselParams:
         flat = {k: float(data[k]) for k in PARAM_NAMES[:5]}
         for group in ("d_l", "d_q", "d_c"):
             values = list(data[group])
             if len(values) != 3:
                 raise ValueError(f"{group} must have 3 entries [u, v, r], got {len(values)}")
-            flat.update({f"{group}_{axis}": float(v) for axis, v in zip("uvr", values)})
+            flat.update({f"{group}_{axis}": float(v) for axis, v in zip("uvr", values, strict=True)})
         return cls.from_dict(flat, limits=limits)
 
 
@@ -251,8 +274,14 @@ def state_derivative(
     dd = (0.0, 0.0, 0.0) if d is None else d
     return np.array(
         state_derivative_terms(
-            [float(s) for s in x], float(tau[0]), float(tau[1]), [float(v) for v in dd],
-            [float(v) for v in p], math.sin, math.cos, [float(v) for v in nu_current],
+            [float(s) for s in x],
+            float(tau[0]),
+            float(tau[1]),
+            [float(v) for v in dd],
+            [float(v) for v in p],
+            math.sin,
+            math.cos,
+            [float(v) for v in nu_current],
         )
     )
 
@@ -262,8 +291,13 @@ def casadi_state_derivative(x: Any, tau: Any, d: Any, p: Any) -> Any:
     import casadi as ca
 
     terms = state_derivative_terms(
-        [x[i] for i in range(6)], tau[0], tau[1], [d[i] for i in range(3)],
-        [p[i] for i in range(N_PARAMS)], ca.sin, ca.cos,
+        [x[i] for i in range(6)],
+        tau[0],
+        tau[1],
+        [d[i] for i in range(3)],
+        [p[i] for i in range(N_PARAMS)],
+        ca.sin,
+        ca.cos,
     )
     return ca.vertcat(*terms)
 
@@ -321,20 +355,29 @@ def step(
     t = t0
     for _ in range(substeps):
         k1 = f(t, state)
-        s2 = [a + 0.5 * h * b for a, b in zip(state, k1)]
+        s2 = [a + 0.5 * h * b for a, b in zip(state, k1, strict=True)]
         k2 = f(t + 0.5 * h, s2)
-        s3 = [a + 0.5 * h * b for a, b in zip(state, k2)]
+        s3 = [a + 0.5 * h * b for a, b in zip(state, k2, strict=True)]
         k3 = f(t + 0.5 * h, s3)
-        s4 = [a + h * b for a, b in zip(state, k3)]
+        s4 = [a + h * b for a, b in zip(state, k3, strict=True)]
         k4 = f(t + h, s4)
-        state = [a + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(state, k1, k2, k3, k4)]
+        state = [
+            a + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+            for a, b1, b2, b3, b4 in zip(state, k1, k2, k3, k4, strict=True)
+        ]
         t += h
     state[2] = wrap_angle(state[2])
     return np.array(state)
 
 
-def step_many(params: VesselParams, states: np.ndarray, tau: np.ndarray, dt: np.ndarray,
-              d: np.ndarray | None = None, substeps: int = 1) -> np.ndarray:
+def step_many(
+    params: VesselParams,
+    states: np.ndarray,
+    tau: np.ndarray,
+    dt: np.ndarray,
+    d: np.ndarray | None = None,
+    substeps: int = 1,
+) -> np.ndarray:
     """:func:`step` for k states at once (the same equations on arrays): ``states`` (k, 6),
     ``tau`` (k, 2) (saturated here), ``dt`` (k,) positive, ``d`` (k, 3) body-frame disturbances
     held over the step or None. Returns (k, 6) with the heading wrapped to [-pi, pi)."""
@@ -352,10 +395,12 @@ def step_many(params: VesselParams, states: np.ndarray, tau: np.ndarray, dt: np.
 
     for _ in range(substeps):
         k1 = f(x)
-        k2 = f([a + 0.5 * h * b for a, b in zip(x, k1)])
-        k3 = f([a + 0.5 * h * b for a, b in zip(x, k2)])
-        k4 = f([a + h * b for a, b in zip(x, k3)])
-        x = [a + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+        k2 = f([a + 0.5 * h * b for a, b in zip(x, k1, strict=True)])
+        k3 = f([a + 0.5 * h * b for a, b in zip(x, k2, strict=True)])
+        k4 = f([a + h * b for a, b in zip(x, k3, strict=True)])
+        x = [
+            a + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
+        ]
     out = np.stack(x, axis=1)
     out[:, 2] = wrap_angle(out[:, 2])
     return out

@@ -6,4 +6,4 @@
 
 from twin_core.rl.env import DriftConfig, EnvConfig, TwinEnv, draw_scenario
 
-__all__ = ["TwinEnv", "EnvConfig", "DriftConfig", "draw_scenario"]
+__all__ = ["DriftConfig", "EnvConfig", "TwinEnv", "draw_scenario"]

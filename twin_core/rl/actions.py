@@ -19,8 +19,8 @@ weight action to the paper's [0, 1] by ``(a + 1) / 2``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -55,8 +55,9 @@ class WeightBounds:
             raise ValueError("weight bounds must satisfy 0 <= lower <= upper")
 
 
-def weights_from_action(a01: Sequence[float], bounds: WeightBounds | None = None,
-                        template: NMPCWeights | None = None) -> NMPCWeights:
+def weights_from_action(
+    a01: Sequence[float], bounds: WeightBounds | None = None, template: NMPCWeights | None = None
+) -> NMPCWeights:
     """Eq. (17)-(19): ``a01`` in [0, 1]^8 (clipped) -> NMPC weights; inactive rows from ``template``."""
     b = bounds or WeightBounds()
     a = np.clip(np.asarray(a01, dtype=float).reshape(N_WEIGHT_ACTIONS), 0.0, 1.0)
@@ -109,6 +110,14 @@ def action_from_model(params: VesselParams, cfg: ModelActionConfig | None = None
 
 
 __all__ = [
-    "WEIGHT_ACTION_NAMES", "N_WEIGHT_ACTIONS", "N_MODEL_ACTIONS", "ZERO_NOMINAL", "PARAM_NAMES",
-    "WeightBounds", "weights_from_action", "ModelActionConfig", "model_from_action", "action_from_model",
+    "N_MODEL_ACTIONS",
+    "N_WEIGHT_ACTIONS",
+    "PARAM_NAMES",
+    "WEIGHT_ACTION_NAMES",
+    "ZERO_NOMINAL",
+    "ModelActionConfig",
+    "WeightBounds",
+    "action_from_model",
+    "model_from_action",
+    "weights_from_action",
 ]

@@ -30,14 +30,19 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
 import numpy as np
 
 from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
 from twin_core.rl.actions import (
-    N_MODEL_ACTIONS, N_WEIGHT_ACTIONS, ModelActionConfig, WeightBounds, model_from_action, weights_from_action,
+    N_MODEL_ACTIONS,
+    N_WEIGHT_ACTIONS,
+    ModelActionConfig,
+    WeightBounds,
+    model_from_action,
+    weights_from_action,
 )
 from twin_core.rl.observation import ObservationRanges, one_step_residual, path_observation, residual_feature
 from twin_core.rl.reward import RewardConfig, reward_for_step
@@ -129,9 +134,14 @@ class EnvConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "EnvConfig":
-        nested = {"weight_bounds": WeightBounds, "drift": DriftConfig, "reward": RewardConfig,
-                  "observation": ObservationRanges, "scenario": RandomScenarioConfig}
+    def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
+        nested = {
+            "weight_bounds": WeightBounds,
+            "drift": DriftConfig,
+            "reward": RewardConfig,
+            "observation": ObservationRanges,
+            "scenario": RandomScenarioConfig,
+        }
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(data) - known
         if unknown:
@@ -189,7 +199,7 @@ def draw_scenario(cfg: EnvConfig, scenario_seed: int) -> Scenario:
 class TwinEnv(gym.Env):
     """See the module docstring. Actions in [-1, 1]^n; observations in [-1, 1]^m."""
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
     def __init__(self, config: EnvConfig | None = None, nmpc: NMPC | None = None) -> None:
         super().__init__()
@@ -205,7 +215,9 @@ class TwinEnv(gym.Env):
 
     # --- action -> controller -----------------------------------------------------------------
     def weights_for(self, action: np.ndarray) -> NMPCWeights:
-        return weights_from_action((np.asarray(action[:N_WEIGHT_ACTIONS], float) + 1.0) / 2.0, self.config.weight_bounds)
+        return weights_from_action(
+            (np.asarray(action[:N_WEIGHT_ACTIONS], float) + 1.0) / 2.0, self.config.weight_bounds
+        )
 
     def model_for(self, action: np.ndarray) -> VesselParams:
         a = np.asarray(action, float)
@@ -266,8 +278,15 @@ class TwinEnv(gym.Env):
         info_step = loop.step()
         residual_sq = 0.0
         if cfg.residual_observation or cfg.reward.fidelity_weight > 0.0:
-            res = one_step_residual(loop.controller_params, x_k, info_step.tau, info_step.state,
-                                    self.sim_config.dt_s, self.sim_config.vessel_substeps, cfg.observation)
+            res = one_step_residual(
+                loop.controller_params,
+                x_k,
+                info_step.tau,
+                info_step.state,
+                self.sim_config.dt_s,
+                self.sim_config.vessel_substeps,
+                cfg.observation,
+            )
             if res is not None:
                 self._residuals.append(res)
                 residual_sq = float(np.mean(np.clip(res, -3.0, 3.0) ** 2))
@@ -282,7 +301,11 @@ class TwinEnv(gym.Env):
         if info_step.done:
             info["episode_metrics"] = loop.episode(total_reward=self.total_reward).metrics
             info["reward_terms"] = dict(self.reward_terms)
-        obs = self._observation() if np.all(np.isfinite(info_step.state)) else np.zeros(self.observation_space.shape, np.float32)
+        obs = (
+            self._observation()
+            if np.all(np.isfinite(info_step.state))
+            else np.zeros(self.observation_space.shape, np.float32)
+        )
         return obs, reward, terminated, truncated, info
 
     def current_model(self) -> VesselParams:

@@ -14,15 +14,22 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
 from twin_core import metrics as metrics_mod
 from twin_core.disturbances import Disturbance
 from twin_core.identification import (
-    DRLEstimator, LeastSquaresEstimator, TelemetryNoise, TelemetryWindow, open_loop_error, relative_errors, replay,
+    DRLEstimator,
+    LeastSquaresEstimator,
+    TelemetryNoise,
+    TelemetryWindow,
+    open_loop_error,
+    relative_errors,
+    replay,
 )
 from twin_core.nmpc import NMPC, NMPCWeights
 from twin_core.rl.env import EnvConfig, TwinEnv, draw_scenario
@@ -103,12 +110,17 @@ def crossing_check(ep: Episode) -> dict[str, Any] | None:
     sc = ep.scenario
     if not sc.targets:
         return None
-    return metrics_mod.give_way_compliance(ep.states, ep.target_positions[:, 0, :], sc.targets[0].velocity_ne,
-                                           sc.route.leg_course_rad(0))
+    return metrics_mod.give_way_compliance(
+        ep.states, ep.target_positions[:, 0, :], sc.targets[0].velocity_ne, sc.route.leg_course_rad(0)
+    )
 
 
-def evaluate(controller: str, spec: EvalSpec, policy: tuple[Any, EnvConfig] | None = None,
-             on_episode: Callable[[Episode], None] | None = None) -> dict[str, Any]:
+def evaluate(
+    controller: str,
+    spec: EvalSpec,
+    policy: tuple[Any, EnvConfig] | None = None,
+    on_episode: Callable[[Episode], None] | None = None,
+) -> dict[str, Any]:
     """Run the episodes of ``spec`` with ``controller``; see the module docstring. ``on_episode``
     is called with each finished episode (its trajectory; e.g. to write it), in seed order."""
     if policy is None and controller not in FIXED_CONTROLLERS:
@@ -160,7 +172,9 @@ def evaluate(controller: str, spec: EvalSpec, policy: tuple[Any, EnvConfig] | No
             "port_turn_first_pct": 100.0 * float(np.mean([c["port_turn_first"] for c in colregs])),
         }
     if estimate:
-        summary["identification"] = identification_tables([r["identification"] for r in records if "identification" in r])
+        summary["identification"] = identification_tables(
+            [r["identification"] for r in records if "identification" in r]
+        )
     return summary
 
 
@@ -168,8 +182,10 @@ def evaluate(controller: str, spec: EvalSpec, policy: tuple[Any, EnvConfig] | No
 # Identification: Table 5 and twin fidelity
 # ---------------------------------------------------------------------------------------------
 
-def identify_episode(ep: Episode, spec: EvalSpec, drl: DRLEstimator | None,
-                     path_observations: np.ndarray | None = None) -> dict[str, Any]:
+
+def identify_episode(
+    ep: Episode, spec: EvalSpec, drl: DRLEstimator | None, path_observations: np.ndarray | None = None
+) -> dict[str, Any]:
     sc = ep.scenario
     truth = sc.true_params
     stale = VesselParams.telemetron()
@@ -180,8 +196,11 @@ def identify_episode(ep: Episode, spec: EvalSpec, drl: DRLEstimator | None,
     out: dict[str, Any] = {"truth": truth.to_vector().tolist()}
     models: dict[str, VesselParams] = {"stale": stale, "true": truth}
     ls = LeastSquaresEstimator(prior=stale).update(window)
-    out["least_squares"] = {"estimate": ls.params.to_vector().tolist(), "std": ls.std.tolist(),
-                            "identified": ls.identified.tolist()}
+    out["least_squares"] = {
+        "estimate": ls.params.to_vector().tolist(),
+        "std": ls.std.tolist(),
+        "identified": ls.identified.tolist(),
+    }
     models["least_squares"] = ls.params
     if drl is not None:
         est = drl.update(telemetry_1hz(ep, path_observations))
@@ -190,13 +209,16 @@ def identify_episode(ep: Episode, spec: EvalSpec, drl: DRLEstimator | None,
     out["fidelity_m"] = {}
     for name, params in models.items():
         err = open_loop_error(params, window, horizon_s=spec.fidelity_horizon_s)
-        out["fidelity_m"][name] = {"mean": float(err.mean()) if err.size else math.nan,
-                                   "max": float(err.max()) if err.size else math.nan, "windows": int(err.size)}
+        out["fidelity_m"][name] = {
+            "mean": float(err.mean()) if err.size else math.nan,
+            "max": float(err.max()) if err.size else math.nan,
+            "windows": int(err.size),
+        }
     return out
 
 
 def _table5(estimates: np.ndarray, truths: np.ndarray, identified: np.ndarray | None) -> dict[str, Any]:
-    rel = np.array([relative_errors(e, t) for e, t in zip(estimates, truths)])
+    rel = np.array([relative_errors(e, t) for e, t in zip(estimates, truths, strict=True)])
     rows = []
     for j, name in enumerate(PARAM_NAMES):
         row = {
@@ -235,10 +257,12 @@ def identification_tables(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         means = np.array([r["fidelity_m"][name]["mean"] for r in records], dtype=float)
         maxes = np.array([r["fidelity_m"][name]["max"] for r in records], dtype=float)
         ok = np.isfinite(means)
-        fid[name] = {"mean_m": float(means[ok].mean()) if ok.any() else math.nan,
-                     "max_m": float(maxes[ok].max()) if ok.any() else math.nan}
+        fid[name] = {
+            "mean_m": float(means[ok].mean()) if ok.any() else math.nan,
+            "max_m": float(maxes[ok].max()) if ok.any() else math.nan,
+        }
     stale = fid.get("stale", {}).get("mean_m", math.nan)
-    for name, f in fid.items():
+    for f in fid.values():
         f["ratio_to_stale"] = f["mean_m"] / stale if stale and math.isfinite(stale) and stale > 0 else math.nan
     out["fidelity"] = fid
     return out

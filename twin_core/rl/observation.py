@@ -25,13 +25,14 @@ agent sees both its estimate and how wrong it is.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Sequence
 
 import numpy as np
 
 from twin_core.guidance import GuidanceOutput, Route, cross_track
-from twin_core.vessel import VesselParams, step as vessel_step, wrap_angle
+from twin_core.vessel import VesselParams, wrap_angle
+from twin_core.vessel import step as vessel_step
 
 OBSERVATION_NAMES: tuple[str, ...] = ("x_s", "y_s", "psi", "u", "v", "r", "cte", "psi_des", "u_des", "psi_err", "u_err")
 RESIDUAL_NAMES: tuple[str, ...] = ("res_u", "res_v", "res_r")
@@ -53,8 +54,9 @@ class ObservationRanges:
         return asdict(self)
 
 
-def path_observation(state: Sequence[float], g: GuidanceOutput, route: Route,
-                     ranges: ObservationRanges | None = None) -> np.ndarray:
+def path_observation(
+    state: Sequence[float], g: GuidanceOutput, route: Route, ranges: ObservationRanges | None = None
+) -> np.ndarray:
     """Eq. (11) for ``state`` with the guidance output ``g`` computed at that state, in [-1, 1]^11."""
     rg = ranges or ObservationRanges()
     x = [float(v) for v in state]
@@ -67,24 +69,33 @@ def path_observation(state: Sequence[float], g: GuidanceOutput, route: Route,
     _, next_offset = cross_track(x[:2], na, nb)
     course = route.leg_course_rad(i)
     psi_err = wrap_angle(g.psi_des_rad - x[2])
-    raw = np.array([
-        2.0 * to_go / rg.to_go_m - 1.0,
-        next_offset / rg.next_leg_offset_m,
-        wrap_angle(x[2] - course) / rg.angle_rad,
-        x[3] / rg.u_mps,
-        x[4] / rg.v_mps,
-        x[5] / rg.r_radps,
-        g.cte_m / rg.cte_m,
-        wrap_angle(g.psi_des_rad - course) / rg.angle_rad,
-        g.u_des_mps / rg.u_mps,
-        psi_err / rg.angle_rad,
-        (g.u_des_mps - x[3]) / rg.u_err_mps,
-    ])
+    raw = np.array(
+        [
+            2.0 * to_go / rg.to_go_m - 1.0,
+            next_offset / rg.next_leg_offset_m,
+            wrap_angle(x[2] - course) / rg.angle_rad,
+            x[3] / rg.u_mps,
+            x[4] / rg.v_mps,
+            x[5] / rg.r_radps,
+            g.cte_m / rg.cte_m,
+            wrap_angle(g.psi_des_rad - course) / rg.angle_rad,
+            g.u_des_mps / rg.u_mps,
+            psi_err / rg.angle_rad,
+            (g.u_des_mps - x[3]) / rg.u_err_mps,
+        ]
+    )
     return np.clip(raw, -1.0, 1.0)
 
 
-def one_step_residual(params: VesselParams, x_k: Sequence[float], tau: Sequence[float], x_next: Sequence[float],
-                      dt_s: float, substeps: int, ranges: ObservationRanges | None = None) -> np.ndarray | None:
+def one_step_residual(
+    params: VesselParams,
+    x_k: Sequence[float],
+    tau: Sequence[float],
+    x_next: Sequence[float],
+    dt_s: float,
+    substeps: int,
+    ranges: ObservationRanges | None = None,
+) -> np.ndarray | None:
     """Measured minus predicted body velocity after one step (the prediction from ``x_k`` with
     ``params``, ``tau`` and no disturbance), divided by the residual scale; None if not finite."""
     rg = ranges or ObservationRanges()

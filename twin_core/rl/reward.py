@@ -14,8 +14,9 @@ identification agents that observe those residuals.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
-from typing import Any, Iterable
+from typing import Any
 
 from twin_core.guidance import WaypointEvent
 from twin_core.simulation import StepInfo
@@ -107,9 +108,16 @@ def reward_for_step(info: StepInfo, t_max_s: float, cfg: RewardConfig, residual_
     """Eq. (16) for one closed-loop step (state, references and events after the step)."""
     g, x = info.guidance, info.state
     terms = step_reward(
-        t_s=info.t_s, t_max_s=t_max_s, u_mps=float(x[3]), u_des_mps=g.u_des_mps,
-        heading_err_rad=wrap_angle(g.psi_des_rad - float(x[2])), cte_m=g.cte_m,
-        solver_failed=not info.solution.success, events=info.events, cfg=cfg, residual_sq=residual_sq,
+        t_s=info.t_s,
+        t_max_s=t_max_s,
+        u_mps=float(x[3]),
+        u_des_mps=g.u_des_mps,
+        heading_err_rad=wrap_angle(g.psi_des_rad - float(x[2])),
+        cte_m=g.cte_m,
+        solver_failed=not info.solution.success,
+        events=info.events,
+        cfg=cfg,
+        residual_sq=residual_sq,
     )
     if not math.isfinite(terms["total"]):  # a diverged state: the worst solver-error penalty
         terms["total"] = cfg.lambda1 / cfg.gamma1

@@ -19,9 +19,10 @@ import math
 import os
 import platform
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import yaml
@@ -93,13 +94,24 @@ def make_vec_env(cfg: EnvConfig, n_envs: int, seed: int):
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     fns = [_make_env(cfg, i, seed) for i in range(n_envs)]
-    venv = SubprocVecEnv(fns, start_method="fork" if os.name == "posix" else "spawn") if n_envs > 1 else DummyVecEnv(fns)
+    venv = (
+        SubprocVecEnv(fns, start_method="fork" if os.name == "posix" else "spawn") if n_envs > 1 else DummyVecEnv(fns)
+    )
     return VecMonitor(venv)
 
 
 EPISODE_COLUMNS: tuple[str, ...] = (
-    "timesteps", "episode", "reward", "cte_avg_m", "cte_max_m", "goal_reached", "heading_err_avg_deg",
-    "surge_err_avg_mps", "infeasible_solves", "steps", "termination",
+    "timesteps",
+    "episode",
+    "reward",
+    "cte_avg_m",
+    "cte_max_m",
+    "goal_reached",
+    "heading_err_avg_deg",
+    "surge_err_avg_mps",
+    "infeasible_solves",
+    "steps",
+    "termination",
 )
 
 
@@ -129,7 +141,11 @@ class EpisodeLog:
     def append(self, timesteps: int, metrics: dict[str, Any]) -> None:
         """One finished episode (``metrics`` as in ``info["episode_metrics"]``), written at once."""
         self.episodes += 1
-        row = {"timesteps": int(timesteps), "episode": self.episodes, "goal_reached": int(bool(metrics["goal_reached"]))}
+        row = {
+            "timesteps": int(timesteps),
+            "episode": self.episodes,
+            "goal_reached": int(bool(metrics["goal_reached"])),
+        }
         for key in EPISODE_COLUMNS:
             if key not in row:
                 value = metrics.get(key, math.nan)
@@ -184,8 +200,15 @@ def summarize_recent(episodes: Sequence[dict[str, Any]]) -> dict[str, float]:
 
 def _ppo_kwargs(p: PPOConfig) -> dict[str, Any]:
     return dict(
-        learning_rate=p.learning_rate, n_steps=p.n_steps, batch_size=p.batch_size, n_epochs=p.n_epochs, gamma=p.gamma,
-        gae_lambda=p.gae_lambda, clip_range=p.clip_range, ent_coef=p.ent_coef, vf_coef=p.vf_coef,
+        learning_rate=p.learning_rate,
+        n_steps=p.n_steps,
+        batch_size=p.batch_size,
+        n_epochs=p.n_epochs,
+        gamma=p.gamma,
+        gae_lambda=p.gae_lambda,
+        clip_range=p.clip_range,
+        ent_coef=p.ent_coef,
+        vf_coef=p.vf_coef,
         max_grad_norm=p.max_grad_norm,
         policy_kwargs=dict(net_arch=dict(pi=list(p.net_arch), vf=list(p.net_arch)), log_std_init=p.log_std_init),
     )
@@ -232,8 +255,11 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     done_before = int(model.num_timesteps)
     episode_log = episode_metrics_callback(log=EpisodeLog(run / "episodes.csv", start_timesteps=done_before))
     callbacks = [
-        CheckpointCallback(save_freq=max(cfg.checkpoint_every // cfg.envs, 1), save_path=str(run / "checkpoints"),
-                           save_vecnormalize=cfg.ppo.normalize_reward),
+        CheckpointCallback(
+            save_freq=max(cfg.checkpoint_every // cfg.envs, 1),
+            save_path=str(run / "checkpoints"),
+            save_vecnormalize=cfg.ppo.normalize_reward,
+        ),
         episode_log,
     ]
     if cfg.progress_bar:
@@ -250,11 +276,25 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     previous_card = out.with_suffix(".yaml")
     if resume is not None and previous_card.exists():
         prev = yaml.safe_load(previous_card.read_text()) or {}
-        history = list(prev.get("history") or [{"command": prev.get("command"), "from_timesteps": 0,
-                                                "to_timesteps": prev.get("timesteps"),
-                                                "wall_time_s": prev.get("wall_time_s", 0.0)}])
-    history.append({"command": cfg.command, "from_timesteps": done_before, "to_timesteps": int(model.num_timesteps),
-                    "wall_time_s": round(wall_s, 1)})
+        history = list(
+            prev.get("history")
+            or [
+                {
+                    "command": prev.get("command"),
+                    "from_timesteps": 0,
+                    "to_timesteps": prev.get("timesteps"),
+                    "wall_time_s": prev.get("wall_time_s", 0.0),
+                }
+            ]
+        )
+    history.append(
+        {
+            "command": cfg.command,
+            "from_timesteps": done_before,
+            "to_timesteps": int(model.num_timesteps),
+            "wall_time_s": round(wall_s, 1),
+        }
+    )
     card: dict[str, Any] = {
         "name": out.name,
         "command": cfg.command,
@@ -279,10 +319,16 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         from twin_core.rl.evaluation import EvalSpec, evaluate
 
         # held-out seeds of their own (the evaluation tables use 10000 + i; training draws >= 1e6)
-        summary = evaluate(str(out.with_suffix(".zip")), EvalSpec(episodes=cfg.final_eval_episodes, seed=90_000),
-                           policy=(model, cfg.env))
-        card["final_eval"] = {"episodes": cfg.final_eval_episodes, "seed": 90_000,
-                              **{k: summary["aggregate"].get(k) for k in CARD_METRICS}}
+        summary = evaluate(
+            str(out.with_suffix(".zip")),
+            EvalSpec(episodes=cfg.final_eval_episodes, seed=90_000),
+            policy=(model, cfg.env),
+        )
+        card["final_eval"] = {
+            "episodes": cfg.final_eval_episodes,
+            "seed": 90_000,
+            **{k: summary["aggregate"].get(k) for k in CARD_METRICS},
+        }
     write_model_card(out, card)
     return card
 
@@ -295,8 +341,15 @@ def _relative_to(path: Path, base: Path) -> str:
         return str(path.resolve())
 
 
-CARD_METRICS = ("reward_avg", "cte_avg_m", "cte_max_over_episodes_m", "goals_reached_pct", "infeasible_solves_total",
-                "heading_err_avg_deg", "surge_err_avg_mps")
+CARD_METRICS = (
+    "reward_avg",
+    "cte_avg_m",
+    "cte_max_over_episodes_m",
+    "goals_reached_pct",
+    "infeasible_solves_total",
+    "heading_err_avg_deg",
+    "surge_err_avg_mps",
+)
 
 
 def write_model_card(out: Path, card: dict[str, Any]) -> None:
@@ -304,29 +357,58 @@ def write_model_card(out: Path, card: dict[str, Any]) -> None:
 
     clean = clean_for_json(card)
     out.with_suffix(".yaml").write_text(yaml.safe_dump(clean, sort_keys=False))
-    lines = [f"# Model card: {card['name']}", "",
-             f"PPO policy (stable-baselines3) for the `{card['mode']}` mode of `twin_core.rl.TwinEnv`.", "",
-             "| | |", "|---|---|"]
-    for key in ("command", "seed", "timesteps", "envs", "run_dir", "wall_time_s", "wall_time_total_s", "env_steps_per_s",
-                "machine", "policy", "resumed_from"):
+    lines = [
+        f"# Model card: {card['name']}",
+        "",
+        f"PPO policy (stable-baselines3) for the `{card['mode']}` mode of `twin_core.rl.TwinEnv`.",
+        "",
+        "| | |",
+        "|---|---|",
+    ]
+    for key in (
+        "command",
+        "seed",
+        "timesteps",
+        "envs",
+        "run_dir",
+        "wall_time_s",
+        "wall_time_total_s",
+        "env_steps_per_s",
+        "machine",
+        "policy",
+        "resumed_from",
+    ):
         value = card.get(key)
         lines.append(f"| {key} | `{value}` |" if key == "command" else f"| {key} | {value} |")
     if len(card.get("history", [])) > 1:
         lines += ["", "## Training history", "", "| command | steps | wall time s |", "|---|---|---|"]
-        lines += [f"| `{h['command']}` | {h['from_timesteps']} -> {h['to_timesteps']} | {h['wall_time_s']} |"
-                  for h in card["history"]]
+        lines += [
+            f"| `{h['command']}` | {h['from_timesteps']} -> {h['to_timesteps']} | {h['wall_time_s']} |"
+            for h in card["history"]
+        ]
     env = card["env"]
-    lines += ["", "## Environment", "",
-              f"mode `{env['mode']}`, disturbances `{env['disturbances']}`, identification `{env['identification']}`, "
-              f"residual observation {env['residual_observation']}, alpha {env['alpha']}, "
-              f"fidelity reward weight {env['reward']['fidelity_weight']}.",
-              "The full environment config is in the YAML card beside this file (what `load_policy` reads)."]
-    for title, key in (("Training episodes (last 100)", "training_episodes_last_100"), ("Held-out check", "final_eval")):
+    lines += [
+        "",
+        "## Environment",
+        "",
+        f"mode `{env['mode']}`, disturbances `{env['disturbances']}`, identification `{env['identification']}`, "
+        f"residual observation {env['residual_observation']}, alpha {env['alpha']}, "
+        f"fidelity reward weight {env['reward']['fidelity_weight']}.",
+        "The full environment config is in the YAML card beside this file (what `load_policy` reads).",
+    ]
+    for title, key in (
+        ("Training episodes (last 100)", "training_episodes_last_100"),
+        ("Held-out check", "final_eval"),
+    ):
         if card.get(key):
             lines += ["", f"## {title}", "", "| metric | value |", "|---|---|"]
             lines += [f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |" for k, v in card[key].items()]
-    lines += ["", "Retrain with the command above; `asv-twin evaluate --policy "
-              f"models/{card['name']}.zip --episodes 100 --seed 10000` gives the evaluation tables.", ""]
+    lines += [
+        "",
+        "Retrain with the command above; `asv-twin evaluate --policy "
+        f"models/{card['name']}.zip --episodes 100 --seed 10000` gives the evaluation tables.",
+        "",
+    ]
     out.with_suffix(".md").write_text("\n".join(lines))
 
 
@@ -371,5 +453,10 @@ def bench_train(env_cfg: EnvConfig, envs: int = 2, timesteps: int = 16_384, n_st
     model.learn(total_timesteps=timesteps)
     learn_s = time.perf_counter() - t0
     venv.close()
-    return {"single_env_steps_per_s": single, "ppo_env_steps_per_s": model.num_timesteps / learn_s,
-            "envs": envs, "timesteps": int(model.num_timesteps), "learn_s": learn_s}
+    return {
+        "single_env_steps_per_s": single,
+        "ppo_env_steps_per_s": model.num_timesteps / learn_s,
+        "envs": envs,
+        "timesteps": int(model.num_timesteps),
+        "learn_s": learn_s,
+    }
