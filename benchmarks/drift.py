@@ -42,8 +42,8 @@ from clients.simulated_vessel import (
     run_vessel,
     samples_to_arrays,
 )
-from twin_core.identification import TelemetryWindow, open_loop_error
-from twin_core.twin import damping_force_error
+from twin_core.identification import damping_force_error, open_loop_error
+from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import VesselParams
 
 STEP_T_S = 60.0

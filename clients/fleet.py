@@ -47,7 +47,7 @@ def register(
 
 
 def _row(vessel: SimulatedVessel, twin: dict[str, Any] | None, last: dict[str, Any]) -> dict[str, Any] | None:
-    from twin_core.twin import damping_force_error
+    from twin_core.identification import damping_force_error
 
     if twin is None:
         twin = last.get("twin")

@@ -23,11 +23,10 @@ import numpy as np
 
 from twin_core.disturbances import Disturbance, DisturbanceConfig
 from twin_core.guidance import LOSGuidance, Route
-from twin_core.identification import TelemetryNoise
 from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
 from twin_core.observer import DisturbanceObserver
 from twin_core.rl.env import DriftConfig
-from twin_core.twin import TELEMETRY_FIELDS
+from twin_core.telemetry import TELEMETRY_FIELDS, TelemetryNoise
 from twin_core.vessel import VesselParams
 from twin_core.vessel import step as vessel_step
 

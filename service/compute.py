@@ -62,7 +62,7 @@ def _checked_prediction(vessel_id: str | None, *args, targets: list[dict[str, An
 
 def _weights_advisor():
     if "weights_advisor" not in _PROCESS:
-        from twin_core.twin import WeightsAdvisor
+        from twin_core.rl.policy import WeightsAdvisor
 
         path = _PROCESS.get("weights_policy")
         _PROCESS["weights_advisor"] = WeightsAdvisor(path) if path and os.path.exists(path) else None
@@ -71,7 +71,7 @@ def _weights_advisor():
 
 def _drl_estimator():
     if "drl_estimator" not in _PROCESS:
-        from twin_core.identification import DRLEstimator
+        from twin_core.rl.policy import DRLEstimator
 
         path = _PROCESS.get("model_policy")
         _PROCESS["drl_estimator"] = DRLEstimator(path) if path and os.path.exists(path) else None
@@ -111,7 +111,8 @@ def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
     from service.faults import FailingEstimator
     from service.positions import position_at
     from twin_core.geodesy import Origin
-    from twin_core.twin import TwinConfig, TwinRevision, update
+    from twin_core.telemetry import TelemetryWindow
+    from twin_core.twin import EstimationBudget, TwinConfig, TwinRevision, TwinTools, VesselContext, update
     from twin_core.vessel import VesselParams
 
     started = time.perf_counter()
@@ -124,16 +125,11 @@ def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
     drl = _drl_estimator()
     rev = update(
         previous,
-        samples[:, 0],
-        samples[:, 1:7],
-        samples[:, 7:9],
-        route=route,
-        config=cfg,
-        drl_estimator=FailingEstimator(drl, vessel_id) if drl is not None else None,
-        weights_advisor=_weights_advisor(),
-        registered=registered,
-        allow_estimation=bool(job.get("allow_estimation", True)),
-        force_estimation=bool(job.get("force_estimation", False)),
+        TelemetryWindow.from_samples(samples),
+        VesselContext(route=route, registered=registered),
+        cfg,
+        TwinTools(FailingEstimator(drl, vessel_id) if drl is not None else None, _weights_advisor()),
+        EstimationBudget(allow=bool(job.get("allow_estimation", True)), force=bool(job.get("force_estimation", False))),
     )
     out: dict[str, Any] = {
         "revision": None,

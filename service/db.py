@@ -7,7 +7,7 @@ from pathlib import Path
 from sqlalchemy import JSON, Column, Float, ForeignKey, Integer, MetaData, String, Table, create_engine, event
 from sqlalchemy.engine import Engine
 
-from twin_core.twin import TELEMETRY_FIELDS
+from twin_core.telemetry import TELEMETRY_FIELDS
 
 metadata = MetaData()
 

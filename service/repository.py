@@ -13,7 +13,7 @@ from sqlalchemy import bindparam, delete, func, insert, select, update
 from sqlalchemy.engine import Engine
 
 from service.db import read_tokens, revisions, targets, telemetry, vessels
-from twin_core.twin import TELEMETRY_FIELDS
+from twin_core.telemetry import TELEMETRY_FIELDS
 
 SAMPLE_COLUMNS = TELEMETRY_FIELDS
 _SQLITE_INSERT = (

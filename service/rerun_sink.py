@@ -41,9 +41,8 @@ import numpy as np
 from service.dashboard import PREDICTION_COLOR, ROUTE_COLOR, TARGET_COLOR, fleet_blueprint, vessel_color
 from service.metrics import Metrics
 from twin_core.geodesy import Origin, geodetic_to_ned, latlon_list, reexpress
-from twin_core.guidance import Route, cross_track
+from twin_core.guidance import Route, cross_track, nearest_leg
 from twin_core.recording import ned_to_view
-from twin_core.twin import nearest_leg
 from twin_core.vessel import PARAM_NAMES
 
 log = logging.getLogger("asv_twin.rerun")

@@ -5,17 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from twin_core.identification import (
-    DRLEstimator,
-    LeastSquaresEstimator,
-    TelemetryNoise,
-    TelemetryWindow,
-    open_loop_error,
-    relative_errors,
-    replay,
-)
+from twin_core.identification import LeastSquaresEstimator, open_loop_error, relative_errors, replay
 from twin_core.rl.env import EnvConfig, draw_scenario
+from twin_core.rl.policy import DRLEstimator
 from twin_core.simulation import ClosedLoop, SimulationConfig
+from twin_core.telemetry import TelemetryNoise, TelemetryWindow
 from twin_core.vessel import VesselParams
 
 

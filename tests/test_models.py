@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from twin_core.rl.env import TwinEnv
-from twin_core.rl.training import load_policy
+from twin_core.rl.policy import load_policy
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 SHIPPED = {

@@ -13,7 +13,8 @@ import yaml
 
 from twin_core.rl.env import EnvConfig
 from twin_core.rl.evaluation import EvalSpec, evaluate
-from twin_core.rl.training import PPOConfig, TrainConfig, load_policy, train
+from twin_core.rl.policy import load_policy
+from twin_core.rl.training import PPOConfig, TrainConfig, train
 
 BIN = Path(sys.executable).parent
 

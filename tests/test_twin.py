@@ -9,9 +9,22 @@ import pytest
 
 from clients.simulated_vessel import FoulingSchedule, SimulatedVessel, SimulatedVesselConfig, samples_to_arrays
 from twin_core import twin as tw
-from twin_core.guidance import Route
-from twin_core.identification import TelemetryWindow, open_loop_error
+from twin_core.guidance import Route, nearest_leg
+from twin_core.identification import damping_force_error, open_loop_error
+from twin_core.telemetry import TelemetryWindow, contiguous_tail, decimate, resample_1hz
+from twin_core.twin.steps import prediction_errors
 from twin_core.vessel import PARAM_NAMES, VesselParams
+
+
+def run_pass(previous, t, X, U, route=None, config=None, force=False):
+    """One pass of the twin over the telemetry (t, X, U)."""
+    return tw.update(
+        previous,
+        TelemetryWindow(t, X, U),
+        tw.VesselContext(route=route),
+        config,
+        budget=tw.EstimationBudget(force=force),
+    )
 
 
 def sail(cfg: SimulatedVesselConfig, seconds: int) -> tuple[SimulatedVessel, np.ndarray, np.ndarray, np.ndarray]:
@@ -67,41 +80,33 @@ def estimate_then_validate(sim, t, X, U):
     """Pass 1 on all but the last 60 s (an estimation: a pending proposal), pass 2 on everything
     (the proposal judged on the data it was not fitted to)."""
     head = t <= t[-1] - VALIDATED.validation_s
-    first = tw.update(
-        tw.TwinRevision.initial(sim.nominal),
-        t[head],
-        X[head],
-        U[head],
-        route=sim.route,
-        force_estimation=True,
-        config=VALIDATED,
-    )
-    return first, tw.update(first, t, X, U, route=sim.route, config=VALIDATED)
+    first = run_pass(tw.TwinRevision.initial(sim.nominal), t[head], X[head], U[head], sim.route, VALIDATED, force=True)
+    return first, run_pass(first, t, X, U, route=sim.route, config=VALIDATED)
 
 
 def test_estimate_validate_publish_corrects_fouling(fouled):
     sim, t, X, U = fouled
     first, rev = estimate_then_validate(sim, t, X, U)
-    assert first.estimator == "nominal" and first.pending is not None and first.pending["source"] == "least_squares"
-    assert 239.5 < first.pending["fitted_until_t_s"] < 240.0
+    assert first.estimator == "nominal" and first.pending is not None and first.pending.source == "least_squares"
+    assert 239.5 < first.pending.fitted_until_t_s < 240.0
     assert rev.estimator == "least_squares" and rev.pending is None
-    assert rev.candidates["validation"]["accepted"] is True
-    assert rev.candidates["validation"]["proposal_m"] < 0.2 * rev.candidates["validation"]["published_m"]
+    assert rev.candidates.validation.accepted is True
+    assert rev.candidates.validation.proposal_m < 0.2 * rev.candidates.validation.published_m
     truth = sim.true_params()
-    force = tw.damping_force_error(rev.params, truth, X[:, 3:])
-    stale = tw.damping_force_error(sim.nominal, truth, X[:, 3:])
+    force = damping_force_error(rev.params, truth, X[:, 3:])
+    stale = damping_force_error(sim.nominal, truth, X[:, 3:])
     assert stale[0] == pytest.approx(0.3 / 1.3, rel=1e-6)  # the stale model is 1/1.3 of the truth
     assert force[0] < 0.05 and force[1] < 0.05, force
     window = TelemetryWindow(t, X, U)
     ratio = open_loop_error(rev.params, window).mean() / open_loop_error(sim.nominal, window).mean()
     assert ratio < 0.2, ratio
     # the next pass starts from this one: nothing new -> nothing to do
-    assert tw.update(rev, t, X, U, route=sim.route) is None
+    assert run_pass(rev, t, X, U, route=sim.route) is None
     # round trip through the store's form
     again = tw.TwinRevision.from_dict(rev.to_dict())
     assert np.allclose(again.params.to_vector(), rev.params.to_vector()) and again.estimator == rev.estimator
     # without validation (the default) the proposal is published at once
-    at_once = tw.update(tw.TwinRevision.initial(sim.nominal), t, X, U, route=sim.route, force_estimation=True)
+    at_once = run_pass(tw.TwinRevision.initial(sim.nominal), t, X, U, route=sim.route, force=True)
     assert at_once.estimator == "least_squares" and at_once.pending is None
 
 
@@ -110,15 +115,7 @@ def test_a_proposal_that_does_not_carry_over_is_dropped(fouled):
     loses and the published model stays."""
     sim, t, X, U = fouled
     head = t <= 239.9
-    first = tw.update(
-        tw.TwinRevision.initial(sim.nominal),
-        t[head],
-        X[head],
-        U[head],
-        route=sim.route,
-        force_estimation=True,
-        config=VALIDATED,
-    )
+    first = run_pass(tw.TwinRevision.initial(sim.nominal), t[head], X[head], U[head], sim.route, VALIDATED, force=True)
     assert first.pending is not None
     _clean, tc, Xc, Uc = sail(SimulatedVesselConfig(seed=3, disturbances="off"), 300)
     later = tc > t[head][-1]
@@ -126,8 +123,8 @@ def test_a_proposal_that_does_not_carry_over_is_dropped(fouled):
     X2 = np.concatenate([X[head], Xc[later]])
     U2 = np.concatenate([U[head], Uc[later]])
     cfg = tw.TwinConfig(estimation_interval_s=1e9, validation_s=60.0)
-    rev = tw.update(first, t2, X2, U2, route=sim.route, config=cfg)
-    assert rev.candidates["validation"]["accepted"] is False and rev.estimator == "nominal"
+    rev = run_pass(first, t2, X2, U2, route=sim.route, config=cfg)
+    assert rev.candidates.validation.accepted is False and rev.estimator == "nominal"
 
 
 def test_constant_speed_flags_unexcited_parameters_and_keeps_them():
@@ -140,9 +137,9 @@ def test_constant_speed_flags_unexcited_parameters_and_keeps_them():
         SimulatedVesselConfig(seed=4, disturbances="off", route=route, fouling=FoulingSchedule(steps=((0.0, 0.3),))),
         200,
     )
-    rev = tw.update(tw.TwinRevision.initial(sim.nominal), t[200:], X[200:], U[200:], route=route, force_estimation=True)
-    assert set(rev.uncertainty["not_excited"]) == set(PARAM_NAMES)
-    assert rev.uncertainty["excited_now"] == [] and rev.pending is None
+    rev = run_pass(tw.TwinRevision.initial(sim.nominal), t[200:], X[200:], U[200:], route=route, force=True)
+    assert set(rev.uncertainty.not_excited) == set(PARAM_NAMES)
+    assert rev.uncertainty.excited_now == () and rev.pending is None
     assert np.allclose(rev.params.to_vector(), sim.nominal.to_vector(), rtol=0.02)
     # a turning, accelerating window of the same hull does determine them (test_one_pass_corrects_fouling)
 
@@ -151,41 +148,41 @@ def test_drift_triggers_estimation_on_the_data_after_it():
     cfg = SimulatedVesselConfig(seed=6, disturbances="off", fouling=FoulingSchedule(steps=((150.0, 0.3),)))
     sim, t, X, U = sail(cfg, 400)
     before = t < 150
-    first = tw.update(tw.TwinRevision.initial(sim.nominal), t[before], X[before], U[before], route=sim.route)
+    first = run_pass(tw.TwinRevision.initial(sim.nominal), t[before], X[before], U[before], route=sim.route)
     # on clean-hull data the true (nominal) model stays: no fit to the noise beats it by 20%
     assert first.estimator == "nominal" and not first.drift_detected and first.reference_error_m is not None
     recent = TelemetryWindow(t[(t >= 210) & (t <= 330)], X[(t >= 210) & (t <= 330)], U[(t >= 210) & (t <= 330)])
-    stale_now = tw.prediction_errors(first.params, recent, tw.TwinConfig(), keys=("model_m",))["model_m"]
+    stale_now = prediction_errors(first.params, recent, tw.TwinConfig(), keys=("model_m",))["model_m"]
     assert stale_now > 2.0 * first.reference_error_m + 3.0  # what the pass sees as drift
     # not due for a scheduled estimation, but drift starts one, on the data since its onset only
     no_schedule = tw.TwinConfig(estimation_interval_s=1e9, validation_s=60.0)
     upto = t <= 330
-    rev = tw.update(first, t[upto], X[upto], U[upto], route=sim.route, config=no_schedule)
+    rev = run_pass(first, t[upto], X[upto], U[upto], route=sim.route, config=no_schedule)
     assert rev.drift_detected and rev.pending is not None and rev.estimator == "nominal"
     assert rev.window_start_t_s == pytest.approx(210.0, abs=0.5)
-    assert rev.candidates["window_s"] == pytest.approx(120.0, abs=0.5)
+    assert rev.candidates.estimation.window_s == pytest.approx(120.0, abs=0.5)
     # while it waits, drift does not start another estimation
     wait = t <= 350
-    waiting = tw.update(rev, t[wait], X[wait], U[wait], route=sim.route, config=no_schedule)
+    waiting = run_pass(rev, t[wait], X[wait], U[wait], route=sim.route, config=no_schedule)
     assert waiting.pending == rev.pending
     # a minute later the proposal has predicted the new data: published, drift cleared
-    final = tw.update(waiting, t, X, U, route=sim.route, config=no_schedule)
+    final = run_pass(waiting, t, X, U, route=sim.route, config=no_schedule)
     assert final.estimator == "least_squares" and not final.drift_detected
-    assert final.prediction_error["model_m"] < 0.3 * stale_now
-    force = tw.damping_force_error(final.params, sim.true_params(), X[t >= 210, 3:])
+    assert final.prediction_error.model_m < 0.3 * stale_now
+    force = damping_force_error(final.params, sim.true_params(), X[t >= 210, 3:])
     assert force[0] < 0.05 and force[1] < 0.1, force
 
 
 def test_windows_gaps_rates_and_nearest_leg():
     t = np.array([0.0, 1.0, 2.0, 10.0, 11.0, 12.0])
-    assert tw.contiguous_tail(t, 5.0) == 3 and tw.contiguous_tail(t, 10.0) == 0
+    assert contiguous_tail(t, 5.0) == 3 and contiguous_tail(t, 10.0) == 0
     t50 = np.arange(0.0, 10.0, 0.02)
-    w = tw.decimate(t50, np.zeros((t50.size, 6)), np.zeros((t50.size, 2)), 5.0)
+    w = decimate(TelemetryWindow(t50, np.zeros((t50.size, 6)), np.zeros((t50.size, 2))), 5.0)
     assert np.allclose(np.diff(w.t_s), 0.2)
-    w1 = tw.resample_1hz(TelemetryWindow(t50, np.zeros((t50.size, 6)), np.zeros((t50.size, 2))))
+    w1 = resample_1hz(TelemetryWindow(t50, np.zeros((t50.size, 6)), np.zeros((t50.size, 2))))
     assert np.allclose(w1.t_s, np.arange(0.0, 10.0))
     route = Route(((0.0, 0.0), (100.0, 0.0), (100.0, 100.0)), (3.0, 3.0))
-    assert tw.nearest_leg(route, (50.0, 3.0)) == 0 and tw.nearest_leg(route, (97.0, 60.0)) == 1
+    assert nearest_leg(route, (50.0, 3.0)) == 0 and nearest_leg(route, (97.0, 60.0)) == 1
 
 
 def test_predict_plan_and_rollout(mpc, fouled):
@@ -212,6 +209,6 @@ def test_telemetry_rates(rate_hz):
         300,
     )
     _first, rev = estimate_then_validate(sim, t, X, U)
-    force = tw.damping_force_error(rev.params, sim.true_params(), X[:, 3:])
+    force = damping_force_error(rev.params, sim.true_params(), X[:, 3:])
     assert rev.estimator == "least_squares" and force[0] < 0.05 and force[1] < 0.08, force
-    assert set(rev.uncertainty["identified"]) == set(PARAM_NAMES)
+    assert set(rev.uncertainty.identified) == set(PARAM_NAMES)

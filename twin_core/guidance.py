@@ -187,3 +187,20 @@ class LOSGuidance:
             goal_reached=self.goal_reached,
             finished=self.finished,
         )
+
+
+def nearest_leg(route: Route, point: Sequence[float]) -> int:
+    """The leg whose segment is closest to ``point`` (where guidance resumes mid-route)."""
+    best, best_d = 0, math.inf
+    for i in range(route.n_legs):
+        a, b = route.leg(i)
+        s, e = cross_track(point, a, b)
+        length = float(np.hypot(*(b - a)))
+        d = (
+            abs(e)
+            if 0.0 <= s <= length
+            else min(math.hypot(point[0] - a[0], point[1] - a[1]), math.hypot(point[0] - b[0], point[1] - b[1]))
+        )
+        if d < best_d:
+            best, best_d = i, d
+    return best

@@ -22,20 +22,14 @@ import numpy as np
 
 from twin_core import metrics as metrics_mod
 from twin_core.disturbances import Disturbance
-from twin_core.identification import (
-    DRLEstimator,
-    LeastSquaresEstimator,
-    TelemetryNoise,
-    TelemetryWindow,
-    open_loop_error,
-    relative_errors,
-    replay,
-)
+from twin_core.identification import LeastSquaresEstimator, open_loop_error, relative_errors, replay
 from twin_core.nmpc import NMPC, NMPCWeights
 from twin_core.rl.env import EnvConfig, TwinEnv, draw_scenario
+from twin_core.rl.policy import DRLEstimator, load_policy
 from twin_core.rl.reward import reward_for_step
 from twin_core.scenarios import Scenario, make_scenario
 from twin_core.simulation import ClosedLoop, Episode
+from twin_core.telemetry import TelemetryNoise, TelemetryWindow
 from twin_core.vessel import PARAM_NAMES, VesselParams
 
 FIXED_CONTROLLERS = ("baseline", "true-model")
@@ -124,8 +118,6 @@ def evaluate(
     """Run the episodes of ``spec`` with ``controller``; see the module docstring. ``on_episode``
     is called with each finished episode (its trajectory; e.g. to write it), in seed order."""
     if policy is None and controller not in FIXED_CONTROLLERS:
-        from twin_core.rl.training import load_policy
-
         model, env_cfg, _card = load_policy(controller)
         policy = (model, env_cfg)
     base_cfg = policy[1] if policy else None

@@ -30,7 +30,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from twin_core.guidance import GuidanceOutput, Route, cross_track
+from twin_core.guidance import GuidanceOutput, LOSGuidance, Route, cross_track, nearest_leg
+from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import VesselParams, wrap_angle
 from twin_core.vessel import step as vessel_step
 
@@ -108,3 +109,16 @@ def residual_feature(residuals: Sequence[np.ndarray], window: int) -> np.ndarray
     """The observation's residual entries: the mean of the last ``window`` residuals, in [-1, 1]."""
     recent = residuals[-window:]
     return np.clip(np.mean(recent, axis=0), -1.0, 1.0) if len(recent) else np.zeros(3)
+
+
+def path_observations(route: Route, window: TelemetryWindow) -> np.ndarray:
+    """Eq. (11) at every sample of a 1 Hz window, guidance resumed at the nearest leg."""
+    guidance = LOSGuidance(route)
+    guidance.leg_index = nearest_leg(route, window.states[0, :2])
+    out = []
+    prev_t = window.t_s[0]
+    for t, x in zip(window.t_s, window.states, strict=True):
+        g = guidance.update(x, dt_s=max(float(t - prev_t), 1e-3))
+        prev_t = t
+        out.append(path_observation(x, g, route))
+    return np.array(out)

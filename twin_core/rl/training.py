@@ -5,7 +5,7 @@ subprocesses (each with one torch thread), with a progress bar, periodic checkpo
 reward-normalisation statistics), CSV and TensorBoard logs, one row per finished training episode
 in ``RUN_DIR/episodes.csv`` (the raw data of the paper's Fig. 3/5 curves; see :class:`EpisodeLog`),
 and writes the policy ``OUT.zip`` with its model card beside it: ``OUT.yaml`` (machine-readable; the
-environment config that :func:`load_policy` needs, and ``run_dir`` relative to the card's folder)
+environment config that :func:`twin_core.rl.policy.load_policy` needs, and ``run_dir`` relative to the card's folder)
 and ``OUT.md`` (the same for people). ``resume`` continues from a checkpoint to the same total
 number of timesteps, and continues ``episodes.csv`` from the checkpoint's timestep.
 """
@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from twin_core.rl.env import EnvConfig, TwinEnv
+from twin_core.rl.evaluation import EvalSpec, evaluate
 
 POLICY_ARCH = (64, 64)
 
@@ -316,8 +317,6 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         "training_episodes_last_100": summarize_recent(episode_log.recent) if episode_log.recent else None,
     }
     if cfg.final_eval_episodes:
-        from twin_core.rl.evaluation import EvalSpec, evaluate
-
         # held-out seeds of their own (the evaluation tables use 10000 + i; training draws >= 1e6)
         summary = evaluate(
             str(out.with_suffix(".zip")),
@@ -410,21 +409,6 @@ def write_model_card(out: Path, card: dict[str, Any]) -> None:
         "",
     ]
     out.with_suffix(".md").write_text("\n".join(lines))
-
-
-def load_policy(path: str | Path):
-    """(PPO model, EnvConfig) of a policy saved by :func:`train` (its YAML card beside it)."""
-    from stable_baselines3 import PPO
-
-    path = Path(path)
-    card_path = path.with_suffix(".yaml")
-    if not path.exists():
-        raise FileNotFoundError(f"policy {path} does not exist")
-    if not card_path.exists():
-        raise FileNotFoundError(f"policy {path} has no model card {card_path.name} beside it (it holds the env config)")
-    card = yaml.safe_load(card_path.read_text())
-    model = PPO.load(str(path), device="cpu")
-    return model, EnvConfig.from_dict(card["env"]), card
 
 
 def bench_train(env_cfg: EnvConfig, envs: int = 2, timesteps: int = 16_384, n_steps: int = 1024) -> dict[str, float]:

@@ -1,0 +1,37 @@
+"""The estimate of a vessel's model parameters, and the interface every estimator has."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from twin_core.telemetry import TelemetryWindow
+from twin_core.vessel import PARAM_NAMES, VesselParams
+
+
+@dataclass
+class Estimate:
+    """Parameters with their per-parameter standard deviation (14, :data:`PARAM_NAMES` order)
+    and which of them the data determined (True) rather than the prior (False)."""
+
+    params: VesselParams
+    std: np.ndarray
+    identified: np.ndarray
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: params, std and identified by parameter name."""
+        return {
+            "params": self.params.to_dict(),
+            "std": dict(zip(PARAM_NAMES, self.std.tolist(), strict=True)),
+            "identified": dict(zip(PARAM_NAMES, [bool(v) for v in self.identified], strict=True)),
+        }
+
+
+class Estimator(Protocol):
+    """Anything that estimates the model from a telemetry window (least squares, a DRL policy)."""
+
+    def update(self, window: TelemetryWindow) -> Estimate:
+        """The estimate from ``window``; raises when it cannot make one (the caller reports it)."""
+        ...

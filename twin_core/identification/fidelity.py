@@ -1,0 +1,144 @@
+"""Twin fidelity: how well a model predicts what the vessel did.
+
+:func:`open_loop_error` is the twin's measure: from a measured state, replay the recorded inputs
+for 30 s with a model and compare the end position with the measured one. :func:`replay` makes
+the telemetry a gateway would stream from a closed-loop episode; :func:`relative_errors` and
+:func:`damping_force_error` compare an estimate with the truth.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from twin_core.telemetry import TelemetryWindow
+from twin_core.vessel import VesselParams, damping_matrix, wrap_angle
+from twin_core.vessel import step as vessel_step
+from twin_core.vessel import step_many as vessel_step_many
+
+
+def smooth_states(window: TelemetryWindow, window_s: float = 1.0) -> np.ndarray:
+    """The states through a local quadratic fit over about ``window_s`` (Savitzky-Golay; heading
+    unwrapped first): most of the measurement noise goes, the kinks where tau jumps stay."""
+    states = window.states.copy()
+    n = int(round(window_s * window.rate_hz)) // 2 * 2 + 1
+    if n < 5 or len(states) <= n:
+        return states
+    from scipy.signal import savgol_filter
+
+    states[:, 2] = np.unwrap(states[:, 2])
+    out = savgol_filter(states, n, 2, axis=0)
+    out[:, 2] = wrap_angle(out[:, 2])
+    return out
+
+
+def open_loop_error(
+    params: VesselParams,
+    window: TelemetryWindow,
+    horizon_s: float = 30.0,
+    stride_s: float = 10.0,
+    substeps_per_sample: int = 1,
+    smooth_start: bool = True,
+    disturbance: np.ndarray | None = None,
+) -> np.ndarray:
+    """End-position errors (m) of open-loop replays of ``horizon_s`` starting every ``stride_s``:
+    from the measured state (smoothed over 1 s, as a twin's state estimate would be, unless
+    ``smooth_start`` is off) with the recorded inputs, against the measured end position.
+    ``disturbance`` (n, 3), body-frame force estimates per sample (a disturbance observer's): each
+    replay holds the one at its start, as the NMPC does over its horizon; None = no disturbance."""
+    return open_loop_errors(params, window, horizon_s, stride_s, [disturbance], substeps_per_sample, smooth_start)[0]
+
+
+def open_loop_errors(
+    params: VesselParams,
+    window: TelemetryWindow,
+    horizon_s: float,
+    stride_s: float,
+    disturbances: Sequence[np.ndarray | None],
+    substeps_per_sample: int = 1,
+    smooth_start: bool = True,
+) -> list[np.ndarray]:
+    """:func:`open_loop_error` for several disturbance choices at once (one batch of replays)."""
+    t = window.t_s
+    starts, ends = [], []
+    start = 0
+    while True:
+        end = int(np.searchsorted(t, t[start] + horizon_s - 1e-9))
+        if end >= t.size:
+            break
+        starts.append(start)
+        ends.append(end)
+        nxt = int(np.searchsorted(t, t[start] + stride_s - 1e-9))
+        start = max(nxt, start + 1)
+    if not starts:
+        return [np.zeros(0) for _ in disturbances]
+    start_states = smooth_states(window) if smooth_start else window.states
+    # every replay of every choice at once, one sample step at a time (a replay that has reached
+    # its end stays put)
+    sets = len(disturbances)
+    s0, e0 = np.tile(np.array(starts), sets), np.tile(np.array(ends), sets)
+    x = start_states[s0].copy()
+    d = np.concatenate(
+        [
+            np.zeros((len(starts), 3)) if dist is None else np.asarray(dist, float)[np.array(starts)]
+            for dist in disturbances
+        ]
+    )
+    dt_all = np.diff(t)
+    for k in range(int((e0 - s0).max())):
+        i = s0 + k
+        active = i < e0
+        j = np.minimum(i, t.size - 2)
+        nxt = vessel_step_many(
+            params, x, window.inputs[j], np.where(active, dt_all[j], 1.0), d=d, substeps=substeps_per_sample
+        )
+        x = np.where(active[:, None], nxt, x)
+    err = np.hypot(x[:, 0] - window.states[e0, 0], x[:, 1] - window.states[e0, 1])
+    return list(err.reshape(sets, len(starts)))
+
+
+def replay(
+    true_params: VesselParams,
+    x0: Sequence[float],
+    inputs_1hz: np.ndarray,
+    dt_s: float = 1.0,
+    rate_hz: float = 10.0,
+    disturbance=None,
+) -> TelemetryWindow:
+    """Telemetry at ``rate_hz`` of the true vessel under inputs held for ``dt_s`` each (what a gateway
+    streams); with the same inputs and start it retraces the closed-loop episode."""
+    sub = max(int(round(dt_s * rate_hz)), 1)
+    h = dt_s / sub
+    states = [np.asarray(x0, float)]
+    inputs = []
+    t = [0.0]
+    x = states[0]
+    for k, tau in enumerate(np.asarray(inputs_1hz, float)):
+        for j in range(sub):
+            tk = k * dt_s + j * h
+            d = disturbance.tau_d if disturbance is not None else None
+            nu_c = disturbance.current_body if disturbance is not None else (0.0, 0.0)
+            x = vessel_step(true_params, x, tau, h, d=d, nu_current=nu_c, t0=tk)
+            states.append(x)
+            inputs.append(tau)
+            t.append(tk + h)
+    inputs.append(inputs[-1] if inputs else np.zeros(2))
+    return TelemetryWindow(np.array(t), np.array(states), np.array(inputs))
+
+
+def relative_errors(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """|estimate - truth| / |truth| per parameter; NaN where the truth is 0 (no relative error)."""
+    truth = np.asarray(truth, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(truth != 0.0, np.abs(np.asarray(estimate) - truth) / np.abs(truth), np.nan)
+
+
+def damping_force_error(estimate: VesselParams, truth: VesselParams, nu: np.ndarray) -> np.ndarray:
+    """Relative error per axis (surge, sway, yaw) of the damping force D(nu) nu at the velocities
+    ``nu`` (n, 3) sailed: rms(estimate - truth) / rms(truth). What the data can tell apart; the
+    individual linear/quadratic/cubic coefficients at one speed cannot be."""
+    nu = np.asarray(nu, float).reshape(-1, 3)
+    f_est = np.array([damping_matrix(estimate, n) @ n for n in nu])
+    f_true = np.array([damping_matrix(truth, n) @ n for n in nu])
+    return np.sqrt(np.mean((f_est - f_true) ** 2, axis=0)) / np.maximum(np.sqrt(np.mean(f_true**2, axis=0)), 1e-12)

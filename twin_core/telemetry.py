@@ -1,0 +1,119 @@
+"""Telemetry of one vessel as the twin sees it: the sample layout, windows of samples and the
+ways to cut them (the latest stretch without a gap, the tail, decimation, the agent's 1 s grid),
+and the measurement noise of a small vessel's sensors.
+
+A window holds ``states[i]`` = [x, y, psi, u, v, r] (m, m, rad, m/s, m/s, rad/s; NED, body
+velocities over ground) measured at ``t_s[i]`` (s, vessel time) and ``inputs[i]`` = [tau_u,
+tau_r] (N, N m) applied from ``t_s[i]`` to ``t_s[i + 1]``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: the fields of one telemetry sample, in the order of every array and table of them
+TELEMETRY_FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")
+
+
+@dataclass
+class TelemetryWindow:
+    """Samples of the vessel: ``states[i]`` (6) at ``t_s[i]``, ``inputs[i]`` (tau_u, tau_r) applied
+    from ``t_s[i]`` to ``t_s[i + 1]``. ``path_observations`` (n, 11), eq. (11) at each sample, is
+    what a DRL estimator needs on top (1 Hz, the agent's step).
+
+    Raises ValueError for fewer than 2 samples, times that do not increase strictly, or states
+    and inputs that are not finite."""
+
+    t_s: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    path_observations: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.t_s = np.asarray(self.t_s, float).reshape(-1)
+        n = self.t_s.size
+        self.states = np.asarray(self.states, float).reshape(n, 6)
+        self.inputs = np.asarray(self.inputs, float).reshape(n, 2)
+        if n < 2:
+            raise ValueError("a telemetry window needs at least 2 samples")
+        if np.any(np.diff(self.t_s) <= 0.0):
+            raise ValueError("telemetry times must increase strictly")
+        if not (np.all(np.isfinite(self.states)) and np.all(np.isfinite(self.inputs))):
+            raise ValueError("telemetry states and inputs must be finite")
+
+    @classmethod
+    def from_samples(cls, samples: np.ndarray) -> TelemetryWindow:
+        """A window of ``samples`` (n, 9), rows in :data:`TELEMETRY_FIELDS` order."""
+        samples = np.asarray(samples, float).reshape(-1, len(TELEMETRY_FIELDS))
+        return cls(samples[:, 0], samples[:, 1:7], samples[:, 7:9])
+
+    @property
+    def rate_hz(self) -> float:
+        """The median sample rate (Hz)."""
+        return 1.0 / float(np.median(np.diff(self.t_s)))
+
+    @property
+    def span_s(self) -> float:
+        """From the first sample to the last (s)."""
+        return float(self.t_s[-1] - self.t_s[0])
+
+    def slice(self, start: int, stop: int | None = None) -> TelemetryWindow:
+        """Samples ``start`` to ``stop`` (Python slice indices; at least 2 must remain)."""
+        obs = None if self.path_observations is None else self.path_observations[start:stop]
+        return TelemetryWindow(self.t_s[start:stop], self.states[start:stop], self.inputs[start:stop], obs)
+
+
+def contiguous_tail(t_s: np.ndarray, max_gap_s: float) -> int:
+    """Index where the last stretch without a gap longer than ``max_gap_s`` begins."""
+    gaps = np.flatnonzero(np.diff(t_s) > max_gap_s)
+    return int(gaps[-1] + 1) if gaps.size else 0
+
+
+def since(window: TelemetryWindow, t0_s: float) -> TelemetryWindow:
+    """The samples from vessel time ``t0_s`` on (at least the last two)."""
+    i = min(int(np.searchsorted(window.t_s, t0_s - 1e-9)), window.t_s.size - 2)
+    return window.slice(i)
+
+
+def tail(window: TelemetryWindow, seconds: float) -> TelemetryWindow:
+    """The last ``seconds`` of the window (at least its last two samples)."""
+    return since(window, float(window.t_s[-1]) - seconds)
+
+
+def decimate(window: TelemetryWindow, rate_hz: float) -> TelemetryWindow:
+    """Every k-th sample so that the rate is at most ``rate_hz`` (inputs are piecewise constant,
+    so picking samples keeps them exact; states are instantaneous measurements)."""
+    t = window.t_s
+    dt = float(np.median(np.diff(t)))
+    k = max(int(math.floor((1.0 / rate_hz) / dt + 1e-9)), 1)
+    return TelemetryWindow(t[::k], window.states[::k], window.inputs[::k])
+
+
+def resample_1hz(window: TelemetryWindow) -> TelemetryWindow:
+    """The sample at (or just after) each whole second: the agent's 1 s step."""
+    t = window.t_s
+    grid = np.arange(math.ceil(t[0]), math.floor(t[-1]) + 1.0)
+    idx = np.unique(np.clip(np.searchsorted(t, grid - 1e-6), 0, t.size - 1))
+    return TelemetryWindow(t[idx], window.states[idx], window.inputs[idx])
+
+
+@dataclass(frozen=True)
+class TelemetryNoise:
+    """White measurement noise of a small vessel's GNSS/INS (standard deviations)."""
+
+    position_m: float = 0.3
+    heading_rad: float = math.radians(0.2)
+    speed_mps: float = 0.02
+    yaw_rate_radps: float = math.radians(0.1)
+
+    def apply(self, window: TelemetryWindow, seed: int) -> TelemetryWindow:
+        """The window with seeded noise added to its states (the same seed, the same noise)."""
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7E1E]))
+        std = np.array(
+            [self.position_m, self.position_m, self.heading_rad, self.speed_mps, self.speed_mps, self.yaw_rate_radps]
+        )
+        states = window.states + rng.normal(size=window.states.shape) * std
+        return TelemetryWindow(window.t_s, states, window.inputs, window.path_observations)

@@ -1,0 +1,254 @@
+"""The steps of one online-twin pass, each a function with a typed result.
+
+observe -> detect drift -> (judge a waiting proposal) -> estimate -> select -> advise; the pass
+that strings them together is :func:`twin_core.twin.online.update`, the prediction that follows
+it :func:`twin_core.twin.prediction.predict`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from twin_core.guidance import Route
+from twin_core.identification.estimate import Estimate, Estimator
+from twin_core.identification.fidelity import open_loop_errors
+from twin_core.identification.least_squares import LeastSquaresEstimator
+from twin_core.nmpc import NMPCWeights
+from twin_core.observer import DisturbanceObserver
+from twin_core.rl.observation import path_observations
+from twin_core.telemetry import TelemetryWindow, decimate, resample_1hz, since, tail
+from twin_core.twin.state import EstimationRecord, Proposal, TwinConfig, TwinRevision, Validation
+from twin_core.vessel import VesselParams
+
+
+class WeightsRecommender(Protocol):
+    """What recommends NMPC weights for a state on a route (a weights policy's
+    :class:`~twin_core.rl.policy.WeightsAdvisor`)."""
+
+    def recommend(self, route: Route, state: Sequence[float]) -> NMPCWeights:
+        """Weights for the vessel at ``state`` (6) on ``route``."""
+        ...
+
+
+# ---------------------------------------------------------------------------------------------
+# observe
+# ---------------------------------------------------------------------------------------------
+
+
+def observed_disturbance(params: VesselParams, window: TelemetryWindow) -> np.ndarray:
+    """The disturbance observer's estimate (n, 3) at every sample of the window, run with ``params``
+    from a zero estimate at the window's start (it settles within about 10 s)."""
+    observer = DisturbanceObserver(params)
+    observer.reset(window.states[0, 3:])
+    return observer.run(window.states[:, 3:], window.inputs, np.diff(window.t_s))
+
+
+def prediction_errors(
+    params: VesselParams,
+    window: TelemetryWindow,
+    cfg: TwinConfig,
+    d_hat: np.ndarray | None = None,
+    keys: Sequence[str] = ("model_m", "with_disturbance_m"),
+) -> dict[str, float | None]:
+    """Mean end-position errors (m) of ``cfg.prediction_horizon_s`` open-loop replays on the window:
+    the model alone (``model_m``, the twin-fidelity measure) and the model with the observer's
+    disturbance estimate held over each replay (``with_disturbance_m``: what the twin and its NMPC
+    actually predict). None where the window holds no whole replay."""
+    dists: list[np.ndarray | None] = []
+    for key in keys:
+        dist = None
+        if key == "with_disturbance_m":
+            dist = observed_disturbance(params, window) if d_hat is None else d_hat
+        dists.append(dist)
+    errors = open_loop_errors(params, window, cfg.prediction_horizon_s, cfg.prediction_stride_s, dists)
+    return {key: (float(np.mean(e)) if e.size else None) for key, e in zip(keys, errors, strict=True)}
+
+
+def score_of(params: VesselParams, window: TelemetryWindow, cfg: TwinConfig) -> float | None:
+    """The error ``cfg.score`` names of ``params`` on ``window`` (m)."""
+    return prediction_errors(params, window, cfg, keys=(cfg.score,))[cfg.score]
+
+
+@dataclass(frozen=True)
+class Observation:
+    """A model on the latest telemetry: the observer's disturbance estimate (n, 3, body frame
+    [N, N, N m]) over the error window and the time it needs to settle before it, the error window
+    itself (``recent``), and the model's prediction errors there (m)."""
+
+    disturbance: np.ndarray
+    recent: TelemetryWindow
+    errors: dict[str, float | None]
+
+    def score(self, cfg: TwinConfig) -> float | None:
+        """The error ``cfg.score`` names (m)."""
+        return self.errors[cfg.score]
+
+
+def observe(params: VesselParams, window: TelemetryWindow, cfg: TwinConfig) -> Observation:
+    """``params`` with its disturbance observer on the latest ``cfg.error_window_s`` of ``window``."""
+    d_hat = observed_disturbance(params, tail(window, cfg.error_window_s + cfg.observer_settle_s))
+    recent = tail(window, cfg.error_window_s)
+    return Observation(d_hat, recent, prediction_errors(params, recent, cfg, d_hat[-recent.t_s.size :]))
+
+
+# ---------------------------------------------------------------------------------------------
+# detect drift
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DriftCheck:
+    """Whether the published model has drifted, and where the estimation windows start from now
+    on (the drift's onset; None: the whole window)."""
+
+    drift: bool
+    window_start_t_s: float | None
+
+
+def detect_drift(error_m: float | None, previous: TwinRevision, recent: TelemetryWindow, cfg: TwinConfig) -> DriftCheck:
+    """Drift when the published model's error ``error_m`` on the latest data rose ``drift_ratio``-fold
+    and by ``drift_min_error_m`` over its error at publication, or its replay is not finite. At
+    its onset the estimators start looking at the error window's data only."""
+    reference = previous.reference_error_m
+    drift = False
+    if error_m is not None and not math.isfinite(error_m):
+        drift = True  # the published model's replay blows up: it must be replaced
+    elif error_m is not None and reference is not None:
+        drift = error_m > max(cfg.drift_ratio * reference, reference + cfg.drift_min_error_m)
+    window_start = previous.window_start_t_s
+    if drift and not previous.drift_detected:
+        window_start = float(recent.t_s[0])
+    return DriftCheck(drift, window_start)
+
+
+# ---------------------------------------------------------------------------------------------
+# judge a waiting proposal
+# ---------------------------------------------------------------------------------------------
+
+
+def validate(
+    pending: Proposal, telemetry: TelemetryWindow, published: VesselParams, cfg: TwinConfig
+) -> Validation | None:
+    """The verdict on ``pending`` once ``cfg.validation_s`` of telemetry came after it was fitted
+    (None before): accepted if it predicts that data ``min_improvement`` better than ``published``.
+    A fit that explained its own window by absorbing a disturbance does not carry over to new data."""
+    if telemetry.t_s[-1] - pending.fitted_until_t_s < cfg.validation_s - 1e-6:
+        return None
+    fresh = decimate(since(telemetry, pending.fitted_until_t_s), cfg.estimation_rate_hz)
+    e_new = score_of(pending.params, fresh, cfg)
+    e_pub = score_of(published, fresh, cfg)
+    accepted = e_new is not None and e_pub is not None and e_new < cfg.min_improvement * e_pub
+    return Validation(pending.source, e_new, e_pub, fresh.span_s, bool(accepted))
+
+
+# ---------------------------------------------------------------------------------------------
+# estimate and select
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Estimation:
+    """The proposals of the estimators on one window, their scores and the published model's
+    (``scores``, key ``published``; None: no finite replay), and the estimators that failed."""
+
+    proposals: dict[str, Estimate]
+    scores: dict[str, float | None]
+    failures: dict[str, str]
+    window_s: float
+    score: str
+
+    @property
+    def least_squares(self) -> Estimate | None:
+        """The fit from the published model (what the window excites is judged on it)."""
+        return self.proposals.get("least_squares")
+
+    def record(self) -> EstimationRecord:
+        """What the revision keeps of it."""
+        return EstimationRecord(
+            self.score, self.scores, self.window_s, self.failures, {k: e.params for k, e in self.proposals.items()}
+        )
+
+
+def _propose(name: str, run: Callable[[], Estimate], proposals: dict[str, Estimate], failures: dict[str, str]) -> None:
+    # one estimator's failure (an exception, a non-finite model) leaves the others to compete
+    try:
+        est = run()
+        if not np.all(np.isfinite(est.params.to_vector())):
+            raise FloatingPointError("non-finite parameters")
+    except Exception as exc:  # noqa: BLE001 - reported in the revision's candidates.errors
+        failures[name] = f"{type(exc).__name__}: {exc}"[:300]
+        return
+    proposals[name] = est
+
+
+def estimate(
+    window: TelemetryWindow,
+    published: VesselParams,
+    cfg: TwinConfig,
+    registered: VesselParams | None = None,
+    drl: Estimator | None = None,
+    route: Route | None = None,
+) -> Estimation:
+    """Least squares from the published model as its prior, and from the ``registered`` clean-hull
+    model (so that a poor published model is not the only starting point: errors would compound),
+    and with a ``route`` the ``drl`` estimator, each propose a model fitted to ``window``; all are
+    scored on it beside the published one."""
+    proposals: dict[str, Estimate] = {}
+    failures: dict[str, str] = {}
+
+    def least_squares(prior: VesselParams) -> Callable[[], Estimate]:
+        return lambda: LeastSquaresEstimator(prior=prior, prior_rel_std=cfg.prior_rel_std).update(window)
+
+    _propose("least_squares", least_squares(published), proposals, failures)
+    if registered is not None and not np.allclose(registered.to_vector(), published.to_vector()):
+        _propose("least_squares_from_registered", least_squares(registered), proposals, failures)
+    if drl is not None and route is not None:
+        estimator = drl
+
+        def run_drl() -> Estimate:
+            w1 = resample_1hz(window)
+            w1.path_observations = path_observations(route, w1)
+            return estimator.update(w1)
+
+        _propose("drl", run_drl, proposals, failures)
+    scores = {"published": score_of(published, window, cfg)}
+    for name, est in proposals.items():
+        scores[name] = score_of(est.params, window, cfg)
+    # a model whose replay is not finite scores as no score at all
+    scores = {k: (v if v is not None and math.isfinite(v) else None) for k, v in scores.items()}
+    return Estimation(proposals, scores, failures, window.span_s, cfg.score)
+
+
+def select(estimation: Estimation, cfg: TwinConfig) -> str | None:
+    """The proposal that replaces the published model: the best scored, if it beats the published
+    model's score by ``min_improvement`` (any finite score beats a published model without one)."""
+    finite = {k: v for k, v in estimation.scores.items() if k in estimation.proposals and v is not None}
+    if not finite:
+        return None
+    best = min(finite, key=finite.__getitem__)
+    current = estimation.scores["published"]
+    return best if current is None or finite[best] < cfg.min_improvement * current else None
+
+
+def source_of(proposal: str) -> str:
+    """The estimator a proposal names (both least-squares fits are ``least_squares``)."""
+    return "least_squares" if proposal.startswith("least_squares") else proposal
+
+
+# ---------------------------------------------------------------------------------------------
+# advise
+# ---------------------------------------------------------------------------------------------
+
+
+def advise(
+    previous: NMPCWeights, state: Sequence[float], route: Route | None, advisor: WeightsRecommender | None
+) -> NMPCWeights:
+    """The weights to recommend at ``state``: the advisor's on a route, else ``previous``."""
+    if advisor is not None and route is not None:
+        return advisor.recommend(route, state)
+    return previous
