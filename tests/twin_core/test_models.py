@@ -10,7 +10,7 @@ import pytest
 from twin_core.rl.env import TwinEnv
 from twin_core.rl.policy import load_policy
 
-MODELS = Path(__file__).resolve().parent.parent / "models"
+MODELS = Path(__file__).resolve().parents[2] / "models"
 SHIPPED = {
     "weights": ("weights", "off", "none"),
     "weights-disturbances": ("weights", "light", "none"),

@@ -5,12 +5,7 @@ by the full benchmark, not asserted here.)"""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
-
-from load import run_load
+from benchmarks.load import run_load
 
 
 def test_short_fleet_load_loses_nothing_and_keeps_every_vessel_revised():

@@ -11,19 +11,13 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from benchmarks.dashboard import (  # noqa: E402 - after the sys.path insert above
+from benchmarks.dashboard import (
     HeadlessChromium,
     WebViewer,
     check_dashboard,
@@ -32,11 +26,11 @@ from benchmarks.dashboard import (  # noqa: E402 - after the sys.path insert abo
     screenshot_when_rendered,
     serve_env,
 )
-from service.dashboard import fleet_blueprint  # noqa: E402
-from service.metrics import Metrics  # noqa: E402
-from service.rerun_sink import RerunSink, cross_track_errors  # noqa: E402
-from twin_core.guidance import LOSGuidance, Route  # noqa: E402
-from twin_core.vessel import PARAM_NAMES  # noqa: E402
+from service.dashboard import fleet_blueprint
+from service.metrics import Metrics
+from service.rerun_sink import RerunSink, cross_track_errors
+from twin_core.guidance import LOSGuidance, Route
+from twin_core.vessel import PARAM_NAMES
 
 
 # --- the layout -----------------------------------------------------------------------------------
