@@ -6,7 +6,7 @@ PIP    := $(VENV)/bin/pip
 STAMP  := $(VENV)/.installed
 OUT    ?= runs/demo
 
-.PHONY: setup test demo episodes bench clean
+.PHONY: setup lint test test-fast demo episodes bench clean
 
 setup: $(STAMP)
 
@@ -18,8 +18,19 @@ $(STAMP): pyproject.toml
 	$(PIP) install -e '.[dev]'
 	touch $(STAMP)
 
+# ruff (lint, format) over everything; mypy: strict on twin_core, checked on service and clients
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
+
+# every tier: twin_core, service, clients (unit) and e2e (real servers, browser, faults, load)
 test: $(STAMP)
 	$(PY) -m pytest -q tests
+
+# the unit tiers, for the edit loop
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not slow" tests/twin_core tests/service tests/clients tests/test_architecture.py
 
 demo: $(STAMP)
 	$(VENV)/bin/asv-twin demo --data-dir data
