@@ -50,12 +50,19 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 from pyais.exceptions import AISBaseException
 from pyais.messages import NMEAMessage
 
-from clients.nmea import CHECKSUM_RE, KNOT_MPS, STATIONARY_SOG_KN
+from clients.constants import (
+    KNOT_MPS,
+    LAT_LIMIT_DEG,
+    LON_LIMIT_DEG,
+    NMEA_CHECKSUM_RE,
+    STATIONARY_SOG_KN,
+    TARGET_TTL_S,
+)
 
 POSITION_TYPES = frozenset({1, 2, 3, 18, 19, 27})
 STATIC_TYPES = frozenset({5, 19, 24})
@@ -84,10 +91,16 @@ class Target:
 
     @property
     def has_position(self) -> bool:
+        """Whether a position report has been heard (only then is the target posted)."""
         return self.t is not None
 
     def to_json(self) -> dict[str, Any]:
-        """The service's target JSON: SI units, course in rad from north, clockwise, in [0, 2 pi)."""
+        """The service's target JSON (``POST /v1/vessels/{id}/targets``): ``target_id`` (the MMSI),
+        ``t`` [s], ``lat``/``lon`` [deg], ``sog_mps`` [m/s], ``cog_rad`` [rad from north, clockwise,
+        in [0, 2 pi)], and ``length_m`` [m] and ``name`` when known. A target without a position
+        report yet has no JSON: ValueError."""
+        if self.t is None or self.lat is None or self.lon is None or self.sog_kn is None or self.cog_deg is None:
+            raise ValueError(f"AIS target {self.mmsi} has no position report yet")
         out: dict[str, Any] = {
             "target_id": str(self.mmsi),
             "t": self.t,
@@ -117,12 +130,30 @@ class AisTracker:
 
     ``own_mmsi``: the vessel's own MMSI (None: learned from AIVDO); ``ttl_s``: vessel time [s] after
     which a target not refreshed is dropped; ``fragment_timeout_s``: wall time [s] a multi-fragment
-    message may take to complete; ``clock``: that wall clock [s]."""
+    message may take to complete; ``clock``: that wall clock [s]. Both times must be > 0 (else
+    ValueError). ``targets``: the table by MMSI; ``stats``: the counters of the module docstring."""
+
+    #: the counters the gateway's summary reports, in this order
+    SUMMARY_COUNTERS: ClassVar[tuple[str, ...]] = (
+        "messages",
+        "position_reports",
+        "static_reports",
+        "other_types",
+        "own_ship",
+        "no_clock",
+        "not_available",
+        "expired",
+        "no_checksum",
+        "bad_checksum",
+        "unparsable",
+        "undecodable",
+        "fragments_dropped",
+    )
 
     def __init__(
         self,
         own_mmsi: int | None = None,
-        ttl_s: float = 180.0,
+        ttl_s: float = TARGET_TTL_S,
         fragment_timeout_s: float = 2.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -141,12 +172,12 @@ class AisTracker:
     # --- sentences -----------------------------------------------------------------------------
     def feed(self, sentence: str, t: float | None) -> None:
         """One ``!AIVDM``/``!AIVDO`` sentence (no line terminator); ``t``: the vessel clock now [s],
-        or None before the first fix."""
+        or None before the first fix. A sentence it cannot use is counted in ``stats``, never raised."""
         self.stats["lines"] += 1
         if t is not None:
             self.expire(t)
         sentence = sentence.strip()
-        if not CHECKSUM_RE.search(sentence):
+        if not NMEA_CHECKSUM_RE.search(sentence):
             self.stats["no_checksum"] += 1
             return
         try:
@@ -253,7 +284,7 @@ class AisTracker:
         sog_na, cog_na = _SOG_COG_NA.get(data.msg_type, _SOG_COG_NA_DEFAULT)
         heading = getattr(data, "heading", None)
         heading = float(heading) if heading is not None and 0 <= heading < 360 else None  # 511: n/a
-        if abs(lat) > 90.0 or abs(lon) > 180.0 or sog >= sog_na:  # lat 91, lon 181: n/a
+        if abs(lat) > LAT_LIMIT_DEG or abs(lon) > LON_LIMIT_DEG or sog >= sog_na:  # lat 91, lon 181: n/a
             self.stats["not_available"] += 1
             return
         if cog >= cog_na:
@@ -282,6 +313,7 @@ class AisTracker:
                 self.stats["expired"] += 1
 
     def has_updates(self) -> bool:
+        """Whether a target with a position was reported since the last :meth:`take_updated`."""
         return bool(self._updated)
 
     def take_updated(self) -> list[dict[str, Any]]:

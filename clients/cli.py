@@ -1,4 +1,11 @@
-"""``asv-twin gateway-sim`` (simulated vessels against a service) and ``asv-twin demo``."""
+"""The clients' commands of ``asv-twin``: ``gateway-sim`` (simulated vessels against a running
+service), ``demo`` (a local service and two simulated vessels) and ``gateway-nmea`` (NMEA 0183 and
+AIS to a running service). Each ``register_*`` adds its subcommand (the ``asv_twin.commands``
+entry points); each command returns the process's exit code: 0 done, 1 failed, 2 bad arguments.
+
+The parsers import only what they need for their help; the commands import the rest when they run,
+so that ``asv-twin`` of another command does not load the simulator, pyais or httpx.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +14,22 @@ import os
 import sys
 from pathlib import Path
 
+from clients.constants import (
+    ADMIN_TOKEN_ENV,
+    DEFAULT_URL,
+    LAT_LIMIT_DEG,
+    LON_LIMIT_DEG,
+    NMEA_BATCH_INTERVAL_S,
+    NMEA_BATCH_SIZE,
+    NMEA_MAX_AGE_S,
+    TARGET_TTL_S,
+    TOKEN_ENV,
+    URL_ENV,
+)
+
 
 def _step(text: str) -> tuple[float, float]:
+    """``T_S:INCREMENT`` -> (vessel time [s], damping increment)."""
     try:
         t, inc = text.split(":")
         return float(t), float(inc)
@@ -17,21 +38,23 @@ def _step(text: str) -> tuple[float, float]:
 
 
 def _latlon(text: str) -> tuple[float, float]:
+    """``LAT,LON`` [deg] -> (lat, lon), each in range."""
     try:
         lat, lon = (float(v) for v in text.split(","))
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"an origin is LAT,LON in degrees (e.g. 63.44,10.40), got {text!r}") from exc
-    if not (abs(lat) <= 90.0 and abs(lon) <= 180.0):
+    if not (abs(lat) <= LAT_LIMIT_DEG and abs(lon) <= LON_LIMIT_DEG):
         raise argparse.ArgumentTypeError(f"an origin needs |lat| <= 90 and |lon| <= 180, got {text!r}")
     return lat, lon
 
 
 def register_gateway_sim(sub: argparse._SubParsersAction) -> None:
+    """Add ``asv-twin gateway-sim`` to the subcommands ``sub``."""
     p = sub.add_parser("gateway-sim", help="simulated fouling vessels that stream telemetry to a running service")
-    p.add_argument("--url", default=os.environ.get("ASV_TWIN_URL", "http://127.0.0.1:8000"))
+    p.add_argument("--url", default=os.environ.get(URL_ENV, DEFAULT_URL))
     p.add_argument(
         "--admin-token",
-        default=os.environ.get("ASV_TWIN_ADMIN_TOKEN"),
+        default=os.environ.get(ADMIN_TOKEN_ENV),
         help="registers the vessels (default ASV_TWIN_ADMIN_TOKEN)",
     )
     p.add_argument("--vessels", type=int, default=3)
@@ -65,6 +88,8 @@ def register_gateway_sim(sub: argparse._SubParsersAction) -> None:
 
 
 def gateway_sim(args: argparse.Namespace) -> int:
+    """Register ``--vessels`` simulated vessels, sail them against ``--url`` and print a row per
+    vessel each minute and the final parameter table; 1 if any vessel failed, 2 for bad arguments."""
     from clients.fleet import ROW_HEADER, final_table, fleet_configs, print_each_minute, sail_fleet
 
     if not args.admin_token:
@@ -99,6 +124,7 @@ def gateway_sim(args: argparse.Namespace) -> int:
 
 
 def register_demo(sub: argparse._SubParsersAction) -> None:
+    """Add ``asv-twin demo`` to the subcommands ``sub``."""
     p = sub.add_parser("demo", help="the service and two simulated fouling vessels for about two minutes")
     p.add_argument("--data-dir", default="data")
     p.add_argument("--wall-s", type=float, default=120.0, help="how long to sail (wall time)")
@@ -113,6 +139,8 @@ DEMO_ORIGINS = ((63.4460, 10.3700), (63.4460, 10.4100))
 
 
 def demo(args: argparse.Namespace) -> int:
+    """Start the service on loopback with its store in ``--data-dir``, sail two fouling vessels for
+    ``--wall-s`` seconds of wall time, print their rows and tables and the Rerun recordings."""
     from clients.fleet import ROW_HEADER, final_table, print_each_minute, sail_fleet
     from clients.local_service import LocalService
     from clients.simulated_vessel import FoulingSchedule, SimulatedVesselConfig
@@ -166,16 +194,14 @@ def demo(args: argparse.Namespace) -> int:
 
 
 def register_gateway_nmea(sub: argparse._SubParsersAction) -> None:
-    from clients.nmea import ActuatorMap
-
-    defaults = ActuatorMap()
+    """Add ``asv-twin gateway-nmea`` to the subcommands ``sub``."""
     p = sub.add_parser(
         "gateway-nmea",
         help="NMEA 0183 (and AIS) from a file, stdin, TCP or UDP to a running service",
         description="Reads NMEA 0183 (RMC, GGA, HDT, ROT, VTG, RPM, RSA and AIVDM/AIVDO), posts the "
         "vessel's telemetry and its AIS targets. A file or stdin is read to its end; a "
         "stream runs until SIGINT/SIGTERM (what is pending is posted first). Rules: "
-        "clients/nmea.py and clients/ais.py.",
+        "clients/nmea/sentences.py and clients/ais.py.",
     )
     p.add_argument(
         "--source",
@@ -187,22 +213,49 @@ def register_gateway_nmea(sub: argparse._SubParsersAction) -> None:
         "--vessel", required=True, help="the vessel id (registered; without an origin, the first fix sets it)"
     )
     p.add_argument(
-        "--token", default=os.environ.get("ASV_TWIN_TOKEN"), help="the vessel's gateway token (default ASV_TWIN_TOKEN)"
+        "--token", default=os.environ.get(TOKEN_ENV), help=f"the vessel's gateway token (default {TOKEN_ENV})"
     )
     p.add_argument(
         "--url",
-        default=os.environ.get("ASV_TWIN_URL", "http://127.0.0.1:8000"),
-        help="the service (default ASV_TWIN_URL, else http://127.0.0.1:8000)",
+        default=os.environ.get(URL_ENV, DEFAULT_URL),
+        help=f"the service (default {URL_ENV}, else {DEFAULT_URL})",
     )
-    p.add_argument("--batch-size", type=int, default=50, help="post every N samples (default 50)")
-    p.add_argument("--batch-interval-s", type=float, default=1.0, help="... or every T s of wall time (default 1)")
+    p.add_argument(
+        "--batch-size",
+        type=int,
+        default=NMEA_BATCH_SIZE,
+        help=f"post every N samples (default {NMEA_BATCH_SIZE})",
+    )
+    p.add_argument(
+        "--batch-interval-s",
+        type=float,
+        default=NMEA_BATCH_INTERVAL_S,
+        help=f"... or every T s of wall time (default {NMEA_BATCH_INTERVAL_S:g})",
+    )
     p.add_argument("--once", action="store_true", help="tcp://: stop when the server closes (default: reconnect)")
     p.add_argument(
         "--max-age-s",
         type=float,
-        default=5.0,
-        help="vessel time a heading, rate of turn, course, rpm or rudder angle stays usable (default 5 s)",
+        default=NMEA_MAX_AGE_S,
+        help="vessel time a heading, rate of turn, course, rpm or rudder angle stays usable "
+        f"(default {NMEA_MAX_AGE_S:g} s)",
     )
+    _add_actuator_arguments(p)
+    p.add_argument("--own-mmsi", type=int, help="the vessel's MMSI: not a target (default: learned from AIVDO)")
+    p.add_argument(
+        "--target-ttl-s",
+        type=float,
+        default=TARGET_TTL_S,
+        help=f"an AIS target not heard for this vessel time is dropped (default {TARGET_TTL_S:g} s)",
+    )
+    p.set_defaults(func=gateway_nmea)
+
+
+def _add_actuator_arguments(p: argparse.ArgumentParser) -> None:
+    """The thrust/rudder map's fields (:class:`clients.nmea.ActuatorMap`), with its defaults."""
+    from clients.nmea import ActuatorMap
+
+    defaults = ActuatorMap()
     p.add_argument(
         "--rpm-max", type=float, default=defaults.rpm_max, help=f"rpm of full thrust (default {defaults.rpm_max:g})"
     )
@@ -230,14 +283,6 @@ def register_gateway_nmea(sub: argparse._SubParsersAction) -> None:
         default=defaults.tau_r_max_nm,
         help=f"full yaw moment, N m (default {defaults.tau_r_max_nm:g})",
     )
-    p.add_argument("--own-mmsi", type=int, help="the vessel's MMSI: not a target (default: learned from AIVDO)")
-    p.add_argument(
-        "--target-ttl-s",
-        type=float,
-        default=180.0,
-        help="an AIS target not heard for this vessel time is dropped (default 180 s)",
-    )
-    p.set_defaults(func=gateway_nmea)
 
 
 def _say(text: str) -> None:
@@ -245,6 +290,9 @@ def _say(text: str) -> None:
 
 
 def gateway_nmea(args: argparse.Namespace) -> int:
+    """Read ``--source`` to its end (or until SIGINT/SIGTERM), post the vessel's telemetry and AIS
+    targets, print the summary; 1 if a request or the source failed (the reason on stderr), 2 for
+    bad arguments."""
     import signal
     import threading
 

@@ -1,9 +1,15 @@
-"""Simulated fleets against a running service: register vessels, sail them, report the twin."""
+"""Simulated fleets against a running service: register vessels, sail them, report the twin.
+
+:func:`sail_fleet` sails each vessel (:class:`clients.simulated_vessel.SimulatedVessel`) in a
+thread of its own and returns a :class:`FleetVessel` per vessel; :func:`final_table` and
+:func:`format_row` are what ``asv-twin gateway-sim`` and ``asv-twin demo`` print.
+"""
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,9 +26,18 @@ from clients.simulated_vessel import (
 )
 from twin_core.vessel import PARAM_NAMES, VesselParams
 
+#: ``on_row(vessel_id, row)``: called with each row of :func:`sail_fleet` (from the vessel's thread)
+RowCallback = Callable[[str, dict[str, Any]], None]
+#: a fleet's vessels, each in a frame 0.02 deg of latitude (about 2.2 km) north of the one before
+ORIGIN_SPACING_DEG = 0.02
+
 
 @dataclass
 class FleetVessel:
+    """One vessel of a fleet: its id and configuration, the ``rows`` of each twin poll (keys: see
+    :func:`format_row`), the sail's ``report``, the twin and the true parameters at the end, and
+    ``error`` (``"<exception type>: <message>"``) if its thread failed."""
+
     vessel_id: str
     config: SimulatedVesselConfig
     rows: list[dict[str, Any]] = field(default_factory=list)
@@ -47,6 +62,7 @@ def register(
 
 
 def _row(vessel: SimulatedVessel, twin: dict[str, Any] | None, last: dict[str, Any]) -> dict[str, Any] | None:
+    """The twin against the true hull now (``twin`` None: the last twin seen, kept in ``last``)."""
     from twin_core.identification import damping_force_error
 
     if twin is None:
@@ -80,9 +96,12 @@ def sail_fleet(
     speedup: float,
     poll_s: float = 10.0,
     follow_twin: bool = True,
-    on_row=None,
+    on_row: RowCallback | None = None,
 ) -> list[FleetVessel]:
-    """Each vessel in a thread of its own: register, send the route, sail ``duration_s``."""
+    """Each vessel in a thread of its own: register (replacing one of the same id), send the route,
+    sail ``duration_s`` of vessel time at ``speedup`` times wall time (0: as fast as it computes),
+    polling the twin every ``poll_s`` of vessel time (and following it unless not ``follow_twin``).
+    Returns when all are done; a vessel that failed has its ``error`` set (nothing is raised)."""
     admin = GatewayClient(url, admin_token)
     fleet = [FleetVessel(vid, cfg) for vid, cfg in vessels]
     row_lock = threading.Lock()  # one vessel's row at a time on the console
@@ -103,7 +122,8 @@ def sail_fleet(
                         with row_lock:
                             on_row(fv.vessel_id, row)
 
-            gateway = LatLonClient(client, fv.config.origin) if fv.config.send_latlon else client
+            origin = fv.config.origin
+            gateway = LatLonClient(client, origin) if fv.config.send_latlon and origin is not None else client
             fv.report = run_vessel(
                 gateway,
                 fv.vessel_id,
@@ -140,15 +160,16 @@ def fleet_configs(
     origin: tuple[float, float] | None = None,
     send_latlon: bool = False,
 ) -> list[SimulatedVesselConfig]:
-    """``n`` vessels; with an ``origin`` (lat, lon deg) each gets its own, 0.02 deg of latitude
-    (about 2.2 km) north of the one before, so that their routes lie apart on a map."""
+    """``n`` vessels of seeds ``seed`` .. ``seed + n - 1``, fouling ``fouling_per_hour`` (and the
+    ``steps``) at ``rate_hz`` telemetry; with an ``origin`` (lat, lon deg) each gets its own,
+    ORIGIN_SPACING_DEG of latitude north of the one before, so that their routes lie apart on a map."""
     return [
         SimulatedVesselConfig(
             seed=seed + i,
             rate_hz=rate_hz,
             disturbances=disturbances,
             fouling=FoulingSchedule(fouling_per_hour, steps),
-            origin=(origin[0] + 0.02 * i, origin[1]) if origin else None,
+            origin=(origin[0] + ORIGIN_SPACING_DEG * i, origin[1]) if origin else None,
             send_latlon=send_latlon,
         )
         for i in range(n)
@@ -179,6 +200,9 @@ def final_table(fleet: list[FleetVessel]) -> str:
 
 
 def format_row(vessel_id: str, row: dict[str, Any]) -> str:
+    """One markdown row under ROW_HEADER: vessel time [s], the true damping factor, the twin's
+    revision and estimator, its surge/sway damping-force errors [%] against the stale model's, its
+    30 s prediction error [m] and whether it saw a drift."""
     f = row["force_err"]
     s = row["stale_force_err"]
     pm = row["prediction_m"]

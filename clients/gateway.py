@@ -2,8 +2,21 @@
 
 Every endpoint is one method on :class:`GatewayClient` and :class:`AsyncGatewayClient`; both
 build their requests from the same :class:`_Endpoints` table, so they cannot drift apart.
-Retries (exponential backoff with jitter) cover connection errors, 429 (honouring Retry-After)
-and 5xx; telemetry posts are idempotent on (vessel, t), so a retried batch never doubles.
+
+Answers
+    An endpoint's success status gives its JSON (``dict``/``list``), the text of a non-JSON answer
+    (``/metrics``), or None (204, and 304 for a twin that has not changed). Any other status raises
+    :class:`ServiceError` with the HTTP status, the service's ``message`` (``"<field>: <reason>"``)
+    and the ``field`` it named, e.g. ``ServiceError(422, "samples[3].t: t must increase ...")``.
+Retries (:class:`RetryPolicy`)
+    exponential backoff with jitter (``backoff_s * 2**attempt``, at most ``max_backoff_s``, times a
+    random factor in [0.5, 1.5)) after a connection error (httpx.TransportError), a 429 (honouring
+    its Retry-After, capped at ``max_backoff_s``) and a 500/502/503/504, up to ``attempts`` tries
+    in all; then the last answer counts (a ServiceError), or the connection error is raised.
+    Telemetry posts are idempotent on (vessel, t), so a retried batch never doubles.
+Batching
+    ``post_telemetry`` splits the samples into requests of ``batch_size`` samples and sums their
+    acknowledgements (``accepted``, ``duplicates``, and the ``last_t`` of the last request).
 """
 
 from __future__ import annotations
@@ -17,26 +30,51 @@ from typing import Any
 
 import httpx
 
-RETRY_STATUSES = {429, 500, 502, 503, 504}
+from clients.constants import MAX_TELEMETRY_PAGE, REQUEST_TIMEOUT_S, TELEMETRY_BATCH_SAMPLES
+
+#: answers worth another try: too many requests, and the service or its proxy failing for now
+RETRY_STATUSES = frozenset({429, 500, 502, 503, 504})
 
 
 class ServiceError(Exception):
-    """A 4xx/5xx answer: ``status``, and the service's ``message`` (which names the field)."""
+    """A refusal (an answer other than the endpoint's success status): ``status`` (HTTP), the
+    service's ``message`` (``"<field>: <reason>"``), the ``field`` it named (None when the answer
+    names none) and the decoded ``body`` (None when it was not JSON)."""
 
     def __init__(self, status: int, message: str, body: Any = None) -> None:
         super().__init__(f"{status}: {message}")
         self.status = status
         self.message = message
         self.body = body
+        field = body.get("field") if isinstance(body, dict) else None
+        self.field: str | None = field if isinstance(field, str) else None
 
 
 @dataclass(frozen=True)
 class RetryPolicy:
+    """When to try a request again (module docstring): ``attempts`` tries in all (>= 1), the
+    backoff starting at ``backoff_s`` [s] and capped at ``max_backoff_s`` [s] (both >= 0);
+    anything else is a ValueError."""
+
     attempts: int = 5
     backoff_s: float = 0.2
     max_backoff_s: float = 5.0
 
+    def __post_init__(self) -> None:
+        if self.attempts < 1 or not (self.backoff_s >= 0 and self.max_backoff_s >= 0):
+            raise ValueError(
+                f"attempts must be >= 1 and the backoffs >= 0 s, got {self.attempts}, "
+                f"{self.backoff_s}, {self.max_backoff_s}"
+            )
+
+    def should_retry(self, attempt: int, response: httpx.Response | None) -> bool:
+        """Whether try ``attempt`` (0 = the first) is followed by another: tries are left, and it
+        failed to connect (``response`` None) or got a status of RETRY_STATUSES."""
+        return attempt + 1 < self.attempts and (response is None or response.status_code in RETRY_STATUSES)
+
     def delay(self, attempt: int, response: httpx.Response | None) -> float:
+        """Seconds to wait after try ``attempt`` (0 = the first): the answer's Retry-After [s] if it
+        has one, else the jittered exponential backoff; at most ``max_backoff_s``."""
         if response is not None and "retry-after" in response.headers:
             try:
                 return min(float(response.headers["retry-after"]), self.max_backoff_s)
@@ -47,6 +85,8 @@ class RetryPolicy:
 
 @dataclass(frozen=True)
 class _Request:
+    """One request as the service takes it, and the statuses that mean success."""
+
     method: str
     path: str
     json: Any = None
@@ -161,6 +201,7 @@ class _Endpoints:
 
 
 def _result(req: _Request, response: httpx.Response) -> Any:
+    """The answer's JSON (or text, or None for 204/304); ServiceError for a status not in ``req.ok``."""
     if response.status_code not in req.ok:
         try:
             body = response.json()
@@ -176,29 +217,55 @@ def _result(req: _Request, response: httpx.Response) -> Any:
 
 
 def batches(samples: Sequence[dict[str, float]], size: int) -> Iterable[Sequence[dict[str, float]]]:
+    """``samples`` in consecutive slices of ``size`` (the last one shorter); none for no samples."""
     for i in range(0, len(samples), size):
         yield samples[i : i + size]
 
 
-class GatewayClient:
-    """Synchronous client. ``token``: the admin token or a vessel's gateway token."""
+def _add_ack(total: dict[str, Any], ack: dict[str, Any]) -> None:
+    """Sum one batch's acknowledgement into ``total`` (``last_t``: the latest batch's)."""
+    total["accepted"] += ack["accepted"]
+    total["duplicates"] += ack["duplicates"]
+    total["last_t"] = ack["last_t"]
+
+
+class _ClientBase:
+    """What the sync and the async client share: the token header, the timeout, retries, batches."""
+
+    def __init__(self, token: str | None, timeout_s: float, retry: RetryPolicy | None, batch_size: int) -> None:
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        self.headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self.timeout_s = timeout_s
+        self.retry = retry or RetryPolicy()
+        self.batch_size = batch_size
+
+
+class GatewayClient(_ClientBase):
+    """Synchronous client of the service at ``base_url`` (e.g. ``http://127.0.0.1:8000``).
+
+    ``token``: the admin token or a vessel's gateway (or read-only) token, sent as a bearer token;
+    ``timeout_s`` [s] per request; ``retry``: the retry rules (None: the defaults); ``batch_size``:
+    samples per telemetry request (>= 1, else ValueError); ``transport``: an httpx transport (None:
+    the network). Every endpoint method raises :class:`ServiceError` for a refusal, and
+    httpx.TransportError when the service cannot be reached after the retries. Close it (or use
+    it as a context manager) to release its connections."""
 
     def __init__(
         self,
         base_url: str,
         token: str | None = None,
         *,
-        timeout_s: float = 30.0,
+        timeout_s: float = REQUEST_TIMEOUT_S,
         retry: RetryPolicy | None = None,
-        batch_size: int = 1000,
+        batch_size: int = TELEMETRY_BATCH_SAMPLES,
         transport: httpx.BaseTransport | None = None,
     ) -> None:
-        headers = {"Authorization": f"Bearer {token}"} if token else {}
-        self._http = httpx.Client(base_url=base_url, headers=headers, timeout=timeout_s, transport=transport)
-        self.retry = retry or RetryPolicy()
-        self.batch_size = batch_size
+        super().__init__(token, timeout_s, retry, batch_size)
+        self._http = httpx.Client(base_url=base_url, headers=self.headers, timeout=timeout_s, transport=transport)
 
     def close(self) -> None:
+        """Close the connections (the client cannot be used after)."""
         self._http.close()
 
     def __enter__(self) -> GatewayClient:
@@ -208,34 +275,30 @@ class GatewayClient:
         self.close()
 
     def with_token(self, token: str) -> GatewayClient:
-        """A client for the same service with another token (e.g. a vessel's, after registering it)."""
+        """A client for the same service with another token (e.g. a vessel's, after registering it),
+        the same timeout, retries and batch size, and connections of its own (close it too)."""
         return GatewayClient(
-            str(self._http.base_url),
-            token,
-            timeout_s=self._http.timeout.read or 30.0,
-            retry=self.retry,
-            batch_size=self.batch_size,
+            str(self._http.base_url), token, timeout_s=self.timeout_s, retry=self.retry, batch_size=self.batch_size
         )
 
     def _call(self, req: _Request) -> Any:
-        response: httpx.Response | None = None
-        for attempt in range(self.retry.attempts):
+        attempt = 0
+        while True:
             try:
                 response = self._http.request(
                     req.method, req.path, json=req.json, params=req.params, headers=req.headers
                 )
             except httpx.TransportError:
-                if attempt + 1 == self.retry.attempts:
+                if not self.retry.should_retry(attempt, None):
                     raise
                 time.sleep(self.retry.delay(attempt, None))
-                continue
-            if response.status_code in RETRY_STATUSES and attempt + 1 < self.retry.attempts:
+            else:
+                if not self.retry.should_retry(attempt, response):
+                    return _result(req, response)
                 time.sleep(self.retry.delay(attempt, response))
-                continue
-            break
-        return _result(req, response)
+            attempt += 1
 
-    # endpoints
+    # --- endpoints ----------------------------------------------------------------------------------
     def register(
         self,
         vessel_id: str,
@@ -243,48 +306,64 @@ class GatewayClient:
         params: dict[str, float] | None = None,
         origin: tuple[float, float] | None = None,
     ) -> dict[str, Any]:
+        """Register a Telemetron-model vessel (admin): ``params`` by name (None: the defaults),
+        ``origin`` (lat, lon) [deg] of its NED frame. Returns the vessel with its ``gateway_token``
+        (shown once). 409 if the id is taken, 422 naming the field at fault."""
         return self._call(_Endpoints.register(vessel_id, name, params, origin))
 
     def set_origin(self, vessel_id: str, lat_deg: float, lon_deg: float) -> dict[str, Any]:
+        """Set (or move) the vessel's NED origin [deg]; returns the vessel. 403 for a read-only token."""
         return self._call(_Endpoints.set_origin(vessel_id, lat_deg, lon_deg))
 
     def post_targets(self, vessel_id: str, targets: Sequence[dict[str, Any]]) -> dict[str, Any]:
+        """Post AIS target reports (1 to MAX_TARGETS_PER_POST, :meth:`clients.ais.Target.to_json`);
+        returns ``{"accepted", "stale", "active"}`` counts. 422 naming the field at fault."""
         return self._call(_Endpoints.post_targets(vessel_id, targets))
 
     def get_targets(self, vessel_id: str) -> dict[str, Any]:
+        """The vessel's active targets: ``{"vessel_id", "t_s", "ttl_s", "targets": [...]}``."""
         return self._call(_Endpoints.get_targets(vessel_id))
 
     def list_vessels(self) -> list[dict[str, Any]]:
+        """Every vessel the token may read."""
         return self._call(_Endpoints.list_vessels())
 
     def get_vessel(self, vessel_id: str) -> dict[str, Any]:
+        """The vessel: params, route, ``origin`` ({lat, lon} or None), ``telemetry_count``. 404 if unknown."""
         return self._call(_Endpoints.get_vessel(vessel_id))
 
     def delete_vessel(self, vessel_id: str) -> None:
+        """Delete the vessel and everything stored of it (admin). 404 if unknown."""
         return self._call(_Endpoints.delete_vessel(vessel_id))
 
     def put_route(
         self, vessel_id: str, waypoints: Sequence[Sequence[float]], speeds: Sequence[float]
     ) -> dict[str, Any]:
+        """Set the route: NED ``waypoints`` [m] (x, y pairs) and one speed [m/s] per leg; returns the
+        vessel. 422 naming the field at fault (e.g. ``speeds``)."""
         return self._call(_Endpoints.put_route(vessel_id, waypoints, speeds))
 
     def post_telemetry(self, vessel_id: str, samples: Sequence[dict[str, float]]) -> dict[str, Any]:
-        """Posts in batches of ``batch_size``; returns the summed acknowledgement."""
-        total = {"accepted": 0, "duplicates": 0, "last_t": None}
+        """Post samples (t increasing strictly) in requests of ``batch_size``; returns the summed
+        acknowledgement ``{"accepted", "duplicates", "last_t"}`` (``last_t`` None for no samples).
+        A refused batch raises ServiceError (e.g. 422 ``samples[i].<field>``, 413, 503); the
+        batches before it stay stored."""
+        total: dict[str, Any] = {"accepted": 0, "duplicates": 0, "last_t": None}
         for batch in batches(samples, self.batch_size):
-            ack = self._call(_Endpoints.post_telemetry(vessel_id, batch))
-            total["accepted"] += ack["accepted"]
-            total["duplicates"] += ack["duplicates"]
-            total["last_t"] = ack["last_t"]
+            _add_ack(total, self._call(_Endpoints.post_telemetry(vessel_id, batch)))
         return total
 
     def get_telemetry(
         self, vessel_id: str, since: float | None = None, until: float | None = None, limit: int = 1000
     ) -> dict[str, Any]:
+        """One page of stored samples with ``since`` < t <= ``until`` [s] (None: unbounded), at most
+        ``limit`` (1 to MAX_TELEMETRY_PAGE): ``{"items", "next_since"}``."""
         return self._call(_Endpoints.get_telemetry(vessel_id, since, until, limit))
 
-    def all_telemetry(self, vessel_id: str, page: int = 10_000) -> list[dict[str, float]]:
-        out, since = [], None
+    def all_telemetry(self, vessel_id: str, page: int = MAX_TELEMETRY_PAGE) -> list[dict[str, float]]:
+        """Every stored sample of the vessel, in t order, fetched ``page`` samples at a time."""
+        out: list[dict[str, float]] = []
+        since = None
         while True:
             p = self.get_telemetry(vessel_id, since=since, limit=page)
             out.extend(p["items"])
@@ -293,16 +372,21 @@ class GatewayClient:
             since = p["next_since"]
 
     def get_twin(self, vessel_id: str, etag: str | None = None) -> dict[str, Any] | None:
-        """The twin, or None when ``etag`` (a revision) is still the latest (304)."""
+        """The twin, or None when ``etag`` (a revision) is still the latest (304). 404 before the
+        vessel's first revision."""
         return self._call(_Endpoints.get_twin(vessel_id, etag))
 
     def twin_history(self, vessel_id: str, since: int | None = None, limit: int = 100) -> dict[str, Any]:
+        """One page of the twin's revisions after revision ``since``: ``{"items", "next_since"}``."""
         return self._call(_Endpoints.twin_history(vessel_id, since, limit))
 
     def get_weights(self, vessel_id: str) -> dict[str, Any]:
+        """The recommended NMPC weights of the latest revision: ``{"revision", "Q", "R", "W"}``."""
         return self._call(_Endpoints.get_weights(vessel_id))
 
     def get_prediction(self, vessel_id: str, horizon: int = 10) -> dict[str, Any]:
+        """The twin's predicted trajectory over ``horizon`` steps: ``t``, ``states`` (horizon + 1, 6),
+        ``inputs`` (horizon, 2)."""
         return self._call(_Endpoints.get_prediction(vessel_id, horizon))
 
     def rotate_token(self, vessel_id: str) -> dict[str, Any]:
@@ -310,41 +394,45 @@ class GatewayClient:
         return self._call(_Endpoints.rotate_token(vessel_id))
 
     def create_read_token(self, vessel_id: str | None = None, label: str | None = None) -> dict[str, Any]:
-        """A read-only token for one vessel, or for the fleet (admin)."""
+        """A read-only token for one vessel, or for the fleet (admin); its ``token`` is shown once."""
         return self._call(_Endpoints.create_read_token(vessel_id, label))
 
     def list_read_tokens(self) -> list[dict[str, Any]]:
+        """The read-only tokens (admin), without their secrets."""
         return self._call(_Endpoints.list_read_tokens())
 
     def revoke_read_token(self, token_id: str) -> None:
+        """Revoke a read-only token (admin). 404 if there is none of that id."""
         return self._call(_Endpoints.revoke_read_token(token_id))
 
     def healthz(self) -> dict[str, Any]:
+        """The service's health (no token needed)."""
         return self._call(_Endpoints.healthz())
 
     def metrics(self) -> str:
+        """The Prometheus metrics as text (admin or a fleet-wide read-only token)."""
         return self._call(_Endpoints.metrics())
 
 
-class AsyncGatewayClient:
-    """The same endpoints, async (``await client.post_telemetry(...)``)."""
+class AsyncGatewayClient(_ClientBase):
+    """The same endpoints, async (``await client.post_telemetry(...)``): the arguments, answers and
+    errors of :class:`GatewayClient`'s methods of the same name."""
 
     def __init__(
         self,
         base_url: str,
         token: str | None = None,
         *,
-        timeout_s: float = 30.0,
+        timeout_s: float = REQUEST_TIMEOUT_S,
         retry: RetryPolicy | None = None,
-        batch_size: int = 1000,
+        batch_size: int = TELEMETRY_BATCH_SAMPLES,
         transport: httpx.AsyncBaseTransport | None = None,
     ) -> None:
-        headers = {"Authorization": f"Bearer {token}"} if token else {}
-        self._http = httpx.AsyncClient(base_url=base_url, headers=headers, timeout=timeout_s, transport=transport)
-        self.retry = retry or RetryPolicy()
-        self.batch_size = batch_size
+        super().__init__(token, timeout_s, retry, batch_size)
+        self._http = httpx.AsyncClient(base_url=base_url, headers=self.headers, timeout=timeout_s, transport=transport)
 
     async def aclose(self) -> None:
+        """Close the connections (the client cannot be used after)."""
         await self._http.aclose()
 
     async def __aenter__(self) -> AsyncGatewayClient:
@@ -354,23 +442,23 @@ class AsyncGatewayClient:
         await self.aclose()
 
     async def _call(self, req: _Request) -> Any:
-        response: httpx.Response | None = None
-        for attempt in range(self.retry.attempts):
+        attempt = 0
+        while True:
             try:
                 response = await self._http.request(
                     req.method, req.path, json=req.json, params=req.params, headers=req.headers
                 )
             except httpx.TransportError:
-                if attempt + 1 == self.retry.attempts:
+                if not self.retry.should_retry(attempt, None):
                     raise
                 await asyncio.sleep(self.retry.delay(attempt, None))
-                continue
-            if response.status_code in RETRY_STATUSES and attempt + 1 < self.retry.attempts:
+            else:
+                if not self.retry.should_retry(attempt, response):
+                    return _result(req, response)
                 await asyncio.sleep(self.retry.delay(attempt, response))
-                continue
-            break
-        return _result(req, response)
+            attempt += 1
 
+    # --- endpoints (documented on GatewayClient) ------------------------------------------------
     async def register(
         self,
         vessel_id: str,
@@ -378,71 +466,88 @@ class AsyncGatewayClient:
         params: dict[str, float] | None = None,
         origin: tuple[float, float] | None = None,
     ) -> dict[str, Any]:
+        """:meth:`GatewayClient.register`, awaited."""
         return await self._call(_Endpoints.register(vessel_id, name, params, origin))
 
     async def set_origin(self, vessel_id: str, lat_deg: float, lon_deg: float) -> dict[str, Any]:
+        """:meth:`GatewayClient.set_origin`, awaited."""
         return await self._call(_Endpoints.set_origin(vessel_id, lat_deg, lon_deg))
 
     async def post_targets(self, vessel_id: str, targets: Sequence[dict[str, Any]]) -> dict[str, Any]:
+        """:meth:`GatewayClient.post_targets`, awaited."""
         return await self._call(_Endpoints.post_targets(vessel_id, targets))
 
     async def get_targets(self, vessel_id: str) -> dict[str, Any]:
+        """:meth:`GatewayClient.get_targets`, awaited."""
         return await self._call(_Endpoints.get_targets(vessel_id))
 
     async def list_vessels(self) -> list[dict[str, Any]]:
+        """:meth:`GatewayClient.list_vessels`, awaited."""
         return await self._call(_Endpoints.list_vessels())
 
     async def get_vessel(self, vessel_id: str) -> dict[str, Any]:
+        """:meth:`GatewayClient.get_vessel`, awaited."""
         return await self._call(_Endpoints.get_vessel(vessel_id))
 
     async def delete_vessel(self, vessel_id: str) -> None:
+        """:meth:`GatewayClient.delete_vessel`, awaited."""
         return await self._call(_Endpoints.delete_vessel(vessel_id))
 
     async def put_route(
         self, vessel_id: str, waypoints: Sequence[Sequence[float]], speeds: Sequence[float]
     ) -> dict[str, Any]:
+        """:meth:`GatewayClient.put_route`, awaited."""
         return await self._call(_Endpoints.put_route(vessel_id, waypoints, speeds))
 
     async def post_telemetry(self, vessel_id: str, samples: Sequence[dict[str, float]]) -> dict[str, Any]:
-        total = {"accepted": 0, "duplicates": 0, "last_t": None}
+        """:meth:`GatewayClient.post_telemetry`, awaited (the batches one after the other)."""
+        total: dict[str, Any] = {"accepted": 0, "duplicates": 0, "last_t": None}
         for batch in batches(samples, self.batch_size):
-            ack = await self._call(_Endpoints.post_telemetry(vessel_id, batch))
-            total["accepted"] += ack["accepted"]
-            total["duplicates"] += ack["duplicates"]
-            total["last_t"] = ack["last_t"]
+            _add_ack(total, await self._call(_Endpoints.post_telemetry(vessel_id, batch)))
         return total
 
     async def get_telemetry(
         self, vessel_id: str, since: float | None = None, until: float | None = None, limit: int = 1000
     ) -> dict[str, Any]:
+        """:meth:`GatewayClient.get_telemetry`, awaited."""
         return await self._call(_Endpoints.get_telemetry(vessel_id, since, until, limit))
 
     async def get_twin(self, vessel_id: str, etag: str | None = None) -> dict[str, Any] | None:
+        """:meth:`GatewayClient.get_twin`, awaited."""
         return await self._call(_Endpoints.get_twin(vessel_id, etag))
 
     async def twin_history(self, vessel_id: str, since: int | None = None, limit: int = 100) -> dict[str, Any]:
+        """:meth:`GatewayClient.twin_history`, awaited."""
         return await self._call(_Endpoints.twin_history(vessel_id, since, limit))
 
     async def get_weights(self, vessel_id: str) -> dict[str, Any]:
+        """:meth:`GatewayClient.get_weights`, awaited."""
         return await self._call(_Endpoints.get_weights(vessel_id))
 
     async def get_prediction(self, vessel_id: str, horizon: int = 10) -> dict[str, Any]:
+        """:meth:`GatewayClient.get_prediction`, awaited."""
         return await self._call(_Endpoints.get_prediction(vessel_id, horizon))
 
     async def rotate_token(self, vessel_id: str) -> dict[str, Any]:
+        """:meth:`GatewayClient.rotate_token`, awaited."""
         return await self._call(_Endpoints.rotate_token(vessel_id))
 
     async def create_read_token(self, vessel_id: str | None = None, label: str | None = None) -> dict[str, Any]:
+        """:meth:`GatewayClient.create_read_token`, awaited."""
         return await self._call(_Endpoints.create_read_token(vessel_id, label))
 
     async def list_read_tokens(self) -> list[dict[str, Any]]:
+        """:meth:`GatewayClient.list_read_tokens`, awaited."""
         return await self._call(_Endpoints.list_read_tokens())
 
     async def revoke_read_token(self, token_id: str) -> None:
+        """:meth:`GatewayClient.revoke_read_token`, awaited."""
         return await self._call(_Endpoints.revoke_read_token(token_id))
 
     async def healthz(self) -> dict[str, Any]:
+        """:meth:`GatewayClient.healthz`, awaited."""
         return await self._call(_Endpoints.healthz())
 
     async def metrics(self) -> str:
+        """:meth:`GatewayClient.metrics`, awaited."""
         return await self._call(_Endpoints.metrics())

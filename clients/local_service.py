@@ -11,14 +11,19 @@ import sys
 import time
 from pathlib import Path
 
+from clients.constants import ADMIN_TOKEN_ENV, LOOPBACK_HOST
+
 
 def free_port() -> int:
+    """A TCP port free on loopback now (the OS's pick; another process may take it before you do)."""
     with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
+        s.bind((LOOPBACK_HOST, 0))
         return int(s.getsockname()[1])
 
 
 def wait_healthy(url: str, timeout_s: float = 120.0, proc: subprocess.Popen | None = None) -> None:
+    """Poll ``url``/healthz until it answers 200; TimeoutError after ``timeout_s`` [s], and
+    RuntimeError (with its exit code) as soon as ``proc``, the service's process, has exited."""
     import httpx
 
     deadline = time.monotonic() + timeout_s
@@ -36,7 +41,10 @@ def wait_healthy(url: str, timeout_s: float = 120.0, proc: subprocess.Popen | No
 
 class LocalService:
     """``uvicorn service.app:app`` on 127.0.0.1 with its store in ``data_dir``; ``env`` adds
-    ``ASV_TWIN_*`` settings. Restartable on the same port and store."""
+    ``ASV_TWIN_*`` settings (Rerun is off unless it names it). ``port`` None: a free one;
+    ``admin_token`` None: a random one; the service's output goes to ``log_path`` (default
+    ``data_dir/service.log``, appended). Restartable on the same port and store; a context manager
+    (started on entry, stopped on exit)."""
 
     def __init__(
         self,
@@ -52,20 +60,22 @@ class LocalService:
         self.app = app
         self.log_level = log_level
         self.port = port or free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
+        self.url = f"http://{LOOPBACK_HOST}:{self.port}"
         self.admin_token = admin_token or "adm_" + secrets.token_urlsafe(24)
         self.env = {"ASV_TWIN_RERUN": "off", **(env or {})}
         self.log_path = Path(log_path) if log_path else self.data_dir / "service.log"
         self.proc: subprocess.Popen | None = None
 
     def start(self, timeout_s: float = 180.0) -> LocalService:
+        """Start the process and wait until it is healthy (``wait_healthy``: RuntimeError if it
+        exits first, TimeoutError after ``timeout_s`` [s]); returns self."""
         self.data_dir.mkdir(parents=True, exist_ok=True)
         env = {
             **os.environ,
             **self.env,
             "ASV_TWIN_DATA_DIR": str(self.data_dir),
-            "ASV_TWIN_ADMIN_TOKEN": self.admin_token,
-            "ASV_TWIN_HOST": "127.0.0.1",
+            ADMIN_TOKEN_ENV: self.admin_token,
+            "ASV_TWIN_HOST": LOOPBACK_HOST,
             "ASV_TWIN_PORT": str(self.port),
         }
         log = open(self.log_path, "a")  # noqa: SIM115 - the child holds it; closed here once started
@@ -76,7 +86,7 @@ class LocalService:
                 "uvicorn",
                 self.app,
                 "--host",
-                "127.0.0.1",
+                LOOPBACK_HOST,
                 "--port",
                 str(self.port),
                 "--log-level",
@@ -104,6 +114,7 @@ class LocalService:
         self.proc = None
 
     def log_tail(self, n: int = 40) -> str:
+        """The last ``n`` lines of the service's log ("" if there is none yet)."""
         try:
             return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
         except OSError:

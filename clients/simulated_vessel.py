@@ -7,6 +7,12 @@ per hour, steps at given times, or both). It emits telemetry samples at ``rate_h
 over each 1 s control step, as the controller applies them), with GNSS/INS-like noise, and takes
 the model and weights its controller uses from the twin (:meth:`SimulatedVessel.use_twin`).
 
+Samples (:meth:`SimulatedVessel.step`) are the service's JSON with NED positions: ``{"t", "x", "y",
+"psi", "u", "v", "r", "tau_u", "tau_r"}`` (SAMPLE_FIELDS; s, m, rad, m/s, rad/s, N, N m), t
+rounded to the microsecond, psi wrapped to (-pi, pi]. With ``noise`` the six states carry white
+Gaussian noise of :class:`twin_core.telemetry.TelemetryNoise`'s standard deviations (0.3 m,
+0.2 deg, 0.02 m/s, 0.1 deg/s), seeded by the vessel's seed; the inputs are exact.
+
 It speaks HTTP only through :mod:`clients.gateway` (see :func:`run_vessel`).
 """
 
@@ -49,6 +55,7 @@ class FoulingSchedule:
                 raise ValueError(f"fouling step ({t}, {inc}) must be finite with increment > -1")
 
     def factor(self, t_s: float) -> float:
+        """The damping factor (1 = the clean hull) at vessel time ``t_s`` [s] (0 before t = 0)."""
         return 1.0 + self.rate_per_hour * max(t_s, 0.0) / 3600.0 + sum(inc for t, inc in self.steps if t_s >= t)
 
 
@@ -67,6 +74,11 @@ def default_route(seed: int = 0) -> Route:
 
 @dataclass
 class SimulatedVesselConfig:
+    """A simulated vessel: ``seed`` (route, disturbances, noise), telemetry at ``rate_hz`` [Hz, 1 to
+    100] with ``control_dt_s`` [s] a whole number of samples, a ``disturbances`` preset (off, light,
+    heavy), ``noise`` on the measured states, the ``fouling`` of its hull. Invalid values are a
+    ValueError naming the field."""
+
     seed: int = 0
     rate_hz: float = 10.0
     control_dt_s: float = 1.0
@@ -92,6 +104,11 @@ class SimulatedVesselConfig:
 
 
 class SimulatedVessel:
+    """The true vessel of ``config`` (at the start of its route, at the first leg's speed) with
+    its own NMPC (``nmpc``: one to share a built solver; None: a new one), LOS guidance and
+    disturbance observer. ``t_s``: its clock [s]; ``laps``: routes completed; ``recent_nu``: the
+    true (u, v, r) of the last 2 min of samples."""
+
     def __init__(self, config: SimulatedVesselConfig | None = None, nmpc: NMPC | None = None) -> None:
         self.config = cfg = config or SimulatedVesselConfig()
         self.nominal = cfg.nominal or VesselParams.telemetron()
@@ -124,6 +141,7 @@ class SimulatedVessel:
         self.recent_nu: deque[np.ndarray] = deque(maxlen=int(120 * cfg.rate_hz))  # the last 2 min of true velocities
 
     def true_params(self, t_s: float | None = None) -> VesselParams:
+        """The fouled hull's parameters at vessel time ``t_s`` [s] (None: now)."""
         f = self.config.fouling.factor(self.t_s if t_s is None else t_s)
         return DriftConfig.apply(self.nominal, 1.0, f)
 
@@ -136,6 +154,7 @@ class SimulatedVessel:
             self.nmpc.set_weights(weights)
 
     def _sample(self, t: float, x: np.ndarray, tau: np.ndarray) -> dict[str, float]:
+        """The telemetry of state ``x`` with inputs ``tau`` at ``t`` (measurement noise added)."""
         meas = x + (self._rng.normal(size=6) * self._noise_std if self.config.noise else 0.0)
         psi = math.atan2(math.sin(meas[2]), math.cos(meas[2]))
         return {
@@ -181,20 +200,24 @@ class SimulatedVessel:
 
 
 class RecordingClient:
-    """A gateway client that keeps every sample it posts (for scoring the twin against them)."""
+    """A gateway client that keeps every sample it posts in ``sent`` (for scoring the twin against
+    them); the calls go on to ``client`` (a :class:`clients.gateway.GatewayClient`)."""
 
     def __init__(self, client: Any) -> None:
         self.client = client
         self.sent: list[dict[str, float]] = []
 
     def post_telemetry(self, vessel_id: str, samples: list[dict[str, float]]) -> dict[str, Any]:
+        """Keep the samples, then post them (the client's acknowledgement)."""
         self.sent.extend(samples)
         return self.client.post_telemetry(vessel_id, samples)
 
     def get_twin(self, vessel_id: str, etag: str | None = None) -> dict[str, Any] | None:
+        """The client's :meth:`~clients.gateway.GatewayClient.get_twin`."""
         return self.client.get_twin(vessel_id, etag)
 
     def get_weights(self, vessel_id: str) -> dict[str, Any]:
+        """The client's :meth:`~clients.gateway.GatewayClient.get_weights`."""
         return self.client.get_weights(vessel_id)
 
 
@@ -209,6 +232,7 @@ class LatLonClient:
         self.origin = Origin(*origin)
 
     def post_telemetry(self, vessel_id: str, samples: list[dict[str, float]]) -> dict[str, Any]:
+        """Post the samples with ``lat``/``lon`` [deg] in place of ``x``/``y`` (the rest as they are)."""
         from twin_core.geodesy import ned_to_geodetic
 
         if not samples:
@@ -232,6 +256,8 @@ def samples_to_arrays(samples: list[dict[str, float]]) -> tuple[np.ndarray, np.n
 
 @dataclass
 class RunReport:
+    """What :func:`run_vessel` did: vessel time sailed [s], samples posted, twin updates taken."""
+
     vessel_id: str
     vessel_time_s: float = 0.0
     samples_sent: int = 0

@@ -64,6 +64,8 @@ class Track:
         return self.t0 + self.k * self.dt
 
     def next_body(self, n: int) -> bytes:
+        """The next ``n`` samples as the body of ``POST .../telemetry`` (``{"samples": [...]}``, UTF-8
+        JSON): t [s] to the millisecond, x/y [m] to the millimetre, or lat/lon [deg] to 1e-9."""
         parts = []
         dt, t0, n_per = self.dt, self.t0, self.n_period
         ks = range(self.k, self.k + n)
@@ -83,4 +85,5 @@ class Track:
         return ('{"samples":[' + ",".join(parts) + "]}").encode()
 
     def next_samples(self, n: int) -> list[dict[str, float]]:
+        """The next ``n`` samples as dicts (what :meth:`next_body` would have sent)."""
         return json.loads(self.next_body(n))["samples"]

@@ -1,0 +1,56 @@
+"""NMEA 0183 gateway: vessel sentences (and AIS) from a file, stdin, TCP or UDP to the service.
+
+``asv-twin gateway-nmea`` (clients/cli.py) runs it; its three parts, one module each:
+
+:mod:`clients.nmea.sentences`
+    :class:`NmeaParser` turns NMEA 0183 lines into the service's telemetry samples (pynmea2), with
+    :class:`ActuatorMap` for the inputs: every mapping rule and every reason a line is refused.
+:mod:`clients.nmea.sources`
+    :class:`FileSource`, :class:`TcpSource` and :class:`UdpSource` read lines (``open_source``
+    picks one from ``--source``).
+:mod:`clients.nmea.gateway`
+    :class:`NmeaGateway` posts the samples and the AIS targets (:class:`clients.ais.AisTracker`)
+    through :class:`clients.gateway.GatewayClient`; :func:`summary` reports the run.
+"""
+
+from clients.nmea.gateway import GatewayReport, NmeaGateway, summary
+from clients.nmea.sentences import (
+    APPROXIMATIONS,
+    DROP_REASONS,
+    SKIP_REASONS,
+    ActuatorMap,
+    NmeaParser,
+    Sample,
+    wrap_pi,
+)
+from clients.nmea.sources import (
+    MAX_LINE_CHARS,
+    FileSource,
+    Line,
+    LineSplitter,
+    Source,
+    TcpSource,
+    UdpSource,
+    open_source,
+)
+
+__all__ = [
+    "APPROXIMATIONS",
+    "DROP_REASONS",
+    "MAX_LINE_CHARS",
+    "SKIP_REASONS",
+    "ActuatorMap",
+    "FileSource",
+    "GatewayReport",
+    "Line",
+    "LineSplitter",
+    "NmeaGateway",
+    "NmeaParser",
+    "Sample",
+    "Source",
+    "TcpSource",
+    "UdpSource",
+    "open_source",
+    "summary",
+    "wrap_pi",
+]

@@ -1,0 +1,526 @@
+"""NMEA 0183 sentences -> the service's telemetry samples (pynmea2): every rule of the mapping.
+
+:class:`NmeaParser` takes one line at a time and returns the samples it completed; :class:`ActuatorMap`
+turns engine rpm and rudder angle into the model's inputs. AIS lines are handed on untouched (to
+:class:`clients.ais.AisTracker`, through ``on_ais``).
+
+Sentences used
+    RMC (UTC date + time, position, SOG knots, COG deg true, status A = valid, mode N = not valid),
+    GGA (UTC time, position, quality 0 = no fix), HDT (true heading deg), ROT (rate of turn deg/min,
+    status A), VTG (COG deg true, SOG knots, or km/h if knots are empty), RPM (source S = shaft /
+    E = engine, number, rpm with "-" = astern, pitch %, status A), RSA (starboard or single rudder
+    deg, "-" = to port, status A; port rudder, status A). Any talker id. Encapsulated sentences
+    (``!AIVDM``/``!AIVDO``: AIS) go to the AIS callback with the vessel clock (below).
+
+Lines refused, each counted in ``stats`` by reason and skipped (never an exception)
+    ``blank``; ``not_nmea`` (no ``$``/``!`` start: text, garbage); ``partial`` (a line that ends
+    without a newline, i.e. a TCP connection or a file cut mid-sentence, unless it is a whole valid
+    sentence; and the cut sentence before a new ``$``/``!`` on the same line: the new one is kept,
+    since neither character can occur inside a sentence); ``no_checksum`` (real talkers always send
+    ``*hh``, and a sentence without it cannot be told from a cut one: refused); ``bad_checksum``;
+    ``unparsable`` (framing pynmea2 rejects, or a field that is not a finite number, a time or a
+    coordinate, or a negative speed);
+    ``unknown_type`` (valid, but not one of the sentences above); ``proprietary`` (``$P...``);
+    ``void`` (a sentence that says its data is not valid: status V, GGA quality 0, empty fields).
+    A line's leading NMEA 4 tag block (``\\...\\``) is dropped. ``lines`` counts every line read.
+
+Samples (the service's JSON, SI units and radians)
+    ``{"t", "lat", "lon", "psi", "u", "v", "r", "tau_u", "tau_r"}``: t [s] UTC unix time, lat/lon
+    [deg], psi [rad, wrapped to [-pi, pi)], u/v [m/s] body surge/sway, r [rad/s], tau_u [N],
+    tau_r [N m].
+
+    * A fix is an RMC or GGA with a valid position. RMC gives date and time; GGA gives only the time
+      and takes the date of the last RMC (the next day when its time is more than 12 h before that
+      RMC's: midnight passed). Sentences of one fix time are merged into one fix (position from
+      the last of them); the fix becomes a sample when a newer fix time arrives or at the end of
+      the input, so one sample per distinct fix time. A fix at or before the previous one (a
+      repeat, or out of order) is dropped (``non_increasing``), so t increases strictly within and
+      across batches.
+    * The sentences without a time (HDT, ROT, VTG, RPM, RSA) belong to the fix being assembled: a
+      talker sends one block per fix, starting with RMC/GGA; a sample takes the latest of each
+      received before the next fix time. A value is used only if received within ``max_age_s`` of
+      vessel time (default 5 s) before the fix; a talker that stops sending one does not leave it
+      frozen in the samples.
+    * psi from HDT. Without a (fresh) heading the fix is incomplete: dropped, ``no_heading``.
+    * Body velocities from the latest SOG U [kn -> m/s: 1852/3600] and COG chi (RMC or VTG, as a
+      pair from one sentence): u = U cos(chi - psi), v = U sin(chi - psi). A COG left empty with
+      U < 0.2 kn is a vessel at rest (u = v = 0); no SOG, or no COG while moving: ``no_velocity``,
+      dropped. A fix without a date yet (GGA before any RMC): ``no_date``, dropped.
+    * r from ROT [deg/min -> rad/s: pi / 180 / 60]. Without a fresh ROT, r is the wrapped heading
+      difference to the previous sample over their time difference (a backward difference: it lags
+      half a fix interval), counted ``r_from_heading``; without a previous sample within
+      ``max_age_s`` either, r = 0, counted ``r_unknown``.
+    * tau from the vessel's actuators through :class:`ActuatorMap` (below); without a fresh RPM
+      tau_u = 0 (``tau_u_zero``), without a fresh RSA tau_r = 0 (``tau_r_zero``).
+
+The thrust/rudder map (:class:`ActuatorMap`, every field overridable on the command line)
+    tau_u = TAU_U_MAX * (n / RPM_MAX)^2 for n >= 0 (ahead), tau_u = -TAU_U_ASTERN_MAX * (n / RPM_MAX)^2
+    for n < 0 (astern: the propeller's astern thrust has its own, lower limit), |n| clipped to
+    RPM_MAX; TAU_U_MAX = 13100 N and TAU_U_ASTERN_MAX = 6550 N (the Telemetron's surge-force
+    limits, ../shared/reference/telemetron.md), RPM_MAX = 3000 rpm. With several engines, tau_u is
+    the mean of the map over the latest reading of each (equal rpm on all gives the map's value);
+    shaft readings (S) are used when there are any, else engine readings (E), so RPM_MAX is the
+    maximum of whichever the vessel sends. Pitch is not used (a fixed-pitch propeller).
+    tau_r = TAU_R_MAX * clip(delta / DELTA_MAX, -1, 1), TAU_R_MAX = 2580 N m (the Telemetron's
+    yaw-moment limit), DELTA_MAX = 35 deg; delta is the RSA angle (the mean of the starboard and
+    port rudders when both are valid). Signs: NMEA RSA and ROT are negative to port, so a
+    starboard rudder (delta > 0) gives tau_r > 0, the yaw moment that turns the bow to starboard
+    (r > 0: clockwise seen from above, the NED convention of twin_core).
+
+The vessel clock
+    ``NmeaParser.clock``: t of the latest fix sentence (None before the first dated one). AIS lines
+    are stamped with it, since AIS reports carry only their UTC second.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Generic, TypeVar
+
+import pynmea2
+from pynmea2 import nmea_utils
+
+from clients.constants import (
+    KNOT_MPS,
+    LAT_LIMIT_DEG,
+    LON_LIMIT_DEG,
+    NMEA_CHECKSUM_RE,
+    NMEA_MAX_AGE_S,
+    STATIONARY_SOG_KN,
+)
+
+#: one telemetry sample as the service takes it (the keys and units: the module docstring)
+Sample = dict[str, float]
+#: counters of lines skipped, fixes dropped and samples approximated (``NmeaParser.stats`` keys)
+SKIP_REASONS = (
+    "blank",
+    "not_nmea",
+    "partial",
+    "no_checksum",
+    "bad_checksum",
+    "unparsable",
+    "unknown_type",
+    "proprietary",
+    "void",
+)
+DROP_REASONS = ("no_heading", "no_velocity", "no_date", "non_increasing")
+APPROXIMATIONS = ("r_from_heading", "r_unknown", "tau_u_zero", "tau_r_zero")
+_HALF_DAY_S = 43200.0
+#: a VTG speed in km/h per knot
+_KMH_PER_KN = 1.852
+
+T = TypeVar("T")
+
+
+def wrap_pi(a: float) -> float:
+    """An angle ``a`` [rad] wrapped to [-pi, pi) (pi itself becomes -pi)."""
+    w = (a + math.pi) % (2.0 * math.pi) - math.pi
+    return -math.pi if w >= math.pi else w
+
+
+@dataclass(frozen=True)
+class ActuatorMap:
+    """Engine rpm and rudder angle -> the model's inputs tau_u [N], tau_r [N m] (module docstring).
+
+    ``rpm_max`` [rpm] gives full thrust, ``tau_u_max_n`` / ``tau_u_astern_max_n`` [N] the surge
+    force at full rpm ahead / astern, ``rudder_max_deg`` [deg] the rudder angle of the full yaw
+    moment ``tau_r_max_nm`` [N m]. Every field must be finite and > 0: ValueError naming it."""
+
+    rpm_max: float = 3000.0
+    tau_u_max_n: float = 13100.0
+    tau_u_astern_max_n: float = 6550.0
+    rudder_max_deg: float = 35.0
+    tau_r_max_nm: float = 2580.0
+
+    def __post_init__(self) -> None:
+        for name in ("rpm_max", "tau_u_max_n", "tau_u_astern_max_n", "rudder_max_deg", "tau_r_max_nm"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value}")
+
+    def tau_u(self, rpm: float) -> float:
+        """Surge force [N] at ``rpm`` (negative: astern), quadratic in rpm, |rpm| clipped to ``rpm_max``."""
+        k = min(abs(rpm) / self.rpm_max, 1.0) ** 2
+        return self.tau_u_max_n * k if rpm >= 0 else -self.tau_u_astern_max_n * k
+
+    def tau_r(self, rudder_deg: float) -> float:
+        """Yaw moment [N m] at rudder angle ``rudder_deg`` (positive: starboard), linear, clipped at
+        +-``rudder_max_deg``."""
+        return self.tau_r_max_nm * max(-1.0, min(1.0, rudder_deg / self.rudder_max_deg))
+
+
+class _Void(Exception):
+    """A sentence that says its data is not valid (or leaves the data empty)."""
+
+
+@dataclass
+class _Reading(Generic[T]):
+    """A value from a sentence without a time, with the vessel clock when it came (None: before any)."""
+
+    value: T
+    stamp: float | None
+
+
+#: (SOG [kn], COG [deg true] or None) of one RMC or VTG
+_Course = tuple[float, float | None]
+
+
+@dataclass
+class _Fix:
+    """The fix being assembled: its UTC time of day, unix time [s] (None while no RMC date is
+    known) and the position [deg] of its latest sentence."""
+
+    tod: dt.time
+    t: float | None
+    lat: float
+    lon: float
+
+    def same_time(self, tod: dt.time, t: float | None) -> bool:
+        """Whether a sentence of time ``tod`` (unix time ``t``, if dated) belongs to this fix."""
+        if self.t is not None and t is not None:
+            return abs(self.t - t) < 1e-6
+        return self.tod == tod
+
+
+def _field(msg: pynmea2.NMEASentence, name: str) -> str:
+    """The text of field ``name`` (stripped; "" if the sentence is too short to have it)."""
+    i = msg.name_to_idx[name]
+    return msg.data[i].strip() if i < len(msg.data) else ""
+
+
+def _optional(msg: pynmea2.NMEASentence, name: str) -> float | None:
+    """A numeric field, None if empty; a malformed or non-finite one is a ValueError (unparsable)."""
+    text = _field(msg, name)
+    if not text:
+        return None
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"{name}: {text!r} is not a finite number")
+    return value
+
+
+def _number(msg: pynmea2.NMEASentence, name: str) -> float:
+    """A numeric field that must be there (an empty one is void)."""
+    value = _optional(msg, name)
+    if value is None:
+        raise _Void(name)
+    return value
+
+
+def _course(sog_kn: float | None, cog_deg: float | None) -> _Course | None:
+    """(SOG [kn], COG [deg] or None) of one sentence; None without a speed."""
+    if sog_kn is not None and sog_kn < 0:
+        raise ValueError(f"speed over ground {sog_kn} kn is negative")
+    return None if sog_kn is None else (sog_kn, cog_deg)
+
+
+def _valid(msg: pynmea2.NMEASentence, name: str) -> None:
+    """A status field that must say A (valid); anything else is void."""
+    if _field(msg, name) != "A":
+        raise _Void(name)
+
+
+def _position(msg: pynmea2.NMEASentence) -> tuple[float, float]:
+    """(lat, lon) [deg] from the lat/lat_dir/lon/lon_dir fields of RMC and GGA."""
+    lat_s, lon_s = _field(msg, "lat"), _field(msg, "lon")
+    ns, ew = _field(msg, "lat_dir"), _field(msg, "lon_dir")
+    if not (lat_s and lon_s and ns and ew):
+        raise _Void("position")
+    if ns not in ("N", "S") or ew not in ("E", "W"):
+        raise ValueError(f"hemisphere {ns!r}/{ew!r} is not N/S and E/W")
+    lat = nmea_utils.dm_to_sd(lat_s) * (1.0 if ns == "N" else -1.0)
+    lon = nmea_utils.dm_to_sd(lon_s) * (1.0 if ew == "E" else -1.0)
+    if not (abs(lat) <= LAT_LIMIT_DEG and abs(lon) <= LON_LIMIT_DEG):
+        raise ValueError(f"position {lat}, {lon} out of range")
+    return lat, lon
+
+
+def _parse(text: str) -> pynmea2.NMEASentence | str:
+    """The sentence, or the reason it is refused (a ``stats`` key)."""
+    if text.startswith("$P"):
+        return "proprietary"
+    if not NMEA_CHECKSUM_RE.search(text):
+        return "no_checksum"
+    try:
+        return pynmea2.parse(text, check=True)
+    except pynmea2.ChecksumError:
+        return "bad_checksum"
+    except pynmea2.SentenceTypeError:
+        return "unknown_type"
+    except (pynmea2.ParseError, ValueError):
+        return "unparsable"
+
+
+class NmeaParser:
+    """NMEA 0183 lines -> telemetry samples (module docstring: every rule and counter).
+
+    ``actuators``: the thrust/rudder map; ``max_age_s``: vessel time [s] a value of a sentence
+    without a time stays usable (> 0, else ValueError); ``on_ais(sentence, clock)``: receives each
+    AIS sentence with the vessel clock [s] (or None before the first fix). ``stats`` counts lines,
+    sentences, fixes and samples, and every reason a line was refused or a fix dropped; ``clock``
+    is the vessel clock [s]."""
+
+    def __init__(
+        self,
+        actuators: ActuatorMap | None = None,
+        max_age_s: float = NMEA_MAX_AGE_S,
+        on_ais: Callable[[str, float | None], None] | None = None,
+    ) -> None:
+        if not max_age_s > 0:
+            raise ValueError(f"max_age_s must be > 0 s, got {max_age_s}")
+        self.actuators = actuators or ActuatorMap()
+        self.max_age_s = max_age_s
+        self.on_ais = on_ais
+        self.stats: Counter[str] = Counter()
+        self.clock: float | None = None
+        self._fix: _Fix | None = None
+        self._last_t: float | None = None  # t of the latest fix (emitted or dropped)
+        self._prev: tuple[float, float] | None = None  # (t, psi) of the latest sample
+        self._rmc: tuple[dt.date, float] | None = None  # (date, t) of the latest RMC
+        self._heading: _Reading[float] | None = None  # deg true
+        self._rot: _Reading[float] | None = None  # deg/min
+        self._course: _Reading[_Course] | None = None
+        self._rudder: _Reading[float] | None = None  # deg, positive to starboard
+        self._rpm: dict[tuple[str, int], _Reading[float]] = {}  # (source S/E, engine number) -> rpm
+        self._readings: dict[str, Callable[[pynmea2.NMEASentence], None]] = {
+            "HDT": self._hdt,
+            "ROT": self._rot_sentence,
+            "VTG": self._vtg,
+            "RPM": self._rpm_sentence,
+            "RSA": self._rsa,
+        }
+
+    # --- lines ---------------------------------------------------------------------------------
+    def feed(self, line: str, terminated: bool = True) -> list[Sample]:
+        """One line (with or without its CR LF); ``terminated``: it ended with a newline (False: the
+        end of a file or connection cut it). Returns the samples it completed (0 or 1); a line it
+        refuses is counted in ``stats`` by reason, never raised."""
+        self.stats["lines"] += 1
+        text = line.strip()
+        if text.startswith("\\"):  # NMEA 4 tag block
+            end = text.find("\\", 1)
+            text = text[end + 1 :] if end > 0 else ""
+        if not text:
+            self.stats["blank"] += 1
+            return []
+        start = max(text.rfind("$"), text.rfind("!"))
+        if start < 0:
+            self.stats["not_nmea"] += 1
+            return []
+        if start > 0:
+            self.stats["partial"] += 1  # a cut sentence (or garbage) before a new one
+            text = text[start:]
+        if text.startswith("!"):
+            self._ais(text, terminated)
+            return []
+        parsed = _parse(text)
+        if isinstance(parsed, str):
+            self.stats[parsed if terminated else "partial"] += 1
+            return []
+        try:
+            return self._sentence(parsed)
+        except _Void:
+            self.stats["void"] += 1
+        except ValueError:
+            self.stats["unparsable"] += 1
+        return []
+
+    def finish(self) -> list[Sample]:
+        """End of input: the fix being assembled as a sample (if complete)."""
+        fix, self._fix = self._fix, None
+        return self._emit(fix) if fix is not None else []
+
+    def _ais(self, text: str, terminated: bool) -> None:
+        """An encapsulated (AIS) sentence, to ``on_ais`` with the vessel clock; a cut one is partial."""
+        if not terminated and not NMEA_CHECKSUM_RE.search(text):
+            self.stats["partial"] += 1
+            return
+        self.stats["ais_lines"] += 1
+        if self.on_ais is not None:
+            self.on_ais(text, self.clock)
+
+    # --- sentences -----------------------------------------------------------------------------
+    def _sentence(self, msg: pynmea2.NMEASentence) -> list[Sample]:
+        kind = getattr(msg, "sentence_type", None)
+        if kind == "RMC":
+            return self._rmc_sentence(msg)
+        if kind == "GGA":
+            return self._gga(msg)
+        reading = self._readings.get(kind) if isinstance(kind, str) else None
+        if reading is None:
+            self.stats["unknown_type"] += 1
+            return []
+        reading(msg)
+        self.stats["sentences"] += 1
+        return []
+
+    def _rmc_sentence(self, msg: pynmea2.NMEASentence) -> list[Sample]:
+        _valid(msg, "status")
+        if _field(msg, "mode_indicator") == "N":
+            raise _Void("mode_indicator")
+        tod = nmea_utils.timestamp(_field(msg, "timestamp"))
+        date = nmea_utils.datestamp(_field(msg, "datestamp"))
+        lat, lon = _position(msg)
+        t = dt.datetime.combine(date, tod).timestamp()
+        course = _course(_optional(msg, "spd_over_grnd"), _optional(msg, "true_course"))
+        out = self._fix_sentence(tod, t, lat, lon)
+        if out is not None:
+            self._rmc = (date, t)
+            if course is not None:
+                self._course = _Reading(course, self.clock)
+        return out or []
+
+    def _gga(self, msg: pynmea2.NMEASentence) -> list[Sample]:
+        if _field(msg, "gps_qual") in ("", "0"):
+            raise _Void("gps_qual")
+        tod = nmea_utils.timestamp(_field(msg, "timestamp"))
+        lat, lon = _position(msg)
+        t: float | None = None
+        if self._rmc is not None:
+            date, rmc_t = self._rmc
+            t = dt.datetime.combine(date, tod).timestamp()
+            if t < rmc_t - _HALF_DAY_S:  # past midnight since that RMC
+                t += 2 * _HALF_DAY_S
+        return self._fix_sentence(tod, t, lat, lon) or []
+
+    def _hdt(self, msg: pynmea2.NMEASentence) -> None:
+        self._heading = _Reading(_number(msg, "heading"), self.clock)
+
+    def _rot_sentence(self, msg: pynmea2.NMEASentence) -> None:
+        _valid(msg, "status")
+        self._rot = _Reading(_number(msg, "rate_of_turn"), self.clock)
+
+    def _vtg(self, msg: pynmea2.NMEASentence) -> None:
+        knots, kmh = _optional(msg, "spd_over_grnd_kts"), _optional(msg, "spd_over_grnd_kmph")
+        sog_kn = knots if knots is not None else kmh / _KMH_PER_KN if kmh is not None else None
+        course = _course(sog_kn, _optional(msg, "true_track"))
+        if course is None:
+            raise _Void("spd_over_grnd")
+        self._course = _Reading(course, self.clock)
+
+    def _rpm_sentence(self, msg: pynmea2.NMEASentence) -> None:
+        _valid(msg, "status")
+        source = _field(msg, "source")
+        if source not in ("S", "E"):
+            raise ValueError(f"RPM source {source!r} is not S or E")
+        number = int(_field(msg, "engine_no") or 0)
+        self._rpm[(source, number)] = _Reading(_number(msg, "speed"), self.clock)
+
+    def _rsa(self, msg: pynmea2.NMEASentence) -> None:
+        angles = [
+            _number(msg, a)
+            for a, s in (("rsa_starboard", "rsa_starboard_status"), ("rsa_port", "rsa_port_status"))
+            if _field(msg, s) == "A"
+        ]
+        if not angles:
+            raise _Void("rsa status")
+        self._rudder = _Reading(sum(angles) / len(angles), self.clock)
+
+    def _fix_sentence(self, tod: dt.time, t: float | None, lat: float, lon: float) -> list[Sample] | None:
+        """A position at a fix time: merged, or a new fix (emitting the last). None if it is dropped."""
+        fix = self._fix
+        if fix is not None and fix.same_time(tod, t):
+            self.stats["sentences"] += 1
+            fix.lat, fix.lon = lat, lon
+            if fix.t is None and t is not None:
+                fix.t = t
+                self._tick(t)
+            return []
+        newest = fix.t if fix is not None and fix.t is not None else self._last_t
+        if t is not None and newest is not None and t <= newest:
+            self.stats["non_increasing"] += 1
+            return None
+        self.stats["sentences"] += 1
+        self._fix = _Fix(tod, t, lat, lon)
+        self.stats["fixes"] += 1
+        out = self._emit(fix) if fix is not None else []
+        if t is not None:
+            self._tick(t)
+        return out
+
+    def _tick(self, t: float) -> None:
+        """The vessel clock moves to ``t``; values heard before the first clock count from now."""
+        if self.clock is None:
+            readings = (self._heading, self._rot, self._course, self._rudder, *self._rpm.values())
+            for reading in readings:
+                if reading is not None:
+                    reading.stamp = t
+        self.clock = t
+
+    # --- samples -------------------------------------------------------------------------------
+    def _fresh(self, reading: _Reading[T] | None, t: float) -> T | None:
+        """The reading's value if it came within ``max_age_s`` before vessel time ``t``, else None."""
+        if reading is None or (reading.stamp is not None and t - reading.stamp > self.max_age_s):
+            return None
+        return reading.value
+
+    def _emit(self, fix: _Fix) -> list[Sample]:
+        """The fix as a sample ([] if it is dropped: no date, heading or velocity)."""
+        t = fix.t
+        if t is None:
+            self.stats["no_date"] += 1
+            return []
+        self._last_t = t
+        heading = self._fresh(self._heading, t)
+        if heading is None:
+            self.stats["no_heading"] += 1
+            return []
+        psi = wrap_pi(math.radians(heading))
+        velocity = self._velocity(heading, t)
+        if velocity is None:
+            self.stats["no_velocity"] += 1
+            return []
+        u, v = velocity
+        r = self._yaw_rate(psi, t)
+        self._prev = (t, psi)
+        self.stats["samples"] += 1
+        tau_u, tau_r = self._tau_u(t), self._tau_r(t)
+        return [
+            {"t": t, "lat": fix.lat, "lon": fix.lon, "psi": psi, "u": u, "v": v, "r": r, "tau_u": tau_u, "tau_r": tau_r}
+        ]
+
+    def _velocity(self, heading_deg: float, t: float) -> tuple[float, float] | None:
+        """(u, v) [m/s] in the body frame from the latest course; None without one (or moving
+        without a COG)."""
+        course = self._fresh(self._course, t)
+        if course is None:
+            return None
+        sog_kn, cog_deg = course
+        if cog_deg is None:
+            return (0.0, 0.0) if sog_kn < STATIONARY_SOG_KN else None
+        speed, beta = sog_kn * KNOT_MPS, math.radians(cog_deg - heading_deg)
+        return speed * math.cos(beta), speed * math.sin(beta)
+
+    def _yaw_rate(self, psi: float, t: float) -> float:
+        """r [rad/s]: from ROT, else the heading difference to the previous sample, else 0."""
+        rot = self._fresh(self._rot, t)
+        if rot is not None:
+            return math.radians(rot) / 60.0
+        if self._prev is not None and t - self._prev[0] <= self.max_age_s:
+            self.stats["r_from_heading"] += 1
+            return wrap_pi(psi - self._prev[1]) / (t - self._prev[0])
+        self.stats["r_unknown"] += 1
+        return 0.0
+
+    def _tau_u(self, t: float) -> float:
+        """Surge force [N]: the mean of the map over the fresh shaft readings, else engine readings."""
+        readings = {key: self._fresh(v, t) for key, v in self._rpm.items()}
+        fresh = {key: rpm for key, rpm in readings.items() if rpm is not None}
+        source = "S" if any(s == "S" for s, _ in fresh) else "E"
+        rpms = [rpm for (s, _), rpm in fresh.items() if s == source]
+        if not rpms:
+            self.stats["tau_u_zero"] += 1
+            return 0.0
+        return sum(self.actuators.tau_u(n) for n in rpms) / len(rpms)
+
+    def _tau_r(self, t: float) -> float:
+        """Yaw moment [N m] from the fresh rudder angle, else 0."""
+        rudder = self._fresh(self._rudder, t)
+        if rudder is None:
+            self.stats["tau_r_zero"] += 1
+            return 0.0
+        return self.actuators.tau_r(rudder)
