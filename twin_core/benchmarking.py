@@ -14,7 +14,7 @@ import math
 import os
 import time
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -102,7 +102,7 @@ def run_nmpc_benchmark(
     steps: int = 240, repeats: int = 1, include_ipopt: bool = True, jit: bool | None = None
 ) -> list[BenchResult]:
     results = []
-    solvers = ["sqp", "ipopt"] if include_ipopt else ["sqp"]
+    solvers: list[Literal["sqp", "ipopt"]] = ["sqp", "ipopt"] if include_ipopt else ["sqp"]
     for solver in solvers:
         cfg = NMPCConfig(solver=solver) if jit is None else NMPCConfig(solver=solver, jit=jit)
         started = time.perf_counter()

@@ -9,11 +9,16 @@ import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 from twin_core.serialization import write_json
 
+if TYPE_CHECKING:  # (imported where used: ``asv-twin --help`` loads no solver and no torch)
+    from twin_core.nmpc import NMPCWeights
+    from twin_core.rl.env import EnvConfig, Identification
 
-def _load_weights(spec: str | None):
+
+def _load_weights(spec: str | None) -> NMPCWeights:
     from twin_core.nmpc import NMPCWeights
 
     if spec is None:
@@ -106,13 +111,15 @@ def cmd_scenario(args: argparse.Namespace) -> int:
     return 0
 
 
-def _env_config_from_args(args: argparse.Namespace):
+def _env_config_from_args(args: argparse.Namespace) -> EnvConfig:
     """The env of ``train`` and ``bench train``; a mode that sets the model defaults to the drift
     setting with the residual observation."""
     from twin_core.rl.env import EnvConfig
     from twin_core.rl.reward import RewardConfig
 
-    identification = getattr(args, "identification", None) or ("drift" if args.mode != "weights" else "none")
+    identification = cast(
+        "Identification", getattr(args, "identification", None) or ("drift" if args.mode != "weights" else "none")
+    )
     residual = getattr(args, "residual_observation", None)
     residual = residual if residual is not None else args.mode != "weights"
     return EnvConfig(
@@ -259,11 +266,14 @@ def _jit_flag(parser: argparse.ArgumentParser) -> None:
 COMMAND_GROUP = "asv_twin.commands"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="asv-twin", description="Digital twin of an autonomous surface vessel.")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log what happens (solver builds, cache)")
-    sub = parser.add_subparsers(dest="command", required=True)
+DISTURBANCE_PRESETS = ("off", "light", "heavy")
 
+
+def _disturbances_arg(p: argparse.ArgumentParser, default: str | None, help_text: str | None = None) -> None:
+    p.add_argument("--disturbances", choices=DISTURBANCE_PRESETS, default=default, help=help_text)
+
+
+def _add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "simulate", help="run one closed-loop episode and write metrics, trajectory, figure and a Rerun recording"
     )
@@ -273,12 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="random | crossing_give_way | narrow_passage | heading_reversal | FILE.yaml",
     )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--disturbances",
-        choices=["off", "light", "heavy"],
-        default=None,
-        help="environmental disturbances (default: off, or what the scenario file says)",
-    )
+    _disturbances_arg(p, None, "environmental disturbances (default: off, or what the scenario file says)")
     p.add_argument("--weights", default=None, help='NMPC weights as JSON {"Q": [6], "R": [2], "W": [6]} or a JSON file')
     p.add_argument("--solver", choices=["sqp", "ipopt"], default="sqp")
     _jit_flag(p)
@@ -287,6 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-rerun", action="store_true")
     p.set_defaults(func=cmd_simulate)
 
+
+def _add_bench(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("bench", help="speed benchmarks")
     bench_sub = p.add_subparsers(dest="bench", required=True)
     b = bench_sub.add_parser("nmpc", help="NMPC solve time on the heading-reversal test, against IPOPT")
@@ -297,9 +304,20 @@ def build_parser() -> argparse.ArgumentParser:
     _jit_flag(b)
     b.set_defaults(func=cmd_bench_nmpc)
 
+    b = bench_sub.add_parser("train", help="env steps/s with the NMPC in the loop: one env, and PPO over SubprocVecEnv")
+    b.add_argument("--mode", choices=["weights", "model", "both"], default="weights")
+    _disturbances_arg(b, "off")
+    b.add_argument("--envs", type=int, default=2)
+    b.add_argument("--timesteps", type=int, default=16_384)
+    b.add_argument("--json", default=None)
+    _jit_flag(b)
+    b.set_defaults(func=cmd_bench_train)
+
+
+def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("train", help="train a PPO agent that tunes the NMPC weights and/or its model (twin_core.rl)")
     p.add_argument("--mode", choices=["weights", "model", "both"], default="weights")
-    p.add_argument("--disturbances", choices=["off", "light", "heavy"], default="off")
+    _disturbances_arg(p, "off")
     p.add_argument(
         "--identification",
         choices=["none", "paper", "drift"],
@@ -335,27 +353,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="policy path without suffix: writes OUT.zip, OUT.md, OUT.yaml")
     p.set_defaults(func=cmd_train)
 
-    b = bench_sub.add_parser("train", help="env steps/s with the NMPC in the loop: one env, and PPO over SubprocVecEnv")
-    b.add_argument("--mode", choices=["weights", "model", "both"], default="weights")
-    b.add_argument("--disturbances", choices=["off", "light", "heavy"], default="off")
-    b.add_argument("--envs", type=int, default=2)
-    b.add_argument("--timesteps", type=int, default=16_384)
-    b.add_argument("--json", default=None)
-    _jit_flag(b)
-    b.set_defaults(func=cmd_bench_train)
 
+def _add_evaluate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("evaluate", help="evaluate controllers on seeded held-out episodes: the paper's Tables 1-5")
     who = p.add_mutually_exclusive_group()
     who.add_argument("--policy", default=None, help="baseline | true-model | a policy .zip from asv-twin train")
     who.add_argument("--compare", nargs=2, metavar=("A", "B"), help="two controllers side by side")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=10_000, help="first scenario seed (episode i uses seed + i)")
-    p.add_argument(
-        "--disturbances",
-        choices=["off", "light", "heavy"],
-        default=None,
-        help="default: the policy's training setting (off for baseline/true-model)",
-    )
+    _disturbances_arg(p, None, "default: the policy's training setting (off for baseline/true-model)")
     p.add_argument("--scenario", default=None, help="a named scenario or YAML file instead of random ones")
     p.add_argument(
         "--identification",
@@ -371,6 +377,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_evaluate)
 
+
+def _add_report(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "report", help="the paper's figures (training curves, paths) and tables from an evaluate --out directory"
     )
@@ -394,17 +402,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_report)
 
+
+def _add_scenario(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("scenario", help="write a scenario to YAML (edit it, then simulate --scenario FILE)")
     p.add_argument("--name", default="random")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--disturbances", choices=["off", "light", "heavy"], default=None)
+    _disturbances_arg(p, None)
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_scenario)
 
-    # commands of the layers above (service, clients) plug in through an entry-point group, so
-    # that twin_core never imports them
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``asv-twin`` parser: the library's commands, then those the service and the clients
+    register through the ``asv_twin.commands`` entry points (so that twin_core never imports them)."""
     from importlib.metadata import entry_points
 
+    parser = argparse.ArgumentParser(prog="asv-twin", description="Digital twin of an autonomous surface vessel.")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log what happens (solver builds, cache)")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in (_add_simulate, _add_bench, _add_train, _add_evaluate, _add_report, _add_scenario):
+        add(sub)
     for ep in sorted(entry_points(group=COMMAND_GROUP), key=lambda e: e.name):
         ep.load()(sub)
     return parser

@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
+from twin_core.arrays import AnyVector, Vector
 from twin_core.vessel import wrap_angle
 
 #: Parameters per APF slot in the NMPC's parameter vector.
@@ -38,7 +39,7 @@ class CircleObstacle:
         if not self.radius_m > 0.0:
             raise ValueError(f"circle radius_m must be positive, got {self.radius_m}")
 
-    def distance_m(self, point_ne: Sequence[float]) -> float:
+    def distance_m(self, point_ne: Vector) -> float:
         """Signed distance from the boundary (negative inside)."""
         return math.hypot(point_ne[0] - self.center_ne[0], point_ne[1] - self.center_ne[1]) - self.radius_m
 
@@ -62,7 +63,7 @@ class PolygonObstacle:
         v = self.vertices_ne
         return [(v[i], v[(i + 1) % len(v)]) for i in range(len(v))]
 
-    def contains(self, point_ne: Sequence[float]) -> bool:
+    def contains(self, point_ne: Vector) -> bool:
         """Even-odd rule point-in-polygon test."""
         px, py = float(point_ne[0]), float(point_ne[1])
         inside = False
@@ -73,7 +74,7 @@ class PolygonObstacle:
                     inside = not inside
         return inside
 
-    def distance_m(self, point_ne: Sequence[float]) -> float:
+    def distance_m(self, point_ne: Vector) -> float:
         """Signed distance from the boundary (negative inside)."""
         d = min(segment_distance(point_ne, a, b) for a, b in self.edges())
         return -d if self.contains(point_ne) else d
@@ -127,9 +128,10 @@ class TargetShip:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TargetShip:
+        (x, y), (vx, vy) = data["position"], data["velocity"]
         return cls(
-            position_ne=tuple(float(v) for v in data["position"]),
-            velocity_ne=tuple(float(v) for v in data["velocity"]),
+            position_ne=(float(x), float(y)),
+            velocity_ne=(float(vx), float(vy)),
             length_m=float(data.get("length_m", 10.0)),
             name=str(data.get("name", "target")),
         )
@@ -176,7 +178,7 @@ class APFSlot:
     def to_vector(self) -> list[float]:
         return [self.weight, *self.a_ne, *self.b_ne, *self.velocity_ne, self.radius_m, self.decay_m]
 
-    def distance_m(self, point_ne: Sequence[float], t_s: float = 0.0) -> float:
+    def distance_m(self, point_ne: Vector, t_s: float = 0.0) -> float:
         shift = (self.velocity_ne[0] * t_s, self.velocity_ne[1] * t_s)
         a = (self.a_ne[0] + shift[0], self.a_ne[1] + shift[1])
         b = (self.b_ne[0] + shift[0], self.b_ne[1] + shift[1])
@@ -187,14 +189,14 @@ class APFSlot:
 INACTIVE_SLOT = APFSlot(weight=0.0, a_ne=(1e6, 1e6), b_ne=(1e6, 1e6), radius_m=0.0, decay_m=1.0)
 
 
-def segment_distance(p: Sequence[float], a: Sequence[float], b: Sequence[float]) -> float:
+def segment_distance(p: Vector, a: Vector, b: Vector) -> float:
     return float(capsule_distance_terms(p, a, b, 0.0, lambda x, y: min(x, y), lambda x, y: max(x, y), math.sqrt))
 
 
 def capsule_distance_terms(
-    p: Sequence[Any],
-    a: Sequence[Any],
-    b: Sequence[Any],
+    p: AnyVector,
+    a: AnyVector,
+    b: AnyVector,
     radius: Any,
     fmin: Callable[[Any, Any], Any],
     fmax: Callable[[Any, Any], Any],
@@ -227,16 +229,16 @@ def casadi_apf_residual(position: Any, slot: Any, t_s: float) -> tuple[Any, Any]
     return slot[0], ca.exp(-0.5 * dist / slot[8])
 
 
-def bearing_rad(own_ne: Sequence[float], own_psi_rad: float, target_ne: Sequence[float]) -> float:
+def bearing_rad(own_ne: Vector, own_psi_rad: float, target_ne: Vector) -> float:
     """Relative bearing of the target from our bow, [-pi, pi), positive to starboard."""
     absolute = math.atan2(target_ne[1] - own_ne[1], target_ne[0] - own_ne[0])
     return wrap_angle(absolute - own_psi_rad)
 
 
 def classify_encounter(
-    own_ne: Sequence[float],
+    own_ne: Vector,
     own_psi_rad: float,
-    own_velocity_ne: Sequence[float],
+    own_velocity_ne: Vector,
     target: TargetShip,
     range_m: float = 600.0,
 ) -> Encounter:
@@ -265,9 +267,9 @@ def classify_encounter(
 
 
 def target_slot(
-    own_ne: Sequence[float],
+    own_ne: Vector,
     own_psi_rad: float,
-    own_velocity_ne: Sequence[float],
+    own_velocity_ne: Vector,
     target: TargetShip,
     config: APFConfig,
 ) -> APFSlot:
@@ -319,7 +321,7 @@ class ObstacleField:
     targets: list[TargetShip] = field(default_factory=list)
     config: APFConfig = field(default_factory=APFConfig)
 
-    def slots(self, own_state: Sequence[float], max_slots: int) -> list[APFSlot]:
+    def slots(self, own_state: Vector, max_slots: int) -> list[APFSlot]:
         """The ``max_slots`` nearest capsules for the current own state, padded with inactive ones."""
         own_ne = (float(own_state[0]), float(own_state[1]))
         psi = float(own_state[2])
@@ -331,10 +333,10 @@ class ObstacleField:
         chosen = candidates[:max_slots]
         return chosen + [INACTIVE_SLOT] * (max_slots - len(chosen))
 
-    def min_static_distance_m(self, point_ne: Sequence[float]) -> float:
+    def min_static_distance_m(self, point_ne: Vector) -> float:
         return min((o.distance_m(point_ne) for o in self.statics), default=math.inf)
 
-    def min_target_distance_m(self, point_ne: Sequence[float]) -> float:
+    def min_target_distance_m(self, point_ne: Vector) -> float:
         return min(
             (math.hypot(point_ne[0] - t.position_ne[0], point_ne[1] - t.position_ne[1]) for t in self.targets),
             default=math.inf,

@@ -27,12 +27,12 @@ integrator queries.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
+from twin_core.arrays import Vector
 from twin_core.vessel import mass_matrix, state_derivative_terms, wrap_angle
 
 RHO_AIR_KG_M3 = 1.225
@@ -192,7 +192,7 @@ def relative_from_angle(direction_from_rad: float, psi_rad: float) -> float:
 
 
 def wind_force_body(
-    cfg: WindConfig, wind_speed_mps: float, wind_from_rad: float, state: Sequence[float]
+    cfg: WindConfig, wind_speed_mps: float, wind_from_rad: float, state: Vector
 ) -> tuple[float, float, float]:
     """Body-frame wind force and moment [X (N), Y (N), N (N m)] from the relative wind."""
     psi, u, v = state[2], state[3], state[4]
@@ -298,13 +298,13 @@ class Disturbance:
         return self._hs.value(t_s) if self._waves_on else 0.0
 
     # --- what the vessel model consumes ------------------------------------------------------------
-    def current_body(self, t_s: float, state: Sequence[float]) -> tuple[float, float]:
+    def current_body(self, t_s: float, state: Vector) -> tuple[float, float]:
         vn, ve = self.current_ned(t_s)
         psi = state[2]
         c, s = math.cos(psi), math.sin(psi)
         return c * vn + s * ve, -s * vn + c * ve
 
-    def wave_force_body(self, t_s: float, state: Sequence[float]) -> tuple[float, float, float]:
+    def wave_force_body(self, t_s: float, state: Vector) -> tuple[float, float, float]:
         if not self._waves_on:
             return 0.0, 0.0, 0.0
         cfg = self.config.waves
@@ -333,7 +333,7 @@ class Disturbance:
         n -= sg * 0.1 * cfg.length_m * float(fy @ np.sin(phase))
         return x, y, n
 
-    def tau_d(self, t_s: float, state: Sequence[float]) -> tuple[float, float, float]:
+    def tau_d(self, t_s: float, state: Vector) -> tuple[float, float, float]:
         """Body-frame wind + wave force/moment [X (N), Y (N), N (N m)] at time t and state x."""
         x = y = n = 0.0
         if self._wind_on:
@@ -345,7 +345,7 @@ class Disturbance:
             x, y, n = x + fx, y + fy, n + fn
         return x, y, n
 
-    def equivalent_force_body(self, t_s: float, state: Sequence[float], params: Any) -> np.ndarray:
+    def equivalent_force_body(self, t_s: float, state: Vector, params: Any) -> np.ndarray:
         """The whole disturbance as a body force, current included: what a perfect observer sees.
 
         The current's share is the damping difference D(nu) nu - D(nu_r) nu_r of the given model.

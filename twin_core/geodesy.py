@@ -79,4 +79,5 @@ def latlon_list(points_ne: Any, origin: Origin) -> list[list[float]]:
     if p.size == 0:
         return []
     lat, lon = ned_to_geodetic(p[:, 0], p[:, 1], origin)
-    return np.stack([lat, lon], axis=1).tolist()
+    out: list[list[float]] = np.stack([lat, lon], axis=1).tolist()
+    return out

@@ -18,12 +18,12 @@ Either switches to the next leg. The goal is the last waypoint reached.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from twin_core.arrays import Vector
 from twin_core.vessel import wrap_angle
 
 
@@ -116,7 +116,7 @@ class GuidanceOutput:
     finished: bool = False
 
 
-def cross_track(point: Sequence[float], a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
+def cross_track(point: Vector, a: Vector, b: Vector) -> tuple[float, float]:
     """(along-track s, signed cross-track epsilon) of a point relative to the leg a -> b."""
     alpha = math.atan2(b[1] - a[1], b[0] - a[0])
     dx, dy = point[0] - a[0], point[1] - a[1]
@@ -141,13 +141,13 @@ class LOSGuidance:
         self.waypoints_passed = 0
         self.crab_angle_rad = 0.0
 
-    def _leg_geometry(self, i: int, point: Sequence[float]) -> tuple[float, float, float, float]:
+    def _leg_geometry(self, i: int, point: Vector) -> tuple[float, float, float, float]:
         a, b = self.route.waypoints[i], self.route.waypoints[i + 1]
         s, e = cross_track(point, a, b)
         length = math.hypot(b[0] - a[0], b[1] - a[1])
         return s, e, length, math.atan2(b[1] - a[1], b[0] - a[0])
 
-    def update(self, state: Sequence[float], dt_s: float = 1.0) -> GuidanceOutput:
+    def update(self, state: Vector, dt_s: float = 1.0) -> GuidanceOutput:
         """References for the current state (``dt_s`` since the last update); advances the leg on events."""
         point = (float(state[0]), float(state[1]))
         events: list[WaypointEvent] = []
@@ -189,7 +189,7 @@ class LOSGuidance:
         )
 
 
-def nearest_leg(route: Route, point: Sequence[float]) -> int:
+def nearest_leg(route: Route, point: Vector) -> int:
     """The leg whose segment is closest to ``point`` (where guidance resumes mid-route)."""
     best, best_d = 0, math.inf
     for i in range(route.n_legs):

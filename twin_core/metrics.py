@@ -9,11 +9,12 @@ cross-track errors in metres.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
+from twin_core.arrays import Vector
 from twin_core.vessel import wrap_angle
 
 
@@ -35,15 +36,15 @@ def _series_stats(prefix: str, values: np.ndarray) -> dict[str, float]:
 
 def episode_metrics(
     *,
-    cte_m: Sequence[float],
-    heading_err_rad: Sequence[float],
-    surge_err_mps: Sequence[float],
+    cte_m: Vector,
+    heading_err_rad: Vector,
+    surge_err_mps: Vector,
     dt_s: float,
     goal_reached: bool,
     waypoints_reached: int,
     waypoints_passed: int,
     infeasible_solves: int,
-    solve_ms: Sequence[float],
+    solve_ms: Vector,
     min_target_distance_m: float,
     min_static_distance_m: float,
     collisions: int,
@@ -116,8 +117,8 @@ def aggregate(episodes: Iterable[dict[str, Any]]) -> dict[str, Any]:
         out[key] = float(np.mean(vals)) if vals.size else math.nan
     # the largest value over all episodes, not the mean of maxima, is what Tables 1-4 call max
     for key, unit in (("cte", "m"), ("heading_err", "deg"), ("surge_err", "mps")):
-        vals = [e[f"{key}_max_{unit}"] for e in eps if math.isfinite(e.get(f"{key}_max_{unit}", math.nan))]
-        out[f"{key}_max_over_episodes_{unit}"] = float(max(vals)) if vals else math.nan
+        maxima = [e[f"{key}_max_{unit}"] for e in eps if math.isfinite(e.get(f"{key}_max_{unit}", math.nan))]
+        out[f"{key}_max_over_episodes_{unit}"] = float(max(maxima)) if maxima else math.nan
     out["goals_reached_pct"] = 100.0 * sum(bool(e["goal_reached"]) for e in eps) / len(eps)
     out["infeasible_solves_total"] = int(sum(e["infeasible_solves"] for e in eps))
     out["collisions_total"] = int(sum(e["collisions"] for e in eps))
@@ -133,7 +134,7 @@ def aggregate(episodes: Iterable[dict[str, Any]]) -> dict[str, Any]:
 def give_way_compliance(
     own_states: np.ndarray,
     target_positions_ne: np.ndarray,
-    target_velocity_ne: Sequence[float],
+    target_velocity_ne: Vector,
     route_course_rad: float,
     collision_distance_m: float = 10.0,
     min_course_change_deg: float = 5.0,

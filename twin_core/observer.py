@@ -16,11 +16,11 @@ nu and the input that was held over the interval.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from twin_core.arrays import Vector
 from twin_core.vessel import VesselParams, body_force_terms, mass_matrix
 
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -49,7 +49,7 @@ class DisturbanceObserver:
         self._m = mass_matrix(params)
         self.reset()
 
-    def reset(self, nu: Sequence[float] | None = None, estimate: Sequence[float] | None = None) -> None:
+    def reset(self, nu: Vector | None = None, estimate: Vector | None = None) -> None:
         nu0 = np.zeros(3) if nu is None else np.asarray(nu, dtype=float)
         d0 = np.zeros(3) if estimate is None else np.asarray(estimate, dtype=float)
         self._nu = nu0
@@ -60,7 +60,7 @@ class DisturbanceObserver:
     def estimate(self) -> np.ndarray:
         """d_hat = zeta + K M nu (body frame, [N, N, N m])."""
         d = self._zeta + self._k * (self._m @ self._nu)
-        return np.clip(d, -self._limit, self._limit)
+        return np.asarray(np.clip(d, -self._limit, self._limit))
 
     def set_model(self, params: VesselParams) -> None:
         """Switch to a new model estimate, keeping d_hat continuous."""
@@ -137,9 +137,9 @@ class DisturbanceObserver:
             return out
         self._zeta = np.array(z)
         self._nu = nu[-1].copy()
-        return np.clip(d, -self._limit, self._limit)
+        return np.asarray(np.clip(d, -self._limit, self._limit))
 
-    def update(self, nu: Sequence[float], tau: Sequence[float], dt_s: float) -> np.ndarray:
+    def update(self, nu: Vector, tau: Vector, dt_s: float) -> np.ndarray:
         """Advance to a new measurement ``nu`` taken ``dt_s`` after the last, with ``tau`` held since."""
         nu_new = np.asarray(nu, dtype=float)
         if not self._initialised:

@@ -29,12 +29,18 @@ DESIRED = "goldenrod"
 class EpisodeTrace(Protocol):
     """What the episode panels draw (the attributes of :class:`~twin_core.simulation.Episode`)."""
 
-    scenario: Scenario
-    t_s: np.ndarray  # (T,) [s], time of each control step
-    states: np.ndarray  # (T+1, 6): x north [m], y east [m], psi [rad], u [m/s], v [m/s], r [rad/s]
-    u_des_mps: np.ndarray  # (T,) [m/s]
-    cte_m: np.ndarray  # (T,) [m], signed
-    target_positions: np.ndarray  # (T+1, n_targets, 2) north, east [m]
+    @property
+    def scenario(self) -> Scenario: ...
+    @property
+    def t_s(self) -> np.ndarray: ...  # (T,) [s], time of each control step
+    @property
+    def states(self) -> np.ndarray: ...  # (T+1, 6): x north [m], y east [m], psi [rad], u [m/s], v [m/s], r [rad/s]
+    @property
+    def u_des_mps(self) -> np.ndarray: ...  # (T,) [m/s]
+    @property
+    def cte_m(self) -> np.ndarray: ...  # (T,) [m], signed
+    @property
+    def target_positions(self) -> np.ndarray: ...  # (T+1, n_targets, 2) north, east [m]
 
     def headings_unwrapped_rad(self) -> tuple[np.ndarray, np.ndarray]: ...
 

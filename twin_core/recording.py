@@ -9,22 +9,25 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from twin_core.arrays import Vector
 from twin_core.colav import CircleObstacle, PolygonObstacle
+from twin_core.scenarios import Scenario
 from twin_core.simulation import Episode
 
 TIMELINE = "time"
 
 
-def ned_to_view(points_ne: np.ndarray | Sequence[Sequence[float]]) -> np.ndarray:
+def ned_to_view(points_ne: np.ndarray | Sequence[Vector]) -> np.ndarray:
     """NED (north, east) points to Rerun 2D view coordinates (east right, north up)."""
     p = np.asarray(points_ne, dtype=float).reshape(-1, 2)
     return np.stack([p[:, 1], -p[:, 0]], axis=1)
 
 
-def default_blueprint(map_origin: str = "map", series_origin: str = "series"):
+def default_blueprint(map_origin: str = "map", series_origin: str = "series") -> Any:
     """Map on the left, the time series stacked on the right."""
     import rerun.blueprint as rrb
 
@@ -44,7 +47,7 @@ def default_blueprint(map_origin: str = "map", series_origin: str = "series"):
     )
 
 
-def log_static_scene(rec, scenario, map_origin: str = "map") -> None:
+def log_static_scene(rec: Any, scenario: Scenario, map_origin: str = "map") -> None:
     """Route, waypoints and static obstacles, logged once as static data."""
     import rerun as rr
 

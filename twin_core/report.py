@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import yaml
 
+from twin_core.arrays import Vector
 from twin_core.scenarios import Scenario
 
 if TYPE_CHECKING:
@@ -328,9 +329,7 @@ def read_trajectory(csv_path: str | Path, scenario_path: str | Path) -> Trajecto
 # ---------------------------------------------------------------------------------------------
 
 
-def rolling_mean_std(
-    values: Sequence[float] | np.ndarray, window: int = ROLLING_WINDOW
-) -> tuple[np.ndarray, np.ndarray]:
+def rolling_mean_std(values: Vector | np.ndarray, window: int = ROLLING_WINDOW) -> tuple[np.ndarray, np.ndarray]:
     """Trailing rolling mean and (population) standard deviation over the last ``window`` values,
     the first ones over the values so far; NaNs are left out of their windows."""
     if window < 1:

@@ -141,7 +141,7 @@ def random_scenario(
     start = (float(offset[0]), float(offset[1]), wrap_angle(psi0), float(speeds[0]), 0.0, 0.0)
     dist_cfg = _disturbance_config(disturbances)
     targets = [_crossing_target(rng, route, cfg) for _ in range(cfg.n_targets)]
-    statics = [_roadside_obstacle(rng, route) for _ in range(cfg.n_statics)]
+    statics: list[CircleObstacle | PolygonObstacle] = [_roadside_obstacle(rng, route) for _ in range(cfg.n_statics)]
     return Scenario(
         name="random",
         seed=int(seed),

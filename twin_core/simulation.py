@@ -206,37 +206,17 @@ class ClosedLoop:
         return self.observer.estimate if self.config.use_observer else np.zeros(3)
 
     def step(self) -> StepInfo:
+        """One control step: solve, apply the input to the true vessel for ``dt_s``, update the
+        observer and guidance, record, and check how the episode ends (RuntimeError once over)."""
         if self.done:
             raise RuntimeError("episode is over; call reset()")
         cfg = self.config
         x = self.state
         g = self.guidance_out
         d_hat = self._d_hat()
-        self.nmpc.set_disturbance(d_hat)
-        if cfg.nmpc.max_obstacles:
-            slots = self.field.slots(x, cfg.nmpc.max_obstacles)
-            scale = apf_weight_scale(self.nmpc.weights) if cfg.apf_follows_heading_weight else 1.0
-            if scale != 1.0:
-                slots = [dataclasses.replace(slot, weight=slot.weight * scale) for slot in slots]
-            self.nmpc.set_obstacles(slots)
-        sol = self.nmpc.solve(x, g.psi_des_rad, g.u_des_mps)
-        if not sol.success:
-            self.infeasible += 1
+        sol = self._solve(x, g, d_hat)
         tau = sol.tau
-        rec = self._rec
-        rec["t"].append(self.t_s)
-        rec["tau"].append(tau.copy())
-        rec["psi_des"].append(g.psi_des_rad)
-        rec["u_des"].append(g.u_des_mps)
-        rec["cte"].append(g.cte_m)
-        rec["d_hat"].append(d_hat.copy())
-        rec["d_true"].append(self.disturbance.equivalent_force_body(self.t_s, x, self.true_params))
-        rec["ok"].append(sol.success)
-        rec["ms"].append(sol.solve_time_ms)
-        rec["it"].append(sol.iterations)
-        if cfg.record_predictions:
-            rec["pred"].append(sol.states.copy())
-
+        self._record_control(g, d_hat, sol, x)
         dist = self.disturbance
         x_next = vessel_step(
             self.true_params,
@@ -255,30 +235,11 @@ class ClosedLoop:
         if cfg.use_observer:
             self.observer.update(x_next[3:], tau, cfg.dt_s)
         self.guidance_out = self.guidance.update(x_next, cfg.dt_s)
-        rec["state"].append(x_next.copy())
-        rec["targets"].append(self._target_positions())
-
-        d_target = self.field.min_target_distance_m(x_next[:2])
-        d_static = self.field.min_static_distance_m(x_next[:2])
-        self.min_target_distance_m = min(self.min_target_distance_m, d_target)
-        self.min_static_distance_m = min(self.min_static_distance_m, d_static)
-        collision = d_target < cfg.apf.collision_distance_m
-        grounding = d_static < 0.0
-        self.collisions += int(collision)
-        self.groundings += int(grounding)
-        termination = None
-        if not np.all(np.isfinite(x_next)):
-            termination = "diverged"
-        elif collision:
-            termination = "collision"
-        elif grounding:
-            termination = "grounding"
-        elif self.guidance_out.finished:
-            termination = "goal" if self.guidance_out.goal_reached else "goal_passed"
-        elif self.t_s >= self.scenario.t_max_s - 1e-9:
-            termination = "t_max"
-        self.done = termination is not None
-        self.termination = termination
+        self._rec["state"].append(x_next.copy())
+        self._rec["targets"].append(self._target_positions())
+        collision, grounding = self._contacts(x_next)
+        self.termination = self._termination(x_next, collision, grounding)
+        self.done = self.termination is not None
         return StepInfo(
             self.t_s,
             x_next,
@@ -289,8 +250,64 @@ class ClosedLoop:
             collision,
             grounding,
             self.done,
-            termination,
+            self.termination,
         )
+
+    def _solve(self, x: np.ndarray, g: GuidanceOutput, d_hat: np.ndarray) -> NMPCSolution:
+        """The NMPC's solve from ``x`` with the observer's estimate and the obstacles' fields."""
+        cfg = self.config
+        self.nmpc.set_disturbance(d_hat)
+        if cfg.nmpc.max_obstacles:
+            slots = self.field.slots(x, cfg.nmpc.max_obstacles)
+            scale = apf_weight_scale(self.nmpc.weights) if cfg.apf_follows_heading_weight else 1.0
+            if scale != 1.0:
+                slots = [dataclasses.replace(slot, weight=slot.weight * scale) for slot in slots]
+            self.nmpc.set_obstacles(slots)
+        sol = self.nmpc.solve(x, g.psi_des_rad, g.u_des_mps)
+        if not sol.success:
+            self.infeasible += 1
+        return sol
+
+    def _record_control(self, g: GuidanceOutput, d_hat: np.ndarray, sol: NMPCSolution, x: np.ndarray) -> None:
+        rec = self._rec
+        rec["t"].append(self.t_s)
+        rec["tau"].append(sol.tau.copy())
+        rec["psi_des"].append(g.psi_des_rad)
+        rec["u_des"].append(g.u_des_mps)
+        rec["cte"].append(g.cte_m)
+        rec["d_hat"].append(d_hat.copy())
+        rec["d_true"].append(self.disturbance.equivalent_force_body(self.t_s, x, self.true_params))
+        rec["ok"].append(sol.success)
+        rec["ms"].append(sol.solve_time_ms)
+        rec["it"].append(sol.iterations)
+        if self.config.record_predictions:
+            rec["pred"].append(sol.states.copy())
+
+    def _contacts(self, x_next: np.ndarray) -> tuple[bool, bool]:
+        """(collision, grounding) at ``x_next``, counted; the closest distances so far kept."""
+        d_target = self.field.min_target_distance_m(x_next[:2])
+        d_static = self.field.min_static_distance_m(x_next[:2])
+        self.min_target_distance_m = min(self.min_target_distance_m, d_target)
+        self.min_static_distance_m = min(self.min_static_distance_m, d_static)
+        collision = d_target < self.config.apf.collision_distance_m
+        grounding = d_static < 0.0
+        self.collisions += int(collision)
+        self.groundings += int(grounding)
+        return collision, grounding
+
+    def _termination(self, x_next: np.ndarray, collision: bool, grounding: bool) -> str | None:
+        """How the episode ends at ``x_next`` (None: it goes on)."""
+        if not np.all(np.isfinite(x_next)):
+            return "diverged"
+        if collision:
+            return "collision"
+        if grounding:
+            return "grounding"
+        if self.guidance_out.finished:
+            return "goal" if self.guidance_out.goal_reached else "goal_passed"
+        if self.t_s >= self.scenario.t_max_s - 1e-9:
+            return "t_max"
+        return None
 
     def run(self) -> Episode:
         while not self.done:

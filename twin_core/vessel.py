@@ -13,11 +13,14 @@ code is evaluated with floats and :mod:`math` (simulation) and with CasADi symbo
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
+import numpy.typing as npt
+
+from twin_core.arrays import AnyVector, Vector
 
 #: Flat parameter order and names, as used by the API, files and logs (DESIGN.md).
 PARAM_NAMES: tuple[str, ...] = (
@@ -41,8 +44,12 @@ STATE_NAMES: tuple[str, ...] = ("x", "y", "psi", "u", "v", "r")
 INPUT_NAMES: tuple[str, ...] = ("tau_u", "tau_r")
 
 
-def wrap_angle(angle_rad: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
+@overload
+def wrap_angle(angle_rad: float) -> float: ...
+@overload
+def wrap_angle(angle_rad: npt.NDArray[Any]) -> npt.NDArray[Any]: ...
+def wrap_angle(angle_rad: float | npt.NDArray[Any]) -> float | npt.NDArray[Any]:
+    """Wrap an angle (rad, or an array of them) to [-pi, pi)."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
@@ -80,8 +87,8 @@ class VesselLimits:
         """Magnitudes used to normalise inputs (largest admissible |tau| per channel)."""
         return np.array([max(self.tau_u_max_n, -self.tau_u_min_n), self.tau_r_max_nm])
 
-    def saturate(self, tau: Sequence[float]) -> np.ndarray:
-        return np.clip(np.asarray(tau, dtype=float), self.tau_lower, self.tau_upper)
+    def saturate(self, tau: Vector) -> np.ndarray:
+        return np.asarray(np.clip(np.asarray(tau, dtype=float), self.tau_lower, self.tau_upper))
 
 
 @dataclass(frozen=True)
@@ -145,7 +152,7 @@ class VesselParams:
         )
 
     @classmethod
-    def from_vector(cls, vector: Sequence[float], limits: VesselLimits | None = None) -> VesselParams:
+    def from_vector(cls, vector: Vector, limits: VesselLimits | None = None) -> VesselParams:
         values = [float(v) for v in vector]
         if len(values) != N_PARAMS:
             raise ValueError(
@@ -157,9 +164,9 @@ class VesselParams:
             m23=values[2],
             m32=values[3],
             m33=values[4],
-            d_l=tuple(values[5:8]),
-            d_q=tuple(values[8:11]),
-            d_c=tuple(values[11:14]),
+            d_l=(values[5], values[6], values[7]),
+            d_q=(values[8], values[9], values[10]),
+            d_c=(values[11], values[12], values[13]),
             limits=limits or VesselLimits(),
         )
 
@@ -206,12 +213,12 @@ def group_params(flat: dict[str, float]) -> dict[str, Any]:
 
 
 def body_force_terms(
-    nu: Sequence[Any],
+    nu: AnyVector,
     tau_u: Any,
     tau_r: Any,
-    d: Sequence[Any],
-    p: Sequence[Any],
-    nu_current: Sequence[Any] = (0.0, 0.0),
+    d: AnyVector,
+    p: AnyVector,
+    nu_current: AnyVector = (0.0, 0.0),
 ) -> tuple[Any, Any, Any]:
     """``tau + d - C(nu) nu - D(nu_r) nu_r`` (= M nu_dot) on scalars; ``p`` in :data:`PARAM_NAMES` order.
 
@@ -236,14 +243,14 @@ def body_force_terms(
 
 
 def state_derivative_terms(
-    state: Sequence[Any],
+    state: AnyVector,
     tau_u: Any,
     tau_r: Any,
-    d: Sequence[Any],
-    p: Sequence[Any],
+    d: AnyVector,
+    p: AnyVector,
     sin: Callable[[Any], Any],
     cos: Callable[[Any], Any],
-    nu_current: Sequence[Any] = (0.0, 0.0),
+    nu_current: AnyVector = (0.0, 0.0),
 ) -> tuple[Any, Any, Any, Any, Any, Any]:
     """x_dot of eq. (5) on scalars: kinematics eq. (1)-(2) with the over-ground velocity nu, and
     ``nu_dot = M^-1 (tau + d - C(nu) nu - D(nu_r) nu_r)`` (:func:`body_force_terms`)."""
@@ -263,11 +270,11 @@ def state_derivative_terms(
 
 
 def state_derivative(
-    params: VesselParams | Sequence[float],
-    x: Sequence[float],
-    tau: Sequence[float],
-    d: Sequence[float] | None = None,
-    nu_current: Sequence[float] = (0.0, 0.0),
+    params: VesselParams | Vector,
+    x: Vector,
+    tau: Vector,
+    d: Vector | None = None,
+    nu_current: Vector = (0.0, 0.0),
 ) -> np.ndarray:
     """x_dot (numpy) for a state, an input [tau_u, tau_r] (not saturated here) and a disturbance."""
     p = params.to_vector() if isinstance(params, VesselParams) else params
@@ -316,14 +323,14 @@ def casadi_rk4(x: Any, tau: Any, d: Any, p: Any, dt_s: float, substeps: int = 1)
 
 def step(
     params: VesselParams,
-    x: Sequence[float],
-    tau: Sequence[float],
+    x: Vector,
+    tau: Vector,
     dt: float,
-    d: Sequence[float] | Callable[[float, Sequence[float]], Sequence[float]] | None = None,
+    d: Vector | Callable[[float, Vector], Vector] | None = None,
     *,
     substeps: int = 1,
     t0: float = 0.0,
-    nu_current: Sequence[float] | Callable[[float, Sequence[float]], Sequence[float]] = (0.0, 0.0),
+    nu_current: Vector | Callable[[float, Vector], Vector] = (0.0, 0.0),
 ) -> np.ndarray:
     """Advance the state by ``dt`` seconds with RK4 (``substeps`` equal sub-steps).
 
@@ -344,7 +351,7 @@ def step(
     d_fn = d if callable(d) else None
     d_const = (0.0, 0.0, 0.0) if d is None or callable(d) else [float(v) for v in d]
     c_fn = nu_current if callable(nu_current) else None
-    c_const = None if callable(nu_current) else [float(v) for v in nu_current]
+    c_const = (0.0, 0.0) if callable(nu_current) else [float(v) for v in nu_current]
     h = dt / substeps
 
     def f(t: float, s: list[float]) -> tuple[float, ...]:
@@ -406,7 +413,7 @@ def step_many(
     return out
 
 
-def coriolis_matrix(params: VesselParams, nu: Sequence[float]) -> np.ndarray:
+def coriolis_matrix(params: VesselParams, nu: Vector) -> np.ndarray:
     """C(nu) of eq. (24)."""
     u, v, r = (float(s) for s in nu)
     c13 = -(params.m22 * v + params.m23 * r)
@@ -414,7 +421,7 @@ def coriolis_matrix(params: VesselParams, nu: Sequence[float]) -> np.ndarray:
     return np.array([[0.0, 0.0, c13], [0.0, 0.0, c23], [-c13, -c23, 0.0]])
 
 
-def damping_matrix(params: VesselParams, nu: Sequence[float]) -> np.ndarray:
+def damping_matrix(params: VesselParams, nu: Vector) -> np.ndarray:
     """D(nu) of eq. (20)-(23) (diagonal)."""
     nu_a = np.asarray(nu, dtype=float)
     return np.diag(np.asarray(params.d_l) + np.asarray(params.d_q) * np.abs(nu_a) + np.asarray(params.d_c) * nu_a**2)

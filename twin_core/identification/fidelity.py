@@ -12,6 +12,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from twin_core.arrays import Vector
+from twin_core.disturbances import Disturbance
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import VesselParams, damping_matrix, wrap_angle
 from twin_core.vessel import step as vessel_step
@@ -28,7 +30,7 @@ def smooth_states(window: TelemetryWindow, window_s: float = 1.0) -> np.ndarray:
     from scipy.signal import savgol_filter
 
     states[:, 2] = np.unwrap(states[:, 2])
-    out = savgol_filter(states, n, 2, axis=0)
+    out = np.asarray(savgol_filter(states, n, 2, axis=0))
     out[:, 2] = wrap_angle(out[:, 2])
     return out
 
@@ -90,21 +92,21 @@ def open_loop_errors(
         i = s0 + k
         active = i < e0
         j = np.minimum(i, t.size - 2)
-        nxt = vessel_step_many(
+        stepped = vessel_step_many(
             params, x, window.inputs[j], np.where(active, dt_all[j], 1.0), d=d, substeps=substeps_per_sample
         )
-        x = np.where(active[:, None], nxt, x)
+        x = np.where(active[:, None], stepped, x)
     err = np.hypot(x[:, 0] - window.states[e0, 0], x[:, 1] - window.states[e0, 1])
     return list(err.reshape(sets, len(starts)))
 
 
 def replay(
     true_params: VesselParams,
-    x0: Sequence[float],
+    x0: Vector,
     inputs_1hz: np.ndarray,
     dt_s: float = 1.0,
     rate_hz: float = 10.0,
-    disturbance=None,
+    disturbance: Disturbance | None = None,
 ) -> TelemetryWindow:
     """Telemetry at ``rate_hz`` of the true vessel under inputs held for ``dt_s`` each (what a gateway
     streams); with the same inputs and start it retraces the closed-loop episode."""
@@ -141,4 +143,5 @@ def damping_force_error(estimate: VesselParams, truth: VesselParams, nu: np.ndar
     nu = np.asarray(nu, float).reshape(-1, 3)
     f_est = np.array([damping_matrix(estimate, n) @ n for n in nu])
     f_true = np.array([damping_matrix(truth, n) @ n for n in nu])
-    return np.sqrt(np.mean((f_est - f_true) ** 2, axis=0)) / np.maximum(np.sqrt(np.mean(f_true**2, axis=0)), 1e-12)
+    rms_error = np.sqrt(np.mean((f_est - f_true) ** 2, axis=0))
+    return np.asarray(rms_error / np.maximum(np.sqrt(np.mean(f_true**2, axis=0)), 1e-12))

@@ -45,6 +45,74 @@ def _regressors(nu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return zu, zv, zr
 
 
+@dataclass(frozen=True)
+class _Segments:
+    """Output-error replays: the smoothed state at each start (S, 6), the step lengths (S, h),
+    the inputs held over them (S, h, 2), the measured states after each step (S, h, 6), and the
+    measurement noise scale per state (6)."""
+
+    x0: np.ndarray
+    dts: np.ndarray
+    taus: np.ndarray
+    target: np.ndarray
+    sigma: np.ndarray
+
+    @property
+    def h(self) -> int:
+        """Steps per replay."""
+        return int(self.dts.shape[1])
+
+
+def _body_rates(s: np.ndarray, tau: np.ndarray, p: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """d/dt of the states ``s`` (S, 6) under eq. (1)-(4) with the parameters ``p`` (14), the
+    inputs ``tau`` (S, 2) and a constant body-frame force ``b`` (3)."""
+    m11, m22, m23, m32, m33 = p[0], p[1], p[2], p[3], p[4]
+    det = m22 * m33 - m23 * m32
+    psi, u, v, r = s[:, 2], s[:, 3], s[:, 4], s[:, 5]
+    c13 = -(m22 * v + m23 * r)
+    fu = tau[:, 0] + b[0] - c13 * r - (p[5] + p[8] * np.abs(u) + p[11] * u * u) * u
+    fv = b[1] - m11 * u * r - (p[6] + p[9] * np.abs(v) + p[12] * v * v) * v
+    fr = tau[:, 1] + b[2] - (-c13 * u - m11 * u * v) - (p[7] + p[10] * np.abs(r) + p[13] * r * r) * r
+    c, sn = np.cos(psi), np.sin(psi)
+    return np.stack(
+        [u * c - v * sn, u * sn + v * c, r, fu / m11, (m33 * fv - m23 * fr) / det, (m22 * fr - m32 * fv) / det], axis=1
+    )
+
+
+def _simulate_segments(theta: np.ndarray, seg: _Segments) -> np.ndarray:
+    """Every replay at once by RK4 with ``theta`` (14 parameters, 3 biases): the states after
+    each step (S, h, 6)."""
+    p, b = theta[:N_PARAMS], theta[N_PARAMS:]
+    x = seg.x0.copy()
+    out = np.empty((len(x), seg.h, 6))
+    for k in range(seg.h):
+        dt = seg.dts[:, k : k + 1]
+        tau = seg.taus[:, k]
+        k1 = _body_rates(x, tau, p, b)
+        k2 = _body_rates(x + 0.5 * dt * k1, tau, p, b)
+        k3 = _body_rates(x + 0.5 * dt * k2, tau, p, b)
+        k4 = _body_rates(x + dt * k3, tau, p, b)
+        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out[:, k] = x
+    return out
+
+
+def _posterior_covariance(
+    jac: np.ndarray, fun: np.ndarray, free: np.ndarray, std0: np.ndarray, samples_per_segment: int
+) -> np.ndarray:
+    """The covariance of the output-error fit (the prior's units): of the ``free`` parameters from
+    the Jacobian at the optimum (its last rows are the prior's), the others 0. Residuals of
+    neighbouring samples in a segment are correlated: the variance is scaled by the samples per
+    segment for an honest (not over-confident) covariance."""
+    n_free = int(free.sum())
+    n_res = jac.shape[0] - n_free
+    s2 = max(float(np.sum(fun[:n_res] ** 2) / max(n_res - n_free, 1)), 1e-12) * samples_per_segment
+    jd = jac[:n_res] / np.sqrt(s2)
+    cov_z = np.zeros((len(std0), len(std0)))
+    cov_z[np.ix_(free, free)] = np.linalg.inv(jd.T @ jd + np.eye(n_free))
+    return cov_z * np.outer(std0, std0)
+
+
 #: prior standard deviation of the parameters whose stale value is 0 (kg m, or damping units)
 ZERO_PRIOR_STD = np.array([0, 0, 200.0, 200.0, 0, 0, 0, 0, 0, 0, 500.0, 50.0, 500.0, 0])
 
@@ -83,7 +151,7 @@ class LeastSquaresEstimator:
 
     def _prior_std(self) -> np.ndarray:
         p = self.prior.to_vector()
-        return np.where(p == 0.0, np.maximum(ZERO_PRIOR_STD, 1e-6), np.abs(p) * self.prior_rel_std)
+        return np.asarray(np.where(p == 0.0, np.maximum(ZERO_PRIOR_STD, 1e-6), np.abs(p) * self.prior_rel_std))
 
     def design(self, window: TelemetryWindow) -> tuple[np.ndarray, np.ndarray]:
         """Rows (3 per interval: surge, sway, yaw) of A theta = y, with theta = [14 params, 3 biases]."""
@@ -212,14 +280,8 @@ class LeastSquaresEstimator:
         std0 = np.concatenate([self._prior_std(), np.full(3, 2000.0 if self.estimate_bias else 1e-6)])
         return theta0, std0
 
-    def _output_error(
-        self, window: TelemetryWindow, theta_start: np.ndarray, free: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Output-error fit from ``theta_start``; only the parameters where ``free`` (14 bools) is
-        set move (the biases always do). Covariance: of the free ones from the fit, the others 0."""
-        from scipy.optimize import least_squares
-
-        theta0, std0 = self._prior()
+    def _segments(self, window: TelemetryWindow) -> _Segments:
+        """The output-error replays of ``window`` (``refine_horizon_s`` each, one per stride)."""
         t = window.t_s
         rate = window.rate_hz
         meas = window.states
@@ -228,78 +290,52 @@ class LeastSquaresEstimator:
         stride = max(int(round(self.refine_stride_s * rate)), 1)
         starts = self._segment_starts(window, stride, h)
         idx = starts[:, None] + np.arange(h + 1)[None, :]  # (S, h+1)
-        dts = np.diff(t)[idx[:, :-1]]  # (S, h)
-        taus = window.inputs[idx[:, :-1]]  # (S, h, 2)
-        target = meas[idx[:, 1:]]  # (S, h, 6)
         # noise scale per state: the spread of the measurement about its smoothed version; the
         # position and heading residuals carry the integrated velocity errors a twin cares about
         spread = meas - smooth
         spread[:, 2] = wrap_angle(spread[:, 2])
         sigma = np.maximum(np.std(spread, axis=0), np.array([0.05, 0.05, 1e-4, 1e-3, 1e-3, 1e-4]))
+        return _Segments(
+            x0=smooth[starts],
+            dts=np.diff(t)[idx[:, :-1]],
+            taus=window.inputs[idx[:, :-1]],
+            target=meas[idx[:, 1:]],
+            sigma=sigma,
+        )
 
-        def simulate(theta: np.ndarray) -> np.ndarray:
-            p = theta[:N_PARAMS]
-            b = theta[N_PARAMS:]
-            m11, m22, m23, m32, m33 = p[0], p[1], p[2], p[3], p[4]
-            det = m22 * m33 - m23 * m32
-            x = smooth[starts].copy()
-            out = np.empty((len(starts), h, 6))
+    def _output_error(
+        self, window: TelemetryWindow, theta_start: np.ndarray, free: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Output-error fit from ``theta_start``; only the parameters where ``free`` (14 bools) is
+        set move (the biases always do). Covariance: of the free ones from the fit, the others 0."""
+        from scipy.optimize import least_squares
 
-            def f(s: np.ndarray, tau: np.ndarray) -> np.ndarray:
-                psi, u, v, r = s[:, 2], s[:, 3], s[:, 4], s[:, 5]
-                c13 = -(m22 * v + m23 * r)
-                fu = tau[:, 0] + b[0] - c13 * r - (p[5] + p[8] * np.abs(u) + p[11] * u * u) * u
-                fv = b[1] - m11 * u * r - (p[6] + p[9] * np.abs(v) + p[12] * v * v) * v
-                fr = tau[:, 1] + b[2] - (-c13 * u - m11 * u * v) - (p[7] + p[10] * np.abs(r) + p[13] * r * r) * r
-                c, sn = np.cos(psi), np.sin(psi)
-                return np.stack(
-                    [
-                        u * c - v * sn,
-                        u * sn + v * c,
-                        r,
-                        fu / m11,
-                        (m33 * fv - m23 * fr) / det,
-                        (m22 * fr - m32 * fv) / det,
-                    ],
-                    axis=1,
-                )
-
-            for k in range(h):
-                dt = dts[:, k : k + 1]
-                tau = taus[:, k]
-                k1 = f(x, tau)
-                k2 = f(x + 0.5 * dt * k1, tau)
-                k3 = f(x + 0.5 * dt * k2, tau)
-                k4 = f(x + dt * k3, tau)
-                x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-                out[:, k] = x
-            return out
-
+        seg = self._segments(window)
+        theta0, std0 = self._prior()
         free_all = np.concatenate(
             [np.ones(N_PARAMS, bool) if free is None else np.asarray(free, bool), np.ones(len(theta0) - N_PARAMS, bool)]
         )
-        z_fixed = (theta_start - theta0) / std0
+        # in units of the prior's std: damping >= 0, the masses m11, m22, m33 >= a tenth of the prior's
+        lower = np.full_like(theta0, -np.inf)
+        lower[:N_PARAMS] = np.where(np.arange(N_PARAMS) >= 5, -theta0[:N_PARAMS] / std0[:N_PARAMS], -np.inf)
+        lower[[0, 1, 4]] = (0.1 * theta0[[0, 1, 4]] - theta0[[0, 1, 4]]) / std0[[0, 1, 4]]
+        z_fixed = np.maximum((theta_start - theta0) / std0, lower + 1e-9)
 
         def full(zf: np.ndarray) -> np.ndarray:
-            z = z_fixed.copy()
+            z: np.ndarray = z_fixed.copy()
             z[free_all] = zf
             return z
 
         def residuals(zf: np.ndarray) -> np.ndarray:
-            z = full(zf)
-            theta = theta0 + z * std0
+            theta = theta0 + full(zf) * std0
             with np.errstate(all="ignore"):
-                err = simulate(theta) - target
+                err = _simulate_segments(theta, seg) - seg.target
                 err[..., 2] = wrap_angle(err[..., 2])
-            r = (err / sigma).reshape(-1)
+            r = (err / seg.sigma).reshape(-1)
             # an absurd trial step (the vessel blows up in the simulation): a large, finite residual
             r = np.clip(np.nan_to_num(r, nan=1e3, posinf=1e3, neginf=-1e3), -1e3, 1e3)
             return np.concatenate([r, zf])
 
-        lower = np.full_like(z_fixed, -np.inf)
-        lower[:N_PARAMS] = np.where(np.arange(N_PARAMS) >= 5, -theta0[:N_PARAMS] / std0[:N_PARAMS], -np.inf)
-        lower[[0, 1, 4]] = (0.1 * theta0[[0, 1, 4]] - theta0[[0, 1, 4]]) / std0[[0, 1, 4]]
-        z_fixed = np.maximum(z_fixed, lower + 1e-9)
         lower = lower[free_all]
         sol = least_squares(
             residuals,
@@ -310,16 +346,7 @@ class LeastSquaresEstimator:
             method="trf",
         )
         theta = theta0 + full(sol.x) * std0
-        J = sol.jac
-        n_res = J.shape[0] - len(sol.x)
-        # residuals of neighbouring samples in a segment are correlated: scale by the samples per
-        # segment for an honest (not over-confident) covariance
-        s2 = max(float(np.sum(sol.fun[:n_res] ** 2) / max(n_res - len(sol.x), 1)), 1e-12) * h
-        Jd = J[:n_res] / np.sqrt(s2)
-        H = Jd.T @ Jd + np.eye(len(sol.x))
-        cov_z = np.zeros((len(theta0), len(theta0)))
-        cov_z[np.ix_(free_all, free_all)] = np.linalg.inv(H)
-        return theta, cov_z * np.outer(std0, std0)
+        return theta, _posterior_covariance(sol.jac, sol.fun, free_all, std0, seg.h)
 
     def _equation_error(
         self, window: TelemetryWindow, excited: np.ndarray | None = None

@@ -19,11 +19,11 @@ weight action to the paper's [0, 1] by ``(a + 1) / 2``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from twin_core.arrays import Vector
 from twin_core.nmpc import ERROR_ROWS, NMPCWeights
 from twin_core.vessel import N_PARAMS, PARAM_NAMES, VesselParams
 
@@ -56,7 +56,7 @@ class WeightBounds:
 
 
 def weights_from_action(
-    a01: Sequence[float], bounds: WeightBounds | None = None, template: NMPCWeights | None = None
+    a01: Vector, bounds: WeightBounds | None = None, template: NMPCWeights | None = None
 ) -> NMPCWeights:
     """Eq. (17)-(19): ``a01`` in [0, 1]^8 (clipped) -> NMPC weights; inactive rows from ``template``."""
     b = bounds or WeightBounds()
@@ -88,7 +88,7 @@ class ModelActionConfig:
         return np.where(p == 0.0, ZERO_NOMINAL, p)
 
 
-def model_from_action(a: Sequence[float], cfg: ModelActionConfig | None = None) -> VesselParams:
+def model_from_action(a: Vector, cfg: ModelActionConfig | None = None) -> VesselParams:
     """Eq. (26)-(27): ``a`` in [-1, 1]^14 (clipped, :data:`PARAM_NAMES` order) -> model parameters."""
     c = cfg or ModelActionConfig()
     act = np.clip(np.asarray(a, dtype=float).reshape(N_MODEL_ACTIONS), -1.0, 1.0)
@@ -106,7 +106,7 @@ def model_from_action(a: Sequence[float], cfg: ModelActionConfig | None = None) 
 def action_from_model(params: VesselParams, cfg: ModelActionConfig | None = None) -> np.ndarray:
     """Inverse of :func:`model_from_action` (unclipped): the action that gives ``params``."""
     c = cfg or ModelActionConfig()
-    return (params.to_vector() - c.original.to_vector()) / (c.alpha * c.nominal_vector())
+    return np.asarray((params.to_vector() - c.original.to_vector()) / (c.alpha * c.nominal_vector()))
 
 
 __all__ = [

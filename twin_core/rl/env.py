@@ -199,7 +199,7 @@ def draw_scenario(cfg: EnvConfig, scenario_seed: int) -> Scenario:
 class TwinEnv(gym.Env):
     """See the module docstring. Actions in [-1, 1]^n; observations in [-1, 1]^m."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}  # type: ignore[misc]  # gymnasium's convention
 
     def __init__(self, config: EnvConfig | None = None, nmpc: NMPC | None = None) -> None:
         super().__init__()
@@ -232,7 +232,9 @@ class TwinEnv(gym.Env):
             self.loop.set_controller_params(self.model_for(action))
 
     # --- gym API ----------------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         options = options or {}
         if "scenario" in options:  # a given scenario (e.g. a named one), as it is
@@ -267,9 +269,9 @@ class TwinEnv(gym.Env):
             obs = np.concatenate(parts)
         return obs.astype(np.float32)
 
-    def step(self, action):
-        loop = self.loop
-        if loop is None:
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        loop, scenario = self.loop, self.scenario
+        if loop is None or scenario is None:
             raise RuntimeError("call reset() first")
         cfg = self.config
         action = np.clip(np.asarray(action, dtype=float).reshape(self.action_space.shape), -1.0, 1.0)
@@ -290,7 +292,7 @@ class TwinEnv(gym.Env):
             if res is not None:
                 self._residuals.append(res)
                 residual_sq = float(np.mean(np.clip(res, -3.0, 3.0) ** 2))
-        terms = reward_for_step(info_step, self.scenario.t_max_s, cfg.reward, residual_sq)
+        terms = reward_for_step(info_step, scenario.t_max_s, cfg.reward, residual_sq)
         reward = float(terms["total"])
         self.total_reward += reward
         for k in self.reward_terms:
@@ -304,7 +306,7 @@ class TwinEnv(gym.Env):
         obs = (
             self._observation()
             if np.all(np.isfinite(info_step.state))
-            else np.zeros(self.observation_space.shape, np.float32)
+            else np.zeros(cfg.observation_size(), np.float32)
         )
         return obs, reward, terminated, truncated, info
 

@@ -80,7 +80,7 @@ def _fixed_episode(scenario: Scenario, controller: str, cfg: EnvConfig, nmpc: NM
     return loop.episode(total_reward=total)
 
 
-def _policy_episode(env: TwinEnv, policy, scenario: Scenario) -> tuple[Episode, np.ndarray]:
+def _policy_episode(env: TwinEnv, policy: Any, scenario: Scenario) -> tuple[Episode, np.ndarray]:
     """The episode and the eq. (11) part of the observation at every step (what the DRL estimator replays)."""
     obs, _ = env.reset(options={"scenario": scenario})
     observations = []
@@ -131,7 +131,7 @@ def evaluate(
     for i in range(spec.episodes):
         scenario = episode_scenario(spec, cfg, i)
         observations = None
-        if env:
+        if env is not None and policy is not None:
             ep, observations = _policy_episode(env, policy[0], scenario)
         else:
             ep = _fixed_episode(scenario, controller, cfg, nmpc)
@@ -211,9 +211,9 @@ def identify_episode(
 
 def _table5(estimates: np.ndarray, truths: np.ndarray, identified: np.ndarray | None) -> dict[str, Any]:
     rel = np.array([relative_errors(e, t) for e, t in zip(estimates, truths, strict=True)])
-    rows = []
+    rows: list[dict[str, Any]] = []
     for j, name in enumerate(PARAM_NAMES):
-        row = {
+        row: dict[str, Any] = {
             "parameter": name,
             "truth_mean": float(truths[:, j].mean()),
             "estimate_mean": float(estimates[:, j].mean()),
@@ -225,7 +225,7 @@ def _table5(estimates: np.ndarray, truths: np.ndarray, identified: np.ndarray | 
         if identified is not None:
             row["identified_pct"] = float(100.0 * identified[:, j].mean())
         rows.append(row)
-    per_param = [r["rel_error_pct"] for r in rows if r["rel_error_pct"] is not None]
+    per_param = [float(r["rel_error_pct"]) for r in rows if r["rel_error_pct"] is not None]
     return {
         "rows": rows,
         "mean_rel_error_pct": float(np.mean(per_param)),

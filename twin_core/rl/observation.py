@@ -27,9 +27,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
+from twin_core.arrays import Vector
 from twin_core.guidance import GuidanceOutput, LOSGuidance, Route, cross_track, nearest_leg
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import VesselParams, wrap_angle
@@ -51,12 +53,12 @@ class ObservationRanges:
     u_err_mps: float = 5.0
     residual_scale: tuple[float, float, float] = (0.1, 0.02, 0.005)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
 def path_observation(
-    state: Sequence[float], g: GuidanceOutput, route: Route, ranges: ObservationRanges | None = None
+    state: Vector, g: GuidanceOutput, route: Route, ranges: ObservationRanges | None = None
 ) -> np.ndarray:
     """Eq. (11) for ``state`` with the guidance output ``g`` computed at that state, in [-1, 1]^11."""
     rg = ranges or ObservationRanges()
@@ -85,14 +87,14 @@ def path_observation(
             (g.u_des_mps - x[3]) / rg.u_err_mps,
         ]
     )
-    return np.clip(raw, -1.0, 1.0)
+    return np.asarray(np.clip(raw, -1.0, 1.0))
 
 
 def one_step_residual(
     params: VesselParams,
-    x_k: Sequence[float],
-    tau: Sequence[float],
-    x_next: Sequence[float],
+    x_k: Vector,
+    tau: Vector,
+    x_next: Vector,
     dt_s: float,
     substeps: int,
     ranges: ObservationRanges | None = None,

@@ -15,13 +15,13 @@ Whatever uses a policy imports this module, never the trainer.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
+from twin_core.arrays import Vector
 from twin_core.guidance import LOSGuidance, Route, nearest_leg
 from twin_core.identification.estimate import Estimate
 from twin_core.nmpc import NMPCWeights
@@ -60,7 +60,7 @@ class WeightsAdvisor:
         if not self.env_config.controls_weights:
             raise ValueError(f"policy {policy_path} of mode {self.env_config.mode!r} does not set weights")
 
-    def recommend(self, route: Route, state: Sequence[float]) -> NMPCWeights:
+    def recommend(self, route: Route, state: Vector) -> NMPCWeights:
         """Weights for the vessel at ``state`` (6) on ``route`` (guidance resumed at the nearest leg)."""
         guidance = LOSGuidance(route)
         guidance.leg_index = nearest_leg(route, state[:2])

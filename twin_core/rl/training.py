@@ -19,16 +19,18 @@ import math
 import os
 import platform
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import yaml
 
 from twin_core.rl.env import EnvConfig, TwinEnv
 from twin_core.rl.evaluation import EvalSpec, evaluate
+from twin_core.serialization import clean_for_json
 
 POLICY_ARCH = (64, 64)
 
@@ -77,7 +79,7 @@ class TrainConfig:
         return Path(self.run_dir) if self.run_dir else Path("runs") / "train" / Path(self.out).name
 
 
-def _make_env(cfg: EnvConfig, rank: int, seed: int):
+def _make_env(cfg: EnvConfig, rank: int, seed: int) -> Callable[[], TwinEnv]:
     def init() -> TwinEnv:
         import torch
 
@@ -90,11 +92,11 @@ def _make_env(cfg: EnvConfig, rank: int, seed: int):
     return init
 
 
-def make_vec_env(cfg: EnvConfig, n_envs: int, seed: int):
+def make_vec_env(cfg: EnvConfig, n_envs: int, seed: int) -> Any:
     """K workers in subprocesses (an env step costs ~1 ms, well above SubprocVecEnv's overhead)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
-    fns = [_make_env(cfg, i, seed) for i in range(n_envs)]
+    fns: list[Callable[[], gym.Env[Any, Any]]] = [_make_env(cfg, i, seed) for i in range(n_envs)]
     venv = (
         SubprocVecEnv(fns, start_method="fork" if os.name == "posix" else "spawn") if n_envs > 1 else DummyVecEnv(fns)
     )
@@ -142,7 +144,7 @@ class EpisodeLog:
     def append(self, timesteps: int, metrics: dict[str, Any]) -> None:
         """One finished episode (``metrics`` as in ``info["episode_metrics"]``), written at once."""
         self.episodes += 1
-        row = {
+        row: dict[str, Any] = {
             "timesteps": int(timesteps),
             "episode": self.episodes,
             "goal_reached": int(bool(metrics["goal_reached"])),
@@ -155,7 +157,7 @@ class EpisodeLog:
             csv.DictWriter(fh, fieldnames=EPISODE_COLUMNS).writerow(row)
 
 
-def episode_metrics_callback(window: int = 100, log: EpisodeLog | None = None):
+def episode_metrics_callback(window: int = 100, log: EpisodeLog | None = None) -> Any:
     """An SB3 callback that logs the paper's training curves (Fig. 3 and 5): episode CTE, goals
     reached, heading error, infeasible solves, reward, as means over the last ``window`` episodes,
     and, given ``log``, every finished episode as a row of ``episodes.csv``. Its ``recent`` holds
@@ -165,7 +167,7 @@ def episode_metrics_callback(window: int = 100, log: EpisodeLog | None = None):
     class EpisodeMetricsCallback(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
-            self.recent: collections.deque = collections.deque(maxlen=window)
+            self.recent: collections.deque[dict[str, Any]] = collections.deque(maxlen=window)
             self.episodes = log.episodes if log else 0
 
         def _on_step(self) -> bool:
@@ -223,22 +225,13 @@ def _find_vecnormalize(checkpoint: Path) -> Path | None:
     return candidate if candidate.exists() else None
 
 
-def train(cfg: TrainConfig) -> dict[str, Any]:
-    """Train, save ``cfg.out``.zip with its model card, return the card."""
-    import torch
+def _model_and_env(cfg: TrainConfig, resume: Path | None) -> tuple[Any, Any]:
+    """PPO (fresh, or loaded from the checkpoint ``resume``) over its vectorised envs, with the
+    reward normalisation (its statistics from the checkpoint when there are some)."""
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, ProgressBarCallback
-    from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import VecNormalize
 
-    torch.set_num_threads(1)
-    run = cfg.run_path()
-    (run / "checkpoints").mkdir(parents=True, exist_ok=True)
-    out = Path(cfg.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-
     venv = make_vec_env(cfg.env, cfg.envs, cfg.seed)
-    resume = Path(cfg.resume) if cfg.resume else None
     if cfg.ppo.normalize_reward:
         vn_path = _find_vecnormalize(resume) if resume else None
         if vn_path is not None:
@@ -248,11 +241,17 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     if resume is not None:
         if not resume.exists():
             raise FileNotFoundError(f"checkpoint {resume} does not exist")
-        model = PPO.load(str(resume), env=venv, device="cpu")
-    else:
-        model = PPO("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0, **_ppo_kwargs(cfg.ppo))
-    model.set_logger(configure(str(run / "logs"), ["csv", "tensorboard"]))
+        return PPO.load(str(resume), env=venv, device="cpu"), venv
+    return PPO("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0, **_ppo_kwargs(cfg.ppo)), venv
 
+
+def _learn(model: Any, cfg: TrainConfig, run: Path) -> tuple[float, Any]:
+    """Learn up to ``cfg.timesteps`` in all, with checkpoints, logs and ``episodes.csv``: the wall
+    time (s) and the episode callback (its ``recent`` episodes)."""
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, ProgressBarCallback
+    from stable_baselines3.common.logger import configure
+
+    model.set_logger(configure(str(run / "logs"), ["csv", "tensorboard"]))
     done_before = int(model.num_timesteps)
     episode_log = episode_metrics_callback(log=EpisodeLog(run / "episodes.csv", start_timesteps=done_before))
     callbacks = [
@@ -269,47 +268,65 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     t0 = time.perf_counter()
     if remaining:
         model.learn(total_timesteps=remaining, callback=CallbackList(callbacks), reset_num_timesteps=False)
-    wall_s = time.perf_counter() - t0
-    venv.close()
-    model.save(str(out.with_suffix(".zip")))
+    return time.perf_counter() - t0, episode_log
 
+
+def _history(
+    cfg: TrainConfig, out: Path, resume: Path | None, done_before: int, timesteps: int, wall_s: float
+) -> list[dict[str, Any]]:
+    """The runs that made the policy: those of the card being continued, then this one."""
     history: list[dict[str, Any]] = []
     previous_card = out.with_suffix(".yaml")
     if resume is not None and previous_card.exists():
         prev = yaml.safe_load(previous_card.read_text()) or {}
-        history = list(
-            prev.get("history")
-            or [
-                {
-                    "command": prev.get("command"),
-                    "from_timesteps": 0,
-                    "to_timesteps": prev.get("timesteps"),
-                    "wall_time_s": prev.get("wall_time_s", 0.0),
-                }
-            ]
-        )
-    history.append(
-        {
-            "command": cfg.command,
-            "from_timesteps": done_before,
-            "to_timesteps": int(model.num_timesteps),
-            "wall_time_s": round(wall_s, 1),
+        first = {
+            "command": prev.get("command"),
+            "from_timesteps": 0,
+            "to_timesteps": prev.get("timesteps"),
+            "wall_time_s": prev.get("wall_time_s", 0.0),
         }
-    )
+        history = list(prev.get("history") or [first])
+    this = {
+        "command": cfg.command,
+        "from_timesteps": done_before,
+        "to_timesteps": timesteps,
+        "wall_time_s": round(wall_s, 1),
+    }
+    return [*history, this]
+
+
+def train(cfg: TrainConfig) -> dict[str, Any]:
+    """Train, save ``cfg.out``.zip with its model card, return the card."""
+    import torch
+
+    torch.set_num_threads(1)
+    run = cfg.run_path()
+    (run / "checkpoints").mkdir(parents=True, exist_ok=True)
+    out = Path(cfg.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    resume = Path(cfg.resume) if cfg.resume else None
+    model, venv = _model_and_env(cfg, resume)
+    done_before = int(model.num_timesteps)
+    wall_s, episode_log = _learn(model, cfg, run)
+    venv.close()
+    model.save(str(out.with_suffix(".zip")))
+
+    timesteps = int(model.num_timesteps)
+    history = _history(cfg, out, resume, done_before, timesteps, wall_s)
     card: dict[str, Any] = {
         "name": out.name,
         "command": cfg.command,
         "mode": cfg.env.mode,
         "seed": cfg.seed,
-        "timesteps": int(model.num_timesteps),
-        "timesteps_this_run": int(model.num_timesteps) - done_before,
+        "timesteps": timesteps,
+        "timesteps_this_run": timesteps - done_before,
         "resumed_from": str(resume) if resume else None,
         "envs": cfg.envs,
         "run_dir": _relative_to(run, out.parent),
         "wall_time_s": round(wall_s, 1),
         "wall_time_total_s": round(sum(h["wall_time_s"] for h in history), 1),
         "history": history,
-        "env_steps_per_s": round((int(model.num_timesteps) - done_before) / wall_s, 1) if wall_s > 0 else None,
+        "env_steps_per_s": round((timesteps - done_before) / wall_s, 1) if wall_s > 0 else None,
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
         "policy": f"MlpPolicy {'x'.join(map(str, cfg.ppo.net_arch))} (pi and vf), actions in [-1, 1]",
         "env": cfg.env.to_dict(),
@@ -318,11 +335,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     }
     if cfg.final_eval_episodes:
         # held-out seeds of their own (the evaluation tables use 10000 + i; training draws >= 1e6)
-        summary = evaluate(
-            str(out.with_suffix(".zip")),
-            EvalSpec(episodes=cfg.final_eval_episodes, seed=90_000),
-            policy=(model, cfg.env),
-        )
+        spec = EvalSpec(episodes=cfg.final_eval_episodes, seed=90_000)
+        summary = evaluate(str(out.with_suffix(".zip")), spec, policy=(model, cfg.env))
         card["final_eval"] = {
             "episodes": cfg.final_eval_episodes,
             "seed": 90_000,
@@ -352,8 +366,6 @@ CARD_METRICS = (
 
 
 def write_model_card(out: Path, card: dict[str, Any]) -> None:
-    from twin_core.serialization import clean_for_json
-
     clean = clean_for_json(card)
     out.with_suffix(".yaml").write_text(yaml.safe_dump(clean, sort_keys=False))
     lines = [
@@ -421,7 +433,7 @@ def bench_train(env_cfg: EnvConfig, envs: int = 2, timesteps: int = 16_384, n_st
     torch.set_num_threads(1)
     env = TwinEnv(env_cfg)
     env.reset(seed=0)
-    zero = np.zeros(env.action_space.shape, dtype=np.float32)
+    zero = np.zeros(env_cfg.action_size(), dtype=np.float32)
     n, t0 = 0, time.perf_counter()
     while n < 2000:
         _obs, _r, term, trunc, _info = env.step(zero)

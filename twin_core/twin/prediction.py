@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from twin_core.arrays import Vector
 from twin_core.colav import ObstacleField, TargetShip
 from twin_core.guidance import LOSGuidance, Route, nearest_leg
 from twin_core.nmpc import NMPC
@@ -39,7 +40,7 @@ class Prediction:
 def predict(
     nmpc: NMPC,
     revision: TwinRevision,
-    state: Sequence[float],
+    state: Vector,
     t_s: float,
     route: Route | None,
     horizon: int,
@@ -80,7 +81,7 @@ def predict(
     if horizon <= n_plan:
         states, inputs = first.states[: horizon + 1], first.inputs[:horizon]
     else:
-        states, inputs = [x.copy()], []
+        trajectory, applied = [x.copy()], []
         sol = first
         for k in range(horizon):
             if k > 0:
@@ -91,9 +92,9 @@ def predict(
             tau = sol.tau
             x = vessel_step(revision.params, x, tau, dt, d=revision.disturbance_estimate, substeps=4)
             obstacles.advance(dt)
-            states.append(x.copy())
-            inputs.append(np.asarray(tau, float))
-        states, inputs = np.array(states), np.array(inputs)
+            trajectory.append(x.copy())
+            applied.append(np.asarray(tau, float))
+        states, inputs = np.array(trajectory), np.array(applied)
     t = t_s + dt * np.arange(len(states))
     return Prediction(
         t,

@@ -14,6 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
+from twin_core.arrays import Vector
 from twin_core.guidance import Route
 from twin_core.identification.estimate import Estimate, Estimator
 from twin_core.identification.fidelity import open_loop_errors
@@ -30,7 +31,7 @@ class WeightsRecommender(Protocol):
     """What recommends NMPC weights for a state on a route (a weights policy's
     :class:`~twin_core.rl.policy.WeightsAdvisor`)."""
 
-    def recommend(self, route: Route, state: Sequence[float]) -> NMPCWeights:
+    def recommend(self, route: Route, state: Vector) -> NMPCWeights:
         """Weights for the vessel at ``state`` (6) on ``route``."""
         ...
 
@@ -246,7 +247,7 @@ def source_of(proposal: str) -> str:
 
 
 def advise(
-    previous: NMPCWeights, state: Sequence[float], route: Route | None, advisor: WeightsRecommender | None
+    previous: NMPCWeights, state: Vector, route: Route | None, advisor: WeightsRecommender | None
 ) -> NMPCWeights:
     """The weights to recommend at ``state``: the advisor's on a route, else ``previous``."""
     if advisor is not None and route is not None:

@@ -1,0 +1,128 @@
+"""The NMPC's configuration and its results: the structure of the OCP (what a build depends on),
+the weights Q, R, W of eq. (10) (run-time parameters), and one solve's solution."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from twin_core.arrays import Vector
+from twin_core.vessel import VesselLimits
+
+#: Rows of the state error of eq. (9) that are not identically zero: psi, u, r.
+ERROR_ROWS = (2, 3, 5)
+#: Input normalisation U = tau / TAU_SCALE, a structural constant of the OCP (Telemetron-class
+#: magnitudes); the admissible range itself (the bounds) is passed with every solve.
+TAU_SCALE = VesselLimits().tau_scale
+
+
+@dataclass(frozen=True)
+class NMPCWeights:
+    """Diagonals of Q (6), R (2) and W (6) of eq. (10)."""
+
+    Q: tuple[float, ...]
+    R: tuple[float, ...]
+    W: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        for name, size in (("Q", 6), ("R", 2), ("W", 6)):
+            values = tuple(float(v) for v in getattr(self, name))
+            if len(values) != size:
+                raise ValueError(f"{name} must have {size} entries, got {len(values)}")
+            if any(not math.isfinite(v) or v < 0.0 for v in values):
+                raise ValueError(f"{name} entries must be finite and non-negative, got {values}")
+            object.__setattr__(self, name, values)
+
+    @classmethod
+    def baseline(cls) -> NMPCWeights:
+        """The manually tuned weights (the paper's 'initial guess' role; DRL bounds sit around them)."""
+        return cls(Q=(0.0, 0.0, 8.0, 1.0, 0.0, 40.0), R=(0.05, 0.5), W=(0.0, 0.0, 2.0, 0.5, 0.0, 10.0))
+
+    def to_vector(self) -> np.ndarray:
+        return np.array([*self.Q, *self.R, *self.W], dtype=float)
+
+    @classmethod
+    def from_vector(cls, vector: Vector) -> NMPCWeights:
+        v = [float(x) for x in vector]
+        if len(v) != 14:
+            raise ValueError(f"weight vector must have 14 entries (Q 6, R 2, W 6), got {len(v)}")
+        return cls(Q=tuple(v[0:6]), R=tuple(v[6:8]), W=tuple(v[8:14]))
+
+    def to_dict(self) -> dict[str, list[float]]:
+        return {"Q": list(self.Q), "R": list(self.R), "W": list(self.W)}
+
+
+def _default_jit() -> bool:
+    env = os.environ.get("ASV_TWIN_NMPC_JIT")
+    if env is not None:
+        return env.strip().lower() not in ("0", "false", "no", "off", "")
+    return shutil.which("gcc") is not None
+
+
+def _default_cache_dir() -> str:
+    return os.environ.get("ASV_TWIN_CACHE_DIR", str(Path.home() / ".cache" / "asv-twin"))
+
+
+@dataclass(frozen=True)
+class NMPCConfig:
+    """Structure of the OCP: what requires a (cached) build. Everything else is a parameter."""
+
+    horizon: int = 10
+    dt_s: float = 1.0
+    rk4_substeps: int = 1
+    max_obstacles: int = 5
+    solver: Literal["sqp", "ipopt"] = "sqp"
+    jit: bool = field(default_factory=_default_jit)
+    slack_formulation: Literal["eliminated", "explicit"] = "eliminated"
+    hessian: Literal["exact", "gauss-newton"] = "exact"
+    max_iter: int = 50
+    # Stopping tolerances of the SQP: primal (dynamics residual, SI units) and dual (gradient of
+    # the Lagrangian, cost units per unit of decision variable; the cost is O(1..1e3), so 1e-3
+    # changes it by well under 1e-5 relative while saving the tail of linear convergence near
+    # an obstacle dead ahead, where the convexified Hessian of the APF saddle converges slowly).
+    tol_pr: float = 1e-6
+    tol_du: float = 1e-3
+    cache_dir: str = field(default_factory=_default_cache_dir)
+
+    def __post_init__(self) -> None:
+        if self.horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
+        if not self.dt_s > 0.0:
+            raise ValueError(f"dt_s must be positive, got {self.dt_s}")
+        if self.max_obstacles < 0:
+            raise ValueError(f"max_obstacles must be >= 0, got {self.max_obstacles}")
+        if self.solver not in ("sqp", "ipopt"):
+            raise ValueError(f"solver must be 'sqp' or 'ipopt', got {self.solver!r}")
+        if self.hessian not in ("gauss-newton", "exact"):
+            raise ValueError(f"hessian must be 'gauss-newton' or 'exact', got {self.hessian!r}")
+        if self.slack_formulation not in ("eliminated", "explicit"):
+            raise ValueError(f"slack_formulation must be 'eliminated' or 'explicit', got {self.slack_formulation!r}")
+
+    def structure_key(self) -> str:
+        """Hash of everything that shapes the compiled solver."""
+        d = asdict(self)
+        d.pop("cache_dir")
+        return hashlib.sha256(repr(sorted(d.items())).encode()).hexdigest()[:16]
+
+
+@dataclass
+class NMPCSolution:
+    """Result of one solve. ``tau`` is what to apply now (the fallback's input on a failure)."""
+
+    tau: np.ndarray
+    states: np.ndarray  # (N+1, 6) predicted states, X_0 = x(t)
+    inputs: np.ndarray  # (N, 2) predicted inputs, SI units
+    slacks: np.ndarray  # (N, 3) xi for the psi, u, r rows
+    success: bool
+    status: str
+    iterations: int
+    solve_time_ms: float
+    cost: float
+    used_fallback: bool = False
