@@ -61,7 +61,10 @@ def test_model_error_shows_up_in_the_estimate(telemetron):
         est = obs.update(x[3:], [6000.0, 0.0], 1.0)
     u = x[3]
     extra_drag = 0.3 * (50.0 + 135.0 * u) * u
-    assert est[0] == np.float64(est[0]) and abs(est[0] + extra_drag) < 0.02 * extra_drag
+    assert est.shape == (3,) and est.dtype == np.float64
+    assert abs(est[0] + extra_drag) < 0.02 * extra_drag  # a drag: against the motion, of the fouling's size
+    # straight ahead (no sway, no yaw): the extra sway and yaw damping exert nothing
+    assert abs(est[1]) < 1e-6 and abs(est[2]) < 1e-6
 
 
 def test_run_over_a_window_equals_updating_sample_by_sample():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -239,3 +240,18 @@ def test_paper_setting_starts_the_nmpc_from_a_wrong_model():
     start = env.current_model().to_vector()
     assert start == pytest.approx(truth.to_vector() * np.array(PAPER_START_FACTORS))
     assert start[0] == pytest.approx(0.9 * 3980.0) and start[5] == pytest.approx(1.2 * 50.0)
+
+
+@pytest.mark.parametrize(
+    "mode,identification,residual",
+    [("weights", "none", False), ("model", "drift", True), ("both", "drift", True), ("model", "paper", False)],
+)
+def test_gymnasium_env_checker_passes_in_every_mode(mode, identification, residual):
+    """gymnasium's own checker: declared spaces, reset/step signatures and types, observations
+    inside the observation space, seeding (the same seed, the same first observation)."""
+    from gymnasium.utils.env_checker import check_env
+
+    env = TwinEnv(EnvConfig(mode=mode, identification=identification, residual_observation=residual))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the checker's findings come as warnings: each one fails the test
+        check_env(env, skip_render_check=True)

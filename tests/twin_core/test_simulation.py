@@ -6,7 +6,7 @@ import pytest
 from twin_core.scenarios import crossing_give_way, heading_reversal, narrow_passage, random_scenario
 from twin_core.simulation import ClosedLoop, simulate
 
-BASELINE_SEEDS = [0, 1, 2, 3, 6, 7]
+BASELINE_SEEDS = range(8)
 
 
 @pytest.mark.parametrize("seed", BASELINE_SEEDS)
