@@ -6,7 +6,7 @@ vessel would). Its damping steps up by 30% at t = 60 s. Every 10 s of vessel tim
 read and scored on the last 120 s of the vessel's telemetry:
 
 * ratio: the twin model's 30 s open-loop position error over the stale (clean-hull) model's
-  (twin_core.identification.open_loop_error, the rl issue's measure; target < 0.2);
+  (twin_core.identification.open_loop_error, the twin-fidelity measure; target < 0.2);
 * the surge and sway damping forces D(nu) nu at the velocities sailed, relative to the truth
   (target within 5%).
 

@@ -17,7 +17,7 @@ reads the service's memory (RSS of its process tree) and /metrics. Reports:
     .venv/bin/python benchmarks/load.py [--vessels 100] [--rate-hz 10] [--batch-s 1] [--seconds 300]
         [--warmup 30] [--workers 3] [--out runs/bench/load.json]
 
-Targets (issue 5): zero lost, p99 ingest latency < 50 ms, worker lag (delay) p99 < 2 s, memory flat.
+Targets: zero lost, p99 ingest latency < 50 ms, worker lag (delay) p99 < 2 s, memory flat.
 """
 
 from __future__ import annotations
