@@ -22,31 +22,41 @@ from dataclasses import dataclass
 
 
 def new_gateway_token() -> str:
+    """A new gateway token: ``gw_`` and 256 random bits (URL-safe base64)."""
     return "gw_" + secrets.token_urlsafe(32)
 
 
 def new_read_token() -> str:
+    """A new read-only token: ``ro_`` and 256 random bits (URL-safe base64)."""
     return "ro_" + secrets.token_urlsafe(32)
 
 
 def hash_token(token: str) -> str:
+    """The token as stored: its SHA-256, 64 hex digits."""
     return hashlib.sha256(token.encode("utf-8")).hexdigest()
 
 
 @dataclass(frozen=True)
 class Principal:
+    """Who a valid token is: its ``role`` (``admin``, ``gateway`` or ``reader``), the vessel of
+    a gateway or a one-vessel reader (None: the admin, or a fleet reader), and ``key``, the
+    token's hash (what the rate limit counts by)."""
+
     role: str  # "admin" | "gateway" | "reader"
     vessel_id: str | None = None  # the gateway's or reader's vessel; None: admin, or a fleet reader
     key: str = ""  # the token's hash: what rate limits count by
 
     def may_read(self, vessel_id: str) -> bool:
+        """The admin, the vessel's own gateway or reader, or a fleet reader."""
         return self.role == "admin" or self.vessel_id == vessel_id or (self.role == "reader" and self.vessel_id is None)
 
     def may_write(self, vessel_id: str) -> bool:
+        """The admin, or the vessel's own gateway (never a reader)."""
         return self.role == "admin" or (self.role == "gateway" and self.vessel_id == vessel_id)
 
     @property
     def fleet_wide(self) -> bool:
+        """May see the whole fleet (and /metrics): the admin or a fleet reader."""
         return self.role == "admin" or (self.role == "reader" and self.vessel_id is None)
 
 
@@ -61,6 +71,7 @@ class TokenBook:
         self._lock = threading.Lock()
 
     def identify(self, token: str | None) -> Principal | None:
+        """The token's principal, or None for no token or one that is not (or no longer) valid."""
         if not token:
             return None
         h = hash_token(token)

@@ -7,6 +7,7 @@ import os
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``serve`` command to the CLI's subcommands."""
     p = sub.add_parser("serve", help="run the twin service (FastAPI under uvicorn)")
     p.add_argument("--host", default=None, help="bind address (default ASV_TWIN_HOST or 127.0.0.1)")
     p.add_argument("--port", type=int, default=None, help="port (default ASV_TWIN_PORT or 8000)")
@@ -15,6 +16,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def serve(args: argparse.Namespace) -> int:
+    """Run the service under uvicorn until it is stopped (``--host``/``--port`` override the
+    settings); the exit code."""
     import uvicorn
 
     from service.settings import Settings

@@ -1,7 +1,9 @@
 """What the worker processes run: one online-twin pass, or one prediction, for one vessel.
 
-Functions here take and return plain data (dicts, numpy arrays) so that they cross a process
-boundary; the policies and the NMPC solver are loaded once per process and reused.
+Functions here take and return the dataclasses of :mod:`service.jobs` (twin_core types and numpy
+arrays), which pickle across the process boundary; the policies and the NMPC solver are loaded once
+per process and reused. Run on threads of the API's process instead (``TwinWorker(processes=False)``)
+they load no policies: :func:`init_process` is what names them.
 """
 
 from __future__ import annotations
@@ -11,6 +13,11 @@ import time
 from typing import Any
 
 import numpy as np
+
+from service.jobs import PassJob, PassResult, PredictionJob
+from twin_core.colav import TargetShip
+from twin_core.guidance import Route
+from twin_core.twin import Prediction, TwinRevision
 
 _PROCESS: dict[str, Any] = {}
 
@@ -46,15 +53,21 @@ def _die_with_parent() -> None:
         pass
 
 
-def _checked_prediction(vessel_id: str | None, *args, targets: list[dict[str, Any]] | None = None):
-    """twin_core.twin.predict (``targets``: TargetShip dicts at the start time), refusing a
-    trajectory that is not finite."""
+def _checked_prediction(
+    vessel_id: str | None,
+    revision: TwinRevision,
+    state: Any,
+    t_s: float,
+    route: Route | None,
+    horizon: int,
+    targets: tuple[TargetShip, ...] = (),
+) -> Prediction:
+    """twin_core.twin.predict (``targets`` at ``t_s``), refusing a trajectory that is not finite."""
     from service import faults
-    from twin_core.colav import TargetShip
     from twin_core.twin import predict
 
     faults.check("nmpc", vessel_id)
-    pred = predict(_nmpc(), *args, targets=[TargetShip.from_dict(t) for t in targets or []])
+    pred = predict(_nmpc(), revision, state, t_s, route, horizon, targets=targets)
     if not (np.all(np.isfinite(pred.states)) and np.all(np.isfinite(pred.inputs))):
         raise FloatingPointError(f"the predicted trajectory is not finite (solver: {pred.solver_status})")
     return pred
@@ -86,12 +99,6 @@ def _nmpc():
     return _PROCESS["nmpc"]
 
 
-def _route(route: dict[str, Any] | None):
-    from twin_core.guidance import Route
-
-    return Route.from_dict(route) if route else None
-
-
 def warm_up() -> bool:
     """Load everything once so that the first real pass is not the slow one."""
     _weights_advisor()
@@ -100,91 +107,59 @@ def warm_up() -> bool:
     return True
 
 
-def twin_pass(job: dict[str, Any]) -> dict[str, Any]:
-    """job: ``vessel_id``, ``previous`` (TwinRevision dict), ``samples`` (n, 9: t x y psi u v r
-    tau_u tau_r), ``route`` (dict or None), ``registered`` (the clean-hull params dict), ``config``
-    (TwinConfig fields), ``prediction_horizon``, ``targets`` (TargetShip dicts at the last sample's
-    t), ``origin`` (the vessel's, or None), ``allow_estimation`` / ``force_estimation`` (the
-    scheduler's estimation budget). Returns the revision (or None; its body has the ``position``
-    of the last sample, with the origin its x/y are about and its lat/lon), whether it estimated, the prediction
-    or why there is none, the compute time."""
+def twin_pass(job: PassJob) -> PassResult:
+    """One online-twin pass (twin_core.twin.update) on the job's telemetry window, and the
+    prediction from its last sample. The result has the new revision (or None: nothing new) with
+    the ``position`` of the last sample (about the job's origin, with its lat/lon), whether it
+    estimated, the prediction or why there is none, the trail since the previous revision and
+    the compute time."""
     from service.faults import FailingEstimator
     from service.positions import position_at
-    from twin_core.geodesy import Origin
     from twin_core.telemetry import TelemetryWindow
-    from twin_core.twin import EstimationBudget, TwinConfig, TwinRevision, TwinTools, VesselContext, update
-    from twin_core.vessel import VesselParams
+    from twin_core.twin import EstimationBudget, TwinTools, VesselContext, update
 
     started = time.perf_counter()
-    previous = TwinRevision.from_dict(job["previous"])
-    samples = np.asarray(job["samples"], float)
-    route = _route(job.get("route"))
-    cfg = TwinConfig(**job.get("config", {}))
-    registered = VesselParams.from_dict(job["registered"]) if job.get("registered") else None
-    vessel_id = job.get("vessel_id")
+    previous = job.previous
+    samples = np.asarray(job.samples, float)
     drl = _drl_estimator()
     rev = update(
         previous,
         TelemetryWindow.from_samples(samples),
-        VesselContext(route=route, registered=registered),
-        cfg,
-        TwinTools(FailingEstimator(drl, vessel_id) if drl is not None else None, _weights_advisor()),
-        EstimationBudget(allow=bool(job.get("allow_estimation", True)), force=bool(job.get("force_estimation", False))),
+        VesselContext(route=job.route, registered=job.registered),
+        job.config,
+        TwinTools(FailingEstimator(drl, job.vessel_id) if drl is not None else None, _weights_advisor()),
+        EstimationBudget(allow=job.allow_estimation, force=job.force_estimation),
     )
-    out: dict[str, Any] = {
-        "revision": None,
-        "elapsed_s": 0.0,
-        "solves": 0,
-        "solver_failures": 0,
-        "prediction": None,
-        "prediction_error": None,
-    }
-    if rev is not None:
-        last = samples[-1]
-        out["revision"] = {
-            **rev.to_dict(),
-            "position": position_at(
-                float(last[0]), float(last[1]), float(last[2]), float(last[3]), Origin.from_dict(job.get("origin"))
-            ),
-        }
-        out["estimated"] = rev.last_estimation_t_s != previous.last_estimation_t_s
-        try:  # the revision stands without its prediction (reported)
-            pred = _checked_prediction(
-                vessel_id,
-                rev,
-                samples[-1, 1:7],
-                float(samples[-1, 0]),
-                route,
-                int(job.get("prediction_horizon", 10)),
-                targets=job.get("targets"),
-            )
-        except Exception as exc:  # noqa: BLE001
-            out["prediction_error"] = f"{type(exc).__name__}: {exc}"[:300]
-        else:
-            out["prediction"] = pred.to_dict()
-            out["solves"], out["solver_failures"] = pred.solves, pred.solver_failures
-        # the path since the last revision at about 1 Hz, for the live view
-        new = samples[samples[:, 0] > (previous.t_s if previous.t_s is not None else -np.inf)]
-        step = max(int(round(len(new) / max(new[-1, 0] - new[0, 0], 1e-9))) if len(new) > 1 else 1, 1)
-        out["trail"] = new[::step, :3].tolist()
-        out["targets"] = job.get("targets") or []  # what the prediction kept clear of, for the live view
-    out["elapsed_s"] = time.perf_counter() - started
-    return out
-
-
-def prediction(job: dict[str, Any]) -> dict[str, Any]:
-    """job: ``vessel_id``, ``revision`` (TwinRevision dict), ``state`` (6), ``t_s``, ``route``, ``horizon``,
-    ``targets`` (TargetShip dicts at ``t_s``)."""
-    from twin_core.twin import TwinRevision
-
-    rev = TwinRevision.from_dict(job["revision"])
-    pred = _checked_prediction(
-        job.get("vessel_id"),
-        rev,
-        job["state"],
-        float(job["t_s"]),
-        _route(job.get("route")),
-        int(job["horizon"]),
-        targets=job.get("targets"),
+    if rev is None:
+        return PassResult(revision=None, elapsed_s=time.perf_counter() - started)
+    last = samples[-1]
+    position = position_at(float(last[0]), float(last[1]), float(last[2]), float(last[3]), job.origin)
+    prediction, prediction_error = None, None
+    try:  # the revision stands without its prediction (reported)
+        prediction = _checked_prediction(
+            job.vessel_id, rev, samples[-1, 1:7], float(samples[-1, 0]), job.route, job.prediction_horizon, job.targets
+        )
+    except Exception as exc:  # noqa: BLE001
+        prediction_error = f"{type(exc).__name__}: {exc}"[:300]
+    # the path since the last revision at about 1 Hz, for the live view
+    new = samples[samples[:, 0] > (previous.t_s if previous.t_s is not None else -np.inf)]
+    step = max(int(round(len(new) / max(new[-1, 0] - new[0, 0], 1e-9))) if len(new) > 1 else 1, 1)
+    trail = new[::step, :3].tolist()
+    return PassResult(
+        revision=rev,
+        elapsed_s=time.perf_counter() - started,
+        position=position,
+        estimated=rev.last_estimation_t_s != previous.last_estimation_t_s,
+        prediction=prediction,
+        prediction_error=prediction_error,
+        solves=prediction.solves if prediction is not None else 0,
+        solver_failures=prediction.solver_failures if prediction is not None else 0,
+        trail=trail,
+        targets=job.targets,  # what the prediction kept clear of, for the live view
     )
-    return {**pred.to_dict(), "solves": pred.solves}
+
+
+def prediction(job: PredictionJob) -> Prediction:
+    """An on-demand prediction (see :class:`service.jobs.PredictionJob`); a FloatingPointError
+    for a trajectory that is not finite, the NMPC's exception for one that failed."""
+    return _checked_prediction(job.vessel_id, job.revision, job.state, job.t_s, job.route, job.horizon, job.targets)

@@ -57,6 +57,7 @@ CHART_PANEL = (900.0, 330.0)
 
 
 def vessel_color(index: int) -> tuple[int, int, int]:
+    """The RGB colour of the ``index``-th vessel of the recording (the palette repeats)."""
     return VESSEL_COLORS[index % len(VESSEL_COLORS)]
 
 

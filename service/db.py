@@ -76,6 +76,9 @@ telemetry = Table(
 
 
 def make_engine(url: str, synchronous: str = "FULL", busy_timeout_s: float = 5.0, max_bytes: int = 0) -> Engine:
+    """The engine of the store at ``url``, its tables created (and the columns a store of an
+    earlier version lacks added). SQLite: WAL, ``synchronous``, foreign keys, a busy timeout of
+    ``busy_timeout_s`` and a quota of ``max_bytes`` (0: none)."""
     if url.startswith("sqlite:///"):
         path = Path(url[len("sqlite:///") :])
         if str(path) not in ("", ":memory:"):

@@ -5,33 +5,39 @@ truth; this process is its only writer and keeps the two in step (a miss reads t
 from __future__ import annotations
 
 import threading
-from typing import Any
 
+from service.records import RevisionRecord, TargetReport, VesselRecord
 from service.repository import Repository
 
 
 class VesselDirectory:
+    """The registered vessels, their latest revisions and target reports, in memory (records
+    are immutable, so a reader never sees one half-updated)."""
+
     def __init__(self, repo: Repository) -> None:
         self.repo = repo
         self._lock = threading.Lock()
-        self._vessels: dict[str, dict[str, Any]] = {v["vessel_id"]: v for v in repo.list_vessels()}
-        self._twins: dict[str, dict[str, Any]] = {}
-        self._targets: dict[str, list[dict[str, Any]]] = {}
+        self._vessels: dict[str, VesselRecord] = {v.vessel_id: v for v in repo.list_vessels()}
+        self._twins: dict[str, RevisionRecord] = {}
+        self._targets: dict[str, list[TargetReport]] = {}
 
-    def vessel(self, vessel_id: str) -> dict[str, Any] | None:
+    def vessel(self, vessel_id: str) -> VesselRecord | None:
+        """The registered vessel, or None."""
         return self._vessels.get(vessel_id)
 
-    def put_vessel(self, vessel: dict[str, Any]) -> None:
+    def put_vessel(self, vessel: VesselRecord) -> None:
+        """A vessel registered or changed (route, origin)."""
         with self._lock:
-            self._vessels[vessel["vessel_id"]] = vessel
+            self._vessels[vessel.vessel_id] = vessel
 
     def remove(self, vessel_id: str) -> None:
+        """Forget a deleted vessel, its revision and its targets."""
         with self._lock:
             self._vessels.pop(vessel_id, None)
             self._twins.pop(vessel_id, None)
             self._targets.pop(vessel_id, None)
 
-    def targets(self, vessel_id: str) -> list[dict[str, Any]]:
+    def targets(self, vessel_id: str) -> list[TargetReport]:
         """The stored target reports of the vessel (the newest of each target)."""
         rows = self._targets.get(vessel_id)
         if rows is None:
@@ -39,13 +45,14 @@ class VesselDirectory:
             self.put_targets(vessel_id, rows)
         return rows
 
-    def put_targets(self, vessel_id: str, rows: list[dict[str, Any]]) -> None:
+    def put_targets(self, vessel_id: str, rows: list[TargetReport]) -> None:
+        """The vessel's target reports as now stored (ignored for a vessel not registered)."""
         with self._lock:
             if vessel_id in self._vessels:
                 self._targets[vessel_id] = rows
 
-    def twin(self, vessel_id: str) -> dict[str, Any] | None:
-        """The latest revision row: revision, updated_at, t_s, body."""
+    def twin(self, vessel_id: str) -> RevisionRecord | None:
+        """The latest revision, or None for a vessel not registered."""
         row = self._twins.get(vessel_id)
         if row is None and vessel_id in self._vessels:
             row = self.repo.latest_revision(vessel_id)
@@ -53,10 +60,11 @@ class VesselDirectory:
                 self.set_twin(vessel_id, row)
         return row
 
-    def set_twin(self, vessel_id: str, row: dict[str, Any]) -> None:
+    def set_twin(self, vessel_id: str, row: RevisionRecord) -> None:
+        """A newly stored revision (an older one than the cached never replaces it)."""
         with self._lock:
             if vessel_id not in self._vessels:
                 return
             current = self._twins.get(vessel_id)
-            if current is None or row["revision"] >= current["revision"]:
+            if current is None or row.revision >= current.revision:
                 self._twins[vessel_id] = row

@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import os
 from functools import lru_cache
+from typing import Any
 
 KINDS = ("estimator", "nmpc")
 
 
 class InjectedFault(RuntimeError):
-    pass
+    """The failure ``ASV_TWIN_FAULTS`` asked for."""
 
 
 @lru_cache(maxsize=8)
@@ -41,10 +42,11 @@ def check(kind: str, vessel_id: str | None) -> None:
 class FailingEstimator:
     """An estimator that raises for the vessels ``estimator`` is injected for."""
 
-    def __init__(self, inner, vessel_id: str | None) -> None:
+    def __init__(self, inner: Any, vessel_id: str | None) -> None:
         self.inner = inner
         self.vessel_id = vessel_id
 
-    def update(self, window):
+    def update(self, window: Any) -> Any:
+        """The inner estimator's estimate, or InjectedFault for an injected vessel."""
         check("estimator", self.vessel_id)
         return self.inner.update(window)

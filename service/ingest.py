@@ -15,12 +15,15 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Future
 from typing import Any
 
-from service.repository import IngestResult, Repository, UnknownVessel
+from service.records import IngestResult
+from service.repository import Repository, UnknownVessel
 
 log = logging.getLogger("asv_twin.ingest")
 
 
 class TelemetryWriter:
+    """The writer thread (module docstring); ``max_group``: batches committed together at most."""
+
     def __init__(self, repo: Repository, max_group: int = 64) -> None:
         self.repo = repo
         self.max_group = max_group
@@ -41,6 +44,7 @@ class TelemetryWriter:
         return fut
 
     def close(self, timeout_s: float = 10.0) -> None:
+        """Commit what was handed over, then stop the thread (waiting up to ``timeout_s``)."""
         self._queue.put(None)
         self._thread.join(timeout=timeout_s)
 

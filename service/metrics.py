@@ -50,17 +50,21 @@ def _labels(labels: dict[str, str]) -> str:
 
 
 class Metrics:
+    """Thread-safe counters, gauges and histograms by name and labels (names in ``_HELP``)."""
+
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._values: dict[str, dict[tuple, float]] = defaultdict(dict)
 
     def inc(self, name: str, value: float = 1.0, **labels: str) -> None:
+        """Add ``value`` to a counter."""
         key = tuple(sorted(labels.items()))
         with self._lock:
             series = self._values[name]
             series[key] = series.get(key, 0.0) + value
 
     def set(self, name: str, value: float, **labels: str) -> None:
+        """Set a gauge."""
         key = tuple(sorted(labels.items()))
         with self._lock:
             self._values[name][key] = float(value)
@@ -78,15 +82,18 @@ class Metrics:
                 s[base] = s.get(base, 0.0) + v
 
     def remove(self, name: str, **labels: str) -> None:
+        """Drop one series (e.g. a deleted vessel's gauge)."""
         key = tuple(sorted(labels.items()))
         with self._lock:
             self._values.get(name, {}).pop(key, None)
 
     def get(self, name: str, **labels: str) -> float:
+        """A series' value (0.0 if it has none)."""
         with self._lock:
             return self._values.get(name, {}).get(tuple(sorted(labels.items())), 0.0)
 
     def render(self) -> str:
+        """Every series as Prometheus text (each name with HELP and TYPE, even before a value)."""
         lines: list[str] = []
         with self._lock:
             histograms = {n for n, (kind, _t) in _HELP.items() if kind == "histogram"}

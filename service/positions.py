@@ -12,10 +12,6 @@ from service.errors import FieldError
 from twin_core.geodesy import Origin, geodetic_to_ned, latlon_list, reexpress
 
 
-def origin_of(vessel: dict[str, Any]) -> Origin | None:
-    return Origin.from_dict(vessel.get("origin"))
-
-
 def ned_positions(
     items: Sequence[Any], origin: Origin | None, collection: str, vessel_id: str
 ) -> tuple[list[float], list[float]]:
@@ -39,7 +35,7 @@ def ned_positions(
 
 
 def add_latlon(rows: list[dict[str, Any]], origin: Origin | None) -> list[dict[str, Any]]:
-    """Rows with x/y get lat/lon (deg) too, in place, when there is an origin."""
+    """Rows (API bodies) with x/y (m) get lat/lon (deg) too, in place, when there is an origin."""
     if origin is not None and rows:
         for r, (lat, lon) in zip(rows, latlon_list([[r["x"], r["y"]] for r in rows], origin), strict=True):
             r["lat"], r["lon"] = lat, lon

@@ -5,10 +5,19 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 
 
 class RateLimiter:
-    def __init__(self, rate_per_s: float, burst: int, max_keys: int = 100_000) -> None:
+    """A token bucket per key: it holds up to ``burst`` requests, refills at ``rate_per_s``, and
+    each request takes one; ``rate_per_s`` 0 lets everything through. At most ``max_keys``
+    buckets are kept (full ones are the same as none). ``clock`` (monotonic s) is what the
+    buckets refill by."""
+
+    def __init__(
+        self, rate_per_s: float, burst: int, max_keys: int = 100_000, clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        self.clock = clock
         self.rate = float(rate_per_s)
         self.burst = float(max(burst, 1))
         self.max_keys = max_keys
@@ -17,13 +26,14 @@ class RateLimiter:
 
     @property
     def enabled(self) -> bool:
+        """Is there a limit (a rate above 0)?"""
         return self.rate > 0.0
 
     def acquire(self, key: str) -> float:
         """0.0 if the request may go; else the seconds until it may (for Retry-After)."""
         if not self.enabled:
             return 0.0
-        now = time.monotonic()
+        now = self.clock()
         with self._lock:
             tokens, at = self._buckets.get(key, (self.burst, now))
             tokens = min(self.burst, tokens + (now - at) * self.rate)
@@ -46,4 +56,5 @@ class RateLimiter:
 
     @staticmethod
     def retry_after(wait_s: float) -> str:
+        """A Retry-After header value for a wait of ``wait_s``: whole seconds, at least 1."""
         return str(max(1, math.ceil(wait_s)))

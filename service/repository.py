@@ -1,19 +1,27 @@
-"""Persistence behind one small class: vessels, twin revisions, the telemetry log."""
+"""Persistence behind one small class: vessels, twin revisions, the telemetry log, AIS targets and
+read-only tokens, as the typed records of :mod:`service.records`.
+
+SQLite (one host) or PostgreSQL (several), through SQLAlchemy Core; the two hot paths, a batch of
+telemetry in and a pass's telemetry window out, go to SQLite's DB-API directly."""
 
 from __future__ import annotations
 
 import sqlite3
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from sqlalchemy import bindparam, delete, func, insert, select, update
 from sqlalchemy.engine import Engine
+from sqlalchemy.pool import PoolProxiedConnection
+from sqlalchemy.sql.dml import Insert, ReturningInsert
 
 from service.db import read_tokens, revisions, targets, telemetry, vessels
+from service.records import IngestResult, ReadTokenRecord, RevisionRecord, StoredSample, TargetReport, VesselRecord
+from twin_core.geodesy import Origin
 from twin_core.telemetry import TELEMETRY_FIELDS
+from twin_core.twin import TwinRevision
 
 SAMPLE_COLUMNS = TELEMETRY_FIELDS
 _SQLITE_INSERT = (
@@ -25,8 +33,16 @@ _SQLITE_INSERT = (
 _SQLITE_WINDOW = f"SELECT {', '.join(SAMPLE_COLUMNS)} FROM telemetry WHERE vessel_id = ? AND t >= ? ORDER BY t"
 
 
+def _sqlite(raw: PoolProxiedConnection) -> sqlite3.Connection:
+    """The DB-API connection under a pooled connection of a SQLite engine."""
+    conn = raw.driver_connection
+    if not isinstance(conn, sqlite3.Connection):
+        raise TypeError(f"not a SQLite connection: {type(conn).__name__}")
+    return conn
+
+
 class UnknownVessel(LookupError):
-    pass
+    """A write for a vessel that is not registered (or was deleted meanwhile)."""
 
 
 def store_error_reason(exc: BaseException) -> str:
@@ -41,29 +57,32 @@ def store_error_reason(exc: BaseException) -> str:
     return type(exc).__name__
 
 
-@dataclass
-class IngestResult:
-    accepted: int
-    duplicates: int
-    last_t: float | None
+#: the columns of a vessel's row that make its record (the token hash stays in the store)
+_VESSEL_COLUMNS = tuple(c for c in vessels.c if c.name != "token_hash")
 
 
 class Repository:
+    """The store: one object per process, safe to call from any thread (each call takes its own
+    connection from the engine's pool; writes are one transaction each)."""
+
     def __init__(self, engine: Engine) -> None:
         self.engine = engine
         self._insert_telemetry = self._make_insert_ignore()
 
-    def _make_insert_ignore(self):
+    def _make_insert_ignore(self) -> ReturningInsert[tuple[float]]:
         dialect = self.engine.dialect.name
+        stmt: Insert
         if dialect == "sqlite":
-            from sqlalchemy.dialects.sqlite import insert as dialect_insert
+            from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+
+            stmt = sqlite_insert(telemetry).on_conflict_do_nothing(index_elements=["vessel_id", "t"])
         elif dialect == "postgresql":
-            from sqlalchemy.dialects.postgresql import insert as dialect_insert
+            from sqlalchemy.dialects.postgresql import insert as postgresql_insert
+
+            stmt = postgresql_insert(telemetry).on_conflict_do_nothing(index_elements=["vessel_id", "t"])
         else:
             raise ValueError(f"telemetry needs SQLite or PostgreSQL (INSERT ... ON CONFLICT DO NOTHING), not {dialect}")
-        return (
-            dialect_insert(telemetry).on_conflict_do_nothing(index_elements=["vessel_id", "t"]).returning(telemetry.c.t)
-        )
+        return stmt.returning(telemetry.c.t)
 
     # --- vessels ------------------------------------------------------------------------------
     def create_vessel(
@@ -73,9 +92,11 @@ class Repository:
         model: str,
         params: dict[str, float],
         token_hash: str,
-        initial_revision: dict[str, Any],
-        origin: dict[str, float] | None = None,
-    ) -> dict[str, Any]:
+        initial_revision: TwinRevision,
+        origin: Origin | None = None,
+    ) -> VesselRecord:
+        """Register a vessel with its first revision (number 1, ``t_s`` None); an
+        ``IntegrityError`` if ``vessel_id`` (or the token hash) is taken."""
         now = time.time()
         with self.engine.begin() as conn:
             conn.execute(
@@ -87,27 +108,31 @@ class Repository:
                     token_hash=token_hash,
                     route=None,
                     created_at=now,
-                    origin=origin,
+                    origin=None if origin is None else origin.to_dict(),
                 )
             )
             conn.execute(
                 insert(revisions).values(
-                    vessel_id=vessel_id, revision=1, updated_at=now, t_s=None, body=initial_revision
+                    vessel_id=vessel_id, revision=1, updated_at=now, t_s=None, body=initial_revision.to_dict()
                 )
             )
-        return self.get_vessel(vessel_id)  # type: ignore[return-value]
+        return VesselRecord(vessel_id, name, model, dict(params), None, now, origin)
 
-    def get_vessel(self, vessel_id: str) -> dict[str, Any] | None:
+    def get_vessel(self, vessel_id: str) -> VesselRecord | None:
+        """The vessel, or None if it is not registered."""
         with self.engine.connect() as conn:
-            row = conn.execute(select(vessels).where(vessels.c.vessel_id == vessel_id)).mappings().first()
-        return dict(row) if row else None
+            row = conn.execute(select(*_VESSEL_COLUMNS).where(vessels.c.vessel_id == vessel_id)).mappings().first()
+        return VesselRecord.from_row(row) if row else None
 
-    def list_vessels(self) -> list[dict[str, Any]]:
+    def list_vessels(self) -> list[VesselRecord]:
+        """Every registered vessel, by id."""
         with self.engine.connect() as conn:
-            rows = conn.execute(select(vessels).order_by(vessels.c.vessel_id)).mappings().all()
-        return [dict(r) for r in rows]
+            rows = conn.execute(select(*_VESSEL_COLUMNS).order_by(vessels.c.vessel_id)).mappings().all()
+        return [VesselRecord.from_row(r) for r in rows]
 
     def delete_vessel(self, vessel_id: str) -> bool:
+        """The vessel and everything stored of it (telemetry, revisions, targets, read-only
+        tokens); False if it was not registered."""
         with self.engine.begin() as conn:
             conn.execute(delete(read_tokens).where(read_tokens.c.vessel_id == vessel_id))
             conn.execute(delete(targets).where(targets.c.vessel_id == vessel_id))
@@ -117,13 +142,14 @@ class Repository:
         return n > 0
 
     def set_route(self, vessel_id: str, route: dict[str, Any]) -> None:
+        """Store the vessel's route (``Route.to_dict()``; NED metres about its origin)."""
         with self.engine.begin() as conn:
             conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(route=route))
 
     def set_origin(
         self,
         vessel_id: str,
-        origin: dict[str, float],
+        origin: Origin,
         move: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None,
     ) -> bool:
         """Set the vessel's origin. ``move`` (x, y) -> (x, y) re-expresses what is stored (telemetry,
@@ -151,29 +177,32 @@ class Repository:
                     x, y = move(wps[:, 0], wps[:, 1])
                     route = {**route, "waypoints": np.stack([x, y], axis=1).tolist()}
                     conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(route=route))
-            conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(origin=origin))
+            conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(origin=origin.to_dict()))
         return True
 
     # --- targets ------------------------------------------------------------------------------
-    def upsert_targets(self, vessel_id: str, reports: Sequence[dict[str, Any]]) -> tuple[int, int]:
-        """Keep each target's newest report: (accepted, stale) counts."""
+    def upsert_targets(self, vessel_id: str, reports: Sequence[TargetReport]) -> tuple[int, int]:
+        """Keep each target's newest report: (accepted, stale) counts. A report not newer (by
+        ``t``) than the stored one of its target, or superseded by a newer one of the same target
+        in ``reports``, is stale; an ``IntegrityError`` if the vessel is not registered."""
         now = time.time()
         accepted = stale = 0
         with self.engine.begin() as conn:
             stored = dict(
                 conn.execute(select(targets.c.target_id, targets.c.t).where(targets.c.vessel_id == vessel_id)).all()
             )
-            newest: dict[str, dict[str, Any]] = {}
+            newest: dict[str, TargetReport] = {}
             for r in reports:
-                seen = newest.get(r["target_id"], {}).get("t", stored.get(r["target_id"]))
-                if seen is not None and not r["t"] > seen:
+                earlier = newest.get(r.target_id)
+                seen = earlier.t if earlier is not None else stored.get(r.target_id)
+                if seen is not None and not r.t > seen:
                     stale += 1
                     continue
-                if r["target_id"] in newest:
+                if earlier is not None:
                     stale += 1  # superseded within this request
-                newest[r["target_id"]] = r
+                newest[r.target_id] = r
             for tid, r in newest.items():
-                values = {k: r[k] for k in ("t", "x", "y", "sog_mps", "cog_rad", "length_m", "name")}
+                values = {k: v for k, v in r.to_dict().items() if k != "target_id"}
                 if tid in stored:
                     conn.execute(
                         update(targets)
@@ -185,14 +214,15 @@ class Repository:
                 accepted += 1
         return accepted, stale
 
-    def list_targets(self, vessel_id: str) -> list[dict[str, Any]]:
+    def list_targets(self, vessel_id: str) -> list[TargetReport]:
+        """The vessel's stored target reports (the newest of each target), by target id."""
         with self.engine.connect() as conn:
             rows = (
                 conn.execute(select(targets).where(targets.c.vessel_id == vessel_id).order_by(targets.c.target_id))
                 .mappings()
                 .all()
             )
-        return [dict(r) for r in rows]
+        return [TargetReport.from_row(r) for r in rows]
 
     def delete_targets_before(self, vessel_id: str, t: float) -> int:
         """Forget the targets last reported before vessel time ``t``."""
@@ -210,6 +240,7 @@ class Repository:
         return ("reader", row[0]) if row is not None else None
 
     def set_gateway_token(self, vessel_id: str, token_hash: str) -> bool:
+        """Replace the vessel's gateway token (by its hash); False if the vessel is not registered."""
         with self.engine.begin() as conn:
             n = conn.execute(
                 update(vessels).where(vessels.c.vessel_id == vessel_id).values(token_hash=token_hash)
@@ -218,22 +249,26 @@ class Repository:
 
     def create_read_token(
         self, token_id: str, token_hash: str, vessel_id: str | None, label: str | None
-    ) -> dict[str, Any]:
-        row = {
-            "token_id": token_id,
-            "token_hash": token_hash,
-            "vessel_id": vessel_id,
-            "label": label,
-            "created_at": time.time(),
-        }
+    ) -> ReadTokenRecord:
+        """Store a read-only token (by its hash) for ``vessel_id``, or the fleet (None)."""
+        record = ReadTokenRecord(token_id, token_hash, vessel_id, label, time.time())
         with self.engine.begin() as conn:
-            conn.execute(insert(read_tokens).values(**row))
-        return row
+            conn.execute(
+                insert(read_tokens).values(
+                    token_id=token_id,
+                    token_hash=token_hash,
+                    vessel_id=vessel_id,
+                    label=label,
+                    created_at=record.created_at,
+                )
+            )
+        return record
 
-    def list_read_tokens(self) -> list[dict[str, Any]]:
+    def list_read_tokens(self) -> list[ReadTokenRecord]:
+        """Every read-only token, oldest first."""
         with self.engine.connect() as conn:
             rows = conn.execute(select(read_tokens).order_by(read_tokens.c.created_at)).mappings().all()
-        return [dict(r) for r in rows]
+        return [ReadTokenRecord.from_row(r) for r in rows]
 
     def delete_read_token(self, token_id: str) -> str | None:
         """The deleted token's hash, or None if there was none."""
@@ -256,9 +291,9 @@ class Repository:
             # the DB-API directly: executemany of tuples is about 3x cheaper than the Core insert
             raw = self.engine.raw_connection()
             try:
-                conn = raw.driver_connection
+                conn = _sqlite(raw)
                 cur = conn.cursor()
-                out = []
+                out: list[IngestResult | UnknownVessel] = []
                 for vessel_id, rows in batches:
                     before = conn.total_changes
                     try:
@@ -271,23 +306,24 @@ class Repository:
                 conn.commit()
                 return out
             except BaseException:
-                raw.driver_connection.rollback()
+                _sqlite(raw).rollback()
                 raise
             finally:
                 raw.close()
-        out = []
-        with self.engine.begin() as conn:
+        results: list[IngestResult | UnknownVessel] = []
+        with self.engine.begin() as db:
             for vessel_id, rows in batches:
                 params = [
                     {"vessel_id": vessel_id, "received_at": now, **dict(zip(SAMPLE_COLUMNS, r, strict=True))}
                     for r in rows
                 ]
                 # RETURNING the rows actually inserted: executemany's rowcount is -1 on psycopg
-                accepted = len(conn.execute(self._insert_telemetry, params).all())
-                out.append(IngestResult(accepted, len(rows) - accepted, float(rows[-1][0])))
-        return out
+                accepted = len(db.execute(self._insert_telemetry, params).all())
+                results.append(IngestResult(accepted, len(rows) - accepted, float(rows[-1][0])))
+        return results
 
     def telemetry_stats(self, vessel_id: str) -> tuple[int, float | None]:
+        """(samples stored, the newest t or None) of the vessel."""
         with self.engine.connect() as conn:
             n, last = conn.execute(
                 select(func.count(), func.max(telemetry.c.t)).where(telemetry.c.vessel_id == vessel_id)
@@ -296,7 +332,8 @@ class Repository:
 
     def telemetry_page(
         self, vessel_id: str, since: float | None, until: float | None, limit: int
-    ) -> list[dict[str, float]]:
+    ) -> list[StoredSample]:
+        """Up to ``limit`` samples with ``since < t <= until`` (either bound None: open), oldest first."""
         q = select(*(telemetry.c[c] for c in SAMPLE_COLUMNS)).where(telemetry.c.vessel_id == vessel_id)
         if since is not None:
             q = q.where(telemetry.c.t > since)
@@ -304,9 +341,10 @@ class Repository:
             q = q.where(telemetry.c.t <= until)
         with self.engine.connect() as conn:
             rows = conn.execute(q.order_by(telemetry.c.t).limit(limit)).all()
-        return [dict(zip(SAMPLE_COLUMNS, r, strict=True)) for r in rows]
+        return [StoredSample(*r) for r in rows]
 
-    def latest_sample(self, vessel_id: str) -> dict[str, float] | None:
+    def latest_sample(self, vessel_id: str) -> StoredSample | None:
+        """The vessel's newest sample, or None before its first."""
         q = (
             select(*(telemetry.c[c] for c in SAMPLE_COLUMNS))
             .where(telemetry.c.vessel_id == vessel_id)
@@ -315,7 +353,7 @@ class Repository:
         )
         with self.engine.connect() as conn:
             row = conn.execute(q).first()
-        return dict(zip(SAMPLE_COLUMNS, row, strict=True)) if row else None
+        return StoredSample(*row) if row else None
 
     def telemetry_window(self, vessel_id: str, since: float) -> np.ndarray:
         """(n, 9) array of SAMPLE_COLUMNS with t >= since, oldest first."""
@@ -324,10 +362,10 @@ class Repository:
             # pass window, in the API's process, ten times a second with a hundred vessels
             raw = self.engine.raw_connection()
             try:
-                rows = raw.driver_connection.execute(_SQLITE_WINDOW, (vessel_id, since)).fetchall()
+                raw_rows = _sqlite(raw).execute(_SQLITE_WINDOW, (vessel_id, since)).fetchall()
             finally:
                 raw.close()
-            return np.array(rows, dtype=float).reshape(-1, len(SAMPLE_COLUMNS))
+            return np.array(raw_rows, dtype=float).reshape(-1, len(SAMPLE_COLUMNS))
         q = (
             select(*(telemetry.c[c] for c in SAMPLE_COLUMNS))
             .where(telemetry.c.vessel_id == vessel_id, telemetry.c.t >= since)
@@ -339,7 +377,9 @@ class Repository:
 
     # --- twin revisions -----------------------------------------------------------------------
     def add_revision(self, vessel_id: str, body: dict[str, Any], t_s: float | None) -> tuple[int, float] | None:
-        """Store the next revision; None if the vessel is gone."""
+        """Store the next revision (``body``: the JSON document, ``TwinRevision.to_dict()`` and
+        its ``position``; ``t_s``: the vessel time it has seen up to): (its number, updated_at),
+        or None if the vessel is gone."""
         now = time.time()
         with self.engine.begin() as conn:
             if conn.execute(select(vessels.c.vessel_id).where(vessels.c.vessel_id == vessel_id)).first() is None:
@@ -353,16 +393,24 @@ class Repository:
             )
         return rev, now
 
-    def latest_revision(self, vessel_id: str) -> dict[str, Any] | None:
+    def latest_revision_number(self, vessel_id: str) -> int | None:
+        """The number of the vessel's newest revision (without reading its body), or None."""
+        with self.engine.connect() as conn:
+            n = conn.execute(select(func.max(revisions.c.revision)).where(revisions.c.vessel_id == vessel_id)).scalar()
+        return int(n) if n is not None else None
+
+    def latest_revision(self, vessel_id: str) -> RevisionRecord | None:
+        """The vessel's newest revision, or None if it is not registered."""
         q = select(revisions).where(revisions.c.vessel_id == vessel_id).order_by(revisions.c.revision.desc()).limit(1)
         with self.engine.connect() as conn:
             row = conn.execute(q).mappings().first()
-        return dict(row) if row else None
+        return RevisionRecord.from_row(row) if row else None
 
-    def revision_history(self, vessel_id: str, since: int | None, limit: int) -> list[dict[str, Any]]:
+    def revision_history(self, vessel_id: str, since: int | None, limit: int) -> list[RevisionRecord]:
+        """Up to ``limit`` revisions numbered after ``since`` (None: from the first), oldest first."""
         q = select(revisions).where(revisions.c.vessel_id == vessel_id)
         if since is not None:
             q = q.where(revisions.c.revision > since)
         with self.engine.connect() as conn:
             rows = conn.execute(q.order_by(revisions.c.revision).limit(limit)).mappings().all()
-        return [dict(r) for r in rows]
+        return [RevisionRecord.from_row(r) for r in rows]

@@ -95,6 +95,9 @@ def cross_track_errors(route: Route, points_ne: np.ndarray) -> np.ndarray:
 
 
 class RerunSink:
+    """The fleet's Rerun recording (module docstring), fed through a bounded queue by
+    :meth:`submit` and written by a thread of its own; ``mode`` as ``ASV_TWIN_RERUN``."""
+
     def __init__(
         self, mode: str, data_dir: Path, metrics: Metrics, grpc_port: int = 9876, queue_size: int = 1000
     ) -> None:
@@ -115,6 +118,7 @@ class RerunSink:
 
     @property
     def enabled(self) -> bool:
+        """Is anything recorded (a mode other than ``off``)?"""
         return self.mode != "off"
 
     @property
@@ -123,6 +127,9 @@ class RerunSink:
         return self.dir / f"{RECORDING_ID}.rrd"
 
     def submit(self, vessel_id: str, kind: str, payload: dict[str, Any]) -> None:
+        """Queue an update of the vessel: ``kind`` ``route`` (payload: ``Route.to_dict()`` and the
+        vessel's ``origin``) or ``revision`` (the stored revision body, its number, the pass's
+        prediction, trail, origin and targets). Dropped and counted if the queue is full."""
         if not self.enabled:
             return
         try:
@@ -131,6 +138,7 @@ class RerunSink:
             self.metrics.inc("asv_twin_rerun_dropped_total")
 
     def close(self) -> None:
+        """Log what is queued, then flush and close the recording (at most 5 s for a viewer)."""
         if self._thread is None:
             return
         try:
@@ -382,7 +390,7 @@ class RerunSink:
             rec.log(
                 f"map/{vid}/prediction",
                 rr.LineStrips2D(
-                    [ned_to_view(states[:, :2])], colors=[PREDICTION_COLOR], radii=[_ui(2.5)], draw_order=[40.0]
+                    [ned_to_view(states[:, :2])], colors=[PREDICTION_COLOR], radii=[_ui(2.5)], draw_order=40.0
                 ),
             )  # over the marker
         if v.origin is not None:

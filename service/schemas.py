@@ -34,10 +34,10 @@ def _bounded(name: str, required: bool = True):
 
 
 #: in the JSON schema: a position is x and y, or lat and lon (never both)
-POSITION_SCHEMA = {"oneOf": [{"required": ["x", "y"]}, {"required": ["lat", "lon"]}]}
+POSITION_SCHEMA: dict[str, Any] = {"oneOf": [{"required": ["x", "y"]}, {"required": ["lat", "lon"]}]}
 
 
-def _one_position(model: BaseModel) -> None:
+def _one_position(model: Sample | TargetIn) -> None:
     """x and y, or lat and lon: one pair, whole. Messages start with the field they name."""
     xy = (model.x is not None, model.y is not None)
     geo = (model.lat is not None, model.lon is not None)
@@ -103,6 +103,9 @@ class SampleOut(PositionOut):
 
 
 class TelemetryBatch(BaseModel):
+    """A batch of telemetry samples of one vessel, ``t`` strictly increasing (and not ahead of the
+    service's clock by more than the allowed skew)."""
+
     model_config = ConfigDict(extra="forbid")
 
     samples: list[Sample] = Field(..., min_length=1)
@@ -127,6 +130,8 @@ class TelemetryBatch(BaseModel):
 
 
 class ErrorItem(BaseModel):
+    """One error of a 422: its pydantic location, the field it names, the reason and the error type."""
+
     loc: list[str | int]
     field: str
     msg: str
@@ -142,6 +147,8 @@ class ErrorOut(BaseModel):
 
 
 class ReadTokenCreate(BaseModel):
+    """A read-only token to issue: for ``vessel_id``, or for the fleet (absent or null)."""
+
     model_config = ConfigDict(extra="forbid")
 
     #: the vessel the token may read; absent or null: every vessel (and /metrics)
@@ -150,6 +157,8 @@ class ReadTokenCreate(BaseModel):
 
 
 class ReadTokenOut(BaseModel):
+    """A read-only token as listed (never the token itself); ``created_at`` unix time, s."""
+
     token_id: str
     vessel_id: str | None
     label: str | None
@@ -157,15 +166,22 @@ class ReadTokenOut(BaseModel):
 
 
 class ReadTokenCreated(ReadTokenOut):
+    """A newly issued read-only token, with the token (shown once)."""
+
     token: str = Field(..., description="shown once; stored hashed")
 
 
 class GatewayTokenOut(BaseModel):
+    """A vessel's new gateway token."""
+
     vessel_id: str
     gateway_token: str = Field(..., description="the new token, shown once; the old one no longer works")
 
 
 class IngestResponse(BaseModel):
+    """A telemetry batch as stored: samples new (``accepted``) and already stored (``duplicates``),
+    and the batch's last ``t`` (s)."""
+
     accepted: int
     duplicates: int
     last_t: float | None
@@ -181,6 +197,8 @@ class OriginIn(BaseModel):
 
 
 class VesselCreate(BaseModel):
+    """A vessel to register: its id, a name, the model (Telemetron) with overrides, an origin."""
+
     model_config = ConfigDict(extra="forbid")
 
     vessel_id: str = Field(..., pattern=VESSEL_ID_PATTERN)
@@ -220,6 +238,7 @@ class RouteIn(BaseModel):
         if (self.waypoints is None) == (self.waypoints_latlon is None):
             raise ValueError("waypoints: give waypoints ([x, y] m) or waypoints_latlon ([lat, lon] deg), one of them")
         points = self.waypoints if self.waypoints is not None else self.waypoints_latlon
+        assert points is not None  # (one of the two, just checked)
         if len(self.speeds) != len(points) - 1:
             raise ValueError(f"speeds: need one speed per leg ({len(points) - 1}), got {len(self.speeds)}")
         for i, (a, b) in enumerate(points):
@@ -236,6 +255,9 @@ class RouteIn(BaseModel):
 
 
 class VesselOut(BaseModel):
+    """A registered vessel: its model (``params`` by name), route, origin, when it was registered
+    (unix s), the telemetry stored (count, newest ``t``) and its latest revision's number."""
+
     vessel_id: str
     name: str | None
     model: str
@@ -249,10 +271,14 @@ class VesselOut(BaseModel):
 
 
 class VesselCreated(VesselOut):
+    """A newly registered vessel, with its gateway token (shown once)."""
+
     gateway_token: str = Field(..., description="shown once; stored hashed")
 
 
 class GroupedParams(BaseModel):
+    """A model's parameters: masses by name, each damping group as [u, v, r]."""
+
     m11: float
     m22: float
     m23: float
@@ -264,6 +290,9 @@ class GroupedParams(BaseModel):
 
 
 class TwinOut(BaseModel):
+    """A vessel's latest twin revision: the model, its uncertainty, the disturbance estimate
+    ([N, N, N m], body frame), the prediction error (m), drift, and the worker's status."""
+
     vessel_id: str
     revision: int
     updated_at: float
@@ -281,6 +310,8 @@ class TwinOut(BaseModel):
 
 
 class WeightsOut(BaseModel):
+    """The NMPC weights a revision recommends: the diagonals of Q (6), R (2) and W (6)."""
+
     vessel_id: str
     revision: int
     Q: list[float]
@@ -289,6 +320,9 @@ class WeightsOut(BaseModel):
 
 
 class PredictionOut(BaseModel):
+    """A predicted trajectory: ``t`` (s), ``states`` [x, y, psi, u, v, r] (N+1), ``inputs``
+    [tau_u, tau_r] (N), the solver's status and failed solves."""
+
     vessel_id: str
     revision: int
     horizon: int
@@ -307,6 +341,8 @@ class PredictionOut(BaseModel):
 
 
 class Page(BaseModel):
+    """A page of a listing, oldest first; ``next_since`` continues it (null on the last page)."""
+
     items: list[dict[str, Any]]
     next_since: float | int | None
 
@@ -341,18 +377,24 @@ class TargetIn(BaseModel):
 
 
 class TargetsIn(BaseModel):
+    """Reports of other ships (1 to 1000)."""
+
     model_config = ConfigDict(extra="forbid")
 
     targets: list[TargetIn] = Field(..., min_length=1, max_length=1000)
 
 
 class TargetsAck(BaseModel):
+    """Target reports as stored."""
+
     accepted: int = Field(..., description="reports newer than the stored one of their target")
     stale: int = Field(..., description="reports not newer than the stored one (left as it was)")
     active: int = Field(..., description="targets the prediction now keeps clear of")
 
 
 class TargetOut(BaseModel):
+    """A vessel's target (the newest report of it), its age and whether it is still an obstacle."""
+
     target_id: str
     t: float
     x: float
@@ -368,6 +410,8 @@ class TargetOut(BaseModel):
 
 
 class TargetsOut(BaseModel):
+    """A vessel's AIS targets, their ages counted to its latest sample."""
+
     vessel_id: str
     t_s: float | None = Field(..., description="the vessel time the ages count to (its latest sample)")
     ttl_s: float
@@ -375,5 +419,7 @@ class TargetsOut(BaseModel):
 
 
 class TelemetryPage(BaseModel):
+    """A page of stored telemetry, oldest first."""
+
     items: list[SampleOut]
     next_since: float | None = Field(None, description="pass as since= for the next page; null on the last")

@@ -11,6 +11,9 @@ REPO_MODELS = Path(__file__).resolve().parent.parent / "models"
 
 
 class Settings(BaseSettings):
+    """Every setting of the service, from ``ASV_TWIN_<NAME>`` (e.g. ``ASV_TWIN_UPDATE_INTERVAL_S``);
+    a value out of its range refuses to start (pydantic's ValidationError naming it)."""
+
     model_config = SettingsConfigDict(env_prefix="ASV_TWIN_", extra="ignore")
 
     data_dir: Path = Path("data")
@@ -19,9 +22,9 @@ class Settings(BaseSettings):
     #: SQLite ``synchronous``: FULL fsyncs every commit (acknowledged = on disk, even on power loss)
     sqlite_synchronous: str = "FULL"
     #: how long a write waits for a database another process has locked, before the request gets a 503
-    sqlite_busy_timeout_s: float = Field(5.0, ge=0)
+    sqlite_busy_timeout_s: float = Field(default=5.0, ge=0)
     #: a quota on the SQLite file (bytes; 0: none): beyond it writes fail as on a full disk (503)
-    sqlite_max_bytes: int = Field(0, ge=0)
+    sqlite_max_bytes: int = Field(default=0, ge=0)
     #: admin token; when unset one is generated at start and written to ``<data_dir>/admin_token``
     admin_token: str | None = None
     #: off | save (the fleet's recording, data_dir/rerun/fleet.rrd) | serve (gRPC server) | a gRPC URL to connect to
@@ -30,38 +33,38 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = 8000
     #: processes that run the online twin (estimators, policies); prediction requests get one more
-    workers: int = Field(3, ge=1, le=16)
+    workers: int = Field(default=3, ge=1, le=16)
     weights_policy: Path | None = REPO_MODELS / "weights-disturbances.zip"
     model_policy: Path | None = REPO_MODELS / "model-drift.zip"
     #: a worker pass per vessel every this many seconds of vessel time (each vessel at its own phase)
-    update_interval_s: float = Field(10.0, gt=0)
+    update_interval_s: float = Field(default=10.0, gt=0)
     #: niceness of the worker processes (the API's requests go first)
-    worker_nice: int = Field(10, ge=0, le=19)
+    worker_nice: int = Field(default=10, ge=0, le=19)
     #: the share of the worker processes' time that estimations may take when many vessels are
     #: due (the rest keeps every vessel's light passes, its drift check and weights, on time)
-    estimation_share: float = Field(0.5, gt=0, le=1)
+    estimation_share: float = Field(default=0.5, gt=0, le=1)
     #: wall time between two passes of one vessel (a fast stream does not monopolise the workers)
-    min_pass_gap_s: float = Field(1.0, ge=0)
+    min_pass_gap_s: float = Field(default=1.0, ge=0)
     #: the online twin (twin_core.twin.TwinConfig)
-    window_s: float = Field(300.0, gt=0)
-    estimation_interval_s: float = Field(60.0, gt=0)
+    window_s: float = Field(default=300.0, gt=0)
+    estimation_interval_s: float = Field(default=60.0, gt=0)
     #: > 0: a proposed model must also predict this much newer telemetry better before it is published
-    validation_s: float = Field(0.0, ge=0)
+    validation_s: float = Field(default=0.0, ge=0)
     #: requests per second (on average) per token, and at once; 0 switches the limit off
-    rate_limit_per_s: float = Field(100.0, ge=0)
-    rate_limit_burst: int = Field(200, ge=1)
+    rate_limit_per_s: float = Field(default=100.0, ge=0)
+    rate_limit_burst: int = Field(default=200, ge=1)
     #: requests with a missing or wrong token, per second and at once, per client address
-    auth_failures_per_s: float = Field(2.0, ge=0)
-    auth_failures_burst: int = Field(60, ge=1)
+    auth_failures_per_s: float = Field(default=2.0, ge=0)
+    auth_failures_burst: int = Field(default=60, ge=1)
     #: how far ahead of the service's clock a sample's t may be (t is on the vessel's clock, counted
     #: from an epoch no later than the unix epoch: seconds since the gateway started, or unix time)
-    max_clock_skew_s: float = Field(3600.0, gt=0)
-    max_batch_samples: int = Field(10_000, ge=1)
-    max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024)
+    max_clock_skew_s: float = Field(default=3600.0, gt=0)
+    max_batch_samples: int = Field(default=10_000, ge=1)
+    max_body_bytes: int = Field(default=8 * 1024 * 1024, ge=1024)
     #: an AIS target not reported for this long (vessel time, s) is no longer an obstacle
-    target_ttl_s: float = Field(180.0, gt=0)
+    target_ttl_s: float = Field(default=180.0, gt=0)
     #: messages queued per WebSocket client before the oldest is dropped
-    stream_queue_size: int = Field(256, ge=1)
+    stream_queue_size: int = Field(default=256, ge=1)
 
     @field_validator("rerun")
     @classmethod
@@ -71,6 +74,7 @@ class Settings(BaseSettings):
         raise ValueError("ASV_TWIN_RERUN must be off, save, serve or a gRPC URL (rerun+http://HOST:PORT/proxy)")
 
     def sqlalchemy_url(self) -> str:
+        """The store's SQLAlchemy URL: ``database_url``, else ``sqlite:///<data_dir>/asv-twin.db``."""
         if self.database_url:
             return self.database_url
         return f"sqlite:///{(self.data_dir / 'asv-twin.db').as_posix()}"

@@ -12,23 +12,29 @@ from service.metrics import Metrics
 
 
 class StreamHub:
+    """Per vessel, the queues of its WebSocket clients (module docstring), on the event loop
+    ``loop``; ``queue_size`` messages per client at most."""
+
     def __init__(self, loop: asyncio.AbstractEventLoop, metrics: Metrics, queue_size: int = 256) -> None:
         self.loop = loop
         self.metrics = metrics
         self.queue_size = queue_size
-        self._subscribers: dict[str, set[asyncio.Queue]] = defaultdict(set)
+        self._subscribers: dict[str, set[asyncio.Queue[dict[str, Any]]]] = defaultdict(set)
 
-    def subscribe(self, vessel_id: str) -> asyncio.Queue:
-        q: asyncio.Queue = asyncio.Queue(maxsize=self.queue_size)
+    def subscribe(self, vessel_id: str) -> asyncio.Queue[dict[str, Any]]:
+        """A new client's queue of the vessel's messages (on the loop's thread)."""
+        q: asyncio.Queue[dict[str, Any]] = asyncio.Queue(maxsize=self.queue_size)
         self._subscribers[vessel_id].add(q)
         self.metrics.set("asv_twin_stream_clients", self.clients())
         return q
 
-    def unsubscribe(self, vessel_id: str, q: asyncio.Queue) -> None:
+    def unsubscribe(self, vessel_id: str, q: asyncio.Queue[dict[str, Any]]) -> None:
+        """A client gone (on the loop's thread)."""
         self._subscribers.get(vessel_id, set()).discard(q)
         self.metrics.set("asv_twin_stream_clients", self.clients())
 
     def clients(self) -> int:
+        """Clients connected, all vessels together."""
         return sum(len(s) for s in self._subscribers.values())
 
     def publish_threadsafe(self, vessel_id: str, message: dict[str, Any]) -> None:

@@ -11,23 +11,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
 
+from service.records import TargetReport
 from twin_core.colav import TargetShip
 
 
-def ship_at(report: dict[str, Any], t_s: float) -> TargetShip:
+def ship_at(report: TargetReport, t_s: float) -> TargetShip:
     """The ship of a stored report, moved at its course and speed to vessel time ``t_s``."""
-    velocity = (report["sog_mps"] * math.cos(report["cog_rad"]), report["sog_mps"] * math.sin(report["cog_rad"]))
-    ship = TargetShip((report["x"], report["y"]), velocity, report["length_m"], report["target_id"])
-    return ship.advanced(t_s - report["t"])
+    velocity = (report.sog_mps * math.cos(report.cog_rad), report.sog_mps * math.sin(report.cog_rad))
+    ship = TargetShip((report.x, report.y), velocity, report.length_m, report.target_id)
+    return ship.advanced(t_s - report.t)
 
 
-def is_active(report: dict[str, Any], t_s: float, ttl_s: float) -> bool:
+def is_active(report: TargetReport, t_s: float, ttl_s: float) -> bool:
     """Reported within ``ttl_s`` of ``t_s`` (either side: AIS and telemetry arrive separately)."""
-    return abs(t_s - report["t"]) <= ttl_s
+    return abs(t_s - report.t) <= ttl_s
 
 
-def active_ships(reports: Sequence[dict[str, Any]], t_s: float, ttl_s: float) -> list[dict[str, Any]]:
-    """TargetShip dicts (positions at ``t_s``) of the reports that have not expired."""
-    return [ship_at(r, t_s).to_dict() for r in reports if is_active(r, t_s, ttl_s)]
+def active_ships(reports: Sequence[TargetReport], t_s: float, ttl_s: float) -> list[TargetShip]:
+    """The ships (positions at ``t_s``) of the reports that have not expired."""
+    return [ship_at(r, t_s) for r in reports if is_active(r, t_s, ttl_s)]

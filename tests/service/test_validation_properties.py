@@ -1,5 +1,5 @@
 """Properties of the telemetry validation layer (service.schemas.Sample, TelemetryBatch, LIMITS)
-and of service.app.format_loc, without a server: what is inside the limits validates (heading
+and of service.errors.format_loc, without a server: what is inside the limits validates (heading
 wrapped), what is outside fails naming ``samples[i].<field>``, t must increase and may not run
 ahead of ``max_t``, and no input makes the parser raise anything but a ValidationError."""
 
@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
-from service.app import format_loc, name_error
+from service.errors import format_loc, name_error
 from service.schemas import LIMITS, Sample, TelemetryBatch
 
 FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")  # a sample with its position as x/y

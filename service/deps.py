@@ -1,0 +1,284 @@
+"""The service container and the FastAPI dependencies of the routes.
+
+:class:`Services` is everything a request may use (store, directory, writer, tokens, rate limits,
+metrics, stream hub, worker, Rerun sink), built when the app starts (:meth:`Services.start`) and
+closed when it stops; the app keeps it in ``app.state.services``. The dependencies: who the bearer
+token is (:func:`principal`, :func:`admin`), whether it may read or write a vessel
+(:func:`authorize`, ``Vessel``, ``WritableVessel``), and the helpers the routes share (the 503 of
+a store refusal, a vessel's current origin and its lock, its latest revision).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import re
+import secrets
+from dataclasses import dataclass
+from dataclasses import field as dataclass_field
+from pathlib import Path as FilePath
+from typing import Annotated
+
+from fastapi import Depends, Header, Path, Request, WebSocket
+from sqlalchemy.engine import Engine
+
+from service.auth import Principal, TokenBook
+from service.db import make_engine
+from service.directory import VesselDirectory
+from service.errors import FieldError
+from service.ingest import TelemetryWriter
+from service.metrics import Metrics
+from service.ratelimit import RateLimiter
+from service.records import RevisionRecord, VesselRecord
+from service.repository import Repository, store_error_reason
+from service.rerun_sink import RerunSink
+from service.schemas import VESSEL_ID_PATTERN
+from service.settings import Settings
+from service.stream import StreamHub
+from service.worker import TwinWorker
+from twin_core.geodesy import Origin
+
+log = logging.getLogger("asv_twin")
+
+_VESSEL_ID = re.compile(VESSEL_ID_PATTERN)
+
+#: a vessel id in a path (422 naming ``vessel_id`` when it cannot be one)
+VesselId = Annotated[
+    str, Path(pattern=VESSEL_ID_PATTERN, description="1-64 of A-Z a-z 0-9 _ . - (a letter or digit first)")
+]
+
+
+# --- the container ---------------------------------------------------------------------------
+@dataclass
+class Services:
+    """Everything the routes use, one per app (built by :meth:`start`, ended by :meth:`close`)."""
+
+    settings: Settings
+    engine: Engine
+    repo: Repository
+    directory: VesselDirectory
+    writer: TelemetryWriter
+    tokens: TokenBook
+    rate_limit: RateLimiter
+    auth_failures: RateLimiter
+    metrics: Metrics
+    hub: StreamHub
+    worker: TwinWorker
+    rerun: RerunSink
+    #: per vessel, held while lat/lon is converted with its origin and stored, or the origin changes
+    origin_locks: dict[str, asyncio.Lock] = dataclass_field(default_factory=dict)
+
+    @classmethod
+    def start(cls, settings: Settings, loop: asyncio.AbstractEventLoop, worker_processes: bool = True) -> Services:
+        """Open the store (creating ``data_dir`` and the tables), start the writer, the Rerun sink
+        and the worker (its processes, or with ``worker_processes=False`` one thread of this
+        process), and resume every stored vessel. ``loop``: the event loop the stream runs on."""
+        FilePath(settings.data_dir).mkdir(parents=True, exist_ok=True)
+        engine = make_engine(
+            settings.sqlalchemy_url(),
+            settings.sqlite_synchronous,
+            settings.sqlite_busy_timeout_s,
+            settings.sqlite_max_bytes,
+        )
+        repo = Repository(engine)
+        metrics = Metrics()
+        hub = StreamHub(loop, metrics, settings.stream_queue_size)
+        rerun = RerunSink(settings.rerun, settings.data_dir, metrics, settings.rerun_grpc_port)
+        directory = VesselDirectory(repo)
+        writer = TelemetryWriter(repo)
+        worker = TwinWorker(settings, repo, metrics, hub, rerun, directory, writer, processes=worker_processes)
+        services = cls(
+            settings,
+            engine,
+            repo,
+            directory,
+            writer,
+            TokenBook(admin_token(settings), repo.token_owner),
+            RateLimiter(settings.rate_limit_per_s, settings.rate_limit_burst),
+            RateLimiter(settings.auth_failures_per_s, settings.auth_failures_burst),
+            metrics,
+            hub,
+            worker,
+            rerun,
+        )
+        for v in repo.list_vessels():
+            if v.route:
+                rerun.submit(v.vessel_id, "route", {**v.route, "origin": v.origin_dict})
+        worker.start()
+        log.info("asv-twin service up: store %s, rerun %s", settings.sqlalchemy_url(), settings.rerun)
+        return services
+
+    def close(self) -> None:
+        """Stop the worker, the writer (after what it was handed) and the Rerun sink; close the store."""
+        self.worker.close()
+        self.writer.close()
+        self.rerun.close()
+        self.engine.dispose()
+
+
+def admin_token(settings: Settings) -> str:
+    """``ASV_TWIN_ADMIN_TOKEN``, else the one in ``<data_dir>/admin_token`` (generated there, mode
+    0600, on the first start without one)."""
+    if settings.admin_token:
+        return settings.admin_token
+    path = FilePath(settings.data_dir) / "admin_token"
+    if path.exists():
+        return path.read_text().strip()
+    token = "adm_" + secrets.token_urlsafe(32)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.touch(mode=0o600)
+    path.write_text(token + "\n")
+    log.warning("no ASV_TWIN_ADMIN_TOKEN set: generated one in %s", path)
+    return token
+
+
+async def services(request: Request) -> Services:
+    """The app's container (a dependency)."""
+    svc: Services = request.app.state.services
+    return svc
+
+
+Svc = Annotated[Services, Depends(services)]
+
+
+# --- who is asking ---------------------------------------------------------------------------
+def bearer(authorization: str | None) -> str | None:
+    """The token of an ``Authorization: Bearer <token>`` header value, or None."""
+    if authorization and authorization[:7].lower() == "bearer ":
+        return authorization[7:].strip()
+    return None
+
+
+def client_host(connection: Request | WebSocket) -> str | None:
+    """The client's address (what the failed-authentication limit counts by), or None."""
+    return connection.client.host if connection.client else None
+
+
+def identify(svc: Services, token: str | None, client: str | None) -> Principal:
+    """The token's principal, within its rate limit: 401 naming ``authorization`` for a missing or
+    wrong token (429 once a client address sends too many of those), 429 over the token's own
+    limit (both with Retry-After, whole seconds)."""
+    who = svc.tokens.identify(token)
+    if who is None:
+        wait = svc.auth_failures.acquire(client or "?")
+        if wait > 0.0:
+            svc.metrics.inc("asv_twin_rate_limited_total", kind="auth_failures")
+            raise FieldError(
+                429,
+                "authorization",
+                f"too many requests without a valid token from {client}; retry in {wait:.1f} s",
+                headers={"Retry-After": RateLimiter.retry_after(wait)},
+            )
+        svc.metrics.inc("asv_twin_auth_failures_total")
+        raise FieldError(
+            401, "authorization", "missing or invalid bearer token", headers={"WWW-Authenticate": "Bearer"}
+        )
+    wait = svc.rate_limit.acquire(who.key)
+    if wait > 0.0:
+        svc.metrics.inc("asv_twin_rate_limited_total", kind="token")
+        raise FieldError(
+            429,
+            "authorization",
+            f"rate limit of this token ({svc.rate_limit.rate:g} requests/s) exceeded; retry in {wait:.1f} s",
+            headers={"Retry-After": RateLimiter.retry_after(wait)},
+        )
+    return who
+
+
+async def principal(request: Request, authorization: Annotated[str | None, Header()] = None) -> Principal:
+    """Who the request's bearer token is (a dependency; refusals as :func:`identify`)."""
+    return identify(request.app.state.services, bearer(authorization), client_host(request))
+
+
+async def admin(who: Annotated[Principal, Depends(principal)]) -> Principal:
+    """The admin (a dependency): 403 naming ``authorization`` for any other valid token."""
+    if who.role != "admin":
+        raise FieldError(403, "authorization", "this needs the admin token")
+    return who
+
+
+Admin = Annotated[Principal, Depends(admin)]
+Who = Annotated[Principal, Depends(principal)]
+
+
+def authorize(
+    svc: Services, token: str | None, client: str | None, vessel_id: str, write: bool = False
+) -> tuple[Principal, VesselRecord]:
+    """The principal and the vessel, if this token may read (or ``write``) it: 401 without a
+    valid token, 422 naming ``vessel_id`` for an id that cannot be one, 403 naming
+    ``authorization`` for another vessel's token or a read-only token writing (whether or not
+    that vessel exists), 404 naming ``vessel_id`` if it is not registered."""
+    who = identify(svc, token, client)
+    if not _VESSEL_ID.match(vessel_id):
+        raise FieldError(
+            422,
+            "vessel_id",
+            f"{vessel_id[:80]!r} is not a vessel id (1-64 of A-Z a-z 0-9 _ . -, a letter or digit first)",
+        )
+    if not who.may_read(vessel_id):
+        raise FieldError(403, "authorization", f"this token is not for vessel {vessel_id!r}")
+    if write and not who.may_write(vessel_id):
+        raise FieldError(403, "authorization", f"this token may read vessel {vessel_id!r} but not write to it")
+    vessel = svc.directory.vessel(vessel_id)
+    if vessel is None:
+        raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} is not registered")
+    return who, vessel
+
+
+def authorize_request(request: Request, vessel_id: str, write: bool = False) -> tuple[Principal, VesselRecord]:
+    """:func:`authorize` with the request's bearer token and client address."""
+    return authorize(
+        request.app.state.services,
+        bearer(request.headers.get("authorization")),
+        client_host(request),
+        vessel_id,
+        write,
+    )
+
+
+async def vessel_access(vessel_id: VesselId, request: Request) -> VesselRecord:
+    """The vessel of the path, if the token may read it (a dependency; refusals as :func:`authorize`)."""
+    return authorize_request(request, vessel_id)[1]
+
+
+async def vessel_write(vessel_id: VesselId, request: Request) -> tuple[Principal, VesselRecord]:
+    """The principal and the vessel of the path, if the token may write it (a dependency)."""
+    return authorize_request(request, vessel_id, write=True)
+
+
+Vessel = Annotated[VesselRecord, Depends(vessel_access)]
+WritableVessel = Annotated[tuple[Principal, VesselRecord], Depends(vessel_write)]
+
+
+# --- what the routes share -------------------------------------------------------------------
+def store_refusal(svc: Services, exc: BaseException, what: str) -> FieldError:
+    """The 503 naming ``store`` (with Retry-After: 1) for a write the store could not take now
+    (locked, full, I/O): nothing of it was stored. Counted by reason."""
+    reason = store_error_reason(exc)
+    svc.metrics.inc("asv_twin_store_errors_total", reason=reason)
+    return FieldError(
+        503,
+        "store",
+        f"the store could not take {what} ({reason}: {str(exc)[:200]}); nothing was stored, send it again",
+        headers={"Retry-After": "1"},
+    )
+
+
+def current_origin(svc: Services, vessel_id: str, known: VesselRecord | None = None) -> Origin | None:
+    """The vessel's origin now: the directory's (updated by PUT .../origin), else ``known``'s."""
+    vessel = svc.directory.vessel(vessel_id) or known
+    return vessel.origin if vessel is not None else None
+
+
+def origin_lock(svc: Services, vessel_id: str) -> asyncio.Lock:
+    """Held from reading a vessel's origin to storing what was converted with it, and while the
+    origin changes: a lat/lon batch is never stored in a frame that was just replaced."""
+    return svc.origin_locks.setdefault(vessel_id, asyncio.Lock())
+
+
+def latest_revision(svc: Services, vessel_id: str) -> RevisionRecord:
+    """The vessel's latest revision: 404 naming ``vessel_id`` if it has none (not registered)."""
+    rev = svc.directory.twin(vessel_id)
+    if rev is None:
+        raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} has no twin revision")
+    return rev

@@ -1,0 +1,207 @@
+"""The rows the store holds, as the layers above it see them: typed, immutable records.
+
+The repository (:mod:`service.repository`) returns these and the directory
+(:mod:`service.directory`) caches them; the worker, the routes, :mod:`service.targets` and
+:mod:`service.positions` read them. Units as in the tables of :mod:`service.db`: times in
+seconds (``created_at``, ``updated_at``, ``received_at``: unix time; ``t``, ``t_s``: the
+vessel's telemetry clock), positions in NED metres about the vessel's origin, angles in rad.
+
+The one hot path that does not make records is the telemetry window of a pass
+(:meth:`service.repository.Repository.telemetry_window`, an ``(n, 9)`` array).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from twin_core.geodesy import Origin
+from twin_core.telemetry import TELEMETRY_FIELDS
+from twin_core.twin import TwinRevision
+
+
+@dataclass(frozen=True, slots=True)
+class VesselRecord:
+    """A registered vessel (the ``vessels`` table, without its token hash).
+
+    ``params`` is the registered (clean-hull) model by :data:`twin_core.vessel.PARAM_NAMES`;
+    ``route`` the stored route document (``twin_core.guidance.Route.to_dict()``: ``waypoints``
+    [[x, y], ...] m, ``speeds`` m/s per leg) or None; ``origin`` the geodetic point of the
+    vessel's NED frame, or None (positions are x/y only)."""
+
+    vessel_id: str
+    name: str | None
+    model: str
+    params: dict[str, float]
+    route: dict[str, Any] | None
+    created_at: float
+    origin: Origin | None = None
+
+    @classmethod
+    def from_row(cls, row: Mapping[Any, Any]) -> VesselRecord:
+        """From a row of the ``vessels`` table (origin as stored, ``{"lat", "lon"}`` or NULL)."""
+        return cls(
+            vessel_id=row["vessel_id"],
+            name=row["name"],
+            model=row["model"],
+            params=dict(row["params"]),
+            route=row["route"],
+            created_at=float(row["created_at"]),
+            origin=Origin.from_dict(row["origin"]),
+        )
+
+    @property
+    def origin_dict(self) -> dict[str, float] | None:
+        """The origin as the API and the store spell it: ``{"lat": deg, "lon": deg}``, or None."""
+        return None if self.origin is None else self.origin.to_dict()
+
+
+@dataclass(frozen=True, slots=True)
+class RevisionRecord:
+    """One stored twin revision (the ``twin_revisions`` table), its body parsed.
+
+    ``revision`` counts from 1 per vessel (1: the registered model); ``t_s`` is the vessel time
+    of the last sample the revision has seen (None for revision 1); ``twin`` the body as
+    :class:`twin_core.twin.TwinRevision`; ``position`` the body's ``position``, the last sample
+    the revision has seen as :func:`service.positions.position_at` stored it (``t``, ``x``,
+    ``y``, ``psi``, the ``origin`` x/y are about, and ``lat``/``lon`` when there was one), or
+    None (revision 1)."""
+
+    vessel_id: str
+    revision: int
+    updated_at: float
+    t_s: float | None
+    twin: TwinRevision
+    position: dict[str, Any] | None = None
+
+    @classmethod
+    def from_row(cls, row: Mapping[Any, Any]) -> RevisionRecord:
+        """From a row of the ``twin_revisions`` table (the body as stored JSON)."""
+        body = row["body"]
+        return cls(
+            vessel_id=row["vessel_id"],
+            revision=int(row["revision"]),
+            updated_at=float(row["updated_at"]),
+            t_s=row["t_s"],
+            twin=TwinRevision.from_dict(body),
+            position=body.get("position"),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class TargetReport:
+    """The newest report of another ship (an AIS target) to a vessel: where it was at ``t``
+    (the vessel's telemetry clock, s; NED ``x``/``y`` m about the vessel's origin), its speed
+    (``sog_mps``) and course (``cog_rad``, clockwise from north) over ground, its length."""
+
+    target_id: str
+    t: float
+    x: float
+    y: float
+    sog_mps: float
+    cog_rad: float
+    length_m: float
+    name: str | None = None
+
+    @classmethod
+    def from_row(cls, row: Mapping[Any, Any]) -> TargetReport:
+        """From a row of the ``targets`` table (or any mapping with these keys)."""
+        return cls(
+            target_id=row["target_id"],
+            t=row["t"],
+            x=row["x"],
+            y=row["y"],
+            sog_mps=row["sog_mps"],
+            cog_rad=row["cog_rad"],
+            length_m=row["length_m"],
+            name=row["name"],
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The report's fields, in the order the API lists them."""
+        return {
+            "target_id": self.target_id,
+            "t": self.t,
+            "x": self.x,
+            "y": self.y,
+            "sog_mps": self.sog_mps,
+            "cog_rad": self.cog_rad,
+            "length_m": self.length_m,
+            "name": self.name,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class ReadTokenRecord:
+    """A read-only token (stored only as its SHA-256 ``token_hash``): for one vessel
+    (``vessel_id``) or for the whole fleet (None); ``created_at`` unix time, s."""
+
+    token_id: str
+    token_hash: str
+    vessel_id: str | None
+    label: str | None
+    created_at: float
+
+    @classmethod
+    def from_row(cls, row: Mapping[Any, Any]) -> ReadTokenRecord:
+        """From a row of the ``read_tokens`` table."""
+        return cls(row["token_id"], row["token_hash"], row["vessel_id"], row["label"], float(row["created_at"]))
+
+    def to_out(self) -> dict[str, Any]:
+        """What the API shows of it (never the hash): token_id, vessel_id, label, created_at."""
+        return {
+            "token_id": self.token_id,
+            "vessel_id": self.vessel_id,
+            "label": self.label,
+            "created_at": self.created_at,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class StoredSample:
+    """One stored telemetry sample, in :data:`twin_core.telemetry.TELEMETRY_FIELDS` order: ``t``
+    (s, vessel clock), ``x``, ``y`` (m NED), ``psi`` (rad, wrapped to [-pi, pi)), ``u``, ``v``
+    (m/s over ground, body frame), ``r`` (rad/s), ``tau_u`` (N), ``tau_r`` (N m)."""
+
+    t: float
+    x: float
+    y: float
+    psi: float
+    u: float
+    v: float
+    r: float
+    tau_u: float
+    tau_r: float
+
+    @property
+    def state(self) -> list[float]:
+        """The vessel state [x, y, psi, u, v, r] of the sample."""
+        return [self.x, self.y, self.psi, self.u, self.v, self.r]
+
+    def to_dict(self) -> dict[str, float]:
+        """By field name, in TELEMETRY_FIELDS order."""
+        return {
+            "t": self.t,
+            "x": self.x,
+            "y": self.y,
+            "psi": self.psi,
+            "u": self.u,
+            "v": self.v,
+            "r": self.r,
+            "tau_u": self.tau_u,
+            "tau_r": self.tau_r,
+        }
+
+
+assert tuple(StoredSample.__dataclass_fields__) == tuple(TELEMETRY_FIELDS), "StoredSample follows the sample layout"
+
+
+@dataclass(frozen=True, slots=True)
+class IngestResult:
+    """One telemetry batch as the store took it: samples ``accepted`` (new) and ``duplicates``
+    (a ``t`` already stored, left as it was), and the batch's last ``t`` (s)."""
+
+    accepted: int
+    duplicates: int
+    last_t: float | None

@@ -1,0 +1,110 @@
+"""The twin: the latest revision (with ETag), its history, the recommended NMPC weights and an
+on-demand prediction."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, Request, Response
+from fastapi.responses import JSONResponse
+
+from service.deps import Services, Svc, Vessel, VesselId, authorize_request, current_origin, latest_revision
+from service.errors import FieldError
+from service.jobs import PredictionJob
+from service.openapi import ERRORS
+from service.positions import latlon_of_states
+from service.schemas import Page, PredictionOut, TwinOut, WeightsOut
+from service.targets import active_ships
+from service.twin_view import revision_view, twin_out
+from twin_core.guidance import Route
+
+router = APIRouter(responses=ERRORS)
+
+
+@router.get(
+    "/v1/vessels/{vessel_id}/twin",
+    response_model=TwinOut,
+    responses={304: {"description": "the revision named in If-None-Match is still the latest"}},
+)
+async def get_twin(vessel_id: VesselId, request: Request) -> Any:
+    """The latest revision (TwinOut) with the vessel's worker status; ``ETag`` is the revision
+    number in quotes, and a matching ``If-None-Match`` (or ``*``) gets a 304 without a body."""
+    svc: Services = request.app.state.services
+    authorize_request(request, vessel_id)
+    rev = latest_revision(svc, vessel_id)
+    etag = f'"{rev.revision}"'
+    if_none_match = request.headers.get("if-none-match")
+    if if_none_match is not None and etag in [t.strip() for t in if_none_match.split(",")] + ["*"]:
+        return Response(status_code=304, headers={"ETag": etag})
+    body = twin_out(rev, current_origin(svc, vessel_id), svc.worker.status(vessel_id))
+    return JSONResponse(body, headers={"ETag": etag})
+
+
+@router.get("/v1/vessels/{vessel_id}/twin/history", response_model=Page)
+def twin_history(
+    vessel: Vessel,
+    svc: Svc,
+    since: Annotated[int | None, Query(ge=0)] = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+) -> dict[str, Any]:
+    """Revisions numbered after ``since``, oldest first; ``next_since`` continues the listing."""
+    rows = svc.repo.revision_history(vessel.vessel_id, since, limit)
+    items = [revision_view(r, vessel.origin) for r in rows]
+    return {"items": items, "next_since": items[-1]["revision"] if len(items) == limit else None}
+
+
+@router.get("/v1/vessels/{vessel_id}/weights", response_model=WeightsOut)
+def get_weights(vessel: Vessel, svc: Svc) -> dict[str, Any]:
+    """The NMPC weights the latest revision recommends: the diagonals of Q (6), R (2), W (6)."""
+    rev = latest_revision(svc, vessel.vessel_id)
+    w = rev.twin.weights
+    return {"vessel_id": vessel.vessel_id, "revision": rev.revision, "Q": list(w.Q), "R": list(w.R), "W": list(w.W)}
+
+
+@router.get("/v1/vessels/{vessel_id}/prediction", response_model=PredictionOut)
+async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query(ge=1, le=600)] = 10) -> dict[str, Any]:
+    """The NMPC's predicted trajectory (``horizon`` steps of 1 s) from the latest sample with the
+    twin's current model, weights and disturbance estimate, keeping clear of the vessel's AIS
+    targets that have not expired; with lat/lon of each state when the vessel has an origin.
+    409 naming ``telemetry`` before the first sample, naming ``twin`` when the twin cannot
+    predict (the solver failed, or the trajectory is not finite)."""
+    vid = vessel.vessel_id
+    rev = await asyncio.to_thread(latest_revision, svc, vid)
+    last = await asyncio.to_thread(svc.repo.latest_sample, vid)
+    if last is None:
+        raise FieldError(
+            409, "telemetry", f"vessel {vid!r} has sent no telemetry yet; a prediction starts from the latest sample"
+        )
+    reports = await asyncio.to_thread(svc.directory.targets, vid)
+    targets = tuple(active_ships(reports, last.t, svc.settings.target_ttl_s))
+    try:
+        job = PredictionJob(
+            vessel_id=vid,
+            revision=rev.twin,
+            state=tuple(last.state),
+            t_s=last.t,
+            route=Route.from_dict(vessel.route) if vessel.route else None,
+            horizon=horizon,
+            targets=targets,
+        )
+        prediction = await asyncio.wrap_future(svc.worker.predict(job))
+    except Exception as exc:
+        svc.metrics.inc("asv_twin_prediction_faults_total", vessel=vid)
+        raise FieldError(
+            409,
+            "twin",
+            f"the twin of {vid!r} cannot predict from its current state: {type(exc).__name__}: {str(exc)[:300]}",
+        ) from exc
+    svc.metrics.inc("asv_twin_nmpc_solves_total", prediction.solves)
+    svc.metrics.inc("asv_twin_nmpc_solve_failures_total", prediction.solver_failures)
+    result = prediction.to_dict()
+    return {
+        "vessel_id": vid,
+        "revision": rev.revision,
+        "horizon": horizon,
+        "dt_s": 1.0,
+        **result,
+        "geodetic": latlon_of_states(result["states"], vessel.origin),
+        "targets": [t.to_dict() for t in targets],
+    }

@@ -1,0 +1,64 @@
+"""The API view of a twin revision: what GET .../twin, .../twin/history and the stream's ``twin``
+and ``prediction`` messages say of it (the schemas' TwinOut and the stream messages). Positions
+are given in the frame of the vessel's origin now, with lat/lon when it has one."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from service.positions import latlon_of_states, position_out
+from service.records import RevisionRecord
+from service.scheduler import WorkerStatus
+from twin_core.geodesy import Origin
+from twin_core.twin import Prediction
+
+
+def twin_message(record: RevisionRecord, origin: Origin | None = None) -> dict[str, Any]:
+    """The parts of a revision a client reads: ``t_s`` (s, vessel time), ``position`` (the last
+    sample it has seen, about ``origin``), ``last_estimation_t_s``, ``params`` (grouped: masses by
+    name, damping groups as [u, v, r]), ``estimator``, ``uncertainty``, ``disturbance_estimate``
+    ([N, N, N m], body frame), ``prediction_error`` (m; {} before the first pass),
+    ``drift_detected`` and ``estimator_errors`` (name -> error of the estimators that failed in
+    the latest estimation; the others competed)."""
+    twin = record.twin
+    return {
+        "t_s": twin.t_s,
+        "position": position_out(record.position, origin),
+        "last_estimation_t_s": twin.last_estimation_t_s,
+        "params": twin.params.to_grouped(),
+        "estimator": twin.estimator,
+        "uncertainty": None if twin.uncertainty is None else twin.uncertainty.to_dict(),
+        "disturbance_estimate": [float(v) for v in twin.disturbance_estimate],
+        "prediction_error": {} if twin.prediction_error is None else twin.prediction_error.to_dict(),
+        "drift_detected": twin.drift_detected,
+        "estimator_errors": twin.candidates.errors,
+    }
+
+
+def revision_view(record: RevisionRecord, origin: Origin | None = None) -> dict[str, Any]:
+    """A revision as listed (history, the stream's replay): its number and ``updated_at`` (unix
+    s), then :func:`twin_message`."""
+    return {"revision": record.revision, "updated_at": record.updated_at, **twin_message(record, origin)}
+
+
+def twin_out(record: RevisionRecord, origin: Origin | None, worker: WorkerStatus | None) -> dict[str, Any]:
+    """The body of GET .../twin: the vessel, :func:`revision_view` and the vessel's ``worker``
+    status (None for a vessel the worker does not know)."""
+    return {
+        "vessel_id": record.vessel_id,
+        **revision_view(record, origin),
+        "worker": None if worker is None else worker.to_dict(),
+    }
+
+
+def twin_stream_message(record: RevisionRecord, origin: Origin | None) -> dict[str, Any]:
+    """The stream's message for a new or replayed revision (``type: twin``)."""
+    return {"type": "twin", **revision_view(record, origin)}
+
+
+def prediction_stream_message(revision: int, prediction: Prediction, origin: Origin | None) -> dict[str, Any]:
+    """The stream's message for a pass's prediction (``type: prediction``): the revision it
+    came with, ``t`` (s), ``states`` (N+1, 6), ``inputs`` (N, 2), the solver's status and
+    failures, and ``geodetic`` ([lat, lon] deg of each state, when the vessel has an origin)."""
+    body = prediction.to_dict()
+    return {"type": "prediction", "revision": revision, **body, "geodetic": latlon_of_states(body["states"], origin)}
