@@ -74,7 +74,9 @@ class RetryPolicy:
 
     def delay(self, attempt: int, response: httpx.Response | None) -> float:
         """Seconds to wait after try ``attempt`` (0 = the first): the answer's Retry-After [s] if it
-        has one, else the jittered exponential backoff; at most ``max_backoff_s``."""
+        has a number there (at most ``max_backoff_s``), else min(``backoff_s`` 2^attempt,
+        ``max_backoff_s``) times a random factor in [0.5, 1.5) (jitter: clients that failed together
+        do not come back together)."""
         if response is not None and "retry-after" in response.headers:
             try:
                 return min(float(response.headers["retry-after"]), self.max_backoff_s)

@@ -1,0 +1,78 @@
+"""NMEA 0183 lines for the clients tests, built with pynmea2 (and pyais for AIS), and the times and
+positions they give by hand."""
+
+from __future__ import annotations
+
+import pynmea2
+from pyais import encode_dict
+
+# 2024-05-17 12:34:56.5 UTC: 19860 days after 1970-01-01 (54 years with 13 leap days, + 137 days
+# of 2024) -> 19860 * 86400 + 12 * 3600 + 34 * 60 + 56.5
+T0 = 1715949296.5
+LAT0 = 59.0 + 57.123456 / 60.0  # 5957.123456 N
+LON0 = -(10.0 + 43.654321 / 60.0)  # 01043.654321 W
+
+
+def rmc(
+    hms: str = "123456.50",
+    date: str = "170524",
+    lat: str = "5957.123456",
+    ns: str = "N",
+    lon: str = "01043.654321",
+    ew: str = "W",
+    sog: str = "10.0",
+    cog: str = "90.0",
+    status: str = "A",
+) -> str:
+    return str(pynmea2.RMC("GP", "RMC", (hms, status, lat, ns, lon, ew, sog, cog, date, "", "", "A")))
+
+
+def gga(hms: str, lat: str = "5957.123456", lon: str = "01043.654321", qual: str = "1") -> str:
+    return str(pynmea2.GGA("GP", "GGA", (hms, lat, "N", lon, "W", qual, "10", "0.8", "1.0", "M", "40.0", "M", "", "")))
+
+
+def hdt(deg: float) -> str:
+    return str(pynmea2.HDT("HE", "HDT", (f"{deg:.1f}", "T")))
+
+
+def rot(deg_per_min: float, status: str = "A") -> str:
+    return str(pynmea2.ROT("HE", "ROT", (f"{deg_per_min:.1f}", status)))
+
+
+def vtg(cog: float, sog_kn: float) -> str:
+    return str(
+        pynmea2.VTG("GP", "VTG", (f"{cog:.1f}", "T", "", "M", f"{sog_kn:.2f}", "N", f"{sog_kn * 1.852:.2f}", "K", "A"))
+    )
+
+
+def rpm(source: str, number: int, n: float, status: str = "A") -> str:
+    return str(pynmea2.RPM("ER", "RPM", (source, str(number), f"{n:.1f}", "0.0", status)))
+
+
+def rsa(starboard: float, status: str = "A", port: str = "", port_status: str = "") -> str:
+    return str(pynmea2.RSA("II", "RSA", (f"{starboard:.1f}", status, port, port_status)))
+
+
+def with_checksum(body: str) -> str:
+    """``$body*hh`` with the right checksum (for sentences pynmea2 will not build)."""
+    return f"${body}*{pynmea2.NMEASentence.checksum(body):02X}"
+
+
+def hms(seconds_after_noon: float) -> str:
+    """The RMC/GGA time ``seconds_after_noon`` after T0's (12:34:56.5)."""
+    s = 12 * 3600 + 34 * 60 + 56.5 + seconds_after_noon
+    return f"{int(s // 3600):02d}{int(s % 3600 // 60):02d}{s % 60:05.2f}"
+
+
+def track(n: int) -> list[str]:
+    """``n`` fixes one second apart (T0, T0 + 1, ...), each an RMC and an HDT of k degrees."""
+    return [line for k in range(n) for line in (rmc(hms(k)), hdt(float(k)))]
+
+
+def ais_line(mmsi: int = 257000001) -> str:
+    """A class A position report of ``mmsi``: 59.95 N 10.7 W, 8 kn, course 180 deg."""
+    return encode_dict(
+        {"type": 1, "mmsi": mmsi, "lat": 59.95, "lon": -10.7, "speed": 8.0, "course": 180.0, "heading": 181},
+        talker_id="AI",
+        sentence_type="VDM",
+    )[0]
