@@ -55,7 +55,7 @@ def register_gateway_sim(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--admin-token",
         default=os.environ.get(ADMIN_TOKEN_ENV),
-        help="registers the vessels (default ASV_TWIN_ADMIN_TOKEN)",
+        help=f"registers the vessels (default {ADMIN_TOKEN_ENV})",
     )
     p.add_argument("--vessels", type=int, default=3)
     p.add_argument("--prefix", default="sim", help="vessel ids PREFIX-1 .. PREFIX-N (existing ones are replaced)")
@@ -93,7 +93,7 @@ def gateway_sim(args: argparse.Namespace) -> int:
     from clients.fleet import ROW_HEADER, final_table, fleet_configs, print_each_minute, sail_fleet
 
     if not args.admin_token:
-        print("gateway-sim: give --admin-token or set ASV_TWIN_ADMIN_TOKEN", file=sys.stderr)
+        print(f"gateway-sim: give --admin-token or set {ADMIN_TOKEN_ENV}", file=sys.stderr)
         return 2
     if args.latlon and args.origin is None:
         print("gateway-sim: --latlon needs --origin LAT,LON", file=sys.stderr)
@@ -301,7 +301,7 @@ def gateway_nmea(args: argparse.Namespace) -> int:
     from clients.nmea import ActuatorMap, NmeaGateway, NmeaParser, open_source, summary
 
     if not args.token:
-        print("gateway-nmea: give --token or set ASV_TWIN_TOKEN (the vessel's gateway token)", file=sys.stderr)
+        print(f"gateway-nmea: give --token or set {TOKEN_ENV} (the vessel's gateway token)", file=sys.stderr)
         return 2
     try:
         actuators = ActuatorMap(
