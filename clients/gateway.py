@@ -387,8 +387,9 @@ class GatewayClient(_ClientBase):
         return self._call(_Endpoints.get_weights(vessel_id))
 
     def get_prediction(self, vessel_id: str, horizon: int = 10) -> dict[str, Any]:
-        """The twin's predicted trajectory over ``horizon`` steps: ``t``, ``states`` (horizon + 1, 6),
-        ``inputs`` (horizon, 2)."""
+        """The twin's predicted trajectory over ``horizon`` steps of 1 s (1 to 600): ``t`` [s],
+        ``states`` (horizon + 1, 6), ``inputs`` (horizon, 2). 409 naming ``telemetry`` before the
+        first sample, or ``twin`` when the twin cannot predict."""
         return self._call(_Endpoints.get_prediction(vessel_id, horizon))
 
     def rotate_token(self, vessel_id: str) -> dict[str, Any]:
