@@ -19,6 +19,7 @@ def _run(*args, timeout=300):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_simulate_writes_the_four_outputs(tmp_path):
     out = tmp_path / "run"
     res = _run(

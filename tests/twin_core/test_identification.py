@@ -29,6 +29,7 @@ def test_replay_retraces_the_closed_loop(fouled_episode):
     assert np.max(np.abs(window.states[::10][: len(ep.states), :2] - ep.states[:, :2])) < 0.05
 
 
+@pytest.mark.slow
 def test_least_squares_recovers_the_excited_parameters_noise_free(fouled_episode):
     scenario, _, window = fouled_episode
     truth = scenario.true_params.to_vector()

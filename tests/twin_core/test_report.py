@@ -79,6 +79,7 @@ def _image(path: Path) -> np.ndarray:
     return mpimg.imread(path)[..., :3]
 
 
+@pytest.mark.slow
 def test_train_writes_one_row_per_episode_and_the_run_dir_in_the_card(trained):
     policy, run = trained
     with (run / "episodes.csv").open() as fh:
@@ -162,6 +163,7 @@ def test_rolling_mean_and_std_by_hand():
         rolling_mean_std([1.0], window=0)
 
 
+@pytest.mark.slow
 def test_trajectory_csv_round_trips_against_the_episode(evaluated, tmp_path):
     from twin_core.report import episode_writer
 
@@ -190,6 +192,7 @@ def test_trajectory_csv_round_trips_against_the_episode(evaluated, tmp_path):
     assert np.mean(np.abs(tr.cte_m)) == pytest.approx(summary["episodes"][0]["cte_avg_m"], rel=1e-5)
 
 
+@pytest.mark.slow
 def test_report_draws_training_curves_paths_and_tables(evaluated, trained):
     res = _asv_twin("report", str(evaluated))
     assert res.returncode == 0, res.stderr
@@ -248,6 +251,7 @@ def test_report_one_controller_without_training_and_chosen_episode(tmp_path, cap
     assert "--episode 7: not an evaluated seed (evaluated: 10000..10001)" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_progress_csv_fallback_is_labelled(tmp_path, evaluated):
     run = tmp_path / "old-run"
     (run / "logs").mkdir(parents=True)
@@ -265,6 +269,7 @@ def test_progress_csv_fallback_is_labelled(tmp_path, evaluated):
     assert "Runs: old-run (logs/progress.csv: 100-episode means, no std)." in written[-1].read_text()
 
 
+@pytest.mark.slow
 def test_errors_name_the_file_and_exit_2(tmp_path, evaluated, capsys):
     res = _asv_twin("report", str(tmp_path / "nowhere"))
     assert res.returncode == 2 and "Traceback" not in res.stderr

@@ -105,6 +105,7 @@ def test_resume_continues_to_the_total(tiny_policy, tmp_path):
         train(dataclasses.replace(resumed, resume=str(tmp_path / "missing.zip")))
 
 
+@pytest.mark.slow
 def test_evaluation_is_deterministic(tiny_policy):
     root, _, _ = tiny_policy
     spec = EvalSpec(episodes=2, seed=10_000, identification="drift")
@@ -181,6 +182,7 @@ def test_cli_evaluate_compare_and_errors(tmp_path):
     assert bad.returncode == 2 and "episodes must be >= 1" in bad.stderr
 
 
+@pytest.mark.slow
 def test_cli_train_writes_policy_and_card(tmp_path):
     out = tmp_path / "cli_policy"
     res = _asv_twin(
