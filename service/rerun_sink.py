@@ -341,14 +341,25 @@ class RerunSink:
             v.geo_logged = True
 
     def _log_revision(self, v: _Vessel, payload: dict[str, Any]) -> None:
-        import rerun as rr
-
-        rec, vid = self._rec, v.vessel_id
+        rec = self._rec
         body = payload["revision"]
         t = float(body.get("t_s") or 0.0)
         rec.set_time(TIMELINE, duration=t)
         v.last_t = t
-        trail = np.asarray(payload.get("trail") or [], float).reshape(-1, 3)
+        path = self._log_trail(v, np.asarray(payload.get("trail") or [], float).reshape(-1, 3))
+        pred = payload.get("prediction")
+        states = np.asarray(pred["states"], float).reshape(-1, 6) if pred is not None else np.zeros((0, 6))
+        self._log_vessel(v, states, path)
+        self._log_targets(v, payload.get("targets") or [])
+        self._log_series(v, body)
+        self._log_event(v, body, payload.get("revision_number"))
+
+    def _log_trail(self, v: _Vessel, trail: np.ndarray) -> np.ndarray:
+        """The cross-track error of the trail ([t, x, y] rows) and the path's current page; the
+        page's points (NED), the newest last."""
+        import rerun as rr
+
+        rec, vid = self._rec, v.vessel_id
         trail = trail[np.isfinite(trail).all(axis=1)]
         if len(trail) and v.route is not None:
             rec.send_columns(
@@ -371,9 +382,14 @@ class RerunSink:
                     f"geo/{vid}/path/{slot}",
                     rr.GeoLineStrings(lat_lon=[latlon_list(path, v.origin)], colors=[v.color], radii=[_ui(2.0)]),
                 )
+        return path
 
-        pred = payload.get("prediction")
-        states = np.asarray(pred["states"], float).reshape(-1, 6) if pred is not None else np.zeros((0, 6))
+    def _log_vessel(self, v: _Vessel, states: np.ndarray, path: np.ndarray) -> None:
+        """The vessel's marker and heading (at the prediction's first state, else the path's
+        end) and the predicted trajectory ``states`` (N+1, 6), on both maps."""
+        import rerun as rr
+
+        rec, vid = self._rec, v.vessel_id
         position = states[0, :2] if len(states) else (path[-1] if len(path) else None)
         if position is not None:
             pos = ned_to_view([position])
@@ -407,8 +423,13 @@ class RerunSink:
                     ),
                 )
             v.geo_logged = True
-        self._log_targets(v, payload.get("targets") or [])
 
+    def _log_series(self, v: _Vessel, body: dict[str, Any]) -> None:
+        """The revision's parameters (relative to the first logged), prediction errors (m) and
+        disturbance estimate (N, N m) as time series."""
+        import rerun as rr
+
+        rec, vid = self._rec, v.vessel_id
         params = np.array([body["params"][n] for n in PARAM_NAMES], float)
         if v.first_params is None:
             v.first_params = params
@@ -422,17 +443,20 @@ class RerunSink:
         for axis, value in zip(DISTURBANCE_AXES, body.get("disturbance_estimate") or [], strict=False):
             rec.log(f"disturbance/{vid}/{axis}", rr.Scalars(float(value)))
 
+    def _log_event(self, v: _Vessel, body: dict[str, Any], number: int | None) -> None:
+        """A text event when the model's source or the drift flag changes."""
+        import rerun as rr
+
+        vid = v.vessel_id
         event = (body.get("estimator"), bool(body.get("drift_detected")))
         if event != v.last_event:
             if v.last_event is None:
-                text = f"{vid}: revision {payload.get('revision_number')}, model from {event[0]}"
+                text = f"{vid}: revision {number}, model from {event[0]}"
             elif event[1] != v.last_event[1]:
-                text = f"{vid}: revision {payload.get('revision_number')}: " + (
-                    "DRIFT detected" if event[1] else "drift cleared"
-                )
+                text = f"{vid}: revision {number}: " + ("DRIFT detected" if event[1] else "drift cleared")
             else:
-                text = f"{vid}: revision {payload.get('revision_number')}: new model from {event[0]}"
-            rec.log(f"events/{vid}", rr.TextLog(text, level="WARN" if event[1] else "INFO"))
+                text = f"{vid}: revision {number}: new model from {event[0]}"
+            self._rec.log(f"events/{vid}", rr.TextLog(text, level="WARN" if event[1] else "INFO"))
             v.last_event = event
 
 
