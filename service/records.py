@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 from twin_core.geodesy import Origin
@@ -57,36 +58,54 @@ class VesselRecord:
         return None if self.origin is None else self.origin.to_dict()
 
 
-@dataclass(frozen=True, slots=True)
-class RevisionRecord:
-    """One stored twin revision (the ``twin_revisions`` table), its body parsed.
+#: what parsing a stored revision body that is no valid twin state raises (a body written by hand
+#: or by another version of the service): it is shown as stored, but no pass or prediction starts
+#: from it (they fail with this error, counted, or answered 409)
+INVALID_REVISION = (KeyError, TypeError, ValueError)
 
-    ``revision`` counts from 1 per vessel (1: the registered model); ``t_s`` is the vessel time
-    of the last sample the revision has seen (None for revision 1); ``twin`` the body as
-    :class:`twin_core.twin.TwinRevision`; ``position`` the body's ``position``, the last sample
-    the revision has seen as :func:`service.positions.position_at` stored it (``t``, ``x``,
-    ``y``, ``psi``, the ``origin`` x/y are about, and ``lat``/``lon`` when there was one), or
-    None (revision 1)."""
+
+@dataclass(frozen=True)
+class RevisionRecord:
+    """One stored twin revision (the ``twin_revisions`` table).
+
+    ``revision`` counts from 1 per vessel (1: the registered model); ``updated_at`` unix time, s;
+    ``t_s`` the vessel time of the last sample the revision has seen (None for revision 1);
+    ``body`` the stored JSON document (``TwinRevision.to_dict()`` and, from revision 2 on, the
+    ``position`` of that sample). :attr:`twin` is the body as a
+    :class:`twin_core.twin.TwinRevision`, parsed once."""
 
     vessel_id: str
     revision: int
     updated_at: float
     t_s: float | None
-    twin: TwinRevision
-    position: dict[str, Any] | None = None
+    body: dict[str, Any]
 
     @classmethod
     def from_row(cls, row: Mapping[Any, Any]) -> RevisionRecord:
-        """From a row of the ``twin_revisions`` table (the body as stored JSON)."""
-        body = row["body"]
-        return cls(
-            vessel_id=row["vessel_id"],
-            revision=int(row["revision"]),
-            updated_at=float(row["updated_at"]),
-            t_s=row["t_s"],
-            twin=TwinRevision.from_dict(body),
-            position=body.get("position"),
-        )
+        """From a row of the ``twin_revisions`` table."""
+        return cls(row["vessel_id"], int(row["revision"]), float(row["updated_at"]), row["t_s"], row["body"])
+
+    @classmethod
+    def of(
+        cls, vessel_id: str, revision: int, updated_at: float, body: dict[str, Any], twin: TwinRevision
+    ) -> RevisionRecord:
+        """A revision just stored: ``body`` as stored, ``twin`` the TwinRevision it is of."""
+        record = cls(vessel_id, revision, updated_at, twin.t_s, body)
+        record.__dict__["twin"] = twin  # (what the cached property would parse from the body)
+        return record
+
+    @cached_property
+    def twin(self) -> TwinRevision:
+        """The body as a TwinRevision (one of :data:`INVALID_REVISION` if it is not a valid one)."""
+        return TwinRevision.from_dict(self.body)
+
+    @property
+    def position(self) -> dict[str, Any] | None:
+        """The last sample the revision has seen as :func:`service.positions.position_at` stored
+        it (``t``, ``x``, ``y``, ``psi``, the ``origin`` x/y are about, and ``lat``/``lon`` when
+        there was one), or None (revision 1)."""
+        position: dict[str, Any] | None = self.body.get("position")
+        return position
 
 
 @dataclass(frozen=True, slots=True)

@@ -7,10 +7,11 @@ from __future__ import annotations
 from typing import Any
 
 from service.positions import latlon_of_states, position_out
-from service.records import RevisionRecord
+from service.records import INVALID_REVISION, RevisionRecord
 from service.scheduler import WorkerStatus
 from twin_core.geodesy import Origin
 from twin_core.twin import Prediction
+from twin_core.vessel import group_params
 
 
 def twin_message(record: RevisionRecord, origin: Origin | None = None) -> dict[str, Any]:
@@ -19,8 +20,12 @@ def twin_message(record: RevisionRecord, origin: Origin | None = None) -> dict[s
     name, damping groups as [u, v, r]), ``estimator``, ``uncertainty``, ``disturbance_estimate``
     ([N, N, N m], body frame), ``prediction_error`` (m; {} before the first pass),
     ``drift_detected`` and ``estimator_errors`` (name -> error of the estimators that failed in
-    the latest estimation; the others competed)."""
-    twin = record.twin
+    the latest estimation; the others competed). A stored body that is no valid twin state is
+    shown as it is stored (:func:`stored_message`)."""
+    try:
+        twin = record.twin
+    except INVALID_REVISION:
+        return stored_message(record, origin)
     return {
         "t_s": twin.t_s,
         "position": position_out(record.position, origin),
@@ -32,6 +37,24 @@ def twin_message(record: RevisionRecord, origin: Origin | None = None) -> dict[s
         "prediction_error": {} if twin.prediction_error is None else twin.prediction_error.to_dict(),
         "drift_detected": twin.drift_detected,
         "estimator_errors": twin.candidates.errors,
+    }
+
+
+def stored_message(record: RevisionRecord, origin: Origin | None = None) -> dict[str, Any]:
+    """:func:`twin_message` read off the stored JSON document as it is, without validating it:
+    for a revision that is no valid TwinRevision (written by hand, or by another version)."""
+    body = record.body
+    return {
+        "t_s": body.get("t_s"),
+        "position": position_out(record.position, origin),
+        "last_estimation_t_s": body.get("last_estimation_t_s"),
+        "params": group_params(body["params"]),
+        "estimator": body.get("estimator", "nominal"),
+        "uncertainty": body.get("uncertainty"),
+        "disturbance_estimate": body.get("disturbance_estimate", [0.0, 0.0, 0.0]),
+        "prediction_error": body.get("prediction_error") or {},
+        "drift_detected": bool(body.get("drift_detected", False)),
+        "estimator_errors": (body.get("candidates") or {}).get("errors") or {},
     }
 
 

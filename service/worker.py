@@ -30,7 +30,7 @@ from service.directory import VesselDirectory
 from service.ingest import TelemetryWriter
 from service.jobs import PassJob, PassResult, PredictionJob
 from service.metrics import Metrics
-from service.records import RevisionRecord
+from service.records import INVALID_REVISION, RevisionRecord
 from service.repository import Repository
 from service.rerun_sink import RerunSink
 from service.scheduler import Dispatch, Scheduler, VesselWork, WorkerStatus
@@ -205,12 +205,17 @@ class TwinWorker:
                     self._fault(dispatch.vessel_id, exc)
 
     def _estimation_due(self, vessel_id: str, last_t: float) -> bool:
-        """Would this vessel's next pass estimate (interval passed, drift, or never estimated)?"""
+        """Would this vessel's next pass estimate (interval passed, drift, or never estimated)?
+        (Not for a stored revision that is no valid twin: its pass fails, and is counted.)"""
         rev = self.directory.twin(vessel_id)
-        if rev is None:
+        try:
+            twin = rev.twin if rev is not None else None
+        except INVALID_REVISION:
             return False
-        return rev.twin.drift_detected or estimation_due(
-            rev.twin.last_estimation_t_s, last_t, self.settings.estimation_interval_s
+        if twin is None:
+            return False
+        return twin.drift_detected or estimation_due(
+            twin.last_estimation_t_s, last_t, self.settings.estimation_interval_s
         )
 
     def _start_pass(self, dispatch: Dispatch) -> None:
@@ -316,7 +321,7 @@ class TwinWorker:
         if stored is None:
             return None
         revision, updated_at = stored
-        record = RevisionRecord(vessel_id, revision, updated_at, twin.t_s, twin, result.position)
+        record = RevisionRecord.of(vessel_id, revision, updated_at, body, twin)
         self.directory.set_twin(vessel_id, record)
         self.metrics.inc("asv_twin_revisions_total")
         return record

@@ -14,6 +14,7 @@ from service.errors import FieldError
 from service.jobs import PredictionJob
 from service.openapi import ERRORS
 from service.positions import latlon_of_states
+from service.records import INVALID_REVISION
 from service.schemas import Page, PredictionOut, TwinOut, WeightsOut
 from service.targets import active_ships
 from service.twin_view import revision_view, twin_out
@@ -58,8 +59,13 @@ def twin_history(
 def get_weights(vessel: Vessel, svc: Svc) -> dict[str, Any]:
     """The NMPC weights the latest revision recommends: the diagonals of Q (6), R (2), W (6)."""
     rev = latest_revision(svc, vessel.vessel_id)
-    w = rev.twin.weights
-    return {"vessel_id": vessel.vessel_id, "revision": rev.revision, "Q": list(w.Q), "R": list(w.R), "W": list(w.W)}
+    try:
+        w = rev.twin.weights
+        q, r, w_ = list(w.Q), list(w.R), list(w.W)
+    except INVALID_REVISION:  # shown as stored
+        stored = rev.body["weights"]
+        q, r, w_ = stored["Q"], stored["R"], stored["W"]
+    return {"vessel_id": vessel.vessel_id, "revision": rev.revision, "Q": q, "R": r, "W": w_}
 
 
 @router.get("/v1/vessels/{vessel_id}/prediction", response_model=PredictionOut)

@@ -29,6 +29,7 @@ from benchmarks.dashboard import (
 from service.dashboard import fleet_blueprint
 from service.metrics import Metrics
 from service.rerun_sink import RerunSink, cross_track_errors
+from tests.support import wait_until
 from twin_core.guidance import LOSGuidance, Route
 from twin_core.vessel import PARAM_NAMES
 
@@ -193,44 +194,47 @@ def _chromium_or_skip() -> str:
 
 
 @pytest.mark.slow
-def test_the_web_viewer_draws_the_fleet_from_a_running_service(tmp_path):
+def test_the_web_viewer_draws_the_fleet_from_a_running_service(tmp_path, service_factory):
     """A service with ASV_TWIN_RERUN=serve and two vessels (one with an origin) sailing through it;
     Rerun's web viewer on loopback, in headless Chromium: the screenshot shows the routes' amber on
     the map and each vessel's colour on the map and in the plots. The same viewer pointed at a
     server with nothing in it does not pass the check (it is our data that shows, not the viewer's UI)."""
     from clients.fleet import sail_fleet
     from clients.gateway import GatewayClient
-    from clients.local_service import LocalService, free_port
+    from clients.local_service import free_port
 
     binary = _chromium_or_skip()
     grpc_port = free_port()
     vessels = demo_fleet(2, with_origin=1)
     started = time.monotonic()
-    with LocalService(tmp_path / "svc", env=serve_env(grpc_port)) as svc:
-        fleet = sail_fleet(svc.url, svc.admin_token, vessels, 40.0, speedup=0.0, follow_twin=False)
-        assert [fv.error for fv in fleet] == [None, None]
-        with GatewayClient(svc.url, svc.admin_token) as admin:
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and min(admin.get_twin(v)["t_s"] or 0.0 for v, _ in vessels) < 39.0:
-                time.sleep(0.5)
-            assert all(admin.get_twin(v)["revision"] >= 3 for v, _ in vessels)
-        sailed = time.monotonic()
-        with HeadlessChromium(binary) as chromium:
-            with WebViewer(f"rerun+http://127.0.0.1:{free_port()}/proxy") as empty:  # a server nobody serves
-                empty_png, empty_check, _ = screenshot_when_rendered(
-                    chromium, empty.url, len(vessels), timeout_s=60, accept=lambda c: c.distinct_colors >= 200
-                )
-                time.sleep(3.0)
-                empty_check = check_dashboard(chromium.screenshot(), len(vessels))
-            (tmp_path / "empty.png").write_bytes(empty_png)
-            assert not empty_check.ok() and empty_check.route_px_map == 0, empty_check
+    svc = service_factory(env=serve_env(grpc_port))
+    fleet = sail_fleet(svc.url, svc.admin_token, vessels, 40.0, speedup=0.0, follow_twin=False)
+    assert [fv.error for fv in fleet] == [None, None]
+    with GatewayClient(svc.url, svc.admin_token) as admin:
+        wait_until(
+            lambda: min(admin.get_twin(v)["t_s"] or 0.0 for v, _ in vessels) >= 39.0,
+            60,
+            "revisions of the whole run",
+            step_s=0.5,
+        )
+        assert all(admin.get_twin(v)["revision"] >= 3 for v, _ in vessels)
+    sailed = time.monotonic()
+    with HeadlessChromium(binary) as chromium:
+        with WebViewer(f"rerun+http://127.0.0.1:{free_port()}/proxy") as empty:  # a server nobody serves
+            empty_png, empty_check, _ = screenshot_when_rendered(
+                chromium, empty.url, len(vessels), timeout_s=60, accept=lambda c: c.distinct_colors >= 200
+            )
+            time.sleep(3.0)
+            empty_check = check_dashboard(chromium.screenshot(), len(vessels))
+        (tmp_path / "empty.png").write_bytes(empty_png)
+        assert not empty_check.ok() and empty_check.route_px_map == 0, empty_check
 
-            with WebViewer(f"rerun+http://127.0.0.1:{grpc_port}/proxy") as viewer:
-                try:
-                    png, check, seen = screenshot_when_rendered(chromium, viewer.url, len(vessels), timeout_s=120)
-                except TimeoutError as exc:
-                    (tmp_path / "dashboard.png").write_bytes(exc.png)  # type: ignore[attr-defined]
-                    raise AssertionError(f"{exc} (screenshot: {tmp_path / 'dashboard.png'})") from exc
+        with WebViewer(f"rerun+http://127.0.0.1:{grpc_port}/proxy") as viewer:
+            try:
+                png, check, seen = screenshot_when_rendered(chromium, viewer.url, len(vessels), timeout_s=120)
+            except TimeoutError as exc:
+                (tmp_path / "dashboard.png").write_bytes(exc.png)  # type: ignore[attr-defined]
+                raise AssertionError(f"{exc} (screenshot: {tmp_path / 'dashboard.png'})") from exc
     (tmp_path / "dashboard.png").write_bytes(png)
     print(f"sailed in {sailed - started:.1f} s; the viewer showed the fleet after {seen:.1f} s: {check}")
     assert check.ok(), check

@@ -14,6 +14,7 @@ import pytest
 
 from clients.gateway import GatewayClient, ServiceError
 from clients.local_service import LocalService
+from tests.support import wait_until
 from twin_core.geodesy import Origin, geodetic_to_ned, ned_to_geodetic, reexpress
 
 TRONDHEIM = Origin(63.43, 10.39)
@@ -93,16 +94,13 @@ def straight_samples(n: int, origin: Origin | None, t0: float = 1000.0, speed: f
     return out
 
 
-def wait_for(fn, timeout_s: float = 60.0):
-    import time
-
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = fn()
-        if value:
-            return value
-        time.sleep(0.3)
-    raise AssertionError(f"not within {timeout_s} s: {fn}")
+def twin_at(gw: GatewayClient, vessel_id: str, t_s: float) -> dict:
+    """The vessel's twin once a revision has seen the sample at ``t_s``."""
+    return wait_until(
+        lambda: (lambda tw: tw if tw["t_s"] == t_s else None)(gw.get_twin(vessel_id)),
+        60,
+        f"a revision of {vessel_id} that has seen t = {t_s}",
+    )
 
 
 def test_lat_lon_in_and_out(service, admin):
@@ -117,7 +115,7 @@ def test_lat_lon_in_and_out(service, admin):
         assert item["x"] == pytest.approx(5.0 * k, abs=1e-6) and item["y"] == pytest.approx(0.0, abs=1e-6)
         assert item["lat"] == pytest.approx(s["lat"], abs=1e-10) and item["lon"] == pytest.approx(s["lon"], abs=1e-10)
     # the twin's position and the prediction, in lat/lon too
-    twin = wait_for(lambda: (lambda tw: tw if tw["t_s"] == sent[-1]["t"] else None)(gw.get_twin("geo-1")))
+    twin = twin_at(gw, "geo-1", sent[-1]["t"])
     pos = twin["position"]
     assert pos["t"] == sent[-1]["t"] and pos["x"] == pytest.approx(195.0, abs=1e-6)
     assert pos["lat"] == pytest.approx(sent[-1]["lat"], abs=1e-10) and pos["lon"] == pytest.approx(
@@ -150,7 +148,7 @@ def test_stream_positions_carry_lat_lon(service, admin):
 
         threading.Thread(target=listen, daemon=True).start()
         gw.post_telemetry("geo-ws", straight_samples(30, TRONDHEIM))
-        wait_for(lambda: {"twin", "prediction"} <= set(got))
+        wait_until(lambda: {"twin", "prediction"} <= set(got), 60, "a twin and a prediction message")
     twin, prediction = got["twin"], got["prediction"]
     assert twin["position"]["lat"] == pytest.approx(ned_to_geodetic(twin["position"]["x"], 0.0, TRONDHEIM)[0], abs=1e-9)
     assert len(prediction["geodetic"]) == len(prediction["states"])
@@ -192,11 +190,13 @@ def test_moving_the_origin_keeps_every_stored_point_on_the_water(service, admin)
     )
     before = gw.get_telemetry("geo-3")["items"]
     target_before = gw.get_targets("geo-3")["targets"][0]
-    twin_before = wait_for(lambda: (lambda tw: tw if tw["t_s"] == before[-1]["t"] else None)(gw.get_twin("geo-3")))
+    twin_before = twin_at(gw, "geo-3", before[-1]["t"])
     new = Origin(63.44, 10.40)
     moved = gw.set_origin("geo-3", new.lat_deg, new.lon_deg)
     assert moved["origin"] == {"lat": 63.44, "lon": 10.40}
     after = gw.get_telemetry("geo-3")["items"]
+    assert len(before) == len(after) == 20  # every stored sample, before and after the move
+    assert [a["t"] for a in after] == [b["t"] for b in before]
     for a, b in zip(before, after, strict=True):
         assert b["lat"] == pytest.approx(a["lat"], abs=1e-10) and b["lon"] == pytest.approx(a["lon"], abs=1e-10)
         assert b["x"] == pytest.approx(a["x"] - 1114.7, abs=1.0)  # 0.01 deg of latitude further north

@@ -3,8 +3,6 @@ document, and the WebSocket), read-only tokens, token rotation and revocation, r
 
 from __future__ import annotations
 
-import time
-
 import httpx
 import pytest
 from websockets.exceptions import ConnectionClosed
@@ -12,6 +10,7 @@ from websockets.sync.client import connect
 
 from clients.gateway import GatewayClient
 from clients.local_service import LocalService
+from tests.support import wait_until
 
 NO_LIMITS = {"ASV_TWIN_RATE_LIMIT_PER_S": "0", "ASV_TWIN_AUTH_FAILURES_PER_S": "0"}
 ADMIN_ONLY = {
@@ -189,46 +188,51 @@ def test_tokens_are_stored_hashed(service, fleet):
         assert fleet["sec-a"].encode() not in wal.read_bytes()
 
 
-def test_rate_limits_answer_429_with_retry_after(tmp_path):
-    # slow refills (a token every 4 s, 5 s), so that a slow machine does not refill a bucket
-    # between the requests that empty it and the ones that must find it empty
+def test_rate_limits_answer_429_with_retry_after(service_factory):
+    # slow refills (a token every 10 s, 20 s), so that no machine refills a bucket between the
+    # requests that empty it and the ones that must find it empty; the refill is waited for
+    # (a refused request takes no token). The arithmetic itself: tests/service/test_ratelimit.py
     env = {
-        "ASV_TWIN_RATE_LIMIT_PER_S": "0.25",
+        "ASV_TWIN_RATE_LIMIT_PER_S": "0.1",
         "ASV_TWIN_RATE_LIMIT_BURST": "5",
-        "ASV_TWIN_AUTH_FAILURES_PER_S": "0.2",
+        "ASV_TWIN_AUTH_FAILURES_PER_S": "0.05",
         "ASV_TWIN_AUTH_FAILURES_BURST": "3",
     }
-    with LocalService(tmp_path / "svc", env=env) as svc:
-        admin = {"Authorization": f"Bearer {svc.admin_token}"}
-        token = httpx.post(f"{svc.url}/v1/vessels", json={"vessel_id": "rl-a"}, headers=admin).json()["gateway_token"]
-        gw = {"Authorization": f"Bearer {token}"}
-        codes = [httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=gw).status_code for _ in range(8)]
-        assert codes == [200] * 5 + [429] * 3
-        r = httpx.get(f"{svc.url}/v1/vessels/rl-a/twin", headers=gw)
-        assert r.status_code == 429 and r.json()["message"].startswith("authorization: rate limit")
-        wait = int(r.headers["retry-after"])
-        assert 1 <= wait <= 4
-        # another token has its own bucket
-        assert httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=admin).status_code == 200
-        # the stream is limited by the same bucket
-        with (
-            pytest.raises(ConnectionClosed) as exc,
-            connect(
-                svc.url.replace("http://", "ws://") + f"/v1/vessels/rl-a/stream?token={token}", open_timeout=10
-            ) as conn,
-        ):
-            conn.recv(timeout=10)
-        assert exc.value.rcvd.code == 4429
-        time.sleep(wait + 0.1)
-        assert httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=gw).status_code == 200
-        # guessing tokens: 401 three times, then 429 for that address
-        codes = [
-            httpx.get(f"{svc.url}/v1/vessels/rl-a", headers={"Authorization": f"Bearer guess{i}"}).status_code
-            for i in range(5)
-        ]
-        assert codes[:3] == [401] * 3 and codes[3:] == [429, 429]
-        # a valid token from that address still works
-        assert httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=admin).status_code == 200
-        metrics = httpx.get(f"{svc.url}/metrics", headers=admin).text
-        assert 'asv_twin_rate_limited_total{kind="token"}' in metrics
-        assert 'asv_twin_rate_limited_total{kind="auth_failures"}' in metrics
+    svc = service_factory(env=env)
+    admin = {"Authorization": f"Bearer {svc.admin_token}"}
+    token = httpx.post(f"{svc.url}/v1/vessels", json={"vessel_id": "rl-a"}, headers=admin).json()["gateway_token"]
+    gw = {"Authorization": f"Bearer {token}"}
+    codes = [httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=gw).status_code for _ in range(8)]
+    assert codes == [200] * 5 + [429] * 3
+    r = httpx.get(f"{svc.url}/v1/vessels/rl-a/twin", headers=gw)
+    assert r.status_code == 429 and r.json()["message"].startswith("authorization: rate limit")
+    wait = int(r.headers["retry-after"])
+    assert 1 <= wait <= 10
+    # another token has its own bucket
+    assert httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=admin).status_code == 200
+    # the stream is limited by the same bucket
+    with (
+        pytest.raises(ConnectionClosed) as exc,
+        connect(
+            svc.url.replace("http://", "ws://") + f"/v1/vessels/rl-a/stream?token={token}", open_timeout=10
+        ) as conn,
+    ):
+        conn.recv(timeout=10)
+    assert exc.value.rcvd.code == 4429
+    wait_until(
+        lambda: httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=gw).status_code == 200,
+        120,
+        "a token back in the bucket",
+        step_s=1.0,
+    )
+    # guessing tokens: 401 three times, then 429 for that address
+    codes = [
+        httpx.get(f"{svc.url}/v1/vessels/rl-a", headers={"Authorization": f"Bearer guess{i}"}).status_code
+        for i in range(5)
+    ]
+    assert codes[:3] == [401] * 3 and codes[3:] == [429, 429]
+    # a valid token from that address still works
+    assert httpx.get(f"{svc.url}/v1/vessels/rl-a", headers=admin).status_code == 200
+    metrics = httpx.get(f"{svc.url}/metrics", headers=admin).text
+    assert 'asv_twin_rate_limited_total{kind="token"}' in metrics
+    assert 'asv_twin_rate_limited_total{kind="auth_failures"}' in metrics

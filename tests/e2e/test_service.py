@@ -23,6 +23,7 @@ from clients.simulated_vessel import (
     run_vessel,
     samples_to_arrays,
 )
+from tests.support import wait_until
 from twin_core.identification import damping_force_error, open_loop_error
 from twin_core.rl.actions import WeightBounds
 from twin_core.telemetry import TelemetryWindow
@@ -125,14 +126,13 @@ def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_rest
     recorder = RecordingClient(gw)
     sent = recorder.sent
 
-    def caught_up(extra=lambda twin: True, timeout_s: float = 240.0) -> dict:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+    def caught_up(extra=lambda twin: True, what: str = "the twin caught up", timeout_s: float = 240.0) -> dict:
+        def ready() -> dict | None:
             twin = gw.get_twin(vid)
-            if twin["t_s"] is not None and twin["t_s"] >= sent[-1]["t"] - 1e-6 and extra(twin):
-                return twin
-            time.sleep(0.5)
-        return gw.get_twin(vid)
+            done = twin["t_s"] is not None and twin["t_s"] >= sent[-1]["t"] - 1e-6 and extra(twin)
+            return twin if done else None
+
+        return wait_until(ready, timeout_s, what, step_s=0.5)
 
     # 4 minutes as fast as the vessel computes, then (the worker caught up: a proposal waits for
     # newer data to be judged on) 2 more
@@ -140,7 +140,7 @@ def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_rest
     caught_up()
     run_vessel(recorder, vid, sim, duration_s=360.0, speedup=0.0, follow_twin=False)
     last_t = sent[-1]["t"]
-    twin = caught_up(lambda twin: twin["estimator"] != "nominal")
+    twin = caught_up(lambda twin: twin["estimator"] != "nominal", "a model estimated from the fouled hull's data")
     assert twin["estimator"] in ("least_squares", "drl"), twin
     assert twin["t_s"] == pytest.approx(last_t)
 
@@ -191,20 +191,17 @@ def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_rest
     assert exc.value.status == 422 and "horizon" in exc.value.message
 
     # the stream carried the new revisions and predictions
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and not any(m["type"] == "prediction" for m in messages):
-        time.sleep(0.2)
+    wait_until(lambda: any(m["type"] == "prediction" for m in messages), 30, "a prediction on the stream")
     twin_msgs = [m for m in messages if m["type"] == "twin"]
     assert twin_msgs and max(m["revision"] for m in twin_msgs) >= 2
     assert any(m["type"] == "prediction" and len(m["states"]) == 11 for m in messages)
     # replay on request
     ws.send(json.dumps({"since": twin["revision"] - 1}))
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and not any(
-        m["type"] == "twin" and m["revision"] == twin["revision"] for m in messages[len(twin_msgs) :]
-    ):
-        time.sleep(0.2)
-    assert any(m["type"] == "twin" and m["revision"] == twin["revision"] for m in messages[len(twin_msgs) :])
+    wait_until(
+        lambda: any(m["type"] == "twin" and m["revision"] == twin["revision"] for m in messages[len(twin_msgs) :]),
+        30,
+        "the replayed revision on the stream",
+    )
     stack.close()
 
     # metrics (the admin's: they name every vessel)
@@ -256,9 +253,7 @@ def test_rerun_fleet_recording(tmp_path):
         sim = SimulatedVessel(SimulatedVesselConfig(seed=8, disturbances="off"))
         gw.put_route("rr-1", sim.route.waypoints, sim.route.speeds)
         run_vessel(gw, "rr-1", sim, duration_s=40.0, speedup=0.0, follow_twin=False)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and (gw.get_twin("rr-1")["t_s"] or 0.0) < 39.0:
-            time.sleep(0.5)
+        wait_until(lambda: (gw.get_twin("rr-1")["t_s"] or 0.0) >= 39.0, 60, "a revision of the whole run")
         assert gw.get_twin("rr-1")["revision"] >= 2
         admin.close()
     rrd = tmp_path / "svc" / "rerun" / "fleet.rrd"
@@ -308,15 +303,16 @@ def test_a_failing_vessel_never_stops_the_others(service, admin):
     for client, vid in ((bad, "fault-bad"), (good, "fault-good")):
         sim = SimulatedVessel(SimulatedVesselConfig(seed=9, disturbances="off"))
         run_vessel(client, vid, sim, duration_s=30.0, speedup=0.0, follow_twin=False)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
+
+    def both_seen() -> dict | None:
         status = httpx.get(
             f"{service.url}/v1/vessels/fault-good/twin", headers={"Authorization": f"Bearer {service.admin_token}"}
         ).json()
         faults = admin.metrics()
-        if (status["t_s"] or 0.0) >= 29.0 and 'asv_twin_worker_faults_total{vessel="fault-bad"}' in faults:
-            break
-        time.sleep(0.5)
+        done = (status["t_s"] or 0.0) >= 29.0 and 'asv_twin_worker_faults_total{vessel="fault-bad"}' in faults
+        return status if done else None
+
+    status = wait_until(both_seen, 60, "the good vessel revised and the bad one's fault counted", step_s=0.5)
     assert status["revision"] >= 2 and status["worker"]["faults"] == 0
     line = [x for x in admin.metrics().splitlines() if x.startswith('asv_twin_worker_faults_total{vessel="fault-bad"}')]
     assert line and float(line[0].split()[-1]) >= 1

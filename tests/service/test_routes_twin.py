@@ -157,3 +157,27 @@ def test_a_prediction_keeps_its_targets_and_lat_lon(api: Api):
     assert p["targets"] == [{"name": "257", "position": [310.0, 0.0], "velocity": [1.0, 0.0], "length_m": 10.0}]
     assert len(p["geodetic"]) == 4
     assert p["geodetic"][0] == pytest.approx([74.5 / M_PER_DEG_LAT, 0.0], abs=1e-9)
+
+
+def test_a_stored_revision_that_is_no_valid_twin_is_shown_as_stored_and_fails_its_passes(api: Api):
+    """A body written behind the service's back (a negative mass): GET shows it as stored; the
+    prediction is refused naming the twin; a pass from it fails, counted in the worker's status."""
+    gw = api.register("bad")
+    body = api.services.repo.latest_revision("bad").body
+    corrupt = {**body, "params": {**body["params"], "m11": -1.0}}
+    assert api.services.repo.add_revision("bad", corrupt, None) is not None  # revision 2, not in the directory
+    api.services.directory.remove("bad")
+    api.services.directory.put_vessel(api.services.repo.get_vessel("bad"))
+    twin = api.get("/v1/vessels/bad/twin").json()
+    assert twin["revision"] == 2 and twin["params"] == {**GROUPED_TELEMETRON, "m11": -1.0}
+    assert twin["disturbance_estimate"] == [0.0, 0.0, 0.0] and twin["prediction_error"] == {}
+    assert api.get("/v1/vessels/bad/weights").json()["Q"] == [0.0, 0.0, 8.0, 1.0, 0.0, 40.0]
+    assert api.get("/v1/vessels/bad/twin/history").json()["items"][1]["params"]["m11"] == -1.0
+    api.telemetry("bad", samples(50), token=gw)
+    r = refused(api.get("/v1/vessels/bad/prediction"), 409, "twin")
+    assert "m11 must be positive" in r["message"]
+    worker = wait_until(
+        lambda: (w := api.get("/v1/vessels/bad/twin").json()["worker"])["faults"] >= 1 and w, 60, "the pass fails"
+    )
+    assert worker["last_error"].startswith("ValueError: m11 must be positive") and worker["passes"] == 0
+    assert api.get("/v1/vessels/bad/twin").json()["revision"] == 2  # nothing replaces it
