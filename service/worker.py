@@ -1,9 +1,10 @@
 """The online worker: per vessel, off the event loop, in worker processes.
 
-A scheduler thread decides which vessels are due (once per ``update_interval_s`` of vessel time,
-at a phase of its own, or when new data has stopped coming), reads each one's telemetry window
-from the store and hands it to a process pool (:func:`service.compute.twin_pass`); the costly
-estimations are budgeted (slots, a share of the time, longest-waiting first). A finished pass
+A scheduler thread asks :class:`service.scheduler.Scheduler` which vessels are due (once per
+``update_interval_s`` of vessel time, at a phase of its own, or when new data has stopped coming)
+and which may estimate (slots, a share of the time, longest-waiting first), reads each one's
+telemetry window from the store and hands it to a process pool as a :class:`service.jobs.PassJob`
+(:func:`service.compute.twin_pass`). A finished pass
 becomes the next stored revision, a stream message and a Rerun update. At most one pass per
 vessel is in flight, and each pass takes the newest window, so a vessel whose data come faster
 than its passes run is coalesced, never queued without bound. A failing pass is logged, counted
