@@ -4,11 +4,10 @@ refusals of README's contract (401 no token, 403 another vessel's or a reader's,
 
 from __future__ import annotations
 
-import math
-
 import pytest
 
 from tests.service.conftest import Api, refused, samples
+from twin_core.geodesy import Origin
 
 TELEMETRON = {
     "m11": 3980.0,
@@ -178,4 +177,4 @@ def test_origin_refusals(api: Api):
     assert api.get("/v1/vessels/o").json()["origin"] is None
     r = api.put("/v1/vessels/o/origin", {"lat": 63.4, "lon": 10.4})
     assert r.status_code == 200 and r.json()["origin"] == {"lat": 63.4, "lon": 10.4}
-    assert not math.isnan(api.services.directory.vessel("o").origin.lat_deg)
+    assert api.services.directory.vessel("o").origin == Origin(63.4, 10.4)  # the hot paths see it at once
