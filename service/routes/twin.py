@@ -36,7 +36,8 @@ async def get_twin(vessel_id: VesselId, request: Request) -> Any:
     rev = latest_revision(svc, vessel_id)
     etag = f'"{rev.revision}"'
     if_none_match = request.headers.get("if-none-match")
-    if if_none_match is not None and etag in [t.strip() for t in if_none_match.split(",")] + ["*"]:
+    tags = {t.strip() for t in if_none_match.split(",")} if if_none_match is not None else set()
+    if etag in tags or "*" in tags:
         return Response(status_code=304, headers={"ETag": etag})
     body = twin_out(rev, current_origin(svc, vessel_id), svc.worker.status(vessel_id))
     return JSONResponse(body, headers={"ETag": etag})

@@ -68,7 +68,7 @@ def test_a_new_vessel_s_twin_is_its_registered_model(api: Api):
 
 def test_if_none_match_gets_a_304_while_the_revision_stays(api: Api):
     api.register("e")
-    for tag in ('"1"', '"7", "1"'):
+    for tag in ('"1"', '"7", "1"', "*"):
         r = api.get("/v1/vessels/e/twin", headers={"If-None-Match": tag})
         assert r.status_code == 304 and r.headers["etag"] == '"1"' and r.content == b"", tag
     assert api.get("/v1/vessels/e/twin", headers={"If-None-Match": '"2"'}).status_code == 200
