@@ -7,21 +7,46 @@ from pathlib import Path
 
 import pytest
 
+from clients.gateway import GatewayClient
 from clients.local_service import LocalService
 
+ServiceFactory = Callable[..., LocalService]
 
-@pytest.fixture()
-def service_factory(tmp_path: Path) -> Iterator[Callable[..., LocalService]]:
-    """``make(env=None, name="svc", **kwargs)``: a started LocalService with its store under the
-    test's tmp_path (``env`` adds ASV_TWIN_* settings); every one it made is stopped at teardown,
-    by its own process id."""
+
+def _factory(base: Callable[[str], Path]) -> tuple[ServiceFactory, list[LocalService]]:
     made: list[LocalService] = []
 
     def make(env: dict[str, str] | None = None, name: str = "svc", **kwargs: object) -> LocalService:
-        svc = LocalService(tmp_path / name, env=env, **kwargs)  # type: ignore[arg-type]
+        svc = LocalService(base(name), env=env, **kwargs)  # type: ignore[arg-type]
         made.append(svc)
         return svc.start()
 
+    return make, made
+
+
+@pytest.fixture()
+def service_factory(tmp_path: Path) -> Iterator[ServiceFactory]:
+    """``make(env=None, name="svc", **kwargs)``: a started LocalService with its store under the
+    test's tmp_path (``env`` adds ASV_TWIN_* settings); every one it made is stopped at teardown,
+    by its own process id."""
+    make, made = _factory(lambda name: tmp_path / name)
     yield make
     for svc in made:
         svc.stop()
+
+
+@pytest.fixture(scope="module")
+def module_service_factory(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServiceFactory]:
+    """:func:`service_factory` for a service that a whole test module shares (its ``service``
+    fixture); stopped after the module's last test."""
+    make, made = _factory(lambda name: tmp_path_factory.mktemp(name))
+    yield make
+    for svc in made:
+        svc.stop()
+
+
+@pytest.fixture(scope="module")
+def admin(service: LocalService) -> Iterator[GatewayClient]:
+    """A client with the admin token of the module's ``service`` (no retries: a refusal shows)."""
+    with GatewayClient(service.url, service.admin_token, retry=None) as client:
+        yield client

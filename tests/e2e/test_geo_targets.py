@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from clients.gateway import GatewayClient, ServiceError
-from clients.local_service import LocalService
 from tests.support import wait_until
 from twin_core.geodesy import Origin, geodetic_to_ned, ned_to_geodetic, reexpress
 
@@ -64,19 +63,9 @@ def test_origin_outside_the_earth_is_refused(lat, lon):
 
 # --- the service --------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def service(tmp_path_factory):
-    svc = LocalService(
-        tmp_path_factory.mktemp("geo"),
-        env={"ASV_TWIN_UPDATE_INTERVAL_S": "1", "ASV_TWIN_TARGET_TTL_S": "60", "ASV_TWIN_RATE_LIMIT_PER_S": "0"},
-    ).start()
-    yield svc
-    svc.stop()
-
-
-@pytest.fixture(scope="module")
-def admin(service):
-    with GatewayClient(service.url, service.admin_token, retry=None) as c:
-        yield c
+def service(module_service_factory):
+    env = {"ASV_TWIN_UPDATE_INTERVAL_S": "1", "ASV_TWIN_TARGET_TTL_S": "60", "ASV_TWIN_RATE_LIMIT_PER_S": "0"}
+    return module_service_factory(env=env, name="geo")
 
 
 def straight_samples(n: int, origin: Origin | None, t0: float = 1000.0, speed: float = 5.0) -> list[dict]:

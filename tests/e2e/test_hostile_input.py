@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import httpx
 import pytest
 
-from clients.local_service import LocalService
 from service.schemas import LIMITS
 
 FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")
@@ -24,10 +23,8 @@ _ids = itertools.count()
 
 
 @pytest.fixture(scope="module")
-def service(tmp_path_factory):
-    svc = LocalService(tmp_path_factory.mktemp("svc"), env={"ASV_TWIN_RATE_LIMIT_PER_S": "0"}).start()
-    yield svc
-    svc.stop()
+def service(module_service_factory):
+    return module_service_factory(env={"ASV_TWIN_RATE_LIMIT_PER_S": "0"})
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,6 @@ import pytest
 from pyais import encode_dict
 
 from clients.gateway import GatewayClient
-from clients.local_service import LocalService
 from twin_core.geodesy import Origin, geodetic_to_ned, ned_to_geodetic
 
 pytestmark = pytest.mark.slow
@@ -104,12 +103,9 @@ def write_log(path, t0: float) -> dict:
 
 
 @pytest.fixture(scope="module")
-def service(tmp_path_factory):
+def service(module_service_factory):
     # a long update interval: the twin's worker stays out of the way of this test
-    svc = LocalService(tmp_path_factory.mktemp("svc"), env={"ASV_TWIN_UPDATE_INTERVAL_S": "600"})
-    svc.start()
-    yield svc
-    svc.stop()
+    return module_service_factory(env={"ASV_TWIN_UPDATE_INTERVAL_S": "600"})
 
 
 def test_gateway_nmea_file_into_the_service(service, tmp_path):

@@ -15,8 +15,6 @@ from schemathesis.specs.openapi.checks import (
     status_code_conformance,
 )
 
-from clients.local_service import LocalService
-
 CHECKS = [
     not_a_server_error,
     status_code_conformance,
@@ -27,11 +25,10 @@ CHECKS = [
 
 
 @pytest.fixture(scope="module")
-def contract_service(tmp_path_factory):
-    svc = LocalService(
-        tmp_path_factory.mktemp("contract"), env={"ASV_TWIN_RATE_LIMIT_PER_S": "0", "ASV_TWIN_AUTH_FAILURES_PER_S": "0"}
+def contract_service(module_service_factory):
+    svc = module_service_factory(
+        env={"ASV_TWIN_RATE_LIMIT_PER_S": "0", "ASV_TWIN_AUTH_FAILURES_PER_S": "0"}, name="contract"
     )
-    svc.start()
     # vessels for the generated ids to find now and then, one with telemetry (predictions run)
     import httpx
 
@@ -43,8 +40,7 @@ def contract_service(tmp_path_factory):
         for t in range(30)
     ]
     httpx.post(f"{svc.url}/v1/vessels/a/telemetry", json={"samples": samples}, headers=head).raise_for_status()
-    yield svc
-    svc.stop()
+    return svc
 
 
 def _check_every_operation(service, headers: dict[str, str] | None, modes, max_examples: int) -> int:

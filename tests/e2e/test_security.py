@@ -9,7 +9,6 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from clients.gateway import GatewayClient
-from clients.local_service import LocalService
 from tests.support import wait_until
 
 NO_LIMITS = {"ASV_TWIN_RATE_LIMIT_PER_S": "0", "ASV_TWIN_AUTH_FAILURES_PER_S": "0"}
@@ -45,11 +44,8 @@ BODIES = {
 
 
 @pytest.fixture(scope="module")
-def service(tmp_path_factory):
-    svc = LocalService(tmp_path_factory.mktemp("security"), env=NO_LIMITS)
-    svc.start()
-    yield svc
-    svc.stop()
+def service(module_service_factory):
+    return module_service_factory(env=NO_LIMITS, name="security")
 
 
 @pytest.fixture(scope="module")

@@ -35,17 +35,8 @@ FAST_TWIN = {"ASV_TWIN_UPDATE_INTERVAL_S": "10", "ASV_TWIN_ESTIMATION_INTERVAL_S
 
 
 @pytest.fixture(scope="module")
-def service(tmp_path_factory):
-    svc = LocalService(tmp_path_factory.mktemp("service"), env=FAST_TWIN)
-    svc.start()
-    yield svc
-    svc.stop()
-
-
-@pytest.fixture(scope="module")
-def admin(service):
-    with GatewayClient(service.url, service.admin_token, retry=None) as c:
-        yield c
+def service(module_service_factory):
+    return module_service_factory(env=FAST_TWIN, name="service")
 
 
 def sample(t: float, **over) -> dict:
