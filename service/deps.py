@@ -162,27 +162,28 @@ def identify(svc: Services, token: str | None, client: str | None) -> Principal:
     if who is None:
         wait = svc.auth_failures.acquire(client or "?")
         if wait > 0.0:
-            svc.metrics.inc("asv_twin_rate_limited_total", kind="auth_failures")
-            raise FieldError(
-                429,
-                "authorization",
-                f"too many requests without a valid token from {client}; retry in {wait:.1f} s",
-                headers={"Retry-After": RateLimiter.retry_after(wait)},
-            )
+            raise _rate_limited(svc, "auth_failures", f"too many requests without a valid token from {client}", wait)
         svc.metrics.inc("asv_twin_auth_failures_total")
         raise FieldError(
             401, "authorization", "missing or invalid bearer token", headers={"WWW-Authenticate": "Bearer"}
         )
     wait = svc.rate_limit.acquire(who.key)
     if wait > 0.0:
-        svc.metrics.inc("asv_twin_rate_limited_total", kind="token")
-        raise FieldError(
-            429,
-            "authorization",
-            f"rate limit of this token ({svc.rate_limit.rate:g} requests/s) exceeded; retry in {wait:.1f} s",
-            headers={"Retry-After": RateLimiter.retry_after(wait)},
+        raise _rate_limited(
+            svc, "token", f"rate limit of this token ({svc.rate_limit.rate:g} requests/s) exceeded", wait
         )
     return who
+
+
+def _rate_limited(svc: Services, kind: str, reason: str, wait_s: float) -> FieldError:
+    """The 429 of a request over a limit (counted by ``kind``), with Retry-After."""
+    svc.metrics.inc("asv_twin_rate_limited_total", kind=kind)
+    return FieldError(
+        429,
+        "authorization",
+        f"{reason}; retry in {wait_s:.1f} s",
+        headers={"Retry-After": RateLimiter.retry_after(wait_s)},
+    )
 
 
 async def principal(request: Request, authorization: Annotated[str | None, Header()] = None) -> Principal:
