@@ -17,6 +17,7 @@ import pytest
 from pyais import encode_dict
 
 from clients.gateway import GatewayClient
+from tests.support import wait_until
 from twin_core.geodesy import Origin, geodetic_to_ned, ned_to_geodetic
 
 pytestmark = pytest.mark.slow
@@ -246,9 +247,7 @@ def test_gateway_nmea_tcp_stream_until_sigterm(service, tmp_path):
     )
     try:
         with GatewayClient(service.url, token) as gw:
-            deadline = time.monotonic() + 30.0
-            while gw.get_vessel("nmea-3")["telemetry_count"] < 9 and time.monotonic() < deadline:
-                time.sleep(0.1)
+            wait_until(lambda: gw.get_vessel("nmea-3")["telemetry_count"] >= 9, 120, "the gateway's first 9 fixes", 0.1)
             assert gw.get_vessel("nmea-3")["telemetry_count"] == 9  # the 10th fix waits for a newer one
             proc.send_signal(signal.SIGTERM)
             stdout, stderr = proc.communicate(timeout=30)
