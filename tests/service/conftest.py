@@ -13,9 +13,19 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.app import create_app
+from service.db import make_engine
+from service.repository import Repository
 from service.settings import Settings
 
 ADMIN = "adm_test-admin-token"
+
+
+@pytest.fixture()
+def repo(tmp_path: Path) -> Iterator[Repository]:
+    """The repository on a fresh SQLite file under the test's tmp_path."""
+    engine = make_engine(f"sqlite:///{tmp_path / 'store.db'}")
+    yield Repository(engine)
+    engine.dispose()
 
 
 def sample(t: float, **over: float) -> dict[str, float]:

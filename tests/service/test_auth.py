@@ -3,24 +3,14 @@ what forgetting does) and what each principal may do (Principal)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from service.auth import Principal, TokenBook, hash_token, new_gateway_token, new_read_token
-from service.db import make_engine
 from service.repository import Repository
 from twin_core.twin import TwinRevision
 from twin_core.vessel import VesselParams
 
 ADMIN = "adm_secret"
-
-
-@pytest.fixture()
-def repo(tmp_path: Path):
-    engine = make_engine(f"sqlite:///{tmp_path / 'store.db'}")
-    yield Repository(engine)
-    engine.dispose()
 
 
 def register(repo: Repository, vessel_id: str) -> str:

@@ -4,13 +4,10 @@ origin move; every row comes back as a typed record of service.records."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from sqlalchemy.exc import IntegrityError
 
-from service.db import make_engine
 from service.records import IngestResult, ReadTokenRecord, RevisionRecord, StoredSample, TargetReport, VesselRecord
 from service.repository import Repository, UnknownVessel
 from twin_core.geodesy import Origin
@@ -18,13 +15,6 @@ from twin_core.twin import TwinRevision
 from twin_core.vessel import VesselParams
 
 PARAMS = VesselParams.telemetron().to_dict()
-
-
-@pytest.fixture()
-def repo(tmp_path: Path):
-    engine = make_engine(f"sqlite:///{tmp_path / 'store.db'}")
-    yield Repository(engine)
-    engine.dispose()
 
 
 def register(repo: Repository, vessel_id: str, origin: Origin | None = None) -> VesselRecord:
