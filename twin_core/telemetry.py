@@ -4,7 +4,11 @@ and the measurement noise of a small vessel's sensors.
 
 A window holds ``states[i]`` = [x, y, psi, u, v, r] (m, m, rad, m/s, m/s, rad/s; NED, body
 velocities over ground) measured at ``t_s[i]`` (s, vessel time) and ``inputs[i]`` = [tau_u,
-tau_r] (N, N m) applied from ``t_s[i]`` to ``t_s[i + 1]``.
+tau_r] (N, N m) applied from ``t_s[i]`` to ``t_s[i + 1]``, and optionally ``sensors[i]`` =
+[u_w, v_w, wind_speed_mps, wind_angle_rad] (:data:`SENSOR_FIELDS`), NaN where a sample lacks one:
+the body velocity relative to the water from a speed log (m/s; a single-axis log gives u_w only)
+and the apparent wind from an anemometer (m/s, and the angle it comes FROM off the bow, rad,
+positive to starboard, in [-pi, pi)).
 """
 
 from __future__ import annotations
@@ -16,6 +20,10 @@ import numpy as np
 
 #: the fields of one telemetry sample, in the order of every array and table of them
 TELEMETRY_FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")
+#: the optional sensor fields of a sample (NaN in arrays where a sample lacks one), in this order
+SENSOR_FIELDS = ("u_w", "v_w", "wind_speed_mps", "wind_angle_rad")
+#: every column of a sample array: the required fields, then the sensor fields
+SAMPLE_COLUMNS = TELEMETRY_FIELDS + SENSOR_FIELDS
 
 
 @dataclass
@@ -31,12 +39,18 @@ class TelemetryWindow:
     states: np.ndarray
     inputs: np.ndarray
     path_observations: np.ndarray | None = None
+    #: (n, 4) in :data:`SENSOR_FIELDS` order, NaN where absent; None: no sensor fields at all
+    sensors: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.t_s = np.asarray(self.t_s, float).reshape(-1)
         n = self.t_s.size
         self.states = np.asarray(self.states, float).reshape(n, 6)
         self.inputs = np.asarray(self.inputs, float).reshape(n, 2)
+        if self.sensors is not None:
+            self.sensors = np.asarray(self.sensors, float).reshape(n, len(SENSOR_FIELDS))
+            if np.all(np.isnan(self.sensors)):
+                self.sensors = None
         if n < 2:
             raise ValueError("a telemetry window needs at least 2 samples")
         if np.any(np.diff(self.t_s) <= 0.0):
@@ -46,9 +60,31 @@ class TelemetryWindow:
 
     @classmethod
     def from_samples(cls, samples: np.ndarray) -> TelemetryWindow:
-        """A window of ``samples`` (n, 9), rows in :data:`TELEMETRY_FIELDS` order."""
-        samples = np.asarray(samples, float).reshape(-1, len(TELEMETRY_FIELDS))
-        return cls(samples[:, 0], samples[:, 1:7], samples[:, 7:9])
+        """A window of ``samples``: (n, 9) rows in :data:`TELEMETRY_FIELDS` order, or (n, 13) in
+        :data:`SAMPLE_COLUMNS` order (the sensor fields NaN where absent)."""
+        samples = np.asarray(samples, float)
+        width = samples.shape[1] if samples.ndim == 2 else len(TELEMETRY_FIELDS)
+        if width not in (len(TELEMETRY_FIELDS), len(SAMPLE_COLUMNS)):
+            raise ValueError(f"samples need {len(TELEMETRY_FIELDS)} or {len(SAMPLE_COLUMNS)} columns, got {width}")
+        samples = samples.reshape(-1, width)
+        sensors = samples[:, len(TELEMETRY_FIELDS) :] if width == len(SAMPLE_COLUMNS) else None
+        return cls(samples[:, 0], samples[:, 1:7], samples[:, 7:9], sensors=sensors)
+
+    def sensor(self, name: str) -> np.ndarray:
+        """The column (n,) of the sensor field ``name`` (NaN where absent, all NaN without sensors)."""
+        if self.sensors is None:
+            return np.full(self.t_s.size, np.nan)
+        return self.sensors[:, SENSOR_FIELDS.index(name)]
+
+    @property
+    def has_log(self) -> bool:
+        """Every sample has u_w (a speed log)."""
+        return bool(np.all(np.isfinite(self.sensor("u_w"))))
+
+    @property
+    def has_anemometer(self) -> bool:
+        """Every sample has the apparent wind."""
+        return bool(np.all(np.isfinite(self.sensor("wind_speed_mps"))))
 
     @property
     def rate_hz(self) -> float:
@@ -62,8 +98,13 @@ class TelemetryWindow:
 
     def slice(self, start: int, stop: int | None = None) -> TelemetryWindow:
         """Samples ``start`` to ``stop`` (Python slice indices; at least 2 must remain)."""
-        obs = None if self.path_observations is None else self.path_observations[start:stop]
-        return TelemetryWindow(self.t_s[start:stop], self.states[start:stop], self.inputs[start:stop], obs)
+        return self.take(slice(start, stop))
+
+    def take(self, index: slice | np.ndarray) -> TelemetryWindow:
+        """The samples at ``index`` (a slice or indices, in time order; at least 2)."""
+        obs = None if self.path_observations is None else self.path_observations[index]
+        sensors = None if self.sensors is None else self.sensors[index]
+        return TelemetryWindow(self.t_s[index], self.states[index], self.inputs[index], obs, sensors)
 
 
 def contiguous_tail(t_s: np.ndarray, max_gap_s: float) -> int:
@@ -89,7 +130,7 @@ def decimate(window: TelemetryWindow, rate_hz: float) -> TelemetryWindow:
     t = window.t_s
     dt = float(np.median(np.diff(t)))
     k = max(int(math.floor((1.0 / rate_hz) / dt + 1e-9)), 1)
-    return TelemetryWindow(t[::k], window.states[::k], window.inputs[::k])
+    return window.take(slice(None, None, k))
 
 
 def resample_1hz(window: TelemetryWindow) -> TelemetryWindow:
@@ -97,7 +138,7 @@ def resample_1hz(window: TelemetryWindow) -> TelemetryWindow:
     t = window.t_s
     grid = np.arange(math.ceil(t[0]), math.floor(t[-1]) + 1.0)
     idx = np.unique(np.clip(np.searchsorted(t, grid - 1e-6), 0, t.size - 1))
-    return TelemetryWindow(t[idx], window.states[idx], window.inputs[idx])
+    return window.take(idx)
 
 
 @dataclass(frozen=True)
@@ -116,4 +157,4 @@ class TelemetryNoise:
             [self.position_m, self.position_m, self.heading_rad, self.speed_mps, self.speed_mps, self.yaw_rate_radps]
         )
         states = window.states + rng.normal(size=window.states.shape) * std
-        return TelemetryWindow(window.t_s, states, window.inputs, window.path_observations)
+        return TelemetryWindow(window.t_s, states, window.inputs, window.path_observations, window.sensors)

@@ -1,0 +1,193 @@
+"""The environment a vessel sails in, as the twin models it: current, wind and a bias force.
+
+One module, used by the simulator's truth (:mod:`twin_core.disturbances`), the estimator
+(:mod:`twin_core.identification.at_sea`), the NMPC, the twin's prediction and the what-if replay
+(:mod:`twin_core.whatif`).
+
+Conventions:
+
+- **Current**: a slowly varying velocity over ground in NED, ``(north_mps, east_mps)``, where it
+  flows TO. It is not a force: the hull's damping acts on the velocity relative to the water,
+  ``nu_r = nu - R(psi)^T v_c`` (:func:`twin_core.vessel.body_force_terms`).
+- **True wind**: speed (m/s) and the direction it comes FROM (rad clockwise from north).
+- **Apparent wind**: the air's velocity relative to the moving hull, as an anemometer measures it:
+  speed (m/s) and the angle it comes FROM off the bow (rad, positive to starboard, [-pi, pi)).
+  True wind velocity = apparent wind velocity + the vessel's velocity over ground.
+- **Wind force** from the apparent wind with the coefficient shapes of Isherwood / Blendermann
+  (Fossen 2021, ch. 10.1), ``X = -c_x cos(g) q A_F``, ``Y = -c_y sin(g) q A_L``,
+  ``N = -c_n sin(2 g) q A_L L`` with ``q = rho_air V^2 / 2``. In the air velocity seen in body axes,
+  ``(a_u, a_v) = -V (cos g, sin g)``, these are polynomials (smooth, no atan2):
+  ``X = c_x rho A_F a_u V / 2``, ``Y = c_y rho A_L a_v V / 2``, ``N = -c_n rho A_L L a_u a_v``,
+  linear in the coefficients ``c_x, c_y, c_n`` (what the estimator fits).
+- **Bias**: a slowly varying body-frame force ``[X (N), Y (N), N (N m)]`` for what no model
+  explains (the mean wave drift, mostly). First-order wave motion is noise to the twin.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from twin_core.vessel import wrap_angle
+
+RHO_AIR_KG_M3 = 1.225
+
+
+def current_body(current_ne: Any, psi: Any, sin: Callable[[Any], Any] = math.sin, cos: Callable[[Any], Any] = math.cos):
+    """The NED current ``(north, east)`` (m/s) in body axes ``(u_c, v_c)`` at heading ``psi``
+    (scalars, numpy arrays or CasADi symbols with the matching sin and cos)."""
+    c, s = cos(psi), sin(psi)
+    return c * current_ne[0] + s * current_ne[1], -s * current_ne[0] + c * current_ne[1]
+
+
+def air_velocity_body(
+    wind_speed_mps: Any,
+    wind_from_rad: Any,
+    psi: Any,
+    u: Any,
+    v: Any,
+    sin: Callable[[Any], Any] = math.sin,
+    cos: Callable[[Any], Any] = math.cos,
+) -> tuple[Any, Any]:
+    """The air's velocity relative to the hull in body axes ``(a_u, a_v)`` (m/s) for a true wind
+    (speed, FROM direction) and the vessel's heading and body velocities over ground."""
+    # the air moves TOWARD from + pi over ground
+    wn = -wind_speed_mps * cos(wind_from_rad)
+    we = -wind_speed_mps * sin(wind_from_rad)
+    c, s = cos(psi), sin(psi)
+    return c * wn + s * we - u, -s * wn + c * we - v
+
+
+def apparent_wind(wind_speed_mps: float, wind_from_rad: float, psi: float, u: float, v: float) -> tuple[float, float]:
+    """The apparent wind (speed m/s, angle FROM off the bow rad in [-pi, pi)) of a true wind."""
+    a_u, a_v = air_velocity_body(wind_speed_mps, wind_from_rad, psi, u, v)
+    speed = math.hypot(a_u, a_v)
+    return speed, (wrap_angle(math.atan2(-a_v, -a_u)) if speed > 0.0 else 0.0)
+
+
+def true_wind(apparent_speed_mps: Any, apparent_angle_rad: Any, psi: Any, u: Any, v: Any) -> tuple[Any, Any]:
+    """The true wind (speed m/s, FROM direction rad in [-pi, pi)) of an apparent wind measured on
+    a vessel at heading ``psi`` with body velocities ``u``, ``v`` over ground (floats or arrays)."""
+    # air relative to the hull in body axes, then plus the hull's own velocity, then to NED
+    a_u = -apparent_speed_mps * np.cos(apparent_angle_rad) + u
+    a_v = -apparent_speed_mps * np.sin(apparent_angle_rad) + v
+    c, s = np.cos(psi), np.sin(psi)
+    wn, we = c * a_u - s * a_v, s * a_u + c * a_v
+    speed = np.hypot(wn, we)
+    return speed, wrap_angle(np.arctan2(-we, -wn))
+
+
+@dataclass(frozen=True)
+class WindCoefficients:
+    """The wind-force coefficients of one hull (dimensionless) and the areas they refer to.
+    Defaults: Telemetron's areas (frontal 4 m2 = beam 2.71 m x ~1.5 m above water, lateral 12 m2 =
+    length 8.45 m x ~1.5 m) and typical coefficients of a small craft."""
+
+    c_x: float = 0.7
+    c_y: float = 0.8
+    c_n: float = 0.1
+    frontal_area_m2: float = 4.0
+    lateral_area_m2: float = 12.0
+    length_m: float = 8.45
+
+    def scales(self) -> tuple[float, float, float]:
+        """Per axis, the force per unit coefficient per (air velocity product): X = c_x k_x a_u V,
+        Y = c_y k_y a_v V, N = -c_n k_n a_u a_v."""
+        return (
+            0.5 * RHO_AIR_KG_M3 * self.frontal_area_m2,
+            0.5 * RHO_AIR_KG_M3 * self.lateral_area_m2,
+            RHO_AIR_KG_M3 * self.lateral_area_m2 * self.length_m,
+        )
+
+    def vector(self) -> np.ndarray:
+        """(c_x, c_y, c_n)."""
+        return np.array([self.c_x, self.c_y, self.c_n])
+
+    def with_vector(self, values: Any) -> WindCoefficients:
+        """The same areas with coefficients ``values`` (c_x, c_y, c_n)."""
+        return replace(self, c_x=float(values[0]), c_y=float(values[1]), c_n=float(values[2]))
+
+    def force_from_air(self, a_u: Any, a_v: Any, sqrt: Callable[[Any], Any] = math.sqrt) -> tuple[Any, Any, Any]:
+        """Body force [X (N), Y (N), N (N m)] of the air velocity ``(a_u, a_v)`` relative to the
+        hull in body axes (scalars, arrays with ``np.sqrt`` or CasADi symbols with ``ca.sqrt``)."""
+        speed = sqrt(a_u * a_u + a_v * a_v)
+        k_x, k_y, k_n = self.scales()
+        return self.c_x * k_x * a_u * speed, self.c_y * k_y * a_v * speed, -self.c_n * k_n * a_u * a_v
+
+    def force_apparent(self, apparent_speed_mps: Any, apparent_angle_rad: Any) -> tuple[Any, Any, Any]:
+        """Body force of a measured apparent wind (speed, angle FROM off the bow; floats or arrays)."""
+        a_u = -apparent_speed_mps * np.cos(apparent_angle_rad)
+        a_v = -apparent_speed_mps * np.sin(apparent_angle_rad)
+        return self.force_from_air(a_u, a_v, np.sqrt)
+
+    def regressors_apparent(self, apparent_speed_mps: np.ndarray, apparent_angle_rad: np.ndarray) -> np.ndarray:
+        """(n, 3): per sample, the X, Y, N force per unit of c_x, c_y, c_n (one coefficient per axis)."""
+        a_u = -apparent_speed_mps * np.cos(apparent_angle_rad)
+        a_v = -apparent_speed_mps * np.sin(apparent_angle_rad)
+        speed = np.hypot(a_u, a_v)
+        k_x, k_y, k_n = self.scales()
+        return np.stack([k_x * a_u * speed, k_y * a_v * speed, -k_n * a_u * a_v], axis=1)
+
+    def to_dict(self) -> dict[str, float]:
+        """JSON: the coefficients and the areas."""
+        return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None) -> WindCoefficients:
+        """The inverse of :meth:`to_dict` (None: the defaults)."""
+        return cls(**{k: float(v) for k, v in (data or {}).items() if k in cls.__dataclass_fields__})
+
+
+@dataclass(frozen=True)
+class Environment:
+    """The environment as the twin holds it: the current over ground (NED, m/s) with its standard
+    deviation per axis, the latest true wind (None: not measured), the hull's wind coefficients
+    and a body-frame bias force (N, N, N m)."""
+
+    current_ne_mps: tuple[float, float] = (0.0, 0.0)
+    current_std_mps: float = 0.0
+    wind_speed_mps: float | None = None
+    wind_from_rad: float | None = None
+    wind_coefficients: WindCoefficients = field(default_factory=WindCoefficients)
+    bias_force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def has_wind(self) -> bool:
+        """A true wind is known."""
+        return self.wind_speed_mps is not None and self.wind_from_rad is not None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON of GET twin's ``environment``."""
+        wind = None
+        if self.has_wind:
+            wind = {"speed_mps": float(self.wind_speed_mps or 0.0), "from_rad": float(self.wind_from_rad or 0.0)}
+        return {
+            "current": {
+                "north_mps": float(self.current_ne_mps[0]),
+                "east_mps": float(self.current_ne_mps[1]),
+                "std_mps": float(self.current_std_mps),
+            },
+            "wind": wind,
+            "wind_coefficients": self.wind_coefficients.to_dict(),
+            "bias_force": [float(v) for v in self.bias_force],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None) -> Environment:
+        """The inverse of :meth:`to_dict` (None: calm water, no wind known)."""
+        if not data:
+            return cls()
+        cur = data.get("current") or {}
+        wind = data.get("wind")
+        return cls(
+            current_ne_mps=(float(cur.get("north_mps", 0.0)), float(cur.get("east_mps", 0.0))),
+            current_std_mps=float(cur.get("std_mps", 0.0)),
+            wind_speed_mps=None if wind is None else float(wind["speed_mps"]),
+            wind_from_rad=None if wind is None else float(wind["from_rad"]),
+            wind_coefficients=WindCoefficients.from_dict(data.get("wind_coefficients")),
+            bias_force=tuple(float(v) for v in data.get("bias_force", (0.0, 0.0, 0.0))),  # type: ignore[arg-type]
+        )
