@@ -33,9 +33,9 @@ from typing import Any
 import numpy as np
 
 from twin_core.arrays import Vector
+from twin_core.environment import WindCoefficients, air_velocity_body
 from twin_core.vessel import mass_matrix, state_derivative_terms, wrap_angle
 
-RHO_AIR_KG_M3 = 1.225
 RHO_WATER_KG_M3 = 1025.0
 G_MPS2 = 9.81
 
@@ -106,6 +106,10 @@ class WindConfig:
     c_x: float = 0.7
     c_y: float = 0.8
     c_n: float = 0.1
+
+    def coefficients(self) -> WindCoefficients:
+        """The hull's wind coefficients and areas as the twin's environment model holds them."""
+        return WindCoefficients(self.c_x, self.c_y, self.c_n, self.frontal_area_m2, self.lateral_area_m2, self.length_m)
 
 
 @dataclass(frozen=True)
@@ -194,23 +198,11 @@ def relative_from_angle(direction_from_rad: float, psi_rad: float) -> float:
 def wind_force_body(
     cfg: WindConfig, wind_speed_mps: float, wind_from_rad: float, state: Vector
 ) -> tuple[float, float, float]:
-    """Body-frame wind force and moment [X (N), Y (N), N (N m)] from the relative wind."""
-    psi, u, v = state[2], state[3], state[4]
-    # air velocity over ground (it blows TOWARD from+pi), then seen from the moving hull in body axes
-    wn = -wind_speed_mps * math.cos(wind_from_rad)
-    we = -wind_speed_mps * math.sin(wind_from_rad)
-    c, s = math.cos(psi), math.sin(psi)
-    air_u = c * wn + s * we - u
-    air_v = -s * wn + c * we - v
-    v_rw2 = air_u * air_u + air_v * air_v
-    if v_rw2 < 1e-12:
-        return 0.0, 0.0, 0.0
-    gamma = math.atan2(-air_v, -air_u)  # the relative wind comes FROM this angle off the bow
-    q = 0.5 * RHO_AIR_KG_M3 * v_rw2
-    x = -cfg.c_x * math.cos(gamma) * q * cfg.frontal_area_m2
-    y = -cfg.c_y * math.sin(gamma) * q * cfg.lateral_area_m2
-    n = -cfg.c_n * math.sin(2.0 * gamma) * q * cfg.lateral_area_m2 * cfg.length_m
-    return x, y, n
+    """Body-frame wind force and moment [X (N), Y (N), N (N m)] from the relative wind
+    (:meth:`twin_core.environment.WindCoefficients.force_from_air`, the twin's own wind model)."""
+    a_u, a_v = air_velocity_body(wind_speed_mps, wind_from_rad, state[2], state[3], state[4])
+    x, y, n = cfg.coefficients().force_from_air(a_u, a_v)
+    return float(x), float(y), float(n)
 
 
 def wave_drift_force_body(

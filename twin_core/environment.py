@@ -191,3 +191,72 @@ class Environment:
             wind_coefficients=WindCoefficients.from_dict(data.get("wind_coefficients")),
             bias_force=tuple(float(v) for v in data.get("bias_force", (0.0, 0.0, 0.0))),  # type: ignore[arg-type]
         )
+
+
+@dataclass(frozen=True)
+class EnvironmentBatch:
+    """The environment of k replays at once, held over each (what :func:`twin_core.vessel.step_many`
+    evaluates at every RK4 stage): the current over ground (k, 2) NED, the true wind (k, 2) speed
+    and FROM direction (NaN rows: no wind force), the hull's wind coefficients and the bias (k, 3)."""
+
+    current_ne_mps: np.ndarray
+    wind: np.ndarray
+    coefficients: WindCoefficients
+    bias_force: np.ndarray
+
+    @classmethod
+    def of(cls, environment: Environment, k: int, wind: np.ndarray | None = None) -> EnvironmentBatch:
+        """``environment`` for k replays; ``wind`` (k, 2) true winds in its place (else its own)."""
+        if wind is None:
+            held = (environment.wind_speed_mps, environment.wind_from_rad) if environment.has_wind else (np.nan, np.nan)
+            wind = np.tile(np.array(held, float), (k, 1))
+        return cls(
+            np.tile(np.asarray(environment.current_ne_mps, float), (k, 1)),
+            np.asarray(wind, float).reshape(k, 2),
+            environment.wind_coefficients,
+            np.tile(np.asarray(environment.bias_force, float), (k, 1)),
+        )
+
+    def __call__(self, s: list[np.ndarray]) -> tuple[list[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        """The body force [X, Y, N] and the body-frame current (u_c, v_c) at the states ``s``
+        (the six state columns)."""
+        psi, u, v = s[2], s[3], s[4]
+        nu_c = current_body((self.current_ne_mps[:, 0], self.current_ne_mps[:, 1]), psi, np.sin, np.cos)
+        has_wind = np.isfinite(self.wind[:, 0])
+        speed = np.where(has_wind, self.wind[:, 0], 0.0)
+        a_u, a_v = air_velocity_body(speed, np.where(has_wind, self.wind[:, 1], 0.0), psi, u, v, np.sin, np.cos)
+        x, y, n = self.coefficients.force_from_air(a_u, a_v, np.sqrt)
+        return [
+            np.where(has_wind, x, 0.0) + self.bias_force[:, 0],
+            np.where(has_wind, y, 0.0) + self.bias_force[:, 1],
+            np.where(has_wind, n, 0.0) + self.bias_force[:, 2],
+        ], nu_c
+
+    def take(self, index: np.ndarray) -> EnvironmentBatch:
+        """The rows at ``index``."""
+        return EnvironmentBatch(self.current_ne_mps[index], self.wind[index], self.coefficients, self.bias_force[index])
+
+
+def measured_true_wind(window: Any) -> np.ndarray | None:
+    """(n, 2) true wind (speed m/s, FROM rad) at each sample of a telemetry window from its apparent
+    wind and the measured motion (NaN rows where a sample has none); None: no anemometer at all."""
+    speed, angle = window.sensor("wind_speed_mps"), window.sensor("wind_angle_rad")
+    if not np.any(np.isfinite(speed)):
+        return None
+    st = window.states
+    ws, wf = true_wind(speed, angle, st[:, 2], st[:, 3], st[:, 4])
+    return np.stack([ws, wf], axis=1)
+
+
+def measured_current(window: Any) -> np.ndarray | None:
+    """(n, 2) current over ground (north, east) m/s at each sample from a speed log: the ground
+    velocity minus the water velocity, rotated to NED (a single-axis log: v_w taken as v, i.e. no
+    transverse current seen). None: no log."""
+    u_w, v_w = window.sensor("u_w"), window.sensor("v_w")
+    if not np.any(np.isfinite(u_w)):
+        return None
+    st = window.states
+    du = st[:, 3] - u_w
+    dv = np.where(np.isfinite(v_w), st[:, 4] - v_w, 0.0)
+    c, s = np.cos(st[:, 2]), np.sin(st[:, 2])
+    return np.stack([c * du - s * dv, s * du + c * dv], axis=1)

@@ -384,10 +384,14 @@ def step_many(
     dt: np.ndarray,
     d: np.ndarray | None = None,
     substeps: int = 1,
+    environment: Callable[[list[np.ndarray]], tuple[AnyVector, AnyVector]] | None = None,
 ) -> np.ndarray:
     """:func:`step` for k states at once (the same equations on arrays): ``states`` (k, 6),
     ``tau`` (k, 2) (saturated here), ``dt`` (k,) positive, ``d`` (k, 3) body-frame disturbances
-    held over the step or None. Returns (k, 6) with the heading wrapped to [-pi, pi)."""
+    held over the step or None. ``environment(s)``, given the state columns at an RK4 stage,
+    returns the body force (3 arrays, added to ``d``) and the body-frame current (2 arrays) there
+    (:class:`twin_core.environment.EnvironmentBatch`). Returns (k, 6) with the heading wrapped to
+    [-pi, pi)."""
     if substeps < 1:
         raise ValueError(f"substeps must be >= 1, got {substeps}")
     tau = np.clip(np.asarray(tau, float).reshape(-1, 2), params.limits.tau_lower, params.limits.tau_upper)
@@ -398,7 +402,11 @@ def step_many(
     zero = (0.0, 0.0)
 
     def f(s: list[np.ndarray]) -> tuple[np.ndarray, ...]:
-        return state_derivative_terms(s, tau[:, 0], tau[:, 1], dd, p, np.sin, np.cos, zero)
+        if environment is None:
+            return state_derivative_terms(s, tau[:, 0], tau[:, 1], dd, p, np.sin, np.cos, zero)
+        force, nu_c = environment(s)
+        d_all = [a + b for a, b in zip(dd, force, strict=True)]
+        return state_derivative_terms(s, tau[:, 0], tau[:, 1], d_all, p, np.sin, np.cos, nu_c)
 
     for _ in range(substeps):
         k1 = f(x)

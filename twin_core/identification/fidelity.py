@@ -14,6 +14,7 @@ import numpy as np
 
 from twin_core.arrays import Vector
 from twin_core.disturbances import Disturbance
+from twin_core.environment import Environment, EnvironmentBatch, measured_true_wind
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import VesselParams, damping_matrix, wrap_angle
 from twin_core.vessel import step as vessel_step
@@ -43,13 +44,19 @@ def open_loop_error(
     substeps_per_sample: int = 1,
     smooth_start: bool = True,
     disturbance: np.ndarray | None = None,
+    environment: Environment | None = None,
 ) -> np.ndarray:
     """End-position errors (m) of open-loop replays of ``horizon_s`` starting every ``stride_s``:
     from the measured state (smoothed over 1 s, as a twin's state estimate would be, unless
     ``smooth_start`` is off) with the recorded inputs, against the measured end position.
     ``disturbance`` (n, 3), body-frame force estimates per sample (a disturbance observer's): each
-    replay holds the one at its start, as the NMPC does over its horizon; None = no disturbance."""
-    return open_loop_errors(params, window, horizon_s, stride_s, [disturbance], substeps_per_sample, smooth_start)[0]
+    replay holds the one at its start, as the NMPC does over its horizon; None = no disturbance.
+    ``environment``: the twin's current, wind coefficients and bias, and the true wind measured at
+    each replay's start (from the window's anemometer, else the environment's) held over it, as
+    the what-if replay (:func:`twin_core.whatif.simulate`) does; None: calm water."""
+    return open_loop_errors(
+        params, window, horizon_s, stride_s, [disturbance], substeps_per_sample, smooth_start, environment
+    )[0]
 
 
 def open_loop_errors(
@@ -60,6 +67,7 @@ def open_loop_errors(
     disturbances: Sequence[np.ndarray | None],
     substeps_per_sample: int = 1,
     smooth_start: bool = True,
+    environment: Environment | None = None,
 ) -> list[np.ndarray]:
     """:func:`open_loop_error` for several disturbance choices at once (one batch of replays)."""
     t = window.t_s
@@ -87,13 +95,23 @@ def open_loop_errors(
             for dist in disturbances
         ]
     )
+    env = None
+    if environment is not None:
+        winds = measured_true_wind(window)
+        env = EnvironmentBatch.of(environment, len(s0), None if winds is None else winds[s0])
     dt_all = np.diff(t)
     for k in range(int((e0 - s0).max())):
         i = s0 + k
         active = i < e0
         j = np.minimum(i, t.size - 2)
         stepped = vessel_step_many(
-            params, x, window.inputs[j], np.where(active, dt_all[j], 1.0), d=d, substeps=substeps_per_sample
+            params,
+            x,
+            window.inputs[j],
+            np.where(active, dt_all[j], 1.0),
+            d=d,
+            substeps=substeps_per_sample,
+            environment=env,
         )
         x = np.where(active[:, None], stepped, x)
     err = np.hypot(x[:, 0] - window.states[e0, 0], x[:, 1] - window.states[e0, 1])

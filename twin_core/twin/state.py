@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from twin_core.environment import Environment
 from twin_core.identification.estimate import Estimate
 from twin_core.nmpc import NMPCWeights
 from twin_core.vessel import PARAM_NAMES, VesselParams
@@ -321,6 +322,8 @@ class TwinRevision:
     window_start_t_s: float | None = None
     candidates: Candidates = field(default_factory=Candidates)
     pending: Proposal | None = None
+    #: the environment the twin estimated (current, latest true wind, wind coefficients, bias)
+    environment: Environment = field(default_factory=Environment)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON body the service stores (and reads back with :meth:`from_dict`)."""
@@ -338,6 +341,7 @@ class TwinRevision:
             "window_start_t_s": self.window_start_t_s,
             "candidates": self.candidates.to_dict(),
             "pending": None if self.pending is None else self.pending.to_dict(),
+            "environment": self.environment.to_dict(),
         }
 
     @classmethod
@@ -358,6 +362,7 @@ class TwinRevision:
             window_start_t_s=data.get("window_start_t_s"),
             candidates=Candidates.from_dict(data.get("candidates")),
             pending=Proposal.from_dict(data.get("pending")),
+            environment=Environment.from_dict(data.get("environment")),
         )
 
     @classmethod
