@@ -7,7 +7,7 @@ from pathlib import Path
 from sqlalchemy import JSON, Column, Float, ForeignKey, Integer, MetaData, String, Table, create_engine, event
 from sqlalchemy.engine import Engine
 
-from twin_core.telemetry import TELEMETRY_FIELDS
+from twin_core.telemetry import SENSOR_FIELDS, TELEMETRY_FIELDS
 
 metadata = MetaData()
 
@@ -64,6 +64,8 @@ revisions = Table(
     Column("body", JSON, nullable=False),  # twin_core.twin.TwinRevision.to_dict()
 )
 
+#: the telemetry log: the fields of TELEMETRY_FIELDS, then the optional sensor fields of
+#: SENSOR_FIELDS (NULL where a sample had none; a store of an earlier version gains them at start)
 telemetry = Table(
     "telemetry",
     metadata,
@@ -71,6 +73,7 @@ telemetry = Table(
     Column("t", Float, primary_key=True),
     *(Column(name, Float, nullable=False) for name in TELEMETRY_FIELDS[1:]),
     Column("received_at", Float, nullable=False),
+    *(Column(name, Float, nullable=True) for name in SENSOR_FIELDS),
     sqlite_with_rowid=False,
 )
 

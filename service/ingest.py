@@ -32,7 +32,8 @@ class TelemetryWriter:
         self._thread.start()
 
     def submit(self, vessel_id: str, rows: Sequence[Sequence[float]]) -> Future:
-        """Telemetry rows of one vessel; the future's result is an IngestResult."""
+        """Telemetry rows of one vessel (SAMPLE_COLUMNS, None for a sensor field a sample lacks);
+        the future's result is an IngestResult."""
         fut: Future = Future()
         self._queue.put(("telemetry", (vessel_id, rows), fut))
         return fut

@@ -7,7 +7,8 @@ seconds (``created_at``, ``updated_at``, ``received_at``: unix time; ``t``, ``t_
 vessel's telemetry clock), positions in NED metres about the vessel's origin, angles in rad.
 
 The one hot path that does not make records is the telemetry window of a pass
-(:meth:`service.repository.Repository.telemetry_window`, an ``(n, 9)`` array).
+(:meth:`service.repository.Repository.telemetry_window`, an ``(n, 13)`` array in
+:data:`twin_core.telemetry.SAMPLE_COLUMNS` order, NaN for the sensor fields a sample lacks).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from functools import cached_property
 from typing import Any
 
 from twin_core.geodesy import Origin
-from twin_core.telemetry import TELEMETRY_FIELDS
+from twin_core.telemetry import SAMPLE_COLUMNS
 from twin_core.twin import TwinRevision
 
 
@@ -179,9 +180,12 @@ class ReadTokenRecord:
 
 @dataclass(frozen=True, slots=True)
 class StoredSample:
-    """One stored telemetry sample, in :data:`twin_core.telemetry.TELEMETRY_FIELDS` order: ``t``
+    """One stored telemetry sample, in :data:`twin_core.telemetry.SAMPLE_COLUMNS` order: ``t``
     (s, vessel clock), ``x``, ``y`` (m NED), ``psi`` (rad, wrapped to [-pi, pi)), ``u``, ``v``
-    (m/s over ground, body frame), ``r`` (rad/s), ``tau_u`` (N), ``tau_r`` (N m)."""
+    (m/s over ground, body frame), ``r`` (rad/s), ``tau_u`` (N), ``tau_r`` (N m), then the
+    optional sensor fields, None where the sample had none: ``u_w``, ``v_w`` (m/s relative to the
+    water, body frame: a speed log), ``wind_speed_mps`` (m/s) and ``wind_angle_rad`` (rad FROM
+    off the bow, positive to starboard, [-pi, pi)): the apparent wind of an anemometer."""
 
     t: float
     x: float
@@ -192,14 +196,18 @@ class StoredSample:
     r: float
     tau_u: float
     tau_r: float
+    u_w: float | None = None
+    v_w: float | None = None
+    wind_speed_mps: float | None = None
+    wind_angle_rad: float | None = None
 
     @property
     def state(self) -> list[float]:
         """The vessel state [x, y, psi, u, v, r] of the sample."""
         return [self.x, self.y, self.psi, self.u, self.v, self.r]
 
-    def to_dict(self) -> dict[str, float]:
-        """By field name, in TELEMETRY_FIELDS order."""
+    def to_dict(self) -> dict[str, float | None]:
+        """By field name, in SAMPLE_COLUMNS order (the sensor fields None where absent)."""
         return {
             "t": self.t,
             "x": self.x,
@@ -210,10 +218,14 @@ class StoredSample:
             "r": self.r,
             "tau_u": self.tau_u,
             "tau_r": self.tau_r,
+            "u_w": self.u_w,
+            "v_w": self.v_w,
+            "wind_speed_mps": self.wind_speed_mps,
+            "wind_angle_rad": self.wind_angle_rad,
         }
 
 
-assert tuple(StoredSample.__dataclass_fields__) == tuple(TELEMETRY_FIELDS), "StoredSample follows the sample layout"
+assert tuple(StoredSample.__dataclass_fields__) == tuple(SAMPLE_COLUMNS), "StoredSample follows the sample layout"
 
 
 @dataclass(frozen=True, slots=True)

@@ -20,17 +20,21 @@ from sqlalchemy.sql.dml import Insert, ReturningInsert
 from service.db import read_tokens, revisions, targets, telemetry, vessels
 from service.records import IngestResult, ReadTokenRecord, RevisionRecord, StoredSample, TargetReport, VesselRecord
 from twin_core.geodesy import Origin
-from twin_core.telemetry import TELEMETRY_FIELDS
+from twin_core.telemetry import SAMPLE_COLUMNS
 from twin_core.twin import TwinRevision
 
-SAMPLE_COLUMNS = TELEMETRY_FIELDS
 _SQLITE_INSERT = (
     f"INSERT OR IGNORE INTO telemetry (vessel_id, {', '.join(SAMPLE_COLUMNS)}, received_at) "
     f"VALUES ({', '.join('?' * (len(SAMPLE_COLUMNS) + 2))})"
 )
+#: what pads a row of the required fields only (9) to SAMPLE_COLUMNS: ``_ABSENT[len(row):]``
+_ABSENT: tuple[None, ...] = (None,) * len(SAMPLE_COLUMNS)
 
 
 _SQLITE_WINDOW = f"SELECT {', '.join(SAMPLE_COLUMNS)} FROM telemetry WHERE vessel_id = ? AND t >= ? ORDER BY t"
+_SQLITE_WINDOW_UNTIL = (
+    f"SELECT {', '.join(SAMPLE_COLUMNS)} FROM telemetry WHERE vessel_id = ? AND t >= ? AND t <= ? ORDER BY t"
+)
 
 
 def _sqlite(raw: PoolProxiedConnection) -> sqlite3.Connection:
@@ -282,7 +286,8 @@ class Repository:
     def insert_telemetry_many(
         self, batches: Sequence[tuple[str, Sequence[Sequence[float]]]]
     ) -> list[IngestResult | UnknownVessel]:
-        """Rows of SAMPLE_COLUMNS per vessel, several batches in one transaction (one fsync),
+        """Rows of SAMPLE_COLUMNS per vessel (None for a sensor field the sample lacks; a row of
+        the 9 required fields only has none), several batches in one transaction (one fsync),
         committed before this returns, each counted on its own: a (vessel, t) already stored is a
         duplicate and left as it was. A batch for a vessel that is gone fails alone (SQLite;
         elsewhere the transaction fails)."""
@@ -297,7 +302,7 @@ class Repository:
                 for vessel_id, rows in batches:
                     before = conn.total_changes
                     try:
-                        cur.executemany(_SQLITE_INSERT, [(vessel_id, *r, now) for r in rows])
+                        cur.executemany(_SQLITE_INSERT, [(vessel_id, *r, *_ABSENT[len(r) :], now) for r in rows])
                     except sqlite3.IntegrityError as exc:  # the vessel was deleted meanwhile: only this batch
                         out.append(UnknownVessel(f"vessel {vessel_id!r} is not registered ({exc})"))
                         continue
@@ -314,7 +319,11 @@ class Repository:
         with self.engine.begin() as db:
             for vessel_id, rows in batches:
                 params = [
-                    {"vessel_id": vessel_id, "received_at": now, **dict(zip(SAMPLE_COLUMNS, r, strict=True))}
+                    {
+                        "vessel_id": vessel_id,
+                        "received_at": now,
+                        **dict(zip(SAMPLE_COLUMNS, (*r, *_ABSENT[len(r) :]), strict=True)),
+                    }
                     for r in rows
                 ]
                 # RETURNING the rows actually inserted: executemany's rowcount is -1 on psycopg
@@ -355,24 +364,30 @@ class Repository:
             row = conn.execute(q).first()
         return StoredSample(*row) if row else None
 
-    def telemetry_window(self, vessel_id: str, since: float) -> np.ndarray:
-        """(n, 9) array of SAMPLE_COLUMNS with t >= since, oldest first."""
+    def telemetry_window(self, vessel_id: str, since: float, until: float | None = None) -> np.ndarray:
+        """(n, 13) array of SAMPLE_COLUMNS with ``since <= t <= until`` (None: no upper bound),
+        oldest first; NaN for the sensor fields a sample lacks."""
         if self.engine.dialect.name == "sqlite":
             # the DB-API directly: the Core's row objects cost 10x more on the 3,000 rows of a
             # pass window, in the API's process, ten times a second with a hundred vessels
             raw = self.engine.raw_connection()
             try:
-                raw_rows = _sqlite(raw).execute(_SQLITE_WINDOW, (vessel_id, since)).fetchall()
+                db = _sqlite(raw)
+                if until is None:
+                    raw_rows = db.execute(_SQLITE_WINDOW, (vessel_id, since)).fetchall()
+                else:
+                    raw_rows = db.execute(_SQLITE_WINDOW_UNTIL, (vessel_id, since, until)).fetchall()
             finally:
                 raw.close()
+            # (NULL comes back as None, which a float array holds as NaN)
             return np.array(raw_rows, dtype=float).reshape(-1, len(SAMPLE_COLUMNS))
-        q = (
-            select(*(telemetry.c[c] for c in SAMPLE_COLUMNS))
-            .where(telemetry.c.vessel_id == vessel_id, telemetry.c.t >= since)
-            .order_by(telemetry.c.t)
+        q = select(*(telemetry.c[c] for c in SAMPLE_COLUMNS)).where(
+            telemetry.c.vessel_id == vessel_id, telemetry.c.t >= since
         )
+        if until is not None:
+            q = q.where(telemetry.c.t <= until)
         with self.engine.connect() as conn:
-            rows = conn.execute(q).all()
+            rows = conn.execute(q.order_by(telemetry.c.t)).all()
         return np.array(rows, dtype=float).reshape(-1, len(SAMPLE_COLUMNS))
 
     # --- twin revisions -----------------------------------------------------------------------

@@ -24,13 +24,45 @@ LIMITS = {
     "r": (-3.0, 3.0),  # rad/s
     "tau_u": (-1.0e6, 1.0e6),  # N
     "tau_r": (-1.0e6, 1.0e6),  # N m
+    # the optional sensor fields (twin_core.telemetry.SENSOR_FIELDS)
+    "u_w": (-10.0, 30.0),  # m/s, surge relative to the water (a speed log)
+    "v_w": (-15.0, 15.0),  # m/s, sway relative to the water (a two-axis log)
+    "wind_speed_mps": (0.0, 80.0),  # m/s, apparent wind (an anemometer)
+    "wind_angle_rad": (-2.0 * math.pi, 2.0 * math.pi),  # rad FROM off the bow; wrapped to [-pi, pi)
 }
 
+#: what the optional sensor fields of a sample are (the schemas' descriptions, in and out)
+SENSOR_DESCRIPTIONS = {
+    "u_w": "m/s: surge velocity relative to the water (a speed log: NMEA VHW or VBW)",
+    "v_w": "m/s: sway velocity relative to the water, positive to starboard (a two-axis log: NMEA VBW)",
+    "wind_speed_mps": "m/s: apparent wind speed (an anemometer: NMEA MWV)",
+    "wind_angle_rad": "rad: the angle the apparent wind comes FROM off the bow, positive to starboard, in [-pi, pi)",
+}
+#: in a posted sample: which field a sensor field needs beside it
+_SENSOR_NEEDS = {"u_w": None, "v_w": "u_w", "wind_speed_mps": "wind_angle_rad", "wind_angle_rad": "wind_speed_mps"}
 
-def _bounded(name: str, required: bool = True):
+
+def _bounded(name: str, required: bool = True, description: str | None = None):
     lo, hi = LIMITS[name]
     # an optional field defaults to None but is still typed float: an explicit null is refused
-    return Field(... if required else None, ge=lo, le=hi, allow_inf_nan=False)
+    return Field(... if required else None, ge=lo, le=hi, allow_inf_nan=False, description=description)
+
+
+def _sensor(name: str):
+    lo, hi = LIMITS[name]
+    needs = _SENSOR_NEEDS[name]
+    if name == "wind_angle_rad":
+        text = SENSOR_DESCRIPTIONS[name].replace("in [-pi, pi)", "within [-2 pi, 2 pi], wrapped to [-pi, pi)")
+    else:
+        text = f"{SENSOR_DESCRIPTIONS[name]}, within [{lo:g}, {hi:g}]"
+    text += "; optional: leave it out when not measured (null is refused)"
+    return _bounded(name, required=False, description=text + (f", only with {needs}" if needs else ""))
+
+
+def wrap_pi(v: float) -> float:
+    """An angle [rad] wrapped to [-pi, pi)."""
+    w = (v + math.pi) % (2.0 * math.pi) - math.pi
+    return w - 2.0 * math.pi if w >= math.pi else w  # (just below -pi the modulo rounds up to +pi)
 
 
 #: in the JSON schema: a position is x and y, or lat and lon (never both)
@@ -51,9 +83,20 @@ def _one_position(model: Sample | TargetIn) -> None:
         raise ValueError(f"{'y' if xy[0] else 'x'}: Field required (a position is x and y, or lat and lon)")
 
 
+def _sensors_together(model: Sample) -> None:
+    """v_w only with u_w, the wind speed and angle together. Messages start with the missing field."""
+    if model.v_w is not None and model.u_w is None:
+        raise ValueError("u_w: Field required (v_w comes with u_w: a two-axis log gives both)")
+    if (model.wind_speed_mps is None) != (model.wind_angle_rad is None):
+        missing = "wind_angle_rad" if model.wind_angle_rad is None else "wind_speed_mps"
+        raise ValueError(f"{missing}: Field required (wind_speed_mps and wind_angle_rad come together)")
+
+
 class Sample(BaseModel):
     """One telemetry sample: the position (NED ``x``/``y`` in m, or ``lat``/``lon`` in deg about
-    the vessel's origin), heading, body velocities and the inputs applied from ``t`` on."""
+    the vessel's origin), heading, body velocities over ground and the inputs applied from ``t``
+    on; optionally what a speed log (``u_w``, ``v_w``) and an anemometer (``wind_speed_mps``,
+    ``wind_angle_rad``: the apparent wind) measured at ``t``."""
 
     model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra=POSITION_SCHEMA)
 
@@ -68,16 +111,20 @@ class Sample(BaseModel):
     r: float = _bounded("r")
     tau_u: float = _bounded("tau_u")
     tau_r: float = _bounded("tau_r")
+    u_w: float = _sensor("u_w")
+    v_w: float = _sensor("v_w")
+    wind_speed_mps: float = _sensor("wind_speed_mps")
+    wind_angle_rad: float = _sensor("wind_angle_rad")
 
-    @field_validator("psi")
+    @field_validator("psi", "wind_angle_rad")
     @classmethod
-    def _wrap_heading(cls, v: float) -> float:
-        w = (v + math.pi) % (2.0 * math.pi) - math.pi
-        return w - 2.0 * math.pi if w >= math.pi else w  # (just below -pi the modulo rounds up to +pi)
+    def _wrap_angle(cls, v: float) -> float:
+        return wrap_pi(v)
 
     @model_validator(mode="after")
     def _position(self) -> Sample:
         _one_position(self)
+        _sensors_together(self)
         return self
 
 
@@ -92,14 +139,23 @@ class PositionOut(BaseModel):
     lon: float | None = None
 
 
+def _sensor_out(name: str):
+    return Field(None, description=f"{SENSOR_DESCRIPTIONS[name]}; null where the sample had none")
+
+
 class SampleOut(PositionOut):
-    """A stored sample: NED position, and its latitude/longitude when the vessel has an origin."""
+    """A stored sample: NED position, and its latitude/longitude when the vessel has an origin
+    (null otherwise); the sensor fields null where the sample had none."""
 
     u: float
     v: float
     r: float
     tau_u: float
     tau_r: float
+    u_w: float | None = _sensor_out("u_w")
+    v_w: float | None = _sensor_out("v_w")
+    wind_speed_mps: float | None = _sensor_out("wind_speed_mps")
+    wind_angle_rad: float | None = _sensor_out("wind_angle_rad")
 
 
 class TelemetryBatch(BaseModel):

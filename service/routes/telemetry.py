@@ -87,7 +87,10 @@ async def post_telemetry(vessel_id: VesselId, request: Request) -> Any:
 async def _store_samples(
     svc: Services, vessel_id: str, samples: Sequence[Sample], x: list[float], y: list[float]
 ) -> IngestResult:
-    rows = [(s.t, xi, yi, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r) for s, xi, yi in zip(samples, x, y, strict=True)]
+    rows = [
+        (s.t, xi, yi, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r, s.u_w, s.v_w, s.wind_speed_mps, s.wind_angle_rad)
+        for s, xi, yi in zip(samples, x, y, strict=True)
+    ]
     result: IngestResult = await asyncio.wrap_future(svc.writer.submit(vessel_id, rows))
     return result
 
@@ -101,7 +104,8 @@ def get_telemetry(
     limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
 ) -> dict[str, Any]:
     """Samples with ``since < t <= until``, oldest first (with lat/lon when the vessel has an
-    origin); ``next_since`` continues the listing (null on the last page)."""
+    origin, else null; the sensor fields ``u_w``, ``v_w``, ``wind_speed_mps``, ``wind_angle_rad``
+    null where a sample had none); ``next_since`` continues the listing (null on the last page)."""
     page = svc.repo.telemetry_page(vessel.vessel_id, since, until, limit)
     items = add_latlon([s.to_dict() for s in page], vessel.origin)
     return {"items": items, "next_since": items[-1]["t"] if len(items) == limit else None}

@@ -1,16 +1,22 @@
 """service.repository.Repository on a real SQLite file: vessels, telemetry (idempotent, paged,
-the pass window), revisions, targets (the newest report of each, stale counting), tokens, the
-origin move; every row comes back as a typed record of service.records."""
+the pass window, the optional sensor fields, a store of the previous version), revisions, targets
+(the newest report of each, stale counting), tokens, the origin move; every row comes back as a
+typed record of service.records."""
 
 from __future__ import annotations
+
+import sqlite3
+from pathlib import Path
 
 import numpy as np
 import pytest
 from sqlalchemy.exc import IntegrityError
 
+from service.db import make_engine
 from service.records import IngestResult, ReadTokenRecord, RevisionRecord, StoredSample, TargetReport, VesselRecord
 from service.repository import Repository, UnknownVessel
 from twin_core.geodesy import Origin
+from twin_core.telemetry import SAMPLE_COLUMNS, TelemetryWindow
 from twin_core.twin import TwinRevision
 from twin_core.vessel import VesselParams
 
@@ -83,6 +89,10 @@ def test_telemetry_pages_and_the_latest_sample(repo: Repository):
         "r": 0.0,
         "tau_u": 3000.0,
         "tau_r": 0.0,
+        "u_w": None,
+        "v_w": None,
+        "wind_speed_mps": None,
+        "wind_angle_rad": None,
     }
 
 
@@ -90,9 +100,73 @@ def test_the_pass_window_is_an_array_of_the_samples_from_since(repo: Repository)
     register(repo, "v")
     repo.insert_telemetry_many([("v", rows(3.0, 1.0, 2.0, 4.0))])  # stored by t whatever the order in
     window = repo.telemetry_window("v", since=2.0)
-    assert window.shape == (3, 9) and window.dtype == np.float64
+    assert window.shape == (3, 13) and window.dtype == np.float64
     assert window[:, 0].tolist() == [2.0, 3.0, 4.0] and window[:, 1].tolist() == [4.0, 6.0, 8.0]
-    assert repo.telemetry_window("v", since=10.0).shape == (0, 9)
+    assert np.isnan(window[:, 9:]).all()  # no sensor fields: NaN
+    assert repo.telemetry_window("v", since=10.0).shape == (0, 13)
+    # until: t <= until (both bounds inclusive)
+    assert repo.telemetry_window("v", since=2.0, until=3.0)[:, 0].tolist() == [2.0, 3.0]
+    assert repo.telemetry_window("v", since=1.0, until=0.5).shape == (0, 13)
+
+
+#: the sensor fields of three samples: a two-axis log and an anemometer, a single-axis log, none
+SENSORS = [(4.8, -0.2, 7.5, -1.0), (4.9, None, None, None), (None, None, None, None)]
+
+
+def test_sensor_fields_are_stored_paged_and_in_the_window_as_nan_where_absent(repo: Repository):
+    register(repo, "v")
+    with_sensors = [(*r, *s) for r, s in zip(rows(1.0, 2.0, 3.0), SENSORS, strict=True)]
+    assert repo.insert_telemetry_many([("v", with_sensors)]) == [IngestResult(3, 0, 3.0)]
+    page = repo.telemetry_page("v", None, None, 10)
+    assert page[0] == StoredSample(1.0, 2.0, -1.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0, 4.8, -0.2, 7.5, -1.0)
+    assert (page[1].u_w, page[1].v_w, page[1].wind_speed_mps, page[1].wind_angle_rad) == (4.9, None, None, None)
+    assert page[2] == StoredSample(3.0, 6.0, -3.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0)
+    assert list(page[0].to_dict()) == list(SAMPLE_COLUMNS)
+    assert page[0].to_dict()["wind_angle_rad"] == -1.0 and page[1].to_dict()["v_w"] is None
+    latest = repo.latest_sample("v")
+    assert latest is not None and latest.u_w is None
+    window = repo.telemetry_window("v", since=0.0)
+    assert window.shape == (3, 13)
+    assert window[0, 9:].tolist() == [4.8, -0.2, 7.5, -1.0]
+    assert window[1, 9] == 4.9 and np.isnan(window[1, 10:]).all() and np.isnan(window[2, 9:]).all()
+    tw = TelemetryWindow.from_samples(window)  # what the worker's pass builds of it
+    assert tw.sensors is not None and tw.sensor("u_w")[:2].tolist() == [4.8, 4.9] and not tw.has_log
+    # a duplicate t keeps what was stored first, sensors included
+    assert repo.insert_telemetry_many([("v", [(*rows(1.0)[0], 1.0, 1.0, 1.0, 1.0)])]) == [IngestResult(0, 1, 1.0)]
+    assert repo.telemetry_page("v", None, 1.0, 10)[0].u_w == 4.8
+
+
+def test_a_store_of_the_previous_version_opens_and_gains_the_sensor_columns(tmp_path: Path):
+    path = tmp_path / "old.db"
+    engine = make_engine(f"sqlite:///{path}")
+    Repository(engine).create_vessel(
+        "v", None, "telemetron", PARAMS, "hash-v", TwinRevision.initial(VesselParams.telemetron())
+    )
+    engine.dispose()
+    # the telemetry table as the previous version made it: the 9 fields only, a sample in it
+    con = sqlite3.connect(path)
+    con.executescript(
+        "DROP TABLE telemetry; CREATE TABLE telemetry (vessel_id VARCHAR(64) NOT NULL, t FLOAT NOT NULL, "
+        + ", ".join(f"{c} FLOAT NOT NULL" for c in SAMPLE_COLUMNS[1:9])
+        + ", received_at FLOAT NOT NULL, PRIMARY KEY (vessel_id, t), "
+        "FOREIGN KEY(vessel_id) REFERENCES vessels (vessel_id) ON DELETE CASCADE) WITHOUT ROWID;"
+        "INSERT INTO telemetry VALUES ('v', 1.0, 2.0, -1.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0, 0.0);"
+    )
+    con.close()
+    engine = make_engine(f"sqlite:///{path}")
+    try:
+        repo = Repository(engine)
+        columns = [r[1] for r in sqlite3.connect(path).execute("PRAGMA table_info(telemetry)")]
+        assert columns[-4:] == ["u_w", "v_w", "wind_speed_mps", "wind_angle_rad"]
+        assert repo.telemetry_page("v", None, None, 10) == [
+            StoredSample(1.0, 2.0, -1.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0)
+        ]
+        repo.insert_telemetry_many([("v", [(*rows(2.0)[0], *SENSORS[0])])])
+        window = repo.telemetry_window("v", since=0.0)
+        assert np.isnan(window[0, 9:]).all() and window[1, 9:].tolist() == [4.8, -0.2, 7.5, -1.0]
+    finally:
+        engine.dispose()
+    make_engine(f"sqlite:///{path}").dispose()  # and again: nothing left to add
 
 
 def test_revisions_are_numbered_per_vessel(repo: Repository):

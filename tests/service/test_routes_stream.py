@@ -1,5 +1,6 @@
 """The stream router in process: refusals as close codes (4000 + the HTTP status), the stored
-revisions on ``{"since": n}``, and a new revision and its prediction as they are published."""
+revisions on ``{"since": n}``, and a new revision and its prediction as they are published (also
+from telemetry with the optional sensor fields)."""
 
 from __future__ import annotations
 
@@ -93,3 +94,22 @@ def test_a_new_revision_and_its_prediction_are_pushed(api: Api):
         assert prediction["states"][0][:2] == pytest.approx([149.5, 0.0])
         assert len(prediction["geodetic"]) == 11
     wait_until(lambda: api.services.hub.clients() == 0, 10, "the client unsubscribed")
+
+
+def test_telemetry_with_sensor_fields_makes_revisions_as_before(api: Api):
+    """The pass reads the (n, 13) window (a two-axis log, and the anemometer on every other
+    sample: NaN between) and publishes; the stream's ``position`` is the last sample's t, x, y, psi
+    (the stream carries no samples, so no sensor fields)."""
+    gw = api.register("sensors")
+    batch = samples(300)
+    for k, s in enumerate(batch):
+        s.update(u_w=4.8, v_w=-0.1)
+        if k % 2 == 0:
+            s.update(wind_speed_mps=5.0, wind_angle_rad=0.0)  # the apparent wind of 5 m/s ahead in calm air
+    with api.client.websocket_connect(f"/v1/vessels/sensors/stream?token={gw}") as ws:
+        wait_until(lambda: api.services.hub.clients() == 1, 10, "the client subscribed")
+        assert api.telemetry("sensors", batch, token=gw).status_code == 202
+        twin = receive(ws, 60)
+        assert twin["type"] == "twin" and twin["revision"] == 2 and twin["t_s"] == pytest.approx(29.9)
+        assert twin["position"] == {"t": pytest.approx(29.9), "x": pytest.approx(149.5), "y": 0.0, "psi": 0.0}
+        assert receive(ws, 60)["type"] == "prediction"

@@ -1,5 +1,6 @@
 """The telemetry router in process: a batch in (202 with its counts, idempotent on t; 4xx naming
-the sample's field, nothing stored), pages out (since < t <= until, next_since), lat/lon."""
+the sample's field, nothing stored), pages out (since < t <= until, next_since), lat/lon, the
+optional sensor fields (a speed log, an anemometer) in and out, null where a sample had none."""
 
 from __future__ import annotations
 
@@ -136,6 +137,101 @@ def test_pages_since_until_limit_and_the_heading_wrapped(api: Api):
         "r": 0.0,
         "tau_u": 3000.0,
         "tau_r": 0.0,
+        "u_w": None,
+        "v_w": None,
+        "wind_speed_mps": None,
+        "wind_angle_rad": None,
     }
     refused(api.get("/v1/vessels/p/telemetry", params={"limit": 0}), 422, "limit")
     refused(api.get("/v1/vessels/p/telemetry", params={"since": "inf"}), 422, "since")
+
+
+#: a two-axis log and an anemometer: 4.8 m/s through the water, 0.2 m/s of it to port, 7.5 m/s of
+#: apparent wind from 0.5 rad (28.6 deg) to port of the bow
+LOG_AND_WIND = {"u_w": 4.8, "v_w": -0.2, "wind_speed_mps": 7.5, "wind_angle_rad": -0.5}
+NO_SENSORS = {"u_w": None, "v_w": None, "wind_speed_mps": None, "wind_angle_rad": None}
+
+
+def sensors_of(item: dict) -> dict:
+    return {k: item[k] for k in NO_SENSORS}
+
+
+def test_sensor_fields_are_stored_and_served_back_null_where_absent(api: Api):
+    gw = api.register("s", origin={"lat": 0.0, "lon": 0.0})
+    base = {k: v for k, v in sample(2.0).items() if k not in ("x", "y")}
+    batch = [
+        sample(0.0, **LOG_AND_WIND),
+        sample(1.0, u_w=4.9),  # a single-axis log (VHW)
+        base | {"lat": 0.0, "lon": 0.0001, "wind_speed_mps": 0.0, "wind_angle_rad": 4.0},  # lat/lon, wind only
+        sample(3.0),  # nothing but the required fields
+    ]
+    r = api.telemetry("s", batch, token=gw)
+    assert r.status_code == 202 and r.json() == {"accepted": 4, "duplicates": 0, "last_t": 3.0}
+    items = api.get("/v1/vessels/s/telemetry", token=gw).json()["items"]
+    assert [sensors_of(s) for s in items] == [
+        LOG_AND_WIND,
+        NO_SENSORS | {"u_w": 4.9},
+        NO_SENSORS | {"wind_speed_mps": 0.0, "wind_angle_rad": pytest.approx(4.0 - 2.0 * math.pi)},  # wrapped
+        NO_SENSORS,
+    ]
+    assert items[0]["u"] == 5.0 and items[2]["y"] == pytest.approx(0.0001 * M_PER_DEG_LON, abs=0.01)
+    # idempotent on t: a resent sample with other readings keeps what was stored first
+    r = api.telemetry("s", [sample(0.0, u_w=1.0), sample(4.0, u_w=1.0, v_w=0.5)], token=gw)
+    assert r.json() == {"accepted": 1, "duplicates": 1, "last_t": 4.0}
+    items = api.get("/v1/vessels/s/telemetry", params={"until": 0.0}, token=gw).json()["items"]
+    assert sensors_of(items[0]) == LOG_AND_WIND
+    window = api.services.repo.telemetry_window("s", since=0.0)  # what the worker's pass reads
+    assert window.shape == (5, 13) and window[0, 9:].tolist() == [4.8, -0.2, 7.5, -0.5]
+    assert window[4, 9:11].tolist() == [1.0, 0.5] and math.isnan(window[4, 11])
+
+
+@pytest.mark.parametrize(
+    ("over", "field"),
+    [
+        ({"u_w": 30.5}, "samples[1].u_w"),
+        ({"u_w": -10.5}, "samples[1].u_w"),
+        ({"u_w": 1.0, "v_w": 15.5}, "samples[1].v_w"),
+        ({"wind_speed_mps": -0.1, "wind_angle_rad": 0.0}, "samples[1].wind_speed_mps"),
+        ({"wind_speed_mps": 80.5, "wind_angle_rad": 0.0}, "samples[1].wind_speed_mps"),
+        ({"wind_speed_mps": 5.0, "wind_angle_rad": 6.3}, "samples[1].wind_angle_rad"),  # beyond 2 pi
+        ({"wind_speed_mps": 5.0}, "samples[1].wind_angle_rad"),  # the speed without the angle
+        ({"wind_angle_rad": 1.0}, "samples[1].wind_speed_mps"),  # the angle without the speed
+        ({"v_w": 0.1}, "samples[1].u_w"),  # a transverse speed without the longitudinal one
+        ({"u_w": None}, "samples[1].u_w"),  # null: leave it out instead
+        ({"u_w": 1.0, "v_w": None}, "samples[1].v_w"),
+        ({"wind_speed_mps": None, "wind_angle_rad": None}, "samples[1].wind_speed_mps"),
+        ({"u_w": "4.0"}, "samples[1].u_w"),
+        ({"u_w": True}, "samples[1].u_w"),
+    ],
+)
+def test_bad_sensor_fields_are_refused_naming_the_field(api: Api, over: dict, field: str):
+    api.register("t")
+    body = refused(api.telemetry("t", [sample(0.0, **LOG_AND_WIND), {**sample(1.0), **over}]), 422, field)
+    assert body["detail"][0]["field"] == field
+    assert stored(api, "t") == 0
+
+
+@pytest.mark.parametrize("name", ["u_w", "v_w", "wind_speed_mps", "wind_angle_rad"])
+@pytest.mark.parametrize("value", ["NaN", "Infinity", "-Infinity"])
+def test_non_finite_sensor_fields_are_refused(api: Api, name: str, value: str):
+    api.register("t")
+    text = json.dumps({"samples": [sample(0.0, **LOG_AND_WIND)]}).replace(
+        f'"{name}": {LOG_AND_WIND[name]}', f'"{name}": {value}'
+    )
+    assert value in text
+    r = api.client.post(
+        "/v1/vessels/t/telemetry", content=text.encode(), headers={**api.auth(), "Content-Type": "application/json"}
+    )
+    body = refused(r, 422, f"samples[0].{name}")
+    assert body["message"] == f"samples[0].{name}: Input should be a finite number"
+    assert stored(api, "t") == 0
+
+
+def test_the_messages_of_a_missing_pair(api: Api):
+    api.register("t")
+    body = refused(api.telemetry("t", [sample(0.0, v_w=0.1)]), 422, "samples[0].u_w")
+    assert body["message"] == "samples[0].u_w: Field required (v_w comes with u_w: a two-axis log gives both)"
+    body = refused(api.telemetry("t", [sample(0.0, wind_speed_mps=3.0)]), 422, "samples[0].wind_angle_rad")
+    assert body["message"] == (
+        "samples[0].wind_angle_rad: Field required (wind_speed_mps and wind_angle_rad come together)"
+    )

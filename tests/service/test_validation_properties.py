@@ -1,7 +1,8 @@
 """Properties of the telemetry validation layer (service.schemas.Sample, TelemetryBatch, LIMITS)
 and of service.errors.format_loc, without a server: what is inside the limits validates (heading
-wrapped), what is outside fails naming ``samples[i].<field>``, t must increase and may not run
-ahead of ``max_t``, and no input makes the parser raise anything but a ValidationError."""
+and wind angle wrapped), what is outside fails naming ``samples[i].<field>`` (the optional sensor
+fields too), t must increase and may not run ahead of ``max_t``, and no input makes the parser
+raise anything but a ValidationError."""
 
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ from service.schemas import LIMITS, Sample, TelemetryBatch
 
 FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")  # a sample with its position as x/y
 GEO = ("lat", "lon")  # the position instead as latitude/longitude
-assert set(FIELDS) | set(GEO) == set(Sample.model_fields) == set(LIMITS)
+SENSORS = ("u_w", "v_w", "wind_speed_mps", "wind_angle_rad")  # optional: a speed log, an anemometer
+assert set(FIELDS) | set(GEO) | set(SENSORS) == set(Sample.model_fields) == set(LIMITS)
 POSITION = ("x", "y")  # required as a pair (or lat/lon instead): a check across fields names them
 TWO_PI = 2.0 * math.pi
 #: the one float whose heading wraps to +pi instead of into [-pi, pi): see test_heading_just_below_minus_pi
@@ -36,6 +38,7 @@ def in_range(name: str) -> st.SearchStrategy[float]:
 
 
 valid_sample = st.fixed_dictionaries({name: in_range(name) for name in FIELDS})
+valid_sensors = st.fixed_dictionaries({name: in_range(name) for name in SENSORS})
 
 
 def out_of_range(name: str) -> st.SearchStrategy:
@@ -64,6 +67,10 @@ def increasing_ts(min_size: int = 1, max_size: int = 30) -> st.SearchStrategy[li
 
 def good(t: float) -> dict:
     return {"t": t, "x": 1.0, "y": -1.0, "psi": 0.25, "u": 4.0, "v": 0.0, "r": 0.0, "tau_u": 1000.0, "tau_r": 0.0}
+
+
+def good_with_sensors(t: float) -> dict:
+    return {**good(t), "u_w": 3.9, "v_w": -0.1, "wind_speed_mps": 6.0, "wind_angle_rad": 0.5}
 
 
 def as_json(samples: list[dict], **top) -> str:
@@ -127,14 +134,46 @@ def test_heading_just_below_minus_pi():
     assert heading_ok(BELOW_MINUS_PI, psi), psi
 
 
+@PROPS
+@given(valid_sample, valid_sensors)
+@example(good(0.0), {name: LIMITS[name][0] for name in SENSORS}).via("every lower limit")
+@example(good(0.0), {name: LIMITS[name][1] for name in SENSORS}).via("every upper limit")
+@example(good(0.0), {"u_w": 0.0, "v_w": 0.0, "wind_speed_mps": 0.0, "wind_angle_rad": math.pi}).via("pi wraps")
+def test_sensor_fields_inside_limits_validate_wind_angle_wrapped(d: dict, sensors: dict):
+    s = Sample.model_validate_json(json.dumps({**d, **sensors}))
+    out = s.model_dump(exclude_none=True)
+    assert set(out) == set(FIELDS) | set(SENSORS)
+    assert {k: out[k] for k in ("u_w", "v_w", "wind_speed_mps")} == {
+        k: sensors[k] for k in ("u_w", "v_w", "wind_speed_mps")
+    }
+    if sensors["wind_angle_rad"] != BELOW_MINUS_PI:
+        assert heading_ok(sensors["wind_angle_rad"], out["wind_angle_rad"]), out
+    # each sensor is optional: the log alone, the single-axis log, the anemometer alone
+    for keep in (("u_w",), ("u_w", "v_w"), ("wind_speed_mps", "wind_angle_rad"), ()):
+        s = Sample.model_validate_json(json.dumps({**d, **{k: sensors[k] for k in keep}}))
+        assert set(s.model_dump(exclude_none=True)) == set(FIELDS) | set(keep)
+
+
+@pytest.mark.parametrize(
+    ("given_", "missing"),
+    [(("v_w",), "u_w"), (("wind_speed_mps",), "wind_angle_rad"), (("wind_angle_rad",), "wind_speed_mps")],
+)
+def test_a_sensor_field_without_its_pair_is_refused_naming_the_missing_one(given_, missing):
+    sample = {**good(1.0), **{k: good_with_sensors(1.0)[k] for k in given_}}
+    errors = batch_error(as_json([good(0.5), sample]))
+    assert [(e["loc"], e["type"]) for e in errors] == [(("samples", 1), "value_error")]
+    field, reason = name_error({**errors[0], "loc": ("body", *errors[0]["loc"])})
+    assert field == f"samples[1].{missing}" and reason.startswith("Field required"), (field, reason)
+
+
 # --- one field outside its limits -------------------------------------------------------------
 @st.composite
 def batch_with_one_bad_field(draw):
     n = draw(st.integers(1, 6))
     i = draw(st.integers(0, n - 1))
-    name = draw(st.sampled_from(FIELDS))
+    name = draw(st.sampled_from(FIELDS + SENSORS))
     bad = draw(out_of_range(name))
-    samples = [good(float(k + 1)) for k in range(n)]
+    samples = [good_with_sensors(float(k + 1)) for k in range(n)]
     samples[i][name] = bad
     return samples, i, name, bad
 
@@ -144,6 +183,10 @@ def batch_with_one_bad_field(draw):
 @example(([{**good(1.0), "u": "12.5"}], 0, "u", "12.5")).via("a number as a string")
 @example(([good(1.0), {**good(2.0), "psi": 7.0}], 1, "psi", 7.0)).via("psi beyond 2 pi")
 @example(([good(1.0), {**good(2.0), "t": -0.5}], 1, "t", -0.5)).via("negative t")
+@example(([{**good_with_sensors(1.0), "wind_speed_mps": -0.1}], 0, "wind_speed_mps", -0.1)).via("negative wind")
+@example(([{**good_with_sensors(1.0), "wind_angle_rad": 6.3}], 0, "wind_angle_rad", 6.3)).via("beyond 2 pi")
+@example(([{**good_with_sensors(1.0), "v_w": None}], 0, "v_w", None)).via("null")
+@example(([{**good_with_sensors(1.0), "u_w": math.nan}], 0, "u_w", math.nan)).via("NaN")
 def test_one_bad_field_is_named(case):
     samples, i, name, bad = case
     errors = batch_error(as_json(samples))
@@ -175,7 +218,7 @@ def test_missing_field_is_named(case):
 @PROPS
 @given(
     st.integers(1, 6).flatmap(lambda n: st.tuples(st.just(n), st.integers(0, n - 1))),
-    st.text(min_size=1, max_size=12).filter(lambda k: k not in FIELDS and k not in SOURCES),
+    st.text(min_size=1, max_size=12).filter(lambda k: k not in FIELDS + GEO + SENSORS + SOURCES),
     st.none() | st.floats(allow_nan=False) | st.text(max_size=5),
 )
 def test_extra_field_is_named(case, key, value):
@@ -281,10 +324,18 @@ json_values = st.recursive(
 
 # near-valid: a "samples" list of objects with mostly the right keys and arbitrary JSON values
 near_valid_sample = st.dictionaries(
-    st.sampled_from(FIELDS + GEO) | st.text(max_size=5), st.floats() | st.integers() | json_values, max_size=11
+    st.sampled_from(FIELDS + GEO + SENSORS) | st.text(max_size=5),
+    st.floats() | st.integers() | json_values,
+    max_size=15,
 )
 near_valid = st.fixed_dictionaries(
-    {"samples": st.lists(near_valid_sample | valid_sample, max_size=6)}, optional={"extra": json_values}
+    {
+        "samples": st.lists(
+            near_valid_sample | valid_sample | st.builds(lambda a, b: {**a, **b}, valid_sample, valid_sensors),
+            max_size=6,
+        )
+    },
+    optional={"extra": json_values},
 )
 
 
@@ -308,6 +359,10 @@ def parse_or_validation_error(raw: str | bytes, context: dict | None) -> None:
     assert all(-math.pi <= s.psi <= math.pi for s in b.samples)
     # and has one whole position each: x and y, or lat and lon
     assert all((s.x is None) == (s.y is None) != (s.lat is None) == (s.lon is None) for s in b.samples)
+    # and its sensor fields by the rules: v_w only with u_w, the wind whole, its angle wrapped
+    assert all(s.v_w is None or s.u_w is not None for s in b.samples)
+    assert all((s.wind_speed_mps is None) == (s.wind_angle_rad is None) for s in b.samples)
+    assert all(s.wind_angle_rad is None or -math.pi <= s.wind_angle_rad <= math.pi for s in b.samples)
 
 
 @settings(PROPS, max_examples=200)
