@@ -16,7 +16,7 @@ from service.deps import Services
 from service.errors import add_refusal_handlers
 from service.middleware import ObserveMiddleware
 from service.openapi import service_openapi
-from service.routes import ops, stream, targets, telemetry, tokens, twin, vessels
+from service.routes import ops, simulate, stream, targets, telemetry, tokens, twin, vessels
 from service.settings import Settings
 
 DESCRIPTION = (
@@ -45,7 +45,7 @@ def create_app(settings: Settings | None = None, worker_processes: bool = True) 
     add_refusal_handlers(app)
     app.openapi = service_openapi(app)  # type: ignore[method-assign]  # FastAPI's documented way to customise it
     app.add_middleware(ObserveMiddleware, settings=settings)
-    for module in (ops, vessels, tokens, telemetry, twin, targets, stream):
+    for module in (ops, vessels, tokens, telemetry, twin, simulate, targets, stream):
         app.include_router(module.router)
     return app
 

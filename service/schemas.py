@@ -7,6 +7,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
+from service.schemas_environment import EnvironmentOut
 from twin_core.vessel import PARAM_NAMES
 
 VESSEL_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
@@ -347,7 +348,8 @@ class GroupedParams(BaseModel):
 
 class TwinOut(BaseModel):
     """A vessel's latest twin revision: the model, its uncertainty, the disturbance estimate
-    ([N, N, N m], body frame), the prediction error (m), drift, and the worker's status."""
+    ([N, N, N m], body frame), the prediction error (m), drift, the environment (EnvironmentOut)
+    and the worker's status."""
 
     vessel_id: str
     revision: int
@@ -362,6 +364,7 @@ class TwinOut(BaseModel):
     prediction_error: dict[str, Any]
     drift_detected: bool
     estimator_errors: dict[str, str] = Field(default_factory=dict)
+    environment: EnvironmentOut = Field(..., description="the current, true wind, wind coefficients and bias it holds")
     worker: dict[str, Any] | None = None
 
 

@@ -9,6 +9,7 @@ from typing import Any
 from service.positions import latlon_of_states, position_out
 from service.records import INVALID_REVISION, RevisionRecord
 from service.scheduler import WorkerStatus
+from twin_core.environment import Environment
 from twin_core.geodesy import Origin
 from twin_core.twin import Prediction
 from twin_core.vessel import group_params
@@ -19,9 +20,11 @@ def twin_message(record: RevisionRecord, origin: Origin | None = None) -> dict[s
     sample it has seen, about ``origin``), ``last_estimation_t_s``, ``params`` (grouped: masses by
     name, damping groups as [u, v, r]), ``estimator``, ``uncertainty``, ``disturbance_estimate``
     ([N, N, N m], body frame), ``prediction_error`` (m; {} before the first pass),
-    ``drift_detected`` and ``estimator_errors`` (name -> error of the estimators that failed in
-    the latest estimation; the others competed). A stored body that is no valid twin state is
-    shown as it is stored (:func:`stored_message`)."""
+    ``drift_detected``, ``estimator_errors`` (name -> error of the estimators that failed in
+    the latest estimation; the others competed) and ``environment`` (current over ground, true
+    wind, wind coefficients, bias force: :meth:`twin_core.environment.Environment.to_dict`,
+    documented in :class:`service.schemas_environment.EnvironmentOut`). A stored body that is no
+    valid twin state is shown as it is stored (:func:`stored_message`)."""
     try:
         twin = record.twin
     except INVALID_REVISION:
@@ -37,12 +40,14 @@ def twin_message(record: RevisionRecord, origin: Origin | None = None) -> dict[s
         "prediction_error": {} if twin.prediction_error is None else twin.prediction_error.to_dict(),
         "drift_detected": twin.drift_detected,
         "estimator_errors": twin.candidates.errors,
+        "environment": twin.environment.to_dict(),
     }
 
 
 def stored_message(record: RevisionRecord, origin: Origin | None = None) -> dict[str, Any]:
     """:func:`twin_message` read off the stored JSON document as it is, without validating it:
-    for a revision that is no valid TwinRevision (written by hand, or by another version)."""
+    for a revision that is no valid TwinRevision (written by hand, or by another version); one
+    stored before revisions held an environment shows calm water."""
     body = record.body
     return {
         "t_s": body.get("t_s"),
@@ -55,6 +60,7 @@ def stored_message(record: RevisionRecord, origin: Origin | None = None) -> dict
         "prediction_error": body.get("prediction_error") or {},
         "drift_detected": bool(body.get("drift_detected", False)),
         "estimator_errors": (body.get("candidates") or {}).get("errors") or {},
+        "environment": body.get("environment") or Environment().to_dict(),
     }
 
 

@@ -71,6 +71,7 @@ def test_since_replays_the_stored_revisions(api: Api):
             "prediction_error",
             "drift_detected",
             "estimator_errors",
+            "environment",
         }
         for bad in ("nope", '{"since": -1}', '{"since": "1"}', "[1]"):
             ws.send_text(bad)

@@ -28,6 +28,14 @@ IDLE_WORKER = {
     "prediction_error": None,
     "estimations_deferred": 0,
 }
+#: the environment of a twin that has estimated none: calm water, no wind known, the default hull
+CALM_WATER = {
+    "current": {"north_mps": 0.0, "east_mps": 0.0, "std_mps": 0.0},
+    "wind": None,
+    "wind_coefficients": {"c_x": 0.7, "c_y": 0.8, "c_n": 0.1, "frontal_area_m2": 4.0, "lateral_area_m2": 12.0,
+                          "length_m": 8.45},
+    "bias_force": [0.0, 0.0, 0.0],
+}  # fmt: skip
 #: the Telemetron at a steady 5 m/s needs d_l_u u + d_q_u u |u| = 50 * 5 + 135 * 25 = 3625 N of
 #: surge force; the samples apply 3000 N, so the observer must see the rest as a disturbance
 SURGE_DISTURBANCE_N = 3625.0 - 3000.0
@@ -62,6 +70,7 @@ def test_a_new_vessel_s_twin_is_its_registered_model(api: Api):
         "prediction_error": {},
         "drift_detected": False,
         "estimator_errors": {},
+        "environment": CALM_WATER,
         "worker": IDLE_WORKER,
     }
 
