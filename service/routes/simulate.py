@@ -18,7 +18,8 @@ from service.records import INVALID_REVISION
 from service.schemas_whatif import SimulateIn, SimulateOut, StateIn
 from twin_core.environment import Environment
 from twin_core.geodesy import Origin, geodetic_to_ned
-from twin_core.whatif import simulate
+from twin_core.vessel import VesselParams
+from twin_core.whatif import WhatIf, simulate
 
 router = APIRouter(responses=ERRORS)
 
@@ -54,9 +55,7 @@ async def simulate_vessel(vessel: Vessel, svc: Svc, body: SimulateIn) -> dict[st
             state, sample_t = last.state, last.t
     environment, winds = _environment(twin.environment, body)
     try:
-        result = await asyncio.to_thread(
-            simulate, twin.params, environment, np.array(state), np.array(body.inputs, float), body.dt, winds
-        )
+        result = await asyncio.to_thread(_replay, twin.params, environment, state, body, winds)
     except ValueError as exc:
         raise FieldError(409, "twin", f"the twin of {vid!r} cannot replay this: {exc}"[:400]) from exc
     if not np.isfinite(result.states).all():
@@ -77,6 +76,12 @@ async def simulate_vessel(vessel: Vessel, svc: Svc, body: SimulateIn) -> dict[st
         "environment": result.environment.to_dict(),
         "winds": None if winds is None else [{"speed_mps": s, "from_rad": f} for s, f in winds.tolist()],
     }
+
+
+def _replay(params: VesselParams, env: Environment, state: list[float], body: SimulateIn, winds: Any) -> WhatIf:
+    """twin_core's replay; a model that blows up gives NaN or inf quietly (the route refuses it)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return simulate(params, env, np.array(state, float), np.array(body.inputs, float), body.dt, winds)
 
 
 def _state_ned(state: StateIn, origin: Origin | None, vessel_id: str) -> list[float]:

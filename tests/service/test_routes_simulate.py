@@ -116,6 +116,13 @@ def test_a_stored_revision_without_an_environment_shows_calm_water(api: Api):
     assert "m11 must be positive" in r["message"]
 
 
+def test_a_replay_that_does_not_stay_finite_is_refused_naming_the_twin(api: Api):
+    api.register("blows", params={"m22": 1.0})  # 1 kg in sway against 2000 N s2/m2 of damping
+    body = {"state": {**REST, "u": 5.0, "v": 15.0}, "inputs": [[0.0, 0.0]] * 20}
+    r = refused(api.post("/v1/vessels/blows/simulate", body), 409, "twin")
+    assert "does not stay finite" in r["message"]
+
+
 # --- the replay against twin_core ------------------------------------------------------------------
 def test_the_replay_is_twin_core_s_with_the_twin_s_model_and_environment(api: Api):
     api.register("w")
