@@ -16,12 +16,14 @@ from pathlib import Path
 
 from clients.constants import (
     ADMIN_TOKEN_ENV,
+    DEFAULT_SIMULATED_SENSORS,
     DEFAULT_URL,
     LAT_LIMIT_DEG,
     LON_LIMIT_DEG,
     NMEA_BATCH_INTERVAL_S,
     NMEA_BATCH_SIZE,
     NMEA_MAX_AGE_S,
+    SIMULATED_SENSORS,
     TARGET_TTL_S,
     TOKEN_ENV,
     URL_ENV,
@@ -46,6 +48,18 @@ def _latlon(text: str) -> tuple[float, float]:
     if not (abs(lat) <= LAT_LIMIT_DEG and abs(lon) <= LON_LIMIT_DEG):
         raise argparse.ArgumentTypeError(f"an origin needs |lat| <= 90 and |lon| <= 180, got {text!r}")
     return lat, lon
+
+
+def _sensors(text: str) -> tuple[str, ...]:
+    """``log2,anemometer`` -> the simulated sensors (``none``: none)."""
+    names = tuple(n.strip() for n in text.split(",") if n.strip() and n.strip() != "none")
+    unknown = [n for n in names if n not in SIMULATED_SENSORS]
+    if unknown or ("log" in names and "log2" in names):
+        raise argparse.ArgumentTypeError(
+            f"sensors are none or a comma-separated list of {', '.join(SIMULATED_SENSORS)} "
+            f"(log or log2, not both), got {text!r}"
+        )
+    return names
 
 
 def register_gateway_sim(sub: argparse._SubParsersAction) -> None:
@@ -84,6 +98,14 @@ def register_gateway_sim(sub: argparse._SubParsersAction) -> None:
         help="register the vessels with NED origins (deg; each 0.02 deg north of the one before)",
     )
     p.add_argument("--latlon", action="store_true", help="post positions as lat/lon (needs --origin)")
+    p.add_argument(
+        "--sensors",
+        type=_sensors,
+        default=DEFAULT_SIMULATED_SENSORS,
+        metavar="LIST",
+        help="the optional sensors each vessel reports: none, or of log (u_w), log2 (u_w, v_w), anemometer "
+        f"(the apparent wind), comma-separated (default {','.join(DEFAULT_SIMULATED_SENSORS)})",
+    )
     p.set_defaults(func=gateway_sim)
 
 
@@ -107,6 +129,7 @@ def gateway_sim(args: argparse.Namespace) -> int:
         tuple(args.fouling_step),
         origin=args.origin,
         send_latlon=args.latlon,
+        sensors=args.sensors,
     )
     vessels = [(f"{args.prefix}-{i + 1}", c) for i, c in enumerate(cfgs)]
     print(ROW_HEADER, flush=True)

@@ -17,6 +17,13 @@ STATIONARY_SOG_KN = 0.2
 LAT_LIMIT_DEG = 90.0
 LON_LIMIT_DEG = 180.0
 
+# --- the simulated vessel ------------------------------------------------------------------------
+#: the optional sensors a simulated vessel may carry: a speed log (u_w), a two-axis log (u_w, v_w),
+#: an anemometer (the apparent wind); :mod:`clients.simulated_vessel`
+SIMULATED_SENSORS = ("log", "log2", "anemometer")
+#: what it carries unless told otherwise
+DEFAULT_SIMULATED_SENSORS = ("log2", "anemometer")
+
 # --- NMEA 0183 framing (vessel sentences and AIS alike) --------------------------------------------
 #: a sentence ends with ``*hh``: two hex digits, the XOR of the characters between ``$``/``!`` and ``*``
 NMEA_CHECKSUM_RE = re.compile(r"\*[0-9A-Fa-f]{2}$")

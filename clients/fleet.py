@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from clients.constants import DEFAULT_SIMULATED_SENSORS
 from clients.gateway import GatewayClient, ServiceError
 from clients.simulated_vessel import (
     FoulingSchedule,
@@ -159,10 +160,12 @@ def fleet_configs(
     steps: tuple[tuple[float, float], ...] = (),
     origin: tuple[float, float] | None = None,
     send_latlon: bool = False,
+    sensors: tuple[str, ...] = DEFAULT_SIMULATED_SENSORS,
 ) -> list[SimulatedVesselConfig]:
     """``n`` vessels of seeds ``seed`` .. ``seed + n - 1``, fouling ``fouling_per_hour`` (and the
-    ``steps``) at ``rate_hz`` telemetry; with an ``origin`` (lat, lon deg) each gets its own,
-    ORIGIN_SPACING_DEG of latitude north of the one before, so that their routes lie apart on a map."""
+    ``steps``) at ``rate_hz`` telemetry, carrying ``sensors`` (SIMULATED_SENSORS); with an
+    ``origin`` (lat, lon deg) each gets its own, ORIGIN_SPACING_DEG of latitude north of the one
+    before, so that their routes lie apart on a map."""
     return [
         SimulatedVesselConfig(
             seed=seed + i,
@@ -171,6 +174,7 @@ def fleet_configs(
             fouling=FoulingSchedule(fouling_per_hour, steps),
             origin=(origin[0] + ORIGIN_SPACING_DEG * i, origin[1]) if origin else None,
             send_latlon=send_latlon,
+            sensors=sensors,
         )
         for i in range(n)
     ]

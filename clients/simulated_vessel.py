@@ -13,6 +13,26 @@ rounded to the microsecond, psi wrapped to (-pi, pi]. With ``noise`` the six sta
 Gaussian noise of :class:`twin_core.telemetry.TelemetryNoise`'s standard deviations (0.3 m,
 0.2 deg, 0.02 m/s, 0.1 deg/s), seeded by the vessel's seed; the inputs are exact.
 
+Sensors (``SimulatedVesselConfig.sensors``, a tuple of SENSORS; default ``("log2",
+"anemometer")``, ``()`` for none) add the optional sensor fields of the service's samples, after
+the nine above (:data:`twin_core.telemetry.SENSOR_FIELDS` order):
+
+* ``"log"``: a speed log, ``u_w`` (m/s): the surge velocity relative to the water, the true
+  ``u`` minus the body-frame current (``Disturbance.current_body``); ``"log2"``: a two-axis
+  (Doppler) log, ``u_w`` and ``v_w`` (the sway relative to the water, positive to starboard).
+  One of the two at most.
+* ``"anemometer"``: the apparent wind, ``wind_speed_mps`` (m/s) and ``wind_angle_rad`` (the angle
+  it comes FROM off the bow, positive to starboard, [-pi, pi)), of the true wind
+  (``Disturbance.wind``) seen from the true state moving over ground
+  (:func:`twin_core.environment.apparent_wind`). In calm air it is the vessel's own motion: ahead
+  at speed U, ``wind_speed_mps`` = U from ``wind_angle_rad`` = 0.
+
+With ``noise`` they carry white Gaussian noise of :class:`SensorNoise` (0.03 m/s on u_w and v_w,
+0.2 m/s on the wind speed, clipped at 0, and 2 deg on its angle), from a random stream of their
+own (seeded by the vessel's seed; four draws per sample whichever sensors are fitted), so the
+noise of the states is the same with or without them. :func:`samples_to_sensors` gives their
+(n, 4) array, NaN where a sample has none, beside :func:`samples_to_arrays`.
+
 It speaks HTTP only through :mod:`clients.gateway` (see :func:`run_vessel`).
 """
 
@@ -27,16 +47,36 @@ from typing import Any
 
 import numpy as np
 
+from clients.constants import DEFAULT_SIMULATED_SENSORS, SIMULATED_SENSORS
 from twin_core.disturbances import Disturbance, DisturbanceConfig
+from twin_core.environment import apparent_wind
 from twin_core.guidance import LOSGuidance, Route
 from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
 from twin_core.observer import DisturbanceObserver
 from twin_core.rl.env import DriftConfig
-from twin_core.telemetry import TELEMETRY_FIELDS, TelemetryNoise
-from twin_core.vessel import VesselParams
+from twin_core.telemetry import SENSOR_FIELDS, TELEMETRY_FIELDS, TelemetryNoise
+from twin_core.vessel import VesselParams, wrap_angle
 from twin_core.vessel import step as vessel_step
 
 SAMPLE_FIELDS = TELEMETRY_FIELDS
+#: the sensors a simulated vessel may carry (SimulatedVesselConfig.sensors; the module docstring)
+SENSORS = SIMULATED_SENSORS
+#: the sample fields each sensor gives
+SENSOR_GIVES = {"log": ("u_w",), "log2": ("u_w", "v_w"), "anemometer": ("wind_speed_mps", "wind_angle_rad")}
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """White measurement noise of the optional sensors (standard deviations): the speed log's
+    ``log_mps`` on u_w and v_w, the anemometer's ``wind_speed_mps`` and ``wind_angle_rad``."""
+
+    log_mps: float = 0.03
+    wind_speed_mps: float = 0.2
+    wind_angle_rad: float = math.radians(2.0)
+
+    def std(self) -> np.ndarray:
+        """The four standard deviations in SENSOR_FIELDS order."""
+        return np.array([self.log_mps, self.log_mps, self.wind_speed_mps, self.wind_angle_rad])
 
 
 @dataclass(frozen=True)
@@ -92,10 +132,20 @@ class SimulatedVesselConfig:
     origin: tuple[float, float] | None = None
     #: post positions as lat/lon (about ``origin``) instead of x/y, as a GNSS-fed gateway does
     send_latlon: bool = False
+    #: the optional sensors it carries, of SENSORS ("log" or "log2", "anemometer"); () for none
+    sensors: tuple[str, ...] = DEFAULT_SIMULATED_SENSORS
+    #: their noise (with ``noise``)
+    sensor_noise: SensorNoise = field(default_factory=SensorNoise)
 
     def __post_init__(self) -> None:
         if self.send_latlon and self.origin is None:
             raise ValueError("send_latlon needs an origin")
+        self.sensors = tuple(self.sensors)
+        unknown = [name for name in self.sensors if name not in SENSORS]
+        if unknown:
+            raise ValueError(f"sensors: unknown {unknown}; the sensors are {', '.join(SENSORS)}")
+        if "log" in self.sensors and "log2" in self.sensors:
+            raise ValueError("sensors: 'log' (u_w) or 'log2' (u_w and v_w), not both")
         if not (1.0 <= self.rate_hz <= 100.0):
             raise ValueError(f"rate_hz must be in [1, 100], got {self.rate_hz}")
         n = self.rate_hz * self.control_dt_s
@@ -137,6 +187,8 @@ class SimulatedVessel:
                 self._noise.yaw_rate_radps,
             ]
         )
+        self._sensor_rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), 0x5E45, 0x5E50]))
+        self._sensor_fields = {name for sensor in cfg.sensors for name in SENSOR_GIVES[sensor]}
         self.solver_failures = 0
         self.recent_nu: deque[np.ndarray] = deque(maxlen=int(120 * cfg.rate_hz))  # the last 2 min of true velocities
 
@@ -157,7 +209,7 @@ class SimulatedVessel:
         """The telemetry of state ``x`` with inputs ``tau`` at ``t`` (measurement noise added)."""
         meas = x + (self._rng.normal(size=6) * self._noise_std if self.config.noise else 0.0)
         psi = math.atan2(math.sin(meas[2]), math.cos(meas[2]))
-        return {
+        sample = {
             "t": round(t, 6),
             "x": float(meas[0]),
             "y": float(meas[1]),
@@ -168,6 +220,28 @@ class SimulatedVessel:
             "tau_u": float(tau[0]),
             "tau_r": float(tau[1]),
         }
+        if self.config.sensors:
+            sample.update(self.sensor_readings(t, x))
+        return sample
+
+    def true_sensors(self, t: float, x: np.ndarray) -> tuple[float, float, float, float]:
+        """What perfect sensors read at ``t`` in true state ``x``: (u_w, v_w) [m/s], the body
+        velocity relative to the water, and the apparent wind (speed [m/s], angle FROM off the bow
+        [rad, [-pi, pi)])."""
+        u_c, v_c = self.disturbance.current_body(t, x)
+        speed, from_rad = self.disturbance.wind(t)
+        aws, awa = apparent_wind(speed, from_rad, float(x[2]), float(x[3]), float(x[4]))
+        return float(x[3] - u_c), float(x[4] - v_c), aws, awa
+
+    def sensor_readings(self, t: float, x: np.ndarray) -> dict[str, float]:
+        """The fields of the fitted sensors at ``t`` in true state ``x`` (with their noise, when
+        the vessel has noise), in SENSOR_FIELDS order."""
+        values = np.array(self.true_sensors(t, x))
+        if self.config.noise:  # (four draws whatever is fitted: each sensor's noise is its own)
+            values = values + self._sensor_rng.normal(size=4) * self.config.sensor_noise.std()
+        values[2] = max(values[2], 0.0)
+        values[3] = wrap_angle(float(values[3]))
+        return {name: float(v) for name, v in zip(SENSOR_FIELDS, values, strict=True) if name in self._sensor_fields}
 
     def step(self) -> list[dict[str, float]]:
         """One control step: guidance, NMPC, then ``rate_hz * control_dt_s`` physics steps; the
@@ -252,6 +326,15 @@ def samples_to_arrays(samples: list[dict[str, float]]) -> tuple[np.ndarray, np.n
     """(t (n), states (n, 6), inputs (n, 2)) of telemetry samples."""
     a = np.array([[s[k] for k in SAMPLE_FIELDS] for s in samples], float).reshape(-1, len(SAMPLE_FIELDS))
     return a[:, 0], a[:, 1:7], a[:, 7:9]
+
+
+def samples_to_sensors(samples: list[dict[str, float]]) -> np.ndarray:
+    """(n, 4): the sensor fields of telemetry samples in SENSOR_FIELDS order (u_w, v_w,
+    wind_speed_mps, wind_angle_rad), NaN where a sample has none: with :func:`samples_to_arrays`,
+    ``TelemetryWindow(t, states, inputs, sensors=samples_to_sensors(samples))``."""
+    nan = math.nan
+    rows = [[s.get(k, nan) for k in SENSOR_FIELDS] for s in samples]
+    return np.array(rows, float).reshape(-1, len(SENSOR_FIELDS))
 
 
 @dataclass
