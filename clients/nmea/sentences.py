@@ -79,7 +79,7 @@ import math
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import TypeVar
 
 import pynmea2
 from pynmea2 import nmea_utils
@@ -92,6 +92,13 @@ from clients.constants import (
     NMEA_MAX_AGE_S,
     STATIONARY_SOG_KN,
 )
+from clients.nmea.fields import Reading as _Reading
+from clients.nmea.fields import Void as _Void
+from clients.nmea.fields import number as _number
+from clients.nmea.fields import optional_number as _optional
+from clients.nmea.fields import require_valid as _valid
+from clients.nmea.fields import text_of as _field
+from clients.nmea.fields import wrap_pi
 
 #: one telemetry sample as the service takes it (the keys and units: the module docstring)
 Sample = dict[str, float]
@@ -114,12 +121,6 @@ _HALF_DAY_S = 43200.0
 _KMH_PER_KN = 1.852
 
 T = TypeVar("T")
-
-
-def wrap_pi(a: float) -> float:
-    """An angle ``a`` [rad] wrapped to [-pi, pi) (pi itself becomes -pi)."""
-    w = (a + math.pi) % (2.0 * math.pi) - math.pi
-    return -math.pi if w >= math.pi else w
 
 
 @dataclass(frozen=True)
@@ -153,18 +154,6 @@ class ActuatorMap:
         return self.tau_r_max_nm * max(-1.0, min(1.0, rudder_deg / self.rudder_max_deg))
 
 
-class _Void(Exception):
-    """A sentence that says its data is not valid (or leaves the data empty)."""
-
-
-@dataclass
-class _Reading(Generic[T]):
-    """A value from a sentence without a time, with the vessel clock when it came (None: before any)."""
-
-    value: T
-    stamp: float | None
-
-
 #: (SOG [kn], COG [deg true] or None) of one RMC or VTG
 _Course = tuple[float, float | None]
 
@@ -186,42 +175,11 @@ class _Fix:
         return self.tod == tod
 
 
-def _field(msg: pynmea2.NMEASentence, name: str) -> str:
-    """The text of field ``name`` (stripped; "" if the sentence is too short to have it)."""
-    i = msg.name_to_idx[name]
-    return msg.data[i].strip() if i < len(msg.data) else ""
-
-
-def _optional(msg: pynmea2.NMEASentence, name: str) -> float | None:
-    """A numeric field, None if empty; a malformed or non-finite one is a ValueError (unparsable)."""
-    text = _field(msg, name)
-    if not text:
-        return None
-    value = float(text)
-    if not math.isfinite(value):
-        raise ValueError(f"{name}: {text!r} is not a finite number")
-    return value
-
-
-def _number(msg: pynmea2.NMEASentence, name: str) -> float:
-    """A numeric field that must be there (an empty one is void)."""
-    value = _optional(msg, name)
-    if value is None:
-        raise _Void(name)
-    return value
-
-
 def _course(sog_kn: float | None, cog_deg: float | None) -> _Course | None:
     """(SOG [kn], COG [deg] or None) of one sentence; None without a speed."""
     if sog_kn is not None and sog_kn < 0:
         raise ValueError(f"speed over ground {sog_kn} kn is negative")
     return None if sog_kn is None else (sog_kn, cog_deg)
-
-
-def _valid(msg: pynmea2.NMEASentence, name: str) -> None:
-    """A status field that must say A (valid); anything else is void."""
-    if _field(msg, name) != "A":
-        raise _Void(name)
 
 
 def _position(msg: pynmea2.NMEASentence) -> tuple[float, float]:
