@@ -1,7 +1,7 @@
-"""When each vessel's online-twin pass is due, and which passes may estimate: the decisions of
-the worker (:mod:`service.worker`), with no threads, processes or clocks of their own. Every
-method takes the time (``now``, monotonic seconds of the wall clock) it decides at; the worker
-calls them under its lock.
+"""When each vessel's online-twin pass is due, where its window ends, and which passes may
+estimate: the decisions of the worker (:mod:`service.worker`), with no threads, processes or
+clocks of their own. Every method takes the time (``now``, monotonic seconds of the wall clock) it
+decides at; the worker calls them under its lock.
 
 The rules:
 
@@ -9,7 +9,17 @@ The rules:
   its next pass time (at a phase of its own in the interval, spread by its id), or when new data
   have stopped coming for ``STALL_S`` (whatever is unprocessed is then processed); never before
   it has data, never with a pass in flight (one per vessel), never within ``min_pass_gap_s`` of
-  wall time of its previous pass, and at once for a vessel with data but no revision of them yet;
+  wall time of its previous pass (a backlog's catch-up passes excepted, below), and at once for
+  a vessel with data but no revision of them yet;
+* passes go in vessel-time order and never back: a pass's window ends at the newest sample while
+  that is within one update interval after the vessel's next pass time (live: as soon as the
+  pass time is crossed, everything there is); beyond that the vessel has a backlog (telemetry
+  that came at once, store-and-forward), and the pass catches up one interval: its window ends
+  at the first sample at or after the next pass time (:meth:`Scheduler.catch_up_until`), at most
+  ``window_s`` long, so a backlog makes the revisions the same data streamed live make.
+  Catch-up passes follow each other as fast as they run (each is one interval of vessel time,
+  bounded work), not ``min_pass_gap_s`` apart. Late data (older than what a revision has seen)
+  are stored and read by the later passes' windows, in t order; they make no pass of their own;
 * estimations are the costly part of a pass (about 1 s against 50 ms): at most
   ``estimation_slots`` passes in flight may estimate (one in three worker processes, at least
   one), and after an estimation of e s the next may start (1 / ``estimation_share`` - 1) e
@@ -18,7 +28,10 @@ The rules:
   the vessels whose estimation was put off before, get the free slots longest-waiting first; a
   due pass without a slot tracks only (its estimation is deferred, counted), and its vessel gets
   an estimation-only pass (a catch-up) as soon as a slot is free, also when no new data came;
-  slots left over go to the other due passes, which may estimate if they find drift.
+  slots left over go to the other due passes, which may estimate if they find drift. A backlog's
+  catch-up pass without a slot waits for one instead (it keeps its place in vessel time, so the
+  backlog's estimations fall where the stream's would), counted as put off once when it starts
+  waiting and once more each time another vessel gets a slot before it.
 """
 
 from __future__ import annotations
@@ -71,7 +84,7 @@ class VesselWork:
     last_t: float | None = None  # newest stored sample
     processed_t: float | None = None  # newest sample a revision has seen
     last_data_wall: float = 0.0
-    last_pass_wall: float = 0.0
+    last_pass_wall: float = -math.inf
     in_flight: bool = False
     faults: int = 0
     last_error: str | None = None
@@ -81,6 +94,8 @@ class VesselWork:
     dispatched_at: float = 0.0  # when the pass in flight fell due
     estimating: bool = False  # the pass in flight holds an estimation slot
     deferred: int = 0  # due estimations put off in a row
+    held: bool = False  # a catch-up pass waits for an estimation slot
+    until_t: float | None = None  # the catch-up pass in flight ends at this sample (None: live)
 
     @property
     def lag_s(self) -> float | None:
@@ -186,12 +201,42 @@ class Scheduler:
         fleet that started, or resumed after a restart, together does not come due together)."""
         return (zlib.crc32(vessel_id.encode()) % 1000) / 1000.0 * self.update_interval_s
 
+    def next_pass_t(self, vessel_id: str, t: float) -> float:
+        """The vessel's first pass time after vessel time ``t`` (strictly: t + phase crosses the
+        next whole interval)."""
+        interval, phase = self.update_interval_s, self.phase_s(vessel_id)
+        k = math.floor((t + phase) / interval) + 1
+        while k * interval - phase <= t:  # (rounding: a pass time is never the time it follows)
+            k += 1
+        return k * interval - phase
+
+    def catch_up_until(self, vessel_id: str, first_t: float | None = None) -> float | None:
+        """Where the vessel's next pass window ends (the second rule of the module docstring):
+        None, at the newest sample (live: it is within one interval after the next pass time);
+        or a pass time P, a backlog's catch-up: the window ends at the first sample at or after P.
+        ``first_t``, the vessel's first sample, stands for what a revision has seen before any
+        revision has seen data (without it such a vessel is live)."""
+        w = self.work[vessel_id]
+        seen = w.processed_t if w.processed_t is not None else first_t
+        if seen is None or w.last_t is None:
+            return None
+        until = self.next_pass_t(vessel_id, seen)
+        return until if w.last_t >= self.next_pass_t(vessel_id, until) else None
+
+    def estimation_t(self, vessel_id: str) -> float:
+        """The vessel time the vessel's next pass sees up to, at most: its newest sample, or in a
+        catch-up the pass time after the one it catches up to (the first sample at or after that
+        one comes before it, unless the data have a gap)."""
+        w = self.work[vessel_id]
+        until = self.catch_up_until(vessel_id)
+        return self.next_pass_t(vessel_id, until) if until is not None else (w.last_t or 0.0)
+
     def due(self, vessel_id: str, now: float) -> bool:
         """Is a pass of the vessel due at ``now`` (the first rule of the module docstring)?"""
         w = self.work[vessel_id]
         if w.in_flight or w.last_t is None:
             return False
-        if now - w.last_pass_wall < self.min_pass_gap_s:
+        if now - w.last_pass_wall < self.min_pass_gap_s and self.catch_up_until(vessel_id) is None:
             return False
         if w.processed_t is None:
             return True
@@ -199,30 +244,35 @@ class Scheduler:
             return False
         # the vessel's clock crossed its next pass time (one per update interval, at its own
         # phase), or the stream paused (process what there is)
-        interval, phase = self.update_interval_s, self.phase_s(vessel_id)
-        crossed = math.floor((w.last_t + phase) / interval) > math.floor((w.processed_t + phase) / interval)
+        crossed = w.last_t >= self.next_pass_t(vessel_id, w.processed_t)
         return crossed or now - w.last_data_wall > STALL_S
 
     def plan(self, now: float, estimation_due: Callable[[str, float], bool]) -> Plan:
         """The passes to start at ``now``, each marked in flight. ``estimation_due(vessel_id,
-        last_t)``: would that vessel's pass estimate (interval passed, drift, never estimated)?"""
+        t)``: would that vessel's pass, seeing up to ``t`` (:meth:`estimation_t`), estimate
+        (interval passed, drift, never estimated)?"""
         due = [vid for vid in self.work if self.due(vid, now)]
         free = self.estimation_slots - sum(w.estimating for w in self.work.values())
         if now < self.next_estimation_at:
             free = 0
         waiting = [vid for vid, w in self.work.items() if w.deferred and not w.in_flight and vid not in due]
         wants = sorted(
-            [vid for vid in due if estimation_due(vid, self.work[vid].last_t or 0.0)] + waiting,
+            [vid for vid in due if estimation_due(vid, self.estimation_t(vid))] + waiting,
             key=lambda vid: -self.work[vid].deferred,
         )
         granted = set(wants[: max(free, 0)])
         # slots left over go to the other due passes: they may estimate if they find drift
         granted |= set([vid for vid in due if vid not in wants][: max(free - len(granted), 0)])
         catch_up = [vid for vid in waiting if vid in granted]
-        deferred = 0
+        deferred = self._hold(
+            [vid for vid in due if vid in wants and vid not in granted and self.catch_up_until(vid) is not None],
+            bool(granted),
+        )
+        due = [vid for vid in due if not self.work[vid].held]
         for vid in due + catch_up:
             w = self.work[vid]
             w.in_flight = True
+            w.held = False
             w.last_pass_wall = w.dispatched_at = now
             w.estimating = vid in granted
             if w.estimating:
@@ -236,12 +286,39 @@ class Scheduler:
         dispatches = tuple(Dispatch(vid, self.work[vid].estimating, vid in catch_up) for vid in order)
         return Plan(dispatches, deferred, self.in_flight())
 
-    # --- passes that ended -------------------------------------------------------------------
+    def _hold(self, held: list[str], others_granted: bool) -> int:
+        """Catch-up passes that want an estimation and got no slot wait for one (marked held;
+        the others are not): each is put off once when it starts waiting, and once more when
+        another vessel got a slot. Returns how many were put off."""
+        deferred = 0
+        for vid, w in self.work.items():
+            if vid not in held:
+                w.held = False
+                continue
+            if not w.held or others_granted:
+                w.deferred += 1
+                deferred += 1
+            w.held = True
+        return deferred
+
+    # --- passes that started and ended ------------------------------------------------------
+    def started(self, vessel_id: str, until_t: float | None) -> None:
+        """The vessel's pass in flight is a backlog's catch-up whose window ends at the sample at
+        ``until_t`` (:meth:`catch_up_until`), or None: live, up to the newest sample."""
+        w = self.work.get(vessel_id)
+        if w is not None:
+            w.until_t = until_t
+
     def release(self, vessel_id: str) -> None:
-        """The vessel's pass ended without a revision (too little data, nothing new)."""
+        """The vessel's pass ended without a revision (too little data, nothing new). A catch-up
+        pass's window counts as seen (the next one goes on after it, not over the same data
+        again); live, the vessel waits for more data."""
         w = self.work.get(vessel_id)
         if w:
             w.in_flight = w.estimating = False
+            if w.until_t is not None:
+                w.processed_t = max(w.processed_t if w.processed_t is not None else w.until_t, w.until_t)
+            w.until_t = None
 
     def finished(
         self,
@@ -262,7 +339,9 @@ class Scheduler:
             pause_s = elapsed_s * (1.0 / self.estimation_share - 1.0)
             self.next_estimation_at = max(self.next_estimation_at, now + pause_s)
         w.in_flight = w.estimating = False
-        w.processed_t = processed_t
+        w.until_t = None
+        if processed_t is not None and (w.processed_t is None or processed_t > w.processed_t):
+            w.processed_t = processed_t  # (never back: a pass ends after what its previous saw)
         w.passes += 1
         w.last_error = None
         w.prediction_error = prediction_error
@@ -271,10 +350,12 @@ class Scheduler:
 
     def fault(self, vessel_id: str, error: str) -> None:
         """The vessel's pass failed with ``error``: counted, and the vessel tried again after the
-        next interval of data (not in a tight loop)."""
+        next interval of data (not in a tight loop; a backlog's rest is skipped, not failed
+        through interval by interval)."""
         w = self.work.get(vessel_id)
         if w is not None:
             w.in_flight = w.estimating = False
+            w.until_t = None
             w.faults += 1
             w.last_error = error[:500]
             w.processed_t = w.last_t

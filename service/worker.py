@@ -1,14 +1,15 @@
 """The online worker: per vessel, off the event loop, in worker processes.
 
 A scheduler thread asks :class:`service.scheduler.Scheduler` which vessels are due (once per
-``update_interval_s`` of vessel time, at a phase of its own, or when new data has stopped coming)
-and which may estimate (slots, a share of the time, longest-waiting first), reads each one's
-telemetry window from the store and hands it to a process pool as a :class:`service.jobs.PassJob`
-(:func:`service.compute.twin_pass`). A finished pass
-becomes the next stored revision, a stream message and a Rerun update. At most one pass per
-vessel is in flight, and each pass takes the newest window, so a vessel whose data come faster
-than its passes run is coalesced, never queued without bound. A failing pass is logged, counted
-and shown in the vessel's status; the other vessels go on.
+``update_interval_s`` of vessel time, at a phase of its own, or when new data has stopped coming),
+where each one's window ends and which may estimate (slots, a share of the time, longest-waiting
+first), reads each one's telemetry window from the store and hands it to a process pool as a
+:class:`service.jobs.PassJob` (:func:`service.compute.twin_pass`). A finished pass becomes the
+next stored revision, a stream message and a Rerun update. At most one pass per vessel is in
+flight. Live, each pass takes the newest window (a vessel whose data come a little faster than
+its passes run is coalesced); a backlog (more than an interval past the next pass time) is
+caught up one interval of vessel time per pass, in vessel-time order, never back. A failing pass
+is logged, counted and shown in the vessel's status; the other vessels go on.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from collections.abc import Callable
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
+
+import numpy as np
 
 from service import compute
 from service.directory import VesselDirectory
@@ -226,10 +229,7 @@ class TwinWorker:
         if vessel is None or rev is None:
             self.remove_vessel(vessel_id)
             return
-        with self._lock:
-            w = self.scheduler.work.get(vessel_id)
-            last_t = (w.last_t if w is not None else None) or 0.0
-        samples = self.repo.telemetry_window(vessel_id, since=last_t - self.settings.window_s - 1.0)
+        samples = self._window(vessel_id)
         if len(samples) < 2:
             with self._lock:
                 self.scheduler.release(vessel_id)
@@ -250,6 +250,31 @@ class TwinWorker:
         )
         fut = self._submit(compute.twin_pass, job)
         fut.add_done_callback(functools.partial(self._enqueue_finished, vessel_id))
+
+    def _window(self, vessel_id: str) -> np.ndarray:
+        """The pass's telemetry window: rows of SAMPLE_COLUMNS, oldest first, the last
+        ``window_s`` and a second before its end, which is the newest sample (live) or, in a
+        backlog's catch-up, the first sample at or after the scheduler's pass time. The scheduler
+        is told which (a catch-up pass without a revision still moves on)."""
+        with self._lock:
+            w = self.scheduler.work.get(vessel_id)
+            last_t = (w.last_t if w is not None else None) or 0.0
+            first_needed = w is not None and w.processed_t is None
+        first_t = None
+        if first_needed:  # no revision has seen data yet: the backlog starts at the first sample
+            first = self.repo.telemetry_page(vessel_id, None, None, 1)
+            first_t = first[0].t if first else None
+        with self._lock:
+            pass_t = self.scheduler.catch_up_until(vessel_id, first_t) if vessel_id in self.scheduler.work else None
+        end_t = None
+        if pass_t is not None:  # (t > the float before pass_t: t >= pass_t)
+            end = self.repo.telemetry_page(vessel_id, math.nextafter(pass_t, -math.inf), None, 1)
+            end_t = end[0].t if end else None
+        with self._lock:
+            self.scheduler.started(vessel_id, end_t)
+        if end_t is None:
+            return self.repo.telemetry_window(vessel_id, since=last_t - self.settings.window_s - 1.0)
+        return self.repo.telemetry_window(vessel_id, since=end_t - self.settings.window_s - 1.0, until=end_t)
 
     def _enqueue_finished(self, vessel_id: str, fut: Future[PassResult]) -> None:
         self._finished.put((vessel_id, fut))
@@ -310,7 +335,12 @@ class TwinWorker:
         self.metrics.inc("asv_twin_worker_pass_seconds_sum", result.elapsed_s)
         self.metrics.inc("asv_twin_nmpc_solves_total", result.solves)
         self.metrics.inc("asv_twin_nmpc_solve_failures_total", result.solver_failures)
+        record = None if stored is None else RevisionRecord.of(vessel_id, stored[0], stored[1], body, twin)
         with self._lock:
+            # the revision first, then the scheduler: the vessel's next pass (due once this pass
+            # is no longer in flight) starts from it, and whoever sees it sees the status after it
+            if record is not None:
+                self.directory.set_twin(vessel_id, record)
             now = time.monotonic()
             delay = self.scheduler.finished(
                 vessel_id, now, twin.t_s, result.elapsed_s, result.estimated, result.prediction_error
@@ -319,12 +349,8 @@ class TwinWorker:
                 kind = "estimate" if result.estimated else "track"
                 self.metrics.observe("asv_twin_worker_delay_seconds", delay, DELAY_BUCKETS_S, kind=kind)
                 self._update_lag(vessel_id, self.scheduler.work[vessel_id])
-        if stored is None:
-            return None
-        revision, updated_at = stored
-        record = RevisionRecord.of(vessel_id, revision, updated_at, body, twin)
-        self.directory.set_twin(vessel_id, record)
-        self.metrics.inc("asv_twin_revisions_total")
+        if record is not None:
+            self.metrics.inc("asv_twin_revisions_total")
         return record
 
     def _announce(self, vessel_id: str, record: RevisionRecord, result: PassResult, body: dict[str, Any]) -> None:

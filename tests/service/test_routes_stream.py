@@ -5,6 +5,7 @@ from telemetry with the optional sensor fields)."""
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from typing import Any
 
 import anyio
@@ -81,7 +82,8 @@ def test_since_replays_the_stored_revisions(api: Api):
         assert receive(ws)["type"] == "error"
 
 
-def test_a_new_revision_and_its_prediction_are_pushed(api: Api):
+def test_a_new_revision_and_its_prediction_are_pushed(make_api: Callable[..., Api]):
+    api = make_api(update_interval_s=60.0)  # 30 s posted at once within one interval: one pass, no backlog
     gw = api.register("live", origin={"lat": 0.0, "lon": 0.0})
     with api.client.websocket_connect(f"/v1/vessels/live/stream?token={gw}") as ws:
         wait_until(lambda: api.services.hub.clients() == 1, 10, "the client subscribed")
@@ -97,10 +99,11 @@ def test_a_new_revision_and_its_prediction_are_pushed(api: Api):
     wait_until(lambda: api.services.hub.clients() == 0, 10, "the client unsubscribed")
 
 
-def test_telemetry_with_sensor_fields_makes_revisions_as_before(api: Api):
+def test_telemetry_with_sensor_fields_makes_revisions_as_before(make_api: Callable[..., Api]):
     """The pass reads the (n, 13) window (a two-axis log, and the anemometer on every other
     sample: NaN between) and publishes; the stream's ``position`` is the last sample's t, x, y, psi
     (the stream carries no samples, so no sensor fields)."""
+    api = make_api(update_interval_s=60.0)  # 30 s posted at once within one interval: one pass, no backlog
     gw = api.register("sensors")
     batch = samples(300)
     for k, s in enumerate(batch):

@@ -3,6 +3,8 @@ twin publishing revision 2 (position, the disturbance it sees), history, weights
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import pytest
 
 from tests.service.conftest import Api, refused, samples
@@ -105,7 +107,8 @@ def test_twin_refusals(api: Api):
     refused(api.get("/v1/vessels/a/prediction", params={"horizon": 601}), 422, "horizon")
 
 
-def test_a_pass_publishes_the_next_revision(api: Api):
+def test_a_pass_publishes_the_next_revision(make_api: Callable[..., Api]):
+    api = make_api(update_interval_s=60.0)  # 30 s posted at once within one interval: one pass, no backlog
     gw = api.register("p")
     assert api.telemetry("p", samples(300), token=gw).status_code == 202  # 30 s at 10 Hz, x = 5 t
     twin = revised(api, "p", 2)
@@ -124,7 +127,8 @@ def test_a_pass_publishes_the_next_revision(api: Api):
     assert [r["revision"] for r in rest["items"]] == [2]
 
 
-def test_the_position_follows_the_origin(api: Api):
+def test_the_position_follows_the_origin(make_api: Callable[..., Api]):
+    api = make_api(update_interval_s=60.0)  # 30 s posted at once within one interval: one pass, no backlog
     api.register("g", origin={"lat": 0.0, "lon": 0.0})
     api.telemetry("g", samples(300))
     twin = revised(api, "g", 2)

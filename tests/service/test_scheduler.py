@@ -88,7 +88,7 @@ def test_one_pass_in_flight_per_vessel_and_the_gap_between_passes():
     plan = s.plan(100.0, never)
     assert plan.dispatches == (Dispatch("v", True, False),)  # the free slot: it may estimate if it finds drift
     assert plan.in_flight == 1 and s.work["v"].in_flight
-    s.notify("v", 50.0, 100.1)
+    s.notify("v", 15.0, 100.1)  # live: across its next pass time (10.52), not the one after
     assert s.plan(100.1, never).dispatches == ()  # in flight
     assert s.finished("v", 100.5, 1.0, 0.3, estimated=False, prediction_error=None) == pytest.approx(0.5)
     assert s.plan(100.9, never).dispatches == ()  # 0.9 s after its last pass fell due: within the gap
