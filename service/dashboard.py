@@ -13,17 +13,19 @@ Layout (maps left, plots right; the time panel follows the newest data on ``vess
     |   north up                     |   parameter estimate / first value         |
     |                                |   disturbance estimate [N, N m]            |
     +--------------------------------+   30 s prediction error [m] (all three)    |
-    | events (new model, drift)      |                                            |
+    | events (new model, drift)      |   current [m/s] (N, E) | true wind [m/s]   |
     +--------------------------------+--------------------------------------------+
 
 Both maps draw each vessel's route (amber), recent path and marker (the vessel's colour) and the
-predicted horizon (green).
+predicted horizon (green); the NED map also draws, at each vessel, the twin's current (cyan) and
+true wind (grey) as arrows pointing where the water and the air go (scales in
+:mod:`service.rerun_sink`).
 
 The two fleet plots carry one quantity per vessel (a line each, in the vessel's colour, the same
 as its path and marker on the maps): with 2-10 vessels that is 2-10 lines, which read well and
 show at a glance which vessel is off its route or whose twin predicts badly. The per-vessel
-quantities are too many to share a plot (14 parameters, 3 disturbance axes, 3 prediction errors:
-up to 140 lines for 10 vessels), so they get a tab per vessel.
+quantities are too many to share a plot (14 parameters, 3 disturbance axes, 3 prediction errors,
+2 current components and the wind: up to 230 lines for 10 vessels), so they get a tab per vessel.
 
 The chart needs map tiles from the internet; offline it draws the geo entities on a blank
 background, so the NED map stays in the layout as well: the dashboard is never empty.
@@ -51,6 +53,8 @@ VESSEL_COLORS: tuple[tuple[int, int, int], ...] = (
 ROUTE_COLOR = (230, 180, 40)
 PREDICTION_COLOR = (40, 200, 90)
 TARGET_COLOR = (220, 40, 40)  # AIS targets
+CURRENT_COLOR = (0, 200, 255)  # the twin's current, an arrow at the vessel
+WIND_COLOR = (160, 160, 160)  # the true wind, an arrow at the vessel
 
 #: the panel size the chart's zoom is chosen for (points; the left column of a 1600 x 1000 window)
 CHART_PANEL = (900.0, 330.0)
@@ -138,6 +142,7 @@ def fleet_blueprint(
                     rrb.TimeSeriesView(
                         origin=f"prediction_error/{v}", name=f"{v}: 30 s prediction error [m]", axis_x=_whole_timeline()
                     ),
+                    _environment_row(v),
                     name=v,
                 )
                 for v in vessels
@@ -154,6 +159,20 @@ def fleet_blueprint(
         rrb.Horizontal(left, right, column_shares=[3, 2]),
         rrb.TimePanel(timeline="vessel_time", play_state="following", state="collapsed"),
         collapse_panels=True,
+    )
+
+
+def _environment_row(v: str):
+    """The vessel's environment, side by side: the current (toward north, east) and the true wind's speed."""
+    import rerun.blueprint as rrb
+
+    return rrb.Horizontal(
+        rrb.TimeSeriesView(
+            origin=f"environment/{v}/current",
+            name=f"{v}: current [m/s]",
+            axis_x=_whole_timeline(),
+        ),
+        rrb.TimeSeriesView(origin=f"environment/{v}/wind", name=f"{v}: true wind [m/s]", axis_x=_whole_timeline()),
     )
 
 

@@ -6,14 +6,20 @@ Entities, per vessel ``<vid>``:
 
 * ``map/<vid>/route``, ``waypoints``, ``path``, ``vessel`` (+ ``vessel/heading``), ``prediction``:
   the NED plane drawn east right, north up (twin_core.recording.ned_to_view); ``targets``: the AIS
-  targets the pass's prediction kept clear of. A vessel with an
+  targets the pass's prediction kept clear of; ``vessel/current`` and ``vessel/wind``: the
+  revision's environment as arrows from the vessel, pointing where the water and the air go
+  (current: CURRENT_ARROW_M_PER_MPS m of map per m/s, 0.2 m/s = 40 m; true wind:
+  WIND_ARROW_M_PER_MPS, 5 m/s = 50 m; the heading's arrow is 25 m; no wind arrow while no wind is
+  known). A vessel with an
   origin is placed by a transform on ``map/<vid>`` in the frame of the first origin the sink saw
   (the fleet's frame); a vessel without one stays in its own frame.
 * ``geo/<vid>/route``, ``path``, ``vessel``, ``prediction``, ``targets``: the same in lat/lon, while the vessel
   has an origin.
 * time series: ``cte/<vid>`` (the cross-track error of every trail point from the vessel's route,
   m), ``prediction_error/<vid>/<key>`` (m), ``params/<vid>/<name>`` (estimate / first value),
-  ``disturbance/<vid>/<axis>`` (N, N m), and ``events/<vid>`` (a new model, drift).
+  ``disturbance/<vid>/<axis>`` (N, N m), ``environment/<vid>/current/north_mps`` and
+  ``east_mps`` (m/s, where it flows TO), ``environment/<vid>/wind/speed_mps`` (m/s, the true
+  wind, while one is known), and ``events/<vid>`` (a new model, drift).
 
 All on the timeline ``vessel_time`` (each vessel's own clock, s); everything but the cross-track
 error also carries Rerun's ``log_time`` (the service's wall clock), the timeline to pick in the
@@ -38,7 +44,15 @@ from typing import Any
 
 import numpy as np
 
-from service.dashboard import PREDICTION_COLOR, ROUTE_COLOR, TARGET_COLOR, fleet_blueprint, vessel_color
+from service.dashboard import (
+    CURRENT_COLOR,
+    PREDICTION_COLOR,
+    ROUTE_COLOR,
+    TARGET_COLOR,
+    WIND_COLOR,
+    fleet_blueprint,
+    vessel_color,
+)
 from service.metrics import Metrics
 from twin_core.geodesy import Origin, geodetic_to_ned, latlon_list, reexpress
 from twin_core.guidance import Route, cross_track, nearest_leg
@@ -59,6 +73,15 @@ PATH_SLOTS = 12
 KEEP_PREVIOUS = 5
 PREDICTION_KEYS = {"model_m": "twin model", "with_disturbance_m": "+ disturbance", "reference_m": "drift reference"}
 DISTURBANCE_AXES = {"x_n": "X [N]", "y_n": "Y [N]", "n_nm": "N [N m]"}
+#: the environment's series (under ``environment/<vid>/``) and their names in the plots
+ENVIRONMENT_SERIES = {
+    "current/north_mps": "toward north (over ground)",
+    "current/east_mps": "toward east (over ground)",
+    "wind/speed_mps": "true wind speed",
+}
+#: the arrows at the vessel on the NED map: metres of map per m/s of current and of true wind
+CURRENT_ARROW_M_PER_MPS = 200.0
+WIND_ARROW_M_PER_MPS = 10.0
 
 
 def _ui(points: float) -> float:
@@ -297,6 +320,8 @@ class RerunSink:
             rec.log(f"prediction_error/{vid}/{key}", style, static=True)
         for axis, label in DISTURBANCE_AXES.items():
             rec.log(f"disturbance/{vid}/{axis}", rr.SeriesLines(names=[label]), static=True)
+        for key, label in ENVIRONMENT_SERIES.items():
+            rec.log(f"environment/{vid}/{key}", rr.SeriesLines(names=[label]), static=True)
 
     def _log_targets(self, v: _Vessel, targets: list[dict[str, Any]]) -> None:
         """The AIS targets the pass's prediction kept clear of (TargetShip dicts at the revision's
@@ -349,9 +374,10 @@ class RerunSink:
         path = self._log_trail(v, np.asarray(payload.get("trail") or [], float).reshape(-1, 3))
         pred = payload.get("prediction")
         states = np.asarray(pred["states"], float).reshape(-1, 6) if pred is not None else np.zeros((0, 6))
-        self._log_vessel(v, states, path)
+        position = self._log_vessel(v, states, path)
         self._log_targets(v, payload.get("targets") or [])
         self._log_series(v, body)
+        self._log_environment(v, body.get("environment"), position)
         self._log_event(v, body, payload.get("revision_number"))
 
     def _log_trail(self, v: _Vessel, trail: np.ndarray) -> np.ndarray:
@@ -384,9 +410,10 @@ class RerunSink:
                 )
         return path
 
-    def _log_vessel(self, v: _Vessel, states: np.ndarray, path: np.ndarray) -> None:
+    def _log_vessel(self, v: _Vessel, states: np.ndarray, path: np.ndarray) -> np.ndarray | None:
         """The vessel's marker and heading (at the prediction's first state, else the path's
-        end) and the predicted trajectory ``states`` (N+1, 6), on both maps."""
+        end) and the predicted trajectory ``states`` (N+1, 6), on both maps; where the marker is
+        (NED), or None."""
         import rerun as rr
 
         rec, vid = self._rec, v.vessel_id
@@ -423,6 +450,42 @@ class RerunSink:
                     ),
                 )
             v.geo_logged = True
+        return position
+
+    def _log_environment(self, v: _Vessel, env: dict[str, Any] | None, position: np.ndarray | None) -> None:
+        """The revision's environment (``Environment.to_dict()``): the current (north, east) and
+        the true wind's speed as time series, and both as arrows from the vessel's marker on the
+        NED map, where the water and the air go (module docstring); none for a revision without
+        one."""
+        import rerun as rr
+
+        if not env:
+            return
+        rec, vid = self._rec, v.vessel_id
+        current = env.get("current") or {}
+        north, east = float(current.get("north_mps", 0.0)), float(current.get("east_mps", 0.0))
+        wind = env.get("wind")
+        rec.log(f"environment/{vid}/current/north_mps", rr.Scalars(north))
+        rec.log(f"environment/{vid}/current/east_mps", rr.Scalars(east))
+        air = None  # the air's velocity over ground (toward), m/s NED
+        if wind is not None:
+            speed, source = float(wind["speed_mps"]), float(wind["from_rad"])
+            rec.log(f"environment/{vid}/wind/speed_mps", rr.Scalars(speed))
+            air = [-speed * math.cos(source), -speed * math.sin(source)]
+        if position is None:
+            return
+        for name, velocity, scale, color in (
+            ("current", [north, east], CURRENT_ARROW_M_PER_MPS, CURRENT_COLOR),
+            ("wind", air, WIND_ARROW_M_PER_MPS, WIND_COLOR),
+        ):
+            if velocity is None or math.hypot(*velocity) == 0.0:  # no arrow (an empty one: the last one goes)
+                vectors, origins = np.zeros((0, 2)), np.zeros((0, 2))
+            else:
+                vectors, origins = ned_to_view([[scale * velocity[0], scale * velocity[1]]]), ned_to_view([position])
+            rec.log(
+                f"map/{vid}/vessel/{name}",
+                rr.Arrows2D(origins=origins, vectors=vectors, colors=[color], radii=[_ui(1.5)], draw_order=25.0),
+            )  # over the path, under the marker
 
     def _log_series(self, v: _Vessel, body: dict[str, Any]) -> None:
         """The revision's parameters (relative to the first logged), prediction errors (m) and

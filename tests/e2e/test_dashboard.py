@@ -28,7 +28,7 @@ from benchmarks.dashboard import (
 )
 from service.dashboard import fleet_blueprint
 from service.metrics import Metrics
-from service.rerun_sink import RerunSink, cross_track_errors
+from service.rerun_sink import CURRENT_ARROW_M_PER_MPS, WIND_ARROW_M_PER_MPS, RerunSink, cross_track_errors
 from tests.support import wait_until
 from twin_core.guidance import LOSGuidance, Route
 from twin_core.vessel import PARAM_NAMES
@@ -57,6 +57,7 @@ def test_the_layout_has_a_chart_only_with_origins_and_a_tab_per_vessel():
     assert {"/geo", "/map", "/cte", "/prediction_error", "/events"} <= origins
     for vid in ("a", "b"):
         assert {f"/params/{vid}", f"/disturbance/{vid}", f"/prediction_error/{vid}"} <= origins
+        assert {f"/environment/{vid}/current", f"/environment/{vid}/wind"} <= origins
     assert len(_views(fleet_blueprint([]))) >= 3  # a layout before any vessel, too
 
 
@@ -103,6 +104,13 @@ def _revision(t: float, trail: np.ndarray, origin: dict | None, n: int) -> dict[
         "prediction_error": {"model_m": 1.0, "with_disturbance_m": 0.8, "reference_m": None},
         "disturbance_estimate": [10.0, 0.0, 1.0],
         "drift_detected": n >= 3,
+        # a current of 0.2 m/s toward east; a 10 m/s true wind from north, then (n = 3) none known
+        "environment": {
+            "current": {"north_mps": 0.0, "east_mps": 0.2, "std_mps": 0.05},
+            "wind": {"speed_mps": 10.0, "from_rad": 0.0} if n < 3 else None,
+            "wind_coefficients": {},
+            "bias_force": [0.0, 0.0, 0.0],
+        },
     }
     x, y = trail[-1, 1], trail[-1, 2]
     states = [[x + 5.0 * k, y, 0.0, 5.0, 0.0, 0.0] for k in range(11)]
@@ -151,6 +159,7 @@ def test_the_sink_logs_the_whole_fleet_into_one_recording(tmp_path):
     assert [k for p, k, _ in rec.logged if p == "geo/a/targets"] == ["GeoPoints"] * 3
     assert "map/b/targets" not in paths
     assert "prediction_error/a/reference_m" not in {p for p, k, _ in rec.logged if k == "Scalars"}  # None: not logged
+    _the_environment_is_drawn_at_the_vessel(rec)
     # the cross-track error of every trail point: 3 m east of a route that heads north
     _idx, cols = rec.columns["cte/a"]
     (column,) = list(cols)
@@ -166,6 +175,31 @@ def test_the_sink_logs_the_whole_fleet_into_one_recording(tmp_path):
     assert abs(tx) < 1.0 and -1005.0 < ty < -995.0  # north is up: view y = -north
     assert ("map/a/path", "Clear", False) in rec.logged
     assert rec.blueprints == 3  # the map's bounds moved
+
+
+def _the_environment_is_drawn_at_the_vessel(rec: _Recording) -> None:
+    """The current and the true wind as series on each revision (the wind while known) and as arrows
+    from the vessel's marker, pointing where the water and the air go, at their scales."""
+    scalars = [p for p, k, _ in rec.logged if k == "Scalars"]
+    assert (
+        scalars.count("environment/a/current/east_mps") == 3 and scalars.count("environment/b/current/north_mps") == 3
+    )
+    assert scalars.count("environment/a/wind/speed_mps") == 2  # the third revision knows no wind
+    assert [k for p, k, _ in rec.logged if p == "map/a/vessel/wind"] == ["Arrows2D"] * 3
+    marker = rec.values["map/a/vessel"].positions.as_arrow_array().to_pylist()[0]
+    current = rec.values["map/a/vessel/current"]
+    assert current.origins.as_arrow_array().to_pylist() == [marker]
+    assert current.vectors.as_arrow_array().to_pylist() == [[0.2 * CURRENT_ARROW_M_PER_MPS, 0.0]]  # east: right
+    assert len(rec.values["map/a/vessel/wind"].vectors.as_arrow_array()) == 0  # no wind known now: no arrow
+
+
+def test_a_wind_arrow_points_downwind(tmp_path):
+    sink = RerunSink("off", tmp_path, Metrics())
+    sink._rec = rec = _Recording()
+    revision = _revision(10.0, np.array([[k, 5.0 * k, 3.0] for k in range(10)]), None, 1)
+    sink._handle("a", "revision", revision)
+    wind = rec.values["map/a/vessel/wind"].vectors.as_arrow_array().to_pylist()
+    assert np.allclose(wind, [[0.0, 10.0 * WIND_ARROW_M_PER_MPS]])  # from north: toward south, down in the view
 
 
 def test_save_mode_writes_one_fleet_file_and_keeps_the_previous(tmp_path):
