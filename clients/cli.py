@@ -221,10 +221,11 @@ def register_gateway_nmea(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "gateway-nmea",
         help="NMEA 0183 (and AIS) from a file, stdin, TCP or UDP to a running service",
-        description="Reads NMEA 0183 (RMC, GGA, HDT, ROT, VTG, RPM, RSA and AIVDM/AIVDO), posts the "
-        "vessel's telemetry and its AIS targets. A file or stdin is read to its end; a "
+        description="Reads NMEA 0183 (RMC, GGA, HDT, ROT, VTG, RPM, RSA; VHW, VBW, MWV, MWD for the "
+        "speed through the water and the apparent wind; AIVDM/AIVDO), posts the vessel's telemetry and its AIS "
+        "targets. A file or stdin is read to its end; a "
         "stream runs until SIGINT/SIGTERM (what is pending is posted first). Rules: "
-        "clients/nmea/sentences.py and clients/ais.py.",
+        "clients/nmea/sentences.py, clients/nmea/sensors.py and clients/ais.py.",
     )
     p.add_argument(
         "--source",
@@ -260,7 +261,7 @@ def register_gateway_nmea(sub: argparse._SubParsersAction) -> None:
         "--max-age-s",
         type=float,
         default=NMEA_MAX_AGE_S,
-        help="vessel time a heading, rate of turn, course, rpm or rudder angle stays usable "
+        help="vessel time a heading, rate of turn, course, rpm, rudder angle, water speed or wind stays usable "
         f"(default {NMEA_MAX_AGE_S:g} s)",
     )
     _add_actuator_arguments(p)

@@ -16,6 +16,11 @@ STATIONARY_SOG_KN = 0.2
 #: the largest |latitude| and |longitude| [deg]
 LAT_LIMIT_DEG = 90.0
 LON_LIMIT_DEG = 180.0
+#: the service's ranges of the optional sensor fields (service.schemas.LIMITS): surge and |sway|
+#: through the water [m/s], apparent wind speed [m/s]
+U_W_RANGE_MPS = (-10.0, 30.0)
+V_W_LIMIT_MPS = 15.0
+WIND_SPEED_LIMIT_MPS = 80.0
 
 # --- the simulated vessel ------------------------------------------------------------------------
 #: the optional sensors a simulated vessel may carry: a speed log (u_w), a two-axis log (u_w, v_w),
@@ -53,7 +58,8 @@ REQUEST_TIMEOUT_S = 30.0
 TELEMETRY_BATCH_SAMPLES = 1000
 
 # --- the NMEA gateway ------------------------------------------------------------------------------
-#: vessel time [s] a heading, rate of turn, course, rpm or rudder angle stays usable after it came
+#: vessel time [s] a heading, rate of turn, course, rpm, rudder angle, water speed or wind stays
+#: usable after it came
 NMEA_MAX_AGE_S = 5.0
 #: vessel time [s] after which an AIS target not heard again is dropped from the table
 TARGET_TTL_S = 180.0

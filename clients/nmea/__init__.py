@@ -1,10 +1,15 @@
 """NMEA 0183 gateway: vessel sentences (and AIS) from a file, stdin, TCP or UDP to the service.
 
-``asv-twin gateway-nmea`` (clients/cli.py) runs it; its three parts, one module each:
+``asv-twin gateway-nmea`` (clients/cli.py) runs it; its parts, one module each:
 
 :mod:`clients.nmea.sentences`
     :class:`NmeaParser` turns NMEA 0183 lines into the service's telemetry samples (pynmea2), with
     :class:`ActuatorMap` for the inputs: every mapping rule and every reason a line is refused.
+:mod:`clients.nmea.sensors`
+    The speed log (VHW, VBW) and the wind (MWV, MWD) -> the samples' optional sensor fields
+    (``u_w``, ``v_w``, the apparent wind), a true wind converted with the vessel's own motion.
+:mod:`clients.nmea.fields`
+    The field helpers both build on (text and numbers of a parsed sentence, stamped readings).
 :mod:`clients.nmea.sources`
     :class:`FileSource`, :class:`TcpSource` and :class:`UdpSource` read lines (``open_source``
     picks one from ``--source``).

@@ -9,8 +9,10 @@ Sentences used
     GGA (UTC time, position, quality 0 = no fix), HDT (true heading deg), ROT (rate of turn deg/min,
     status A), VTG (COG deg true, SOG knots, or km/h if knots are empty), RPM (source S = shaft /
     E = engine, number, rpm with "-" = astern, pitch %, status A), RSA (starboard or single rudder
-    deg, "-" = to port, status A; port rudder, status A). Any talker id. Encapsulated sentences
-    (``!AIVDM``/``!AIVDO``: AIS) go to the AIS callback with the vessel clock (below).
+    deg, "-" = to port, status A; port rudder, status A); for the optional sensor fields VHW and
+    VBW (the speed log), MWV and MWD (the wind), mapped by :mod:`clients.nmea.sensors`. Any talker
+    id. Encapsulated sentences (``!AIVDM``/``!AIVDO``: AIS) go to the AIS callback with the vessel
+    clock (below).
 
 Lines refused, each counted in ``stats`` by reason and skipped (never an exception)
     ``blank``; ``not_nmea`` (no ``$``/``!`` start: text, garbage); ``partial`` (a line that ends
@@ -27,7 +29,10 @@ Lines refused, each counted in ``stats`` by reason and skipped (never an excepti
 Samples (the service's JSON, SI units and radians)
     ``{"t", "lat", "lon", "psi", "u", "v", "r", "tau_u", "tau_r"}``: t [s] UTC unix time, lat/lon
     [deg], psi [rad, wrapped to [-pi, pi)], u/v [m/s] body surge/sway, r [rad/s], tau_u [N],
-    tau_r [N m].
+    tau_r [N m]; then, when fresh readings give them, ``u_w``, ``v_w`` [m/s] (through the water)
+    and ``wind_speed_mps`` [m/s], ``wind_angle_rad`` [rad] (the apparent wind; from a true wind
+    sentence converted with the sample's psi, u, v: counted ``wind_from_true``), by the rules of
+    :mod:`clients.nmea.sensors`. A sample without them has no such keys.
 
     * A fix is an RMC or GGA with a valid position. RMC gives date and time; GGA gives only the time
       and takes the date of the last RMC (the next day when its time is more than 12 h before that
@@ -75,6 +80,7 @@ The vessel clock
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import math
 from collections import Counter
 from collections.abc import Callable
@@ -99,6 +105,7 @@ from clients.nmea.fields import optional_number as _optional
 from clients.nmea.fields import require_valid as _valid
 from clients.nmea.fields import text_of as _field
 from clients.nmea.fields import wrap_pi
+from clients.nmea.sensors import SensorHandler, SensorReadings
 
 #: one telemetry sample as the service takes it (the keys and units: the module docstring)
 Sample = dict[str, float]
@@ -115,7 +122,7 @@ SKIP_REASONS = (
     "void",
 )
 DROP_REASONS = ("no_heading", "no_velocity", "no_date", "non_increasing")
-APPROXIMATIONS = ("r_from_heading", "r_unknown", "tau_u_zero", "tau_r_zero")
+APPROXIMATIONS = ("r_from_heading", "r_unknown", "tau_u_zero", "tau_r_zero", "wind_from_true")
 _HALF_DAY_S = 43200.0
 #: a VTG speed in km/h per knot
 _KMH_PER_KN = 1.852
@@ -251,6 +258,9 @@ class NmeaParser:
             "RPM": self._rpm_sentence,
             "RSA": self._rsa,
         }
+        self.sensors = SensorReadings()  # the speed log and the anemometer
+        for kind, handler in self.sensors.handlers.items():
+            self._readings[kind] = functools.partial(self._sensor_sentence, handler)
 
     # --- lines ---------------------------------------------------------------------------------
     def feed(self, line: str, terminated: bool = True) -> list[Sample]:
@@ -345,6 +355,9 @@ class NmeaParser:
                 t += 2 * _HALF_DAY_S
         return self._fix_sentence(tod, t, lat, lon) or []
 
+    def _sensor_sentence(self, handler: SensorHandler, msg: pynmea2.NMEASentence) -> None:
+        handler(msg, self.clock)
+
     def _hdt(self, msg: pynmea2.NMEASentence) -> None:
         self._heading = _Reading(_number(msg, "heading"), self.clock)
 
@@ -404,6 +417,8 @@ class NmeaParser:
         """The vessel clock moves to ``t``; values heard before the first clock count from now."""
         if self.clock is None:
             readings = (self._heading, self._rot, self._course, self._rudder, *self._rpm.values())
+            for sensor_reading in self.sensors.readings():
+                sensor_reading.stamp = t
             for reading in readings:
                 if reading is not None:
                     reading.stamp = t
@@ -437,9 +452,13 @@ class NmeaParser:
         self._prev = (t, psi)
         self.stats["samples"] += 1
         tau_u, tau_r = self._tau_u(t), self._tau_r(t)
-        return [
-            {"t": t, "lat": fix.lat, "lon": fix.lon, "psi": psi, "u": u, "v": v, "r": r, "tau_u": tau_u, "tau_r": tau_r}
-        ]
+        sample = {"t": t, "lat": fix.lat, "lon": fix.lon, "psi": psi, "u": u, "v": v, "r": r}
+        sample.update(tau_u=tau_u, tau_r=tau_r)
+        sensors, from_true = self.sensors.fields(lambda reading: self._fresh(reading, t), psi, u, v)
+        if from_true:
+            self.stats["wind_from_true"] += 1
+        sample.update(sensors)
+        return [sample]
 
     def _velocity(self, heading_deg: float, t: float) -> tuple[float, float] | None:
         """(u, v) [m/s] in the body frame from the latest course; None without one (or moving

@@ -53,6 +53,26 @@ def rsa(starboard: float, status: str = "A", port: str = "", port_status: str = 
     return str(pynmea2.RSA("II", "RSA", (f"{starboard:.1f}", status, port, port_status)))
 
 
+def vhw(knots: str = "9.5", kmh: str = "17.6") -> str:
+    """Water speed along the hull (and no heading)."""
+    return str(pynmea2.VHW("II", "VHW", ("", "T", "", "M", knots, "N", kmh, "K")))
+
+
+def vbw(lon_kn: str = "9.0", trans_kn: str = "-0.4", valid: str = "A") -> str:
+    """A two-axis log: water speeds (kn, negative trans = port), no ground speeds."""
+    return str(pynmea2.VBW("VD", "VBW", (lon_kn, trans_kn, valid, "", "", "V")))
+
+
+def mwv(angle_deg: str, speed: str, units: str = "M", reference: str = "R", status: str = "A") -> str:
+    """Wind angle (deg clockwise from the bow) and speed, relative (R) or theoretical/true (T)."""
+    return str(pynmea2.MWV("WI", "MWV", (angle_deg, reference, speed, units, status)))
+
+
+def mwd(direction_true: str, knots: str = "", mps: str = "") -> str:
+    """The true wind: the direction it comes from (deg true) and its speed in knots and/or m/s."""
+    return str(pynmea2.MWD("WI", "MWD", (direction_true, "T", "", "M", knots, "N", mps, "M")))
+
+
 def with_checksum(body: str) -> str:
     """``$body*hh`` with the right checksum (for sentences pynmea2 will not build)."""
     return f"${body}*{pynmea2.NMEASentence.checksum(body):02X}"

@@ -185,3 +185,28 @@ def test_summary_counts_skips_drops_and_the_source():
     assert lines[3] == "fixes: 2, samples 1; dropped: no_heading 1, non_increasing 1"
     assert lines[5] == "AIS: none"
     assert lines[6] == "source: connects 2, disconnects 1"
+
+
+def test_the_log_and_the_wind_go_out_with_the_samples_and_the_summary_counts_true_winds():
+    from tests.clients.nmea_lines import mwd, mwv, vbw
+
+    lines = [rmc(hms(0)), hdt(90.0), vbw(), mwd("0.0", knots="20.0")]  # 10 kn ahead, heading 90; a true wind
+    lines += [rmc(hms(1)), hdt(90.0), mwv("45.0", "12.5", "N")]  # the log again (1 s old), the apparent wind
+    lines += [rmc(hms(7)), hdt(90.0)]  # 7 s on: nothing fresh
+    with StubServer(VesselService(origin={"lat": 1.0, "lon": 2.0})) as server:
+        gw, parser, tracker, _logged = gateway(server.url, batch_size=50)
+        source = ListSource(lines)
+        report = gw.run(source)
+    assert report.error is None
+    [a, b, c] = [s for r in server.requests if r.path.endswith("/telemetry") for s in r.body["samples"]]
+    assert (a["u_w"], a["v_w"]) == (pytest.approx(4.63), pytest.approx(-0.205778, abs=1e-6))  # 9.0, -0.4 kn
+    # 20 kn from north, heading east at 10 kn: 5.144444 sqrt(5) m/s from -atan(2)
+    assert (a["wind_speed_mps"], a["wind_angle_rad"]) == (pytest.approx(11.503327), pytest.approx(-1.107149))
+    assert b["u_w"] == a["u_w"] and b["v_w"] == a["v_w"]
+    # the apparent wind, measured, before the (still fresh) true one
+    assert (b["wind_speed_mps"], b["wind_angle_rad"]) == (pytest.approx(6.430556, abs=1e-6), pytest.approx(0.785398))
+    assert not {"u_w", "v_w", "wind_speed_mps", "wind_angle_rad"} & set(c)
+    assert (
+        "approximated: r_from_heading 1, r_unknown 2, tau_u_zero 3, tau_r_zero 3, wind_from_true 1"
+        in summary(report, parser, tracker, source).splitlines()
+    )

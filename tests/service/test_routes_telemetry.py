@@ -235,3 +235,25 @@ def test_the_messages_of_a_missing_pair(api: Api):
     assert body["message"] == (
         "samples[0].wind_angle_rad: Field required (wind_speed_mps and wind_angle_rad come together)"
     )
+
+
+def test_the_nmea_gateway_s_samples_with_sensor_fields_are_taken_as_they_come(api: Api):
+    """What clients.nmea makes of a speed log and an anemometer is what this service takes."""
+    from clients.nmea import NmeaParser
+    from tests.clients.nmea_lines import LAT0, LON0, hdt, hms, mwd, mwv, rmc, vbw, vhw
+
+    parser = NmeaParser()
+    lines = [rmc(hms(0)), hdt(90.0), vbw(), mwv("315.0", "20.0", "N"), rmc(hms(1)), hdt(90.0)]
+    lines += [rmc(hms(7)), hdt(90.0), vhw(), mwd("0.0", knots="20.0"), rmc(hms(14)), hdt(90.0)]
+    batch = [s for line in lines for s in parser.feed(line)] + parser.finish()
+    assert len(batch) == 4
+    api.register("n", origin={"lat": LAT0, "lon": LON0})
+    assert api.telemetry("n", batch).json()["accepted"] == 4
+    items = api.get("/v1/vessels/n/telemetry").json()["items"]
+    assert [sensors_of(s) for s in items] == [
+        {k: pytest.approx(batch[i].get(k)) if k in batch[i] else None for k in NO_SENSORS} for i in range(4)
+    ]
+    assert items[0]["v_w"] == pytest.approx(-0.205778, abs=1e-6)  # VBW: 0.4 kn to port
+    assert items[0]["wind_angle_rad"] == pytest.approx(-math.pi / 4)  # MWV R 315 deg: 45 deg to port
+    assert items[2]["u_w"] == pytest.approx(4.887222, abs=1e-6) and items[2]["v_w"] is None  # VHW 9.5 kn
+    assert sensors_of(items[3]) == NO_SENSORS  # 7 s after the last readings: none attached

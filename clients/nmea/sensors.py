@@ -1,0 +1,171 @@
+"""The speed log's and the anemometer's NMEA 0183 sentences -> the optional sensor fields of a
+sample: every rule of that mapping. :class:`SensorReadings` keeps the latest reading of each kind
+(stamped with the vessel clock, like the other sentences without a time) and gives a sample its
+fields; :class:`clients.nmea.NmeaParser` feeds it and attaches them.
+
+Fields (the service's, SI units and radians; each only when a fresh reading gives it)
+    ``u_w``, ``v_w`` [m/s]: the body velocity relative to the water (surge, sway positive to
+    starboard); ``wind_speed_mps`` [m/s] and ``wind_angle_rad`` [rad, [-pi, pi)]: the apparent wind,
+    the angle it comes FROM off the bow, positive to starboard.
+
+Sentences (any talker id)
+    * VHW: ``water_speed_knots`` (kn x 1852/3600), or ``water_speed_km`` (km/h / 3.6) when the knots
+      are empty: u_w, the speed through the water along the hull. Both empty: void.
+    * VBW: ``lon_water_spd`` and ``trans_water_spd`` (kn, negative = port): u_w and v_w (v_w
+      only if the transverse speed is given); only with ``data_validity_water_spd`` A, else void.
+      A fresh VBW is used before a fresh VHW (it has both axes).
+    * MWV, ``reference`` R (relative): the apparent wind itself. ``wind_angle`` deg clockwise from
+      the bow (0-359) -> rad wrapped to [-pi, pi); ``wind_speed`` in ``wind_speed_units`` K (km/h),
+      M (m/s) or N (kn) -> m/s; only with ``status`` A, else void.
+    * MWV, ``reference`` T (theoretical, true): the true wind, its angle off the bow; MWD: the true
+      wind FROM ``direction_true`` (deg from north; the magnetic direction is not used) at
+      ``wind_speed_meters`` (m/s), or ``wind_speed_knots`` when that is empty. Converted to the
+      apparent wind with the sample's own heading psi and body velocities u, v over ground (the
+      same fix): in body axes the air moves at ``-V (cos b, sin b)`` over ground, ``b`` the true
+      wind's angle off the bow (MWD: its direction minus psi), so relative to the hull at
+      ``(a_u, a_v) = (-V cos b - u, -V sin b - v)``, i.e. ``wind_speed_mps = hypot(a_u, a_v)``
+      FROM ``wind_angle_rad = atan2(-a_v, -a_u)`` (:func:`apparent_of_true`). Counted
+      ``wind_from_true``. A fresh apparent wind (MWV R) is used before a true one; of MWV T and
+      MWD the latest. (Instruments that compute the true wind from the speed through the water
+      give the wind over the water: the conversion then differs by the current.)
+
+    A reading older than ``max_age_s`` of vessel time at the fix is not attached (as for the other
+    sentences). A value outside the service's ranges (u_w in [-10, 30], |v_w| <= 15, wind speed in
+    [0, 80] m/s) or a unit or reference not listed is ``unparsable``; a converted apparent wind
+    beyond 80 m/s is not attached.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import pynmea2
+
+from clients.constants import KNOT_MPS, U_W_RANGE_MPS, V_W_LIMIT_MPS, WIND_SPEED_LIMIT_MPS
+from clients.nmea.fields import Reading, Void, number, optional_number, require_valid, text_of, wrap_pi
+
+T = TypeVar("T")
+#: the fields of the speed log and the anemometer, in the order of a sample (the service's)
+SENSOR_KEYS = ("u_w", "v_w", "wind_speed_mps", "wind_angle_rad")
+#: m/s per unit of a wind speed (MWV ``wind_speed_units``)
+WIND_UNITS_MPS = {"K": 1.0 / 3.6, "M": 1.0, "N": KNOT_MPS}
+#: ``handler(msg, stamp)``: takes a sentence heard at vessel clock ``stamp`` (None: before any fix)
+SensorHandler = Callable[[pynmea2.NMEASentence, float | None], None]
+#: ``fresh(reading)``: the reading's value if it is fresh at the fix, else None (the parser's rule)
+Fresh = Callable[[Reading[Any] | None], Any]
+
+
+@dataclass(frozen=True)
+class TrueWind:
+    """A true wind (over ground): ``speed_mps`` from ``angle_deg``, off the bow (``north`` False:
+    MWV T) or from north (``north`` True: MWD)."""
+
+    speed_mps: float
+    angle_deg: float
+    north: bool
+
+
+def apparent_of_true(speed_mps: float, off_bow_rad: float, u: float, v: float) -> tuple[float, float]:
+    """The apparent wind (speed [m/s], angle FROM off the bow [rad, [-pi, pi)]) of a true wind of
+    ``speed_mps`` from ``off_bow_rad`` off the bow, seen from a hull moving at ``u``, ``v`` [m/s]
+    (body axes, over ground); angle 0 in still air at rest."""
+    a_u = -speed_mps * math.cos(off_bow_rad) - u
+    a_v = -speed_mps * math.sin(off_bow_rad) - v
+    speed = math.hypot(a_u, a_v)
+    return speed, (wrap_pi(math.atan2(-a_v, -a_u)) if speed > 0.0 else 0.0)
+
+
+def _in_range(name: str, value: float, lo: float, hi: float) -> float:
+    if not lo <= value <= hi:
+        raise ValueError(f"{name} {value} is outside [{lo}, {hi}]")
+    return value
+
+
+def _wind_speed(value: float) -> float:
+    return _in_range("wind speed [m/s]", value, 0.0, WIND_SPEED_LIMIT_MPS)
+
+
+class SensorReadings:
+    """The latest speed-log and anemometer readings (module docstring). ``handlers``: sentence
+    type -> ``handler(msg, stamp)``, the vessel clock when it came (None before the first fix);
+    a handler raises :class:`clients.nmea.fields.Void` or ValueError as the parser's do."""
+
+    def __init__(self) -> None:
+        self.vhw: Reading[float] | None = None  # u_w [m/s]
+        self.vbw: Reading[tuple[float, float | None]] | None = None  # (u_w, v_w or None) [m/s]
+        self.apparent: Reading[tuple[float, float]] | None = None  # (speed [m/s], angle [rad])
+        self.true: Reading[TrueWind] | None = None
+        self.handlers: dict[str, SensorHandler] = {
+            "VHW": self._vhw,
+            "VBW": self._vbw,
+            "MWV": self._mwv,
+            "MWD": self._mwd,
+        }
+
+    def readings(self) -> list[Reading[Any]]:
+        """Every reading held (for the parser to stamp those heard before the first fix)."""
+        return [r for r in (self.vhw, self.vbw, self.apparent, self.true) if r is not None]
+
+    def _vhw(self, msg: pynmea2.NMEASentence, stamp: float | None) -> None:
+        knots, kmh = optional_number(msg, "water_speed_knots"), optional_number(msg, "water_speed_km")
+        if knots is None and kmh is None:
+            raise Void("water_speed_knots")
+        u_w = knots * KNOT_MPS if knots is not None else (kmh or 0.0) / 3.6
+        self.vhw = Reading(_in_range("water speed [m/s]", u_w, *U_W_RANGE_MPS), stamp)
+
+    def _vbw(self, msg: pynmea2.NMEASentence, stamp: float | None) -> None:
+        require_valid(msg, "data_validity_water_spd")
+        u_w = _in_range("longitudinal water speed [m/s]", number(msg, "lon_water_spd") * KNOT_MPS, *U_W_RANGE_MPS)
+        trans = optional_number(msg, "trans_water_spd")
+        v_w = None
+        if trans is not None:
+            v_w = _in_range("transverse water speed [m/s]", trans * KNOT_MPS, -V_W_LIMIT_MPS, V_W_LIMIT_MPS)
+        self.vbw = Reading((u_w, v_w), stamp)
+
+    def _mwv(self, msg: pynmea2.NMEASentence, stamp: float | None) -> None:
+        require_valid(msg, "status")
+        reference, unit = text_of(msg, "reference"), text_of(msg, "wind_speed_units")
+        if reference not in ("R", "T"):
+            raise ValueError(f"MWV reference {reference!r} is not R or T")
+        if unit not in WIND_UNITS_MPS:
+            raise ValueError(f"MWV wind speed unit {unit!r} is not K, M or N")
+        angle_deg = number(msg, "wind_angle")
+        speed = _wind_speed(number(msg, "wind_speed") * WIND_UNITS_MPS[unit])
+        if reference == "R":
+            self.apparent = Reading((speed, wrap_pi(math.radians(angle_deg))), stamp)
+        else:
+            self.true = Reading(TrueWind(speed, angle_deg, north=False), stamp)
+
+    def _mwd(self, msg: pynmea2.NMEASentence, stamp: float | None) -> None:
+        direction = number(msg, "direction_true")
+        mps, knots = optional_number(msg, "wind_speed_meters"), optional_number(msg, "wind_speed_knots")
+        if mps is None and knots is None:
+            raise Void("wind_speed_meters")
+        speed = mps if mps is not None else (knots or 0.0) * KNOT_MPS
+        self.true = Reading(TrueWind(_wind_speed(speed), direction, north=True), stamp)
+
+    def fields(self, fresh: Fresh, psi: float, u: float, v: float) -> tuple[dict[str, float], bool]:
+        """The sensor fields of a sample at heading ``psi`` [rad] with body velocities ``u``, ``v``
+        [m/s] over ground, from the readings ``fresh`` keeps (in SENSOR_KEYS order), and whether
+        its wind was converted from a true wind."""
+        out: dict[str, float] = {}
+        vbw, vhw = fresh(self.vbw), fresh(self.vhw)
+        if vbw is not None:
+            out["u_w"] = vbw[0]
+            if vbw[1] is not None:
+                out["v_w"] = vbw[1]
+        elif vhw is not None:
+            out["u_w"] = vhw
+        wind, true = fresh(self.apparent), None
+        if wind is None:
+            true = fresh(self.true)
+            if true is not None:
+                off_bow = math.radians(true.angle_deg) - (psi if true.north else 0.0)
+                wind = apparent_of_true(true.speed_mps, off_bow, u, v)
+        if wind is not None and wind[0] <= WIND_SPEED_LIMIT_MPS:
+            out["wind_speed_mps"], out["wind_angle_rad"] = wind
+            return out, true is not None
+        return out, False
