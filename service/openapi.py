@@ -17,7 +17,8 @@ ERRORS: dict[int | str, dict[str, Any]] = {
     "4XX": {
         "model": ErrorOut,
         "description": "refused: `message` is `<field>: <reason>` (401 no or a wrong token, "
-        "403 not this token's vessel, 404 unknown, 422 invalid, "
+        "403 not this token's vessel, 404 unknown, 409 not possible in the vessel's state now "
+        "(no telemetry yet, a twin that cannot predict or replay), 422 invalid, "
         "429 rate limited, with Retry-After)",
     },
 }
