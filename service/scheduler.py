@@ -31,7 +31,9 @@ The rules:
   slots left over go to the other due passes, which may estimate if they find drift. A backlog's
   catch-up pass without a slot waits for one instead (it keeps its place in vessel time, so the
   backlog's estimations fall where the stream's would), counted as put off once when it starts
-  waiting and once more each time another vessel gets a slot before it.
+  waiting and once more each time another vessel gets a slot before it; after half an update
+  interval of wall time it goes on without (tracks, its estimation put off), so that a backlog is
+  caught up at twice real time or faster even while estimations are oversubscribed.
 """
 
 from __future__ import annotations
@@ -94,7 +96,7 @@ class VesselWork:
     dispatched_at: float = 0.0  # when the pass in flight fell due
     estimating: bool = False  # the pass in flight holds an estimation slot
     deferred: int = 0  # due estimations put off in a row
-    held: bool = False  # a catch-up pass waits for an estimation slot
+    held_since: float | None = None  # since when a catch-up pass waits for an estimation slot
     until_t: float | None = None  # the catch-up pass in flight ends at this sample (None: live)
 
     @property
@@ -158,6 +160,9 @@ class Scheduler:
         self.estimation_slots = max(workers // 3, 1)
         #: no estimation starts before this (monotonic s): the share's pause after the last one
         self.next_estimation_at = 0.0
+        #: wall time (s) a backlog's catch-up pass waits for an estimation slot at most: a vessel
+        #: catches up at twice real time or faster even while the estimations are oversubscribed
+        self.max_hold_s = update_interval_s / 2.0
         self.work: dict[str, VesselWork] = {}
 
     # --- vessels and their data --------------------------------------------------------------
@@ -264,15 +269,16 @@ class Scheduler:
         # slots left over go to the other due passes: they may estimate if they find drift
         granted |= set([vid for vid in due if vid not in wants][: max(free - len(granted), 0)])
         catch_up = [vid for vid in waiting if vid in granted]
-        deferred = self._hold(
+        held, deferred = self._hold(
             [vid for vid in due if vid in wants and vid not in granted and self.catch_up_until(vid) is not None],
             bool(granted),
+            now,
         )
-        due = [vid for vid in due if not self.work[vid].held]
+        due = [vid for vid in due if vid not in held]
         for vid in due + catch_up:
             w = self.work[vid]
             w.in_flight = True
-            w.held = False
+            w.held_since = None
             w.last_pass_wall = w.dispatched_at = now
             w.estimating = vid in granted
             if w.estimating:
@@ -286,20 +292,26 @@ class Scheduler:
         dispatches = tuple(Dispatch(vid, self.work[vid].estimating, vid in catch_up) for vid in order)
         return Plan(dispatches, deferred, self.in_flight())
 
-    def _hold(self, held: list[str], others_granted: bool) -> int:
-        """Catch-up passes that want an estimation and got no slot wait for one (marked held;
-        the others are not): each is put off once when it starts waiting, and once more when
-        another vessel got a slot. Returns how many were put off."""
+    def _hold(self, wanting: list[str], others_granted: bool, now: float) -> tuple[set[str], int]:
+        """Of the catch-up passes that want an estimation and got no slot (``wanting``), those
+        that wait for one (held), and how many estimations were put off: each is put off once
+        when it starts waiting and once more when another vessel got a slot. One that has waited
+        ``max_hold_s`` goes on without (its estimation put off as a live pass's is)."""
+        held: set[str] = set()
         deferred = 0
         for vid, w in self.work.items():
-            if vid not in held:
-                w.held = False
+            if vid not in wanting:
+                w.held_since = None
                 continue
-            if not w.held or others_granted:
+            if w.held_since is not None and now - w.held_since >= self.max_hold_s:
+                continue  # (dispatched now, without a slot: counted there)
+            if w.held_since is None or others_granted:
                 w.deferred += 1
                 deferred += 1
-            w.held = True
-        return deferred
+            if w.held_since is None:
+                w.held_since = now
+            held.add(vid)
+        return held, deferred
 
     # --- passes that started and ended ------------------------------------------------------
     def started(self, vessel_id: str, until_t: float | None) -> None:

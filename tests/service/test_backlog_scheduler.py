@@ -170,14 +170,14 @@ def test_a_catch_up_pass_waits_for_its_estimation_slot_a_live_one_tracks():
     plan = s.plan(now + 1.5, always)
     # the live pass tracks (its estimation deferred, caught up later); the catch-up waits
     assert plan.dispatches == (Dispatch("ship-2", False, False),)
-    assert s.work["ship-1"].held and s.work["ship-1"].deferred == 1 and plan.deferred == 2
+    assert s.work["ship-1"].held_since == now + 1.5 and s.work["ship-1"].deferred == 1 and plan.deferred == 2
     assert s.plan(now + 1.6, always).dispatches == ()  # still the share's pause: counted once
     assert s.work["ship-1"].deferred == 1
     s.finished("ship-2", now + 1.7, 5.0, 0.05, estimated=False, prediction_error=None)
     plan = s.plan(now + 2.0, always)
     # the slot: ship-1's estimation waited as long as ship-2's (a tie keeps the fleet's order)
     assert plan.dispatches[0] == Dispatch("ship-1", True, False)
-    assert not s.work["ship-1"].held and s.work["ship-1"].deferred == 0
+    assert s.work["ship-1"].held_since is None and s.work["ship-1"].deferred == 0
 
 
 def test_a_waiting_catch_up_is_put_off_again_each_time_another_gets_the_slot():
@@ -192,8 +192,23 @@ def test_a_waiting_catch_up_is_put_off_again_each_time_another_gets_the_slot():
         s.notify(vid, 500.0, now + 0.2)  # both have a backlog
     plan = s.plan(now + 0.2, always)
     assert plan.dispatches == (Dispatch("ship-1", True, False),)
-    assert s.work["ship-2"].held and s.work["ship-2"].deferred == 1
+    assert s.work["ship-2"].held_since is not None and s.work["ship-2"].deferred == 1
     s.finished("ship-1", now + 1.0, 6.2, 0.8, estimated=True, prediction_error=None)
     plan = s.plan(now + 1.0, always)
     assert plan.dispatches == (Dispatch("ship-2", True, False),)  # it waited longer: it goes first
-    assert s.work["ship-1"].held and s.work["ship-1"].deferred == 1
+    assert s.work["ship-1"].held_since is not None and s.work["ship-1"].deferred == 1
+
+
+def test_a_catch_up_waits_half_an_interval_at_most_then_tracks():
+    s = scheduler(workers=3, share=0.1)  # one slot; after an estimation of e s a pause of 9 e
+    now = 1000.0
+    s.add("ship-1")
+    s.notify("ship-1", 0.5, now)
+    s.plan(now, never)
+    s.finished("ship-1", now + 2.0, 0.5, 2.0, estimated=True, prediction_error=None)  # no estimation before 1020
+    s.notify("ship-1", 300.0, now + 2.0)
+    assert s.plan(now + 2.0, always).dispatches == ()  # it waits...
+    assert s.plan(now + 6.9, always).dispatches == ()
+    plan = s.plan(now + 7.0, always)  # ... 5 s (half the 10 s interval), then goes on tracking
+    assert plan.dispatches == (Dispatch("ship-1", False, False),) and plan.deferred == 1
+    assert s.work["ship-1"].deferred == 2 and s.work["ship-1"].held_since is None
