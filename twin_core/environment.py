@@ -37,7 +37,9 @@ from twin_core.vessel import wrap_angle
 RHO_AIR_KG_M3 = 1.225
 
 
-def current_body(current_ne: Any, psi: Any, sin: Callable[[Any], Any] = math.sin, cos: Callable[[Any], Any] = math.cos):
+def current_body(
+    current_ne: Any, psi: Any, sin: Callable[[Any], Any] = math.sin, cos: Callable[[Any], Any] = math.cos
+) -> tuple[Any, Any]:
     """The NED current ``(north, east)`` (m/s) in body axes ``(u_c, v_c)`` at heading ``psi``
     (scalars, numpy arrays or CasADi symbols with the matching sin and cos)."""
     c, s = cos(psi), sin(psi)

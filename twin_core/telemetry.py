@@ -13,6 +13,7 @@ positive to starboard, in [-pi, pi)).
 
 from __future__ import annotations
 
+import builtins
 import math
 from dataclasses import dataclass
 
@@ -100,7 +101,7 @@ class TelemetryWindow:
         """Samples ``start`` to ``stop`` (Python slice indices; at least 2 must remain)."""
         return self.take(slice(start, stop))
 
-    def take(self, index: slice | np.ndarray) -> TelemetryWindow:
+    def take(self, index: builtins.slice | np.ndarray) -> TelemetryWindow:
         """The samples at ``index`` (a slice or indices, in time order; at least 2)."""
         obs = None if self.path_observations is None else self.path_observations[index]
         sensors = None if self.sensors is None else self.sensors[index]

@@ -87,9 +87,13 @@ def estimate_then_validate(sim, t, X, U):
 def test_estimate_validate_publish_corrects_fouling(fouled):
     sim, t, X, U = fouled
     first, rev = estimate_then_validate(sim, t, X, U)
-    assert first.estimator == "nominal" and first.pending is not None and first.pending.source == "least_squares"
+    assert (
+        first.estimator == "nominal" and first.pending is not None and first.pending.source in ("least_squares", "sea")
+    )
     assert 239.5 < first.pending.fitted_until_t_s < 240.0
-    assert rev.estimator == "least_squares" and rev.pending is None
+    # the proposal was judged and published (a newer fit may wait for its own verdict)
+    assert rev.estimator in ("least_squares", "sea")
+    assert rev.pending is None or rev.pending.fitted_until_t_s > first.pending.fitted_until_t_s
     assert rev.candidates.validation.accepted is True
     assert rev.candidates.validation.proposal_m < 0.2 * rev.candidates.validation.published_m
     truth = sim.true_params()
@@ -107,7 +111,7 @@ def test_estimate_validate_publish_corrects_fouling(fouled):
     assert np.allclose(again.params.to_vector(), rev.params.to_vector()) and again.estimator == rev.estimator
     # without validation (the default) the proposal is published at once
     at_once = run_pass(tw.TwinRevision.initial(sim.nominal), t, X, U, route=sim.route, force=True)
-    assert at_once.estimator == "least_squares" and at_once.pending is None
+    assert at_once.estimator in ("least_squares", "sea") and at_once.pending is None
 
 
 def test_a_proposal_that_does_not_carry_over_is_dropped(fouled):
@@ -167,7 +171,7 @@ def test_drift_triggers_estimation_on_the_data_after_it():
     assert waiting.pending == rev.pending
     # a minute later the proposal has predicted the new data: published, drift cleared
     final = run_pass(waiting, t, X, U, route=sim.route, config=no_schedule)
-    assert final.estimator == "least_squares" and not final.drift_detected
+    assert final.estimator in ("least_squares", "sea") and not final.drift_detected
     assert final.prediction_error.model_m < 0.3 * stale_now
     force = damping_force_error(final.params, sim.true_params(), X[t >= 210, 3:])
     assert force[0] < 0.05 and force[1] < 0.1, force
@@ -210,5 +214,5 @@ def test_telemetry_rates(rate_hz):
     )
     _first, rev = estimate_then_validate(sim, t, X, U)
     force = damping_force_error(rev.params, sim.true_params(), X[:, 3:])
-    assert rev.estimator == "least_squares" and force[0] < 0.05 and force[1] < 0.08, force
+    assert rev.estimator in ("least_squares", "sea") and force[0] < 0.05 and force[1] < 0.08, force
     assert set(rev.uncertainty.identified) == set(PARAM_NAMES)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from twin_core.environment import Environment
 from twin_core.guidance import Route
 from twin_core.identification.estimate import Estimator
 from twin_core.nmpc import NMPCWeights
@@ -41,11 +42,13 @@ from twin_core.twin.state import (
 from twin_core.twin.steps import (
     Estimation,
     Observation,
+    SeaContext,
     WeightsRecommender,
     advise,
     detect_drift,
     estimate,
     observe,
+    refresh_environment,
     select,
     source_of,
     validate,
@@ -96,14 +99,21 @@ class _Published:
     observation: Observation
     reference_error_m: float | None
     drift: bool
+    environment: Environment
 
 
 def _publish(
-    params: VesselParams, source: str, uncertainty: Uncertainty | None, full: TelemetryWindow, cfg: TwinConfig
+    params: VesselParams,
+    source: str,
+    uncertainty: Uncertainty | None,
+    full: TelemetryWindow,
+    cfg: TwinConfig,
+    environment: Environment,
 ) -> _Published:
-    """A new model in place of the published one: observed afresh, its error the new reference."""
-    observation = observe(params, full, cfg)
-    return _Published(params, source, uncertainty, observation, observation.score(cfg), drift=False)
+    """A new model in place of the published one: observed afresh in ``environment``, its error
+    the new reference."""
+    observation = observe(params, full, cfg, environment)
+    return _Published(params, source, uncertainty, observation, observation.score(cfg), False, environment)
 
 
 def _pass_window(previous: TwinRevision, telemetry: TelemetryWindow, cfg: TwinConfig) -> TelemetryWindow:
@@ -127,6 +137,32 @@ def _with_excitation(uncertainty: Uncertainty | None, estimation: Estimation) ->
     return dataclasses.replace(uncertainty, excited_now=excited)
 
 
+def _outcome(
+    published: _Published,
+    estimation: Estimation,
+    best: str | None,
+    full: TelemetryWindow,
+    cfg: TwinConfig,
+    t_last: float,
+    no_reference: bool,
+    pending: Proposal | None,
+) -> tuple[_Published, Proposal | None]:
+    """What an estimation changes: the ``best`` proposal published with its environment (or
+    pending validation: returned); without one, the published model's score on
+    the window becomes its reference if it had none."""
+    if best is not None:
+        chosen = estimation.proposals[best]
+        proposal = Proposal(chosen.params, source_of(best), Uncertainty.of(chosen), t_last, estimation.scores[best])
+        if cfg.validation_s > 0.0:
+            pending = proposal
+        else:
+            env = estimation.environments[best]
+            published = _publish(proposal.params, proposal.source, proposal.uncertainty, full, cfg, env)
+    elif no_reference:
+        published = dataclasses.replace(published, reference_error_m=estimation.scores["published"])
+    return dataclasses.replace(published, uncertainty=_with_excitation(published.uncertainty, estimation)), pending
+
+
 def update(
     previous: TwinRevision,
     telemetry: TelemetryWindow,
@@ -145,8 +181,10 @@ def update(
         return None
     full = window = _pass_window(previous, telemetry, cfg)
 
-    # 1-2. the published model, with its disturbance observer, on the latest data
-    observation = observe(previous.params, full, cfg)
+    # 1-2. the published model in its environment (with what the latest samples measure), and
+    # with its disturbance observer, on the latest data
+    environment = refresh_environment(previous.environment, full)
+    observation = observe(previous.params, full, cfg, environment)
     check = detect_drift(observation.score(cfg), previous, observation.recent, cfg)
     reference = previous.reference_error_m
     published = _Published(
@@ -156,16 +194,17 @@ def update(
         observation=observation,
         reference_error_m=reference if reference is not None else observation.score(cfg),
         drift=check.drift,
+        environment=environment,
     )
     window_start = check.window_start_t_s
     candidates, pending = previous.candidates, previous.pending
 
     # a proposal from an earlier pass, judged on the data that came after it was fitted
-    verdict = validate(pending, telemetry, previous.params, cfg) if pending is not None else None
+    verdict = validate(pending, telemetry, previous.params, cfg, environment) if pending is not None else None
     if pending is not None and verdict is not None:
         candidates = dataclasses.replace(candidates, validation=verdict)
         if verdict.accepted:
-            published = _publish(pending.params, pending.source, pending.uncertainty, full, cfg)
+            published = _publish(pending.params, pending.source, pending.uncertainty, full, cfg, environment)
             if window_start is not None and full.span_s >= cfg.window_s - 1e-6:
                 window_start = None
         pending = None
@@ -175,31 +214,26 @@ def update(
     if published.drift and window_start is not None:
         window = decimate(since(telemetry, window_start), cfg.estimation_rate_hz)
     last_estimation = previous.last_estimation_t_s
+    posterior = previous.posterior
     # (no new estimation while a proposal waits for its verdict: during drift every pass would
     # replace it and none would ever be judged; without ``budget.allow`` a caller with more
     # vessels than compute defers it to a later pass)
     wanted = ((due or published.drift) and pending is None) or budget.force
     if window.span_s >= cfg.min_window_s and budget.allow and wanted:
         last_estimation = float(window.t_s[-1])
-        estimation = estimate(window, published.params, cfg, vessel.registered, tools.drl_estimator, vessel.route)
+        sea = SeaContext(published.environment, previous.posterior, published.drift)
+        estimation = estimate(window, published.params, cfg, vessel.registered, tools.drl_estimator, vessel.route, sea)
         candidates = dataclasses.replace(candidates, estimation=estimation.record())
         best = select(estimation, cfg)
-        if best is not None:
-            chosen = estimation.proposals[best]
-            proposal = Proposal(chosen.params, source_of(best), Uncertainty.of(chosen), t_last, estimation.scores[best])
-            if cfg.validation_s > 0.0:
-                pending = proposal
-            else:
-                published = _publish(proposal.params, proposal.source, proposal.uncertainty, full, cfg)
-        elif reference is None:
-            published = dataclasses.replace(published, reference_error_m=estimation.scores["published"])
-        published = dataclasses.replace(published, uncertainty=_with_excitation(published.uncertainty, estimation))
+        posterior = estimation.posterior(best)
+        published, pending = _outcome(published, estimation, best, full, cfg, t_last, reference is None, pending)
     if window_start is not None and window.t_s[-1] - window_start >= cfg.window_s:
         window_start = None  # the window holds only post-drift data anyway
 
     # 5. weights
     weights = advise(previous.weights, telemetry.states[-1], vessel.route, tools.weights_advisor)
-    return _revision(published, weights, cfg, t_last, last_estimation, window_start, candidates, pending)
+    revision = _revision(published, weights, cfg, t_last, last_estimation, window_start, candidates, pending)
+    return dataclasses.replace(revision, environment=published.environment, posterior=posterior)
 
 
 def _revision(

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from twin_core.environment import Environment
+from twin_core.identification.at_sea import SeaPosterior
 from twin_core.identification.estimate import Estimate
 from twin_core.nmpc import NMPCWeights
 from twin_core.vessel import PARAM_NAMES, VesselParams
@@ -324,6 +325,8 @@ class TwinRevision:
     pending: Proposal | None = None
     #: the environment the twin estimated (current, latest true wind, wind coefficients, bias)
     environment: Environment = field(default_factory=Environment)
+    #: the joint estimator's posterior (its next window's arrival cost); None before one
+    posterior: SeaPosterior | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON body the service stores (and reads back with :meth:`from_dict`)."""
@@ -342,6 +345,7 @@ class TwinRevision:
             "candidates": self.candidates.to_dict(),
             "pending": None if self.pending is None else self.pending.to_dict(),
             "environment": self.environment.to_dict(),
+            "posterior": None if self.posterior is None else self.posterior.to_dict(),
         }
 
     @classmethod
@@ -363,6 +367,7 @@ class TwinRevision:
             candidates=Candidates.from_dict(data.get("candidates")),
             pending=Proposal.from_dict(data.get("pending")),
             environment=Environment.from_dict(data.get("environment")),
+            posterior=SeaPosterior.from_dict(data.get("posterior")),
         )
 
     @classmethod

@@ -7,6 +7,7 @@ it :func:`twin_core.twin.prediction.predict`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -15,7 +16,9 @@ from typing import Protocol
 import numpy as np
 
 from twin_core.arrays import Vector
+from twin_core.environment import Environment, measured_current, measured_true_wind
 from twin_core.guidance import Route
+from twin_core.identification.at_sea import SeaEstimate, SeaEstimator, SeaPosterior, latest_wind
 from twin_core.identification.estimate import Estimate, Estimator
 from twin_core.identification.fidelity import open_loop_errors
 from twin_core.identification.least_squares import LeastSquaresEstimator
@@ -55,24 +58,31 @@ def prediction_errors(
     cfg: TwinConfig,
     d_hat: np.ndarray | None = None,
     keys: Sequence[str] = ("model_m", "with_disturbance_m"),
+    environment: Environment | None = None,
 ) -> dict[str, float | None]:
     """Mean end-position errors (m) of ``cfg.prediction_horizon_s`` open-loop replays on the window:
-    the model alone (``model_m``, the twin-fidelity measure) and the model with the observer's
-    disturbance estimate held over each replay (``with_disturbance_m``: what the twin and its NMPC
-    actually predict). None where the window holds no whole replay."""
-    dists: list[np.ndarray | None] = []
+    the model in the twin's ``environment`` (``model_m``, the twin-fidelity measure: the what-if
+    replay, with the current, wind and bias the twin estimated) and the model with the observer's
+    disturbance estimate held over each replay instead (``with_disturbance_m``). None where the
+    window holds no whole replay."""
+    out: dict[str, float | None] = {}
     for key in keys:
-        dist = None
+        dist, env = None, environment
         if key == "with_disturbance_m":
             dist = observed_disturbance(params, window) if d_hat is None else d_hat
-        dists.append(dist)
-    errors = open_loop_errors(params, window, cfg.prediction_horizon_s, cfg.prediction_stride_s, dists)
-    return {key: (float(np.mean(e)) if e.size else None) for key, e in zip(keys, errors, strict=True)}
+            env = None
+        errors = open_loop_errors(
+            params, window, cfg.prediction_horizon_s, cfg.prediction_stride_s, [dist], environment=env
+        )[0]
+        out[key] = float(np.mean(errors)) if errors.size else None
+    return out
 
 
-def score_of(params: VesselParams, window: TelemetryWindow, cfg: TwinConfig) -> float | None:
-    """The error ``cfg.score`` names of ``params`` on ``window`` (m)."""
-    return prediction_errors(params, window, cfg, keys=(cfg.score,))[cfg.score]
+def score_of(
+    params: VesselParams, window: TelemetryWindow, cfg: TwinConfig, environment: Environment | None = None
+) -> float | None:
+    """The error ``cfg.score`` names of ``params`` on ``window`` (m) in ``environment``."""
+    return prediction_errors(params, window, cfg, keys=(cfg.score,), environment=environment)[cfg.score]
 
 
 @dataclass(frozen=True)
@@ -90,11 +100,34 @@ class Observation:
         return self.errors[cfg.score]
 
 
-def observe(params: VesselParams, window: TelemetryWindow, cfg: TwinConfig) -> Observation:
-    """``params`` with its disturbance observer on the latest ``cfg.error_window_s`` of ``window``."""
+def observe(
+    params: VesselParams, window: TelemetryWindow, cfg: TwinConfig, environment: Environment | None = None
+) -> Observation:
+    """``params`` in ``environment``, and with its disturbance observer, on the latest
+    ``cfg.error_window_s`` of ``window``."""
     d_hat = observed_disturbance(params, tail(window, cfg.error_window_s + cfg.observer_settle_s))
     recent = tail(window, cfg.error_window_s)
-    return Observation(d_hat, recent, prediction_errors(params, recent, cfg, d_hat[-recent.t_s.size :]))
+    errors = prediction_errors(params, recent, cfg, d_hat[-recent.t_s.size :], environment=environment)
+    return Observation(d_hat, recent, errors)
+
+
+def refresh_environment(environment: Environment, window: TelemetryWindow, span_s: float = 30.0) -> Environment:
+    """The environment with what the latest samples measure: the true wind of the last few seconds
+    (an anemometer), and the current of the last ``span_s`` (a speed log: ground minus water
+    velocity, with its standard error); the rest as estimated."""
+    recent = tail(window, span_s)
+    winds = measured_true_wind(recent)
+    speed, from_rad = latest_wind(winds, recent.t_s)
+    if speed is not None:
+        environment = dataclasses.replace(environment, wind_speed_mps=speed, wind_from_rad=from_rad)
+    current = measured_current(recent) if recent.has_log else None
+    if current is not None:
+        mean = current.mean(axis=0)
+        std = float(np.sqrt(np.mean(current.var(axis=0)) / max(len(current) / 10.0, 1.0)))
+        environment = dataclasses.replace(
+            environment, current_ne_mps=(float(mean[0]), float(mean[1])), current_std_mps=std
+        )
+    return environment
 
 
 # ---------------------------------------------------------------------------------------------
@@ -133,7 +166,11 @@ def detect_drift(error_m: float | None, previous: TwinRevision, recent: Telemetr
 
 
 def validate(
-    pending: Proposal, telemetry: TelemetryWindow, published: VesselParams, cfg: TwinConfig
+    pending: Proposal,
+    telemetry: TelemetryWindow,
+    published: VesselParams,
+    cfg: TwinConfig,
+    environment: Environment | None = None,
 ) -> Validation | None:
     """The verdict on ``pending`` once ``cfg.validation_s`` of telemetry came after it was fitted
     (None before): accepted if it predicts that data ``min_improvement`` better than ``published``.
@@ -141,8 +178,8 @@ def validate(
     if telemetry.t_s[-1] - pending.fitted_until_t_s < cfg.validation_s - 1e-6:
         return None
     fresh = decimate(since(telemetry, pending.fitted_until_t_s), cfg.estimation_rate_hz)
-    e_new = score_of(pending.params, fresh, cfg)
-    e_pub = score_of(published, fresh, cfg)
+    e_new = score_of(pending.params, fresh, cfg, environment)
+    e_pub = score_of(published, fresh, cfg, environment)
     accepted = e_new is not None and e_pub is not None and e_new < cfg.min_improvement * e_pub
     return Validation(pending.source, e_new, e_pub, fresh.span_s, bool(accepted))
 
@@ -155,18 +192,29 @@ def validate(
 @dataclass(frozen=True)
 class Estimation:
     """The proposals of the estimators on one window, their scores and the published model's
-    (``scores``, key ``published``; None: no finite replay), and the estimators that failed."""
+    (``scores``, key ``published``; None: no finite replay), and the estimators that failed;
+    ``environments``: the environment each proposal was scored in (and is published with)."""
 
     proposals: dict[str, Estimate]
     scores: dict[str, float | None]
     failures: dict[str, str]
     window_s: float
     score: str
+    environments: dict[str, Environment] = dataclasses.field(default_factory=dict)
 
     @property
     def least_squares(self) -> Estimate | None:
         """The fit from the published model (what the window excites is judged on it)."""
         return self.proposals.get("least_squares")
+
+    def posterior(self, chosen: str | None) -> SeaPosterior | None:
+        """The joint estimator's posterior to carry on: that of the chosen proposal when it is a
+        joint one, else the continued one's (information accumulates whatever is published)."""
+        for name in (chosen, "sea", "sea_fresh"):
+            est = self.proposals.get(name) if name else None
+            if isinstance(est, SeaEstimate):
+                return est.posterior
+        return None
 
     def record(self) -> EstimationRecord:
         """What the revision keeps of it."""
@@ -187,6 +235,36 @@ def _propose(name: str, run: Callable[[], Estimate], proposals: dict[str, Estima
     proposals[name] = est
 
 
+@dataclass(frozen=True)
+class SeaContext:
+    """What the joint hull-and-environment estimator continues from: the twin's environment (its
+    wind coefficients are the prior's without a posterior), its posterior, and whether the
+    published model drifted (then a fresh fit without the posterior competes too)."""
+
+    environment: Environment = dataclasses.field(default_factory=Environment)
+    posterior: SeaPosterior | None = None
+    drift: bool = False
+
+
+def _sea_proposals(
+    window: TelemetryWindow, published: VesselParams, cfg: TwinConfig, sea: SeaContext
+) -> tuple[dict[str, Estimate], dict[str, str]]:
+    proposals: dict[str, Estimate] = {}
+    failures: dict[str, str] = {}
+
+    def joint(posterior: SeaPosterior | None) -> Callable[[], Estimate]:
+        coefficients = sea.environment.wind_coefficients
+        return lambda: SeaEstimator(
+            prior=published, prior_rel_std=cfg.prior_rel_std, posterior=posterior, coefficients=coefficients
+        ).update(window)
+
+    if sea.posterior is not None:
+        _propose("sea", joint(sea.posterior), proposals, failures)
+    if sea.posterior is None or sea.drift:
+        _propose("sea_fresh", joint(None), proposals, failures)
+    return proposals, failures
+
+
 def estimate(
     window: TelemetryWindow,
     published: VesselParams,
@@ -194,13 +272,16 @@ def estimate(
     registered: VesselParams | None = None,
     drl: Estimator | None = None,
     route: Route | None = None,
+    sea: SeaContext | None = None,
 ) -> Estimation:
-    """Least squares from the published model as its prior, and from the ``registered`` clean-hull
-    model (so that a poor published model is not the only starting point: errors would compound),
-    and with a ``route`` the ``drl`` estimator, each propose a model fitted to ``window``; all are
-    scored on it beside the published one."""
-    proposals: dict[str, Estimate] = {}
-    failures: dict[str, str] = {}
+    """The joint hull-and-environment estimator (from its posterior; with drift or none, also
+    afresh from the published model), least squares from the published model as its prior, and
+    from the ``registered`` clean-hull model (so that a poor published model is not the only
+    starting point: errors would compound), and with a ``route`` the ``drl`` estimator, each propose
+    a model fitted to ``window``; all are scored on it beside the published one (in the twin's
+    environment, ``sea.environment``), each in its own environment."""
+    sea = sea or SeaContext()
+    proposals, failures = _sea_proposals(window, published, cfg, sea)
 
     def least_squares(prior: VesselParams) -> Callable[[], Estimate]:
         return lambda: LeastSquaresEstimator(prior=prior, prior_rel_std=cfg.prior_rel_std).update(window)
@@ -217,12 +298,19 @@ def estimate(
             return estimator.update(w1)
 
         _propose("drl", run_drl, proposals, failures)
-    scores = {"published": score_of(published, window, cfg)}
+    # each model in its own environment: a joint fit in the one fitted with it, the others
+    # (which model the hull alone) in calm water with what the sensors measure, the published
+    # model in the twin's
+    alone = refresh_environment(Environment(), window)
+    environments = {
+        name: (est.environment if isinstance(est, SeaEstimate) else alone) for name, est in proposals.items()
+    }
+    scores = {"published": score_of(published, window, cfg, sea.environment)}
     for name, est in proposals.items():
-        scores[name] = score_of(est.params, window, cfg)
+        scores[name] = score_of(est.params, window, cfg, environments[name])
     # a model whose replay is not finite scores as no score at all
     scores = {k: (v if v is not None and math.isfinite(v) else None) for k, v in scores.items()}
-    return Estimation(proposals, scores, failures, window.span_s, cfg.score)
+    return Estimation(proposals, scores, failures, window.span_s, cfg.score, environments)
 
 
 def select(estimation: Estimation, cfg: TwinConfig) -> str | None:
@@ -237,8 +325,12 @@ def select(estimation: Estimation, cfg: TwinConfig) -> str | None:
 
 
 def source_of(proposal: str) -> str:
-    """The estimator a proposal names (both least-squares fits are ``least_squares``)."""
-    return "least_squares" if proposal.startswith("least_squares") else proposal
+    """The estimator a proposal names (both least-squares fits are ``least_squares``, both joint
+    fits ``sea``)."""
+    for family in ("least_squares", "sea"):
+        if proposal.startswith(family):
+            return family
+    return proposal
 
 
 # ---------------------------------------------------------------------------------------------
