@@ -1,29 +1,41 @@
-"""Drift correction through the service: a +30% damping step on the simulated vessel.
+"""Drift correction through the service: a +30% damping step on the simulated vessel, in calm
+water and at sea.
 
-A real service (uvicorn on loopback, SQLite in a temp dir) and one simulated Telemetron per
-setting that sails its route, posts telemetry and takes the twin's model and weights (as a
-vessel would). Its damping steps up by 30% at t = 60 s. Every 10 s of vessel time the twin is
-read and scored on the last 120 s of the vessel's telemetry:
+A real service (uvicorn on loopback, SQLite in a temp dir) and one simulated Telemetron per case
+that sails its route, posts telemetry (with a two-axis speed log and an anemometer unless the case
+withholds them) and takes the twin's model and weights (as a vessel would). Its damping steps up by
+30% at t = 60 s. Every 10 s of vessel time the twin is read and scored on the last 120 s of the
+vessel's telemetry:
 
-* ratio: the twin model's 30 s open-loop position error over the stale (clean-hull) model's
-  (twin_core.identification.open_loop_error, the twin-fidelity measure; target < 0.2);
-* the surge and sway damping forces D(nu) nu at the velocities sailed, relative to the truth
-  (target within 5%).
+* ratio: the twin model's 30 s open-loop position error over the stale (clean-hull) model's, each
+  replayed in the twin's environment (twin_core.identification.open_loop_error with the twin's
+  Environment: the twin-fidelity measure; in calm water the environment is nil);
+* what-if ratio (at sea): the twin's 30 s what-if error (its model in the environment it
+  estimated, the wind from the anemometer at each replay's start) over the clean-hull model's when
+  that is given the true wind and current (held from each replay's start, no bias);
+* the surge, sway and yaw damping forces D(nu_r) nu_r at the velocities sailed relative to the
+  water, against the truth (rms error over rms truth);
+* the current: |twin's estimate - the true current| (m/s).
 
-Reported: when both targets are first met after the step (vessel time since the step; target:
-within 600 s), and the values at the end.
+Reported per case: when its targets are first met after the step (vessel time since the step), and
+the values at the end. Targets (issue 14): with a log and an anemometer (light, heavy) surge <= 5%,
+sway <= 10%, yaw <= 10%, current error <= 0.08 m/s, what-if ratio <= 0.3; without sensors (light)
+surge and sway <= 10%, and no published hull worse than the stale one (force error, every axis);
+calm water ratio <= 0.1 within 300 s.
 
-    .venv/bin/python benchmarks/drift.py                 # 10 Hz calm, 1 Hz, 50 Hz, 10 Hz light
-    .venv/bin/python benchmarks/drift.py --rates 10 --disturbances off
+    .venv/bin/python benchmarks/drift.py                          # all cases
+    .venv/bin/python benchmarks/drift.py --cases calm light-sensors
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +53,9 @@ from clients.simulated_vessel import (
     SimulatedVesselConfig,
     run_vessel,
     samples_to_arrays,
+    samples_to_sensors,
 )
+from twin_core.environment import Environment, apparent_wind, current_body
 from twin_core.identification import damping_force_error, open_loop_error
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import VesselParams
@@ -49,16 +63,68 @@ from twin_core.vessel import VesselParams
 STEP_T_S = 60.0
 
 
+@dataclass(frozen=True)
+class Case:
+    """One benchmark case: a disturbance preset, the sensors the vessel carries, its rate."""
+
+    name: str
+    disturbances: str
+    sensors: tuple[str, ...]
+    rate_hz: float = 10.0
+
+    def met(self, row: dict) -> bool:
+        """Are the case's targets met on ``row``?"""
+        f = (row["surge_force_err"], row["sway_force_err"], row["yaw_force_err"])
+        if self.disturbances == "off":
+            return row["ratio"] <= 0.1
+        if self.sensors:
+            return (
+                f[0] <= 0.05
+                and f[1] <= 0.10
+                and f[2] <= 0.10
+                and row["current_err_mps"] <= 0.08
+                and row["whatif_ratio"] <= 0.3
+            )
+        return f[0] <= 0.10 and f[1] <= 0.10
+
+
+CASES = {
+    "calm": Case("calm", "off", ("log2", "anemometer")),
+    "calm-1hz": Case("calm-1hz", "off", ("log2", "anemometer"), 1.0),
+    "calm-50hz": Case("calm-50hz", "off", ("log2", "anemometer"), 50.0),
+    "light-sensors": Case("light-sensors", "light", ("log2", "anemometer")),
+    "heavy-sensors": Case("heavy-sensors", "heavy", ("log2", "anemometer")),
+    "light-no-sensors": Case("light-no-sensors", "light", ()),
+}
+
+
+def _true_wind_window(window: TelemetryWindow, vessel: SimulatedVessel) -> TelemetryWindow:
+    """The window with its anemometer replaced by the apparent wind of the TRUE wind at each
+    sample (in the measured motion, so that the true wind is what a replay derives from it)."""
+    sensors = np.full((window.t_s.size, 4), np.nan)
+    for i, (t, x) in enumerate(zip(window.t_s, window.states, strict=True)):
+        speed, from_rad = vessel.disturbance.wind(float(t))
+        sensors[i, 2:] = apparent_wind(speed, from_rad, float(x[2]), float(x[3]), float(x[4]))
+    return TelemetryWindow(window.t_s, window.states, window.inputs, sensors=sensors)
+
+
 def score(twin: dict, vessel: SimulatedVessel, sent: list[dict], rate_hz: float) -> dict:
     n = int(120 * rate_hz)
-    t, X, U = samples_to_arrays(sent[-n:])
-    window = TelemetryWindow(t, X, U)
+    recent = sent[-n:]
+    t, X, U = samples_to_arrays(recent)
+    window = TelemetryWindow(t, X, U, sensors=samples_to_sensors(recent))
     est = VesselParams.from_grouped(twin["params"])
+    env = Environment.from_dict(twin.get("environment"))
     truth = vessel.true_params()
-    e_twin = float(open_loop_error(est, window).mean())
-    e_stale = float(open_loop_error(vessel.nominal, window).mean())
-    force = damping_force_error(est, truth, X[:, 3:])
-    return {
+    e_twin = float(open_loop_error(est, window, environment=env).mean())
+    e_stale = float(open_loop_error(vessel.nominal, window, environment=env).mean())
+    # the velocities sailed, relative to the water (the true current at each sample)
+    cur = np.array([vessel.disturbance.current_ned(float(tt)) for tt in t])
+    uc, vc = current_body((cur[:, 0], cur[:, 1]), X[:, 2], np.sin, np.cos)
+    nu_r = np.stack([X[:, 3] - uc, X[:, 4] - vc, X[:, 5]], axis=1)
+    force = damping_force_error(est, truth, nu_r)
+    stale_force = damping_force_error(vessel.nominal, truth, nu_r)
+    row = {
         "t_s": vessel.t_s,
         "revision": twin["revision"],
         "estimator": twin["estimator"],
@@ -68,24 +134,32 @@ def score(twin: dict, vessel: SimulatedVessel, sent: list[dict], rate_hz: float)
         "surge_force_err": float(force[0]),
         "sway_force_err": float(force[1]),
         "yaw_force_err": float(force[2]),
+        "worse_than_stale": bool(np.any(force > stale_force + 1e-9)),
         "twin_t_s": twin["t_s"],
+        "current_err_mps": float(math.dist(env.current_ne_mps, vessel.disturbance.current_ned(vessel.t_s))),
+        "whatif_ratio": float("nan"),
     }
+    if vessel.config.disturbances != "off":
+        true_env = Environment(
+            current_ne_mps=(float(cur[:, 0].mean()), float(cur[:, 1].mean())),
+            wind_coefficients=vessel.disturbance.config.wind.coefficients(),
+        )
+        e_whatif = float(open_loop_error(est, window, environment=env).mean())
+        e_clean = float(open_loop_error(vessel.nominal, _true_wind_window(window, vessel), environment=true_env).mean())
+        row.update(whatif_m=e_whatif, clean_true_env_m=e_clean, whatif_ratio=e_whatif / e_clean)
+    return row
 
 
-def run_case(
-    service: LocalService,
-    vessel_id: str,
-    rate_hz: float,
-    disturbances: str,
-    duration_s: float,
-    speedup: float,
-    seed: int,
-) -> dict:
+def run_case(service: LocalService, vessel_id: str, case: Case, duration_s: float, speedup: float, seed: int) -> dict:
     admin = GatewayClient(service.url, service.admin_token)
     client = RecordingClient(admin.with_token(register(admin, vessel_id)))
     sim = SimulatedVessel(
         SimulatedVesselConfig(
-            seed=seed, rate_hz=rate_hz, disturbances=disturbances, fouling=FoulingSchedule(steps=((STEP_T_S, 0.3),))
+            seed=seed,
+            rate_hz=case.rate_hz,
+            disturbances=case.disturbances,
+            sensors=case.sensors,
+            fouling=FoulingSchedule(steps=((STEP_T_S, 0.3),)),
         )
     )
     client.client.put_route(vessel_id, sim.route.waypoints, sim.route.speeds)
@@ -96,73 +170,88 @@ def run_case(
         if twin is not None:
             last_twin.update(twin)
         if last_twin and vessel.t_s > STEP_T_S + 30:
-            rows.append(score(last_twin, vessel, client.sent, rate_hz))
+            rows.append(score(last_twin, vessel, client.sent, case.rate_hz))
 
     started = time.monotonic()
     run_vessel(client, vessel_id, sim, duration_s, speedup=speedup, twin_poll_s=10.0, follow_twin=True, on_poll=on_poll)
     wall = time.monotonic() - started
-    met = [r for r in rows if r["ratio"] < 0.2 and r["surge_force_err"] < 0.05 and r["sway_force_err"] < 0.05]
+    met = [r for r in rows if case.met(r)]
     final = rows[-1] if rows else None
     lag = None
     if final is not None and final["twin_t_s"] is not None:
         lag = final["t_s"] - final["twin_t_s"]
     admin.close()
     return {
+        "case": case.name,
         "vessel_id": vessel_id,
-        "rate_hz": rate_hz,
-        "disturbances": disturbances,
+        "rate_hz": case.rate_hz,
+        "disturbances": case.disturbances,
+        "sensors": list(case.sensors),
         "wall_s": wall,
         "met_after_step_s": (met[0]["t_s"] - STEP_T_S) if met else None,
+        "met_at_end": bool(final is not None and case.met(final)),
+        "ever_worse_than_stale": any(r["worse_than_stale"] for r in rows),
         "final": final,
         "twin_lag_s": lag,
         "rows": rows,
     }
 
 
+def _table(results: list[dict]) -> str:
+    lines = [
+        "| case | sensors | targets first met after the step [s] | met at the end | 30 s error twin / stale [m] "
+        "| ratio | what-if twin / clean hull in the true wind and current [m] | what-if ratio "
+        "| surge / sway / yaw damping-force error [%] | current error [m/s] | a hull worse than stale "
+        "| estimator | twin lag [s] | wall [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        f = r["final"] or {}
+        met = "not within the run" if r["met_after_step_s"] is None else f"{r['met_after_step_s']:.0f}"
+        whatif = f"{f['whatif_m']:.2f} / {f['clean_true_env_m']:.2f}" if "whatif_m" in f else "-"
+        lines.append(
+            f"| {r['case']} ({r['rate_hz']:g} Hz, {r['disturbances']}) | {'+'.join(r['sensors']) or 'none'} | {met} "
+            f"| {'yes' if r['met_at_end'] else 'no'} "
+            f"| {f.get('twin_m', np.nan):.2f} / {f.get('stale_m', np.nan):.2f} | {f.get('ratio', np.nan):.3f} "
+            f"| {whatif} | {f.get('whatif_ratio', np.nan):.3f} "
+            f"| {100 * f.get('surge_force_err', np.nan):.1f} / {100 * f.get('sway_force_err', np.nan):.1f} / "
+            f"{100 * f.get('yaw_force_err', np.nan):.1f} | {f.get('current_err_mps', np.nan):.3f} "
+            f"| {'yes' if r['ever_worse_than_stale'] else 'no'} | {f.get('estimator')} "
+            f"| {'-' if r['twin_lag_s'] is None else round(r['twin_lag_s'], 1)} | {r['wall_s']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--rates", type=float, nargs="+", default=[10.0, 1.0, 50.0])
-    ap.add_argument("--disturbances", nargs="+", default=["off"], choices=["off", "light", "heavy"])
     ap.add_argument(
-        "--also-light", action="store_true", default=True, help="add a 10 Hz run with light disturbances (default on)"
+        "--cases",
+        nargs="+",
+        default=["calm", "light-sensors", "heavy-sensors", "light-no-sensors"],
+        choices=sorted(CASES),
     )
-    ap.add_argument("--no-light", dest="also_light", action="store_false")
     ap.add_argument("--duration", type=float, default=STEP_T_S + 600.0, help="vessel time [s]")
     ap.add_argument("--speedup", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=21)
     ap.add_argument("--out", default=None, help="write the rows as JSON")
     args = ap.parse_args()
-    cases = [(r, d) for d in args.disturbances for r in args.rates]
-    if args.also_light and ("light", 10.0) not in [(d, r) for r, d in cases]:
-        cases.append((10.0, "light"))
     results = []
     with tempfile.TemporaryDirectory() as tmp, LocalService(Path(tmp)) as service:
-        for i, (rate, dist) in enumerate(cases):
-            res = run_case(service, f"drift-{i}", rate, dist, args.duration, args.speedup, args.seed + i)
+        for i, name in enumerate(args.cases):
+            res = run_case(service, f"drift-{i}", CASES[name], args.duration, args.speedup, args.seed + i)
             results.append(res)
             f = res["final"] or {}
             print(
-                f"{rate:g} Hz {dist}: met after {res['met_after_step_s']} s; "
-                f"final ratio {f.get('ratio', float('nan')):.3f}, "
+                f"{name}: met after {res['met_after_step_s']} s, at the end {res['met_at_end']}; "
+                f"ratio {f.get('ratio', float('nan')):.3f}, what-if ratio {f.get('whatif_ratio', float('nan')):.3f}, "
                 f"surge {100 * f.get('surge_force_err', float('nan')):.1f}%, "
-                f"sway {100 * f.get('sway_force_err', float('nan')):.1f}%",
+                f"sway {100 * f.get('sway_force_err', float('nan')):.1f}%, "
+                f"yaw {100 * f.get('yaw_force_err', float('nan')):.1f}%, "
+                f"current {f.get('current_err_mps', float('nan')):.3f} m/s",
                 flush=True,
             )
-    print(
-        "\n| telemetry | disturbances | targets met after the step [s] | final 30 s error twin / stale [m] | ratio | "
-        "surge / sway / yaw damping-force error [%] | estimator | twin lag [s] | wall [s] |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|")
-    for r in results:
-        f = r["final"] or {}
-        met = "not within the run" if r["met_after_step_s"] is None else f"{r['met_after_step_s']:.0f}"
-        print(
-            f"| {r['rate_hz']:g} Hz | {r['disturbances']} | {met} | "
-            f"{f.get('twin_m', np.nan):.2f} / {f.get('stale_m', np.nan):.2f} | {f.get('ratio', np.nan):.3f} | "
-            f"{100 * f.get('surge_force_err', np.nan):.1f} / {100 * f.get('sway_force_err', np.nan):.1f} / "
-            f"{100 * f.get('yaw_force_err', np.nan):.1f} | {f.get('estimator')} | "
-            f"{'-' if r['twin_lag_s'] is None else round(r['twin_lag_s'], 1)} | {r['wall_s']:.0f} |"
-        )
+    print()
+    print(_table(results))
     if args.out:
         Path(args.out).write_text(json.dumps(results, indent=1))
     return 0

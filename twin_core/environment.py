@@ -196,6 +196,25 @@ class Environment:
 
 
 @dataclass(frozen=True)
+class EnvironmentTrack:
+    """The current (B, 2) and bias (B, 3) the joint estimator fitted to each block of ``block_s``
+    from ``t0_s``: what the environment was along the window, not only at its end."""
+
+    t0_s: float
+    block_s: float
+    current_ne_mps: np.ndarray
+    bias_force: np.ndarray
+
+    def at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The current (k, 2) and bias (k, 3) at times ``t_s`` (k,) (before the track: its first
+        block, after it: its last)."""
+        i = np.clip(
+            np.floor((np.asarray(t_s, float) - self.t0_s) / self.block_s).astype(int), 0, len(self.bias_force) - 1
+        )
+        return self.current_ne_mps[i], self.bias_force[i]
+
+
+@dataclass(frozen=True)
 class EnvironmentBatch:
     """The environment of k replays at once, held over each (what :func:`twin_core.vessel.step_many`
     evaluates at every RK4 stage): the current over ground (k, 2) NED, the true wind (k, 2) speed

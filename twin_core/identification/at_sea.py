@@ -39,7 +39,14 @@ from typing import Any
 
 import numpy as np
 
-from twin_core.environment import Environment, WindCoefficients, current_body, measured_current, measured_true_wind
+from twin_core.environment import (
+    Environment,
+    EnvironmentTrack,
+    WindCoefficients,
+    current_body,
+    measured_current,
+    measured_true_wind,
+)
 from twin_core.identification.estimate import Estimate
 from twin_core.identification.least_squares import ZERO_PRIOR_STD, LeastSquaresEstimator
 from twin_core.telemetry import TelemetryWindow
@@ -80,10 +87,12 @@ class SeaPosterior:
 
 @dataclass
 class SeaEstimate(Estimate):
-    """The hull (an :class:`Estimate`), the environment at the window's end and the posterior."""
+    """The hull (an :class:`Estimate`), the environment at the window's end, the environment along
+    the window (``track``) and the posterior."""
 
     environment: Environment = field(default_factory=Environment)
     posterior: SeaPosterior | None = None
+    track: EnvironmentTrack | None = None
 
 
 @dataclass(frozen=True)
@@ -478,7 +487,8 @@ class _Problem:
             wind_speed_mps=wind[0],
             wind_from_rad=wind[1],
         )
-        return SeaEstimate(hull, std, identified, environment=environment, posterior=posterior)
+        track = EnvironmentTrack(float(window.t_s[0]), self.est.block_s, v["current"].copy(), v["bias"].copy())
+        return SeaEstimate(hull, std, identified, environment=environment, posterior=posterior, track=track)
 
 
 def _admissible(p: np.ndarray, prior: VesselParams) -> VesselParams:

@@ -8,13 +8,14 @@ the telemetry a gateway would stream from a closed-loop episode; :func:`relative
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
 
 from twin_core.arrays import Vector
 from twin_core.disturbances import Disturbance
-from twin_core.environment import Environment, EnvironmentBatch, measured_true_wind
+from twin_core.environment import Environment, EnvironmentBatch, EnvironmentTrack, measured_true_wind
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import VesselParams, damping_matrix, wrap_angle
 from twin_core.vessel import step as vessel_step
@@ -68,12 +69,14 @@ def open_loop_errors(
     substeps_per_sample: int = 1,
     smooth_start: bool = True,
     environment: Environment | None = None,
+    track: EnvironmentTrack | None = None,
 ) -> list[np.ndarray]:
-    """:func:`open_loop_error` for several disturbance choices at once (one batch of replays)."""
+    """:func:`open_loop_error` for several disturbance choices at once (one batch of replays).
+    ``track``: the current and bias at each replay's start from it instead of the environment's."""
     t = window.t_s
     starts, ends = [], []
     start = 0
-    while True:
+    while start < t.size:
         end = int(np.searchsorted(t, t[start] + horizon_s - 1e-9))
         if end >= t.size:
             break
@@ -99,6 +102,9 @@ def open_loop_errors(
     if environment is not None:
         winds = measured_true_wind(window)
         env = EnvironmentBatch.of(environment, len(s0), None if winds is None else winds[s0])
+        if track is not None:
+            current, bias = track.at(t[s0])
+            env = dataclasses.replace(env, current_ne_mps=current, bias_force=bias)
     dt_all = np.diff(t)
     for k in range(int((e0 - s0).max())):
         i = s0 + k

@@ -221,7 +221,7 @@ def update(
     wanted = ((due or published.drift) and pending is None) or budget.force
     if window.span_s >= cfg.min_window_s and budget.allow and wanted:
         last_estimation = float(window.t_s[-1])
-        sea = SeaContext(published.environment, previous.posterior, published.drift)
+        sea = SeaContext(published.environment, previous.posterior, published.drift, published.estimator == "sea")
         estimation = estimate(window, published.params, cfg, vessel.registered, tools.drl_estimator, vessel.route, sea)
         candidates = dataclasses.replace(candidates, estimation=estimation.record())
         best = select(estimation, cfg)

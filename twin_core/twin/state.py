@@ -49,6 +49,12 @@ class TwinConfig:
     #: The candidates are scored on the window they were fitted to: on clean-hull data a fit to the
     #: noise beat the true model by 5-10%, a real +30% fouling gives ratios of 0.05-0.2.
     min_improvement: float = 0.8
+    #: ... and the joint estimate that continues its posterior (the evidence of every window so
+    #: far) below this fraction: at sea the 30 s error of every model is dominated by the wave
+    #: motion no model predicts (a floor of 12 m under the light preset, 24 m heavy, measured with
+    #: the true hull, wind, current and mean wave drift), so a better hull lowers it by far less
+    #: than 20%
+    min_improvement_accumulated: float = 0.95
     prior_rel_std: float = 0.5
     #: > 0: a proposal is published only after it also predicts this much newer telemetry (which
     #: it was not fitted to) 20% better than the published model. 0 (default): published at once,

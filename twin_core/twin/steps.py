@@ -16,7 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from twin_core.arrays import Vector
-from twin_core.environment import Environment, measured_current, measured_true_wind
+from twin_core.environment import Environment, EnvironmentTrack, measured_current, measured_true_wind
 from twin_core.guidance import Route
 from twin_core.identification.at_sea import SeaEstimate, SeaEstimator, SeaPosterior, latest_wind
 from twin_core.identification.estimate import Estimate, Estimator
@@ -59,6 +59,7 @@ def prediction_errors(
     d_hat: np.ndarray | None = None,
     keys: Sequence[str] = ("model_m", "with_disturbance_m"),
     environment: Environment | None = None,
+    track: EnvironmentTrack | None = None,
 ) -> dict[str, float | None]:
     """Mean end-position errors (m) of ``cfg.prediction_horizon_s`` open-loop replays on the window:
     the model in the twin's ``environment`` (``model_m``, the twin-fidelity measure: the what-if
@@ -72,17 +73,29 @@ def prediction_errors(
             dist = observed_disturbance(params, window) if d_hat is None else d_hat
             env = None
         errors = open_loop_errors(
-            params, window, cfg.prediction_horizon_s, cfg.prediction_stride_s, [dist], environment=env
+            params,
+            window,
+            cfg.prediction_horizon_s,
+            cfg.prediction_stride_s,
+            [dist],
+            environment=env,
+            track=track if env is not None else None,
         )[0]
         out[key] = float(np.mean(errors)) if errors.size else None
     return out
 
 
 def score_of(
-    params: VesselParams, window: TelemetryWindow, cfg: TwinConfig, environment: Environment | None = None
+    params: VesselParams,
+    window: TelemetryWindow,
+    cfg: TwinConfig,
+    environment: Environment | None = None,
+    track: EnvironmentTrack | None = None,
 ) -> float | None:
-    """The error ``cfg.score`` names of ``params`` on ``window`` (m) in ``environment``."""
-    return prediction_errors(params, window, cfg, keys=(cfg.score,), environment=environment)[cfg.score]
+    """The error ``cfg.score`` names of ``params`` on ``window`` (m) in ``environment`` (with the
+    current and bias of ``track`` at each replay's start: a joint fit's environment along the
+    window; the mean wave drift's body-frame force turns with the heading)."""
+    return prediction_errors(params, window, cfg, keys=(cfg.score,), environment=environment, track=track)[cfg.score]
 
 
 @dataclass(frozen=True)
@@ -244,6 +257,8 @@ class SeaContext:
     environment: Environment = dataclasses.field(default_factory=Environment)
     posterior: SeaPosterior | None = None
     drift: bool = False
+    #: the published model came from the joint estimator (its environment goes with it)
+    published_joint: bool = False
 
 
 def _sea_proposals(
@@ -305,23 +320,35 @@ def estimate(
     environments = {
         name: (est.environment if isinstance(est, SeaEstimate) else alone) for name, est in proposals.items()
     }
-    scores = {"published": score_of(published, window, cfg, sea.environment)}
+    # a published joint fit is scored along the window's environment too (the widest track)
+    tracks = [e.track for e in (proposals.get("sea_fresh"), proposals.get("sea")) if isinstance(e, SeaEstimate)]
+    published_track = tracks[0] if tracks and sea.published_joint else None
+    scores = {"published": score_of(published, window, cfg, sea.environment, published_track)}
     for name, est in proposals.items():
-        scores[name] = score_of(est.params, window, cfg, environments[name])
+        track = est.track if isinstance(est, SeaEstimate) else None
+        scores[name] = score_of(est.params, window, cfg, environments[name], track)
     # a model whose replay is not finite scores as no score at all
     scores = {k: (v if v is not None and math.isfinite(v) else None) for k, v in scores.items()}
     return Estimation(proposals, scores, failures, window.span_s, cfg.score, environments)
 
 
 def select(estimation: Estimation, cfg: TwinConfig) -> str | None:
-    """The proposal that replaces the published model: the best scored, if it beats the published
-    model's score by ``min_improvement`` (any finite score beats a published model without one)."""
+    """The proposal that replaces the published model: the one whose score is furthest below its
+    bar, the published model's score times ``min_improvement`` (``min_improvement_accumulated``
+    for the joint estimate that continues its posterior: fitted to all the data so far, not to
+    this window's noise); any finite score beats a published model without one."""
     finite = {k: v for k, v in estimation.scores.items() if k in estimation.proposals and v is not None}
     if not finite:
         return None
-    best = min(finite, key=finite.__getitem__)
     current = estimation.scores["published"]
-    return best if current is None or finite[best] < cfg.min_improvement * current else None
+    if current is None:
+        return min(finite, key=finite.__getitem__)
+
+    def bar(name: str) -> float:
+        return (cfg.min_improvement_accumulated if name == "sea" else cfg.min_improvement) * float(current)
+
+    passing = {k: v / bar(k) for k, v in finite.items() if v < bar(k)}
+    return min(passing, key=passing.__getitem__) if passing else None
 
 
 def source_of(proposal: str) -> str:
