@@ -11,6 +11,7 @@ import numpy as np
 
 from twin_core.arrays import Vector
 from twin_core.colav import APF_SLOT_SIZE, INACTIVE_SLOT, APFSlot
+from twin_core.environment import Environment
 from twin_core.nmpc.config import TAU_SCALE, NMPCConfig, NMPCSolution, NMPCWeights
 from twin_core.nmpc.ocp import CALL_LOCKS, get_solver
 from twin_core.vessel import VesselLimits, VesselParams, wrap_angle
@@ -23,13 +24,35 @@ _OK_STATUSES = {"Solve_Succeeded", "Solved_To_Acceptable_Level", "Search_Directi
 _FEASIBILITY_TOL = 1e-5
 
 
+def environment_parameters(environment: Environment) -> dict[str, np.ndarray]:
+    """The NLP parameters of an environment (:data:`twin_core.nmpc.dynamics.ENVIRONMENT_SIZES`):
+    the current over ground and the true wind's velocity over ground, both NED where they go TO
+    (no trigonometry of a parameter in the OCP), and the wind coefficients with their areas; with
+    no wind known the wind and the coefficients are zero (no wind force at all, as
+    :class:`twin_core.environment.EnvironmentBatch` replays it)."""
+    coef = environment.wind_coefficients
+    areas = [coef.frontal_area_m2, coef.lateral_area_m2, coef.length_m]
+    if environment.has_wind:
+        speed, from_rad = float(environment.wind_speed_mps or 0.0), float(environment.wind_from_rad or 0.0)
+        wind = [-speed * math.cos(from_rad), -speed * math.sin(from_rad)]
+        coefficients = [coef.c_x, coef.c_y, coef.c_n, *areas]
+    else:
+        wind, coefficients = [0.0, 0.0], [0.0, 0.0, 0.0, *areas]
+    return {
+        "current": np.asarray(environment.current_ne_mps, float).reshape(2),
+        "wind": np.array(wind, float),
+        "wind_coefficients": np.array(coefficients, float),
+    }
+
+
 class NMPC:
     """Receding-horizon controller around one cached solver.
 
     Typical loop::
 
         mpc = NMPC(NMPCConfig(), VesselParams.telemetron(), NMPCWeights.baseline())
-        mpc.set_disturbance(observer.estimate)
+        mpc.set_environment(environment)  # current and true wind (calm by default)
+        mpc.set_disturbance(observer.estimate)  # the body force on top (not both it and a bias)
         mpc.set_obstacles(field.slots(x, mpc.config.max_obstacles))
         sol = mpc.solve(x, psi_des, u_des)
         apply(sol.tau)
@@ -52,6 +75,8 @@ class NMPC:
         self.limits = limits or self.params.limits
         self.weights = weights or NMPCWeights.baseline()
         self.disturbance = np.zeros(3)
+        self.environment = Environment()
+        self._environment_p = environment_parameters(self.environment)
         self._obstacles = np.array([INACTIVE_SLOT.to_vector()] * self.config.max_obstacles, dtype=float).reshape(
             self.config.max_obstacles, APF_SLOT_SIZE
         )
@@ -70,6 +95,17 @@ class NMPC:
         if not np.all(np.isfinite(d)):
             raise ValueError(f"disturbance estimate must be finite, got {d}")
         self.disturbance = d
+
+    def set_environment(self, environment: Environment) -> None:
+        """Predict in ``environment``: its current over ground in the damping and the force of its
+        true wind (none while no wind is known). Its ``bias_force`` is not added: ``d``
+        (:meth:`set_disturbance`) is the one free body force of the model; pass the bias there
+        when it is what models the residual (as :func:`twin_core.twin.prediction.predict` does)."""
+        values = environment_parameters(environment)
+        if not all(np.all(np.isfinite(v)) for v in values.values()):
+            raise ValueError(f"environment must be finite, got {environment}")
+        self.environment = environment
+        self._environment_p = values
 
     def set_obstacles(self, slots: Sequence[APFSlot]) -> None:
         m = self.config.max_obstacles
@@ -118,6 +154,8 @@ class NMPC:
         p[s["W"]] = self.weights.W
         p[s["model"]] = self.params.to_vector()
         p[s["d"]] = self.disturbance
+        for name, values in self._environment_p.items():
+            p[s[name]] = values
         p[s["obstacles"]] = self._obstacles.reshape(-1)  # slot-major, as ca.reshape(.., 9, m) reads it
         return p
 

@@ -18,7 +18,8 @@ import numpy as np
 
 from twin_core.colav import APF_SLOT_SIZE, casadi_apf_residual
 from twin_core.nmpc.config import ERROR_ROWS, TAU_SCALE, NMPCConfig
-from twin_core.vessel import N_PARAMS, casadi_rk4
+from twin_core.nmpc.dynamics import ENVIRONMENT_SIZES, casadi_environment_rk4
+from twin_core.vessel import N_PARAMS
 
 log = logging.getLogger("twin_core.nmpc")
 
@@ -47,6 +48,7 @@ class _Layout:
             "W": 6,
             "model": N_PARAMS,
             "d": 3,
+            **ENVIRONMENT_SIZES,
             "obstacles": APF_SLOT_SIZE * cfg.max_obstacles,
         }
         self.p_slices: dict[str, slice] = {}
@@ -101,7 +103,9 @@ def _stage_terms(
     Q, R, W = par["Q"], par["R"], par["W"]
     q_err = ca.vertcat(*[Q[i] for i in ERROR_ROWS])
     w_err = ca.vertcat(*[W[i] for i in ERROR_ROWS])
-    x_next = casadi_rk4(x_k, u_k * ca.DM(TAU_SCALE), par["d"], par["model"], cfg.dt_s, cfg.rk4_substeps)
+    env = {name: par[name] for name in ENVIRONMENT_SIZES}
+    tau_k = u_k * ca.DM(TAU_SCALE)
+    x_next = casadi_environment_rk4(x_k, tau_k, par["d"], par["model"], env, cfg.dt_s, cfg.rk4_substeps)
     err = ca.vertcat(par["psi_ref"][k] - x_k[2], par["u_ref"][k] - x_k[3], x_k[5])
     weights: list[Any] = [R]
     residuals: list[Any] = [u_k]
@@ -231,7 +235,7 @@ _SOLVER_LOCK = threading.Lock()
 #: one lock per cached solver: a CasADi Function keeps its work memory and stats() per object, so
 #: NMPC instances that share it in one process (threads) must not call it at the same time
 CALL_LOCKS: dict[str, threading.Lock] = {}
-_FORMULATION_MODULES = ("nmpc/config.py", "nmpc/ocp.py", "vessel.py", "colav.py")
+_FORMULATION_MODULES = ("nmpc/config.py", "nmpc/ocp.py", "nmpc/dynamics.py", "vessel.py", "environment.py", "colav.py")
 
 
 def _formulation_digest() -> str:

@@ -1,4 +1,13 @@
-"""The twin's predicted trajectory: the NMPC run on the twin's model from a measured state."""
+"""The twin's predicted trajectory: the NMPC run on the twin's model in the twin's environment
+from a measured state.
+
+The body force on top of the model (the NMPC's ``d``), one rule: while the revision's environment
+is not calm (it has a current, a known wind or a nonzero bias), its ``bias_force`` is the residual
+force the joint estimator fitted beside the current and the wind, so ``d`` = the bias and the
+observer's ``disturbance_estimate`` is not added (it estimates the same residual, on top of a model
+with neither current nor wind: adding both would count it twice). In a calm environment (nothing
+estimated yet, or an estimate of none) ``d`` = the observer's ``disturbance_estimate``, as before.
+"""
 
 from __future__ import annotations
 
@@ -10,10 +19,12 @@ import numpy as np
 
 from twin_core.arrays import Vector
 from twin_core.colav import ObstacleField, TargetShip
+from twin_core.environment import Environment, EnvironmentBatch
 from twin_core.guidance import LOSGuidance, Route, nearest_leg
 from twin_core.nmpc import NMPC
 from twin_core.twin.state import TwinRevision
-from twin_core.vessel import step as vessel_step
+from twin_core.vessel import step_many
+from twin_core.whatif import MAX_SUBSTEP_S
 
 
 @dataclass
@@ -37,6 +48,19 @@ class Prediction:
         }
 
 
+def is_calm(environment: Environment) -> bool:
+    """No current, no known wind and no bias: the environment adds nothing to the model."""
+    return not environment.has_wind and not any(environment.current_ne_mps) and not any(environment.bias_force)
+
+
+def model_disturbance(revision: TwinRevision) -> np.ndarray:
+    """The body force [X, Y, N] the prediction adds to the model in the revision's environment
+    (the module's rule): the environment's bias unless it is calm, else the observer's estimate."""
+    if is_calm(revision.environment):
+        return np.asarray(revision.disturbance_estimate, float).reshape(3)
+    return np.asarray(revision.environment.bias_force, float).reshape(3)
+
+
 def predict(
     nmpc: NMPC,
     revision: TwinRevision,
@@ -47,8 +71,10 @@ def predict(
     targets: Sequence[TargetShip] = (),
 ) -> Prediction:
     """The NMPC's predicted trajectory from ``state`` with the twin's model, weights and
-    disturbance estimate. ``horizon`` steps of the NMPC's dt: up to its own horizon this is the
-    solution's plan; beyond it, the receding-horizon loop run on the twin model (one solve per step).
+    environment (the body force on top: :func:`model_disturbance`). ``horizon`` steps of the NMPC's
+    dt: up to its own horizon this is the solution's plan; beyond it, the receding-horizon loop run
+    on the twin model in the same environment, each applied input held for dt (the equations of
+    :func:`twin_core.whatif.simulate`: ``step_many`` with the environment at every RK4 stage).
     References from LOS guidance on the route, resumed at the nearest leg; without a route, hold the
     current heading and speed. ``targets`` (other ships at ``t_s``, moving at constant velocity) are
     the APF obstacles of every solve, as in the closed loop of twin_core.simulation."""
@@ -59,7 +85,9 @@ def predict(
     nmpc.reset()
     nmpc.set_model(revision.params)
     nmpc.set_weights(revision.weights)
-    nmpc.set_disturbance(revision.disturbance_estimate)
+    nmpc.set_environment(revision.environment)
+    d = model_disturbance(revision)
+    nmpc.set_disturbance(d)
     obstacles = ObstacleField(targets=list(targets))
     slots = nmpc.config.max_obstacles
     nmpc.set_obstacles(obstacles.slots(x, slots))
@@ -83,6 +111,11 @@ def predict(
     else:
         trajectory, applied = [x.copy()], []
         sol = first
+        # the what-if's equations: the environment (its bias included) at every RK4 stage, plus
+        # the observer's estimate where the environment is calm (then it has no bias)
+        batch = EnvironmentBatch.of(revision.environment, 1)
+        d_extra = d.reshape(1, 3) if is_calm(revision.environment) else None
+        substeps = max(int(np.ceil(dt / MAX_SUBSTEP_S - 1e-9)), 1)
         for k in range(horizon):
             if k > 0:
                 nmpc.set_obstacles(obstacles.slots(x, slots))
@@ -90,7 +123,9 @@ def predict(
                 solves += 1
                 failures += int(not sol.success)
             tau = sol.tau
-            x = vessel_step(revision.params, x, tau, dt, d=revision.disturbance_estimate, substeps=4)
+            x = step_many(
+                revision.params, x.reshape(1, 6), np.reshape(tau, (1, 2)), np.array([dt]), d_extra, substeps, batch
+            )[0]
             obstacles.advance(dt)
             trajectory.append(x.copy())
             applied.append(np.asarray(tau, float))
