@@ -17,9 +17,12 @@ The rules:
   that came at once, store-and-forward), and the pass catches up one interval: its window ends
   at the first sample at or after the next pass time (:meth:`Scheduler.catch_up_until`), at most
   ``window_s`` long, so a backlog makes the revisions the same data streamed live make.
-  Catch-up passes follow each other as fast as they run (each is one interval of vessel time,
-  bounded work), not ``min_pass_gap_s`` apart. Late data (older than what a revision has seen)
-  are stored and read by the later passes' windows, in t order; they make no pass of their own;
+  Its first window (no revision has seen data yet) ends at the first pass time ``FIRST_WINDOW_S``
+  or more after the first sample. Catch-up passes follow each other as fast as they run (each is
+  one interval of vessel time, bounded work), not ``min_pass_gap_s`` apart, unless the last one
+  failed: a failed catch-up pass skips its own window only (live, a failed pass skips to the
+  newest sample). Late data (older than what a revision has seen) are stored and read by the
+  later passes' windows, in t order; they make no pass of their own;
 * estimations are the costly part of a pass (about 1 s against 50 ms): at most
   ``estimation_slots`` passes in flight may estimate (one in three worker processes, at least
   one), and after an estimation of e s the next may start (1 / ``estimation_share`` - 1) e
@@ -46,6 +49,9 @@ from typing import Any
 
 #: wall time (s) without new data after which whatever is unprocessed is due
 STALL_S = 2.0
+#: vessel time (s) of a backlog's first window at least (its first pass time comes after this
+#: much of its data: a window of a sample or two is too short to decimate and observe)
+FIRST_WINDOW_S = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -219,10 +225,13 @@ class Scheduler:
         """Where the vessel's next pass window ends (the second rule of the module docstring):
         None, at the newest sample (live: it is within one interval after the next pass time);
         or a pass time P, a backlog's catch-up: the window ends at the first sample at or after P.
-        ``first_t``, the vessel's first sample, stands for what a revision has seen before any
-        revision has seen data (without it such a vessel is live)."""
+        ``first_t``, the vessel's first sample, tells where a backlog starts before any revision
+        has seen data: its first window ends at the first pass time ``FIRST_WINDOW_S`` or more
+        after it (without ``first_t`` such a vessel is live)."""
         w = self.work[vessel_id]
-        seen = w.processed_t if w.processed_t is not None else first_t
+        seen = w.processed_t
+        if seen is None and first_t is not None:
+            seen = first_t + FIRST_WINDOW_S
         if seen is None or w.last_t is None:
             return None
         until = self.next_pass_t(vessel_id, seen)
@@ -241,7 +250,8 @@ class Scheduler:
         w = self.work[vessel_id]
         if w.in_flight or w.last_t is None:
             return False
-        if now - w.last_pass_wall < self.min_pass_gap_s and self.catch_up_until(vessel_id) is None:
+        catching_up = self.catch_up_until(vessel_id) is not None and w.last_error is None
+        if now - w.last_pass_wall < self.min_pass_gap_s and not catching_up:
             return False
         if w.processed_t is None:
             return True
@@ -362,12 +372,12 @@ class Scheduler:
 
     def fault(self, vessel_id: str, error: str) -> None:
         """The vessel's pass failed with ``error``: counted, and the vessel tried again after the
-        next interval of data (not in a tight loop; a backlog's rest is skipped, not failed
-        through interval by interval)."""
+        next interval of data (not in a tight loop). A backlog's catch-up skips the window that
+        failed only, and its next pass waits ``min_pass_gap_s`` (until a pass succeeds again)."""
         w = self.work.get(vessel_id)
         if w is not None:
             w.in_flight = w.estimating = False
-            w.until_t = None
             w.faults += 1
             w.last_error = error[:500]
-            w.processed_t = w.last_t
+            w.processed_t = w.until_t if w.until_t is not None else w.last_t
+            w.until_t = None

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from service.scheduler import FIRST_WINDOW_S
 from tests.service.conftest import Api, samples
 from tests.support import wait_until
 
@@ -156,7 +157,7 @@ def test_a_backlog_makes_the_revisions_the_same_data_streamed_make(make_api: Cal
     backlog, stream = make_api(estimation_share=1.0), make_api(estimation_share=1.0)
     vid = "offline-1"  # the same id in both services: the same pass times
     scheduler = stream.services.worker.scheduler
-    ends = [float(t[np.searchsorted(t, scheduler.next_pass_t(vid, float(t[0])))])]
+    ends = [float(t[np.searchsorted(t, scheduler.next_pass_t(vid, float(t[0]) + FIRST_WINDOW_S))])]
     while (nxt := scheduler.next_pass_t(vid, ends[-1])) <= t[-1]:
         ends.append(float(t[np.searchsorted(t, nxt)]))
     log = [s for s in log if s["t"] <= ends[-1]]  # (the log ends with a revision in both)

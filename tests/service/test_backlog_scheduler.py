@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.scheduler import STALL_S, Dispatch, Scheduler
+from service.scheduler import FIRST_WINDOW_S, STALL_S, Dispatch, Scheduler
 
 
 def scheduler(workers: int = 3, share: float = 0.5, gap: float = 1.0, interval: float = 10.0) -> Scheduler:
@@ -212,3 +212,28 @@ def test_a_catch_up_waits_half_an_interval_at_most_then_tracks():
     plan = s.plan(now + 7.0, always)  # ... 5 s (half the 10 s interval), then goes on tracking
     assert plan.dispatches == (Dispatch("ship-1", False, False),) and plan.deferred == 1
     assert s.work["ship-1"].deferred == 2 and s.work["ship-1"].held_since is None
+
+
+def test_a_backlog_s_first_window_is_not_a_sample_or_two():
+    s = scheduler()
+    s.add("ship-1")
+    s.notify("ship-1", 100.0, 10.0)
+    assert FIRST_WINDOW_S == 1.0
+    assert s.catch_up_until("ship-1", first_t=6.0) == pytest.approx(16.2)  # 6.2 is within 1 s of 6.0
+    assert s.catch_up_until("ship-1", first_t=5.1) == pytest.approx(6.2)
+
+
+def test_a_failed_catch_up_pass_skips_its_window_only_and_the_next_waits_for_the_gap():
+    s = scheduler(gap=1.0)
+    t = grid(0.0, 100.0)
+    s.add("ship-1")
+    s.notify("ship-1", 100.0, 1000.0)
+    s.plan(1000.0, never)
+    assert window_end(s, "ship-1", t) == pytest.approx(6.2)
+    s.fault("ship-1", "FloatingPointError: not finite")
+    assert s.work["ship-1"].processed_t == pytest.approx(6.2)  # not the newest sample
+    assert not s.due("ship-1", 1000.5)  # no tight loop of failures: the gap
+    s.plan(1001.0, never)
+    assert window_end(s, "ship-1", t) == pytest.approx(16.2)
+    s.finished("ship-1", 1001.1, 16.2, 0.1, estimated=False, prediction_error=None)
+    assert s.due("ship-1", 1001.2)  # a pass went through: catch-up passes follow each other again
