@@ -1,0 +1,383 @@
+"""twin_core.identification.at_sea: the joint estimator recovers a known hull, its wind coefficients
+and the current from synthetic telemetry (with and without a speed log and an anemometer),
+accumulates information over chained windows, holds what a window does not determine, and (meant
+to) follow a hull that changes.
+
+The truth: Telemetron with its damping x1.3, a constant current of 0.3 m/s toward 060, a constant
+true wind of 6 m/s from 200 with coefficients (0.6, 0.9, 0.12) (the estimator's defaults are
+0.7, 0.8, 0.1), no waves; piecewise-constant inputs that change every second (surge 3-9 kN, yaw
++-1.5 kN m, the heading turning through every direction), integrated with vessel.step at 10 Hz,
+measured with TelemetryNoise and noisy sensors, decimated to 5 Hz as the twin does. The thresholds
+are the values measured on these seeds with margin, each below what the stale hull, the default
+coefficients or no current would score.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from twin_core.environment import (
+    WindCoefficients,
+    air_velocity_body,
+    apparent_wind,
+    current_body,
+    measured_true_wind,
+)
+from twin_core.identification import damping_force_error
+from twin_core.identification.at_sea import N_POSTERIOR, SeaEstimator, SeaPosterior, latest_wind
+from twin_core.identification.least_squares import ZERO_PRIOR_STD
+from twin_core.rl.env import DriftConfig
+from twin_core.telemetry import SENSOR_FIELDS, TelemetryNoise, TelemetryWindow, decimate
+from twin_core.vessel import N_PARAMS, PARAM_NAMES, VesselParams, step, wrap_angle
+
+STALE = VesselParams.telemetron()
+TRUE_HULL = DriftConfig.apply(STALE, 1.0, 1.3)
+CURRENT_NE = (0.3 * math.cos(math.radians(60.0)), 0.3 * math.sin(math.radians(60.0)))
+WIND = (6.0, math.radians(200.0))
+TRUE_COEF = WindCoefficients(c_x=0.6, c_y=0.9, c_n=0.12)
+DT_S = 0.1
+
+#: damping-force error per axis (surge, sway, yaw) a good fit stays under; the stale hull scores 0.23
+FORCE_TOL = np.array([0.04, 0.05, 0.08])
+#: relative error of c_x, c_y, c_n; the defaults (0.7, 0.8, 0.1) are 17%, 11%, 17% off. c_x is the
+#: weakest: the head wind of the vessel's own motion is a force in u^2 like the quadratic surge damping,
+#: only the true wind's share (turning with the heading) tells them apart
+COEF_TOL = np.array([0.20, 0.07, 0.10])
+CURRENT_TOL_MPS = 0.03
+
+
+@dataclass(frozen=True)
+class Voyage:
+    """The telemetry the twin sees (5 Hz) and, at its samples, the true velocity through the water."""
+
+    window: TelemetryWindow
+    nu_r: np.ndarray
+
+
+def sail(
+    duration_s: float,
+    seed: int,
+    *,
+    hull_after: VesselParams | None = None,
+    t_switch_s: float = math.inf,
+    straight: bool = False,
+    wind: tuple[float, float] | None = WIND,
+    bias: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> Voyage:
+    """A seeded synthetic voyage of the true hull (``hull_after`` from ``t_switch_s`` on) in the
+    constant current and wind (``wind`` None: calm air, no anemometer reading), with a constant
+    body force ``bias`` on top; ``straight``: constant thrust, no rudder."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5EA]))
+    kicks = rng.normal(size=(int(duration_s) + 2, 2)) * [800.0, 300.0]
+    n = int(round(duration_s / DT_S)) + 1
+    t = DT_S * np.arange(n)
+    states, inputs = np.zeros((n, 6)), np.zeros((n, 2))
+    sensors = np.full((n, len(SENSOR_FIELDS)), np.nan)
+    nu_r = np.zeros((n, 3))
+
+    def force(_t: float, s) -> tuple[float, float, float]:
+        x = y = m = 0.0
+        if wind is not None:
+            x, y, m = TRUE_COEF.force_from_air(*air_velocity_body(wind[0], wind[1], s[2], s[3], s[4]))
+        return x + bias[0], y + bias[1], m + bias[2]
+
+    def current(_t: float, s) -> tuple[float, float]:
+        return current_body(CURRENT_NE, s[2])
+
+    x = np.array([0.0, 0.0, 0.0, 4.0, 0.0, 0.0])
+    for i in range(n):
+        k = int(t[i] + 1e-9)  # the inputs change every second
+        if straight:
+            tau = np.array([6000.0, 0.0])
+        else:
+            tau_u = 6000.0 + 2500.0 * math.sin(2 * math.pi * k / 53.0) + kicks[k, 0]
+            tau_r = 700.0 * math.sin(2 * math.pi * k / 97.0) + 900.0 * math.sin(2 * math.pi * k / 17.0) + kicks[k, 1]
+            tau = np.clip([tau_u, tau_r], [3000.0, -1500.0], [9000.0, 1500.0])
+        states[i], inputs[i] = x, tau
+        u_c, v_c = current(t[i], x)
+        nu_r[i] = (x[3] - u_c, x[4] - v_c, x[5])
+        sensors[i, :2] = nu_r[i, :2]
+        if wind is not None:
+            sensors[i, 2:] = apparent_wind(wind[0], wind[1], x[2], x[3], x[4])
+        if i < n - 1:
+            hull = hull_after if hull_after is not None and t[i] >= t_switch_s else TRUE_HULL
+            x = step(hull, x, tau, DT_S, d=force, nu_current=current, t0=float(t[i]))
+    sensors[:, :2] += rng.normal(size=(n, 2)) * 0.03
+    sensors[:, 2] += rng.normal(size=n) * 0.2
+    sensors[:, 3] = wrap_angle(sensors[:, 3] + rng.normal(size=n) * math.radians(2.0))
+    window = TelemetryNoise().apply(TelemetryWindow(t, states, inputs, sensors=sensors), seed=seed)
+    window = decimate(window, 5.0)
+    return Voyage(window, nu_r[np.round(window.t_s / DT_S).astype(int)])
+
+
+def without(window: TelemetryWindow, *fields: str) -> TelemetryWindow:
+    """The window with the sensor ``fields`` missing (NaN)."""
+    assert window.sensors is not None
+    sensors = window.sensors.copy()
+    for name in fields:
+        sensors[:, SENSOR_FIELDS.index(name)] = np.nan
+    return TelemetryWindow(window.t_s, window.states, window.inputs, sensors=sensors)
+
+
+def shifted(window: TelemetryWindow, t0_s: float) -> TelemetryWindow:
+    """The window with its times moved to start at ``t0_s``."""
+    return TelemetryWindow(window.t_s - window.t_s[0] + t0_s, window.states, window.inputs, sensors=window.sensors)
+
+
+def current_error(estimate) -> float:
+    north, east = estimate.environment.current_ne_mps
+    return math.hypot(north - CURRENT_NE[0], east - CURRENT_NE[1])
+
+
+def coefficient_error(estimate) -> np.ndarray:
+    return np.abs(estimate.environment.wind_coefficients.vector() / TRUE_COEF.vector() - 1.0)
+
+
+@pytest.fixture(scope="module")
+def voyage() -> Voyage:
+    return sail(600.0, seed=0)
+
+
+@pytest.fixture(scope="module")
+def batch(voyage):
+    """One fit over the whole 600 s, from the stale hull."""
+    return SeaEstimator(prior=STALE).update(voyage.window)
+
+
+def test_the_synthetic_voyage_excites_every_axis_and_turns(voyage):
+    w = voyage.window
+    assert w.rate_hz == pytest.approx(5.0) and w.t_s.size == 3001 and w.has_log and w.has_anemometer
+    spread = np.percentile(w.states[:, 3:], 95, axis=0) - np.percentile(w.states[:, 3:], 5, axis=0)
+    assert spread[0] > 1.0 and spread[1] > 0.5 and spread[2] > 0.2
+    assert np.ptp(np.unwrap(w.states[:, 2])) > 2 * math.pi  # the heading goes round: the current is observable
+    # what the estimator must beat
+    assert np.all(damping_force_error(STALE, TRUE_HULL, voyage.nu_r) > 0.2)
+    defaults = np.abs(WindCoefficients().vector() / TRUE_COEF.vector() - 1.0)
+    assert np.all(defaults[1:] > COEF_TOL[1:]) and np.linalg.norm(defaults) > 0.25
+
+
+def test_with_log_and_anemometer_the_hull_current_and_coefficients_are_recovered(voyage, batch):
+    # measured (seeds 0, 1, 2, 3): force errors <= 0.013, 0.018, 0.030; current 0.005-0.019 m/s;
+    # c_x 14/7/4/1 %, c_y 1/0/2/2 %, c_n 3/2/4/3 % (seed 0 here)
+    errors = damping_force_error(batch.params, TRUE_HULL, voyage.nu_r)
+    assert np.all(errors < FORCE_TOL), errors
+    assert current_error(batch) < CURRENT_TOL_MPS
+    assert math.hypot(*CURRENT_NE) > 5 * CURRENT_TOL_MPS  # no current at all would fail
+    assert np.all(coefficient_error(batch) < COEF_TOL), batch.environment.wind_coefficients
+    assert np.linalg.norm(coefficient_error(batch)) < 0.2  # the defaults: 0.26 (measured 0.14)
+    # no bias in the truth: little in the estimate (measured, seeds 0-3: <= 45 N, 36 N, 46 N m)
+    assert np.all(np.abs(batch.environment.bias_force) < [150.0, 150.0, 150.0])
+    # the environment's wind is the latest measured one (the last 5 s), i.e. the true wind
+    env = batch.environment
+    assert (env.wind_speed_mps, env.wind_from_rad) == latest_wind(measured_true_wind(voyage.window), voyage.window.t_s)
+    assert env.wind_speed_mps == pytest.approx(WIND[0], abs=0.15)
+    assert abs(wrap_angle(env.wind_from_rad - WIND[1])) < math.radians(2.0)
+    # the posterior: at the window's end, the full layout
+    post = batch.posterior
+    assert post is not None and post.t_s == voyage.window.t_s[-1] == 600.0
+    assert post.mean.shape == (N_POSTERIOR,) and post.cov.shape == (N_POSTERIOR, N_POSTERIOR)
+    # (the posterior is the fit with every excited parameter free, the proposal's environment is fitted
+    # again with the undetermined ones held: close, not equal)
+    assert np.all(np.abs(post.mean[N_PARAMS : N_PARAMS + 3] / TRUE_COEF.vector() - 1.0) < COEF_TOL)
+    north, east = post.mean[N_PARAMS + 3 : N_PARAMS + 5]
+    assert math.hypot(north - CURRENT_NE[0], east - CURRENT_NE[1]) < CURRENT_TOL_MPS
+    assert np.all(np.diag(post.cov) > 0.0)
+
+
+def test_without_a_log_the_current_is_still_estimated(voyage):
+    window = without(voyage.window, "u_w", "v_w")
+    assert not window.has_log and window.has_anemometer
+    est = SeaEstimator(prior=STALE).update(window)
+    # measured (seeds 0-3): current 0.0003-0.018 m/s (0.005 here), force errors as with the log
+    assert current_error(est) < 0.05
+    errors = damping_force_error(est.params, TRUE_HULL, voyage.nu_r)
+    assert np.all(errors < FORCE_TOL), errors
+
+
+def test_without_an_anemometer_the_coefficients_stay_at_the_prior(voyage):
+    window = without(voyage.window.slice(0, 1501), "wind_speed_mps", "wind_angle_rad")
+    assert window.has_log and not window.has_anemometer
+    prior = WindCoefficients(c_x=0.65, c_y=0.85, c_n=0.11)
+    estimator = SeaEstimator(prior=STALE, coefficients=prior)
+    est = estimator.update(window)
+    env = est.environment
+    assert env.wind_coefficients == prior
+    assert not env.has_wind and env.wind_speed_mps is None
+    mean, cov = estimator.arrival(0.0, 300.0)
+    wind = slice(N_PARAMS, N_PARAMS + 3)
+    np.testing.assert_array_equal(est.posterior.mean[wind], mean[wind])
+    np.testing.assert_array_equal(est.posterior.cov[wind, wind], cov[wind, wind])
+    # the current still comes from the log
+    assert current_error(est) < CURRENT_TOL_MPS
+
+
+def test_without_an_anemometer_the_bias_absorbs_a_constant_force():
+    force = (-250.0, 150.0, 300.0)
+    trip = sail(300.0, seed=0, wind=None, bias=force)
+    assert not trip.window.has_anemometer and trip.window.has_log
+    est = SeaEstimator(prior=STALE).update(trip.window)
+    # measured (seeds 0-3): off by <= 37 N, 12 N, 60 N m; force errors <= 0.007, 0.021, 0.040
+    assert np.all(np.abs(np.array(est.environment.bias_force) - force) < [60.0, 60.0, 120.0]), est.environment
+    errors = damping_force_error(est.params, TRUE_HULL, trip.nu_r)
+    assert np.all(errors < FORCE_TOL), errors
+    assert current_error(est) < CURRENT_TOL_MPS
+
+
+def _chain(window: TelemetryWindow, pieces: int, posterior: SeaPosterior | None = None):
+    """Consecutive windows (each starting at the previous one's last sample), each continuing the
+    previous posterior; the estimates in order."""
+    edges = np.linspace(0, window.t_s.size - 1, pieces + 1).astype(int)
+    out = []
+    for a, b in itertools.pairwise(edges):
+        est = SeaEstimator(prior=STALE, posterior=posterior).update(window.slice(a, b + 1))
+        assert est.posterior is not None and est.posterior.t_s == window.t_s[b]
+        posterior = est.posterior
+        out.append(est)
+    return out, edges
+
+
+def test_information_accumulates_over_chained_windows(voyage, batch):
+    chain, edges = _chain(voyage.window, 4)
+    last = chain[-1]
+    # measured (seed 0): chained [0.004, 0.001, 0.006], the batch [0.006, 0.013, 0.030], the last 150 s
+    # alone [0.010, 0.004, 0.027]; seeds 1-3 alone: yaw 0.23 (150 s do not determine the yaw damping: it
+    # stays at the stale prior), chained <= 0.010
+    chained = damping_force_error(last.params, TRUE_HULL, voyage.nu_r)
+    batched = damping_force_error(batch.params, TRUE_HULL, voyage.nu_r)
+    alone = SeaEstimator(prior=STALE).update(voyage.window.slice(edges[-2], edges[-1] + 1))
+    alone_errors = damping_force_error(alone.params, TRUE_HULL, voyage.nu_r)
+    assert np.all(chained < batched + 0.01), (chained, batched)
+    assert np.all(chained < FORCE_TOL)
+    assert chained.max() < 0.5 * alone_errors.max(), (chained, alone_errors)
+    assert current_error(last) < CURRENT_TOL_MPS
+    assert np.all(coefficient_error(last) < COEF_TOL)
+    # the posterior narrows as the windows add up
+    stds = [np.sqrt(np.diag(e.posterior.cov))[:N_PARAMS] for e in chain]
+    determined = np.array([PARAM_NAMES.index(n) for n in ("m11", "m33", "d_q_u", "d_q_v")])
+    assert np.all(stds[-1][determined] < stds[0][determined])
+
+
+def test_a_window_overlapping_the_posterior_uses_only_the_new_samples(voyage, batch):
+    first = SeaEstimator(prior=STALE).update(voyage.window.slice(0, 751))
+    new_only = SeaEstimator(prior=STALE, posterior=first.posterior).update(voyage.window.slice(750, 1501))
+    overlapping = SeaEstimator(prior=STALE, posterior=first.posterior).update(voyage.window.slice(0, 1501))
+    np.testing.assert_array_equal(overlapping.params.to_vector(), new_only.params.to_vector())
+    np.testing.assert_array_equal(overlapping.posterior.mean, new_only.posterior.mean)
+    assert overlapping.environment == new_only.environment
+
+
+def test_posterior_json_round_trip(voyage, batch):
+    post = batch.posterior
+    again = SeaPosterior.from_dict(json.loads(json.dumps(post.to_dict())))
+    assert again is not None and again.t_s == post.t_s
+    np.testing.assert_array_equal(again.mean, post.mean)
+    np.testing.assert_array_equal(again.cov, post.cov)
+    assert SeaPosterior.from_dict(None) is None
+    assert SeaPosterior.from_dict({"mean": [0.0] * 3, "cov": [[1.0]], "t_s": 0.0}) is None
+    # continuing from the stored posterior is continuing from the posterior
+    more = shifted(sail(120.0, seed=7).window, 600.2)
+    a = SeaEstimator(prior=STALE, posterior=post).update(more)
+    b = SeaEstimator(prior=STALE, posterior=again).update(more)
+    np.testing.assert_array_equal(a.params.to_vector(), b.params.to_vector())
+    assert a.environment == b.environment
+
+
+def test_arrival_cost_by_hand(batch):
+    est = SeaEstimator(prior=STALE)
+    mean, cov = est.arrival(0.0, 100.0)
+    p = STALE.to_vector()
+    hull_std = np.where(p == 0.0, np.maximum(ZERO_PRIOR_STD, 1e-6), 0.5 * np.abs(p))
+    std = np.concatenate([hull_std, 0.5 * np.array([0.7, 0.8, 0.1]), [0.5, 0.5], [300.0, 300.0, 1500.0]])
+    np.testing.assert_allclose(mean, np.concatenate([p, [0.7, 0.8, 0.1], np.zeros(5)]))
+    np.testing.assert_allclose(cov, np.diag(std**2))
+    # from a posterior: its covariance grown by exp(dt / forgetting_s) to the window's end, plus the
+    # current's and the bias' random walks over the gap before the window
+    post = batch.posterior
+    mean, cov = SeaEstimator(prior=STALE, posterior=post).arrival(post.t_s + 20.0, post.t_s + 80.0)
+    walk = np.zeros(N_POSTERIOR)
+    walk[N_PARAMS + 3 : N_PARAMS + 5] = 0.005**2 * 20.0
+    walk[N_PARAMS + 5 :] = np.array([20.0, 20.0, 25.0]) ** 2 * 20.0
+    np.testing.assert_array_equal(mean, post.mean)
+    np.testing.assert_allclose(cov, post.cov * math.exp(80.0 / 900.0) + np.diag(walk), rtol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def stepped():
+    """A hull whose damping steps +30% at 300 s, sailed for 1200 s and estimated every 60 s, each
+    window the last 300 s as the twin reads them, each continuing the previous posterior."""
+    after = DriftConfig.apply(STALE, 1.0, 1.3 * 1.3)
+    trip = sail(1200.0, seed=0, hull_after=after, t_switch_s=300.0)
+    w = trip.window
+    estimates = {}
+    posterior = None
+    for end in range(300, w.t_s.size, 300):
+        est = SeaEstimator(prior=STALE, posterior=posterior).update(w.slice(max(end - 1500, 0), end + 1))
+        posterior = est.posterior
+        estimates[round(float(w.t_s[end]))] = est
+    return trip, after, estimates
+
+
+def _followed(stepped, t_s: int) -> tuple[np.ndarray, np.ndarray]:
+    """The damping-force errors at ``t_s`` against the new and the old hull, on the motion since the step."""
+    trip, after, estimates = stepped
+    since = trip.nu_r[trip.window.t_s >= 300.0]
+    est = estimates[t_s]
+    return damping_force_error(est.params, after, since), damping_force_error(est.params, TRUE_HULL, since)
+
+
+def test_forgetting_surge_and_yaw_follow_a_hull_that_steps(stepped):
+    trip, after, estimates = stepped
+    assert estimates[1200].posterior.t_s == 1200.0
+    # before the step: converged on the old hull (measured 0.007, 0.002, 0.002)
+    before = trip.nu_r[trip.window.t_s <= 300.0]
+    assert np.all(damping_force_error(estimates[300].params, TRUE_HULL, before) < FORCE_TOL)
+    assert np.all(damping_force_error(TRUE_HULL, after, before) > 0.2)
+    # 900 s after it (the forgetting's time constant): nearer the new hull in surge and yaw
+    # (measured: against the new hull 0.10 / 0.05, against the old 0.18 / 0.26)
+    to_new, to_old = _followed(stepped, 1200)
+    assert to_new[0] < to_old[0] and to_new[2] < to_old[2], (to_new, to_old)
+    assert to_new[0] < 0.15 and to_new[2] < 0.1, to_new
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="at_sea: the chained estimate's sway damping moves away from a hull whose damping stepped +30% "
+    "(measured, seed 0: 900 s after the step its sway damping-force error is 0.26 against the new hull and 0.05 "
+    "against the old, 0.27-0.30 still 1800 s after; the surge bias goes to -800..-1500 N and m11 = m22 drift "
+    "from 3980 to 3665 kg while d_q_v falls 2600 -> 2200, truth 3380); a fresh fit of the 300 s after the step "
+    "gets 0.013. Reported to the module's owner.",
+)
+def test_forgetting_sway_follows_a_hull_that_steps(stepped):
+    to_new, to_old = _followed(stepped, 1200)
+    assert to_new[1] < to_old[1], (to_new, to_old)
+
+
+def test_straight_ahead_holds_the_hull_and_carries_the_posterior_on(voyage, batch):
+    trip = sail(900.0, seed=0, straight=True)
+    window = trip.window.slice(3000)  # the last 300 s: settled at one speed and heading
+    assert np.ptp(window.states[:, 2]) < 0.05
+    est = SeaEstimator(prior=STALE).update(window)
+    # at one speed only the quadratic surge damping is determined (with the bias): the rest is held
+    d_q_u = PARAM_NAMES.index("d_q_u")
+    expected = np.zeros(N_PARAMS, bool)
+    expected[d_q_u] = True
+    np.testing.assert_array_equal(est.identified, expected)
+    held = ~expected
+    np.testing.assert_array_equal(est.params.to_vector()[held], STALE.to_vector()[held])
+    np.testing.assert_array_equal(est.posterior.mean[:N_PARAMS][held], STALE.to_vector()[held])
+    assert est.posterior.t_s == window.t_s[-1]
+    # after a voyage that determined the hull, a straight stretch keeps what it learned
+    post = batch.posterior
+    on = SeaEstimator(prior=STALE, posterior=post).update(shifted(window, post.t_s + 0.2))
+    np.testing.assert_array_equal(on.identified, expected)
+    # (the published hull clips the posterior's damping at 0: it may sit a hair below its bound)
+    np.testing.assert_allclose(on.params.to_vector()[held], post.mean[:N_PARAMS][held], rtol=1e-12, atol=1e-6)
+    assert on.posterior.t_s == post.t_s + 0.2 + window.span_s
+    errors = damping_force_error(on.params, TRUE_HULL, voyage.nu_r)
+    assert np.all(errors < FORCE_TOL), errors
