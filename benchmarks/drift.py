@@ -58,6 +58,7 @@ from clients.simulated_vessel import (
 from twin_core.environment import Environment, apparent_wind, current_body
 from twin_core.identification import damping_force_error, open_loop_error
 from twin_core.telemetry import TelemetryWindow
+from twin_core.twin.steps import without_bias
 from twin_core.vessel import VesselParams
 
 STEP_T_S = 60.0
@@ -114,7 +115,8 @@ def score(twin: dict, vessel: SimulatedVessel, sent: list[dict], rate_hz: float)
     t, X, U = samples_to_arrays(recent)
     window = TelemetryWindow(t, X, U, sensors=samples_to_sensors(recent))
     est = VesselParams.from_grouped(twin["params"])
-    env = Environment.from_dict(twin.get("environment"))
+    # the twin's own fidelity measure: its current and wind, not its bias (twin_core.twin.steps.without_bias)
+    env = without_bias(Environment.from_dict(twin.get("environment")))
     truth = vessel.true_params()
     e_twin = float(open_loop_error(est, window, environment=env).mean())
     e_stale = float(open_loop_error(vessel.nominal, window, environment=env).mean())

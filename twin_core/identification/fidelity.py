@@ -70,9 +70,11 @@ def open_loop_errors(
     smooth_start: bool = True,
     environment: Environment | None = None,
     track: EnvironmentTrack | None = None,
+    with_bias: bool = True,
 ) -> list[np.ndarray]:
     """:func:`open_loop_error` for several disturbance choices at once (one batch of replays).
-    ``track``: the current and bias at each replay's start from it instead of the environment's."""
+    ``track``: the current (and with ``with_bias`` the bias) at each replay's start from it
+    instead of the environment's."""
     t = window.t_s
     starts, ends = [], []
     start = 0
@@ -104,7 +106,7 @@ def open_loop_errors(
         env = EnvironmentBatch.of(environment, len(s0), None if winds is None else winds[s0])
         if track is not None:
             current, bias = track.at(t[s0])
-            env = dataclasses.replace(env, current_ne_mps=current, bias_force=bias)
+            env = dataclasses.replace(env, current_ne_mps=current, bias_force=bias if with_bias else env.bias_force)
     dt_all = np.diff(t)
     for k in range(int((e0 - s0).max())):
         i = s0 + k

@@ -55,6 +55,10 @@ class TwinConfig:
     #: the true hull, wind, current and mean wave drift), so a better hull lowers it by far less
     #: than 20%
     min_improvement_accumulated: float = 0.95
+    #: at sea (a current or a true wind of these or more, as the twin estimates or measures them)
+    #: only the joint hull-and-environment estimator proposes hulls
+    calm_current_mps: float = 0.1
+    calm_wind_mps: float = 3.0
     prior_rel_std: float = 0.5
     #: > 0: a proposal is published only after it also predicts this much newer telemetry (which
     #: it was not fitted to) 20% better than the published model. 0 (default): published at once,

@@ -63,7 +63,7 @@ def prediction_errors(
 ) -> dict[str, float | None]:
     """Mean end-position errors (m) of ``cfg.prediction_horizon_s`` open-loop replays on the window:
     the model in the twin's ``environment`` (``model_m``, the twin-fidelity measure: the what-if
-    replay, with the current, wind and bias the twin estimated) and the model with the observer's
+    replay, with the current and wind the twin estimated, :func:`without_bias`) and the model with the observer's
     disturbance estimate held over each replay instead (``with_disturbance_m``). None where the
     window holds no whole replay."""
     out: dict[str, float | None] = {}
@@ -78,11 +78,20 @@ def prediction_errors(
             cfg.prediction_horizon_s,
             cfg.prediction_stride_s,
             [dist],
-            environment=env,
+            environment=None if env is None else without_bias(env),
             track=track if env is not None else None,
+            with_bias=False,
         )[0]
         out[key] = float(np.mean(errors)) if errors.size else None
     return out
+
+
+def without_bias(environment: Environment) -> Environment:
+    """The environment a fidelity replay uses: the current and the wind, not the bias. The bias
+    is a body-frame force at the heading it was estimated at; held over replays that start at
+    other headings it made them worse (calm-water drift benchmark: the twin's 30 s error over the
+    stale model's 0.25 with it, the hull within 5%), so it serves the NMPC's short horizon only."""
+    return dataclasses.replace(environment, bias_force=(0.0, 0.0, 0.0))
 
 
 def score_of(
@@ -217,8 +226,12 @@ class Estimation:
 
     @property
     def least_squares(self) -> Estimate | None:
-        """The fit from the published model (what the window excites is judged on it)."""
-        return self.proposals.get("least_squares")
+        """The fit from the published model (what the window excites is judged on it; at sea,
+        where least squares does not run, the joint fit's)."""
+        for name in ("least_squares", "sea", "sea_fresh"):
+            if name in self.proposals:
+                return self.proposals[name]
+        return None
 
     def posterior(self, chosen: str | None) -> SeaPosterior | None:
         """The joint estimator's posterior to carry on: that of the chosen proposal when it is a
@@ -297,6 +310,10 @@ def estimate(
     environment, ``sea.environment``), each in its own environment."""
     sea = sea or SeaContext()
     proposals, failures = _sea_proposals(window, published, cfg, sea)
+    joint = next((e for e in proposals.values() if isinstance(e, SeaEstimate)), None)
+    if joint is not None and at_sea(refresh_environment(joint.environment, window), cfg):
+        # the hull-alone estimators would let the damping stand in for the environment
+        return _scored(window, published, cfg, sea, proposals, failures, tracks=True)
 
     def least_squares(prior: VesselParams) -> Callable[[], Estimate]:
         return lambda: LeastSquaresEstimator(prior=prior, prior_rel_std=cfg.prior_rel_std).update(window)
@@ -313,6 +330,33 @@ def estimate(
             return estimator.update(w1)
 
         _propose("drl", run_drl, proposals, failures)
+    return _scored(window, published, cfg, sea, proposals, failures)
+
+
+def at_sea(environment: Environment, cfg: TwinConfig) -> bool:
+    """A current of ``cfg.calm_current_mps`` or more (determined: its std below half of it), or a
+    true wind of ``cfg.calm_wind_mps`` or more: then only the joint estimator proposes hulls
+    (least squares and the DRL policy model the hull alone: under the light preset their sway and
+    yaw damping came out 20-80% off), and it is scored along its environment track."""
+    current = math.hypot(*environment.current_ne_mps)
+    wind = environment.wind_speed_mps or 0.0
+    # (a current the data do not determine, e.g. straight ahead without a log, does not count)
+    determined = environment.current_std_mps < 0.5 * current
+    return (current >= cfg.calm_current_mps and determined) or wind >= cfg.calm_wind_mps
+
+
+def _scored(
+    window: TelemetryWindow,
+    published: VesselParams,
+    cfg: TwinConfig,
+    sea: SeaContext,
+    proposals: dict[str, Estimate],
+    failures: dict[str, str],
+    tracks: bool = False,
+) -> Estimation:
+    """The proposals and the published model scored on ``window`` (with ``tracks``, the joint fits
+    along the environment they fitted: at sea; in calm water every hull in the same calm water, so
+    that the better hull wins)."""
     # each model in its own environment: a joint fit in the one fitted with it, the others
     # (which model the hull alone) in calm water with what the sensors measure, the published
     # model in the twin's
@@ -321,11 +365,11 @@ def estimate(
         name: (est.environment if isinstance(est, SeaEstimate) else alone) for name, est in proposals.items()
     }
     # a published joint fit is scored along the window's environment too (the widest track)
-    tracks = [e.track for e in (proposals.get("sea_fresh"), proposals.get("sea")) if isinstance(e, SeaEstimate)]
-    published_track = tracks[0] if tracks and sea.published_joint else None
+    joint_tracks = [e.track for e in (proposals.get("sea_fresh"), proposals.get("sea")) if isinstance(e, SeaEstimate)]
+    published_track = joint_tracks[0] if joint_tracks and sea.published_joint and tracks else None
     scores = {"published": score_of(published, window, cfg, sea.environment, published_track)}
     for name, est in proposals.items():
-        track = est.track if isinstance(est, SeaEstimate) else None
+        track = est.track if isinstance(est, SeaEstimate) and tracks else None
         scores[name] = score_of(est.params, window, cfg, environments[name], track)
     # a model whose replay is not finite scores as no score at all
     scores = {k: (v if v is not None and math.isfinite(v) else None) for k, v in scores.items()}
