@@ -8,7 +8,10 @@ service (uvicorn on loopback, SQLite in a temp dir, the default settings), per d
 * backlog: the whole log posted to one vessel in batches of 500 as fast as they are accepted,
   then waited for until the twin has caught up (a revision at the last sample);
 * stream: the same log to a second vessel at 10x real time (1 s of vessel time every 0.1 s of
-  wall time), then waited for until caught up.
+  wall time), then waited for until caught up. Its id is chosen with the backlog vessel's phase
+  in the update interval (service.scheduler: by the id), so that both have the same pass times:
+  the twin's estimate depends on where its windows end, and the comparison is of the order of
+  the passes, not of their phase.
 
 For both: the revisions and estimations made, the twin's final 30 s open-loop position error
 over the stale model's on the last 120 s (twin_core.identification.open_loop_error, as
@@ -39,11 +42,18 @@ from clients.fleet import register
 from clients.gateway import GatewayClient
 from clients.local_service import LocalService
 from clients.simulated_vessel import FoulingSchedule, SimulatedVessel, SimulatedVesselConfig, samples_to_arrays
+from service.scheduler import Scheduler
 from twin_core.identification import damping_force_error, open_loop_error
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import VesselParams
 
 STEP_T_S = 60.0
+
+
+def same_phase_id(prefix: str, like: str) -> str:
+    """``prefix-k`` for the first k whose pass times are those of vessel ``like``."""
+    phases = Scheduler(update_interval_s=1.0, min_pass_gap_s=0.0, workers=1, estimation_share=1.0)
+    return next(f"{prefix}-{k}" for k in range(100_000) if phases.phase_s(f"{prefix}-{k}") == phases.phase_s(like))
 
 
 def voyage(duration_s: float, rate_hz: float, disturbances: str, seed: int) -> tuple[SimulatedVessel, list[dict]]:
@@ -199,8 +209,9 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp, LocalService(Path(tmp)) as service:
         for dist in args.disturbances:
             sim, log = voyage(args.duration, args.rate_hz, dist, args.seed)
+            ids = {"backlog": f"backlog-{dist}", "stream": same_phase_id(f"stream-{dist}", f"backlog-{dist}")}
             for mode in ("backlog", "stream"):
-                res = {"disturbances": dist, **run_mode(service, mode, f"{mode}-{dist}", sim, log, args)}
+                res = {"disturbances": dist, **run_mode(service, mode, ids[mode], sim, log, args)}
                 results.append(res)
                 print(
                     f"{dist} {mode}: {res['revisions']} revisions ({res['estimations']} estimations, in order: "
