@@ -34,7 +34,9 @@ The rules:
   slots left over go to the other due passes, which may estimate if they find drift. A backlog's
   catch-up pass without a slot waits for one instead (it keeps its place in vessel time, so the
   backlog's estimations fall where the stream's would), counted as put off once when it starts
-  waiting and once more each time another vessel gets a slot before it; after half an update
+  waiting and once more each time another vessel gets a slot before it; during the share's pause
+  every catch-up pass waits (it may find drift and estimate: a backlog's passes come faster than
+  a stream's, which the pause would otherwise catch more often); after half an update
   interval of wall time it goes on without (tracks, its estimation put off), so that a backlog is
   caught up at twice real time or faster even while estimations are oversubscribed.
 """
@@ -279,8 +281,10 @@ class Scheduler:
         # slots left over go to the other due passes: they may estimate if they find drift
         granted |= set([vid for vid in due if vid not in wants][: max(free - len(granted), 0)])
         catch_up = [vid for vid in waiting if vid in granted]
+        catching_up = [vid for vid in due if vid not in granted and self.catch_up_until(vid) is not None]
         held, deferred = self._hold(
-            [vid for vid in due if vid in wants and vid not in granted and self.catch_up_until(vid) is not None],
+            [vid for vid in catching_up if vid in wants],
+            [vid for vid in catching_up if now < self.next_estimation_at],
             bool(granted),
             now,
         )
@@ -302,20 +306,22 @@ class Scheduler:
         dispatches = tuple(Dispatch(vid, self.work[vid].estimating, vid in catch_up) for vid in order)
         return Plan(dispatches, deferred, self.in_flight())
 
-    def _hold(self, wanting: list[str], others_granted: bool, now: float) -> tuple[set[str], int]:
-        """Of the catch-up passes that want an estimation and got no slot (``wanting``), those
-        that wait for one (held), and how many estimations were put off: each is put off once
-        when it starts waiting and once more when another vessel got a slot. One that has waited
+    def _hold(self, wanting: list[str], pausing: list[str], others_granted: bool, now: float) -> tuple[set[str], int]:
+        """The catch-up passes that wait for an estimation slot (held): those that want an
+        estimation and got no slot (``wanting``), and, during the share's pause, the others too
+        (``pausing``: a pass may find drift and estimate, so it waits until it could). Returns
+        them and how many estimations were put off: each wanting one is put off once when it
+        starts waiting and once more when another vessel got a slot. One that has waited
         ``max_hold_s`` goes on without (its estimation put off as a live pass's is)."""
         held: set[str] = set()
         deferred = 0
         for vid, w in self.work.items():
-            if vid not in wanting:
+            if vid not in wanting and vid not in pausing:
                 w.held_since = None
                 continue
             if w.held_since is not None and now - w.held_since >= self.max_hold_s:
-                continue  # (dispatched now, without a slot: counted there)
-            if w.held_since is None or others_granted:
+                continue  # (dispatched now, without a slot: counted there if it wanted one)
+            if vid in wanting and (w.held_since is None or others_granted):
                 w.deferred += 1
                 deferred += 1
             if w.held_since is None:

@@ -237,3 +237,17 @@ def test_a_failed_catch_up_pass_skips_its_window_only_and_the_next_waits_for_the
     assert window_end(s, "ship-1", t) == pytest.approx(16.2)
     s.finished("ship-1", 1001.1, 16.2, 0.1, estimated=False, prediction_error=None)
     assert s.due("ship-1", 1001.2)  # a pass went through: catch-up passes follow each other again
+
+
+def test_during_the_share_s_pause_a_catch_up_waits_so_that_it_may_estimate_on_drift():
+    s = scheduler(workers=3, share=0.5)  # one slot; after an estimation of e s a pause of e s
+    now = 1000.0
+    s.add("ship-1")
+    s.notify("ship-1", 0.5, now)
+    s.plan(now, never)
+    s.finished("ship-1", now + 1.0, 0.5, 1.0, estimated=True, prediction_error=None)  # a pause until 1002
+    s.notify("ship-1", 300.0, now + 1.0)  # a backlog; its next pass wants no estimation (never)
+    assert s.plan(now + 1.5, never).dispatches == ()  # it might find drift: it waits for the slot
+    assert s.work["ship-1"].deferred == 0  # (nothing was put off)
+    plan = s.plan(now + 2.0, never)
+    assert plan.dispatches == (Dispatch("ship-1", True, False),) and plan.deferred == 0
