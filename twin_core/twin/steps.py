@@ -223,6 +223,8 @@ class Estimation:
     window_s: float
     score: str
     environments: dict[str, Environment] = dataclasses.field(default_factory=dict)
+    #: the window was at sea (:func:`at_sea`): only joint fits proposed, scored along their tracks
+    at_sea: bool = False
 
     @property
     def least_squares(self) -> Estimate | None:
@@ -373,14 +375,15 @@ def _scored(
         scores[name] = score_of(est.params, window, cfg, environments[name], track)
     # a model whose replay is not finite scores as no score at all
     scores = {k: (v if v is not None and math.isfinite(v) else None) for k, v in scores.items()}
-    return Estimation(proposals, scores, failures, window.span_s, cfg.score, environments)
+    return Estimation(proposals, scores, failures, window.span_s, cfg.score, environments, tracks)
 
 
 def select(estimation: Estimation, cfg: TwinConfig) -> str | None:
     """The proposal that replaces the published model: the one whose score is furthest below its
-    bar, the published model's score times ``min_improvement`` (``min_improvement_accumulated``
+    bar, the published model's score times ``min_improvement`` (at sea ``min_improvement_accumulated``
     for the joint estimate that continues its posterior: fitted to all the data so far, not to
-    this window's noise); any finite score beats a published model without one."""
+    this window's noise, while every model's error sits on the waves' floor); any finite score
+    beats a published model without one."""
     finite = {k: v for k, v in estimation.scores.items() if k in estimation.proposals and v is not None}
     if not finite:
         return None
@@ -389,7 +392,8 @@ def select(estimation: Estimation, cfg: TwinConfig) -> str | None:
         return min(finite, key=finite.__getitem__)
 
     def bar(name: str) -> float:
-        return (cfg.min_improvement_accumulated if name == "sea" else cfg.min_improvement) * float(current)
+        accumulated = name == "sea" and estimation.at_sea
+        return (cfg.min_improvement_accumulated if accumulated else cfg.min_improvement) * float(current)
 
     passing = {k: v / bar(k) for k, v in finite.items() if v < bar(k)}
     return min(passing, key=passing.__getitem__) if passing else None
