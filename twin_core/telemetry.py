@@ -131,6 +131,8 @@ def decimate(window: TelemetryWindow, rate_hz: float) -> TelemetryWindow:
     t = window.t_s
     dt = float(np.median(np.diff(t)))
     k = max(int(math.floor((1.0 / rate_hz) / dt + 1e-9)), 1)
+    if (window.t_s.size - 1) // k < 1:  # fewer than two samples would remain: keep the ends
+        return window.take(np.array([0, window.t_s.size - 1]))
     return window.take(slice(None, None, k))
 
 

@@ -132,7 +132,7 @@ def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_rest
     run_vessel(recorder, vid, sim, duration_s=360.0, speedup=0.0, follow_twin=False)
     last_t = sent[-1]["t"]
     twin = caught_up(lambda twin: twin["estimator"] != "nominal", "a model estimated from the fouled hull's data")
-    assert twin["estimator"] in ("least_squares", "drl"), twin
+    assert twin["estimator"] in ("least_squares", "sea", "drl"), twin
     assert twin["t_s"] == pytest.approx(last_t)
 
     # the damping moved toward the truth, and the twin predicts the last 2 minutes better

@@ -216,3 +216,11 @@ def test_telemetry_rates(rate_hz):
     force = damping_force_error(rev.params, sim.true_params(), X[:, 3:])
     assert rev.estimator in ("least_squares", "sea") and force[0] < 0.05 and force[1] < 0.08, force
     assert set(rev.uncertainty.identified) == set(PARAM_NAMES)
+
+
+def test_decimating_a_two_sample_window_keeps_both_samples():
+    """A backlog's first window may hold two samples 0.1 s apart: decimated to 5 Hz it stays a window."""
+    w = TelemetryWindow([0.0, 0.1], np.zeros((2, 6)), np.zeros((2, 2)))
+    assert decimate(w, 5.0).t_s.tolist() == [0.0, 0.1]
+    w10 = TelemetryWindow(np.arange(10) * 0.1, np.zeros((10, 6)), np.zeros((10, 2)))
+    assert np.allclose(decimate(w10, 5.0).t_s, [0.0, 0.2, 0.4, 0.6, 0.8])
