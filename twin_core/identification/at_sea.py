@@ -48,7 +48,7 @@ from twin_core.environment import (
     measured_true_wind,
 )
 from twin_core.identification.estimate import Estimate
-from twin_core.identification.least_squares import ZERO_PRIOR_STD, LeastSquaresEstimator
+from twin_core.identification.least_squares import ZERO_PRIOR_STD, LeastSquaresEstimator, admissible
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import N_PARAMS, VesselParams
 
@@ -148,7 +148,8 @@ class SeaEstimator:
     max_evaluations: int = 30
 
     # --- the prior: the arrival cost, or the stated prior -------------------------------------
-    def _hull_prior_std(self) -> np.ndarray:
+    def hull_prior_std(self) -> np.ndarray:
+        """The stated prior's std of the 14 hull parameters (``prior_rel_std`` of each value)."""
         p = self.prior.to_vector()
         return np.asarray(np.where(p == 0.0, np.maximum(ZERO_PRIOR_STD, 1e-6), np.abs(p) * self.prior_rel_std))
 
@@ -167,7 +168,7 @@ class SeaEstimator:
         mean = np.concatenate([self.prior.to_vector(), self.coefficients.vector(), np.zeros(5)])
         std = np.concatenate(
             [
-                self._hull_prior_std(),
+                self.hull_prior_std(),
                 np.abs(self.coefficients.vector()) * self.coefficient_rel_std,
                 np.full(2, self.current_prior_std_mps),
                 np.asarray(self.bias_prior_std),
@@ -256,7 +257,7 @@ class SeaEstimator:
         # determines (posterior std below ``identified_ratio`` of the stated prior's: at one speed,
         # extra damping and a steady force are the same thing), the others stay where the arrival
         # cost has them, and the environment is fitted again with them held
-        determined = free & (result.std < self.identified_ratio * self._hull_prior_std())
+        determined = result.identified
         if np.array_equal(determined, free):
             return result
         held = _Problem(self, data, determined, *arrival)
@@ -475,9 +476,9 @@ class _Problem:
         cov[np.ix_(where, where)] = cov_x[np.ix_(keep, keep)]
         mean = np.concatenate([v["hull"], v["wind"], v["current"][-1], v["bias"][-1]])
         posterior = SeaPosterior(mean, cov, float(window.t_s[-1]))
-        hull = _admissible(v["hull"], self.est.prior)
+        hull = admissible(v["hull"], self.est.prior)
         std = np.sqrt(np.maximum(np.diag(cov)[:N_PARAMS], 0.0))
-        identified = self.free & (std < 0.2 * np.sqrt(np.diag(self.cov)[:N_PARAMS]))
+        identified = self.free & (std < self.est.identified_ratio * self.est.hull_prior_std())
         wind = latest_wind(measured_true_wind(window), window.t_s)
         environment = Environment(
             current_ne_mps=(float(v["current"][-1, 0]), float(v["current"][-1, 1])),
@@ -489,16 +490,6 @@ class _Problem:
         )
         track = EnvironmentTrack(float(window.t_s[0]), self.est.block_s, v["current"].copy(), v["bias"].copy())
         return SeaEstimate(hull, std, identified, environment=environment, posterior=posterior, track=track)
-
-
-def _admissible(p: np.ndarray, prior: VesselParams) -> VesselParams:
-    p = p.copy()
-    p[5:] = np.maximum(p[5:], 0.0)
-    for i in (0, 1, 4):
-        p[i] = max(p[i], 0.1 * prior.to_vector()[i])
-    if p[1] * p[4] - p[2] * p[3] <= 0.0:
-        p[2] = p[3] = 0.0
-    return VesselParams.from_vector(p, limits=prior.limits)
 
 
 def latest_wind(

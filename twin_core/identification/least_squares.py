@@ -113,6 +113,19 @@ def _posterior_covariance(
     return cov_z * np.outer(std0, std0)
 
 
+def admissible(p: np.ndarray, prior: VesselParams) -> VesselParams:
+    """The model of the 14 parameters ``p`` made admissible: damping >= 0, the masses m11, m22, m33
+    at least a tenth of the prior's, m23 = m32 = 0 where the sway-yaw mass block would not be
+    positive definite; the prior's limits."""
+    p = np.array(p, float)
+    p[5:] = np.maximum(p[5:], 0.0)
+    for i in (0, 1, 4):
+        p[i] = max(p[i], 0.1 * prior.to_vector()[i])
+    if p[1] * p[4] - p[2] * p[3] <= 0.0:
+        p[2] = p[3] = 0.0
+    return VesselParams.from_vector(p, limits=prior.limits)
+
+
 #: prior standard deviation of the parameters whose stale value is 0 (kg m, or damping units)
 ZERO_PRIOR_STD = np.array([0, 0, 200.0, 200.0, 0, 0, 0, 0, 0, 0, 500.0, 50.0, 500.0, 0])
 
@@ -267,13 +280,7 @@ class LeastSquaresEstimator:
         return Estimate(params, std, identified)
 
     def _admissible(self, theta: np.ndarray) -> VesselParams:
-        p = theta[:N_PARAMS].copy()
-        p[5:] = np.maximum(p[5:], 0.0)
-        for i in (0, 1, 4):
-            p[i] = max(p[i], 0.1 * self.prior.to_vector()[i])
-        if p[1] * p[4] - p[2] * p[3] <= 0.0:
-            p[2] = p[3] = 0.0
-        return VesselParams.from_vector(p, limits=self.prior.limits)
+        return admissible(theta[:N_PARAMS], self.prior)
 
     def _prior(self) -> tuple[np.ndarray, np.ndarray]:
         theta0 = np.concatenate([self.prior.to_vector(), np.zeros(3)])
