@@ -51,9 +51,9 @@ class TwinConfig:
     min_improvement: float = 0.8
     #: ... and the joint estimate that continues its posterior (the evidence of every window so
     #: far) below this fraction: at sea the 30 s error of every model is dominated by the wave
-    #: motion no model predicts (a floor of 12 m under the light preset, 24 m heavy, measured with
-    #: the true hull, wind, current and mean wave drift), so a better hull lowers it by far less
-    #: than 20%
+    #: motion no model predicts (a floor of 13.9 m under the light preset, 29.9 m heavy: the true
+    #: hull in the exact wind, current and mean wave drift, benchmarks/at_sea_estimators.py), so a
+    #: better hull lowers it by far less than 20%
     min_improvement_accumulated: float = 0.95
     #: at sea (a current or a true wind of these or more, as the twin estimates or measures them)
     #: only the joint hull-and-environment estimator proposes hulls
