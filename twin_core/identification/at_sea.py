@@ -70,16 +70,30 @@ class SeaPosterior:
     t_s: float
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON: mean, cov (row lists), t_s."""
-        return {"mean": self.mean.tolist(), "cov": self.cov.tolist(), "t_s": self.t_s}
+        """JSON: mean, the covariance's upper triangle row by row (``cov_upper``: it is symmetric,
+        and every revision carries it), t_s."""
+        return {
+            "mean": self.mean.tolist(),
+            "cov_upper": self.cov[np.triu_indices(N_POSTERIOR)].tolist(),
+            "t_s": self.t_s,
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None) -> SeaPosterior | None:
-        """The inverse of :meth:`to_dict` (None stays None)."""
+        """The inverse of :meth:`to_dict` (None stays None, and so does one of another layout;
+        a full ``cov`` is read too)."""
         if not data:
             return None
         mean = np.asarray(data["mean"], float)
-        cov = np.asarray(data["cov"], float)
+        if "cov_upper" in data:
+            upper = np.asarray(data["cov_upper"], float)
+            if upper.shape != (N_POSTERIOR * (N_POSTERIOR + 1) // 2,):
+                return None
+            cov = np.zeros((N_POSTERIOR, N_POSTERIOR))
+            cov[np.triu_indices(N_POSTERIOR)] = upper
+            cov = cov + np.triu(cov, 1).T
+        else:
+            cov = np.asarray(data.get("cov", []), float)
         if mean.shape != (N_POSTERIOR,) or cov.shape != (N_POSTERIOR, N_POSTERIOR):
             return None
         return cls(mean, cov, float(data["t_s"]))
@@ -475,6 +489,7 @@ class _Problem:
         cov = np.diag(np.diag(self.cov)).copy()
         cov[np.ix_(where, where)] = cov_x[np.ix_(keep, keep)]
         mean = np.concatenate([v["hull"], v["wind"], v["current"][-1], v["bias"][-1]])
+        cov = 0.5 * (cov + cov.T)  # (symmetric to the last digit: stored as its upper triangle)
         posterior = SeaPosterior(mean, cov, float(window.t_s[-1]))
         hull = admissible(v["hull"], self.est.prior)
         std = np.sqrt(np.maximum(np.diag(cov)[:N_PARAMS], 0.0))
