@@ -2,18 +2,25 @@
 
 :func:`update` runs the steps of :mod:`twin_core.twin.steps` in order:
 
-1. **observe**: the disturbance observer runs over the window with the published model, and the
-   published model's open-loop prediction error on the latest data is measured (30 s replays, as
-   in :func:`twin_core.identification.open_loop_error`, with the observer's estimate held over each);
+1. **observe**: the published environment takes what the latest samples measure (the true wind
+   of an anemometer, the current of a speed log); the disturbance observer runs over the window
+   with the published model, and the published model's open-loop prediction error on the latest
+   data is measured (30 s replays in the environment's current and wind,
+   :func:`twin_core.identification.open_loop_error`);
 2. **detect drift**: that error is compared with the one the model had when it was published: a
    rise beyond ``drift_ratio`` flags drift, and the estimators then look at the data since its
    onset only;
 3. **estimate** when an estimation is due (every ``estimation_interval_s`` of vessel time, at once
-   on drift): least squares and, with a route, the DRL model policy each propose a model;
-4. **select**: the one that predicts the window best replaces the published model if it beats it
-   there by ``min_improvement`` (with ``validation_s`` > 0: only once it also does so on that much
-   newer telemetry, which it was not fitted to). Parameters the data do not excite keep their prior
-   (the published model), and the uncertainty's ``identified`` says which ones the data determined;
+   on drift): the joint hull-and-environment estimator continues its posterior (and on drift, or
+   without one, fits afresh); in calm water least squares and, with a route, the DRL model policy
+   propose a model too;
+4. **select**: the one that predicts the window best, each in its own environment, replaces the
+   published model (with that environment) if it beats it there by ``min_improvement`` (at sea
+   the continued joint estimate by ``min_improvement_accumulated``; with ``validation_s`` > 0:
+   only once it also does so on that much newer telemetry, which it was not fitted to).
+   Parameters the data do not determine keep their prior, and the uncertainty's ``identified``
+   says which ones the data determined. The joint estimator's posterior goes on in the revision
+   whichever model is published;
 5. **advise**: with a route, the weights policy recommends Q, R, W for the latest state (eq. 11 ->
    eq. 17-19); without one the weights stand.
 
