@@ -309,18 +309,6 @@ def casadi_state_derivative(x: Any, tau: Any, d: Any, p: Any) -> Any:
     return ca.vertcat(*terms)
 
 
-def casadi_rk4(x: Any, tau: Any, d: Any, p: Any, dt_s: float, substeps: int = 1) -> Any:
-    """One RK4 step (CasADi) of the model, the discretisation the NMPC uses (eq. 10a)."""
-    h = dt_s / substeps
-    for _ in range(substeps):
-        k1 = casadi_state_derivative(x, tau, d, p)
-        k2 = casadi_state_derivative(x + 0.5 * h * k1, tau, d, p)
-        k3 = casadi_state_derivative(x + 0.5 * h * k2, tau, d, p)
-        k4 = casadi_state_derivative(x + h * k3, tau, d, p)
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return x
-
-
 def step(
     params: VesselParams,
     x: Vector,

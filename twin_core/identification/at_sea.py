@@ -44,11 +44,16 @@ from twin_core.environment import (
     EnvironmentTrack,
     WindCoefficients,
     current_body,
-    measured_current,
     measured_true_wind,
 )
 from twin_core.identification.estimate import Estimate
-from twin_core.identification.least_squares import ZERO_PRIOR_STD, LeastSquaresEstimator, admissible
+from twin_core.identification.least_squares import (
+    ZERO_PRIOR_STD,
+    LeastSquaresEstimator,
+    admissible,
+    lowpass,
+    regressors,
+)
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import N_PARAMS, VesselParams
 
@@ -201,15 +206,6 @@ class SeaEstimator:
         return window.slice(max(min(i, window.t_s.size - 2), 0))
 
     # --- the data --------------------------------------------------------------------------
-    def _lowpass(self, window: TelemetryWindow, columns: np.ndarray) -> np.ndarray:
-        nyquist = 0.5 * window.rate_hz
-        if self.filter_cutoff_hz <= 0.0 or self.filter_cutoff_hz >= nyquist or len(columns) < 16:
-            return columns
-        from scipy.signal import butter, filtfilt
-
-        b, a = butter(2, self.filter_cutoff_hz / nyquist)
-        return np.asarray(filtfilt(b, a, columns, axis=0))
-
     def _data(self, window: TelemetryWindow) -> _Data:
         t = window.t_s
         n = t.size
@@ -221,7 +217,7 @@ class SeaEstimator:
         if window.has_anemometer:
             speed, angle = window.sensor("wind_speed_mps"), window.sensor("wind_angle_rad")
             raw.append(self.coefficients.regressors_apparent(speed, angle))
-        filtered = self._lowpass(window, np.concatenate(raw, axis=1))
+        filtered = lowpass(np.concatenate(raw, axis=1), window.rate_hz, self.filter_cutoff_hz)
         nu = filtered[:, :3]
         idx = starts[:, None] + np.arange(h + 1)[None, :]
         seg_dt = np.diff(t)[idx[:, :-1]]
@@ -229,11 +225,9 @@ class SeaEstimator:
         w[:, :-1] += 0.5 * seg_dt
         w[:, 1:] += 0.5 * seg_dt
         log = None
-        cur = measured_current(window) if window.has_log else None
-        if cur is not None:
-            uc, vc = current_body((cur[:, 0], cur[:, 1]), window.states[:, 2], np.sin, np.cos)
-            body = np.stack([uc, vc], axis=1)
-            if not np.all(np.isfinite(window.sensor("v_w"))):
+        if window.has_log:  # the current the log measures, in body axes: over ground minus through the water
+            body = window.states[:, 3:5] - np.stack([window.sensor("u_w"), window.sensor("v_w")], axis=1)
+            if not np.all(np.isfinite(body[:, 1])):  # a single-axis log: no transverse current measured
                 body[:, 1] = np.nan
             log = body[idx].mean(axis=1)
         block = np.floor((t - t[0]) / self.block_s).astype(int)
@@ -331,17 +325,11 @@ class _Problem:
         psi = d.psi[idx]
         cur = v["current"][d.block[idx]]  # (k, h+1, 2)
         uc, vc = current_body((cur[..., 0], cur[..., 1]), psi, np.sin, np.cos)
-        u, vv, r = nu[..., 0], nu[..., 1], nu[..., 2]
+        u, vv = nu[..., 0], nu[..., 1]
         ur, vr = u - uc, vv - vc
-        z = np.zeros((*u.shape, 3, N_PARAMS))
-        # surge: -m22 v r - m23 r^2 + D_u(u_r) u_r; sway: m11 u r + D_v(v_r) v_r;
-        # yaw: (m22 - m11) u v + m23 u r + D_r(r) r  (Coriolis on the velocity over ground)
-        z[..., 0, 1], z[..., 0, 2] = -vv * r, -r * r
-        z[..., 0, 5], z[..., 0, 8], z[..., 0, 11] = ur, np.abs(ur) * ur, ur**3
-        z[..., 1, 0] = u * r
-        z[..., 1, 6], z[..., 1, 9], z[..., 1, 12] = vr, np.abs(vr) * vr, vr**3
-        z[..., 2, 0], z[..., 2, 1], z[..., 2, 2] = -u * vv, u * vv, u * r
-        z[..., 2, 7], z[..., 2, 10], z[..., 2, 13] = r, np.abs(r) * r, r**3
+        # Coriolis on the velocity over ground, damping on the velocity through the water
+        flat = regressors(nu.reshape(-1, 3), np.stack([ur, vr], axis=-1).reshape(-1, 2))
+        z = np.stack(flat, axis=1).reshape(*u.shape, 3, N_PARAMS)
         reg = np.einsum("kj,kjap->kap", d.w, z)
         dnu = d.dnu
         reg[:, 0, 0] += dnu[:, 0]

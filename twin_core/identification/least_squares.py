@@ -23,26 +23,40 @@ from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import N_PARAMS, PARAM_NAMES, VesselParams, wrap_angle
 
 
-def _regressors(nu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per sample, the coefficients of the 14 parameters in C(nu) nu + D(nu) nu, one row per axis.
+def regressors(nu: np.ndarray, nu_r: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per sample, the coefficients of the 14 parameters in C(nu) nu + D(nu_r) nu_r, one row per
+    axis (``nu_r``, the velocity relative to the water, defaults to ``nu``: no current).
 
-    surge: -m22 v r - m23 r^2 + (d_l_u + d_q_u |u| + d_c_u u^2) u
-    sway:   m11 u r + (d_l_v + d_q_v |v| + d_c_v v^2) v
+    surge: -m22 v r - m23 r^2 + (d_l_u + d_q_u |u_r| + d_c_u u_r^2) u_r
+    sway:   m11 u r + (d_l_v + d_q_v |v_r| + d_c_v v_r^2) v_r
     yaw:    m22 u v + m23 u r - m11 u v + (d_l_r + d_q_r |r| + d_c_r r^2) r
     """
     u, v, r = nu[:, 0], nu[:, 1], nu[:, 2]
+    u_r, v_r = (u, v) if nu_r is None else (nu_r[:, 0], nu_r[:, 1])
     n = nu.shape[0]
     zu, zv, zr = (np.zeros((n, N_PARAMS)) for _ in range(3))
     zu[:, 1] = -v * r
     zu[:, 2] = -r * r
-    zu[:, 5], zu[:, 8], zu[:, 11] = u, np.abs(u) * u, u**3
+    zu[:, 5], zu[:, 8], zu[:, 11] = u_r, np.abs(u_r) * u_r, u_r**3
     zv[:, 0] = u * r
-    zv[:, 6], zv[:, 9], zv[:, 12] = v, np.abs(v) * v, v**3
+    zv[:, 6], zv[:, 9], zv[:, 12] = v_r, np.abs(v_r) * v_r, v_r**3
     zr[:, 1] = u * v
     zr[:, 2] = u * r
     zr[:, 0] = -u * v
     zr[:, 7], zr[:, 10], zr[:, 13] = r, np.abs(r) * r, r**3
     return zu, zv, zr
+
+
+def lowpass(columns: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray:
+    """The columns (n, k) through a zero-phase low-pass (2nd-order Butterworth, forward and
+    backward) at ``cutoff_hz``; as they are for no cutoff, one at or above Nyquist, or under 16 rows."""
+    nyquist = 0.5 * rate_hz
+    if cutoff_hz <= 0.0 or cutoff_hz >= nyquist or len(columns) < 16:
+        return columns
+    from scipy.signal import butter, filtfilt
+
+    b, a = butter(2, cutoff_hz / nyquist)
+    return np.asarray(filtfilt(b, a, columns, axis=0))
 
 
 @dataclass(frozen=True)
@@ -171,7 +185,7 @@ class LeastSquaresEstimator:
         t, nu, tau = window.t_s, window.states[:, 3:], window.inputs
         nu, tau = self.filtered(window)
         h = max(int(round(self.interval_s * window.rate_hz)), 1)
-        zu, zv, zr = _regressors(nu)
+        zu, zv, zr = regressors(nu)
         dt = np.diff(t)
         rows_a: list[np.ndarray] = []
         rows_y: list[np.ndarray] = []
@@ -200,13 +214,7 @@ class LeastSquaresEstimator:
     def filtered(self, window: TelemetryWindow) -> tuple[np.ndarray, np.ndarray]:
         """Velocities and inputs through the same zero-phase low-pass (the equation stays balanced)."""
         nu, tau = window.states[:, 3:], window.inputs
-        nyquist = 0.5 * window.rate_hz
-        if self.filter_cutoff_hz <= 0.0 or self.filter_cutoff_hz >= nyquist or len(nu) < 16:
-            return nu, tau
-        from scipy.signal import butter, filtfilt
-
-        b, a = butter(2, self.filter_cutoff_hz / nyquist)
-        return filtfilt(b, a, nu, axis=0), filtfilt(b, a, tau, axis=0)
+        return lowpass(nu, window.rate_hz, self.filter_cutoff_hz), lowpass(tau, window.rate_hz, self.filter_cutoff_hz)
 
     @staticmethod
     def _segment_starts(window: TelemetryWindow, stride: int, h: int) -> np.ndarray:
