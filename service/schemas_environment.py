@@ -44,11 +44,21 @@ class WindCoefficientsOut(BaseModel):
 class EnvironmentOut(BaseModel):
     """The environment the twin holds for the vessel (calm water, no wind known, until it has
     estimated one): the current, the latest true wind, the hull's wind coefficients and a bias
-    force for what no model explains (the mean wave drift, mostly)."""
+    force for what no model explains, and the mean wave drift as six heading harmonics."""
 
     current: CurrentOut
     wind: WindOut | None = Field(..., description="null: no wind known (no anemometer): no wind force")
     wind_coefficients: WindCoefficientsOut
     bias_force: list[float] = Field(
         ..., min_length=3, max_length=3, description="[X (N), Y (N), N (N m)]: a body-frame force on the hull"
+    )
+    wave_drift: list[float] = Field(
+        ...,
+        min_length=6,
+        max_length=6,
+        description=(
+            "[h0, h1, h2, h3 (N), h4, h5 (N m)]: the mean wave drift at heading psi (rad from north) is "
+            "X = h0 cos psi + h1 sin psi, Y = h2 cos psi + h3 sin psi, N = h4 cos 2psi + h5 sin 2psi "
+            "(a body force that turns with the heading: a sea from one direction)"
+        ),
     )

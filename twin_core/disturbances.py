@@ -4,7 +4,8 @@ Conventions (all documented here, used everywhere):
 
 - **Wind** direction is where the wind comes FROM (meteorological), rad clockwise from north,
   speed in m/s at the vessel. The force follows the relative wind (the air velocity seen from the
-  moving vessel), with the coefficient shapes of Isherwood (1972) / Blendermann (1994) as
+  moving vessel), less the still-air drag of the own motion (in the hull's calm-water damping),
+  with the coefficient shapes of Isherwood (1972) / Blendermann (1994) as
   condensed in Fossen (2021, ch. 10.1): ``X = -c_x cos(g) q A_F``, ``Y = -c_y sin(g) q A_L``,
   ``N = -c_n sin(2 g) q A_L L``, where ``g`` is the angle the relative wind comes from, measured
   from the bow (positive to starboard), and ``q = rho_air V_rw^2 / 2``. A head wind pushes back,
@@ -199,9 +200,10 @@ def wind_force_body(
     cfg: WindConfig, wind_speed_mps: float, wind_from_rad: float, state: Vector
 ) -> tuple[float, float, float]:
     """Body-frame wind force and moment [X (N), Y (N), N (N m)] from the relative wind
-    (:meth:`twin_core.environment.WindCoefficients.force_from_air`, the twin's own wind model)."""
+    beyond the still-air drag of the own motion, which the hull's calm-water damping holds
+    (:meth:`twin_core.environment.WindCoefficients.wind_force`, the twin's own wind model)."""
     a_u, a_v = air_velocity_body(wind_speed_mps, wind_from_rad, state[2], state[3], state[4])
-    x, y, n = cfg.coefficients().force_from_air(a_u, a_v)
+    x, y, n = cfg.coefficients().wind_force(a_u, a_v, state[3], state[4])
     return float(x), float(y), float(n)
 
 

@@ -18,9 +18,19 @@ Conventions:
   ``N = -c_n sin(2 g) q A_L L`` with ``q = rho_air V^2 / 2``. In the air velocity seen in body axes,
   ``(a_u, a_v) = -V (cos g, sin g)``, these are polynomials (smooth, no atan2):
   ``X = c_x rho A_F a_u V / 2``, ``Y = c_y rho A_L a_v V / 2``, ``N = -c_n rho A_L L a_u a_v``,
-  linear in the coefficients ``c_x, c_y, c_n`` (what the estimator fits).
+  linear in the coefficients ``c_x, c_y, c_n`` (what the estimator fits). The **wind's share** is
+  this force less that of still air at the vessel's own motion (:meth:`WindCoefficients.wind_force`):
+  the drag of the hull's own motion through still air is part of its calm-water resistance, in
+  the hull's damping already (speed trials correct for wind the same way, ITTC 7.5-04-01-01.1), so
+  in calm air the wind force is nil.
+- **Mean wave drift**: a sea from one direction ``theta`` pushes the hull with
+  ``-(a_x cos g, a_y sin g, a_n sin 2g)``, ``g = theta - psi`` (the shapes of
+  :func:`twin_core.disturbances.wave_drift_force_body`): a body force that turns with the heading.
+  Expanded in the heading it is linear in six harmonics, whatever the direction,
+  ``X = h0 cos psi + h1 sin psi``, ``Y = h2 cos psi + h3 sin psi``, ``N = h4 cos 2psi + h5 sin 2psi``
+  (:func:`wave_drift_force`), which the estimator fits and every replay applies at its heading.
 - **Bias**: a slowly varying body-frame force ``[X (N), Y (N), N (N m)]`` for what no model
-  explains (the mean wave drift, mostly). First-order wave motion is noise to the twin.
+  explains. First-order wave motion is noise to the twin.
 """
 
 from __future__ import annotations
@@ -120,19 +130,37 @@ class WindCoefficients:
         k_x, k_y, k_n = self.scales()
         return self.c_x * k_x * a_u * speed, self.c_y * k_y * a_v * speed, -self.c_n * k_n * a_u * a_v
 
+    def wind_force(
+        self, a_u: Any, a_v: Any, u: Any, v: Any, sqrt: Callable[[Any], Any] = math.sqrt
+    ) -> tuple[Any, Any, Any]:
+        """The wind's share [X (N), Y (N), N (N m)] of the air force: that of the air velocity
+        ``(a_u, a_v)`` relative to the hull less that of still air at the body velocities over
+        ground ``(u, v)`` (see the module's docstring; zero in calm air)."""
+        air = self.force_from_air(a_u, a_v, sqrt)
+        still = self.force_from_air(-u, -v, sqrt)
+        return air[0] - still[0], air[1] - still[1], air[2] - still[2]
+
     def force_apparent(self, apparent_speed_mps: Any, apparent_angle_rad: Any) -> tuple[Any, Any, Any]:
         """Body force of a measured apparent wind (speed, angle FROM off the bow; floats or arrays)."""
         a_u = -apparent_speed_mps * np.cos(apparent_angle_rad)
         a_v = -apparent_speed_mps * np.sin(apparent_angle_rad)
         return self.force_from_air(a_u, a_v, np.sqrt)
 
-    def regressors_apparent(self, apparent_speed_mps: np.ndarray, apparent_angle_rad: np.ndarray) -> np.ndarray:
-        """(n, 3): per sample, the X, Y, N force per unit of c_x, c_y, c_n (one coefficient per axis)."""
+    def regressors_apparent(
+        self, apparent_speed_mps: np.ndarray, apparent_angle_rad: np.ndarray, u: np.ndarray, v: np.ndarray
+    ) -> np.ndarray:
+        """(n, 3): per sample, the X, Y, N wind force (:meth:`wind_force`) per unit of c_x, c_y,
+        c_n (one coefficient per axis) of the measured apparent wind on a hull moving at ``u``,
+        ``v`` over ground."""
         a_u = -apparent_speed_mps * np.cos(apparent_angle_rad)
         a_v = -apparent_speed_mps * np.sin(apparent_angle_rad)
-        speed = np.hypot(a_u, a_v)
         k_x, k_y, k_n = self.scales()
-        return np.stack([k_x * a_u * speed, k_y * a_v * speed, -k_n * a_u * a_v], axis=1)
+
+        def per_unit(b_u: np.ndarray, b_v: np.ndarray) -> np.ndarray:
+            speed = np.hypot(b_u, b_v)
+            return np.stack([k_x * b_u * speed, k_y * b_v * speed, -k_n * b_u * b_v], axis=1)
+
+        return np.asarray(per_unit(a_u, a_v) - per_unit(-np.asarray(u), -np.asarray(v)))
 
     def to_dict(self) -> dict[str, float]:
         """JSON: the coefficients and the areas."""
@@ -144,11 +172,34 @@ class WindCoefficients:
         return cls(**{k: float(v) for k, v in (data or {}).items() if k in cls.__dataclass_fields__})
 
 
+#: the mean wave drift's harmonics (:func:`wave_drift_force`): none
+NO_WAVE_DRIFT = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def wave_drift_regressors(
+    psi: Any, sin: Callable[[Any], Any] = np.sin, cos: Callable[[Any], Any] = np.cos
+) -> tuple[tuple[Any, Any], tuple[Any, Any], tuple[Any, Any]]:
+    """Per axis (X, Y, N), the mean wave drift per unit of its two harmonics at heading ``psi``."""
+    c, s = cos(psi), sin(psi)
+    return (c, s), (c, s), (c * c - s * s, 2.0 * s * c)
+
+
+def wave_drift_force(
+    harmonics: Any, psi: Any, sin: Callable[[Any], Any] = np.sin, cos: Callable[[Any], Any] = np.cos
+) -> tuple[Any, Any, Any]:
+    """The mean wave drift [X (N), Y (N), N (N m)] at heading ``psi`` (scalars, arrays, CasADi
+    symbols) of its six ``harmonics`` (see the module's docstring)."""
+    (xc, xs), (yc, ys), (nc, ns) = wave_drift_regressors(psi, sin, cos)
+    h = harmonics
+    return h[0] * xc + h[1] * xs, h[2] * yc + h[3] * ys, h[4] * nc + h[5] * ns
+
+
 @dataclass(frozen=True)
 class Environment:
     """The environment as the twin holds it: the current over ground (NED, m/s) with its standard
-    deviation per axis, the latest true wind (None: not measured), the hull's wind coefficients
-    and a body-frame bias force (N, N, N m)."""
+    deviation per axis, the latest true wind (None: not measured), the hull's wind coefficients,
+    a body-frame bias force (N, N, N m) and the mean wave drift's harmonics (N, N, N, N, N m, N m;
+    :func:`wave_drift_force`)."""
 
     current_ne_mps: tuple[float, float] = (0.0, 0.0)
     current_std_mps: float = 0.0
@@ -156,6 +207,7 @@ class Environment:
     wind_from_rad: float | None = None
     wind_coefficients: WindCoefficients = field(default_factory=WindCoefficients)
     bias_force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    wave_drift: tuple[float, ...] = NO_WAVE_DRIFT
 
     @property
     def has_wind(self) -> bool:
@@ -176,6 +228,7 @@ class Environment:
             "wind": wind,
             "wind_coefficients": self.wind_coefficients.to_dict(),
             "bias_force": [float(v) for v in self.bias_force],
+            "wave_drift": [float(v) for v in self.wave_drift],
         }
 
     @classmethod
@@ -192,6 +245,7 @@ class Environment:
             wind_from_rad=None if wind is None else float(wind["from_rad"]),
             wind_coefficients=WindCoefficients.from_dict(data.get("wind_coefficients")),
             bias_force=tuple(float(v) for v in data.get("bias_force", (0.0, 0.0, 0.0))),  # type: ignore[arg-type]
+            wave_drift=tuple(float(v) for v in data.get("wave_drift") or NO_WAVE_DRIFT),
         )
 
 
@@ -218,12 +272,14 @@ class EnvironmentTrack:
 class EnvironmentBatch:
     """The environment of k replays at once, held over each (what :func:`twin_core.vessel.step_many`
     evaluates at every RK4 stage): the current over ground (k, 2) NED, the true wind (k, 2) speed
-    and FROM direction (NaN rows: no wind force), the hull's wind coefficients and the bias (k, 3)."""
+    and FROM direction (NaN rows: no wind force), the hull's wind coefficients, the bias (k, 3) and
+    the mean wave drift's harmonics (6,), the same for all."""
 
     current_ne_mps: np.ndarray
     wind: np.ndarray
     coefficients: WindCoefficients
     bias_force: np.ndarray
+    wave_drift: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
     @classmethod
     def of(cls, environment: Environment, k: int, wind: np.ndarray | None = None) -> EnvironmentBatch:
@@ -236,6 +292,7 @@ class EnvironmentBatch:
             np.asarray(wind, float).reshape(k, 2),
             environment.wind_coefficients,
             np.tile(np.asarray(environment.bias_force, float), (k, 1)),
+            np.asarray(environment.wave_drift, float),
         )
 
     def __call__(self, s: list[np.ndarray]) -> tuple[list[np.ndarray], tuple[np.ndarray, np.ndarray]]:
@@ -246,16 +303,19 @@ class EnvironmentBatch:
         has_wind = np.isfinite(self.wind[:, 0])
         speed = np.where(has_wind, self.wind[:, 0], 0.0)
         a_u, a_v = air_velocity_body(speed, np.where(has_wind, self.wind[:, 1], 0.0), psi, u, v, np.sin, np.cos)
-        x, y, n = self.coefficients.force_from_air(a_u, a_v, np.sqrt)
+        x, y, n = self.coefficients.wind_force(a_u, a_v, u, v, np.sqrt)
+        drift = wave_drift_force(self.wave_drift, psi)
         return [
-            np.where(has_wind, x, 0.0) + self.bias_force[:, 0],
-            np.where(has_wind, y, 0.0) + self.bias_force[:, 1],
-            np.where(has_wind, n, 0.0) + self.bias_force[:, 2],
+            np.where(has_wind, x, 0.0) + self.bias_force[:, 0] + drift[0],
+            np.where(has_wind, y, 0.0) + self.bias_force[:, 1] + drift[1],
+            np.where(has_wind, n, 0.0) + self.bias_force[:, 2] + drift[2],
         ], nu_c
 
     def take(self, index: np.ndarray) -> EnvironmentBatch:
         """The rows at ``index``."""
-        return EnvironmentBatch(self.current_ne_mps[index], self.wind[index], self.coefficients, self.bias_force[index])
+        return EnvironmentBatch(
+            self.current_ne_mps[index], self.wind[index], self.coefficients, self.bias_force[index], self.wave_drift
+        )
 
 
 def measured_true_wind(window: Any) -> np.ndarray | None:
@@ -267,6 +327,30 @@ def measured_true_wind(window: Any) -> np.ndarray | None:
     st = window.states
     ws, wf = true_wind(speed, angle, st[:, 2], st[:, 3], st[:, 4])
     return np.stack([ws, wf], axis=1)
+
+
+def held_true_wind(window: Any, span_s: float = 10.0) -> np.ndarray | None:
+    """(n, 2) the true wind (speed m/s, FROM rad) a replay from each sample holds: the mean wind
+    velocity of the measured true winds (:func:`measured_true_wind`) over the ``span_s`` up to it
+    (one sample's is the anemometer's and the motion's noise: 2 degrees of apparent angle at 8 m/s
+    are a 0.3 m/s cross wind, whose yaw moment turns a 30 s replay by degrees). NaN rows where no
+    wind was measured in the span; None: no anemometer at all."""
+    winds = measured_true_wind(window)
+    if winds is None:
+        return None
+    ok = np.isfinite(winds[:, 0])
+    speed, from_rad = np.where(ok, winds[:, 0], 0.0), np.where(ok, winds[:, 1], 0.0)
+    sums = np.zeros((len(winds) + 1, 3))
+    sums[1:] = np.cumsum(np.stack([speed * np.cos(from_rad), speed * np.sin(from_rad), ok], axis=1), axis=0)
+    t = np.asarray(window.t_s, float)
+    first = np.searchsorted(t, t - span_s - 1e-9)
+    total = sums[1:] - sums[first]
+    count = total[:, 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        north, east = total[:, 0] / count, total[:, 1] / count
+    held = np.stack([np.hypot(north, east), np.arctan2(east, north)], axis=1)
+    held[count == 0] = np.nan
+    return held
 
 
 def measured_current(window: Any) -> np.ndarray | None:

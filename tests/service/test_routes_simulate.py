@@ -32,6 +32,7 @@ CALM = {
         "length_m": 8.45,
     },
     "bias_force": [0.0, 0.0, 0.0],
+    "wave_drift": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
 }
 #: an environment with every part set (what the twin will estimate at sea)
 AT_SEA = Environment(
@@ -41,6 +42,7 @@ AT_SEA = Environment(
     wind_from_rad=2.5,
     wind_coefficients=WindCoefficients(c_x=0.6, c_y=0.9, c_n=0.12),
     bias_force=(40.0, -25.0, 10.0),
+    wave_drift=(-30.0, 12.0, 45.0, -60.0, 8.0, -20.0),
 )
 REST = {"x": 0.0, "y": 0.0, "psi": 0.0, "u": 0.0, "v": 0.0, "r": 0.0}
 #: the Telemetron's surge damping at 5 m/s through the water: d_l_u u + d_q_u u |u| = 50 * 5 + 135 * 25
@@ -88,6 +90,7 @@ def test_the_twin_serves_its_environment_calm_water_until_it_has_estimated_one(a
         "wind": {"speed_mps": 8.0, "from_rad": 2.5},
         "wind_coefficients": {**CALM["wind_coefficients"], "c_x": 0.6, "c_y": 0.9, "c_n": 0.12},
         "bias_force": [40.0, -25.0, 10.0],
+        "wave_drift": [-30.0, 12.0, 45.0, -60.0, 8.0, -20.0],
     }
     history = api.get("/v1/vessels/env/twin/history").json()["items"]
     assert [h["environment"] for h in history] == [CALM, twin["environment"]]
@@ -97,10 +100,17 @@ def test_the_environment_is_documented_in_the_openapi_document(api: Api):
     doc = api.get("/openapi.json").json()
     schemas = doc["components"]["schemas"]
     assert schemas["TwinOut"]["properties"]["environment"]["$ref"].endswith("/EnvironmentOut")
-    assert set(schemas["EnvironmentOut"]["required"]) == {"current", "wind", "wind_coefficients", "bias_force"}
+    assert set(schemas["EnvironmentOut"]["required"]) == {
+        "current",
+        "wind",
+        "wind_coefficients",
+        "bias_force",
+        "wave_drift",
+    }
     assert "TO" in schemas["CurrentOut"]["description"] and "FROM" in schemas["WindOut"]["description"]
     assert "clockwise from north" in schemas["WindOut"]["properties"]["from_rad"]["description"]
     assert "body-frame" in schemas["EnvironmentOut"]["properties"]["bias_force"]["description"]
+    assert "cos 2psi" in schemas["EnvironmentOut"]["properties"]["wave_drift"]["description"]
     op = doc["paths"]["/v1/vessels/{vessel_id}/simulate"]["post"]
     assert op["security"] == [{"bearer": []}] and "200" in op["responses"] and "409" in op["responses"]
 

@@ -37,6 +37,7 @@ CALM_WATER = {
     "wind_coefficients": {"c_x": 0.7, "c_y": 0.8, "c_n": 0.1, "frontal_area_m2": 4.0, "lateral_area_m2": 12.0,
                           "length_m": 8.45},
     "bias_force": [0.0, 0.0, 0.0],
+    "wave_drift": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
 }  # fmt: skip
 #: the Telemetron at a steady 5 m/s needs d_l_u u + d_q_u u |u| = 50 * 5 + 135 * 25 = 3625 N of
 #: surge force; the samples apply 3000 N, so the observer must see the rest as a disturbance

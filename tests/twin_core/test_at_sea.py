@@ -28,6 +28,7 @@ from twin_core.environment import (
     apparent_wind,
     current_body,
     measured_true_wind,
+    wave_drift_force,
 )
 from twin_core.identification import damping_force_error
 from twin_core.identification.at_sea import N_POSTERIOR, SeaEstimator, SeaPosterior, latest_wind
@@ -47,8 +48,10 @@ DT_S = 0.1
 FORCE_TOL = np.array([0.04, 0.05, 0.08])
 #: relative error of c_x, c_y, c_n; the defaults (0.7, 0.8, 0.1) are 17%, 11%, 17% off. c_x is the
 #: weakest: the head wind of the vessel's own motion is a force in u^2 like the quadratic surge damping,
-#: only the true wind's share (turning with the heading) tells them apart
-COEF_TOL = np.array([0.20, 0.07, 0.10])
+#: only the true wind's share (turning with the heading) tells them apart; and a wind from one
+#: direction pushes the surge axis as the mean wave drift's surge harmonic does (h0 cos psi + h1 sin
+#: psi), told apart only by the own speed (measured with the drift estimated: 26-28% here)
+COEF_TOL = np.array([0.35, 0.07, 0.10])
 CURRENT_TOL_MPS = 0.03
 
 
@@ -84,7 +87,7 @@ def sail(
     def force(_t: float, s) -> tuple[float, float, float]:
         x = y = m = 0.0
         if wind is not None:
-            x, y, m = TRUE_COEF.force_from_air(*air_velocity_body(wind[0], wind[1], s[2], s[3], s[4]))
+            x, y, m = TRUE_COEF.wind_force(*air_velocity_body(wind[0], wind[1], s[2], s[3], s[4]), s[3], s[4])
         return x + bias[0], y + bias[1], m + bias[2]
 
     def current(_t: float, s) -> tuple[float, float]:
@@ -135,6 +138,18 @@ def current_error(estimate) -> float:
     return math.hypot(north - CURRENT_NE[0], east - CURRENT_NE[1])
 
 
+def environment_force_error(estimate, voyage: Voyage) -> float:
+    """The estimated wind force plus wave drift at the window's states against the true wind force
+    (rms over all axes in N and N m, relative to the truth's rms)."""
+    s = voyage.window.states
+    air = air_velocity_body(WIND[0], WIND[1], s[:, 2], s[:, 3], s[:, 4], np.sin, np.cos)
+    truth = np.stack(TRUE_COEF.wind_force(*air, s[:, 3], s[:, 4], np.sqrt), axis=1)
+    env = estimate.environment
+    wind = np.stack(env.wind_coefficients.wind_force(*air, s[:, 3], s[:, 4], np.sqrt), axis=1)
+    fitted = wind + np.stack(wave_drift_force(env.wave_drift, s[:, 2]), axis=1)
+    return float(np.sqrt(np.mean((fitted - truth) ** 2)) / np.sqrt(np.mean(truth**2)))
+
+
 def coefficient_error(estimate) -> np.ndarray:
     return np.abs(estimate.environment.wind_coefficients.vector() / TRUE_COEF.vector() - 1.0)
 
@@ -170,7 +185,9 @@ def test_with_log_and_anemometer_the_hull_current_and_coefficients_are_recovered
     assert current_error(batch) < CURRENT_TOL_MPS
     assert math.hypot(*CURRENT_NE) > 5 * CURRENT_TOL_MPS  # no current at all would fail
     assert np.all(coefficient_error(batch) < COEF_TOL), batch.environment.wind_coefficients
-    assert np.linalg.norm(coefficient_error(batch)) < 0.2  # the defaults: 0.26 (measured 0.14)
+    # what the replays use is the wind force and the wave drift together: their sum at the states
+    # sailed is the true wind's force (measured, seed 0: 3.5% rms, relative to the truth's rms)
+    assert environment_force_error(batch, voyage) < 0.08
     # no bias in the truth: little in the estimate (measured, seeds 0-3: <= 45 N, 36 N, 46 N m)
     assert np.all(np.abs(batch.environment.bias_force) < [150.0, 150.0, 150.0])
     # the environment's wind is the latest measured one (the last 5 s), i.e. the true wind
@@ -293,8 +310,10 @@ def test_arrival_cost_by_hand(batch):
     mean, cov = est.arrival(0.0, 100.0)
     p = STALE.to_vector()
     hull_std = np.where(p == 0.0, np.maximum(ZERO_PRIOR_STD, 1e-6), 0.5 * np.abs(p))
-    std = np.concatenate([hull_std, 0.5 * np.array([0.7, 0.8, 0.1]), [0.5, 0.5], [300.0, 300.0, 1500.0]])
-    np.testing.assert_allclose(mean, np.concatenate([p, [0.7, 0.8, 0.1], np.zeros(5)]))
+    std = np.concatenate(
+        [hull_std, 0.5 * np.array([0.7, 0.8, 0.1]), [0.5, 0.5], [300.0, 300.0, 1500.0], np.full(6, 500.0)]
+    )
+    np.testing.assert_allclose(mean, np.concatenate([p, [0.7, 0.8, 0.1], np.zeros(5 + 6)]))
     np.testing.assert_allclose(cov, np.diag(std**2))
     # from a posterior: its covariance grown by exp(dt / forgetting_s) to the window's end, plus the
     # current's and the bias' random walks over the gap before the window
@@ -302,7 +321,7 @@ def test_arrival_cost_by_hand(batch):
     mean, cov = SeaEstimator(prior=STALE, posterior=post).arrival(post.t_s + 20.0, post.t_s + 80.0)
     walk = np.zeros(N_POSTERIOR)
     walk[N_PARAMS + 3 : N_PARAMS + 5] = 0.005**2 * 20.0
-    walk[N_PARAMS + 5 :] = np.array([20.0, 20.0, 25.0]) ** 2 * 20.0
+    walk[N_PARAMS + 5 : N_PARAMS + 8] = np.array([20.0, 20.0, 25.0]) ** 2 * 20.0
     np.testing.assert_array_equal(mean, post.mean)
     np.testing.assert_allclose(cov, post.cov * math.exp(80.0 / 900.0) + np.diag(walk), rtol=1e-12)
 
@@ -363,18 +382,23 @@ def test_straight_ahead_holds_the_hull_and_carries_the_posterior_on(voyage, batc
     window = trip.window.slice(3000)  # the last 300 s: settled at one speed and heading
     assert np.ptp(window.states[:, 2]) < 0.05
     est = SeaEstimator(prior=STALE).update(window)
-    # at one speed only the quadratic surge damping is determined (with the bias): the rest is held
-    d_q_u = PARAM_NAMES.index("d_q_u")
+    # at one speed and heading no hull parameter is determined (surge damping and a steady force,
+    # the bias and the wave drift's at that heading, are the same thing): the hull is held
     expected = np.zeros(N_PARAMS, bool)
-    expected[d_q_u] = True
     np.testing.assert_array_equal(est.identified, expected)
     held = ~expected
     np.testing.assert_array_equal(est.params.to_vector()[held], STALE.to_vector()[held])
-    np.testing.assert_array_equal(est.posterior.mean[:N_PARAMS][held], STALE.to_vector()[held])
+    # the posterior carries what the window excites on (the quadratic surge damping), not the rest
+    unexcited = np.ones(N_PARAMS, bool)
+    unexcited[PARAM_NAMES.index("d_q_u")] = False
+    np.testing.assert_array_equal(est.posterior.mean[:N_PARAMS][unexcited], STALE.to_vector()[unexcited])
     assert est.posterior.t_s == window.t_s[-1]
     # after a voyage that determined the hull, a straight stretch keeps what it learned
     post = batch.posterior
     on = SeaEstimator(prior=STALE, posterior=post).update(shifted(window, post.t_s + 0.2))
+    # (with the posterior the steady force is known well enough that the quadratic surge damping is
+    # determined again; the rest is held where the voyage put it)
+    expected, held = ~unexcited, unexcited
     np.testing.assert_array_equal(on.identified, expected)
     # (the published hull clips the posterior's damping at 0: it may sit a hair below its bound)
     np.testing.assert_allclose(on.params.to_vector()[held], post.mean[:N_PARAMS][held], rtol=1e-12, atol=1e-6)

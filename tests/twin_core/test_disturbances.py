@@ -62,9 +62,12 @@ def test_wind_force_directions():
     # wind from the starboard bow: the bow is pushed to port (negative N)
     _, _, n = wind_force_body(cfg, 10.0, math.pi / 4, at_rest_north)
     assert n < 0.0
-    # running north at 10 m/s in calm air is a 10 m/s head wind
-    x_run, _, _ = wind_force_body(cfg, 0.0, 0.0, [0, 0, 0, 10.0, 0, 0])
-    assert x_run == pytest.approx(-cfg.c_x * q * cfg.frontal_area_m2)
+    # running north at 10 m/s in calm air: its air drag is the hull's calm-water resistance, the
+    # wind's share is nil; into a 10 m/s head wind it is (20^2 - 10^2) / 10^2 = 3 times that drag
+    x_run = wind_force_body(cfg, 0.0, 0.0, [0, 0, 0, 10.0, 0, 0])
+    assert x_run == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+    x_head, _, _ = wind_force_body(cfg, 10.0, 0.0, [0, 0, 0, 10.0, 0, 0])
+    assert x_head == pytest.approx(-3.0 * cfg.c_x * q * cfg.frontal_area_m2)
 
 
 def test_current_enters_through_relative_velocity():

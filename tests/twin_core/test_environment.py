@@ -18,6 +18,7 @@ from twin_core.disturbances import (
     wind_force_body,
 )
 from twin_core.environment import (
+    NO_WAVE_DRIFT,
     RHO_AIR_KG_M3,
     Environment,
     EnvironmentBatch,
@@ -25,9 +26,11 @@ from twin_core.environment import (
     air_velocity_body,
     apparent_wind,
     current_body,
+    held_true_wind,
     measured_current,
     measured_true_wind,
     true_wind,
+    wave_drift_force,
 )
 from twin_core.telemetry import SENSOR_FIELDS, TelemetryWindow
 from twin_core.vessel import VesselParams, body_force_terms, step, step_many, wrap_angle
@@ -100,10 +103,32 @@ def test_force_forms_agree_with_fossen_for_random_winds():
     for i in range(10):
         a_u, a_v = -speed[i] * math.cos(angle[i]), -speed[i] * math.sin(angle[i])
         np.testing.assert_allclose(coef.force_from_air(a_u, a_v), fossen[i], rtol=1e-12, atol=1e-9)
-    # the regressors: force per unit coefficient, one coefficient per axis
-    reg = coef.regressors_apparent(speed, angle)
+    # the regressors: force per unit coefficient, one coefficient per axis; on a hull at rest the
+    # wind's share is the whole air force
+    zero = np.zeros(50)
+    reg = coef.regressors_apparent(speed, angle, zero, zero)
     assert reg.shape == (50, 3)
     np.testing.assert_allclose(reg * coef.vector(), fossen, rtol=1e-12, atol=1e-9)
+    # on a moving hull, the air force less the still air's at its motion
+    u, v = np.linspace(0.0, 8.0, 50), np.linspace(-1.0, 1.0, 50)
+    still = np.stack(coef.force_from_air(-u, -v, np.sqrt), axis=1)
+    np.testing.assert_allclose(
+        coef.regressors_apparent(speed, angle, u, v) * coef.vector(), fossen - still, rtol=1e-9, atol=1e-9
+    )
+
+
+def test_wind_force_is_nil_in_still_air_and_the_excess_over_it_in_wind():
+    """The still-air drag of the own motion is in the hull's calm-water damping: the wind's share
+    is what the wind adds to it."""
+    u, v = 6.0, 0.4
+    # still air: the air relative to the hull is minus the own motion
+    assert COEF.wind_force(-u, -v, u, v) == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+    # a 5 m/s head wind on a hull at 6 m/s: (11^2 - 6^2) q-units of frontal drag, by hand
+    x, y, n = COEF.wind_force(-11.0, 0.0, 6.0, 0.0)
+    assert x == pytest.approx(-COEF.c_x * 0.5 * 1.225 * COEF.frontal_area_m2 * (121.0 - 36.0))
+    assert y == pytest.approx(0.0) and n == pytest.approx(0.0)
+    # at rest it is the whole air force
+    np.testing.assert_allclose(COEF.wind_force(-3.0, 2.0, 0.0, 0.0), COEF.force_from_air(-3.0, 2.0), rtol=1e-12)
 
 
 def test_wind_force_is_linear_in_the_coefficients():
@@ -227,6 +252,7 @@ def test_environment_json_round_trip_and_shape():
         wind_from_rad=-2.8,
         wind_coefficients=WindCoefficients(c_x=0.6, c_y=0.9, c_n=0.12),
         bias_force=(-10.0, 5.0, 20.0),
+        wave_drift=(30.0, -40.0, 50.0, 60.0, -70.0, 80.0),
     )
     data = json.loads(json.dumps(env.to_dict()))
     assert data == {
@@ -241,8 +267,12 @@ def test_environment_json_round_trip_and_shape():
             "length_m": 8.45,
         },
         "bias_force": [-10.0, 5.0, 20.0],
+        "wave_drift": [30.0, -40.0, 50.0, 60.0, -70.0, 80.0],
     }
     assert Environment.from_dict(data) == env
+    # a body stored before the wave drift was estimated reads as none
+    del data["wave_drift"]
+    assert Environment.from_dict(data).wave_drift == NO_WAVE_DRIFT
     calm = Environment()
     assert not calm.has_wind
     assert calm.to_dict()["wind"] is None
@@ -319,7 +349,7 @@ def test_hull_drifting_with_the_current_stays_drifting():
     np.testing.assert_allclose(x1[0, :3], [3.0, 2.5, psi], atol=1e-9)
 
 
-def test_batch_wind_force_is_force_from_air_of_the_state_plus_bias():
+def test_batch_wind_force_is_the_wind_share_at_the_state_plus_bias():
     x = _states(4, seed=2)
     winds = np.array([[6.0, 0.5], [9.0, -2.0], [np.nan, np.nan], [3.0, 3.0]])
     env = EnvironmentBatch(
@@ -333,7 +363,7 @@ def test_batch_wind_force_is_force_from_air_of_the_state_plus_bias():
         expected = np.array([10.0, -20.0, 30.0])
         if np.isfinite(winds[i, 0]):
             a_u, a_v = air_velocity_body(winds[i, 0], winds[i, 1], x[i, 2], x[i, 3], x[i, 4])
-            expected = expected + env.coefficients.force_from_air(a_u, a_v)
+            expected = expected + env.coefficients.wind_force(a_u, a_v, x[i, 3], x[i, 4])
         np.testing.assert_allclose([f[i] for f in force], expected, rtol=1e-12)
         np.testing.assert_allclose([nu_c[0][i], nu_c[1][i]], current_body((0.2, -0.1), x[i, 2]), rtol=1e-12)
     # take keeps rows
@@ -349,7 +379,7 @@ def test_step_many_in_an_environment_equals_vessel_step_with_the_same_callables(
     )
 
     def d(_t, s):
-        x, y, n = coef.force_from_air(*air_velocity_body(wind[0], wind[1], s[2], s[3], s[4]))
+        x, y, n = coef.wind_force(*air_velocity_body(wind[0], wind[1], s[2], s[3], s[4]), s[3], s[4])
         return (x + bias[0], y + bias[1], n + bias[2])
 
     def c(_t, s):
@@ -415,6 +445,78 @@ def test_measured_true_wind_by_hand_with_nan_rows():
     np.testing.assert_allclose(wind[0], [4.0, math.pi / 2], atol=1e-12)
     assert np.all(np.isnan(wind[1]))
     assert wind[2, 0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_wave_drift_harmonics_are_the_drift_of_a_sea_from_one_direction():
+    """The truth's mean drift -(a_x cos g, a_y sin g, a_n sin 2g), g = theta - psi, is the
+    harmonics' force with h = (-a_x cos theta, -a_x sin theta, -a_y sin theta, a_y cos theta,
+    -a_n sin 2theta, a_n cos 2theta), at every heading."""
+    from twin_core.disturbances import WaveConfig, wave_drift_force_body
+
+    cfg, hs, theta = WaveConfig(), 0.7, 2.2
+    scale = 0.5 * 1025.0 * 9.81 * cfg.length_m * (0.5 * hs) ** 2
+    a_x, a_y, a_n = cfg.drift_c_x * scale, cfg.drift_c_y * scale, cfg.drift_c_n * scale * cfg.length_m
+    h = (
+        -a_x * math.cos(theta),
+        -a_x * math.sin(theta),
+        -a_y * math.sin(theta),
+        a_y * math.cos(theta),
+        -a_n * math.sin(2 * theta),
+        a_n * math.cos(2 * theta),
+    )
+    for psi in np.linspace(-math.pi, math.pi, 13):
+        np.testing.assert_allclose(
+            wave_drift_force(h, psi), wave_drift_force_body(cfg, hs, theta, psi), rtol=1e-12, atol=1e-9
+        )
+    # a head sea on a hull heading north (theta = 0 = psi): pushed back, no sway, no yaw
+    x, y, n = wave_drift_force((-100.0, 0.0, 0.0, 0.0, 0.0, 0.0), 0.0)
+    assert (x, y, n) == (-100.0, 0.0, 0.0)
+    # in a batch it acts at each replay's heading, on top of the bias
+    states = [
+        np.array([0.0, 0.0]),
+        np.array([0.0, 0.0]),
+        np.array([0.0, math.pi / 2]),
+        np.zeros(2),
+        np.zeros(2),
+        np.zeros(2),
+    ]
+    batch = EnvironmentBatch(
+        np.zeros((2, 2)), np.full((2, 2), np.nan), WindCoefficients(), np.tile([1.0, 2.0, 3.0], (2, 1)), np.array(h)
+    )
+    force, _ = batch(states)
+    for i, psi in enumerate((0.0, math.pi / 2)):
+        want = np.add(wave_drift_force(h, psi), [1.0, 2.0, 3.0])
+        np.testing.assert_allclose([f[i] for f in force], want, rtol=1e-12)
+
+
+def test_held_true_wind_is_the_mean_wind_velocity_of_the_span_up_to_each_sample():
+    # at rest heading north, 1 Hz: the apparent wind is the true wind; from the north at 4 and 6
+    # m/s in turn, then from the east at 5 m/s, one sample without a reading
+    n = 25
+    t = np.arange(n, dtype=float)
+    states = np.zeros((n, 6))
+    sensors = np.full((n, 4), np.nan)
+    sensors[:20, 2] = np.where(np.arange(20) % 2 == 0, 4.0, 6.0)
+    sensors[:20, 3] = 0.0
+    sensors[20:, 2], sensors[20:, 3] = 5.0, math.pi / 2
+    sensors[22] = np.nan
+    w = TelemetryWindow(t, states, np.zeros((n, 2)), sensors=sensors)
+    held = held_true_wind(w, span_s=10.0)
+    assert held is not None and held.shape == (n, 2)
+    np.testing.assert_allclose(held[0], [4.0, 0.0], atol=1e-12)  # one sample: itself
+    # t 5..15: 11 samples, 6 of 6 m/s (odd t), 5 of 4
+    np.testing.assert_allclose(held[15], [(6 * 6.0 + 5 * 4.0) / 11.0, 0.0], atol=1e-12)
+    # t 14..24: the velocities add as vectors (north 6 samples of 4 or 6, east 4 of 5; one absent)
+    north = (sensors[14:20, 2]).sum() / 10.0
+    east = 4 * 5.0 / 10.0
+    np.testing.assert_allclose(held[24], [math.hypot(north, east), math.atan2(east, north)], atol=1e-12)
+    # no reading in the span: none held; no anemometer: None
+    gap = sensors.copy()
+    gap[:] = np.nan
+    gap[0] = [np.nan, np.nan, 4.0, 0.0]
+    held = held_true_wind(TelemetryWindow(t, states, np.zeros((n, 2)), sensors=gap), span_s=10.0)
+    assert held is not None and np.all(np.isnan(held[11:])) and held[10, 0] == pytest.approx(4.0)
+    assert held_true_wind(TelemetryWindow(t, states, np.zeros((n, 2)))) is None
 
 
 # --- the what-if replay --------------------------------------------------------------------------
@@ -485,9 +587,11 @@ def test_truth_wind_force_equals_the_environment_force():
         ws, wf = rng.uniform(0, 15), rng.uniform(-3, 3)
         truth = wind_force_body(cfg, ws, wf, state)
         a_u, a_v = air_velocity_body(ws, wf, state[2], state[3], state[4])
-        np.testing.assert_allclose(truth, cfg.coefficients().force_from_air(a_u, a_v), rtol=1e-12, atol=1e-12)
+        coef = cfg.coefficients()
+        np.testing.assert_allclose(truth, coef.wind_force(a_u, a_v, state[3], state[4]), rtol=1e-12, atol=1e-12)
         speed, angle = apparent_wind(ws, wf, state[2], state[3], state[4])
-        np.testing.assert_allclose(truth, cfg.coefficients().force_apparent(speed, angle), rtol=1e-9, atol=1e-9)
+        still = coef.force_from_air(-state[3], -state[4])
+        np.testing.assert_allclose(truth, np.subtract(coef.force_apparent(speed, angle), still), rtol=1e-9, atol=1e-9)
     assert cfg.coefficients() == WindCoefficients(c_x=0.6, c_y=0.9, c_n=0.12)
 
 

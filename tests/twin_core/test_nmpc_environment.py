@@ -65,9 +65,9 @@ def test_the_ocp_model_is_the_replays_model():
 
     rng = np.random.default_rng(4)
     params = VesselParams.telemetron()
-    names = ("current", "wind", "wind_coefficients")
+    names = ("current", "wind", "wind_coefficients", "wave_drift")
     x, tau, d = ca.SX.sym("x", 6), ca.SX.sym("tau", 2), ca.SX.sym("d", 3)
-    p, env = ca.SX.sym("p", 14), {n: ca.SX.sym(n, k) for n, k in zip(names, (2, 2, 6), strict=True)}
+    p, env = ca.SX.sym("p", 14), {n: ca.SX.sym(n, k) for n, k in zip(names, (2, 2, 6, 6), strict=True)}
     f = ca.Function("f", [x, tau, d, p, *env.values()], [casadi_environment_derivative(x, tau, d, p, env)])
     coefficients = WindCoefficients(c_x=0.6, c_y=0.9, c_n=0.15, frontal_area_m2=5.0)
     for wind in ((7.0, 2.0), None):
@@ -77,6 +77,7 @@ def test_the_ocp_model_is_the_replays_model():
             wind_from_rad=None if wind is None else wind[1],
             wind_coefficients=coefficients,
             bias_force=(120.0, -40.0, 300.0),
+            wave_drift=(80.0, -30.0, 150.0, 60.0, -90.0, 40.0),
         )
         batch = EnvironmentBatch.of(environment, 1)
         par = environment_parameters(environment)
@@ -142,18 +143,20 @@ def test_a_current_moves_the_plan_by_the_current_times_the_horizon(mpc):
 
 
 def test_a_head_wind_takes_more_thrust_to_hold_speed(mpc):
-    """10 m/s from ahead at 5 m/s: the air meets the hull at 15 m/s, wind drag
-    X = -c_x rho/2 A_F 15^2 = -0.7 x 0.6125 x 4 x 225 = -385.9 N; the first tau_u rises by that."""
-    drag = 0.7 * 0.5 * 1.225 * 4.0 * 15.0**2
+    """10 m/s from ahead at 5 m/s: the air meets the hull at 15 m/s; the wind's share is the drag
+    beyond the still air's at 5 m/s (in the hull's calm-water resistance),
+    X = -c_x rho/2 A_F (15^2 - 5^2) = -0.7 x 0.6125 x 4 x 200 = -343.0 N; the first tau_u rises by that."""
+    drag = 0.7 * 0.5 * 1.225 * 4.0 * (15.0**2 - 5.0**2)
     calm = _cruise(mpc, Environment(), 0.0, 5.0, 0.0, 5.0)
     head = _cruise(mpc, Environment(wind_speed_mps=10.0, wind_from_rad=0.0), 0.0, 5.0, 0.0, 5.0)
     assert head.tau[0] - calm.tau[0] == pytest.approx(drag, rel=0.01)
     assert head.tau[0] == pytest.approx(STEADY_5 + drag, rel=0.02)
     # it holds speed (the last stage's input is free: its thrust only costs)
     np.testing.assert_allclose(head.states[:-1, 3], calm.states[:-1, 3], atol=2e-3)
-    # a wind from astern pushes: less thrust (the air meets the hull at 5 m/s from astern)
+    # a wind from astern pushes: less thrust (the air meets the hull at 5 m/s from astern, and
+    # the still air's 5 m/s from ahead is gone)
     astern = _cruise(mpc, Environment(wind_speed_mps=10.0, wind_from_rad=math.pi), 0.0, 5.0, 0.0, 5.0)
-    assert calm.tau[0] - astern.tau[0] == pytest.approx(0.7 * 0.5 * 1.225 * 4.0 * 5.0**2, rel=0.01)
+    assert calm.tau[0] - astern.tau[0] == pytest.approx(0.7 * 0.5 * 1.225 * 4.0 * 2.0 * 5.0**2, rel=0.01)
     # at rest in a measured calm (the air still relative to the hull): a finite, converged solve
     still = _cruise(mpc, Environment(wind_speed_mps=0.0, wind_from_rad=0.0), 0.0, 0.0, 0.0, 0.0)
     assert np.all(np.isfinite(still.states)) and np.allclose(still.tau, 0.0, atol=1.0)

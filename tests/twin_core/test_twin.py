@@ -7,7 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from clients.simulated_vessel import FoulingSchedule, SimulatedVessel, SimulatedVesselConfig, samples_to_arrays
+from clients.simulated_vessel import (
+    FoulingSchedule,
+    SimulatedVessel,
+    SimulatedVesselConfig,
+    samples_to_arrays,
+    samples_to_sensors,
+)
 from twin_core import twin as tw
 from twin_core.guidance import Route, nearest_leg
 from twin_core.identification import damping_force_error, open_loop_error
@@ -131,6 +137,30 @@ def test_a_proposal_that_does_not_carry_over_is_dropped(fouled):
     assert rev.candidates.validation.accepted is False and rev.estimator == "nominal"
 
 
+def test_in_calm_water_the_joint_fit_carries_its_posterior_without_competing():
+    """With a log and an anemometer in calm water the hulls compete as without them (least
+    squares publishes), and the joint estimator's posterior goes on in the revision."""
+    sim = SimulatedVessel(
+        SimulatedVesselConfig(seed=3, disturbances="off", fouling=FoulingSchedule(steps=((0.0, 0.3),)))
+    )
+    samples = []
+    for _ in range(200):
+        samples += sim.step()
+    t, X, U = samples_to_arrays(samples)
+    window = TelemetryWindow(t, X, U, sensors=samples_to_sensors(samples))
+    assert window.has_log and window.has_anemometer
+    rev = tw.update(tw.TwinRevision.initial(sim.nominal), window, budget=tw.EstimationBudget(force=True))
+    assert rev is not None and rev.estimator == "least_squares", rev.estimator
+    proposed = set(rev.candidates.estimation.params)
+    assert "least_squares" in proposed and not proposed & {"sea", "sea_fresh"}, proposed
+    assert rev.posterior is not None and rev.posterior.t_s == pytest.approx(t[-1], abs=0.5)
+    # the calm water it was scored in: no wind (the measured true wind is the sensors' noise), no current
+    assert rev.environment.wind_speed_mps is not None and rev.environment.wind_speed_mps < 0.5
+    assert math.hypot(*rev.environment.current_ne_mps) < 0.05
+    force = damping_force_error(rev.params, sim.true_params(), X[:, 3:])
+    assert force[0] < 0.05 and force[1] < 0.1, force
+
+
 def test_constant_speed_flags_unexcited_parameters_and_keeps_them():
     """Straight ahead at one speed: no accelerations, no turns, one speed (where extra damping and a
     steady force are the same thing). The estimator says that nothing is determined and leaves
@@ -224,3 +254,44 @@ def test_decimating_a_two_sample_window_keeps_both_samples():
     assert decimate(w, 5.0).t_s.tolist() == [0.0, 0.1]
     w10 = TelemetryWindow(np.arange(10) * 0.1, np.zeros((10, 6)), np.zeros((10, 2)))
     assert np.allclose(decimate(w10, 5.0).t_s, [0.0, 0.2, 0.4, 0.6, 0.8])
+
+
+# --- selection at sea: better replay by replay ----------------------------------------------------
+
+
+def _estimation(replays: dict[str, list[float]], at_sea: bool = True) -> tw.steps.Estimation:
+    from twin_core.identification.estimate import Estimate
+
+    arrays = {k: np.asarray(v, float) for k, v in replays.items()}
+    hull = VesselParams.telemetron()
+    proposals = {k: Estimate(hull, np.zeros(14), np.zeros(14, bool)) for k in arrays if k != "published"}
+    scores = {k: float(np.mean(v)) for k, v in arrays.items()}
+    return tw.steps.Estimation(proposals, scores, {}, 300.0, "model_m", {}, at_sea, replays=arrays)
+
+
+def test_at_sea_a_proposal_wins_when_better_replay_by_replay():
+    cfg = tw.TwinConfig()  # 30 s replays every 10 s: three overlap, n_eff = n / 3
+    floor = [20.0, 35.0, 12.0, 28.0, 40.0, 18.0, 25.0, 31.0, 15.0]
+    # 1.5 m better on every replay (3% of the mean): significant although far under 20%
+    steady = [e - 1.5 for e in floor]
+    # 2 m better on average, but +-12 m from replay to replay: noise
+    noisy = [e + d for e, d in zip(floor, [-14, 10, -12, 11, -13, 9, -12, 10, -7], strict=True)]
+    assert np.mean(noisy) == pytest.approx(np.mean(floor) - 2.0)
+    est = _estimation({"published": floor, "sea_fresh": steady, "least_squares": noisy})
+    assert tw.steps.significantly_better(np.asarray(steady), np.asarray(floor), cfg)
+    assert not tw.steps.significantly_better(np.asarray(noisy), np.asarray(floor), cfg)
+    assert tw.steps.select(est, cfg) == "sea_fresh"
+    # by hand: differences of noisy: mean -2, sd 11.5, se = 11.5 / sqrt(9 / 3) = 6.6 -> t = -0.3
+    diff = np.asarray(noisy) - np.asarray(floor)
+    assert np.mean(diff) / (np.std(diff, ddof=1) / math.sqrt(3.0)) == pytest.approx(-0.30, abs=0.02)
+    # nothing better: nothing published; worse on every replay: not either
+    assert tw.steps.select(_estimation({"published": floor, "sea_fresh": noisy}), cfg) is None
+    worse = [e + 1.0 for e in floor]
+    assert tw.steps.select(_estimation({"published": floor, "sea_fresh": worse}), cfg) is None
+    # the continued joint estimate (all the evidence so far) is published unless it is worse
+    # replay by replay: as good within the noise is enough, 1 m worse on every replay is not
+    assert tw.steps.select(_estimation({"published": floor, "sea": noisy}), cfg) == "sea"
+    assert tw.steps.select(_estimation({"published": floor, "sea": worse}), cfg) is None
+    # in calm water the 20% bar, as before: the steady 3% is not enough
+    assert tw.steps.select(_estimation({"published": floor, "sea_fresh": steady}, at_sea=False), cfg) is None
+    assert tw.steps.select(_estimation({"published": floor, "ls": [0.5 * e for e in floor]}, False), cfg) == "ls"

@@ -45,6 +45,7 @@ from twin_core.environment import (
     WindCoefficients,
     current_body,
     measured_true_wind,
+    wave_drift_regressors,
 )
 from twin_core.identification.estimate import Estimate
 from twin_core.identification.least_squares import (
@@ -57,11 +58,13 @@ from twin_core.identification.least_squares import (
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import N_PARAMS, VesselParams
 
-#: the posterior's layout: 14 hull parameters, 3 wind coefficients, current (north, east), bias (X, Y, N)
-N_POSTERIOR = N_PARAMS + 3 + 2 + 3
+#: the posterior's layout: 14 hull parameters, 3 wind coefficients, current (north, east), bias
+#: (X, Y, N), the mean wave drift's 6 heading harmonics (:func:`~twin_core.environment.wave_drift_force`)
+N_POSTERIOR = N_PARAMS + 3 + 2 + 3 + 6
 _WIND = slice(N_PARAMS, N_PARAMS + 3)
 _CURRENT = slice(N_PARAMS + 3, N_PARAMS + 5)
-_BIAS = slice(N_PARAMS + 5, N_POSTERIOR)
+_BIAS = slice(N_PARAMS + 5, N_PARAMS + 8)
+_DRIFT = slice(N_PARAMS + 8, N_POSTERIOR)
 
 
 @dataclass(frozen=True)
@@ -129,6 +132,8 @@ class _Data:
     nu: np.ndarray
     psi: np.ndarray
     wind_reg: np.ndarray | None
+    #: (k, 3, 2) per interval the integral of the wave drift's regressors (per axis, two harmonics)
+    drift_int: np.ndarray
     block: np.ndarray
     n_blocks: int
     duration_s: float
@@ -151,6 +156,8 @@ class SeaEstimator:
     coefficient_rel_std: float = 0.5
     current_prior_std_mps: float = 0.5
     bias_prior_std: tuple[float, float, float] = (300.0, 300.0, 1500.0)
+    #: the mean wave drift's harmonics (N, N, N, N, N m, N m): Telemetron in Hs 0.7 m feels ~500 N
+    drift_prior_std: float = 500.0
     block_s: float = 30.0
     #: random walks: the std of the change per sqrt(s)
     current_walk_mps: float = 0.005
@@ -184,13 +191,14 @@ class SeaEstimator:
             walk[_CURRENT] = self.current_walk_mps**2 * gap
             walk[_BIAS] = np.asarray(self.bias_walk) ** 2 * gap
             return self.posterior.mean.copy(), cov + np.diag(walk)
-        mean = np.concatenate([self.prior.to_vector(), self.coefficients.vector(), np.zeros(5)])
+        mean = np.concatenate([self.prior.to_vector(), self.coefficients.vector(), np.zeros(5 + 6)])
         std = np.concatenate(
             [
                 self.hull_prior_std(),
                 np.abs(self.coefficients.vector()) * self.coefficient_rel_std,
                 np.full(2, self.current_prior_std_mps),
                 np.asarray(self.bias_prior_std),
+                np.full(6, self.drift_prior_std),
             ]
         )
         return mean, np.diag(std**2)
@@ -216,7 +224,8 @@ class SeaEstimator:
         raw = [window.states[:, 3:], window.inputs]
         if window.has_anemometer:
             speed, angle = window.sensor("wind_speed_mps"), window.sensor("wind_angle_rad")
-            raw.append(self.coefficients.regressors_apparent(speed, angle))
+            st = window.states
+            raw.append(self.coefficients.regressors_apparent(speed, angle, st[:, 3], st[:, 4]))
         filtered = lowpass(np.concatenate(raw, axis=1), window.rate_hz, self.filter_cutoff_hz)
         nu = filtered[:, :3]
         idx = starts[:, None] + np.arange(h + 1)[None, :]
@@ -240,6 +249,7 @@ class SeaEstimator:
             nu=nu,
             psi=window.states[:, 2],
             wind_reg=filtered[:, 5:8] if window.has_anemometer else None,
+            drift_int=np.einsum("kj,ackj->kac", w, np.asarray(wave_drift_regressors(window.states[idx, 2]), float)),
             block=block,
             n_blocks=int(block[idx[:, -1]].max()) + 1,
             duration_s=float(t[idx[-1, -1]] - t[0]),
@@ -281,18 +291,27 @@ class _Problem:
         self.est, self.data, self.free = est, data, free
         self.mean, self.cov = mean, cov
         self.with_wind = data.wind_reg is not None
+        # the wave drift's surge and sway harmonics only with a log: without one, a current over
+        # ground and a force that turns with the heading push the hull alike at one speed (a calm
+        # 1 Hz voyage then showed a 0.13 m/s "current" beside 280 N of "drift"); the yaw pair always
+        self.drift_free = np.ones(6, bool) if data.log_current is not None else np.arange(6) >= 4
         b = data.n_blocks
-        # unknowns: free hull parameters, (wind coefficients), current per block, bias per block
+        # unknowns: free hull parameters, (wind coefficients), current per block, bias per block,
+        # the free wave drift harmonics
         std = np.sqrt(np.diag(cov))
         parts = [std[:N_PARAMS][free]]
         if self.with_wind:
             parts.append(std[_WIND])
-        parts += [np.tile(np.maximum(std[_CURRENT], 1e-3), b), np.tile(np.maximum(std[_BIAS], 1.0), b)]
+        parts += [
+            np.tile(np.maximum(std[_CURRENT], 1e-3), b),
+            np.tile(np.maximum(std[_BIAS], 1.0), b),
+            np.maximum(std[_DRIFT][self.drift_free], 1.0),
+        ]
         self.scale = np.concatenate(parts)
         start = [mean[:N_PARAMS][free]]
         if self.with_wind:
             start.append(mean[_WIND])
-        start += [np.tile(mean[_CURRENT], b), np.tile(mean[_BIAS], b)]
+        start += [np.tile(mean[_CURRENT], b), np.tile(mean[_BIAS], b), mean[_DRIFT][self.drift_free]]
         self.x0 = np.concatenate(start)
         self.size = self.x0.size
         self.chol = np.linalg.cholesky(cov + np.diag(1e-12 * (1.0 + np.diag(cov))))
@@ -300,7 +319,7 @@ class _Problem:
         self.walk = np.concatenate([np.full(2, walk_c), np.asarray(est.bias_walk) * math.sqrt(est.block_s)])
 
     def values(self, z: np.ndarray) -> dict[str, np.ndarray]:
-        """The unknowns by name: hull (14), wind (3), current (B, 2), bias (B, 3)."""
+        """The unknowns by name: hull (14), wind (3), current (B, 2), bias (B, 3), wave drift (6)."""
         x = self.x0 + z * self.scale
         hull = self.mean[:N_PARAMS].copy()
         nf = int(self.free.sum())
@@ -313,7 +332,9 @@ class _Problem:
         b = self.data.n_blocks
         current = x[k : k + 2 * b].reshape(b, 2)
         bias = x[k + 2 * b : k + 5 * b].reshape(b, 3)
-        return {"hull": hull, "wind": wind, "current": current, "bias": bias}
+        drift = self.mean[_DRIFT].copy()
+        drift[self.drift_free] = x[k + 5 * b :]
+        return {"hull": hull, "wind": wind, "current": current, "bias": bias, "drift": drift}
 
     def _equation(self, v: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The integrated eq. (4) per interval and axis (k, 3) (N s, N m s), its regressors in the
@@ -339,6 +360,7 @@ class _Problem:
         reg[:, 2, 4] += dnu[:, 2]
         onehot = d.onehot  # (k, h+1, B)
         force = reg @ p - np.einsum("kj,kjb,bc->kc", d.w, onehot, v["bias"])
+        force = force - np.einsum("kac,ac->ka", d.drift_int, v["drift"].reshape(3, 2))
         if d.wind_reg is not None:
             force = force - np.einsum("kj,kjc->kc", d.w, d.wind_reg[idx]) * v["wind"]
         force[:, 0] -= d.int_tau[:, 0]
@@ -378,8 +400,13 @@ class _Problem:
                 jac_eq[:, a, k_wind + a] = -integ[:, a]
         jac_eq[..., k_cur:k_bias] = d_current.reshape(k, 3, 2 * b)
         occupancy = np.einsum("kj,kjb->kb", d.w, d.onehot)
+        k_drift = k_bias + 3 * b
+        drift_cols = k_drift + np.cumsum(self.drift_free) - 1  # the unknown of each free harmonic
         for a in range(3):
             jac_eq[:, a, k_bias + a : k_bias + 3 * b : 3] = -occupancy
+            for c in range(2):
+                if self.drift_free[2 * a + c]:
+                    jac_eq[:, a, drift_cols[2 * a + c]] = -d.drift_int[:, a, c]
         rows_j: list[np.ndarray] = [(jac_eq / sigma[None, :, None]).reshape(3 * k, self.size)]
         if d.log_current is not None:
             c, sn = np.cos(d.psi[d.idx]), np.sin(d.psi[d.idx])
@@ -405,7 +432,7 @@ class _Problem:
                 jw[blk, comp, col + stride * (blk + 1)] = 1.0 / self.walk[comp]
                 jw[blk, comp, col + stride * blk] = -1.0 / self.walk[comp]
         rows_j.append(jw.reshape(-1, self.size))
-        x = np.concatenate([v["hull"], v["wind"], v["current"][0], v["bias"][0]])
+        x = np.concatenate([v["hull"], v["wind"], v["current"][0], v["bias"][0], v["drift"]])
         rows_r.append(np.linalg.solve(self.chol, x - self.mean))
         dx = np.zeros((N_POSTERIOR, self.size))
         dx[np.flatnonzero(self.free), np.arange(nf)] = 1.0
@@ -413,6 +440,7 @@ class _Problem:
             dx[_WIND, k_wind : k_wind + 3] = np.eye(3)
         dx[_CURRENT, k_cur : k_cur + 2] = np.eye(2)
         dx[_BIAS, k_bias : k_bias + 3] = np.eye(3)
+        dx[np.arange(N_PARAMS + 8, N_POSTERIOR)[self.drift_free], drift_cols[self.drift_free]] = 1.0
         rows_j.append(np.linalg.solve(self.chol, dx))
         return np.concatenate(rows_r), np.concatenate(rows_j) * self.scale[None, :]
 
@@ -462,7 +490,7 @@ class _Problem:
         cov_x = cov_z * np.outer(self.scale, self.scale)
         nf = int(self.free.sum())
         b = self.data.n_blocks
-        # the posterior of [hull, wind, last current, last bias]: fixed entries keep the arrival's
+        # the posterior of [hull, wind, last current, last bias, wave drift]: fixed entries keep the arrival's
         keep = list(range(nf))
         k = nf
         if self.with_wind:
@@ -470,13 +498,15 @@ class _Problem:
             k += 3
         keep += [k + 2 * (b - 1), k + 2 * (b - 1) + 1]
         keep += [k + 2 * b + 3 * (b - 1) + j for j in range(3)]
+        keep += [k + 5 * b + j for j in range(int(self.drift_free.sum()))]
         where = [int(i) for i in np.flatnonzero(self.free)]
         if self.with_wind:
             where += [N_PARAMS, N_PARAMS + 1, N_PARAMS + 2]
-        where += [N_PARAMS + 3, N_PARAMS + 4, N_PARAMS + 5, N_PARAMS + 6, N_PARAMS + 7]
+        where += list(range(N_PARAMS + 3, N_PARAMS + 8))
+        where += [int(i) for i in np.arange(N_PARAMS + 8, N_POSTERIOR)[self.drift_free]]
         cov = np.diag(np.diag(self.cov)).copy()
         cov[np.ix_(where, where)] = cov_x[np.ix_(keep, keep)]
-        mean = np.concatenate([v["hull"], v["wind"], v["current"][-1], v["bias"][-1]])
+        mean = np.concatenate([v["hull"], v["wind"], v["current"][-1], v["bias"][-1], v["drift"]])
         cov = 0.5 * (cov + cov.T)  # (symmetric to the last digit: stored as its upper triangle)
         posterior = SeaPosterior(mean, cov, float(window.t_s[-1]))
         hull = admissible(v["hull"], self.est.prior)
@@ -490,6 +520,7 @@ class _Problem:
             bias_force=(float(v["bias"][-1, 0]), float(v["bias"][-1, 1]), float(v["bias"][-1, 2])),
             wind_speed_mps=wind[0],
             wind_from_rad=wind[1],
+            wave_drift=tuple(float(h) for h in v["drift"]),
         )
         track = EnvironmentTrack(float(window.t_s[0]), self.est.block_s, v["current"].copy(), v["bias"].copy())
         return SeaEstimate(hull, std, identified, environment=environment, posterior=posterior, track=track)

@@ -15,7 +15,7 @@ import numpy as np
 
 from twin_core.arrays import Vector
 from twin_core.disturbances import Disturbance
-from twin_core.environment import Environment, EnvironmentBatch, EnvironmentTrack, measured_true_wind
+from twin_core.environment import Environment, EnvironmentBatch, EnvironmentTrack, held_true_wind
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import VesselParams, damping_matrix, wrap_angle
 from twin_core.vessel import step as vessel_step
@@ -52,8 +52,9 @@ def open_loop_error(
     ``smooth_start`` is off) with the recorded inputs, against the measured end position.
     ``disturbance`` (n, 3), body-frame force estimates per sample (a disturbance observer's): each
     replay holds the one at its start, as the NMPC does over its horizon; None = no disturbance.
-    ``environment``: the twin's current, wind coefficients and bias, and the true wind measured at
-    each replay's start (from the window's anemometer, else the environment's) held over it, as
+    ``environment``: the twin's current, wind coefficients and bias, and the true wind measured
+    up to each replay's start (the window's anemometer over 10 s,
+    :func:`twin_core.environment.held_true_wind`, else the environment's) held over it, as
     the what-if replay (:func:`twin_core.whatif.simulate`) does; None: calm water."""
     return open_loop_errors(
         params, window, horizon_s, stride_s, [disturbance], substeps_per_sample, smooth_start, environment
@@ -102,7 +103,7 @@ def open_loop_errors(
     )
     env = None
     if environment is not None:
-        winds = measured_true_wind(window)
+        winds = held_true_wind(window)
         env = EnvironmentBatch.of(environment, len(s0), None if winds is None else winds[s0])
         if track is not None:
             current, bias = track.at(t[s0])

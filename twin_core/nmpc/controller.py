@@ -27,7 +27,8 @@ _FEASIBILITY_TOL = 1e-5
 def environment_parameters(environment: Environment) -> dict[str, np.ndarray]:
     """The NLP parameters of an environment (:data:`twin_core.nmpc.dynamics.ENVIRONMENT_SIZES`):
     the current over ground and the true wind's velocity over ground, both NED where they go TO
-    (no trigonometry of a parameter in the OCP), and the wind coefficients with their areas; with
+    (no trigonometry of a parameter in the OCP), the wind coefficients with their areas and the
+    mean wave drift's harmonics; with
     no wind known the wind and the coefficients are zero (no wind force at all, as
     :class:`twin_core.environment.EnvironmentBatch` replays it)."""
     coef = environment.wind_coefficients
@@ -42,6 +43,7 @@ def environment_parameters(environment: Environment) -> dict[str, np.ndarray]:
         "current": np.asarray(environment.current_ne_mps, float).reshape(2),
         "wind": np.array(wind, float),
         "wind_coefficients": np.array(coefficients, float),
+        "wave_drift": np.asarray(environment.wave_drift, float).reshape(6),
     }
 
 

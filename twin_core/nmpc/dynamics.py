@@ -7,8 +7,10 @@ At every RK4 stage, from the stage state:
 - the current over ground (NED, where it flows TO) in body axes, ``nu_c = R(psi)^T v_c``, is what
   the hull's damping sees: ``nu_r = nu - nu_c`` (:func:`twin_core.vessel.body_force_terms`);
 - the air velocity relative to the hull, ``a = R(psi)^T v_w - (u, v)`` with ``v_w`` the true wind's
-  velocity over ground (NED, where the air goes TO), gives the wind force
-  (:meth:`twin_core.environment.WindCoefficients.force_from_air`), added to the body force ``d``.
+  velocity over ground (NED, where the air goes TO), gives the wind force (its share beyond the
+  still-air drag of the own motion, :meth:`twin_core.environment.WindCoefficients.wind_force`),
+  added to the body force ``d``;
+- the mean wave drift at the stage's heading (:func:`twin_core.environment.wave_drift_force`), too.
 
 The air speed is ``sqrt(a_u^2 + a_v^2 + AIR_SPEED_EPS)``: the force is smooth (``a_u |a|`` is C1
 but the derivative of ``sqrt`` at 0 is not finite, and CasADi would evaluate ``0 * inf``), which
@@ -21,14 +23,15 @@ from __future__ import annotations
 
 from typing import Any
 
-from twin_core.environment import WindCoefficients, current_body
+from twin_core.environment import WindCoefficients, current_body, wave_drift_force
 from twin_core.vessel import N_PARAMS, state_derivative_terms
 
 #: (m/s)^2 under the square root of the air speed (see the module's docstring)
 AIR_SPEED_EPS = 1e-6
 #: NLP parameters of the environment: current (north, east) m/s TO; true wind velocity over ground
-#: (north, east) m/s TO; wind coefficients (c_x, c_y, c_n) and their areas and length
-ENVIRONMENT_SIZES = {"current": 2, "wind": 2, "wind_coefficients": 6}
+#: (north, east) m/s TO; wind coefficients (c_x, c_y, c_n) and their areas and length; the mean wave
+#: drift's six heading harmonics (:func:`twin_core.environment.wave_drift_force`)
+ENVIRONMENT_SIZES = {"current": 2, "wind": 2, "wind_coefficients": 6, "wave_drift": 6}
 
 
 def casadi_environment_derivative(x: Any, tau: Any, d: Any, p: Any, env: dict[str, Any]) -> Any:
@@ -51,12 +54,13 @@ def casadi_environment_derivative(x: Any, tau: Any, d: Any, p: Any, env: dict[st
     nu_c = current_body((current[0], current[1]), psi, sin, cos)
     w_u, w_v = current_body((wind[0], wind[1]), psi, sin, cos)
     hull = WindCoefficients(coef[0], coef[1], coef[2], coef[3], coef[4], coef[5])
-    wind_force = hull.force_from_air(w_u - u, w_v - v, lambda s: ca.sqrt(s + AIR_SPEED_EPS))
+    wind_force = hull.wind_force(w_u - u, w_v - v, u, v, lambda s: ca.sqrt(s + AIR_SPEED_EPS))
+    drift = wave_drift_force([env["wave_drift"][i] for i in range(6)], psi, sin, cos)
     terms = state_derivative_terms(
         state,
         tau[0],
         tau[1],
-        [d[i] + wind_force[i] for i in range(3)],
+        [d[i] + wind_force[i] + drift[i] for i in range(3)],
         [p[i] for i in range(N_PARAMS)],
         sin,
         cos,

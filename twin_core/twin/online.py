@@ -16,7 +16,7 @@
    propose a model too;
 4. **select**: the one that predicts the window best, each in its own environment, replaces the
    published model (with that environment) if it beats it there by ``min_improvement`` (at sea
-   the continued joint estimate by ``min_improvement_accumulated``; with ``validation_s`` > 0:
+   if it beats it replay by replay with ``significance_at_sea``; with ``validation_s`` > 0:
    only once it also does so on that much newer telemetry, which it was not fitted to).
    Parameters the data do not determine keep their prior, and the uncertainty's ``identified``
    says which ones the data determined. The joint estimator's posterior goes on in the revision

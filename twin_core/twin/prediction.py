@@ -2,8 +2,8 @@
 from a measured state.
 
 The body force on top of the model (the NMPC's ``d``), one rule: while the revision's environment
-is not calm (it has a current, a known wind or a nonzero bias), its ``bias_force`` is the residual
-force the joint estimator fitted beside the current and the wind, so ``d`` = the bias and the
+is not calm (it has a current, a known wind, a nonzero bias or a wave drift), its ``bias_force`` is
+the residual force the joint estimator fitted beside the current, the wind and the drift, so ``d`` = the bias and the
 observer's ``disturbance_estimate`` is not added (it estimates the same residual, on top of a model
 with neither current nor wind: adding both would count it twice). In a calm environment (nothing
 estimated yet, or an estimate of none) ``d`` = the observer's ``disturbance_estimate``, as before.
@@ -49,8 +49,13 @@ class Prediction:
 
 
 def is_calm(environment: Environment) -> bool:
-    """No current, no known wind and no bias: the environment adds nothing to the model."""
-    return not environment.has_wind and not any(environment.current_ne_mps) and not any(environment.bias_force)
+    """No current, no known wind, no bias and no wave drift: the environment adds nothing to the model."""
+    return (
+        not environment.has_wind
+        and not any(environment.current_ne_mps)
+        and not any(environment.bias_force)
+        and not any(environment.wave_drift)
+    )
 
 
 def model_disturbance(revision: TwinRevision) -> np.ndarray:

@@ -49,12 +49,14 @@ class TwinConfig:
     #: The candidates are scored on the window they were fitted to: on clean-hull data a fit to the
     #: noise beat the true model by 5-10%, a real +30% fouling gives ratios of 0.05-0.2.
     min_improvement: float = 0.8
-    #: ... and the joint estimate that continues its posterior (the evidence of every window so
-    #: far) below this fraction: at sea the 30 s error of every model is dominated by the wave
-    #: motion no model predicts (a floor of 13.9 m under the light preset, 29.9 m heavy: the true
-    #: hull in the exact wind, current and mean wave drift, benchmarks/at_sea_estimators.py), so a
-    #: better hull lowers it by far less than 20%
-    min_improvement_accumulated: float = 0.95
+    #: at sea a proposal replaces the published model instead when it is better replay by replay
+    #: with this significance: the mean of the paired differences of the replays' errors at least
+    #: this many standard errors below zero (counting overlapping replays as horizon / stride
+    #: times fewer). The 30 s error of every model at sea is dominated by the wave motion no model
+    #: predicts (the true hull in the exact wind, current and mean wave drift replays ~12 m off
+    #: under the light preset, benchmarks/at_sea_estimators.py): a better hull lowers the mean by
+    #: far less than 20%, while the waves move both models' errors alike
+    significance_at_sea: float = 2.0
     #: at sea (a current or a true wind of these or more, as the twin estimates or measures them)
     #: only the joint hull-and-environment estimator proposes hulls
     calm_current_mps: float = 0.1

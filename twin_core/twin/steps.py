@@ -63,31 +63,45 @@ def prediction_errors(
 ) -> dict[str, float | None]:
     """Mean end-position errors (m) of ``cfg.prediction_horizon_s`` open-loop replays on the window:
     the model in the twin's ``environment`` (``model_m``, the twin-fidelity measure: the what-if
-    replay, with the current and wind the twin estimated, :func:`without_bias`) and the model with the observer's
-    disturbance estimate held over each replay instead (``with_disturbance_m``). None where the
-    window holds no whole replay."""
+    replay, with the current, wind and wave drift the twin estimated, :func:`without_bias`) and the
+    model with the observer's disturbance estimate held over each replay instead
+    (``with_disturbance_m``). None where the window holds no whole replay."""
     out: dict[str, float | None] = {}
     for key in keys:
-        dist, env = None, environment
-        if key == "with_disturbance_m":
-            dist = observed_disturbance(params, window) if d_hat is None else d_hat
-            env = None
-        errors = open_loop_errors(
-            params,
-            window,
-            cfg.prediction_horizon_s,
-            cfg.prediction_stride_s,
-            [dist],
-            environment=None if env is None else without_bias(env),
-            track=track if env is not None else None,
-            with_bias=False,
-        )[0]
+        errors = replay_errors(params, window, cfg, key, d_hat, environment, track)
         out[key] = float(np.mean(errors)) if errors.size else None
     return out
 
 
+def replay_errors(
+    params: VesselParams,
+    window: TelemetryWindow,
+    cfg: TwinConfig,
+    key: str,
+    d_hat: np.ndarray | None = None,
+    environment: Environment | None = None,
+    track: EnvironmentTrack | None = None,
+) -> np.ndarray:
+    """The end-position errors (m) of each replay :func:`prediction_errors` averages for ``key``."""
+    dist, env = None, environment
+    if key == "with_disturbance_m":
+        dist = observed_disturbance(params, window) if d_hat is None else d_hat
+        env = None
+    return open_loop_errors(
+        params,
+        window,
+        cfg.prediction_horizon_s,
+        cfg.prediction_stride_s,
+        [dist],
+        environment=None if env is None else without_bias(env),
+        track=track if env is not None else None,
+        with_bias=False,
+    )[0]
+
+
 def without_bias(environment: Environment) -> Environment:
-    """The environment a fidelity replay uses: the current and the wind, not the bias. The bias
+    """The environment a fidelity replay uses: the current, the wind and the mean wave drift (a
+    force that turns with the heading, applied at each replay's), not the bias. The bias
     is a body-frame force at the heading it was estimated at; held over replays that start at
     other headings it made them worse (calm-water drift benchmark: the twin's 30 s error over the
     stale model's 0.25 with it, the hull within 5%), so it serves the NMPC's short horizon only."""
@@ -103,7 +117,7 @@ def score_of(
 ) -> float | None:
     """The error ``cfg.score`` names of ``params`` on ``window`` (m) in ``environment`` (with the
     current and bias of ``track`` at each replay's start: a joint fit's environment along the
-    window; the mean wave drift's body-frame force turns with the heading)."""
+    window)."""
     return prediction_errors(params, window, cfg, keys=(cfg.score,), environment=environment, track=track)[cfg.score]
 
 
@@ -225,6 +239,10 @@ class Estimation:
     environments: dict[str, Environment] = dataclasses.field(default_factory=dict)
     #: the window was at sea (:func:`at_sea`): only joint fits proposed, scored along their tracks
     at_sea: bool = False
+    #: in calm water, the joint fit that carries the posterior on without competing
+    carried: SeaEstimate | None = None
+    #: at sea, each replay's error (m) behind ``scores`` (same keys; the replays are the same ones)
+    replays: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
     @property
     def least_squares(self) -> Estimate | None:
@@ -242,7 +260,7 @@ class Estimation:
             est = self.proposals.get(name) if name else None
             if isinstance(est, SeaEstimate):
                 return est.posterior
-        return None
+        return None if self.carried is None else self.carried.posterior
 
     def record(self) -> EstimationRecord:
         """What the revision keeps of it."""
@@ -311,11 +329,16 @@ def estimate(
     a model fitted to ``window``; all are scored on it beside the published one (in the twin's
     environment, ``sea.environment``), each in its own environment."""
     sea = sea or SeaContext()
-    proposals, failures = _sea_proposals(window, published, cfg, sea)
-    joint = next((e for e in proposals.values() if isinstance(e, SeaEstimate)), None)
+    joints, failures = _sea_proposals(window, published, cfg, sea)
+    joint = next((e for e in joints.values() if isinstance(e, SeaEstimate)), None)
     if joint is not None and at_sea(refresh_environment(joint.environment, window), cfg):
         # the hull-alone estimators would let the damping stand in for the environment
-        return _scored(window, published, cfg, sea, proposals, failures, tracks=True)
+        return _scored(window, published, cfg, sea, joints, failures, tracks=True)
+    # in calm water the hulls compete as they did before the joint estimator (least squares:
+    # ratio <= 0.1 within 120 s on the calm drift benchmark; the continued joint fit, held by
+    # its arrival cost, published a yaw damping 37% off there); the joint fit carries its
+    # posterior on, so that information accumulates for the sea
+    proposals: dict[str, Estimate] = {}
 
     def least_squares(prior: VesselParams) -> Callable[[], Estimate]:
         return lambda: LeastSquaresEstimator(prior=prior, prior_rel_std=cfg.prior_rel_std).update(window)
@@ -332,7 +355,12 @@ def estimate(
             return estimator.update(w1)
 
         _propose("drl", run_drl, proposals, failures)
-    return _scored(window, published, cfg, sea, proposals, failures)
+    # (after drift the fresh fit's: the continued one still leans on the hull before it)
+    carried = joints.get("sea_fresh", joint)
+    return dataclasses.replace(
+        _scored(window, published, cfg, sea, proposals, failures),
+        carried=carried if isinstance(carried, SeaEstimate) else None,
+    )
 
 
 def at_sea(environment: Environment, cfg: TwinConfig) -> bool:
@@ -369,34 +397,64 @@ def _scored(
     # a published joint fit is scored along the window's environment too (the widest track)
     joint_tracks = [e.track for e in (proposals.get("sea_fresh"), proposals.get("sea")) if isinstance(e, SeaEstimate)]
     published_track = joint_tracks[0] if joint_tracks and sea.published_joint and tracks else None
-    scores = {"published": score_of(published, window, cfg, sea.environment, published_track)}
+    replays = {"published": replay_errors(published, window, cfg, cfg.score, None, sea.environment, published_track)}
     for name, est in proposals.items():
         track = est.track if isinstance(est, SeaEstimate) and tracks else None
-        scores[name] = score_of(est.params, window, cfg, environments[name], track)
+        replays[name] = replay_errors(est.params, window, cfg, cfg.score, None, environments[name], track)
     # a model whose replay is not finite scores as no score at all
-    scores = {k: (v if v is not None and math.isfinite(v) else None) for k, v in scores.items()}
-    return Estimation(proposals, scores, failures, window.span_s, cfg.score, environments, tracks)
+    scores: dict[str, float | None] = {}
+    for name, errors in replays.items():
+        mean = float(np.mean(errors)) if errors.size else None
+        scores[name] = mean if mean is not None and math.isfinite(mean) else None
+    return Estimation(
+        proposals, scores, failures, window.span_s, cfg.score, environments, tracks, replays=replays if tracks else {}
+    )
 
 
 def select(estimation: Estimation, cfg: TwinConfig) -> str | None:
-    """The proposal that replaces the published model: the one whose score is furthest below its
-    bar, the published model's score times ``min_improvement`` (at sea ``min_improvement_accumulated``
-    for the joint estimate that continues its posterior: fitted to all the data so far, not to
-    this window's noise, while every model's error sits on the waves' floor); any finite score
-    beats a published model without one."""
+    """The proposal that replaces the published model: in calm water the one whose score is
+    furthest below its bar, the published model's score times ``min_improvement``. At sea every
+    model's error sits on the waves' floor (a better hull lowers it by little, and the waves move
+    every model's replays alike), so the replays judge by significance: the joint estimate that
+    continues its posterior (the evidence of every window so far) is published unless it is worse
+    than the published model replay by replay (:func:`significantly_better` the other way round),
+    any other proposal only if it is better replay by replay; of those, the lowest score. Any
+    finite score beats a published model without one."""
     finite = {k: v for k, v in estimation.scores.items() if k in estimation.proposals and v is not None}
     if not finite:
         return None
     current = estimation.scores["published"]
     if current is None:
         return min(finite, key=finite.__getitem__)
+    if estimation.at_sea:
+        published = estimation.replays["published"]
 
-    def bar(name: str) -> float:
-        accumulated = name == "sea" and estimation.at_sea
-        return (cfg.min_improvement_accumulated if accumulated else cfg.min_improvement) * float(current)
+        def acceptable(name: str) -> bool:
+            errors = estimation.replays[name]
+            if name == "sea":
+                return not significantly_better(published, errors, cfg)
+            return significantly_better(errors, published, cfg)
 
-    passing = {k: v / bar(k) for k, v in finite.items() if v < bar(k)}
+        passing = {k: v for k, v in finite.items() if acceptable(k)}
+        return min(passing, key=passing.__getitem__) if passing else None
+    bar = cfg.min_improvement * float(current)
+    passing = {k: v / bar for k, v in finite.items() if v < bar}
     return min(passing, key=passing.__getitem__) if passing else None
+
+
+def significantly_better(errors_m: np.ndarray, published_m: np.ndarray, cfg: TwinConfig) -> bool:
+    """The replays' errors ``errors_m`` lower than the published model's on the same replays, the
+    mean paired difference at least ``cfg.significance_at_sea`` standard errors below zero (the
+    replays overlap ``horizon / stride`` times: counted as that many times fewer)."""
+    if errors_m.shape != published_m.shape or errors_m.size < 3:
+        return False
+    diff = errors_m - published_m
+    if not np.all(np.isfinite(diff)):
+        return False
+    n_eff = diff.size * min(1.0, cfg.prediction_stride_s / cfg.prediction_horizon_s)
+    se = float(np.std(diff, ddof=1)) / math.sqrt(max(n_eff, 1.0))
+    mean = float(np.mean(diff))
+    return mean < 0.0 and mean <= -cfg.significance_at_sea * se
 
 
 def source_of(proposal: str) -> str:
