@@ -259,14 +259,14 @@ def test_decimating_a_two_sample_window_keeps_both_samples():
 # --- selection at sea: better replay by replay ----------------------------------------------------
 
 
-def _estimation(replays: dict[str, list[float]], at_sea: bool = True) -> tw.steps.Estimation:
+def _estimation(replays: dict[str, list[float]], at_sea: bool = True, logged: bool = True) -> tw.steps.Estimation:
     from twin_core.identification.estimate import Estimate
 
     arrays = {k: np.asarray(v, float) for k, v in replays.items()}
     hull = VesselParams.telemetron()
     proposals = {k: Estimate(hull, np.zeros(14), np.zeros(14, bool)) for k in arrays if k != "published"}
     scores = {k: float(np.mean(v)) for k, v in arrays.items()}
-    return tw.steps.Estimation(proposals, scores, {}, 300.0, "model_m", {}, at_sea, replays=arrays)
+    return tw.steps.Estimation(proposals, scores, {}, 300.0, "model_m", {}, at_sea, replays=arrays, logged=logged)
 
 
 def test_at_sea_a_proposal_wins_when_better_replay_by_replay():
@@ -292,6 +292,9 @@ def test_at_sea_a_proposal_wins_when_better_replay_by_replay():
     # replay by replay: as good within the noise is enough, 1 m worse on every replay is not
     assert tw.steps.select(_estimation({"published": floor, "sea": noisy}), cfg) == "sea"
     assert tw.steps.select(_estimation({"published": floor, "sea": worse}), cfg) is None
+    # without a speed log (the current estimated, not measured) it too must be better
+    assert tw.steps.select(_estimation({"published": floor, "sea": noisy}, logged=False), cfg) is None
+    assert tw.steps.select(_estimation({"published": floor, "sea": steady}, logged=False), cfg) == "sea"
     # in calm water the 20% bar, as before: the steady 3% is not enough
     assert tw.steps.select(_estimation({"published": floor, "sea_fresh": steady}, at_sea=False), cfg) is None
     assert tw.steps.select(_estimation({"published": floor, "ls": [0.5 * e for e in floor]}, False), cfg) == "ls"

@@ -243,6 +243,8 @@ class Estimation:
     carried: SeaEstimate | None = None
     #: at sea, each replay's error (m) behind ``scores`` (same keys; the replays are the same ones)
     replays: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    #: the window had a speed log: the joint fit's current was measured, not estimated
+    logged: bool = False
 
     @property
     def least_squares(self) -> Estimate | None:
@@ -407,7 +409,15 @@ def _scored(
         mean = float(np.mean(errors)) if errors.size else None
         scores[name] = mean if mean is not None and math.isfinite(mean) else None
     return Estimation(
-        proposals, scores, failures, window.span_s, cfg.score, environments, tracks, replays=replays if tracks else {}
+        proposals,
+        scores,
+        failures,
+        window.span_s,
+        cfg.score,
+        environments,
+        tracks,
+        replays=replays if tracks else {},
+        logged=window.has_log,
     )
 
 
@@ -415,11 +425,13 @@ def select(estimation: Estimation, cfg: TwinConfig) -> str | None:
     """The proposal that replaces the published model: in calm water the one whose score is
     furthest below its bar, the published model's score times ``min_improvement``. At sea every
     model's error sits on the waves' floor (a better hull lowers it by little, and the waves move
-    every model's replays alike), so the replays judge by significance: the joint estimate that
-    continues its posterior (the evidence of every window so far) is published unless it is worse
-    than the published model replay by replay (:func:`significantly_better` the other way round),
-    any other proposal only if it is better replay by replay; of those, the lowest score. Any
-    finite score beats a published model without one."""
+    every model's replays alike), so the replays judge by significance: with a speed log the joint
+    estimate that continues its posterior (the evidence of every window so far) is published unless
+    it is worse than the published model replay by replay (:func:`significantly_better` the other
+    way round); any other proposal, and every one without a log (the current then estimated, a fit
+    can go astray: without sensors under the light preset one with the current 0.68 m/s off and the
+    sway damping 80% was not worse within the noise), only if it is better replay by replay; of
+    those, the lowest score. Any finite score beats a published model without one."""
     finite = {k: v for k, v in estimation.scores.items() if k in estimation.proposals and v is not None}
     if not finite:
         return None
@@ -431,7 +443,7 @@ def select(estimation: Estimation, cfg: TwinConfig) -> str | None:
 
         def acceptable(name: str) -> bool:
             errors = estimation.replays[name]
-            if name == "sea":
+            if name == "sea" and estimation.logged:
                 return not significantly_better(published, errors, cfg)
             return significantly_better(errors, published, cfg)
 
