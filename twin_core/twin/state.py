@@ -49,11 +49,12 @@ class TwinConfig:
     #: The candidates are scored on the window they were fitted to: on clean-hull data a fit to the
     #: noise beat the true model by 5-10%, a real +30% fouling gives ratios of 0.05-0.2.
     min_improvement: float = 0.8
-    #: at sea a proposal replaces the published model instead when it is better replay by replay
-    #: with this significance: the mean of the paired differences of the replays' errors at least
+    #: at sea the replays judge by significance instead (twin_core.twin.steps.select): better
+    #: replay by replay means the mean of the paired differences of the replays' errors at least
     #: this many standard errors below zero (counting overlapping replays as horizon / stride
-    #: times fewer). The 30 s error of every model at sea is dominated by the wave motion no model
-    #: predicts (the true hull in the exact wind, current and mean wave drift replays ~12 m off
+    #: times fewer); a proposal must be better, the continued joint estimate with a speed log only
+    #: not worse. The 30 s error of every model at sea is dominated by the wave motion no model
+    #: predicts (the true hull in the exact wind, current and mean wave drift replays 15.4 m off
     #: under the light preset, benchmarks/at_sea_estimators.py): a better hull lowers the mean by
     #: far less than 20%, while the waves move both models' errors alike
     significance_at_sea: float = 2.0
