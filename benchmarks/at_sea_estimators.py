@@ -11,7 +11,11 @@ anemometer with their noise (or without them). Reported:
    posterior (as the twin runs it), at the end of 600 s after the step, and its current error;
 3. the floor: the mean 30 s open-loop end-position error of the TRUE hull replayed from the true
    state with the exact wind, current and mean wave drift (only the first-order wave forces
-   missing), and with the exact disturbance (0 m: the replay is the simulator).
+   missing), and with the exact disturbance (0 m: the replay is the simulator);
+4. the mean wave drift the accumulated joint estimate holds (the amplitudes of its heading
+   harmonics per axis, twin_core.environment.wave_drift_force) against the truth's at the mean
+   wave height, and the first-order wave forces' rms (what no model predicts) in quartering and
+   beam seas, against the yaw damping's moment at 0.08 rad/s.
 
     .venv/bin/python benchmarks/at_sea_estimators.py
 """
@@ -137,6 +141,7 @@ def main() -> int:
     nmpc = NMPC(NMPCConfig())
     truth = DriftConfig.apply(VesselParams.telemetron(), 1.0, 1.3)
     single, accumulated, floors = [], [], []
+    drifts: list[tuple[str, np.ndarray, np.ndarray]] = []
     for preset in args.presets:
         data = sail(preset, args.seed, args.duration, nmpc)
         for sensors in (True, False):
@@ -161,6 +166,9 @@ def main() -> int:
             f = damping_force_error(e.params, truth, relative_velocities(data, n - 1200, n))
             c_err = math.dist(e.environment.current_ne_mps, data["current"][-1])
             accumulated.append((preset, sensors, f, c_err, e.environment.wind_coefficients.vector()))
+            if sensors and preset != "off":
+                h = np.asarray(e.environment.wave_drift)
+                drifts.append((preset, np.hypot(h[0::2], h[1::2]), true_drift(preset)))
         floors.append((preset, floor_m(preset, args.seed, data)))
         print(f"{preset}: done", flush=True)
     print("\n1. Single 300 s windows (no posterior): damping-force error surge / sway / yaw [%]\n")
@@ -189,7 +197,40 @@ def main() -> int:
     print("|---|---|")
     for preset, f in floors:
         print(f"| {preset} | {f:.1f} |")
+    print("\n4. The mean wave drift (accumulated joint estimate, log and anemometer) and the first-order waves\n")
+    print("| preset | drift amplitude X / Y [N], N [N m]: estimate | truth | first-order rms X / Y [N], N [N m] |")
+    print("|---|---|---|---|")
+    yaw_damping = truth.to_dict()["d_l_r"] * 0.08 + truth.to_dict()["d_c_r"] * 0.08**3
+    for preset, est, true in drifts:
+        first = "; ".join(
+            f"{name} {' / '.join(f'{v:.0f}' for v in first_order_rms(preset, args.seed, rel))}"
+            for name, rel in (("quartering", math.pi / 4), ("beam", math.pi / 2))
+        )
+        print(
+            f"| {preset} | {' / '.join(f'{v:.0f}' for v in est)} | {' / '.join(f'{v:.0f}' for v in true)} | {first} |"
+        )
+    print(f"\n(the yaw damping's moment at 0.08 rad/s: {yaw_damping:.0f} N m)")
     return 0
+
+
+def true_drift(preset: str) -> np.ndarray:
+    """The truth's mean drift amplitudes a_x, a_y (N), a_n (N m) at the preset's mean wave height."""
+    cfg = DisturbanceConfig.preset(preset).waves
+    scale = 0.5 * 1025.0 * 9.81 * cfg.length_m * (0.5 * cfg.hs_m) ** 2
+    return np.array([cfg.drift_c_x * scale, cfg.drift_c_y * scale, cfg.drift_c_n * scale * cfg.length_m])
+
+
+def first_order_rms(preset: str, seed: int, relative_rad: float, speed_mps: float = 3.0) -> np.ndarray:
+    """The rms of the first-order wave force [X, Y, N] (the simulator's wave force less its mean
+    drift) over 600 s on a straight course at ``relative_rad`` off the waves' direction."""
+    dist = Disturbance(DisturbanceConfig.preset(preset), seed)
+    psi = dist.waves_from_rad - relative_rad
+    rows = []
+    for t in np.arange(0.0, 600.0, 0.1):
+        x = np.array([speed_mps * t * math.cos(psi), speed_mps * t * math.sin(psi), psi, speed_mps, 0.0, 0.0])
+        mean = wave_drift_force_body(dist.config.waves, dist.significant_wave_height_m(t), dist.waves_from_rad, psi)
+        rows.append(np.subtract(dist.wave_force_body(t, x), mean))
+    return np.sqrt(np.mean(np.square(rows), axis=0))
 
 
 if __name__ == "__main__":
