@@ -377,6 +377,21 @@ def test_forgetting_sway_follows_a_hull_that_steps(stepped):
     assert to_new[1] < to_old[1], (to_new, to_old)
 
 
+def test_in_calm_air_the_wind_coefficients_stay_where_they_were():
+    """An anemometer in calm air measures the own motion only: the wind's share of the air force
+    is nil, and the coefficients (determined by nothing) keep the arrival cost's values."""
+    calm_air = sail(300.0, seed=1, wind=(0.0, 0.0))
+    assert calm_air.window.has_anemometer
+    est = SeaEstimator(prior=STALE).update(calm_air.window)
+    np.testing.assert_array_equal(est.environment.wind_coefficients.vector(), WindCoefficients().vector())
+    np.testing.assert_array_equal(est.posterior.mean[N_PARAMS : N_PARAMS + 3], WindCoefficients().vector())
+    # the hull is learned as with the anemometer withheld (measured, seeds 0-2: within 0.002)
+    blind = SeaEstimator(prior=STALE).update(without(calm_air.window, "wind_speed_mps", "wind_angle_rad"))
+    errors = damping_force_error(est.params, TRUE_HULL, calm_air.nu_r)
+    np.testing.assert_allclose(errors, damping_force_error(blind.params, TRUE_HULL, calm_air.nu_r), atol=0.005)
+    assert np.all(errors < 0.08), errors
+
+
 def test_straight_ahead_holds_the_hull_and_carries_the_posterior_on(voyage, batch):
     trip = sail(900.0, seed=0, straight=True)
     window = trip.window.slice(3000)  # the last 300 s: settled at one speed and heading

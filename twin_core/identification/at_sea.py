@@ -7,7 +7,8 @@ b`` with ``nu_r = nu - R(psi)^T v_c``. Over a window of telemetry the unknowns a
 
 * the 14 hull parameters (those the window does not excite are held where the arrival cost puts
   them, as in :class:`~twin_core.identification.least_squares.LeastSquaresEstimator`);
-* the wind coefficients ``c_x, c_y, c_n`` (only with an anemometer: the wind force is then
+* the wind coefficients ``c_x, c_y, c_n`` (only with an anemometer, in a true wind of
+  ``min_wind_mps`` or more: the wind force is then
   ``c * (a regressor of the measured apparent wind)``, per axis);
 * the current over ground ``v_c`` (NED) and the body-frame bias ``b``, as random walks: one value
   per block of ``block_s``, with a penalty on the increments between neighbouring blocks.
@@ -132,6 +133,8 @@ class _Data:
     nu: np.ndarray
     psi: np.ndarray
     wind_reg: np.ndarray | None
+    #: the median measured true wind (m/s; 0 without an anemometer)
+    wind_mps: float
     #: (k, 3, 2) per interval the integral of the wave drift's regressors (per axis, two harmonics)
     drift_int: np.ndarray
     block: np.ndarray
@@ -167,6 +170,11 @@ class SeaEstimator:
     filter_cutoff_hz: float = 0.5
     #: a window shorter than this after the posterior's end: the whole window is used instead
     min_new_s: float = 30.0
+    #: the wind coefficients are fitted only in a window whose measured true wind is this strong
+    #: (its median); in lighter air the wind's share of the air force (2 u V + V^2 in q-units) is
+    #: within the sensors' noise, and the coefficients fitted to it went to their bound (c_y 0 in
+    #: calm air): they stay where the arrival cost has them, and the force is applied with them
+    min_wind_mps: float = 2.0
     log_std_mps: float = 0.05
     #: a parameter counts as determined when its posterior std is below this fraction of the prior's
     identified_ratio: float = 0.2
@@ -249,6 +257,7 @@ class SeaEstimator:
             nu=nu,
             psi=window.states[:, 2],
             wind_reg=filtered[:, 5:8] if window.has_anemometer else None,
+            wind_mps=_median_wind(window),
             drift_int=np.einsum("kj,ackj->kac", w, np.asarray(wave_drift_regressors(window.states[idx, 2]), float)),
             block=block,
             n_blocks=int(block[idx[:, -1]].max()) + 1,
@@ -290,7 +299,7 @@ class _Problem:
     def __init__(self, est: SeaEstimator, data: _Data, free: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> None:
         self.est, self.data, self.free = est, data, free
         self.mean, self.cov = mean, cov
-        self.with_wind = data.wind_reg is not None
+        self.with_wind = data.wind_reg is not None and data.wind_mps >= est.min_wind_mps
         # the wave drift's surge and sway harmonics only with a log: without one, a current over
         # ground and a force that turns with the heading push the hull alike at one speed (a calm
         # 1 Hz voyage then showed a 0.13 m/s "current" beside 280 N of "drift"); the yaw pair always
@@ -524,6 +533,14 @@ class _Problem:
         )
         track = EnvironmentTrack(float(window.t_s[0]), self.est.block_s, v["current"].copy(), v["bias"].copy())
         return SeaEstimate(hull, std, identified, environment=environment, posterior=posterior, track=track)
+
+
+def _median_wind(window: TelemetryWindow) -> float:
+    """The median measured true wind of ``window`` (m/s; 0 without an anemometer)."""
+    winds = measured_true_wind(window)
+    if winds is None or not np.any(np.isfinite(winds[:, 0])):
+        return 0.0
+    return float(np.nanmedian(winds[:, 0]))
 
 
 def latest_wind(
