@@ -336,10 +336,10 @@ def estimate(
     if joint is not None and at_sea(refresh_environment(joint.environment, window), cfg):
         # the hull-alone estimators would let the damping stand in for the environment
         return _scored(window, published, cfg, sea, joints, failures, tracks=True)
-    # in calm water the hulls compete as they did before the joint estimator (least squares:
-    # ratio <= 0.1 within 120 s on the calm drift benchmark; the continued joint fit, held by
-    # its arrival cost, published a yaw damping 37% off there); the joint fit carries its
-    # posterior on, so that information accumulates for the sea
+    # in calm water the hulls compete as they did before the joint estimator (on the calm drift
+    # benchmark least squares then met ratio <= 0.1 180-240 s after the step; the continued joint
+    # fit, held by its arrival cost, had published a yaw damping 37% off there); the joint fit
+    # carries its posterior on, so that information accumulates for the sea
     proposals: dict[str, Estimate] = {}
 
     def least_squares(prior: VesselParams) -> Callable[[], Estimate]:
