@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy import bindparam, delete, func, insert, select, update
 from sqlalchemy.engine import Engine
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.pool import PoolProxiedConnection
 from sqlalchemy.sql.dml import Insert, ReturningInsert
 
@@ -289,8 +290,7 @@ class Repository:
         """Rows of SAMPLE_COLUMNS per vessel (None for a sensor field the sample lacks; a row of
         the 9 required fields only has none), several batches in one transaction (one fsync),
         committed before this returns, each counted on its own: a (vessel, t) already stored is a
-        duplicate and left as it was. A batch for a vessel that is gone fails alone (SQLite;
-        elsewhere the transaction fails)."""
+        duplicate and left as it was. A batch for a vessel that is gone fails alone."""
         now = time.time()
         if self.engine.dialect.name == "sqlite":
             # the DB-API directly: executemany of tuples is about 3x cheaper than the Core insert
@@ -326,8 +326,14 @@ class Repository:
                     }
                     for r in rows
                 ]
-                # RETURNING the rows actually inserted: executemany's rowcount is -1 on psycopg
-                accepted = len(db.execute(self._insert_telemetry, params).all())
+                # each batch in a savepoint: one for a vessel that is gone fails alone, as on SQLite
+                try:
+                    with db.begin_nested():
+                        # RETURNING the rows actually inserted: executemany's rowcount is -1 on psycopg
+                        accepted = len(db.execute(self._insert_telemetry, params).all())
+                except IntegrityError as exc:
+                    results.append(UnknownVessel(f"vessel {vessel_id!r} is not registered ({exc.orig})"))
+                    continue
                 results.append(IngestResult(accepted, len(rows) - accepted, float(rows[-1][0])))
         return results
 

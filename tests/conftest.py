@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import pytest
 
+from tests.postgres import PostgresCluster, cluster
 from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
 from twin_core.vessel import VesselParams
 
@@ -19,3 +22,10 @@ def mpc(telemetron: VesselParams) -> NMPC:
     controller = NMPC(NMPCConfig(), telemetron, NMPCWeights.baseline())
     controller.reset()
     return controller
+
+
+@pytest.fixture(scope="session")
+def postgres() -> Iterator[PostgresCluster]:
+    """One throwaway PostgreSQL cluster for the session (tests.postgres; never skipped)."""
+    with cluster() as pg:
+        yield pg

@@ -20,10 +20,15 @@ from service.settings import Settings
 ADMIN = "adm_test-admin-token"
 
 
-@pytest.fixture()
-def repo(tmp_path: Path) -> Iterator[Repository]:
-    """The repository on a fresh SQLite file under the test's tmp_path."""
-    engine = make_engine(f"sqlite:///{tmp_path / 'store.db'}")
+@pytest.fixture(params=["sqlite", "postgresql"])
+def repo(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Repository]:
+    """The repository on a fresh store: a SQLite file under the test's tmp_path, and a fresh
+    database on the session's PostgreSQL cluster (every repository test runs on both)."""
+    if request.param == "sqlite":
+        url = f"sqlite:///{tmp_path / 'store.db'}"
+    else:
+        url = request.getfixturevalue("postgres").database()
+    engine = make_engine(url)
     yield Repository(engine)
     engine.dispose()
 
