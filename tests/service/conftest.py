@@ -118,12 +118,27 @@ def quiet_settings(data_dir: Path, **over: Any) -> Settings:
 
 
 @pytest.fixture()
-def make_api(tmp_path: Path) -> Iterator[Callable[..., Api]]:
-    """``make(**settings)``: a started in-process app (its store under tmp_path), stopped at
-    teardown (its lifespan closes the worker's thread, the writer and the store)."""
+def store(request: pytest.FixtureRequest) -> str:
+    """The in-process app's store: "sqlite" (a file under tmp_path), or "postgresql" (a fresh
+    database on the session's cluster) in a module marked
+    ``pytest.mark.parametrize("store", STORES, indirect=True)``."""
+    return str(getattr(request, "param", "sqlite"))
+
+
+#: the stores a module's in-process tests run on, each (``indirect`` parametrization of ``store``)
+STORES = ("sqlite", "postgresql")
+
+
+@pytest.fixture()
+def make_api(tmp_path: Path, store: str, request: pytest.FixtureRequest) -> Iterator[Callable[..., Api]]:
+    """``make(**settings)``: a started in-process app (its store under tmp_path, or a fresh
+    PostgreSQL database: ``store``), stopped at teardown (its lifespan closes the worker's
+    thread, the writer and the store)."""
     stack: list[TestClient] = []
 
     def make(**over: Any) -> Api:
+        if store == "postgresql" and "database_url" not in over:
+            over = {**over, "database_url": request.getfixturevalue("postgres").database()}
         client = TestClient(create_app(quiet_settings(tmp_path / f"svc{len(stack)}", **over), worker_processes=False))
         client.__enter__()
         stack.append(client)

@@ -9,7 +9,10 @@ import math
 
 import pytest
 
-from tests.service.conftest import Api, refused, sample, samples
+from tests.service.conftest import STORES, Api, refused, sample, samples
+
+#: every test here runs on SQLite and on PostgreSQL
+pytestmark = pytest.mark.parametrize("store", STORES, indirect=True)
 
 #: WGS84 at the equator: metres per degree of latitude (meridian) and of longitude (equator)
 M_PER_DEG_LAT = 110_574.3

@@ -4,7 +4,12 @@ its own vessel, a reader one vessel or the fleet and /metrics)."""
 
 from __future__ import annotations
 
-from tests.service.conftest import Api, refused, samples
+import pytest
+
+from tests.service.conftest import STORES, Api, refused, samples
+
+#: every test here runs on SQLite and on PostgreSQL
+pytestmark = pytest.mark.parametrize("store", STORES, indirect=True)
 
 
 def test_read_tokens_are_shown_once_listed_without_secrets_and_revoked(api: Api):

@@ -6,8 +6,11 @@ from __future__ import annotations
 
 import pytest
 
-from tests.service.conftest import Api, refused, samples
+from tests.service.conftest import STORES, Api, refused, samples
 from twin_core.geodesy import Origin
+
+#: every test here runs on SQLite and on PostgreSQL
+pytestmark = pytest.mark.parametrize("store", STORES, indirect=True)
 
 TELEMETRON = {
     "m11": 3980.0,
