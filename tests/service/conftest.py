@@ -125,8 +125,9 @@ def store(request: pytest.FixtureRequest) -> str:
     return str(getattr(request, "param", "sqlite"))
 
 
-#: the stores a module's in-process tests run on, each (``indirect`` parametrization of ``store``)
-STORES = ("sqlite", "postgresql")
+#: the stores a module's in-process tests run on, each (``indirect`` parametrization of ``store``);
+#: on PostgreSQL they are in ``make test``, not in ``make test-fast`` (the fast tier stays under 2 min)
+STORES = ("sqlite", pytest.param("postgresql", marks=pytest.mark.slow))
 
 
 @pytest.fixture()

@@ -18,8 +18,11 @@ import numpy as np
 import pytest
 
 from service.scheduler import FIRST_WINDOW_S
-from tests.service.conftest import Api, samples
+from tests.service.conftest import STORES, Api, samples
 from tests.support import wait_until
+
+#: every test here runs on SQLite and on PostgreSQL
+pytestmark = pytest.mark.parametrize("store", STORES, indirect=True)
 
 
 def twin(api: Api, vessel_id: str) -> dict[str, Any]:

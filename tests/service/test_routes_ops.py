@@ -4,7 +4,12 @@ that are no endpoint, and the two rate limits (429 with Retry-After)."""
 
 from __future__ import annotations
 
-from tests.service.conftest import Api, refused, samples
+import pytest
+
+from tests.service.conftest import STORES, Api, refused, samples
+
+#: every test here runs on SQLite and on PostgreSQL
+pytestmark = pytest.mark.parametrize("store", STORES, indirect=True)
 
 
 def metric(text: str, line_start: str) -> float:

@@ -14,10 +14,13 @@ import numpy as np
 import pytest
 
 from service.schemas_environment import EnvironmentOut
-from tests.service.conftest import Api, refused, samples
+from tests.service.conftest import STORES, Api, refused, samples
 from twin_core.environment import Environment, WindCoefficients
 from twin_core.geodesy import Origin, geodetic_to_ned
 from twin_core.whatif import simulate
+
+#: every test here runs on SQLite and on PostgreSQL
+pytestmark = pytest.mark.parametrize("store", STORES, indirect=True)
 
 M_PER_DEG_LAT = 110_574.3
 CALM = {

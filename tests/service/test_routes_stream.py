@@ -13,8 +13,11 @@ import pytest
 from starlette.testclient import WebSocketTestSession
 from starlette.websockets import WebSocketDisconnect
 
-from tests.service.conftest import ADMIN, Api, samples
+from tests.service.conftest import ADMIN, STORES, Api, samples
 from tests.support import wait_until
+
+#: every test here runs on SQLite and on PostgreSQL
+pytestmark = pytest.mark.parametrize("store", STORES, indirect=True)
 
 
 def receive(ws: WebSocketTestSession, timeout_s: float = 30.0) -> Any:

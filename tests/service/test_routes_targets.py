@@ -6,7 +6,10 @@ from __future__ import annotations
 
 import pytest
 
-from tests.service.conftest import Api, refused, samples
+from tests.service.conftest import STORES, Api, refused, samples
+
+#: every test here runs on SQLite and on PostgreSQL
+pytestmark = pytest.mark.parametrize("store", STORES, indirect=True)
 
 M_PER_DEG_LAT = 110_574.3
 

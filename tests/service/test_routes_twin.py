@@ -7,8 +7,11 @@ from collections.abc import Callable
 
 import pytest
 
-from tests.service.conftest import Api, refused, samples
+from tests.service.conftest import STORES, Api, refused, samples
 from tests.support import wait_until
+
+#: every test here runs on SQLite and on PostgreSQL
+pytestmark = pytest.mark.parametrize("store", STORES, indirect=True)
 
 GROUPED_TELEMETRON = {
     "m11": 3980.0,
