@@ -217,8 +217,9 @@ def main() -> int:
 def true_drift(preset: str) -> np.ndarray:
     """The truth's mean drift amplitudes a_x, a_y (N), a_n (N m) at the preset's mean wave height."""
     cfg = DisturbanceConfig.preset(preset).waves
-    scale = 0.5 * 1025.0 * 9.81 * cfg.length_m * (0.5 * cfg.hs_m) ** 2
-    return np.array([cfg.drift_c_x * scale, cfg.drift_c_y * scale, cfg.drift_c_n * scale * cfg.length_m])
+    # the drift from dead ahead (surge), abeam (sway) and 45 degrees off the bow (yaw)
+    gammas = (0.0, math.pi / 2, math.pi / 4)
+    return -np.array([wave_drift_force_body(cfg, cfg.hs_m, 0.0, -g)[axis] for axis, g in enumerate(gammas)])
 
 
 def first_order_rms(preset: str, seed: int, relative_rad: float, speed_mps: float = 3.0) -> np.ndarray:

@@ -27,7 +27,8 @@ def server_binary(name: str) -> str:
     found = shutil.which(name)
     if found:
         return found
-    for version in sorted(DEBIAN_BIN.glob("*"), key=lambda p: p.name, reverse=True):
+    versions = [p for p in DEBIAN_BIN.glob("*") if p.name.isdigit()]
+    for version in sorted(versions, key=lambda p: int(p.name), reverse=True):
         candidate = version / "bin" / name
         if candidate.exists():
             return str(candidate)

@@ -154,13 +154,8 @@ class WindCoefficients:
         ``v`` over ground."""
         a_u = -apparent_speed_mps * np.cos(apparent_angle_rad)
         a_v = -apparent_speed_mps * np.sin(apparent_angle_rad)
-        k_x, k_y, k_n = self.scales()
-
-        def per_unit(b_u: np.ndarray, b_v: np.ndarray) -> np.ndarray:
-            speed = np.hypot(b_u, b_v)
-            return np.stack([k_x * b_u * speed, k_y * b_v * speed, -k_n * b_u * b_v], axis=1)
-
-        return np.asarray(per_unit(a_u, a_v) - per_unit(-np.asarray(u), -np.asarray(v)))
+        unit = replace(self, c_x=1.0, c_y=1.0, c_n=1.0)
+        return np.stack(unit.wind_force(a_u, a_v, np.asarray(u), np.asarray(v), np.sqrt), axis=1)
 
     def to_dict(self) -> dict[str, float]:
         """JSON: the coefficients and the areas."""

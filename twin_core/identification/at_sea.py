@@ -133,8 +133,8 @@ class _Data:
     nu: np.ndarray
     psi: np.ndarray
     wind_reg: np.ndarray | None
-    #: the median measured true wind (m/s; 0 without an anemometer)
-    wind_mps: float
+    #: the measured true wind (n, 2) (:func:`~twin_core.environment.measured_true_wind`; None: no anemometer)
+    winds: np.ndarray | None
     #: (k, 3, 2) per interval the integral of the wave drift's regressors (per axis, two harmonics)
     drift_int: np.ndarray
     block: np.ndarray
@@ -257,7 +257,7 @@ class SeaEstimator:
             nu=nu,
             psi=window.states[:, 2],
             wind_reg=filtered[:, 5:8] if window.has_anemometer else None,
-            wind_mps=_median_wind(window),
+            winds=measured_true_wind(window),
             drift_int=np.einsum("kj,ackj->kac", w, np.asarray(wave_drift_regressors(window.states[idx, 2]), float)),
             block=block,
             n_blocks=int(block[idx[:, -1]].max()) + 1,
@@ -299,7 +299,7 @@ class _Problem:
     def __init__(self, est: SeaEstimator, data: _Data, free: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> None:
         self.est, self.data, self.free = est, data, free
         self.mean, self.cov = mean, cov
-        self.with_wind = data.wind_reg is not None and data.wind_mps >= est.min_wind_mps
+        self.with_wind = data.wind_reg is not None and _median_wind(data.winds) >= est.min_wind_mps
         # the wave drift's surge and sway harmonics only with a log: without one, a current over
         # ground and a force that turns with the heading push the hull alike at one speed (a calm
         # 1 Hz voyage then showed a 0.13 m/s "current" beside 280 N of "drift"); the yaw pair always
@@ -521,7 +521,7 @@ class _Problem:
         hull = admissible(v["hull"], self.est.prior)
         std = np.sqrt(np.maximum(np.diag(cov)[:N_PARAMS], 0.0))
         identified = self.free & (std < self.est.identified_ratio * self.est.hull_prior_std())
-        wind = latest_wind(measured_true_wind(window), window.t_s)
+        wind = latest_wind(self.data.winds, window.t_s)
         environment = Environment(
             current_ne_mps=(float(v["current"][-1, 0]), float(v["current"][-1, 1])),
             current_std_mps=float(np.sqrt(max(float(np.mean(np.diag(cov)[_CURRENT])), 0.0))),
@@ -535,9 +535,8 @@ class _Problem:
         return SeaEstimate(hull, std, identified, environment=environment, posterior=posterior, track=track)
 
 
-def _median_wind(window: TelemetryWindow) -> float:
-    """The median measured true wind of ``window`` (m/s; 0 without an anemometer)."""
-    winds = measured_true_wind(window)
+def _median_wind(winds: np.ndarray | None) -> float:
+    """The median of measured true winds (n, 2) (m/s; 0: none measured)."""
     if winds is None or not np.any(np.isfinite(winds[:, 0])):
         return 0.0
     return float(np.nanmedian(winds[:, 0]))
