@@ -78,6 +78,37 @@ telemetry = Table(
 )
 
 
+#: the latest prediction of each vessel (the one its latest pass made, with that revision's
+#: number): what a replica that did not make it streams, read from here on the revision's notice
+predictions = Table(
+    "twin_predictions",
+    metadata,
+    Column("vessel_id", String(64), ForeignKey("vessels.vessel_id", ondelete="CASCADE"), primary_key=True),
+    Column("revision", Integer, nullable=False),
+    Column("body", JSON, nullable=False),  # twin_core.twin.Prediction.to_dict()
+)
+
+#: the service's replicas on this store, each one's heartbeat (the store's clock, unix s)
+replicas = Table(
+    "replicas",
+    metadata,
+    Column("replica_id", String(64), primary_key=True),
+    Column("host", String(255), nullable=False),
+    Column("pid", Integer, nullable=False),
+    Column("started_at", Float, nullable=False),
+    Column("seen_at", Float, nullable=False),
+)
+
+#: which replica runs each vessel's passes and estimations, and until when (the store's clock,
+#: unix s; renewed while the replica lives); ``owner`` NULL: free
+leases = Table(
+    "vessel_leases",
+    metadata,
+    Column("vessel_id", String(64), ForeignKey("vessels.vessel_id", ondelete="CASCADE"), primary_key=True),
+    Column("owner", String(64), nullable=True),
+    Column("expires_at", Float, nullable=False),
+)
+
 def make_engine(url: str, synchronous: str = "FULL", busy_timeout_s: float = 5.0, max_bytes: int = 0) -> Engine:
     """The engine of the store at ``url``, its tables created (and the columns a store of an
     earlier version lacks added). SQLite: WAL, ``synchronous``, foreign keys, a busy timeout of
