@@ -1,43 +1,103 @@
-# The service and a gateway simulator (3 fouling vessels, 20x speed-up, 600 s of vessel time).
-#   ASV_TWIN_ADMIN_TOKEN=$(openssl rand -hex 24) docker compose up --build
-# The API is published on 127.0.0.1:8000 only; the SQLite store and the Rerun recordings
-# (ASV_TWIN_RERUN=save: the fleet's recording, /data/rerun/fleet.rrd) live in the named volume.
-# The simulated vessels sail off Trondheim and report their positions as lat/lon.
+# Two stateless API replicas behind nginx, one PostgreSQL store, and a gateway simulator (3 fouling
+# vessels, 20x speed-up, 600 s of vessel time).
+#   ASV_TWIN_ADMIN_TOKEN=$(openssl rand -hex 24) POSTGRES_PASSWORD=$(openssl rand -hex 24) docker compose up --build
+# Only nginx is published, on 127.0.0.1:8000 (HTTP and the WebSocket stream, load-balanced over
+# api-1 and api-2, deploy/nginx.conf); the replicas and postgres are reachable on the compose network
+# only. The store is PostgreSQL (its data in the named volume postgres-data); the replicas share
+# one admin token (the default change-me is for a first try only: set your own) and each has its
+# own ASV_TWIN_REPLICA_ID. The password goes into the database URL: keep it URL-safe (hex is).
+# postgres reads POSTGRES_* on its first start only (an empty postgres-data): later changes need a new volume.
+# Rerun is off by default; ASV_TWIN_RERUN=save makes each replica record into its own volume
+# (/data/rerun/fleet.rrd in api-1-data, api-2-data). The simulated vessels sail off Trondheim and
+# report their positions as lat/lon.
 
 x-image: &image
   build: .
   image: asv-twin:latest
 
+x-api-environment: &api-environment
+  ASV_TWIN_DATABASE_URL: postgresql+psycopg://${POSTGRES_USER:-asv}:${POSTGRES_PASSWORD:-change-me}@postgres:5432/${POSTGRES_DB:-asv_twin}
+  ASV_TWIN_ADMIN_TOKEN: ${ASV_TWIN_ADMIN_TOKEN:-change-me}
+  ASV_TWIN_DATA_DIR: /data
+  ASV_TWIN_RERUN: ${ASV_TWIN_RERUN:-off}
+  # uvicorn takes the client's address from nginx's X-Forwarded-For (nginx sets it; the replicas
+  # are not published, so only the compose network reaches them)
+  FORWARDED_ALLOW_IPS: "*"
+
+x-api: &api
+  <<: *image
+  command: ["asv-twin", "serve", "--host", "0.0.0.0", "--port", "8000"]
+  depends_on:
+    postgres:
+      condition: service_healthy
+  healthcheck:
+    test: ["CMD", "python", "-c", "import sys, urllib.request; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=3).status == 200 else 1)"]
+    interval: 10s
+    timeout: 5s
+    retries: 5
+    start_period: 60s
+  restart: unless-stopped
+
 services:
-  service:
-    <<: *image
-    command: ["asv-twin", "serve", "--host", "0.0.0.0", "--port", "8000"]
+  postgres:
+    image: postgres:15
     environment:
-      ASV_TWIN_ADMIN_TOKEN: ${ASV_TWIN_ADMIN_TOKEN:-change-me}
-      ASV_TWIN_DATA_DIR: /data
-      ASV_TWIN_RERUN: save
+      POSTGRES_USER: ${POSTGRES_USER:-asv}
+      POSTGRES_PASSWORD: ${POSTGRES_PASSWORD:-change-me}
+      POSTGRES_DB: ${POSTGRES_DB:-asv_twin}
     volumes:
-      - asv-twin-data:/data
+      - postgres-data:/var/lib/postgresql/data
+    healthcheck:
+      # over TCP: the image's first-start initialisation runs a server on the Unix socket only,
+      # which a socket check would already call ready
+      test: ["CMD-SHELL", "pg_isready -h 127.0.0.1 -p 5432 -U \"$${POSTGRES_USER}\" -d \"$${POSTGRES_DB}\""]
+      interval: 5s
+      timeout: 5s
+      retries: 10
+      start_period: 30s
+    restart: unless-stopped
+
+  api-1:
+    <<: *api
+    environment:
+      <<: *api-environment
+      ASV_TWIN_REPLICA_ID: api-1
+    volumes:
+      - api-1-data:/data
+
+  api-2:
+    <<: *api
+    environment:
+      <<: *api-environment
+      ASV_TWIN_REPLICA_ID: api-2
+    volumes:
+      - api-2-data:/data
+
+  nginx:
+    image: nginx:1.27
+    volumes:
+      - ./deploy/nginx.conf:/etc/nginx/nginx.conf:ro
     ports:
       - "127.0.0.1:8000:8000"
-    healthcheck:
-      test: ["CMD", "python", "-c", "import sys, urllib.request; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=3).status == 200 else 1)"]
-      interval: 10s
-      timeout: 5s
-      retries: 5
-      start_period: 60s
+    depends_on:
+      api-1:
+        condition: service_healthy
+      api-2:
+        condition: service_healthy
     restart: unless-stopped
 
   gateway:
     <<: *image
-    command: ["asv-twin", "gateway-sim", "--url", "http://service:8000", "--vessels", "3", "--fouling", "0.3",
+    command: ["asv-twin", "gateway-sim", "--url", "http://nginx:8000", "--vessels", "3", "--fouling", "0.3",
               "--speedup", "20", "--duration", "600", "--origin", "63.44,10.38", "--latlon"]
     environment:
       ASV_TWIN_ADMIN_TOKEN: ${ASV_TWIN_ADMIN_TOKEN:-change-me}
     depends_on:
-      service:
-        condition: service_healthy
+      nginx:
+        condition: service_started
     restart: "no"
 
 volumes:
-  asv-twin-data:
+  postgres-data:
+  api-1-data:
+  api-2-data:
