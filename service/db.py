@@ -1,12 +1,34 @@
-"""Tables (SQLAlchemy Core) and the engine. SQLite by default (WAL); any SQLAlchemy URL works."""
+"""Tables (SQLAlchemy Core) and the engine. SQLite by default (WAL); any SQLAlchemy URL works.
+
+The schema is Alembic's (:mod:`service.migrations`): :func:`make_engine` upgrades the store to
+the newest revision (:func:`migrate`), and a change to these tables comes with a revision."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
-from sqlalchemy import JSON, Column, Float, ForeignKey, Integer, MetaData, String, Table, create_engine, event
-from sqlalchemy.engine import Engine
+from alembic import command
+from alembic.operations import Operations
+from alembic.runtime.migration import MigrationContext
+from alembic.script import ScriptDirectory
+from sqlalchemy import (
+    JSON,
+    Column,
+    Float,
+    ForeignKey,
+    Integer,
+    MetaData,
+    String,
+    Table,
+    create_engine,
+    event,
+    inspect,
+    text,
+)
+from sqlalchemy.engine import Connection, Engine
 
+from service import migrations
 from twin_core.telemetry import SENSOR_FIELDS, TELEMETRY_FIELDS
 
 metadata = MetaData()
@@ -109,10 +131,12 @@ leases = Table(
     Column("expires_at", Float, nullable=False),
 )
 
+
 def make_engine(url: str, synchronous: str = "FULL", busy_timeout_s: float = 5.0, max_bytes: int = 0) -> Engine:
-    """The engine of the store at ``url``, its tables created (and the columns a store of an
-    earlier version lacks added). SQLite: WAL, ``synchronous``, foreign keys, a busy timeout of
-    ``busy_timeout_s`` and a quota of ``max_bytes`` (0: none)."""
+    """The engine of the store at ``url``, the store migrated to the newest revision
+    (:func:`migrate`: an empty one created, one made before Alembic adopted). SQLite: WAL,
+    ``synchronous``, foreign keys, a busy timeout of ``busy_timeout_s`` and a quota of
+    ``max_bytes`` (0: none)."""
     if url.startswith("sqlite:///"):
         path = Path(url[len("sqlite:///") :])
         if str(path) not in ("", ":memory:"):
@@ -135,21 +159,69 @@ def make_engine(url: str, synchronous: str = "FULL", busy_timeout_s: float = 5.0
             cur.close()
     else:
         engine = create_engine(url, pool_pre_ping=True)
-    metadata.create_all(engine)
-    _add_missing_columns(engine)
+    migrate(engine)
     return engine
 
 
-def _add_missing_columns(engine: Engine) -> None:
-    """A store made by an earlier version: add the columns it lacks (nullable ones only), so that
-    upgrading keeps every vessel and sample."""
-    from sqlalchemy import inspect, text
+#: the key of the PostgreSQL advisory lock a store is migrated under: replicas starting at once on
+#: one database migrate one at a time (the others wait, then find it at head)
+MIGRATION_LOCK_KEY = 0x6173_762D_7477_696E  # "asv-twin"
 
-    inspector = inspect(engine)
-    for table in metadata.sorted_tables:
-        present = {c["name"] for c in inspector.get_columns(table.name)}
-        for column in table.columns:
-            if column.name not in present and column.nullable:
-                kind = column.type.compile(dialect=engine.dialect)
-                with engine.begin() as conn:
-                    conn.execute(text(f'ALTER TABLE {table.name} ADD COLUMN "{column.name}" {kind}'))
+#: the revisions whose schema the versions before Alembic made with ``metadata.create_all``:
+#: 0001 (commit 8701d73 and earlier), 0002 (commit 8084775, the tables of several replicas)
+PRE_ALEMBIC = ("0001", "0002")
+
+
+def migrate(engine: Engine) -> None:
+    """Upgrade the store to the newest revision (``alembic upgrade head``) in one transaction: an
+    empty store gets every table; one made before Alembic (``vessels`` but no ``alembic_version``)
+    is first adopted (:func:`_adopt`: what the old start did to it, then stamped with the
+    revision it then matches). A store already at head is left alone without a write lock.
+
+    One at a time per store: on PostgreSQL under the advisory lock :data:`MIGRATION_LOCK_KEY`
+    (held to the end of the transaction), on SQLite under ``BEGIN IMMEDIATE`` (the write lock;
+    SQLite's DDL is transactional too)."""
+    script = ScriptDirectory.from_config(migrations.config())
+    head = script.get_current_head()
+    with engine.connect() as conn:
+        if MigrationContext.configure(conn).get_current_revision() == head:
+            return
+    with engine.connect() as conn:
+        if conn.dialect.name == "postgresql":
+            conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": MIGRATION_LOCK_KEY})
+        elif conn.dialect.name == "sqlite":
+            conn.exec_driver_sql("BEGIN IMMEDIATE")
+        cfg = migrations.config(conn)
+        present = set(inspect(conn).get_table_names())
+        if "vessels" in present and "alembic_version" not in present:
+            command.stamp(cfg, _adopt(conn, present, script))
+        command.upgrade(cfg, "head")
+        conn.commit()
+
+
+def _adopt(conn: Connection, present: set[str], script: ScriptDirectory) -> str:
+    """A store made before Alembic: the newest of :data:`PRE_ALEMBIC` it has a table of (0001 at
+    least: it has ``vessels``), and that revision's schema and its predecessors' completed as the
+    old start completed it (:func:`_add_missing_columns`), so that it can be stamped with it."""
+    modules = [script.get_revision(rev).module for rev in PRE_ALEMBIC]
+    era = max(i for i, module in enumerate(modules) if i == 0 or present & set(module.TABLES))
+    ops = Operations(MigrationContext.configure(conn))
+    for module in modules[: era + 1]:
+        _add_missing_columns(conn, ops, module.TABLES, present)
+    return PRE_ALEMBIC[era]
+
+
+def _add_missing_columns(conn: Connection, ops: Operations, tables: dict[str, Any], present: set[str]) -> None:
+    """What the start before Alembic did to a store of an earlier version (``create_all``, then
+    the columns it lacks added, nullable ones only), against a revision's frozen ``TABLES``: the
+    tables it lacks created, the nullable columns it lacks added, so that every vessel and sample
+    is kept."""
+    inspector = inspect(conn)
+    for name, (columns, options) in tables.items():
+        if name not in present:
+            ops.create_table(name, *columns(), **options)
+            continue
+        have = {c["name"] for c in inspector.get_columns(name)}
+        for column in columns():
+            if column.name not in have and column.nullable:
+                ops.add_column(name, column)
