@@ -62,13 +62,16 @@ class Principal:
 
 class TokenBook:
     """Who a bearer token is. Gateway and reader hashes come from the store (cached here; every
-    change of a token goes through :meth:`forget`)."""
+    change of a token, this replica's or another's, goes through :meth:`forget`)."""
 
     def __init__(self, admin_token: str, lookup: Callable[[str], tuple[str, str | None] | None]) -> None:
         self._admin_hash = hash_token(admin_token)
         self._lookup = lookup  # token_hash -> (role, vessel_id) | None
         self._cache: dict[str, Principal] = {}
         self._lock = threading.Lock()
+        #: counts the forgets: a lookup that a forget overtook is not cached (it may have read the
+        #: token as it was before the change that the forget was for)
+        self._generation = 0
 
     def identify(self, token: str | None) -> Principal | None:
         """The token's principal, or None for no token or one that is not (or no longer) valid."""
@@ -79,16 +82,25 @@ class TokenBook:
             return Principal("admin", None, h)
         who = self._cache.get(h)
         if who is None:
+            generation = self._generation
             found = self._lookup(h)
             if found is None:
                 return None
             who = Principal(found[0], found[1], h)
             with self._lock:
-                self._cache[h] = who
+                if generation == self._generation:
+                    self._cache[h] = who
         return who
 
     def forget(self, token_hash: str | None = None, vessel_id: str | None = None) -> None:
         """Drop a token (by hash) or every token of a vessel from the cache."""
         with self._lock:
+            self._generation += 1
             for h in [h for h, p in self._cache.items() if h == token_hash or (vessel_id and p.vessel_id == vessel_id)]:
                 del self._cache[h]
+
+    def forget_all(self) -> None:
+        """Drop every cached token (after changes may have been missed)."""
+        with self._lock:
+            self._generation += 1
+            self._cache.clear()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,6 +21,7 @@ def serve(args: argparse.Namespace) -> int:
     settings); the exit code."""
     import uvicorn
 
+    from service.leases import StoreInUse, StoreLock
     from service.settings import Settings
 
     if args.host:
@@ -27,6 +29,15 @@ def serve(args: argparse.Namespace) -> int:
     if args.port:
         os.environ["ASV_TWIN_PORT"] = str(args.port)
     settings = Settings()
+    sqlite_path = settings.sqlite_path()
+    if sqlite_path is not None:  # a clear refusal, before uvicorn starts (the app takes the lock itself)
+        lock = StoreLock(sqlite_path)
+        try:
+            lock.acquire()
+        except StoreInUse as exc:
+            print(f"asv-twin serve: {exc}", file=sys.stderr)
+            return 2
+        lock.release()
     uvicorn.run(
         "service.app:app",
         host=settings.host,

@@ -14,6 +14,7 @@ import asyncio
 import logging
 import re
 import secrets
+import time
 from dataclasses import dataclass
 from dataclasses import field as dataclass_field
 from pathlib import Path as FilePath
@@ -23,13 +24,16 @@ from fastapi import Depends, Header, Path, Request, WebSocket
 from sqlalchemy.engine import Engine
 
 from service.auth import Principal, TokenBook
+from service.changes import ChangeListener
 from service.db import make_engine
 from service.directory import VesselDirectory
 from service.errors import FieldError
 from service.ingest import TelemetryWriter
+from service.leases import LeaseKeeper, LeaseStore, StoreLock, default_replica_id
 from service.metrics import Metrics
 from service.ratelimit import RateLimiter
 from service.records import RevisionRecord, VesselRecord
+from service.replication import Replication
 from service.repository import Repository, store_error_reason
 from service.rerun_sink import RerunSink
 from service.schemas import VESSEL_ID_PATTERN
@@ -65,55 +69,96 @@ class Services:
     hub: StreamHub
     worker: TwinWorker
     rerun: RerunSink
+    #: this replica's name (``settings.replica_id``, else ``<host>-<pid>``)
+    replica_id: str
+    #: the vessels whose passes this replica runs
+    leases: LeaseKeeper
+    #: the other replicas' changes (PostgreSQL; None on SQLite, where this is the only replica)
+    listener: ChangeListener | None
+    #: SQLite: this process's hold on the file (a second replica refuses to start)
+    store_lock: StoreLock | None
     #: per vessel, held while lat/lon is converted with its origin and stored, or the origin changes
     origin_locks: dict[str, asyncio.Lock] = dataclass_field(default_factory=dict)
 
     @classmethod
     def start(cls, settings: Settings, loop: asyncio.AbstractEventLoop, worker_processes: bool = True) -> Services:
-        """Open the store (creating ``data_dir`` and the tables), start the writer, the Rerun sink
-        and the worker (its processes, or with ``worker_processes=False`` one thread of this
-        process), and resume every stored vessel. ``loop``: the event loop the stream runs on."""
+        """Open the store (creating ``data_dir`` and the tables; SQLite: refused with
+        :class:`service.leases.StoreInUse` if another replica has it), start the writer, the Rerun
+        sink, the worker (its processes, or with ``worker_processes=False`` one thread of this
+        process), the other replicas' changes (PostgreSQL) and the leases, which resume the
+        vessels this replica runs. ``loop``: the event loop the stream runs on."""
         FilePath(settings.data_dir).mkdir(parents=True, exist_ok=True)
+        sqlite_path = settings.sqlite_path()
+        store_lock = StoreLock(sqlite_path) if sqlite_path is not None else None
+        if store_lock is not None:
+            store_lock.acquire()
+        replica_id = settings.replica_id or default_replica_id()
         engine = make_engine(
             settings.sqlalchemy_url(),
             settings.sqlite_synchronous,
             settings.sqlite_busy_timeout_s,
             settings.sqlite_max_bytes,
         )
-        repo = Repository(engine)
+        repo = Repository(engine, replica_id)
         metrics = Metrics()
         hub = StreamHub(loop, metrics, settings.stream_queue_size)
         rerun = RerunSink(settings.rerun, settings.data_dir, metrics, settings.rerun_grpc_port)
         directory = VesselDirectory(repo)
         writer = TelemetryWriter(repo)
         worker = TwinWorker(settings, repo, metrics, hub, rerun, directory, writer, processes=worker_processes)
+        tokens = TokenBook(admin_token(settings), repo.token_owner)
+        ttl_s = settings.lease_ttl_s
+        keeper = LeaseKeeper(LeaseStore(engine, replica_id, ttl_s), worker.take, worker.drop, ttl_s / 5.0, time.time())
+        listener = None
+        if engine.dialect.name == "postgresql":
+            replication = Replication(repo, directory, tokens, worker, hub)
+            listener = ChangeListener(engine.url, replica_id, replication.apply, replication.resync)
         services = cls(
             settings,
             engine,
             repo,
             directory,
             writer,
-            TokenBook(admin_token(settings), repo.token_owner),
+            tokens,
             RateLimiter(settings.rate_limit_per_s, settings.rate_limit_burst),
             RateLimiter(settings.auth_failures_per_s, settings.auth_failures_burst),
             metrics,
             hub,
             worker,
             rerun,
+            replica_id,
+            keeper,
+            listener,
+            store_lock,
         )
         for v in repo.list_vessels():
             if v.route:
                 rerun.submit(v.vessel_id, "route", {**v.route, "origin": v.origin_dict})
         worker.start()
-        log.info("asv-twin service up: store %s, rerun %s", settings.sqlalchemy_url(), settings.rerun)
+        if listener is not None:  # listening before the leases resume the vessels: no sample is missed
+            listener.start()
+        keeper.start()
+        log.info(
+            "asv-twin replica %s up: store %s, %d vessels run here, rerun %s",
+            replica_id,
+            engine.url.render_as_string(hide_password=True),
+            len(keeper.held),
+            settings.rerun,
+        )
         return services
 
     def close(self) -> None:
-        """Stop the worker, the writer (after what it was handed) and the Rerun sink; close the store."""
+        """Stop listening, give the leases back, stop the worker, the writer (after what it was
+        handed) and the Rerun sink; close the store."""
+        if self.listener is not None:
+            self.listener.close()
+        self.leases.close()
         self.worker.close()
         self.writer.close()
         self.rerun.close()
         self.engine.dispose()
+        if self.store_lock is not None:
+            self.store_lock.release()
 
 
 def admin_token(settings: Settings) -> str:

@@ -2,7 +2,8 @@
 read-only tokens, as the typed records of :mod:`service.records`.
 
 SQLite (one host) or PostgreSQL (several), through SQLAlchemy Core; the two hot paths, a batch of
-telemetry in and a pass's telemetry window out, go to SQLite's DB-API directly."""
+telemetry in and a pass's telemetry window out, go to SQLite's DB-API directly. Every change is
+told to the other replicas in its own transaction (:mod:`service.changes`)."""
 
 from __future__ import annotations
 
@@ -12,13 +13,15 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from sqlalchemy import bindparam, delete, func, insert, select, update
+from sqlalchemy import Connection, bindparam, delete, func, insert, select, update
 from sqlalchemy.engine import Engine
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.pool import PoolProxiedConnection
 from sqlalchemy.sql.dml import Insert, ReturningInsert
 
-from service.db import read_tokens, revisions, targets, telemetry, vessels
+from service.changes import Change, notify
+from service.db import leases, predictions, read_tokens, revisions, targets, telemetry, vessels
+from service.leases import LeaseLost
 from service.records import IngestResult, ReadTokenRecord, RevisionRecord, StoredSample, TargetReport, VesselRecord
 from twin_core.geodesy import Origin
 from twin_core.telemetry import SAMPLE_COLUMNS
@@ -68,11 +71,17 @@ _VESSEL_COLUMNS = tuple(c for c in vessels.c if c.name != "token_hash")
 
 class Repository:
     """The store: one object per process, safe to call from any thread (each call takes its own
-    connection from the engine's pool; writes are one transaction each)."""
+    connection from the engine's pool; writes are one transaction each, and tell the other
+    replicas as ``replica_id``)."""
 
-    def __init__(self, engine: Engine) -> None:
+    def __init__(self, engine: Engine, replica_id: str = "") -> None:
         self.engine = engine
+        self.replica_id = replica_id
         self._insert_telemetry = self._make_insert_ignore()
+
+    def _tell(self, conn: Connection, kind: str, vessel_id: str | None, **data: Any) -> None:
+        """Tell the other replicas of a change, when ``conn``'s transaction commits."""
+        notify(conn, Change(kind, vessel_id, self.replica_id, data))
 
     def _make_insert_ignore(self) -> ReturningInsert[tuple[float]]:
         dialect = self.engine.dialect.name
@@ -121,6 +130,8 @@ class Repository:
                     vessel_id=vessel_id, revision=1, updated_at=now, t_s=None, body=initial_revision.to_dict()
                 )
             )
+            conn.execute(insert(leases).values(vessel_id=vessel_id, owner=None, expires_at=0.0))
+            self._tell(conn, "vessel", vessel_id)
         return VesselRecord(vessel_id, name, model, dict(params), None, now, origin)
 
     def get_vessel(self, vessel_id: str) -> VesselRecord | None:
@@ -143,13 +154,17 @@ class Repository:
             conn.execute(delete(targets).where(targets.c.vessel_id == vessel_id))
             conn.execute(delete(telemetry).where(telemetry.c.vessel_id == vessel_id))
             conn.execute(delete(revisions).where(revisions.c.vessel_id == vessel_id))
+            conn.execute(delete(predictions).where(predictions.c.vessel_id == vessel_id))
+            conn.execute(delete(leases).where(leases.c.vessel_id == vessel_id))
             n = conn.execute(delete(vessels).where(vessels.c.vessel_id == vessel_id)).rowcount
+            self._tell(conn, "vessel", vessel_id)
         return n > 0
 
     def set_route(self, vessel_id: str, route: dict[str, Any]) -> None:
         """Store the vessel's route (``Route.to_dict()``; NED metres about its origin)."""
         with self.engine.begin() as conn:
             conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(route=route))
+            self._tell(conn, "vessel", vessel_id)
 
     def set_origin(
         self,
@@ -183,6 +198,7 @@ class Repository:
                     route = {**route, "waypoints": np.stack([x, y], axis=1).tolist()}
                     conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(route=route))
             conn.execute(update(vessels).where(vessels.c.vessel_id == vessel_id).values(origin=origin.to_dict()))
+            self._tell(conn, "vessel", vessel_id)
         return True
 
     # --- targets ------------------------------------------------------------------------------
@@ -217,6 +233,8 @@ class Repository:
                 else:
                     conn.execute(insert(targets).values(vessel_id=vessel_id, target_id=tid, **values, received_at=now))
                 accepted += 1
+            if accepted:
+                self._tell(conn, "targets", vessel_id)
         return accepted, stale
 
     def list_targets(self, vessel_id: str) -> list[TargetReport]:
@@ -232,7 +250,10 @@ class Repository:
     def delete_targets_before(self, vessel_id: str, t: float) -> int:
         """Forget the targets last reported before vessel time ``t``."""
         with self.engine.begin() as conn:
-            return conn.execute(delete(targets).where(targets.c.vessel_id == vessel_id, targets.c.t < t)).rowcount
+            n: int = conn.execute(delete(targets).where(targets.c.vessel_id == vessel_id, targets.c.t < t)).rowcount
+            if n:
+                self._tell(conn, "targets", vessel_id)
+        return n
 
     # --- tokens -------------------------------------------------------------------------------
     def token_owner(self, token_hash: str) -> tuple[str, str | None] | None:
@@ -250,6 +271,7 @@ class Repository:
             n = conn.execute(
                 update(vessels).where(vessels.c.vessel_id == vessel_id).values(token_hash=token_hash)
             ).rowcount
+            self._tell(conn, "token", vessel_id)
         return n > 0
 
     def create_read_token(
@@ -281,6 +303,7 @@ class Repository:
             h = conn.execute(select(read_tokens.c.token_hash).where(read_tokens.c.token_id == token_id)).scalar()
             if h is not None:
                 conn.execute(delete(read_tokens).where(read_tokens.c.token_id == token_id))
+                self._tell(conn, "token", None, token_hash=h)
         return h
 
     # --- telemetry ----------------------------------------------------------------------------
@@ -335,6 +358,12 @@ class Repository:
                     results.append(UnknownVessel(f"vessel {vessel_id!r} is not registered ({exc.orig})"))
                     continue
                 results.append(IngestResult(accepted, len(rows) - accepted, float(rows[-1][0])))
+            newest: dict[str, float] = {}
+            for (vessel_id, _rows), res in zip(batches, results, strict=True):
+                if isinstance(res, IngestResult) and res.accepted and res.last_t is not None:
+                    newest[vessel_id] = max(newest.get(vessel_id, res.last_t), res.last_t)
+            for vessel_id, last_t in newest.items():  # the replica that runs the vessel schedules
+                self._tell(db, "telemetry", vessel_id, last_t=last_t)
         return results
 
     def telemetry_stats(self, vessel_id: str) -> tuple[int, float | None]:
@@ -397,13 +426,30 @@ class Repository:
         return np.array(rows, dtype=float).reshape(-1, len(SAMPLE_COLUMNS))
 
     # --- twin revisions -----------------------------------------------------------------------
-    def add_revision(self, vessel_id: str, body: dict[str, Any], t_s: float | None) -> tuple[int, float] | None:
+    def add_revision(
+        self,
+        vessel_id: str,
+        body: dict[str, Any],
+        t_s: float | None,
+        prediction: dict[str, Any] | None = None,
+        fenced: bool = False,
+    ) -> tuple[int, float] | None:
         """Store the next revision (``body``: the JSON document, ``TwinRevision.to_dict()`` and
-        its ``position``; ``t_s``: the vessel time it has seen up to): (its number, updated_at),
-        or None if the vessel is gone."""
+        its ``position``; ``t_s``: the vessel time it has seen up to) and the pass's
+        ``prediction`` (``Prediction.to_dict()``) as the vessel's latest: (its number, updated_at),
+        or None if the vessel is gone. ``fenced``: only while this replica holds the vessel's
+        lease (:class:`service.leases.LeaseLost` if another one has it now)."""
         now = time.time()
         with self.engine.begin() as conn:
-            if conn.execute(select(vessels.c.vessel_id).where(vessels.c.vessel_id == vessel_id)).first() is None:
+            if fenced:
+                owner = conn.execute(
+                    select(leases.c.owner).where(leases.c.vessel_id == vessel_id).with_for_update()
+                ).scalar()
+                if owner != self.replica_id:
+                    if conn.execute(select(vessels.c.vessel_id).where(vessels.c.vessel_id == vessel_id)).first():
+                        raise LeaseLost(f"vessel {vessel_id!r} is run by replica {owner!r} now")
+                    return None
+            elif conn.execute(select(vessels.c.vessel_id).where(vessels.c.vessel_id == vessel_id)).first() is None:
                 return None
             last = conn.execute(
                 select(func.max(revisions.c.revision)).where(revisions.c.vessel_id == vessel_id)
@@ -412,7 +458,26 @@ class Repository:
             conn.execute(
                 insert(revisions).values(vessel_id=vessel_id, revision=rev, updated_at=now, t_s=t_s, body=body)
             )
+            conn.execute(delete(predictions).where(predictions.c.vessel_id == vessel_id))
+            if prediction is not None:
+                conn.execute(insert(predictions).values(vessel_id=vessel_id, revision=rev, body=prediction))
+            self._tell(conn, "revision", vessel_id, revision=rev)
         return rev, now
+
+    def latest_prediction(self, vessel_id: str) -> tuple[int, dict[str, Any]] | None:
+        """The vessel's latest pass's prediction: (the revision it came with, its
+        ``Prediction.to_dict()``), or None (no pass has made one since the latest revision)."""
+        with self.engine.connect() as conn:
+            row = conn.execute(
+                select(predictions.c.revision, predictions.c.body).where(predictions.c.vessel_id == vessel_id)
+            ).first()
+        return (int(row[0]), dict(row[1])) if row else None
+
+    def last_sample_t(self, vessel_id: str) -> float | None:
+        """The vessel's newest sample's t (s), or None before its first (an index lookup)."""
+        with self.engine.connect() as conn:
+            t = conn.execute(select(func.max(telemetry.c.t)).where(telemetry.c.vessel_id == vessel_id)).scalar()
+        return float(t) if t is not None else None
 
     def latest_revision_number(self, vessel_id: str) -> int | None:
         """The number of the vessel's newest revision (without reading its body), or None."""

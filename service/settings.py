@@ -6,6 +6,7 @@ from pathlib import Path
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+from sqlalchemy.engine import make_url
 
 REPO_MODELS = Path(__file__).resolve().parent.parent / "models"
 
@@ -25,6 +26,11 @@ class Settings(BaseSettings):
     sqlite_busy_timeout_s: float = Field(default=5.0, ge=0)
     #: a quota on the SQLite file (bytes; 0: none): beyond it writes fail as on a full disk (503)
     sqlite_max_bytes: int = Field(default=0, ge=0)
+    #: this replica's name among the replicas on one store (default ``<host>-<pid>``)
+    replica_id: str | None = Field(default=None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.:-]*$")
+    #: how long a replica's leases (the vessels whose passes it runs) outlive its last heartbeat
+    #: (it beats every fifth of this): the others take a dead replica's vessels over this much later
+    lease_ttl_s: float = Field(default=5.0, gt=0, le=300)
     #: admin token; when unset one is generated at start and written to ``<data_dir>/admin_token``
     admin_token: str | None = None
     #: off | save (the fleet's recording, data_dir/rerun/fleet.rrd) | serve (gRPC server) | a gRPC URL to connect to
@@ -72,6 +78,13 @@ class Settings(BaseSettings):
         if v in ("off", "save", "serve") or v.startswith(("rerun+http://", "rerun://", "http://", "https://")):
             return v
         raise ValueError("ASV_TWIN_RERUN must be off, save, serve or a gRPC URL (rerun+http://HOST:PORT/proxy)")
+
+    def sqlite_path(self) -> Path | None:
+        """The SQLite file of the store, or None (PostgreSQL, or SQLite in memory)."""
+        url = make_url(self.sqlalchemy_url())
+        if url.get_backend_name() != "sqlite" or url.database in (None, "", ":memory:"):
+            return None
+        return Path(url.database)
 
     def sqlalchemy_url(self) -> str:
         """The store's SQLAlchemy URL: ``database_url``, else ``sqlite:///<data_dir>/asv-twin.db``."""

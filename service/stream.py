@@ -33,6 +33,10 @@ class StreamHub:
         self._subscribers.get(vessel_id, set()).discard(q)
         self.metrics.set("asv_twin_stream_clients", self.clients())
 
+    def watched(self, vessel_id: str) -> bool:
+        """Has the vessel a client connected here?"""
+        return bool(self._subscribers.get(vessel_id))
+
     def clients(self) -> int:
         """Clients connected, all vessels together."""
         return sum(len(s) for s in self._subscribers.values())

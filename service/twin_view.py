@@ -89,5 +89,9 @@ def prediction_stream_message(revision: int, prediction: Prediction, origin: Ori
     """The stream's message for a pass's prediction (``type: prediction``): the revision it
     came with, ``t`` (s), ``states`` (N+1, 6), ``inputs`` (N, 2), the solver's status and
     failures, and ``geodetic`` ([lat, lon] deg of each state, when the vessel has an origin)."""
-    body = prediction.to_dict()
+    return stored_prediction_message(revision, prediction.to_dict(), origin)
+
+
+def stored_prediction_message(revision: int, body: dict[str, Any], origin: Origin | None) -> dict[str, Any]:
+    """:func:`prediction_stream_message` of a prediction as stored (``Prediction.to_dict()``)."""
     return {"type": "prediction", "revision": revision, **body, "geodetic": latlon_of_states(body["states"], origin)}

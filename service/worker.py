@@ -6,8 +6,11 @@ where each one's window ends and which may estimate (slots, a share of the time,
 first), reads each one's telemetry window from the store and hands it to a process pool as a
 :class:`service.jobs.PassJob` (:func:`service.compute.twin_pass`). A finished pass becomes the
 next stored revision, a stream message and a Rerun update. At most one pass per vessel is in
-flight. Live, each pass takes the newest window (a vessel whose data come a little faster than
-its passes run is coalesced); a backlog (more than an interval past the next pass time) is
+flight. The worker runs the vessels whose lease this replica holds (:mod:`service.leases`: the
+keeper hands them over with :meth:`TwinWorker.take` and takes them back with
+:meth:`TwinWorker.drop`), and stores a revision only while it still holds it. Live, each pass
+takes the newest window (a vessel whose data come a little faster than its passes run is
+coalesced); a backlog (more than an interval past the next pass time) is
 caught up one interval of vessel time per pass, in vessel-time order, never back. A failing pass
 is logged, counted and shown in the vessel's status; the other vessels go on.
 """
@@ -33,6 +36,7 @@ from service import compute
 from service.directory import VesselDirectory
 from service.ingest import TelemetryWriter
 from service.jobs import PassJob, PassResult, PredictionJob
+from service.leases import LeaseLost
 from service.metrics import Metrics
 from service.records import INVALID_REVISION, RevisionRecord
 from service.repository import Repository
@@ -127,11 +131,7 @@ class TwinWorker:
 
     # --- life cycle ----------------------------------------------------------------------------
     def start(self) -> None:
-        """Resume every stored vessel, warm the processes up, start scheduling."""
-        for v in self.repo.list_vessels():
-            _count, last_t = self.repo.telemetry_stats(v.vessel_id)
-            rev = self.repo.latest_revision(v.vessel_id)
-            self.scheduler.resume(v.vessel_id, last_t, rev.t_s if rev else None)
+        """Warm the processes up, start scheduling (the vessels come with their leases: :meth:`take`)."""
         for pool in {id(p): p for p in (self._pool, self._prediction_pool)}.values():
             pool.submit(compute.warm_up)
         self.metrics.set("asv_twin_vessels", len(self.scheduler.work))
@@ -156,12 +156,38 @@ class TwinWorker:
             for proc in processes:
                 proc.join(timeout=5.0)
 
-    # --- events from the API -----------------------------------------------------------------
-    def add_vessel(self, vessel_id: str) -> None:
-        """A newly registered vessel."""
+    # --- the vessels this replica runs ---------------------------------------------------------
+    def take(self, vessel_id: str) -> None:
+        """This replica now runs the vessel (its lease): resumed from the store (its newest
+        sample and the newest one its latest revision has seen; whatever that has not seen is
+        due at once)."""
+        last_t = self.repo.last_sample_t(vessel_id)
+        rev = self.repo.latest_revision(vessel_id)
+        if rev is not None:
+            self.directory.set_twin(vessel_id, rev)
         with self._lock:
-            self.scheduler.add(vessel_id)
+            self.scheduler.resume(vessel_id, last_t, rev.t_s if rev else None)
             self.metrics.set("asv_twin_vessels", len(self.scheduler.work))
+        self._wake.set()
+
+    def drop(self, vessel_id: str, force: bool = False) -> bool:
+        """This replica no longer runs the vessel: False (nothing done) while a pass of it is in
+        flight, unless ``force`` (its lease is already lost: that pass cannot be stored)."""
+        with self._lock:
+            w = self.scheduler.work.get(vessel_id)
+            if w is not None and w.in_flight and not force:
+                return False
+            self.scheduler.remove(vessel_id)
+            self.metrics.set("asv_twin_vessels", len(self.scheduler.work))
+        self.metrics.remove("asv_twin_worker_lag_seconds", vessel=vessel_id)
+        return True
+
+    def runs(self, vessel_id: str) -> bool:
+        """Does this replica run the vessel's passes now?"""
+        with self._lock:
+            return vessel_id in self.scheduler.work
+
+    # --- events from the API -----------------------------------------------------------------
 
     def remove_vessel(self, vessel_id: str) -> None:
         """A deleted vessel (a pass of it in flight is dropped when it finishes)."""
@@ -171,8 +197,10 @@ class TwinWorker:
         self.metrics.remove("asv_twin_worker_lag_seconds", vessel=vessel_id)
 
     def notify(self, vessel_id: str, last_t: float | None) -> None:
-        """New telemetry stored up to ``last_t``."""
+        """New telemetry stored up to ``last_t`` (nothing for a vessel another replica runs)."""
         with self._lock:
+            if vessel_id not in self.scheduler.work:
+                return
             w = self.scheduler.notify(vessel_id, last_t, time.monotonic())
             self._update_lag(vessel_id, w)
         self._wake.set()
@@ -330,7 +358,16 @@ class TwinWorker:
             self.metrics.inc("asv_twin_prediction_faults_total", vessel=vessel_id)
         for name in twin.candidates.errors:
             self.metrics.inc("asv_twin_estimator_errors_total", estimator=name)
-        stored = self.writer.call(lambda: self.repo.add_revision(vessel_id, body, twin.t_s)).result(timeout=60)
+        prediction = None if result.prediction is None else result.prediction.to_dict()
+        try:
+            stored = self.writer.call(
+                lambda: self.repo.add_revision(vessel_id, body, twin.t_s, prediction, fenced=True)
+            ).result(timeout=60)
+        except LeaseLost as exc:  # another replica runs the vessel now: this pass is not its
+            log.warning("pass of vessel %s not stored: %s", vessel_id, exc)
+            self.metrics.inc("asv_twin_lease_lost_total")
+            self.drop(vessel_id, force=True)
+            return None
         self.metrics.inc("asv_twin_worker_passes_total")
         self.metrics.inc("asv_twin_worker_pass_seconds_sum", result.elapsed_s)
         self.metrics.inc("asv_twin_nmpc_solves_total", result.solves)

@@ -78,7 +78,7 @@ def create_vessel(body: VesselCreate, svc: Svc, _admin: Admin) -> dict[str, Any]
     except IntegrityError as exc:
         raise FieldError(409, "vessel_id", f"vessel {body.vessel_id!r} already exists") from exc
     svc.directory.put_vessel(v)
-    svc.worker.add_vessel(body.vessel_id)
+    svc.leases.offer(body.vessel_id)  # (this replica runs it if below its share, else another does)
     return {**vessel_out(svc, v), "gateway_token": token}
 
 

@@ -146,6 +146,7 @@ def test_a_store_of_the_previous_version_opens_and_gains_the_sensor_columns(tmp_
     # the telemetry table as the previous version made it: the 9 fields only, a sample in it
     con = sqlite3.connect(path)
     con.executescript(
+        "DROP TABLE alembic_version; "  # (that version made its tables without Alembic)
         "DROP TABLE telemetry; CREATE TABLE telemetry (vessel_id VARCHAR(64) NOT NULL, t FLOAT NOT NULL, "
         + ", ".join(f"{c} FLOAT NOT NULL" for c in SAMPLE_COLUMNS[1:9])
         + ", received_at FLOAT NOT NULL, PRIMARY KEY (vessel_id, t), "
