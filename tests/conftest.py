@@ -6,7 +6,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from tests.postgres import PostgresCluster, cluster
+from clients.local_postgres import PostgresCluster, cluster
 from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
 from twin_core.vessel import VesselParams
 
@@ -26,6 +26,6 @@ def mpc(telemetron: VesselParams) -> NMPC:
 
 @pytest.fixture(scope="session")
 def postgres() -> Iterator[PostgresCluster]:
-    """One throwaway PostgreSQL cluster for the session (tests.postgres; never skipped)."""
+    """One throwaway PostgreSQL cluster for the session (clients.local_postgres; never skipped)."""
     with cluster() as pg:
         yield pg

@@ -1,4 +1,4 @@
-"""A throwaway PostgreSQL cluster for the tests: ``initdb`` and ``pg_ctl`` from Debian's
+"""A throwaway PostgreSQL cluster (the tests, the benchmarks): ``initdb`` and ``pg_ctl`` from Debian's
 ``postgresql`` package (or any on PATH), on a free loopback port with its socket in a temp dir,
 run as the ``postgres`` user when the tests run as root (PostgreSQL refuses to run as root).
 
@@ -62,6 +62,8 @@ class PostgresCluster:
         return subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=120)
 
     def start(self) -> PostgresCluster:
+        """initdb (trust, loopback only) and start the server (fsync and synchronous_commit on:
+        a commit is on disk); returns self."""
         self.socket_dir.mkdir(parents=True)
         if self.user is not None:
             shutil.chown(self.root, self.user)
@@ -87,6 +89,7 @@ class PostgresCluster:
         return self.url(name)
 
     def stop(self) -> None:
+        """Stop the server (fast shutdown) and remove its files."""
         with contextlib.suppress(subprocess.SubprocessError, OSError):
             self._run(server_binary("pg_ctl"), "-D", str(self.data), "-m", "fast", "-w", "stop")
         shutil.rmtree(self.root, ignore_errors=True)
