@@ -129,6 +129,8 @@ leases = Table(
     Column("vessel_id", String(64), ForeignKey("vessels.vessel_id", ondelete="CASCADE"), primary_key=True),
     Column("owner", String(64), nullable=True),
     Column("expires_at", Float, nullable=False),
+    # the worker's status of the vessel (WorkerStatus.to_dict()) as its runner last wrote it
+    Column("status", JSON, nullable=True),
 )
 
 

@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass
 from dataclasses import field as dataclass_field
 from pathlib import Path as FilePath
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, Header, Path, Request, WebSocket
 from sqlalchemy.engine import Engine
@@ -108,7 +108,9 @@ class Services:
         worker = TwinWorker(settings, repo, metrics, hub, rerun, directory, writer, processes=worker_processes)
         tokens = TokenBook(admin_token(settings), repo.token_owner)
         ttl_s = settings.lease_ttl_s
-        keeper = LeaseKeeper(LeaseStore(engine, replica_id, ttl_s), worker.take, worker.drop, ttl_s / 5.0, time.time())
+        keeper = LeaseKeeper(
+            LeaseStore(engine, replica_id, ttl_s), worker.take, worker.drop, ttl_s / 5.0, time.time(), worker.statuses
+        )
         listener = None
         if engine.dialect.name == "postgresql":
             replication = Replication(repo, directory, tokens, worker, hub)
@@ -320,6 +322,16 @@ def origin_lock(svc: Services, vessel_id: str) -> asyncio.Lock:
     """Held from reading a vessel's origin to storing what was converted with it, and while the
     origin changes: a lat/lon batch is never stored in a frame that was just replaced."""
     return svc.origin_locks.setdefault(vessel_id, asyncio.Lock())
+
+
+async def worker_status(svc: Services, vessel_id: str) -> dict[str, Any] | None:
+    """The worker's status of the vessel (``WorkerStatus.to_dict()`` and ``replica``, the replica
+    that runs it): this replica's own, else as the one that runs it last wrote it to the store
+    (up to a heartbeat, a fifth of ``lease_ttl_s``, old); None while no replica runs it."""
+    status = svc.worker.status(vessel_id)
+    if status is not None:
+        return {**status.to_dict(), "replica": svc.replica_id}
+    return await asyncio.to_thread(svc.leases.store.worker_status, vessel_id)
 
 
 def latest_revision(svc: Services, vessel_id: str) -> RevisionRecord:

@@ -33,9 +33,9 @@ import socket
 import threading
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
-from sqlalchemy import Connection, Table, and_, delete, func, insert, or_, select, text, update
+from sqlalchemy import Connection, Table, and_, bindparam, delete, func, insert, or_, select, text, update
 from sqlalchemy.dialects.postgresql import insert as postgresql_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.engine import Engine
@@ -100,8 +100,9 @@ class LeaseStore:
             conn.execute(delete(replicas).where(replicas.c.seen_at < now - 100.0 * self.ttl_s))
             return int(conn.execute(select(func.count()).where(replicas.c.seen_at >= now - self.ttl_s)).scalar_one())
 
-    def renew(self) -> set[str]:
-        """Extend this replica's leases by ``ttl_s``; the vessels it holds."""
+    def renew(self, statuses: dict[str, dict[str, Any]] | None = None) -> set[str]:
+        """Extend this replica's leases by ``ttl_s``, and write the worker's status of the
+        vessels in ``statuses`` (those whose status changed); the vessels it holds."""
         with self.engine.begin() as conn:
             now = store_now(conn)
             rows = conn.execute(
@@ -110,7 +111,26 @@ class LeaseStore:
                 .values(expires_at=now + self.ttl_s)
                 .returning(leases.c.vessel_id)
             ).all()
+            if statuses:
+                conn.execute(
+                    update(leases)
+                    .where(leases.c.owner == self.replica_id, leases.c.vessel_id == bindparam("vid"))
+                    .values(status=bindparam("st")),
+                    [{"vid": vid, "st": st} for vid, st in statuses.items()],
+                )
         return {r[0] for r in rows}
+
+    def worker_status(self, vessel_id: str) -> dict[str, Any] | None:
+        """The worker's status of the vessel as the replica that runs it last wrote it (with
+        ``replica``, that one's id), or None while no live replica runs it."""
+        with self.engine.connect() as conn:
+            now = store_now(conn)
+            row = conn.execute(
+                select(leases.c.owner, leases.c.expires_at, leases.c.status).where(leases.c.vessel_id == vessel_id)
+            ).first()
+        if row is None or row[0] is None or row[1] < now or row[2] is None:
+            return None
+        return {**row[2], "replica": row[0]}
 
     def vessel_count(self) -> int:
         """Registered vessels (each has a lease row; one registered without is given one here)."""
@@ -177,7 +197,9 @@ class LeaseStore:
 class LeaseKeeper:
     """This replica's leases, kept by a thread (module docstring). ``take(vessel_id)``: the
     worker resumes a vessel it now holds; ``drop(vessel_id, force)``: it lets one go, False if it
-    cannot now (a pass in flight) unless ``force`` (the lease is already lost)."""
+    cannot now (a pass in flight) unless ``force`` (the lease is already lost); ``statuses()``:
+    the worker's status of each vessel it runs (written to the lease rows when it changed, for
+    the other replicas' GET .../twin)."""
 
     def __init__(
         self,
@@ -186,10 +208,13 @@ class LeaseKeeper:
         drop: Callable[[str, bool], bool],
         renew_s: float,
         started_at: float,
+        statuses: Callable[[], dict[str, dict[str, Any]]] = dict,
     ) -> None:
         self.store = store
         self.take = take
         self.drop = drop
+        self.statuses = statuses
+        self._written: dict[str, dict[str, Any]] = {}  # the statuses as last written
         self.renew_s = renew_s
         self.started_at = started_at
         self.held: set[str] = set()
@@ -224,7 +249,10 @@ class LeaseKeeper:
         """Heartbeat, renew, rebalance (module docstring)."""
         with self._lock:
             live = self.store.heartbeat(self.started_at)
-            mine = self.store.renew()
+            now = self.statuses()
+            changed = {vid: st for vid, st in now.items() if self._written.get(vid) != st}
+            mine = self.store.renew(changed)
+            self._written = {vid: st for vid, st in now.items() if vid in mine}
             for vid in self.held - mine:  # expired and claimed by another, or the vessel is gone
                 self.drop(vid, True)
             self.held &= mine

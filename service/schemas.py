@@ -365,7 +365,15 @@ class TwinOut(BaseModel):
     drift_detected: bool
     estimator_errors: dict[str, str] = Field(default_factory=dict)
     environment: EnvironmentOut = Field(..., description="the current, true wind, wind coefficients and bias it holds")
-    worker: dict[str, Any] | None = None
+    worker: dict[str, Any] | None = Field(
+        None,
+        description=(
+            "the vessel's online-twin worker: in_flight, passes, faults, last_error, lag_s, last_pass_s, "
+            "prediction_error, estimations_deferred, and replica (the replica that runs the vessel; on "
+            "another replica, its status as that one last wrote it, at most a heartbeat old); null while "
+            "no replica runs the vessel"
+        ),
+    )
 
 
 class WeightsOut(BaseModel):

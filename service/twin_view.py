@@ -8,7 +8,6 @@ from typing import Any
 
 from service.positions import latlon_of_states, position_out
 from service.records import INVALID_REVISION, RevisionRecord
-from service.scheduler import WorkerStatus
 from twin_core.environment import Environment
 from twin_core.geodesy import Origin
 from twin_core.twin import Prediction
@@ -70,14 +69,10 @@ def revision_view(record: RevisionRecord, origin: Origin | None = None) -> dict[
     return {"revision": record.revision, "updated_at": record.updated_at, **twin_message(record, origin)}
 
 
-def twin_out(record: RevisionRecord, origin: Origin | None, worker: WorkerStatus | None) -> dict[str, Any]:
+def twin_out(record: RevisionRecord, origin: Origin | None, worker: dict[str, Any] | None) -> dict[str, Any]:
     """The body of GET .../twin: the vessel, :func:`revision_view` and the vessel's ``worker``
-    status (None for a vessel the worker does not know)."""
-    return {
-        "vessel_id": record.vessel_id,
-        **revision_view(record, origin),
-        "worker": None if worker is None else worker.to_dict(),
-    }
+    status (:func:`service.deps.worker_status`; None while no replica runs it)."""
+    return {"vessel_id": record.vessel_id, **revision_view(record, origin), "worker": worker}
 
 
 def twin_stream_message(record: RevisionRecord, origin: Origin | None) -> dict[str, Any]:

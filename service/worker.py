@@ -182,6 +182,11 @@ class TwinWorker:
         self.metrics.remove("asv_twin_worker_lag_seconds", vessel=vessel_id)
         return True
 
+    def statuses(self) -> dict[str, dict[str, Any]]:
+        """The status of every vessel this replica runs (``WorkerStatus.to_dict()``)."""
+        with self._lock:
+            return {vid: w.status().to_dict() for vid, w in self.scheduler.work.items()}
+
     def runs(self, vessel_id: str) -> bool:
         """Does this replica run the vessel's passes now?"""
         with self._lock:

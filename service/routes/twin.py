@@ -9,7 +9,16 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import JSONResponse
 
-from service.deps import Services, Svc, Vessel, VesselId, authorize_request, current_origin, latest_revision
+from service.deps import (
+    Services,
+    Svc,
+    Vessel,
+    VesselId,
+    authorize_request,
+    current_origin,
+    latest_revision,
+    worker_status,
+)
 from service.errors import FieldError
 from service.jobs import PredictionJob
 from service.openapi import ERRORS
@@ -39,7 +48,7 @@ async def get_twin(vessel_id: VesselId, request: Request) -> Any:
     tags = {t.strip() for t in if_none_match.split(",")} if if_none_match is not None else set()
     if etag in tags or "*" in tags:
         return Response(status_code=304, headers={"ETag": etag})
-    body = twin_out(rev, current_origin(svc, vessel_id), svc.worker.status(vessel_id))
+    body = twin_out(rev, current_origin(svc, vessel_id), await worker_status(svc, vessel_id))
     return JSONResponse(body, headers={"ETag": etag})
 
 

@@ -25,7 +25,7 @@ from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import create_engine, inspect, make_url
+from sqlalchemy import create_engine, inspect, make_url, text
 from sqlalchemy.engine import Engine
 
 from service import migrations
@@ -239,6 +239,8 @@ def test_a_store_with_the_replica_tables_made_before_alembic_is_stamped_at_0002(
     plain = create_engine(url)
     engines.append(plain)
     metadata.create_all(plain)
+    with plain.begin() as conn:  # (vessel_leases.status came with 0003)
+        conn.execute(text("ALTER TABLE vessel_leases DROP COLUMN status"))
     Repository(plain).create_read_token("c" * 32, "h", None, "kept")
     engine = opened(engines, url)
     assert current(engine) == HEAD

@@ -125,8 +125,15 @@ def test_the_replicas_share_the_vessels_and_each_vessel_runs_on_one(pair: tuple[
             SEEN_S,
             "both replicas serve the latest revision",
         )
-        twins = [api.get(f"/v1/vessels/{vid}/twin").json() for api in pair]
-        assert [t["worker"] is not None for t in twins].count(True) == 1
+        # the worker's status on both: the runner's own, and as the runner last wrote it
+        wait_until(
+            lambda vid=vid: len({api.get(f"/v1/vessels/{vid}/twin").json()["worker"]["passes"] for api in pair}) == 1,
+            SEEN_S,
+            "both replicas show the runner's status",
+        )
+        assert {api.get(f"/v1/vessels/{vid}/twin").json()["worker"]["replica"] for api in pair} == set(
+            runner(pair, vid)
+        )
 
 
 @slow

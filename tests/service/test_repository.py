@@ -5,14 +5,10 @@ typed record of service.records."""
 
 from __future__ import annotations
 
-import sqlite3
-from pathlib import Path
-
 import numpy as np
 import pytest
 from sqlalchemy.exc import IntegrityError
 
-from service.db import make_engine
 from service.records import IngestResult, ReadTokenRecord, RevisionRecord, StoredSample, TargetReport, VesselRecord
 from service.repository import Repository, UnknownVessel
 from twin_core.geodesy import Origin
@@ -134,40 +130,6 @@ def test_sensor_fields_are_stored_paged_and_in_the_window_as_nan_where_absent(re
     # a duplicate t keeps what was stored first, sensors included
     assert repo.insert_telemetry_many([("v", [(*rows(1.0)[0], 1.0, 1.0, 1.0, 1.0)])]) == [IngestResult(0, 1, 1.0)]
     assert repo.telemetry_page("v", None, 1.0, 10)[0].u_w == 4.8
-
-
-def test_a_store_of_the_previous_version_opens_and_gains_the_sensor_columns(tmp_path: Path):
-    path = tmp_path / "old.db"
-    engine = make_engine(f"sqlite:///{path}")
-    Repository(engine).create_vessel(
-        "v", None, "telemetron", PARAMS, "hash-v", TwinRevision.initial(VesselParams.telemetron())
-    )
-    engine.dispose()
-    # the telemetry table as the previous version made it: the 9 fields only, a sample in it
-    con = sqlite3.connect(path)
-    con.executescript(
-        "DROP TABLE alembic_version; "  # (that version made its tables without Alembic)
-        "DROP TABLE telemetry; CREATE TABLE telemetry (vessel_id VARCHAR(64) NOT NULL, t FLOAT NOT NULL, "
-        + ", ".join(f"{c} FLOAT NOT NULL" for c in SAMPLE_COLUMNS[1:9])
-        + ", received_at FLOAT NOT NULL, PRIMARY KEY (vessel_id, t), "
-        "FOREIGN KEY(vessel_id) REFERENCES vessels (vessel_id) ON DELETE CASCADE) WITHOUT ROWID;"
-        "INSERT INTO telemetry VALUES ('v', 1.0, 2.0, -1.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0, 0.0);"
-    )
-    con.close()
-    engine = make_engine(f"sqlite:///{path}")
-    try:
-        repo = Repository(engine)
-        columns = [r[1] for r in sqlite3.connect(path).execute("PRAGMA table_info(telemetry)")]
-        assert columns[-4:] == ["u_w", "v_w", "wind_speed_mps", "wind_angle_rad"]
-        assert repo.telemetry_page("v", None, None, 10) == [
-            StoredSample(1.0, 2.0, -1.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0)
-        ]
-        repo.insert_telemetry_many([("v", [(*rows(2.0)[0], *SENSORS[0])])])
-        window = repo.telemetry_window("v", since=0.0)
-        assert np.isnan(window[0, 9:]).all() and window[1, 9:].tolist() == [4.8, -0.2, 7.5, -1.0]
-    finally:
-        engine.dispose()
-    make_engine(f"sqlite:///{path}").dispose()  # and again: nothing left to add
 
 
 def test_revisions_are_numbered_per_vessel(repo: Repository):

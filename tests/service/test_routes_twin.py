@@ -77,7 +77,7 @@ def test_a_new_vessel_s_twin_is_its_registered_model(api: Api):
         "drift_detected": False,
         "estimator_errors": {},
         "environment": CALM_WATER,
-        "worker": IDLE_WORKER,
+        "worker": {**IDLE_WORKER, "replica": api.services.replica_id},
     }
 
 
