@@ -15,8 +15,8 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Future
 from typing import Any
 
-from service.records import IngestResult
-from service.repository import Repository, UnknownVessel
+from service.repository import Repository
+from twin_core.geodesy import Origin
 
 log = logging.getLogger("asv_twin.ingest")
 
@@ -31,11 +31,12 @@ class TelemetryWriter:
         self._thread = threading.Thread(target=self._run, name="store-writer", daemon=True)
         self._thread.start()
 
-    def submit(self, vessel_id: str, rows: Sequence[Sequence[float]]) -> Future:
-        """Telemetry rows of one vessel (SAMPLE_COLUMNS, None for a sensor field a sample lacks);
-        the future's result is an IngestResult."""
+    def submit(self, vessel_id: str, rows: Sequence[Sequence[float]], about: Origin | None = None) -> Future:
+        """Telemetry rows of one vessel (SAMPLE_COLUMNS, None for a sensor field a sample lacks;
+        ``about``: the origin they were converted from lat/lon about); the future's result is an
+        IngestResult (or the batch's exception: UnknownVessel, OriginMoved)."""
         fut: Future = Future()
-        self._queue.put(("telemetry", (vessel_id, rows), fut))
+        self._queue.put(("telemetry", (vessel_id, rows) if about is None else (vessel_id, rows, about), fut))
         return fut
 
     def call(self, fn: Callable[[], Any]) -> Future:
@@ -51,7 +52,7 @@ class TelemetryWriter:
 
     def _commit(self, group: list[tuple[tuple[str, Sequence[Sequence[float]]], Future]]) -> None:
         try:
-            results: list[IngestResult | UnknownVessel] = self.repo.insert_telemetry_many([b for b, _f in group])
+            results = self.repo.insert_telemetry_many([b for b, _f in group])
         except Exception as exc:  # noqa: BLE001 - reported to every waiting request
             log.error("telemetry transaction of %d batches failed: %s", len(group), exc)
             for _b, fut in group:

@@ -53,6 +53,11 @@ class UnknownVessel(LookupError):
     """A write for a vessel that is not registered (or was deleted meanwhile)."""
 
 
+class OriginMoved(RuntimeError):
+    """A batch converted from lat/lon about an origin that another replica has replaced since
+    (nothing of it was stored: convert it again about the new one)."""
+
+
 def store_error_reason(exc: BaseException) -> str:
     """A short label for why the store refused a write: locked, full, io or the exception type."""
     text = str(exc).lower()
@@ -176,7 +181,11 @@ class Repository:
         route, targets) in the new frame, in the same transaction; None leaves positions as they
         are. False if the vessel is gone."""
         with self.engine.begin() as conn:
-            row = conn.execute(select(vessels.c.route).where(vessels.c.vessel_id == vessel_id)).first()
+            # (the row locked first: a lat/lon batch another replica converts about the old origin
+            # is stored before, and re-expressed here, or refused after: OriginMoved)
+            row = conn.execute(
+                select(vessels.c.route).where(vessels.c.vessel_id == vessel_id).with_for_update()
+            ).first()
             if row is None:
                 return False
             if move is not None:
@@ -308,12 +317,16 @@ class Repository:
 
     # --- telemetry ----------------------------------------------------------------------------
     def insert_telemetry_many(
-        self, batches: Sequence[tuple[str, Sequence[Sequence[float]]]]
-    ) -> list[IngestResult | UnknownVessel]:
+        self, batches: Sequence[tuple[str, Sequence[Sequence[float]]] | tuple[str, Sequence[Sequence[float]], Origin]]
+    ) -> list[IngestResult | UnknownVessel | OriginMoved]:
         """Rows of SAMPLE_COLUMNS per vessel (None for a sensor field the sample lacks; a row of
         the 9 required fields only has none), several batches in one transaction (one fsync),
         committed before this returns, each counted on its own: a (vessel, t) already stored is a
-        duplicate and left as it was. A batch for a vessel that is gone fails alone."""
+        duplicate and left as it was. A batch for a vessel that is gone fails alone. A batch
+        converted from lat/lon names the origin it was converted about (a third element): on
+        PostgreSQL it fails alone (:class:`OriginMoved`) if the vessel's origin is another one
+        now, and an origin change waits for it (the vessel's row is shared-locked); on SQLite the
+        one replica's lock per vessel (:func:`service.deps.origin_lock`) keeps the two apart."""
         now = time.time()
         if self.engine.dialect.name == "sqlite":
             # the DB-API directly: executemany of tuples is about 3x cheaper than the Core insert
@@ -321,8 +334,8 @@ class Repository:
             try:
                 conn = _sqlite(raw)
                 cur = conn.cursor()
-                out: list[IngestResult | UnknownVessel] = []
-                for vessel_id, rows in batches:
+                out: list[IngestResult | UnknownVessel | OriginMoved] = []
+                for vessel_id, rows, *_about in batches:
                     before = conn.total_changes
                     try:
                         cur.executemany(_SQLITE_INSERT, [(vessel_id, *r, *_ABSENT[len(r) :], now) for r in rows])
@@ -338,9 +351,9 @@ class Repository:
                 raise
             finally:
                 raw.close()
-        results: list[IngestResult | UnknownVessel] = []
+        results: list[IngestResult | UnknownVessel | OriginMoved] = []
         with self.engine.begin() as db:
-            for vessel_id, rows in batches:
+            for vessel_id, rows, *about in batches:
                 params = [
                     {
                         "vessel_id": vessel_id,
@@ -352,6 +365,9 @@ class Repository:
                 # each batch in a savepoint: one for a vessel that is gone fails alone, as on SQLite
                 try:
                     with db.begin_nested():
+                        if about and not self._origin_is(db, vessel_id, about[0]):
+                            results.append(OriginMoved(f"vessel {vessel_id!r} has a new origin"))
+                            continue
                         # RETURNING the rows actually inserted: executemany's rowcount is -1 on psycopg
                         accepted = len(db.execute(self._insert_telemetry, params).all())
                 except IntegrityError as exc:
@@ -359,12 +375,21 @@ class Repository:
                     continue
                 results.append(IngestResult(accepted, len(rows) - accepted, float(rows[-1][0])))
             newest: dict[str, float] = {}
-            for (vessel_id, _rows), res in zip(batches, results, strict=True):
+            for batch, res in zip(batches, results, strict=True):
                 if isinstance(res, IngestResult) and res.accepted and res.last_t is not None:
-                    newest[vessel_id] = max(newest.get(vessel_id, res.last_t), res.last_t)
+                    newest[batch[0]] = max(newest.get(batch[0], res.last_t), res.last_t)
             for vessel_id, last_t in newest.items():  # the replica that runs the vessel schedules
                 self._tell(db, "telemetry", vessel_id, last_t=last_t)
         return results
+
+    @staticmethod
+    def _origin_is(conn: Connection, vessel_id: str, origin: Origin) -> bool:
+        """In ``conn``'s transaction: is ``origin`` the vessel's origin (the row shared-locked
+        until the transaction ends)? True for a vessel that is gone (its insert then fails)."""
+        stored = conn.execute(
+            select(vessels.c.origin).where(vessels.c.vessel_id == vessel_id).with_for_update(read=True)
+        ).first()
+        return stored is None or stored[0] == origin.to_dict()
 
     def telemetry_stats(self, vessel_id: str) -> tuple[int, float | None]:
         """(samples stored, the newest t or None) of the vessel."""

@@ -16,9 +16,10 @@ from service.deps import Services, Svc, Vessel, VesselId, authorize_request, cur
 from service.errors import FieldError
 from service.openapi import ERRORS, telemetry_body_schema
 from service.positions import add_latlon, ned_positions
-from service.records import IngestResult
-from service.repository import UnknownVessel
+from service.records import IngestResult, VesselRecord
+from service.repository import OriginMoved, UnknownVessel
 from service.schemas import ErrorOut, IngestResponse, Sample, TelemetryBatch, TelemetryPage
+from twin_core.geodesy import Origin
 
 router = APIRouter(responses=ERRORS)
 
@@ -63,9 +64,7 @@ async def post_telemetry(vessel_id: VesselId, request: Request) -> Any:
         raise FieldError(413, "samples", f"{n} samples in one batch; at most {svc.settings.max_batch_samples}")
     try:
         if any(s.x is None for s in batch.samples):  # lat/lon: into the frame of the vessel's origin
-            async with origin_lock(svc, vessel_id):
-                x, y = ned_positions(batch.samples, current_origin(svc, vessel_id, vessel), "samples", vessel_id)
-                result = await _store_samples(svc, vessel_id, batch.samples, x, y)
+            result = await _store_latlon(svc, vessel, batch.samples)
         else:
             result = await _store_samples(
                 svc, vessel_id, batch.samples, [s.x for s in batch.samples], [s.y for s in batch.samples]
@@ -85,14 +84,38 @@ async def post_telemetry(vessel_id: VesselId, request: Request) -> Any:
 
 
 async def _store_samples(
-    svc: Services, vessel_id: str, samples: Sequence[Sample], x: list[float], y: list[float]
+    svc: Services,
+    vessel_id: str,
+    samples: Sequence[Sample],
+    x: list[float],
+    y: list[float],
+    about: Origin | None = None,
 ) -> IngestResult:
     rows = [
         (s.t, xi, yi, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r, s.u_w, s.v_w, s.wind_speed_mps, s.wind_angle_rad)
         for s, xi, yi in zip(samples, x, y, strict=True)
     ]
-    result: IngestResult = await asyncio.wrap_future(svc.writer.submit(vessel_id, rows))
+    result: IngestResult = await asyncio.wrap_future(svc.writer.submit(vessel_id, rows, about))
     return result
+
+
+async def _store_latlon(svc: Services, vessel: VesselRecord, samples: Sequence[Sample]) -> IngestResult:
+    """Samples with lat/lon, converted about the vessel's origin and stored, under its lock (this
+    replica's PUT .../origin waits); if another replica moved the origin meanwhile, converted
+    again about the new one (:class:`service.repository.OriginMoved`)."""
+    vessel_id = vessel.vessel_id
+    for _attempt in range(3):
+        async with origin_lock(svc, vessel_id):
+            origin = current_origin(svc, vessel_id, vessel)
+            x, y = ned_positions(samples, origin, "samples", vessel_id)
+            try:
+                return await _store_samples(svc, vessel_id, samples, x, y, origin)
+            except OriginMoved:
+                moved = await asyncio.to_thread(svc.directory.reload_vessel, vessel_id)
+                if moved is None:
+                    raise UnknownVessel(vessel_id) from None
+                vessel = moved
+    raise FieldError(409, "samples", f"the origin of vessel {vessel_id!r} kept changing; send the batch again")
 
 
 @router.get("/v1/vessels/{vessel_id}/telemetry", response_model=TelemetryPage)

@@ -15,9 +15,11 @@ from sqlalchemy import select, update
 from service.changes import Change
 from service.db import leases, make_engine
 from service.leases import LeaseLost, LeaseStore, StoreInUse, StoreLock
-from service.repository import Repository
+from service.records import IngestResult
+from service.repository import OriginMoved, Repository
 from tests.service.conftest import Api, samples
 from tests.support import wait_until
+from twin_core.geodesy import Origin
 from twin_core.twin import TwinRevision
 from twin_core.vessel import VesselParams
 
@@ -95,6 +97,27 @@ def test_telemetry_posted_to_both_replicas_is_stored_once(pair: tuple[Api, Api])
     for api in pair:
         assert api.get("/v1/vessels/v1").json()["telemetry_count"] == 50
     assert [s.t for s in a.services.repo.telemetry_page("v1", None, None, 100)] == [s["t"] for s in batch]
+
+
+@slow
+def test_lat_lon_converted_about_an_origin_another_replica_just_moved_is_converted_again(pair: tuple[Api, Api]) -> None:
+    a, b = pair
+    a.register("g", origin={"lat": 0.0, "lon": 0.0})
+    wait_until(lambda: b.services.directory.vessel("g") is not None, SEEN_S, "r2 serves g")
+    stale = b.services.directory.vessel("g")
+    assert a.put("/v1/vessels/g/origin", {"lat": 0.001, "lon": 0.0}).status_code == 200
+    wait_until(lambda: b.services.directory.vessel("g").origin == Origin(0.001, 0.0), SEEN_S, "r2 has the move")
+    b.services.directory.put_vessel(stale)  # as if r2 had not heard of the move yet
+    point = {"t": 1.0, "lat": 0.001, "lon": 0.0, "psi": 0.0, "u": 1.0, "v": 0.0, "r": 0.0, "tau_u": 0.0, "tau_r": 0.0}
+    r = b.telemetry("g", [point])
+    assert r.status_code == 202 and r.json()["accepted"] == 1, r.text
+    stored = a.services.repo.telemetry_page("g", None, None, 10)
+    assert [(s.x, s.y) for s in stored] == [pytest.approx((0.0, 0.0), abs=1e-6)]  # on the new origin itself
+    assert b.services.directory.vessel("g").origin == Origin(0.001, 0.0)  # (read again)
+    # the store's own check: a batch converted about the replaced origin is refused, alone
+    rows = [(2.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)]
+    moved, ok = a.services.repo.insert_telemetry_many([("g", rows, Origin(0.0, 0.0)), ("g", rows, Origin(0.001, 0.0))])
+    assert isinstance(moved, OriginMoved) and isinstance(ok, IngestResult) and ok.accepted == 1
 
 
 @slow
