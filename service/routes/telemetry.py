@@ -33,6 +33,10 @@ router = APIRouter(responses=ERRORS)
     },
     responses={
         413: {"model": ErrorOut, "description": "more than 10,000 samples, or a body over the size limit"},
+        409: {
+            "model": ErrorOut,
+            "description": "lat/lon samples while the origin kept changing; nothing was stored, send them again",
+        },
         415: {"model": ErrorOut, "description": "not application/json"},
         503: {
             "model": ErrorOut,
