@@ -108,9 +108,9 @@ class Services:
         worker = TwinWorker(settings, repo, metrics, hub, rerun, directory, writer, processes=worker_processes)
         tokens = TokenBook(admin_token(settings), repo.token_owner)
         ttl_s = settings.lease_ttl_s
-        keeper = LeaseKeeper(
-            LeaseStore(engine, replica_id, ttl_s), worker.take, worker.drop, ttl_s / 5.0, time.time(), worker.statuses
-        )
+        # (SQLite: this is the only replica, under the store's lock)
+        lease_store = LeaseStore(engine, replica_id, ttl_s, exclusive=store_lock is not None)
+        keeper = LeaseKeeper(lease_store, worker.take, worker.drop, ttl_s / 5.0, time.time(), worker.statuses)
         listener = None
         if engine.dialect.name == "postgresql":
             replication = Replication(repo, directory, tokens, worker, hub)

@@ -72,12 +72,15 @@ class LeaseLost(RuntimeError):
 
 
 class LeaseStore:
-    """The SQL of the leases and heartbeats of replica ``replica_id`` (one transaction per call)."""
+    """The SQL of the leases and heartbeats of replica ``replica_id`` (one transaction per call).
+    ``exclusive``: no other replica can be alive (SQLite, under :class:`StoreLock`), so every
+    lease not this replica's is free (a restart after kill -9 need not wait for them to expire)."""
 
-    def __init__(self, engine: Engine, replica_id: str, ttl_s: float) -> None:
+    def __init__(self, engine: Engine, replica_id: str, ttl_s: float, exclusive: bool = False) -> None:
         self.engine = engine
         self.replica_id = replica_id
         self.ttl_s = ttl_s
+        self.exclusive = exclusive
 
     def heartbeat(self, started_at: float) -> int:
         """Record that this replica is alive; the replicas alive now (this one included)."""
@@ -148,7 +151,10 @@ class LeaseStore:
             return []
         with self.engine.begin() as conn:
             now = store_now(conn)
-            free = or_(leases.c.owner.is_(None), leases.c.expires_at < now)
+            free = or_(
+                leases.c.owner.is_(None),
+                leases.c.owner != self.replica_id if self.exclusive else leases.c.expires_at < now,
+            )
             pick = select(leases.c.vessel_id).where(free)
             if vessel_id is not None:
                 pick = pick.where(leases.c.vessel_id == vessel_id)

@@ -5,6 +5,7 @@ real processes, kill -9 and nginx: tests/e2e/test_replicas.py.)"""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -242,3 +243,21 @@ def test_a_change_survives_its_notification() -> None:
     assert Change.parse(change.payload()) == change
     with pytest.raises(ValueError):
         Change.parse('{"v": "x"}')
+
+
+def test_on_sqlite_a_restarted_replica_takes_the_leases_a_killed_one_left_at_once(
+    make_api: Callable[..., Api], tmp_path: Path
+) -> None:
+    url = f"sqlite:///{tmp_path / 'store.db'}"
+    first = make_api(database_url=url, replica_id="first")
+    first.register("v1")
+    first.client.__exit__(None, None, None)
+    engine = make_engine(url)
+    try:  # as a kill -9 leaves it: the lease still held, for a long while yet
+        with engine.begin() as conn:
+            conn.execute(update(leases).values(owner="first", expires_at=time.time() + 3600.0))
+    finally:
+        engine.dispose()
+    again = make_api(database_url=url, replica_id="again")
+    assert again.services.worker.runs("v1")  # (started: the only replica there can be on the file)
+    assert again.services.leases.store.owners() == {"v1": "again"}
