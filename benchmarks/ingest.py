@@ -1,16 +1,28 @@
-"""Telemetry ingestion throughput of the service, and a durability check.
+"""Telemetry ingestion throughput of the service, and a durability check, on SQLite and on
+PostgreSQL with several replicas.
 
-Starts the service (its own temp data dir), registers K vessels and posts synthetic Telemetron
-telemetry (5 m/s, a gentle weave, 10 Hz, ``t`` increasing across batches) in batches from C
-concurrent connections (threads, one ``httpx.Client`` = one keep-alive connection each; the
-bodies are serialised before the clock starts and posted as ``content=``) for a fixed time after
-a warm-up. Reports acknowledged samples/s (median over 1-s buckets and overall), requests/s,
-per-request latency, the online-twin worker passes that ran meanwhile, CPU time of the API
-process, the worker processes and this client, and then checks that every acknowledged sample
-is stored (``telemetry_count`` per vessel == the sum of ``accepted``).
+Per configuration (a store, and for PostgreSQL a number of replicas; ``--database`` and
+``--replicas`` take comma lists and every configuration runs in turn in the same run, one table
+row each): starts the service (SQLite: one process, its own temp data dir; PostgreSQL: a fresh
+database of a throwaway cluster started for the run, fsync and synchronous_commit on, and N
+replicas, benchmarks/_server.running_replicas), registers K vessels and posts synthetic
+Telemetron telemetry (5 m/s, a gentle weave, 10 Hz, ``t`` increasing across batches) in batches
+from C concurrent connections (threads, one ``httpx.Client`` = one keep-alive connection each,
+spread round robin over the replicas as a load balancer would; the bodies are serialised before
+the clock starts and posted as ``content=``) for a fixed time after a warm-up. Reports
+acknowledged samples/s (median over 1-s buckets and overall), requests/s, per-request latency,
+the online-twin worker passes that ran meanwhile, CPU time of the API processes, the worker
+processes, the PostgreSQL server and this client, and then checks that every acknowledged
+sample is stored (``telemetry_count`` per vessel == the sum of ``accepted``). The durability of
+an acknowledgement is printed per row: SQLite's ``synchronous``, PostgreSQL's ``SHOW
+synchronous_commit`` / ``fsync`` (a PostgreSQL run that is not durable fails).
 
-    .venv/bin/python benchmarks/ingest.py [--vessels 4] [--concurrency 4] [--batch 100] [--seconds 20]
-        [--warmup 3] [--synchronous FULL [NORMAL]] [--latlon] [--out runs/bench/ingest.json]
+    .venv/bin/python benchmarks/ingest.py [--database sqlite[,postgres]] [--replicas 2[,1,...]]
+        [--vessels 4] [--concurrency 4] [--batch 100] [--seconds 20] [--warmup 3]
+        [--synchronous FULL [NORMAL]] [--latlon] [--pg-set KEY=VALUE] [--out runs/bench/ingest.json]
+
+    # the issue-15 target: PostgreSQL, durable, 2 replicas >= 20,000 samples/s, 0 lost; SQLite beside it
+    .venv/bin/python benchmarks/ingest.py --database sqlite,postgres --replicas 2 --concurrency 8 --vessels 8
 """
 
 from __future__ import annotations
@@ -31,16 +43,19 @@ import httpx
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _server import (
-    Service,
+    Replicas,
     code_version,
+    configurations,
     machine_cpu_busy_s,
     markdown_table,
     parse_env,
+    parse_list,
     percentile,
-    running_service,
+    running_replicas,
     write_json,
 )
 
+from clients.local_postgres import PostgresCluster
 from clients.synthetic_track import Track
 
 
@@ -70,20 +85,28 @@ class BodySource:
 LATLON_ORIGIN = (63.44, 10.38)
 
 
-def run_once(sync: str, args: argparse.Namespace) -> dict:
+def run_once(
+    database: str, replicas: int, sync: str, args: argparse.Namespace, cluster: PostgresCluster | None
+) -> dict:
     vessel_ids = [f"bench-{i + 1}" for i in range(args.vessels)]
-    with running_service(
+    with running_replicas(
         vessel_ids,
+        database=database,
+        replicas=replicas,
+        cluster=cluster,
         synchronous=sync,
         env=parse_env(args.env),
         keep_data=args.keep_data,
         app=args.app,
         origin=LATLON_ORIGIN if args.latlon else None,
+        pg_set=parse_env(args.pg_set),
     ) as svc:
-        return _measure(svc, vessel_ids, sync, args)
+        print(f"[{svc.label}] {svc.durability_text()}", flush=True)
+        return _measure(svc, vessel_ids, args)
 
 
-def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Namespace) -> dict:
+def _measure(svc: Replicas, vessel_ids: list[str], args: argparse.Namespace) -> dict:
+    label = svc.label
     total_s = args.warmup + args.seconds
     per_vessel = math.ceil(total_s * args.max_rate / (len(vessel_ids) * args.batch)) + 1
     t_build = time.perf_counter()
@@ -93,12 +116,12 @@ def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Name
         for i, vid in enumerate(vessel_ids)
     }
     print(
-        f"[{sync}] pre-built {per_vessel * len(vessel_ids)} bodies of {args.batch} samples "
+        f"[{label}] pre-built {per_vessel * len(vessel_ids)} bodies of {args.batch} samples "
         f"in {time.perf_counter() - t_build:.1f} s",
         flush=True,
     )
 
-    # connection c posts for vessels c, c+C, ... (C <= K) or for vessel c mod K (C > K)
+    # connection c posts for vessels c, c+C, ... (C <= K) or for vessel c mod K (C > K), to replica c mod N
     C, K = args.concurrency, len(vessel_ids)
     assignment = [[vessel_ids[v] for v in range(c, K, C)] if C <= K else [vessel_ids[c % K]] for c in range(C)]
 
@@ -120,7 +143,7 @@ def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Name
         paths = {vid: f"/v1/vessels/{vid}/telemetry" for vid in mine}
         rec = records[c]
         got = defaultdict(int)
-        with httpx.Client(base_url=svc.url, timeout=args.timeout) as http:
+        with httpx.Client(base_url=svc.url_for(c), timeout=args.timeout) as http:
             while time.perf_counter() < start:
                 time.sleep(0.01)
             n = 0
@@ -176,15 +199,20 @@ def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Name
     wall_s = ended - start
     passes = m1.get("asv_twin_worker_passes_total", 0) - m0.get("asv_twin_worker_passes_total", 0)
     pass_s = m1.get("asv_twin_worker_pass_seconds_sum", 0) - m0.get("asv_twin_worker_pass_seconds_sum", 0)
-    cpu = {
-        "api": cpu1.get("api", 0) - cpu0.get("api", 0),
-        "workers": cpu1.get("workers", 0) - cpu0.get("workers", 0),
-        "client": client_cpu,
-    }
+    cpu = {k: cpu1[k] - cpu0[k] for k in ("api", "workers", "db")} | {"client": client_cpu}
     cpu["other_processes"] = max(machine_busy - sum(cpu.values()), 0.0)
     cpu["machine_cores"] = os.cpu_count()
     res = {
-        "synchronous": sync,
+        "configuration": label,
+        "database": svc.database,
+        "replicas": len(svc.services),
+        "durability": svc.durability,
+        "durability_text": svc.durability_text(),
+        "durable": (
+            svc.durability.get("synchronous") == "FULL"
+            if svc.database == "sqlite"
+            else svc.durability.get("synchronous_commit") == "on" and svc.durability.get("fsync") == "on"
+        ),
         "vessels": K,
         "concurrency": C,
         "batch": args.batch,
@@ -216,7 +244,7 @@ def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Name
         "env": args.env,
     }
     print(
-        f"[{sync}] {res['samples_per_s_median_1s']:,.0f} samples/s (median 1 s), "
+        f"[{label}] {res['samples_per_s_median_1s']:,.0f} samples/s (median 1 s), "
         f"{res['requests_per_s']:.0f} req/s, p99 {res['latency_ms_p99']:.1f} ms, lost {res['lost_total']}, "
         f"errors {res['errors']}, worker passes {res['worker_passes']:.0f}",
         flush=True,
@@ -228,6 +256,18 @@ def _measure(svc: Service, vessel_ids: list[str], sync: str, args: argparse.Name
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument(
+        "--database",
+        type=parse_list,
+        default=["sqlite"],
+        help="stores to run, comma separated: sqlite, postgres (one configuration each, in this order)",
+    )
+    p.add_argument(
+        "--replicas",
+        type=lambda v: parse_list(v, int),
+        default=[2],
+        help="API replicas on PostgreSQL, comma separated for several configurations (SQLite: always 1)",
+    )
     p.add_argument("--vessels", type=int, default=4)
     p.add_argument("--concurrency", type=int, default=4, help="concurrent client connections")
     p.add_argument("--batch", type=int, default=100, help="samples per request")
@@ -240,6 +280,14 @@ def main(argv: list[str] | None = None) -> int:
         type=str.upper,
         choices=["FULL", "NORMAL"],
         help="SQLite synchronous (ASV_TWIN_SQLITE_SYNCHRONOUS); several = one fresh service each",
+    )
+    p.add_argument(
+        "--pg-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a PostgreSQL setting of the benchmark's database, to diagnose (synchronous_commit=off: not durable, "
+        "the run then fails)",
     )
     p.add_argument("--rate-hz", type=float, default=10.0, help="sample rate of the synthetic vessels")
     p.add_argument("--latlon", action="store_true", help="vessels with an origin, samples with lat/lon instead of x/y")
@@ -268,9 +316,20 @@ def main(argv: list[str] | None = None) -> int:
     if args.seconds < 1 or args.vessels < 1 or args.concurrency < 1 or args.batch < 1:
         p.error("--seconds >= 1, --vessels, --concurrency and --batch >= 1")
 
-    results = [run_once(sync, args) for sync in args.synchronous]
+    try:
+        configs = configurations(args.database, args.replicas)
+    except ValueError as exc:
+        p.error(str(exc))
+    runs = [(db, n, sync) for db, n in configs for sync in (args.synchronous if db == "sqlite" else ["-"])]
+    cluster = PostgresCluster().start() if any(db == "postgres" for db, _n in configs) else None
+    try:
+        results = [run_once(db, n, sync, args, cluster) for db, n, sync in runs]
+    finally:
+        if cluster is not None:
+            cluster.stop()
     headers = [
-        "synchronous",
+        "store x replicas",
+        "durability",
         "vessels",
         "conns",
         "batch",
@@ -283,11 +342,13 @@ def main(argv: list[str] | None = None) -> int:
         "errors",
         "lost",
         "worker passes (mean s)",
-        "CPU s api / workers / client / other procs",
+        "CPU s api / workers / db / client / other procs",
     ]
     rows = [
         [
-            r["synchronous"],
+            r["configuration"],
+            r["durability_text"].replace("PostgreSQL ", "").replace("SQLite ", "")
+            + ("" if r["durable"] else " (NOT durable)"),
             r["vessels"],
             r["concurrency"],
             r["batch"],
@@ -300,7 +361,7 @@ def main(argv: list[str] | None = None) -> int:
             r["errors"],
             r["lost_total"],
             f"{int(r['worker_passes'])} ({r['worker_pass_s_mean']:.1f})",
-            "{api:.1f} / {workers:.1f} / {client:.1f} / {other_processes:.1f}".format(**r["cpu_s"]),
+            "{api:.1f} / {workers:.1f} / {db:.1f} / {client:.1f} / {other_processes:.1f}".format(**r["cpu_s"]),
         ]
         for r in results
     ]
@@ -308,11 +369,21 @@ def main(argv: list[str] | None = None) -> int:
     print(markdown_table(headers, rows))
     print(
         f"\n{args.seconds:g} s measured after {args.warmup:g} s warm-up; lost = acknowledged - stored "
-        "(telemetry_count); CPU seconds over the whole run incl. warm-up "
-        f"({results[0]['wall_s']:.0f} s wall x {os.cpu_count()} cores; 'other procs' = the rest of this machine)."
+        "(telemetry_count); CPU seconds over the whole run incl. warm-up, summed over the replicas "
+        f"({results[0]['wall_s']:.0f} s wall x {os.cpu_count()} cores; db = the PostgreSQL server; "
+        f"'other procs' = the rest of this machine); load average (1 min) before: "
+        + ", ".join(f"{r['loadavg_1m_before']:.2f}" for r in results)
+        + "."
     )
+    for r in results:
+        if r["database"] == "postgres" and 2 in args.replicas and r["replicas"] == 2:
+            ok = r["durable"] and r["lost_total"] == 0 and r["samples_per_s_median_1s"] >= 20_000
+            print(
+                f"{'met' if ok else 'NOT MET'}: PostgreSQL, durable, 2 replicas >= 20,000 samples/s and 0 lost "
+                f"({r['samples_per_s_median_1s']:,.0f} samples/s, lost {r['lost_total']}, {r['durability_text']})"
+            )
     write_json(args.out, {"results": results, "args": vars(args), "code": code_version()})
-    bad = any(r["lost_total"] or r["errors"] for r in results)
+    bad = any(r["lost_total"] or r["errors"] or (r["database"] == "postgres" and not r["durable"]) for r in results)
     return 1 if bad else 0
 
 

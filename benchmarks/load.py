@@ -1,10 +1,17 @@
-"""Fleet load: N vessels streaming telemetry in real time, with the online workers running.
+"""Fleet load: N vessels streaming telemetry in real time, with the online workers running, on
+SQLite and on PostgreSQL with several replicas.
 
-Starts the service (its own temp data dir, default settings: rate limits on, 3 worker processes),
-registers N vessels with a route each and streams synthetic Telemetron telemetry for each at
-``--rate-hz``, posted as one batch every ``--batch-s`` seconds per vessel (a gateway's batching),
-the vessels' phases spread over the period, all from one asyncio client. Every ``--sample-s`` it
-reads the service's memory (RSS of its process tree) and /metrics. Reports:
+Per configuration (``--database`` and ``--replicas`` take comma lists, every configuration runs
+in turn, one table row each): starts the service (SQLite: one process, its own temp data dir;
+PostgreSQL: N replicas on a fresh database of a throwaway cluster, durable, see
+benchmarks/_server.running_replicas; default settings: rate limits on, 3 worker processes per
+replica), registers N vessels with a route each and streams synthetic Telemetron telemetry for
+each at ``--rate-hz``, posted as one batch every ``--batch-s`` seconds per vessel (a gateway's
+batching), the vessels' phases spread over the period, all from one asyncio client (vessel i on
+replica i mod N, as a load balancer would spread the gateways). Every ``--sample-s`` it reads
+the memory (RSS of the replicas' process trees, summed) and every replica's /metrics (the
+histograms and counters summed over the replicas: each replica observes the vessels it runs).
+Reports:
 
 * ingestion: samples/s and requests/s acknowledged, p50/p99/max request latency, lost samples
   (acknowledged minus stored, per vessel, after the run);
@@ -14,18 +21,25 @@ reads the service's memory (RSS of its process tree) and /metrics. Reports:
   stale each vessel's latest estimation is at the end, and the estimations put off;
 * memory: RSS after warm-up, peak, at the end, and its growth over the second half of the run.
 
-    .venv/bin/python benchmarks/load.py [--vessels 100] [--rate-hz 10] [--batch-s 1] [--seconds 300]
-        [--warmup 30] [--workers 3] [--out runs/bench/load.json]
+    .venv/bin/python benchmarks/load.py [--database sqlite[,postgres]] [--replicas 2[,1,...]]
+        [--vessels 100] [--rate-hz 10] [--batch-s 1] [--seconds 300] [--warmup 30] [--workers 3]
+        [--out runs/bench/load.json]
 
-Targets: zero lost, p99 ingest latency < 50 ms, worker lag (delay) p99 < 2 s, memory flat.
+    # issue 15: 100 vessels x 10 Hz x 5 min on 2 replicas + PostgreSQL, SQLite beside it (about 12 min)
+    .venv/bin/python benchmarks/load.py --database sqlite,postgres --replicas 2
+
+Targets: zero lost, p99 ingest latency < 50 ms, worker lag (delay) p99 < 2 s (track passes), memory
+flat; on PostgreSQL (issue 15) zero lost and the light (track) passes' delay p99 <= 1 s.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -35,8 +49,17 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _server import code_version, markdown_table, percentile, running_service
+from _server import (
+    Replicas,
+    code_version,
+    configurations,
+    markdown_table,
+    parse_list,
+    percentile,
+    running_replicas,
+)
 
+from clients.local_postgres import PostgresCluster
 from clients.synthetic_track import Track
 
 
@@ -87,6 +110,20 @@ def scrape(text: str) -> dict[str, Any]:
     return out
 
 
+def merge_scrapes(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """The scrapes of several replicas as one: lags listed together, buckets and counters summed."""
+    out: dict[str, Any] = {"lag": [], "buckets": {}, "counters": {}}
+    for part in parts:
+        out["lag"].extend(part["lag"])
+        for kind, buckets in part["buckets"].items():
+            mine = out["buckets"].setdefault(kind, {})
+            for le, v in buckets.items():
+                mine[le] = mine.get(le, 0.0) + v
+        for name, v in part["counters"].items():
+            out["counters"][name] = out["counters"].get(name, 0.0) + v
+    return out
+
+
 def histogram_quantile(before: dict[float, float], after: dict[float, float], q: float) -> float:
     """Upper bound of the bucket holding the q-quantile of the observations between two scrapes."""
     les = sorted(after)
@@ -112,6 +149,11 @@ def delay_summary(before: dict[float, float], after: dict[float, float]) -> dict
     }
 
 
+def fleet_rss_mb(svc: Replicas) -> float:
+    """Resident memory of every replica's process tree (MB; the PostgreSQL server not counted)."""
+    return sum(tree_rss_mb(pid) for pid in svc.pids())
+
+
 def route_for(track: Track) -> dict[str, Any]:
     """A straight route along the track's mean heading, from its start."""
     first = track.next_samples(1)[0]
@@ -125,7 +167,7 @@ def route_for(track: Track) -> dict[str, Any]:
 
 
 async def stream_fleet(
-    url: str,
+    urls: list[str],
     tokens: dict[str, str],
     rate_hz: float,
     batch_s: float,
@@ -143,9 +185,13 @@ async def stream_fleet(
     start = time.monotonic() + 1.0
     end = start + warmup_s + seconds
     limits = httpx.Limits(max_connections=len(vids), max_keepalive_connections=len(vids))
-    async with httpx.AsyncClient(base_url=url, timeout=30.0, limits=limits) as client:
+    async with contextlib.AsyncExitStack() as stack:
+        clients = [
+            await stack.enter_async_context(httpx.AsyncClient(base_url=u, timeout=30.0, limits=limits)) for u in urls
+        ]
 
         async def vessel(i: int, vid: str) -> None:
+            client = clients[i % len(clients)]  # the replica a load balancer would give this gateway
             headers = {"authorization": f"Bearer {tokens[vid]}", "content-type": "application/json"}
             k = 0
             while True:
@@ -172,7 +218,7 @@ async def stream_fleet(
 
         async def monitor() -> None:
             while time.monotonic() < end:
-                await on_sample(client, time.monotonic() - start)
+                await on_sample(clients, time.monotonic() - start)
                 await asyncio.sleep(min(sample_s, max(end - time.monotonic(), 0.0)) or 0.01)
 
         await asyncio.gather(monitor(), *(vessel(i, vid) for i, vid in enumerate(vids)))
@@ -188,29 +234,34 @@ def run_load(
     workers: int = 3,
     sample_s: float = 5.0,
     env: dict[str, str] | None = None,
+    database: str = "sqlite",
+    replicas: int = 1,
+    cluster: PostgresCluster | None = None,
 ) -> dict[str, Any]:
+    """One configuration (module docstring): ``database`` sqlite (``replicas`` 1) or postgres
+    (``replicas`` on a fresh database of ``cluster``, one started for it if None); the report."""
     vids = [f"load-{i:03d}" for i in range(vessels)]
     service_env = {"ASV_TWIN_WORKERS": str(workers), "ASV_TWIN_RATE_LIMIT_PER_S": "100", **(env or {})}
-    with running_service(vids, env=service_env) as svc:
+    with running_replicas(vids, database=database, replicas=replicas, cluster=cluster, env=service_env) as svc:
         admin = {"authorization": f"Bearer {svc.admin_token}"}
-        with httpx.Client(base_url=svc.url, timeout=60.0) as c:
-            for i, vid in enumerate(vids):
-                r = c.put(
-                    f"/v1/vessels/{vid}/route",
-                    json=route_for(Track(seed=i + 1, rate_hz=rate_hz)),
-                    headers={"authorization": f"Bearer {svc.tokens[vid]}"},
-                )
-                r.raise_for_status()
+        for i, vid in enumerate(vids):
+            r = httpx.put(
+                f"{svc.url_for(i)}/v1/vessels/{vid}/route",
+                json=route_for(Track(seed=i + 1, rate_hz=rate_hz)),
+                headers={"authorization": f"Bearer {svc.tokens[vid]}"},
+                timeout=60.0,
+            )
+            r.raise_for_status()
         samples: list[dict[str, Any]] = []
 
-        async def on_sample(client: httpx.AsyncClient, t: float) -> None:
-            text = (await client.get("/metrics", headers=admin)).text
-            samples.append({"t": t, "rss_mb": tree_rss_mb(svc.proc.pid), **scrape(text)})
+        async def on_sample(clients: list[httpx.AsyncClient], t: float) -> None:
+            texts = await asyncio.gather(*(c.get("/metrics", headers=admin) for c in clients))
+            samples.append({"t": t, "rss_mb": fleet_rss_mb(svc), **merge_scrapes([scrape(r.text) for r in texts])})
 
-        started = time.time()
+        started, load0 = time.time(), os.getloadavg()[0]
         cpu0, own0 = svc.cpu_seconds(), time.process_time()
         result = asyncio.run(
-            stream_fleet(svc.url, svc.tokens, rate_hz, batch_s, seconds, warmup_s, on_sample, sample_s)
+            stream_fleet(svc.urls, svc.tokens, rate_hz, batch_s, seconds, warmup_s, on_sample, sample_s)
         )
         wall = time.time() - started
         cpu1, own1 = svc.cpu_seconds(), time.process_time()
@@ -218,8 +269,9 @@ def run_load(
         with httpx.Client(base_url=svc.url, timeout=300.0, headers=admin) as c:
             stored = {v["vessel_id"]: v["telemetry_count"] for v in c.get("/v1/vessels").json()}
             twins = {vid: c.get(f"/v1/vessels/{vid}/twin").json() for vid in vids}
-            final = scrape(c.get("/metrics").text)
-            final["rss_mb"] = tree_rss_mb(svc.proc.pid)
+        final = merge_scrapes([scrape(httpx.get(f"{u}/metrics", headers=admin, timeout=300.0).text) for u in svc.urls])
+        final["rss_mb"] = fleet_rss_mb(svc)
+        durability, durability_text = svc.durability, svc.durability_text()
     lat = [x for t, x in result["latencies"] if t >= warmup_s]
     measured = [s for s in samples if s["t"] >= warmup_s]
     first = measured[0] if measured else samples[0]
@@ -239,6 +291,11 @@ def run_load(
     rss = [s["rss_mb"] for s in measured] + [final["rss_mb"]]
     report = {
         "code": code_version(),
+        "configuration": f"{database} x{replicas}",
+        "database": database,
+        "replicas": replicas,
+        "durability": durability,
+        "durability_text": durability_text,
         "vessels": vessels,
         "rate_hz": rate_hz,
         "batch_s": batch_s,
@@ -246,6 +303,7 @@ def run_load(
         "warmup_s": warmup_s,
         "workers": workers,
         "wall_s": wall,
+        "loadavg_1m_before": load0,
         "samples_per_s": sum(result["acked"].values()) / (seconds + warmup_s),
         "requests_per_s": len(result["latencies"]) / (seconds + warmup_s),
         "latency_ms": {
@@ -302,26 +360,65 @@ def run_load(
         "worker lag p99 < 2 s (track passes)": report["worker_delay_s"].get("track", {}).get("p99", math.inf) <= 2.0,
         "memory flat (< 10% growth over the second half)": report["rss_mb"]["growth_second_half"]
         < 0.1 * first["rss_mb"],
+        "light-pass (track) delay p99 <= 1 s (issue 15)": report["worker_delay_s"].get("track", {}).get("p99", math.inf)
+        <= 1.0,
     }
     return report
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument(
+        "--database",
+        type=parse_list,
+        default=["sqlite"],
+        help="stores to run, comma separated: sqlite, postgres (one configuration each, in this order)",
+    )
+    ap.add_argument(
+        "--replicas",
+        type=lambda v: parse_list(v, int),
+        default=[2],
+        help="API replicas on PostgreSQL, comma separated for several configurations (SQLite: always 1)",
+    )
     ap.add_argument("--vessels", type=int, default=100)
     ap.add_argument("--rate-hz", type=float, default=10.0)
     ap.add_argument("--batch-s", type=float, default=1.0)
     ap.add_argument("--seconds", type=float, default=300.0)
     ap.add_argument("--warmup", type=float, default=30.0)
-    ap.add_argument("--workers", type=int, default=3)
+    ap.add_argument("--workers", type=int, default=3, help="worker processes per replica")
     ap.add_argument("--out", type=Path, default=Path("runs/bench/load.json"))
     args = ap.parse_args(argv)
-    r = run_load(args.vessels, args.rate_hz, args.batch_s, args.seconds, args.warmup, args.workers)
+    try:
+        configs = configurations(args.database, args.replicas)
+    except ValueError as exc:
+        ap.error(str(exc))
+    cluster = PostgresCluster().start() if any(db == "postgres" for db, _n in configs) else None
+    reports = []
+    try:
+        for db, n in configs:
+            print(f"[{db} x{n}] {args.vessels} vessels x {args.rate_hz:g} Hz for {args.warmup:g} + {args.seconds:g} s")
+            reports.append(
+                run_load(
+                    args.vessels,
+                    args.rate_hz,
+                    args.batch_s,
+                    args.seconds,
+                    args.warmup,
+                    args.workers,
+                    database=db,
+                    replicas=n,
+                    cluster=cluster,
+                )
+            )
+    finally:
+        if cluster is not None:
+            cluster.stop()
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(r, indent=2) + "\n")
+    args.out.write_text(json.dumps(reports[0] if len(reports) == 1 else {"results": reports}, indent=2) + "\n")
     print(
         markdown_table(
             [
+                "store x replicas",
                 "vessels x Hz",
                 "samples/s",
                 "req/s",
@@ -332,9 +429,11 @@ def main(argv: list[str] | None = None) -> int:
                 "passes/s",
                 "estimation staleness p50 / max [s]",
                 "RSS warm / peak / end [MB]",
+                "CPU cores api / workers / db / client",
             ],
             [
                 [
+                    r["configuration"],
                     f"{args.vessels} x {args.rate_hz:g}",
                     r["samples_per_s"],
                     r["requests_per_s"],
@@ -348,23 +447,23 @@ def main(argv: list[str] | None = None) -> int:
                     f"{r['passes_per_s']:.1f}",
                     f"{r['estimation_staleness_s']['p50']:.0f} / {r['estimation_staleness_s']['max']:.0f}",
                     f"{r['rss_mb']['after_warmup']:.0f} / {r['rss_mb']['peak']:.0f} / {r['rss_mb']['end']:.0f}",
+                    "{api:.2f} / {workers:.2f} / {db:.2f} / {client:.2f}".format(**r["cpu_cores"]),
                 ]
+                for r in reports
             ],
         )
     )
-    print(
-        "CPU (cores): "
-        + ", ".join(f"{k} {v:.2f}" for k, v in r["cpu_cores"].items())
-        + f"; mean pass compute {r['pass_compute_s_mean'] * 1e3:.0f} ms"
-    )
-    print(
-        f"failures: {r['failures'] or 'none'}; estimations put off: {r['estimations_deferred']:.0f}; "
-        f"worker faults: {r['worker_faults']:.0f}; "
-        f"RSS growth over the second half: {r['rss_mb']['growth_second_half']:.0f} MB"
-    )
-    for name, ok in r["targets"].items():
-        print(f"{'met' if ok else 'NOT MET'}: {name}")
-    print(f"(report in {args.out}; code {r['code']})")
+    for r in reports:
+        print(
+            f"[{r['configuration']}] {r['durability_text']}; load average (1 min) before {r['loadavg_1m_before']:.2f}; "
+            f"mean pass compute {r['pass_compute_s_mean'] * 1e3:.0f} ms; "
+            f"failures: {r['failures'] or 'none'}; estimations put off: {r['estimations_deferred']:.0f}; "
+            f"worker faults: {r['worker_faults']:.0f}; "
+            f"RSS growth over the second half: {r['rss_mb']['growth_second_half']:.0f} MB"
+        )
+        for name, ok in r["targets"].items():
+            print(f"  {'met' if ok else 'NOT MET'}: {name}")
+    print(f"(report in {args.out}; code {reports[0]['code']})")
     return 0
 
 

@@ -1,14 +1,24 @@
-"""GET /v1/vessels/{id}/twin latency under concurrent readers while telemetry streams in.
+"""GET /v1/vessels/{id}/twin latency under concurrent readers while telemetry streams in, on
+SQLite and on PostgreSQL with several replicas.
 
-Starts the service, registers a few vessels, posts some telemetry and waits until every vessel
-has a twin revision from the online worker, then for a fixed time runs N concurrent readers
-(threads, one keep-alive ``httpx.Client`` each) doing GET /twin in a loop (``--think-ms`` between
-requests; 0 = closed loop, as fast as the service answers) while a background ingester (its own
-process, so that it does not share this process's GIL with the readers) posts batches at a steady
-rate. Reports GET latency p50/p95/p99/max, GETs/s, and the ingestion rate achieved.
+Per configuration (``--database`` and ``--replicas`` take comma lists, every configuration runs
+in turn, one table row each): starts the service (SQLite: one process; PostgreSQL: N replicas on
+a fresh database of a throwaway cluster, durable: synchronous_commit on, see
+benchmarks/_server.running_replicas), registers a few vessels, posts some telemetry and waits
+until every vessel has a twin revision from the online worker, then for a fixed time runs R
+concurrent readers (threads, one keep-alive ``httpx.Client`` each, spread round robin over the
+replicas as a load balancer would) doing GET /twin in a loop (``--think-ms`` between requests;
+0 = closed loop, as fast as the service answers) while a background ingester (its own process,
+so that it does not share this process's GIL with the readers; its connections round robin
+over the replicas too) posts batches at a steady rate. Reports GET latency p50/p95/p99/max,
+GETs/s, the ingestion rate achieved and CPU of the API processes, their workers and PostgreSQL.
 
-    .venv/bin/python benchmarks/twin_latency.py [--clients 50] [--vessels 4] [--seconds 20]
-        [--ingest-rate 10000] [--batch 100] [--think-ms 0] [--synchronous FULL] [--out FILE]
+    .venv/bin/python benchmarks/twin_latency.py [--database sqlite[,postgres]] [--replicas 2[,1,...]]
+        [--clients 50] [--vessels 4] [--seconds 20] [--ingest-rate 10000] [--batch 100] [--think-ms 0]
+        [--synchronous FULL] [--out FILE]
+
+    # the issue-15 target: GET twin p99 <= 20 ms under 10,000 samples/s on PostgreSQL (2 replicas), SQLite beside it
+    .venv/bin/python benchmarks/twin_latency.py --database sqlite,postgres --replicas 2
 """
 
 from __future__ import annotations
@@ -27,23 +37,26 @@ import httpx
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _server import (
-    Service,
+    Replicas,
     code_version,
+    configurations,
     machine_cpu_busy_s,
     markdown_table,
     parse_env,
+    parse_list,
     percentile,
-    running_service,
+    running_replicas,
     write_json,
 )
 
+from clients.local_postgres import PostgresCluster
 from clients.synthetic_track import Track
 
 SEED_SAMPLES = 600  # 60 s of vessel time per vessel before the measurement
 
 
 def ingester(
-    url: str,
+    urls: list[str],
     tokens: dict[str, str],
     rate: float,
     batch: int,
@@ -54,9 +67,9 @@ def ingester(
     rate_hz: float,
     results,
 ) -> None:
-    """Posts ``rate`` samples/s in batches of ``batch`` from ``conns`` connections, round robin over
-    the vessels, on a fixed schedule (late requests go at once; the rate achieved is reported).
-    Times are ``time.time()`` (shared by the processes)."""
+    """Posts ``rate`` samples/s in batches of ``batch`` from ``conns`` connections (connection c to
+    ``urls[c % len(urls)]``), round robin over the vessels, on a fixed schedule (late requests go
+    at once; the rate achieved is reported). Times are ``time.time()`` (shared by the processes)."""
     vids = sorted(tokens)
     tracks = {vid: Track(seed=i + 1, rate_hz=rate_hz) for i, vid in enumerate(vids)}
     for tr in tracks.values():
@@ -67,7 +80,7 @@ def ingester(
     errors: list[str] = []
 
     def conn(c: int) -> None:
-        with httpx.Client(base_url=url, timeout=30.0) as http:
+        with httpx.Client(base_url=urls[c % len(urls)], timeout=30.0) as http:
             k = 0
             while True:
                 due = start_at + (c / conns + k) * interval
@@ -114,7 +127,7 @@ def ingester(
     )
 
 
-def seed(svc: Service, vessel_ids: list[str], rate_hz: float, wait_s: float) -> float:
+def seed(svc: Replicas, vessel_ids: list[str], rate_hz: float, wait_s: float) -> float:
     """SEED_SAMPLES per vessel, then wait until the worker has made a revision for each (>= 2)."""
     t0 = time.perf_counter()
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
@@ -126,7 +139,14 @@ def seed(svc: Service, vessel_ids: list[str], rate_hz: float, wait_s: float) -> 
         pending = set(vessel_ids)
         while pending and time.perf_counter() - t0 < wait_s:
             for vid in sorted(pending):
-                if http.get(f"/v1/vessels/{vid}/twin", headers=svc.headers(vid)).json().get("revision", 0) >= 2:
+                # (on every replica: a revision made on one is seen by the others)
+                if all(
+                    httpx.get(f"{u}/v1/vessels/{vid}/twin", headers=svc.headers(vid), timeout=30.0)
+                    .json()
+                    .get("revision", 0)
+                    >= 2
+                    for u in svc.urls
+                ):
                     pending.discard(vid)
             time.sleep(0.5)
     if pending:
@@ -134,13 +154,25 @@ def seed(svc: Service, vessel_ids: list[str], rate_hz: float, wait_s: float) -> 
     return time.perf_counter() - t0
 
 
-def run(args: argparse.Namespace) -> dict:
+def run(database: str, replicas: int, args: argparse.Namespace, cluster: PostgresCluster | None) -> dict:
     vessel_ids = [f"twin-{i + 1}" for i in range(args.vessels)]
-    with running_service(
-        vessel_ids, synchronous=args.synchronous, env=parse_env(args.env), keep_data=args.keep_data, app=args.app
+    with running_replicas(
+        vessel_ids,
+        database=database,
+        replicas=replicas,
+        cluster=cluster,
+        synchronous=args.synchronous,
+        env=parse_env(args.env),
+        keep_data=args.keep_data,
+        app=args.app,
     ) as svc:
+        label = svc.label
         waited = seed(svc, vessel_ids, args.rate_hz, args.seed_wait)
-        print(f"seeded {SEED_SAMPLES} samples per vessel, twins revised after {waited:.1f} s", flush=True)
+        print(
+            f"[{label}] {svc.durability_text()}; seeded {SEED_SAMPLES} samples per vessel, "
+            f"twins revised after {waited:.1f} s",
+            flush=True,
+        )
 
         m0, cpu0, machine0, load0 = svc.metrics(), svc.cpu_seconds(), machine_cpu_busy_s(), os.getloadavg()[0]
         start_at = time.time() + 1.0
@@ -153,7 +185,7 @@ def run(args: argparse.Namespace) -> dict:
                 target=ingester,
                 name="ingester",
                 args=(
-                    svc.url,
+                    svc.urls,
                     dict(svc.tokens),
                     args.ingest_rate,
                     args.batch,
@@ -179,7 +211,7 @@ def run(args: argparse.Namespace) -> dict:
             headers = {"authorization": f"Bearer {svc.tokens[vid]}"}
             path = f"/v1/vessels/{vid}/twin"
             rec = records[i]
-            with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+            with httpx.Client(base_url=svc.url_for(i), timeout=30.0) as http:
                 delay = start_at + (i / args.clients) * max(think, 0.01) - time.time()
                 if delay > 0:
                     time.sleep(delay)  # spread the first requests a little
@@ -216,17 +248,19 @@ def run(args: argparse.Namespace) -> dict:
             ing.join(timeout=10)
         m1, cpu1 = svc.metrics(), svc.cpu_seconds()
         machine_busy = machine_cpu_busy_s() - machine0
+        durability, durability_text = svc.durability, svc.durability_text()
 
     window = [r for rec in records for r in rec if measure_from <= r[1] < stop_at]
     lat = [(d - s) * 1e3 for s, d in window]
     passes = m1.get("asv_twin_worker_passes_total", 0) - m0.get("asv_twin_worker_passes_total", 0)
-    cpu = {
-        "api": cpu1.get("api", 0) - cpu0.get("api", 0),
-        "workers": cpu1.get("workers", 0) - cpu0.get("workers", 0),
-        "readers": client_cpu,
-    }
+    cpu = {k: cpu1[k] - cpu0[k] for k in ("api", "workers", "db")} | {"readers": client_cpu}
     cpu["other_incl_ingester"] = max(machine_busy - sum(cpu.values()), 0.0)
     return {
+        "configuration": label,
+        "database": database,
+        "replicas": replicas,
+        "durability": durability,
+        "durability_text": durability_text,
         "clients": args.clients,
         "vessels": args.vessels,
         "think_ms": args.think_ms,
@@ -253,6 +287,18 @@ def run(args: argparse.Namespace) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument(
+        "--database",
+        type=parse_list,
+        default=["sqlite"],
+        help="stores to run, comma separated: sqlite, postgres (one configuration each, in this order)",
+    )
+    p.add_argument(
+        "--replicas",
+        type=lambda v: parse_list(v, int),
+        default=[2],
+        help="API replicas on PostgreSQL, comma separated for several configurations (SQLite: always 1)",
+    )
     p.add_argument("--clients", type=int, default=50, help="concurrent GET /twin readers")
     p.add_argument("--vessels", type=int, default=4)
     p.add_argument("--seconds", type=float, default=20.0, help="measured time")
@@ -275,9 +321,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", help="write the results as JSON here")
     args = p.parse_args(argv)
 
-    r = run(args)
-    ing = r["ingest"] or {}
+    try:
+        configs = configurations(args.database, args.replicas)
+    except ValueError as exc:
+        p.error(str(exc))
+    cluster = PostgresCluster().start() if any(db == "postgres" for db, _n in configs) else None
+    try:
+        results = [run(db, n, args, cluster) for db, n in configs]
+    finally:
+        if cluster is not None:
+            cluster.stop()
     headers = [
+        "store x replicas",
+        "durability",
         "readers",
         "think ms",
         "GET/s",
@@ -289,33 +345,49 @@ def main(argv: list[str] | None = None) -> int:
         "ingest samples/s (target)",
         "ingest p50 / p99 ms",
         "worker passes",
-        "CPU s api / workers / readers / other",
+        "CPU s api / workers / db / readers / other",
     ]
-    row = [
-        r["clients"],
-        r["think_ms"],
-        r["gets_per_s"],
-        r["latency_ms_p50"],
-        r["latency_ms_p95"],
-        r["latency_ms_p99"],
-        r["latency_ms_max"],
-        r["get_errors"],
-        f"{ing.get('samples_per_s', 0):,.0f} ({r['ingest_target_samples_per_s']:,.0f})",
-        f"{ing.get('latency_ms_p50', float('nan')):.1f} / {ing.get('latency_ms_p99', float('nan')):.1f}",
-        int(r["worker_passes"]),
-        "{api:.1f} / {workers:.1f} / {readers:.1f} / {other_incl_ingester:.1f}".format(**r["cpu_s"]),
-    ]
+    rows = []
+    for r in results:
+        ing = r["ingest"] or {}
+        rows.append(
+            [
+                r["configuration"],
+                r["durability_text"].replace("PostgreSQL ", "").replace("SQLite ", ""),
+                r["clients"],
+                r["think_ms"],
+                r["gets_per_s"],
+                r["latency_ms_p50"],
+                r["latency_ms_p95"],
+                r["latency_ms_p99"],
+                r["latency_ms_max"],
+                r["get_errors"],
+                f"{ing.get('samples_per_s', 0):,.0f} ({r['ingest_target_samples_per_s']:,.0f})",
+                f"{ing.get('latency_ms_p50', float('nan')):.1f} / {ing.get('latency_ms_p99', float('nan')):.1f}",
+                int(r["worker_passes"]),
+                "{api:.1f} / {workers:.1f} / {db:.1f} / {readers:.1f} / {other_incl_ingester:.1f}".format(**r["cpu_s"]),
+            ]
+        )
     print()
-    print(markdown_table(headers, [row]))
-    verdict = "meets" if r["latency_ms_p99"] < args.target_p99_ms else "misses"
+    print(markdown_table(headers, rows))
     print(
-        f"\n{args.seconds:g} s measured, SQLite synchronous={args.synchronous}; p99 {r['latency_ms_p99']:.1f} ms "
-        f"{verdict} the {args.target_p99_ms:g} ms target. Ingest errors: {ing.get('errors', 0)}."
+        f"\n{args.seconds:g} s measured per row; CPU seconds over the measurement, summed over the replicas "
+        "(db = the PostgreSQL server, other = the ingester process and the rest of this machine); "
+        "load average (1 min) before: " + ", ".join(f"{r['loadavg_1m_before']:.2f}" for r in results) + "."
     )
-    if r["get_error_examples"] or ing.get("error_examples"):
-        print("errors:", r["get_error_examples"][:3], ing.get("error_examples", [])[:3], file=sys.stderr)
-    write_json(args.out, {"result": r, "args": vars(args), "code": code_version()})
-    return 0 if r["get_errors"] == 0 and not ing.get("errors") else 1
+    for r in results:
+        ing = r["ingest"] or {}
+        verdict = "met" if r["latency_ms_p99"] <= args.target_p99_ms else "NOT MET"
+        print(
+            f"{verdict}: [{r['configuration']}] GET twin p99 {r['latency_ms_p99']:.1f} ms <= {args.target_p99_ms:g} ms "
+            f"under {ing.get('samples_per_s', 0):,.0f} samples/s ingest ({r['durability_text']}); "
+            f"ingest errors: {ing.get('errors', 0)}"
+        )
+        if r["get_error_examples"] or ing.get("error_examples"):
+            print("errors:", r["get_error_examples"][:3], ing.get("error_examples", [])[:3], file=sys.stderr)
+    write_json(args.out, {"results": results, "args": vars(args), "code": code_version()})
+    bad = any(r["get_errors"] or (r["ingest"] or {}).get("errors") for r in results)
+    return 1 if bad else 0
 
 
 if __name__ == "__main__":
