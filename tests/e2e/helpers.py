@@ -74,3 +74,81 @@ def metric(svc: LocalService, line_start: str) -> float:
     """The sum of the /metrics series whose lines start with ``line_start``."""
     text = httpx.get(f"{svc.url}/metrics", headers=head(svc.admin_token), timeout=30.0).text
     return sum(float(x.rsplit(" ", 1)[1]) for x in text.splitlines() if x.startswith(line_start))
+
+
+# --- several replicas (tests/e2e/test_replicas.py) ------------------------------------------------
+# (imported here: this part was appended to the module)
+import json  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+
+
+def status(url: str, path: str, token: str, method: str = "GET", timeout: float = 30.0, **kwargs: Any) -> int:
+    """The HTTP status of one request to ``url + path`` with ``token``."""
+    return httpx.request(method, f"{url}{path}", headers=head(token), timeout=timeout, **kwargs).status_code
+
+
+def seconds_until(
+    predicate: Callable[[], object], timeout_s: float, what: str, step_s: float = 0.02
+) -> tuple[float, float]:
+    """When ``predicate`` first returned something truthy, in s (wall) from the call: the start
+    and the end of that look (the look before it, if any, had not seen it: it happened after
+    that one's start, and before this one's end; a look is a request, slow on a loaded machine).
+    Fails the test after ``timeout_s`` naming ``what``. For latencies a test reports or checks
+    against a target: the timeout only bounds a hang."""
+    started = time.monotonic()
+    while True:
+        look = time.monotonic()
+        if predicate():
+            return look - started, time.monotonic() - started
+        if time.monotonic() - started >= timeout_s:
+            raise AssertionError(f"not within {timeout_s} s: {what}")
+        time.sleep(step_s)
+
+
+class StreamRecorder:
+    """A vessel's WebSocket stream (``/v1/vessels/{id}/stream``) at ``url`` (http:// or ws://)
+    with ``token``, its JSON messages appended to :attr:`messages` by a thread; a context manager
+    (connected on entry, closed on exit)."""
+
+    def __init__(self, url: str, vessel_id: str, token: str) -> None:
+        base = url.replace("http://", "ws://", 1)
+        self.address = f"{base}/v1/vessels/{vessel_id}/stream?token={token}"
+        self.messages: list[dict[str, Any]] = []
+        self.error: BaseException | None = None
+        self._ws: Any = None
+        self._thread: threading.Thread | None = None
+
+    def __enter__(self) -> StreamRecorder:
+        from websockets.sync.client import connect
+
+        self._ws = connect(self.address, open_timeout=30).__enter__()  # (closed by __exit__)
+        self._thread = threading.Thread(target=self._listen, name="stream-recorder", daemon=True)
+        self._thread.start()
+        return self
+
+    def _listen(self) -> None:
+        from websockets.exceptions import ConnectionClosedOK
+
+        try:
+            while True:
+                self.messages.append(json.loads(self._ws.recv(timeout=600)))
+        except ConnectionClosedOK:
+            return
+        except Exception as exc:  # noqa: BLE001 - kept for the test to show (a close by the client ends here too)
+            self.error = exc
+
+    def of_type(self, kind: str) -> list[dict[str, Any]]:
+        """The messages of ``type`` ``kind`` so far, in order."""
+        return [m for m in list(self.messages) if m.get("type") == kind]
+
+    def revisions(self, kind: str = "twin") -> list[int]:
+        """The ``revision`` of each message of type ``kind`` so far, in order."""
+        return [int(m["revision"]) for m in self.of_type(kind)]
+
+    def __exit__(self, *exc: object) -> None:
+        if self._ws is not None:
+            self._ws.__exit__(None, None, None)
+        if self._thread is not None:
+            self._thread.join(timeout=10)
