@@ -328,7 +328,7 @@ class StoreLock:
             ) from None
         f.seek(0)
         f.truncate()
-        f.write(f"asv-twin serve pid {os.getpid()} on {socket.gethostname()}\n")
+        f.write(f"the asv-twin service, pid {os.getpid()} on {socket.gethostname()}\n")
         f.flush()
         self._file = f
 

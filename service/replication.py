@@ -48,20 +48,23 @@ class Replication:
             log.warning("ignored a change of unknown kind %r", change.kind)
 
     def _revision(self, vessel_id: str, revision: int) -> None:
-        """Another replica's worker stored a revision: the directory's is stale; this replica's
-        stream clients of the vessel get it (and its prediction), as the other's do."""
+        """Another replica's worker stored revision ``revision``: the directory's is stale; this
+        replica's stream clients of the vessel get that revision (and its prediction, if it is
+        still the latest: only the latest pass's is stored), as the other's do. (This one, not
+        the newest: a listener that fell behind still sends each revision once, in order.)"""
         self.directory.announce(vessel_id, revision)
         if not self.hub.watched(vessel_id):
             return
-        record = self.directory.twin(vessel_id)
-        if record is None or record.revision < revision:
+        rows = self.repo.revision_history(vessel_id, revision - 1, 1)
+        if not rows or rows[0].revision != revision:
             return  # (deleted meanwhile)
+        record = rows[0]
         vessel = self.directory.vessel(vessel_id)
         origin = vessel.origin if vessel is not None else None
         self.hub.publish_threadsafe(vessel_id, twin_stream_message(record, origin))
         stored = self.repo.latest_prediction(vessel_id)
-        if stored is not None and stored[0] == record.revision:
-            self.hub.publish_threadsafe(vessel_id, stored_prediction_message(record.revision, stored[1], origin))
+        if stored is not None and stored[0] == revision:
+            self.hub.publish_threadsafe(vessel_id, stored_prediction_message(revision, stored[1], origin))
 
     def resync(self) -> None:
         """After changes may have been missed (the LISTEN connection was lost): read the

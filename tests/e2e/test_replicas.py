@@ -350,15 +350,6 @@ def test_a_stream_on_one_replica_gets_every_revision_and_prediction_the_other_ma
     assert_revisions_in_order(list(stored.values()), vid)
 
 
-BUG_STREAM_BEHIND = (
-    "BUG service/replication.py Replication._revision: for each 'revision' notification it sends the "
-    "vessel's NEWEST revision (self.directory.twin(vessel_id)), not the one notified; a replica whose "
-    "listener fell behind (paused, busy) sends the newest once per queued notification and never the "
-    "ones between"
-)
-
-
-@pytest.mark.xfail(strict=True, reason=BUG_STREAM_BEHIND)
 def test_a_stream_on_a_replica_that_fell_behind_gets_each_revision_once(replicas):
     """The other replica's process paused (SIGSTOP, as a long GC pause or a starved CPU would) while
     the one that runs the vessel stores several revisions: once it goes on, its stream clients
