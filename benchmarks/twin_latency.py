@@ -122,6 +122,7 @@ def ingester(
             "latency_ms_p50": percentile(lat, 50),
             "latency_ms_p99": percentile(lat, 99),
             "errors": len(errors),
+            "cpu_s": time.process_time(),  # this process's, from its start
             "error_examples": errors[:5],
         }
     )
@@ -175,6 +176,7 @@ def run(database: str, replicas: int, args: argparse.Namespace, cluster: Postgre
         )
 
         m0, cpu0, machine0, load0 = svc.metrics(), svc.cpu_seconds(), machine_cpu_busy_s(), os.getloadavg()[0]
+        wall0 = time.perf_counter()
         start_at = time.time() + 1.0
         measure_from = start_at + args.warmup
         stop_at = measure_from + args.seconds
@@ -248,13 +250,15 @@ def run(database: str, replicas: int, args: argparse.Namespace, cluster: Postgre
             ing.join(timeout=10)
         m1, cpu1 = svc.metrics(), svc.cpu_seconds()
         machine_busy = machine_cpu_busy_s() - machine0
+        wall_s = time.perf_counter() - wall0
         durability, durability_text = svc.durability, svc.durability_text()
 
     window = [r for rec in records for r in rec if measure_from <= r[1] < stop_at]
     lat = [(d - s) * 1e3 for s, d in window]
     passes = m1.get("asv_twin_worker_passes_total", 0) - m0.get("asv_twin_worker_passes_total", 0)
     cpu = {k: cpu1[k] - cpu0[k] for k in ("api", "workers", "db")} | {"readers": client_cpu}
-    cpu["other_incl_ingester"] = max(machine_busy - sum(cpu.values()), 0.0)
+    cpu["ingester"] = (ing_res or {}).get("cpu_s", 0.0)
+    cpu["other_processes"] = max(machine_busy - sum(cpu.values()), 0.0)
     return {
         "configuration": label,
         "database": database,
@@ -280,6 +284,7 @@ def run(database: str, replicas: int, args: argparse.Namespace, cluster: Postgre
         "worker_passes": passes,
         "revisions": m1.get("asv_twin_revisions_total", 0) - m0.get("asv_twin_revisions_total", 0),
         "loadavg_1m_before": load0,
+        "wall_s": wall_s,
         "cpu_s": cpu,
         "env": args.env,
     }
@@ -345,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
         "ingest samples/s (target)",
         "ingest p50 / p99 ms",
         "worker passes",
-        "CPU s api / workers / db / readers / other",
+        "CPU s api / workers / db / readers / ingester / other procs",
     ]
     rows = []
     for r in results:
@@ -365,14 +370,17 @@ def main(argv: list[str] | None = None) -> int:
                 f"{ing.get('samples_per_s', 0):,.0f} ({r['ingest_target_samples_per_s']:,.0f})",
                 f"{ing.get('latency_ms_p50', float('nan')):.1f} / {ing.get('latency_ms_p99', float('nan')):.1f}",
                 int(r["worker_passes"]),
-                "{api:.1f} / {workers:.1f} / {db:.1f} / {readers:.1f} / {other_incl_ingester:.1f}".format(**r["cpu_s"]),
+                "{api:.1f} / {workers:.1f} / {db:.1f} / {readers:.1f} / {ingester:.1f} / {other_processes:.1f}".format(
+                    **r["cpu_s"]
+                ),
             ]
         )
     print()
     print(markdown_table(headers, rows))
     print(
-        f"\n{args.seconds:g} s measured per row; CPU seconds over the measurement, summed over the replicas "
-        "(db = the PostgreSQL server, other = the ingester process and the rest of this machine); "
+        f"\n{args.seconds:g} s measured per row; CPU seconds from the ingester's start to the end "
+        "(" + ", ".join(f"{r['wall_s']:.0f}" for r in results) + f" s wall x {os.cpu_count()} cores), summed over the "
+        "replicas (db = the PostgreSQL server; other procs = the rest of this machine); "
         "load average (1 min) before: " + ", ".join(f"{r['loadavg_1m_before']:.2f}" for r in results) + "."
     )
     for r in results:
