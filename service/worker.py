@@ -163,8 +163,6 @@ class TwinWorker:
         due at once)."""
         last_t = self.repo.last_sample_t(vessel_id)
         rev = self.repo.latest_revision(vessel_id)
-        if rev is not None:
-            self.directory.set_twin(vessel_id, rev)
         with self._lock:
             self.scheduler.resume(vessel_id, last_t, rev.t_s if rev else None)
             self.metrics.set("asv_twin_vessels", len(self.scheduler.work))

@@ -45,6 +45,15 @@ def module_service_factory(tmp_path_factory: pytest.TempPathFactory) -> Iterator
         svc.stop()
 
 
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def store_env(request: pytest.FixtureRequest) -> dict[str, str]:
+    """The settings of a service's store, for the tests that run on both stores: none (SQLite
+    under the service's data dir), or a fresh database on the session's PostgreSQL cluster."""
+    if request.param == "sqlite":
+        return {}
+    return {"ASV_TWIN_DATABASE_URL": request.getfixturevalue("postgres").database()}
+
+
 @pytest.fixture(scope="module")
 def admin(service: LocalService) -> Iterator[GatewayClient]:
     """A client with the admin token of the module's ``service`` (no retries: a refusal shows)."""

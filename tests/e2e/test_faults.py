@@ -63,8 +63,8 @@ def alive(pid: int) -> bool:
 
 
 # --- kill -9 ---------------------------------------------------------------------------------------
-def test_kill_9_during_heavy_ingestion_loses_nothing_acknowledged(tmp_path, service_factory):
-    svc = service_factory(env=FAST, log_path=tmp_path / "service.log")
+def test_kill_9_during_heavy_ingestion_loses_nothing_acknowledged(tmp_path, service_factory, store_env):
+    svc = service_factory(env={**FAST, **store_env}, log_path=tmp_path / "service.log")
     vessels = [f"kill-{i}" for i in range(4)]
     tokens = {v: register(svc, v) for v in vessels}
     tracks = {v: Track(seed=i + 1, rate_hz=10.0) for i, v in enumerate(vessels)}

@@ -63,9 +63,9 @@ def test_origin_outside_the_earth_is_refused(lat, lon):
 
 # --- the service --------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def service(module_service_factory):
+def service(module_service_factory, store_env):
     env = {"ASV_TWIN_UPDATE_INTERVAL_S": "1", "ASV_TWIN_TARGET_TTL_S": "60", "ASV_TWIN_RATE_LIMIT_PER_S": "0"}
-    return module_service_factory(env=env, name="geo")
+    return module_service_factory(env={**env, **store_env}, name="geo")
 
 
 def straight_samples(n: int, origin: Origin | None, t0: float = 1000.0, speed: float = 5.0) -> list[dict]:

@@ -9,6 +9,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from clients.gateway import GatewayClient
+from service.auth import hash_token
 from tests.support import wait_until
 
 NO_LIMITS = {"ASV_TWIN_RATE_LIMIT_PER_S": "0", "ASV_TWIN_AUTH_FAILURES_PER_S": "0"}
@@ -44,8 +45,8 @@ BODIES = {
 
 
 @pytest.fixture(scope="module")
-def service(module_service_factory):
-    return module_service_factory(env=NO_LIMITS, name="security")
+def service(module_service_factory, store_env):
+    return module_service_factory(env={**NO_LIMITS, **store_env}, name="security")
 
 
 @pytest.fixture(scope="module")
@@ -176,12 +177,26 @@ def test_rotation_and_revocation_take_effect_at_once(service, fleet):
 
 
 def test_tokens_are_stored_hashed(service, fleet):
-    raw = (service.data_dir / "asv-twin.db").read_bytes()
+    url = service.env.get("ASV_TWIN_DATABASE_URL")
+    if url is not None:  # PostgreSQL: every token column as the server has it
+        from sqlalchemy import create_engine, text
+
+        engine = create_engine(url)
+        with engine.connect() as conn:
+            stored = [
+                str(row)
+                for q in ("SELECT * FROM vessels", "SELECT * FROM read_tokens")
+                for row in conn.execute(text(q))
+            ]
+        engine.dispose()
+        raw = "\n".join(stored).encode()
+        assert hash_token(fleet["sec-a"]).encode() in raw
+    else:
+        raw = (service.data_dir / "asv-twin.db").read_bytes()
+        wal = service.data_dir / "asv-twin.db-wal"
+        raw += wal.read_bytes() if wal.exists() else b""
     for token in (fleet["sec-a"], fleet["reader-a"], fleet["reader-fleet"]):
         assert token.encode() not in raw
-    wal = service.data_dir / "asv-twin.db-wal"
-    if wal.exists():
-        assert fleet["sec-a"].encode() not in wal.read_bytes()
 
 
 def test_rate_limits_answer_429_with_retry_after(service_factory):

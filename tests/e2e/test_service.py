@@ -35,8 +35,8 @@ FAST_TWIN = {"ASV_TWIN_UPDATE_INTERVAL_S": "10", "ASV_TWIN_ESTIMATION_INTERVAL_S
 
 
 @pytest.fixture(scope="module")
-def service(module_service_factory):
-    return module_service_factory(env=FAST_TWIN, name="service")
+def service(module_service_factory, store_env):
+    return module_service_factory(env={**FAST_TWIN, **store_env}, name="service")
 
 
 def sample(t: float, **over) -> dict:
@@ -276,20 +276,25 @@ def test_rerun_fleet_recording(tmp_path):
 def test_a_failing_vessel_never_stops_the_others(service, admin):
     """A vessel whose stored twin state is corrupt (a negative mass, written behind the service's
     back): its passes fail, are counted and shown in its status; the other vessel goes on."""
-    import sqlite3
+    from sqlalchemy import create_engine, text
 
     bad, good = new_vessel(admin, "fault-bad"), new_vessel(admin, "fault-good")
     body = admin.twin_history("fault-bad")["items"][0]
-    db = sqlite3.connect(service.data_dir / "asv-twin.db", timeout=30)
-    row = db.execute("SELECT body FROM twin_revisions WHERE vessel_id = 'fault-bad' AND revision = 1").fetchone()
-    stored = json.loads(row[0])
-    stored["params"]["m11"] = -1.0
-    db.execute(
-        "INSERT INTO twin_revisions (vessel_id, revision, updated_at, t_s, body) VALUES (?, 2, ?, NULL, ?)",
-        ("fault-bad", time.time(), json.dumps(stored)),
-    )
-    db.commit()
-    db.close()
+    url = service.env.get("ASV_TWIN_DATABASE_URL") or f"sqlite:///{service.data_dir / 'asv-twin.db'}"
+    db = create_engine(url)
+    with db.begin() as conn:
+        q = "SELECT body FROM twin_revisions WHERE vessel_id = 'fault-bad' AND revision = 1"
+        stored = conn.execute(text(q)).scalar_one()
+        stored = json.loads(stored) if isinstance(stored, str) else stored
+        stored["params"]["m11"] = -1.0
+        conn.execute(
+            text(
+                "INSERT INTO twin_revisions (vessel_id, revision, updated_at, t_s, body) "
+                "VALUES ('fault-bad', 2, :u, NULL, :b)"
+            ),
+            {"u": time.time(), "b": json.dumps(stored)},
+        )
+    db.dispose()
     assert body["revision"] == 1
     for client, vid in ((bad, "fault-bad"), (good, "fault-good")):
         sim = SimulatedVessel(SimulatedVesselConfig(seed=9, disturbances="off"))
