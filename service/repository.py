@@ -17,7 +17,6 @@ from sqlalchemy import Connection, bindparam, delete, func, insert, select, upda
 from sqlalchemy.engine import Engine
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.pool import PoolProxiedConnection
-from sqlalchemy.sql.dml import Insert, ReturningInsert
 
 from service.changes import Change, notify
 from service.db import leases, predictions, read_tokens, revisions, targets, telemetry, vessels
@@ -33,6 +32,15 @@ _SQLITE_INSERT = (
 )
 #: what pads a row of the required fields only (9) to SAMPLE_COLUMNS: ``_ABSENT[len(row):]``
 _ABSENT: tuple[None, ...] = (None,) * len(SAMPLE_COLUMNS)
+#: PostgreSQL: any number of rows in one statement, a column an array each (``%b``: psycopg's
+#: binary dumpers, no text per value, and a short query text that psycopg parses once and caches);
+#: the rows actually inserted come back; a (vessel, t) stored before (or earlier in the arrays) is
+#: left as it was
+_PG_INSERT = (
+    f"INSERT INTO telemetry (vessel_id, {', '.join(SAMPLE_COLUMNS)}, received_at) "
+    f"SELECT u.*, %b::float8 FROM unnest(%b::varchar[], {', '.join(['%b::float8[]'] * len(SAMPLE_COLUMNS))}) AS u "
+    "ON CONFLICT (vessel_id, t) DO NOTHING RETURNING vessel_id, t"
+)
 
 
 _SQLITE_WINDOW = f"SELECT {', '.join(SAMPLE_COLUMNS)} FROM telemetry WHERE vessel_id = ? AND t >= ? ORDER BY t"
@@ -82,26 +90,12 @@ class Repository:
     def __init__(self, engine: Engine, replica_id: str = "") -> None:
         self.engine = engine
         self.replica_id = replica_id
-        self._insert_telemetry = self._make_insert_ignore()
+        if engine.dialect.name not in ("sqlite", "postgresql"):
+            raise ValueError(f"the store is SQLite or PostgreSQL, not {engine.dialect.name}")
 
     def _tell(self, conn: Connection, kind: str, vessel_id: str | None, **data: Any) -> None:
         """Tell the other replicas of a change, when ``conn``'s transaction commits."""
         notify(conn, Change(kind, vessel_id, self.replica_id, data))
-
-    def _make_insert_ignore(self) -> ReturningInsert[tuple[float]]:
-        dialect = self.engine.dialect.name
-        stmt: Insert
-        if dialect == "sqlite":
-            from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-
-            stmt = sqlite_insert(telemetry).on_conflict_do_nothing(index_elements=["vessel_id", "t"])
-        elif dialect == "postgresql":
-            from sqlalchemy.dialects.postgresql import insert as postgresql_insert
-
-            stmt = postgresql_insert(telemetry).on_conflict_do_nothing(index_elements=["vessel_id", "t"])
-        else:
-            raise ValueError(f"telemetry needs SQLite or PostgreSQL (INSERT ... ON CONFLICT DO NOTHING), not {dialect}")
-        return stmt.returning(telemetry.c.t)
 
     # --- vessels ------------------------------------------------------------------------------
     def create_vessel(
@@ -351,45 +345,70 @@ class Repository:
                 raise
             finally:
                 raw.close()
-        results: list[IngestResult | UnknownVessel | OriginMoved] = []
+        results: list[IngestResult | UnknownVessel | OriginMoved | None] = [None] * len(batches)
         with self.engine.begin() as db:
-            for vessel_id, rows, *about in batches:
-                params = [
-                    {
-                        "vessel_id": vessel_id,
-                        "received_at": now,
-                        **dict(zip(SAMPLE_COLUMNS, (*r, *_ABSENT[len(r) :]), strict=True)),
-                    }
-                    for r in rows
-                ]
-                # each batch in a savepoint: one for a vessel that is gone fails alone, as on SQLite
-                try:
-                    with db.begin_nested():
-                        if about and not self._origin_is(db, vessel_id, about[0]):
-                            results.append(OriginMoved(f"vessel {vessel_id!r} has a new origin"))
-                            continue
-                        # RETURNING the rows actually inserted: executemany's rowcount is -1 on psycopg
-                        accepted = len(db.execute(self._insert_telemetry, params).all())
-                except IntegrityError as exc:
-                    results.append(UnknownVessel(f"vessel {vessel_id!r} is not registered ({exc.orig})"))
+            converted = {b[0]: b[2] for b in batches if len(b) > 2}
+            if converted:  # the origins of the lat/lon batches, in one query (the rows shared-locked)
+                now_origin = dict(
+                    db.execute(
+                        select(vessels.c.vessel_id, vessels.c.origin)
+                        .where(vessels.c.vessel_id.in_(sorted(converted)))
+                        .with_for_update(read=True)
+                    ).all()
+                )
+                for i, batch in enumerate(batches):
+                    if len(batch) > 2 and batch[0] in now_origin and now_origin[batch[0]] != batch[2].to_dict():
+                        results[i] = OriginMoved(f"vessel {batch[0]!r} has a new origin")
+            todo = [i for i, r in enumerate(results) if r is None]
+            try:  # the whole group in one statement
+                with db.begin_nested():
+                    stored = self._insert_pg(db, [batches[i] for i in todo], now)
+            except IntegrityError:  # a vessel is gone: each batch on its own, that one fails alone
+                stored = set()
+                for i in todo:
+                    try:
+                        with db.begin_nested():
+                            stored |= self._insert_pg(db, [batches[i]], now)
+                    except IntegrityError as exc:
+                        results[i] = UnknownVessel(f"vessel {batches[i][0]!r} is not registered ({exc.orig})")
+            # each row inserted counts for the first batch of the group that holds its (vessel, t)
+            for i in todo:
+                if results[i] is not None:
                     continue
-                results.append(IngestResult(accepted, len(rows) - accepted, float(rows[-1][0])))
+                vessel_id, rows = batches[i][0], batches[i][1]
+                accepted = 0
+                for r in rows:
+                    key = (vessel_id, float(r[0]))
+                    if key in stored:
+                        stored.discard(key)
+                        accepted += 1
+                results[i] = IngestResult(accepted, len(rows) - accepted, float(rows[-1][0]))
             newest: dict[str, float] = {}
             for batch, res in zip(batches, results, strict=True):
                 if isinstance(res, IngestResult) and res.accepted and res.last_t is not None:
                     newest[batch[0]] = max(newest.get(batch[0], res.last_t), res.last_t)
             for vessel_id, last_t in newest.items():  # the replica that runs the vessel schedules
                 self._tell(db, "telemetry", vessel_id, last_t=last_t)
-        return results
+        return [r for r in results if r is not None]
 
     @staticmethod
-    def _origin_is(conn: Connection, vessel_id: str, origin: Origin) -> bool:
-        """In ``conn``'s transaction: is ``origin`` the vessel's origin (the row shared-locked
-        until the transaction ends)? True for a vessel that is gone (its insert then fails)."""
-        stored = conn.execute(
-            select(vessels.c.origin).where(vessels.c.vessel_id == vessel_id).with_for_update(read=True)
-        ).first()
-        return stored is None or stored[0] == origin.to_dict()
+    def _insert_pg(
+        db: Connection,
+        batches: Sequence[tuple[str, Sequence[Sequence[float]]] | tuple[str, Sequence[Sequence[float]], Origin]],
+        now: float,
+    ) -> set[tuple[str, float]]:
+        """PostgreSQL: the batches' rows in one INSERT ... SELECT FROM unnest (:data:`_PG_INSERT`);
+        the (vessel, t) of the rows inserted."""
+        if not batches:
+            return set()
+        ids: list[str] = []
+        padded: list[Sequence[float | None]] = []
+        for vessel_id, rows, *_about in batches:
+            ids.extend([vessel_id] * len(rows))
+            padded.extend(r if len(r) == len(SAMPLE_COLUMNS) else (*r, *_ABSENT[len(r) :]) for r in rows)
+        columns = [list(c) for c in zip(*padded, strict=True)]  # rows -> columns, at C speed
+        cur = db.exec_driver_sql(_PG_INSERT, (now, ids, *columns))
+        return {(v, float(t)) for v, t in cur.all()}
 
     def telemetry_stats(self, vessel_id: str) -> tuple[int, float | None]:
         """(samples stored, the newest t or None) of the vessel."""
