@@ -23,7 +23,7 @@ Reports:
 
     .venv/bin/python benchmarks/load.py [--database sqlite[,postgres]] [--replicas 2[,1,...]]
         [--vessels 100] [--rate-hz 10] [--batch-s 1] [--seconds 300] [--warmup 30] [--workers 3]
-        [--out runs/bench/load.json]
+        [--env KEY=VALUE] [--app service.app:app] [--out runs/bench/load.json]
 
     # issue 15: 100 vessels x 10 Hz x 5 min on 2 replicas + PostgreSQL, SQLite beside it (about 12 min)
     .venv/bin/python benchmarks/load.py --database sqlite,postgres --replicas 2
@@ -54,6 +54,7 @@ from _server import (
     code_version,
     configurations,
     markdown_table,
+    parse_env,
     parse_list,
     percentile,
     running_replicas,
@@ -181,6 +182,7 @@ async def stream_fleet(
     tracks = {vid: Track(seed=i + 1, rate_hz=rate_hz) for i, vid in enumerate(vids)}
     acked = {vid: 0 for vid in vids}
     latencies: list[tuple[float, float]] = []  # (time since start, s)
+    send_lag: list[tuple[float, float]] = []  # (time since start, how late this client sent it, s)
     failures: dict[str, int] = {}
     start = time.monotonic() + 1.0
     end = start + warmup_s + seconds
@@ -201,6 +203,7 @@ async def stream_fleet(
                 await asyncio.sleep(max(due - time.monotonic(), 0.0))
                 body = tracks[vid].next_body(n_batch)
                 sent = time.monotonic()
+                send_lag.append((sent - start, sent - due))
                 for _attempt in range(5):
                     try:
                         r = await client.post(f"/v1/vessels/{vid}/telemetry", content=body, headers=headers)
@@ -222,7 +225,14 @@ async def stream_fleet(
                 await asyncio.sleep(min(sample_s, max(end - time.monotonic(), 0.0)) or 0.01)
 
         await asyncio.gather(monitor(), *(vessel(i, vid) for i, vid in enumerate(vids)))
-    return {"acked": acked, "latencies": latencies, "failures": failures, "n_batch": n_batch}
+    return {
+        "acked": acked,
+        "latencies": latencies,
+        "send_lag": send_lag,
+        "failures": failures,
+        "n_batch": n_batch,
+        "start": start,
+    }
 
 
 def run_load(
@@ -237,12 +247,13 @@ def run_load(
     database: str = "sqlite",
     replicas: int = 1,
     cluster: PostgresCluster | None = None,
+    app: str = "service.app:app",
 ) -> dict[str, Any]:
     """One configuration (module docstring): ``database`` sqlite (``replicas`` 1) or postgres
     (``replicas`` on a fresh database of ``cluster``, one started for it if None); the report."""
     vids = [f"load-{i:03d}" for i in range(vessels)]
     service_env = {"ASV_TWIN_WORKERS": str(workers), "ASV_TWIN_RATE_LIMIT_PER_S": "100", **(env or {})}
-    with running_replicas(vids, database=database, replicas=replicas, cluster=cluster, env=service_env) as svc:
+    with running_replicas(vids, database=database, replicas=replicas, cluster=cluster, env=service_env, app=app) as svc:
         admin = {"authorization": f"Bearer {svc.admin_token}"}
         for i, vid in enumerate(vids):
             r = httpx.put(
@@ -271,6 +282,7 @@ def run_load(
             twins = {vid: c.get(f"/v1/vessels/{vid}/twin").json() for vid in vids}
         final = merge_scrapes([scrape(httpx.get(f"{u}/metrics", headers=admin, timeout=300.0).text) for u in svc.urls])
         final["rss_mb"] = fleet_rss_mb(svc)
+        final["t"] = time.monotonic() - result["start"]
         durability, durability_text = svc.durability, svc.durability_text()
     lat = [x for t, x in result["latencies"] if t >= warmup_s]
     measured = [s for s in samples if s["t"] >= warmup_s]
@@ -287,7 +299,7 @@ def run_load(
     passes = final["counters"].get("asv_twin_worker_passes_total", 0.0) - first["counters"].get(
         "asv_twin_worker_passes_total", 0.0
     )
-    span = max((samples[-1]["t"] if samples else 0.0) - first["t"], 1e-9)
+    span = max(final["t"] - first["t"], 1e-9)  # (the passes are counted from the first sample to the final scrape)
     rss = [s["rss_mb"] for s in measured] + [final["rss_mb"]]
     report = {
         "code": code_version(),
@@ -311,6 +323,22 @@ def run_load(
             "p99": 1e3 * percentile(lat, 99),
             "max": 1e3 * max(lat, default=math.nan),
         },
+        # the client's own lateness (its event loop starved of CPU shows here, not in the service)
+        "client_send_lag_ms": {
+            "p50": 1e3 * percentile([x for t, x in result["send_lag"] if t >= warmup_s], 50),
+            "p99": 1e3 * percentile([x for t, x in result["send_lag"] if t >= warmup_s], 99),
+        },
+        # the service's own time per request (every route, from its middleware), after warm-up
+        "server_request_ms_mean": 1e3
+        * (
+            final["counters"].get("asv_twin_http_request_seconds_sum", 0.0)
+            - first["counters"].get("asv_twin_http_request_seconds_sum", 0.0)
+        )
+        / max(
+            final["counters"].get("asv_twin_http_request_seconds_count", 0.0)
+            - first["counters"].get("asv_twin_http_request_seconds_count", 0.0),
+            1.0,
+        ),
         "acked": sum(result["acked"].values()),
         "stored": sum(stored.get(v, 0) for v in vids),
         "lost": sum(max(x, 0) for x in lost.values()),
@@ -386,6 +414,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=300.0)
     ap.add_argument("--warmup", type=float, default=30.0)
     ap.add_argument("--workers", type=int, default=3, help="worker processes per replica")
+    ap.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="extra service environment")
+    ap.add_argument(
+        "--app",
+        default="service.app:app",
+        help="ASGI app to run (import string for uvicorn), to compare a variant of the service",
+    )
     ap.add_argument("--out", type=Path, default=Path("runs/bench/load.json"))
     args = ap.parse_args(argv)
     try:
@@ -405,9 +439,11 @@ def main(argv: list[str] | None = None) -> int:
                     args.seconds,
                     args.warmup,
                     args.workers,
+                    env=parse_env(args.env),
                     database=db,
                     replicas=n,
                     cluster=cluster,
+                    app=args.app,
                 )
             )
     finally:
@@ -423,6 +459,8 @@ def main(argv: list[str] | None = None) -> int:
                 "samples/s",
                 "req/s",
                 "p50 / p99 / max ms",
+                "server mean ms",
+                "client send lag p99 ms",
                 "lost",
                 "worker lag p50 / p99 [s]: track / estimate passes",
                 "unprocessed vessel time p99 / max [s]",
@@ -438,6 +476,8 @@ def main(argv: list[str] | None = None) -> int:
                     r["samples_per_s"],
                     r["requests_per_s"],
                     f"{r['latency_ms']['p50']:.1f} / {r['latency_ms']['p99']:.1f} / {r['latency_ms']['max']:.0f}",
+                    f"{r['server_request_ms_mean']:.1f}",
+                    f"{r['client_send_lag_ms']['p99']:.0f}",
                     r["lost"],
                     " / ".join(
                         f"<= {d.get('p50', math.nan):g} / <= {d.get('p99', math.nan):g}"
