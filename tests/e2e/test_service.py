@@ -87,8 +87,24 @@ def test_telemetry_idempotent_paged_and_heading_wrapped(service, admin):
 
 
 # --- the twin end to end -------------------------------------------------------------------------
-def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_restart(service, admin):
+@pytest.fixture(scope="module")
+def drift_service(module_service_factory):
+    """The drift test's own service, on SQLite: the twin's learning does not depend on the store,
+    and its store's parts (revisions, the stream, a restart) run on PostgreSQL in
+    tests/e2e/test_replicas.py and the kill -9 test of test_faults (the suite's time budget)."""
+    return module_service_factory(env=FAST_TWIN, name="drift")
+
+
+@pytest.fixture(scope="module")
+def drift_admin(drift_service):
+    with GatewayClient(drift_service.url, drift_service.admin_token, retry=None) as client:
+        yield client
+
+
+def test_twin_corrects_drift_serves_weights_predictions_stream_and_survives_restart(drift_service, drift_admin):
     from websockets.sync.client import connect
+
+    service, admin = drift_service, drift_admin
 
     vid = "drift-1"
     gw = new_vessel(admin, vid)
