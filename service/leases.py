@@ -135,13 +135,18 @@ class LeaseStore:
             return None
         return {**row[2], "replica": row[0]}
 
-    def vessel_count(self) -> int:
-        """Registered vessels (each has a lease row; one registered without is given one here)."""
+    def add_missing(self) -> None:
+        """A free lease row for every vessel without one (registered before the leases existed;
+        a registration makes its vessel's row in its own transaction)."""
         with self.engine.begin() as conn:
             missing = select(vessels.c.vessel_id, text("NULL"), text("0.0")).where(
                 vessels.c.vessel_id.not_in(select(leases.c.vessel_id))
             )
             conn.execute(_insert_ignore(conn, leases).from_select(["vessel_id", "owner", "expires_at"], missing))
+
+    def vessel_count(self) -> int:
+        """Registered vessels (one lease row each)."""
+        with self.engine.connect() as conn:
             return int(conn.execute(select(func.count()).select_from(leases)).scalar_one())
 
     def claim(self, limit: int, vessel_id: str | None = None) -> list[str]:
@@ -186,12 +191,6 @@ class LeaseStore:
             conn.execute(update(leases).where(leases.c.owner == self.replica_id).values(owner=None, expires_at=0.0))
             conn.execute(delete(replicas).where(replicas.c.replica_id == self.replica_id))
 
-    def holds(self, conn: Connection, vessel_id: str) -> bool:
-        """In ``conn``'s transaction: does this replica hold the vessel's lease? (The row stays
-        locked until the transaction ends: no one claims it meanwhile.)"""
-        q = select(leases.c.owner).where(leases.c.vessel_id == vessel_id).with_for_update()
-        return conn.execute(q).scalar() == self.replica_id
-
     def owners(self) -> dict[str, str | None]:
         """Every vessel's lease holder now (None: free or expired)."""
         with self.engine.connect() as conn:
@@ -231,6 +230,7 @@ class LeaseKeeper:
 
     def start(self) -> None:
         """One tick now (the vessels this replica runs are resumed before it serves), then the thread."""
+        self.store.add_missing()
         self.tick()
         self._thread.start()
 
@@ -254,7 +254,7 @@ class LeaseKeeper:
     def tick(self) -> None:
         """Heartbeat, renew, rebalance (module docstring)."""
         with self._lock:
-            live = self.store.heartbeat(self.started_at)
+            self._fair_share()
             now = self.statuses()
             changed = {vid: st for vid, st in now.items() if self._written.get(vid) != st}
             mine = self.store.renew(changed)
@@ -263,8 +263,6 @@ class LeaseKeeper:
                 self.drop(vid, True)
             self.held &= mine
             self._gain(sorted(mine - self.held))  # (held under this id by a process before this one)
-            n = self.store.vessel_count()
-            self.share = math.ceil(n / max(live, 1))
             if len(mine) > self.share:  # give back the idle ones beyond the share
                 given: list[str] = []
                 for vid in sorted(mine, reverse=True):
@@ -281,11 +279,14 @@ class LeaseKeeper:
         """A vessel registered here: take its lease now if this replica is below its share (else
         the one that is takes it at its next tick). Whether this replica runs it."""
         with self._lock:
-            live = self.store.heartbeat(self.started_at)
-            self.share = math.ceil(self.store.vessel_count() / max(live, 1))
+            self._fair_share()
             if len(self.held) >= self.share:
                 return False
             return bool(self._gain(self.store.claim(1, vessel_id)))
+
+    def _fair_share(self) -> None:
+        """Heartbeat, and this replica's share now (``share``): ceil(vessels / live replicas)."""
+        self.share = math.ceil(self.store.vessel_count() / max(self.store.heartbeat(self.started_at), 1))
 
     def _gain(self, ids: list[str]) -> list[str]:
         for vid in ids:

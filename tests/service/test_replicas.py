@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from sqlalchemy import select, update
+from sqlalchemy import delete, select, update
 
 from service.changes import Change
 from service.db import leases, make_engine
@@ -210,6 +210,11 @@ def test_an_expired_lease_is_claimed_and_the_old_holder_cannot_store(postgres: A
             )
             s1, s2 = LeaseStore(engine, "r1", 60.0), LeaseStore(engine, "r2", 60.0)
             assert s1.vessel_count() == 1
+            with engine.begin() as conn:  # a vessel registered before the leases existed
+                conn.execute(delete(leases))
+            assert s1.vessel_count() == 0 and s1.claim(5) == []
+            s1.add_missing()
+            assert s1.vessel_count() == 1 and s1.owners() == {"v": None}
             assert s1.claim(5) == ["v"] and s2.claim(5) == []  # held: not claimable
             assert s1.renew() == {"v"} and s2.renew() == set()
             assert repo["r1"].add_revision("v", {"x": 1}, 1.0, fenced=True) is not None
