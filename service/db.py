@@ -5,6 +5,8 @@ the newest revision (:func:`migrate`), and a change to these tables comes with a
 
 from __future__ import annotations
 
+import sqlite3
+import time
 from pathlib import Path
 from typing import Any
 
@@ -150,7 +152,7 @@ def make_engine(url: str, synchronous: str = "FULL", busy_timeout_s: float = 5.0
         @event.listens_for(engine, "connect")
         def _pragmas(dbapi_conn, _record) -> None:
             cur = dbapi_conn.cursor()
-            cur.execute("PRAGMA journal_mode=WAL")
+            _enter_wal(cur, busy_timeout_s)
             cur.execute(f"PRAGMA synchronous={synchronous}")
             cur.execute("PRAGMA foreign_keys=ON")
             cur.execute(f"PRAGMA busy_timeout={int(busy_timeout_s * 1000)}")
@@ -163,6 +165,22 @@ def make_engine(url: str, synchronous: str = "FULL", busy_timeout_s: float = 5.0
         engine = create_engine(url, pool_pre_ping=True)
     migrate(engine)
     return engine
+
+
+def _enter_wal(cur: Any, busy_timeout_s: float) -> None:
+    """Put the store in WAL mode (persistent: a no-op once any connection did). Changing the journal
+    mode takes the exclusive lock without SQLite's busy handler, so a connection that races another
+    one's first transaction on a new file gets "database is locked" at once: it tries again until
+    ``busy_timeout_s`` has passed, as the busy handler would have waited."""
+    deadline = time.monotonic() + busy_timeout_s
+    while True:
+        try:
+            cur.execute("PRAGMA journal_mode=WAL")  # (an in-memory store stays "memory")
+            return
+        except sqlite3.OperationalError:
+            if time.monotonic() >= deadline:
+                raise
+            time.sleep(0.01)
 
 
 #: the key of the PostgreSQL advisory lock a store is migrated under: replicas starting at once on
