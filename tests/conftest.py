@@ -29,3 +29,14 @@ def postgres() -> Iterator[PostgresCluster]:
     """One throwaway PostgreSQL cluster for the session (clients.local_postgres; never skipped)."""
     with cluster() as pg:
         yield pg
+
+
+@pytest.fixture(scope="session")
+def ray_local() -> Iterator[None]:
+    """A real Ray of the test process's own on loopback, two CPUs (twin_core.ray_cluster), for the
+    library paths (training's and evaluation's actors and tasks); never skipped."""
+    from twin_core.ray_cluster import connect, disconnect
+
+    connect(None, num_cpus=2)
+    yield
+    disconnect()

@@ -1,0 +1,64 @@
+"""Joining a Ray cluster: the one place that calls ``ray.init``.
+
+The twin's passes (``ASV_TWIN_EXECUTOR=ray``), training (``asv-twin train --ray``) and evaluation
+(``asv-twin evaluate --ray``) run their work on Ray. :func:`connect` joins the cluster at an
+address (``ray start --head`` printed it: ``HOST:PORT``), or with ``"local"`` (or None) starts a
+Ray of this process's own on loopback. Either way Ray's workers get one BLAS/OpenMP/torch thread
+each (the work is many small numpy and CasADi loops: one core per worker), and the process joins
+once: a second call with the same address is a no-op, one with another address an error.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+#: the namespace every asv-twin actor lives in (replicas on one cluster see each other's by name)
+NAMESPACE = "asv-twin"
+
+#: what Ray's worker processes run with: one thread per worker (the work is spread over workers)
+WORKER_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+}
+
+_JOINED: dict[str, str] = {}
+
+
+def connect(address: str | None = None, num_cpus: int | None = None) -> str:
+    """Join the Ray cluster at ``address`` (``HOST:PORT``), or start a local one on loopback for
+    ``None``/``"local"`` (``num_cpus``: its size; default every core). Returns the address joined
+    (``"local"`` for a Ray of this process's own)."""
+    import ray
+
+    wanted = "local" if address in (None, "", "local") else str(address)
+    if ray.is_initialized():
+        joined = _JOINED.get("address", "local")
+        if joined != wanted:
+            raise RuntimeError(f"this process already joined Ray at {joined!r}, not {wanted!r}")
+        return joined
+    kwargs: dict[str, Any] = {
+        "namespace": NAMESPACE,
+        "runtime_env": {"env_vars": dict(WORKER_ENV)},
+        "log_to_driver": False,
+        "configure_logging": False,
+    }
+    if wanted == "local":
+        kwargs.update(num_cpus=num_cpus, include_dashboard=False, _node_ip_address="127.0.0.1")
+    else:
+        kwargs["address"] = wanted
+    for var, value in WORKER_ENV.items():  # (a local Ray's workers are this process's children)
+        os.environ.setdefault(var, value)
+    ray.init(**kwargs)
+    _JOINED["address"] = wanted
+    return wanted
+
+
+def disconnect() -> None:
+    """Leave the cluster (a local Ray of this process's own stops)."""
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
+    _JOINED.pop("address", None)
