@@ -22,12 +22,16 @@ from twin_core.twin import Prediction, TwinRevision
 _PROCESS: dict[str, Any] = {}
 
 
-def init_process(weights_policy: str | None, model_policy: str | None, nice: int = 10) -> None:
+def init_process(
+    weights_policy: str | None, model_policy: str | None, nice: int = 10, die_with_parent: bool = True
+) -> None:
     """Process initializer: one torch thread, a lower CPU priority than the API's, and where the
-    policies are (loaded on first use)."""
+    policies are (loaded on first use); ``die_with_parent``: a worker process of the API's own
+    (a Ray actor's process belongs to its cluster, which ends it with its owner)."""
     import torch
 
-    _die_with_parent()
+    if die_with_parent:
+        _die_with_parent()
     torch.set_num_threads(1)
     # behind the API: requests first, passes with what is left
     try:

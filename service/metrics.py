@@ -12,9 +12,13 @@ _HELP = {
     "asv_twin_samples_ingested_total": ("counter", "telemetry samples stored"),
     "asv_twin_samples_duplicate_total": ("counter", "telemetry samples already stored (idempotent resend)"),
     "asv_twin_batches_rejected_total": ("counter", "telemetry batches rejected whole (422, 413)"),
-    "asv_twin_worker_passes_total": ("counter", "online-twin passes completed"),
+    "asv_twin_worker_passes_total": ("counter", "online-twin passes completed, by executor: local or ray"),
+    "asv_twin_worker_pass_retries_total": (
+        "counter",
+        "passes and predictions run again after their Ray actor died, by executor",
+    ),
     "asv_twin_worker_faults_total": ("counter", "online-twin passes that failed, by vessel"),
-    "asv_twin_worker_pass_seconds_sum": ("counter", "compute time of online-twin passes"),
+    "asv_twin_worker_pass_seconds_sum": ("counter", "compute time of online-twin passes, by executor"),
     "asv_twin_worker_lag_seconds": ("gauge", "vessel time between the newest stored sample and the newest revision"),
     "asv_twin_worker_queue": ("gauge", "vessels waiting for or in a worker pass"),
     "asv_twin_worker_delay_seconds": (

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -39,7 +40,13 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = 8000
     #: processes that run the online twin (estimators, policies); prediction requests get one more
-    workers: int = Field(default=3, ge=1, le=16)
+    #: (with the Ray executor: the actors this replica keeps on the cluster, one CPU each)
+    workers: int = Field(default=3, ge=1, le=256)
+    #: where the passes run: ``local`` (a process pool of this host's) or ``ray`` (actors on the
+    #: Ray cluster at ``ray_address``; replicas on one store may share one cluster)
+    executor: Literal["local", "ray"] = "local"
+    #: the Ray cluster (``HOST:PORT`` of ``ray start --head``), or ``local`` (a Ray of this process's own)
+    ray_address: str = Field(default="local", min_length=1)
     weights_policy: Path | None = REPO_MODELS / "weights-disturbances.zip"
     model_policy: Path | None = REPO_MODELS / "model-drift.zip"
     #: a worker pass per vessel every this many seconds of vessel time (each vessel at its own phase)

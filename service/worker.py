@@ -100,6 +100,8 @@ class TwinWorker:
         self._ctx = multiprocessing.get_context("spawn")
         self._pool: Executor
         self._prediction_pool: Executor
+        #: where the passes run, as /metrics labels them: local (processes or a thread here) or ray
+        self.executor = settings.executor if processes else "local"
         if processes:
             # the passes are numpy-heavy loops: one BLAS/OpenMP thread each, or they take every core
             # from the API (spawned processes inherit the environment; it must be set before they start)
@@ -116,18 +118,27 @@ class TwinWorker:
         self._finished: queue.Queue[tuple[str, Future[PassResult]] | None] = queue.Queue()
         self._publisher = threading.Thread(target=self._publish_loop, name="twin-publisher", daemon=True)
 
-    def _new_pool(self, n: int) -> ProcessPoolExecutor:
+    def _new_pool(self, n: int) -> Executor:
+        """``n`` warm compute processes: a process pool here, or actors on the Ray cluster."""
         s = self.settings
-        return ProcessPoolExecutor(
-            max_workers=n,
-            mp_context=self._ctx,
-            initializer=compute.init_process,
-            initargs=(
-                str(s.weights_policy) if s.weights_policy else None,
-                str(s.model_policy) if s.model_policy else None,
-                s.worker_nice,
-            ),
+        init_args = (
+            str(s.weights_policy) if s.weights_policy else None,
+            str(s.model_policy) if s.model_policy else None,
+            s.worker_nice,
         )
+        if self.executor == "ray":
+            from service.ray_executor import RayExecutor
+            from twin_core.ray_cluster import connect
+
+            connect(s.ray_address)
+            return RayExecutor(n, init_args, on_retry=self._count_retry)
+        return ProcessPoolExecutor(
+            max_workers=n, mp_context=self._ctx, initializer=compute.init_process, initargs=init_args
+        )
+
+    def _count_retry(self) -> None:
+        """A call run again after its Ray actor died (counted in /metrics)."""
+        self.metrics.inc("asv_twin_worker_pass_retries_total", executor=self.executor)
 
     # --- life cycle ----------------------------------------------------------------------------
     def start(self) -> None:
@@ -371,8 +382,8 @@ class TwinWorker:
             self.metrics.inc("asv_twin_lease_lost_total")
             self.drop(vessel_id, force=True)
             return None
-        self.metrics.inc("asv_twin_worker_passes_total")
-        self.metrics.inc("asv_twin_worker_pass_seconds_sum", result.elapsed_s)
+        self.metrics.inc("asv_twin_worker_passes_total", executor=self.executor)
+        self.metrics.inc("asv_twin_worker_pass_seconds_sum", result.elapsed_s, executor=self.executor)
         self.metrics.inc("asv_twin_nmpc_solves_total", result.solves)
         self.metrics.inc("asv_twin_nmpc_solve_failures_total", result.solver_failures)
         record = None if stored is None else RevisionRecord.of(vessel_id, stored[0], stored[1], body, twin)
