@@ -1,5 +1,6 @@
-# Two stateless API replicas behind nginx, one PostgreSQL store, and a gateway simulator (3 fouling
-# vessels, 20x speed-up, 600 s of vessel time).
+# Two stateless API replicas behind nginx, one PostgreSQL store, a Ray cluster (a head and a worker)
+# that runs both replicas' twin passes, and a gateway simulator (3 fouling vessels, 20x speed-up,
+# 600 s of vessel time).
 #   ASV_TWIN_ADMIN_TOKEN=$(openssl rand -hex 24) POSTGRES_PASSWORD=$(openssl rand -hex 24) docker compose up --build
 # Only nginx is published, on 127.0.0.1:8000 (HTTP and the WebSocket stream, load-balanced over
 # api-1 and api-2, deploy/nginx.conf); the replicas and postgres are reachable on the compose network
@@ -7,6 +8,9 @@
 # one admin token (the default change-me is for a first try only: set your own) and each has its
 # own ASV_TWIN_REPLICA_ID. The password goes into the database URL: keep it URL-safe (hex is).
 # postgres reads POSTGRES_* on its first start only (an empty postgres-data): later changes need a new volume.
+# The replicas run their passes as actors on the Ray cluster (ASV_TWIN_EXECUTOR=ray; each keeps
+# ASV_TWIN_WORKERS of them, one CPU each): ray-head schedules and runs them, ray-worker adds its
+# CPUs (docker compose up --scale ray-worker=N adds more). Ray's ports stay on the compose network.
 # Rerun is off by default; ASV_TWIN_RERUN=save makes each replica record into its own volume
 # (/data/rerun/fleet.rrd in api-1-data, api-2-data). The simulated vessels sail off Trondheim and
 # report their positions as lat/lon.
@@ -20,6 +24,8 @@ x-api-environment: &api-environment
   ASV_TWIN_ADMIN_TOKEN: ${ASV_TWIN_ADMIN_TOKEN:-change-me}
   ASV_TWIN_DATA_DIR: /data
   ASV_TWIN_RERUN: ${ASV_TWIN_RERUN:-off}
+  ASV_TWIN_EXECUTOR: ray
+  ASV_TWIN_RAY_ADDRESS: ray-head:6379
   # uvicorn takes the client's address from nginx's X-Forwarded-For (nginx sets it; the replicas
   # are not published, so only the compose network reaches them)
   FORWARDED_ALLOW_IPS: "*"
@@ -29,6 +35,8 @@ x-api: &api
   command: ["asv-twin", "serve", "--host", "0.0.0.0", "--port", "8000"]
   depends_on:
     postgres:
+      condition: service_healthy
+    ray-head:
       condition: service_healthy
   healthcheck:
     test: ["CMD", "python", "-c", "import sys, urllib.request; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=3).status == 200 else 1)"]
@@ -55,6 +63,29 @@ services:
       timeout: 5s
       retries: 10
       start_period: 30s
+    restart: unless-stopped
+
+  # the Ray head: the cluster's control (GCS on 6379) and CPUs of its own for the passes
+  ray-head:
+    <<: *image
+    command: ["ray", "start", "--head", "--block", "--port", "6379", "--include-dashboard=false", "--disable-usage-stats"]
+    shm_size: 1gb
+    healthcheck:
+      test: ["CMD", "ray", "status", "--address", "127.0.0.1:6379"]
+      interval: 10s
+      timeout: 10s
+      retries: 10
+      start_period: 30s
+    restart: unless-stopped
+
+  # more CPUs for the passes (scale it: docker compose up --scale ray-worker=4)
+  ray-worker:
+    <<: *image
+    command: ["ray", "start", "--address", "ray-head:6379", "--block", "--disable-usage-stats"]
+    shm_size: 1gb
+    depends_on:
+      ray-head:
+        condition: service_healthy
     restart: unless-stopped
 
   api-1:

@@ -30,7 +30,7 @@ from tests.topology import (
     upstream_servers,
 )
 
-SERVICES = {"postgres", "api-1", "api-2", "nginx", "gateway"}
+SERVICES = {"postgres", "ray-head", "ray-worker", "api-1", "api-2", "nginx", "gateway"}
 REPLICAS = ("api-1", "api-2")
 
 # ${VAR}, ${VAR:-default}, ${VAR-default}, ${VAR:?error}, ${VAR?error}, $VAR and $$ (a literal $)
@@ -112,7 +112,7 @@ def test_interpolate() -> None:
         interpolate("${B:?set it}", env)
 
 
-def test_the_five_services(services: dict[str, dict[str, Any]]) -> None:
+def test_the_seven_services(services: dict[str, dict[str, Any]]) -> None:
     assert set(services) == SERVICES
 
 
@@ -154,13 +154,32 @@ def test_replicas(services: dict[str, dict[str, Any]]) -> None:
     for name in REPLICAS:
         replica = services[name]
         assert replica["image"] == "asv-twin:latest"
-        assert replica["depends_on"] == {"postgres": {"condition": "service_healthy"}}
+        assert replica["depends_on"] == {
+            "postgres": {"condition": "service_healthy"},
+            "ray-head": {"condition": "service_healthy"},
+        }
         port = serve_port(replica)
         test = " ".join(replica["healthcheck"]["test"])
         assert f"http://127.0.0.1:{port}/healthz" in test
     # each replica writes its own data dir (Rerun recordings, scratch): not a shared volume
     mounts = [services[r]["volumes"][0].partition(":")[0] for r in REPLICAS]
     assert len(set(mounts)) == len(mounts), mounts
+
+
+def test_the_replicas_share_one_ray_cluster(services: dict[str, dict[str, Any]]) -> None:
+    head = services["ray-head"]
+    assert head["command"][:4] == ["ray", "start", "--head", "--block"]
+    port = int(option(head["command"], "--port"))
+    for r in REPLICAS:
+        env = environment(services[r])
+        assert env["ASV_TWIN_EXECUTOR"] == "ray" and env["ASV_TWIN_RAY_ADDRESS"] == f"ray-head:{port}"
+    worker = services["ray-worker"]
+    assert worker["command"][:2] == ["ray", "start"] and "--head" not in worker["command"]
+    assert option(worker["command"], "--address") == f"ray-head:{port}"
+    assert worker["depends_on"] == {"ray-head": {"condition": "service_healthy"}}
+    for node in (head, worker):
+        assert node["image"] == "asv-twin:latest" and "--block" in node["command"]
+    assert f"127.0.0.1:{port}" in " ".join(head["healthcheck"]["test"])
 
 
 def test_only_nginx_publishes_and_only_on_loopback(services: dict[str, dict[str, Any]]) -> None:
