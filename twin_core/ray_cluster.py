@@ -23,6 +23,11 @@ WORKER_ENV = {
     "MKL_NUM_THREADS": "1",
 }
 
+#: what this process's calls send inline with the call, not through the object store (bytes): a
+#: twin pass's telemetry window is about 300 kB (Ray's default, 100 kB, put it in the store: the
+#: round trip of a call measured 4.8 ms with it, 2.8 ms inline, on 2 cores)
+INLINE_ARGS_BYTES = 1 << 20
+
 _JOINED: dict[str, str] = {}
 
 
@@ -50,6 +55,8 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> str:
         kwargs["address"] = wanted
     for var, value in WORKER_ENV.items():  # (a local Ray's workers are this process's children)
         os.environ.setdefault(var, value)
+    # (read by this process's Ray core worker when it starts; the caller decides what to inline)
+    os.environ.setdefault("RAY_max_direct_call_object_size", str(INLINE_ARGS_BYTES))
     ray.init(**kwargs)
     _JOINED["address"] = wanted
     return wanted
