@@ -30,11 +30,13 @@ calm water ratio <= 0.1 within 300 s.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,6 +45,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from clients import local_ray
 from clients.fleet import register
 from clients.gateway import GatewayClient
 from clients.local_service import LocalService
@@ -224,6 +227,23 @@ def _table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _run_cases(executor: str, args: argparse.Namespace) -> Iterator[dict]:
+    """Every case of ``args`` on one service whose passes run on ``executor`` (ray: on a Ray
+    cluster started here for the run, the service connected to it by address)."""
+    with contextlib.ExitStack() as stack:
+        env = {}
+        if executor == "ray":
+            head = stack.enter_context(local_ray.cluster(num_cpus=4))
+            env = {"ASV_TWIN_EXECUTOR": "ray", "ASV_TWIN_RAY_ADDRESS": head.address}
+        elif executor != "local":
+            raise SystemExit(f"--executors: {executor!r} is neither local nor ray")
+        tmp = stack.enter_context(tempfile.TemporaryDirectory())
+        service = stack.enter_context(LocalService(Path(tmp), env=env))
+        for i, name in enumerate(args.cases):
+            res = run_case(service, f"drift-{i}", CASES[name], args.duration, args.speedup, args.seed + i)
+            yield {**res, "case": f"{res['case']} ({executor})", "executor": executor}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument(
@@ -236,15 +256,19 @@ def main() -> int:
     ap.add_argument("--speedup", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=21)
     ap.add_argument("--out", default=None, help="write the rows as JSON")
+    ap.add_argument(
+        "--executors",
+        default="local",
+        help="local, ray or both (local,ray): each case on a service of each (ray: on a ray start cluster here)",
+    )
     args = ap.parse_args()
     results = []
-    with tempfile.TemporaryDirectory() as tmp, LocalService(Path(tmp)) as service:
-        for i, name in enumerate(args.cases):
-            res = run_case(service, f"drift-{i}", CASES[name], args.duration, args.speedup, args.seed + i)
+    for executor in args.executors.split(","):
+        for res in _run_cases(executor, args):
             results.append(res)
             f = res["final"] or {}
             print(
-                f"{name}: met after {res['met_after_step_s']} s, at the end {res['met_at_end']}; "
+                f"{res['case']} ({executor}): met after {res['met_after_step_s']} s, at the end {res['met_at_end']}; "
                 f"ratio {f.get('ratio', float('nan')):.3f}, what-if ratio {f.get('whatif_ratio', float('nan')):.3f}, "
                 f"surge {100 * f.get('surge_force_err', float('nan')):.1f}%, "
                 f"sway {100 * f.get('sway_force_err', float('nan')):.1f}%, "
