@@ -194,7 +194,7 @@ def cmd_bench_train(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from twin_core.report import controller_dirnames, episode_writer, format_summary_md
-    from twin_core.rl.evaluation import EvalSpec, evaluate
+    from twin_core.rl.evaluation import EvalSpec, check_ray_address, evaluate
 
     controllers = list(args.compare) if args.compare else [args.policy or "baseline"]
     for c in controllers:
@@ -204,6 +204,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             return 2
+    try:
+        if args.ray is not None:  # (ray.init retries an address where nothing listens for minutes)
+            check_ray_address(args.ray)
+    except ValueError as exc:
+        print(f"error: --ray: {exc}", file=sys.stderr)
+        return 2
     out = Path(args.out)
     episodes_dir = out / "episodes"
     try:
@@ -216,9 +222,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             telemetry_noise=args.telemetry_noise == "on",
         )
         summaries = [
-            evaluate(c, spec, on_episode=episode_writer(episodes_dir / d))
+            evaluate(c, spec, on_episode=episode_writer(episodes_dir / d), ray_address=args.ray)
             for c, d in zip(controllers, controller_dirnames(controllers), strict=True)
         ]
+    except ConnectionError as exc:  # ray.init: e.g. --ray auto with no cluster running
+        print(f"error: --ray {args.ray}: cannot join that Ray cluster ({exc})", file=sys.stderr)
+        return 2
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -371,6 +380,14 @@ def _add_evaluate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     )
     p.add_argument(
         "--telemetry-noise", choices=["on", "off"], default="on", help="measurement noise on the identification data"
+    )
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        default=None,
+        metavar="ADDRESS",
+        help="run the episodes as Ray tasks: alone a local Ray, or join the cluster at HOST:PORT (the same summary)",
     )
     p.add_argument(
         "--out", required=True, help="writes summary.json, summary.md and episodes/CONTROLLER/SEED.csv|.yaml"

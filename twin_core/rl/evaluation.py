@@ -7,18 +7,24 @@ seeds ``seed + i`` (random ones like training's, or a named scenario) and return
 metrics, their aggregate (the columns of Tables 1-4), the COLREG check of a crossing give-way
 scenario (Table 3), and, in an identification setting, Table 5 for the DRL agent and for least
 squares on the same episodes, plus the twin fidelity (30 s open-loop position error) of each
-estimate against the stale model's.
+estimate against the stale model's. With a Ray address the episodes run as Ray tasks
+(:func:`evaluate_on_ray`), to the same summary, digit for digit but for the NMPC's solve times.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import io
 import math
+import socket
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from twin_core import metrics as metrics_mod
 from twin_core.disturbances import Disturbance
@@ -51,7 +57,9 @@ class EvalSpec:
             raise ValueError(f"episodes must be >= 1, got {self.episodes}")
 
 
-def _env_config(spec: EvalSpec, base: EnvConfig | None) -> EnvConfig:
+def env_config(spec: EvalSpec, base: EnvConfig | None) -> EnvConfig:
+    """The environment the episodes of ``spec`` run in: ``base`` (the policy's; the default env
+    for the fixed controllers) with the spec's disturbances and identification where it sets them."""
     cfg = base or EnvConfig()
     changes: dict[str, Any] = {}
     if spec.disturbances is not None:
@@ -109,41 +117,83 @@ def crossing_check(ep: Episode) -> dict[str, Any] | None:
     )
 
 
+class EpisodeRunner:
+    """What one process runs episodes with: the controller, its environment config, and for a
+    policy its loaded model, its :class:`TwinEnv` (whose NMPC it drives) and, for a model-setting
+    policy, its DRL estimator; built once per process and reused for every episode.
+
+    Nothing carries over from one episode to the next, so an episode's record does not depend on
+    what ran before it in the process (the Ray path relies on it): ``ClosedLoop.reset`` clears the
+    NMPC's warm start (plan, multipliers, fallback) and sets its weights and model, the solve sets
+    the disturbance estimate and obstacles every step, ``TwinEnv.reset`` starts the actions at
+    their originals, the least-squares and DRL estimators start from nothing on each window, and
+    the disturbance, drift and telemetry noise are seeded by the scenario's seed."""
+
+    def __init__(self, controller: str, cfg: EnvConfig, model: Any | None = None) -> None:
+        self.controller = controller
+        self.cfg = cfg
+        self.model = model
+        self.env = TwinEnv(cfg) if model is not None else None
+        self.nmpc = self.env.nmpc if self.env is not None else NMPC(cfg.simulation_config().nmpc)
+        self.drl = DRLEstimator(policy=model, env_config=cfg) if model is not None and cfg.controls_model else None
+        self.estimate = _estimates(controller, cfg)
+
+    def run(self, spec: EvalSpec, i: int) -> tuple[Episode, dict[str, Any]]:
+        """Episode ``i`` of ``spec`` (seed ``spec.seed + i``) and its record: the metrics, the
+        COLREG check of a crossing, and in an identification setting the estimates and fidelity."""
+        scenario = episode_scenario(spec, self.cfg, i)
+        observations = None
+        if self.env is not None:
+            ep, observations = _policy_episode(self.env, self.model, scenario)
+        else:
+            ep = _fixed_episode(scenario, self.controller, self.cfg, self.nmpc)
+        rec: dict[str, Any] = {"seed": scenario.seed, "scenario": scenario.name, **ep.metrics}
+        colreg = crossing_check(ep)
+        if colreg is not None:
+            rec["colreg"] = colreg
+        if self.estimate and len(ep.inputs) >= 2:
+            rec["identification"] = identify_episode(ep, spec, self.drl, observations)
+        return ep, rec
+
+
+def _estimates(controller: str, cfg: EnvConfig) -> bool:
+    # the true model is the reference the estimators are measured against, not an estimator
+    return cfg.identification != "none" and controller != "true-model"
+
+
 def evaluate(
     controller: str,
     spec: EvalSpec,
     policy: tuple[Any, EnvConfig] | None = None,
     on_episode: Callable[[Episode], None] | None = None,
+    ray_address: str | None = None,
 ) -> dict[str, Any]:
     """Run the episodes of ``spec`` with ``controller``; see the module docstring. ``on_episode``
-    is called with each finished episode (its trajectory; e.g. to write it), in seed order."""
+    is called with each finished episode (its trajectory; e.g. to write it), in seed order.
+
+    With ``ray_address`` (``HOST:PORT`` of a cluster, or ``"local"`` for a Ray of this process's
+    own) the episodes run as Ray tasks (:func:`evaluate_on_ray`), to the same summary; ``policy``
+    must then be None (the workers load ``controller``'s file)."""
+    if ray_address is not None:
+        if policy is not None:
+            raise ValueError("evaluate on Ray takes the policy's path as controller, not a loaded policy (policy=)")
+        return evaluate_on_ray(controller, spec, ray_address, on_episode)
     if policy is None and controller not in FIXED_CONTROLLERS:
         model, env_cfg, _card = load_policy(controller)
         policy = (model, env_cfg)
-    base_cfg = policy[1] if policy else None
-    cfg = _env_config(spec, base_cfg)
-    env = TwinEnv(cfg) if policy else None
-    nmpc = env.nmpc if env else NMPC(cfg.simulation_config().nmpc)
-    drl = DRLEstimator(policy=policy[0], env_config=cfg) if policy and cfg.controls_model else None
-    # the true model is the reference the estimators are measured against, not an estimator
-    estimate = cfg.identification != "none" and controller != "true-model"
+    cfg = env_config(spec, policy[1] if policy else None)
+    runner = EpisodeRunner(controller, cfg, policy[0] if policy else None)
     records: list[dict[str, Any]] = []
     for i in range(spec.episodes):
-        scenario = episode_scenario(spec, cfg, i)
-        observations = None
-        if env is not None and policy is not None:
-            ep, observations = _policy_episode(env, policy[0], scenario)
-        else:
-            ep = _fixed_episode(scenario, controller, cfg, nmpc)
+        ep, rec = runner.run(spec, i)
         if on_episode is not None:
             on_episode(ep)
-        rec: dict[str, Any] = {"seed": scenario.seed, "scenario": scenario.name, **ep.metrics}
-        colreg = crossing_check(ep)
-        if colreg is not None:
-            rec["colreg"] = colreg
-        if estimate and len(ep.inputs) >= 2:
-            rec["identification"] = identify_episode(ep, spec, drl, observations)
         records.append(rec)
+    return summarize(controller, spec, cfg, records)
+
+
+def summarize(controller: str, spec: EvalSpec, cfg: EnvConfig, records: list[dict[str, Any]]) -> dict[str, Any]:
+    """The summary of the episodes' records (in seed order): what :func:`evaluate` returns."""
     summary: dict[str, Any] = {
         "controller": controller,
         "spec": dataclasses.asdict(spec),
@@ -163,11 +213,117 @@ def evaluate(
             "speed_action_pct": 100.0 * float(np.mean([c["speed_action"] for c in colregs])),
             "port_turn_first_pct": 100.0 * float(np.mean([c["port_turn_first"] for c in colregs])),
         }
-    if estimate:
+    if _estimates(controller, cfg):
         summary["identification"] = identification_tables(
             [r["identification"] for r in records if "identification" in r]
         )
     return summary
+
+
+# ---------------------------------------------------------------------------------------------
+# The episodes as Ray tasks
+# ---------------------------------------------------------------------------------------------
+
+#: this process's runners (a Ray worker's), by controller, policy digest and environment config
+_PROCESS: dict[tuple[str, str | None, EnvConfig], EpisodeRunner] = {}
+
+
+@dataclass(frozen=True)
+class PolicyFiles:
+    """A policy saved by ``asv-twin train`` as bytes, its .zip and YAML card: what the Ray tasks
+    load it from (a worker on another host needs no copy of the file)."""
+
+    zip_bytes: bytes
+    card_text: str
+
+    @classmethod
+    def read(cls, path: str | Path) -> PolicyFiles:
+        """The files of the policy at ``path``; FileNotFoundError as :func:`load_policy` raises it."""
+        path = Path(path)
+        card = path.with_suffix(".yaml")
+        if not path.exists():
+            raise FileNotFoundError(f"policy {path} does not exist")
+        if not card.exists():
+            raise FileNotFoundError(f"policy {path} has no model card {card.name} beside it (it holds the env config)")
+        return cls(path.read_bytes(), card.read_text())
+
+    @property
+    def digest(self) -> str:
+        return hashlib.sha256(self.zip_bytes + self.card_text.encode()).hexdigest()
+
+    def env_config(self) -> EnvConfig:
+        return EnvConfig.from_dict(yaml.safe_load(self.card_text)["env"])
+
+    def load_model(self) -> Any:
+        """The PPO model, as :func:`load_policy` loads it."""
+        from stable_baselines3 import PPO
+
+        return PPO.load(io.BytesIO(self.zip_bytes), device="cpu")
+
+
+def check_ray_address(address: str, timeout_s: float = 3.0) -> None:
+    """ValueError unless something listens at ``address`` (``HOST:PORT``, or ``ray://HOST:PORT``
+    of a Ray client server); ``"local"`` and ``"auto"`` pass. ``ray.init`` retries an address
+    where nothing listens for many minutes before it gives up."""
+    if address in ("local", "auto"):
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit():
+        raise ValueError(f"Ray address {address!r} is not HOST:PORT (what `ray start --head` printed), nor local")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise ValueError(f"nothing answers at Ray address {address!r} ({exc}); is the cluster up?") from exc
+
+
+def evaluate_on_ray(
+    controller: str, spec: EvalSpec, address: str, on_episode: Callable[[Episode], None] | None = None
+) -> dict[str, Any]:
+    """:func:`evaluate` with each episode a Ray task (one CPU) on the cluster at ``address``
+    (:func:`twin_core.ray_cluster.connect`), gathered in seed order; ``on_episode`` is called with
+    each episode as it comes, in seed order. The summary is the local run's: every episode runs
+    from a clean start (:class:`EpisodeRunner`) with the config made here, the NMPC's JIT setting
+    included (a worker without gcc does not quietly solve another way)."""
+    import ray
+
+    from twin_core import ray_cluster
+
+    files = None if controller in FIXED_CONTROLLERS else PolicyFiles.read(controller)
+    cfg = env_config(spec, files.env_config() if files else None)
+    if cfg.jit is None:
+        cfg = dataclasses.replace(cfg, jit=cfg.simulation_config().nmpc.jit)
+    episode_scenario(spec, cfg, 0)  # a scenario that does not exist fails here, not in every task
+    check_ray_address(address)
+    ray_cluster.connect(address)
+    task = ray.remote(num_cpus=1)(run_episode_task)
+    files_ref = ray.put(files)  # once, not with every task
+    refs = [task.remote(controller, cfg, files_ref, spec, i) for i in range(spec.episodes)]
+    records: list[dict[str, Any]] = []
+    try:
+        for ref in refs:
+            ep, rec = ray.get(ref)
+            if on_episode is not None:
+                on_episode(ep)
+            records.append(rec)
+    finally:
+        for ref in refs[len(records) :]:
+            ray.cancel(ref)
+    return summarize(controller, spec, cfg, records)
+
+
+def run_episode_task(
+    controller: str, cfg: EnvConfig, files: PolicyFiles | None, spec: EvalSpec, i: int
+) -> tuple[Episode, dict[str, Any]]:
+    """One episode in a Ray worker: :meth:`EpisodeRunner.run` on this process's runner of the
+    controller (built on its first episode: the policy loaded, the solver built or read from the
+    disk cache, once per process)."""
+    key = (controller, files.digest if files is not None else None, cfg)
+    runner = _PROCESS.get(key)
+    if runner is None:
+        runner = _PROCESS[key] = EpisodeRunner(controller, cfg, files.load_model() if files is not None else None)
+    return runner.run(spec, i)
 
 
 # ---------------------------------------------------------------------------------------------
