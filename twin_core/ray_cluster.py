@@ -5,12 +5,14 @@ The twin's passes (``ASV_TWIN_EXECUTOR=ray``), training (``asv-twin train --ray`
 address (``ray start --head`` printed it: ``HOST:PORT``), or with ``"local"`` (or None) starts a
 Ray of this process's own on loopback. Either way Ray's workers get one BLAS/OpenMP/torch thread
 each (the work is many small numpy and CasADi loops: one core per worker), and the process joins
-once: a second call with the same address is a no-op, one with another address an error.
+once: a second call with the same address is a no-op, one with another address an error. An
+address where nothing listens is a ValueError at once (``ray.init`` would retry it for minutes).
 """
 
 from __future__ import annotations
 
 import os
+import socket
 from typing import Any
 
 #: the namespace every asv-twin actor lives in (replicas on one cluster see each other's by name)
@@ -29,6 +31,23 @@ WORKER_ENV = {
 INLINE_ARGS_BYTES = 1 << 20
 
 _JOINED: dict[str, str] = {}
+
+
+def check_address(address: str, timeout_s: float = 3.0) -> None:
+    """ValueError unless something listens at ``address`` (``HOST:PORT``, or ``ray://HOST:PORT``
+    of a Ray client server); ``"local"`` and ``"auto"`` pass. ``ray.init`` retries an address
+    where nothing listens for many minutes before it gives up."""
+    if address in ("local", "auto"):
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit():
+        raise ValueError(f"Ray address {address!r} is not HOST:PORT (what `ray start --head` printed), nor local")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise ValueError(f"nothing answers at Ray address {address!r} ({exc}); is the cluster up?") from exc
 
 
 def connect(address: str | None = None, num_cpus: int | None = None) -> str:
@@ -52,6 +71,7 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> str:
     if wanted == "local":
         kwargs.update(num_cpus=num_cpus, include_dashboard=False, _node_ip_address="127.0.0.1")
     else:
+        check_address(wanted)
         kwargs["address"] = wanted
     for var, value in WORKER_ENV.items():  # (a local Ray's workers are this process's children)
         os.environ.setdefault(var, value)

@@ -17,7 +17,6 @@ import dataclasses
 import hashlib
 import io
 import math
-import socket
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -261,23 +260,6 @@ class PolicyFiles:
         return PPO.load(io.BytesIO(self.zip_bytes), device="cpu")
 
 
-def check_ray_address(address: str, timeout_s: float = 3.0) -> None:
-    """ValueError unless something listens at ``address`` (``HOST:PORT``, or ``ray://HOST:PORT``
-    of a Ray client server); ``"local"`` and ``"auto"`` pass. ``ray.init`` retries an address
-    where nothing listens for many minutes before it gives up."""
-    if address in ("local", "auto"):
-        return
-    host, sep, port = address.removeprefix("ray://").rpartition(":")
-    host = host.strip("[]")
-    if not sep or not host or not port.isdigit():
-        raise ValueError(f"Ray address {address!r} is not HOST:PORT (what `ray start --head` printed), nor local")
-    try:
-        with socket.create_connection((host, int(port)), timeout=timeout_s):
-            pass
-    except OSError as exc:
-        raise ValueError(f"nothing answers at Ray address {address!r} ({exc}); is the cluster up?") from exc
-
-
 def evaluate_on_ray(
     controller: str, spec: EvalSpec, address: str, on_episode: Callable[[Episode], None] | None = None
 ) -> dict[str, Any]:
@@ -295,7 +277,6 @@ def evaluate_on_ray(
     if cfg.jit is None:
         cfg = dataclasses.replace(cfg, jit=cfg.simulation_config().nmpc.jit)
     episode_scenario(spec, cfg, 0)  # a scenario that does not exist fails here, not in every task
-    check_ray_address(address)
     ray_cluster.connect(address)
     task = ray.remote(num_cpus=1)(run_episode_task)
     files_ref = ray.put(files)  # once, not with every task
