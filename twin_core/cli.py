@@ -193,8 +193,9 @@ def cmd_bench_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from twin_core.ray_cluster import check_address
     from twin_core.report import controller_dirnames, episode_writer, format_summary_md
-    from twin_core.rl.evaluation import EvalSpec, check_ray_address, evaluate
+    from twin_core.rl.evaluation import EvalSpec, evaluate
 
     controllers = list(args.compare) if args.compare else [args.policy or "baseline"]
     for c in controllers:
@@ -206,7 +207,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             return 2
     try:
         if args.ray is not None:  # (ray.init retries an address where nothing listens for minutes)
-            check_ray_address(args.ray)
+            check_address(args.ray)
     except ValueError as exc:
         print(f"error: --ray: {exc}", file=sys.stderr)
         return 2
