@@ -26,6 +26,7 @@ import httpx
 import pytest
 import yaml
 
+from clients import local_ray
 from clients.local_postgres import PostgresCluster
 from clients.local_service import LocalService, free_port
 from clients.synthetic_track import Track
@@ -624,26 +625,32 @@ def test_a_second_replica_on_one_sqlite_store_refuses_to_start(service_factory, 
 
 # --- 2. the docker-compose topology as processes ------------------------------------------------
 def test_the_compose_topology_as_processes(postgres: PostgresCluster, tmp_path: Path) -> None:
-    """docker-compose.yml's services as processes: the session's PostgreSQL for ``postgres``, api-1
-    and api-2 with their environment from the file (the database URL pointing at the cluster, the
-    data dir and admin token LocalService's), nginx on deploy/nginx.conf in front of them, and the
-    gateway simulator with the file's command line pointed at nginx (a shorter voyage)."""
+    """docker-compose.yml's services as processes: the session's PostgreSQL for ``postgres``, a
+    ``ray start --head`` for ``ray-head`` (clients.local_ray), api-1 and api-2 with their environment
+    from the file (the database URL and the Ray address pointing at those, the data dir and admin
+    token LocalService's: both replicas' passes on the one Ray cluster), nginx on deploy/nginx.conf
+    in front of them, and the gateway simulator with the file's command line pointed at nginx (a
+    shorter voyage)."""
     compose = yaml.safe_load(COMPOSE_FILE.read_text())["services"]
     admin_token = "adm_" + secrets.token_urlsafe(24)
     outer = {"ASV_TWIN_ADMIN_TOKEN": admin_token}
     url = postgres.database()
     names = ["api-1", "api-2"]
     services = []
+    ray_head = local_ray.RayCluster(num_cpus=4)  # (each replica: a pass actor, a prediction actor)
+    ray_head.start()
     for name in names:
         env = {k: interpolate(str(v), outer) for k, v in compose[name]["environment"].items()}
         assert env.pop("ASV_TWIN_ADMIN_TOKEN") == admin_token
         env.pop("ASV_TWIN_DATA_DIR")
         assert env["ASV_TWIN_REPLICA_ID"] == name
         env["ASV_TWIN_DATABASE_URL"] = url  # the cluster, not the compose network's postgres
+        assert env["ASV_TWIN_EXECUTOR"] == "ray"
+        env["ASV_TWIN_RAY_ADDRESS"] = ray_head.address  # this host's head, not the compose network's
         env["ASV_TWIN_WORKERS"] = "1"  # (the machine has few cores)
         services.append(LocalService(tmp_path / name, env=env, admin_token=admin_token))
-    start_replicas(services)
     try:
+        start_replicas(services)
         with nginx_in_front([("127.0.0.1", s.port) for s in services], tmp_path / "nginx") as port:
             lb = f"http://127.0.0.1:{port}"
             command = list(compose["gateway"]["command"])
@@ -695,9 +702,12 @@ def test_the_compose_topology_as_processes(postgres: PostgresCluster, tmp_path: 
             posts = {replica_id(s): metric_value(s, telemetry) for s in services}
             print(f"who runs which vessel: {owners}; telemetry batches taken by each replica: {posts}")
             assert all(v > 0 for v in posts.values()), posts
+            passes = {replica_id(s): metric_value(s, 'asv_twin_worker_passes_total{executor="ray"}') for s in services}
+            assert sum(passes.values()) > 0, passes  # (on the Ray cluster)
     finally:
         for svc in services:
             svc.stop()
+        ray_head.stop()
 
 
 def metric_value(svc: LocalService, series: str) -> float:
