@@ -136,8 +136,15 @@ def _env_config_from_args(args: argparse.Namespace) -> EnvConfig:
 def cmd_train(args: argparse.Namespace) -> int:
     import shlex
 
+    from twin_core.ray_cluster import check_address
     from twin_core.rl.training import PPOConfig, TrainConfig, train
 
+    try:
+        if args.ray is not None:  # (ray.init retries an address where nothing listens for minutes)
+            check_address(args.ray)
+    except ValueError as exc:
+        print(f"error: --ray: {exc}", file=sys.stderr)
+        return 2
     try:
         env_cfg = _env_config_from_args(args)
         cfg = TrainConfig(
@@ -153,6 +160,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             progress_bar=not args.no_progress,
             final_eval_episodes=args.final_eval_episodes,
             command="asv-twin " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+            ray_address=args.ray,
         )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -161,6 +169,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         card = train(cfg)
     except FileNotFoundError as exc:
         print(f"error: --resume: {exc}", file=sys.stderr)
+        return 2
+    except ConnectionError as exc:
+        print(f"error: --ray {args.ray}: cannot join that Ray cluster ({exc})", file=sys.stderr)
         return 2
     out = Path(args.out)
     print(
@@ -178,13 +189,24 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_train(args: argparse.Namespace) -> int:
+    from twin_core.ray_cluster import check_address
     from twin_core.rl.training import bench_train
 
-    r = bench_train(_env_config_from_args(args), envs=args.envs, timesteps=args.timesteps)
+    try:
+        if args.ray is not None:
+            check_address(args.ray)
+    except ValueError as exc:
+        print(f"error: --ray: {exc}", file=sys.stderr)
+        return 2
+    try:
+        r = bench_train(_env_config_from_args(args), envs=args.envs, timesteps=args.timesteps, ray_address=args.ray)
+    except ConnectionError as exc:
+        print(f"error: --ray {args.ray}: cannot join that Ray cluster ({exc})", file=sys.stderr)
+        return 2
     print(
         f"mode {args.mode}, disturbances {args.disturbances}: "
-        f"one env alone {r['single_env_steps_per_s']:.0f} env steps/s; "
-        f"PPO with {r['envs']} SubprocVecEnv workers {r['ppo_env_steps_per_s']:.0f} env steps/s "
+        f"one env alone {r['single_env_steps_per_s']:.0f} env steps/s ({r['env_step_s'] * 1e3:.2f} ms a step); "
+        f"PPO over {r['vec_env']} {r['ppo_env_steps_per_s']:.0f} env steps/s "
         f"({r['timesteps']} steps in {r['learn_s']:.1f} s, NMPC in the loop, updates included)"
     )
     if args.json:
@@ -314,14 +336,30 @@ def _add_bench(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     _jit_flag(b)
     b.set_defaults(func=cmd_bench_nmpc)
 
-    b = bench_sub.add_parser("train", help="env steps/s with the NMPC in the loop: one env, and PPO over SubprocVecEnv")
+    b = bench_sub.add_parser(
+        "train", help="env steps/s with the NMPC in the loop: one env, and PPO over SubprocVecEnv or Ray actors"
+    )
     b.add_argument("--mode", choices=["weights", "model", "both"], default="weights")
     _disturbances_arg(b, "off")
-    b.add_argument("--envs", type=int, default=2)
+    b.add_argument("--envs", type=int, default=2, help="SubprocVecEnv workers, or Ray actors with --ray")
+    _ray_flag(b)
     b.add_argument("--timesteps", type=int, default=16_384)
     b.add_argument("--json", default=None)
     _jit_flag(b)
     b.set_defaults(func=cmd_bench_train)
+
+
+def _ray_flag(p: argparse.ArgumentParser) -> None:
+    """``--ray [ADDRESS]`` of ``train`` and ``bench train``: the env workers as Ray actors."""
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        default=None,
+        metavar="ADDRESS",
+        help="run the env workers as Ray actors (one CPU each) on the cluster at ADDRESS (HOST:PORT, "
+        "what `ray start --head` printed); --ray alone starts a local Ray",
+    )
 
 
 def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -350,7 +388,8 @@ def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     )
     p.add_argument("--alpha", type=float, default=0.25, help="model action range coefficient of eq. (26)-(27)")
     p.add_argument("--timesteps", type=int, default=200_000)
-    p.add_argument("--envs", type=int, default=2, help="SubprocVecEnv workers")
+    p.add_argument("--envs", type=int, default=2, help="SubprocVecEnv workers, or Ray actors with --ray")
+    _ray_flag(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--learning-rate", type=float, default=3e-4)
     p.add_argument("--n-steps", type=int, default=1024, help="PPO rollout length per worker")

@@ -68,6 +68,7 @@ class TrainConfig:
     progress_bar: bool = True
     final_eval_episodes: int = 20
     command: str | None = None
+    ray_address: str | None = None  # env workers as Ray actors on this cluster ("local": a Ray of this process's own)
 
     def __post_init__(self) -> None:
         if self.timesteps < 1:
@@ -92,15 +93,42 @@ def _make_env(cfg: EnvConfig, rank: int, seed: int) -> Callable[[], TwinEnv]:
     return init
 
 
-def make_vec_env(cfg: EnvConfig, n_envs: int, seed: int) -> Any:
-    """K workers in subprocesses (an env step costs ~1 ms, well above SubprocVecEnv's overhead)."""
+def make_vec_env(cfg: EnvConfig, n_envs: int, seed: int, ray_address: str | None = None) -> Any:
+    """K workers in subprocesses (an env step costs ~1 ms, well above SubprocVecEnv's overhead), or,
+    given ``ray_address`` (``HOST:PORT``, or ``"local"`` for a Ray of this process's own), K Ray
+    actors of one CPU each on that cluster (:class:`~twin_core.rl.ray_vec_env.RayVecEnv`, also for
+    K = 1), so that K can exceed this machine's cores. Either way the same seed gives the same envs."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     fns: list[Callable[[], gym.Env[Any, Any]]] = [_make_env(cfg, i, seed) for i in range(n_envs)]
-    venv = (
-        SubprocVecEnv(fns, start_method="fork" if os.name == "posix" else "spawn") if n_envs > 1 else DummyVecEnv(fns)
-    )
+    if ray_address is not None:
+        from twin_core.ray_cluster import connect
+        from twin_core.rl.ray_vec_env import RayVecEnv
+
+        # (a local Ray as large as K, at least this machine: K workers as SubprocVecEnv would run them)
+        connect(ray_address, num_cpus=max(os.cpu_count() or 1, n_envs) if ray_address == "local" else None)
+        return VecMonitor(RayVecEnv(fns))
+    venv = SubprocVecEnv(fns, start_method=subproc_start_method()) if n_envs > 1 else DummyVecEnv(fns)
     return VecMonitor(venv)
+
+
+def subproc_start_method() -> str:
+    """How SubprocVecEnv starts its workers: by fork (at once), but not from a process that has
+    joined Ray (forking one is unsafe: a Ray object collected in the child takes a lock that a
+    thread of the parent held, and the worker hangs), nor where there is no fork."""
+    import sys
+
+    ray = sys.modules.get("ray")
+    if os.name != "posix":
+        return "spawn"
+    return "forkserver" if ray is not None and ray.is_initialized() else "fork"
+
+
+def vec_env_kind(n_envs: int, ray_address: str | None) -> str:
+    """What :func:`make_vec_env` runs the envs on, in words (for the cards and the benchmarks)."""
+    if ray_address is not None:
+        return f"{n_envs} Ray actors ({ray_address})"
+    return f"{n_envs} SubprocVecEnv workers" if n_envs > 1 else "1 env in the learner's process (DummyVecEnv)"
 
 
 EPISODE_COLUMNS: tuple[str, ...] = (
@@ -231,7 +259,7 @@ def _model_and_env(cfg: TrainConfig, resume: Path | None) -> tuple[Any, Any]:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
-    venv = make_vec_env(cfg.env, cfg.envs, cfg.seed)
+    venv = make_vec_env(cfg.env, cfg.envs, cfg.seed, ray_address=cfg.ray_address)
     if cfg.ppo.normalize_reward:
         vn_path = _find_vecnormalize(resume) if resume else None
         if vn_path is not None:
@@ -322,6 +350,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         "timesteps_this_run": timesteps - done_before,
         "resumed_from": str(resume) if resume else None,
         "envs": cfg.envs,
+        "ray_address": cfg.ray_address,
+        "vec_env": vec_env_kind(cfg.envs, cfg.ray_address),
         "run_dir": _relative_to(run, out.parent),
         "wall_time_s": round(wall_s, 1),
         "wall_time_total_s": round(sum(h["wall_time_s"] for h in history), 1),
@@ -381,6 +411,7 @@ def write_model_card(out: Path, card: dict[str, Any]) -> None:
         "seed",
         "timesteps",
         "envs",
+        "vec_env",
         "run_dir",
         "wall_time_s",
         "wall_time_total_s",
@@ -423,36 +454,62 @@ def write_model_card(out: Path, card: dict[str, Any]) -> None:
     out.with_suffix(".md").write_text("\n".join(lines))
 
 
-def bench_train(env_cfg: EnvConfig, envs: int = 2, timesteps: int = 16_384, n_steps: int = 1024) -> dict[str, float]:
-    """Env steps per second: one env alone (no learning), and PPO learning over ``envs`` workers
-    (rollouts in subprocesses plus the gradient updates, i.e. what training achieves)."""
+def bench_single_env(env_cfg: EnvConfig, steps: int = 2000) -> float:
+    """Env steps per second of one env alone in this process (zero actions, no learning): the
+    per-step cost of the env itself, what a worker pays before any IPC or learning."""
     import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.logger import configure
 
     torch.set_num_threads(1)
     env = TwinEnv(env_cfg)
     env.reset(seed=0)
     zero = np.zeros(env_cfg.action_size(), dtype=np.float32)
     n, t0 = 0, time.perf_counter()
-    while n < 2000:
+    while n < steps:
         _obs, _r, term, trunc, _info = env.step(zero)
         n += 1
         if term or trunc:
             env.reset()
-    single = n / (time.perf_counter() - t0)
-    venv = make_vec_env(env_cfg, envs, seed=0)
-    ppo = PPOConfig(n_steps=n_steps)
-    model = PPO("MlpPolicy", venv, seed=0, device="cpu", verbose=0, **_ppo_kwargs(ppo))
+    return n / (time.perf_counter() - t0)
+
+
+def bench_ppo(venv: Any, timesteps: int = 16_384, n_steps: int = 1024, seed: int = 0) -> dict[str, float]:
+    """PPO (the default hyper-parameters but ``n_steps``) learning ``timesteps`` over ``venv``,
+    which it closes: env steps/s of the whole (rollouts plus the gradient updates, what training
+    achieves), the wall time (s) and ``worker_s_per_env_step``, each worker's wall time per env
+    step (its env step, the transport and its share of the learner's time)."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
+
+    torch.set_num_threads(1)
+    model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **_ppo_kwargs(PPOConfig(n_steps=n_steps)))
     model.set_logger(configure(None, []))
     t0 = time.perf_counter()
     model.learn(total_timesteps=timesteps)
     learn_s = time.perf_counter() - t0
     venv.close()
+    steps = int(model.num_timesteps)
+    return {
+        "ppo_env_steps_per_s": steps / learn_s,
+        "worker_s_per_env_step": learn_s * venv.num_envs / steps,
+        "timesteps": steps,
+        "learn_s": learn_s,
+    }
+
+
+def bench_train(
+    env_cfg: EnvConfig, envs: int = 2, timesteps: int = 16_384, n_steps: int = 1024, ray_address: str | None = None
+) -> dict[str, Any]:
+    """Env steps per second: one env alone (no learning; ``env_step_s`` its cost per step), and PPO
+    learning over ``envs`` workers as ``train`` runs them (subprocesses, or Ray actors on the
+    cluster at ``ray_address``): rollouts plus the gradient updates, i.e. what training achieves."""
+    single = bench_single_env(env_cfg)
+    venv = make_vec_env(env_cfg, envs, seed=0, ray_address=ray_address)
     return {
         "single_env_steps_per_s": single,
-        "ppo_env_steps_per_s": model.num_timesteps / learn_s,
+        "env_step_s": 1.0 / single,
+        **bench_ppo(venv, timesteps=timesteps, n_steps=n_steps),
         "envs": envs,
-        "timesteps": int(model.num_timesteps),
-        "learn_s": learn_s,
+        "vec_env": vec_env_kind(envs, ray_address),
+        "ray_address": ray_address,
     }
