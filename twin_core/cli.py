@@ -136,14 +136,9 @@ def _env_config_from_args(args: argparse.Namespace) -> EnvConfig:
 def cmd_train(args: argparse.Namespace) -> int:
     import shlex
 
-    from twin_core.ray_cluster import check_address
     from twin_core.rl.training import PPOConfig, TrainConfig, train
 
-    try:
-        if args.ray is not None:  # (ray.init retries an address where nothing listens for minutes)
-            check_address(args.ray)
-    except ValueError as exc:
-        print(f"error: --ray: {exc}", file=sys.stderr)
+    if _ray_address_refused(args):
         return 2
     try:
         env_cfg = _env_config_from_args(args)
@@ -189,14 +184,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_train(args: argparse.Namespace) -> int:
-    from twin_core.ray_cluster import check_address
     from twin_core.rl.training import bench_train
 
-    try:
-        if args.ray is not None:
-            check_address(args.ray)
-    except ValueError as exc:
-        print(f"error: --ray: {exc}", file=sys.stderr)
+    if _ray_address_refused(args):
         return 2
     try:
         r = bench_train(_env_config_from_args(args), envs=args.envs, timesteps=args.timesteps, ray_address=args.ray)
@@ -215,7 +205,6 @@ def cmd_bench_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from twin_core.ray_cluster import check_address
     from twin_core.report import controller_dirnames, episode_writer, format_summary_md
     from twin_core.rl.evaluation import EvalSpec, evaluate
 
@@ -227,11 +216,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             return 2
-    try:
-        if args.ray is not None:  # (ray.init retries an address where nothing listens for minutes)
-            check_address(args.ray)
-    except ValueError as exc:
-        print(f"error: --ray: {exc}", file=sys.stderr)
+    if _ray_address_refused(args):
         return 2
     out = Path(args.out)
     episodes_dir = out / "episodes"
@@ -349,17 +334,27 @@ def _add_bench(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     b.set_defaults(func=cmd_bench_train)
 
 
-def _ray_flag(p: argparse.ArgumentParser) -> None:
-    """``--ray [ADDRESS]`` of ``train`` and ``bench train``: the env workers as Ray actors."""
-    p.add_argument(
-        "--ray",
-        nargs="?",
-        const="local",
-        default=None,
-        metavar="ADDRESS",
-        help="run the env workers as Ray actors (one CPU each) on the cluster at ADDRESS (HOST:PORT, "
-        "what `ray start --head` printed); --ray alone starts a local Ray",
-    )
+def _ray_flag(
+    p: argparse.ArgumentParser,
+    what: str = "run the env workers as Ray actors (one CPU each) on the cluster at ADDRESS (HOST:PORT, "
+    "what `ray start --head` printed); --ray alone starts a local Ray",
+) -> None:
+    """``--ray [ADDRESS]`` (``train``, ``bench train``, ``evaluate``): ``local`` when given alone."""
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help=what)
+
+
+def _ray_address_refused(args: argparse.Namespace) -> bool:
+    """Is ``--ray``'s address one where nothing listens (said on stderr)? Checked before any work:
+    ``ray.init`` retries such an address for minutes."""
+    from twin_core.ray_cluster import check_address
+
+    try:
+        if args.ray is not None:
+            check_address(args.ray)
+    except ValueError as exc:
+        print(f"error: --ray: {exc}", file=sys.stderr)
+        return True
+    return False
 
 
 def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -421,14 +416,7 @@ def _add_evaluate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     p.add_argument(
         "--telemetry-noise", choices=["on", "off"], default="on", help="measurement noise on the identification data"
     )
-    p.add_argument(
-        "--ray",
-        nargs="?",
-        const="local",
-        default=None,
-        metavar="ADDRESS",
-        help="run the episodes as Ray tasks: alone a local Ray, or join the cluster at HOST:PORT (the same summary)",
-    )
+    _ray_flag(p, "run the episodes as Ray tasks: alone a local Ray, or join the cluster at HOST:PORT (same summary)")
     p.add_argument(
         "--out", required=True, help="writes summary.json, summary.md and episodes/CONTROLLER/SEED.csv|.yaml"
     )

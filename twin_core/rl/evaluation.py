@@ -30,7 +30,7 @@ from twin_core.disturbances import Disturbance
 from twin_core.identification import LeastSquaresEstimator, open_loop_error, relative_errors, replay
 from twin_core.nmpc import NMPC, NMPCWeights
 from twin_core.rl.env import EnvConfig, TwinEnv, draw_scenario
-from twin_core.rl.policy import DRLEstimator, load_policy
+from twin_core.rl.policy import DRLEstimator, load_policy, policy_files
 from twin_core.rl.reward import reward_for_step
 from twin_core.scenarios import Scenario, make_scenario
 from twin_core.simulation import ClosedLoop, Episode
@@ -238,13 +238,8 @@ class PolicyFiles:
     @classmethod
     def read(cls, path: str | Path) -> PolicyFiles:
         """The files of the policy at ``path``; FileNotFoundError as :func:`load_policy` raises it."""
-        path = Path(path)
-        card = path.with_suffix(".yaml")
-        if not path.exists():
-            raise FileNotFoundError(f"policy {path} does not exist")
-        if not card.exists():
-            raise FileNotFoundError(f"policy {path} has no model card {card.name} beside it (it holds the env config)")
-        return cls(path.read_bytes(), card.read_text())
+        zip_path, card = policy_files(path)
+        return cls(zip_path.read_bytes(), card.read_text())
 
     @property
     def digest(self) -> str:

@@ -32,6 +32,18 @@ from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import N_PARAMS, VesselParams
 
 
+def policy_files(path: str | Path) -> tuple[Path, Path]:
+    """A saved policy's ``.zip`` and the YAML model card beside it (which holds the env config);
+    FileNotFoundError naming the one that is missing."""
+    path = Path(path)
+    card_path = path.with_suffix(".yaml")
+    if not path.exists():
+        raise FileNotFoundError(f"policy {path} does not exist")
+    if not card_path.exists():
+        raise FileNotFoundError(f"policy {path} has no model card {card_path.name} beside it (it holds the env config)")
+    return path, card_path
+
+
 def load_policy(path: str | Path) -> tuple[Any, EnvConfig, dict[str, Any]]:
     """(PPO model, EnvConfig, model card) of a policy saved by :func:`twin_core.rl.training.train`.
 
@@ -39,12 +51,7 @@ def load_policy(path: str | Path) -> tuple[Any, EnvConfig, dict[str, Any]]:
     environment config) is missing."""
     from stable_baselines3 import PPO
 
-    path = Path(path)
-    card_path = path.with_suffix(".yaml")
-    if not path.exists():
-        raise FileNotFoundError(f"policy {path} does not exist")
-    if not card_path.exists():
-        raise FileNotFoundError(f"policy {path} has no model card {card_path.name} beside it (it holds the env config)")
+    path, card_path = policy_files(path)
     card = yaml.safe_load(card_path.read_text())
     model = PPO.load(str(path), device="cpu")
     return model, EnvConfig.from_dict(card["env"]), card
