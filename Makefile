@@ -24,9 +24,11 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
 
-# every tier: twin_core, service, clients (unit) and e2e (real servers, browser, faults, load)
+# every tier: twin_core, service, clients (unit) and e2e (real servers, browser, faults, load, Ray),
+# on two pytest workers, a test file per worker at a time (its module fixtures made once): most of
+# the e2e tier waits on servers and streams, which leaves a core for the other file
 test: $(STAMP)
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -n 2 --dist loadfile tests
 
 # the unit tiers, for the edit loop
 test-fast: $(STAMP)

@@ -7,7 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from clients import local_ray
 from clients.gateway import GatewayClient
+from clients.local_ray import RayCluster
 from clients.local_service import LocalService
 
 ServiceFactory = Callable[..., LocalService]
@@ -59,3 +61,12 @@ def admin(service: LocalService) -> Iterator[GatewayClient]:
     """A client with the admin token of the module's ``service`` (no retries: a refusal shows)."""
     with GatewayClient(service.url, service.admin_token, retry=None) as client:
         yield client
+
+
+@pytest.fixture(scope="session")
+def ray_head() -> Iterator[RayCluster]:
+    """A ``ray start --head`` cluster on this host (clients.local_ray) that services connect to by
+    address (``ASV_TWIN_EXECUTOR=ray``): six CPUs, for up to three services of a pass actor and a
+    prediction actor each; stopped, by its process group, at the end of the session."""
+    with local_ray.cluster(num_cpus=6) as head:
+        yield head

@@ -9,13 +9,12 @@ from __future__ import annotations
 import os
 import signal
 import threading
-from collections.abc import Iterator
 from typing import Any
 
 import httpx
 import pytest
 
-from clients.local_ray import RayCluster, cluster
+from clients.local_ray import RayCluster
 from clients.local_service import LocalService
 from tests.e2e.helpers import head, history, metric, register
 from tests.support import wait_until
@@ -23,13 +22,6 @@ from tests.support import wait_until
 pytestmark = pytest.mark.slow
 
 FAST_TWIN = {"ASV_TWIN_UPDATE_INTERVAL_S": "10", "ASV_TWIN_ESTIMATION_INTERVAL_S": "30", "ASV_TWIN_WINDOW_S": "300"}
-
-
-@pytest.fixture(scope="module")
-def ray_head() -> Iterator[RayCluster]:
-    """A Ray head of four CPUs (the service's pass actor and prediction actor take one each)."""
-    with cluster(num_cpus=4) as c:
-        yield c
 
 
 @pytest.fixture(scope="module")

@@ -26,8 +26,8 @@ import httpx
 import pytest
 import yaml
 
-from clients import local_ray
 from clients.local_postgres import PostgresCluster
+from clients.local_ray import RayCluster
 from clients.local_service import LocalService, free_port
 from clients.synthetic_track import Track
 from tests.e2e.helpers import (
@@ -624,9 +624,9 @@ def test_a_second_replica_on_one_sqlite_store_refuses_to_start(service_factory, 
 
 
 # --- 2. the docker-compose topology as processes ------------------------------------------------
-def test_the_compose_topology_as_processes(postgres: PostgresCluster, tmp_path: Path) -> None:
+def test_the_compose_topology_as_processes(postgres: PostgresCluster, ray_head: RayCluster, tmp_path: Path) -> None:
     """docker-compose.yml's services as processes: the session's PostgreSQL for ``postgres``, a
-    ``ray start --head`` for ``ray-head`` (clients.local_ray), api-1 and api-2 with their environment
+    ``ray start --head`` for ``ray-head`` (the session's, clients.local_ray), api-1 and api-2 with their environment
     from the file (the database URL and the Ray address pointing at those, the data dir and admin
     token LocalService's: both replicas' passes on the one Ray cluster), nginx on deploy/nginx.conf
     in front of them, and the gateway simulator with the file's command line pointed at nginx (a
@@ -637,8 +637,6 @@ def test_the_compose_topology_as_processes(postgres: PostgresCluster, tmp_path: 
     url = postgres.database()
     names = ["api-1", "api-2"]
     services = []
-    ray_head = local_ray.RayCluster(num_cpus=4)  # (each replica: a pass actor, a prediction actor)
-    ray_head.start()
     for name in names:
         env = {k: interpolate(str(v), outer) for k, v in compose[name]["environment"].items()}
         assert env.pop("ASV_TWIN_ADMIN_TOKEN") == admin_token
@@ -707,7 +705,6 @@ def test_the_compose_topology_as_processes(postgres: PostgresCluster, tmp_path: 
     finally:
         for svc in services:
             svc.stop()
-        ray_head.stop()
 
 
 def metric_value(svc: LocalService, series: str) -> float:

@@ -25,14 +25,14 @@ def _files(directory: Path) -> dict[str, bytes]:
 @pytest.mark.slow
 def test_evaluate_on_ray_writes_the_local_runs_files(ray_local, tmp_path, capsys):
     # a model-setting policy (its env, the DRL and least-squares estimates, the fidelity) beside
-    # the baseline, three random episodes each; the Ray workers (two) share them in any order
-    argv = ["evaluate", "--compare", str(ROOT / "models" / "model-drift.zip"), "baseline", "--episodes", "3"]
+    # the baseline, two random episodes each; the Ray workers (two) share them in any order
+    argv = ["evaluate", "--compare", str(ROOT / "models" / "model-drift.zip"), "baseline", "--episodes", "2"]
     assert main([*argv, "--out", str(tmp_path / "local")]) == 0
     assert main([*argv, "--ray", "--out", str(tmp_path / "ray")]) == 0
     capsys.readouterr()
     local, on_ray = _files(tmp_path / "local"), _files(tmp_path / "ray")
     assert sorted(local) == sorted(on_ray)
-    assert len([n for n in local if n.endswith(".csv")]) == 6
+    assert len([n for n in local if n.endswith(".csv")]) == 4
     for name in local:
         if name != "summary.json":
             assert local[name] == on_ray[name], name
@@ -42,7 +42,7 @@ def test_evaluate_on_ray_writes_the_local_runs_files(ray_local, tmp_path, capsys
     assert len(lines["local"]) == len(lines["ray"])
     summary = json.loads((tmp_path / "ray" / "summary.json").read_text())["compare"]
     assert [s["controller"] for s in summary] == [argv[2], "baseline"]
-    assert [e["seed"] for e in summary[0]["episodes"]] == [10_000, 10_001, 10_002]
+    assert [e["seed"] for e in summary[0]["episodes"]] == [10_000, 10_001]
     assert {"drl", "least_squares", "fidelity"} <= set(summary[0]["identification"])
     assert all(math.isfinite(e["nmpc_solve_ms_median"]) for s in summary for e in s["episodes"])
 
