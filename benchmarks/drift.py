@@ -268,7 +268,7 @@ def main() -> int:
             results.append(res)
             f = res["final"] or {}
             print(
-                f"{res['case']} ({executor}): met after {res['met_after_step_s']} s, at the end {res['met_at_end']}; "
+                f"{res['case']}: met after {res['met_after_step_s']} s, at the end {res['met_at_end']}; "
                 f"ratio {f.get('ratio', float('nan')):.3f}, what-if ratio {f.get('whatif_ratio', float('nan')):.3f}, "
                 f"surge {100 * f.get('surge_force_err', float('nan')):.1f}%, "
                 f"sway {100 * f.get('sway_force_err', float('nan')):.1f}%, "
