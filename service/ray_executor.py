@@ -113,7 +113,8 @@ class RayExecutor(Executor):
         return future
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
-        """End the actors (a call in progress is abandoned: its future is cancelled)."""
+        """End the actors: a call in progress fails with its actor's error, the waiting ones are
+        cancelled with ``cancel_futures`` (else they never run)."""
         import ray
 
         with self._lock:
