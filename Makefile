@@ -30,9 +30,9 @@ lint: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2 --dist loadfile tests
 
-# the unit tiers, for the edit loop
+# the unit tiers, for the edit loop (two workers too: 1m22s against 1m58s on one, on 2 cores)
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -m "not slow" tests/twin_core tests/service tests/clients tests/test_architecture.py
+	$(PY) -m pytest -q -n 2 -m "not slow" tests/twin_core tests/service tests/clients tests/test_architecture.py
 
 demo: $(STAMP)
 	$(VENV)/bin/asv-twin demo --data-dir data

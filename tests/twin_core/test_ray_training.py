@@ -96,6 +96,7 @@ def _rewards_as_float32(record: list[Any]) -> list[Any]:
     return [(r[0], r[1].astype(np.float32), *r[2:]) if isinstance(r, tuple) else r for r in record]
 
 
+@pytest.mark.slow  # (starts Ray: several seconds, and each actor imports torch)
 def test_ray_vec_env_steps_as_subproc_and_dummy_vec_env(ray_local):
     """Same observations, rewards, dones, infos (terminal observations, TimeLimit.truncated), reset
     infos, seeds and options used once, get/set_attr, env_method and env_is_wrapped, for the same
@@ -114,6 +115,7 @@ def test_ray_vec_env_steps_as_subproc_and_dummy_vec_env(ray_local):
     assert ray_record[-6][1] == 9 and ray_record[-4:] == [[True, True], [False], True, False]
 
 
+@pytest.mark.slow  # (starts Ray: several seconds, and each actor imports torch)
 def test_a_dead_actor_raises_a_clear_error_and_close_still_works(ray_local):
     venv = RayVecEnv(_toy_fns(2))
     venv.reset()
@@ -129,6 +131,7 @@ def test_a_dead_actor_raises_a_clear_error_and_close_still_works(ray_local):
     venv.close()
 
 
+@pytest.mark.slow  # (starts Ray: several seconds, and each actor imports torch)
 def test_too_few_cpus_is_an_error_not_a_hang(ray_local):
     """Three one-CPU actors on the two-CPU Ray: no hang, the error says the cluster's size, and the
     actors that did start are given back (the cluster's two CPUs free again)."""
