@@ -90,6 +90,16 @@ class RayExecutor(Executor):
     ) -> None:
         if actors < 1:
             raise ValueError(f"actors must be >= 1, got {actors}")
+        import ray
+
+        cpus = ray.cluster_resources().get("CPU", 0.0)
+        if cpus < actors * cpus_per_actor:  # (they wait for CPUs; the passes queue here meanwhile)
+            log.warning(
+                "%d compute actors of %g CPU each on a Ray cluster of %g CPUs: the others start when it grows",
+                actors,
+                cpus_per_actor,
+                cpus,
+            )
         self._new_actor = lambda: _actor_class().options(num_cpus=cpus_per_actor).remote(*init_args)
         self._actors = [self._new_actor() for _ in range(actors)]
         self._idle = collections.deque(range(actors))
