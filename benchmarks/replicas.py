@@ -70,6 +70,7 @@ from _server import (
     write_json,
 )
 
+from clients.failover_gateway import FailoverGateway
 from clients.local_service import LocalService
 from clients.synthetic_track import Track
 
@@ -426,75 +427,6 @@ def print_stream(res: dict[str, Any]) -> None:
 
 
 # --- 3. kill -9 takeover -----------------------------------------------------------------------------
-class Gateway:
-    """One gateway for several vessels on a thread: each vessel's next 1 s of 10 Hz samples every
-    ``1 / speedup`` s, the vessels' batches to the replicas in turn; a batch that fails (no answer,
-    a connection refused, a 5xx) is sent again to the other replica, as a gateway behind a load
-    balancer would. Every acknowledged sample's t is kept, by vessel."""
-
-    def __init__(self, urls: Sequence[str], tokens: dict[str, str], speedup: float, seed: int) -> None:
-        self.urls = list(urls)
-        self.tokens = dict(tokens)
-        self.period_s = 1.0 / speedup
-        self.tracks = {vid: Track(seed=seed + i) for i, vid in enumerate(tokens)}
-        self.acked: dict[str, list[float]] = {vid: [] for vid in tokens}
-        self.duplicates = 0
-        self.dead: set[int] = set()
-        self.failed = 0
-        self.resent = 0
-        self.refusals: list[str] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="gateway", daemon=True)
-
-    def start(self) -> Gateway:
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=120)
-
-    def _send(self, clients: list[httpx.Client], first: int, vessel_id: str, body: bytes) -> None:
-        headers = {**head(self.tokens[vessel_id]), "content-type": "application/json"}
-        for attempt in range(20):
-            live = [i for i in range(len(self.urls)) if i not in self.dead] or list(range(len(self.urls)))
-            i = live[(first + attempt) % len(live)]
-            try:
-                r = clients[i].post(f"/v1/vessels/{vessel_id}/telemetry", content=body, headers=headers)
-            except httpx.TransportError:
-                self.dead.add(i)
-                self.failed += 1
-                self.resent += attempt == 0
-                continue
-            if r.status_code >= 500:
-                self.failed += 1
-                self.resent += attempt == 0
-                time.sleep(0.2)
-                continue
-            if r.status_code != 202:
-                self.refusals.append(f"{r.status_code} {r.text[:200]}")
-                return
-            self.acked[vessel_id] += [s["t"] for s in json.loads(body)["samples"]]
-            self.duplicates += int(r.json().get("duplicates", 0))
-            return
-        self.refusals.append(f"a batch of {vessel_id} was not taken after 20 tries")
-
-    def _run(self) -> None:
-        clients = [httpx.Client(base_url=u, timeout=30.0) for u in self.urls]
-        try:
-            k = 0
-            next_at = time.monotonic()
-            while not self._stop.is_set():
-                for i, vid in enumerate(self.tokens):
-                    self._send(clients, k + i, vid, self.tracks[vid].next_body(10))
-                k += 1
-                next_at += self.period_s
-                self._stop.wait(max(0.0, next_at - time.monotonic()))
-        finally:
-            for c in clients:
-                c.close()
-
-
 def stored_t(url: str, admin: str, vessel_id: str) -> list[float]:
     """Every stored sample's t, oldest first (paged through)."""
     out: list[float] = []
@@ -566,7 +498,8 @@ def kill_round(
         reps.services[i % 2].register([vid])
     tokens = {vid: reps.tokens[vid] for vid in ids}
     wait_for(lambda: shared(reps, ids), 120, "each vessel run by one replica, the fleet shared", 0.3)
-    gateway = Gateway(reps.urls, tokens, speedup, seed=100 * (k + 1)).start()
+    # each vessel's next 1 s of 10 Hz samples every 1 / speedup s
+    gateway = FailoverGateway(reps.urls, tokens, 10, 1.0 / speedup, seed=100 * (k + 1)).start()
     victim_i = k % 2
     survivor_i = 1 - victim_i
     victim, survivor = reps.services[victim_i], reps.services[survivor_i]

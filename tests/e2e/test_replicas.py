@@ -26,6 +26,7 @@ import httpx
 import pytest
 import yaml
 
+from clients.failover_gateway import FailoverGateway
 from clients.local_postgres import PostgresCluster
 from clients.local_ray import RayCluster
 from clients.local_service import LocalService, free_port
@@ -450,75 +451,6 @@ def test_each_vessels_passes_run_on_one_replica_and_the_two_share_the_fleet(repl
 
 
 # --- 1f. kill -9 of a replica during ingestion ----------------------------------------------------
-class Ingestion:
-    """A gateway for several vessels on a thread: batches of 20 samples (2 s of vessel time), the
-    vessels' batches to the replicas in turn, every 0.2 s a round; a batch that fails (the replica
-    died: no answer, a connection refused, a 5xx) is sent again to another replica, as a gateway
-    behind a load balancer would. Every acknowledged sample's t is kept, by vessel."""
-
-    def __init__(self, replicas: Sequence[LocalService], tokens: dict[str, str]) -> None:
-        self.replicas = list(replicas)
-        self.tokens = tokens
-        self.tracks = {vid: Track(seed=40 + i) for i, vid in enumerate(tokens)}
-        self.acked: dict[str, list[float]] = {vid: [] for vid in tokens}
-        self.dead: set[str] = set()
-        self.failed = 0
-        self.resent = 0
-        self.refusals: list[str] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="ingestion", daemon=True)
-
-    def start(self) -> Ingestion:
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=120)
-        assert not self._thread.is_alive()
-
-    def _send(self, clients: dict[str, httpx.Client], first: int, vessel_id: str, body: bytes) -> None:
-        for attempt in range(20):
-            live = [s for s in self.replicas if replica_id(s) not in self.dead] or self.replicas
-            svc = live[(first + attempt) % len(live)]
-            try:
-                r = clients[replica_id(svc)].post(
-                    f"/v1/vessels/{vessel_id}/telemetry",
-                    content=body,
-                    headers={**head(self.tokens[vessel_id]), "Content-Type": "application/json"},
-                )
-            except httpx.TransportError:
-                self.dead.add(replica_id(svc))
-                self.failed += 1
-                self.resent += attempt == 0
-                continue
-            if r.status_code >= 500:
-                self.failed += 1
-                self.resent += attempt == 0
-                time.sleep(0.2)
-                continue
-            if r.status_code != 202:
-                self.refusals.append(f"{r.status_code} {r.text[:200]}")
-                return
-            self.acked[vessel_id] += [s["t"] for s in samples_of(body)]
-            return
-        self.refusals.append(f"a batch of {vessel_id} was not taken after 20 tries")
-
-    def _run(self) -> None:
-        clients = {replica_id(s): httpx.Client(base_url=s.url, timeout=30.0) for s in self.replicas}
-        try:
-            k = 0
-            while not self._stop.is_set():
-                started = time.monotonic()
-                for i, vid in enumerate(self.tokens):
-                    self._send(clients, k + i, vid, self.tracks[vid].next_body(20))
-                k += 1
-                self._stop.wait(max(0.0, 0.2 - (time.monotonic() - started)))
-        finally:
-            for c in clients.values():
-                c.close()
-
-
 def test_kill_9_of_a_replica_during_ingestion_loses_no_acknowledged_sample_and_the_other_takes_over(replicas):
     a, b = replicas
     ids = [f"kill-{i}" for i in range(1, 5)]
@@ -526,7 +458,8 @@ def test_kill_9_of_a_replica_during_ingestion_loses_no_acknowledged_sample_and_t
 
     fleet = Fleet(replicas, ids)
     fleet.wait_shared(120, "each vessel run by one replica, the fleet shared between the two")
-    ingestion = Ingestion(replicas, tokens).start()
+    # batches of 20 samples (2 s of vessel time) every 0.2 s
+    ingestion = FailoverGateway([s.url for s in replicas], tokens, 20, 0.2, seed=40, catch_up=False).start()
     try:
         wait_until(lambda: all(twin(b, vid)["revision"] >= 3 for vid in ids), 120, "passes of every vessel")
         by = fleet.wait_shared(120, "each vessel run by one replica, the fleet shared between the two")
@@ -560,7 +493,7 @@ def test_kill_9_of_a_replica_during_ingestion_loses_no_acknowledged_sample_and_t
         ingestion.stop()
 
     assert ingestion.refusals == [], ingestion.refusals[:5]
-    assert replica_id(a) in ingestion.dead
+    assert a.url in ingestion.dead
     lost = {}
     for vid in ids:
         stored = stored_t(b, vid)
