@@ -6,7 +6,7 @@ PIP    := $(VENV)/bin/pip
 STAMP  := $(VENV)/.installed
 OUT    ?= runs/demo
 
-.PHONY: setup lint test test-fast demo episodes bench clean
+.PHONY: setup lint test test-fast demo episodes bench results clean
 
 setup: $(STAMP)
 
@@ -51,6 +51,11 @@ bench: $(STAMP)
 	$(PY) benchmarks/twin_latency.py
 	$(PY) benchmarks/drift.py
 	$(PY) benchmarks/load.py
+
+# the paper's Tables 1-5 on 100 held-out episodes each, ours beside the paper's: docs/results.md and
+# docs/results/*.png (the shipped policies; the episodes as Ray tasks on a local Ray, the same numbers)
+results: $(STAMP)
+	$(PY) benchmarks/results.py --episodes 100 --ray
 
 clean:
 	rm -rf $(VENV) runs data .pytest_cache

@@ -50,3 +50,9 @@ class FailingEstimator:
         """The inner estimator's estimate, or InjectedFault for an injected vessel."""
         check("estimator", self.vessel_id)
         return self.inner.update(window)
+
+    def estimate(self, window: Any, route: Any) -> Any:
+        """The inner estimator's :meth:`~twin_core.rl.policy.DRLEstimator.estimate`, or
+        InjectedFault for an injected vessel."""
+        check("estimator", self.vessel_id)
+        return self.inner.estimate(window, route)

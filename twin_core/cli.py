@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, cast
 
+from twin_core.cli_identifier import add_train_identifier
 from twin_core.serialization import write_json
 
 if TYPE_CHECKING:  # (imported where used: ``asv-twin --help`` loads no solver and no torch)
@@ -18,20 +18,22 @@ if TYPE_CHECKING:  # (imported where used: ``asv-twin --help`` loads no solver a
     from twin_core.rl.env import EnvConfig, Identification
 
 
-def _load_weights(spec: str | None) -> NMPCWeights:
-    from twin_core.nmpc import NMPCWeights
+#: twin_core.rl.env.IDENTIFICATIONS (not imported: ``asv-twin --help`` loads no solver)
+IDENTIFICATION_CHOICES = ("none", "off-centre", "truth-centred", "drift")
 
-    if spec is None:
-        return NMPCWeights.baseline()
-    text = Path(spec).read_text() if Path(spec).exists() else spec
+
+def _load_weights(spec: str | None) -> NMPCWeights:
+    """``simulate --weights``: a tuning's name, a JSON weights file or a JSON object (default baseline)."""
+    from twin_core.rl.tunings import TUNINGS, tuning, weights_from_json
+
     try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise SystemExit(f"--weights: not a JSON object or a JSON file ({exc})") from exc
-    try:
-        return NMPCWeights(Q=data["Q"], R=data["R"], W=data["W"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise SystemExit(f"--weights: need Q (6), R (2), W (6) non-negative numbers: {exc}") from exc
+        if spec is None or spec in TUNINGS:
+            return tuning(spec or "baseline")
+        if Path(spec).exists():
+            return weights_from_json(Path(spec).read_text(), spec)
+        return weights_from_json(spec, "the JSON object")
+    except ValueError as exc:
+        raise SystemExit(f"--weights: {exc}") from exc
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -122,6 +124,11 @@ def _env_config_from_args(args: argparse.Namespace) -> EnvConfig:
     )
     residual = getattr(args, "residual_observation", None)
     residual = residual if residual is not None else args.mode != "weights"
+    from twin_core.rl.actions import WeightBounds
+    from twin_core.rl.tunings import tuning
+
+    centre = getattr(args, "weights_centre", None)
+    bounds = WeightBounds.centred_on(tuning(centre)) if centre is not None else WeightBounds()
     return EnvConfig(
         mode=args.mode,
         disturbances=args.disturbances,
@@ -130,6 +137,7 @@ def _env_config_from_args(args: argparse.Namespace) -> EnvConfig:
         alpha=getattr(args, "alpha", 0.25),
         reward=RewardConfig(fidelity_weight=getattr(args, "fidelity_weight", 0.0)),
         jit=args.jit,
+        weight_bounds=bounds,
     )
 
 
@@ -142,6 +150,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         return 2
     try:
         env_cfg = _env_config_from_args(args)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: --weights-centre: {exc}", file=sys.stderr)
+        return 2
+    try:
         cfg = TrainConfig(
             env=env_cfg,
             ppo=PPOConfig(learning_rate=args.learning_rate, n_steps=args.n_steps),
@@ -204,17 +216,36 @@ def cmd_bench_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_evaluate(args: argparse.Namespace) -> int:
-    from twin_core.report import controller_dirnames, episode_writer, format_summary_md
-    from twin_core.rl.evaluation import EvalSpec, evaluate
+def _controllers(args: argparse.Namespace) -> list[str]:
+    """The controllers of ``evaluate``: ``--compare A B``, ``--weights FILE``, or ``--policy`` (baseline)."""
+    if args.compare:
+        return list(args.compare)
+    if args.weights:
+        return [args.weights]
+    return [args.policy or "baseline"]
 
-    controllers = list(args.compare) if args.compare else [args.policy or "baseline"]
+
+def _unknown_controller(c: str) -> str | None:
+    """Why ``c`` is no controller (None when it is one)."""
+    from twin_core.rl.tunings import TUNINGS, is_weights_file
+
+    if c == "true-model" or c in TUNINGS or Path(c).exists():
+        return None
+    if is_weights_file(c):
+        return f"weights file {c!r} does not exist"
+    return f"{c!r} is neither {', '.join(['true-model', *TUNINGS])}, a .json weights file nor an existing policy file"
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from twin_core.report import controller_dirnames, episode_writer
+    from twin_core.rl.evaluation import EvalSpec, compare_spec, evaluate
+    from twin_core.tables import format_summary_md
+
+    controllers = _controllers(args)
     for c in controllers:
-        if c not in ("baseline", "true-model") and not Path(c).exists():
-            print(
-                f"error: --policy/--compare: {c!r} is neither baseline, true-model nor an existing policy file",
-                file=sys.stderr,
-            )
+        why = _unknown_controller(c)
+        if why is not None:
+            print(f"error: --policy/--compare/--weights: {why}", file=sys.stderr)
             return 2
     if _ray_address_refused(args):
         return 2
@@ -229,6 +260,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             identification=args.identification,
             telemetry_noise=args.telemetry_noise == "on",
         )
+        spec = compare_spec(controllers, spec)  # one table, one sea
         summaries = [
             evaluate(c, spec, on_episode=episode_writer(episodes_dir / d), ray_address=args.ray)
             for c, d in zip(controllers, controller_dirnames(controllers), strict=True)
@@ -301,7 +333,11 @@ def _add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     )
     p.add_argument("--seed", type=int, default=0)
     _disturbances_arg(p, None, "environmental disturbances (default: off, or what the scenario file says)")
-    p.add_argument("--weights", default=None, help='NMPC weights as JSON {"Q": [6], "R": [2], "W": [6]} or a JSON file')
+    p.add_argument(
+        "--weights",
+        default=None,
+        help='NMPC weights: a tuning (baseline, naive, mid), JSON {"Q": [6], "R": [2], "W": [6]} or a JSON file',
+    )
     p.add_argument("--solver", choices=["sqp", "ipopt"], default="sqp")
     _jit_flag(p)
     p.add_argument("--out", required=True, help="output directory")
@@ -363,9 +399,10 @@ def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     _disturbances_arg(p, "off")
     p.add_argument(
         "--identification",
-        choices=["none", "paper", "drift"],
+        choices=IDENTIFICATION_CHOICES,
         default=None,
-        help="where the true vessel comes from (default: none for weights, drift otherwise)",
+        help="where the true vessel comes from (default: none for weights, drift otherwise); off-centre was "
+        "called paper",
     )
     p.add_argument(
         "--residual-observation",
@@ -382,6 +419,13 @@ def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         help="weight of the prediction-residual reward term (0 = the paper's reward)",
     )
     p.add_argument("--alpha", type=float, default=0.25, help="model action range coefficient of eq. (26)-(27)")
+    p.add_argument(
+        "--weights-centre",
+        default=None,
+        metavar="TUNING",
+        help="centre the weight actions on a tuning (baseline, naive, mid or FILE.json): bounds [0, 2 w]; "
+        "default: the bounds around the baseline of twin_core.rl.actions.WeightBounds",
+    )
     p.add_argument("--timesteps", type=int, default=200_000)
     p.add_argument("--envs", type=int, default=2, help="SubprocVecEnv workers, or Ray actors with --ray")
     _ray_flag(p)
@@ -401,17 +445,29 @@ def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 def _add_evaluate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("evaluate", help="evaluate controllers on seeded held-out episodes: the paper's Tables 1-5")
     who = p.add_mutually_exclusive_group()
-    who.add_argument("--policy", default=None, help="baseline | true-model | a policy .zip from asv-twin train")
-    who.add_argument("--compare", nargs=2, metavar=("A", "B"), help="two controllers side by side")
+    who.add_argument(
+        "--policy",
+        default=None,
+        help="a controller: a tuning (baseline, naive, mid), true-model, a .json weights file, or a policy .zip "
+        "from asv-twin train / train-identifier (default baseline)",
+    )
+    who.add_argument("--weights", default=None, metavar="FILE.json", help="fixed weights, a JSON file of Q, R, W")
+    who.add_argument(
+        "--compare",
+        nargs=2,
+        metavar=("A", "B"),
+        help="two controllers side by side, under the same conditions (the flags, else the first policy's card)",
+    )
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=10_000, help="first scenario seed (episode i uses seed + i)")
     _disturbances_arg(p, None, "default: the policy's training setting (off for baseline/true-model)")
     p.add_argument("--scenario", default=None, help="a named scenario or YAML file instead of random ones")
     p.add_argument(
         "--identification",
-        choices=["none", "paper", "drift"],
+        choices=IDENTIFICATION_CHOICES,
         default=None,
-        help="true vessel per episode (default: the policy's setting); not none adds Table 5 and twin fidelity",
+        help="true vessel per episode (default: the policy's setting); not none adds Table 5 and twin fidelity; "
+        "truth-centred is the paper's setting (the actions centred on the truth)",
     )
     p.add_argument(
         "--telemetry-noise", choices=["on", "off"], default="on", help="measurement noise on the identification data"
@@ -465,7 +521,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="asv-twin", description="Digital twin of an autonomous surface vessel.")
     parser.add_argument("-v", "--verbose", action="store_true", help="log what happens (solver builds, cache)")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_simulate, _add_bench, _add_train, _add_evaluate, _add_report, _add_scenario):
+    for add in (_add_simulate, _add_bench, _add_train, add_train_identifier, _add_evaluate, _add_report, _add_scenario):
         add(sub)
     for ep in sorted(entry_points(group=COMMAND_GROUP), key=lambda e: e.name):
         ep.load()(sub)

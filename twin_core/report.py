@@ -32,6 +32,7 @@ import yaml
 
 from twin_core.arrays import Vector
 from twin_core.scenarios import Scenario
+from twin_core.tables import EPISODE_ROWS, format_summary_md, metric_table
 
 if TYPE_CHECKING:
     from twin_core.plotting import Curves
@@ -42,167 +43,6 @@ ROLLING_WINDOW = 100  # episodes, as the paper's Fig. 3 and 5
 
 class ReportError(Exception):
     """An input of the report is missing or malformed; the message names the file."""
-
-
-# ---------------------------------------------------------------------------------------------
-# Tables (the layout of the paper's Tables 1-5)
-# ---------------------------------------------------------------------------------------------
-
-SUMMARY_ROWS: tuple[tuple[str, str, str, str], ...] = (
-    # label, aggregate key, format, better: "high" | "low" | "zero" (closest to 0)
-    ("reward avg", "reward_avg", ".2f", "high"),
-    ("reward std", "reward_std", ".2f", "low"),
-    ("CTE avg [m]", "cte_avg_m", ".2f", "low"),
-    ("CTE mean [m]", "cte_mean_m", ".2f", "zero"),
-    ("CTE std [m]", "cte_std_m", ".2f", "low"),
-    ("CTE max [m]", "cte_max_over_episodes_m", ".2f", "low"),
-    ("time steps", "steps", ".1f", "low"),
-    ("duration [s]", "duration_s", ".1f", "low"),
-    ("goals reached [%]", "goals_reached_pct", ".0f", "high"),
-    ("infeasible solves", "infeasible_solves_total", "d", "low"),
-    ("heading error avg [deg]", "heading_err_avg_deg", ".3f", "low"),
-    ("heading error mean [deg]", "heading_err_mean_deg", ".3f", "zero"),
-    ("heading error std [deg]", "heading_err_std_deg", ".3f", "low"),
-    ("heading error max [deg]", "heading_err_max_over_episodes_deg", ".2f", "low"),
-    ("surge error avg [m/s]", "surge_err_avg_mps", ".3f", "low"),
-    ("surge error mean [m/s]", "surge_err_mean_mps", ".3f", "zero"),
-    ("surge error std [m/s]", "surge_err_std_mps", ".3f", "low"),
-    ("surge error max [m/s]", "surge_err_max_over_episodes_mps", ".2f", "low"),
-    ("collisions", "collisions_total", "d", "low"),
-    ("min distance to obstacles [m]", "min_distance_m", ".1f", "high"),
-)
-
-EPISODE_ROWS: tuple[tuple[str, str, str, str], ...] = (
-    # the same for one episode's metrics (an entry of a summary's "episodes")
-    ("reward", "reward", ".2f", "high"),
-    ("CTE avg [m]", "cte_avg_m", ".2f", "low"),
-    ("CTE max [m]", "cte_max_m", ".2f", "low"),
-    ("time steps", "steps", "d", "low"),
-    ("goal reached", "goal_reached", "d", "high"),
-    ("infeasible solves", "infeasible_solves", "d", "low"),
-    ("heading error avg [deg]", "heading_err_avg_deg", ".3f", "low"),
-    ("heading error max [deg]", "heading_err_max_deg", ".2f", "low"),
-    ("surge error avg [m/s]", "surge_err_avg_mps", ".3f", "low"),
-    ("surge error max [m/s]", "surge_err_max_mps", ".2f", "low"),
-    ("min distance to obstacles [m]", "min_distance_m", ".1f", "high"),
-)
-
-
-def _fmt(value: Any, spec: str) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "-"
-    return format(int(value), spec) if spec == "d" else format(float(value), spec)
-
-
-def _better(values: list[Any], rule: str) -> str:
-    vals = [float(v) if v is not None else math.nan for v in values]
-    if len(vals) != 2 or not all(math.isfinite(v) for v in vals):
-        return ""
-    a, b = vals
-    if rule == "zero":
-        a, b = abs(a), abs(b)
-    if math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12):
-        return "="
-    first_better = a > b if rule == "high" else a < b
-    return "A" if first_better else "B"
-
-
-def _metric_table(
-    names: Sequence[str], rows: Sequence[tuple[str, str, str, str]], records: Sequence[dict[str, Any]]
-) -> list[str]:
-    """Markdown rows: one per metric, one column per controller (``records[i]`` holds its values),
-    and with two controllers a column saying which is better."""
-    header = "| metric | " + " | ".join(f"{chr(65 + i)}: {n}" for i, n in enumerate(names)) + " |"
-    compare = len(names) == 2
-    lines = [header + (" better |" if compare else ""), "|---" * (len(names) + 1 + compare) + "|"]
-    for label, key, fmt, rule in rows:
-        values = [r.get(key) for r in records]
-        row = f"| {label} | " + " | ".join(_fmt(v, fmt) for v in values) + " |"
-        if compare:
-            row += f" {_better(values, rule)} |"
-        lines.append(row)
-    return lines
-
-
-def format_summary_md(summaries: list[dict[str, Any]]) -> str:
-    """The paper's table layout: one row per metric, one column per controller."""
-    names = [s["controller"] for s in summaries]
-    spec = summaries[0]["spec"]
-    env = summaries[0]["env"]
-    lines = [
-        f"# Evaluation: {' vs '.join(names)}",
-        "",
-        f"{spec['episodes']} episodes, seeds {spec['seed']}..{spec['seed'] + spec['episodes'] - 1}, "
-        f"scenario {spec['scenario'] or 'random (training generator)'}, disturbances {env['disturbances']}, "
-        f"identification {env['identification']}.",
-        "",
-    ]
-    lines += _metric_table(names, SUMMARY_ROWS, [s["aggregate"] for s in summaries])
-    if any("colreg" in s for s in summaries):
-        lines += [
-            "",
-            "## COLREG (crossing give-way, rules 15/16)",
-            "",
-            "| | " + " | ".join(names) + " |",
-            "|---" * (len(names) + 1) + "|",
-        ]
-        for label, key, fmt in (
-            ("compliant [%]", "compliant_pct", ".0f"),
-            ("passed astern [%]", "passed_astern_pct", ".0f"),
-            ("starboard course change [%]", "starboard_action_pct", ".0f"),
-            ("speed reduction [%]", "speed_action_pct", ".0f"),
-            ("port turn first [%]", "port_turn_first_pct", ".0f"),
-            ("CPA min [m]", "cpa_min_m", ".1f"),
-            ("CPA mean [m]", "cpa_mean_m", ".1f"),
-        ):
-            lines.append(
-                f"| {label} | " + " | ".join(_fmt(s.get("colreg", {}).get(key), fmt) for s in summaries) + " |"
-            )
-    for s in summaries:
-        ident = s.get("identification")
-        if not ident:
-            continue
-        for est in ("drl", "least_squares"):
-            if est not in ident:
-                continue
-            t5 = ident[est]
-            lines += [
-                "",
-                f"## Table 5 ({s['controller']}): {est.replace('_', ' ')} estimate vs ground truth, "
-                f"{ident['episodes']} episodes",
-                "",
-                "| parameter | truth mean | estimate mean | estimate std | abs error | rel error [%] | "
-                "rel error max [%] |" + (" identified [%] |" if est == "least_squares" else ""),
-                "|---|---|---|---|---|---|---|" + ("---|" if est == "least_squares" else ""),
-            ]
-            for r in t5["rows"]:
-                row = (
-                    f"| {r['parameter']} | {r['truth_mean']:.2f} | {r['estimate_mean']:.2f} | "
-                    f"{r['estimate_std']:.2f} | {r['abs_error']:.2f} | {_fmt(r['rel_error_pct'], '.2f')} | "
-                    f"{_fmt(r['rel_error_max_pct'], '.2f')} |"
-                )
-                if est == "least_squares":
-                    row += f" {r['identified_pct']:.0f} |"
-                lines.append(row)
-            lines += [
-                "",
-                f"Mean relative error {t5['mean_rel_error_pct']:.2f}%, max (over parameters, of the mean) "
-                f"{t5['max_rel_error_pct']:.2f}%, max in any episode {t5['max_rel_error_any_episode_pct']:.2f}% "
-                "(relative errors over the parameters whose truth is not 0).",
-            ]
-        fid = ident.get("fidelity", {})
-        if fid:
-            lines += [
-                "",
-                f"## Twin fidelity ({s['controller']}): open-loop position error after "
-                f"{spec['fidelity_horizon_s']:.0f} s",
-                "",
-                "| model | mean [m] | max [m] | mean / stale |",
-                "|---|---|---|---|",
-            ]
-            for name, f in fid.items():
-                lines.append(f"| {name} | {f['mean_m']:.2f} | {f['max_m']:.2f} | {_fmt(f['ratio_to_stale'], '.3f')} |")
-    return "\n".join(lines) + "\n"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -431,12 +271,12 @@ def training_runs(
             if not r.is_dir():
                 raise ReportError(f"--training {r}: no such directory")
         return [(r, r.name) for r in runs]
-    from twin_core.rl.evaluation import FIXED_CONTROLLERS
+    from twin_core.rl.evaluation import is_fixed_controller
 
     found: list[tuple[Path, str]] = []
     for s in summaries:
         controller = s["controller"]
-        if controller in FIXED_CONTROLLERS:
+        if is_fixed_controller(controller):
             continue
         run, why = _card_run_dir(controller)
         if run is None:
@@ -522,7 +362,7 @@ def _episode_section(summaries: Sequence[dict[str, Any]], seed: int, figure: str
         "",
         f"![paths and metrics, seed {seed}]({figure})",
         "",
-        *_metric_table(names, EPISODE_ROWS, records),
+        *metric_table(names, EPISODE_ROWS, records),
     ]
 
 

@@ -229,22 +229,45 @@ def test_env_config_round_trips_through_a_dict():
         EnvConfig.from_dict({"mode": "weights", "horizon": 3})
 
 
-def test_paper_setting_starts_the_nmpc_from_a_wrong_model():
-    from twin_core.rl.env import PAPER_START_FACTORS
+def test_off_centre_setting_starts_the_nmpc_from_a_wrong_model():
+    from twin_core.rl.env import OFF_CENTRE_FACTORS
 
-    cfg = EnvConfig(mode="model", identification="paper")
+    cfg = EnvConfig(mode="model", identification="off-centre")
     env = TwinEnv(cfg)
     env.reset(options={"scenario_seed": 10_000})
     truth = VesselParams.telemetron()
     assert env.scenario.true_params == truth
     start = env.current_model().to_vector()
-    assert start == pytest.approx(truth.to_vector() * np.array(PAPER_START_FACTORS))
+    assert start == pytest.approx(truth.to_vector() * np.array(OFF_CENTRE_FACTORS))
     assert start[0] == pytest.approx(0.9 * 3980.0) and start[5] == pytest.approx(1.2 * 50.0)
+    # a card written when the setting was called "paper" loads as off-centre
+    assert EnvConfig.from_dict({**cfg.to_dict(), "identification": "paper"}).identification == "off-centre"
+
+
+def test_truth_centred_setting_centres_the_actions_on_each_episodes_truth():
+    """The paper's eq. (26)-(27) as written: the zero action is the episode's (drawn) true model,
+    and an action of a moves a parameter by alpha a of the truth."""
+    env = TwinEnv(EnvConfig(mode="model", identification="truth-centred", residual_observation=True))
+    for seed in (10_000, 10_001):
+        env.reset(options={"scenario_seed": seed})
+        truth = env.scenario.true_params
+        assert truth != VesselParams.telemetron()  # drawn as in the drift setting
+        assert env.current_model() == truth
+        action = np.zeros(env.action_space.shape, np.float32)
+        action[0] = 0.4
+        env.step(action)
+        assert env.current_model().m11 == pytest.approx(truth.m11 * (1.0 + 0.25 * 0.4))
 
 
 @pytest.mark.parametrize(
     "mode,identification,residual",
-    [("weights", "none", False), ("model", "drift", True), ("both", "drift", True), ("model", "paper", False)],
+    [
+        ("weights", "none", False),
+        ("model", "drift", True),
+        ("both", "drift", True),
+        ("model", "off-centre", False),
+        ("model", "truth-centred", True),
+    ],
 )
 def test_gymnasium_env_checker_passes_in_every_mode(mode, identification, residual):
     """gymnasium's own checker: declared spaces, reset/step signatures and types, observations

@@ -177,7 +177,7 @@ def test_cli_evaluate_compare_and_errors(tmp_path):
     flags = [e["colreg"]["colreg_compliant"] for e in data["compare"][0]["episodes"]]
     assert colreg["compliant_pct"] == 100.0 * sum(flags) / len(flags)
     bad = _asv_twin("evaluate", "--policy", str(tmp_path / "nope.zip"), "--out", str(tmp_path / "x"))
-    assert bad.returncode == 2 and "neither baseline, true-model nor an existing policy file" in bad.stderr
+    assert bad.returncode == 2 and "a .json weights file nor an existing policy file" in bad.stderr
     bad = _asv_twin("evaluate", "--episodes", "0", "--out", str(tmp_path / "x"))
     assert bad.returncode == 2 and "episodes must be >= 1" in bad.stderr
 

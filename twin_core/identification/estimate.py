@@ -35,3 +35,12 @@ class Estimator(Protocol):
     def update(self, window: TelemetryWindow) -> Estimate:
         """The estimate from ``window``; raises when it cannot make one (the caller reports it)."""
         ...
+
+
+class RouteEstimator(Protocol):
+    """An estimator that may need the route the window was sailed on (a DRL policy whose
+    observation is eq. 11): :class:`twin_core.rl.policy.DRLEstimator`."""
+
+    def estimate(self, window: TelemetryWindow, route: Any) -> Estimate:
+        """The estimate from ``window`` (any rate) sailed along ``route``."""
+        ...

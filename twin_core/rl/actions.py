@@ -54,6 +54,24 @@ class WeightBounds:
         if np.any(lo < 0.0) or np.any(hi < lo):
             raise ValueError("weight bounds must satisfy 0 <= lower <= upper")
 
+    @classmethod
+    def centred_on(cls, weights: NMPCWeights) -> WeightBounds:
+        """Bounds whose centre (the zero action) is ``weights``' 8 action entries: [0, 2 w] each,
+        the widest such range of eq. (17)-(19) (linear in the action) with non-negative weights."""
+        w = weight_action_entries(weights)
+        return cls(lower=(0.0,) * N_WEIGHT_ACTIONS, upper=tuple(float(x) for x in 2.0 * w))
+
+    def centre(self) -> NMPCWeights:
+        """The weights of the zero action (the middle of every range; inactive rows from the baseline)."""
+        return weights_from_action(np.full(N_WEIGHT_ACTIONS, 0.5), self)
+
+
+def weight_action_entries(weights: NMPCWeights) -> np.ndarray:
+    """The 8 entries of ``weights`` that are actions, in :data:`WEIGHT_ACTION_NAMES` order."""
+    return np.array(
+        [weights.Q[row] for row in ERROR_ROWS] + list(weights.R) + [weights.W[row] for row in ERROR_ROWS], dtype=float
+    )
+
 
 def weights_from_action(
     a01: Vector, bounds: WeightBounds | None = None, template: NMPCWeights | None = None
@@ -92,15 +110,21 @@ def model_from_action(a: Vector, cfg: ModelActionConfig | None = None) -> Vessel
     """Eq. (26)-(27): ``a`` in [-1, 1]^14 (clipped, :data:`PARAM_NAMES` order) -> model parameters."""
     c = cfg or ModelActionConfig()
     act = np.clip(np.asarray(a, dtype=float).reshape(N_MODEL_ACTIONS), -1.0, 1.0)
-    p = c.original.to_vector() + c.alpha * act * c.nominal_vector()
+    return admissible_model(c.original.to_vector() + c.alpha * act * c.nominal_vector(), c.original)
+
+
+def admissible_model(vector: Vector, like: VesselParams) -> VesselParams:
+    """The parameters of ``vector`` (:data:`PARAM_NAMES` order) made admissible, with ``like``'s
+    actuator limits: damping >= 0, and the (v, r) block of M positive definite (its off-diagonals
+    shrunk where needed)."""
+    p = np.array(vector, dtype=float).reshape(N_MODEL_ACTIONS)
     p[5:] = np.maximum(p[5:], 0.0)
-    # keep M positive definite in its (v, r) block: shrink the off-diagonals if needed
     det_margin = 0.5 * p[1] * p[4]
     if p[2] * p[3] > det_margin:
         s = np.sqrt(det_margin / (p[2] * p[3]))
         p[2] *= s
         p[3] *= s
-    return VesselParams.from_vector(p, limits=c.original.limits)
+    return VesselParams.from_vector(p, limits=like.limits)
 
 
 def action_from_model(params: VesselParams, cfg: ModelActionConfig | None = None) -> np.ndarray:
@@ -118,6 +142,8 @@ __all__ = [
     "ModelActionConfig",
     "WeightBounds",
     "action_from_model",
+    "admissible_model",
     "model_from_action",
+    "weight_action_entries",
     "weights_from_action",
 ]

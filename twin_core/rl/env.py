@@ -14,11 +14,20 @@ reward eq. (12)-(16) (:mod:`twin_core.rl.reward`).
 Where the truth comes from (``identification``):
 
 * ``"none"``: the true vessel is Telemetron, and so is the model's original (weights training);
-* ``"paper"``: the truth is Telemetron and the NMPC's original model is a wrong one
-  (:data:`PAPER_START_FACTORS` x Telemetron), the paper's identification setting;
+* ``"off-centre"``: the truth is Telemetron and the NMPC's original model is a wrong one
+  (:data:`OFF_CENTRE_FACTORS` x Telemetron: the actions are centred off the truth). Not the
+  paper's setting (this project called it ``paper`` until that was found out; a card that says
+  ``paper`` still loads as ``off-centre``);
+* ``"truth-centred"``: the paper's setting as its eq. (26)-(27) are written: the truth is drawn
+  per episode as in ``drift`` and the original of the actions *is* the truth, so the zero action
+  is the exact model and the agent's error is how far it strays from it;
 * ``"drift"``: the truth is drawn per episode (hull fouling, :class:`DriftConfig`: every damping
   entry x U(1.0, 1.5), the mass and the yaw inertia x U(0.95, 1.15)) and the model's original is the middle
   of that prior, so a policy must infer the vessel rather than memorise one.
+
+A model-mode policy is an identifier of one of two kinds (``identifier``): ``closed-loop``, trained
+in this env (its action sets the NMPC's model at every step), or ``ls-correction``, trained by
+:mod:`twin_core.rl.identifier` (one action per telemetry window, a correction to least squares).
 
 Episodes: ``reset(options={"scenario_seed": s})`` runs the scenario of seed ``s`` (evaluation),
 ``reset(options={"scenario": sc})`` a given :class:`~twin_core.scenarios.Scenario`;
@@ -51,13 +60,20 @@ from twin_core.simulation import ClosedLoop, SimulationConfig
 from twin_core.vessel import VesselParams
 
 Mode = Literal["weights", "model", "both"]
-Identification = Literal["none", "paper", "drift"]
+Identification = Literal["none", "off-centre", "truth-centred", "drift"]
+IdentifierKind = Literal["closed-loop", "ls-correction"]
 MODES: tuple[str, ...] = ("weights", "model", "both")
-IDENTIFICATIONS: tuple[str, ...] = ("none", "paper", "drift")
+IDENTIFICATIONS: tuple[str, ...] = ("none", "off-centre", "truth-centred", "drift")
+IDENTIFIER_KINDS: tuple[str, ...] = ("closed-loop", "ls-correction")
+#: where the truth is drawn per episode (a fouled hull)
+DRAWN_TRUTH: tuple[str, ...] = ("drift", "truth-centred")
 TRAIN_SEED_MIN = 1_000_000
-#: the paper's setting: the NMPC starts from a model with these factors on Telemetron's parameters
+#: observation of an ``ls-correction`` identifier (:mod:`twin_core.rl.identifier`): per parameter the
+#: least-squares offset, its log std and its identified flag, then 4 excitation figures
+IDENTIFIER_OBS_SIZE = 3 * N_MODEL_ACTIONS + 4
+#: the off-centre setting: the NMPC starts from a model with these factors on Telemetron's parameters
 #: (masses 10% light, damping 20% high), in PARAM_NAMES order
-PAPER_START_FACTORS: tuple[float, ...] = (0.9, 0.9, 1.0, 1.0, 0.9) + (1.2,) * 9
+OFF_CENTRE_FACTORS: tuple[float, ...] = (0.9, 0.9, 1.0, 1.0, 0.9) + (1.2,) * 9
 
 
 @dataclass(frozen=True)
@@ -118,14 +134,19 @@ class EnvConfig:
     observation: ObservationRanges = field(default_factory=ObservationRanges)
     scenario: RandomScenarioConfig = field(default_factory=RandomScenarioConfig)
     jit: bool | None = None
+    identifier: IdentifierKind = "closed-loop"
 
     def __post_init__(self) -> None:
+        if str(self.identification) == "paper":  # its old name (cards written before the rename)
+            object.__setattr__(self, "identification", "off-centre")
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
         if self.identification not in IDENTIFICATIONS:
             raise ValueError(f"identification must be one of {IDENTIFICATIONS}, got {self.identification!r}")
         if self.disturbances not in ("off", "light", "heavy"):
             raise ValueError(f"disturbances must be off, light or heavy, got {self.disturbances!r}")
+        if self.identifier not in IDENTIFIER_KINDS:
+            raise ValueError(f"identifier must be one of {IDENTIFIER_KINDS}, got {self.identifier!r}")
         if self.residual_window < 1:
             raise ValueError(f"residual_window must be >= 1, got {self.residual_window}")
 
@@ -163,21 +184,32 @@ class EnvConfig:
     def controls_model(self) -> bool:
         return self.mode in ("model", "both")
 
-    def model_original(self) -> VesselParams:
+    def model_original(self, truth: VesselParams | None = None) -> VesselParams:
+        """The original of the model actions (eq. 26-27), the zero action's model: in the
+        truth-centred setting ``truth`` (the episode's true vessel; ValueError without it)."""
         nominal = VesselParams.telemetron()
         if self.identification == "drift":
             return self.drift.center(nominal)
-        if self.identification == "paper":
-            return VesselParams.from_vector(nominal.to_vector() * np.array(PAPER_START_FACTORS))
+        if self.identification == "off-centre":
+            return VesselParams.from_vector(nominal.to_vector() * np.array(OFF_CENTRE_FACTORS))
+        if self.identification == "truth-centred":
+            if truth is None:
+                raise ValueError("the truth-centred setting centres the actions on the episode's truth: none given")
+            return truth
         return nominal
 
-    def model_action_config(self) -> ModelActionConfig:
-        return ModelActionConfig(alpha=self.alpha, original=self.model_original())
+    def model_action_config(self, truth: VesselParams | None = None) -> ModelActionConfig:
+        """Eq. (26)-(27) around :meth:`model_original` (``truth``: the episode's, truth-centred)."""
+        if self.identification == "truth-centred" and truth is None:
+            truth = VesselParams.telemetron()  # a placeholder until the episode's truth is drawn
+        return ModelActionConfig(alpha=self.alpha, original=self.model_original(truth))
 
     def action_size(self) -> int:
         return N_WEIGHT_ACTIONS * self.controls_weights + N_MODEL_ACTIONS * self.controls_model
 
     def observation_size(self) -> int:
+        if self.identifier == "ls-correction":
+            return IDENTIFIER_OBS_SIZE
         n = 11
         if self.residual_observation:
             n += 3 + (N_MODEL_ACTIONS if self.controls_model else 0)
@@ -191,7 +223,7 @@ class EnvConfig:
 def draw_scenario(cfg: EnvConfig, scenario_seed: int) -> Scenario:
     """The episode of ``scenario_seed``: a random scenario and, in the drift setting, its own truth."""
     scenario = random_scenario(scenario_seed, cfg.disturbances, cfg.scenario)
-    if cfg.identification == "drift":
+    if cfg.identification in DRAWN_TRUTH:
         scenario = dataclasses.replace(scenario, true_params=cfg.drift.draw(VesselParams.telemetron(), scenario_seed))
     return scenario
 
@@ -246,6 +278,8 @@ class TwinEnv(gym.Env):
             else:
                 scenario_seed = int(self.np_random.integers(TRAIN_SEED_MIN, 2**31 - 1))
             self.scenario = draw_scenario(self.config, scenario_seed)
+        if self.config.identification == "truth-centred":  # the actions centre on this episode's truth
+            self.model_actions = self.config.model_action_config(self.scenario.true_params)
         # the model's original (eq. 26-27): Telemetron, or the start/prior model of an identification setting
         controller = self.model_actions.original
         weights = NMPCWeights.baseline()

@@ -1,13 +1,16 @@
 """Evaluation on seeded episodes that training never saw: the paper's Tables 1-5.
 
-A controller is ``"baseline"`` (the manually tuned weights, the stale nominal model),
+A controller is fixed weights (a tuning of :mod:`twin_core.rl.tunings`: ``baseline``, ``naive``,
+``mid``, or a ``.json`` weights file; the NMPC predicts with the stale nominal model),
 ``"true-model"`` (baseline weights, the NMPC predicting with the true vessel's parameters) or the
-path of a policy saved by ``asv-twin train``. :func:`evaluate` runs ``episodes`` scenarios with
-seeds ``seed + i`` (random ones like training's, or a named scenario) and returns per-episode
-metrics, their aggregate (the columns of Tables 1-4), the COLREG check of a crossing give-way
-scenario (Table 3), and, in an identification setting, Table 5 for the DRL agent and for least
-squares on the same episodes, plus the twin fidelity (30 s open-loop position error) of each
-estimate against the stale model's. With a Ray address the episodes run as Ray tasks
+path of a policy saved by ``asv-twin train`` (or ``asv-twin train-identifier``). :func:`evaluate`
+runs ``episodes`` scenarios with seeds ``seed + i`` (random ones like training's, or a named
+scenario) and returns per-episode metrics, their aggregate (the columns of Tables 1-4), the COLREG
+check of a crossing give-way scenario (Table 3), and, in an identification setting, Table 5 for
+the DRL agent, for least squares and for the null (the zero action's model, the centre of the
+actions) on the same episodes -- each from the same noisy telemetry -- plus the twin fidelity (30 s
+open-loop position error) of each estimate against the stale model's. :func:`compare_spec` puts
+two controllers under the same conditions. With a Ray address the episodes run as Ray tasks
 (:func:`evaluate_on_ray`), to the same summary, digit for digit but for the NMPC's solve times.
 """
 
@@ -28,16 +31,19 @@ import yaml
 from twin_core import metrics as metrics_mod
 from twin_core.disturbances import Disturbance
 from twin_core.identification import LeastSquaresEstimator, open_loop_error, relative_errors, replay
-from twin_core.nmpc import NMPC, NMPCWeights
-from twin_core.rl.env import EnvConfig, TwinEnv, draw_scenario
-from twin_core.rl.policy import DRLEstimator, load_policy, policy_files
-from twin_core.rl.reward import reward_for_step
+from twin_core.nmpc import NMPC
+from twin_core.rl.env import DRAWN_TRUTH, EnvConfig, TwinEnv, draw_scenario
+from twin_core.rl.policy import DRLEstimator, load_policy, policy_env_config, policy_files
+from twin_core.rl.tunings import fixed_episode, is_tuning
 from twin_core.scenarios import Scenario, make_scenario
-from twin_core.simulation import ClosedLoop, Episode
-from twin_core.telemetry import TelemetryNoise, TelemetryWindow
+from twin_core.simulation import Episode
+from twin_core.telemetry import TelemetryNoise
 from twin_core.vessel import PARAM_NAMES, VesselParams
 
-FIXED_CONTROLLERS = ("baseline", "true-model")
+
+def is_fixed_controller(controller: str) -> bool:
+    """Does ``controller`` run without a policy (a tuning, or ``true-model``)?"""
+    return controller == "true-model" or is_tuning(controller)
 
 
 @dataclass(frozen=True)
@@ -73,38 +79,43 @@ def episode_scenario(spec: EvalSpec, cfg: EnvConfig, i: int) -> Scenario:
     if spec.scenario is None:
         return draw_scenario(cfg, seed)
     scenario = make_scenario(spec.scenario, seed, cfg.disturbances)
-    if cfg.identification == "drift":
+    if cfg.identification in DRAWN_TRUTH:
         scenario = dataclasses.replace(scenario, true_params=cfg.drift.draw(VesselParams.telemetron(), seed))
     return scenario
 
 
-def _fixed_episode(scenario: Scenario, controller: str, cfg: EnvConfig, nmpc: NMPC) -> Episode:
-    model = scenario.true_params if controller == "true-model" else VesselParams.telemetron()
-    loop = ClosedLoop(scenario, model, NMPCWeights.baseline(), cfg.simulation_config(), nmpc)
-    total = 0.0
-    while not loop.done:
-        total += reward_for_step(loop.step(), scenario.t_max_s, cfg.reward)["total"]
-    return loop.episode(total_reward=total)
+def compare_spec(controllers: Sequence[str], spec: EvalSpec) -> EvalSpec:
+    """``spec`` with the conditions every controller of one table runs under: the disturbances and
+    identification ``spec`` sets, else those of the first policy's card (a fixed controller has
+    none of its own: off, none). Two policies whose cards differ where ``spec`` sets nothing are a
+    conflict: ValueError naming both and the flag that settles it."""
+    policies = [c for c in controllers if not is_fixed_controller(c)]
+    cards = [(c, policy_env_config(c)) for c in policies]
+    changes: dict[str, Any] = {}
+    for key, flag, default in (
+        ("disturbances", "--disturbances", "off"),
+        ("identification", "--identification", "none"),
+    ):
+        if getattr(spec, key) is not None:
+            continue
+        values = [(c, getattr(cfg, key)) for c, cfg in cards]
+        if len({v for _c, v in values}) > 1:
+            said = " and ".join(f"{c} ({key} {v})" for c, v in values)
+            raise ValueError(f"{said} were trained in different conditions: choose one for both with {flag}")
+        changes[key] = values[0][1] if values else default
+    return dataclasses.replace(spec, **changes) if changes else spec
 
 
-def _policy_episode(env: TwinEnv, policy: Any, scenario: Scenario) -> tuple[Episode, np.ndarray]:
-    """The episode and the eq. (11) part of the observation at every step (what the DRL estimator replays)."""
+def _policy_episode(env: TwinEnv, policy: Any, scenario: Scenario) -> Episode:
+    """The episode of a policy in its env, acting deterministically."""
     obs, _ = env.reset(options={"scenario": scenario})
-    observations = []
     done = False
     while not done:
-        observations.append(obs[:11].astype(float))
         action, _ = policy.predict(obs, deterministic=True)
         obs, _reward, terminated, truncated, _info = env.step(action)
         done = terminated or truncated
     assert env.loop is not None
-    return env.loop.episode(total_reward=env.total_reward), np.array(observations)
-
-
-def telemetry_1hz(ep: Episode, path_observations: np.ndarray | None = None) -> TelemetryWindow:
-    n = len(ep.inputs)
-    inputs = np.vstack([ep.inputs, ep.inputs[-1:]]) if n else np.zeros((len(ep.states), 2))
-    return TelemetryWindow(np.arange(len(ep.states)) * 1.0, ep.states, inputs, path_observations)
+    return env.loop.episode(total_reward=env.total_reward)
 
 
 def crossing_check(ep: Episode) -> dict[str, Any] | None:
@@ -132,7 +143,10 @@ class EpisodeRunner:
         self.controller = controller
         self.cfg = cfg
         self.model = model
-        self.env = TwinEnv(cfg) if model is not None else None
+        # an ls-correction identifier acts on the telemetry after the episode, not in the loop:
+        # its episodes are the baseline controller's
+        in_loop = model is not None and cfg.identifier == "closed-loop"
+        self.env = TwinEnv(cfg) if in_loop else None
         self.nmpc = self.env.nmpc if self.env is not None else NMPC(cfg.simulation_config().nmpc)
         self.drl = DRLEstimator(policy=model, env_config=cfg) if model is not None and cfg.controls_model else None
         self.estimate = _estimates(controller, cfg)
@@ -141,17 +155,17 @@ class EpisodeRunner:
         """Episode ``i`` of ``spec`` (seed ``spec.seed + i``) and its record: the metrics, the
         COLREG check of a crossing, and in an identification setting the estimates and fidelity."""
         scenario = episode_scenario(spec, self.cfg, i)
-        observations = None
         if self.env is not None:
-            ep, observations = _policy_episode(self.env, self.model, scenario)
+            ep = _policy_episode(self.env, self.model, scenario)
         else:
-            ep = _fixed_episode(scenario, self.controller, self.cfg, self.nmpc)
+            fixed = self.controller if self.model is None else "baseline"
+            ep = fixed_episode(scenario, fixed, self.cfg, self.nmpc)
         rec: dict[str, Any] = {"seed": scenario.seed, "scenario": scenario.name, **ep.metrics}
         colreg = crossing_check(ep)
         if colreg is not None:
             rec["colreg"] = colreg
         if self.estimate and len(ep.inputs) >= 2:
-            rec["identification"] = identify_episode(ep, spec, self.drl, observations)
+            rec["identification"] = identify_episode(ep, spec, self.cfg, self.drl)
         return ep, rec
 
 
@@ -177,7 +191,7 @@ def evaluate(
         if policy is not None:
             raise ValueError("evaluate on Ray takes the policy's path as controller, not a loaded policy (policy=)")
         return evaluate_on_ray(controller, spec, ray_address, on_episode)
-    if policy is None and controller not in FIXED_CONTROLLERS:
+    if policy is None and not is_fixed_controller(controller):
         model, env_cfg, _card = load_policy(controller)
         policy = (model, env_cfg)
     cfg = env_config(spec, policy[1] if policy else None)
@@ -267,7 +281,7 @@ def evaluate_on_ray(
 
     from twin_core import ray_cluster
 
-    files = None if controller in FIXED_CONTROLLERS else PolicyFiles.read(controller)
+    files = None if is_fixed_controller(controller) else PolicyFiles.read(controller)
     cfg = env_config(spec, files.env_config() if files else None)
     if cfg.jit is None:
         cfg = dataclasses.replace(cfg, jit=cfg.simulation_config().nmpc.jit)
@@ -307,9 +321,11 @@ def run_episode_task(
 # ---------------------------------------------------------------------------------------------
 
 
-def identify_episode(
-    ep: Episode, spec: EvalSpec, drl: DRLEstimator | None, path_observations: np.ndarray | None = None
-) -> dict[str, Any]:
+def identify_episode(ep: Episode, spec: EvalSpec, cfg: EnvConfig, drl: DRLEstimator | None) -> dict[str, Any]:
+    """Table 5's raw data of one episode: the truth, and from the episode's telemetry (replayed at
+    ``spec.telemetry_rate_hz``, noisy unless ``spec.telemetry_noise`` is off) the estimates of
+    least squares, the DRL agent (as the service runs it: :meth:`DRLEstimator.estimate`) and the
+    null (the zero action's model), each with its twin fidelity; the stale and true models' too."""
     sc = ep.scenario
     truth = sc.true_params
     stale = VesselParams.telemetron()
@@ -326,8 +342,11 @@ def identify_episode(
         "identified": ls.identified.tolist(),
     }
     models["least_squares"] = ls.params
+    null = cfg.model_original(truth)
+    out["null"] = {"estimate": null.to_vector().tolist()}
+    models["null"] = null
     if drl is not None:
-        est = drl.update(telemetry_1hz(ep, path_observations))
+        est = drl.estimate(window, sc.route, truth=truth, least_squares=ls)
         out["drl"] = {"estimate": est.params.to_vector().tolist(), "std": est.std.tolist()}
         models["drl"] = est.params
     out["fidelity_m"] = {}
@@ -371,7 +390,7 @@ def identification_tables(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         return {}
     truths = np.array([r["truth"] for r in records])
     out: dict[str, Any] = {"episodes": len(records)}
-    for name in ("drl", "least_squares"):
+    for name in ("drl", "least_squares", "null"):
         if name in records[0]:
             est = np.array([r[name]["estimate"] for r in records])
             ident = np.array([r[name]["identified"] for r in records]) if "identified" in records[0][name] else None

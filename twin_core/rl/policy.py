@@ -5,10 +5,12 @@
 * :class:`WeightsAdvisor`: a ``weights``-mode policy's NMPC weights (eq. 17-19) for a state on a
   route;
 * :class:`DRLEstimator`: a ``model``-mode policy as an
-  :class:`~twin_core.identification.Estimator`, run over a telemetry window as it runs in the loop:
-  at each 1 s step it sees eq. (11) plus the prediction residuals of its own previous estimate, and
-  its action is the model by eq. (26)-(27). The estimate is the mean over the second half of the
-  window, the uncertainty their standard deviation.
+  :class:`~twin_core.identification.Estimator`. A ``closed-loop`` one runs over a telemetry window as
+  it runs in the loop: at each 1 s step it sees eq. (11) plus the prediction residuals of its own
+  previous estimate, and its action is the model by eq. (26)-(27); the estimate is the mean over
+  the second half of the window, the uncertainty their standard deviation. An ``ls-correction``
+  one (:mod:`twin_core.rl.identifier`) corrects the least-squares fit of the window once.
+  :meth:`DRLEstimator.estimate` takes a window at any rate, as the service and ``evaluate`` have it.
 
 Whatever uses a policy imports this module, never the trainer.
 """
@@ -27,8 +29,8 @@ from twin_core.identification.estimate import Estimate
 from twin_core.nmpc import NMPCWeights
 from twin_core.rl.actions import N_MODEL_ACTIONS, N_WEIGHT_ACTIONS, model_from_action, weights_from_action
 from twin_core.rl.env import EnvConfig
-from twin_core.rl.observation import one_step_residual, path_observation, residual_feature
-from twin_core.telemetry import TelemetryWindow
+from twin_core.rl.observation import one_step_residual, path_observation, path_observations, residual_feature
+from twin_core.telemetry import TelemetryWindow, resample_1hz
 from twin_core.vessel import N_PARAMS, VesselParams
 
 
@@ -42,6 +44,12 @@ def policy_files(path: str | Path) -> tuple[Path, Path]:
     if not card_path.exists():
         raise FileNotFoundError(f"policy {path} has no model card {card_path.name} beside it (it holds the env config)")
     return path, card_path
+
+
+def policy_env_config(path: str | Path) -> EnvConfig:
+    """The env config of a saved policy's card (nothing loaded but the card)."""
+    _zip, card_path = policy_files(path)
+    return EnvConfig.from_dict(yaml.safe_load(card_path.read_text())["env"])
 
 
 def load_policy(path: str | Path) -> tuple[Any, EnvConfig, dict[str, Any]]:
@@ -97,15 +105,44 @@ class DRLEstimator:
         self.policy = policy
         self.env_config = env_config
         self.model_actions = env_config.model_action_config()
+        self.corrector = None
+        if env_config.identifier == "ls-correction":
+            from twin_core.rl.identifier import LSCorrectionIdentifier
 
-    def update(self, window: TelemetryWindow) -> Estimate:
-        """The estimate over ``window`` (1 Hz, with its ``path_observations``; ValueError without)."""
+            self.corrector = LSCorrectionIdentifier(policy, env_config)
+
+    def estimate(
+        self,
+        window: TelemetryWindow,
+        route: Route | None,
+        truth: VesselParams | None = None,
+        least_squares: Estimate | None = None,
+    ) -> Estimate:
+        """The estimate from a telemetry window at any rate: an ``ls-correction`` policy corrects
+        ``least_squares`` (the fit of this window with the stale model as prior; fitted here when
+        None); a ``closed-loop`` one runs on the window at 1 Hz with eq. (11) along ``route``
+        (ValueError without one). ``truth``: the actions' original in the truth-centred setting."""
+        if self.corrector is not None:
+            ls = least_squares if least_squares is not None else self.corrector.least_squares(window)
+            return self.corrector.correct(ls, window)
+        if route is None:
+            raise ValueError("a closed-loop DRL estimator needs the route (its observation is eq. 11 along it)")
+        w1 = resample_1hz(window)
+        w1.path_observations = path_observations(route, w1)
+        return self.update(w1, truth)
+
+    def update(self, window: TelemetryWindow, truth: VesselParams | None = None) -> Estimate:
+        """The estimate over ``window`` (1 Hz, with its ``path_observations``; ValueError without;
+        an ``ls-correction`` policy takes any window); ``truth`` as in :meth:`estimate`."""
+        if self.corrector is not None:
+            return self.corrector.update(window)
         if window.path_observations is None:
             raise ValueError("the DRL estimator needs the eq. (11) observations of the window (path_observations)")
         cfg = self.env_config
         obs_path = np.asarray(window.path_observations, float)
         n = min(len(obs_path), len(window.t_s))
         substeps = cfg.simulation_config().vessel_substeps  # the env's one-step prediction
+        actions = cfg.model_action_config(truth) if truth is not None else self.model_actions
         model_action = np.zeros(N_MODEL_ACTIONS)
         residuals: list[np.ndarray] = []
         estimates = []
@@ -116,7 +153,7 @@ class DRLEstimator:
             obs = np.concatenate(parts).astype(np.float32)
             action, _ = self.policy.predict(obs, deterministic=True)
             model_action = np.clip(np.asarray(action, float)[-N_MODEL_ACTIONS:], -1.0, 1.0)
-            params = model_from_action(model_action, self.model_actions)
+            params = model_from_action(model_action, actions)
             estimates.append(params.to_vector())
             if k + 1 < len(window.t_s):
                 res = one_step_residual(

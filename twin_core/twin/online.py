@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 from twin_core.environment import Environment
 from twin_core.guidance import Route
-from twin_core.identification.estimate import Estimator
+from twin_core.identification.estimate import RouteEstimator
 from twin_core.nmpc import NMPCWeights
 from twin_core.telemetry import TelemetryWindow, contiguous_tail, decimate, since
 from twin_core.twin.state import (
@@ -77,7 +77,7 @@ class TwinTools:
     """The learned parts a pass may use (loaded once per process by whoever runs the twin): the
     DRL model estimator and the weights recommender; None: not used."""
 
-    drl_estimator: Estimator | None = None
+    drl_estimator: RouteEstimator | None = None
     weights_advisor: WeightsRecommender | None = None
 
 

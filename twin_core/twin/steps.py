@@ -19,13 +19,12 @@ from twin_core.arrays import Vector
 from twin_core.environment import Environment, EnvironmentTrack, measured_current, measured_true_wind
 from twin_core.guidance import Route
 from twin_core.identification.at_sea import SeaEstimate, SeaEstimator, SeaPosterior, latest_wind
-from twin_core.identification.estimate import Estimate, Estimator
+from twin_core.identification.estimate import Estimate, RouteEstimator
 from twin_core.identification.fidelity import open_loop_errors
 from twin_core.identification.least_squares import LeastSquaresEstimator
 from twin_core.nmpc import NMPCWeights
 from twin_core.observer import DisturbanceObserver
-from twin_core.rl.observation import path_observations
-from twin_core.telemetry import TelemetryWindow, decimate, resample_1hz, since, tail
+from twin_core.telemetry import TelemetryWindow, decimate, since, tail
 from twin_core.twin.state import EstimationRecord, Proposal, TwinConfig, TwinRevision, Validation
 from twin_core.vessel import VesselParams
 
@@ -320,7 +319,7 @@ def estimate(
     published: VesselParams,
     cfg: TwinConfig,
     registered: VesselParams | None = None,
-    drl: Estimator | None = None,
+    drl: RouteEstimator | None = None,
     route: Route | None = None,
     sea: SeaContext | None = None,
 ) -> Estimation:
@@ -352,9 +351,7 @@ def estimate(
         estimator = drl
 
         def run_drl() -> Estimate:
-            w1 = resample_1hz(window)
-            w1.path_observations = path_observations(route, w1)
-            return estimator.update(w1)
+            return estimator.estimate(window, route)
 
         _propose("drl", run_drl, proposals, failures)
     # (after drift the fresh fit's: the continued one still leans on the hull before it)

@@ -1,0 +1,58 @@
+"""Why the naive tuning fails: the same weights under the product's SQP (exact Hessian), a
+Gauss-Newton SQP and IPOPT, on the same held-out episodes.
+
+    .venv/bin/python benchmarks/naive_solvers.py [--episodes 20] [--tuning naive]
+
+Prints goals reached, CTE avg, surge error avg and failed solves per solver (Markdown).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+from twin_core.metrics import aggregate
+from twin_core.nmpc import NMPC, NMPCConfig
+from twin_core.rl.env import EnvConfig, draw_scenario
+from twin_core.rl.tunings import tuning
+from twin_core.simulation import ClosedLoop
+from twin_core.vessel import VesselParams
+
+SOLVERS = {
+    "sqp, exact Hessian (the product's)": NMPCConfig(),
+    "sqp, Gauss-Newton Hessian": NMPCConfig(hessian="gauss-newton"),
+    "ipopt": NMPCConfig(solver="ipopt"),
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=10_000)
+    parser.add_argument("--tuning", default="naive")
+    args = parser.parse_args()
+    cfg = EnvConfig()
+    weights = tuning(args.tuning)
+    print(f"{args.tuning} on {args.episodes} episodes from seed {args.seed} (calm water)\n")
+    print("| solver | goals reached [%] | CTE avg [m] | surge error avg [m/s] | failed solves / episode | wall s |")
+    print("|---|---|---|---|---|---|")
+    for name, nmpc_cfg in SOLVERS.items():
+        sim = dataclasses.replace(cfg.simulation_config(), nmpc=nmpc_cfg)
+        nmpc = NMPC(nmpc_cfg)
+        started = time.perf_counter()
+        rows = []
+        for i in range(args.episodes):
+            loop = ClosedLoop(draw_scenario(cfg, args.seed + i), VesselParams.telemetron(), weights, sim, nmpc)
+            while not loop.done:
+                loop.step()
+            rows.append(loop.episode(total_reward=0.0).metrics)
+        a = aggregate(rows)
+        print(
+            f"| {name} | {a['goals_reached_pct']:.0f} | {a['cte_avg_m']:.2f} | {a['surge_err_avg_mps']:.3f} | "
+            f"{a['infeasible_solves_total'] / args.episodes:.1f} | {time.perf_counter() - started:.0f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
