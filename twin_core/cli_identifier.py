@@ -13,11 +13,14 @@ def add_train_identifier(sub: argparse._SubParsersAction[argparse.ArgumentParser
         help="train the ls-correction DRL identifier: PPO correcting least squares per telemetry window "
         "(twin_core.rl.identifier)",
     )
-    p.add_argument("--windows", type=int, default=1200, help="training windows (closed-loop episodes, fitted once)")
+    p.add_argument("--windows", type=int, default=1000, help="training windows (closed-loop episodes, fitted once)")
     p.add_argument("--check-windows", type=int, default=200, help="held-out windows for the card (seeds 90000 + i)")
     p.add_argument("--timesteps", type=int, default=300_000, help="PPO steps (one per window drawn)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--alpha", type=float, default=0.5, help="correction range: +-alpha x the prior centre's scale")
+    p.add_argument(
+        "--force-weight", type=float, default=1.0, help="weight of the damping-force error in the reward (0: none)"
+    )
     p.add_argument("--rate-hz", type=float, default=10.0, help="telemetry rate of the windows")
     p.add_argument("--telemetry-noise", choices=["on", "off"], default="on")
     p.add_argument("--workers", type=int, default=2, help="processes fitting the windows")
@@ -38,6 +41,7 @@ def cmd_train_identifier(args: argparse.Namespace) -> int:
             timesteps=args.timesteps,
             seed=args.seed,
             alpha=args.alpha,
+            force_weight=args.force_weight,
             rate_hz=args.rate_hz,
             noise=args.telemetry_noise == "on",
             workers=args.workers,

@@ -157,29 +157,44 @@ def test_correction_moves_scored_parameters_and_keeps_the_zero_centred_ones():
     a[0], a[2], a[5] = 0.5, 1.0, -0.2  # m11, m23 (centre 0), d_l_u
     est = corrected(ls, a, centre, alpha=0.5).to_vector()
     assert est[0] == pytest.approx(ls.m11 + 0.5 * 0.5 * centre.m11)
+    assert est[1] == pytest.approx(ls.m22 + 0.5 * 0.5 * centre.m22)  # m22 takes m11's correction
+    a[1] = -1.0  # (its own action is ignored)
+    assert corrected(ls, a, centre, alpha=0.5).m22 == pytest.approx(est[1])
     assert est[2] == ls.m23 == 0.0  # a zero centre keeps least squares' value
     assert est[5] == pytest.approx(ls.d_l[0] - 0.5 * 0.2 * centre.d_l[0])
     assert centre_scale(centre)[2] == 1000.0
 
 
-def test_identifier_env_rewards_the_error_removed():
+def test_identifier_env_rewards_the_error_removed_less_the_force_error_added():
     cfg = EnvConfig(mode="model", identification="drift", alpha=0.5, identifier="ls-correction")
     centre = cfg.model_original()
     truth = centre.to_vector().copy()
-    truth[0] *= 1.1
+    truth[[0, 1]] *= 1.1  # the rigid-body mass 10% heavier than least squares says
     sample = Sample(np.zeros(cfg.observation_size(), np.float32), centre.to_vector(), truth)
-    env = IdentifierEnv([sample], cfg)
+    env = IdentifierEnv([sample], cfg, force_weight=1.0)
     obs, _ = env.reset(seed=0)
     assert obs.shape == env.observation_space.shape
     _obs, r, terminated, truncated, info = env.step(np.zeros(14, np.float32))
     assert r == 0.0 and terminated and not truncated  # no correction, no gain
     e_ls = mean_relative_error_pct(centre.to_vector(), truth)
-    assert info["ls_rel_error_pct"] == pytest.approx(e_ls) and e_ls == pytest.approx(100 * (0.1 / 1.1) / 9)
+    # 9 parameters have a truth not 0; two of them are 0.1 / 1.1 off
+    assert info["ls_rel_error_pct"] == pytest.approx(e_ls) and e_ls == pytest.approx(100 * 2 * (0.1 / 1.1) / 9)
     a = np.zeros(14, np.float32)
-    a[0] = 0.2  # m11 + 0.5 * 0.2 * centre = 1.1 * centre: the truth
+    a[0] = 0.2  # m11 and m22 + 0.5 * 0.2 * centre = 1.1 * centre: the truth
     env.reset()
-    _obs, r, *_ = env.step(a)
-    assert r == pytest.approx(e_ls, rel=1e-5)
+    _obs, r, _t, _tr, info = env.step(a)
+    assert r == pytest.approx(e_ls, rel=1e-5) and info["force_error_pct"] == 0.0
+    # a surge damping correction where least squares was right: its relative error and the
+    # damping force it breaks (surge: 6.25 u over 1-8 m/s against (62.5 + 168.75 u) u) both cost
+    a = np.zeros(14, np.float32)
+    a[5] = 0.2  # d_l_u + 0.5 * 0.2 * 62.5 = +6.25
+    env.reset()
+    _obs, r, _t, _tr, info = env.step(a)
+    u = np.linspace(1.0, 8.0, 15)
+    force_pct = 100 * np.sqrt(np.mean((6.25 * u) ** 2)) / np.sqrt(np.mean(((62.5 + 168.75 * u) * u) ** 2)) / 3
+    assert info["force_error_pct"] == pytest.approx(force_pct)
+    added = 100 * (6.25 / 62.5) / 9
+    assert r == pytest.approx(-added - force_pct, rel=1e-6)
 
 
 @pytest.mark.slow

@@ -14,8 +14,12 @@ itself says:
   least-squares estimate as the original), made admissible; a parameter whose centre is 0 keeps
   least squares' value (:func:`corrected`);
 * reward: how much the action lowers the mean relative error against the truth, in percent
-  points (the truth is known in training only): ``100 (e(p_ls) - e(p))``. One action per window,
-  so an episode is one step (a contextual bandit, which PPO's advantage handles as any episode).
+  points (the truth is known in training only), less ``force_weight`` times what it adds to the
+  error of the damping force over the operating envelope (:func:`damping_force_error_pct`):
+  ``100 (e(p_ls) - e(p)) - w (f(p) - f(p_ls))``. Without that term the agent learned to move each
+  parameter toward the fleet's prior and broke the force balance least squares had fitted (its
+  30 s fidelity was twice the stale model's). One action per window, so an episode is one step (a
+  contextual bandit, which PPO's advantage handles as any episode).
 
 Training windows (:func:`build_samples`) are what ``asv-twin evaluate`` identifies from, on seeds of
 their own: a closed-loop episode of the baseline controller on a random scenario with a drawn
@@ -79,10 +83,38 @@ def observation(ls: Estimate, window: TelemetryWindow, centre: VesselParams) -> 
 def corrected(ls_params: VesselParams, action: np.ndarray, centre: VesselParams, alpha: float) -> VesselParams:
     """The estimate of ``action``: ``p_ls + alpha a n_c``, admissible. A parameter whose centre is
     0 (the off-diagonal masses, the damping terms Telemetron lacks) keeps least squares' value: no
-    relative error can score a correction of it, and one of +-alpha 1000 would wreck the model."""
+    relative error can score a correction of it, and one of +-alpha 1000 would wreck the model.
+    m22 takes m11's correction (its own action is ignored): both are the rigid-body mass of a model
+    without added mass, and a difference between them is a Munk moment (m22 - m11) u v of kN m at
+    speed -- the first agent, free to move them apart, made models whose 30 s fidelity was ten
+    times least squares'."""
     a = np.clip(np.asarray(action, float).reshape(N_MODEL_ACTIONS), -1.0, 1.0)
+    a[1] = a[0]  # m22 moves with m11: both are the rigid-body mass (apart, a Munk moment)
     scale = np.where(centre.to_vector() == 0.0, 0.0, centre_scale(centre))
     return admissible_model(ls_params.to_vector() + alpha * a * scale, ls_params)
+
+
+#: the operating envelope the damping force is scored over (:func:`damping_force_error_pct`):
+#: surge 1-8 m/s, sway and yaw rate +-1 m/s and +-0.2 rad/s
+FORCE_GRID = (np.linspace(1.0, 8.0, 15), np.linspace(-1.0, 1.0, 15), np.linspace(-0.2, 0.2, 15))
+
+
+def _axis_damping_force(p: np.ndarray, axis: int, speeds: np.ndarray) -> np.ndarray:
+    """(d_l + d_q |s| + d_c s^2) s of one axis (0 surge, 1 sway, 2 yaw) at ``speeds``."""
+    d_l, d_q, d_c = p[5 + axis], p[8 + axis], p[11 + axis]
+    return np.asarray((d_l + d_q * np.abs(speeds) + d_c * speeds**2) * speeds)
+
+
+def damping_force_error_pct(estimate: np.ndarray, truth: np.ndarray) -> float:
+    """How far the damping force of ``estimate`` is from the truth's over :data:`FORCE_GRID`, per
+    axis rms(error) / rms(truth's force), averaged over surge, sway and yaw, in percent: what a
+    correction that moves the parameters one by one can break although least squares fitted the
+    force the window sailed at (the twin's open-loop fidelity follows it)."""
+    out = []
+    for axis, speeds in enumerate(FORCE_GRID):
+        f_est, f_true = (_axis_damping_force(p, axis, speeds) for p in (estimate, truth))
+        out.append(np.sqrt(np.mean((f_est - f_true) ** 2)) / max(float(np.sqrt(np.mean(f_true**2))), 1e-9))
+    return float(100.0 * np.mean(out))
 
 
 def mean_relative_error_pct(estimate: np.ndarray, truth: np.ndarray) -> float:

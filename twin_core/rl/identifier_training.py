@@ -22,6 +22,7 @@ from twin_core.rl.identifier import (
     Sample,
     build_samples,
     corrected,
+    damping_force_error_pct,
     mean_relative_error_pct,
     sample_seeds,
 )
@@ -34,8 +35,9 @@ class IdentifierEnv(gym.Env):
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 - gymnasium's convention
 
-    def __init__(self, samples: Sequence[Sample], env_config: EnvConfig) -> None:
+    def __init__(self, samples: Sequence[Sample], env_config: EnvConfig, force_weight: float = 1.0) -> None:
         super().__init__()
+        self.force_weight = force_weight
         if not samples:
             raise ValueError("an identifier env needs at least one sample")
         self.samples = list(samples)
@@ -58,24 +60,30 @@ class IdentifierEnv(gym.Env):
             raise RuntimeError("call reset() first")
         est = corrected(VesselParams.from_vector(s.ls), action, self.centre, self.env_config.alpha).to_vector()
         e_ls, e_est = mean_relative_error_pct(s.ls, s.truth), mean_relative_error_pct(est, s.truth)
-        info = {"rel_error_pct": e_est, "ls_rel_error_pct": e_ls}
-        return s.obs, float(e_ls - e_est), True, False, info
+        f_ls, f_est = damping_force_error_pct(s.ls, s.truth), damping_force_error_pct(est, s.truth)
+        info = {"rel_error_pct": e_est, "ls_rel_error_pct": e_ls, "force_error_pct": f_est, "ls_force_error_pct": f_ls}
+        return s.obs, float(e_ls - e_est - self.force_weight * (f_est - f_ls)), True, False, info
 
 
 def table(policy: Any, env_config: EnvConfig, samples: Sequence[Sample]) -> dict[str, float]:
-    """Mean relative error (%) over ``samples`` of the agent, least squares and the centre (null)."""
+    """Mean relative error (%) over ``samples`` of the agent, least squares and the centre (null),
+    and the error of their damping force over the operating envelope (%)."""
     ident = LSCorrectionIdentifier(policy, env_config)
     centre = ident.centre.to_vector()
     rows: dict[str, list[np.ndarray]] = {"drl": [], "least_squares": [], "null": []}
+    forces: dict[str, list[float]] = {}
     for s in samples:
         action, _ = policy.predict(s.obs, deterministic=True)
         est = corrected(VesselParams.from_vector(s.ls), action, ident.centre, env_config.alpha).to_vector()
         rows["drl"].append(relative_errors(est, s.truth))
         rows["least_squares"].append(relative_errors(s.ls, s.truth))
         rows["null"].append(relative_errors(centre, s.truth))
+        for name, p in (("drl", est), ("least_squares", s.ls), ("null", centre)):
+            forces.setdefault(name, []).append(damping_force_error_pct(p, s.truth))
     # as Table 5: per parameter over the windows, then over the parameters (those with a truth not 0)
     scored = np.any(np.array([s.truth for s in samples]) != 0.0, axis=0)
-    return {k: float(100.0 * np.mean(np.nanmean(np.array(v)[:, scored], axis=0))) for k, v in rows.items()}
+    out = {k: float(100.0 * np.mean(np.nanmean(np.array(v)[:, scored], axis=0))) for k, v in rows.items()}
+    return {**out, **{f"{k}_damping_force_error_pct": float(np.mean(v)) for k, v in forces.items()}}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -85,11 +93,12 @@ def table(policy: Any, env_config: EnvConfig, samples: Sequence[Sample]) -> dict
 
 @dataclass(frozen=True)
 class IdentifierTrainConfig:
-    windows: int = 1200
+    windows: int = 1000
     check_windows: int = 200
     timesteps: int = 300_000
     seed: int = 0
     alpha: float = 0.5
+    force_weight: float = 1.0
     rate_hz: float = 10.0
     noise: bool = True
     workers: int = 2
@@ -152,7 +161,7 @@ def train_identifier(cfg: IdentifierTrainConfig) -> dict[str, Any]:
     ppo_cfg = dataclasses.replace(
         PPOConfig(), n_steps=512, batch_size=256, gamma=0.0, gae_lambda=0.0, normalize_reward=False
     )
-    venv = VecMonitor(DummyVecEnv([lambda: IdentifierEnv(train, env_cfg)]))
+    venv = VecMonitor(DummyVecEnv([lambda: IdentifierEnv(train, env_cfg, cfg.force_weight)]))
     model = PPO("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0, **_ppo_kwargs(ppo_cfg))
     learn_started = time.perf_counter()
     model.learn(total_timesteps=cfg.timesteps)
@@ -169,9 +178,11 @@ def train_identifier(cfg: IdentifierTrainConfig) -> dict[str, Any]:
         "timesteps": int(model.num_timesteps),
         "windows": len(train),
         "window_seeds": f"{sample_seeds(cfg.seed, 1)[0]}..{sample_seeds(cfg.seed, cfg.windows)[-1]}",
+        "force_weight": cfg.force_weight,
         "rate_hz": cfg.rate_hz,
         "telemetry_noise": cfg.noise,
-        "fit_wall_time_s": round(fit_s, 1),
+        "samples_cache": cfg.samples_cache,
+        "fit_wall_time_s": round(fit_s, 1),  # (seconds to read the cache where it matched)
         "wall_time_s": round(learn_s, 1),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
         "policy": f"MlpPolicy {'x'.join(map(str, ppo_cfg.net_arch))} (pi and vf), actions in [-1, 1]",

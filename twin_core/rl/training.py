@@ -398,15 +398,16 @@ CARD_METRICS = (
 def write_model_card(out: Path, card: dict[str, Any]) -> None:
     clean = clean_for_json(card)
     out.with_suffix(".yaml").write_text(yaml.safe_dump(clean, sort_keys=False))
-    lines = [
-        f"# Model card: {card['name']}",
-        "",
-        f"PPO policy (stable-baselines3) for the `{card['mode']}` mode of `twin_core.rl.TwinEnv`.",
-        "",
-        "| | |",
-        "|---|---|",
-    ]
+    what = (
+        f"the {card['kind']}: `twin_core.rl.identifier`"
+        if card.get("kind")
+        else f"the `{card['mode']}` mode of `twin_core.rl.TwinEnv`"
+    )
+    lines = [f"# Model card: {card['name']}", "", f"PPO policy (stable-baselines3) for {what}.", ""]
+    lines += ["| | |", "|---|---|"]
+    identifier_keys = ("windows", "window_seeds", "force_weight", "rate_hz", "telemetry_noise", "fit_wall_time_s")
     for key in (
+        *(k for k in identifier_keys if k in card),
         "command",
         "seed",
         "timesteps",
