@@ -78,6 +78,9 @@ TABLES = (
             "heading_err_max_over_episodes_deg": (0.54, 1.12),
             "surge_err_avg_mps": (0.04, 0.21),
         },
+        paper_words="The paper's maximum heading error (0.54 vs 1.12 deg) cannot be the largest error of an "
+        "episode whose route turns by up to 90 degrees; it does not say what it is. Ours is the largest over "
+        "all episodes, at a waypoint's turn.",
     ),
     Table(
         "3",
@@ -98,6 +101,9 @@ TABLES = (
         "Table 5: identification in the drift setting from noisy 10 Hz telemetry: the DRL identifier, "
         "least squares and the null",
         ("--policy", "models/model-drift.zip"),
+        paper_words="Targets (issue 17): the DRL identifier's mean relative error below the null's and least "
+        "squares', its 30 s fidelity at most least squares'. Its episodes are the baseline controller's (it "
+        "acts on the telemetry afterwards, not in the loop).",
     ),
     Table(
         "5c",
@@ -108,6 +114,8 @@ TABLES = (
         "5p",
         "Table 5 in the paper's setting (truth-centred: the actions centred on the truth), the closed-loop agent",
         ("--policy", "models/model-drift-closed-loop.zip", "--identification", "truth-centred"),
+        paper_words="Here the null is the truth itself (the zero action of actions centred on it): the setting "
+        "measures how far an agent strays from a model it is handed, which answering zero does perfectly.",
     ),
 )
 
@@ -126,21 +134,25 @@ def _asv_twin() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "twin_core.cli"]
 
 
-def run_table(t: Table, episodes: int, ray: bool) -> tuple[str, list[dict[str, Any]], float]:
-    """Evaluate and draw table ``t``: (the command as shown, the summaries, wall seconds)."""
+def run_table(t: Table, episodes: int, ray: bool, reuse: bool) -> tuple[str, list[dict[str, Any]], float]:
+    """Evaluate and draw table ``t`` (``reuse``: take the run already under runs/results/tN):
+    (the command as shown, the summaries, wall seconds)."""
     out = RUNS / f"t{t.key}"
-    shutil.rmtree(out, ignore_errors=True)
-    args = ["evaluate", *t.args, "--episodes", str(episodes), "--seed", "10000", "--out", str(out.relative_to(ROOT))]
-    if ray:
-        args.append("--ray")
-    started = time.perf_counter()
-    subprocess.run([*_asv_twin(), *args], cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
-    wall = time.perf_counter() - started
+    ran = out / "command.json"
+    if not (reuse and ran.exists()):
+        shutil.rmtree(out, ignore_errors=True)
+        args = ["evaluate", *t.args, "--episodes", str(episodes), "--seed", "10000"]
+        args += ["--out", str(out.relative_to(ROOT))] + (["--ray"] if ray else [])
+        started = time.perf_counter()
+        subprocess.run([*_asv_twin(), *args], cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - started
+        ran.write_text(json.dumps({"command": "asv-twin " + " ".join(shlex.quote(a) for a in args), "wall_s": wall}))
     data = json.loads((out / "summary.json").read_text())
     summaries = data.get("compare", [data])
-    if len(summaries) > 1:
+    if len(summaries) > 1 and not (out / "report").is_dir():
         subprocess.run([*_asv_twin(), "report", str(out)], cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
-    return "asv-twin " + " ".join(shlex.quote(a) for a in args), summaries, wall
+    done = json.loads(ran.read_text())
+    return done["command"], summaries, float(done["wall_s"])
 
 
 def _figures(t: Table, summaries: list[dict[str, Any]]) -> list[str]:
@@ -186,7 +198,10 @@ def table_md(t: Table, command: str, summaries: list[dict[str, Any]], wall_s: fl
             f"Paper (Table 5, as the issue reads it): mean relative error {PAPER_T5['mean_rel_error_pct']}%, "
             f"max {PAPER_T5['max_rel_error_pct']}%.",
         ]
-        lines += identification_lines(s["controller"], s["identification"], spec["fidelity_horizon_s"])
+        # (its sections one level below the table's)
+        ident = identification_lines(s["controller"], s["identification"], spec["fidelity_horizon_s"])
+        lines += [f"#{line}" if line.startswith("## ") else line for line in ident]
+        lines += ["", t.paper_words] if t.paper_words else []
     else:
         names = [s["controller"] for s in summaries]
         head = "| metric | " + " | ".join(f"ours: {n}" for n in names)
@@ -211,12 +226,52 @@ def table_md(t: Table, command: str, summaries: list[dict[str, Any]], wall_s: fl
     return [*lines, ""]
 
 
+def _met(ok: bool) -> str:
+    return "met" if ok else "**missed**"
+
+
+def targets_md(done: dict[str, list[dict[str, Any]]]) -> list[str]:
+    """Issue 17's targets against the tables that ran."""
+    rows = []
+    if "1" in done:
+        policy, naive = (s["aggregate"] for s in done["1"])
+        rows.append(("`naive` <= 40% goals", f"{naive['goals_reached_pct']:.0f}%", naive["goals_reached_pct"] <= 40))
+        rows.append(
+            (
+                "`weights-from-naive` >= 95% goals, CTE avg <= 2.38 m",
+                f"{policy['goals_reached_pct']:.0f}%, {policy['cte_avg_m']:.2f} m",
+                policy["goals_reached_pct"] >= 95 and policy["cte_avg_m"] <= 2.38,
+            )
+        )
+    if "5" in done:
+        ident = done["5"][0]["identification"]
+        drl, ls, null = (ident[k]["mean_rel_error_pct"] for k in ("drl", "least_squares", "null"))
+        f_drl, f_ls = (ident["fidelity"][k]["mean_m"] for k in ("drl", "least_squares"))
+        rows.append(
+            (
+                "DRL identifier: mean rel error below null and least squares; fidelity <= least squares'",
+                f"{drl:.2f}% vs {null:.2f}% / {ls:.2f}%; {f_drl:.2f} m vs {f_ls:.2f} m",
+                drl < min(null, ls) and f_drl <= f_ls,
+            )
+        )
+    if "5p" in done:
+        t5 = done["5p"][0]["identification"]["drl"]
+        mean, top = t5["mean_rel_error_pct"], t5["max_rel_error_pct"]
+        ours = f"{mean:.2f}% / {top:.2f}%"
+        rows.append(("truth-centred: mean / max rel error <= 2.6% / 10%", ours, mean <= 2.6 and top <= 10))
+    lines = ["## Targets", "", "| target (100 held-out episodes) | ours | |", "|---|---|---|"]
+    lines += [f"| {what} | {ours} | {_met(ok)} |" for what, ours, ok in rows]
+    same = "Every `--compare` table below ran both columns under the same conditions (each table states them)."
+    return [*lines, "", same, ""]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--ray", action="store_true", help="evaluate on a local Ray (the same summaries)")
     parser.add_argument("--only", nargs="+", default=None, help="these tables only (keys: 1 1b 2 3 4 5 5c 5p)")
     parser.add_argument("--out", default=str(DOCS / "results.md"))
+    parser.add_argument("--reuse", action="store_true", help="the evaluations already under runs/results (docs only)")
     args = parser.parse_args()
     tables = [t for t in TABLES if args.only is None or t.key in args.only]
     lines = [
@@ -227,11 +282,14 @@ def main() -> None:
         "The machine: 2 cores, no GPU.",
         "",
     ]
+    body: list[str] = []
+    done: dict[str, list[dict[str, Any]]] = {}
     for t in tables:
-        command, summaries, wall = run_table(t, args.episodes, args.ray)
-        lines += table_md(t, command, summaries, wall)
+        command, summaries, wall = run_table(t, args.episodes, args.ray, args.reuse)
+        done[t.key] = summaries
+        body += table_md(t, command, summaries, wall)
         print(f"table {t.key}: {wall:.0f} s", flush=True)
-    Path(args.out).write_text("\n".join(lines))
+    Path(args.out).write_text("\n".join([*lines, *targets_md(done), *body]))
     print(f"wrote {args.out}")
 
 

@@ -1,44 +1,27 @@
 name: model-drift
-command: asv-twin train --mode model --identification drift --residual-observation
-  --fidelity-weight 2.0 --timesteps 1800000 --envs 2 --seed 3 --resume runs/train/model-drift/checkpoints/rl_model_1200000_steps.zip
-  --out models/model-drift --no-progress
+command: asv-twin train-identifier --windows 1000 --check-windows 200 --timesteps
+  300000 --samples-cache runs/identifier/samples.npz --out models/model-drift
 mode: model
-seed: 3
-timesteps: 1800064
-timesteps_this_run: 600064
-resumed_from: runs/train/model-drift/checkpoints/rl_model_1200000_steps.zip
-envs: 2
-wall_time_s: 1364.1
-wall_time_total_s: 4395.5
-history:
-- command: asv-twin train --mode model --identification drift --residual-observation
-    --fidelity-weight 2.0 --timesteps 600000 --envs 2 --seed 3 --out models/model-drift
-    --no-progress
-  from_timesteps: 0
-  to_timesteps: 600064
-  wall_time_s: 1549.2
-- command: asv-twin train --mode model --identification drift --residual-observation
-    --fidelity-weight 2.0 --timesteps 1200000 --envs 2 --seed 3 --resume runs/train/model-drift/checkpoints/rl_model_600000_steps.zip
-    --out models/model-drift --no-progress
-  from_timesteps: 600000
-  to_timesteps: 1200064
-  wall_time_s: 1482.2
-- command: asv-twin train --mode model --identification drift --residual-observation
-    --fidelity-weight 2.0 --timesteps 1800000 --envs 2 --seed 3 --resume runs/train/model-drift/checkpoints/rl_model_1200000_steps.zip
-    --out models/model-drift --no-progress
-  from_timesteps: 1200000
-  to_timesteps: 1800064
-  wall_time_s: 1364.1
-env_steps_per_s: 439.9
+kind: ls-correction identifier (one action per telemetry window)
+seed: 0
+timesteps: 300032
+windows: 1000
+window_seeds: 3000000..3000999
+force_weight: 1.0
+rate_hz: 10.0
+telemetry_noise: true
+samples_cache: runs/identifier/samples.npz
+fit_wall_time_s: 0.0
+wall_time_s: 316.1
 machine: x86_64, 2 cores
 policy: MlpPolicy 64x64 (pi and vf), actions in [-1, 1]
 env:
   mode: model
   disturbances: 'off'
   identification: drift
-  residual_observation: true
+  residual_observation: false
   residual_window: 10
-  alpha: 0.25
+  alpha: 0.5
   weight_bounds:
     lower:
     - 1.0
@@ -71,7 +54,7 @@ env:
     lambda2: 10.0
     gamma2: 1.0
     lambda3: -0.5
-    fidelity_weight: 2.0
+    fidelity_weight: 0.0
   observation:
     to_go_m: 800.0
     next_leg_offset_m: 400.0
@@ -109,13 +92,14 @@ env:
     n_targets: 0
     n_statics: 0
   jit: null
+  identifier: ls-correction
 ppo:
   learning_rate: 0.0003
-  n_steps: 1024
+  n_steps: 512
   batch_size: 256
   n_epochs: 10
-  gamma: 0.99
-  gae_lambda: 0.95
+  gamma: 0.0
+  gae_lambda: 0.0
   clip_range: 0.2
   ent_coef: 0.0
   vf_coef: 0.5
@@ -124,20 +108,20 @@ ppo:
   net_arch:
   - 64
   - 64
-  normalize_reward: true
-training_episodes_last_100:
-  cte_avg_m: 1.7660100660736882
-  heading_err_avg_deg: 2.5266709239900296
-  goals_reached_pct: 100.0
-  infeasible_solves: 0.05
-  reward: -87.70436060076685
+  normalize_reward: false
+training_windows_mean_rel_error_pct:
+  drl: 5.402390920386256
+  least_squares: 8.729319550389558
+  'null': 8.3696470690642
+  drl_damping_force_error_pct: 3.8498969428701058
+  least_squares_damping_force_error_pct: 7.008740886706591
+  null_damping_force_error_pct: 9.556781482151688
 final_eval:
-  episodes: 20
+  windows: 200
   seed: 90000
-  reward_avg: 49.82310862157548
-  cte_avg_m: 1.7167734376140487
-  cte_max_over_episodes_m: 28.421865441870416
-  goals_reached_pct: 100.0
-  infeasible_solves_total: 0
-  heading_err_avg_deg: 2.2579893024471787
-  surge_err_avg_mps: 0.022757943783967182
+  drl: 5.388731906303536
+  least_squares: 8.041948792111691
+  'null': 8.528110547513748
+  drl_damping_force_error_pct: 3.7941690059653133
+  least_squares_damping_force_error_pct: 6.015188915041897
+  null_damping_force_error_pct: 9.673324447259388

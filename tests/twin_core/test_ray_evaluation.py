@@ -24,9 +24,16 @@ def _files(directory: Path) -> dict[str, bytes]:
 
 @pytest.mark.slow
 def test_evaluate_on_ray_writes_the_local_runs_files(ray_local, tmp_path, capsys):
-    # a model-setting policy (its env, the DRL and least-squares estimates, the fidelity) beside
+    # a closed-loop model-setting policy (its env, the DRL and least-squares estimates, the fidelity) beside
     # the baseline, two random episodes each; the Ray workers (two) share them in any order
-    argv = ["evaluate", "--compare", str(ROOT / "models" / "model-drift.zip"), "baseline", "--episodes", "2"]
+    argv = [
+        "evaluate",
+        "--compare",
+        str(ROOT / "models" / "model-drift-closed-loop.zip"),
+        "baseline",
+        "--episodes",
+        "2",
+    ]
     assert main([*argv, "--out", str(tmp_path / "local")]) == 0
     assert main([*argv, "--ray", "--out", str(tmp_path / "ray")]) == 0
     capsys.readouterr()
