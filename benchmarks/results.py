@@ -239,7 +239,7 @@ def targets_md(done: dict[str, list[dict[str, Any]]]) -> list[str]:
         rows.append(
             (
                 "`weights-from-naive` >= 95% goals, CTE avg <= 2.38 m",
-                f"{policy['goals_reached_pct']:.0f}%, {policy['cte_avg_m']:.2f} m",
+                f"{policy['goals_reached_pct']:.0f}%, {policy['cte_avg_m']:.3f} m",
                 policy["goals_reached_pct"] >= 95 and policy["cte_avg_m"] <= 2.38,
             )
         )

@@ -1,18 +1,18 @@
 name: weights-from-naive
-command: asv-twin train --mode weights --weights-centre naive --timesteps 1000000
-  --envs 2 --seed 1 --resume runs/train/weights-from-naive/checkpoints/rl_model_400000_steps.zip
+command: asv-twin train --mode weights --weights-centre naive --timesteps 1600000
+  --envs 2 --seed 1 --resume runs/train/weights-from-naive/checkpoints/rl_model_1000000_steps.zip
   --out models/weights-from-naive --no-progress
 mode: weights
 seed: 1
-timesteps: 1000064
+timesteps: 1600064
 timesteps_this_run: 600064
-resumed_from: runs/train/weights-from-naive/checkpoints/rl_model_400000_steps.zip
+resumed_from: runs/train/weights-from-naive/checkpoints/rl_model_1000000_steps.zip
 envs: 2
 ray_address: null
 vec_env: 2 SubprocVecEnv workers
 run_dir: ../runs/train/weights-from-naive
-wall_time_s: 1658.7
-wall_time_total_s: 2286.8
+wall_time_s: 1114.7
+wall_time_total_s: 3401.5
 history:
 - command: asv-twin train --mode weights --weights-centre naive --timesteps 400000
     --envs 2 --seed 1 --out models/weights-from-naive --no-progress
@@ -25,7 +25,13 @@ history:
   from_timesteps: 400000
   to_timesteps: 1000064
   wall_time_s: 1658.7
-env_steps_per_s: 361.8
+- command: asv-twin train --mode weights --weights-centre naive --timesteps 1600000
+    --envs 2 --seed 1 --resume runs/train/weights-from-naive/checkpoints/rl_model_1000000_steps.zip
+    --out models/weights-from-naive --no-progress
+  from_timesteps: 1000000
+  to_timesteps: 1600064
+  wall_time_s: 1114.7
+env_steps_per_s: 538.3
 machine: x86_64, 2 cores
 policy: MlpPolicy 64x64 (pi and vf), actions in [-1, 1]
 env:
@@ -123,18 +129,18 @@ ppo:
   - 64
   normalize_reward: true
 training_episodes_last_100:
-  cte_avg_m: 2.3812947666536126
-  heading_err_avg_deg: 3.4385456024184577
+  cte_avg_m: 2.265049661541565
+  heading_err_avg_deg: 3.24150755593496
   goals_reached_pct: 100.0
-  infeasible_solves: 0.17
-  reward: 164.01236280068323
+  infeasible_solves: 0.03
+  reward: 176.94958190014947
 final_eval:
   episodes: 20
   seed: 90000
-  reward_avg: 154.05918657674033
-  cte_avg_m: 2.211277452731538
-  cte_max_over_episodes_m: 31.09905013108851
+  reward_avg: 159.69970061363696
+  cte_avg_m: 2.043188221456476
+  cte_max_over_episodes_m: 30.976871591793316
   goals_reached_pct: 100.0
   infeasible_solves_total: 0
-  heading_err_avg_deg: 3.053333686824382
-  surge_err_avg_mps: 0.02098036379880593
+  heading_err_avg_deg: 2.7597427219770307
+  surge_err_avg_mps: 0.021336163195931852
