@@ -4,9 +4,9 @@
 
 * :class:`~twin_core.identification.least_squares.LeastSquaresEstimator`: eq. (4) with a prior
   around the stale model, refined by output error;
-* :class:`twin_core.rl.policy.DRLEstimator`: a PPO policy trained in ``model`` mode run over the
-  window as it runs in the loop (it lives with the other policies, so that nothing here imports
-  the learning code).
+* :class:`twin_core.rl.policy.DRLEstimator`: a PPO policy trained in ``model`` mode, run over the
+  window as it runs in the loop or correcting least squares' fit of it (it lives with the other
+  policies, so that nothing here imports the learning code).
 
 :mod:`~twin_core.identification.fidelity`: how well a model predicts the vessel (the twin's 30 s
 open-loop error), and the comparisons of an estimate with the truth.
@@ -15,6 +15,7 @@ open-loop error), and the comparisons of an estimate with the truth.
 from twin_core.identification.estimate import Estimate, Estimator
 from twin_core.identification.fidelity import (
     damping_force_error,
+    episode_telemetry,
     open_loop_error,
     open_loop_errors,
     relative_errors,
@@ -28,6 +29,7 @@ __all__ = [
     "Estimator",
     "LeastSquaresEstimator",
     "damping_force_error",
+    "episode_telemetry",
     "open_loop_error",
     "open_loop_errors",
     "relative_errors",

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from twin_core.arrays import Vector
 from twin_core.disturbances import Disturbance
 from twin_core.environment import Environment, EnvironmentBatch, EnvironmentTrack, held_true_wind
-from twin_core.telemetry import TelemetryWindow
+from twin_core.telemetry import TelemetryNoise, TelemetryWindow
 from twin_core.vessel import VesselParams, damping_matrix, wrap_angle
 from twin_core.vessel import step as vessel_step
 from twin_core.vessel import step_many as vessel_step_many
@@ -154,6 +155,16 @@ def replay(
             t.append(tk + h)
     inputs.append(inputs[-1] if inputs else np.zeros(2))
     return TelemetryWindow(np.array(t), np.array(states), np.array(inputs))
+
+
+def episode_telemetry(episode: Any, rate_hz: float, noise: bool) -> TelemetryWindow:
+    """What a gateway would have streamed of a closed-loop ``episode`` (a simulation ``Episode``):
+    its inputs replayed on its scenario's true vessel and disturbances at ``rate_hz``, with the
+    seeded sensor noise of :class:`~twin_core.telemetry.TelemetryNoise` unless ``noise`` is off."""
+    sc = episode.scenario
+    dist = Disturbance(sc.disturbances, sc.seed) if sc.disturbances.name != "off" else None
+    window = replay(sc.true_params, episode.states[0], episode.inputs, rate_hz=rate_hz, disturbance=dist)
+    return TelemetryNoise().apply(window, seed=sc.seed) if noise else window
 
 
 def relative_errors(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:

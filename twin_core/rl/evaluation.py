@@ -29,15 +29,13 @@ import numpy as np
 import yaml
 
 from twin_core import metrics as metrics_mod
-from twin_core.disturbances import Disturbance
-from twin_core.identification import LeastSquaresEstimator, open_loop_error, relative_errors, replay
+from twin_core.identification import LeastSquaresEstimator, episode_telemetry, open_loop_error, relative_errors
 from twin_core.nmpc import NMPC
 from twin_core.rl.env import DRAWN_TRUTH, EnvConfig, TwinEnv, draw_scenario
 from twin_core.rl.policy import DRLEstimator, load_policy, policy_env_config, policy_files
 from twin_core.rl.tunings import fixed_episode, is_tuning
 from twin_core.scenarios import Scenario, make_scenario
 from twin_core.simulation import Episode
-from twin_core.telemetry import TelemetryNoise
 from twin_core.vessel import PARAM_NAMES, VesselParams
 
 
@@ -329,10 +327,7 @@ def identify_episode(ep: Episode, spec: EvalSpec, cfg: EnvConfig, drl: DRLEstima
     sc = ep.scenario
     truth = sc.true_params
     stale = VesselParams.telemetron()
-    dist = Disturbance(sc.disturbances, sc.seed) if sc.disturbances.name != "off" else None
-    window = replay(truth, ep.states[0], ep.inputs, rate_hz=spec.telemetry_rate_hz, disturbance=dist)
-    if spec.telemetry_noise:
-        window = TelemetryNoise().apply(window, seed=sc.seed)
+    window = episode_telemetry(ep, spec.telemetry_rate_hz, spec.telemetry_noise)
     out: dict[str, Any] = {"truth": truth.to_vector().tolist()}
     models: dict[str, VesselParams] = {"stale": stale, "true": truth}
     ls = LeastSquaresEstimator(prior=stale).update(window)

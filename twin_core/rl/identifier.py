@@ -36,11 +36,11 @@ from typing import Any
 
 import numpy as np
 
-from twin_core.identification import LeastSquaresEstimator, relative_errors, replay
+from twin_core.identification import LeastSquaresEstimator, episode_telemetry, relative_errors
 from twin_core.identification.estimate import Estimate
 from twin_core.rl.actions import N_MODEL_ACTIONS, ZERO_NOMINAL, admissible_model
 from twin_core.rl.env import IDENTIFIER_OBS_SIZE, EnvConfig, draw_scenario
-from twin_core.telemetry import TelemetryNoise, TelemetryWindow
+from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import VesselParams
 
 #: half-width of the observed least-squares offset from the centre, in units of the centre's scale
@@ -136,9 +136,13 @@ class LSCorrectionIdentifier:
         ``asv-twin evaluate`` runs it beside the agent."""
         return LeastSquaresEstimator(prior=VesselParams.telemetron()).update(window)
 
+    def corrected(self, ls_params: VesselParams, action: np.ndarray) -> VesselParams:
+        """:func:`corrected` with this identifier's centre and alpha."""
+        return corrected(ls_params, np.asarray(action, float), self.centre, self.env_config.alpha)
+
     def correct(self, ls: Estimate, window: TelemetryWindow) -> Estimate:
         action, _ = self.policy.predict(observation(ls, window, self.centre), deterministic=True)
-        params = corrected(ls.params, np.asarray(action, float), self.centre, self.env_config.alpha)
+        params = self.corrected(ls.params, action)
         return Estimate(params, np.asarray(ls.std, float), np.zeros(N_MODEL_ACTIONS, dtype=bool))
 
     def update(self, window: TelemetryWindow) -> Estimate:
@@ -162,16 +166,11 @@ class Sample:
 def sample_window(cfg: EnvConfig, scenario_seed: int, rate_hz: float, noise: bool) -> tuple[TelemetryWindow, Any]:
     """The noisy window of the episode of ``scenario_seed`` (baseline controller, stale model),
     and the scenario: what ``asv-twin evaluate`` identifies from."""
-    from twin_core.disturbances import Disturbance
     from twin_core.rl.tunings import fixed_episode
 
     scenario = draw_scenario(cfg, scenario_seed)
     ep = fixed_episode(scenario, "baseline", cfg, _process_nmpc(cfg))
-    dist = Disturbance(scenario.disturbances, scenario.seed) if scenario.disturbances.name != "off" else None
-    window = replay(scenario.true_params, ep.states[0], ep.inputs, rate_hz=rate_hz, disturbance=dist)
-    if noise:
-        window = TelemetryNoise().apply(window, seed=scenario.seed)
-    return window, scenario
+    return episode_telemetry(ep, rate_hz, noise), scenario
 
 
 _NMPC: dict[str, Any] = {}

@@ -21,7 +21,6 @@ from twin_core.rl.identifier import (
     LSCorrectionIdentifier,
     Sample,
     build_samples,
-    corrected,
     damping_force_error_pct,
     mean_relative_error_pct,
     sample_seeds,
@@ -42,7 +41,7 @@ class IdentifierEnv(gym.Env):
             raise ValueError("an identifier env needs at least one sample")
         self.samples = list(samples)
         self.env_config = env_config
-        self.centre = env_config.model_original()
+        self.identifier = LSCorrectionIdentifier(None, env_config)
         self.observation_space = gym.spaces.Box(-1.0, 1.0, shape=(IDENTIFIER_OBS_SIZE,), dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(N_MODEL_ACTIONS,), dtype=np.float32)
         self._current: Sample | None = None
@@ -58,7 +57,7 @@ class IdentifierEnv(gym.Env):
         s = self._current
         if s is None:
             raise RuntimeError("call reset() first")
-        est = corrected(VesselParams.from_vector(s.ls), action, self.centre, self.env_config.alpha).to_vector()
+        est = self.identifier.corrected(VesselParams.from_vector(s.ls), action).to_vector()
         e_ls, e_est = mean_relative_error_pct(s.ls, s.truth), mean_relative_error_pct(est, s.truth)
         f_ls, f_est = damping_force_error_pct(s.ls, s.truth), damping_force_error_pct(est, s.truth)
         info = {"rel_error_pct": e_est, "ls_rel_error_pct": e_ls, "force_error_pct": f_est, "ls_force_error_pct": f_ls}
@@ -74,7 +73,7 @@ def table(policy: Any, env_config: EnvConfig, samples: Sequence[Sample]) -> dict
     forces: dict[str, list[float]] = {}
     for s in samples:
         action, _ = policy.predict(s.obs, deterministic=True)
-        est = corrected(VesselParams.from_vector(s.ls), action, ident.centre, env_config.alpha).to_vector()
+        est = ident.corrected(VesselParams.from_vector(s.ls), action).to_vector()
         rows["drl"].append(relative_errors(est, s.truth))
         rows["least_squares"].append(relative_errors(s.ls, s.truth))
         rows["null"].append(relative_errors(centre, s.truth))
