@@ -1,7 +1,11 @@
 # Two stateless API replicas behind nginx, one PostgreSQL store, a Ray cluster (a head and a worker)
 # that runs both replicas' twin passes, and a gateway simulator (3 fouling vessels, 20x speed-up,
 # 600 s of vessel time).
-#   ASV_TWIN_ADMIN_TOKEN=$(openssl rand -hex 24) POSTGRES_PASSWORD=$(openssl rand -hex 24) docker compose up --build
+#   export ASV_TWIN_ADMIN_TOKEN=$(openssl rand -hex 24) POSTGRES_PASSWORD=$(openssl rand -hex 24) RAY_AUTH_TOKEN=$(openssl rand -hex 32)
+#   docker compose up --build
+# RAY_AUTH_TOKEN is the Ray cluster's token (Ray refuses to start a head without one, and every
+# node and client must have the head's): compose refuses to start without it, and passes the one
+# value to ray-head, ray-worker, api-1 and api-2. Keep it secret; nothing here holds one.
 # Only nginx is published, on 127.0.0.1:8000 (HTTP and the WebSocket stream, load-balanced over
 # api-1 and api-2, deploy/nginx.conf); the replicas and postgres are reachable on the compose network
 # only. The store is PostgreSQL (its data in the named volume postgres-data); the replicas share
@@ -19,7 +23,13 @@ x-image: &image
   build: .
   image: asv-twin:latest
 
+x-ray-token: &ray-token ${RAY_AUTH_TOKEN:?set RAY_AUTH_TOKEN to the Ray cluster token, for example openssl rand -hex 32}
+
+x-ray-environment: &ray-environment
+  RAY_AUTH_TOKEN: *ray-token
+
 x-api-environment: &api-environment
+  RAY_AUTH_TOKEN: *ray-token
   ASV_TWIN_DATABASE_URL: postgresql+psycopg://${POSTGRES_USER:-asv}:${POSTGRES_PASSWORD:-change-me}@postgres:5432/${POSTGRES_DB:-asv_twin}
   ASV_TWIN_ADMIN_TOKEN: ${ASV_TWIN_ADMIN_TOKEN:-change-me}
   ASV_TWIN_DATA_DIR: /data
@@ -69,6 +79,7 @@ services:
   ray-head:
     <<: *image
     command: ["ray", "start", "--head", "--block", "--port", "6379", "--include-dashboard=false", "--disable-usage-stats"]
+    environment: *ray-environment
     shm_size: 1gb
     healthcheck:
       test: ["CMD", "ray", "status", "--address", "127.0.0.1:6379"]
@@ -82,6 +93,7 @@ services:
   ray-worker:
     <<: *image
     command: ["ray", "start", "--address", "ray-head:6379", "--block", "--disable-usage-stats"]
+    environment: *ray-environment
     shm_size: 1gb
     depends_on:
       ray-head:

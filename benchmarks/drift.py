@@ -198,6 +198,8 @@ def run_case(service: LocalService, vessel_id: str, case: Case, duration_s: floa
         "ever_worse_than_stale": any(r["worse_than_stale"] for r in rows),
         "final": final,
         "twin_lag_s": lag,
+        "passes": (last_twin.get("worker") or {}).get("passes"),
+        "compute": (last_twin.get("worker") or {}).get("compute"),
         "rows": rows,
     }
 
@@ -233,8 +235,8 @@ def _run_cases(executor: str, args: argparse.Namespace) -> Iterator[dict]:
     with contextlib.ExitStack() as stack:
         env = {}
         if executor == "ray":
-            head = stack.enter_context(local_ray.cluster(num_cpus=4))
-            env = {"ASV_TWIN_EXECUTOR": "ray", "ASV_TWIN_RAY_ADDRESS": head.address}
+            head = stack.enter_context(local_ray.cluster(num_cpus=args.ray_cpus))
+            env = {"ASV_TWIN_EXECUTOR": "ray", "ASV_TWIN_RAY_ADDRESS": head.address, **head.env()}
         elif executor != "local":
             raise SystemExit(f"--executors: {executor!r} is neither local nor ray")
         tmp = stack.enter_context(tempfile.TemporaryDirectory())
@@ -261,6 +263,12 @@ def main() -> int:
         default="local",
         help="local, ray or both (local,ray): each case on a service of each (ray: on a ray start cluster here)",
     )
+    ap.add_argument(
+        "--ray-cpus",
+        type=int,
+        default=4,
+        help="the CPUs of the ray start cluster (the service keeps its default actors: 3 passes, 1 predictions)",
+    )
     args = ap.parse_args()
     results = []
     for executor in args.executors.split(","):
@@ -273,7 +281,8 @@ def main() -> int:
                 f"surge {100 * f.get('surge_force_err', float('nan')):.1f}%, "
                 f"sway {100 * f.get('sway_force_err', float('nan')):.1f}%, "
                 f"yaw {100 * f.get('yaw_force_err', float('nan')):.1f}%, "
-                f"current {f.get('current_err_mps', float('nan')):.3f} m/s",
+                f"current {f.get('current_err_mps', float('nan')):.3f} m/s; "
+                f"{res['passes']} passes, compute {res['compute']}",
                 flush=True,
             )
     print()

@@ -6,12 +6,18 @@ connect to a real cluster's head.
 Stopping it ends that process group only (never ``ray stop``, which ends every Ray on the host).
 Ray gives its node the host's own address, not 127.0.0.1 (it refuses loopback as a node address),
 so its traffic goes to this host's own interface and stays on this host.
+
+Ray (2.61) authenticates every connection with a token, and ``ray start`` refuses to start without
+one. The cluster takes ``RAY_AUTH_TOKEN`` (or the file ``RAY_AUTH_TOKEN_PATH`` names) when this
+process has one, else it makes a token of its own; never the one a machine may keep in
+``~/.ray/auth_token``. :meth:`RayCluster.env` is what every process that joins it needs.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -29,6 +35,31 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def cluster_token() -> str:
+    """The token of a cluster started here: ``RAY_AUTH_TOKEN``, else the content of the file
+    ``RAY_AUTH_TOKEN_PATH`` names, else a new one (256 random bits, hex, as ``ray get-auth-token
+    --generate`` makes them). ValueError for a path that cannot be read or holds no token."""
+    token = os.environ.get("RAY_AUTH_TOKEN", "").strip()
+    if token:
+        return token
+    path = os.environ.get("RAY_AUTH_TOKEN_PATH")
+    if path:
+        try:
+            token = Path(path).expanduser().read_text().strip()
+        except OSError as exc:
+            raise ValueError(f"RAY_AUTH_TOKEN_PATH={path!r} cannot be read: {exc}") from exc
+        if not token:
+            raise ValueError(f"RAY_AUTH_TOKEN_PATH={path!r} holds no token")
+        return token
+    return secrets.token_hex(32)
+
+
+def token_env(token: str) -> dict[str, str]:
+    """The environment of a process that joins a cluster with ``token`` (the token itself; Ray
+    reads ``RAY_AUTH_TOKEN`` before ``RAY_AUTH_TOKEN_PATH`` and ``~/.ray``)."""
+    return {"RAY_AUTH_TOKEN": token}
+
+
 def ray_binary() -> str:
     """The ``ray`` command of this interpreter's environment (or PATH's)."""
     here = Path(sys.executable).parent / "ray"
@@ -39,10 +70,12 @@ def ray_binary() -> str:
 
 
 class RayCluster:
-    """A head node with ``num_cpus`` CPUs; :attr:`address` is what the services connect to."""
+    """A head node with ``num_cpus`` CPUs; :attr:`address` is what the services connect to, with
+    :meth:`env` (its token) in their environment. ``token`` None: :func:`cluster_token`."""
 
-    def __init__(self, num_cpus: int = 2) -> None:
+    def __init__(self, num_cpus: int = 2, token: str | None = None) -> None:
         self.num_cpus = num_cpus
+        self.token = token or cluster_token()
         self.port = _free_port()
         # (short: Ray's sockets live under it, and a Unix socket path has at most 107 characters)
         self.temp_dir = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))
@@ -63,7 +96,7 @@ class RayCluster:
             "--disable-usage-stats",
             f"--temp-dir={self.temp_dir}",
         ]
-        env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+        env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", **self.env()}
         self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
         deadline = time.monotonic() + timeout_s
         while not self._listening():
@@ -74,6 +107,10 @@ class RayCluster:
                 raise RuntimeError(f"the Ray head did not listen on port {self.port} in {timeout_s:.0f} s")
             time.sleep(0.2)
         self.address = f"{self._host()}:{self.port}"
+
+    def env(self) -> dict[str, str]:
+        """What a process that joins this cluster needs in its environment: the cluster's token."""
+        return token_env(self.token)
 
     def _host(self) -> str:
         """The address the head registered with (the host's own: Ray does not take 127.0.0.1)."""
@@ -129,9 +166,9 @@ class RayCluster:
 
 
 @contextlib.contextmanager
-def cluster(num_cpus: int = 2) -> Iterator[RayCluster]:
+def cluster(num_cpus: int = 2, token: str | None = None) -> Iterator[RayCluster]:
     """A started :class:`RayCluster`, stopped on exit."""
-    head = RayCluster(num_cpus)
+    head = RayCluster(num_cpus, token)
     try:
         head.start()
         yield head

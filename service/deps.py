@@ -325,12 +325,13 @@ def origin_lock(svc: Services, vessel_id: str) -> asyncio.Lock:
 
 
 async def worker_status(svc: Services, vessel_id: str) -> dict[str, Any] | None:
-    """The worker's status of the vessel (``WorkerStatus.to_dict()`` and ``replica``, the replica
-    that runs it): this replica's own, else as the one that runs it last wrote it to the store
-    (up to a heartbeat, a fifth of ``lease_ttl_s``, old); None while no replica runs it."""
+    """The worker's status of the vessel (``WorkerStatus.to_dict()``, ``compute``: where that
+    replica's passes run, and ``replica``, the replica that runs it): this replica's own, else as
+    the one that runs it last wrote it to the store (up to a heartbeat, a fifth of
+    ``lease_ttl_s``, old); None while no replica runs it."""
     status = svc.worker.status(vessel_id)
     if status is not None:
-        return {**status.to_dict(), "replica": svc.replica_id}
+        return {**status.to_dict(), "compute": svc.worker.compute_status(), "replica": svc.replica_id}
     return await asyncio.to_thread(svc.leases.store.worker_status, vessel_id)
 
 

@@ -21,6 +21,11 @@ _HELP = {
     "asv_twin_worker_pass_seconds_sum": ("counter", "compute time of online-twin passes, by executor"),
     "asv_twin_worker_lag_seconds": ("gauge", "vessel time between the newest stored sample and the newest revision"),
     "asv_twin_worker_queue": ("gauge", "vessels waiting for or in a worker pass"),
+    "asv_twin_worker_actors": (
+        "gauge",
+        "compute processes or Ray actors by pool (passes, predictions) and state: up, or pending "
+        "(a Ray actor waiting for CPUs or being restarted; it takes no pass)",
+    ),
     "asv_twin_worker_delay_seconds": (
         "histogram",
         "wall time from a vessel's pass falling due to its revision, by "

@@ -8,6 +8,13 @@ vessel at a time, the estimation slots, longest-waiting first): the executor onl
 handed, in the order it is handed, one call per actor at a time (the calls wait here, not in an
 actor's queue, so that the next free actor takes the next one, as the process pool's workers do).
 
+A call goes only to an actor that is up (it has answered since it was made or restarted): an actor
+still waiting for CPUs (a cluster smaller than the actors ask for) takes no call, and the calls run
+on the actors that are up meanwhile. :func:`cpus_per_actor` sizes the actors to the cluster
+(``ASV_TWIN_RAY_CPUS_PER_ACTOR``, default ``auto``: one CPU each where the cluster's free CPUs
+allow, a fraction of one where they do not, so that all of them start). :meth:`RayExecutor.counts`
+tells how many are up and how many wait.
+
 An actor that dies with a call (its process killed, its node lost) is restarted by Ray
 (``max_restarts=-1``); the call is run again, on the next free actor, up to ``max_attempts`` times
 in all, and each retry is counted (``on_retry``). A pass is a pure function of its job (the store
@@ -34,6 +41,30 @@ log = logging.getLogger("asv_twin.ray")
 MAX_ATTEMPTS = 3
 #: how often (s) an actor being restarted is asked whether it is back
 PROBE_S = 0.5
+#: the smallest share of a CPU an actor asks for (``auto``); below it, none (they share the cores)
+MIN_CPUS_PER_ACTOR = 0.01
+
+
+def cpus_per_actor(setting: float | None, actors: int) -> float:
+    """What each of ``actors`` actors asks of the cluster: ``setting`` when given, else (auto) one
+    CPU, or the cluster's free CPUs shared among them where it has fewer free (rounded down to
+    hundredths; none below :data:`MIN_CPUS_PER_ACTOR`: the actors then share the cores with
+    whatever else runs there)."""
+    if setting is not None:
+        return float(setting)
+    import ray
+
+    free = float(ray.available_resources().get("CPU", 0.0))
+    share = min(1.0, int(100.0 * free / max(actors, 1)) / 100.0)
+    if share < 1.0:
+        log.warning(
+            "%d compute actors on a Ray cluster with %g free CPUs: each asks for %g CPU "
+            "(ASV_TWIN_RAY_CPUS_PER_ACTOR sets it)",
+            actors,
+            free,
+            share if share >= MIN_CPUS_PER_ACTOR else 0.0,
+        )
+    return share if share >= MIN_CPUS_PER_ACTOR else 0.0
 
 
 class ComputeActor:
@@ -92,22 +123,34 @@ class RayExecutor(Executor):
             raise ValueError(f"actors must be >= 1, got {actors}")
         import ray
 
-        cpus = ray.cluster_resources().get("CPU", 0.0)
-        if cpus < actors * cpus_per_actor:  # (they wait for CPUs; the passes queue here meanwhile)
+        cpus = ray.available_resources().get("CPU", 0.0)
+        if cpus < actors * cpus_per_actor:  # (the others wait for CPUs; the calls go to those up)
             log.warning(
-                "%d compute actors of %g CPU each on a Ray cluster of %g CPUs: the others start when it grows",
+                "%d compute actors of %g CPU each on a Ray cluster with %g free CPUs: the calls go to the "
+                "actors that are up, the others start when the cluster has room",
                 actors,
                 cpus_per_actor,
                 cpus,
             )
+        self.cpus_per_actor = cpus_per_actor
         self._new_actor = lambda: _actor_class().options(num_cpus=cpus_per_actor).remote(*init_args)
         self._actors = [self._new_actor() for _ in range(actors)]
-        self._idle = collections.deque(range(actors))
+        #: the actors up and free, in the order they became so
+        self._idle: collections.deque[int] = collections.deque()
+        #: the actors up (answered since they were made or restarted), free or busy
+        self._up: set[int] = set()
         self._pending: collections.deque[_Call] = collections.deque()
         self._lock = threading.Lock()
         self._closed = False
         self._on_retry = on_retry
         self._max_attempts = max_attempts
+        for index in range(actors):
+            self._probe(index)  # (free once it answers: made, warm, and with its CPUs)
+
+    def counts(self) -> tuple[int, int]:
+        """The actors up (made and answering) and those not (waiting for CPUs, or being restarted)."""
+        with self._lock:
+            return len(self._up), len(self._actors) - len(self._up)
 
     # --- concurrent.futures.Executor -----------------------------------------------------------
     def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
@@ -183,6 +226,8 @@ class RayExecutor(Executor):
         try:
             value = result.result()
         except (rex.RayActorError, rex.WorkerCrashedError) as exc:
+            with self._lock:
+                self._up.discard(index)
             self._probe(index)  # (free again once it is back)
             if call.attempts < self._max_attempts and not self._closed:
                 log.warning("a Ray actor died during a call (attempt %d): %s; running it again", call.attempts, exc)
@@ -208,9 +253,10 @@ class RayExecutor(Executor):
             self._idle.append(index)
 
     def _probe(self, index: int) -> None:
-        """An actor that died with a call: free again once it answers (Ray restarts it; while it
-        does, it is "unavailable", and it is asked again every ``PROBE_S``); one that is gone for
-        good (its restarts spent) is replaced by a new one."""
+        """Up and free once the actor answers: a new one once Ray has made it (it waits for its
+        CPUs meanwhile), one that died with a call once Ray has restarted it (while it does, it is
+        "unavailable", and it is asked again every ``PROBE_S``); one that is gone for good (its
+        restarts spent) is replaced by a new one."""
         import ray.exceptions as rex
 
         with self._lock:
@@ -230,7 +276,11 @@ class RayExecutor(Executor):
             except (rex.RayActorError, rex.WorkerCrashedError):
                 threading.Timer(PROBE_S, self._probe, (index,)).start()
             else:
-                self._free(index)
+                with self._lock:
+                    if self._closed or index in self._up:
+                        return
+                    self._up.add(index)
+                    self._idle.append(index)
                 self._dispatch()
 
         actor.pid.remote().future().add_done_callback(answered)

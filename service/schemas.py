@@ -369,7 +369,9 @@ class TwinOut(BaseModel):
         None,
         description=(
             "the vessel's online-twin worker: in_flight, passes, faults, last_error, lag_s, last_pass_s, "
-            "prediction_error, estimations_deferred, and replica (the replica that runs the vessel; on "
+            "prediction_error, estimations_deferred, compute (where that replica's passes run: executor, "
+            "and per pool, passes and predictions, the processes or Ray actors up and pending, with "
+            "cpus_per_actor on Ray), and replica (the replica that runs the vessel; on "
             "another replica, its status as that one last wrote it, at most a heartbeat old); null while "
             "no replica runs the vessel"
         ),

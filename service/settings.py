@@ -40,13 +40,17 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = 8000
     #: processes that run the online twin (estimators, policies); prediction requests get one more
-    #: (with the Ray executor: the actors this replica keeps on the cluster, one CPU each)
+    #: (with the Ray executor: the actors this replica keeps on the cluster, ``ray_cpus_per_actor`` each)
     workers: int = Field(default=3, ge=1, le=256)
     #: where the passes run: ``local`` (a process pool of this host's) or ``ray`` (actors on the
     #: Ray cluster at ``ray_address``; replicas on one store may share one cluster)
     executor: Literal["local", "ray"] = "local"
-    #: the Ray cluster (``HOST:PORT`` of ``ray start --head``), or ``local`` (a Ray of this process's own)
+    #: the Ray cluster (``HOST:PORT`` of ``ray start --head``), or ``local`` (a Ray of this process's own);
+    #: its token comes from Ray's own ``RAY_AUTH_TOKEN`` (or ``RAY_AUTH_TOKEN_PATH``)
     ray_address: str = Field(default="local", min_length=1)
+    #: CPUs each compute actor asks of the Ray cluster; unset (auto): one each where the cluster's
+    #: free CPUs allow it, else those free CPUs shared among this replica's actors (all of them start)
+    ray_cpus_per_actor: float | None = Field(default=None, ge=0, le=64)
     weights_policy: Path | None = REPO_MODELS / "weights-disturbances.zip"
     model_policy: Path | None = REPO_MODELS / "model-drift.zip"
     #: a worker pass per vessel every this many seconds of vessel time (each vessel at its own phase)

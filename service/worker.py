@@ -98,6 +98,7 @@ class TwinWorker:
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._ctx = multiprocessing.get_context("spawn")
+        self._cpus_per_actor: float | None = None
         self._pool: Executor
         self._prediction_pool: Executor
         #: where the passes run, as /metrics labels them: local (processes or a thread here) or ray
@@ -107,8 +108,9 @@ class TwinWorker:
             # from the API (spawned processes inherit the environment; it must be set before they start)
             for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
                 os.environ.setdefault(var, "1")
-            self._pool = self._new_pool(settings.workers)
+            # (the prediction actor first: on a Ray cluster short of CPUs it is made first)
             self._prediction_pool = self._new_pool(1)
+            self._pool = self._new_pool(settings.workers)
         else:  # one thread for both: the NMPC solver of compute is one object per process
             self._pool = self._prediction_pool = ThreadPoolExecutor(1, thread_name_prefix="twin-compute")
         self._thread = threading.Thread(target=self._loop, name="twin-scheduler", daemon=True)
@@ -127,11 +129,13 @@ class TwinWorker:
             s.worker_nice,
         )
         if self.executor == "ray":
-            from service.ray_executor import RayExecutor
+            from service.ray_executor import RayExecutor, cpus_per_actor
             from twin_core.ray_cluster import connect
 
             connect(s.ray_address)
-            return RayExecutor(n, init_args, on_retry=self._count_retry)
+            if self._cpus_per_actor is None:  # (sized once, for the passes' actors and the prediction one)
+                self._cpus_per_actor = cpus_per_actor(s.ray_cpus_per_actor, s.workers + 1)
+            return RayExecutor(n, init_args, on_retry=self._count_retry, cpus_per_actor=self._cpus_per_actor)
         return ProcessPoolExecutor(
             max_workers=n, mp_context=self._ctx, initializer=compute.init_process, initargs=init_args
         )
@@ -192,9 +196,31 @@ class TwinWorker:
         return True
 
     def statuses(self) -> dict[str, dict[str, Any]]:
-        """The status of every vessel this replica runs (``WorkerStatus.to_dict()``)."""
+        """The status of every vessel this replica runs (``WorkerStatus.to_dict()`` and the
+        replica's ``compute``: :meth:`compute_status`)."""
+        compute_status = self.compute_status()
         with self._lock:
-            return {vid: w.status().to_dict() for vid, w in self.scheduler.work.items()}
+            return {vid: {**w.status().to_dict(), "compute": compute_status} for vid, w in self.scheduler.work.items()}
+
+    def compute_status(self) -> dict[str, Any]:
+        """Where this replica's passes run: ``executor`` (local or ray), and per pool (``passes``,
+        ``predictions``) the processes or actors ``up`` and ``pending`` (a Ray actor waits for
+        CPUs, or is being restarted; a pass goes only to one that is up), with
+        ``cpus_per_actor`` on Ray; also set as the gauge ``asv_twin_worker_actors``."""
+        pools: dict[str, Any] = {}
+        for name, pool, size in (
+            ("passes", self._pool, self.settings.workers if self.processes else 1),
+            ("predictions", self._prediction_pool, 1),
+        ):
+            counts = getattr(pool, "counts", None)
+            up, pending = counts() if callable(counts) else (size, 0)
+            pools[name] = {"up": up, "pending": pending}
+            self.metrics.set("asv_twin_worker_actors", up, pool=name, state="up", executor=self.executor)
+            self.metrics.set("asv_twin_worker_actors", pending, pool=name, state="pending", executor=self.executor)
+        out: dict[str, Any] = {"executor": self.executor, **pools}
+        if self.executor == "ray":
+            out["cpus_per_actor"] = self._cpus_per_actor
+        return out
 
     def runs(self, vessel_id: str) -> bool:
         """Does this replica run the vessel's passes now?"""

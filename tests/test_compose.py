@@ -182,6 +182,23 @@ def test_the_replicas_share_one_ray_cluster(services: dict[str, dict[str, Any]])
     assert f"127.0.0.1:{port}" in " ".join(head["healthcheck"]["test"])
 
 
+def test_one_ray_token_from_the_user_and_none_without_it(services: dict[str, dict[str, Any]]) -> None:
+    """Ray's head refuses to start without a token: the head, the worker and both replicas get
+    the one the user sets (RAY_AUTH_TOKEN), and compose refuses to start without it, saying so."""
+    members = ("ray-head", "ray-worker", *REPLICAS)
+    raw = {environment(services[s])["RAY_AUTH_TOKEN"] for s in members}
+    assert len(raw) == 1, raw
+    (value,) = raw
+    assert {interpolate(value, {"RAY_AUTH_TOKEN": "t5"})} == {"t5"}
+    for unset in ({}, {"RAY_AUTH_TOKEN": ""}):
+        with pytest.raises(ValueError, match="RAY_AUTH_TOKEN must be set: set RAY_AUTH_TOKEN to the Ray cluster token"):
+            interpolate(value, unset)
+    for name, service in services.items():  # (no secret committed: every token comes from a variable)
+        for key, v in environment(service).items():
+            if "TOKEN" in key or "PASSWORD" in key:
+                assert v.startswith("${"), (name, key, v)
+
+
 def test_only_nginx_publishes_and_only_on_loopback(services: dict[str, dict[str, Any]]) -> None:
     published = {name: s["ports"] for name, s in services.items() if "ports" in s}
     assert list(published) == ["nginx"]

@@ -7,11 +7,18 @@ Ray of this process's own on loopback. Either way Ray's workers get one BLAS/Ope
 each (the work is many small numpy and CasADi loops: one core per worker), and the process joins
 once: a second call with the same address is a no-op, one with another address an error. An
 address where nothing listens is a ValueError at once (``ray.init`` would retry it for minutes).
+
+Ray authenticates with a token (``RAY_AUTH_TOKEN``, or the file ``RAY_AUTH_TOKEN_PATH`` names, else
+``~/.ray/auth_token``): a cluster's members must all have the one its head was started with. A
+missing or wrong token is a :class:`RayTokenError` naming ``RAY_AUTH_TOKEN`` (a ConnectionError).
+A local Ray of this process's own gets a token of its own (in this process's environment, which
+its workers inherit) unless one is set, so that nothing is written to ``~/.ray``.
 """
 
 from __future__ import annotations
 
 import os
+import secrets
 import socket
 from typing import Any
 
@@ -31,6 +38,23 @@ WORKER_ENV = {
 INLINE_ARGS_BYTES = 1 << 20
 
 _JOINED: dict[str, str] = {}
+
+#: where Ray looks for its token, in its order (the file's content is the token)
+TOKEN_VARIABLES = ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")
+
+
+class RayTokenError(ConnectionError):
+    """The cluster refused this process's Ray token (none, or another one than its head's)."""
+
+
+def _token_refused(address: str, exc: BaseException) -> RayTokenError:
+    have = next((v for v in TOKEN_VARIABLES if os.environ.get(v)), None)
+    which = f"the token from {have}" if have else "no RAY_AUTH_TOKEN (nor RAY_AUTH_TOKEN_PATH)"
+    return RayTokenError(
+        f"the Ray cluster at {address!r} refused this process's token: it has {which}. Set RAY_AUTH_TOKEN "
+        f"to the token the cluster's head was started with (or RAY_AUTH_TOKEN_PATH to a file holding it). "
+        f"Ray said: {str(exc)[:200]}"
+    )
 
 
 def check_address(address: str, timeout_s: float = 3.0) -> None:
@@ -70,6 +94,8 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> str:
     }
     if wanted == "local":
         kwargs.update(num_cpus=num_cpus, include_dashboard=False, _node_ip_address="127.0.0.1")
+        if not any(os.environ.get(v) for v in TOKEN_VARIABLES):  # (else ray.init writes ~/.ray/auth_token)
+            os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
     else:
         check_address(wanted)
         kwargs["address"] = wanted
@@ -77,7 +103,10 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> str:
         os.environ.setdefault(var, value)
     # (read by this process's Ray core worker when it starts; the caller decides what to inline)
     os.environ.setdefault("RAY_max_direct_call_object_size", str(INLINE_ARGS_BYTES))
-    ray.init(**kwargs)
+    try:
+        ray.init(**kwargs)
+    except ray.exceptions.AuthenticationError as exc:
+        raise _token_refused(wanted, exc) from exc
     _JOINED["address"] = wanted
     return wanted
 

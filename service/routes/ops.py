@@ -34,4 +34,5 @@ def metrics(svc: Svc, who: Who) -> PlainTextResponse:
     403 naming ``authorization`` for a gateway or one vessel's read-only token."""
     if not who.fleet_wide:
         raise FieldError(403, "authorization", "/metrics needs the admin token or a fleet-wide read-only token")
+    svc.worker.compute_status()  # (the actors up and pending, as of now)
     return PlainTextResponse(svc.metrics.render(), media_type="text/plain; version=0.0.4")

@@ -566,7 +566,7 @@ def test_the_compose_topology_as_processes(postgres: PostgresCluster, ray_head: 
     shorter voyage)."""
     compose = yaml.safe_load(COMPOSE_FILE.read_text())["services"]
     admin_token = "adm_" + secrets.token_urlsafe(24)
-    outer = {"ASV_TWIN_ADMIN_TOKEN": admin_token}
+    outer = {"ASV_TWIN_ADMIN_TOKEN": admin_token, "RAY_AUTH_TOKEN": ray_head.token}
     url = postgres.database()
     names = ["api-1", "api-2"]
     services = []
@@ -578,6 +578,8 @@ def test_the_compose_topology_as_processes(postgres: PostgresCluster, ray_head: 
         env["ASV_TWIN_DATABASE_URL"] = url  # the cluster, not the compose network's postgres
         assert env["ASV_TWIN_EXECUTOR"] == "ray"
         env["ASV_TWIN_RAY_ADDRESS"] = ray_head.address  # this host's head, not the compose network's
+        assert env.pop("RAY_AUTH_TOKEN") == ray_head.token  # (the head's, as the file passes it)
+        env.update(ray_head.env())
         env["ASV_TWIN_WORKERS"] = "1"  # (the machine has few cores)
         services.append(LocalService(tmp_path / name, env=env, admin_token=admin_token))
     try:

@@ -1,7 +1,8 @@
 """service.ray_executor on a real local Ray (the ``ray_local`` fixture, two CPUs): a pass on an
 actor is the pass in this process, a call's own exception is the future's, the calls wait for a
-free actor and run oldest first, and a call whose actor is killed -9 during it runs again (counted)
-on the restarted actor."""
+free actor and run oldest first, a call whose actor is killed -9 during it runs again (counted)
+on the restarted actor, and on a cluster smaller than the actors ask for the calls go to those
+that are up (auto sizing: a share of the free CPUs each, so that all start)."""
 
 from __future__ import annotations
 
@@ -12,11 +13,13 @@ import time
 from collections.abc import Iterator
 
 import numpy as np
+import psutil
 import pytest
 
 from service import compute
-from service.ray_executor import RayExecutor
+from service.ray_executor import RayExecutor, cpus_per_actor
 from tests.service.test_compute import job
+from tests.support import wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -63,15 +66,64 @@ def test_more_calls_than_actors_wait_and_all_finish_oldest_first(executor: tuple
     assert sorted(done[:2]) == [0, 1] and sorted(done[2:4]) == [2, 3] and sorted(done[4:]) == [4, 5]
 
 
+def busy_actor_pids() -> list[int]:
+    """This process's Ray actors in a call (Ray titles such a process ``ray::ComputeActor.call``)."""
+    out = []
+    for p in psutil.Process().children(recursive=True):
+        try:
+            if " ".join(p.cmdline()).startswith("ray::ComputeActor.call"):
+                out.append(p.pid)
+        except psutil.Error:
+            pass
+    return out
+
+
 def test_a_call_whose_actor_is_killed_runs_again_on_the_restarted_actor(executor: tuple[RayExecutor, list[int]]):
     ex, retries = executor
     pids = ex.pids()
-    fut = ex.submit(time.sleep, 3.0)  # the first free actor: the first one
-    time.sleep(0.5)
-    os.kill(pids[0], signal.SIGKILL)
+    fut = ex.submit(time.sleep, 30.0)
+    busy = wait_until(busy_actor_pids, 120, "the call running on an actor", step_s=0.05)
+    killed = pids.index(busy[0])
+    os.kill(busy[0], signal.SIGKILL)
     assert fut.result(timeout=180) is None  # ran again (on the other actor, free at once)
     assert retries == [1]
     # the killed actor came back (Ray restarts it) and answers again
     restarted = ex.pids()
-    assert restarted[0] != pids[0] and restarted[1] == pids[1]
+    assert restarted[killed] != pids[killed] and restarted[1 - killed] == pids[1 - killed]
     assert [ex.submit(math.sqrt, 9.0).result(timeout=120) for _ in range(3)] == [3.0] * 3
+
+
+def free_cpus(cpus: float) -> None:
+    """Wait until the local Ray has ``cpus`` free (the actors an earlier test killed give theirs back)."""
+    import ray
+
+    wait_until(lambda: ray.available_resources().get("CPU") == cpus, 60, f"{cpus:g} free CPUs on the local Ray")
+
+
+def test_on_a_cluster_short_of_cpus_the_calls_go_to_the_actors_that_are_up(ray_local: None):
+    free_cpus(2.0)
+    ex = RayExecutor(3, (None, None, 0), cpus_per_actor=1.0)  # three of one CPU on two: one waits
+    try:
+        assert ex.submit(math.sqrt, 16.0).result(timeout=120) == 4.0
+        wait_until(lambda: ex.counts() == (2, 1), 120, "two actors up, one waiting for a CPU")
+        # more calls than the actors up: every one runs, none waits for the third actor
+        assert [f.result(timeout=120) for f in [ex.submit(math.sqrt, float(i * i)) for i in range(8)]] == list(
+            map(float, range(8))
+        )
+        assert ex.counts() == (2, 1)
+    finally:
+        ex.shutdown(cancel_futures=True)
+
+
+def test_auto_sizing_shares_the_free_cpus_among_the_actors(ray_local: None):
+    free_cpus(2.0)
+    assert cpus_per_actor(None, 1) == 1.0 and cpus_per_actor(None, 2) == 1.0
+    assert cpus_per_actor(None, 4) == 0.5 and cpus_per_actor(None, 3) == 0.66
+    assert cpus_per_actor(None, 500) == 0.0  # (under a hundredth each: none, they share the cores)
+    assert cpus_per_actor(0.25, 4) == 0.25 and cpus_per_actor(2.0, 4) == 2.0  # a setting is taken as it is
+    ex = RayExecutor(4, (None, None, 0), cpus_per_actor=cpus_per_actor(None, 4))
+    try:
+        wait_until(lambda: ex.counts() == (4, 0), 120, "all four actors up on two CPUs")
+        assert ex.cpus_per_actor == 0.5
+    finally:
+        ex.shutdown(cancel_futures=True)
