@@ -1,9 +1,10 @@
-"""Why the naive tuning fails: the same weights under the product's SQP (exact Hessian), a
-Gauss-Newton SQP and IPOPT, on the same held-out episodes.
+"""Why the naive tuning failed, and what the retry does: the same weights under the paper's SQP
+(exact Hessian, no retry), the product's (exact Hessian, a failed solve retried by the
+Gauss-Newton SQP), a Gauss-Newton SQP alone and IPOPT, on the same held-out episodes.
 
     .venv/bin/python benchmarks/naive_solvers.py [--episodes 20] [--tuning naive]
 
-Prints goals reached, CTE avg, surge error avg and failed solves per solver (Markdown).
+Prints goals reached, CTE avg, surge error avg, failed and retried solves per solver (Markdown).
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ from twin_core.simulation import ClosedLoop
 from twin_core.vessel import VesselParams
 
 SOLVERS = {
-    "sqp, exact Hessian (the product's)": NMPCConfig(),
+    "sqp, exact Hessian, no retry (the paper's: --nmpc-retry off)": NMPCConfig(retry="off"),
+    "sqp, exact Hessian, Gauss-Newton retry (the product's)": NMPCConfig(),
     "sqp, Gauss-Newton Hessian": NMPCConfig(hessian="gauss-newton"),
     "ipopt": NMPCConfig(solver="ipopt"),
 }
@@ -35,8 +37,11 @@ def main() -> None:
     cfg = EnvConfig()
     weights = tuning(args.tuning)
     print(f"{args.tuning} on {args.episodes} episodes from seed {args.seed} (calm water)\n")
-    print("| solver | goals reached [%] | CTE avg [m] | surge error avg [m/s] | failed solves / episode | wall s |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| solver | goals reached [%] | CTE avg [m] | surge error avg [m/s] | failed solves / episode "
+        "| retried solves / episode | NMPC solve median [ms] | wall s |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for name, nmpc_cfg in SOLVERS.items():
         sim = dataclasses.replace(cfg.simulation_config(), nmpc=nmpc_cfg)
         nmpc = NMPC(nmpc_cfg)
@@ -50,7 +55,8 @@ def main() -> None:
         a = aggregate(rows)
         print(
             f"| {name} | {a['goals_reached_pct']:.0f} | {a['cte_avg_m']:.2f} | {a['surge_err_avg_mps']:.3f} | "
-            f"{a['infeasible_solves_total'] / args.episodes:.1f} | {time.perf_counter() - started:.0f} |"
+            f"{a['infeasible_solves_total'] / args.episodes:.1f} | {a['solve_retries_total'] / args.episodes:.1f} "
+            f"| {a['nmpc_solve_ms_median']:.2f} | {time.perf_counter() - started:.0f} |"
         )
 
 

@@ -38,6 +38,7 @@ ROWS = (
     ("goals reached [%]", "goals_reached_pct", ".0f"),
     ("time steps", "steps", ".1f"),
     ("infeasible solves", "infeasible_solves_total", "d"),
+    ("solves retried", "solve_retries_total", "d"),
     ("heading error avg [deg]", "heading_err_avg_deg", ".2f"),
     ("heading error max [deg]", "heading_err_max_over_episodes_deg", ".2f"),
     ("surge error avg [m/s]", "surge_err_avg_mps", ".3f"),
@@ -60,6 +61,15 @@ TABLES = (
         "Table 1: path following in calm water, PPO-tuned from the naive tuning vs the naive tuning",
         ("--compare", "models/weights-from-naive.zip", "naive"),
         paper={"reward_avg": (97.53, -669.96), "cte_avg_m": (2.38, 10.36), "goals_reached_pct": (100.0, 27.0)},
+    ),
+    Table(
+        "1p",
+        "Table 1 as the paper ran it: the same, with the paper's NMPC (no retry of a failed solve)",
+        ("--compare", "models/weights-from-naive.zip", "naive", "--nmpc-retry", "off"),
+        paper={"reward_avg": (97.53, -669.96), "cte_avg_m": (2.38, 10.36), "goals_reached_pct": (100.0, 27.0)},
+        paper_words="Without the retry, the exact-Hessian SQP stops at its first step without a QP from the "
+        "second solve on with the naive weights (the eigen-clip convexification of its indefinite Lagrangian "
+        "Hessian fails), and the boat runs out its last plan: the paper's failing baseline.",
     ),
     Table(
         "1b",
@@ -189,7 +199,8 @@ def table_md(t: Table, command: str, summaries: list[dict[str, Any]], wall_s: fl
         f"## {t.title}",
         "",
         f"{spec['episodes']} episodes, seeds {spec['seed']}..{spec['seed'] + spec['episodes'] - 1}, scenario "
-        f"{spec['scenario'] or 'random'}. Conditions: {_conditions(summaries)}.",
+        f"{spec['scenario'] or 'random'}, NMPC retry of a failed solve: {spec.get('nmpc_retry', '-')}. "
+        f"Conditions: {_conditions(summaries)}.",
         "",
     ]
     if t.key.startswith("5"):
@@ -231,11 +242,27 @@ def _met(ok: bool) -> str:
 
 
 def targets_md(done: dict[str, list[dict[str, Any]]]) -> list[str]:
-    """Issue 17's targets against the tables that ran."""
+    """Issue 17's targets (and issue 24's naive tuning with the retry) against the tables that ran."""
     rows = []
+    if "1p" in done:
+        naive = done["1p"][1]["aggregate"]
+        rows.append(
+            (
+                "`naive` <= 40% goals, the paper's NMPC (`--nmpc-retry off`)",
+                f"{naive['goals_reached_pct']:.0f}% ({naive['infeasible_solves_total']} failed solves)",
+                naive["goals_reached_pct"] <= 40,
+            )
+        )
     if "1" in done:
         policy, naive = (s["aggregate"] for s in done["1"])
-        rows.append(("`naive` <= 40% goals", f"{naive['goals_reached_pct']:.0f}%", naive["goals_reached_pct"] <= 40))
+        rows.append(
+            (
+                "`naive` with the retry (issue 24): 0 solves left failed, goals and CTE reported",
+                f"{naive['infeasible_solves_total']} failed ({naive['solve_retries_total']} retried); "
+                f"{naive['goals_reached_pct']:.0f}% goals, CTE avg {naive['cte_avg_m']:.2f} m",
+                naive["infeasible_solves_total"] == 0,
+            )
+        )
         rows.append(
             (
                 "`weights-from-naive` >= 95% goals, CTE avg <= 2.38 m",
@@ -269,7 +296,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--ray", action="store_true", help="evaluate on a local Ray (the same summaries)")
-    parser.add_argument("--only", nargs="+", default=None, help="these tables only (keys: 1 1b 2 3 4 5 5c 5p)")
+    parser.add_argument("--only", nargs="+", default=None, help="these tables only (keys: 1 1p 1b 2 3 4 5 5c 5p)")
     parser.add_argument("--out", default=str(DOCS / "results.md"))
     parser.add_argument("--reuse", action="store_true", help="the evaluations already under runs/results (docs only)")
     args = parser.parse_args()

@@ -158,6 +158,7 @@ def twin_pass(job: PassJob) -> PassResult:
         prediction_error=prediction_error,
         solves=prediction.solves if prediction is not None else 0,
         solver_failures=prediction.solver_failures if prediction is not None else 0,
+        solver_retries=prediction.solver_retries if prediction is not None else 0,
         trail=trail,
         targets=job.targets,  # what the prediction kept clear of, for the live view
     )

@@ -50,7 +50,7 @@ class PassResult:
     """What a pass made: the new ``revision`` (None: nothing new to publish) with ``position``,
     the last sample as :func:`service.positions.position_at` stores it; whether it ``estimated``
     (a new model fit); its ``prediction`` (None, with ``prediction_error`` saying why: the
-    revision stands without one), the NMPC ``solves`` and ``solver_failures`` of it; the
+    revision stands without one), the NMPC ``solves``, ``solver_failures`` and ``solver_retries`` of it; the
     ``trail`` of the path since the previous revision at about 1 Hz, [[t, x, y], ...] (s, m); the
     ``targets`` the prediction kept clear of; ``elapsed_s``, the pass's compute time (s)."""
 
@@ -62,6 +62,7 @@ class PassResult:
     prediction_error: str | None = None
     solves: int = 0
     solver_failures: int = 0
+    solver_retries: int = 0
     trail: list[list[float]] = field(default_factory=list)
     targets: tuple[TargetShip, ...] = ()
 

@@ -43,7 +43,11 @@ _HELP = {
     "asv_twin_auth_failures_total": ("counter", "requests with a missing or wrong token (401)"),
     "asv_twin_rate_limited_total": ("counter", "requests refused with 429, by kind: token, auth_failures"),
     "asv_twin_nmpc_solves_total": ("counter", "NMPC solves (predictions)"),
-    "asv_twin_nmpc_solve_failures_total": ("counter", "NMPC solves that failed"),
+    "asv_twin_nmpc_solve_failures_total": ("counter", "NMPC solves that failed (after their retry)"),
+    "asv_twin_nmpc_solve_retries_total": (
+        "counter",
+        "NMPC solves the exact-Hessian SQP failed and the Gauss-Newton SQP solved again",
+    ),
     "asv_twin_stream_messages_dropped_total": ("counter", "WebSocket messages dropped for slow clients"),
     "asv_twin_stream_clients": ("gauge", "connected WebSocket clients"),
     "asv_twin_rerun_dropped_total": ("counter", "Rerun log events dropped (sink busy)"),

@@ -390,7 +390,7 @@ class WeightsOut(BaseModel):
 
 class PredictionOut(BaseModel):
     """A predicted trajectory: ``t`` (s), ``states`` [x, y, psi, u, v, r] (N+1), ``inputs``
-    [tau_u, tau_r] (N), the solver's status and failed solves."""
+    [tau_u, tau_r] (N), the solver's status, failed solves and solves retried."""
 
     vessel_id: str
     revision: int
@@ -401,6 +401,9 @@ class PredictionOut(BaseModel):
     inputs: list[list[float]]
     solver_status: str
     solver_failures: int
+    solver_retries: int = Field(
+        0, description="solves the exact-Hessian SQP failed and the Gauss-Newton SQP solved again"
+    )
     geodetic: list[list[float]] | None = Field(
         None, description="[lat, lon] (deg) of each state, when the vessel has an origin"
     )

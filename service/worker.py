@@ -412,6 +412,7 @@ class TwinWorker:
         self.metrics.inc("asv_twin_worker_pass_seconds_sum", result.elapsed_s, executor=self.executor)
         self.metrics.inc("asv_twin_nmpc_solves_total", result.solves)
         self.metrics.inc("asv_twin_nmpc_solve_failures_total", result.solver_failures)
+        self.metrics.inc("asv_twin_nmpc_solve_retries_total", result.solver_retries)
         record = None if stored is None else RevisionRecord.of(vessel_id, stored[0], stored[1], body, twin)
         with self._lock:
             # the revision first, then the scheduler: the vessel's next pass (due once this pass

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import logging
 import sys
 from collections.abc import Sequence
@@ -47,7 +48,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(f"error: --scenario: {exc}", file=sys.stderr)
         return 2
     weights = _load_weights(args.weights)
-    nmpc_cfg = NMPCConfig(solver=args.solver) if args.jit is None else NMPCConfig(solver=args.solver, jit=args.jit)
+    nmpc_cfg = NMPCConfig(solver=args.solver, retry=args.nmpc_retry)
+    if args.jit is not None:
+        nmpc_cfg = dataclasses.replace(nmpc_cfg, jit=args.jit)
     config = SimulationConfig(nmpc=nmpc_cfg)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -80,7 +83,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         f"{scenario.name} seed {scenario.seed} ({scenario.disturbances.name}): "
         f"{m['termination']} after {m['steps']} steps; CTE avg {m['cte_avg_m']:.2f} m, max {m['cte_max_m']:.2f} m; "
         f"heading err avg {m['heading_err_avg_deg']:.2f} deg; "
-        f"failed solves {m['infeasible_solves']}; min distance {m['min_distance_m']:.1f} m; "
+        f"failed solves {m['infeasible_solves']} (retried {m['solve_retries']}); "
+        f"min distance {m['min_distance_m']:.1f} m; "
         f"NMPC median {m['nmpc_solve_ms_median']:.2f} ms"
     )
     print(f"wrote {', '.join(written)} to {out}")
@@ -138,6 +142,7 @@ def _env_config_from_args(args: argparse.Namespace) -> EnvConfig:
         reward=RewardConfig(fidelity_weight=getattr(args, "fidelity_weight", 0.0)),
         jit=args.jit,
         weight_bounds=bounds,
+        nmpc_retry=args.nmpc_retry,
     )
 
 
@@ -259,6 +264,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             scenario=args.scenario,
             identification=args.identification,
             telemetry_noise=args.telemetry_noise == "on",
+            nmpc_retry=args.nmpc_retry,
         )
         spec = compare_spec(controllers, spec)  # one table, one sea
         summaries = [
@@ -312,6 +318,16 @@ def _jit_flag(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--no-jit", dest="jit", action="store_false", help="do not JIT-compile the solver")
 
 
+def _nmpc_retry_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--nmpc-retry",
+        choices=["gauss-newton", "off"],
+        default="gauss-newton",
+        help="a failed exact-Hessian SQP solve is solved again by the Gauss-Newton SQP (default); off: the "
+        "paper's NMPC, where such a solve falls back on the previous plan",
+    )
+
+
 COMMAND_GROUP = "asv_twin.commands"
 
 
@@ -339,6 +355,7 @@ def _add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         help='NMPC weights: a tuning (baseline, naive, mid), JSON {"Q": [6], "R": [2], "W": [6]} or a JSON file',
     )
     p.add_argument("--solver", choices=["sqp", "ipopt"], default="sqp")
+    _nmpc_retry_flag(p)
     _jit_flag(p)
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--no-figure", action="store_true")
@@ -366,6 +383,7 @@ def _add_bench(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     _ray_flag(b)
     b.add_argument("--timesteps", type=int, default=16_384)
     b.add_argument("--json", default=None)
+    _nmpc_retry_flag(b)
     _jit_flag(b)
     b.set_defaults(func=cmd_bench_train)
 
@@ -437,6 +455,7 @@ def _add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--run-dir", default=None, help="checkpoints and logs (default runs/train/NAME)")
     p.add_argument("--final-eval-episodes", type=int, default=20, help="held-out episodes for the model card (0: none)")
     p.add_argument("--no-progress", action="store_true")
+    _nmpc_retry_flag(p)
     _jit_flag(p)
     p.add_argument("--out", required=True, help="policy path without suffix: writes OUT.zip, OUT.md, OUT.yaml")
     p.set_defaults(func=cmd_train)
@@ -472,6 +491,7 @@ def _add_evaluate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     p.add_argument(
         "--telemetry-noise", choices=["on", "off"], default="on", help="measurement noise on the identification data"
     )
+    _nmpc_retry_flag(p)
     _ray_flag(p, "run the episodes as Ray tasks: alone a local Ray, or join the cluster at HOST:PORT (same summary)")
     p.add_argument(
         "--out", required=True, help="writes summary.json, summary.md and episodes/CONTROLLER/SEED.csv|.yaml"

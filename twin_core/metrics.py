@@ -51,8 +51,11 @@ def episode_metrics(
     groundings: int,
     termination: str,
     total_reward: float | None = None,
+    solve_retries: int = 0,
 ) -> dict[str, Any]:
-    """Metrics of one episode. ``steps`` counts control steps (NMPC solves)."""
+    """Metrics of one episode. ``steps`` counts control steps (NMPC solves); ``infeasible_solves``
+    those that failed (after a retry: the controller used its previous plan), ``solve_retries``
+    those that the first solver failed and were solved again (``NMPCConfig.retry``)."""
     cte = np.asarray(cte_m, dtype=float)
     steps = int(cte.size)
     out: dict[str, Any] = {k + "_m": v for k, v in _series_stats("cte", cte).items()}
@@ -71,6 +74,7 @@ def episode_metrics(
         waypoints_reached=int(waypoints_reached),
         waypoints_passed=int(waypoints_passed),
         infeasible_solves=int(infeasible_solves),
+        solve_retries=int(solve_retries),
         min_distance_m=float(min(min_target_distance_m, min_static_distance_m)),
         min_target_distance_m=float(min_target_distance_m),
         min_static_distance_m=float(min_static_distance_m),
@@ -101,6 +105,7 @@ _AGG_MEAN_KEYS = (
     "steps",
     "duration_s",
     "infeasible_solves",
+    "solve_retries",
     "nmpc_solve_ms_median",
 )
 
@@ -121,6 +126,7 @@ def aggregate(episodes: Iterable[dict[str, Any]]) -> dict[str, Any]:
         out[f"{key}_max_over_episodes_{unit}"] = float(max(maxima)) if maxima else math.nan
     out["goals_reached_pct"] = 100.0 * sum(bool(e["goal_reached"]) for e in eps) / len(eps)
     out["infeasible_solves_total"] = int(sum(e["infeasible_solves"] for e in eps))
+    out["solve_retries_total"] = int(sum(e.get("solve_retries", 0) for e in eps))
     out["collisions_total"] = int(sum(e["collisions"] for e in eps))
     out["groundings_total"] = int(sum(e["groundings"] for e in eps))
     out["min_distance_m"] = float(min(e["min_distance_m"] for e in eps))

@@ -174,6 +174,7 @@ class ClosedLoop:
         self.collisions = 0
         self.groundings = 0
         self.infeasible = 0
+        self.retries = 0
         self.min_target_distance_m = self.field.min_target_distance_m(self.state[:2])
         self.min_static_distance_m = self.field.min_static_distance_m(self.state[:2])
         self.guidance_out = self.guidance.update(self.state)
@@ -266,6 +267,8 @@ class ClosedLoop:
         sol = self.nmpc.solve(x, g.psi_des_rad, g.u_des_mps)
         if not sol.success:
             self.infeasible += 1
+        if sol.retried:
+            self.retries += 1
         return sol
 
     def _record_control(self, g: GuidanceOutput, d_hat: np.ndarray, sol: NMPCSolution, x: np.ndarray) -> None:
@@ -331,6 +334,7 @@ class ClosedLoop:
             waypoints_reached=self.guidance.waypoints_reached,
             waypoints_passed=self.guidance.waypoints_passed,
             infeasible_solves=self.infeasible,
+            solve_retries=self.retries,
             solve_ms=rec["ms"],
             min_target_distance_m=self.min_target_distance_m,
             min_static_distance_m=self.min_static_distance_m,

@@ -24,6 +24,7 @@ SUMMARY_ROWS: tuple[tuple[str, str, str, str], ...] = (
     ("duration [s]", "duration_s", ".1f", "low"),
     ("goals reached [%]", "goals_reached_pct", ".0f", "high"),
     ("infeasible solves", "infeasible_solves_total", "d", "low"),
+    ("solves retried", "solve_retries_total", "d", "low"),
     ("heading error avg [deg]", "heading_err_avg_deg", ".3f", "low"),
     ("heading error mean [deg]", "heading_err_mean_deg", ".3f", "zero"),
     ("heading error std [deg]", "heading_err_std_deg", ".3f", "low"),
@@ -44,6 +45,7 @@ EPISODE_ROWS: tuple[tuple[str, str, str, str], ...] = (
     ("time steps", "steps", "d", "low"),
     ("goal reached", "goal_reached", "d", "high"),
     ("infeasible solves", "infeasible_solves", "d", "low"),
+    ("solves retried", "solve_retries", "d", "low"),
     ("heading error avg [deg]", "heading_err_avg_deg", ".3f", "low"),
     ("heading error max [deg]", "heading_err_max_deg", ".2f", "low"),
     ("surge error avg [m/s]", "surge_err_avg_mps", ".3f", "low"),
@@ -97,7 +99,8 @@ def format_summary_md(summaries: list[dict[str, Any]]) -> str:
         f"# Evaluation: {' vs '.join(names)}",
         "",
         f"{spec['episodes']} episodes, seeds {spec['seed']}..{spec['seed'] + spec['episodes'] - 1}, "
-        f"scenario {spec['scenario'] or 'random (training generator)'}.",
+        f"scenario {spec['scenario'] or 'random (training generator)'}, "
+        f"NMPC retry of a failed solve: {spec.get('nmpc_retry', 'off (before the retry existed)')}.",
         "",
     ]
     lines += [

@@ -114,6 +114,7 @@ async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query
         ) from exc
     svc.metrics.inc("asv_twin_nmpc_solves_total", prediction.solves)
     svc.metrics.inc("asv_twin_nmpc_solve_failures_total", prediction.solver_failures)
+    svc.metrics.inc("asv_twin_nmpc_solve_retries_total", prediction.solver_retries)
     result = prediction.to_dict()
     return {
         "vessel_id": vid,

@@ -32,6 +32,8 @@ IDLE_WORKER = {
     "last_pass_s": None,
     "prediction_error": None,
     "estimations_deferred": 0,
+    # (the in-process service runs its passes on one thread: one "process" per pool, none pending)
+    "compute": {"executor": "local", "passes": {"up": 1, "pending": 0}, "predictions": {"up": 1, "pending": 0}},
 }
 #: the environment of a twin that has estimated none: calm water, no wind known, the default hull
 CALM_WATER = {

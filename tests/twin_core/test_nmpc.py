@@ -144,3 +144,56 @@ def test_config_validation():
         NMPCWeights(Q=(1.0,), R=(1.0, 1.0), W=(0.0,) * 6)
     with pytest.raises(ValueError, match="non-negative"):
         NMPCWeights(Q=(0.0,) * 6, R=(-1.0, 1.0), W=(0.0,) * 6)
+
+
+def _naive_episode(retry: str):
+    """Held-out episode 10000 in calm water with the naive tuning (Q = R = W = I), every solve kept."""
+    from twin_core.rl.env import EnvConfig, draw_scenario
+    from twin_core.rl.tunings import tuning
+    from twin_core.simulation import ClosedLoop
+
+    cfg = EnvConfig(nmpc_retry=retry)
+    sim = cfg.simulation_config()
+    assert sim.nmpc.retry == retry
+    nmpc = NMPC(sim.nmpc)
+    solutions = []
+    solve = nmpc.solve
+    nmpc.solve = lambda *a: solutions.append(solve(*a)) or solutions[-1]  # type: ignore[method-assign]
+    loop = ClosedLoop(draw_scenario(cfg, 10_000), VesselParams.telemetron(), tuning("naive"), sim, nmpc)
+    while not loop.done:
+        loop.step()
+    return loop.episode(total_reward=0.0).metrics, solutions, nmpc
+
+
+def test_a_solve_that_stops_without_a_qp_is_retried_with_the_gauss_newton_hessian():
+    # the paper's NMPC: from the second step on the exact-Hessian SQP stops before its first QP
+    paper, solutions, nmpc = _naive_episode("off")
+    assert solutions[0].success and not solutions[1].success and solutions[1].used_fallback
+    assert solutions[1].status.startswith("stopped without a QP") and solutions[1].iterations == 0
+    assert not any(s.retried for s in solutions) and nmpc.retries == 0
+    assert paper["infeasible_solves"] > len(solutions) // 2 and not paper["goal_reached"]
+    assert paper["solve_retries"] == 0
+    # with the retry: the same solve is solved again, in the same call, by the Gauss-Newton SQP
+    fixed, solutions, nmpc = _naive_episode("gauss-newton")
+    assert solutions[0].success and not solutions[0].retried
+    assert solutions[1].success and solutions[1].retried and solutions[1].iterations > 0
+    assert all(s.success for s in solutions) and fixed["infeasible_solves"] == 0 and fixed["goal_reached"]
+    retried = sum(s.retried for s in solutions)
+    assert fixed["solve_retries"] == retried == nmpc.retries and retried > 10
+
+
+def test_the_retry_is_no_part_of_the_solver_structure():
+    on, off = NMPCConfig(jit=False), NMPCConfig(jit=False, retry="off")
+    assert on.structure_key() == off.structure_key()  # (one primary solver, shared)
+    assert on.retry_config() == NMPCConfig(jit=False, hessian="gauss-newton", retry="off")
+    assert off.retry_config() is None
+    assert NMPCConfig(jit=False, hessian="gauss-newton").retry_config() is None
+    assert NMPCConfig(jit=False, solver="ipopt").retry_config() is None
+    with pytest.raises(ValueError, match="retry must be one of"):
+        NMPCConfig(retry="ipopt")  # type: ignore[arg-type]
+
+
+def test_baseline_solves_need_no_retry(mpc, telemetron):
+    x = np.array([0.0, 0.0, 0.0, 5.0, 0.0, 0.0])
+    _, log = _closed_loop(mpc, x, 1.2, 5.0, 40, telemetron)
+    assert all(s.success and not s.retried for s in log) and mpc.retries == 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -298,3 +299,17 @@ def test_at_sea_a_proposal_wins_when_better_replay_by_replay():
     # in calm water the 20% bar, as before: the steady 3% is not enough
     assert tw.steps.select(_estimation({"published": floor, "sea_fresh": steady}, at_sea=False), cfg) is None
     assert tw.steps.select(_estimation({"published": floor, "ls": [0.5 * e for e in floor]}, False), cfg) == "ls"
+
+
+def test_a_prediction_with_weights_that_stop_the_sqp_is_solved_by_the_retry(mpc, fouled):
+    """The naive tuning (Q = R = W = I) stops the exact-Hessian SQP without a QP after its first
+    solve; the prediction's solves are retried (counted), none fails, and the boat sails on."""
+    from twin_core.rl.tunings import tuning
+
+    sim, t, X, _U = fouled
+    rev = dataclasses.replace(tw.TwinRevision.initial(sim.nominal), weights=tuning("naive"))
+    p = tw.predict(mpc, rev, X[-1], float(t[-1]), sim.route, 30)
+    assert p.solves == 30 and p.solver_failures == 0 and p.solver_retries >= 10, p.to_dict()["solver_retries"]
+    assert p.to_dict()["solver_retries"] == p.solver_retries
+    speed = np.hypot(*np.diff(p.states[:, :2], axis=0).T)
+    assert np.all(speed > 1.0)  # m per 1 s step: it does not drift to a stop

@@ -20,17 +20,33 @@ attained at xi = |x~| (elementwise), so the slack term equals ``x~' W x~`` exact
 variables and without the sign-switching inequalities that make the active-set QP slow.
 Both report xi = |x~| as the slack trajectory. (Only the psi, u and r rows of eq. (9) are not
 identically zero, so only those slacks exist; W[0], W[1], W[4] multiply zero.)
+
+A failed solve of the exact-Hessian SQP is retried in the same call by the Gauss-Newton SQP of the
+same OCP, from the same warm start (``NMPCConfig.retry``, default on; ``"off"`` is the paper's
+configuration). Some weights make the Lagrangian's Hessian indefinite enough that the SQP's
+eigen-clip convexification fails and the solver stops at its first step without a QP; the
+Gauss-Newton Hessian (2 J' diag(weights) J of the cost's residuals) needs no convexification.
 """
 
-from twin_core.nmpc.config import ERROR_ROWS, TAU_SCALE, NMPCConfig, NMPCSolution, NMPCWeights
+from twin_core.nmpc.config import (
+    ERROR_ROWS,
+    NMPC_RETRIES,
+    TAU_SCALE,
+    NMPCConfig,
+    NMPCRetry,
+    NMPCSolution,
+    NMPCWeights,
+)
 from twin_core.nmpc.controller import NMPC
 from twin_core.nmpc.ocp import get_solver, solver_cache_path
 
 __all__ = [
     "ERROR_ROWS",
     "NMPC",
+    "NMPC_RETRIES",
     "TAU_SCALE",
     "NMPCConfig",
+    "NMPCRetry",
     "NMPCSolution",
     "NMPCWeights",
     "get_solver",

@@ -7,7 +7,7 @@ import hashlib
 import math
 import os
 import shutil
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -16,6 +16,9 @@ import numpy as np
 from twin_core.arrays import Vector
 from twin_core.vessel import VesselLimits
 
+#: How a failed solve is retried (:attr:`NMPCConfig.retry`): the Gauss-Newton SQP, or not at all.
+NMPCRetry = Literal["gauss-newton", "off"]
+NMPC_RETRIES: tuple[str, ...] = ("gauss-newton", "off")
 #: Rows of the state error of eq. (9) that are not identically zero: psi, u, r.
 ERROR_ROWS = (2, 3, 5)
 #: Input normalisation U = tau / TAU_SCALE, a structural constant of the OCP (Telemetron-class
@@ -89,6 +92,13 @@ class NMPCConfig:
     # an obstacle dead ahead, where the convexified Hessian of the APF saddle converges slowly).
     tol_pr: float = 1e-6
     tol_du: float = 1e-3
+    #: a failed solve of the exact-Hessian SQP (success false: also the one that stops at its first
+    #: step without a QP, when the eigen-clip convexification of an indefinite Lagrangian Hessian
+    #: fails) is solved again, in the same call and from the same warm start, by the Gauss-Newton
+    #: SQP (positive semi-definite by construction), before the shifted previous plan is used;
+    #: "off" is the paper's configuration (no retry). Not part of the structure: it builds a second
+    #: solver beside the first, and the first is the same either way.
+    retry: NMPCRetry = "gauss-newton"
     cache_dir: str = field(default_factory=_default_cache_dir)
 
     def __post_init__(self) -> None:
@@ -104,12 +114,23 @@ class NMPCConfig:
             raise ValueError(f"hessian must be 'gauss-newton' or 'exact', got {self.hessian!r}")
         if self.slack_formulation not in ("eliminated", "explicit"):
             raise ValueError(f"slack_formulation must be 'eliminated' or 'explicit', got {self.slack_formulation!r}")
+        if self.retry not in NMPC_RETRIES:
+            raise ValueError(f"retry must be one of {NMPC_RETRIES}, got {self.retry!r}")
 
     def structure_key(self) -> str:
         """Hash of everything that shapes the compiled solver."""
         d = asdict(self)
         d.pop("cache_dir")
+        d.pop("retry")
         return hashlib.sha256(repr(sorted(d.items())).encode()).hexdigest()[:16]
+
+    def retry_config(self) -> NMPCConfig | None:
+        """The solver a failed solve is retried with: the Gauss-Newton SQP of the same OCP, for
+        the exact-Hessian SQP with ``retry`` on; None otherwise (the Gauss-Newton SQP's Hessian
+        needs no convexification, and IPOPT regularises its own)."""
+        if self.retry == "off" or self.solver != "sqp" or self.hessian != "exact":
+            return None
+        return replace(self, hessian="gauss-newton", retry="off")
 
 
 @dataclass
@@ -126,3 +147,6 @@ class NMPCSolution:
     solve_time_ms: float
     cost: float
     used_fallback: bool = False
+    #: the first solver failed and the solve was run again with the retry solver (``status`` and
+    #: ``iterations`` are the retry's; ``success`` says whether it solved)
+    retried: bool = False

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -22,6 +25,15 @@ log = logging.getLogger("twin_core.nmpc")
 # "search direction too small" at a feasible point is a converged SQP (the step would not move it)
 _OK_STATUSES = {"Solve_Succeeded", "Solved_To_Acceptable_Level", "Search_Direction_Becomes_Too_Small"}
 _FEASIBILITY_TOL = 1e-5
+
+
+@dataclass(frozen=True)
+class _Attempt:
+    """One solver call: its output (None: it did not solve), its status and iterations."""
+
+    out: dict[str, Any] | None
+    status: str
+    iterations: int
 
 
 def environment_parameters(environment: Environment) -> dict[str, np.ndarray]:
@@ -59,8 +71,10 @@ class NMPC:
         sol = mpc.solve(x, psi_des, u_des)
         apply(sol.tau)
 
-    ``solve`` never raises on a failed solve: it reports ``success=False`` and returns the
-    next input of the previous plan (shifted), or zero thrust if there is none.
+    ``solve`` never raises on a failed solve: a failure of the exact-Hessian SQP is first solved
+    again by the Gauss-Newton SQP (``NMPCConfig.retry``; ``retried=True``, counted in
+    :attr:`retries`); if that fails too it reports ``success=False`` and returns the next input
+    of the previous plan (shifted), or zero thrust if there is none.
     """
 
     def __init__(
@@ -73,6 +87,11 @@ class NMPC:
         self.config = config or NMPCConfig()
         self.solver, self._lay, self._const = get_solver(self.config)
         self._call_lock = CALL_LOCKS[self.config.structure_key()]
+        retry = self.config.retry_config()
+        #: the retry solver and its call lock (same layout and bounds: the same OCP), or None
+        self._retry = None if retry is None else (get_solver(retry)[0], CALL_LOCKS[retry.structure_key()])
+        #: solves retried with the retry solver since this controller was made
+        self.retries = 0
         self.params = params or VesselParams.telemetron()
         self.limits = limits or self.params.limits
         self.weights = weights or NMPCWeights.baseline()
@@ -190,9 +209,35 @@ class NMPC:
         lbx, ubx = self._bounds(x0)
         w0 = self._initial_guess(x0)
         started = time.perf_counter()
+        attempt = self._attempt(self.solver, self._call_lock, w0, p, lbx, ubx)
+        retried = False
+        if attempt.out is None and self._retry is not None:  # (the same warm start, the other Hessian)
+            retried = True
+            self.retries += 1
+            log.debug("NMPC solve failed (%s); solving again with the Gauss-Newton Hessian", attempt.status)
+            attempt = self._attempt(*self._retry, w0, p, lbx, ubx)
+        elapsed = 1e3 * (time.perf_counter() - started)
+        if attempt.out is None:
+            sol = self._fallback(attempt.status, attempt.iterations, elapsed, x0)
+            sol.retried = retried
+            return sol
+        out = attempt.out
+        w = np.asarray(out["x"]).reshape(-1)
+        sol = self._unpack(w, float(out["f"]), attempt.status, attempt.iterations, elapsed, psi_ref, u_ref)
+        sol.retried = retried
+        self._shift_warm_start(w, np.asarray(out["lam_x"]).reshape(-1), np.asarray(out["lam_g"]).reshape(-1))
+        self._last = sol
+        self._fallback_step = 0
+        return sol
+
+    def _attempt(
+        self, solver: Any, lock: threading.Lock, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray
+    ) -> _Attempt:
+        """One call of ``solver`` from the warm start: its output if it solved (finite, feasible,
+        and converged by its own account), else None, with its status and iterations."""
         try:
-            with self._call_lock:
-                out = self.solver(
+            with lock:
+                out = solver(
                     x0=w0,
                     p=p,
                     lbx=lbx,
@@ -202,25 +247,25 @@ class NMPC:
                     lam_x0=self._lam_x0,
                     lam_g0=self._lam_g0,
                 )
-                stats = self.solver.stats()
+                stats = solver.stats()
         except Exception as exc:  # noqa: BLE001 - a solver crash must never stop the loop
-            elapsed = 1e3 * (time.perf_counter() - started)
-            return self._fallback(f"solver exception: {exc}", 0, elapsed, x0)
-        elapsed = 1e3 * (time.perf_counter() - started)
+            return _Attempt(None, f"solver exception: {exc}", 0)
         w = np.asarray(out["x"]).reshape(-1)
         g = np.asarray(out["g"]).reshape(-1)
         status = str(stats.get("return_status", "unknown"))
         iterations = int(stats.get("iter_count", -1))
-        viol = self._violation(g, w, lbx, ubx)
         finite = bool(np.all(np.isfinite(w)))
-        success = finite and viol < _FEASIBILITY_TOL and (bool(stats.get("success", False)) or status in _OK_STATUSES)
-        if not success:
-            return self._fallback(status if finite else f"{status} (non-finite iterate)", iterations, elapsed, x0)
-        sol = self._unpack(w, float(out["f"]), status, iterations, elapsed, psi_ref, u_ref)
-        self._shift_warm_start(w, np.asarray(out["lam_x"]).reshape(-1), np.asarray(out["lam_g"]).reshape(-1))
-        self._last = sol
-        self._fallback_step = 0
-        return sol
+        solved = bool(stats.get("success", False))
+        # (the SQP that stops before its first QP says "Solve_Succeeded" with success false)
+        no_qp = not solved and stats.get("n_call_QP", 1) == 0
+        converged = (solved or status in _OK_STATUSES) and not no_qp
+        if finite and converged and self._violation(g, w, lbx, ubx) < _FEASIBILITY_TOL:
+            return _Attempt(out, status, iterations)
+        if no_qp:
+            status = f"stopped without a QP ({status})"
+        elif not finite:
+            status = f"{status} (non-finite iterate)"
+        return _Attempt(None, status, iterations)
 
     @staticmethod
     def _shift(v: np.ndarray, stage: int) -> np.ndarray:

@@ -44,7 +44,7 @@ from typing import Any, ClassVar, Literal
 import gymnasium as gym
 import numpy as np
 
-from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
+from twin_core.nmpc import NMPC, NMPC_RETRIES, NMPCConfig, NMPCRetry, NMPCWeights
 from twin_core.rl.actions import (
     N_MODEL_ACTIONS,
     N_WEIGHT_ACTIONS,
@@ -135,6 +135,8 @@ class EnvConfig:
     scenario: RandomScenarioConfig = field(default_factory=RandomScenarioConfig)
     jit: bool | None = None
     identifier: IdentifierKind = "closed-loop"
+    #: the NMPC's retry of a failed solve (NMPCConfig.retry): "off" is the paper's configuration
+    nmpc_retry: NMPCRetry = "gauss-newton"
 
     def __post_init__(self) -> None:
         if str(self.identification) == "paper":  # its old name (cards written before the rename)
@@ -149,6 +151,8 @@ class EnvConfig:
             raise ValueError(f"identifier must be one of {IDENTIFIER_KINDS}, got {self.identifier!r}")
         if self.residual_window < 1:
             raise ValueError(f"residual_window must be >= 1, got {self.residual_window}")
+        if self.nmpc_retry not in NMPC_RETRIES:
+            raise ValueError(f"nmpc_retry must be one of {NMPC_RETRIES}, got {self.nmpc_retry!r}")
 
     # --- (de)serialisation for model cards -------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -216,7 +220,9 @@ class EnvConfig:
         return n
 
     def simulation_config(self) -> SimulationConfig:
-        nmpc = NMPCConfig() if self.jit is None else NMPCConfig(jit=self.jit)
+        nmpc = NMPCConfig(retry=self.nmpc_retry)
+        if self.jit is not None:
+            nmpc = dataclasses.replace(nmpc, jit=self.jit)
         return SimulationConfig(nmpc=nmpc, record_predictions=False)
 
 

@@ -390,6 +390,7 @@ CARD_METRICS = (
     "cte_max_over_episodes_m",
     "goals_reached_pct",
     "infeasible_solves_total",
+    "solve_retries_total",
     "heading_err_avg_deg",
     "surge_err_avg_mps",
 )

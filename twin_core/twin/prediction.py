@@ -37,6 +37,8 @@ class Prediction:
     solver_status: str
     solver_failures: int
     solves: int
+    #: solves the first solver failed and the retry solver solved again (NMPCConfig.retry)
+    solver_retries: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -45,6 +47,7 @@ class Prediction:
             "inputs": self.inputs.tolist(),
             "solver_status": self.solver_status,
             "solver_failures": self.solver_failures,
+            "solver_retries": self.solver_retries,
         }
 
 
@@ -109,7 +112,7 @@ def predict(
         return g.psi_des_rad, g.u_des_mps
 
     first = nmpc.solve(x, *refs(x))
-    failures, solves = int(not first.success), 1
+    failures, solves, retries = int(not first.success), 1, int(first.retried)
     n_plan = nmpc.config.horizon
     if horizon <= n_plan:
         states, inputs = first.states[: horizon + 1], first.inputs[:horizon]
@@ -127,6 +130,7 @@ def predict(
                 sol = nmpc.solve(x, *refs(x))
                 solves += 1
                 failures += int(not sol.success)
+                retries += int(sol.retried)
             tau = sol.tau
             x = step_many(
                 revision.params, x.reshape(1, 6), np.reshape(tau, (1, 2)), np.array([dt]), d_extra, substeps, batch
@@ -143,4 +147,5 @@ def predict(
         first.status if first.success else f"failed: {first.status}",
         failures,
         solves,
+        retries,
     )
