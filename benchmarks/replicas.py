@@ -56,6 +56,7 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+from websockets.typing import Subprotocol
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -235,7 +236,9 @@ class TimedStream:
     perf_counter time it was received, appended by a thread; a context manager."""
 
     def __init__(self, url: str, vessel_id: str, token: str) -> None:
-        self.address = f"{url.replace('http://', 'ws://', 1)}/v1/vessels/{vessel_id}/stream?token={token}"
+        self.address = f"{url.replace('http://', 'ws://', 1)}/v1/vessels/{vessel_id}/stream"
+        # the token in a subprotocol, not in the URL (service.routes.stream)
+        self.subprotocols = [Subprotocol("asv-twin"), Subprotocol(f"bearer.{token}")]
         self.messages: list[tuple[float, dict[str, Any]]] = []
         self.error: BaseException | None = None
         self._ws: Any = None
@@ -244,7 +247,8 @@ class TimedStream:
     def __enter__(self) -> TimedStream:
         from websockets.sync.client import connect
 
-        self._ws = connect(self.address, open_timeout=30).__enter__()  # (closed by __exit__)
+        # (closed by __exit__)
+        self._ws = connect(self.address, subprotocols=self.subprotocols, open_timeout=30).__enter__()
         self._thread = threading.Thread(target=self._listen, name="stream", daemon=True)
         self._thread.start()
         return self

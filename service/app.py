@@ -12,7 +12,8 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 
-from service.deps import Services
+from service import log_redaction
+from service.deps import Services, admin_token
 from service.errors import add_refusal_handlers
 from service.middleware import ObserveMiddleware
 from service.openapi import service_openapi
@@ -34,6 +35,8 @@ def create_app(settings: Settings | None = None, worker_processes: bool = True) 
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # before anything logs: no token in any log record (uvicorn's access log among them)
+        log_redaction.install([admin_token(settings)])
         services = Services.start(settings, asyncio.get_running_loop(), worker_processes=worker_processes)
         app.state.services = services
         try:

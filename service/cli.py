@@ -22,6 +22,7 @@ def serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from service.leases import StoreInUse, StoreLock
+    from service.log_redaction import uvicorn_log_config
     from service.settings import Settings
 
     if args.host:
@@ -43,6 +44,7 @@ def serve(args: argparse.Namespace) -> int:
         host=settings.host,
         port=settings.port,
         log_level=args.log_level,
+        log_config=uvicorn_log_config(),  # (tokens redacted from every record: service.log_redaction)
         timeout_graceful_shutdown=10,
     )
     return 0

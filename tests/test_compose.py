@@ -9,6 +9,7 @@ import json
 import re
 import socket
 import threading
+import time
 from collections.abc import Iterator, Mapping
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -336,6 +337,36 @@ def test_nginx_balances_over_both_and_fails_over(balanced: tuple[int, list[_Back
     backends[1].stop()
     answers = [_request(port) for _ in range(6)]
     assert [(s, a["name"]) for s, a in answers] == [(200, "one")] * 6
+
+
+def test_nginx_logs_no_query_string_and_no_authorization(balanced: tuple[int, list[_Backend]], tmp_path: Path) -> None:
+    port, _ = balanced
+    secret = "gw_" + "S3cr3t" * 8
+    for path, headers in (
+        (f"/v1/vessels/v-1/stream?token={secret}", {"Authorization": f"Bearer {secret}"}),
+        ("/v1/vessels/v-1/twin", {"Referer": f"http://x/?token={secret}"}),
+    ):
+        conn = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+        try:
+            conn.request("GET", path, headers=headers)
+            response = conn.getresponse()
+            response.read()
+            assert response.status == 200
+        finally:
+            conn.close()
+    log = wait_for_lines(tmp_path / "access.log", 2)
+    assert '"GET /v1/vessels/v-1/stream HTTP/1.1" 200' in log and '"GET /v1/vessels/v-1/twin HTTP/1.1" 200' in log
+    assert secret not in log and "token" not in log
+
+
+def wait_for_lines(path: Path, n: int, timeout_s: float = 30.0) -> str:
+    """The file's text once it has ``n`` lines (nginx writes its access log line by line)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        text = path.read_text() if path.exists() else ""
+        if text.count("\n") >= n or time.monotonic() > deadline:
+            return text
+        time.sleep(0.05)
 
 
 def test_nginx_passes_the_websocket_upgrade(balanced: tuple[int, list[_Backend]]) -> None:

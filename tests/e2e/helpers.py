@@ -8,6 +8,7 @@ from __future__ import annotations
 from typing import Any
 
 import httpx
+from websockets.typing import Subprotocol
 
 from clients.local_service import LocalService
 
@@ -114,7 +115,9 @@ class StreamRecorder:
 
     def __init__(self, url: str, vessel_id: str, token: str) -> None:
         base = url.replace("http://", "ws://", 1)
-        self.address = f"{base}/v1/vessels/{vessel_id}/stream?token={token}"
+        self.address = f"{base}/v1/vessels/{vessel_id}/stream"
+        # the token in a subprotocol, not in the URL (service.routes.stream)
+        self.subprotocols = [Subprotocol("asv-twin"), Subprotocol(f"bearer.{token}")]
         self.messages: list[dict[str, Any]] = []
         self.error: BaseException | None = None
         self._ws: Any = None
@@ -123,7 +126,8 @@ class StreamRecorder:
     def __enter__(self) -> StreamRecorder:
         from websockets.sync.client import connect
 
-        self._ws = connect(self.address, open_timeout=30).__enter__()  # (closed by __exit__)
+        # (closed by __exit__)
+        self._ws = connect(self.address, subprotocols=self.subprotocols, open_timeout=30).__enter__()
         self._thread = threading.Thread(target=self._listen, name="stream-recorder", daemon=True)
         self._thread.start()
         return self

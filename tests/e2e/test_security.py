@@ -1,14 +1,24 @@
 """Access control against a real service: who may call what (every endpoint of the OpenAPI
-document, and the WebSocket), read-only tokens, token rotation and revocation, rate limits."""
+document, and the WebSocket), read-only tokens, token rotation and revocation, rate limits; the
+WebSocket's token in a subprotocol, and no token in the service's log at any level."""
 
 from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+import subprocess
+import sys
+from pathlib import Path
 
 import httpx
 import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
+from websockets.typing import Subprotocol
 
 from clients.gateway import GatewayClient
+from clients.local_service import LocalService, free_port, wait_healthy
 from service.auth import hash_token
 from tests.support import wait_until
 
@@ -247,3 +257,95 @@ def test_rate_limits_answer_429_with_retry_after(service_factory):
     metrics = httpx.get(f"{svc.url}/metrics", headers=admin).text
     assert 'asv_twin_rate_limited_total{kind="token"}' in metrics
     assert 'asv_twin_rate_limited_total{kind="auth_failures"}' in metrics
+
+
+# --- no secret in any log ------------------------------------------------------------------------
+def subprotocols(token: str) -> list[Subprotocol]:
+    """The stream's subprotocols that carry a token (service.routes.stream)."""
+    return [Subprotocol("asv-twin"), Subprotocol(f"bearer.{token}")]
+
+
+def test_a_websocket_client_authenticates_by_subprotocol_without_the_token_in_the_url(service, fleet):
+    ws = service.url.replace("http://", "ws://")
+    with connect(ws + "/v1/vessels/sec-a/stream", subprotocols=subprotocols(fleet["reader-a"]), open_timeout=10) as c:
+        assert c.subprotocol == "asv-twin"  # (the token's own subprotocol is never echoed)
+        c.send('{"since": 0}')
+        assert '"revision":1' in c.recv(timeout=10).replace(" ", "")
+    for token, code in (("nope", 4401), (fleet["reader-a"], 4403)):
+        with (
+            pytest.raises(ConnectionClosed) as exc,
+            connect(ws + "/v1/vessels/sec-b/stream", subprotocols=subprotocols(token), open_timeout=10) as c,
+        ):
+            c.recv(timeout=10)
+        assert exc.value.rcvd is not None and exc.value.rcvd.code == code
+
+
+def _calls_with_every_token(url: str, tokens: dict[str, str]) -> None:
+    """HTTP and WebSocket calls with each token in a header, in the query and in the subprotocol,
+    accepted and refused ones."""
+    ws = url.replace("http://", "ws://")
+    for name, token in tokens.items():
+        vid = "sec-b" if name == "sec-b" else "sec-a"
+        httpx.get(f"{url}/v1/vessels/{vid}/twin", headers={"Authorization": f"Bearer {token}"}, timeout=30)
+        httpx.get(f"{url}/v1/vessels/{vid}/twin", params={"token": token}, timeout=30)
+        httpx.get(f"{url}/v1/vessels/{vid}/twin?x=1&access_token={token}", timeout=30)
+        httpx.get(f"{url}/v1/vessels/sec-b/weights", headers={"Authorization": f"bearer {token}"}, timeout=30)
+        for path, kwargs in (
+            (f"/v1/vessels/{vid}/stream?token={token}", {}),
+            (f"/v1/vessels/{vid}/stream", {"subprotocols": subprotocols(token)}),
+            (f"/v1/vessels/{vid}/stream", {"additional_headers": {"Authorization": f"Bearer {token}"}}),
+            (f"/v1/vessels/nobody/stream?token={token}", {}),
+        ):
+            with contextlib.suppress(ConnectionClosed), connect(ws + path, open_timeout=10, **kwargs) as c:
+                c.send('{"since": 0}')
+                c.recv(timeout=10)
+
+
+@pytest.mark.parametrize("launch", ["uvicorn", "asv-twin serve"])
+def test_no_token_in_the_log_at_any_level(tmp_path, launch):
+    """The service at uvicorn's most verbose level (trace: the access log, the WebSocket lines and
+    every ASGI scope with its headers) after calls with tokens in headers, queries and
+    subprotocols: the log names none of them, and says what it redacted."""
+    admin_token = "my-own-admin-secret-" + secrets.token_hex(8)  # (a token of the user's choosing)
+    log_path = tmp_path / "service.log"
+    if launch == "uvicorn":
+        svc = LocalService(tmp_path / "svc", env=NO_LIMITS, admin_token=admin_token, log_level="trace")
+        svc.start()
+        stop = svc.stop
+        url = svc.url
+        log_path = svc.log_path
+    else:
+        port = free_port()
+        env = {**os.environ, **NO_LIMITS, "ASV_TWIN_ADMIN_TOKEN": admin_token, "ASV_TWIN_RERUN": "off"}
+        env["ASV_TWIN_DATA_DIR"] = str(tmp_path / "svc")
+        with open(log_path, "w") as out:
+            proc = subprocess.Popen(
+                [str(Path(sys.executable).parent / "asv-twin"), "serve", "--port", str(port), "--log-level", "trace"],
+                env=env,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+            )
+        url = f"http://127.0.0.1:{port}"
+
+        def stop() -> None:
+            proc.terminate()
+            proc.wait(timeout=60)
+
+        wait_healthy(url, 180, proc)
+    try:
+        with GatewayClient(url, admin_token, retry=None) as admin:
+            tokens = {v: admin.register(v)["gateway_token"] for v in ("sec-a", "sec-b")}
+            tokens["reader-a"] = admin.create_read_token("sec-a", "dashboard a")["token"]
+        tokens["admin"] = admin_token
+        tokens["wrong"] = "gw_" + secrets.token_urlsafe(32)
+        _calls_with_every_token(url, tokens)
+    finally:
+        stop()
+    log = log_path.read_text()
+    assert "WebSocket /v1/vessels/sec-a/stream?token=[redacted]" in log  # (the access log ran, scrubbed)
+    assert "GET /v1/vessels/sec-a/twin?token=[redacted]" in log
+    assert "ASGI [" in log and "[redacted]" in log  # (the trace level ran)
+    leaked = {name: log.count(token) for name, token in tokens.items() if token in log}
+    assert leaked == {}, f"tokens in the log: {leaked}"
+    for token in tokens.values():  # (not even a part long enough to mean anything)
+        assert token[-20:] not in log
