@@ -1,4 +1,4 @@
-"""What the worker processes run: one online-twin pass, or one prediction, for one vessel.
+"""What the worker processes run: one online-twin pass, one prediction or one what-if, for one vessel.
 
 Functions here take and return the dataclasses of :mod:`service.jobs` (twin_core types and numpy
 arrays), which pickle across the process boundary; the policies and the NMPC solver are loaded once
@@ -14,10 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from service.jobs import PassJob, PassResult, PredictionJob
+from service.jobs import PassJob, PassResult, PredictionJob, SimulateJob
 from twin_core.colav import TargetShip
 from twin_core.guidance import Route
 from twin_core.twin import Prediction, TwinRevision
+from twin_core.whatif import WhatIf
+from twin_core.whatif import simulate as whatif_simulate
 
 _PROCESS: dict[str, Any] = {}
 
@@ -162,6 +164,13 @@ def twin_pass(job: PassJob) -> PassResult:
         trail=trail,
         targets=job.targets,  # what the prediction kept clear of, for the live view
     )
+
+
+def simulate(job: SimulateJob) -> WhatIf:
+    """A what-if replay (see :class:`service.jobs.SimulateJob`); a model that blows up gives NaN or
+    inf quietly (the route refuses it), a ValueError for what the replay cannot take."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return whatif_simulate(job.params, job.environment, np.array(job.state, float), job.inputs, job.dt_s, job.winds)
 
 
 def prediction(job: PredictionJob) -> Prediction:

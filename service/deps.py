@@ -35,6 +35,7 @@ from service.ratelimit import RateLimiter
 from service.records import RevisionRecord, VesselRecord
 from service.replication import Replication
 from service.repository import Repository, store_error_reason
+from service.request_slots import RequestSlots
 from service.rerun_sink import RerunSink
 from service.schemas import VESSEL_ID_PATTERN
 from service.settings import Settings
@@ -79,6 +80,8 @@ class Services:
     store_lock: StoreLock | None
     #: per vessel, held while lat/lon is converted with its origin and stored, or the origin changes
     origin_locks: dict[str, asyncio.Lock] = dataclass_field(default_factory=dict)
+    #: what-if replays and on-demand predictions at once (``settings.request_slots``)
+    request_slots: RequestSlots = dataclass_field(default_factory=lambda: RequestSlots(2))
 
     @classmethod
     def start(cls, settings: Settings, loop: asyncio.AbstractEventLoop, worker_processes: bool = True) -> Services:
@@ -132,6 +135,7 @@ class Services:
             keeper,
             listener,
             store_lock,
+            request_slots=RequestSlots(settings.request_slots, metrics),
         )
         for v in repo.list_vessels():
             if v.route:

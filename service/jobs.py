@@ -1,6 +1,6 @@
 """What crosses the process boundary between the worker (:mod:`service.worker`, in the API's
-process) and the worker processes (:mod:`service.compute`): a pass or a prediction to run, and
-what came of it. Plain dataclasses of twin_core's types and numpy arrays, so they pickle."""
+process) and the worker processes (:mod:`service.compute`): a pass, a prediction or a what-if to
+run, and what came of it. Plain dataclasses of twin_core's types and numpy arrays, so they pickle."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from twin_core.colav import TargetShip
+from twin_core.environment import Environment
 from twin_core.geodesy import Origin
 from twin_core.guidance import Route
 from twin_core.twin import Prediction, TwinConfig, TwinRevision
@@ -88,3 +89,18 @@ class PredictionJob:
     route: Route | None
     horizon: int
     targets: tuple[TargetShip, ...] = ()
+
+
+@dataclass(frozen=True)
+class SimulateJob:
+    """A what-if replay (:func:`service.compute.simulate`, :func:`twin_core.whatif.simulate`): the
+    model ``params`` in ``environment`` from ``state`` [x, y, psi, u, v, r], each row of ``inputs``
+    (n, 2) [tau_u, tau_r] held for ``dt_s``; ``winds`` (n, 2) [speed, FROM] per row, or None (the
+    environment's wind, held)."""
+
+    params: VesselParams
+    environment: Environment
+    state: tuple[float, ...]
+    inputs: np.ndarray
+    dt_s: float
+    winds: np.ndarray | None = None

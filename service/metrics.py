@@ -52,6 +52,11 @@ _HELP = {
     "asv_twin_stream_clients": ("gauge", "connected WebSocket clients"),
     "asv_twin_rerun_dropped_total": ("counter", "Rerun log events dropped (sink busy)"),
     "asv_twin_vessels": ("gauge", "registered vessels"),
+    "asv_twin_request_slots_in_use": ("gauge", "what-if and prediction requests running now (ASV_TWIN_REQUEST_SLOTS)"),
+    "asv_twin_requests_refused_busy_total": (
+        "counter",
+        "what-if and prediction requests refused with 503 (every slot busy), by kind",
+    ),
 }
 
 

@@ -82,6 +82,13 @@ class Settings(BaseSettings):
     target_ttl_s: float = Field(default=180.0, gt=0)
     #: messages queued per WebSocket client before the oldest is dropped
     stream_queue_size: int = Field(default=256, ge=1)
+    #: what-if replays and on-demand predictions that may run at once on this replica (in the
+    #: prediction process); one more is refused at once with 503 and Retry-After
+    request_slots: int = Field(default=2, ge=1, le=64)
+    #: the most vessel time one what-if may replay (its inputs x dt, s): 422 naming ``inputs`` beyond
+    max_simulate_s: float = Field(default=600.0, gt=0, le=86_400)
+    #: the longest on-demand prediction (steps of 1 s): 422 naming ``horizon`` beyond
+    max_prediction_horizon_s: int = Field(default=600, ge=1, le=3600)
 
     @field_validator("rerun")
     @classmethod

@@ -35,7 +35,7 @@ import numpy as np
 from service import compute
 from service.directory import VesselDirectory
 from service.ingest import TelemetryWriter
-from service.jobs import PassJob, PassResult, PredictionJob
+from service.jobs import PassJob, PassResult, PredictionJob, SimulateJob
 from service.leases import LeaseLost
 from service.metrics import Metrics
 from service.records import INVALID_REVISION, RevisionRecord
@@ -49,6 +49,7 @@ from service.twin_view import prediction_stream_message, twin_stream_message
 from twin_core.guidance import Route
 from twin_core.twin import Prediction, TwinConfig, TwinRevision, estimation_due
 from twin_core.vessel import VesselParams
+from twin_core.whatif import WhatIf
 
 log = logging.getLogger("asv_twin.worker")
 
@@ -253,6 +254,11 @@ class TwinWorker:
     def predict(self, job: PredictionJob) -> Future[Prediction]:
         """An on-demand prediction in the prediction process (never behind the estimators)."""
         return self._submit(compute.prediction, job, prediction_pool=True)
+
+    def simulate(self, job: SimulateJob) -> Future[WhatIf]:
+        """A what-if replay in the prediction process (off the API's process: its CPU time never
+        takes the event loop's, and the process runs at the workers' lower priority)."""
+        return self._submit(compute.simulate, job, prediction_pool=True)
 
     # --- scheduling ----------------------------------------------------------------------------
     def _update_lag(self, vessel_id: str, w: VesselWork) -> None:

@@ -1,5 +1,6 @@
 """What-if: the twin's latest model in its environment (or a given wind and current), replayed
-from a state under given inputs (:func:`twin_core.whatif.simulate`), in the request."""
+from a state under given inputs (:func:`twin_core.whatif.simulate`), in the worker's prediction
+process, within this replica's request slots (:mod:`service.request_slots`)."""
 
 from __future__ import annotations
 
@@ -12,14 +13,13 @@ from fastapi import APIRouter
 
 from service.deps import Svc, Vessel, current_origin, latest_revision, origin_lock
 from service.errors import FieldError
+from service.jobs import SimulateJob
 from service.openapi import ERRORS
 from service.positions import latlon_of_states
 from service.records import INVALID_REVISION
 from service.schemas_whatif import SimulateIn, SimulateOut, StateIn
 from twin_core.environment import Environment
 from twin_core.geodesy import Origin, geodetic_to_ned
-from twin_core.vessel import VesselParams
-from twin_core.whatif import WhatIf, simulate
 
 router = APIRouter(responses=ERRORS)
 
@@ -27,16 +27,30 @@ router = APIRouter(responses=ERRORS)
 @router.post(
     "/v1/vessels/{vessel_id}/simulate",
     response_model=SimulateOut,
-    responses={409: {"description": "no state given and no sample stored, or the twin cannot replay it"}},
+    responses={
+        409: {"description": "no state given and no sample stored, or the twin cannot replay it"},
+        503: {"description": "every request slot of this replica is busy (Retry-After)"},
+    },
 )
 async def simulate_vessel(vessel: Vessel, svc: Svc, body: SimulateIn) -> dict[str, Any]:
     """A what-if replay with the latest revision's model and environment: from ``state`` (default:
     the latest stored sample) each input row held for ``dt`` s, saturated to the hull's limits,
     with the request's ``wind`` (one held, or one per row) and ``current`` in place of the
-    twin's. Read access, as GET .../twin. 409 naming ``state`` when no state is given and the
-    vessel has sent no telemetry; 409 naming ``twin`` when the revision is no valid twin or the
-    replay does not stay finite; 422 naming ``state.lat`` for lat/lon on a vessel without origin."""
+    twin's. Read access, as GET .../twin. At most ``ASV_TWIN_MAX_SIMULATE_S`` (600 s) of vessel
+    time (inputs x dt; 422 naming ``inputs`` beyond). It runs in the prediction process, at most
+    ``ASV_TWIN_REQUEST_SLOTS`` such requests at once (503 naming ``simulate``, with Retry-After,
+    beyond). 409 naming ``state`` when no state is given and the vessel has sent no telemetry; 409
+    naming ``twin`` when the revision is no valid twin or the replay does not stay finite; 422
+    naming ``state.lat`` for lat/lon on a vessel without origin."""
     vid = vessel.vessel_id
+    vessel_time_s, cap_s = len(body.inputs) * body.dt, svc.settings.max_simulate_s
+    if vessel_time_s > cap_s * (1.0 + 1e-12):
+        raise FieldError(
+            422,
+            "inputs",
+            f"{len(body.inputs)} inputs x dt {body.dt:g} s = {vessel_time_s:g} s of vessel time, over the cap "
+            f"of {cap_s:g} s per replay (ASV_TWIN_MAX_SIMULATE_S)",
+        )
     rev = latest_revision(svc, vid)
     try:
         twin = rev.twin
@@ -54,8 +68,9 @@ async def simulate_vessel(vessel: Vessel, svc: Svc, body: SimulateIn) -> dict[st
                 )
             state, sample_t = last.state, last.t
     environment, winds = _environment(twin.environment, body)
+    job = SimulateJob(twin.params, environment, tuple(state), np.array(body.inputs, float), body.dt, winds)
     try:
-        result = await asyncio.to_thread(_replay, twin.params, environment, state, body, winds)
+        result = await svc.request_slots.run("simulate", svc.worker.simulate, job)
     except ValueError as exc:
         raise FieldError(409, "twin", f"the twin of {vid!r} cannot replay this: {exc}"[:400]) from exc
     if not np.isfinite(result.states).all():
@@ -76,12 +91,6 @@ async def simulate_vessel(vessel: Vessel, svc: Svc, body: SimulateIn) -> dict[st
         "environment": result.environment.to_dict(),
         "winds": None if winds is None else [{"speed_mps": s, "from_rad": f} for s, f in winds.tolist()],
     }
-
-
-def _replay(params: VesselParams, env: Environment, state: list[float], body: SimulateIn, winds: Any) -> WhatIf:
-    """twin_core's replay; a model that blows up gives NaN or inf quietly (the route refuses it)."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        return simulate(params, env, np.array(state, float), np.array(body.inputs, float), body.dt, winds)
 
 
 def _state_ned(state: StateIn, origin: Origin | None, vessel_id: str) -> list[float]:

@@ -78,14 +78,32 @@ def get_weights(vessel: Vessel, svc: Svc) -> dict[str, Any]:
     return {"vessel_id": vessel.vessel_id, "revision": rev.revision, "Q": q, "R": r, "W": w_}
 
 
-@router.get("/v1/vessels/{vessel_id}/prediction", response_model=PredictionOut)
-async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query(ge=1, le=600)] = 10) -> dict[str, Any]:
+@router.get(
+    "/v1/vessels/{vessel_id}/prediction",
+    response_model=PredictionOut,
+    responses={503: {"description": "every request slot of this replica is busy (Retry-After)"}},
+)
+async def get_prediction(
+    vessel: Vessel,
+    svc: Svc,
+    horizon: Annotated[
+        int, Query(ge=1, description="steps of 1 s, at most ASV_TWIN_MAX_PREDICTION_HORIZON_S (600)")
+    ] = 10,
+) -> dict[str, Any]:
     """The NMPC's predicted trajectory (``horizon`` steps of 1 s) from the latest sample with the
     twin's current model, weights and disturbance estimate, keeping clear of the vessel's AIS
     targets that have not expired; with lat/lon of each state when the vessel has an origin.
-    409 naming ``telemetry`` before the first sample, naming ``twin`` when the twin cannot
-    predict (the solver failed, or the trajectory is not finite)."""
+    At most ``ASV_TWIN_MAX_PREDICTION_HORIZON_S`` steps (422 naming ``horizon`` beyond); it runs
+    in the prediction process, at most ``ASV_TWIN_REQUEST_SLOTS`` such requests at once (503
+    naming ``prediction``, with Retry-After, beyond). 409 naming ``telemetry`` before the first
+    sample, naming ``twin`` when the twin cannot predict (the solver failed, or the trajectory is
+    not finite)."""
     vid = vessel.vessel_id
+    cap = svc.settings.max_prediction_horizon_s
+    if horizon > cap:
+        raise FieldError(
+            422, "horizon", f"{horizon} steps of 1 s is over the cap of {cap} (ASV_TWIN_MAX_PREDICTION_HORIZON_S)"
+        )
     rev = await asyncio.to_thread(latest_revision, svc, vid)
     last = await asyncio.to_thread(svc.repo.latest_sample, vid)
     if last is None:
@@ -104,7 +122,9 @@ async def get_prediction(vessel: Vessel, svc: Svc, horizon: Annotated[int, Query
             horizon=horizon,
             targets=targets,
         )
-        prediction = await asyncio.wrap_future(svc.worker.predict(job))
+        prediction = await svc.request_slots.run("prediction", svc.worker.predict, job)
+    except FieldError:
+        raise
     except Exception as exc:
         svc.metrics.inc("asv_twin_prediction_faults_total", vessel=vid)
         raise FieldError(

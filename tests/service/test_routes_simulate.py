@@ -332,3 +332,43 @@ def test_who_may_ask(api: Api):
     refused(api.post("/v1/vessels/zz/simulate", body), 404, "vessel_id")
     refused(api.post("/v1/vessels/-z/simulate", body), 422, "vessel_id")
     assert json.loads(api.post("/v1/vessels/a/simulate", body).text)["revision"] == 1  # admin
+
+
+# --- the cap on a replay's cost and the request slots -------------------------------------------------
+def test_a_replay_longer_than_the_cap_is_refused_naming_inputs_and_the_cap(api: Api):
+    api.register("cap")
+    body = {"state": REST, "inputs": [[0.0, 0.0]] * 121, "dt": 5.0}  # 605 s of vessel time: over 600
+    r = refused(api.post("/v1/vessels/cap/simulate", body), 422, "inputs")
+    assert "121 inputs x dt 5 s = 605 s of vessel time" in r["message"] and "cap of 600 s" in r["message"]
+    assert "ASV_TWIN_MAX_SIMULATE_S" in r["message"]
+    # at the cap it runs: 120 x 5 s and 600 x 1 s
+    assert len(post(api, "cap", {**body, "inputs": [[0.0, 0.0]] * 120})["t"]) == 121
+    assert post(api, "cap", {**body, "inputs": [[0.0, 0.0]] * 600, "dt": 1.0})["t"][-1] == 600.0
+
+
+def test_the_cap_is_a_setting(make_api: Any):
+    api = make_api(max_simulate_s=30.0)
+    api.register("c30")
+    assert len(post(api, "c30", {"state": REST, "inputs": [[0.0, 0.0]] * 30})["t"]) == 31
+    r = refused(api.post("/v1/vessels/c30/simulate", {"state": REST, "inputs": [[0.0, 0.0]] * 31}), 422, "inputs")
+    assert "cap of 30 s" in r["message"]
+
+
+def test_beyond_the_request_slots_a_replay_is_refused_at_once_with_retry_after(make_api: Any):
+    api = make_api(request_slots=1)
+    api.telemetry("busy", samples(20), token=api.register("busy"))
+    slots = api.services.request_slots
+    assert slots.size == 1 and slots.in_use == 0
+    assert slots.try_acquire()  # (the one slot taken, as by a request running now)
+    try:
+        r = api.post("/v1/vessels/busy/simulate", {"state": REST, "inputs": [[0.0, 0.0]]})
+        body = refused(r, 503, "simulate")
+        assert r.headers["retry-after"] == "1" and "ASV_TWIN_REQUEST_SLOTS" in body["message"]
+        refused(api.get("/v1/vessels/busy/prediction"), 503, "prediction")  # (the same slots)
+    finally:
+        slots.release()
+    assert post(api, "busy", {"state": REST, "inputs": [[0.0, 0.0]]})["revision"] == 1
+    assert slots.in_use == 0  # (given back when the replay ended)
+    metrics = api.get("/metrics").text.splitlines()
+    assert 'asv_twin_requests_refused_busy_total{kind="simulate"} 1' in metrics
+    assert 'asv_twin_requests_refused_busy_total{kind="prediction"} 1' in metrics

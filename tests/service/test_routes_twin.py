@@ -110,7 +110,16 @@ def test_twin_refusals(api: Api):
     refused(api.get("/v1/vessels/-b/twin"), 422, "vessel_id")
     refused(api.get("/v1/vessels/a/twin/history", params={"limit": 1001}), 422, "limit")
     refused(api.get("/v1/vessels/a/prediction", params={"horizon": 0}), 422, "horizon")
-    refused(api.get("/v1/vessels/a/prediction", params={"horizon": 601}), 422, "horizon")
+    body = refused(api.get("/v1/vessels/a/prediction", params={"horizon": 601}), 422, "horizon")
+    assert "over the cap of 600" in body["message"] and "ASV_TWIN_MAX_PREDICTION_HORIZON_S" in body["message"]
+
+
+def test_the_prediction_horizon_cap_is_a_setting(make_api: Callable[..., Api]):
+    api = make_api(max_prediction_horizon_s=20)
+    api.telemetry("h", samples(20), token=api.register("h"))
+    assert len(api.get("/v1/vessels/h/prediction", params={"horizon": 20}).json()["states"]) == 21
+    body = refused(api.get("/v1/vessels/h/prediction", params={"horizon": 21}), 422, "horizon")
+    assert "21 steps of 1 s is over the cap of 20" in body["message"]
 
 
 def test_a_pass_publishes_the_next_revision(make_api: Callable[..., Api]):
