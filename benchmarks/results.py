@@ -179,10 +179,12 @@ def _figures(t: Table, summaries: list[dict[str, Any]]) -> list[str]:
         (report / "training.png", "training curves"),
         (report / f"paths_{seed}.png", f"episode {seed}"),
     ):
+        target = FIGURES / f"t{t.key}_{png.name}"
         if png.exists():
-            target = FIGURES / f"t{t.key}_{png.name}"
             shutil.copyfile(png, target)
             lines.append(f"![{caption}](results/{target.name})")
+        elif png.name == "training.png" and target.exists():  # (drawn where the training logs were)
+            lines.append(f"![{caption} (from the training run's logs, drawn where they were)](results/{target.name})")
     return lines
 
 
