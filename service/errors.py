@@ -83,12 +83,22 @@ async def http_refusal(request: Request, exc: Exception) -> JSONResponse:
             f"{request.method} {request.url.path[:200]!r} is not an endpoint ({exc.detail}); vessel ids "
             "are 1-64 of A-Z a-z 0-9 _ . - and cannot hold '/'"
         )
+    return refusal_response(exc.status_code, field, detail, getattr(exc, "headers", None))
+
+
+def refusal_response(
+    status: int, field: str | None, detail: str, headers: dict[str, str] | None = None
+) -> JSONResponse:
+    """The body every refusal has: ``{"detail", "message": "<field>: <detail>", "field"}``."""
     message = f"{field}: {detail}" if field else detail
     return JSONResponse(
-        status_code=exc.status_code,
-        content={"detail": detail, "message": message, "field": field},
-        headers=getattr(exc, "headers", None),
+        status_code=status, content={"detail": detail, "message": message, "field": field}, headers=headers
     )
+
+
+def error_response(exc: FieldError) -> JSONResponse:
+    """A FieldError as :func:`http_refusal` answers it (for code outside the routes: middleware)."""
+    return refusal_response(exc.status_code, exc.field, str(exc.detail), dict(exc.headers or {}))
 
 
 def add_refusal_handlers(app: FastAPI) -> None:

@@ -1,4 +1,5 @@
-"""The service's ASGI middleware: the body size limit and the request metrics."""
+"""The service's ASGI middleware: the body size limit, shedding costly requests while their slots
+are all taken, and the request metrics."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ from typing import Any
 from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from service.errors import error_response
+from service.request_slots import costly_kind
 from service.settings import Settings
 
 
@@ -48,10 +51,18 @@ class ObserveMiddleware:
             await send(message)
 
         length = dict(scope.get("headers") or ()).get(b"content-length", b"")
+        app = scope.get("app")
+        services = getattr(app.state, "services", None) if app is not None else None
+        kind = costly_kind(scope["method"], scope["path"])
         try:
-            if length.isdigit() and int(length) > limit:
-                raise BodyTooLarge
-            await self.app(scope, limited_receive, observed_send)
+            if kind is not None and services is not None and services.request_slots.full:
+                # (before the body is read or the token checked: a flood costs as little as it can)
+                exc = services.request_slots.busy(kind)
+                await error_response(exc)(scope, receive, observed_send)
+            else:
+                if length.isdigit() and int(length) > limit:
+                    raise BodyTooLarge
+                await self.app(scope, limited_receive, observed_send)
         except BodyTooLarge:
             if not state["started"]:
                 response = JSONResponse(
@@ -63,8 +74,6 @@ class ObserveMiddleware:
                     },
                 )
                 await response(scope, receive, observed_send)
-        app = scope.get("app")
-        services = getattr(app.state, "services", None) if app is not None else None
         if services is not None:
             route = scope.get("route")
             m = services.metrics

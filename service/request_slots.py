@@ -3,7 +3,12 @@ with their size, run at most ``ASV_TWIN_REQUEST_SLOTS`` at once on this replica,
 prediction process (never on the event loop, nor in a thread of the API's process). A request
 beyond them is refused at once with 503 and ``Retry-After`` (it waits for nothing), naming the
 kind of request; a slot is free again when its computation has ended, also when its client went
-away before (the computation is not abandoned midway)."""
+away before (the computation is not abandoned midway).
+
+While every slot is taken, :func:`costly_kind` lets the ASGI middleware (:mod:`service.middleware`)
+refuse such a request before anything else is done for it (its body read and parsed, its token
+checked): a client that asks again and again, ignoring Retry-After, costs the API's process as
+little as a request can."""
 
 from __future__ import annotations
 
@@ -41,6 +46,23 @@ class RequestSlots:
         with self._lock:
             return self._in_use
 
+    @property
+    def full(self) -> bool:
+        """Every slot taken (a request now would be refused)."""
+        with self._lock:
+            return self._in_use >= self.size
+
+    def busy(self, kind: str) -> FieldError:
+        """The refusal of a ``kind`` request while every slot is taken (counted)."""
+        self.metrics.inc("asv_twin_requests_refused_busy_total", kind=kind)
+        return FieldError(
+            503,
+            kind,
+            f"this replica runs {self.size} simulate and prediction requests at once, all busy: "
+            f"retry after {RETRY_AFTER_S} s (ASV_TWIN_REQUEST_SLOTS)",
+            headers={"Retry-After": str(RETRY_AFTER_S)},
+        )
+
     def try_acquire(self) -> bool:
         """Take a slot if one is free (never waits)."""
         with self._lock:
@@ -62,14 +84,7 @@ class RequestSlots:
         """``submit(job)``'s result, in a slot: 503 naming ``kind`` with ``Retry-After`` when
         none is free. The slot is held until the computation ends."""
         if not self.try_acquire():
-            self.metrics.inc("asv_twin_requests_refused_busy_total", kind=kind)
-            raise FieldError(
-                503,
-                kind,
-                f"this replica runs {self.size} {kind} and prediction requests at once, all busy: "
-                f"retry after {RETRY_AFTER_S} s (ASV_TWIN_REQUEST_SLOTS)",
-                headers={"Retry-After": str(RETRY_AFTER_S)},
-            )
+            raise self.busy(kind)
         try:
             future = submit(job)
         except BaseException:
@@ -77,3 +92,15 @@ class RequestSlots:
             raise
         future.add_done_callback(lambda _f: self.release())
         return await asyncio.wrap_future(future)
+
+
+def costly_kind(method: str, path: str) -> str | None:
+    """``simulate`` or ``prediction`` for the requests that take a slot (``POST
+    /v1/vessels/{id}/simulate``, ``GET /v1/vessels/{id}/prediction``), else None."""
+    if not path.startswith("/v1/vessels/"):
+        return None
+    if method == "POST" and path.endswith("/simulate"):
+        return "simulate"
+    if method == "GET" and path.endswith("/prediction"):
+        return "prediction"
+    return None

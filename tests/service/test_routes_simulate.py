@@ -365,10 +365,14 @@ def test_beyond_the_request_slots_a_replay_is_refused_at_once_with_retry_after(m
         body = refused(r, 503, "simulate")
         assert r.headers["retry-after"] == "1" and "ASV_TWIN_REQUEST_SLOTS" in body["message"]
         refused(api.get("/v1/vessels/busy/prediction"), 503, "prediction")  # (the same slots)
+        # shed before anything is done for it: its body is not parsed, its token not checked
+        refused(api.post("/v1/vessels/busy/simulate", {"inputs": "not a list"}), 503, "simulate")
+        refused(api.post("/v1/vessels/busy/simulate", {"inputs": [[0.0, 0.0]]}, token="wrong"), 503, "simulate")
+        assert api.get("/v1/vessels/busy/twin").status_code == 200  # (the rest of the API is not refused)
     finally:
         slots.release()
-    assert post(api, "busy", {"state": REST, "inputs": [[0.0, 0.0]]})["revision"] == 1
+    assert len(post(api, "busy", {"state": REST, "inputs": [[0.0, 0.0]]})["t"]) == 2
     assert slots.in_use == 0  # (given back when the replay ended)
     metrics = api.get("/metrics").text.splitlines()
-    assert 'asv_twin_requests_refused_busy_total{kind="simulate"} 1' in metrics
+    assert 'asv_twin_requests_refused_busy_total{kind="simulate"} 3' in metrics
     assert 'asv_twin_requests_refused_busy_total{kind="prediction"} 1' in metrics
