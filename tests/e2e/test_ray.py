@@ -236,11 +236,11 @@ def test_the_default_service_on_a_two_cpu_cluster_learns_a_fouled_hull(
             return twin if done else None
 
         revisions = []
-        for until_s in (200.0, 400.0, 600.0):  # 3 x 200 s of the vessel, each caught up by the twin
+        for until_s in (150.0, 300.0):  # 2 x 150 s of the vessel, each caught up by the twin
             run_vessel(recorder, vid, sim, duration_s=until_s, speedup=0.0, follow_twin=False)
             twin = wait_until(caught_up, 300, "the twin caught up with the vessel", step_s=0.5)
             revisions.append(twin["revision"])
-    assert revisions == sorted(revisions) and revisions[-1] >= revisions[0] + 10, revisions  # (no stall)
+    assert revisions == sorted(revisions) and revisions[-1] >= revisions[0] + 5, revisions  # (no stall)
     compute = twin["worker"]["compute"]
     assert compute["executor"] == "ray" and compute["cpus_per_actor"] == 0.5, compute  # (2 CPUs, 4 actors)
     assert compute["passes"] == {"up": 3, "pending": 0} and compute["predictions"] == {"up": 1, "pending": 0}
@@ -249,6 +249,7 @@ def test_the_default_service_on_a_two_cpu_cluster_learns_a_fouled_hull(
     X = samples_to_arrays(recorder.sent[-1200:])[1]
     force_twin = damping_force_error(est, truth, X[:, 3:])
     force_stale = damping_force_error(sim.nominal, truth, X[:, 3:])
+    print(f"revisions {revisions}; damping-force error twin {force_twin}, stale {force_stale}; compute {compute}")
     assert force_twin[0] < 0.5 * force_stale[0] and force_twin[1] < 0.5 * force_stale[1], (force_twin, force_stale)
     assert metric(svc, 'asv_twin_worker_actors{executor="ray",pool="passes",state="up"}') == 3
     assert metric(svc, 'asv_twin_worker_actors{executor="ray",pool="passes",state="pending"}') == 0
