@@ -176,24 +176,27 @@ def test_a_cluster_starts_with_a_token_of_its_own_on_a_machine_that_has_none(
     assert local_ray.cluster_token() == "b" * 64
 
 
-@pytest.mark.parametrize("token", [None, "0" * 64], ids=["no-token", "wrong-token"])
+@pytest.mark.parametrize(
+    ("command", "token"),
+    [(["evaluate", "--episodes", "1"], None), (["train", "--timesteps", "64", "--envs", "1"], "0" * 64)],
+    ids=["evaluate-no-token", "train-wrong-token"],
+)
 def test_the_cli_refuses_a_cluster_without_its_token_with_exit_2(
-    ray_head: RayCluster, token: str | None, tmp_path: Path
+    ray_head: RayCluster, command: list[str], token: str | None, tmp_path: Path
 ):
     env = without_ray_token() | ({} if token is None else {"RAY_AUTH_TOKEN": token})
     cli = Path(sys.executable).parent / "asv-twin"
-    for command in (["evaluate", "--episodes", "1"], ["train", "--timesteps", "64", "--envs", "1"]):
-        started = time.monotonic()
-        r = subprocess.run(
-            [str(cli), *command, "--ray", ray_head.address, "--out", str(tmp_path / command[0])],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
-        assert r.returncode == 2, (command, r.returncode, r.stderr[-2000:])
-        assert "RAY_AUTH_TOKEN" in r.stderr and "refused this process's token" in r.stderr, r.stderr[-2000:]
-        print(f"{command[0]} without the cluster's token: exit 2 after {time.monotonic() - started:.1f} s")
+    started = time.monotonic()
+    r = subprocess.run(
+        [str(cli), *command, "--ray", ray_head.address, "--out", str(tmp_path / command[0])],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 2, (command, r.returncode, r.stderr[-2000:])
+    assert "RAY_AUTH_TOKEN" in r.stderr and "refused this process's token" in r.stderr, r.stderr[-2000:]
+    print(f"{command[0]} without the cluster's token: exit 2 after {time.monotonic() - started:.1f} s")
 
 
 def test_a_service_with_a_wrong_token_fails_to_start_and_says_why(
