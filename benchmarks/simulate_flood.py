@@ -1,8 +1,8 @@
 """Telemetry ingestion while what-if requests flood the service: the request slots at work.
 
 One service (SQLite, a temp data dir, the rate limit off: the slots alone stand between the flood
-and the cores), one vessel whose gateway posts 500-sample batches from ``--ingest-clients``
-connections as fast as they are acknowledged, and another vessel that ``--flood-clients`` clients
+and the cores), one vessel whose gateway posts 500-sample batches on one connection as fast as
+they are acknowledged, and another vessel that ``--flood-clients`` clients
 (a read-only token each) ask for worst-case what-ifs: 600 inputs at dt 1 s, 600 s of vessel time
 (the cap, ASV_TWIN_MAX_SIMULATE_S; 2,400 RK4 sub-steps each). Three phases of ``--seconds``: quiet,
 flooded, quiet again. Reported: acknowledged samples/s per phase, the flooded rate over the mean
@@ -45,43 +45,28 @@ WORST_WHATIF = {
 
 
 class Ingest:
-    """``clients`` connections posting one vessel's 500-sample batches back to back (t increasing
-    across all of them: one Track, its bodies handed out in order), counting what is acknowledged."""
+    """One connection posting a vessel's 500-sample batches back to back (``t`` increasing across
+    them), counting what is acknowledged."""
 
-    def __init__(self, svc: Service, vessel_id: str, clients: int, batch: int) -> None:
+    def __init__(self, svc: Service, vessel_id: str, batch: int) -> None:
         self.url = f"{svc.url}/v1/vessels/{vessel_id}/telemetry"
         self.headers = svc.headers(vessel_id)
         self.track = Track(seed=3)
         self.batch = batch
-        self.clients = clients
         self.accepted = 0
         self.errors = 0
-        self._lock = threading.Lock()
 
     def run(self, seconds: float) -> float:
         """Post for ``seconds``; the samples acknowledged per second."""
-        stop = time.monotonic() + seconds
         before = self.accepted
-
-        def client() -> None:
-            with httpx.Client(timeout=60.0) as c:
-                while time.monotonic() < stop:
-                    # (in order: a batch whose t the store has passed would only count duplicates)
-                    with self._lock:
-                        body = self.track.next_body(self.batch)
-                        r = c.post(self.url, content=body, headers=self.headers)
-                    if r.status_code == 202:
-                        with self._lock:
-                            self.accepted += int(r.json()["accepted"])
-                    else:
-                        self.errors += 1
-
-        threads = [threading.Thread(target=client, daemon=True) for _ in range(self.clients)]
         started = time.monotonic()
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
+        with httpx.Client(timeout=60.0) as c:
+            while time.monotonic() < started + seconds:
+                r = c.post(self.url, content=self.track.next_body(self.batch), headers=self.headers)
+                if r.status_code == 202:
+                    self.accepted += int(r.json()["accepted"])
+                else:
+                    self.errors += 1
         return (self.accepted - before) / (time.monotonic() - started)
 
 
@@ -135,14 +120,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=15.0, help="each phase: quiet, flooded, quiet")
     ap.add_argument("--flood-clients", type=int, default=20)
-    ap.add_argument("--ingest-clients", type=int, default=1)
     ap.add_argument("--batch", type=int, default=500)
     ap.add_argument("--ignore-retry-after", action="store_true", help="flood clients ask again at once after a 503")
     ap.add_argument("--env", nargs="*", default=[], metavar="KEY=VALUE", help="service settings (ASV_TWIN_*)")
     ap.add_argument("--out", default=None, help="write the results as JSON")
     args = ap.parse_args(argv)
     with running_service(["ingest-0", "whatif-0"], env=parse_env(args.env)) as svc:
-        ingest = Ingest(svc, "ingest-0", args.ingest_clients, args.batch)
+        ingest = Ingest(svc, "ingest-0", args.batch)
         ingest.run(2.0)  # (warm-up: connections, the first pages of the store)
         quiet_1 = ingest.run(args.seconds)
         flood = Flood(svc, "whatif-0", args.flood_clients, not args.ignore_retry_after)

@@ -78,10 +78,10 @@ class Services:
     listener: ChangeListener | None
     #: SQLite: this process's hold on the file (a second replica refuses to start)
     store_lock: StoreLock | None
+    #: what-if replays and on-demand predictions at once (``settings.request_slots``)
+    request_slots: RequestSlots
     #: per vessel, held while lat/lon is converted with its origin and stored, or the origin changes
     origin_locks: dict[str, asyncio.Lock] = dataclass_field(default_factory=dict)
-    #: what-if replays and on-demand predictions at once (``settings.request_slots``)
-    request_slots: RequestSlots = dataclass_field(default_factory=lambda: RequestSlots(2))
 
     @classmethod
     def start(cls, settings: Settings, loop: asyncio.AbstractEventLoop, worker_processes: bool = True) -> Services:
@@ -135,7 +135,7 @@ class Services:
             keeper,
             listener,
             store_lock,
-            request_slots=RequestSlots(settings.request_slots, metrics),
+            RequestSlots(settings.request_slots, metrics),
         )
         for v in repo.list_vessels():
             if v.route:
