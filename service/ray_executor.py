@@ -56,15 +56,17 @@ def cpus_per_actor(setting: float | None, actors: int) -> float:
 
     free = float(ray.available_resources().get("CPU", 0.0))
     share = min(1.0, int(100.0 * free / max(actors, 1)) / 100.0)
+    if share < MIN_CPUS_PER_ACTOR:
+        share = 0.0
     if share < 1.0:
         log.warning(
             "%d compute actors on a Ray cluster with %g free CPUs: each asks for %g CPU "
             "(ASV_TWIN_RAY_CPUS_PER_ACTOR sets it)",
             actors,
             free,
-            share if share >= MIN_CPUS_PER_ACTOR else 0.0,
+            share,
         )
-    return share if share >= MIN_CPUS_PER_ACTOR else 0.0
+    return share
 
 
 class ComputeActor:

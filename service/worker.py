@@ -141,6 +141,13 @@ class TwinWorker:
             max_workers=n, mp_context=self._ctx, initializer=compute.init_process, initargs=init_args
         )
 
+    def count_solves(self, solves: int, failures: int, retries: int) -> None:
+        """A prediction's NMPC solves, in a pass or on demand, counted in /metrics (those that
+        failed after their retry, and those retried)."""
+        self.metrics.inc("asv_twin_nmpc_solves_total", solves)
+        self.metrics.inc("asv_twin_nmpc_solve_failures_total", failures)
+        self.metrics.inc("asv_twin_nmpc_solve_retries_total", retries)
+
     def _count_retry(self) -> None:
         """A call run again after its Ray actor died (counted in /metrics)."""
         self.metrics.inc("asv_twin_worker_pass_retries_total", executor=self.executor)
@@ -416,9 +423,7 @@ class TwinWorker:
             return None
         self.metrics.inc("asv_twin_worker_passes_total", executor=self.executor)
         self.metrics.inc("asv_twin_worker_pass_seconds_sum", result.elapsed_s, executor=self.executor)
-        self.metrics.inc("asv_twin_nmpc_solves_total", result.solves)
-        self.metrics.inc("asv_twin_nmpc_solve_failures_total", result.solver_failures)
-        self.metrics.inc("asv_twin_nmpc_solve_retries_total", result.solver_retries)
+        self.count_solves(result.solves, result.solver_failures, result.solver_retries)
         record = None if stored is None else RevisionRecord.of(vessel_id, stored[0], stored[1], body, twin)
         with self._lock:
             # the revision first, then the scheduler: the vessel's next pass (due once this pass

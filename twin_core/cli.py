@@ -319,9 +319,11 @@ def _jit_flag(parser: argparse.ArgumentParser) -> None:
 
 
 def _nmpc_retry_flag(parser: argparse.ArgumentParser) -> None:
+    from twin_core.nmpc.config import NMPC_RETRIES
+
     parser.add_argument(
         "--nmpc-retry",
-        choices=["gauss-newton", "off"],
+        choices=NMPC_RETRIES,
         default="gauss-newton",
         help="a failed exact-Hessian SQP solve is solved again by the Gauss-Newton SQP (default); off: the "
         "paper's NMPC, where such a solve falls back on the previous plan",

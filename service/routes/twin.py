@@ -132,9 +132,7 @@ async def get_prediction(
             "twin",
             f"the twin of {vid!r} cannot predict from its current state: {type(exc).__name__}: {str(exc)[:300]}",
         ) from exc
-    svc.metrics.inc("asv_twin_nmpc_solves_total", prediction.solves)
-    svc.metrics.inc("asv_twin_nmpc_solve_failures_total", prediction.solver_failures)
-    svc.metrics.inc("asv_twin_nmpc_solve_retries_total", prediction.solver_retries)
+    svc.worker.count_solves(prediction.solves, prediction.solver_failures, prediction.solver_retries)
     result = prediction.to_dict()
     return {
         "vessel_id": vid,
