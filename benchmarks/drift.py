@@ -10,9 +10,11 @@ vessel's telemetry:
 * ratio: the twin model's 30 s open-loop position error over the stale (clean-hull) model's, each
   replayed in the twin's environment (twin_core.identification.open_loop_error with the twin's
   Environment: the twin-fidelity measure; in calm water the environment is nil);
-* what-if ratio (at sea): the twin's 30 s what-if error (its model in the environment it
-  estimated, the wind from the anemometer at each replay's start) over the clean-hull model's when
-  that is given the true wind and current (held from each replay's start, no bias);
+* what-if ratio (at sea): the twin's 30 s what-if error (its model in the whole environment it
+  estimated, its bias included, as the what-if endpoint replays it; the wind from the anemometer at
+  each replay's start) over the clean-hull model's when that is given the true environment: the
+  true wind (at each replay's start), the mean current and the mean wave drift over the window
+  (:func:`true_wave_drift`; no bias);
 * the surge, sway and yaw damping forces D(nu_r) nu_r at the velocities sailed relative to the
   water, against the truth (rms error over rms truth);
 * the current: |twin's estimate - the true current| (m/s).
@@ -58,7 +60,8 @@ from clients.simulated_vessel import (
     samples_to_arrays,
     samples_to_sensors,
 )
-from twin_core.environment import Environment, apparent_wind, current_body
+from twin_core.disturbances import G_MPS2, RHO_WATER_KG_M3
+from twin_core.environment import NO_WAVE_DRIFT, Environment, apparent_wind, current_body
 from twin_core.identification import damping_force_error, open_loop_error
 from twin_core.telemetry import TelemetryWindow
 from twin_core.twin.steps import without_bias
@@ -112,6 +115,29 @@ def _true_wind_window(window: TelemetryWindow, vessel: SimulatedVessel) -> Telem
     return TelemetryWindow(window.t_s, window.states, window.inputs, sensors=sensors)
 
 
+def true_wave_drift(vessel: SimulatedVessel, t_s: np.ndarray) -> tuple[float, ...]:
+    """The simulated sea's mean wave drift over the times ``t_s`` as the twin's six heading
+    harmonics (:func:`twin_core.environment.wave_drift_force`): the drift of
+    :func:`twin_core.disturbances.wave_drift_force_body` at the mean significant wave height,
+    with gamma = (waves FROM) - psi expanded in cos/sin of psi and 2 psi."""
+    dist = vessel.disturbance
+    if not getattr(dist, "_waves_on", False):
+        return NO_WAVE_DRIFT
+    cfg = dist.config.waves
+    hs = float(np.mean([dist.significant_wave_height_m(float(tt)) for tt in t_s]))
+    scale = 0.5 * RHO_WATER_KG_M3 * G_MPS2 * cfg.length_m * (0.5 * hs) ** 2
+    wf = dist.waves_from_rad
+    cx, cy, cn = cfg.drift_c_x * scale, cfg.drift_c_y * scale, cfg.drift_c_n * scale * cfg.length_m
+    return (
+        -cx * math.cos(wf),
+        -cx * math.sin(wf),
+        -cy * math.sin(wf),
+        cy * math.cos(wf),
+        -cn * math.sin(2.0 * wf),
+        cn * math.cos(2.0 * wf),
+    )
+
+
 def score(twin: dict, vessel: SimulatedVessel, sent: list[dict], rate_hz: float) -> dict:
     n = int(120 * rate_hz)
     recent = sent[-n:]
@@ -148,8 +174,11 @@ def score(twin: dict, vessel: SimulatedVessel, sent: list[dict], rate_hz: float)
         true_env = Environment(
             current_ne_mps=(float(cur[:, 0].mean()), float(cur[:, 1].mean())),
             wind_coefficients=vessel.disturbance.config.wind.coefficients(),
+            wave_drift=true_wave_drift(vessel, t),
         )
-        e_whatif = float(open_loop_error(est, window, environment=env).mean())
+        # the what-if endpoint's replay: the twin's whole environment, its bias included
+        whatif_env = Environment.from_dict(twin.get("environment"))
+        e_whatif = float(open_loop_error(est, window, environment=whatif_env).mean())
         e_clean = float(open_loop_error(vessel.nominal, _true_wind_window(window, vessel), environment=true_env).mean())
         row.update(whatif_m=e_whatif, clean_true_env_m=e_clean, whatif_ratio=e_whatif / e_clean)
     return row

@@ -18,6 +18,7 @@ from clients.simulated_vessel import (
 from twin_core import twin as tw
 from twin_core.guidance import Route, nearest_leg
 from twin_core.identification import damping_force_error, open_loop_error
+from twin_core.identification.at_sea import SeaEstimator
 from twin_core.telemetry import TelemetryWindow, contiguous_tail, decimate, resample_1hz
 from twin_core.twin.steps import prediction_errors
 from twin_core.vessel import PARAM_NAMES, VesselParams
@@ -154,7 +155,8 @@ def test_in_calm_water_the_joint_fit_carries_its_posterior_without_competing():
     assert rev is not None and rev.estimator == "least_squares", rev.estimator
     proposed = set(rev.candidates.estimation.params)
     assert "least_squares" in proposed and not proposed & {"sea", "sea_fresh"}, proposed
-    assert rev.posterior is not None and rev.posterior.t_s == pytest.approx(t[-1], abs=0.5)
+    # (to the low-pass's edge before the window's end: that transient is fitted in the next window)
+    assert rev.posterior is not None and rev.posterior.t_s == pytest.approx(t[-1] - SeaEstimator().edge_s, abs=2.5)
     # the calm water it was scored in: no wind (the measured true wind is the sensors' noise), no current
     assert rev.environment.wind_speed_mps is not None and rev.environment.wind_speed_mps < 0.5
     assert math.hypot(*rev.environment.current_ne_mps) < 0.05
@@ -260,14 +262,14 @@ def test_decimating_a_two_sample_window_keeps_both_samples():
 # --- selection at sea: better replay by replay ----------------------------------------------------
 
 
-def _estimation(replays: dict[str, list[float]], at_sea: bool = True, logged: bool = True) -> tw.steps.Estimation:
+def _estimation(replays: dict[str, list[float]], at_sea: bool = True) -> tw.steps.Estimation:
     from twin_core.identification.estimate import Estimate
 
     arrays = {k: np.asarray(v, float) for k, v in replays.items()}
     hull = VesselParams.telemetron()
     proposals = {k: Estimate(hull, np.zeros(14), np.zeros(14, bool)) for k in arrays if k != "published"}
     scores = {k: float(np.mean(v)) for k, v in arrays.items()}
-    return tw.steps.Estimation(proposals, scores, {}, 300.0, "model_m", {}, at_sea, replays=arrays, logged=logged)
+    return tw.steps.Estimation(proposals, scores, {}, 300.0, "model_m", {}, at_sea, replays=arrays)
 
 
 def test_at_sea_a_proposal_wins_when_better_replay_by_replay():
@@ -289,13 +291,12 @@ def test_at_sea_a_proposal_wins_when_better_replay_by_replay():
     assert tw.steps.select(_estimation({"published": floor, "sea_fresh": noisy}), cfg) is None
     worse = [e + 1.0 for e in floor]
     assert tw.steps.select(_estimation({"published": floor, "sea_fresh": worse}), cfg) is None
-    # the continued joint estimate (all the evidence so far) is published unless it is worse
-    # replay by replay: as good within the noise is enough, 1 m worse on every replay is not
-    assert tw.steps.select(_estimation({"published": floor, "sea": noisy}), cfg) == "sea"
+    # the continued joint estimate too is published only when it is better replay by replay: as
+    # good within the noise is not enough (a fit whose arrival cost carried a false confidence on
+    # was published that way), better on every replay is
+    assert tw.steps.select(_estimation({"published": floor, "sea": noisy}), cfg) is None
     assert tw.steps.select(_estimation({"published": floor, "sea": worse}), cfg) is None
-    # without a speed log (the current estimated, not measured) it too must be better
-    assert tw.steps.select(_estimation({"published": floor, "sea": noisy}, logged=False), cfg) is None
-    assert tw.steps.select(_estimation({"published": floor, "sea": steady}, logged=False), cfg) == "sea"
+    assert tw.steps.select(_estimation({"published": floor, "sea": steady}), cfg) == "sea"
     # in calm water the 20% bar, as before: the steady 3% is not enough
     assert tw.steps.select(_estimation({"published": floor, "sea_fresh": steady}, at_sea=False), cfg) is None
     assert tw.steps.select(_estimation({"published": floor, "ls": [0.5 * e for e in floor]}, False), cfg) == "ls"

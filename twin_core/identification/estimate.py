@@ -19,6 +19,9 @@ class Estimate:
     params: VesselParams
     std: np.ndarray
     identified: np.ndarray
+    #: per axis (surge, sway, yaw) the std of the damping force D(nu_r) nu_r over its rms, along
+    #: the window's velocities through the water (None: the estimator does not state it)
+    force_rel_std: np.ndarray | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: params, std and identified by parameter name."""

@@ -17,6 +17,7 @@ import numpy as np
 from twin_core.arrays import Vector
 from twin_core.disturbances import Disturbance
 from twin_core.environment import Environment, EnvironmentBatch, EnvironmentTrack, held_true_wind
+from twin_core.identification.wave_filter import WAVE_CUTOFF_HZ, wave_filtered
 from twin_core.telemetry import TelemetryNoise, TelemetryWindow
 from twin_core.vessel import VesselParams, damping_matrix, wrap_angle
 from twin_core.vessel import step as vessel_step
@@ -77,42 +78,82 @@ def open_loop_errors(
     """:func:`open_loop_error` for several disturbance choices at once (one batch of replays).
     ``track``: the current (and with ``with_bias`` the bias) at each replay's start from it
     instead of the environment's."""
-    t = window.t_s
+    starts, ends = replay_starts(window.t_s, horizon_s, stride_s)
+    if not starts.size:
+        return [np.zeros(0) for _ in disturbances]
+    start_states = smooth_states(window) if smooth_start else window.states
+    sets = len(disturbances)
+    d = np.concatenate(
+        [np.zeros((starts.size, 3)) if dist is None else np.asarray(dist, float)[starts] for dist in disturbances]
+    )
+    s0, e0 = np.tile(starts, sets), np.tile(ends, sets)
+    env = _replay_environment(window, s0, environment, track, with_bias)
+    x = _replay(params, window, s0, e0[:, None], start_states, d, env, substeps_per_sample)[:, 0]
+    err = np.hypot(x[:, 0] - window.states[e0, 0], x[:, 1] - window.states[e0, 1])
+    return list(err.reshape(sets, starts.size))
+
+
+def replay_starts(t_s: np.ndarray, horizon_s: float, stride_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The sample indices where replays of ``horizon_s`` start, every ``stride_s``, and where each
+    ends (only replays that end inside the window)."""
     starts, ends = [], []
     start = 0
-    while start < t.size:
-        end = int(np.searchsorted(t, t[start] + horizon_s - 1e-9))
-        if end >= t.size:
+    while start < t_s.size:
+        end = int(np.searchsorted(t_s, t_s[start] + horizon_s - 1e-9))
+        if end >= t_s.size:
             break
         starts.append(start)
         ends.append(end)
-        nxt = int(np.searchsorted(t, t[start] + stride_s - 1e-9))
+        nxt = int(np.searchsorted(t_s, t_s[start] + stride_s - 1e-9))
         start = max(nxt, start + 1)
-    if not starts:
-        return [np.zeros(0) for _ in disturbances]
-    start_states = smooth_states(window) if smooth_start else window.states
-    # every replay of every choice at once, one sample step at a time (a replay that has reached
-    # its end stays put)
-    sets = len(disturbances)
-    s0, e0 = np.tile(np.array(starts), sets), np.tile(np.array(ends), sets)
-    x = start_states[s0].copy()
-    d = np.concatenate(
-        [
-            np.zeros((len(starts), 3)) if dist is None else np.asarray(dist, float)[np.array(starts)]
-            for dist in disturbances
-        ]
-    )
-    env = None
-    if environment is not None:
-        winds = held_true_wind(window)
-        env = EnvironmentBatch.of(environment, len(s0), None if winds is None else winds[s0])
-        if track is not None:
-            current, bias = track.at(t[s0])
-            env = dataclasses.replace(env, current_ne_mps=current, bias_force=bias if with_bias else env.bias_force)
+    return np.array(starts, int), np.array(ends, int)
+
+
+def _replay_environment(
+    window: TelemetryWindow,
+    starts: np.ndarray,
+    environment: Environment | None,
+    track: EnvironmentTrack | None,
+    with_bias: bool,
+) -> EnvironmentBatch | None:
+    """The environment each replay from ``starts`` holds (None: calm water)."""
+    if environment is None:
+        return None
+    winds = held_true_wind(window)
+    env = EnvironmentBatch.of(environment, len(starts), None if winds is None else winds[starts])
+    if track is not None:
+        current, bias = track.at(window.t_s[starts])
+        env = dataclasses.replace(env, current_ne_mps=current, bias_force=bias if with_bias else env.bias_force)
+    return env
+
+
+def _replay(
+    params: VesselParams,
+    window: TelemetryWindow,
+    starts: np.ndarray,
+    marks: np.ndarray,
+    start_states: np.ndarray,
+    d: np.ndarray,
+    env: EnvironmentBatch | None,
+    substeps_per_sample: int = 1,
+) -> np.ndarray:
+    """Every replay at once from ``start_states[starts]`` with the window's inputs, one sample step
+    at a time: the states (k, m, 6) at the sample indices ``marks`` (k, m) of each (increasing; a
+    replay that reached its last mark stays put)."""
+    t = window.t_s
+    x = start_states[starts].copy()
+    out = np.empty((len(starts), marks.shape[1], 6))
+    last = marks[:, -1]
     dt_all = np.diff(t)
-    for k in range(int((e0 - s0).max())):
-        i = s0 + k
-        active = i < e0
+    for k in range(int((last - starts).max()) + 1):
+        i = starts + k
+        hit = marks == i[:, None]
+        if hit.any():
+            rows, cols = np.nonzero(hit)
+            out[rows, cols] = x[rows]
+        if k == int((last - starts).max()):
+            break
+        active = i < last
         j = np.minimum(i, t.size - 2)
         stepped = vessel_step_many(
             params,
@@ -124,8 +165,48 @@ def open_loop_errors(
             environment=env,
         )
         x = np.where(active[:, None], stepped, x)
-    err = np.hypot(x[:, 0] - window.states[e0, 0], x[:, 1] - window.states[e0, 1])
-    return list(err.reshape(sets, len(starts)))
+    return out
+
+
+#: the horizons (s) of the at-sea fidelity replays
+SEA_HORIZONS_S = (5.0, 10.0, 30.0)
+
+
+def sea_replay_errors(
+    params: VesselParams,
+    window: TelemetryWindow,
+    environment: Environment | None = None,
+    track: EnvironmentTrack | None = None,
+    horizons_s: Sequence[float] = SEA_HORIZONS_S,
+    stride_s: float = 10.0,
+    cutoff_hz: float = WAVE_CUTOFF_HZ,
+) -> np.ndarray:
+    """Twin fidelity at sea, per replay (S,): open-loop replays from wave-filtered states with the
+    wave-filtered inputs (:func:`~twin_core.identification.wave_filter.wave_filtered`: the waves'
+    first-order motion is what no model predicts, and a replay started from it carries it on),
+    scored at each of ``horizons_s`` against the wave-filtered track by the position error plus
+    the heading error times the hull's length (a heading 0.1 rad off counts as 0.85 m on an 8.45 m
+    hull), summed over the horizons (m). ``environment``/``track`` as for :func:`open_loop_errors`
+    (no bias: it is a force at the heading it was fitted at)."""
+    smooth = wave_filtered(window, cutoff_hz)
+    horizons = sorted(horizons_s)
+    starts, _ = replay_starts(window.t_s, horizons[-1], stride_s)
+    if not starts.size:
+        return np.zeros(0)
+    t = window.t_s
+    marks = np.stack([np.searchsorted(t, t[starts] + h - 1e-9) for h in horizons], axis=1)
+    env = _replay_environment(window, starts, environment, track, with_bias=False)
+    if env is not None:
+        env = dataclasses.replace(env, bias_force=np.zeros_like(env.bias_force))
+    x = _replay(params, smooth, starts, marks, smooth.states, np.zeros((starts.size, 3)), env)
+    target = smooth.states[marks]  # (S, m, 6)
+    position = np.hypot(x[..., 0] - target[..., 0], x[..., 1] - target[..., 1])
+    heading = np.abs(wrap_angle(x[..., 2] - target[..., 2]))
+    return np.asarray(np.sum(position + HULL_LENGTH_M * heading, axis=1))
+
+
+#: the heading error's weight in the at-sea fidelity (m per rad): the hull's length
+HULL_LENGTH_M = 8.45
 
 
 def replay(

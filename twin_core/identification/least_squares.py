@@ -19,6 +19,7 @@ import numpy as np
 
 from twin_core.identification.estimate import Estimate
 from twin_core.identification.fidelity import open_loop_error, smooth_states
+from twin_core.identification.wave_filter import lowpass
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import N_PARAMS, PARAM_NAMES, VesselParams, wrap_angle
 
@@ -45,18 +46,6 @@ def regressors(nu: np.ndarray, nu_r: np.ndarray | None = None) -> tuple[np.ndarr
     zr[:, 0] = -u * v
     zr[:, 7], zr[:, 10], zr[:, 13] = r, np.abs(r) * r, r**3
     return zu, zv, zr
-
-
-def lowpass(columns: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray:
-    """The columns (n, k) through a zero-phase low-pass (2nd-order Butterworth, forward and
-    backward) at ``cutoff_hz``; as they are for no cutoff, one at or above Nyquist, or under 16 rows."""
-    nyquist = 0.5 * rate_hz
-    if cutoff_hz <= 0.0 or cutoff_hz >= nyquist or len(columns) < 16:
-        return columns
-    from scipy.signal import butter, filtfilt
-
-    b, a = butter(2, cutoff_hz / nyquist)
-    return np.asarray(filtfilt(b, a, columns, axis=0))
 
 
 @dataclass(frozen=True)

@@ -14,11 +14,13 @@ from typing import Any
 import numpy as np
 
 from twin_core.environment import Environment
-from twin_core.identification.at_sea import SeaPosterior
 from twin_core.identification.estimate import Estimate
+from twin_core.identification.sea_estimate import SeaPosterior
 from twin_core.nmpc import NMPCWeights
 from twin_core.vessel import PARAM_NAMES, VesselParams
 
+#: the hull's axes, as the damping force's uncertainty names them
+AXES = ("surge", "sway", "yaw")
 #: the prediction errors a twin can be scored by (see :attr:`TwinConfig.score`)
 SCORES = ("with_disturbance_m", "model_m")
 
@@ -105,22 +107,29 @@ class Uncertainty:
     identified: dict[str, bool]
     not_excited: tuple[str, ...]
     excited_now: tuple[str, ...] | None = None
+    #: per axis (surge, sway, yaw) the damping force's std over its rms along the velocities the
+    #: estimate was fitted at (None: not stated)
+    damping_force_rel_std: dict[str, float] | None = None
 
     @classmethod
     def of(cls, estimate: Estimate) -> Uncertainty:
         """The uncertainty an estimator reports with its estimate."""
         identified = [bool(v) for v in estimate.identified]
+        force = estimate.force_rel_std
         return cls(
             std=dict(zip(PARAM_NAMES, [float(v) for v in estimate.std], strict=True)),
             identified=dict(zip(PARAM_NAMES, identified, strict=True)),
             not_excited=tuple(n for n, ok in zip(PARAM_NAMES, identified, strict=True) if not ok),
+            damping_force_rel_std=None if force is None else dict(zip(AXES, [float(v) for v in force], strict=True)),
         )
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON: std, identified, not_excited (and excited_now when known)."""
+        """JSON: std, identified, not_excited (and excited_now, damping_force_rel_std when known)."""
         out: dict[str, Any] = {"std": self.std, "identified": self.identified, "not_excited": list(self.not_excited)}
         if self.excited_now is not None:
             out["excited_now"] = list(self.excited_now)
+        if self.damping_force_rel_std is not None:
+            out["damping_force_rel_std"] = self.damping_force_rel_std
         return out
 
     @classmethod
@@ -134,6 +143,11 @@ class Uncertainty:
             identified={k: bool(v) for k, v in data.get("identified", {}).items()},
             not_excited=tuple(data.get("not_excited", ())),
             excited_now=None if excited_now is None else tuple(excited_now),
+            damping_force_rel_std=(
+                None
+                if data.get("damping_force_rel_std") is None
+                else {k: float(v) for k, v in data["damping_force_rel_std"].items()}
+            ),
         )
 
 
@@ -254,13 +268,15 @@ class Validation:
 class EstimationRecord:
     """One estimation's proposals: their parameters, their scores and the published model's
     (``scores_m``, by ``score`` on the ``window_s`` they were fitted to; None: no finite replay), and
-    the estimators that failed (name -> error)."""
+    the estimators that failed (name -> error); ``outliers``: per joint fit, the residuals its
+    robust loss down-weighted (a position jump, a spiking log)."""
 
     score: str
     scores_m: dict[str, float | None]
     window_s: float
     errors: dict[str, str]
     params: dict[str, VesselParams]
+    outliers: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON, by field name (params by estimator, then by parameter name)."""
@@ -270,6 +286,7 @@ class EstimationRecord:
             "window_s": self.window_s,
             "errors": self.errors,
             "params": {k: p.to_dict() for k, p in self.params.items()},
+            "outliers": self.outliers,
         }
 
     @classmethod
@@ -281,6 +298,7 @@ class EstimationRecord:
             window_s=float(data.get("window_s", 0.0)),
             errors=dict(data.get("errors") or {}),
             params={k: VesselParams.from_dict(p) for k, p in (data.get("params") or {}).items()},
+            outliers={k: int(v) for k, v in (data.get("outliers") or {}).items()},
         )
 
 

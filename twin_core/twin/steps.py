@@ -18,10 +18,12 @@ import numpy as np
 from twin_core.arrays import Vector
 from twin_core.environment import Environment, EnvironmentTrack, measured_current, measured_true_wind
 from twin_core.guidance import Route
-from twin_core.identification.at_sea import SeaEstimate, SeaEstimator, SeaPosterior, latest_wind
+from twin_core.identification.at_sea import SeaEstimator
 from twin_core.identification.estimate import Estimate, RouteEstimator
-from twin_core.identification.fidelity import open_loop_errors
+from twin_core.identification.fidelity import open_loop_errors, sea_replay_errors
 from twin_core.identification.least_squares import LeastSquaresEstimator
+from twin_core.identification.sea_estimate import SeaEstimate, SeaPosterior
+from twin_core.identification.sea_problem import latest_wind
 from twin_core.nmpc import NMPCWeights
 from twin_core.observer import DisturbanceObserver
 from twin_core.telemetry import TelemetryWindow, decimate, since, tail
@@ -242,8 +244,6 @@ class Estimation:
     carried: SeaEstimate | None = None
     #: at sea, each replay's error (m) behind ``scores`` (same keys; the replays are the same ones)
     replays: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
-    #: the window had a speed log: the joint fit's current was measured, not estimated
-    logged: bool = False
 
     @property
     def least_squares(self) -> Estimate | None:
@@ -265,8 +265,16 @@ class Estimation:
 
     def record(self) -> EstimationRecord:
         """What the revision keeps of it."""
+        joint = {k: e for k, e in self.proposals.items() if isinstance(e, SeaEstimate)}
+        if self.carried is not None:
+            joint.setdefault("sea", self.carried)
         return EstimationRecord(
-            self.score, self.scores, self.window_s, self.failures, {k: e.params for k, e in self.proposals.items()}
+            self.score,
+            self.scores,
+            self.window_s,
+            self.failures,
+            {k: e.params for k, e in self.proposals.items()},
+            {k: e.outliers for k, e in joint.items()},
         )
 
 
@@ -396,10 +404,19 @@ def _scored(
     # a published joint fit is scored along the window's environment too (the widest track)
     joint_tracks = [e.track for e in (proposals.get("sea_fresh"), proposals.get("sea")) if isinstance(e, SeaEstimate)]
     published_track = joint_tracks[0] if joint_tracks and sea.published_joint and tracks else None
-    replays = {"published": replay_errors(published, window, cfg, cfg.score, None, sea.environment, published_track)}
+
+    def replayed(params: VesselParams, environment: Environment, track: EnvironmentTrack | None) -> np.ndarray:
+        # at sea the replays start from wave-filtered states and score 5, 10 and 30 s with the
+        # heading (sea_replay_errors): from raw states the waves' motion, which no hull predicts,
+        # moved every model's error alike and the true hull scored 0.4 of the stale one's
+        if tracks:
+            return sea_replay_errors(params, window, without_bias(environment), track)
+        return replay_errors(params, window, cfg, cfg.score, None, environment, track)
+
+    replays = {"published": replayed(published, sea.environment, published_track)}
     for name, est in proposals.items():
         track = est.track if isinstance(est, SeaEstimate) and tracks else None
-        replays[name] = replay_errors(est.params, window, cfg, cfg.score, None, environments[name], track)
+        replays[name] = replayed(est.params, environments[name], track)
     # a model whose replay is not finite scores as no score at all
     scores: dict[str, float | None] = {}
     for name, errors in replays.items():
@@ -414,7 +431,6 @@ def _scored(
         environments,
         tracks,
         replays=replays if tracks else {},
-        logged=window.has_log,
     )
 
 
@@ -422,12 +438,10 @@ def select(estimation: Estimation, cfg: TwinConfig) -> str | None:
     """The proposal that replaces the published model: in calm water the one whose score is
     furthest below its bar, the published model's score times ``min_improvement``. At sea every
     model's error sits on the waves' floor (a better hull lowers it by little, and the waves move
-    every model's replays alike), so the replays judge by significance: with a speed log the joint
-    estimate that continues its posterior (the evidence of every window so far) is published unless
-    it is worse than the published model replay by replay (:func:`significantly_better` the other
-    way round); any other proposal, and every one without a log (the current then estimated, a fit
-    can go astray: without sensors under the light preset one with the current 0.68 m/s off and the
-    sway damping 80% was not worse within the noise), only if it is better replay by replay; of
+    every model's replays alike), so the replays (:func:`sea_replay_errors`) judge by
+    significance: a proposal is published only when the evidence says it is better, replay by
+    replay (:func:`significantly_better`), the continued joint estimate too (a fit whose
+    arrival cost carried a false confidence on was otherwise published unless it was worse); of
     those, the lowest score. Any finite score beats a published model without one."""
     finite = {k: v for k, v in estimation.scores.items() if k in estimation.proposals and v is not None}
     if not finite:
@@ -439,10 +453,7 @@ def select(estimation: Estimation, cfg: TwinConfig) -> str | None:
         published = estimation.replays["published"]
 
         def acceptable(name: str) -> bool:
-            errors = estimation.replays[name]
-            if name == "sea" and estimation.logged:
-                return not significantly_better(published, errors, cfg)
-            return significantly_better(errors, published, cfg)
+            return significantly_better(estimation.replays[name], published, cfg)
 
         passing = {k: v for k, v in finite.items() if acceptable(k)}
         return min(passing, key=passing.__getitem__) if passing else None
