@@ -235,6 +235,18 @@ async def stream_fleet(
     }
 
 
+def fault_lines(services: list, most: int = 5) -> list[str]:
+    """The first ``most`` failed-pass lines of the replicas' service logs, each with the line that
+    follows (the exception's first traceback line): what a worker fault was."""
+    out: list[str] = []
+    for service in services:
+        lines = service.log_path.read_text(errors="replace").splitlines() if service.log_path.exists() else []
+        for i, line in enumerate(lines):
+            if "twin pass for vessel" in line and "failed" in line:
+                out.append(" | ".join(lines[i : i + 2])[:400])
+    return out[:most]
+
+
 def run_load(
     vessels: int = 100,
     rate_hz: float = 10.0,
@@ -370,6 +382,13 @@ def run_load(
         },
         "estimations_deferred": final["counters"].get("asv_twin_worker_estimations_deferred_total", 0.0),
         "worker_faults": final["counters"].get("asv_twin_worker_faults_total", 0.0),
+        "fault_log": fault_lines(svc.services),
+        # per vessel that faulted: its faults, passes and the fault it is still in (None: recovered)
+        "faulted": {
+            vid: {k: tw["worker"][k] for k in ("faults", "passes", "last_error")}
+            for vid, tw in twins.items()
+            if tw["worker"]["faults"]
+        },
         "revised_vessels": sum(1 for tw in twins.values() if tw["revision"] > 1),
         "rss_mb": {
             "after_warmup": first["rss_mb"],
