@@ -10,6 +10,7 @@ so that ``asv-twin`` of another command does not load the simulator, pyais or ht
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import os
 import sys
 from pathlib import Path
@@ -216,6 +217,14 @@ def demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _utc_date(text: str) -> dt.date:
+    """``--date``: YYYY-MM-DD, else an argparse error naming the format."""
+    try:
+        return dt.date.fromisoformat(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a date YYYY-MM-DD") from None
+
+
 def register_gateway_nmea(sub: argparse._SubParsersAction) -> None:
     """Add ``asv-twin gateway-nmea`` to the subcommands ``sub``."""
     p = sub.add_parser(
@@ -263,6 +272,12 @@ def register_gateway_nmea(sub: argparse._SubParsersAction) -> None:
         default=NMEA_MAX_AGE_S,
         help="vessel time a heading, rate of turn, course, rpm, rudder angle, water speed or wind stays usable "
         f"(default {NMEA_MAX_AGE_S:g} s)",
+    )
+    p.add_argument(
+        "--date",
+        type=_utc_date,
+        help="YYYY-MM-DD: the UTC date a log without RMC or dated ZDA starts on (its GGA/GLL fixes are "
+        "otherwise dropped as no_date; each sample dated so is counted date_assumed)",
     )
     _add_actuator_arguments(p)
     p.add_argument("--own-mmsi", type=int, help="the vessel's MMSI: not a target (default: learned from AIVDO)")
@@ -337,7 +352,7 @@ def gateway_nmea(args: argparse.Namespace) -> int:
         )
         source = open_source(args.source, once=args.once, log=_say)
         tracker = AisTracker(own_mmsi=args.own_mmsi, ttl_s=args.target_ttl_s)
-        parser = NmeaParser(actuators, max_age_s=args.max_age_s, on_ais=tracker.feed)
+        parser = NmeaParser(actuators, max_age_s=args.max_age_s, on_ais=tracker.feed, assume_date=args.date)
         client = GatewayClient(args.url, args.token)
         gateway = NmeaGateway(
             client,

@@ -17,6 +17,10 @@ Sentences (any talker id)
     * MWV, ``reference`` R (relative): the apparent wind itself. ``wind_angle`` deg clockwise from
       the bow (0-359) -> rad wrapped to [-pi, pi); ``wind_speed`` in ``wind_speed_units`` K (km/h),
       M (m/s) or N (kn) -> m/s; only with ``status`` A, else void.
+    * VWT (the older relative wind): ``wind_angle_vessel`` 0-180 deg off the bow to ``direction``
+      L (port: negative) or R (starboard), at ``wind_speed_meters`` (m/s), else
+      ``wind_speed_knots``, else ``wind_speed_km`` (km/h): the apparent wind, used where no fresh
+      MWV R gives one.
     * MWV, ``reference`` T (theoretical, true): the true wind, its angle off the bow; MWD: the true
       wind FROM ``direction_true`` (deg from north; the magnetic direction is not used) at
       ``wind_speed_meters`` (m/s), or ``wind_speed_knots`` when that is empty. Converted to the
@@ -25,7 +29,7 @@ Sentences (any talker id)
       wind's angle off the bow (MWD: its direction minus psi), so relative to the hull at
       ``(a_u, a_v) = (-V cos b - u, -V sin b - v)``, i.e. ``wind_speed_mps = hypot(a_u, a_v)``
       FROM ``wind_angle_rad = atan2(-a_v, -a_u)`` (:func:`apparent_of_true`). Counted
-      ``wind_from_true``. A fresh apparent wind (MWV R) is used before a true one; of MWV T and
+      ``wind_from_true``. A fresh apparent wind (MWV R, else VWT) is used before a true one; of MWV T and
       MWD the latest. (Instruments that compute the true wind from the speed through the water
       give the wind over the water: the conversion then differs by the current.)
 
@@ -97,17 +101,19 @@ class SensorReadings:
         self.vhw: Reading[float] | None = None  # u_w [m/s]
         self.vbw: Reading[tuple[float, float | None]] | None = None  # (u_w, v_w or None) [m/s]
         self.apparent: Reading[tuple[float, float]] | None = None  # (speed [m/s], angle [rad])
+        self.vwt: Reading[tuple[float, float]] | None = None  # the same, of a VWT
         self.true: Reading[TrueWind] | None = None
         self.handlers: dict[str, SensorHandler] = {
             "VHW": self._vhw,
             "VBW": self._vbw,
             "MWV": self._mwv,
+            "VWT": self._vwt,
             "MWD": self._mwd,
         }
 
     def readings(self) -> list[Reading[Any]]:
         """Every reading held (for the parser to stamp those heard before the first fix)."""
-        return [r for r in (self.vhw, self.vbw, self.apparent, self.true) if r is not None]
+        return [r for r in (self.vhw, self.vbw, self.apparent, self.vwt, self.true) if r is not None]
 
     def _vhw(self, msg: pynmea2.NMEASentence, stamp: float | None) -> None:
         knots, kmh = optional_number(msg, "water_speed_knots"), optional_number(msg, "water_speed_km")
@@ -139,6 +145,23 @@ class SensorReadings:
         else:
             self.true = Reading(TrueWind(speed, angle_deg, north=False), stamp)
 
+    def _vwt(self, msg: pynmea2.NMEASentence, stamp: float | None) -> None:
+        side = text_of(msg, "direction")
+        if side not in ("L", "R"):
+            raise ValueError(f"VWT direction {side!r} is not L or R")
+        angle_deg = number(msg, "wind_angle_vessel")
+        if not 0.0 <= angle_deg <= 180.0:
+            raise ValueError(f"VWT angle {angle_deg} deg is not within 0-180")
+        speeds = [
+            (optional_number(msg, field), scale)
+            for field, scale in (("wind_speed_meters", 1.0), ("wind_speed_knots", KNOT_MPS), ("wind_speed_km", 1 / 3.6))
+        ]
+        given = [value * scale for value, scale in speeds if value is not None]
+        if not given:
+            raise Void("wind_speed_meters")
+        angle = math.radians(angle_deg) * (-1.0 if side == "L" else 1.0)
+        self.vwt = Reading((_wind_speed(given[0]), wrap_pi(angle)), stamp)
+
     def _mwd(self, msg: pynmea2.NMEASentence, stamp: float | None) -> None:
         direction = number(msg, "direction_true")
         mps, knots = optional_number(msg, "wind_speed_meters"), optional_number(msg, "wind_speed_knots")
@@ -160,6 +183,8 @@ class SensorReadings:
         elif vhw is not None:
             out["u_w"] = vhw
         wind, true = fresh(self.apparent), None
+        if wind is None:
+            wind = fresh(self.vwt)
         if wind is None:
             true = fresh(self.true)
             if true is not None:

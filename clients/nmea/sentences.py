@@ -6,11 +6,12 @@ turns engine rpm and rudder angle into the model's inputs. AIS lines are handed 
 
 Sentences used
     RMC (UTC date + time, position, SOG knots, COG deg true, status A = valid, mode N = not valid),
-    GGA (UTC time, position, quality 0 = no fix), HDT (true heading deg), ROT (rate of turn deg/min,
+    GGA (UTC time, position, quality 0 = no fix), GLL (position, UTC time, status A = valid, mode
+    N = not valid), ZDA (UTC time with day, month, year: a date), HDT (true heading deg), ROT (rate of turn deg/min,
     status A), VTG (COG deg true, SOG knots, or km/h if knots are empty), RPM (source S = shaft /
     E = engine, number, rpm with "-" = astern, pitch %, status A), RSA (starboard or single rudder
     deg, "-" = to port, status A; port rudder, status A); for the optional sensor fields VHW and
-    VBW (the speed log), MWV and MWD (the wind), mapped by :mod:`clients.nmea.sensors`. Any talker
+    VBW (the speed log), MWV, VWT and MWD (the wind), mapped by :mod:`clients.nmea.sensors`. Any talker
     id. Encapsulated sentences (``!AIVDM``/``!AIVDO``: AIS) go to the AIS callback with the vessel
     clock (below).
 
@@ -34,15 +35,19 @@ Samples (the service's JSON, SI units and radians)
     sentence converted with the sample's psi, u, v: counted ``wind_from_true``), by the rules of
     :mod:`clients.nmea.sensors`. A sample without them has no such keys.
 
-    * A fix is an RMC or GGA with a valid position. RMC gives date and time; GGA gives only the time
-      and takes the date of the last RMC (the next day when its time is more than 12 h before that
-      RMC's: midnight passed). Sentences of one fix time are merged into one fix (position from
-      the last of them); the fix becomes a sample when a newer fix time arrives or at the end of
-      the input, so one sample per distinct fix time. A fix at or before the previous one (a
-      repeat, or out of order) is dropped (``non_increasing``), so t increases strictly within and
-      across batches.
+    * A fix is an RMC, GGA or GLL with a valid position. RMC gives date and time; GGA and GLL give
+      only the time and take the date of the last RMC or dated ZDA (the next day when their time
+      is more than 12 h before that sentence's: midnight passed). A ZDA without its date (many
+      loggers leave day, month and year empty) is ``void``. A log with no date anywhere gives no
+      samples (``no_date``) unless the parser is told the date the log starts on
+      (``assume_date``, the command's ``--date``): its first fix then takes that date, and each
+      sample dated so is counted ``date_assumed``, until a real date arrives. Sentences of one fix
+      time are merged into one fix (position from the last of them); the fix becomes a sample when
+      a newer fix time arrives or at the end of the input, so one sample per distinct fix time. A
+      fix at or before the previous one (a repeat, or out of order) is dropped
+      (``non_increasing``), so t increases strictly within and across batches.
     * The sentences without a time (HDT, ROT, VTG, RPM, RSA) belong to the fix being assembled: a
-      talker sends one block per fix, starting with RMC/GGA; a sample takes the latest of each
+      talker sends one block per fix, starting with RMC/GGA/GLL; a sample takes the latest of each
       received before the next fix time. A value is used only if received within ``max_age_s`` of
       vessel time (default 5 s) before the fix; a talker that stops sending one does not leave it
       frozen in the samples.
@@ -122,7 +127,7 @@ SKIP_REASONS = (
     "void",
 )
 DROP_REASONS = ("no_heading", "no_velocity", "no_date", "non_increasing")
-APPROXIMATIONS = ("r_from_heading", "r_unknown", "tau_u_zero", "tau_r_zero", "wind_from_true")
+APPROXIMATIONS = ("r_from_heading", "r_unknown", "tau_u_zero", "tau_r_zero", "wind_from_true", "date_assumed")
 _HALF_DAY_S = 43200.0
 #: a VTG speed in km/h per knot
 _KMH_PER_KN = 1.852
@@ -174,6 +179,8 @@ class _Fix:
     t: float | None
     lat: float
     lon: float
+    #: its date is the parser's ``assume_date`` (no RMC or ZDA date known)
+    assumed: bool = False
 
     def same_time(self, tod: dt.time, t: float | None) -> bool:
         """Whether a sentence of time ``tod`` (unix time ``t``, if dated) belongs to this fix."""
@@ -190,7 +197,7 @@ def _course(sog_kn: float | None, cog_deg: float | None) -> _Course | None:
 
 
 def _position(msg: pynmea2.NMEASentence) -> tuple[float, float]:
-    """(lat, lon) [deg] from the lat/lat_dir/lon/lon_dir fields of RMC and GGA."""
+    """(lat, lon) [deg] from the lat/lat_dir/lon/lon_dir fields of RMC, GGA and GLL."""
     lat_s, lon_s = _field(msg, "lat"), _field(msg, "lon")
     ns, ew = _field(msg, "lat_dir"), _field(msg, "lon_dir")
     if not (lat_s and lon_s and ns and ew):
@@ -225,7 +232,8 @@ class NmeaParser:
 
     ``actuators``: the thrust/rudder map; ``max_age_s``: vessel time [s] a value of a sentence
     without a time stays usable (> 0, else ValueError); ``on_ais(sentence, clock)``: receives each
-    AIS sentence with the vessel clock [s] (or None before the first fix). ``stats`` counts lines,
+    AIS sentence with the vessel clock [s] (or None before the first fix); ``assume_date``: the
+    UTC date a log without RMC or dated ZDA starts on (None: such fixes are ``no_date``). ``stats`` counts lines,
     sentences, fixes and samples, and every reason a line was refused or a fix dropped; ``clock``
     is the vessel clock [s]."""
 
@@ -234,18 +242,21 @@ class NmeaParser:
         actuators: ActuatorMap | None = None,
         max_age_s: float = NMEA_MAX_AGE_S,
         on_ais: Callable[[str, float | None], None] | None = None,
+        assume_date: dt.date | None = None,
     ) -> None:
         if not max_age_s > 0:
             raise ValueError(f"max_age_s must be > 0 s, got {max_age_s}")
         self.actuators = actuators or ActuatorMap()
         self.max_age_s = max_age_s
         self.on_ais = on_ais
+        self.assume_date = assume_date
         self.stats: Counter[str] = Counter()
         self.clock: float | None = None
         self._fix: _Fix | None = None
         self._last_t: float | None = None  # t of the latest fix (emitted or dropped)
         self._prev: tuple[float, float] | None = None  # (t, psi) of the latest sample
-        self._rmc: tuple[dt.date, float] | None = None  # (date, t) of the latest RMC
+        self._dated: tuple[dt.date, float] | None = None  # (date, t) of the latest RMC or dated ZDA
+        self._assumed: tuple[dt.date, float] | None = None  # (assume_date, t) of the first fix dated by it
         self._heading: _Reading[float] | None = None  # deg true
         self._rot: _Reading[float] | None = None  # deg/min
         self._course: _Reading[_Course] | None = None
@@ -318,6 +329,12 @@ class NmeaParser:
             return self._rmc_sentence(msg)
         if kind == "GGA":
             return self._gga(msg)
+        if kind == "GLL":
+            return self._gll(msg)
+        if kind == "ZDA":
+            self._zda(msg)
+            self.stats["sentences"] += 1
+            return []
         reading = self._readings.get(kind) if isinstance(kind, str) else None
         if reading is None:
             self.stats["unknown_type"] += 1
@@ -337,7 +354,7 @@ class NmeaParser:
         course = _course(_optional(msg, "spd_over_grnd"), _optional(msg, "true_course"))
         out = self._fix_sentence(tod, t, lat, lon)
         if out is not None:
-            self._rmc = (date, t)
+            self._dated = (date, t)
             if course is not None:
                 self._course = _Reading(course, self.clock)
         return out or []
@@ -345,15 +362,41 @@ class NmeaParser:
     def _gga(self, msg: pynmea2.NMEASentence) -> list[Sample]:
         if _field(msg, "gps_qual") in ("", "0"):
             raise _Void("gps_qual")
+        return self._timed_fix(nmea_utils.timestamp(_field(msg, "timestamp")), *_position(msg))
+
+    def _gll(self, msg: pynmea2.NMEASentence) -> list[Sample]:
+        _valid(msg, "status")
+        if _field(msg, "faa_mode") == "N":
+            raise _Void("faa_mode")
+        return self._timed_fix(nmea_utils.timestamp(_field(msg, "timestamp")), *_position(msg))
+
+    def _zda(self, msg: pynmea2.NMEASentence) -> None:
+        day, month, year = (_field(msg, name) for name in ("day", "month", "year"))
+        if not (day and month and year):
+            raise _Void("date")
         tod = nmea_utils.timestamp(_field(msg, "timestamp"))
-        lat, lon = _position(msg)
+        date = dt.date(int(year), int(month), int(day))
+        self._dated = (date, dt.datetime.combine(date, tod).timestamp())
+
+    def _timed_fix(self, tod: dt.time, lat: float, lon: float) -> list[Sample]:
+        """A fix of a sentence with a time of day only (GGA, GLL): dated by the latest RMC or ZDA,
+        else by ``assume_date``, else undated (module docstring)."""
+        reference, assumed = self._dated, False
+        if reference is None and self.assume_date is not None:
+            if self._assumed is None:
+                self._assumed = (self.assume_date, dt.datetime.combine(self.assume_date, tod).timestamp())
+            reference, assumed = self._assumed, True
         t: float | None = None
-        if self._rmc is not None:
-            date, rmc_t = self._rmc
+        if reference is not None:
+            date, ref_t = reference
             t = dt.datetime.combine(date, tod).timestamp()
-            if t < rmc_t - _HALF_DAY_S:  # past midnight since that RMC
+            if t < ref_t - _HALF_DAY_S:  # past midnight since the dating sentence
                 t += 2 * _HALF_DAY_S
-        return self._fix_sentence(tod, t, lat, lon) or []
+        out = self._fix_sentence(tod, t, lat, lon)
+        if out is not None and assumed and t is not None and self._fix is not None and self._fix.t == t:
+            self._fix.assumed = True
+            self._assumed = (dt.datetime.fromtimestamp(t, dt.UTC).date(), t)  # the next day's rolls on
+        return out or []
 
     def _sensor_sentence(self, handler: SensorHandler, msg: pynmea2.NMEASentence) -> None:
         handler(msg, self.clock)
@@ -451,6 +494,8 @@ class NmeaParser:
         r = self._yaw_rate(psi, t)
         self._prev = (t, psi)
         self.stats["samples"] += 1
+        if fix.assumed:
+            self.stats["date_assumed"] += 1
         tau_u, tau_r = self._tau_u(t), self._tau_r(t)
         sample = {"t": t, "lat": fix.lat, "lon": fix.lon, "psi": psi, "u": u, "v": v, "r": r}
         sample.update(tau_u=tau_u, tau_r=tau_r)

@@ -6,6 +6,8 @@ from __future__ import annotations
 import pynmea2
 from pyais import encode_dict
 
+from clients.nmea import NmeaParser
+
 # 2024-05-17 12:34:56.5 UTC: 19860 days after 1970-01-01 (54 years with 13 leap days, + 137 days
 # of 2024) -> 19860 * 86400 + 12 * 3600 + 34 * 60 + 56.5
 T0 = 1715949296.5
@@ -71,6 +73,31 @@ def mwv(angle_deg: str, speed: str, units: str = "M", reference: str = "R", stat
 def mwd(direction_true: str, knots: str = "", mps: str = "") -> str:
     """The true wind: the direction it comes from (deg true) and its speed in knots and/or m/s."""
     return str(pynmea2.MWD("WI", "MWD", (direction_true, "T", "", "M", knots, "N", mps, "M")))
+
+
+def gll(hms: str, lat: str = "5957.123456", lon: str = "01043.654321", status: str = "A", mode: str = "A") -> str:
+    """A position and its UTC time (no date), as RMC's."""
+    return str(pynmea2.GLL("GP", "GLL", (lat, "N", lon, "W", hms, status, mode)))
+
+
+def zda(hms: str, day: str = "17", month: str = "05", year: str = "2024") -> str:
+    """UTC time and date (day, month, year: empty in many loggers' ZDA)."""
+    return str(pynmea2.ZDA("GP", "ZDA", (hms, day, month, year, "00", "")))
+
+
+def vwt(angle_deg: str, side: str, mps: str = "", knots: str = "", kmh: str = "") -> str:
+    """The relative wind: 0-180 deg off the bow to port (L) or starboard (R), and its speed."""
+    return str(pynmea2.VWT("II", "VWT", (angle_deg, side, knots, "N", mps, "M", kmh, "K")))
+
+
+def run(lines: list[str], parser: NmeaParser | None = None) -> tuple[NmeaParser, list[dict]]:
+    """Each line through ``parser`` (a default one if None) as a terminated line, then its end:
+    the parser and every sample it gave."""
+    parser = parser or NmeaParser()
+    out: list[dict] = []
+    for line in lines:
+        out += parser.feed(line + "\r\n")
+    return parser, out + parser.finish()
 
 
 def with_checksum(body: str) -> str:

@@ -11,7 +11,7 @@ import pytest
 
 from clients.nmea import NmeaParser
 from clients.nmea.sensors import SENSOR_KEYS, apparent_of_true
-from tests.clients.nmea_lines import T0, hdt, hms, mwd, mwv, rmc, vbw, vhw, with_checksum
+from tests.clients.nmea_lines import T0, hdt, hms, mwd, mwv, rmc, run, vbw, vhw, with_checksum
 from twin_core.environment import apparent_wind
 from twin_core.telemetry import SENSOR_FIELDS
 
@@ -23,14 +23,6 @@ VBW_LINE = "$VDVBW,05.10,-0.80,A,05.30,-0.10,A*5A"  # 5.10 kn ahead, 0.80 kn to 
 MWV_R_LINE = "$IIMWV,045.0,R,12.5,N,A*0A"  # apparent: 12.5 kn from 45 deg to starboard
 MWV_T_LINE = "$IIMWV,315.5,T,07.2,M,A*0F"  # true: 7.2 m/s from 44.5 deg to port
 MWD_LINE = "$WIMWD,210.0,T,208.5,M,15.6,N,8.0,M*6C"  # true: from 210 deg true, 8.0 m/s (15.6 kn)
-
-
-def run(lines: list[str], parser: NmeaParser | None = None) -> tuple[NmeaParser, list[dict]]:
-    parser = parser or NmeaParser()
-    out: list[dict] = []
-    for line in lines:
-        out += parser.feed(line + "\r\n")
-    return parser, out + parser.finish()
 
 
 def fix(*sensor_lines: str, k: float = 0.0, heading: float = 90.0) -> list[str]:

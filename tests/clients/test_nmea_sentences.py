@@ -10,15 +10,7 @@ import pytest
 
 from clients.ais import AisTracker
 from clients.nmea import ActuatorMap, NmeaParser, wrap_pi
-from tests.clients.nmea_lines import LAT0, T0, gga, hdt, hms, rmc, rot, rpm, rsa, vtg, with_checksum
-
-
-def run(lines: list[str], parser: NmeaParser | None = None) -> tuple[NmeaParser, list[dict]]:
-    parser = parser or NmeaParser()
-    out: list[dict] = []
-    for line in lines:
-        out += parser.feed(line + "\r\n")
-    return parser, out + parser.finish()
+from tests.clients.nmea_lines import LAT0, T0, gga, hdt, hms, rmc, rot, rpm, rsa, run, vtg, with_checksum
 
 
 # --- one sample, by hand ------------------------------------------------------------------------
