@@ -136,6 +136,8 @@ class SimulatedVesselConfig:
     sensors: tuple[str, ...] = DEFAULT_SIMULATED_SENSORS
     #: their noise (with ``noise``)
     sensor_noise: SensorNoise = field(default_factory=SensorNoise)
+    #: its samples carry tau_u and tau_r (False: a vessel that does not report its actuators)
+    reports_inputs: bool = True
 
     def __post_init__(self) -> None:
         if self.send_latlon and self.origin is None:
@@ -217,9 +219,9 @@ class SimulatedVessel:
             "u": float(meas[3]),
             "v": float(meas[4]),
             "r": float(meas[5]),
-            "tau_u": float(tau[0]),
-            "tau_r": float(tau[1]),
         }
+        if self.config.reports_inputs:
+            sample.update(tau_u=float(tau[0]), tau_r=float(tau[1]))
         if self.config.sensors:
             sample.update(self.sensor_readings(t, x))
         return sample
@@ -323,8 +325,9 @@ class LatLonClient:
 
 
 def samples_to_arrays(samples: list[dict[str, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t (n), states (n, 6), inputs (n, 2)) of telemetry samples."""
-    a = np.array([[s[k] for k in SAMPLE_FIELDS] for s in samples], float).reshape(-1, len(SAMPLE_FIELDS))
+    """(t (n), states (n, 6), inputs (n, 2)) of telemetry samples (NaN inputs where not reported)."""
+    nan = math.nan
+    a = np.array([[s.get(k, nan) for k in SAMPLE_FIELDS] for s in samples], float).reshape(-1, len(SAMPLE_FIELDS))
     return a[:, 0], a[:, 1:7], a[:, 7:9]
 
 

@@ -31,7 +31,7 @@ from sqlalchemy import (
 from sqlalchemy.engine import Connection, Engine
 
 from service import migrations
-from twin_core.telemetry import SENSOR_FIELDS, TELEMETRY_FIELDS
+from twin_core.telemetry import FLAG_FIELDS, INPUT_FIELDS, SENSOR_FIELDS, TELEMETRY_FIELDS
 
 metadata = MetaData()
 
@@ -88,16 +88,18 @@ revisions = Table(
     Column("body", JSON, nullable=False),  # twin_core.twin.TwinRevision.to_dict()
 )
 
-#: the telemetry log: the fields of TELEMETRY_FIELDS, then the optional sensor fields of
-#: SENSOR_FIELDS (NULL where a sample had none; a store of an earlier version gains them at start)
+#: the telemetry log: the fields of TELEMETRY_FIELDS (tau_u and tau_r NULL where the vessel did
+#: not report them), then the optional sensor fields of SENSOR_FIELDS (NULL where a sample had
+#: none) and the flags of FLAG_FIELDS (1.0 set, NULL not)
 telemetry = Table(
     "telemetry",
     metadata,
     Column("vessel_id", String(64), ForeignKey("vessels.vessel_id", ondelete="CASCADE"), primary_key=True),
     Column("t", Float, primary_key=True),
-    *(Column(name, Float, nullable=False) for name in TELEMETRY_FIELDS[1:]),
+    *(Column(name, Float, nullable=name in INPUT_FIELDS) for name in TELEMETRY_FIELDS[1:]),
     Column("received_at", Float, nullable=False),
     *(Column(name, Float, nullable=True) for name in SENSOR_FIELDS),
+    *(Column(name, Float, nullable=True) for name in FLAG_FIELDS),
     sqlite_with_rowid=False,
 )
 

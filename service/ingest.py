@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Future
 from typing import Any
 
+from service.records import TelemetryRow
 from service.repository import Repository
 from twin_core.geodesy import Origin
 
@@ -31,7 +32,7 @@ class TelemetryWriter:
         self._thread = threading.Thread(target=self._run, name="store-writer", daemon=True)
         self._thread.start()
 
-    def submit(self, vessel_id: str, rows: Sequence[Sequence[float]], about: Origin | None = None) -> Future:
+    def submit(self, vessel_id: str, rows: Sequence[TelemetryRow], about: Origin | None = None) -> Future:
         """Telemetry rows of one vessel (SAMPLE_COLUMNS, None for a sensor field a sample lacks;
         ``about``: the origin they were converted from lat/lon about); the future's result is an
         IngestResult (or the batch's exception: UnknownVessel, OriginMoved)."""
@@ -50,7 +51,7 @@ class TelemetryWriter:
         self._queue.put(None)
         self._thread.join(timeout=timeout_s)
 
-    def _commit(self, group: list[tuple[tuple[str, Sequence[Sequence[float]]], Future]]) -> None:
+    def _commit(self, group: list[tuple[tuple[str, Sequence[TelemetryRow]], Future]]) -> None:
         try:
             results = self.repo.insert_telemetry_many([b for b, _f in group])
         except Exception as exc:  # noqa: BLE001 - reported to every waiting request

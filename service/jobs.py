@@ -22,9 +22,9 @@ class PassJob:
     """One online-twin pass of one vessel (:func:`service.compute.twin_pass`).
 
     * ``previous``: the vessel's latest revision, the state the pass starts from;
-    * ``samples``: its telemetry window, (n, 13) rows of t x y psi u v r tau_u tau_r u_w v_w
-      wind_speed_mps wind_angle_rad (:data:`twin_core.telemetry.SAMPLE_COLUMNS`, the sensor fields
-      NaN where a sample has none), oldest first;
+    * ``samples``: its telemetry window, (n, 14) rows of t x y psi u v r tau_u tau_r u_w v_w
+      wind_speed_mps wind_angle_rad heading_from_cog (:data:`twin_core.telemetry.SAMPLE_COLUMNS`,
+      NaN where a sample has no input, sensor field or flag), oldest first;
     * ``route``: the vessel's route (NED metres), or None; ``registered``: its clean-hull model;
     * ``config``: the twin's settings (window, estimation interval, validation);
     * ``allow_estimation`` / ``force_estimation``: the scheduler's estimation budget (may this

@@ -7,13 +7,13 @@ seconds (``created_at``, ``updated_at``, ``received_at``: unix time; ``t``, ``t_
 vessel's telemetry clock), positions in NED metres about the vessel's origin, angles in rad.
 
 The one hot path that does not make records is the telemetry window of a pass
-(:meth:`service.repository.Repository.telemetry_window`, an ``(n, 13)`` array in
+(:meth:`service.repository.Repository.telemetry_window`, an ``(n, 14)`` array in
 :data:`twin_core.telemetry.SAMPLE_COLUMNS` order, NaN for the sensor fields a sample lacks).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -178,14 +178,20 @@ class ReadTokenRecord:
         }
 
 
+#: one telemetry row as the store takes it: SAMPLE_COLUMNS (or the required fields first), None
+#: where a sample lacks a field
+TelemetryRow = Sequence[float | None]
+
+
 @dataclass(frozen=True, slots=True)
 class StoredSample:
     """One stored telemetry sample, in :data:`twin_core.telemetry.SAMPLE_COLUMNS` order: ``t``
     (s, vessel clock), ``x``, ``y`` (m NED), ``psi`` (rad, wrapped to [-pi, pi)), ``u``, ``v``
-    (m/s over ground, body frame), ``r`` (rad/s), ``tau_u`` (N), ``tau_r`` (N m), then the
-    optional sensor fields, None where the sample had none: ``u_w``, ``v_w`` (m/s relative to the
-    water, body frame: a speed log), ``wind_speed_mps`` (m/s) and ``wind_angle_rad`` (rad FROM
-    off the bow, positive to starboard, [-pi, pi)): the apparent wind of an anemometer."""
+    (m/s over ground, body frame), ``r`` (rad/s), ``tau_u`` (N), ``tau_r`` (N m) (None: the vessel
+    did not report it), then the optional sensor fields, None where the sample had none: ``u_w``,
+    ``v_w`` (m/s relative to the water, body frame: a speed log), ``wind_speed_mps`` (m/s) and
+    ``wind_angle_rad`` (rad FROM off the bow, positive to starboard, [-pi, pi)): the apparent wind
+    of an anemometer; and ``heading_from_cog`` (1.0: psi is the course over ground; None: measured)."""
 
     t: float
     x: float
@@ -194,12 +200,13 @@ class StoredSample:
     u: float
     v: float
     r: float
-    tau_u: float
-    tau_r: float
+    tau_u: float | None
+    tau_r: float | None
     u_w: float | None = None
     v_w: float | None = None
     wind_speed_mps: float | None = None
     wind_angle_rad: float | None = None
+    heading_from_cog: float | None = None
 
     @property
     def state(self) -> list[float]:
@@ -207,7 +214,8 @@ class StoredSample:
         return [self.x, self.y, self.psi, self.u, self.v, self.r]
 
     def to_dict(self) -> dict[str, float | None]:
-        """By field name, in SAMPLE_COLUMNS order (the sensor fields None where absent)."""
+        """By field name, in SAMPLE_COLUMNS order (the inputs and sensor fields None where absent,
+        the flag a bool)."""
         return {
             "t": self.t,
             "x": self.x,
@@ -222,6 +230,7 @@ class StoredSample:
             "v_w": self.v_w,
             "wind_speed_mps": self.wind_speed_mps,
             "wind_angle_rad": self.wind_angle_rad,
+            "heading_from_cog": bool(self.heading_from_cog),
         }
 
 

@@ -21,7 +21,15 @@ from sqlalchemy.pool import PoolProxiedConnection
 from service.changes import Change, notify
 from service.db import leases, predictions, read_tokens, revisions, targets, telemetry, vessels
 from service.leases import LeaseLost
-from service.records import IngestResult, ReadTokenRecord, RevisionRecord, StoredSample, TargetReport, VesselRecord
+from service.records import (
+    IngestResult,
+    ReadTokenRecord,
+    RevisionRecord,
+    StoredSample,
+    TargetReport,
+    TelemetryRow,
+    VesselRecord,
+)
 from twin_core.geodesy import Origin
 from twin_core.telemetry import SAMPLE_COLUMNS
 from twin_core.twin import TwinRevision
@@ -41,6 +49,14 @@ _PG_INSERT = (
     f"SELECT u.*, %b::float8 FROM unnest(%b::varchar[], {', '.join(['%b::float8[]'] * len(SAMPLE_COLUMNS))}) AS u "
     "ON CONFLICT (vessel_id, t) DO NOTHING RETURNING vessel_id, t"
 )
+
+
+def _t_of(row: TelemetryRow) -> float:
+    """A row's t (the first column, never absent: the schema requires it)."""
+    t = row[0]
+    if t is None:
+        raise ValueError("a telemetry row without t")
+    return float(t)
 
 
 _SQLITE_WINDOW = f"SELECT {', '.join(SAMPLE_COLUMNS)} FROM telemetry WHERE vessel_id = ? AND t >= ? ORDER BY t"
@@ -311,7 +327,7 @@ class Repository:
 
     # --- telemetry ----------------------------------------------------------------------------
     def insert_telemetry_many(
-        self, batches: Sequence[tuple[str, Sequence[Sequence[float]]] | tuple[str, Sequence[Sequence[float]], Origin]]
+        self, batches: Sequence[tuple[str, Sequence[TelemetryRow]] | tuple[str, Sequence[TelemetryRow], Origin]]
     ) -> list[IngestResult | UnknownVessel | OriginMoved]:
         """Rows of SAMPLE_COLUMNS per vessel (None for a sensor field the sample lacks; a row of
         the 9 required fields only has none), several batches in one transaction (one fsync),
@@ -337,7 +353,7 @@ class Repository:
                         out.append(UnknownVessel(f"vessel {vessel_id!r} is not registered ({exc})"))
                         continue
                     accepted = conn.total_changes - before
-                    out.append(IngestResult(accepted, len(rows) - accepted, float(rows[-1][0])))
+                    out.append(IngestResult(accepted, len(rows) - accepted, _t_of(rows[-1])))
                 conn.commit()
                 return out
             except BaseException:
@@ -378,11 +394,11 @@ class Repository:
                 vessel_id, rows = batches[i][0], batches[i][1]
                 accepted = 0
                 for r in rows:
-                    key = (vessel_id, float(r[0]))
+                    key = (vessel_id, _t_of(r))
                     if key in stored:
                         stored.discard(key)
                         accepted += 1
-                results[i] = IngestResult(accepted, len(rows) - accepted, float(rows[-1][0]))
+                results[i] = IngestResult(accepted, len(rows) - accepted, _t_of(rows[-1]))
             newest: dict[str, float] = {}
             for batch, res in zip(batches, results, strict=True):
                 if isinstance(res, IngestResult) and res.accepted and res.last_t is not None:
@@ -394,7 +410,7 @@ class Repository:
     @staticmethod
     def _insert_pg(
         db: Connection,
-        batches: Sequence[tuple[str, Sequence[Sequence[float]]] | tuple[str, Sequence[Sequence[float]], Origin]],
+        batches: Sequence[tuple[str, Sequence[TelemetryRow]] | tuple[str, Sequence[TelemetryRow], Origin]],
         now: float,
     ) -> set[tuple[str, float]]:
         """PostgreSQL: the batches' rows in one INSERT ... SELECT FROM unnest (:data:`_PG_INSERT`);
@@ -444,7 +460,7 @@ class Repository:
         return StoredSample(*row) if row else None
 
     def telemetry_window(self, vessel_id: str, since: float, until: float | None = None) -> np.ndarray:
-        """(n, 13) array of SAMPLE_COLUMNS with ``since <= t <= until`` (None: no upper bound),
+        """(n, 14) array of SAMPLE_COLUMNS with ``since <= t <= until`` (None: no upper bound),
         oldest first; NaN for the sensor fields a sample lacks."""
         if self.engine.dialect.name == "sqlite":
             # the DB-API directly: the Core's row objects cost 10x more on the 3,000 rows of a

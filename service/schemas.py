@@ -39,6 +39,16 @@ SENSOR_DESCRIPTIONS = {
     "wind_speed_mps": "m/s: apparent wind speed (an anemometer: NMEA MWV)",
     "wind_angle_rad": "rad: the angle the apparent wind comes FROM off the bow, positive to starboard, in [-pi, pi)",
 }
+#: the inputs of a sample: optional, for vessels that do not report their actuators
+TAU_DESCRIPTIONS = {
+    name: f"{what}, within [-1e6, 1e6]; optional: leave it out when the vessel does not report it (stored as "
+    "absent, never 0; the twin identifies no hull from samples without both inputs; null is refused)"
+    for name, what in (("tau_u", "N: surge force applied from t on"), ("tau_r", "N m: yaw moment applied from t on"))
+}
+HEADING_FROM_COG_DESCRIPTION = (
+    "true: psi is the course over ground, not a measured heading (a gateway's approximation for a vessel "
+    "without a heading sensor; its v is 0 by construction): the twin reads no sway or yaw from such samples"
+)
 #: in a posted sample: which field a sensor field needs beside it
 _SENSOR_NEEDS = {"u_w": None, "v_w": "u_w", "wind_speed_mps": "wind_angle_rad", "wind_angle_rad": "wind_speed_mps"}
 
@@ -95,8 +105,9 @@ def _sensors_together(model: Sample) -> None:
 
 class Sample(BaseModel):
     """One telemetry sample: the position (NED ``x``/``y`` in m, or ``lat``/``lon`` in deg about
-    the vessel's origin), heading, body velocities over ground and the inputs applied from ``t``
-    on; optionally what a speed log (``u_w``, ``v_w``) and an anemometer (``wind_speed_mps``,
+    the vessel's origin), heading (``heading_from_cog``: it is the course over ground), body
+    velocities over ground and, when the vessel reports them, the inputs applied from ``t`` on;
+    optionally what a speed log (``u_w``, ``v_w``) and an anemometer (``wind_speed_mps``,
     ``wind_angle_rad``: the apparent wind) measured at ``t``."""
 
     model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra=POSITION_SCHEMA)
@@ -110,8 +121,9 @@ class Sample(BaseModel):
     u: float = _bounded("u")
     v: float = _bounded("v")
     r: float = _bounded("r")
-    tau_u: float = _bounded("tau_u")
-    tau_r: float = _bounded("tau_r")
+    tau_u: float = _bounded("tau_u", required=False, description=TAU_DESCRIPTIONS["tau_u"])
+    tau_r: float = _bounded("tau_r", required=False, description=TAU_DESCRIPTIONS["tau_r"])
+    heading_from_cog: bool = Field(False, description=HEADING_FROM_COG_DESCRIPTION)
     u_w: float = _sensor("u_w")
     v_w: float = _sensor("v_w")
     wind_speed_mps: float = _sensor("wind_speed_mps")
@@ -146,13 +158,14 @@ def _sensor_out(name: str):
 
 class SampleOut(PositionOut):
     """A stored sample: NED position, and its latitude/longitude when the vessel has an origin
-    (null otherwise); the sensor fields null where the sample had none."""
+    (null otherwise); the inputs and the sensor fields null where the sample had none."""
 
     u: float
     v: float
     r: float
-    tau_u: float
-    tau_r: float
+    tau_u: float | None = Field(None, description="N; null: the vessel did not report it")
+    tau_r: float | None = Field(None, description="N m; null: the vessel did not report it")
+    heading_from_cog: bool = Field(False, description=HEADING_FROM_COG_DESCRIPTION)
     u_w: float | None = _sensor_out("u_w")
     v_w: float | None = _sensor_out("v_w")
     wind_speed_mps: float | None = _sensor_out("wind_speed_mps")
@@ -365,6 +378,14 @@ class TwinOut(BaseModel):
     drift_detected: bool
     estimator_errors: dict[str, str] = Field(default_factory=dict)
     environment: EnvironmentOut = Field(..., description="the current, true wind, wind coefficients and bias it holds")
+    knowledge: dict[str, Any] | None = Field(
+        None,
+        description=(
+            "which parts of the vessel its latest telemetry lets the twin know: hull, current, wind, each "
+            "{known, how} (how: measured, identified, or why not, e.g. a vessel that does not report its "
+            "actuators), and prediction_inputs (what drives the predicted trajectories); null before the first pass"
+        ),
+    )
     worker: dict[str, Any] | None = Field(
         None,
         description=(
@@ -403,6 +424,9 @@ class PredictionOut(BaseModel):
     solver_failures: int
     solver_retries: int = Field(
         0, description="solves the exact-Hessian SQP failed and the Gauss-Newton SQP solved again"
+    )
+    input_model: str = Field(
+        "", description="what drives the trajectory: the NMPC on the twin's model (never the vessel's own inputs)"
     )
     geodetic: list[list[float]] | None = Field(
         None, description="[lat, lon] (deg) of each state, when the vessel has an origin"

@@ -22,7 +22,9 @@ def twin_message(record: RevisionRecord, origin: Origin | None = None) -> dict[s
     ``drift_detected``, ``estimator_errors`` (name -> error of the estimators that failed in
     the latest estimation; the others competed) and ``environment`` (current over ground, true
     wind, wind coefficients, bias force: :meth:`twin_core.environment.Environment.to_dict`,
-    documented in :class:`service.schemas_environment.EnvironmentOut`). A stored body that is no
+    documented in :class:`service.schemas_environment.EnvironmentOut`) and ``knowledge`` (which
+    parts of the vessel its telemetry lets the twin know, and how; the input model of its
+    predictions; null before the first pass). A stored body that is no
     valid twin state is shown as it is stored (:func:`stored_message`)."""
     try:
         twin = record.twin
@@ -40,6 +42,7 @@ def twin_message(record: RevisionRecord, origin: Origin | None = None) -> dict[s
         "drift_detected": twin.drift_detected,
         "estimator_errors": twin.candidates.errors,
         "environment": twin.environment.to_dict(),
+        "knowledge": None if twin.knowledge is None else twin.knowledge.to_dict(),
     }
 
 
@@ -60,6 +63,7 @@ def stored_message(record: RevisionRecord, origin: Origin | None = None) -> dict
         "drift_detected": bool(body.get("drift_detected", False)),
         "estimator_errors": (body.get("candidates") or {}).get("errors") or {},
         "environment": body.get("environment") or Environment().to_dict(),
+        "knowledge": body.get("knowledge"),
     }
 
 

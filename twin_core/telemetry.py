@@ -4,7 +4,9 @@ and the measurement noise of a small vessel's sensors.
 
 A window holds ``states[i]`` = [x, y, psi, u, v, r] (m, m, rad, m/s, m/s, rad/s; NED, body
 velocities over ground) measured at ``t_s[i]`` (s, vessel time) and ``inputs[i]`` = [tau_u,
-tau_r] (N, N m) applied from ``t_s[i]`` to ``t_s[i + 1]``, and optionally ``sensors[i]`` =
+tau_r] (N, N m) applied from ``t_s[i]`` to ``t_s[i + 1]`` (NaN where the vessel did not report
+one), ``heading_from_cog[i]`` (the heading is the course over ground, not measured), and
+optionally ``sensors[i]`` =
 [u_w, v_w, wind_speed_mps, wind_angle_rad] (:data:`SENSOR_FIELDS`), NaN where a sample lacks one:
 the body velocity relative to the water from a speed log (m/s; a single-axis log gives u_w only)
 and the apparent wind from an anemometer (m/s, and the angle it comes FROM off the bow, rad,
@@ -14,6 +16,7 @@ positive to starboard, in [-pi, pi)).
 from __future__ import annotations
 
 import builtins
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -21,20 +24,27 @@ import numpy as np
 
 #: the fields of one telemetry sample, in the order of every array and table of them
 TELEMETRY_FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")
+#: the inputs among them (NaN where the vessel did not report one)
+INPUT_FIELDS = ("tau_u", "tau_r")
 #: the optional sensor fields of a sample (NaN in arrays where a sample lacks one), in this order
 SENSOR_FIELDS = ("u_w", "v_w", "wind_speed_mps", "wind_angle_rad")
-#: every column of a sample array: the required fields, then the sensor fields
-SAMPLE_COLUMNS = TELEMETRY_FIELDS + SENSOR_FIELDS
+#: the flags of a sample (1.0 set, NaN not: as stored, NULL where not set), in this order
+FLAG_FIELDS = ("heading_from_cog",)
+#: every column of a sample array: the required fields (tau_u, tau_r NaN where absent), the sensor
+#: fields, the flags
+SAMPLE_COLUMNS = TELEMETRY_FIELDS + SENSOR_FIELDS + FLAG_FIELDS
+#: the widths a sample array may have: the required fields, with the sensor fields, with the flags
+_WIDTHS = (len(TELEMETRY_FIELDS), len(TELEMETRY_FIELDS) + len(SENSOR_FIELDS), len(SAMPLE_COLUMNS))
 
 
 @dataclass
 class TelemetryWindow:
     """Samples of the vessel: ``states[i]`` (6) at ``t_s[i]``, ``inputs[i]`` (tau_u, tau_r) applied
-    from ``t_s[i]`` to ``t_s[i + 1]``. ``path_observations`` (n, 11), eq. (11) at each sample, is
-    what a DRL estimator needs on top (1 Hz, the agent's step).
+    from ``t_s[i]`` to ``t_s[i + 1]`` (NaN: not reported). ``path_observations`` (n, 11), eq. (11)
+    at each sample, is what a DRL estimator needs on top (1 Hz, the agent's step).
 
-    Raises ValueError for fewer than 2 samples, times that do not increase strictly, or states
-    and inputs that are not finite."""
+    Raises ValueError for fewer than 2 samples, times that do not increase strictly, states that
+    are not finite, or inputs that are infinite."""
 
     t_s: np.ndarray
     states: np.ndarray
@@ -42,6 +52,8 @@ class TelemetryWindow:
     path_observations: np.ndarray | None = None
     #: (n, 4) in :data:`SENSOR_FIELDS` order, NaN where absent; None: no sensor fields at all
     sensors: np.ndarray | None = None
+    #: (n,) bool: the sample's heading is its course over ground; None: every heading measured
+    heading_from_cog: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.t_s = np.asarray(self.t_s, float).reshape(-1)
@@ -52,30 +64,48 @@ class TelemetryWindow:
             self.sensors = np.asarray(self.sensors, float).reshape(n, len(SENSOR_FIELDS))
             if np.all(np.isnan(self.sensors)):
                 self.sensors = None
+        if self.heading_from_cog is not None:
+            self.heading_from_cog = np.asarray(self.heading_from_cog, bool).reshape(n)
+            if not self.heading_from_cog.any():
+                self.heading_from_cog = None
         if n < 2:
             raise ValueError("a telemetry window needs at least 2 samples")
         if np.any(np.diff(self.t_s) <= 0.0):
             raise ValueError("telemetry times must increase strictly")
-        if not (np.all(np.isfinite(self.states)) and np.all(np.isfinite(self.inputs))):
-            raise ValueError("telemetry states and inputs must be finite")
+        if not (np.all(np.isfinite(self.states)) and not np.any(np.isinf(self.inputs))):
+            raise ValueError("telemetry states must be finite, and inputs finite or NaN (not reported)")
 
     @classmethod
     def from_samples(cls, samples: np.ndarray) -> TelemetryWindow:
-        """A window of ``samples``: (n, 9) rows in :data:`TELEMETRY_FIELDS` order, or (n, 13) in
-        :data:`SAMPLE_COLUMNS` order (the sensor fields NaN where absent)."""
+        """A window of ``samples``: (n, 9) rows in :data:`TELEMETRY_FIELDS` order, (n, 13) with the
+        sensor fields, or (n, 14) in :data:`SAMPLE_COLUMNS` order (NaN where absent)."""
         samples = np.asarray(samples, float)
         width = samples.shape[1] if samples.ndim == 2 else len(TELEMETRY_FIELDS)
-        if width not in (len(TELEMETRY_FIELDS), len(SAMPLE_COLUMNS)):
-            raise ValueError(f"samples need {len(TELEMETRY_FIELDS)} or {len(SAMPLE_COLUMNS)} columns, got {width}")
+        if width not in _WIDTHS:
+            raise ValueError(f"samples need {', '.join(map(str, _WIDTHS))} columns, got {width}")
         samples = samples.reshape(-1, width)
-        sensors = samples[:, len(TELEMETRY_FIELDS) :] if width == len(SAMPLE_COLUMNS) else None
-        return cls(samples[:, 0], samples[:, 1:7], samples[:, 7:9], sensors=sensors)
+        n_req, n_sensed = _WIDTHS[0], _WIDTHS[1]
+        sensors = samples[:, n_req:n_sensed] if width >= n_sensed else None
+        from_cog = samples[:, SAMPLE_COLUMNS.index("heading_from_cog")] > 0.5 if width == len(SAMPLE_COLUMNS) else None
+        return cls(samples[:, 0], samples[:, 1:7], samples[:, 7:9], sensors=sensors, heading_from_cog=from_cog)
 
     def sensor(self, name: str) -> np.ndarray:
         """The column (n,) of the sensor field ``name`` (NaN where absent, all NaN without sensors)."""
         if self.sensors is None:
             return np.full(self.t_s.size, np.nan)
         return self.sensors[:, SENSOR_FIELDS.index(name)]
+
+    @property
+    def identifiable(self) -> np.ndarray:
+        """(n,) bool: the samples a hull can be identified from, with both inputs and a measured
+        heading."""
+        ok: np.ndarray = np.all(np.isfinite(self.inputs), axis=1)
+        return ok if self.heading_from_cog is None else ok & ~self.heading_from_cog
+
+    @property
+    def has_inputs(self) -> bool:
+        """Every sample has both inputs."""
+        return bool(np.all(np.isfinite(self.inputs)))
 
     @property
     def has_log(self) -> bool:
@@ -105,13 +135,27 @@ class TelemetryWindow:
         """The samples at ``index`` (a slice or indices, in time order; at least 2)."""
         obs = None if self.path_observations is None else self.path_observations[index]
         sensors = None if self.sensors is None else self.sensors[index]
-        return TelemetryWindow(self.t_s[index], self.states[index], self.inputs[index], obs, sensors)
+        from_cog = None if self.heading_from_cog is None else self.heading_from_cog[index]
+        return TelemetryWindow(self.t_s[index], self.states[index], self.inputs[index], obs, sensors, from_cog)
 
 
 def contiguous_tail(t_s: np.ndarray, max_gap_s: float) -> int:
     """Index where the last stretch without a gap longer than ``max_gap_s`` begins."""
     gaps = np.flatnonzero(np.diff(t_s) > max_gap_s)
     return int(gaps[-1] + 1) if gaps.size else 0
+
+
+def identifiable_tail(window: TelemetryWindow) -> TelemetryWindow | None:
+    """The latest unbroken run of samples with both inputs and a measured heading
+    (:attr:`TelemetryWindow.identifiable`), if it ends with the window and holds at least two;
+    else None (the latest samples say nothing of the hull)."""
+    ok = window.identifiable
+    if ok.all():
+        return window
+    if not ok[-1]:
+        return None
+    start = int(np.flatnonzero(~ok)[-1]) + 1
+    return window.slice(start) if window.t_s.size - start >= 2 else None
 
 
 def since(window: TelemetryWindow, t0_s: float) -> TelemetryWindow:
@@ -160,4 +204,4 @@ class TelemetryNoise:
             [self.position_m, self.position_m, self.heading_rad, self.speed_mps, self.speed_mps, self.yaw_rate_radps]
         )
         states = window.states + rng.normal(size=window.states.shape) * std
-        return TelemetryWindow(window.t_s, states, window.inputs, window.path_observations, window.sensors)
+        return dataclasses.replace(window, states=states)

@@ -3,13 +3,14 @@
 ``asv-twin gateway-nmea`` (clients/cli.py) runs it; its parts, one module each:
 
 :mod:`clients.nmea.sentences`
-    :class:`NmeaParser` turns NMEA 0183 lines into the service's telemetry samples (pynmea2), with
-    :class:`ActuatorMap` for the inputs: every mapping rule and every reason a line is refused.
+    :class:`NmeaParser` turns NMEA 0183 lines into readings (pynmea2) and asks
+    :class:`clients.telemetry_mapping.SampleMapper` (the one mapping of every gateway, with
+    :class:`ActuatorMap` for the inputs) for the samples: every reason a line is refused.
 :mod:`clients.nmea.sensors`
-    The speed log (VHW, VBW) and the wind (MWV, MWD) -> the samples' optional sensor fields
-    (``u_w``, ``v_w``, the apparent wind), a true wind converted with the vessel's own motion.
+    The speed log (VHW, VBW) and the wind (MWV, VWT, MWD) -> the readings of the samples' optional
+    sensor fields (``u_w``, ``v_w``, the apparent wind).
 :mod:`clients.nmea.fields`
-    The field helpers both build on (text and numbers of a parsed sentence, stamped readings).
+    The field helpers both build on (text and numbers of a parsed sentence).
 :mod:`clients.nmea.sources`
     :class:`FileSource`, :class:`TcpSource` and :class:`UdpSource` read lines (``open_source``
     picks one from ``--source``).
@@ -20,6 +21,7 @@
 
 from clients.nmea.gateway import GatewayReport, NmeaGateway, summary
 from clients.nmea.sentences import (
+    ABSENT_INPUTS,
     APPROXIMATIONS,
     DROP_REASONS,
     SKIP_REASONS,
@@ -40,6 +42,7 @@ from clients.nmea.sources import (
 )
 
 __all__ = [
+    "ABSENT_INPUTS",
     "APPROXIMATIONS",
     "DROP_REASONS",
     "MAX_LINE_CHARS",

@@ -1,36 +1,17 @@
-"""The pieces every NMEA 0183 sentence mapping of the gateway uses: the fields of a parsed
-sentence (pynmea2) as text and numbers, the one exception for data a sentence says is not valid,
-a reading stamped with the vessel clock, and angle wrapping. :mod:`clients.nmea.sentences` (the
-vessel's state and inputs) and :mod:`clients.nmea.sensors` (the speed log and the anemometer)
-build on them."""
+"""The pieces every NMEA 0183 sentence of the gateway uses: the fields of a parsed sentence
+(pynmea2) as text and numbers, and the one exception for data a sentence says is not valid.
+:mod:`clients.nmea.sentences` (the vessel's state and inputs) and :mod:`clients.nmea.sensors` (the
+speed log and the anemometer) build on them."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Generic, TypeVar
 
 import pynmea2
-
-T = TypeVar("T")
-
-
-def wrap_pi(a: float) -> float:
-    """An angle ``a`` [rad] wrapped to [-pi, pi) (pi itself becomes -pi)."""
-    w = (a + math.pi) % (2.0 * math.pi) - math.pi
-    return -math.pi if w >= math.pi else w
 
 
 class Void(Exception):
     """A sentence that says its data is not valid (or leaves the data empty)."""
-
-
-@dataclass
-class Reading(Generic[T]):
-    """A value from a sentence without a time, with the vessel clock when it came (None: before any)."""
-
-    value: T
-    stamp: float | None
 
 
 def text_of(msg: pynmea2.NMEASentence, name: str) -> str:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from clients.constants import MAX_TARGETS_PER_POST, NMEA_BATCH_INTERVAL_S, NMEA_BATCH_SIZE
-from clients.nmea.sentences import APPROXIMATIONS, DROP_REASONS, SKIP_REASONS, NmeaParser, Sample
+from clients.nmea.sentences import ABSENT_INPUTS, APPROXIMATIONS, DROP_REASONS, SKIP_REASONS, NmeaParser, Sample
 from clients.nmea.sources import Line, Source
 
 if TYPE_CHECKING:  # (types only: the asv-twin command line imports this module without pyais or httpx)
@@ -159,7 +159,8 @@ def _counts(stats: Counter[str], keys: Iterable[str]) -> str:
 
 def summary(report: GatewayReport, parser: NmeaParser, tracker: AisTracker, source: Source) -> str:
     """The end-of-run summary (lines of text): samples and targets posted, lines skipped, fixes
-    dropped and samples approximated by reason, the AIS counters and the source's."""
+    dropped and samples approximated by reason, the samples without an input (the vessel did not
+    report it), the AIS counters and the source's."""
     s = parser.stats
     ack = report.accepted + report.duplicates
     lines = [
@@ -170,6 +171,7 @@ def summary(report: GatewayReport, parser: NmeaParser, tracker: AisTracker, sour
         f"skipped: {_counts(s, SKIP_REASONS)}",
         f"fixes: {s['fixes']}, samples {s['samples']}; dropped: {_counts(s, DROP_REASONS)}",
         f"approximated: {_counts(s, APPROXIMATIONS)}",
+        f"inputs not reported: {_counts(s, ABSENT_INPUTS)}",
         "AIS: " + _counts(tracker.stats, tracker.SUMMARY_COUNTERS),
     ]
     if source.stats:

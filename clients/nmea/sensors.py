@@ -1,7 +1,7 @@
-"""The speed log's and the anemometer's NMEA 0183 sentences -> the optional sensor fields of a
-sample: every rule of that mapping. :class:`SensorReadings` keeps the latest reading of each kind
-(stamped with the vessel clock, like the other sentences without a time) and gives a sample its
-fields; :class:`clients.nmea.NmeaParser` feeds it and attaches them.
+"""The speed log's and the anemometer's NMEA 0183 sentences -> the readings of
+:class:`clients.telemetry_mapping.SensorReadings` (stamped with the vessel clock, like the other
+sentences without a time), which give a sample its optional sensor fields: every rule of reading
+them. :class:`SensorSentences` holds a handler per sentence; :class:`clients.nmea.NmeaParser` feeds it.
 
 Fields (the service's, SI units and radians; each only when a fresh reading gives it)
     ``u_w``, ``v_w`` [m/s]: the body velocity relative to the water (surge, sway positive to
@@ -43,43 +43,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, TypeVar
 
 import pynmea2
 
 from clients.constants import KNOT_MPS, U_W_RANGE_MPS, V_W_LIMIT_MPS, WIND_SPEED_LIMIT_MPS
-from clients.nmea.fields import Reading, Void, number, optional_number, require_valid, text_of, wrap_pi
+from clients.nmea.fields import Void, number, optional_number, require_valid, text_of
+from clients.telemetry_mapping import SENSOR_KEYS, Reading, SensorReadings, TrueWind, apparent_of_true, wrap_pi
 
-T = TypeVar("T")
-#: the fields of the speed log and the anemometer, in the order of a sample (the service's)
-SENSOR_KEYS = ("u_w", "v_w", "wind_speed_mps", "wind_angle_rad")
+__all__ = ["SENSOR_KEYS", "WIND_UNITS_MPS", "SensorHandler", "SensorSentences", "apparent_of_true"]
+
 #: m/s per unit of a wind speed (MWV ``wind_speed_units``)
 WIND_UNITS_MPS = {"K": 1.0 / 3.6, "M": 1.0, "N": KNOT_MPS}
 #: ``handler(msg, stamp)``: takes a sentence heard at vessel clock ``stamp`` (None: before any fix)
 SensorHandler = Callable[[pynmea2.NMEASentence, float | None], None]
-#: ``fresh(reading)``: the reading's value if it is fresh at the fix, else None (the parser's rule)
-Fresh = Callable[[Reading[Any] | None], Any]
-
-
-@dataclass(frozen=True)
-class TrueWind:
-    """A true wind (over ground): ``speed_mps`` from ``angle_deg``, off the bow (``north`` False:
-    MWV T) or from north (``north`` True: MWD)."""
-
-    speed_mps: float
-    angle_deg: float
-    north: bool
-
-
-def apparent_of_true(speed_mps: float, off_bow_rad: float, u: float, v: float) -> tuple[float, float]:
-    """The apparent wind (speed [m/s], angle FROM off the bow [rad, [-pi, pi)]) of a true wind of
-    ``speed_mps`` from ``off_bow_rad`` off the bow, seen from a hull moving at ``u``, ``v`` [m/s]
-    (body axes, over ground); angle 0 in still air at rest."""
-    a_u = -speed_mps * math.cos(off_bow_rad) - u
-    a_v = -speed_mps * math.sin(off_bow_rad) - v
-    speed = math.hypot(a_u, a_v)
-    return speed, (wrap_pi(math.atan2(-a_v, -a_u)) if speed > 0.0 else 0.0)
 
 
 def _in_range(name: str, value: float, lo: float, hi: float) -> float:
@@ -92,17 +68,15 @@ def _wind_speed(value: float) -> float:
     return _in_range("wind speed [m/s]", value, 0.0, WIND_SPEED_LIMIT_MPS)
 
 
-class SensorReadings:
-    """The latest speed-log and anemometer readings (module docstring). ``handlers``: sentence
+class SensorSentences:
+    """The speed-log and wind sentences into ``readings`` (module docstring). ``handlers``: sentence
     type -> ``handler(msg, stamp)``, the vessel clock when it came (None before the first fix);
-    a handler raises :class:`clients.nmea.fields.Void` or ValueError as the parser's do."""
+    a handler raises :class:`clients.nmea.fields.Void` or ValueError as the parser's do. VHW sets
+    ``water_speed``, VBW ``water_velocity``, MWV R ``apparent``, VWT ``apparent_alt``, MWV T and
+    MWD ``true``."""
 
-    def __init__(self) -> None:
-        self.vhw: Reading[float] | None = None  # u_w [m/s]
-        self.vbw: Reading[tuple[float, float | None]] | None = None  # (u_w, v_w or None) [m/s]
-        self.apparent: Reading[tuple[float, float]] | None = None  # (speed [m/s], angle [rad])
-        self.vwt: Reading[tuple[float, float]] | None = None  # the same, of a VWT
-        self.true: Reading[TrueWind] | None = None
+    def __init__(self, readings: SensorReadings) -> None:
+        self.readings = readings
         self.handlers: dict[str, SensorHandler] = {
             "VHW": self._vhw,
             "VBW": self._vbw,
@@ -111,16 +85,12 @@ class SensorReadings:
             "MWD": self._mwd,
         }
 
-    def readings(self) -> list[Reading[Any]]:
-        """Every reading held (for the parser to stamp those heard before the first fix)."""
-        return [r for r in (self.vhw, self.vbw, self.apparent, self.vwt, self.true) if r is not None]
-
     def _vhw(self, msg: pynmea2.NMEASentence, stamp: float | None) -> None:
         knots, kmh = optional_number(msg, "water_speed_knots"), optional_number(msg, "water_speed_km")
         if knots is None and kmh is None:
             raise Void("water_speed_knots")
         u_w = knots * KNOT_MPS if knots is not None else (kmh or 0.0) / 3.6
-        self.vhw = Reading(_in_range("water speed [m/s]", u_w, *U_W_RANGE_MPS), stamp)
+        self.readings.water_speed = Reading(_in_range("water speed [m/s]", u_w, *U_W_RANGE_MPS), stamp)
 
     def _vbw(self, msg: pynmea2.NMEASentence, stamp: float | None) -> None:
         require_valid(msg, "data_validity_water_spd")
@@ -129,7 +99,7 @@ class SensorReadings:
         v_w = None
         if trans is not None:
             v_w = _in_range("transverse water speed [m/s]", trans * KNOT_MPS, -V_W_LIMIT_MPS, V_W_LIMIT_MPS)
-        self.vbw = Reading((u_w, v_w), stamp)
+        self.readings.water_velocity = Reading((u_w, v_w), stamp)
 
     def _mwv(self, msg: pynmea2.NMEASentence, stamp: float | None) -> None:
         require_valid(msg, "status")
@@ -141,9 +111,9 @@ class SensorReadings:
         angle_deg = number(msg, "wind_angle")
         speed = _wind_speed(number(msg, "wind_speed") * WIND_UNITS_MPS[unit])
         if reference == "R":
-            self.apparent = Reading((speed, wrap_pi(math.radians(angle_deg))), stamp)
+            self.readings.apparent = Reading((speed, wrap_pi(math.radians(angle_deg))), stamp)
         else:
-            self.true = Reading(TrueWind(speed, angle_deg, north=False), stamp)
+            self.readings.true = Reading(TrueWind(speed, math.radians(angle_deg), north=False), stamp)
 
     def _vwt(self, msg: pynmea2.NMEASentence, stamp: float | None) -> None:
         side = text_of(msg, "direction")
@@ -160,7 +130,7 @@ class SensorReadings:
         if not given:
             raise Void("wind_speed_meters")
         angle = math.radians(angle_deg) * (-1.0 if side == "L" else 1.0)
-        self.vwt = Reading((_wind_speed(given[0]), wrap_pi(angle)), stamp)
+        self.readings.apparent_alt = Reading((_wind_speed(given[0]), wrap_pi(angle)), stamp)
 
     def _mwd(self, msg: pynmea2.NMEASentence, stamp: float | None) -> None:
         direction = number(msg, "direction_true")
@@ -168,29 +138,4 @@ class SensorReadings:
         if mps is None and knots is None:
             raise Void("wind_speed_meters")
         speed = mps if mps is not None else (knots or 0.0) * KNOT_MPS
-        self.true = Reading(TrueWind(_wind_speed(speed), direction, north=True), stamp)
-
-    def fields(self, fresh: Fresh, psi: float, u: float, v: float) -> tuple[dict[str, float], bool]:
-        """The sensor fields of a sample at heading ``psi`` [rad] with body velocities ``u``, ``v``
-        [m/s] over ground, from the readings ``fresh`` keeps (in SENSOR_KEYS order), and whether
-        its wind was converted from a true wind."""
-        out: dict[str, float] = {}
-        vbw, vhw = fresh(self.vbw), fresh(self.vhw)
-        if vbw is not None:
-            out["u_w"] = vbw[0]
-            if vbw[1] is not None:
-                out["v_w"] = vbw[1]
-        elif vhw is not None:
-            out["u_w"] = vhw
-        wind, true = fresh(self.apparent), None
-        if wind is None:
-            wind = fresh(self.vwt)
-        if wind is None:
-            true = fresh(self.true)
-            if true is not None:
-                off_bow = math.radians(true.angle_deg) - (psi if true.north else 0.0)
-                wind = apparent_of_true(true.speed_mps, off_bow, u, v)
-        if wind is not None and wind[0] <= WIND_SPEED_LIMIT_MPS:
-            out["wind_speed_mps"], out["wind_angle_rad"] = wind
-            return out, true is not None
-        return out, False
+        self.readings.true = Reading(TrueWind(_wind_speed(speed), math.radians(direction), north=True), stamp)

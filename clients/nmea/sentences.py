@@ -27,14 +27,8 @@ Lines refused, each counted in ``stats`` by reason and skipped (never an excepti
     ``void`` (a sentence that says its data is not valid: status V, GGA quality 0, empty fields).
     A line's leading NMEA 4 tag block (``\\...\\``) is dropped. ``lines`` counts every line read.
 
-Samples (the service's JSON, SI units and radians)
-    ``{"t", "lat", "lon", "psi", "u", "v", "r", "tau_u", "tau_r"}``: t [s] UTC unix time, lat/lon
-    [deg], psi [rad, wrapped to [-pi, pi)], u/v [m/s] body surge/sway, r [rad/s], tau_u [N],
-    tau_r [N m]; then, when fresh readings give them, ``u_w``, ``v_w`` [m/s] (through the water)
-    and ``wind_speed_mps`` [m/s], ``wind_angle_rad`` [rad] (the apparent wind; from a true wind
-    sentence converted with the sample's psi, u, v: counted ``wind_from_true``), by the rules of
-    :mod:`clients.nmea.sensors`. A sample without them has no such keys.
-
+Samples: every rule of a sample is :mod:`clients.telemetry_mapping`'s (one mapping for both
+gateways); the sentences give its readings, in SI units and radians
     * A fix is an RMC, GGA or GLL with a valid position. RMC gives date and time; GGA and GLL give
       only the time and take the date of the last RMC or dated ZDA (the next day when their time
       is more than 12 h before that sentence's: midnight passed). A ZDA without its date (many
@@ -46,36 +40,16 @@ Samples (the service's JSON, SI units and radians)
       a newer fix time arrives or at the end of the input, so one sample per distinct fix time. A
       fix at or before the previous one (a repeat, or out of order) is dropped
       (``non_increasing``), so t increases strictly within and across batches.
-    * The sentences without a time (HDT, ROT, VTG, RPM, RSA) belong to the fix being assembled: a
-      talker sends one block per fix, starting with RMC/GGA/GLL; a sample takes the latest of each
-      received before the next fix time. A value is used only if received within ``max_age_s`` of
-      vessel time (default 5 s) before the fix; a talker that stops sending one does not leave it
-      frozen in the samples.
-    * psi from HDT. Without a (fresh) heading the fix is incomplete: dropped, ``no_heading``.
-    * Body velocities from the latest SOG U [kn -> m/s: 1852/3600] and COG chi (RMC or VTG, as a
-      pair from one sentence): u = U cos(chi - psi), v = U sin(chi - psi). A COG left empty with
-      U < 0.2 kn is a vessel at rest (u = v = 0); no SOG, or no COG while moving: ``no_velocity``,
-      dropped. A fix without a date yet (GGA before any RMC): ``no_date``, dropped.
-    * r from ROT [deg/min -> rad/s: pi / 180 / 60]. Without a fresh ROT, r is the wrapped heading
-      difference to the previous sample over their time difference (a backward difference: it lags
-      half a fix interval), counted ``r_from_heading``; without a previous sample within
-      ``max_age_s`` either, r = 0, counted ``r_unknown``.
-    * tau from the vessel's actuators through :class:`ActuatorMap` (below); without a fresh RPM
-      tau_u = 0 (``tau_u_zero``), without a fresh RSA tau_r = 0 (``tau_r_zero``).
-
-The thrust/rudder map (:class:`ActuatorMap`, every field overridable on the command line)
-    tau_u = TAU_U_MAX * (n / RPM_MAX)^2 for n >= 0 (ahead), tau_u = -TAU_U_ASTERN_MAX * (n / RPM_MAX)^2
-    for n < 0 (astern: the propeller's astern thrust has its own, lower limit), |n| clipped to
-    RPM_MAX; TAU_U_MAX = 13100 N and TAU_U_ASTERN_MAX = 6550 N (the Telemetron's surge-force
-    limits, ../shared/reference/telemetron.md), RPM_MAX = 3000 rpm. With several engines, tau_u is
-    the mean of the map over the latest reading of each (equal rpm on all gives the map's value);
-    shaft readings (S) are used when there are any, else engine readings (E), so RPM_MAX is the
-    maximum of whichever the vessel sends. Pitch is not used (a fixed-pitch propeller).
-    tau_r = TAU_R_MAX * clip(delta / DELTA_MAX, -1, 1), TAU_R_MAX = 2580 N m (the Telemetron's
-    yaw-moment limit), DELTA_MAX = 35 deg; delta is the RSA angle (the mean of the starboard and
-    port rudders when both are valid). Signs: NMEA RSA and ROT are negative to port, so a
-    starboard rudder (delta > 0) gives tau_r > 0, the yaw moment that turns the bow to starboard
-    (r > 0: clockwise seen from above, the NED convention of twin_core).
+    * The sentences without a time (HDT, ROT, VTG, RPM, RSA, the sensors') belong to the fix being
+      assembled: a talker sends one block per fix, starting with RMC/GGA/GLL; a sample takes the
+      latest of each received before the next fix time (stamped with the vessel clock: the
+      mapping's ``max_age_s``).
+    * The heading from HDT [deg -> rad]; the course from SOG [kn -> m/s: 1852/3600] and COG [deg
+      -> rad] (RMC or VTG, as a pair from one sentence); the rate of turn from ROT [deg/min ->
+      rad/s: pi / 180 / 60]; the revolutions from RPM [rpm / 60 -> Hz; source S = shaft / E =
+      engine, pitch not used]; the rudder from RSA [deg -> rad; the mean of the starboard and port
+      rudders when both are valid]. NMEA RSA and ROT are negative to port, as the mapping's.
+    * A fix without a date yet (GGA before any RMC): ``no_date``, dropped.
 
 The vessel clock
     ``NmeaParser.clock``: t of the latest fix sentence (None before the first dated one). AIS lines
@@ -95,25 +69,35 @@ from typing import TypeVar
 import pynmea2
 from pynmea2 import nmea_utils
 
-from clients.constants import (
-    KNOT_MPS,
-    LAT_LIMIT_DEG,
-    LON_LIMIT_DEG,
-    NMEA_CHECKSUM_RE,
-    NMEA_MAX_AGE_S,
-    STATIONARY_SOG_KN,
-)
-from clients.nmea.fields import Reading as _Reading
+from clients.constants import KNOT_MPS, LAT_LIMIT_DEG, LON_LIMIT_DEG, NMEA_CHECKSUM_RE, NMEA_MAX_AGE_S
 from clients.nmea.fields import Void as _Void
 from clients.nmea.fields import number as _number
 from clients.nmea.fields import optional_number as _optional
 from clients.nmea.fields import require_valid as _valid
 from clients.nmea.fields import text_of as _field
-from clients.nmea.fields import wrap_pi
-from clients.nmea.sensors import SensorHandler, SensorReadings
+from clients.nmea.sensors import SensorHandler, SensorSentences
+from clients.telemetry_mapping import (
+    ABSENT_INPUTS,
+    MAPPING_APPROXIMATIONS,
+    MAPPING_DROPS,
+    ActuatorMap,
+    Reading,
+    Sample,
+    SampleMapper,
+    wrap_pi,
+)
 
-#: one telemetry sample as the service takes it (the keys and units: the module docstring)
-Sample = dict[str, float]
+__all__ = [
+    "ABSENT_INPUTS",
+    "APPROXIMATIONS",
+    "DROP_REASONS",
+    "SKIP_REASONS",
+    "ActuatorMap",
+    "NmeaParser",
+    "Sample",
+    "wrap_pi",
+]
+
 #: counters of lines skipped, fixes dropped and samples approximated (``NmeaParser.stats`` keys)
 SKIP_REASONS = (
     "blank",
@@ -126,8 +110,8 @@ SKIP_REASONS = (
     "proprietary",
     "void",
 )
-DROP_REASONS = ("no_heading", "no_velocity", "no_date", "non_increasing")
-APPROXIMATIONS = ("r_from_heading", "r_unknown", "tau_u_zero", "tau_r_zero", "wind_from_true", "date_assumed")
+DROP_REASONS = (*MAPPING_DROPS, "no_date", "non_increasing")
+APPROXIMATIONS = (*MAPPING_APPROXIMATIONS, "date_assumed")
 _HALF_DAY_S = 43200.0
 #: a VTG speed in km/h per knot
 _KMH_PER_KN = 1.852
@@ -135,38 +119,7 @@ _KMH_PER_KN = 1.852
 T = TypeVar("T")
 
 
-@dataclass(frozen=True)
-class ActuatorMap:
-    """Engine rpm and rudder angle -> the model's inputs tau_u [N], tau_r [N m] (module docstring).
-
-    ``rpm_max`` [rpm] gives full thrust, ``tau_u_max_n`` / ``tau_u_astern_max_n`` [N] the surge
-    force at full rpm ahead / astern, ``rudder_max_deg`` [deg] the rudder angle of the full yaw
-    moment ``tau_r_max_nm`` [N m]. Every field must be finite and > 0: ValueError naming it."""
-
-    rpm_max: float = 3000.0
-    tau_u_max_n: float = 13100.0
-    tau_u_astern_max_n: float = 6550.0
-    rudder_max_deg: float = 35.0
-    tau_r_max_nm: float = 2580.0
-
-    def __post_init__(self) -> None:
-        for name in ("rpm_max", "tau_u_max_n", "tau_u_astern_max_n", "rudder_max_deg", "tau_r_max_nm"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value}")
-
-    def tau_u(self, rpm: float) -> float:
-        """Surge force [N] at ``rpm`` (negative: astern), quadratic in rpm, |rpm| clipped to ``rpm_max``."""
-        k = min(abs(rpm) / self.rpm_max, 1.0) ** 2
-        return self.tau_u_max_n * k if rpm >= 0 else -self.tau_u_astern_max_n * k
-
-    def tau_r(self, rudder_deg: float) -> float:
-        """Yaw moment [N m] at rudder angle ``rudder_deg`` (positive: starboard), linear, clipped at
-        +-``rudder_max_deg``."""
-        return self.tau_r_max_nm * max(-1.0, min(1.0, rudder_deg / self.rudder_max_deg))
-
-
-#: (SOG [kn], COG [deg true] or None) of one RMC or VTG
+#: (SOG [m/s], COG [rad true] or None) of one RMC or VTG
 _Course = tuple[float, float | None]
 
 
@@ -190,10 +143,12 @@ class _Fix:
 
 
 def _course(sog_kn: float | None, cog_deg: float | None) -> _Course | None:
-    """(SOG [kn], COG [deg] or None) of one sentence; None without a speed."""
+    """(SOG [m/s], COG [rad] or None) of one sentence's knots and degrees; None without a speed."""
     if sog_kn is not None and sog_kn < 0:
         raise ValueError(f"speed over ground {sog_kn} kn is negative")
-    return None if sog_kn is None else (sog_kn, cog_deg)
+    if sog_kn is None:
+        return None
+    return sog_kn * KNOT_MPS, None if cog_deg is None else math.radians(cog_deg)
 
 
 def _position(msg: pynmea2.NMEASentence) -> tuple[float, float]:
@@ -244,24 +199,16 @@ class NmeaParser:
         on_ais: Callable[[str, float | None], None] | None = None,
         assume_date: dt.date | None = None,
     ) -> None:
-        if not max_age_s > 0:
-            raise ValueError(f"max_age_s must be > 0 s, got {max_age_s}")
-        self.actuators = actuators or ActuatorMap()
-        self.max_age_s = max_age_s
+        self.stats: Counter[str] = Counter()
+        self.mapping = SampleMapper(actuators, max_age_s, self.stats)  # every rule of a sample
+        self.actuators, self.max_age_s = self.mapping.actuators, max_age_s
         self.on_ais = on_ais
         self.assume_date = assume_date
-        self.stats: Counter[str] = Counter()
         self.clock: float | None = None
         self._fix: _Fix | None = None
         self._last_t: float | None = None  # t of the latest fix (emitted or dropped)
-        self._prev: tuple[float, float] | None = None  # (t, psi) of the latest sample
         self._dated: tuple[dt.date, float] | None = None  # (date, t) of the latest RMC or dated ZDA
         self._assumed: tuple[dt.date, float] | None = None  # (assume_date, t) of the first fix dated by it
-        self._heading: _Reading[float] | None = None  # deg true
-        self._rot: _Reading[float] | None = None  # deg/min
-        self._course: _Reading[_Course] | None = None
-        self._rudder: _Reading[float] | None = None  # deg, positive to starboard
-        self._rpm: dict[tuple[str, int], _Reading[float]] = {}  # (source S/E, engine number) -> rpm
         self._readings: dict[str, Callable[[pynmea2.NMEASentence], None]] = {
             "HDT": self._hdt,
             "ROT": self._rot_sentence,
@@ -269,7 +216,7 @@ class NmeaParser:
             "RPM": self._rpm_sentence,
             "RSA": self._rsa,
         }
-        self.sensors = SensorReadings()  # the speed log and the anemometer
+        self.sensors = SensorSentences(self.mapping.sensors)  # the speed log and the anemometer
         for kind, handler in self.sensors.handlers.items():
             self._readings[kind] = functools.partial(self._sensor_sentence, handler)
 
@@ -356,7 +303,7 @@ class NmeaParser:
         if out is not None:
             self._dated = (date, t)
             if course is not None:
-                self._course = _Reading(course, self.clock)
+                self.mapping.course = Reading(course, self.clock)
         return out or []
 
     def _gga(self, msg: pynmea2.NMEASentence) -> list[Sample]:
@@ -402,11 +349,11 @@ class NmeaParser:
         handler(msg, self.clock)
 
     def _hdt(self, msg: pynmea2.NMEASentence) -> None:
-        self._heading = _Reading(_number(msg, "heading"), self.clock)
+        self.mapping.heading = Reading(math.radians(_number(msg, "heading")), self.clock)
 
     def _rot_sentence(self, msg: pynmea2.NMEASentence) -> None:
         _valid(msg, "status")
-        self._rot = _Reading(_number(msg, "rate_of_turn"), self.clock)
+        self.mapping.rate_of_turn = Reading(math.radians(_number(msg, "rate_of_turn")) / 60.0, self.clock)
 
     def _vtg(self, msg: pynmea2.NMEASentence) -> None:
         knots, kmh = _optional(msg, "spd_over_grnd_kts"), _optional(msg, "spd_over_grnd_kmph")
@@ -414,7 +361,7 @@ class NmeaParser:
         course = _course(sog_kn, _optional(msg, "true_track"))
         if course is None:
             raise _Void("spd_over_grnd")
-        self._course = _Reading(course, self.clock)
+        self.mapping.course = Reading(course, self.clock)
 
     def _rpm_sentence(self, msg: pynmea2.NMEASentence) -> None:
         _valid(msg, "status")
@@ -422,7 +369,7 @@ class NmeaParser:
         if source not in ("S", "E"):
             raise ValueError(f"RPM source {source!r} is not S or E")
         number = int(_field(msg, "engine_no") or 0)
-        self._rpm[(source, number)] = _Reading(_number(msg, "speed"), self.clock)
+        self.mapping.revolutions[(source, number)] = Reading(_number(msg, "speed") / 60.0, self.clock)
 
     def _rsa(self, msg: pynmea2.NMEASentence) -> None:
         angles = [
@@ -432,7 +379,7 @@ class NmeaParser:
         ]
         if not angles:
             raise _Void("rsa status")
-        self._rudder = _Reading(sum(angles) / len(angles), self.clock)
+        self.mapping.rudder = Reading(math.radians(sum(angles) / len(angles)), self.clock)
 
     def _fix_sentence(self, tod: dt.time, t: float | None, lat: float, lon: float) -> list[Sample] | None:
         """A position at a fix time: merged, or a new fix (emitting the last). None if it is dropped."""
@@ -459,90 +406,20 @@ class NmeaParser:
     def _tick(self, t: float) -> None:
         """The vessel clock moves to ``t``; values heard before the first clock count from now."""
         if self.clock is None:
-            readings = (self._heading, self._rot, self._course, self._rudder, *self._rpm.values())
-            for sensor_reading in self.sensors.readings():
-                sensor_reading.stamp = t
-            for reading in readings:
-                if reading is not None:
-                    reading.stamp = t
+            self.mapping.stamp_unstamped(t)
         self.clock = t
 
     # --- samples -------------------------------------------------------------------------------
-    def _fresh(self, reading: _Reading[T] | None, t: float) -> T | None:
-        """The reading's value if it came within ``max_age_s`` before vessel time ``t``, else None."""
-        if reading is None or (reading.stamp is not None and t - reading.stamp > self.max_age_s):
-            return None
-        return reading.value
-
     def _emit(self, fix: _Fix) -> list[Sample]:
-        """The fix as a sample ([] if it is dropped: no date, heading or velocity)."""
+        """The fix as a sample ([] if it is dropped: no date, or the mapping's rules)."""
         t = fix.t
         if t is None:
             self.stats["no_date"] += 1
             return []
         self._last_t = t
-        heading = self._fresh(self._heading, t)
-        if heading is None:
-            self.stats["no_heading"] += 1
+        sample = self.mapping.sample(t, fix.lat, fix.lon)
+        if sample is None:
             return []
-        psi = wrap_pi(math.radians(heading))
-        velocity = self._velocity(heading, t)
-        if velocity is None:
-            self.stats["no_velocity"] += 1
-            return []
-        u, v = velocity
-        r = self._yaw_rate(psi, t)
-        self._prev = (t, psi)
-        self.stats["samples"] += 1
         if fix.assumed:
             self.stats["date_assumed"] += 1
-        tau_u, tau_r = self._tau_u(t), self._tau_r(t)
-        sample = {"t": t, "lat": fix.lat, "lon": fix.lon, "psi": psi, "u": u, "v": v, "r": r}
-        sample.update(tau_u=tau_u, tau_r=tau_r)
-        sensors, from_true = self.sensors.fields(lambda reading: self._fresh(reading, t), psi, u, v)
-        if from_true:
-            self.stats["wind_from_true"] += 1
-        sample.update(sensors)
         return [sample]
-
-    def _velocity(self, heading_deg: float, t: float) -> tuple[float, float] | None:
-        """(u, v) [m/s] in the body frame from the latest course; None without one (or moving
-        without a COG)."""
-        course = self._fresh(self._course, t)
-        if course is None:
-            return None
-        sog_kn, cog_deg = course
-        if cog_deg is None:
-            return (0.0, 0.0) if sog_kn < STATIONARY_SOG_KN else None
-        speed, beta = sog_kn * KNOT_MPS, math.radians(cog_deg - heading_deg)
-        return speed * math.cos(beta), speed * math.sin(beta)
-
-    def _yaw_rate(self, psi: float, t: float) -> float:
-        """r [rad/s]: from ROT, else the heading difference to the previous sample, else 0."""
-        rot = self._fresh(self._rot, t)
-        if rot is not None:
-            return math.radians(rot) / 60.0
-        if self._prev is not None and t - self._prev[0] <= self.max_age_s:
-            self.stats["r_from_heading"] += 1
-            return wrap_pi(psi - self._prev[1]) / (t - self._prev[0])
-        self.stats["r_unknown"] += 1
-        return 0.0
-
-    def _tau_u(self, t: float) -> float:
-        """Surge force [N]: the mean of the map over the fresh shaft readings, else engine readings."""
-        readings = {key: self._fresh(v, t) for key, v in self._rpm.items()}
-        fresh = {key: rpm for key, rpm in readings.items() if rpm is not None}
-        source = "S" if any(s == "S" for s, _ in fresh) else "E"
-        rpms = [rpm for (s, _), rpm in fresh.items() if s == source]
-        if not rpms:
-            self.stats["tau_u_zero"] += 1
-            return 0.0
-        return sum(self.actuators.tau_u(n) for n in rpms) / len(rpms)
-
-    def _tau_r(self, t: float) -> float:
-        """Yaw moment [N m] from the fresh rudder angle, else 0."""
-        rudder = self._fresh(self._rudder, t)
-        if rudder is None:
-            self.stats["tau_r_zero"] += 1
-            return 0.0
-        return self.actuators.tau_r(rudder)

@@ -96,7 +96,10 @@ async def _store_samples(
     about: Origin | None = None,
 ) -> IngestResult:
     rows = [
-        (s.t, xi, yi, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r, s.u_w, s.v_w, s.wind_speed_mps, s.wind_angle_rad)
+        (
+            *(s.t, xi, yi, s.psi, s.u, s.v, s.r, s.tau_u, s.tau_r, s.u_w, s.v_w, s.wind_speed_mps, s.wind_angle_rad),
+            1.0 if s.heading_from_cog else None,
+        )
         for s, xi, yi in zip(samples, x, y, strict=True)
     ]
     result: IngestResult = await asyncio.wrap_future(svc.writer.submit(vessel_id, rows, about))

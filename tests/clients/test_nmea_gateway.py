@@ -108,7 +108,8 @@ def test_gateway_sets_origin_batches_and_posts_targets(tmp_path):
             "AIS target reports posted: 1 (targets in the table now: 1)",
             "lines read: 11 (10 NMEA sentences used, 1 AIS); skipped: none",
             "fixes: 5, samples 5; dropped: none",
-            "approximated: r_from_heading 4, r_unknown 1, tau_u_zero 5, tau_r_zero 5",
+            "approximated: r_from_heading 4, r_unknown 1",
+            "inputs not reported: tau_u_absent 5, tau_r_absent 5",
             "AIS: messages 1, position_reports 1",
         ]
     )
@@ -174,7 +175,7 @@ def test_gateway_errors_of_an_absent_service_and_an_absent_source():
 
 
 def test_summary_counts_skips_drops_and_the_source():
-    source = ListSource(["hello", "", rmc(hms(0)), rmc(hms(1)), hdt(3.0), rmc(hms(0))])
+    source = ListSource(["hello", "", rmc(hms(0), sog="0.5"), rmc(hms(1)), hdt(3.0), rmc(hms(0))])
     source.stats = Counter({"disconnects": 1, "connects": 2})
     with StubServer(VesselService(origin={"lat": 1.0, "lon": 2.0})) as server:
         gw, parser, tracker, _l = gateway(server.url)
@@ -183,8 +184,9 @@ def test_summary_counts_skips_drops_and_the_source():
     assert lines[0] == "samples posted: 1 in 1 batches, acknowledged 1 (1 new, 0 already stored)"
     assert lines[2] == "lines read: 6 (3 NMEA sentences used, 0 AIS); skipped: blank 1, not_nmea 1"
     assert lines[3] == "fixes: 2, samples 1; dropped: no_heading 1, non_increasing 1"
-    assert lines[5] == "AIS: none"
-    assert lines[6] == "source: connects 2, disconnects 1"
+    assert lines[5] == "inputs not reported: tau_u_absent 1, tau_r_absent 1"
+    assert lines[6] == "AIS: none"
+    assert lines[7] == "source: connects 2, disconnects 1"
 
 
 def test_the_log_and_the_wind_go_out_with_the_samples_and_the_summary_counts_true_winds():
@@ -207,6 +209,6 @@ def test_the_log_and_the_wind_go_out_with_the_samples_and_the_summary_counts_tru
     assert (b["wind_speed_mps"], b["wind_angle_rad"]) == (pytest.approx(6.430556, abs=1e-6), pytest.approx(0.785398))
     assert not {"u_w", "v_w", "wind_speed_mps", "wind_angle_rad"} & set(c)
     assert (
-        "approximated: r_from_heading 1, r_unknown 2, tau_u_zero 3, tau_r_zero 3, wind_from_true 1"
+        "approximated: r_from_heading 1, r_unknown 2, wind_from_true 1"
         in summary(report, parser, tracker, source).splitlines()
     )

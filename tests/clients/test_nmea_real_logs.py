@@ -106,10 +106,13 @@ $GPGLL,6005.068,N,02332.341,E,095601,A,D*42
 """.splitlines()
 
 
-def test_plaka_lines_give_dated_gll_fixes_that_lack_only_a_heading():
+def test_plaka_lines_give_dated_gll_fixes_with_the_course_over_ground_as_heading():
     p, out = run(PLAKA, NmeaParser(assume_date=dt.date(2017, 1, 1)))
-    # every GLL a fix, dated; none a sample yet: the log has no heading (its HDT are empty)
-    assert p.stats["fixes"] == 2 and p.stats["no_date"] == 0 and p.stats["no_heading"] == 2 and out == []
+    # every GLL a fix, dated; the log has no heading (its HDT are empty): its VTG's course at 5.8 kn
+    assert p.stats["fixes"] == 2 and p.stats["no_date"] == 0 and p.stats["no_heading"] == 0
+    assert [s["heading_from_cog"] for s in out] == [True, True] and p.stats["heading_from_cog"] == 2
+    assert out[-1]["psi"] == pytest.approx(math.radians(225.18) - 2 * math.pi)
+    assert out[-1]["u"] == pytest.approx(5.8 * 1852 / 3600) and out[-1]["v"] == pytest.approx(0.0, abs=1e-9)
     assert p.stats["void"] >= 6  # empty HDT and HDM, undated ZDA, an MWD without a direction
     assert p.stats["bad_checksum"] == 0 and p.stats["unparsable"] == 0
 

@@ -16,7 +16,7 @@ from twin_core.environment import apparent_wind
 from twin_core.telemetry import SENSOR_FIELDS
 
 KN = 1852.0 / 3600.0  # m/s per knot
-BASE_KEYS = ["t", "lat", "lon", "psi", "u", "v", "r", "tau_u", "tau_r"]
+BASE_KEYS = ["t", "lat", "lon", "psi", "u", "v", "r"]  # no RPM nor RSA: no tau_u, tau_r
 # real sentences as they come off the wire, with their checksums
 VHW_LINE = "$IIVHW,245.1,T,245.1,M,05.20,N,09.63,K*5E"  # 5.20 kn (9.63 km/h) through the water
 VBW_LINE = "$VDVBW,05.10,-0.80,A,05.30,-0.10,A*5A"  # 5.10 kn ahead, 0.80 kn to port through the water

@@ -30,7 +30,7 @@ def test_sample_from_rmc_hdt_rot_rpm_rsa_by_hand():
     assert s["tau_u"] == pytest.approx(3275.0)  # 13100 (1500 / 3000)^2
     assert s["tau_r"] == pytest.approx(1290.0)  # 2580 (17.5 / 35)
     assert p.stats["samples"] == 1 and p.stats["sentences"] == 5 and p.stats["lines"] == 5
-    assert not any(p.stats[k] for k in ("r_from_heading", "r_unknown", "tau_u_zero", "tau_r_zero"))
+    assert not any(p.stats[k] for k in ("r_from_heading", "r_unknown", "tau_u_absent", "tau_r_absent"))
 
 
 def test_actuator_map_ahead_astern_and_rudder_clipping():
@@ -74,12 +74,14 @@ def test_rest_without_course_and_moving_without_course():
     assert out == [] and p.stats["no_velocity"] == 1
 
 
-def test_inputs_zero_and_counted_without_rpm_and_rsa():
+def test_inputs_absent_and_counted_without_rpm_and_rsa():
     p, [s] = run([rmc(), hdt(10.0), rot(0.0)])
-    assert s["tau_u"] == 0.0 and s["tau_r"] == 0.0
-    assert p.stats["tau_u_zero"] == 1 and p.stats["tau_r_zero"] == 1
+    assert "tau_u" not in s and "tau_r" not in s  # absent, never 0
+    assert p.stats["tau_u_absent"] == 1 and p.stats["tau_r_absent"] == 1
     p, [s] = run([rmc(), hdt(10.0), rpm("S", 1, 1500.0, status="V"), rsa(10.0, status="V")])
-    assert s["tau_u"] == 0.0 and s["tau_r"] == 0.0 and p.stats["void"] == 2
+    assert "tau_u" not in s and "tau_r" not in s and p.stats["void"] == 2
+    p, [s] = run([rmc(), hdt(10.0), rpm("S", 1, 1500.0)])  # an engine without a rudder sensor
+    assert s["tau_u"] == pytest.approx(3275.0) and "tau_r" not in s and p.stats["tau_r_absent"] == 1
 
 
 # --- fixes: merging, order, incomplete ----------------------------------------------------------
@@ -125,14 +127,29 @@ def test_repeated_and_older_fixes_dropped_t_strictly_increasing():
     assert [s["t"] for s in again] == [T0 + 2.0] and parser.stats["non_increasing"] == 2
 
 
-def test_missing_and_stale_heading_make_incomplete_fixes():
-    p, out = run([rmc(hms(0))])
+def test_missing_and_stale_heading_make_incomplete_fixes_below_1_kn():
+    p, out = run([rmc(hms(0), sog="0.9")])  # too slow for the course over ground to be a heading
     assert out == [] and p.stats["no_heading"] == 1
-    lines = [rmc(hms(0)), hdt(10.0)] + [rmc(hms(k)) for k in range(1, 8)]
+    lines = [rmc(hms(0), sog="0.9"), hdt(10.0)] + [rmc(hms(k), sog="0.9") for k in range(1, 8)]
     p, out = run(lines)
     # the heading heard in the block of T0 stays usable for 5 s of vessel time
     assert [s["t"] - T0 for s in out] == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
     assert p.stats["no_heading"] == 2 and p.stats["samples"] == 6
+
+
+def test_without_a_heading_the_course_over_ground_at_1_kn_or_more_is_flagged_as_the_heading():
+    lines = [rmc(hms(0), sog="1.0", cog="45.0"), rmc(hms(1), sog="6.0", cog="47.0"), rmc(hms(2)), hdt(50.0)]
+    p, [a, b, c] = run(lines)
+    # no heading: psi = COG, u = SOG, v = 0 by construction; flagged so the twin reads no sway from it
+    assert a["heading_from_cog"] is True and a["psi"] == pytest.approx(math.radians(45.0))
+    assert a["u"] == pytest.approx(1852.0 / 3600.0) and a["v"] == pytest.approx(0.0, abs=1e-12)
+    assert b["heading_from_cog"] is True and b["u"] == pytest.approx(6.0 * 1852.0 / 3600.0)
+    assert b["r"] == pytest.approx(math.radians(2.0))  # from the two courses, 1 s apart
+    assert "heading_from_cog" not in c and c["psi"] == pytest.approx(math.radians(50.0))  # a heading again
+    assert p.stats["heading_from_cog"] == 2 and p.stats["no_heading"] == 0
+    p, out = run([rmc(hms(0), sog="0.99", cog="45.0"), vtg(45.0, 5.0), rmc(hms(1), sog="5.0", cog="")])
+    assert [s["heading_from_cog"] for s in out] == [True]  # the VTG's 5 kn; then no COG: no heading
+    assert p.stats["no_heading"] == 1
 
 
 def test_r_from_successive_headings_without_rot():
@@ -232,14 +249,14 @@ def test_every_reading_goes_stale_after_max_age_s():
     assert (a["r"], a["tau_u"], a["tau_r"]) == (pytest.approx(math.radians(1.0)), 13100.0, 2580.0)
     assert (b["r"], b["tau_u"], b["tau_r"]) == (pytest.approx(math.radians(1.0)), 13100.0, 2580.0)  # 1.5 s old
     # 2.5 s old: r from the headings (2 deg in 1 s), no inputs
-    assert (c["r"], c["tau_u"], c["tau_r"]) == (pytest.approx(math.radians(2.0)), 0.0, 0.0)
-    assert p.stats["r_from_heading"] == 1 and p.stats["tau_u_zero"] == 1 and p.stats["tau_r_zero"] == 1
+    assert c["r"] == pytest.approx(math.radians(2.0)) and not {"tau_u", "tau_r"} & set(c)
+    assert p.stats["r_from_heading"] == 1 and p.stats["tau_u_absent"] == 1 and p.stats["tau_r_absent"] == 1
     with pytest.raises(ValueError, match="max_age_s must be > 0"):
         NmeaParser(max_age_s=0.0)
 
 
 def test_readings_before_the_first_fix_count_from_its_time():
     # a heading heard before any dated fix is stamped with the first fix time: usable for 5 s from it
-    p, out = run([hdt(20.0), rmc(hms(0)), rmc(hms(5)), rmc(hms(6))])
+    p, out = run([hdt(20.0), rmc(hms(0), sog="0.5"), rmc(hms(5), sog="0.5"), rmc(hms(6), sog="0.5")])
     assert [s["t"] - T0 for s in out] == [0.0, 5.0] and p.stats["no_heading"] == 1
     assert out[0]["psi"] == pytest.approx(math.radians(20.0))

@@ -56,6 +56,20 @@ def test_a_pass_makes_the_next_revision_with_its_position_trail_and_prediction()
     assert body == {**result.revision.to_dict(), "position": position}
 
 
+def test_a_pass_over_samples_without_inputs_tracks_and_says_what_it_cannot_know():
+    samples = window(900)  # 90 s
+    samples[:, 7:9] = np.nan  # a vessel that does not report its actuators: absent as stored
+    result = compute.twin_pass(job(samples=samples, force_estimation=True))
+    rev = result.revision
+    assert rev is not None and rev.t_s == pytest.approx(89.9) and not result.estimated
+    assert rev.params == VesselParams.telemetron() and rev.last_estimation_t_s is None
+    assert rev.to_dict()["knowledge"]["hull"]["known"] is False
+    assert rev.to_dict()["knowledge"]["prediction_inputs"].startswith("the NMPC on the twin's model holding")
+    # the prediction still comes: from the NMPC, holding the heading and speed
+    assert result.prediction is not None and result.prediction.states[0, 0] == pytest.approx(449.5)
+    assert result.prediction.to_dict()["input_model"].startswith("the NMPC on the twin's model holding")
+
+
 def test_nothing_new_is_no_revision():
     first = compute.twin_pass(job())
     again = compute.twin_pass(job(previous=first.revision))

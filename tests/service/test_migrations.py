@@ -186,6 +186,10 @@ def test_a_store_of_commit_8701d73_upgrades_and_keeps_every_row(url: str, engine
     # and it takes new rows, sensor fields and all; a vessel's delete still cascades
     repo.insert_telemetry_many([("legacy-1", [(3.0, 6.0, -3.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0, 5.0, 0.1, 6.0, 1.0)])])
     assert repo.telemetry_page("legacy-1", 2.5, None, 10)[0].wind_angle_rad == 1.0
+    # and, since 0004, samples without inputs (absent, not 0) and the heading-from-COG flag
+    row = (3.5, 6.0, -3.0, 0.1, 5.0, 0.0, 0.0, None, None, None, None, None, None, 1.0)
+    repo.insert_telemetry_many([("legacy-1", [row])])
+    assert repo.telemetry_page("legacy-1", 3.0, None, 10) == [StoredSample(*row)]
     assert repo.delete_vessel("legacy-1") is True
     assert repo.list_targets("legacy-1") == [] and repo.list_read_tokens()[0].vessel_id is None
 
@@ -215,11 +219,12 @@ def test_a_store_older_than_the_sensor_fields_gains_them(url: str, engines: list
         )
     engine = opened(engines, url)
     assert current(engine) == HEAD
-    assert [c["name"] for c in inspect(engine).get_columns("telemetry")][-4:] == [
+    assert [c["name"] for c in inspect(engine).get_columns("telemetry")][-5:] == [
         "u_w",
         "v_w",
         "wind_speed_mps",
         "wind_angle_rad",
+        "heading_from_cog",  # (0004)
     ]
     assert schema_diff(engine) == []
     repo = Repository(engine)
@@ -229,7 +234,7 @@ def test_a_store_older_than_the_sensor_fields_gains_them(url: str, engines: list
     repo.insert_telemetry_many(
         [("legacy-1", [(2.0, 4.0, -2.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0, 4.8, -0.2, 7.5, -1.0)])]
     )
-    assert repo.telemetry_window("legacy-1", since=0.0)[1, 9:].tolist() == [4.8, -0.2, 7.5, -1.0]
+    assert repo.telemetry_window("legacy-1", since=0.0)[1, 9:13].tolist() == [4.8, -0.2, 7.5, -1.0]
     opened(engines, url)  # and again: nothing left to add
     assert current(engine) == HEAD
 
@@ -239,8 +244,9 @@ def test_a_store_with_the_replica_tables_made_before_alembic_is_stamped_at_0002(
     plain = create_engine(url)
     engines.append(plain)
     metadata.create_all(plain)
-    with plain.begin() as conn:  # (vessel_leases.status came with 0003)
+    with plain.begin() as conn:  # (vessel_leases.status came with 0003, telemetry.heading_from_cog with 0004)
         conn.execute(text("ALTER TABLE vessel_leases DROP COLUMN status"))
+        conn.execute(text("ALTER TABLE telemetry DROP COLUMN heading_from_cog"))
     Repository(plain).create_read_token("c" * 32, "h", None, "kept")
     engine = opened(engines, url)
     assert current(engine) == HEAD

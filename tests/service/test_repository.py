@@ -89,6 +89,7 @@ def test_telemetry_pages_and_the_latest_sample(repo: Repository):
         "v_w": None,
         "wind_speed_mps": None,
         "wind_angle_rad": None,
+        "heading_from_cog": False,
     }
 
 
@@ -96,13 +97,13 @@ def test_the_pass_window_is_an_array_of_the_samples_from_since(repo: Repository)
     register(repo, "v")
     repo.insert_telemetry_many([("v", rows(3.0, 1.0, 2.0, 4.0))])  # stored by t whatever the order in
     window = repo.telemetry_window("v", since=2.0)
-    assert window.shape == (3, 13) and window.dtype == np.float64
+    assert window.shape == (3, 14) and window.dtype == np.float64
     assert window[:, 0].tolist() == [2.0, 3.0, 4.0] and window[:, 1].tolist() == [4.0, 6.0, 8.0]
-    assert np.isnan(window[:, 9:]).all()  # no sensor fields: NaN
-    assert repo.telemetry_window("v", since=10.0).shape == (0, 13)
+    assert np.isnan(window[:, 9:]).all()  # no sensor fields, no flag: NaN
+    assert repo.telemetry_window("v", since=10.0).shape == (0, 14)
     # until: t <= until (both bounds inclusive)
     assert repo.telemetry_window("v", since=2.0, until=3.0)[:, 0].tolist() == [2.0, 3.0]
-    assert repo.telemetry_window("v", since=1.0, until=0.5).shape == (0, 13)
+    assert repo.telemetry_window("v", since=1.0, until=0.5).shape == (0, 14)
 
 
 #: the sensor fields of three samples: a two-axis log and an anemometer, a single-axis log, none
@@ -122,8 +123,8 @@ def test_sensor_fields_are_stored_paged_and_in_the_window_as_nan_where_absent(re
     latest = repo.latest_sample("v")
     assert latest is not None and latest.u_w is None
     window = repo.telemetry_window("v", since=0.0)
-    assert window.shape == (3, 13)
-    assert window[0, 9:].tolist() == [4.8, -0.2, 7.5, -1.0]
+    assert window.shape == (3, 14)
+    assert window[0, 9:13].tolist() == [4.8, -0.2, 7.5, -1.0]
     assert window[1, 9] == 4.9 and np.isnan(window[1, 10:]).all() and np.isnan(window[2, 9:]).all()
     tw = TelemetryWindow.from_samples(window)  # what the worker's pass builds of it
     assert tw.sensors is not None and tw.sensor("u_w")[:2].tolist() == [4.8, 4.9] and not tw.has_log

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from tests.service.conftest import STORES, Api, refused, sample, samples
@@ -40,7 +41,9 @@ def test_a_batch_is_acknowledged_with_its_counts_and_resent_as_duplicates(api: A
         ([sample(1.0), sample(0.5)], "samples[1].t"),
         ([sample(-1.0)], "samples[0].t"),
         ([sample(0.0, psi=7.0)], "samples[0].psi"),  # beyond 2 pi
-        ([{k: v for k, v in sample(0.0).items() if k != "tau_r"}], "samples[0].tau_r"),
+        ([sample(0.0, tau_r=None)], "samples[0].tau_r"),  # null: leave it out when not reported
+        ([sample(0.0, tau_u=2.0e6)], "samples[0].tau_u"),
+        ([sample(0.0, heading_from_cog=1)], "samples[0].heading_from_cog"),  # a bool, strictly
         ([{**sample(0.0), "depth": 3.0}], "samples[0].depth"),
         ([{k: v for k, v in sample(0.0).items() if k != "y"}], "samples[0].y"),  # x without y
         ([sample(1.0e10 + 1.0)], "samples[0].t"),
@@ -140,6 +143,7 @@ def test_pages_since_until_limit_and_the_heading_wrapped(api: Api):
         "r": 0.0,
         "tau_u": 3000.0,
         "tau_r": 0.0,
+        "heading_from_cog": False,
         "u_w": None,
         "v_w": None,
         "wind_speed_mps": None,
@@ -184,8 +188,30 @@ def test_sensor_fields_are_stored_and_served_back_null_where_absent(api: Api):
     items = api.get("/v1/vessels/s/telemetry", params={"until": 0.0}, token=gw).json()["items"]
     assert sensors_of(items[0]) == LOG_AND_WIND
     window = api.services.repo.telemetry_window("s", since=0.0)  # what the worker's pass reads
-    assert window.shape == (5, 13) and window[0, 9:].tolist() == [4.8, -0.2, 7.5, -0.5]
+    assert window.shape == (5, 14) and window[0, 9:13].tolist() == [4.8, -0.2, 7.5, -0.5]
     assert window[4, 9:11].tolist() == [1.0, 0.5] and math.isnan(window[4, 11])
+
+
+def test_samples_without_inputs_are_stored_as_absent_and_the_flag_as_sent(api: Api):
+    gw = api.register("n")
+    batch = [
+        {k: v for k, v in sample(0.0).items() if k not in ("tau_u", "tau_r")},  # no actuator data
+        {k: v for k, v in sample(1.0).items() if k != "tau_r"},  # an engine, no rudder sensor
+        {k: v for k, v in sample(2.0).items() if k not in ("tau_u", "tau_r")} | {"heading_from_cog": True},
+        sample(3.0, heading_from_cog=False),
+    ]
+    r = api.telemetry("n", batch, token=gw)
+    assert r.status_code == 202 and r.json()["accepted"] == 4
+    items = api.get("/v1/vessels/n/telemetry", token=gw).json()["items"]
+    assert [(s["tau_u"], s["tau_r"], s["heading_from_cog"]) for s in items] == [
+        (None, None, False),
+        (3000.0, None, False),
+        (None, None, True),
+        (3000.0, 0.0, False),
+    ]
+    window = api.services.repo.telemetry_window("n", since=0.0)  # absent, never 0: NaN to the twin
+    assert np.isnan(window[0, 7:9]).all() and window[1, 7] == 3000.0 and np.isnan(window[1, 8])
+    assert window[:, 13].tolist()[2] == 1.0 and np.isnan(window[[0, 1, 3], 13]).all()
 
 
 @pytest.mark.parametrize(

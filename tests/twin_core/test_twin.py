@@ -19,7 +19,7 @@ from twin_core import twin as tw
 from twin_core.guidance import Route, nearest_leg
 from twin_core.identification import damping_force_error, open_loop_error
 from twin_core.identification.at_sea import SeaEstimator
-from twin_core.telemetry import TelemetryWindow, contiguous_tail, decimate, resample_1hz
+from twin_core.telemetry import TelemetryWindow, contiguous_tail, decimate, identifiable_tail, resample_1hz
 from twin_core.twin.steps import prediction_errors
 from twin_core.vessel import PARAM_NAMES, VesselParams
 
@@ -233,6 +233,8 @@ def test_predict_plan_and_rollout(mpc, fouled):
     heading_change = abs(math.remainder(long.states[-1, 2] - X[-1, 2], 2 * math.pi))
     assert heading_change < math.radians(10.0)
     assert abs(long.states[-1, 3] - X[-1, 3]) < 0.5
+    # the input model is stated: the NMPC's inputs, never the vessel's own
+    assert "following the route" in p.to_dict()["input_model"] and "holding" in long.to_dict()["input_model"]
     with pytest.raises(ValueError):
         tw.predict(mpc, rev, X[-1], 0.0, None, 0)
 
@@ -314,3 +316,72 @@ def test_a_prediction_with_weights_that_stop_the_sqp_is_solved_by_the_retry(mpc,
     assert p.to_dict()["solver_retries"] == p.solver_retries
     speed = np.hypot(*np.diff(p.states[:, :2], axis=0).T)
     assert np.all(speed > 1.0)  # m per 1 s step: it does not drift to a stop
+
+
+# --- vessels that do not report their actuators ------------------------------------------------
+@pytest.fixture(scope="module")
+def no_inputs():
+    """5 minutes at 10 Hz of a 30% fouled hull in the light preset's current and wind, with a
+    two-axis log and an anemometer, whose samples carry no tau_u / tau_r."""
+    cfg = SimulatedVesselConfig(seed=5, fouling=FoulingSchedule(steps=((0.0, 0.3),)), reports_inputs=False)
+    sim = SimulatedVessel(cfg)
+    samples = []
+    for _ in range(300):
+        samples += sim.step()
+    t, X, U = samples_to_arrays(samples)
+    return sim, TelemetryWindow(t, X, U, sensors=samples_to_sensors(samples))
+
+
+def _passes(window: TelemetryWindow, every_s: float = 60.0) -> tw.TwinRevision:
+    rev = tw.TwinRevision.initial(VesselParams.telemetron())
+    for end_s in np.arange(every_s, window.span_s + 1e-9, every_s):
+        nxt = tw.update(rev, window.take(np.flatnonzero(window.t_s <= window.t_s[0] + end_s)))
+        rev = nxt if nxt is not None else rev
+    return rev
+
+
+def test_without_actuator_data_the_hull_stands_and_the_log_measures_the_current(no_inputs):
+    _sim, window = no_inputs
+    assert np.all(np.isnan(window.inputs)) and not window.identifiable.any()
+    rev = _passes(window)
+    assert rev.params == VesselParams.telemetron() and rev.estimator == "nominal"  # never from such samples
+    assert rev.last_estimation_t_s is None and rev.prediction_error.position_m is None
+    assert rev.knowledge is not None and rev.knowledge.known == {"hull": False, "current": True, "wind": True}
+    assert "does not report its actuators" in rev.knowledge.how["hull"]
+    assert "holding the heading and speed" in rev.knowledge.inputs
+    # the current: SOG/COG minus STW/heading, averaged over the last 60 s
+    last = window.t_s >= window.t_s[-1] - 60.0
+    psi, st = window.states[last, 2], window.states[last]
+    du, dv = st[:, 3] - window.sensor("u_w")[last], st[:, 4] - window.sensor("v_w")[last]
+    measured = np.array([np.mean(np.cos(psi) * du - np.sin(psi) * dv), np.mean(np.sin(psi) * du + np.cos(psi) * dv)])
+    assert np.hypot(*measured) > 0.1  # (the light preset has a current to measure)
+    assert np.linalg.norm(np.asarray(rev.environment.current_ne_mps) - measured) <= 0.05
+    assert rev.environment.has_wind  # the true wind from the anemometer
+    # the same revision as JSON and back
+    assert tw.TwinRevision.from_dict(rev.to_dict()).knowledge == rev.knowledge
+
+
+def test_the_hull_is_identified_only_from_samples_with_inputs_and_a_measured_heading(fouled):
+    _sim, t, X, U = fouled
+    full = TelemetryWindow(t, X, U)
+    assert tw.steps.knowledge_of(full, full, tw.TwinConfig(), routed=True).known["hull"]
+    # the first half without inputs: the hull is read from the second half only
+    half = U.copy()
+    half[: len(t) // 2] = np.nan
+    window = TelemetryWindow(t, X, half)
+    tail_window = identifiable_tail(window)
+    assert tail_window is not None and tail_window.t_s[0] == t[len(t) // 2]
+    # the latest sample without inputs: nothing of the hull
+    assert identifiable_tail(TelemetryWindow(t, X, np.vstack([U[:-1], [np.nan, np.nan]]))) is None
+    # a heading taken from the course over ground: tracked, not identified
+    flagged = TelemetryWindow(t, X, U, heading_from_cog=np.ones(len(t), bool))
+    rev = tw.update(tw.TwinRevision.initial(VesselParams.telemetron()), flagged, budget=tw.EstimationBudget(force=True))
+    assert rev is not None and rev.params == VesselParams.telemetron() and rev.last_estimation_t_s is None
+    assert not rev.knowledge.known["hull"] and "course over ground" in rev.knowledge.how["hull"]
+    assert not rev.knowledge.known["wind"] and not rev.knowledge.known["current"]
+    # the column layout: a 14-column array carries the flag, 1.0 set and NaN not
+    rows = np.full((3, 14), np.nan)
+    rows[:, 0], rows[:, 1:7] = [0.0, 1.0, 2.0], 0.0
+    rows[1, 13] = 1.0
+    assert TelemetryWindow.from_samples(rows).heading_from_cog.tolist() == [False, True, False]
+    assert TelemetryWindow.from_samples(rows[:, :13]).heading_from_cog is None

@@ -24,6 +24,12 @@
 5. **advise**: with a route, the weights policy recommends Q, R, W for the latest state (eq. 11 ->
    eq. 17-19); without one the weights stand.
 
+Steps 1-4 use the latest unbroken run of samples with both inputs and a measured heading (the
+inputs of a vessel that does not report its actuators are absent; a heading a gateway took from
+the course over ground is flagged): a pass whose latest samples lack them tracks the vessel, the
+wind and (with a log) the current only, and the model stands. The revision's ``knowledge`` says
+which parts the twin can know, and how (:func:`twin_core.twin.steps.knowledge_of`).
+
 The state carried from one pass to the next is the previous :class:`TwinRevision` only (plus the
 telemetry itself), so a restarted worker resumes from the last stored revision.
 """
@@ -37,9 +43,10 @@ from twin_core.environment import Environment
 from twin_core.guidance import Route
 from twin_core.identification.estimate import RouteEstimator
 from twin_core.nmpc import NMPCWeights
-from twin_core.telemetry import TelemetryWindow, contiguous_tail, decimate, since
+from twin_core.telemetry import TelemetryWindow, contiguous_tail, decimate, identifiable_tail, since
 from twin_core.twin.state import (
     Candidates,
+    Knowledge,
     PredictionError,
     Proposal,
     TwinConfig,
@@ -54,6 +61,7 @@ from twin_core.twin.steps import (
     advise,
     detect_drift,
     estimate,
+    knowledge_of,
     observe,
     refresh_environment,
     select,
@@ -186,7 +194,15 @@ def update(
     t_last = float(telemetry.t_s[-1])
     if previous.t_s is not None and t_last <= previous.t_s and not budget.force:
         return None
+    # the model's steps see only the latest unbroken run of samples with both inputs and a
+    # measured heading; without one the pass tracks the vessel and what its sensors measure
+    tracked, routed = _pass_window(previous, telemetry, cfg), vessel.route is not None
+    identifiable = identifiable_tail(telemetry)
+    if identifiable is None:
+        return _tracking(previous, tracked, vessel, tools, cfg, t_last, knowledge_of(tracked, None, cfg, routed))
+    telemetry = identifiable
     full = window = _pass_window(previous, telemetry, cfg)
+    knowledge = knowledge_of(tracked, full, cfg, routed)
 
     # 1-2. the published model in its environment (with what the latest samples measure), and
     # with its disturbance observer, on the latest data
@@ -240,7 +256,42 @@ def update(
     # 5. weights
     weights = advise(previous.weights, telemetry.states[-1], vessel.route, tools.weights_advisor)
     revision = _revision(published, weights, cfg, t_last, last_estimation, window_start, candidates, pending)
-    return dataclasses.replace(revision, environment=published.environment, posterior=posterior)
+    return dataclasses.replace(revision, environment=published.environment, posterior=posterior, knowledge=knowledge)
+
+
+def _tracking(
+    previous: TwinRevision,
+    window: TelemetryWindow,
+    vessel: VesselContext,
+    tools: TwinTools,
+    cfg: TwinConfig,
+    t_s: float,
+    knowledge: Knowledge,
+) -> TwinRevision:
+    """A pass whose latest samples say nothing of the hull (no inputs, or no measured heading):
+    the model, its uncertainty and the joint estimator's posterior stand; the environment takes
+    what the sensors measure; no prediction error is measured (no replay without inputs), so no
+    drift either; the weights are advised as ever."""
+    environment = refresh_environment(previous.environment, window)
+    weights = advise(previous.weights, window.states[-1], vessel.route, tools.weights_advisor)
+    error = PredictionError(
+        horizon_s=cfg.prediction_horizon_s,
+        score=cfg.score,
+        position_m=None,
+        model_m=None,
+        with_disturbance_m=None,
+        reference_m=previous.reference_error_m,
+        window_s=0.0,
+    )
+    return dataclasses.replace(
+        previous,
+        weights=weights,
+        environment=environment,
+        prediction_error=error,
+        drift_detected=False,
+        t_s=t_s,
+        knowledge=knowledge,
+    )
 
 
 def _revision(

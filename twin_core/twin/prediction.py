@@ -26,6 +26,12 @@ from twin_core.twin.state import TwinRevision
 from twin_core.vessel import step_many
 from twin_core.whatif import MAX_SUBSTEP_S
 
+#: what drives a predicted trajectory (never the vessel's own inputs, which it may not report)
+INPUT_MODELS = {
+    "route": "the NMPC on the twin's model following the route (LOS guidance)",
+    "hold": "the NMPC on the twin's model holding the heading and speed of the start state",
+}
+
 
 @dataclass
 class Prediction:
@@ -39,6 +45,8 @@ class Prediction:
     solves: int
     #: solves the first solver failed and the retry solver solved again (NMPCConfig.retry)
     solver_retries: int = 0
+    #: what drove it: a key of :data:`INPUT_MODELS`
+    input_model: str = "hold"
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -48,6 +56,7 @@ class Prediction:
             "solver_status": self.solver_status,
             "solver_failures": self.solver_failures,
             "solver_retries": self.solver_retries,
+            "input_model": INPUT_MODELS[self.input_model],
         }
 
 
@@ -148,4 +157,5 @@ def predict(
         failures,
         solves,
         retries,
+        "hold" if route is None else "route",
     )

@@ -332,6 +332,39 @@ class Candidates:
         )
 
 
+#: the parts of the vessel the twin may or may not know from its telemetry
+KNOWLEDGE_PARTS = ("hull", "current", "wind")
+
+
+@dataclass(frozen=True)
+class Knowledge:
+    """Which parts of the vessel (:data:`KNOWLEDGE_PARTS`) the twin can know from its latest
+    telemetry, and how or why not (``how[part]``: one sentence each), and the input model of its
+    predictions (``inputs``: what drives a predicted trajectory)."""
+
+    known: dict[str, bool]
+    how: dict[str, str]
+    inputs: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON: ``{part: {"known", "how"}, ..., "prediction_inputs"}``."""
+        out: dict[str, Any] = {p: {"known": self.known[p], "how": self.how[p]} for p in KNOWLEDGE_PARTS}
+        out["prediction_inputs"] = self.inputs
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None) -> Knowledge | None:
+        """The inverse of :meth:`to_dict`; None for a revision without one."""
+        if not data:
+            return None
+        parts = [p for p in KNOWLEDGE_PARTS if p in data]
+        return cls(
+            {p: bool(data[p]["known"]) for p in parts},
+            {p: str(data[p]["how"]) for p in parts},
+            str(data.get("prediction_inputs", "")),
+        )
+
+
 @dataclass(frozen=True)
 class TwinRevision:
     """What the twin publishes; also all the state the next pass needs.
@@ -358,6 +391,8 @@ class TwinRevision:
     environment: Environment = field(default_factory=Environment)
     #: the joint estimator's posterior (its next window's arrival cost); None before one
     posterior: SeaPosterior | None = None
+    #: what the latest telemetry lets the twin know (None: no pass yet)
+    knowledge: Knowledge | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON body the service stores (and reads back with :meth:`from_dict`)."""
@@ -377,6 +412,7 @@ class TwinRevision:
             "pending": None if self.pending is None else self.pending.to_dict(),
             "environment": self.environment.to_dict(),
             "posterior": None if self.posterior is None else self.posterior.to_dict(),
+            "knowledge": None if self.knowledge is None else self.knowledge.to_dict(),
         }
 
     @classmethod
@@ -399,6 +435,7 @@ class TwinRevision:
             pending=Proposal.from_dict(data.get("pending")),
             environment=Environment.from_dict(data.get("environment")),
             posterior=SeaPosterior.from_dict(data.get("posterior")),
+            knowledge=Knowledge.from_dict(data.get("knowledge")),
         )
 
     @classmethod

@@ -27,7 +27,8 @@ from twin_core.identification.sea_problem import latest_wind
 from twin_core.nmpc import NMPCWeights
 from twin_core.observer import DisturbanceObserver
 from twin_core.telemetry import TelemetryWindow, decimate, since, tail
-from twin_core.twin.state import EstimationRecord, Proposal, TwinConfig, TwinRevision, Validation
+from twin_core.twin.prediction import INPUT_MODELS
+from twin_core.twin.state import EstimationRecord, Knowledge, Proposal, TwinConfig, TwinRevision, Validation
 from twin_core.vessel import VesselParams
 
 
@@ -151,8 +152,14 @@ def observe(
 def refresh_environment(environment: Environment, window: TelemetryWindow, span_s: float = 30.0) -> Environment:
     """The environment with what the latest samples measure: the true wind of the last few seconds
     (an anemometer), and the current of the last ``span_s`` (a speed log: ground minus water
-    velocity, with its standard error); the rest as estimated."""
+    velocity, with its standard error); the rest as estimated. Samples whose heading is the course
+    over ground measure neither (the log and the anemometer are read along the heading)."""
     recent = tail(window, span_s)
+    if recent.heading_from_cog is not None:
+        measured = np.flatnonzero(~recent.heading_from_cog)
+        if measured.size < 2:
+            return environment
+        recent = recent.take(measured)
     winds = measured_true_wind(recent)
     speed, from_rad = latest_wind(winds, recent.t_s)
     if speed is not None:
@@ -165,6 +172,41 @@ def refresh_environment(environment: Environment, window: TelemetryWindow, span_
             environment, current_ne_mps=(float(mean[0]), float(mean[1])), current_std_mps=std
         )
     return environment
+
+
+def knowledge_of(
+    window: TelemetryWindow, model_window: TelemetryWindow | None, cfg: TwinConfig, routed: bool
+) -> Knowledge:
+    """What the pass ``window`` lets the twin know (:class:`Knowledge`): the hull only from the
+    latest unbroken run of samples with both inputs and a measured heading (``model_window``), at
+    least ``cfg.min_window_s`` of it; the current from a speed log read along a measured heading,
+    else with the hull; the wind from an anemometer read along a measured heading. Predictions are
+    the NMPC's on the twin's model, never the vessel's own inputs."""
+    measured = window.heading_from_cog is None or not window.heading_from_cog[-1]
+    hull = model_window is not None and model_window.span_s >= cfg.min_window_s
+    if hull:
+        hull_how = "identified from the samples' inputs and headings"
+    elif not np.all(np.isfinite(window.inputs[-1])):
+        hull_how = "not identified: the vessel does not report its actuators (tau_u, tau_r absent); the model stands"
+    elif not measured:
+        hull_how = "not identified: the heading is the course over ground (no heading sensor); the model stands"
+    else:
+        hull_how = f"not yet: fewer than {cfg.min_window_s:g} s of samples with inputs and a measured heading"
+    log = measured and bool(np.isfinite(window.sensor("u_w")[-1]))
+    current_how = (
+        "measured: speed log (ground minus water velocity)"
+        if log
+        else "estimated with the hull (no speed log)"
+        if hull
+        else "unknown: needs a speed log with a measured heading, or actuator data"
+    )
+    wind = measured and bool(np.isfinite(window.sensor("wind_speed_mps")[-1]))
+    wind_how = "measured: anemometer" if wind else "unknown: needs an anemometer with a measured heading"
+    return Knowledge(
+        {"hull": hull, "current": log or hull, "wind": wind},
+        {"hull": hull_how, "current": current_how, "wind": wind_how},
+        INPUT_MODELS["route" if routed else "hold"] + "; the vessel's own inputs are not used",
+    )
 
 
 # ---------------------------------------------------------------------------------------------
