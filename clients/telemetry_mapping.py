@@ -10,7 +10,7 @@ Readings (each the latest one heard, with the vessel time it came)
     ``heading`` [rad true], ``rate_of_turn`` [rad/s, positive to starboard], ``course`` (speed over
     ground [m/s], course over ground [rad true] or None), ``rudder`` [rad, positive to starboard],
     ``revolutions`` per propeller [Hz, negative astern] (keyed by source, ``"S"`` shaft or ``"E"``
-    engine, and number), and the speed log and anemometer in :class:`SensorReadings`. A reading is
+    engine, and the propeller's id), and the speed log and anemometer in :class:`SensorReadings`. A reading is
     used only if it came within ``max_age_s`` of vessel time (default 5 s) before the fix: a sensor
     that stops does not leave its value frozen in the samples.
 
@@ -208,7 +208,7 @@ class SampleMapper:
         self.rate_of_turn: Reading[float] | None = None
         self.course: Reading[tuple[float, float | None]] | None = None
         self.rudder: Reading[float] | None = None
-        self.revolutions: dict[tuple[str, int], Reading[float]] = {}
+        self.revolutions: dict[tuple[str, str], Reading[float]] = {}
         self.sensors = SensorReadings()
         self._prev: tuple[float, float] | None = None  # (t, psi) of the latest sample
 

@@ -368,7 +368,7 @@ class NmeaParser:
         source = _field(msg, "source")
         if source not in ("S", "E"):
             raise ValueError(f"RPM source {source!r} is not S or E")
-        number = int(_field(msg, "engine_no") or 0)
+        number = str(int(_field(msg, "engine_no") or 0))
         self.mapping.revolutions[(source, number)] = Reading(_number(msg, "speed") / 60.0, self.clock)
 
     def _rsa(self, msg: pynmea2.NMEASentence) -> None:
