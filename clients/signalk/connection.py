@@ -177,6 +177,7 @@ class SignalKStream:
                 proxy=None,
                 open_timeout=REQUEST_TIMEOUT_S,
                 max_size=None,
+                legacy=True,
             )
         except InvalidStatus as exc:
             if exc.response.status_code in (401, 403):

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 from clients.constants import NMEA_BATCH_INTERVAL_S, NMEA_BATCH_SIZE
 from clients.forwarder import Forwarder, GatewayReport
 from clients.signalk.connection import SignalKAuthError, SignalKStream
-from clients.signalk.mapping import REFUSALS, SELF_CONTEXT, SELF_PATHS, TARGET_PATHS, SignalKMapping
+from clients.signalk.mapping import REFUSALS, SELF_PATHS, TARGET_PATHS, SignalKMapping
 from clients.telemetry_mapping import ABSENT_INPUTS, MAPPING_APPROXIMATIONS, MAPPING_DROPS
 
 if TYPE_CHECKING:
@@ -27,12 +27,11 @@ if TYPE_CHECKING:
 
 
 def subscriptions() -> list[dict[str, Any]]:
-    """The subscribe messages: every own path read, and the other vessels' target paths, each
-    value as it changes (``policy: instant``)."""
-    return [
-        {"context": SELF_CONTEXT, "subscribe": [{"path": p, "policy": "instant"} for p in SELF_PATHS]},
-        {"context": "vessels.*", "subscribe": [{"path": p, "policy": "instant"} for p in TARGET_PATHS]},
-    ]
+    """The subscribe message: every path read, of every vessel (the own one's and the targets'),
+    each value as it changes (``policy: instant``). One subscription: the server delivers a value
+    once per subscription it matches, and ``vessels.*`` matches the own vessel too."""
+    paths = sorted(set(SELF_PATHS) | set(TARGET_PATHS))
+    return [{"context": "vessels.*", "subscribe": [{"path": p, "policy": "instant"} for p in paths]}]
 
 
 class SignalKGateway:

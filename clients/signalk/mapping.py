@@ -36,8 +36,9 @@ Other vessels (contexts ``vessels.urn:mrn:imo:mmsi:<MMSI>``)
     heard for ``ttl_s`` of vessel time is dropped.
 
 Refused, each counted in ``stats`` and skipped (never an exception): ``not_a_delta`` (no
-``updates`` list), ``bad_timestamp`` (no ISO 8601 time), ``bad_value`` (a value of the wrong type
-or not finite, a position out of range, a negative speed), ``unknown_path`` (not read here).
+``updates`` list), ``bad_timestamp`` (no ISO 8601 time), ``null_value`` (Signal K's "not
+available", e.g. an NMEA field left empty), ``bad_value`` (a value of the wrong type or not finite,
+a position out of range, a negative speed), ``unknown_path`` (not read here).
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ SELF_CONTEXT = "vessels.self"
 #: the context prefix of the other vessels that become targets
 MMSI_CONTEXT = "vessels.urn:mrn:imo:mmsi:"
 #: what a delta may be refused for (counted)
-REFUSALS = ("not_a_delta", "bad_timestamp", "bad_value", "unknown_path")
+REFUSALS = ("not_a_delta", "bad_timestamp", "null_value", "bad_value", "unknown_path")
 #: the own vessel's paths read (the gateway subscribes to these)
 SELF_PATHS = (
     "navigation.position",
@@ -279,6 +280,9 @@ class SignalKMapping:
             for item in positions_first:
                 if not isinstance(item, dict) or not isinstance(item.get("path"), str):
                     self.stats["bad_value"] += 1
+                    continue
+                if item.get("value") is None and item["path"] != "":
+                    self.stats["null_value"] += 1  # Signal K's "not available"
                     continue
                 try:
                     if own:

@@ -107,7 +107,8 @@ class TwinPublisher:
         self.twin_url, self.twin_token, self.vessel_id = twin_url.rstrip("/"), twin_token, vessel_id
         self.signalk = SignalKStream(signalk_url, auth, (), ssl_context=ssl_context, log=log)
         self.auth, self.ssl_context, self.log = auth, ssl_context, log
-        self.route_id = str(uuid.uuid5(uuid.NAMESPACE_URL, f"asv-twin:{vessel_id}"))
+        # one id per vessel, in the form the server takes (a version-4 UUID)
+        self.route_id = str(uuid.UUID(bytes=uuid.uuid5(uuid.NAMESPACE_URL, f"asv-twin:{vessel_id}").bytes, version=4))
         self.error: str | None = None
         self.stats: Counter[str] = Counter()
         self._thread: threading.Thread | None = None
