@@ -28,6 +28,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -224,6 +225,58 @@ class SignalKServer:
             trust_env=False,
         )
         return r.json() if r.status_code == 200 and "json" in r.headers.get("content-type", "") else None
+
+
+class StreamRecorder:
+    """A client of the server that records every value of the paths it subscribed to, in stream
+    order, as (context, path, t [the update's timestamp, unix s], value, wall time of arrival,
+    ``$source``), until :meth:`stop` (the tests' and benchmarks' view of what the server sent)."""
+
+    def __init__(self, sk: SignalKServer, subscriptions: list[dict[str, Any]], user: str) -> None:
+        from websockets.sync.client import connect
+
+        from clients.signalk.mapping import unix_time
+
+        self._unix_time = unix_time
+        self.ws = connect(
+            f"{sk.url}/signalk/v1/stream?subscribe=none",
+            additional_headers={"Authorization": f"Bearer {sk.token(user)}"},
+            proxy=None,
+            legacy=True,
+        )
+        self.self_context = str(json.loads(self.ws.recv(timeout=30))["self"])
+        for message in subscriptions:
+            self.ws.send(json.dumps(message))
+        self.values: list[tuple[str, str, float, Any, float, str]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        from websockets.exceptions import ConnectionClosed
+
+        while not self._stop.is_set():
+            try:
+                msg = json.loads(self.ws.recv(timeout=0.2))
+            except TimeoutError:
+                continue
+            except (OSError, ConnectionClosed, ValueError):
+                return
+            if not isinstance(msg, dict):
+                continue
+            now = time.time()
+            for update in msg.get("updates") or []:
+                t = self._unix_time(update["timestamp"])
+                for v in update.get("values") or []:
+                    source = str(update.get("$source", ""))
+                    self.values.append((str(msg.get("context")), v["path"], t, v["value"], now, source))
+
+    def stop(self) -> list[tuple[str, str, float, Any, float, str]]:
+        """Stop recording; what it recorded."""
+        self._stop.set()
+        self._thread.join(10)
+        self.ws.close()
+        return list(self.values)
 
 
 def nmea_tcp_provider(provider_id: str, port: int) -> dict[str, Any]:

@@ -45,7 +45,8 @@ def sail(config: SimulatedVesselConfig, steps: int) -> tuple[SimulatedVessel, li
 def test_sample_layout_rate_and_held_inputs():
     vessel, samples = sail(SimulatedVesselConfig(seed=1, rate_hz=10.0, disturbances="off", noise=False), 3)
     assert len(samples) == 30 and vessel.t_s == 3.0
-    assert all(list(s) == list(SAMPLE_COLUMNS) for s in samples)  # the default: a two-axis log, an anemometer
+    # the default: a two-axis log, an anemometer (the sample has no flag: its heading is measured)
+    assert all(list(s) == [c for c in SAMPLE_COLUMNS if c != "heading_from_cog"] for s in samples)
     assert SAMPLE_FIELDS == ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")
     assert [s["t"] for s in samples] == [round(0.1 * k, 6) for k in range(30)]
     for step in range(3):  # the inputs of a control step are held over its samples

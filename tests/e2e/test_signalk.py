@@ -8,7 +8,6 @@ REST API shows it. A missing server fails these tests (``.ci/run`` installs it),
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import os
 import re
@@ -22,12 +21,10 @@ from collections.abc import Iterator
 
 import pynmea2
 import pytest
-from websockets.exceptions import ConnectionClosed
 
 from clients.gateway import GatewayClient
-from clients.local_signalk import OWN_MMSI, SignalKServer, nmea_tcp_provider
+from clients.local_signalk import OWN_MMSI, SignalKServer, StreamRecorder, nmea_tcp_provider
 from clients.nmea import NmeaParser
-from clients.signalk.mapping import unix_time
 from tests.support import wait_until
 from twin_core.geodesy import Origin, ned_to_geodetic
 
@@ -65,48 +62,6 @@ class Gateway:
         return self.proc.returncode, out, err
 
 
-class Recorder:
-    """The test's own client of the server: every value of the paths it asked for, in stream order,
-    as (context, path, t, value), until stopped."""
-
-    def __init__(self, sk: SignalKServer, subscriptions: list[dict]) -> None:
-        from websockets.sync.client import connect
-
-        self.ws = connect(
-            f"{sk.url}/signalk/v1/stream?subscribe=none",
-            additional_headers={"Authorization": f"Bearer {sk.token('viewer')}"},
-            proxy=None,
-            legacy=True,
-        )
-        self.self_context = json.loads(self.ws.recv(timeout=30))["self"]
-        for message in subscriptions:
-            self.ws.send(json.dumps(message))
-        self.values: list[tuple[str, str, float, object]] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                msg = json.loads(self.ws.recv(timeout=0.2))
-            except TimeoutError:
-                continue
-            except (OSError, ConnectionClosed, ValueError):
-                return
-            if not isinstance(msg, dict):
-                continue
-            for update in msg.get("updates") or []:
-                for v in update.get("values") or []:
-                    self.values.append((msg.get("context"), v["path"], unix_time(update["timestamp"]), v["value"]))
-
-    def stop(self) -> list[tuple[str, str, float, object]]:
-        self._stop.set()
-        self._thread.join(10)
-        self.ws.close()
-        return list(self.values)
-
-
 def stored(service, vessel_id: str, token: str) -> list[dict]:
     with GatewayClient(service.url, token, retry=None) as gw:
         return gw.get_telemetry(vessel_id, limit=10_000)["items"]
@@ -122,7 +77,7 @@ def aava() -> Iterator[SignalKServer]:
 
 def test_aava_through_the_server_gives_its_fixes_headings_and_ais_vessels(service, aava):
     token = register(service, "aava")
-    recorder = Recorder(
+    recorder = StreamRecorder(
         aava,
         [
             {
@@ -131,6 +86,7 @@ def test_aava_through_the_server_gives_its_fixes_headings_and_ais_vessels(servic
             },
             {"context": "vessels.*", "subscribe": [{"path": "navigation.position"}]},
         ],
+        "viewer",
     )
     gateway = Gateway(aava, service, "aava", token, "twin")
     wait_until(lambda: len(stored(service, "aava", token)) >= 40, 180, "40 samples of aava stored")
@@ -138,7 +94,7 @@ def test_aava_through_the_server_gives_its_fixes_headings_and_ais_vessels(servic
     values = recorder.stop()
     assert rc == 0, out + err
     samples = stored(service, "aava", token)
-    own = [(path, t, v) for ctx, path, t, v in values if ctx == recorder.self_context]
+    own = [(path, t, v) for ctx, path, t, v, _at, _src in values if ctx == recorder.self_context]
     fixes = [(t, v) for path, t, v in own if path == "navigation.position"]
     # every position update of the server while both ran became a sample (t = the update's timestamp)
     by_t = {round(s["t"], 3): s for s in samples}
@@ -168,10 +124,10 @@ def test_aava_through_the_server_gives_its_fixes_headings_and_ais_vessels(servic
     assert all(s["tau_u"] is None and s["tau_r"] is None for s in samples)
     assert "inputs not reported: tau_u_absent" in out
     # every AIS vessel with a position heard while the gateway ran (bar the last second) is a target
-    cutoff = max(t for _c, _p, t, _v in values) - 1.0
+    cutoff = max(t for _c, _p, t, _v, _at, _src in values) - 1.0
     ais = {
         ctx.rsplit(":", 1)[-1]
-        for ctx, path, t, _v in values
+        for ctx, path, t, _v, _at, _src in values
         if ctx != recorder.self_context and path == "navigation.position" and t < cutoff
     }
     with GatewayClient(service.url, token, retry=None) as gw:
