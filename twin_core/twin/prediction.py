@@ -149,13 +149,6 @@ def predict(
             applied.append(np.asarray(tau, float))
         states, inputs = np.array(trajectory), np.array(applied)
     t = t_s + dt * np.arange(len(states))
-    return Prediction(
-        t,
-        np.asarray(states),
-        np.asarray(inputs),
-        first.status if first.success else f"failed: {first.status}",
-        failures,
-        solves,
-        retries,
-        "hold" if route is None else "route",
-    )
+    status = first.status if first.success else f"failed: {first.status}"
+    model = "hold" if route is None else "route"
+    return Prediction(t, np.asarray(states), np.asarray(inputs), status, failures, solves, retries, model)
