@@ -99,6 +99,7 @@ def main() -> int:
             text=True,
         )
         time.sleep(args.duration_s)
+        stopped_at = time.time()
         gateway.send_signal(signal.SIGTERM)
         out, err = gateway.communicate(timeout=60)
         stop.set()
@@ -113,7 +114,15 @@ def main() -> int:
         sk.remove()
     own = [(p, t, v, at) for c, p, t, v, at, _src in values if c == recorder.self_context]
     by_t = {round(s["t"], 3): s for s in samples}
-    fixes = [(t, v) for p, t, v, _at in own if p == "navigation.position" and samples[0]["t"] <= t <= samples[-1]["t"]]
+    # (each update once: the two subscriptions both match the own vessel's position)
+    fixes = sorted(
+        {
+            round(t, 3): (t, v)
+            for p, t, v, _at in own
+            if p == "navigation.position" and samples[0]["t"] <= t <= samples[-1]["t"]
+        }.values(),
+        key=lambda f: f[0],
+    )
     matched = [(by_t[round(t, 3)], v) for t, v in fixes if round(t, 3) in by_t]
     worst_m = max(
         math.hypot(
@@ -135,11 +144,11 @@ def main() -> int:
         if b in heads
     )
     span = samples[-1]["t"] - samples[0]["t"]
-    cutoff = max(t for _c, _p, t, _v, _at, _src in values) - 1.0
+    # heard while the gateway ran, at least two of its batch intervals before it stopped
     ais = {
         c.rsplit(":", 1)[-1]
-        for c, p, t, _v, _at, _src in values
-        if c != recorder.self_context and p == "navigation.position" and t < cutoff
+        for c, p, _t, _v, at, _src in values
+        if c != recorder.self_context and p == "navigation.position" and at < stopped_at - 2.0
     }
     ours = [at for c, p, _t, _v, at, src in values if p == "environment.current" and src == "asv-twin"]
     delays = []
@@ -161,7 +170,8 @@ def main() -> int:
     if delays:
         print(
             f"write-back (revision -> its current at a client of the server): {len(delays)} revisions, median "
-            f"{statistics.median(delays):.2f} s, worst {max(delays):.2f} s"
+            f"{statistics.median(delays):.2f} s, worst {max(delays):.2f} s; in order: "
+            + " ".join(f"{d:.2f}" for d in delays)
         )
     print(f"currents written back {len(ours)}; knowledge {knowledge}")
     print("gateway summary:\n" + out + (f"\nstderr: {err[-2000:]}" if gateway.returncode else ""))

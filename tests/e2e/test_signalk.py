@@ -95,7 +95,10 @@ def test_aava_through_the_server_gives_its_fixes_headings_and_ais_vessels(servic
     assert rc == 0, out + err
     samples = stored(service, "aava", token)
     own = [(path, t, v) for ctx, path, t, v, _at, _src in values if ctx == recorder.self_context]
-    fixes = [(t, v) for path, t, v in own if path == "navigation.position"]
+    # each position update once (the recorder's two subscriptions both match the own vessel's)
+    fixes = sorted(
+        {round(t, 3): (t, v) for path, t, v in own if path == "navigation.position"}.values(), key=lambda f: f[0]
+    )
     # every position update of the server while both ran became a sample (t = the update's timestamp)
     by_t = {round(s["t"], 3): s for s in samples}
     inside = [(t, v) for t, v in fixes if samples[0]["t"] <= t <= samples[-1]["t"]]
