@@ -10,9 +10,11 @@ back. It prints:
 
 * the share of the server's position updates (while the gateway ran) that became samples, at the
   fix rate, and the worst position [m] and heading [deg] difference to the server's;
-* the AIS vessels with a position (heard while it ran) that are targets of the service;
-* the write-back delay: from each revision's ``updated_at`` (the service's clock) to the arrival of
-  the current it wrote at the benchmark's client of the server (median, worst), and the route;
+* the AIS vessels with a position (heard while it ran, and reported within the service's target
+  TTL of the latest sample: older ones the service forgets) that are targets of the service;
+* the write-back delay: from each revision that states a current (``updated_at``, the service's
+  clock) to the arrival of the current it wrote at the benchmark's client of the server (median,
+  worst);
 * what the twin says it knows (GET twin's knowledge).
 
     .venv/bin/python benchmarks/signalk_gateway.py --duration-s 300
@@ -36,6 +38,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from clients.constants import TARGET_TTL_S
 from clients.gateway import GatewayClient
 from clients.local_service import LocalService
 from clients.local_signalk import SignalKServer, StreamRecorder
@@ -45,7 +48,8 @@ M_PER_DEG_LAT = 111_320.0
 
 
 def _revisions(url: str, vessel_id: str, token: str, stop: threading.Event, out: list[tuple[int, float]]) -> None:
-    """(revision, updated_at) of every revision, as the service's history lists them (polled)."""
+    """(revision, updated_at) of every revision that states a current (one the gateway writes
+    back), as the service's history lists them (polled)."""
     seen: set[int] = set()
     with GatewayClient(url, token, retry=None) as gw:
         while not stop.wait(0.5):
@@ -56,7 +60,8 @@ def _revisions(url: str, vessel_id: str, token: str, stop: threading.Event, out:
             for item in items:
                 if item["revision"] not in seen:
                     seen.add(item["revision"])
-                    out.append((item["revision"], item["updated_at"]))
+                    if ((item.get("knowledge") or {}).get("current") or {}).get("known"):  # one to write back
+                        out.append((item["revision"], item["updated_at"]))
 
 
 def main() -> int:
@@ -144,12 +149,14 @@ def main() -> int:
         if b in heads
     )
     span = samples[-1]["t"] - samples[0]["t"]
-    # heard while the gateway ran, at least two of its batch intervals before it stopped
-    ais = {
-        c.rsplit(":", 1)[-1]
-        for c, p, _t, _v, at, _src in values
+    # heard while the gateway ran (at least two of its batch intervals before it stopped), and of
+    # them those the service still holds: reported within its target TTL of the latest sample
+    heard = {
+        c.rsplit(":", 1)[-1]: t
+        for c, p, t, _v, at, _src in values
         if c != recorder.self_context and p == "navigation.position" and at < stopped_at - 2.0
     }
+    ais = {mmsi for mmsi, t in heard.items() if t >= samples[-1]["t"] - TARGET_TTL_S}
     ours = [at for c, p, _t, _v, at, src in values if p == "environment.current" and src == "asv-twin"]
     delays = []
     for _rev, updated_at in revisions:
@@ -164,7 +171,8 @@ def main() -> int:
     )
     print(f"worst position difference {worst_m:.3f} m; worst heading difference {worst_deg:.4f} deg")
     print(
-        f"AIS vessels with a position: {len(ais)}; targets of the service: {len(ais & targets)} "
+        f"AIS vessels with a position: {len(heard)}, {len(ais)} of them within the target TTL "
+        f"({TARGET_TTL_S:g} s) of the latest sample; targets of the service: {len(ais & targets)} "
         f"(missing {sorted(ais - targets)})"
     )
     if delays:

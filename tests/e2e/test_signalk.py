@@ -49,10 +49,16 @@ def register(service, vessel_id: str) -> str:
 class Gateway:
     """``asv-twin gateway-signalk`` as a process, stopped by SIGTERM (its summary then printed)."""
 
-    def __init__(self, sk: SignalKServer, service, vessel_id: str, token: str, user: str, *extra: str) -> None:
-        cmd = [sys.executable, "-m", "twin_core.cli", "gateway-signalk", "--url", sk.url, "--user", user]
+    def __init__(
+        self, sk: SignalKServer, service, vessel_id: str, token: str, user: str, *extra: str, as_token: bool = False
+    ) -> None:
+        cmd = [sys.executable, "-m", "twin_core.cli", "gateway-signalk", "--url", sk.url]
         cmd += ["--vessel", vessel_id, "--token", token, "--twin-url", service.url, "--batch-interval-s", "0.5", *extra]
-        env = {**os.environ, "SIGNALK_PASSWORD": USERS[user][0]}
+        if as_token:  # the user's token given (as a device token is), no login
+            env = {**os.environ, "SIGNALK_TOKEN": sk.token(user)}
+        else:
+            cmd += ["--user", user]
+            env = {**os.environ, "SIGNALK_PASSWORD": USERS[user][0]}
         self.proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     def stop(self) -> tuple[int, str, str]:
@@ -310,8 +316,10 @@ def _routes(sk: SignalKServer) -> dict | None:
 def test_a_user_without_write_permission_is_a_clear_error(service, fed):
     sk, feed = fed
     token = register(service, "readonly")
-    gateway = Gateway(sk, service, "readonly", token, "viewer", "--publish")
+    gateway = Gateway(sk, service, "readonly", token, "viewer", "--publish", as_token=True)
     sail(feed, Origin(59.9, 10.7), 0, 10)
     wait_until(lambda: gateway.proc.poll() is not None or None, 120, "the gateway to stop on the refused write")
     rc, out, err = gateway.stop()
     assert rc == 1 and "write permission" in err, out + err
+    # it read with the token all the same: the samples are stored
+    assert stored(service, "readonly", token)
