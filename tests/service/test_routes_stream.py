@@ -76,6 +76,7 @@ def test_since_replays_the_stored_revisions(api: Api):
             "drift_detected",
             "estimator_errors",
             "environment",
+            "knowledge",
         }
         for bad in ("nope", '{"since": -1}', '{"since": "1"}', "[1]"):
             ws.send_text(bad)

@@ -79,6 +79,7 @@ def test_a_new_vessel_s_twin_is_its_registered_model(api: Api):
         "drift_detected": False,
         "estimator_errors": {},
         "environment": CALM_WATER,
+        "knowledge": None,  # (no pass yet)
         "worker": {**IDLE_WORKER, "replica": api.services.replica_id},
     }
 

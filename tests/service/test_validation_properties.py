@@ -18,9 +18,12 @@ from service.errors import format_loc, name_error
 from service.schemas import LIMITS, Sample, TelemetryBatch
 
 FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")  # a sample with its position as x/y
+REQUIRED = FIELDS[:7]  # tau_u and tau_r may be left out (a vessel that does not report its actuators)
 GEO = ("lat", "lon")  # the position instead as latitude/longitude
 SENSORS = ("u_w", "v_w", "wind_speed_mps", "wind_angle_rad")  # optional: a speed log, an anemometer
-assert set(FIELDS) | set(GEO) | set(SENSORS) == set(Sample.model_fields) == set(LIMITS)
+FLAGS = ("heading_from_cog",)  # a bool, False unless given
+assert set(FIELDS) | set(GEO) | set(SENSORS) == set(LIMITS)
+assert set(LIMITS) | set(FLAGS) == set(Sample.model_fields)
 POSITION = ("x", "y")  # required as a pair (or lat/lon instead): a check across fields names them
 TWO_PI = 2.0 * math.pi
 #: the one float whose heading wraps to +pi instead of into [-pi, pi): see test_heading_just_below_minus_pi
@@ -109,8 +112,8 @@ def heading_ok(psi_in: float, psi_out: float) -> bool:
 @example({name: LIMITS[name][1] for name in FIELDS}).via("every upper limit")
 def test_values_inside_limits_validate_heading_wrapped(d: dict):
     for s in (Sample.model_validate(d), Sample.model_validate_json(json.dumps(d))):
-        out = s.model_dump(exclude_none=True)
-        assert set(out) == set(FIELDS)
+        out = s.model_dump(exclude_none=True, exclude=set(FLAGS))
+        assert set(out) == set(FIELDS) and s.heading_from_cog is False
         if d["psi"] != BELOW_MINUS_PI:  # the one known exception, pinned by test_heading_just_below_minus_pi
             assert heading_ok(d["psi"], out["psi"]), (d["psi"], out["psi"])
         assert {k: v for k, v in out.items() if k != "psi"} == {k: v for k, v in d.items() if k != "psi"}
@@ -141,7 +144,7 @@ def test_heading_just_below_minus_pi():
 @example(good(0.0), {"u_w": 0.0, "v_w": 0.0, "wind_speed_mps": 0.0, "wind_angle_rad": math.pi}).via("pi wraps")
 def test_sensor_fields_inside_limits_validate_wind_angle_wrapped(d: dict, sensors: dict):
     s = Sample.model_validate_json(json.dumps({**d, **sensors}))
-    out = s.model_dump(exclude_none=True)
+    out = s.model_dump(exclude_none=True, exclude=set(FLAGS))
     assert set(out) == set(FIELDS) | set(SENSORS)
     assert {k: out[k] for k in ("u_w", "v_w", "wind_speed_mps")} == {
         k: sensors[k] for k in ("u_w", "v_w", "wind_speed_mps")
@@ -151,7 +154,7 @@ def test_sensor_fields_inside_limits_validate_wind_angle_wrapped(d: dict, sensor
     # each sensor is optional: the log alone, the single-axis log, the anemometer alone
     for keep in (("u_w",), ("u_w", "v_w"), ("wind_speed_mps", "wind_angle_rad"), ()):
         s = Sample.model_validate_json(json.dumps({**d, **{k: sensors[k] for k in keep}}))
-        assert set(s.model_dump(exclude_none=True)) == set(FIELDS) | set(keep)
+        assert set(s.model_dump(exclude_none=True, exclude=set(FLAGS))) == set(FIELDS) | set(keep)
 
 
 @pytest.mark.parametrize(
@@ -200,7 +203,7 @@ def test_one_bad_field_is_named(case):
 
 
 @PROPS
-@given(st.integers(1, 6).flatmap(lambda n: st.tuples(st.just(n), st.integers(0, n - 1), st.sampled_from(FIELDS))))
+@given(st.integers(1, 6).flatmap(lambda n: st.tuples(st.just(n), st.integers(0, n - 1), st.sampled_from(REQUIRED))))
 def test_missing_field_is_named(case):
     n, i, name = case
     samples = [good(float(k + 1)) for k in range(n)]
@@ -215,10 +218,26 @@ def test_missing_field_is_named(case):
     assert "Field required" in reason
 
 
+@pytest.mark.parametrize("left_out", [("tau_u",), ("tau_r",), ("tau_u", "tau_r")])
+def test_the_inputs_may_be_left_out_but_not_null(left_out):
+    sample = {k: v for k, v in good(1.0).items() if k not in left_out}
+    s = Sample.model_validate_json(json.dumps(sample))
+    assert all(getattr(s, k) is None for k in left_out)
+    errors = batch_error(as_json([good(0.5), {**good(1.0), left_out[0]: None}]))
+    assert [e["loc"] for e in errors] == [("samples", 1, left_out[0])]
+
+
+@pytest.mark.parametrize("value", [1, 0, "true", None, 1.0])
+def test_heading_from_cog_is_a_bool(value):
+    assert Sample.model_validate_json(json.dumps({**good(1.0), "heading_from_cog": True})).heading_from_cog is True
+    errors = batch_error(as_json([{**good(1.0), "heading_from_cog": value}]))
+    assert [e["loc"] for e in errors] == [("samples", 0, "heading_from_cog")]
+
+
 @PROPS
 @given(
     st.integers(1, 6).flatmap(lambda n: st.tuples(st.just(n), st.integers(0, n - 1))),
-    st.text(min_size=1, max_size=12).filter(lambda k: k not in FIELDS + GEO + SENSORS + SOURCES),
+    st.text(min_size=1, max_size=12).filter(lambda k: k not in FIELDS + GEO + SENSORS + FLAGS + SOURCES),
     st.none() | st.floats(allow_nan=False) | st.text(max_size=5),
 )
 def test_extra_field_is_named(case, key, value):
