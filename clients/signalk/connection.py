@@ -198,7 +198,7 @@ class SignalKStream:
         while not stop.is_set():
             try:
                 ws = self.connect()
-            except (OSError, InvalidHandshake, TimeoutError, ValueError) as exc:
+            except (OSError, InvalidHandshake, ConnectionClosed, TimeoutError, ValueError) as exc:
                 self.stats["connect_failures"] += 1
                 self.log(f"signalk: cannot connect to {self.stream_url}: {exc}; again in {delay:g} s")
                 yield None

@@ -68,13 +68,24 @@ class SignalKGateway:
             self._pump(stream.deltas(stop))
         except SignalKAuthError as exc:
             self.report.error = f"the Signal K server: {exc}"
-            self.forwarder.flush()
+            self._flush_after_error()
         except Exception as exc:
             error = self.forwarder.failure(exc)
             if error is None:
                 raise
             self.report.error = error
         return self.report
+
+    def _flush_after_error(self) -> None:
+        """What is pending, posted after the server stopped the gateway (a failure to post it is
+        added to the report's error)."""
+        try:
+            self.forwarder.flush()
+        except Exception as exc:
+            error = self.forwarder.failure(exc)
+            if error is None:
+                raise
+            self.report.error = f"{self.report.error}; then {error}"
 
     def _pump(self, deltas: Iterable[dict[str, Any] | None]) -> None:
         for delta in deltas:

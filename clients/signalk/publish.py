@@ -135,6 +135,7 @@ class TwinPublisher:
 
     # --- the loop --------------------------------------------------------------------------------
     def _run(self, stop: threading.Event) -> None:
+        import httpx
         from websockets.exceptions import ConnectionClosed, InvalidHandshake
 
         delay = BACKOFF_S[0]
@@ -147,7 +148,7 @@ class TwinPublisher:
                 self.log(f"signalk: {self.error}")
                 stop.set()
                 return
-            except (ConnectionClosed, InvalidHandshake, OSError, TimeoutError, ValueError) as exc:
+            except (ConnectionClosed, InvalidHandshake, httpx.HTTPError, OSError, TimeoutError, ValueError) as exc:
                 self.stats["reconnects"] += 1
                 self.log(f"signalk publish: {type(exc).__name__}: {exc}; again in {delay:g} s")
                 stop.wait(delay)
