@@ -181,12 +181,24 @@ ROWS += [
     pytest.param(Row(_with(2, y=None), 422, "samples[2].y", contains="valid number"), id="null-for-number"),
     pytest.param(Row(_with(2, r=[0.1]), 422, "samples[2].r", contains="valid number"), id="list-for-number"),
 ]
-for _name in FIELDS:
+for _name in FIELDS[:7]:  # (tau_u and tau_r may be left out: a vessel that does not report them)
     ROWS.append(
         pytest.param(
             Row(_without(2, _name), 422, f"samples[2].{_name}", contains="Field required"), id=f"missing-{_name}"
         )
     )
+for _name in ("tau_u", "tau_r"):  # but not null
+    ROWS.append(
+        pytest.param(
+            Row(_with(2, **{_name: None}), 422, f"samples[2].{_name}", contains="valid number"), id=f"null-{_name}"
+        )
+    )
+ROWS.append(
+    pytest.param(
+        Row(_with(1, heading_from_cog="yes"), 422, "samples[1].heading_from_cog", contains="valid boolean"),
+        id="string-for-flag",
+    )
+)
 ROWS += [
     pytest.param(
         Row(_with(1, speed_kn=9.7), 422, "samples[1].speed_kn", contains="Extra inputs are not permitted"),

@@ -373,7 +373,8 @@ def test_async_client_and_openapi(service, admin):
     body = paths["/v1/vessels/{vessel_id}/telemetry"]["post"]["requestBody"]["content"]["application/json"]["schema"]
     assert body["properties"]["samples"]["items"]["$ref"] == "#/components/schemas/Sample"
     sample_schema = spec["components"]["schemas"]["Sample"]
-    assert set(sample_schema["required"]) == {"t", "psi", "u", "v", "r", "tau_u", "tau_r"}
+    assert set(sample_schema["required"]) == {"t", "psi", "u", "v", "r"}  # (tau_u, tau_r: when reported)
+    assert {"tau_u", "tau_r", "heading_from_cog"} <= set(sample_schema["properties"])
     assert sample_schema["oneOf"] == [{"required": ["x", "y"]}, {"required": ["lat", "lon"]}]  # the position
     assert httpx.get(f"{service.url}/docs").status_code == 200
 
