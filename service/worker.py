@@ -291,7 +291,8 @@ class TwinWorker:
 
     def _estimation_due(self, vessel_id: str, last_t: float) -> bool:
         """Would this vessel's next pass estimate (interval passed, drift, or never estimated)?
-        (Not for a stored revision that is no valid twin: its pass fails, and is counted.)"""
+        (Not for a stored revision that is no valid twin: its pass fails, and is counted; nor for a
+        vessel whose latest pass found nothing to know its hull from.)"""
         rev = self.directory.twin(vessel_id)
         try:
             twin = rev.twin if rev is not None else None
@@ -299,6 +300,8 @@ class TwinWorker:
             return False
         if twin is None:
             return False
+        if twin.knowledge is not None and not twin.knowledge.known.get("hull", True):
+            return False  # its latest samples say nothing of the hull (no inputs, or no measured heading)
         return twin.drift_detected or estimation_due(
             twin.last_estimation_t_s, last_t, self.settings.estimation_interval_s
         )

@@ -359,6 +359,9 @@ def test_without_actuator_data_the_hull_stands_and_the_log_measures_the_current(
     assert rev.environment.has_wind  # the true wind from the anemometer
     # the same revision as JSON and back
     assert tw.TwinRevision.from_dict(rev.to_dict()).knowledge == rev.knowledge
+    # nothing new: no revision, also when an estimation is forced (there is nothing to estimate from)
+    seen = window.take(np.flatnonzero(window.t_s <= rev.t_s))
+    assert tw.update(rev, seen, budget=tw.EstimationBudget(force=True)) is None
 
 
 def test_the_hull_is_identified_only_from_samples_with_inputs_and_a_measured_heading(fouled):

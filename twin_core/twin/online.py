@@ -198,7 +198,9 @@ def update(
     # measured heading; without one the pass tracks the vessel and what its sensors measure
     tracked, routed = _pass_window(previous, telemetry, cfg), vessel.route is not None
     identifiable = identifiable_tail(telemetry)
-    if identifiable is None:
+    if identifiable is None:  # (nothing to estimate: a forced estimation without new data is nothing new)
+        if previous.t_s is not None and t_last <= previous.t_s:
+            return None
         return _tracking(previous, tracked, vessel, tools, cfg, t_last, knowledge_of(tracked, None, cfg, routed))
     telemetry = identifiable
     full = window = _pass_window(previous, telemetry, cfg)
