@@ -198,9 +198,7 @@ def update(
     # measured heading; without one the pass tracks the vessel and what its sensors measure
     tracked, routed = _pass_window(previous, telemetry, cfg), vessel.route is not None
     identifiable = identifiable_tail(telemetry)
-    if identifiable is None:  # (nothing to estimate: a forced estimation without new data is nothing new)
-        if previous.t_s is not None and t_last <= previous.t_s:
-            return None
+    if identifiable is None:
         return _tracking(previous, tracked, vessel, tools, cfg, t_last, knowledge_of(tracked, None, cfg, routed))
     telemetry = identifiable
     full = window = _pass_window(previous, telemetry, cfg)
@@ -269,11 +267,14 @@ def _tracking(
     cfg: TwinConfig,
     t_s: float,
     knowledge: Knowledge,
-) -> TwinRevision:
+) -> TwinRevision | None:
     """A pass whose latest samples say nothing of the hull (no inputs, or no measured heading):
     the model, its uncertainty and the joint estimator's posterior stand; the environment takes
     what the sensors measure; no prediction error is measured (no replay without inputs), so no
-    drift either; the weights are advised as ever."""
+    drift either; the weights are advised as ever. None without new samples (a forced estimation
+    has nothing to estimate from)."""
+    if previous.t_s is not None and t_s <= previous.t_s:
+        return None
     environment = refresh_environment(previous.environment, window)
     weights = advise(previous.weights, window.states[-1], vessel.route, tools.weights_advisor)
     error = PredictionError(
