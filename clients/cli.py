@@ -14,6 +14,7 @@ import datetime as dt
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from clients.constants import (
     ADMIN_TOKEN_ENV,
@@ -29,6 +30,9 @@ from clients.constants import (
     TOKEN_ENV,
     URL_ENV,
 )
+
+if TYPE_CHECKING:
+    from clients.telemetry_mapping import ActuatorMap
 
 
 def _step(text: str) -> tuple[float, float]:
@@ -242,6 +246,22 @@ def register_gateway_nmea(sub: argparse._SubParsersAction) -> None:
         metavar="FILE|-|tcp://HOST:PORT|udp://HOST:PORT",
         help="a file, - (stdin), tcp://HOST:PORT (connect to an NMEA server), udp://HOST:PORT (bind, listen)",
     )
+    add_gateway_arguments(p, "--url")
+    p.add_argument("--once", action="store_true", help="tcp://: stop when the server closes (default: reconnect)")
+    p.add_argument(
+        "--date",
+        type=_utc_date,
+        help="YYYY-MM-DD: the UTC date a log without RMC or dated ZDA starts on (its GGA/GLL fixes are "
+        "otherwise dropped as no_date; each sample dated so is counted date_assumed)",
+    )
+    p.add_argument("--own-mmsi", type=int, help="the vessel's MMSI: not a target (default: learned from AIVDO)")
+    p.set_defaults(func=gateway_nmea)
+
+
+def add_gateway_arguments(p: argparse.ArgumentParser, service_flag: str) -> None:
+    """What every gateway command takes: the vessel, its gateway token, the service (as
+    ``service_flag``), the batching, the readings' max age, the targets' expiry and the
+    thrust/rudder map."""
     p.add_argument(
         "--vessel", required=True, help="the vessel id (registered; without an origin, the first fix sets it)"
     )
@@ -249,7 +269,7 @@ def register_gateway_nmea(sub: argparse._SubParsersAction) -> None:
         "--token", default=os.environ.get(TOKEN_ENV), help=f"the vessel's gateway token (default {TOKEN_ENV})"
     )
     p.add_argument(
-        "--url",
+        service_flag,
         default=os.environ.get(URL_ENV, DEFAULT_URL),
         help=f"the service (default {URL_ENV}, else {DEFAULT_URL})",
     )
@@ -265,7 +285,6 @@ def register_gateway_nmea(sub: argparse._SubParsersAction) -> None:
         default=NMEA_BATCH_INTERVAL_S,
         help=f"... or every T s of wall time (default {NMEA_BATCH_INTERVAL_S:g})",
     )
-    p.add_argument("--once", action="store_true", help="tcp://: stop when the server closes (default: reconnect)")
     p.add_argument(
         "--max-age-s",
         type=float,
@@ -274,20 +293,12 @@ def register_gateway_nmea(sub: argparse._SubParsersAction) -> None:
         f"(default {NMEA_MAX_AGE_S:g} s)",
     )
     p.add_argument(
-        "--date",
-        type=_utc_date,
-        help="YYYY-MM-DD: the UTC date a log without RMC or dated ZDA starts on (its GGA/GLL fixes are "
-        "otherwise dropped as no_date; each sample dated so is counted date_assumed)",
-    )
-    _add_actuator_arguments(p)
-    p.add_argument("--own-mmsi", type=int, help="the vessel's MMSI: not a target (default: learned from AIVDO)")
-    p.add_argument(
         "--target-ttl-s",
         type=float,
         default=TARGET_TTL_S,
-        help=f"an AIS target not heard for this vessel time is dropped (default {TARGET_TTL_S:g} s)",
+        help=f"a target not heard for this vessel time is dropped (default {TARGET_TTL_S:g} s)",
     )
-    p.set_defaults(func=gateway_nmea)
+    _add_actuator_arguments(p)
 
 
 def _add_actuator_arguments(p: argparse.ArgumentParser) -> None:
@@ -324,6 +335,20 @@ def _add_actuator_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def actuator_map(args: argparse.Namespace) -> ActuatorMap:
+    """The thrust/rudder map of the command's arguments (:func:`_add_actuator_arguments`);
+    ValueError naming a field that is not finite and > 0."""
+    from clients.telemetry_mapping import ActuatorMap
+
+    return ActuatorMap(
+        rpm_max=args.rpm_max,
+        tau_u_max_n=args.tau_u_max,
+        tau_u_astern_max_n=args.tau_u_astern_max,
+        rudder_max_deg=args.rudder_max_deg,
+        tau_r_max_nm=args.tau_r_max,
+    )
+
+
 def _say(text: str) -> None:
     print(text, flush=True)
 
@@ -337,19 +362,13 @@ def gateway_nmea(args: argparse.Namespace) -> int:
 
     from clients.ais import AisTracker
     from clients.gateway import GatewayClient
-    from clients.nmea import ActuatorMap, NmeaGateway, NmeaParser, open_source, summary
+    from clients.nmea import NmeaGateway, NmeaParser, open_source, summary
 
     if not args.token:
         print(f"gateway-nmea: give --token or set {TOKEN_ENV} (the vessel's gateway token)", file=sys.stderr)
         return 2
     try:
-        actuators = ActuatorMap(
-            rpm_max=args.rpm_max,
-            tau_u_max_n=args.tau_u_max,
-            tau_u_astern_max_n=args.tau_u_astern_max,
-            rudder_max_deg=args.rudder_max_deg,
-            tau_r_max_nm=args.tau_r_max,
-        )
+        actuators = actuator_map(args)
         source = open_source(args.source, once=args.once, log=_say)
         tracker = AisTracker(own_mmsi=args.own_mmsi, ttl_s=args.target_ttl_s)
         parser = NmeaParser(actuators, max_age_s=args.max_age_s, on_ais=tracker.feed, assume_date=args.date)

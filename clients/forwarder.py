@@ -134,6 +134,15 @@ class Forwarder:
                 f"{self.doing}: the service acknowledged {ack['accepted'] + ack['duplicates']} of them"
             )
 
+    def record(self, exc: BaseException, after: str | None = None) -> None:
+        """Stop on ``exc``: the report's error says what it was doing and the service's answer
+        (following ``after``, the error it came on top of); an exception that is not the service's
+        is raised again."""
+        error = self.failure(exc)
+        if error is None:
+            raise exc
+        self.report.error = error if after is None else f"{after}; then {error}"
+
     def failure(self, exc: BaseException) -> str | None:
         """The report's error for an exception a run stopped on (None: not one of the service's)."""
         import httpx

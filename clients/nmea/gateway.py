@@ -60,11 +60,8 @@ class NmeaGateway:
             self._pump(lines)
         except ConnectionError as exc:
             self.report.error = f"the source: {exc}"
-        except Exception as exc:
-            error = self.forwarder.failure(exc)
-            if error is None:
-                raise
-            self.report.error = error
+        except Exception as exc:  # noqa: BLE001 (record raises again what is not the service's)
+            self.forwarder.record(exc)
         finally:
             lines.close()
         return self.report

@@ -9,15 +9,9 @@ import os
 import sys
 from pathlib import Path
 
-from clients.cli import _add_actuator_arguments, _say
+from clients.cli import _say, actuator_map, add_gateway_arguments
 from clients.constants import (
-    DEFAULT_URL,
-    NMEA_BATCH_INTERVAL_S,
-    NMEA_BATCH_SIZE,
-    NMEA_MAX_AGE_S,
-    TARGET_TTL_S,
     TOKEN_ENV,
-    URL_ENV,
 )
 
 #: the Signal K token's and password's environment variables (never on the command line: a
@@ -43,49 +37,22 @@ def register_gateway_signalk(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--password-file", type=Path, help=f"the user's password, first line of this file (else {SIGNALK_PASSWORD_ENV})"
     )
-    p.add_argument(
-        "--vessel", required=True, help="the vessel id (registered; without an origin, the first fix sets it)"
-    )
-    p.add_argument(
-        "--token", default=os.environ.get(TOKEN_ENV), help=f"the vessel's gateway token (default {TOKEN_ENV})"
-    )
-    p.add_argument(
-        "--twin-url",
-        default=os.environ.get(URL_ENV, DEFAULT_URL),
-        help=f"the service (default {URL_ENV}, else {DEFAULT_URL})",
-    )
+    add_gateway_arguments(p, "--twin-url")
     p.add_argument(
         "--publish",
         action="store_true",
         help="write the twin's current, true wind and predicted track back to the server (source asv-twin; "
         "needs a user or token with write permission)",
     )
-    p.add_argument("--batch-size", type=int, default=NMEA_BATCH_SIZE, help=f"post every N samples ({NMEA_BATCH_SIZE})")
-    p.add_argument(
-        "--batch-interval-s",
-        type=float,
-        default=NMEA_BATCH_INTERVAL_S,
-        help=f"... or every T s of wall time (default {NMEA_BATCH_INTERVAL_S:g})",
-    )
-    p.add_argument(
-        "--max-age-s",
-        type=float,
-        default=NMEA_MAX_AGE_S,
-        help=f"vessel time a reading stays usable (default {NMEA_MAX_AGE_S:g} s)",
-    )
-    p.add_argument(
-        "--target-ttl-s",
-        type=float,
-        default=TARGET_TTL_S,
-        help=f"a target not heard for this vessel time is dropped (default {TARGET_TTL_S:g} s)",
-    )
-    _add_actuator_arguments(p)
     p.set_defaults(func=gateway_signalk)
 
 
 def _password(args: argparse.Namespace) -> str | None:
+    """The user's password: the first line of ``--password-file`` ("" for an empty file), else
+    the environment's."""
     if args.password_file is not None:
-        return args.password_file.read_text().splitlines()[0] if args.password_file.read_text() else ""
+        lines = args.password_file.read_text().splitlines()
+        return lines[0] if lines else ""
     return os.environ.get(SIGNALK_PASSWORD_ENV)
 
 
@@ -105,7 +72,6 @@ def gateway_signalk(args: argparse.Namespace) -> int:
         summary,
     )
     from clients.signalk.publish import TwinPublisher
-    from clients.telemetry_mapping import ActuatorMap
 
     if not args.token:
         print(f"gateway-signalk: give --token or set {TOKEN_ENV} (the vessel's gateway token)", file=sys.stderr)
@@ -117,13 +83,7 @@ def gateway_signalk(args: argparse.Namespace) -> int:
         auth = SignalKAuth(
             token=None if args.user else os.environ.get(SIGNALK_TOKEN_ENV), user=args.user, password=password
         )
-        actuators = ActuatorMap(
-            rpm_max=args.rpm_max,
-            tau_u_max_n=args.tau_u_max,
-            tau_u_astern_max_n=args.tau_u_astern_max,
-            rudder_max_deg=args.rudder_max_deg,
-            tau_r_max_nm=args.tau_r_max,
-        )
+        actuators = actuator_map(args)
         ssl_context = ssl_context_for(args.url, args.ca_file, args.insecure)
         mapping = SignalKMapping(actuators, args.max_age_s, args.target_ttl_s)
         client = GatewayClient(args.twin_url, args.token)

@@ -68,24 +68,13 @@ class SignalKGateway:
             self._pump(stream.deltas(stop))
         except SignalKAuthError as exc:
             self.report.error = f"the Signal K server: {exc}"
-            self._flush_after_error()
-        except Exception as exc:
-            error = self.forwarder.failure(exc)
-            if error is None:
-                raise
-            self.report.error = error
+            try:  # what is pending still goes to the service
+                self.forwarder.flush()
+            except Exception as post:  # noqa: BLE001 (as below)
+                self.forwarder.record(post, after=self.report.error)
+        except Exception as exc:  # noqa: BLE001 (record raises again what is not the service's)
+            self.forwarder.record(exc)
         return self.report
-
-    def _flush_after_error(self) -> None:
-        """What is pending, posted after the server stopped the gateway (a failure to post it is
-        added to the report's error)."""
-        try:
-            self.forwarder.flush()
-        except Exception as exc:
-            error = self.forwarder.failure(exc)
-            if error is None:
-                raise
-            self.report.error = f"{self.report.error}; then {error}"
 
     def _pump(self, deltas: Iterable[dict[str, Any] | None]) -> None:
         for delta in deltas:
