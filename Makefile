@@ -6,7 +6,7 @@ PIP    := $(VENV)/bin/pip
 STAMP  := $(VENV)/.installed
 OUT    ?= runs/demo
 
-.PHONY: setup lint test test-fast demo episodes bench results clean
+.PHONY: setup lint test test-fast demo episodes bench profile results clean
 
 setup: $(STAMP)
 
@@ -51,6 +51,10 @@ bench: $(STAMP)
 	$(PY) benchmarks/twin_latency.py
 	$(PY) benchmarks/drift.py
 	$(PY) benchmarks/load.py
+
+# where a light and an estimation pass spend their time (cProfile tables and medians)
+profile: $(STAMP)
+	$(PY) benchmarks/pass_profile.py
 
 # the paper's Tables 1-5 on 100 held-out episodes each, ours beside the paper's: docs/results.md and
 # docs/results/*.png (the shipped policies; the episodes as Ray tasks on a local Ray, the same numbers)

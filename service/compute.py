@@ -106,10 +106,14 @@ def _nmpc():
 
 
 def warm_up() -> bool:
-    """Load everything once so that the first real pass is not the slow one."""
+    """Load everything once so that the first real pass is not the slow one: the policies, the
+    NMPC's solvers and the replay kernel (each built, or loaded from the cache, here)."""
+    from twin_core.replay_kernel import replay_kernel
+
     _weights_advisor()
     _drl_estimator()
     _nmpc()
+    replay_kernel()
     return True
 
 

@@ -18,10 +18,10 @@ from twin_core.arrays import Vector
 from twin_core.disturbances import Disturbance
 from twin_core.environment import Environment, EnvironmentBatch, EnvironmentTrack, held_true_wind
 from twin_core.identification.wave_filter import WAVE_CUTOFF_HZ, wave_filtered
+from twin_core.replay_kernel import held_values, replay_kernel
 from twin_core.telemetry import TelemetryNoise, TelemetryWindow
 from twin_core.vessel import VesselParams, damping_matrix, wrap_angle
 from twin_core.vessel import step as vessel_step
-from twin_core.vessel import step_many as vessel_step_many
 
 
 def smooth_states(window: TelemetryWindow, window_s: float = 1.0) -> np.ndarray:
@@ -137,35 +137,25 @@ def _replay(
     env: EnvironmentBatch | None,
     substeps_per_sample: int = 1,
 ) -> np.ndarray:
-    """Every replay at once from ``start_states[starts]`` with the window's inputs, one sample step
-    at a time: the states (k, m, 6) at the sample indices ``marks`` (k, m) of each (increasing; a
-    replay that reached its last mark stays put)."""
-    t = window.t_s
-    x = start_states[starts].copy()
-    out = np.empty((len(starts), marks.shape[1], 6))
+    """Every replay at once from ``start_states[starts]`` with the window's inputs (saturated),
+    each sample step in ``substeps_per_sample`` RK4 steps (the compiled kernel,
+    :mod:`twin_core.replay_kernel`): the states (k, m, 6) at the sample indices ``marks`` (k, m)
+    of each (increasing; a replay that reached its last mark stays put)."""
+    t, sub = window.t_s, max(int(substeps_per_sample), 1)
     last = marks[:, -1]
-    dt_all = np.diff(t)
-    for k in range(int((last - starts).max()) + 1):
-        i = starts + k
-        hit = marks == i[:, None]
-        if hit.any():
-            rows, cols = np.nonzero(hit)
-            out[rows, cols] = x[rows]
-        if k == int((last - starts).max()):
-            break
-        active = i < last
-        j = np.minimum(i, t.size - 2)
-        stepped = vessel_step_many(
-            params,
-            x,
-            window.inputs[j],
-            np.where(active, dt_all[j], 1.0),
-            d=d,
-            substeps=substeps_per_sample,
-            environment=env,
-        )
-        x = np.where(active[:, None], stepped, x)
-    return out
+    n = max(int((last - starts).max()), 1)
+    index = starts[:, None] + np.arange(n)[None, :]
+    j = np.minimum(index, t.size - 2)
+    dt_s = np.where(index < last[:, None], np.diff(t)[j], 0.0) / sub
+    tau = np.clip(window.inputs[j], params.limits.tau_lower, params.limits.tau_upper)
+    x0 = start_states[starts]
+    states = replay_kernel().run(
+        x0, np.repeat(tau, sub, axis=1), np.repeat(dt_s, sub, axis=1), held_values(params, d, env)
+    )
+    steps = marks - starts[:, None]  # sample steps to each mark
+    rows = np.arange(len(starts))[:, None]
+    out = states[rows, np.maximum(steps * sub - 1, 0)]
+    return np.asarray(np.where((steps == 0)[..., None], x0[:, None, :], out))
 
 
 #: the horizons (s) of the at-sea fidelity replays

@@ -34,9 +34,12 @@ AIR_SPEED_EPS = 1e-6
 ENVIRONMENT_SIZES = {"current": 2, "wind": 2, "wind_coefficients": 6, "wave_drift": 6}
 
 
-def casadi_environment_derivative(x: Any, tau: Any, d: Any, p: Any, env: dict[str, Any]) -> Any:
+def casadi_environment_derivative(
+    x: Any, tau: Any, d: Any, p: Any, env: dict[str, Any], air_speed_eps: float = AIR_SPEED_EPS
+) -> Any:
     """x_dot as a CasADi column for symbols x (6), tau (2), d (3), p (14) and the environment's
-    parameters ``env`` (:data:`ENVIRONMENT_SIZES`)."""
+    parameters ``env`` (:data:`ENVIRONMENT_SIZES`); ``air_speed_eps`` 0: the exact air speed (for
+    evaluation only, as the numpy replays have it: its derivative at still air is not finite)."""
     import casadi as ca
 
     state = [x[i] for i in range(6)]
@@ -54,7 +57,7 @@ def casadi_environment_derivative(x: Any, tau: Any, d: Any, p: Any, env: dict[st
     nu_c = current_body((current[0], current[1]), psi, sin, cos)
     w_u, w_v = current_body((wind[0], wind[1]), psi, sin, cos)
     hull = WindCoefficients(coef[0], coef[1], coef[2], coef[3], coef[4], coef[5])
-    wind_force = hull.wind_force(w_u - u, w_v - v, u, v, lambda s: ca.sqrt(s + AIR_SPEED_EPS))
+    wind_force = hull.wind_force(w_u - u, w_v - v, u, v, lambda s: ca.sqrt(s + air_speed_eps))
     drift = wave_drift_force([env["wave_drift"][i] for i in range(6)], psi, sin, cos)
     terms = state_derivative_terms(
         state,
@@ -69,13 +72,23 @@ def casadi_environment_derivative(x: Any, tau: Any, d: Any, p: Any, env: dict[st
     return ca.vertcat(*terms)
 
 
-def casadi_environment_rk4(x: Any, tau: Any, d: Any, p: Any, env: dict[str, Any], dt_s: float, substeps: int) -> Any:
-    """One RK4 step (CasADi) of the model in the environment, the environment held over the step."""
+def casadi_environment_rk4(
+    x: Any,
+    tau: Any,
+    d: Any,
+    p: Any,
+    env: dict[str, Any],
+    dt_s: Any,
+    substeps: int,
+    air_speed_eps: float = AIR_SPEED_EPS,
+) -> Any:
+    """One RK4 step (CasADi) of the model in the environment, the environment held over the step
+    (``dt_s`` a number or a symbol)."""
     h = dt_s / substeps
     for _ in range(substeps):
-        k1 = casadi_environment_derivative(x, tau, d, p, env)
-        k2 = casadi_environment_derivative(x + 0.5 * h * k1, tau, d, p, env)
-        k3 = casadi_environment_derivative(x + 0.5 * h * k2, tau, d, p, env)
-        k4 = casadi_environment_derivative(x + h * k3, tau, d, p, env)
+        k1 = casadi_environment_derivative(x, tau, d, p, env, air_speed_eps)
+        k2 = casadi_environment_derivative(x + 0.5 * h * k1, tau, d, p, env, air_speed_eps)
+        k3 = casadi_environment_derivative(x + 0.5 * h * k2, tau, d, p, env, air_speed_eps)
+        k4 = casadi_environment_derivative(x + h * k3, tau, d, p, env, air_speed_eps)
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return x
