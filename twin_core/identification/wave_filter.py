@@ -10,6 +10,8 @@ equation still holds for its linear terms.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from twin_core.telemetry import TelemetryWindow
@@ -25,10 +27,19 @@ def lowpass(columns: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray
     nyquist = 0.5 * rate_hz
     if cutoff_hz <= 0.0 or cutoff_hz >= nyquist or len(columns) < 16:
         return columns
-    from scipy.signal import butter, filtfilt
+    from scipy.signal import filtfilt
 
-    b, a = butter(2, cutoff_hz / nyquist)
+    b, a = _butterworth(cutoff_hz / nyquist)
     return np.asarray(filtfilt(b, a, columns, axis=0))
+
+
+@lru_cache(maxsize=16)
+def _butterworth(normalised_cutoff: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 2nd-order Butterworth low-pass at ``normalised_cutoff`` (of Nyquist), designed once."""
+    from scipy.signal import butter
+
+    b, a = butter(2, normalised_cutoff)
+    return np.asarray(b), np.asarray(a)
 
 
 def wave_filtered(window: TelemetryWindow, cutoff_hz: float = WAVE_CUTOFF_HZ) -> TelemetryWindow:
