@@ -24,6 +24,17 @@ def free_port() -> int:
 def wait_healthy(url: str, timeout_s: float = 120.0, proc: subprocess.Popen | None = None) -> None:
     """Poll ``url``/healthz until it answers 200; TimeoutError after ``timeout_s`` [s], and
     RuntimeError (with its exit code) as soon as ``proc``, the service's process, has exited."""
+    _wait_for(url, "/healthz", timeout_s, proc)
+
+
+def wait_ready(url: str, timeout_s: float = 900.0, proc: subprocess.Popen | None = None) -> None:
+    """Poll ``url``/readyz until it answers 200 (the solvers built or loaded: no request waits
+    for a compile); RuntimeError when it says its warm-up failed, or when ``proc`` has exited;
+    TimeoutError after ``timeout_s`` [s] (a first build on a slow machine takes minutes)."""
+    _wait_for(url, "/readyz", timeout_s, proc)
+
+
+def _wait_for(url: str, path: str, timeout_s: float, proc: subprocess.Popen | None) -> None:
     import httpx
 
     deadline = time.monotonic() + timeout_s
@@ -31,12 +42,15 @@ def wait_healthy(url: str, timeout_s: float = 120.0, proc: subprocess.Popen | No
         if proc is not None and proc.poll() is not None:
             raise RuntimeError(f"the service exited with code {proc.returncode}")
         try:
-            if httpx.get(f"{url}/healthz", timeout=2.0).status_code == 200:
+            r = httpx.get(f"{url}{path}", timeout=2.0)
+            if r.status_code == 200:
                 return
-        except httpx.TransportError:
+            if r.status_code == 503 and r.json().get("status") == "failed":
+                raise RuntimeError(f"the service is not ready: {r.json().get('detail')}")
+        except (httpx.TransportError, ValueError):
             pass
         time.sleep(0.2)
-    raise TimeoutError(f"no healthy service at {url} within {timeout_s} s")
+    raise TimeoutError(f"no answer 200 from {url}{path} within {timeout_s} s")
 
 
 class LocalService:
@@ -66,9 +80,10 @@ class LocalService:
         self.log_path = Path(log_path) if log_path else self.data_dir / "service.log"
         self.proc: subprocess.Popen | None = None
 
-    def start(self, timeout_s: float = 180.0) -> LocalService:
+    def start(self, timeout_s: float = 180.0, ready: bool = True) -> LocalService:
         """Start the process and wait until it is healthy (``wait_healthy``: RuntimeError if it
-        exits first, TimeoutError after ``timeout_s`` [s]); returns self."""
+        exits first, TimeoutError after ``timeout_s`` [s]) and, with ``ready``, until it is ready
+        (:func:`wait_ready`: its solvers built or loaded); returns self."""
         self.data_dir.mkdir(parents=True, exist_ok=True)
         env = {
             **os.environ,
@@ -98,6 +113,8 @@ class LocalService:
         )
         log.close()
         wait_healthy(self.url, timeout_s, self.proc)
+        if ready:
+            wait_ready(self.url, proc=self.proc)
         return self
 
     def stop(self, kill: bool = False, timeout_s: float = 30.0) -> None:

@@ -1,5 +1,5 @@
-"""The service's ASGI middleware: the body size limit, shedding costly requests while their slots
-are all taken, and the request metrics."""
+"""The service's ASGI middleware: the body size limit, shedding costly requests before the replica
+is ready or while their slots are all taken, and the request metrics."""
 
 from __future__ import annotations
 
@@ -55,10 +55,15 @@ class ObserveMiddleware:
         services = getattr(app.state, "services", None) if app is not None else None
         kind = costly_kind(scope["method"], scope["path"])
         try:
-            if kind is not None and services is not None and services.request_slots.full:
+            refusal = None
+            if kind is not None and services is not None:
                 # (before the body is read or the token checked: a flood costs as little as it can)
-                exc = services.request_slots.busy(kind)
-                await error_response(exc)(scope, receive, observed_send)
+                if not services.worker.readiness.ready:
+                    refusal = services.worker.readiness.refusal(kind)
+                elif services.request_slots.full:
+                    refusal = services.request_slots.busy(kind)
+            if refusal is not None:
+                await error_response(refusal)(scope, receive, observed_send)
             else:
                 if length.isdigit() and int(length) > limit:
                     raise BodyTooLarge

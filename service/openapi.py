@@ -24,7 +24,7 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 }
 
 #: the paths anyone may call without a token
-PUBLIC_PATHS = ("/healthz",)
+PUBLIC_PATHS = ("/healthz", "/readyz")
 
 
 def telemetry_body_schema() -> dict[str, Any]:

@@ -38,6 +38,7 @@ from service.ingest import TelemetryWriter
 from service.jobs import PassJob, PassResult, PredictionJob, SimulateJob
 from service.leases import LeaseLost
 from service.metrics import Metrics
+from service.readiness import Readiness
 from service.records import INVALID_REVISION, RevisionRecord
 from service.repository import Repository
 from service.rerun_sink import RerunSink
@@ -95,6 +96,8 @@ class TwinWorker:
             estimation_interval_s=settings.estimation_interval_s,
             validation_s=settings.validation_s,
         )
+        #: whether the worker processes have their solvers (``/readyz``)
+        self.readiness = Readiness()
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -154,9 +157,14 @@ class TwinWorker:
 
     # --- life cycle ----------------------------------------------------------------------------
     def start(self) -> None:
-        """Warm the processes up, start scheduling (the vessels come with their leases: :meth:`take`)."""
-        for pool in {id(p): p for p in (self._pool, self._prediction_pool)}.values():
-            pool.submit(compute.warm_up)
+        """Warm the processes up (:attr:`readiness`; on a thread of this process: before this
+        returns), start scheduling (the vessels come with their leases: :meth:`take`)."""
+        # the prediction process first (it serves the requests); the passes' load what it built
+        # (not awaited: on a Ray cluster short of CPUs an actor may wait for one for long)
+        passes = self._pool if self._pool is not self._prediction_pool else None
+        self.readiness.start(
+            self._prediction_pool, compute.warm_up, passes, self.settings.workers, wait=not self.processes
+        )
         self.metrics.set("asv_twin_vessels", len(self.scheduler.work))
         self._thread.start()
         self._publisher.start()

@@ -30,13 +30,16 @@ COMPILER_FLAGS = ("-O2",)
 
 
 def default_jit() -> bool:
-    """JIT compilation where a compiler is there."""
+    """JIT compilation where a compiler is there, unless ``ASV_TWIN_NMPC_JIT`` says 0/false/off."""
+    env = os.environ.get("ASV_TWIN_NMPC_JIT")
+    if env is not None:
+        return env.strip().lower() not in ("0", "false", "no", "off", "")
     return shutil.which(COMPILER) is not None
 
 
 def default_cache_dir() -> Path:
-    """Where compiled functions are cached unless told: ~/.cache/asv-twin."""
-    return Path.home() / ".cache" / "asv-twin"
+    """Where compiled functions are cached: ``ASV_TWIN_CACHE_DIR``, else ~/.cache/asv-twin."""
+    return Path(os.environ.get("ASV_TWIN_CACHE_DIR") or Path.home() / ".cache" / "asv-twin")
 
 
 def jit_options(name: str) -> dict[str, Any]:

@@ -1,11 +1,11 @@
-"""Operating the service: liveness and the Prometheus metrics."""
+"""Operating the service: liveness, readiness and the Prometheus metrics."""
 
 from __future__ import annotations
 
 from typing import Any
 
 from fastapi import APIRouter
-from fastapi.responses import PlainTextResponse
+from fastapi.responses import JSONResponse, PlainTextResponse
 
 from service.deps import Svc, Who
 from service.errors import FieldError
@@ -18,6 +18,26 @@ router = APIRouter(responses=ERRORS)
 def healthz() -> dict[str, Any]:
     """Liveness, without a token (says nothing about the vessels)."""
     return {"status": "ok"}
+
+
+@router.get(
+    "/readyz",
+    responses={
+        503: {
+            "description": "not ready: the worker's solvers are being built (or their build failed), "
+            "with Retry-After; predictions and what-if replays are refused meanwhile"
+        }
+    },
+)
+def readyz(svc: Svc) -> JSONResponse:
+    """Readiness, without a token: 200 once the prediction process has its solvers and policies
+    (built, or loaded from ``ASV_TWIN_CACHE_DIR``), 503 with Retry-After before (``status``
+    starting, or failed with the reason)."""
+    readiness = svc.worker.readiness
+    state = readiness.state()
+    if readiness.ready:
+        return JSONResponse(state)
+    return JSONResponse(state, status_code=503, headers=readiness.refusal("readyz").headers)
 
 
 @router.get(

@@ -37,7 +37,7 @@ WRITES = {
     ("put", "/v1/vessels/{vessel_id}/origin"),
     ("post", "/v1/vessels/{vessel_id}/targets"),
 }
-OPEN = {("get", "/healthz")}
+OPEN = {("get", "/healthz"), ("get", "/readyz")}
 BODIES = {
     "/v1/vessels": {"vessel_id": "sec-new"},
     "/v1/vessels/{vessel_id}/telemetry": {

@@ -5,15 +5,13 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
-import shutil
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
 from twin_core.arrays import Vector
+from twin_core.compiled import default_cache_dir, default_jit
 from twin_core.vessel import VesselLimits
 
 #: How a failed solve is retried (:attr:`NMPCConfig.retry`): the Gauss-Newton SQP, or not at all.
@@ -62,15 +60,8 @@ class NMPCWeights:
         return {"Q": list(self.Q), "R": list(self.R), "W": list(self.W)}
 
 
-def _default_jit() -> bool:
-    env = os.environ.get("ASV_TWIN_NMPC_JIT")
-    if env is not None:
-        return env.strip().lower() not in ("0", "false", "no", "off", "")
-    return shutil.which("gcc") is not None
-
-
 def _default_cache_dir() -> str:
-    return os.environ.get("ASV_TWIN_CACHE_DIR", str(Path.home() / ".cache" / "asv-twin"))
+    return str(default_cache_dir())
 
 
 @dataclass(frozen=True)
@@ -82,7 +73,7 @@ class NMPCConfig:
     rk4_substeps: int = 1
     max_obstacles: int = 5
     solver: Literal["sqp", "ipopt"] = "sqp"
-    jit: bool = field(default_factory=_default_jit)
+    jit: bool = field(default_factory=default_jit)
     slack_formulation: Literal["eliminated", "explicit"] = "eliminated"
     hessian: Literal["exact", "gauss-newton"] = "exact"
     max_iter: int = 50

@@ -4,10 +4,7 @@ the SQP or IPOPT solver over it, and the per-process and on-disk caches of the b
 
 from __future__ import annotations
 
-import hashlib
 import logging
-import os
-import tempfile
 import threading
 import time
 from dataclasses import dataclass
@@ -17,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from twin_core.colav import APF_SLOT_SIZE, casadi_apf_residual
+from twin_core.compiled import code_key, jit_options, load_or_build
 from twin_core.nmpc.config import ERROR_ROWS, TAU_SCALE, NMPCConfig
 from twin_core.nmpc.dynamics import ENVIRONMENT_SIZES, casadi_environment_rk4
 from twin_core.vessel import N_PARAMS
@@ -146,27 +144,14 @@ def _build_ocp(cfg: NMPCConfig, lay: _Layout) -> _OCP:
 
 
 def _jit_options(cfg: NMPCConfig) -> dict[str, Any]:
-    """CasADi's JIT through gcc -O2, scratch files in the temp dir (not where the process runs)."""
-    if not cfg.jit:
-        return {}
-    return {
-        "jit": True,
-        "compiler": "shell",
-        "jit_options": {
-            "compiler": "gcc",
-            "flags": ["-O2"],
-            "verbose": False,
-            "directory": os.path.join(tempfile.gettempdir(), ""),
-        },
-        "jit_name": "asv_nmpc_jit",
-        "jit_temp_suffix": True,
-        "jit_serialize": "embed",
-    }
+    """CasADi's JIT (:func:`twin_core.compiled.jit_options`), or none."""
+    return jit_options("asv_nmpc") if cfg.jit else {}
 
 
-def _sqp_options(cfg: NMPCConfig, ocp: _OCP, jit_opts: dict[str, Any]) -> dict[str, Any]:
+def _sqp_options(cfg: NMPCConfig, ocp: _OCP, jit_opts: dict[str, Any], compile_hessian: bool = True) -> dict[str, Any]:
     """SQP (qrqp) options; with the Gauss-Newton Hessian H = 2 J'J of the residuals (positive
-    semi-definite by construction, no convexification)."""
+    semi-definite by construction, no convexification), a Function of its own (JIT-compiled as it
+    is made, unless ``compile_hessian`` is off: the cache key's copy)."""
     import casadi as ca
 
     opts: dict[str, Any] = {
@@ -196,7 +181,7 @@ def _sqp_options(cfg: NMPCConfig, ocp: _OCP, jit_opts: dict[str, Any]) -> dict[s
             [hess],
             ["x", "p", "lam_f", "lam_g"],
             ["hess_gamma_x_x"],
-            jit_opts,
+            jit_opts if compile_hessian else {},
         )
         opts.pop("convexify_strategy")
     return opts
@@ -216,18 +201,25 @@ def _ipopt_options(cfg: NMPCConfig, jit_opts: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _build_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]:
-    """The solver of ``cfg``'s OCP, its layout and its constraint bounds."""
-    import casadi as ca
-
+def _solver_recipe(cfg: NMPCConfig, compile_now: bool = False) -> tuple[_Layout, _OCP, str, dict[str, Any]]:
+    """What the solver of ``cfg`` is built from: the layout, the OCP, the plugin and its options
+    (``compile_now``: the options' own Functions JIT-compiled, as the build needs them; else as
+    the cache key reads them, nothing compiled)."""
     lay = _Layout(cfg)
     ocp = _build_ocp(cfg, lay)
     jit_opts = _jit_options(cfg)
     if cfg.solver == "sqp":
-        solver = ca.nlpsol("asv_nmpc", "sqpmethod", ocp.nlp, _sqp_options(cfg, ocp, jit_opts))
-    else:
-        solver = ca.nlpsol("asv_nmpc", "ipopt", ocp.nlp, _ipopt_options(cfg, jit_opts))
-    return solver, lay, _constraint_bounds(cfg)
+        return lay, ocp, "sqpmethod", _sqp_options(cfg, ocp, jit_opts, compile_hessian=compile_now)
+    return lay, ocp, "ipopt", _ipopt_options(cfg, jit_opts)
+
+
+def _code_key(ocp: _OCP, plugin: str, options: dict[str, Any]) -> str:
+    """The cache key of the solver (:func:`twin_core.compiled.code_key`): the NLP's expressions,
+    the plugin and its options."""
+    import casadi as ca
+
+    graph = ca.Function("asv_nmpc_nlp", [ocp.w, ocp.p], [ocp.nlp["f"], ocp.nlp["g"]])
+    return code_key(graph, {"plugin": plugin, **options})
 
 
 _SOLVER_CACHE: dict[str, tuple[Any, _Layout, dict[str, np.ndarray]]] = {}
@@ -235,46 +227,29 @@ _SOLVER_LOCK = threading.Lock()
 #: one lock per cached solver: a CasADi Function keeps its work memory and stats() per object, so
 #: NMPC instances that share it in one process (threads) must not call it at the same time
 CALL_LOCKS: dict[str, threading.Lock] = {}
-_FORMULATION_MODULES = ("nmpc/config.py", "nmpc/ocp.py", "nmpc/dynamics.py", "vessel.py", "environment.py", "colav.py")
-
-
-def _formulation_digest() -> str:
-    """Hash of the source that defines the OCP, so a cached compiled solver never goes stale."""
-    digest = hashlib.sha256()
-    here = Path(__file__).resolve().parents[1]
-    for name in _FORMULATION_MODULES:
-        digest.update((here / name).read_bytes())
-    return digest.hexdigest()[:12]
 
 
 def solver_cache_path(cfg: NMPCConfig) -> Path:
-    import casadi as ca
-
-    return Path(cfg.cache_dir) / f"nmpc-{cfg.structure_key()}-{_formulation_digest()}-casadi{ca.__version__}.casadi"  # type: ignore[attr-defined]
+    """Where the compiled solver of ``cfg`` is cached: keyed by the code it generates (another
+    equation, horizon or option: another file; a comment: the same)."""
+    _lay, ocp, plugin, options = _solver_recipe(cfg)
+    return Path(cfg.cache_dir) / f"nmpc-{_code_key(ocp, plugin, options)}.casadi"
 
 
 def _load_or_build(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]:
+    """The solver, its layout and bounds: compiled once, then loaded from the cache."""
     import casadi as ca
 
+    lay, ocp, plugin, options = _solver_recipe(cfg)
+
+    def build() -> Any:
+        compiled = _solver_recipe(cfg, compile_now=True)[3] if cfg.jit else options
+        return ca.nlpsol("asv_nmpc", plugin, ocp.nlp, compiled)
+
     if not cfg.jit:
-        return _build_solver(cfg)
-    path = solver_cache_path(cfg)
-    if path.exists():
-        try:
-            solver = ca.Function.load(str(path))
-            lay = _Layout(cfg)
-            return solver, lay, _constraint_bounds(cfg)
-        except Exception as exc:  # noqa: BLE001 - a corrupt cache entry is rebuilt
-            log.warning("ignoring unreadable NMPC cache %s: %s", path, exc)
-    built = _build_solver(cfg)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".tmp{os.getpid()}.{threading.get_ident()}")
-        built[0].save(str(tmp))
-        os.replace(tmp, path)  # atomic: concurrent builders never see a half-written file
-    except OSError as exc:
-        log.warning("could not cache the compiled NMPC solver at %s: %s", path, exc)
-    return built
+        return build(), lay, _constraint_bounds(cfg)
+    path = Path(cfg.cache_dir) / f"nmpc-{_code_key(ocp, plugin, options)}.casadi"
+    return load_or_build(path, build, "NMPC solver"), lay, _constraint_bounds(cfg)
 
 
 def get_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]:

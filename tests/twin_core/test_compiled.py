@@ -113,3 +113,26 @@ def test_a_cached_kernel_is_loaded_and_a_corrupt_one_rebuilt(tmp_path):
     third = ReplayKernel(CompileConfig(jit=True, cache_dir=tmp_path), steps=10)
     np.testing.assert_array_equal(third.run(x0, tau, dt, held), second.run(x0, tau, dt, held))
     assert first.path.stat().st_size > 100
+
+
+def test_the_nmpc_cache_path_follows_the_generated_code(tmp_path):
+    """The NMPC's cached solver: one file per generated code (the same in another process; another
+    horizon, solver or Hessian: another file; the cache directory only moves it)."""
+    from dataclasses import replace
+
+    from twin_core.nmpc import NMPCConfig, solver_cache_path
+
+    cfg = NMPCConfig(cache_dir=str(tmp_path))
+    path = solver_cache_path(cfg)
+    assert path.parent == tmp_path and path.name.startswith("nmpc-")
+    assert solver_cache_path(replace(cfg, cache_dir=str(tmp_path / "other"))).name == path.name
+    others = {
+        solver_cache_path(replace(cfg, **change)).name for change in ({"horizon": 12}, {"hessian": "gauss-newton"})
+    }
+    assert path.name not in others and len(others) == 2
+    script = (
+        "import sys; from twin_core.nmpc import NMPCConfig, solver_cache_path; "
+        "print(solver_cache_path(NMPCConfig(cache_dir=sys.argv[1])).name)"
+    )
+    other = subprocess.run([sys.executable, "-c", script, str(tmp_path)], capture_output=True, text=True, check=True)
+    assert other.stdout.strip() == path.name

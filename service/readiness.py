@@ -1,0 +1,105 @@
+"""Readiness: a replica is ready once its prediction process has its solvers (the NMPC's and the
+replay kernel, compiled or loaded from the cache, ``ASV_TWIN_CACHE_DIR``) and policies loaded.
+
+Until then ``/readyz`` answers 503 (``/healthz`` stays liveness), and the requests that need a
+worker's solver (predictions, what-if replays) are refused at once with 503 naming their kind and
+``Retry-After``, instead of waiting inside the request for a compile. The prediction process warms
+up first (it serves the requests); the passes' processes are sent their warm-up after it, when
+they load from the cache what it built (a pass waits for its process's warm-up, no request does).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Executor
+from typing import Any
+
+from service.errors import FieldError
+
+#: what a client is told to wait while the solvers are built (s)
+BUILDING_RETRY_AFTER_S = 5
+
+
+class Readiness:
+    """The warm-up of a replica's worker pools and what it says of the replica (see the module)."""
+
+    def __init__(self) -> None:
+        self._done = threading.Event()
+        self._error: str | None = None
+        self._started = time.monotonic()
+        self._ready_after_s: float | None = None
+        self._thread: threading.Thread | None = None
+
+    def start(
+        self,
+        requests: Executor,
+        warm_up: Callable[[], Any],
+        passes: Executor | None = None,
+        n_passes: int = 0,
+        wait: bool = False,
+    ) -> None:
+        """Warm the ``requests`` pool up with ``warm_up``; once it is (ready), send ``passes``
+        ``n_passes`` warm-ups (not awaited). ``wait``: here, before returning (else on a thread of
+        its own)."""
+        self._started = time.monotonic()
+        args = (requests, warm_up, passes, n_passes)
+        if wait:
+            self._run(*args)
+            return
+        self._thread = threading.Thread(target=self._run, args=args, name="twin-warm-up", daemon=True)
+        self._thread.start()
+
+    def _run(self, requests: Executor, warm_up: Callable[[], Any], passes: Executor | None, n_passes: int) -> None:
+        try:
+            requests.submit(warm_up).result()
+            self._ready_after_s = time.monotonic() - self._started
+        except BaseException as exc:  # noqa: BLE001 - reported by /readyz, never raised into a thread
+            self._error = f"{type(exc).__name__}: {exc}"[:300]
+        finally:
+            self._done.set()
+        if passes is not None and self._error is None:
+            for _ in range(n_passes):
+                try:
+                    passes.submit(warm_up)
+                except RuntimeError:  # (shut down meanwhile)
+                    return
+
+    @property
+    def ready(self) -> bool:
+        """Every pool warm, without an error."""
+        return self._done.is_set() and self._error is None
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Block until the warm-up has ended (ready or failed) or ``timeout_s`` passed; ready?"""
+        self._done.wait(timeout_s)
+        return self.ready
+
+    def state(self) -> dict[str, Any]:
+        """The body of ``/readyz``: ``status`` (ready, starting or failed), ``detail`` and the
+        seconds the warm-up took (``ready_after_s``) or has taken so far (``waiting_s``)."""
+        if self.ready:
+            return {
+                "status": "ready",
+                "detail": "the solvers and policies are loaded",
+                "ready_after_s": self._ready_after_s,
+            }
+        if self._done.is_set():
+            return {"status": "failed", "detail": f"the worker's warm-up failed: {self._error}"}
+        return {
+            "status": "starting",
+            "detail": "building the solvers (compiled once, then loaded from the cache: ASV_TWIN_CACHE_DIR)",
+            "waiting_s": round(time.monotonic() - self._started, 1),
+        }
+
+    def refusal(self, kind: str) -> FieldError:
+        """The 503 of a ``kind`` request (prediction, simulate) before the replica is ready."""
+        state = self.state()
+        return FieldError(
+            503,
+            kind,
+            f"this replica is not ready ({state['status']}): {state['detail']}; retry after "
+            f"{BUILDING_RETRY_AFTER_S} s or wait for /readyz",
+            headers={"Retry-After": str(BUILDING_RETRY_AFTER_S)},
+        )
