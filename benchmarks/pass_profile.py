@@ -67,13 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--top", type=int, default=25, help="rows of each profile table")
     args = ap.parse_args(argv)
 
-    s = Settings()
-    compute.init_process(
-        str(s.weights_policy) if s.weights_policy else None,
-        str(s.model_policy) if s.model_policy else None,
-        0,
-        die_with_parent=False,
-    )
+    compute.init_process(compute.ProcessSetup.of(Settings(), nice=0), die_with_parent=False)
     started = time.perf_counter()
     compute.warm_up()
     print(f"warm-up (policies, solvers: built or loaded from the cache): {time.perf_counter() - started:.1f} s")

@@ -85,15 +85,10 @@ def jobs(samples: np.ndarray, n: int, estimate: bool) -> list[PassJob]:
 
 
 def make_executor(kind: str, workers: int, address: str | None) -> Executor:
-    s = Settings()
-    init_args = (
-        str(s.weights_policy) if s.weights_policy else None,
-        str(s.model_policy) if s.model_policy else None,
-        0,
-    )
+    setup = compute.ProcessSetup.of(Settings(), nice=0)
     if kind == "local":
         pool = ProcessPoolExecutor(
-            workers, mp_context=get_context("spawn"), initializer=compute.init_process, initargs=init_args
+            workers, mp_context=get_context("spawn"), initializer=compute.init_process, initargs=(setup,)
         )
         wait([pool.submit(compute.warm_up) for _ in range(workers)])  # (each process: one of them may take two)
         wait([pool.submit(compute.warm_up) for _ in range(4 * workers)])
@@ -102,7 +97,7 @@ def make_executor(kind: str, workers: int, address: str | None) -> Executor:
     from twin_core.ray_cluster import connect
 
     connect(address, num_cpus=workers)
-    ex = RayExecutor(workers, init_args)
+    ex = RayExecutor(workers, setup)
     ex.pids()  # every actor made and warm
     return ex
 

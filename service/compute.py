@@ -10,13 +10,18 @@ from __future__ import annotations
 
 import os
 import time
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from service.jobs import PassJob, PassResult, PredictionJob, SimulateJob
+from service.settings import Settings
 from twin_core.colav import TargetShip
 from twin_core.guidance import Route
+from twin_core.nmpc import NMPCSolver
+from twin_core.replay_kernel import CompileConfig, use_compile_config
 from twin_core.twin import Prediction, TwinRevision
 from twin_core.whatif import WhatIf
 from twin_core.whatif import simulate as whatif_simulate
@@ -24,24 +29,57 @@ from twin_core.whatif import simulate as whatif_simulate
 _PROCESS: dict[str, Any] = {}
 
 
-def init_process(
-    weights_policy: str | None, model_policy: str | None, nice: int = 10, die_with_parent: bool = True
-) -> None:
-    """Process initializer: one torch thread, a lower CPU priority than the API's, and where the
-    policies are (loaded on first use); ``die_with_parent``: a worker process of the API's own
-    (a Ray actor's process belongs to its cluster, which ends it with its owner)."""
+@dataclass(frozen=True)
+class ProcessSetup:
+    """What a compute process is told when it starts (it pickles to a spawned process or a Ray
+    actor): where the policies are (loaded on first use; None: none), its CPU niceness, the
+    NMPC's solver for predictions and where the compiled solvers are cached (None: the
+    library's default, ``~/.cache/asv-twin``)."""
+
+    weights_policy: str | None = None
+    model_policy: str | None = None
+    nice: int = 10
+    nmpc_solver: NMPCSolver = "rti"
+    cache_dir: str | None = None
+
+    @classmethod
+    def of(cls, settings: Settings, nice: int | None = None) -> ProcessSetup:
+        """The service's ``settings`` (``nice``: in place of ``settings.worker_nice``)."""
+        return cls(
+            str(settings.weights_policy) if settings.weights_policy else None,
+            str(settings.model_policy) if settings.model_policy else None,
+            settings.worker_nice if nice is None else nice,
+            settings.nmpc_solver,
+            str(settings.cache_dir) if settings.cache_dir else None,
+        )
+
+    def compile_config(self) -> CompileConfig:
+        """Where this process's compiled functions are cached."""
+        return CompileConfig() if self.cache_dir is None else CompileConfig(cache_dir=Path(self.cache_dir))
+
+
+def init_process(setup: ProcessSetup | None = None, die_with_parent: bool = True) -> None:
+    """Process initializer: one torch thread, a lower CPU priority than the API's, and what
+    ``setup`` says (policies, solver, cache); ``die_with_parent``: a worker process of the API's
+    own (a Ray actor's process belongs to its cluster, which ends it with its owner)."""
     import torch
 
+    setup = setup or ProcessSetup()
     if die_with_parent:
         _die_with_parent()
     torch.set_num_threads(1)
     # behind the API: requests first, passes with what is left
     try:
-        os.nice(nice)
+        os.nice(setup.nice)
     except OSError:
         pass
-    _PROCESS["weights_policy"] = weights_policy
-    _PROCESS["model_policy"] = model_policy
+    _PROCESS["setup"] = setup
+    use_compile_config(setup.compile_config())
+
+
+def _setup() -> ProcessSetup:
+    setup: ProcessSetup = _PROCESS.get("setup") or ProcessSetup(nice=0)
+    return setup
 
 
 def _die_with_parent() -> None:
@@ -83,7 +121,7 @@ def _weights_advisor():
     if "weights_advisor" not in _PROCESS:
         from twin_core.rl.policy import WeightsAdvisor
 
-        path = _PROCESS.get("weights_policy")
+        path = _setup().weights_policy
         _PROCESS["weights_advisor"] = WeightsAdvisor(path) if path and os.path.exists(path) else None
     return _PROCESS["weights_advisor"]
 
@@ -92,7 +130,7 @@ def _drl_estimator():
     if "drl_estimator" not in _PROCESS:
         from twin_core.rl.policy import DRLEstimator
 
-        path = _PROCESS.get("model_policy")
+        path = _setup().model_policy
         _PROCESS["drl_estimator"] = DRLEstimator(path) if path and os.path.exists(path) else None
     return _PROCESS["drl_estimator"]
 
@@ -101,7 +139,10 @@ def _nmpc():
     if "nmpc" not in _PROCESS:
         from twin_core.nmpc import NMPC, NMPCConfig
 
-        _PROCESS["nmpc"] = NMPC(NMPCConfig())
+        setup = _setup()
+        _PROCESS["nmpc"] = NMPC(
+            NMPCConfig.of_solver(setup.nmpc_solver, cache_dir=str(setup.compile_config().cache_dir))
+        )
     return _PROCESS["nmpc"]
 
 

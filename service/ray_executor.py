@@ -72,8 +72,8 @@ def cpus_per_actor(setting: float | None, actors: int) -> float:
 class ComputeActor:
     """One warm compute process on the cluster (made into a Ray actor by :func:`_actor_class`)."""
 
-    def __init__(self, weights_policy: str | None, model_policy: str | None, nice: int) -> None:
-        compute.init_process(weights_policy, model_policy, nice, die_with_parent=False)
+    def __init__(self, setup: compute.ProcessSetup) -> None:
+        compute.init_process(setup, die_with_parent=False)
         compute.warm_up()  # (before its first call: the calls wait for the actor to be made)
 
     def pid(self) -> int:
@@ -109,14 +109,14 @@ class _Call:
 
 class RayExecutor(Executor):
     """``actors`` warm compute actors on the Ray cluster this process joined
-    (:func:`twin_core.ray_cluster.connect`); ``init_args`` are :func:`service.compute.
-    init_process`'s (policies, nice); ``on_retry()`` is called for each call run again after its
+    (:func:`twin_core.ray_cluster.connect`); ``setup`` is what each is told
+    (:class:`service.compute.ProcessSetup`); ``on_retry()`` is called for each call run again after its
     actor died; ``cpus_per_actor`` is what each actor asks of the cluster."""
 
     def __init__(
         self,
         actors: int,
-        init_args: tuple[str | None, str | None, int],
+        setup: compute.ProcessSetup,
         on_retry: Callable[[], None] = lambda: None,
         cpus_per_actor: float = 1.0,
         max_attempts: int = MAX_ATTEMPTS,
@@ -135,7 +135,7 @@ class RayExecutor(Executor):
                 cpus,
             )
         self.cpus_per_actor = cpus_per_actor
-        self._new_actor = lambda: _actor_class().options(num_cpus=cpus_per_actor).remote(*init_args)
+        self._new_actor = lambda: _actor_class().options(num_cpus=cpus_per_actor).remote(setup)
         self._actors = [self._new_actor() for _ in range(actors)]
         #: the actors up and free, in the order they became so
         self._idle: collections.deque[int] = collections.deque()

@@ -55,6 +55,12 @@ class Settings(BaseSettings):
     model_policy: Path | None = REPO_MODELS / "model-drift.zip"
     #: a worker pass per vessel every this many seconds of vessel time (each vessel at its own phase)
     update_interval_s: float = Field(default=10.0, gt=0)
+    #: the NMPC's solver for predictions: the real-time iteration (default) or the SQP iterated to
+    #: convergence (``sqp``)
+    nmpc_solver: Literal["rti", "sqp"] = "rti"
+    #: where the compiled solvers are cached (built once, then loaded: keyed by their generated
+    #: code); default ``~/.cache/asv-twin``
+    cache_dir: Path | None = None
     #: niceness of the worker processes (the API's requests go first)
     worker_nice: int = Field(default=10, ge=0, le=19)
     #: the share of the worker processes' time that estimations may take when many vessels are

@@ -127,11 +127,7 @@ class TwinWorker:
     def _new_pool(self, n: int) -> Executor:
         """``n`` warm compute processes: a process pool here, or actors on the Ray cluster."""
         s = self.settings
-        init_args = (
-            str(s.weights_policy) if s.weights_policy else None,
-            str(s.model_policy) if s.model_policy else None,
-            s.worker_nice,
-        )
+        setup = compute.ProcessSetup.of(s)
         if self.executor == "ray":
             from service.ray_executor import RayExecutor, cpus_per_actor
             from twin_core.ray_cluster import connect
@@ -139,9 +135,9 @@ class TwinWorker:
             connect(s.ray_address)
             if self._cpus_per_actor is None:  # (sized once, for the passes' actors and the prediction one)
                 self._cpus_per_actor = cpus_per_actor(s.ray_cpus_per_actor, s.workers + 1)
-            return RayExecutor(n, init_args, on_retry=self._count_retry, cpus_per_actor=self._cpus_per_actor)
+            return RayExecutor(n, setup, on_retry=self._count_retry, cpus_per_actor=self._cpus_per_actor)
         return ProcessPoolExecutor(
-            max_workers=n, mp_context=self._ctx, initializer=compute.init_process, initargs=init_args
+            max_workers=n, mp_context=self._ctx, initializer=compute.init_process, initargs=(setup,)
         )
 
     def count_solves(self, solves: int, failures: int, retries: int) -> None:

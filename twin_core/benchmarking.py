@@ -101,10 +101,15 @@ def pin_to_one_core() -> str:
 def run_nmpc_benchmark(
     steps: int = 240, repeats: int = 1, include_ipopt: bool = True, jit: bool | None = None
 ) -> list[BenchResult]:
+    """The heading-reversal run (without and with five obstacles) on every solver of the same OCP:
+    the real-time iteration, the SQP iterated to convergence and (``include_ipopt``) IPOPT."""
     results = []
-    solvers: list[Literal["sqp", "ipopt"]] = ["sqp", "ipopt"] if include_ipopt else ["sqp"]
+    solvers: list[Literal["rti", "sqp", "ipopt"]] = ["rti", "sqp", "ipopt"] if include_ipopt else ["rti", "sqp"]
     for solver in solvers:
-        cfg = NMPCConfig(solver=solver) if jit is None else NMPCConfig(solver=solver, jit=jit)
+        hessian: Literal["exact", "gauss-newton"] = "gauss-newton" if solver == "rti" else "exact"
+        cfg = NMPCConfig(solver=solver, hessian=hessian)
+        if jit is not None:
+            cfg = replace(cfg, jit=jit)
         started = time.perf_counter()
         mpc = NMPC(cfg, VesselParams.telemetron(), NMPCWeights.baseline())
         build_s = time.perf_counter() - started
@@ -137,34 +142,49 @@ def run_nmpc_benchmark(
 
 TARGETS = {0: 1.0, 5: 2.0}
 P99_TARGET_MS = 10.0
+#: the fast solver's median against IPOPT's on the same OCP, and its p99 against its own median
+SPEEDUP_TARGET = 10.0
+P99_OVER_MEDIAN_TARGET = 3.0
 
 
 def format_results(results: list[BenchResult]) -> str:
     lines = [
-        "| test | solver | jit | median ms | p99 ms | max ms | failures | iters (median) | target |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| test | solver | jit | median ms | p99 ms | p99 / median | max ms | failures | iters (median) | target |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         target = (
             f"median <= {TARGETS[r.obstacles]} ms, p99 < {P99_TARGET_MS} ms, 0 failures"
             if r.solver == "sqp"
+            else f"IPOPT / median >= {SPEEDUP_TARGET:g}, p99 / median <= {P99_OVER_MEDIAN_TARGET:g}"
+            if r.solver == "rti"
             else "reference"
         )
         lines.append(
-            f"| {r.name} | {r.solver} | {r.jit} | {r.median_ms:.3f} | {r.p99_ms:.2f} | {r.max_ms:.2f} | {r.failures} | "
-            f"{r.iterations_median:.0f} | {target} |"
+            f"| {r.name} | {r.solver} | {r.jit} | {r.median_ms:.3f} | {r.p99_ms:.2f} | {r.p99_ms / r.median_ms:.1f} "
+            f"| {r.max_ms:.2f} | {r.failures} | {r.iterations_median:.0f} | {target} |"
         )
     by = {(r.solver, r.obstacles): r for r in results}
     for obstacles in (0, 5):
-        if ("sqp", obstacles) in by and ("ipopt", obstacles) in by:
-            ratio = by[("ipopt", obstacles)].median_ms / by[("sqp", obstacles)].median_ms
-            lines.append(f"\nIPOPT / SQP median ratio with {obstacles} obstacles: {ratio:.1f}x")
+        for solver in ("rti", "sqp"):
+            if (solver, obstacles) in by and ("ipopt", obstacles) in by:
+                ratio = by[("ipopt", obstacles)].median_ms / by[(solver, obstacles)].median_ms
+                lines.append(f"\nIPOPT / {solver.upper()} median ratio with {obstacles} obstacles: {ratio:.1f}x")
     return "\n".join(lines)
 
 
 def meets_targets(results: list[BenchResult]) -> bool:
-    return all(
+    by = {(r.solver, r.obstacles): r for r in results}
+    sqp = all(
         r.median_ms <= TARGETS[r.obstacles] and r.p99_ms < P99_TARGET_MS and r.failures == 0
         for r in results
         if r.solver == "sqp"
     )
+    rti = all(
+        r.failures == 0
+        and r.p99_ms <= P99_OVER_MEDIAN_TARGET * r.median_ms
+        and (("ipopt", r.obstacles) not in by or by[("ipopt", r.obstacles)].median_ms >= SPEEDUP_TARGET * r.median_ms)
+        for r in results
+        if r.solver == "rti"
+    )
+    return sqp and rti

@@ -48,7 +48,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(f"error: --scenario: {exc}", file=sys.stderr)
         return 2
     weights = _load_weights(args.weights)
-    nmpc_cfg = NMPCConfig(solver=args.solver, retry=args.nmpc_retry)
+    nmpc_cfg = NMPCConfig.of_solver(args.solver, retry=args.nmpc_retry)
     if args.jit is not None:
         nmpc_cfg = dataclasses.replace(nmpc_cfg, jit=args.jit)
     config = SimulationConfig(nmpc=nmpc_cfg)
@@ -143,6 +143,7 @@ def _env_config_from_args(args: argparse.Namespace) -> EnvConfig:
         jit=args.jit,
         weight_bounds=bounds,
         nmpc_retry=args.nmpc_retry,
+        nmpc_solver=getattr(args, "nmpc_solver", "sqp"),
     )
 
 
@@ -265,6 +266,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             identification=args.identification,
             telemetry_noise=args.telemetry_noise == "on",
             nmpc_retry=args.nmpc_retry,
+            nmpc_solver=args.nmpc_solver,
         )
         spec = compare_spec(controllers, spec)  # one table, one sea
         summaries = [
@@ -328,6 +330,13 @@ def _nmpc_retry_flag(parser: argparse.ArgumentParser) -> None:
         help="a failed exact-Hessian SQP solve is solved again by the Gauss-Newton SQP (default); off: the "
         "paper's NMPC, where such a solve falls back on the previous plan",
     )
+    if "--solver" not in parser._option_string_actions:  # (simulate names its solver itself)
+        parser.add_argument(
+            "--nmpc-solver",
+            choices=("sqp", "rti"),
+            default="sqp",
+            help="the NMPC's solver: the SQP iterated to convergence (default) or the real-time iteration",
+        )
 
 
 COMMAND_GROUP = "asv_twin.commands"
@@ -356,7 +365,7 @@ def _add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         default=None,
         help='NMPC weights: a tuning (baseline, naive, mid), JSON {"Q": [6], "R": [2], "W": [6]} or a JSON file',
     )
-    p.add_argument("--solver", choices=["sqp", "ipopt"], default="sqp")
+    p.add_argument("--solver", choices=["sqp", "rti", "ipopt"], default="sqp")
     _nmpc_retry_flag(p)
     _jit_flag(p)
     p.add_argument("--out", required=True, help="output directory")

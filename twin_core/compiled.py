@@ -22,6 +22,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 log = logging.getLogger("twin_core.compiled")
 
 #: what CasADi's JIT compiles with
@@ -110,3 +112,24 @@ def load_or_build(path: Path, build: Callable[[], Any], what: str) -> Any:
         except OSError as exc:
             log.warning("could not cache the compiled %s at %s: %s", what, path, exc)
         return built
+
+
+class Buffered:
+    """A CasADi Function evaluated on buffers bound once (CasADi's FunctionBuffer: no argument
+    conversion per call, a few microseconds where a call with numpy arrays takes tens): ``inputs``
+    and ``outputs`` hold each argument's and result's nonzeros (column-major), by name; set the
+    inputs, :meth:`evaluate`, read the outputs (overwritten by the next evaluation)."""
+
+    def __init__(self, function: Any) -> None:
+        self._buffer, self._evaluate = function.buffer()
+        self.inputs = {name: np.zeros(function.nnz_in(i)) for i, name in enumerate(function.name_in())}
+        self.outputs = {name: np.zeros(function.nnz_out(i)) for i, name in enumerate(function.name_out())}
+        for i, name in enumerate(function.name_in()):
+            self._buffer.set_arg(i, self.inputs[name].data)
+        for i, name in enumerate(function.name_out()):
+            self._buffer.set_res(i, self.outputs[name].data)
+
+    def evaluate(self) -> int:
+        """One evaluation; its return code (0: success)."""
+        self._evaluate()
+        return int(self._buffer.ret())

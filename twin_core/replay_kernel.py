@@ -150,11 +150,20 @@ def held_values(params: VesselParams, d: np.ndarray, environment: EnvironmentBat
 
 _KERNEL: dict[str, ReplayKernel] = {}
 _LOCK = threading.Lock()
+#: the compile configuration of this process's replays (:func:`use_compile_config`)
+_PROCESS_CONFIG: list[CompileConfig] = []
+
+
+def use_compile_config(config: CompileConfig) -> None:
+    """Where this process's replays (:func:`replay_kernel` without a config) compile and cache
+    their kernel: a service's compute process says so when it starts."""
+    _PROCESS_CONFIG[:] = [config]
 
 
 def replay_kernel(config: CompileConfig | None = None) -> ReplayKernel:
-    """The process's kernel for ``config`` (built, or loaded from the cache, on first use)."""
-    config = config or CompileConfig()
+    """The kernel for ``config`` (default: the process's, :func:`use_compile_config`, else
+    :class:`CompileConfig`'s defaults), built or loaded from the cache on first use."""
+    config = config or (_PROCESS_CONFIG[0] if _PROCESS_CONFIG else CompileConfig())
     key = f"{config.jit}:{config.cache_dir}"
     with _LOCK:
         if key not in _KERNEL:

@@ -28,7 +28,7 @@ pytestmark = pytest.mark.slow
 def executor(ray_local: None) -> Iterator[tuple[RayExecutor, list[int]]]:
     """Two actors without policies (the twin's own estimators; one CPU each), and its retry count."""
     retries: list[int] = []
-    ex = RayExecutor(2, (None, None, 0), on_retry=lambda: retries.append(1))
+    ex = RayExecutor(2, compute.ProcessSetup(nice=0), on_retry=lambda: retries.append(1))
     yield ex, retries
     ex.shutdown(cancel_futures=True)
 
@@ -102,7 +102,7 @@ def free_cpus(cpus: float) -> None:
 
 def test_on_a_cluster_short_of_cpus_the_calls_go_to_the_actors_that_are_up(ray_local: None):
     free_cpus(2.0)
-    ex = RayExecutor(3, (None, None, 0), cpus_per_actor=1.0)  # three of one CPU on two: one waits
+    ex = RayExecutor(3, compute.ProcessSetup(nice=0), cpus_per_actor=1.0)  # three of one CPU on two: one waits
     try:
         assert ex.submit(math.sqrt, 16.0).result(timeout=120) == 4.0
         wait_until(lambda: ex.counts() == (2, 1), 120, "two actors up, one waiting for a CPU")
@@ -121,7 +121,7 @@ def test_auto_sizing_shares_the_free_cpus_among_the_actors(ray_local: None):
     assert cpus_per_actor(None, 4) == 0.5 and cpus_per_actor(None, 3) == 0.66
     assert cpus_per_actor(None, 500) == 0.0  # (under a hundredth each: none, they share the cores)
     assert cpus_per_actor(0.25, 4) == 0.25 and cpus_per_actor(2.0, 4) == 2.0  # a setting is taken as it is
-    ex = RayExecutor(4, (None, None, 0), cpus_per_actor=cpus_per_actor(None, 4))
+    ex = RayExecutor(4, compute.ProcessSetup(nice=0), cpus_per_actor=cpus_per_actor(None, 4))
     try:
         wait_until(lambda: ex.counts() == (4, 0), 120, "all four actors up on two CPUs")
         assert ex.cpus_per_actor == 0.5

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from twin_core.colav import APFSlot
-from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
+from twin_core.nmpc import NMPC, TAU_SCALE, NMPCConfig, NMPCWeights
 from twin_core.vessel import VesselParams, step, wrap_angle
 
 
@@ -197,3 +197,73 @@ def test_baseline_solves_need_no_retry(mpc, telemetron):
     x = np.array([0.0, 0.0, 0.0, 5.0, 0.0, 0.0])
     _, log = _closed_loop(mpc, x, 1.2, 5.0, 40, telemetron)
     assert all(s.success and not s.retried for s in log) and mpc.retries == 0
+
+
+def _settled(mpc, telemetron, steps=40):
+    """A closed loop held on heading 1.2 rad at 5 m/s until it has settled; its last state."""
+    x, _log = _closed_loop(mpc, np.array([0.0, 0.0, 1.2, 5.0, 0.0, 0.0]), 1.2, 5.0, steps, telemetron)
+    return x
+
+
+def test_rti_plans_as_the_converged_sqp_on_a_settled_step(telemetron):
+    """On a settled step the real-time iteration's one step from the shifted plan gives the plan
+    the SQP iterated to convergence gives from the same state (the same OCP)."""
+    rti = NMPC(NMPCConfig.of_solver("rti", jit=False), telemetron)
+    sqp = NMPC(NMPCConfig(jit=False), telemetron)
+    x = _settled(rti, telemetron)
+    _settled(sqp, telemetron)
+    a, b = rti.solve(x, 1.2, 5.0), sqp.solve(x, 1.2, 5.0)
+    assert a.success and a.status == "RTI converged" and a.iterations == 1 and not a.retried
+    np.testing.assert_allclose(a.inputs, b.inputs, rtol=1e-3, atol=1.0)
+    np.testing.assert_allclose(a.states, b.states, rtol=1e-4, atol=1e-3)
+    assert a.cost == pytest.approx(b.cost, rel=1e-3, abs=1e-6)
+
+
+def test_rti_steps_again_after_a_reference_jump_until_converged(telemetron):
+    rti = NMPC(NMPCConfig.of_solver("rti", jit=False), telemetron)
+    x = _settled(rti, telemetron, 20)
+    jump = rti.solve(x, 1.2 + 1.5, 5.0)  # 86 degrees to port at once
+    assert jump.success and not jump.retried
+    assert jump.status == "RTI converged" and 1 < jump.iterations <= rti.config.rti_max_iterations
+    sqp = NMPC(NMPCConfig(jit=False), telemetron).solve(x, 1.2 + 1.5, 5.0)
+    np.testing.assert_allclose(jump.tau, sqp.tau, rtol=1e-3, atol=1.0)
+
+
+def test_rti_closes_the_heading_reversal_without_failures(telemetron):
+    rti = NMPC(NMPCConfig.of_solver("rti", jit=False), telemetron)
+    x = np.array([0.0, 0.0, 0.0, 5.0, 0.0, 0.0])
+    statuses = []
+    for k in range(120):
+        sol = rti.solve(x, math.pi if k < 60 else 0.0, 5.0)
+        statuses.append(sol.status)
+        assert sol.success
+        x = step(telemetron, x, sol.tau, 1.0, substeps=4)
+    assert abs(wrap_angle(x[2])) < math.radians(3.0)
+    assert statuses.count("RTI converged") >= 110  # (the rest: the retry's converged SQP)
+
+
+def test_the_shifted_plan_keeps_the_dynamics(mpc, telemetron):
+    """The warm start of the next solve: the plan shifted by one stage, its last two stages the
+    model's steps (no broken last constraint), the penultimate input the old one."""
+    x = _settled(mpc, telemetron, 10)
+    sol = mpc.solve(x, 1.2, 5.0)
+    lay, w0 = mpc._lay, mpc._w0
+    assert w0 is not None
+    n = lay.n
+    np.testing.assert_allclose(w0[lay.x_idx[: n - 1]], sol.states[1:n])
+    np.testing.assert_allclose(w0[lay.u_idx[n - 2]] * 1.0, sol.inputs[n - 2] / TAU_SCALE)
+    for k in (n - 2, n - 1):
+        nxt = mpc._model_step(w0[lay.x_idx[k]], w0[lay.u_idx[k]])
+        np.testing.assert_allclose(w0[lay.x_idx[k + 1]], nxt)
+
+
+def test_rti_configuration():
+    cfg = NMPCConfig.of_solver("rti", jit=False)
+    assert cfg.hessian == "gauss-newton"
+    assert cfg.retry_config() == NMPCConfig(jit=False, hessian="gauss-newton", retry="off")
+    with pytest.raises(ValueError, match="Gauss-Newton"):
+        NMPCConfig(solver="rti", hessian="exact")
+    with pytest.raises(ValueError, match="rti_max_iterations"):
+        NMPCConfig.of_solver("rti", rti_max_iterations=0)
+    # the RTI's tolerances are run-time: no other solver structure
+    assert cfg.structure_key() == NMPCConfig.of_solver("rti", jit=False, rti_tol_step=0.5).structure_key()

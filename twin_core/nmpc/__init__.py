@@ -31,10 +31,12 @@ Gauss-Newton Hessian (2 J' diag(weights) J of the cost's residuals) needs no con
 from twin_core.nmpc.config import (
     ERROR_ROWS,
     NMPC_RETRIES,
+    NMPC_SOLVERS,
     TAU_SCALE,
     NMPCConfig,
     NMPCRetry,
     NMPCSolution,
+    NMPCSolver,
     NMPCWeights,
 )
 from twin_core.nmpc.controller import NMPC
@@ -44,10 +46,12 @@ __all__ = [
     "ERROR_ROWS",
     "NMPC",
     "NMPC_RETRIES",
+    "NMPC_SOLVERS",
     "TAU_SCALE",
     "NMPCConfig",
     "NMPCRetry",
     "NMPCSolution",
+    "NMPCSolver",
     "NMPCWeights",
     "get_solver",
     "solver_cache_path",

@@ -6,7 +6,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import asdict, dataclass, field, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -17,6 +17,9 @@ from twin_core.vessel import VesselLimits
 #: How a failed solve is retried (:attr:`NMPCConfig.retry`): the Gauss-Newton SQP, or not at all.
 NMPCRetry = Literal["gauss-newton", "off"]
 NMPC_RETRIES: tuple[str, ...] = ("gauss-newton", "off")
+#: the solvers a closed loop may run (IPOPT is the reference of the benchmark)
+NMPCSolver = Literal["sqp", "rti"]
+NMPC_SOLVERS: tuple[str, ...] = ("sqp", "rti")
 #: Rows of the state error of eq. (9) that are not identically zero: psi, u, r.
 ERROR_ROWS = (2, 3, 5)
 #: Input normalisation U = tau / TAU_SCALE, a structural constant of the OCP (Telemetron-class
@@ -72,7 +75,10 @@ class NMPCConfig:
     dt_s: float = 1.0
     rk4_substeps: int = 1
     max_obstacles: int = 5
-    solver: Literal["sqp", "ipopt"] = "sqp"
+    #: "sqp": SQP iterated to convergence; "rti": the real-time iteration (one Gauss-Newton SQP
+    #: step per control step from the shifted plan, full step, a second and third only where the
+    #: convergence check asks: :class:`twin_core.nmpc.rti.RealTimeIteration`); "ipopt": the reference
+    solver: Literal["sqp", "ipopt", "rti"] = "sqp"
     jit: bool = field(default_factory=default_jit)
     slack_formulation: Literal["eliminated", "explicit"] = "eliminated"
     hessian: Literal["exact", "gauss-newton"] = "exact"
@@ -90,6 +96,16 @@ class NMPCConfig:
     #: "off" is the paper's configuration (no retry). Not part of the structure: it builds a second
     #: solver beside the first, and the first is the same either way.
     retry: NMPCRetry = "gauss-newton"
+    #: RTI: at most this many SQP steps per control step (the first always; the next ones while the
+    #: step is not converged by :attr:`rti_tol_pr` and :attr:`rti_tol_step`)
+    rti_max_iterations: int = 6
+    #: RTI: the converged step's dynamics residual (relative to the state's size) ...
+    rti_tol_pr: float = 1e-4
+    #: ... and its largest change of a normalised input (|tau| / TAU_SCALE) from the warm start
+    rti_tol_step: float = 0.05
+    #: RTI: an iterate not converged after ``rti_max_iterations`` steps is applied (as the RTI
+    #: applies every step) if its relative dynamics residual is under this, else the retry solves
+    rti_tol_applied: float = 1e-2
     cache_dir: str = field(default_factory=_default_cache_dir)
 
     def __post_init__(self) -> None:
@@ -99,8 +115,12 @@ class NMPCConfig:
             raise ValueError(f"dt_s must be positive, got {self.dt_s}")
         if self.max_obstacles < 0:
             raise ValueError(f"max_obstacles must be >= 0, got {self.max_obstacles}")
-        if self.solver not in ("sqp", "ipopt"):
-            raise ValueError(f"solver must be 'sqp' or 'ipopt', got {self.solver!r}")
+        if self.solver not in ("sqp", "ipopt", "rti"):
+            raise ValueError(f"solver must be 'sqp', 'rti' or 'ipopt', got {self.solver!r}")
+        if self.solver == "rti" and self.hessian != "gauss-newton":
+            raise ValueError("the real-time iteration takes the Gauss-Newton Hessian: hessian='gauss-newton'")
+        if self.rti_max_iterations < 1:
+            raise ValueError(f"rti_max_iterations must be >= 1, got {self.rti_max_iterations}")
         if self.hessian not in ("gauss-newton", "exact"):
             raise ValueError(f"hessian must be 'gauss-newton' or 'exact', got {self.hessian!r}")
         if self.slack_formulation not in ("eliminated", "explicit"):
@@ -108,20 +128,28 @@ class NMPCConfig:
         if self.retry not in NMPC_RETRIES:
             raise ValueError(f"retry must be one of {NMPC_RETRIES}, got {self.retry!r}")
 
+    @classmethod
+    def of_solver(cls, solver: str, **changes: Any) -> NMPCConfig:
+        """The OCP solved by ``solver``: the RTI with its Gauss-Newton Hessian, the SQP and IPOPT
+        as the defaults have them; ``changes`` to the other fields."""
+        if solver == "rti":
+            changes.setdefault("hessian", "gauss-newton")
+        return cls(solver=solver, **changes)  # type: ignore[arg-type]
+
     def structure_key(self) -> str:
         """Hash of everything that shapes the compiled solver."""
         d = asdict(self)
-        d.pop("cache_dir")
-        d.pop("retry")
+        for run_time in ("cache_dir", "retry", "rti_max_iterations", "rti_tol_pr", "rti_tol_step", "rti_tol_applied"):
+            d.pop(run_time)
         return hashlib.sha256(repr(sorted(d.items())).encode()).hexdigest()[:16]
 
     def retry_config(self) -> NMPCConfig | None:
-        """The solver a failed solve is retried with: the Gauss-Newton SQP of the same OCP, for
-        the exact-Hessian SQP with ``retry`` on; None otherwise (the Gauss-Newton SQP's Hessian
-        needs no convexification, and IPOPT regularises its own)."""
-        if self.retry == "off" or self.solver != "sqp" or self.hessian != "exact":
+        """The solver a failed solve is retried with: the Gauss-Newton SQP of the same OCP iterated
+        to convergence, for the exact-Hessian SQP and for the RTI with ``retry`` on; None otherwise
+        (the Gauss-Newton SQP's Hessian needs no convexification, and IPOPT regularises its own)."""
+        if self.retry == "off" or self.solver == "ipopt" or (self.solver == "sqp" and self.hessian != "exact"):
             return None
-        return replace(self, hessian="gauss-newton", retry="off")
+        return replace(self, solver="sqp", hessian="gauss-newton", retry="off")
 
 
 @dataclass

@@ -14,9 +14,11 @@ import numpy as np
 
 from twin_core.arrays import Vector
 from twin_core.colav import APF_SLOT_SIZE, INACTIVE_SLOT, APFSlot
+from twin_core.compiled import Buffered
 from twin_core.environment import Environment
 from twin_core.nmpc.config import TAU_SCALE, NMPCConfig, NMPCSolution, NMPCWeights
-from twin_core.nmpc.ocp import CALL_LOCKS, get_solver
+from twin_core.nmpc.ocp import CALL_LOCKS, get_shift, get_solver
+from twin_core.nmpc.rti import RealTimeIteration
 from twin_core.vessel import VesselLimits, VesselParams, wrap_angle
 
 log = logging.getLogger("twin_core.nmpc")
@@ -92,6 +94,15 @@ class NMPC:
         self._retry = None if retry is None else (get_solver(retry)[0], CALL_LOCKS[retry.structure_key()])
         #: solves retried with the retry solver since this controller was made
         self.retries = 0
+        #: the real-time iteration on the solver (``config.solver == "rti"``), else None
+        self._rti = (
+            RealTimeIteration(self.solver, self.config, self._lay.u_idx, self._lay.x_idx)
+            if self.config.solver == "rti"
+            else None
+        )
+        #: the model's step, for the shifted plan's new last stage
+        self._shift_step = Buffered(get_shift(self.config))
+        self._p_last: np.ndarray | None = None
         self.params = params or VesselParams.telemetron()
         self.limits = limits or self.params.limits
         self.weights = weights or NMPCWeights.baseline()
@@ -206,10 +217,14 @@ class NMPC:
         if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(psi_ref)) and np.all(np.isfinite(u_ref))):
             return self._fallback("non-finite state or reference", 0, 0.0, x0)
         p = self.parameter_vector(x0, psi_ref, u_ref)
+        self._p_last = p
         lbx, ubx = self._bounds(x0)
         w0 = self._initial_guess(x0)
         started = time.perf_counter()
-        attempt = self._attempt(self.solver, self._call_lock, w0, p, lbx, ubx)
+        if self._rti is not None:
+            attempt = self._rti_attempt(w0, p, lbx, ubx)
+        else:
+            attempt = self._attempt(self.solver, self._call_lock, w0, p, lbx, ubx)
         retried = False
         if attempt.out is None and self._retry is not None:  # (the same warm start, the other Hessian)
             retried = True
@@ -223,7 +238,9 @@ class NMPC:
             return sol
         out = attempt.out
         w = np.asarray(out["x"]).reshape(-1)
-        sol = self._unpack(w, float(out["f"]), attempt.status, attempt.iterations, elapsed, psi_ref, u_ref)
+        sol = self._unpack(
+            w, float(np.asarray(out["f"]).reshape(-1)[0]), attempt.status, attempt.iterations, elapsed, psi_ref, u_ref
+        )
         sol.retried = retried
         self._shift_warm_start(w, np.asarray(out["lam_x"]).reshape(-1), np.asarray(out["lam_g"]).reshape(-1))
         self._last = sol
@@ -267,17 +284,62 @@ class NMPC:
             status = f"{status} (non-finite iterate)"
         return _Attempt(None, status, iterations)
 
+    def _rti_attempt(self, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> _Attempt:
+        """The real-time iteration from the warm start (:mod:`twin_core.nmpc.rti`): its iterate
+        when finite and within the dynamics tolerance (converged, or still moving after its last
+        step), else None (then the retry solver's converged SQP, or the fallback)."""
+        assert self._rti is not None
+        bounds = {"p": p, "lbx": lbx, "ubx": ubx, "lbg": self._const["lbg"], "ubg": self._const["ubg"]}
+        try:
+            with self._call_lock:
+                result = self._rti.iterate(w0, self._lam_x0, self._lam_g0, **bounds)
+        except Exception as exc:  # noqa: BLE001 - a solver crash must never stop the loop
+            return _Attempt(None, f"solver exception: {exc}", 0)
+        if not result.finite:
+            return _Attempt(None, "RTI: non-finite iterate", result.steps)
+        violation = self._violation(result.out["g"], result.out["x"], lbx, ubx)
+        if violation >= (self.config.rti_tol_pr if result.converged else self.config.rti_tol_applied):
+            return _Attempt(None, f"RTI: infeasible after {result.steps} steps ({violation:.1e})", result.steps)
+        status = "RTI converged" if result.converged else f"RTI: still moving after {result.steps} steps"
+        return _Attempt(dict(result.out), status, result.steps)
+
     @staticmethod
     def _shift(v: np.ndarray, stage: int) -> np.ndarray:
         """Drop the first stage, repeat the last one."""
         return np.concatenate([v[stage:], v[len(v) - stage :]])
 
     def _shift_warm_start(self, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> None:
-        """Primal and dual warm start of the next solve: the plan shifted by one stage."""
-        stage = self._lay.stage
-        self._w0 = self._shift(w, stage)
-        self._lam_x0 = self._shift(lam_x, stage)
-        self._lam_g0 = self._shift(lam_g, len(lam_g) // self._lay.n)
+        """Primal and dual warm start of the next solve: the plan shifted by one stage. Its last two
+        stages are made anew (a repeated last stage would break the last dynamics constraint by a
+        step's travel, and the plan's last input, which only the unweighted terminal state feels,
+        is near zero: shifted into a weighted stage it is far from the next optimum): the
+        penultimate input is the old one, and the last two states are the model's steps with them."""
+        lay = self._lay
+        self._w0 = self._shift(w, lay.stage)
+        self._lam_x0 = self._shift(lam_x, lay.stage)
+        self._lam_g0 = self._shift(lam_g, len(lam_g) // lay.n)
+        if self._p_last is None:
+            return
+        n, w0 = lay.n, self._w0
+        if n >= 2:
+            w0[lay.u_idx[n - 2]] = w[lay.u_idx[n - 2]]
+        for k in range(max(n - 2, 0), n):
+            nxt = self._model_step(w0[lay.x_idx[k]], w0[lay.u_idx[k]])
+            if nxt is None:
+                return
+            w0[lay.x_idx[k + 1]] = nxt
+
+    def _model_step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
+        """The OCP's model step from ``x`` with the normalised input ``u`` in the last solve's
+        parameters (None: not finite)."""
+        step = self._shift_step
+        step.inputs["x"][:] = x
+        step.inputs["u"][:] = u
+        assert self._p_last is not None
+        step.inputs["p"][:] = self._p_last
+        if step.evaluate() != 0 or not np.all(np.isfinite(step.outputs["x_next"])):
+            return None
+        return step.outputs["x_next"].copy()
 
     def _violation(self, g: np.ndarray, w: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> float:
         lbg, ubg = self._const["lbg"], self._const["ubg"]

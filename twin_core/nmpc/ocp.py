@@ -158,8 +158,9 @@ def _sqp_options(cfg: NMPCConfig, ocp: _OCP, jit_opts: dict[str, Any], compile_h
         "qpsol": "qrqp",
         "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False},
         "convexify_strategy": "eigen-clip",
-        "max_iter_ls": 20,
-        "max_iter": cfg.max_iter,
+        # (RTI: one full step per call, the controller decides on more)
+        "max_iter_ls": 0 if cfg.solver == "rti" else 20,
+        "max_iter": 1 if cfg.solver == "rti" else cfg.max_iter,
         "tol_pr": cfg.tol_pr,
         "tol_du": cfg.tol_du,
         "print_header": False,
@@ -170,7 +171,7 @@ def _sqp_options(cfg: NMPCConfig, ocp: _OCP, jit_opts: dict[str, Any], compile_h
         "calc_lam_p": False,
         **jit_opts,
     }
-    if cfg.hessian == "gauss-newton":
+    if cfg.hessian == "gauss-newton" or cfg.solver == "rti":
         lam_f = ca.SX.sym("lam_f")
         lam_g = ca.SX.sym("lam_g", ocp.g.shape[0])
         jac = ca.jacobian(ocp.residuals, ocp.w)
@@ -208,7 +209,7 @@ def _solver_recipe(cfg: NMPCConfig, compile_now: bool = False) -> tuple[_Layout,
     lay = _Layout(cfg)
     ocp = _build_ocp(cfg, lay)
     jit_opts = _jit_options(cfg)
-    if cfg.solver == "sqp":
+    if cfg.solver in ("sqp", "rti"):
         return lay, ocp, "sqpmethod", _sqp_options(cfg, ocp, jit_opts, compile_hessian=compile_now)
     return lay, ocp, "ipopt", _ipopt_options(cfg, jit_opts)
 
@@ -220,6 +221,46 @@ def _code_key(ocp: _OCP, plugin: str, options: dict[str, Any]) -> str:
 
     graph = ca.Function("asv_nmpc_nlp", [ocp.w, ocp.p], [ocp.nlp["f"], ocp.nlp["g"]])
     return code_key(graph, {"plugin": plugin, **options})
+
+
+def _shift_graph(cfg: NMPCConfig, lay: _Layout) -> Any:
+    """The model's step (the OCP's own, eq. 10a) as a Function (x (6), U (2, normalised), p) -> the
+    next state: what the shifted plan's new last stage is."""
+    import casadi as ca
+
+    p = ca.SX.sym("p", lay.np)
+    par = {name: p[s] for name, s in lay.p_slices.items()}
+    x, u = ca.SX.sym("x", 6), ca.SX.sym("u", 2)
+    env = {name: par[name] for name in ENVIRONMENT_SIZES}
+    x_next = casadi_environment_rk4(x, u * ca.DM(TAU_SCALE), par["d"], par["model"], env, cfg.dt_s, cfg.rk4_substeps)
+    return ca.Function("asv_nmpc_shift", [x, u, p], [x_next], ["x", "u", "p"], ["x_next"])
+
+
+_SHIFT_CACHE: dict[str, Any] = {}
+
+
+def get_shift(cfg: NMPCConfig) -> Any:
+    """The model's step of ``cfg``'s OCP (:func:`_shift_graph`): compiled once (cached on disk by
+    its code), once per process."""
+    key = cfg.structure_key()
+    with _SOLVER_LOCK:
+        if key not in _SHIFT_CACHE:
+            graph = _shift_graph(cfg, _Layout(cfg))
+            if cfg.jit:
+                import casadi as ca
+
+                options = jit_options("asv_nmpc_shift")
+                path = Path(cfg.cache_dir) / f"nmpc-shift-{code_key(graph, options)}.casadi"
+                symbols = graph.sx_in()
+                graph = load_or_build(
+                    path,
+                    lambda: ca.Function(
+                        "asv_nmpc_shift", symbols, graph.call(symbols), ["x", "u", "p"], ["x_next"], options
+                    ),
+                    "NMPC shift",
+                )
+            _SHIFT_CACHE[key] = graph
+        return _SHIFT_CACHE[key]
 
 
 _SOLVER_CACHE: dict[str, tuple[Any, _Layout, dict[str, np.ndarray]]] = {}

@@ -44,7 +44,7 @@ from typing import Any, ClassVar, Literal
 import gymnasium as gym
 import numpy as np
 
-from twin_core.nmpc import NMPC, NMPC_RETRIES, NMPCConfig, NMPCRetry, NMPCWeights
+from twin_core.nmpc import NMPC, NMPC_RETRIES, NMPC_SOLVERS, NMPCConfig, NMPCRetry, NMPCSolver, NMPCWeights
 from twin_core.rl.actions import (
     N_MODEL_ACTIONS,
     N_WEIGHT_ACTIONS,
@@ -137,6 +137,8 @@ class EnvConfig:
     identifier: IdentifierKind = "closed-loop"
     #: the NMPC's retry of a failed solve (NMPCConfig.retry): "off" is the paper's configuration
     nmpc_retry: NMPCRetry = "gauss-newton"
+    #: the NMPC's solver: the SQP iterated to convergence, or the real-time iteration
+    nmpc_solver: NMPCSolver = "sqp"
 
     def __post_init__(self) -> None:
         if str(self.identification) == "paper":  # its old name (cards written before the rename)
@@ -153,6 +155,8 @@ class EnvConfig:
             raise ValueError(f"residual_window must be >= 1, got {self.residual_window}")
         if self.nmpc_retry not in NMPC_RETRIES:
             raise ValueError(f"nmpc_retry must be one of {NMPC_RETRIES}, got {self.nmpc_retry!r}")
+        if self.nmpc_solver not in NMPC_SOLVERS:
+            raise ValueError(f"nmpc_solver must be one of {NMPC_SOLVERS}, got {self.nmpc_solver!r}")
 
     # --- (de)serialisation for model cards -------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -220,7 +224,7 @@ class EnvConfig:
         return n
 
     def simulation_config(self) -> SimulationConfig:
-        nmpc = NMPCConfig(retry=self.nmpc_retry)
+        nmpc = NMPCConfig.of_solver(self.nmpc_solver, retry=self.nmpc_retry)
         if self.jit is not None:
             nmpc = dataclasses.replace(nmpc, jit=self.jit)
         return SimulationConfig(nmpc=nmpc, record_predictions=False)

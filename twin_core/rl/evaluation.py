@@ -30,7 +30,7 @@ import yaml
 
 from twin_core import metrics as metrics_mod
 from twin_core.identification import LeastSquaresEstimator, episode_telemetry, open_loop_error, relative_errors
-from twin_core.nmpc import NMPC, NMPC_RETRIES, NMPCRetry
+from twin_core.nmpc import NMPC, NMPC_RETRIES, NMPC_SOLVERS, NMPCRetry, NMPCSolver
 from twin_core.rl.env import DRAWN_TRUTH, EnvConfig, TwinEnv, draw_scenario
 from twin_core.rl.policy import DRLEstimator, load_policy, policy_env_config, policy_files
 from twin_core.rl.tunings import fixed_episode, is_tuning
@@ -56,20 +56,26 @@ class EvalSpec:
     fidelity_horizon_s: float = 30.0
     #: the NMPC's retry of a failed solve, for every controller of a run ("off": the paper's NMPC)
     nmpc_retry: NMPCRetry = "gauss-newton"
+    #: the NMPC's solver for every controller of a run (sqp, or the real-time iteration)
+    nmpc_solver: NMPCSolver = "sqp"
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes}")
         if self.nmpc_retry not in NMPC_RETRIES:
             raise ValueError(f"nmpc_retry must be one of {NMPC_RETRIES}, got {self.nmpc_retry!r}")
+        if self.nmpc_solver not in NMPC_SOLVERS:
+            raise ValueError(f"nmpc_solver must be one of {NMPC_SOLVERS}, got {self.nmpc_solver!r}")
 
 
 def env_config(spec: EvalSpec, base: EnvConfig | None) -> EnvConfig:
     """The environment the episodes of ``spec`` run in: ``base`` (the policy's; the default env
     for the fixed controllers) with the spec's disturbances and identification where it sets them,
-    and its NMPC retry."""
+    and its NMPC retry and solver."""
     cfg = base or EnvConfig()
     changes: dict[str, Any] = {} if cfg.nmpc_retry == spec.nmpc_retry else {"nmpc_retry": spec.nmpc_retry}
+    if cfg.nmpc_solver != spec.nmpc_solver:
+        changes["nmpc_solver"] = spec.nmpc_solver
     if spec.disturbances is not None:
         changes["disturbances"] = spec.disturbances
     if spec.identification is not None:
