@@ -14,7 +14,7 @@ import math
 import os
 import time
 from dataclasses import dataclass, replace
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
@@ -104,12 +104,13 @@ def run_nmpc_benchmark(
     """The heading-reversal run (without and with five obstacles) on every solver of the same OCP:
     the real-time iteration, the SQP iterated to convergence and (``include_ipopt``) IPOPT."""
     results = []
-    solvers: list[Literal["rti", "sqp", "ipopt"]] = ["rti", "sqp", "ipopt"] if include_ipopt else ["rti", "sqp"]
-    for solver in solvers:
-        hessian: Literal["exact", "gauss-newton"] = "gauss-newton" if solver == "rti" else "exact"
-        cfg = NMPCConfig(solver=solver, hessian=hessian)
+    configs = [NMPCConfig.of_solver("rti"), NMPCConfig()]
+    if include_ipopt:  # (warm-started as the SQP is, and as the RTI is)
+        configs += [NMPCConfig(solver="ipopt"), NMPCConfig(solver="ipopt", warm_start="model")]
+    for cfg in configs:
         if jit is not None:
             cfg = replace(cfg, jit=jit)
+        solver = cfg.solver + ("" if cfg.warm_start is None else f"+{cfg.warm_start}")
         started = time.perf_counter()
         mpc = NMPC(cfg, VesselParams.telemetron(), NMPCWeights.baseline())
         build_s = time.perf_counter() - started
@@ -149,6 +150,8 @@ P99_OVER_MEDIAN_TARGET = 3.0
 
 def format_results(results: list[BenchResult]) -> str:
     lines = [
+        "IPOPT+model: IPOPT warm-started from the plan shifted as the RTI shifts it (its last two stages by the model)",
+        "",
         "| test | solver | jit | median ms | p99 ms | p99 / median | max ms | failures | iters (median) | target |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -166,10 +169,14 @@ def format_results(results: list[BenchResult]) -> str:
         )
     by = {(r.solver, r.obstacles): r for r in results}
     for obstacles in (0, 5):
-        for solver in ("rti", "sqp"):
-            if (solver, obstacles) in by and ("ipopt", obstacles) in by:
-                ratio = by[("ipopt", obstacles)].median_ms / by[(solver, obstacles)].median_ms
-                lines.append(f"\nIPOPT / {solver.upper()} median ratio with {obstacles} obstacles: {ratio:.1f}x")
+        for solver, reference, how in (
+            ("rti", "ipopt+model", "IPOPT warm-started as the RTI is"),
+            ("rti", "ipopt", "IPOPT warm-started as the SQP is"),
+            ("sqp", "ipopt", "IPOPT warm-started as the SQP is"),
+        ):
+            if (solver, obstacles) in by and (reference, obstacles) in by:
+                ratio = by[(reference, obstacles)].median_ms / by[(solver, obstacles)].median_ms
+                lines.append(f"IPOPT / {solver.upper()} median with {obstacles} obstacles ({how}): {ratio:.1f}x")
     return "\n".join(lines)
 
 
@@ -183,7 +190,10 @@ def meets_targets(results: list[BenchResult]) -> bool:
     rti = all(
         r.failures == 0
         and r.p99_ms <= P99_OVER_MEDIAN_TARGET * r.median_ms
-        and (("ipopt", r.obstacles) not in by or by[("ipopt", r.obstacles)].median_ms >= SPEEDUP_TARGET * r.median_ms)
+        and (
+            ("ipopt+model", r.obstacles) not in by
+            or by[("ipopt+model", r.obstacles)].median_ms >= SPEEDUP_TARGET * r.median_ms
+        )
         for r in results
         if r.solver == "rti"
     )

@@ -242,9 +242,11 @@ def test_rti_closes_the_heading_reversal_without_failures(telemetron):
     assert statuses.count("RTI converged") >= 110  # (the rest: the retry's converged SQP)
 
 
-def test_the_shifted_plan_keeps_the_dynamics(mpc, telemetron):
-    """The warm start of the next solve: the plan shifted by one stage, its last two stages the
-    model's steps (no broken last constraint), the penultimate input the old one."""
+@pytest.mark.parametrize("solver", ["rti", "sqp"])
+def test_the_model_shifted_plan_keeps_the_dynamics(telemetron, solver):
+    """The warm start "model" (the RTI's default): the plan shifted by one stage, its last two
+    stages the model's steps (no broken last constraint), the penultimate input the old one."""
+    mpc = NMPC(NMPCConfig.of_solver(solver, jit=False, warm_start="model"), telemetron)
     x = _settled(mpc, telemetron, 10)
     sol = mpc.solve(x, 1.2, 5.0)
     lay, w0 = mpc._lay, mpc._w0
@@ -257,9 +259,19 @@ def test_the_shifted_plan_keeps_the_dynamics(mpc, telemetron):
         np.testing.assert_allclose(w0[lay.x_idx[k + 1]], nxt)
 
 
+def test_the_repeat_shifted_plan_repeats_its_last_stage(mpc, telemetron):
+    """The SQP's and IPOPT's default warm start: the plan shifted by one stage, its last repeated."""
+    assert mpc.config.shift == "repeat"
+    sol = mpc.solve(_settled(mpc, telemetron, 10), 1.2, 5.0)
+    lay, w0 = mpc._lay, mpc._w0
+    np.testing.assert_allclose(w0[lay.x_idx[: lay.n]], sol.states[1:])
+    np.testing.assert_allclose(w0[lay.x_idx[lay.n]], sol.states[-1])
+    np.testing.assert_allclose(w0[lay.u_idx[lay.n - 1]] * TAU_SCALE, sol.inputs[-1])
+
+
 def test_rti_configuration():
     cfg = NMPCConfig.of_solver("rti", jit=False)
-    assert cfg.hessian == "gauss-newton"
+    assert cfg.hessian == "gauss-newton" and cfg.shift == "model"
     assert cfg.retry_config() == NMPCConfig(jit=False, hessian="gauss-newton", retry="off")
     with pytest.raises(ValueError, match="Gauss-Newton"):
         NMPCConfig(solver="rti", hessian="exact")

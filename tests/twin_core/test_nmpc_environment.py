@@ -50,16 +50,12 @@ def _heading_reversal(mpc, with_obstacles):
 @pytest.mark.parametrize("obstacles", [0, 5])
 def test_calm_environment_gives_the_previous_solutions(mpc, obstacles):
     """Zero current and no wind: the heading-reversal test as the NMPC sailed it before the
-    environment was part of its model (a recorded reference): without obstacles up to floating
-    point; with them within the SQP's tolerance (the shifted plan's last stages are the model's
-    steps since, a warm start from which the solves converge to within tol_du of the same optimum:
-    3.4 mm and 2.7 N of 6,000 over the 240 steps)."""
+    environment was part of its model (a recorded reference), up to floating point."""
     ref = np.load(REFERENCE)
     mpc.set_environment(Environment())
     states, taus = _heading_reversal(mpc, obstacles > 0)
-    state_tol, tau_tol = (1e-6, 1e-4) if obstacles == 0 else (1e-2, 10.0)
-    assert np.abs(states - ref[f"states{obstacles}"]).max() < state_tol
-    assert np.abs(taus - ref[f"tau{obstacles}"]).max() < tau_tol  # N, of thousands
+    assert np.abs(states - ref[f"states{obstacles}"]).max() < 1e-6
+    assert np.abs(taus - ref[f"tau{obstacles}"]).max() < 1e-4  # N, of thousands
 
 
 def test_the_ocp_model_is_the_replays_model():

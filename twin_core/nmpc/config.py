@@ -96,6 +96,11 @@ class NMPCConfig:
     #: "off" is the paper's configuration (no retry). Not part of the structure: it builds a second
     #: solver beside the first, and the first is the same either way.
     retry: NMPCRetry = "gauss-newton"
+    #: the next solve's warm start, the plan shifted by a stage: "repeat" its last stage (the
+    #: SQP's and IPOPT's default) or "model" (its last two stages made by the model's step with
+    #: the penultimate input held: the RTI's default, whose one step needs a near-feasible start);
+    #: None: the solver's default
+    warm_start: Literal["repeat", "model"] | None = None
     #: RTI: at most this many SQP steps per control step (the first always; the next ones while the
     #: step is not converged by :attr:`rti_tol_pr` and :attr:`rti_tol_step`)
     rti_max_iterations: int = 6
@@ -119,6 +124,8 @@ class NMPCConfig:
             raise ValueError(f"solver must be 'sqp', 'rti' or 'ipopt', got {self.solver!r}")
         if self.solver == "rti" and self.hessian != "gauss-newton":
             raise ValueError("the real-time iteration takes the Gauss-Newton Hessian: hessian='gauss-newton'")
+        if self.warm_start not in (None, "repeat", "model"):
+            raise ValueError(f"warm_start must be 'repeat', 'model' or None, got {self.warm_start!r}")
         if self.rti_max_iterations < 1:
             raise ValueError(f"rti_max_iterations must be >= 1, got {self.rti_max_iterations}")
         if self.hessian not in ("gauss-newton", "exact"):
@@ -136,10 +143,25 @@ class NMPCConfig:
             changes.setdefault("hessian", "gauss-newton")
         return cls(solver=solver, **changes)  # type: ignore[arg-type]
 
+    @property
+    def shift(self) -> Literal["repeat", "model"]:
+        """The warm start the solver uses (``warm_start``, else its default)."""
+        if self.warm_start is not None:
+            return self.warm_start
+        return "model" if self.solver == "rti" else "repeat"
+
     def structure_key(self) -> str:
         """Hash of everything that shapes the compiled solver."""
         d = asdict(self)
-        for run_time in ("cache_dir", "retry", "rti_max_iterations", "rti_tol_pr", "rti_tol_step", "rti_tol_applied"):
+        for run_time in (
+            "cache_dir",
+            "retry",
+            "warm_start",
+            "rti_max_iterations",
+            "rti_tol_pr",
+            "rti_tol_step",
+            "rti_tol_applied",
+        ):
             d.pop(run_time)
         return hashlib.sha256(repr(sorted(d.items())).encode()).hexdigest()[:16]
 

@@ -309,16 +309,17 @@ class NMPC:
         return np.concatenate([v[stage:], v[len(v) - stage :]])
 
     def _shift_warm_start(self, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> None:
-        """Primal and dual warm start of the next solve: the plan shifted by one stage. Its last two
-        stages are made anew (a repeated last stage would break the last dynamics constraint by a
-        step's travel, and the plan's last input, which only the unweighted terminal state feels,
-        is near zero: shifted into a weighted stage it is far from the next optimum): the
-        penultimate input is the old one, and the last two states are the model's steps with them."""
+        """Primal and dual warm start of the next solve: the plan shifted by one stage, its last
+        stage repeated (``shift`` "repeat"), or (``"model"``) its last two stages made anew: a
+        repeated last stage breaks the last dynamics constraint by a step's travel, and the plan's
+        last input, which only the unweighted terminal state feels, is near zero, far from the next
+        optimum once shifted into a weighted stage; so the penultimate input is the old one, and the
+        last two states are the model's steps with them."""
         lay = self._lay
         self._w0 = self._shift(w, lay.stage)
         self._lam_x0 = self._shift(lam_x, lay.stage)
         self._lam_g0 = self._shift(lam_g, len(lam_g) // lay.n)
-        if self._p_last is None:
+        if self._p_last is None or self.config.shift == "repeat":
             return
         n, w0 = lay.n, self._w0
         if n >= 2:
