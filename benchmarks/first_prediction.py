@@ -4,7 +4,8 @@ Starts the service (SQLite, default settings) with ``ASV_TWIN_CACHE_DIR`` an emp
 directory and measures: the time to ``/healthz`` (live) and to ``/readyz`` (its prediction process
 has compiled the NMPC and the replay kernel), that a prediction asked before ready is refused at
 once (503, Retry-After: the request's own time is printed), then registers a vessel, sends 10 s of
-telemetry and times the first and the next ``--repeats`` predictions. Then it restarts the
+telemetry, waits for its first twin revision (the worker's pass) and times the first and the next
+``--repeats`` predictions. Then it restarts the
 service on the same cache and measures the time to ready again (the solvers loaded, not built).
 
     .venv/bin/python benchmarks/first_prediction.py [--repeats 5]
@@ -37,7 +38,21 @@ def _telemetry(n: int = 100) -> dict:
 def _timed_get(url: str, headers: dict[str, str]) -> tuple[float, int]:
     started = time.perf_counter()
     r = httpx.get(url, headers=headers, timeout=600)
-    return time.perf_counter() - started, r.status_code
+    elapsed = time.perf_counter() - started
+    if r.status_code != 200:
+        print(f"GET {url}: HTTP {r.status_code} {r.text[:300]}")
+    return elapsed, r.status_code
+
+
+def _wait_twin(url: str, headers: dict[str, str], timeout_s: float = 120.0) -> float:
+    """Poll the vessel's twin until its first revision is there (a prediction starts from it);
+    the time it came."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if httpx.get(url, headers=headers, timeout=10).status_code == 200:
+            return time.perf_counter()
+        time.sleep(0.1)
+    raise TimeoutError(f"no twin revision at {url} within {timeout_s} s")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -59,17 +74,19 @@ def main(argv: list[str] | None = None) -> int:
             refused_s, refused_status = _timed_get(prediction, auth)
             wait_ready(svc.url, proc=svc.proc)
             ready_s = time.perf_counter() - started
+            twin_s = _wait_twin(f"{svc.url}/v1/vessels/first-1/twin", auth) - started
             first_s, first_status = _timed_get(prediction, auth)
             next_s = [_timed_get(prediction, auth)[0] for _ in range(args.repeats)]
             svc.stop()
             started = time.perf_counter()
             svc.start()
             restart_ready_s = time.perf_counter() - started
-            files = sorted(p.name for p in cache.iterdir())
+            files = sorted(p.name for p in cache.glob("*.casadi"))
         finally:
             svc.stop()
     print(f"fresh cache: live after {live_s:.1f} s, ready after {ready_s:.1f} s ({len(files)} compiled files: {files})")
     print(f"a prediction before ready: HTTP {refused_status} in {1e3 * refused_s:.0f} ms")
+    print(f"its first twin revision after {twin_s:.1f} s")
     print(f"first prediction after ready: HTTP {first_status} in {1e3 * first_s:.0f} ms (target <= 1000 ms)")
     print(f"next {args.repeats}: median {1e3 * statistics.median(next_s):.0f} ms")
     print(f"restart on the same cache: ready after {restart_ready_s:.1f} s")

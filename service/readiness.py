@@ -3,9 +3,9 @@ replay kernel, compiled or loaded from the cache, ``ASV_TWIN_CACHE_DIR``) and po
 
 Until then ``/readyz`` answers 503 (``/healthz`` stays liveness), and the requests that need a
 worker's solver (predictions, what-if replays) are refused at once with 503 naming their kind and
-``Retry-After``, instead of waiting inside the request for a compile. The prediction process warms
-up first (it serves the requests); the passes' processes are sent their warm-up after it, when
-they load from the cache what it built (a pass waits for its process's warm-up, no request does).
+``Retry-After``, instead of waiting inside the request for a compile. The passes' processes warm
+up beside it, loading from the cache what it builds (a pass waits for its process's warm-up, no
+request does).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Executor
+from concurrent.futures import Executor, Future
 from typing import Any
 
 from service.errors import FieldError
@@ -40,31 +40,30 @@ class Readiness:
         n_passes: int = 0,
         wait: bool = False,
     ) -> None:
-        """Warm the ``requests`` pool up with ``warm_up``; once it is (ready), send ``passes``
-        ``n_passes`` warm-ups (not awaited). ``wait``: here, before returning (else on a thread of
-        its own)."""
+        """Warm the ``requests`` pool up with ``warm_up`` (ready once it is), and send ``passes``
+        ``n_passes`` warm-ups (not awaited; they load what the first builds, :mod:`twin_core.compiled`
+        has one builder per file at a time). Submitted here, from the caller's thread: a process
+        pool starts its processes in the thread that submits, and a worker process ends with that
+        thread (``PR_SET_PDEATHSIG``). ``wait``: until ready, here (else on a thread of its own)."""
         self._started = time.monotonic()
-        args = (requests, warm_up, passes, n_passes)
+        first = requests.submit(warm_up)
+        for _ in range(n_passes if passes is not None else 0):
+            assert passes is not None
+            passes.submit(warm_up)
         if wait:
-            self._run(*args)
+            self._run(first)
             return
-        self._thread = threading.Thread(target=self._run, args=args, name="twin-warm-up", daemon=True)
+        self._thread = threading.Thread(target=self._run, args=(first,), name="twin-warm-up", daemon=True)
         self._thread.start()
 
-    def _run(self, requests: Executor, warm_up: Callable[[], Any], passes: Executor | None, n_passes: int) -> None:
+    def _run(self, first: Future[Any]) -> None:
         try:
-            requests.submit(warm_up).result()
+            first.result()
             self._ready_after_s = time.monotonic() - self._started
         except BaseException as exc:  # noqa: BLE001 - reported by /readyz, never raised into a thread
             self._error = f"{type(exc).__name__}: {exc}"[:300]
         finally:
             self._done.set()
-        if passes is not None and self._error is None:
-            for _ in range(n_passes):
-                try:
-                    passes.submit(warm_up)
-                except RuntimeError:  # (shut down meanwhile)
-                    return
 
     @property
     def ready(self) -> bool:

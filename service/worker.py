@@ -155,7 +155,7 @@ class TwinWorker:
     def start(self) -> None:
         """Warm the processes up (:attr:`readiness`; on a thread of this process: before this
         returns), start scheduling (the vessels come with their leases: :meth:`take`)."""
-        # the prediction process first (it serves the requests); the passes' load what it built
+        # ready with the prediction process (it serves the requests); the passes' warm up beside it
         # (not awaited: on a Ray cluster short of CPUs an actor may wait for one for long)
         passes = self._pool if self._pool is not self._prediction_pool else None
         self.readiness.start(

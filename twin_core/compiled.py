@@ -12,13 +12,14 @@ and writes it (atomically: concurrent builders never see half a file). Without a
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import os
 import shutil
 import tempfile
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -92,12 +93,30 @@ def code_key(graph: Any, options: dict[str, Any]) -> str:
 _LOCK = threading.Lock()
 
 
+@contextlib.contextmanager
+def _builder_lock(path: Path) -> Iterator[None]:
+    """One builder of ``path`` at a time, across processes (an advisory lock on ``<path>.lock``):
+    the others wait for its file, then load it. Where the lock cannot be had (a read-only cache),
+    each builds its own."""
+    import fcntl
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle = open(path.with_name(path.name + ".lock"), "w")  # noqa: SIM115 - closed below
+    except OSError:
+        yield
+        return
+    with handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        yield
+
+
 def load_or_build(path: Path, build: Callable[[], Any], what: str) -> Any:
     """The function cached at ``path``, or ``build()``'s (then written there; a file that will
     not load is rebuilt and replaced, one that cannot be written is only logged)."""
     import casadi as ca
 
-    with _LOCK:
+    with _LOCK, _builder_lock(path):
         if path.exists():
             try:
                 return ca.Function.load(str(path))
@@ -105,7 +124,6 @@ def load_or_build(path: Path, build: Callable[[], Any], what: str) -> Any:
                 log.warning("ignoring unreadable cached %s %s: %s", what, path, exc)
         built = build()
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_suffix(f".tmp{os.getpid()}.{threading.get_ident()}")
             built.save(str(tmp))
             os.replace(tmp, path)

@@ -13,18 +13,19 @@ import httpx
 from clients.local_service import LocalService, wait_ready
 from service.readiness import BUILDING_RETRY_AFTER_S
 from twin_core.compiled import default_cache_dir
-from twin_core.nmpc import NMPCConfig, get_solver, solver_cache_path
+from twin_core.nmpc import NMPCConfig, get_shift, get_solver, shift_cache_path, solver_cache_path
 
 
 def _seeded_cache(cache: Path) -> list[Path]:
-    """A cache holding the NMPC's compiled solvers (built into the default cache first if they
-    are not there yet: the other tests use them too) and no replay kernel; the files copied."""
-    cfg = NMPCConfig()
+    """A cache holding what the service's NMPC (the RTI's) compiles (built into the default cache
+    first if it is not there yet: the other tests use it too), and no replay kernel; the files
+    copied."""
+    cfg = NMPCConfig.of_solver("rti")
+    retry = cfg.retry_config()
+    assert retry is not None
+    get_solver(cfg), get_solver(retry), get_shift(cfg)  # (compiled into the default cache, or loaded)
     copied = []
-    for c in (cfg, cfg.retry_config()):
-        assert c is not None
-        get_solver(c)  # (compiled into the default cache, or loaded from it)
-        source = solver_cache_path(c)
+    for source in (solver_cache_path(cfg), solver_cache_path(retry), shift_cache_path(cfg)):
         assert source.parent == default_cache_dir() and source.exists()
         copied.append(Path(shutil.copy2(source, cache / source.name)))
     return copied
@@ -57,10 +58,10 @@ def test_not_ready_until_the_solvers_are_built_then_served_and_the_cache_survive
         assert r.status_code == 200, r.text
         assert len(r.json()["states"]) > 1
 
-        files = {p.name: p.stat().st_mtime_ns for p in cache.iterdir()}
+        files = {p.name: p.stat().st_mtime_ns for p in cache.glob("*.casadi")}
         assert files.keys() == {p.name for p in [*seeded, *kernels]}
         svc.stop()
         svc.start()  # (ready: loaded from the cache)
-        assert {p.name: p.stat().st_mtime_ns for p in cache.iterdir()} == files
+        assert {p.name: p.stat().st_mtime_ns for p in cache.glob("*.casadi")} == files
     finally:
         svc.stop()

@@ -76,22 +76,26 @@ def test_a_failed_warm_up_says_why_and_stays_not_ready(api: Api):
     refused(api.get("/v1/vessels/ship-1/prediction"), 503, "prediction")
 
 
-def test_the_passes_processes_are_sent_their_warm_up_after_the_prediction_process():
-    order: list[str] = []
+def test_ready_with_the_requests_pool_the_passes_warm_ups_not_awaited():
+    """Readiness is the requests pool's; the passes' pools are sent their warm-ups at once (from
+    the caller's thread) and not waited for."""
     requests = ThreadPoolExecutor(1, thread_name_prefix="requests")
-    passes = ThreadPoolExecutor(1, thread_name_prefix="passes")
-    readiness = Readiness()
-    done = threading.Event()
+    passes = ThreadPoolExecutor(2, thread_name_prefix="passes")
+    gate, started = threading.Event(), []
 
     def warm() -> bool:
-        order.append(threading.current_thread().name.split("_")[0])
-        if len(order) == 3:
-            done.set()
+        name = threading.current_thread().name.split("_")[0]
+        started.append(name)
+        if name == "passes" and not gate.wait(60.0):
+            raise TimeoutError("the test never let the passes' warm-ups end")
         return True
 
-    readiness.start(requests, warm, passes, 2, wait=True)
-    assert readiness.ready
-    assert done.wait(60.0)
-    assert order == ["requests", "passes", "passes"]
-    requests.shutdown()
-    passes.shutdown()
+    readiness = Readiness()
+    try:
+        readiness.start(requests, warm, passes, 2, wait=True)
+        assert readiness.ready and "requests" in started  # while the passes' still wait
+    finally:
+        gate.set()
+        requests.shutdown()
+        passes.shutdown()
+    assert started.count("passes") == 2

@@ -40,7 +40,7 @@ from twin_core.nmpc.config import (
     NMPCWeights,
 )
 from twin_core.nmpc.controller import NMPC
-from twin_core.nmpc.ocp import get_solver, solver_cache_path
+from twin_core.nmpc.ocp import get_shift, get_solver, shift_cache_path, solver_cache_path
 
 __all__ = [
     "ERROR_ROWS",
@@ -53,6 +53,8 @@ __all__ = [
     "NMPCSolution",
     "NMPCSolver",
     "NMPCWeights",
+    "get_shift",
     "get_solver",
+    "shift_cache_path",
     "solver_cache_path",
 ]

@@ -239,24 +239,33 @@ def _shift_graph(cfg: NMPCConfig, lay: _Layout) -> Any:
 _SHIFT_CACHE: dict[str, Any] = {}
 
 
+def _shift_recipe(cfg: NMPCConfig) -> tuple[Any, dict[str, Any], Path]:
+    """The shift step's graph, its JIT options and its cache file."""
+    graph = _shift_graph(cfg, _Layout(cfg))
+    options = jit_options("asv_nmpc_shift")
+    return graph, options, Path(cfg.cache_dir) / f"nmpc-shift-{code_key(graph, options)}.casadi"
+
+
+def shift_cache_path(cfg: NMPCConfig) -> Path:
+    """Where the compiled shift step of ``cfg``'s OCP is cached (keyed by its code)."""
+    return _shift_recipe(cfg)[2]
+
+
 def get_shift(cfg: NMPCConfig) -> Any:
     """The model's step of ``cfg``'s OCP (:func:`_shift_graph`): compiled once (cached on disk by
     its code), once per process."""
+    import casadi as ca
+
     key = cfg.structure_key()
     with _SOLVER_LOCK:
         if key not in _SHIFT_CACHE:
-            graph = _shift_graph(cfg, _Layout(cfg))
+            graph, options, path = _shift_recipe(cfg)
             if cfg.jit:
-                import casadi as ca
-
-                options = jit_options("asv_nmpc_shift")
-                path = Path(cfg.cache_dir) / f"nmpc-shift-{code_key(graph, options)}.casadi"
                 symbols = graph.sx_in()
+                names = (["x", "u", "p"], ["x_next"])
                 graph = load_or_build(
                     path,
-                    lambda: ca.Function(
-                        "asv_nmpc_shift", symbols, graph.call(symbols), ["x", "u", "p"], ["x_next"], options
-                    ),
+                    lambda: ca.Function("asv_nmpc_shift", symbols, graph.call(symbols), *names, options),
                     "NMPC shift",
                 )
             _SHIFT_CACHE[key] = graph
