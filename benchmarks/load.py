@@ -235,6 +235,17 @@ async def stream_fleet(
     }
 
 
+def _get_json(client: httpx.Client, path: str) -> Any:
+    """GET ``path``'s JSON, waiting out the service's rate limit (429, Retry-After): a thousand
+    vessels' twins read one after another go over the admin token's requests per second."""
+    while True:
+        r = client.get(path)
+        if r.status_code != 429:
+            r.raise_for_status()
+            return r.json()
+        time.sleep(float(r.headers.get("retry-after", "1")))
+
+
 def fault_lines(services: list, most: int = 5) -> list[str]:
     """The first ``most`` failed-pass lines of the replicas' service logs, each with the line that
     follows (the exception's first traceback line): what a worker fault was."""
@@ -291,7 +302,7 @@ def run_load(
         cpu = {k: (cpu1[k] - cpu0[k]) / wall for k in cpu1} | {"client": (own1 - own0) / wall}
         with httpx.Client(base_url=svc.url, timeout=300.0, headers=admin) as c:
             stored = {v["vessel_id"]: v["telemetry_count"] for v in c.get("/v1/vessels").json()}
-            twins = {vid: c.get(f"/v1/vessels/{vid}/twin").json() for vid in vids}
+            twins = {vid: _get_json(c, f"/v1/vessels/{vid}/twin") for vid in vids}
         final = merge_scrapes([scrape(httpx.get(f"{u}/metrics", headers=admin, timeout=300.0).text) for u in svc.urls])
         final["rss_mb"] = fleet_rss_mb(svc)
         final["t"] = time.monotonic() - result["start"]

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -22,7 +23,7 @@ from twin_core.identification.sea_estimate import (
     SeaEstimate,
     SeaPosterior,
 )
-from twin_core.identification.wave_filter import lowpass
+from twin_core.identification.wave_filter import lowpass, lowpass_integrals
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import N_PARAMS, VesselParams
 
@@ -86,6 +87,23 @@ class SeaData:
         """(k, ...) the trapezoid integral over each interval of ``per_sample`` (n, ...)."""
         return np.asarray(np.einsum("kj,kj...->k...", self.w, per_sample[self.idx]))
 
+    @cached_property
+    def lowpass_integral(self) -> np.ndarray:
+        """(k, n) :meth:`integrate` after :meth:`lowpass` as one matrix (exactly: both are linear)."""
+        return lowpass_integrals(self.w, self.idx, self.nu.shape[0], self.rate_hz, self.cutoff_hz)
+
+    def integrate_lowpassed(self, per_sample: np.ndarray) -> np.ndarray:
+        """(k, ...) ``integrate(lowpass(per_sample))`` for ``per_sample`` (n, ...)."""
+        n = per_sample.shape[0]
+        flat = self.lowpass_integral @ per_sample.reshape(n, -1)
+        return np.asarray(flat.reshape(flat.shape[0], *per_sample.shape[1:]))
+
+    @cached_property
+    def block_ranges(self) -> list[tuple[int, int]]:
+        """Per block, the samples it holds: [first, end) (the blocks follow the time, in order)."""
+        edges = np.searchsorted(self.block, np.arange(self.n_blocks + 1))
+        return [(int(edges[b]), int(edges[b + 1])) for b in range(self.n_blocks)]
+
     @property
     def onehot(self) -> np.ndarray:
         """(n, B): 1 where a sample lies in a block."""
@@ -94,7 +112,7 @@ class SeaData:
     @property
     def occupancy(self) -> np.ndarray:
         """(k, B) the integral over each interval of the low-passed block indicators (a bias's regressor)."""
-        return self.integrate(self.lowpass(self.onehot))
+        return self.integrate_lowpassed(self.onehot)
 
 
 def relative_velocities(data: SeaData, current_blocks: np.ndarray) -> np.ndarray:
@@ -239,7 +257,7 @@ class SeaProblem:
         u, vv = nu[:, 0], nu[:, 1]
         ur, vr = u - uc, vv - vc
         # Coriolis on the velocity over ground, damping on the velocity through the water
-        reg = d.integrate(d.lowpass(np.stack(regressors(nu, np.stack([ur, vr], axis=1)), axis=1)))  # (k, 3, 14)
+        reg = d.integrate_lowpassed(np.stack(regressors(nu, np.stack([ur, vr], axis=1)), axis=1))  # (k, 3, 14)
         dnu = d.dnu
         reg[:, 0, 0] += dnu[:, 0]
         reg[:, 1, 1] += dnu[:, 1]
@@ -259,8 +277,11 @@ class SeaProblem:
         dfc = np.zeros((psi.size, 3, 2))
         dfc[:, 0, 0], dfc[:, 0, 1] = -slope_u * c, -slope_u * sn
         dfc[:, 1, 0], dfc[:, 1, 1] = slope_v * sn, -slope_v * c
-        per_block = np.einsum("nb,nac->nabc", d.onehot, dfc)  # (n, 3, B, 2)
-        d_current = d.integrate(d.lowpass(per_block))
+        # per block: the integral of the low-passed derivative, nonzero in that block's samples only
+        operator, flat = d.lowpass_integral, dfc.reshape(psi.size, 6)
+        d_current = np.zeros((operator.shape[0], 3, d.n_blocks, 2))
+        for b, (first, end) in enumerate(d.block_ranges):
+            d_current[:, :, b, :] = (operator[:, first:end] @ flat[first:end]).reshape(-1, 3, 2)
         return force, reg, d_current
 
     def _log_model(self, v: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

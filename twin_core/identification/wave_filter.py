@@ -33,6 +33,44 @@ def lowpass(columns: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray
     return np.asarray(filtfilt(b, a, columns, axis=0))
 
 
+def lowpass_integrals(w: np.ndarray, idx: np.ndarray, n: int, rate_hz: float, cutoff_hz: float) -> np.ndarray:
+    """The linear map (k, n) of :func:`lowpass` followed by the weighted sums of intervals: row i
+    of ``G @ X`` is ``sum_j w[i, j] lowpass(X)[idx[i, j]]`` for any columns X (n, ...), exactly
+    (the forward-backward filter, its odd extension and its initial conditions are linear in X).
+    Built from the filter's adjoint: k backward-forward passes, instead of filtering every
+    column an equation needs at every evaluation."""
+    k = idx.shape[0]
+    rows = np.zeros((n, k))
+    np.add.at(rows, (idx.T, np.broadcast_to(np.arange(k), idx.T.shape)), w.T)
+    nyquist = 0.5 * rate_hz
+    if cutoff_hz <= 0.0 or cutoff_hz >= nyquist or n < 16:
+        return rows.T
+    from scipy.signal import lfilter, lfilter_zi
+
+    b, a = _butterworth(cutoff_hz / nyquist)
+    edge = 3 * max(len(a), len(b))  # filtfilt's default odd extension
+    length = n + 2 * edge
+    # one pass of filtfilt is L v = T v + g v[0]: the causal filter T from rest plus the response
+    # g to its initial state zi v[0]; its adjoint is the anti-causal filter plus e_0 g' v
+    g = lfilter(b, a, np.zeros(length), zi=lfilter_zi(b, a))[0]
+
+    def adjoint_pass(v: np.ndarray) -> np.ndarray:
+        out = np.array(lfilter(b, a, v[::-1], axis=0)[::-1])
+        out[0] += g @ v
+        return out
+
+    v = np.zeros((length, k))
+    v[edge : edge + n] = rows  # the strip's adjoint
+    v = adjoint_pass(adjoint_pass(v[::-1])[::-1])
+    out = v[edge : edge + n].copy()
+    for i in range(edge):  # the odd extension's adjoint: 2 x[0] - x[edge - i], 2 x[-1] - x[-2 - i]
+        out[0] += 2.0 * v[i]
+        out[edge - i] -= v[i]
+        out[n - 1] += 2.0 * v[n + edge + i]
+        out[n - 2 - i] -= v[n + edge + i]
+    return np.asarray(out.T)
+
+
 @lru_cache(maxsize=16)
 def _butterworth(normalised_cutoff: float) -> tuple[np.ndarray, np.ndarray]:
     """The 2nd-order Butterworth low-pass at ``normalised_cutoff`` (of Nyquist), designed once."""
