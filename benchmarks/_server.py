@@ -66,6 +66,9 @@ class Service:
         with httpx.Client(base_url=self.url, timeout=30.0) as c:
             for vid in vessel_ids:
                 r = c.post("/v1/vessels", json={"vessel_id": vid, **body}, headers=self.headers())
+                while r.status_code == 429:  # (a thousand registrations go over the token's rate limit)
+                    time.sleep(float(r.headers.get("retry-after", "1")))
+                    r = c.post("/v1/vessels", json={"vessel_id": vid, **body}, headers=self.headers())
                 if r.status_code != 201:
                     raise RuntimeError(f"registering {vid}: {r.status_code} {r.text}")
                 self.tokens[vid] = r.json()["gateway_token"]

@@ -169,6 +169,9 @@ def _sqp_options(cfg: NMPCConfig, ocp: _OCP, jit_opts: dict[str, Any], compile_h
         "print_time": False,
         "error_on_fail": False,
         "calc_lam_p": False,
+        # (an RTI's full step may leave the model's domain: a non-finite iterate the controller
+        # catches and retries, not a warning on stderr for each)
+        "show_eval_warnings": cfg.solver != "rti",
         **jit_opts,
     }
     if cfg.hessian == "gauss-newton" or cfg.solver == "rti":
