@@ -61,13 +61,11 @@ class ProcessSetup:
 def init_process(setup: ProcessSetup | None = None, die_with_parent: bool = True) -> None:
     """Process initializer: one torch thread, a lower CPU priority than the API's, and what
     ``setup`` says (policies, solver, cache); ``die_with_parent``: a worker process of the API's
-    own (a Ray actor's process belongs to its cluster, which ends it with its owner)."""
-    import torch
-
+    own (a Ray actor's process belongs to its cluster, which ends it with its owner). Torch is
+    imported, with one thread, where a policy is loaded (the prediction process loads none)."""
     setup = setup or ProcessSetup()
     if die_with_parent:
         _die_with_parent()
-    torch.set_num_threads(1)
     # behind the API: requests first, passes with what is left
     try:
         os.nice(setup.nice)
@@ -117,10 +115,17 @@ def _checked_prediction(
     return pred
 
 
+def _one_torch_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def _weights_advisor():
     if "weights_advisor" not in _PROCESS:
         from twin_core.rl.policy import WeightsAdvisor
 
+        _one_torch_thread()
         path = _setup().weights_policy
         _PROCESS["weights_advisor"] = WeightsAdvisor(path) if path and os.path.exists(path) else None
     return _PROCESS["weights_advisor"]
@@ -130,6 +135,7 @@ def _drl_estimator():
     if "drl_estimator" not in _PROCESS:
         from twin_core.rl.policy import DRLEstimator
 
+        _one_torch_thread()
         path = _setup().model_policy
         _PROCESS["drl_estimator"] = DRLEstimator(path) if path and os.path.exists(path) else None
     return _PROCESS["drl_estimator"]
@@ -149,10 +155,16 @@ def _nmpc():
 def warm_up() -> bool:
     """Load everything once so that the first real pass is not the slow one: the policies, the
     NMPC's solvers and the replay kernel (each built, or loaded from the cache, here)."""
-    from twin_core.replay_kernel import replay_kernel
-
     _weights_advisor()
     _drl_estimator()
+    return warm_up_requests()
+
+
+def warm_up_requests() -> bool:
+    """What predictions and what-if replays need (the prediction process's warm-up: no policies):
+    the NMPC's solvers and the replay kernel, built or loaded from the cache."""
+    from twin_core.replay_kernel import replay_kernel
+
     _nmpc()
     replay_kernel()
     return True

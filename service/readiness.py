@@ -39,17 +39,19 @@ class Readiness:
         passes: Executor | None = None,
         n_passes: int = 0,
         wait: bool = False,
+        passes_warm_up: Callable[[], Any] | None = None,
     ) -> None:
         """Warm the ``requests`` pool up with ``warm_up`` (ready once it is), and send ``passes``
-        ``n_passes`` warm-ups (not awaited; they load what the first builds, :mod:`twin_core.compiled`
-        has one builder per file at a time). Submitted here, from the caller's thread: a process
-        pool starts its processes in the thread that submits, and a worker process ends with that
-        thread (``PR_SET_PDEATHSIG``). ``wait``: until ready, here (else on a thread of its own)."""
+        ``n_passes`` warm-ups (``passes_warm_up``, else ``warm_up``; not awaited; they load what
+        the first builds, :mod:`twin_core.compiled` has one builder per file at a time). Submitted
+        here, from the caller's thread: a process pool starts its processes in the thread that
+        submits, and a worker process ends with that thread (``PR_SET_PDEATHSIG``). ``wait``: until
+        ready, here (else on a thread of its own)."""
         self._started = time.monotonic()
         first = requests.submit(warm_up)
         for _ in range(n_passes if passes is not None else 0):
             assert passes is not None
-            passes.submit(warm_up)
+            passes.submit(passes_warm_up or warm_up)
         if wait:
             self._run(first)
             return

@@ -158,8 +158,14 @@ class TwinWorker:
         # ready with the prediction process (it serves the requests); the passes' warm up beside it
         # (not awaited: on a Ray cluster short of CPUs an actor may wait for one for long)
         passes = self._pool if self._pool is not self._prediction_pool else None
+        # (the prediction process needs no policies: its warm-up is the solvers alone)
         self.readiness.start(
-            self._prediction_pool, compute.warm_up, passes, self.settings.workers, wait=not self.processes
+            self._prediction_pool,
+            compute.warm_up_requests if passes is not None else compute.warm_up,
+            passes,
+            self.settings.workers,
+            wait=not self.processes,
+            passes_warm_up=compute.warm_up,
         )
         self.metrics.set("asv_twin_vessels", len(self.scheduler.work))
         self._thread.start()
