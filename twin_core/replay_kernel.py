@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from twin_core.compiled import code_key, default_cache_dir, default_jit, jit_options, load_or_build
+from twin_core.compiled import Buffered, code_key, default_cache_dir, default_jit, jit_options, load_or_build
 from twin_core.environment import EnvironmentBatch
 from twin_core.vessel import N_PARAMS, VesselParams, wrap_angle
 
@@ -66,7 +66,7 @@ class ReplayKernel:
     def __init__(self, config: CompileConfig | None = None, steps: int = CHUNK_STEPS) -> None:
         self.config = config or CompileConfig()
         self.steps = steps
-        self._maps: dict[int, tuple[Any, ...]] = {}
+        self._maps: dict[int, tuple[Buffered, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self._lock = threading.Lock()
         graph = _graph(steps)
         if not self.config.jit:
@@ -84,21 +84,22 @@ class ReplayKernel:
         symbols = graph.sx_in()
         return ca.Function("asv_replay", symbols, graph.call(symbols), options)
 
-    def _bound(self, k: int) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The chunk mapped over k replays, evaluated on buffers of its own (CasADi's
-        FunctionBuffer: no conversion per call): the caller, x0 (k, 6), inputs (k, S, 3), held
-        (k, HELD_SIZE) and the states out (k, S, 6), each C-ordered as the map's column-major
-        inputs lay them out."""
+    def _bound(self, k: int) -> tuple[Buffered, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The chunk mapped over k replays on bound buffers (:class:`~twin_core.compiled.Buffered`),
+        and views of its buffers: x0 (k, 6), inputs (k, S, 3), held (k, HELD_SIZE) and the states
+        out (k, S, 6), each C-ordered as the map's column-major arguments lay them out."""
         if k not in self._maps:
-            mapped = self.function.map(k) if k > 1 else self.function
-            buffer, evaluate = mapped.buffer()
-            arrays = (np.zeros((k, 6)), np.zeros((k, self.steps, 3)), np.zeros((k, HELD_SIZE)))
-            out = np.zeros((k, self.steps, 6))
-            for i, a in enumerate(arrays):
-                buffer.set_arg(i, a.reshape(-1).data)
-            buffer.set_res(0, out.reshape(-1).data)
-            self._maps[k] = (buffer, evaluate, *arrays, out)
-        return self._maps[k][1:]
+            mapped = Buffered(self.function.map(k) if k > 1 else self.function)
+            x0, inputs, held = mapped.inputs.values()
+            (out,) = mapped.outputs.values()
+            self._maps[k] = (
+                mapped,
+                x0.reshape(k, 6),
+                inputs.reshape(k, self.steps, 3),
+                held.reshape(k, HELD_SIZE),
+                out.reshape(k, self.steps, 6),
+            )
+        return self._maps[k]
 
     def run(self, x0: np.ndarray, tau: np.ndarray, dt_s: np.ndarray, held: np.ndarray) -> np.ndarray:
         """k replays: from ``x0`` (k, 6) with inputs ``tau`` (k, n, 2) (not saturated here) over
@@ -108,7 +109,7 @@ class ReplayKernel:
         chunks = -(-n // self.steps)
         result = np.empty((k, chunks * self.steps, 6))
         with self._lock:
-            evaluate, x, inputs, held_in, out = self._bound(k)
+            mapped, x, inputs, held_in, out = self._bound(k)
             x[:] = x0
             held_in[:] = held
             for c in range(chunks):
@@ -117,7 +118,7 @@ class ReplayKernel:
                 inputs[:] = 0.0  # (past the replays' last step: steps of length 0)
                 inputs[:, :width, :2] = tau[:, part]
                 inputs[:, :width, 2] = dt_s[:, part]
-                evaluate()
+                mapped.evaluate()
                 result[:, c * self.steps : (c + 1) * self.steps] = out
                 x[:] = out[:, -1]
         result = result[:, :n]
