@@ -205,25 +205,24 @@ def _ipopt_options(cfg: NMPCConfig, jit_opts: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _solver_recipe(cfg: NMPCConfig, compile_now: bool = False) -> tuple[_Layout, _OCP, str, dict[str, Any]]:
-    """What the solver of ``cfg`` is built from: the layout, the OCP, the plugin and its options
-    (``compile_now``: the options' own Functions JIT-compiled, as the build needs them; else as
-    the cache key reads them, nothing compiled)."""
-    lay = _Layout(cfg)
-    ocp = _build_ocp(cfg, lay)
+def _solver_options(cfg: NMPCConfig, ocp: _OCP, compile_now: bool = False) -> tuple[str, dict[str, Any]]:
+    """The plugin and options of ``cfg``'s solver over ``ocp`` (``compile_now``: the options' own
+    Functions JIT-compiled, as the build needs them; else as the cache key reads them, nothing
+    compiled)."""
     jit_opts = _jit_options(cfg)
     if cfg.solver in ("sqp", "rti"):
-        return lay, ocp, "sqpmethod", _sqp_options(cfg, ocp, jit_opts, compile_hessian=compile_now)
-    return lay, ocp, "ipopt", _ipopt_options(cfg, jit_opts)
+        return "sqpmethod", _sqp_options(cfg, ocp, jit_opts, compile_hessian=compile_now)
+    return "ipopt", _ipopt_options(cfg, jit_opts)
 
 
-def _code_key(ocp: _OCP, plugin: str, options: dict[str, Any]) -> str:
-    """The cache key of the solver (:func:`twin_core.compiled.code_key`): the NLP's expressions,
-    the plugin and its options."""
+def _solver_path(cfg: NMPCConfig, ocp: _OCP) -> Path:
+    """The solver's cache file, keyed by :func:`twin_core.compiled.code_key` of the NLP's
+    expressions, the plugin and its options."""
     import casadi as ca
 
+    plugin, options = _solver_options(cfg, ocp)
     graph = ca.Function("asv_nmpc_nlp", [ocp.w, ocp.p], [ocp.nlp["f"], ocp.nlp["g"]])
-    return code_key(graph, {"plugin": plugin, **options})
+    return Path(cfg.cache_dir) / f"nmpc-{code_key(graph, {'plugin': plugin, **options})}.casadi"
 
 
 def _shift_graph(cfg: NMPCConfig, lay: _Layout) -> Any:
@@ -285,24 +284,23 @@ CALL_LOCKS: dict[str, threading.Lock] = {}
 def solver_cache_path(cfg: NMPCConfig) -> Path:
     """Where the compiled solver of ``cfg`` is cached: keyed by the code it generates (another
     equation, horizon or option: another file; a comment: the same)."""
-    _lay, ocp, plugin, options = _solver_recipe(cfg)
-    return Path(cfg.cache_dir) / f"nmpc-{_code_key(ocp, plugin, options)}.casadi"
+    return _solver_path(cfg, _build_ocp(cfg, _Layout(cfg)))
 
 
 def _load_or_build(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]:
     """The solver, its layout and bounds: compiled once, then loaded from the cache."""
     import casadi as ca
 
-    lay, ocp, plugin, options = _solver_recipe(cfg)
+    lay = _Layout(cfg)
+    ocp = _build_ocp(cfg, lay)
 
     def build() -> Any:
-        compiled = _solver_recipe(cfg, compile_now=True)[3] if cfg.jit else options
-        return ca.nlpsol("asv_nmpc", plugin, ocp.nlp, compiled)
+        plugin, options = _solver_options(cfg, ocp, compile_now=cfg.jit)
+        return ca.nlpsol("asv_nmpc", plugin, ocp.nlp, options)
 
     if not cfg.jit:
         return build(), lay, _constraint_bounds(cfg)
-    path = Path(cfg.cache_dir) / f"nmpc-{_code_key(ocp, plugin, options)}.casadi"
-    return load_or_build(path, build, "NMPC solver"), lay, _constraint_bounds(cfg)
+    return load_or_build(_solver_path(cfg, ocp), build, "NMPC solver"), lay, _constraint_bounds(cfg)
 
 
 def get_solver(cfg: NMPCConfig) -> tuple[Any, _Layout, dict[str, np.ndarray]]:
