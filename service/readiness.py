@@ -49,9 +49,9 @@ class Readiness:
         ready, here (else on a thread of its own)."""
         self._started = time.monotonic()
         first = requests.submit(warm_up)
-        for _ in range(n_passes if passes is not None else 0):
-            assert passes is not None
-            passes.submit(passes_warm_up or warm_up)
+        if passes is not None:
+            for _ in range(n_passes):
+                passes.submit(passes_warm_up or warm_up)
         if wait:
             self._run(first)
             return
@@ -94,6 +94,11 @@ class Readiness:
             "waiting_s": round(time.monotonic() - self._started, 1),
         }
 
+    @staticmethod
+    def retry_after() -> dict[str, str]:
+        """The Retry-After header of a refusal before ready."""
+        return {"Retry-After": str(BUILDING_RETRY_AFTER_S)}
+
     def refusal(self, kind: str) -> FieldError:
         """The 503 of a ``kind`` request (prediction, simulate) before the replica is ready."""
         state = self.state()
@@ -102,5 +107,5 @@ class Readiness:
             kind,
             f"this replica is not ready ({state['status']}): {state['detail']}; retry after "
             f"{BUILDING_RETRY_AFTER_S} s or wait for /readyz",
-            headers={"Retry-After": str(BUILDING_RETRY_AFTER_S)},
+            headers=self.retry_after(),
         )

@@ -320,8 +320,10 @@ def _jit_flag(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--no-jit", dest="jit", action="store_false", help="do not JIT-compile the solver")
 
 
-def _nmpc_retry_flag(parser: argparse.ArgumentParser) -> None:
-    from twin_core.nmpc.config import NMPC_RETRIES
+def _nmpc_retry_flag(parser: argparse.ArgumentParser, solver_flag: bool = True) -> None:
+    """``--nmpc-retry`` and (``solver_flag``: simulate names its solver with ``--solver``)
+    ``--nmpc-solver``."""
+    from twin_core.nmpc.config import NMPC_RETRIES, NMPC_SOLVERS
 
     parser.add_argument(
         "--nmpc-retry",
@@ -330,10 +332,10 @@ def _nmpc_retry_flag(parser: argparse.ArgumentParser) -> None:
         help="a failed exact-Hessian SQP solve is solved again by the Gauss-Newton SQP (default); off: the "
         "paper's NMPC, where such a solve falls back on the previous plan",
     )
-    if "--solver" not in parser._option_string_actions:  # (simulate names its solver itself)
+    if solver_flag:
         parser.add_argument(
             "--nmpc-solver",
-            choices=("sqp", "rti"),
+            choices=NMPC_SOLVERS,
             default="sqp",
             help="the NMPC's solver: the SQP iterated to convergence (default) or the real-time iteration",
         )
@@ -366,7 +368,7 @@ def _add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         help='NMPC weights: a tuning (baseline, naive, mid), JSON {"Q": [6], "R": [2], "W": [6]} or a JSON file',
     )
     p.add_argument("--solver", choices=["sqp", "rti", "ipopt"], default="sqp")
-    _nmpc_retry_flag(p)
+    _nmpc_retry_flag(p, solver_flag=False)
     _jit_flag(p)
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--no-figure", action="store_true")

@@ -37,7 +37,7 @@ def readyz(svc: Svc) -> JSONResponse:
     state = readiness.state()
     if readiness.ready:
         return JSONResponse(state)
-    return JSONResponse(state, status_code=503, headers=readiness.refusal("readyz").headers)
+    return JSONResponse(state, status_code=503, headers=readiness.retry_after())
 
 
 @router.get(

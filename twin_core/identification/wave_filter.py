@@ -24,12 +24,11 @@ WAVE_CUTOFF_HZ = 0.1
 def lowpass(columns: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray:
     """The columns (n, k) through a zero-phase low-pass (2nd-order Butterworth, forward and
     backward) at ``cutoff_hz``; as they are for no cutoff, one at or above Nyquist, or under 16 rows."""
-    nyquist = 0.5 * rate_hz
-    if cutoff_hz <= 0.0 or cutoff_hz >= nyquist or len(columns) < 16:
+    if not _filters(len(columns), rate_hz, cutoff_hz):
         return columns
     from scipy.signal import filtfilt
 
-    b, a = _butterworth(cutoff_hz / nyquist)
+    b, a = _butterworth(cutoff_hz / (0.5 * rate_hz))
     return np.asarray(filtfilt(b, a, columns, axis=0))
 
 
@@ -42,12 +41,11 @@ def lowpass_integrals(w: np.ndarray, idx: np.ndarray, n: int, rate_hz: float, cu
     k = idx.shape[0]
     rows = np.zeros((n, k))
     np.add.at(rows, (idx.T, np.broadcast_to(np.arange(k), idx.T.shape)), w.T)
-    nyquist = 0.5 * rate_hz
-    if cutoff_hz <= 0.0 or cutoff_hz >= nyquist or n < 16:
+    if not _filters(n, rate_hz, cutoff_hz):
         return rows.T
     from scipy.signal import lfilter, lfilter_zi
 
-    b, a = _butterworth(cutoff_hz / nyquist)
+    b, a = _butterworth(cutoff_hz / (0.5 * rate_hz))
     edge = 3 * max(len(a), len(b))  # filtfilt's default odd extension
     length = n + 2 * edge
     # one pass of filtfilt is L v = T v + g v[0]: the causal filter T from rest plus the response
@@ -69,6 +67,12 @@ def lowpass_integrals(w: np.ndarray, idx: np.ndarray, n: int, rate_hz: float, cu
         out[n - 1] += 2.0 * v[n + edge + i]
         out[n - 2 - i] -= v[n + edge + i]
     return np.asarray(out.T)
+
+
+def _filters(n: int, rate_hz: float, cutoff_hz: float) -> bool:
+    """Does :func:`lowpass` filter n rows at ``rate_hz``: a cutoff above 0 and below Nyquist, and
+    at least 16 rows (else it leaves them as they are)."""
+    return 0.0 < cutoff_hz < 0.5 * rate_hz and n >= 16
 
 
 @lru_cache(maxsize=16)
