@@ -9,7 +9,7 @@ service (uvicorn on loopback, SQLite in a temp dir, the default settings), per d
   then waited for until the twin has caught up (a revision at the last sample);
 * stream: the same log to a second vessel at 10x real time (1 s of vessel time every 0.1 s of
   wall time), then waited for until caught up. Its id is chosen with the backlog vessel's phase
-  in the update interval (service.scheduler: by the id), so that both have the same pass times:
+  in the update interval (service.compute.scheduler: by the id), so that both have the same pass times:
   the twin's estimate depends on where its windows end, and the comparison is of the order of
   the passes, not of their phase.
 
@@ -39,10 +39,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from clients.fleet import register
-from clients.gateway import GatewayClient
 from clients.local_service import LocalService
+from clients.service_client import ServiceClient
 from clients.simulated_vessel import FoulingSchedule, SimulatedVessel, SimulatedVesselConfig, samples_to_arrays
-from service.scheduler import Scheduler
+from service.compute.scheduler import Scheduler
 from twin_core.identification import damping_force_error, open_loop_error
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import VesselParams
@@ -88,7 +88,7 @@ def score(twin: dict, sim: SimulatedVessel, log: list[dict], rate_hz: float) -> 
     }
 
 
-def revisions(client: GatewayClient, vessel_id: str) -> list[dict]:
+def revisions(client: ServiceClient, vessel_id: str) -> list[dict]:
     """Every revision of the vessel that has seen data, oldest first."""
     out: list[dict] = []
     since = None
@@ -100,12 +100,12 @@ def revisions(client: GatewayClient, vessel_id: str) -> list[dict]:
         since = page["next_since"]
 
 
-def lag(client: GatewayClient, vessel_id: str) -> float:
+def lag(client: ServiceClient, vessel_id: str) -> float:
     twin = client.get_twin(vessel_id) or {}
     return float((twin.get("worker") or {}).get("lag_s") or 0.0)
 
 
-def caught_up(client: GatewayClient, vessel_id: str, last_t: float, timeout_s: float) -> dict:
+def caught_up(client: ServiceClient, vessel_id: str, last_t: float, timeout_s: float) -> dict:
     """The twin once a revision has seen the last sample (TimeoutError after ``timeout_s``)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -116,14 +116,14 @@ def caught_up(client: GatewayClient, vessel_id: str, last_t: float, timeout_s: f
     raise TimeoutError(f"{vessel_id}: no revision at t = {last_t} within {timeout_s} s")
 
 
-def post_backlog(client: GatewayClient, vessel_id: str, log: list[dict], batch: int) -> float:
+def post_backlog(client: ServiceClient, vessel_id: str, log: list[dict], batch: int) -> float:
     """All at once, in batches of ``batch`` as fast as they are accepted; the largest lag seen."""
     for k in range(0, len(log), batch):
         client.post_telemetry(vessel_id, log[k : k + batch])
     return lag(client, vessel_id)
 
 
-def post_stream(client: GatewayClient, vessel_id: str, log: list[dict], rate_hz: float, speedup: float) -> float:
+def post_stream(client: ServiceClient, vessel_id: str, log: list[dict], rate_hz: float, speedup: float) -> float:
     """1 s of vessel time every 1 / ``speedup`` s of wall time; the largest lag seen (read every
     10 s of vessel time)."""
     per_s = int(round(rate_hz))
@@ -142,7 +142,7 @@ def post_stream(client: GatewayClient, vessel_id: str, log: list[dict], rate_hz:
 def run_mode(
     service: LocalService, mode: str, vessel_id: str, sim: SimulatedVessel, log: list[dict], args: argparse.Namespace
 ) -> dict[str, Any]:
-    admin = GatewayClient(service.url, service.admin_token)
+    admin = ServiceClient(service.url, service.admin_token)
     client = admin.with_token(register(admin, vessel_id))
     client.put_route(vessel_id, sim.route.waypoints, sim.route.speeds)
     started = time.monotonic()

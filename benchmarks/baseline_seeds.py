@@ -12,7 +12,7 @@ import argparse
 import json
 import time
 
-from twin_core.metrics import aggregate
+from twin_core.episode_metrics import aggregate
 from twin_core.nmpc import NMPC, NMPCConfig, NMPCWeights
 from twin_core.scenarios import random_scenario
 from twin_core.simulation import SimulationConfig, simulate

@@ -43,7 +43,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from clients.local_service import LocalService, free_port
-from service.dashboard import PREDICTION_COLOR, ROUTE_COLOR, vessel_color
+from service.views.rerun_layout import PREDICTION_COLOR, ROUTE_COLOR, vessel_color
 
 CHROMIUM_FLAGS = (
     "--headless",

@@ -49,8 +49,8 @@ sys.path.insert(0, str(ROOT))
 
 from clients import local_ray
 from clients.fleet import register
-from clients.gateway import GatewayClient
 from clients.local_service import LocalService
+from clients.service_client import ServiceClient
 from clients.simulated_vessel import (
     FoulingSchedule,
     RecordingClient,
@@ -185,7 +185,7 @@ def score(twin: dict, vessel: SimulatedVessel, sent: list[dict], rate_hz: float)
 
 
 def run_case(service: LocalService, vessel_id: str, case: Case, duration_s: float, speedup: float, seed: int) -> dict:
-    admin = GatewayClient(service.url, service.admin_token)
+    admin = ServiceClient(service.url, service.admin_token)
     client = RecordingClient(admin.with_token(register(admin, vessel_id)))
     sim = SimulatedVessel(
         SimulatedVesselConfig(

@@ -13,7 +13,7 @@ import argparse
 import dataclasses
 import time
 
-from twin_core.metrics import aggregate
+from twin_core.episode_metrics import aggregate
 from twin_core.nmpc import NMPC, NMPCConfig
 from twin_core.rl.env import EnvConfig, draw_scenario
 from twin_core.rl.tunings import tuning

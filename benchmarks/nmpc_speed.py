@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import sys
 
-from twin_core.cli import main
+from twin_core.cli.main import main
 
 if __name__ == "__main__":
     raise SystemExit(main(["bench", "nmpc", *sys.argv[1:]]))

@@ -1,6 +1,6 @@
 """Where a twin pass goes: light and estimation passes under cProfile, and their median times.
 
-The passes of :mod:`benchmarks.ray_passes` (:func:`service.compute.twin_pass` on a 300 s window of
+The passes of :mod:`benchmarks.ray_passes` (:func:`service.compute.passes.twin_pass` on a 300 s window of
 a simulated vessel under light disturbances at 10 Hz, the shipped policies), run in this process
 after a warm-up: ``--light`` light passes and ``--estimations`` estimation passes, each kind timed
 without the profiler (the medians) and then once more under cProfile (the table: the functions
@@ -32,7 +32,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 from ray_passes import jobs, simulated_window
 
-from service import compute
+from service.compute import passes
 from service.settings import Settings
 
 
@@ -41,7 +41,7 @@ def timed(batch: list) -> list[float]:
     out = []
     for job in batch:
         t0 = time.perf_counter()
-        compute.twin_pass(job)
+        passes.twin_pass(job)
         out.append(time.perf_counter() - t0)
     return out
 
@@ -51,7 +51,7 @@ def profiled(batch: list, top: int) -> str:
     profile = cProfile.Profile()
     profile.enable()
     for job in batch:
-        compute.twin_pass(job)
+        passes.twin_pass(job)
     profile.disable()
     text = io.StringIO()
     stats = pstats.Stats(profile, stream=text)
@@ -67,9 +67,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--top", type=int, default=25, help="rows of each profile table")
     args = ap.parse_args(argv)
 
-    compute.init_process(compute.ProcessSetup.of(Settings(), nice=0), die_with_parent=False)
+    passes.init_process(passes.ProcessSetup.of(Settings(), nice=0), die_with_parent=False)
     started = time.perf_counter()
-    compute.warm_up()
+    passes.warm_up()
     print(f"warm-up (policies, solvers: built or loaded from the cache): {time.perf_counter() - started:.1f} s")
     samples = simulated_window()
     light, heavy = jobs(samples, args.light, False), jobs(samples, args.estimations, True)

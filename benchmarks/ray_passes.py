@@ -1,11 +1,11 @@
 """Twin passes on the local process pool against Ray actors, and what a fleet would need.
 
-The same online-twin passes (:func:`service.compute.twin_pass`: a 300 s window of a simulated
+The same online-twin passes (:func:`service.compute.passes.twin_pass`: a 300 s window of a simulated
 vessel under light disturbances at 10 Hz, the shipped policies) run on the two executors the
 service has, each with ``--workers`` warm processes, on this host:
 
-* ``local``: the worker's ProcessPoolExecutor (spawned processes, :func:`service.compute.init_process`);
-* ``ray``: :class:`service.ray_executor.RayExecutor` on a Ray of this process's own (``ray.init``
+* ``local``: the worker's ProcessPoolExecutor (spawned processes, :func:`service.compute.passes.init_process`);
+* ``ray``: :class:`service.compute.ray_executor.RayExecutor` on a Ray of this process's own (``ray.init``
   on loopback with ``--workers`` CPUs; ``--address`` joins a running cluster instead).
 
 Per executor: the **overhead per pass**, submit to result minus the pass's own compute time
@@ -41,8 +41,8 @@ sys.path.insert(0, str(ROOT))
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from service import compute
-from service.jobs import PassJob
+from service.compute import passes
+from service.compute.jobs import PassJob
 from service.settings import Settings
 
 #: the service's defaults the projection assumes (s of vessel time between passes)
@@ -85,15 +85,15 @@ def jobs(samples: np.ndarray, n: int, estimate: bool) -> list[PassJob]:
 
 
 def make_executor(kind: str, workers: int, address: str | None) -> Executor:
-    setup = compute.ProcessSetup.of(Settings(), nice=0)
+    setup = passes.ProcessSetup.of(Settings(), nice=0)
     if kind == "local":
         pool = ProcessPoolExecutor(
-            workers, mp_context=get_context("spawn"), initializer=compute.init_process, initargs=(setup,)
+            workers, mp_context=get_context("spawn"), initializer=passes.init_process, initargs=(setup,)
         )
-        wait([pool.submit(compute.warm_up) for _ in range(workers)])  # (each process: one of them may take two)
-        wait([pool.submit(compute.warm_up) for _ in range(4 * workers)])
+        wait([pool.submit(passes.warm_up) for _ in range(workers)])  # (each process: one of them may take two)
+        wait([pool.submit(passes.warm_up) for _ in range(4 * workers)])
         return pool
-    from service.ray_executor import RayExecutor
+    from service.compute.ray_executor import RayExecutor
     from twin_core.ray_cluster import connect
 
     connect(address, num_cpus=workers)
@@ -107,7 +107,7 @@ def single(ex: Executor, batch: list[PassJob]) -> dict[str, float]:
     walls, computes = [], []
     for job in batch:
         t0 = time.perf_counter()
-        result = ex.submit(compute.twin_pass, job).result()
+        result = ex.submit(passes.twin_pass, job).result()
         walls.append(time.perf_counter() - t0)
         computes.append(result.elapsed_s)
     over = np.array(walls) - np.array(computes)
@@ -121,7 +121,7 @@ def single(ex: Executor, batch: list[PassJob]) -> dict[str, float]:
 def burst(ex: Executor, batch: list[PassJob]) -> float:
     """Every pass of ``batch`` submitted at once: passes/s."""
     t0 = time.perf_counter()
-    futures = [ex.submit(compute.twin_pass, job) for job in batch]
+    futures = [ex.submit(passes.twin_pass, job) for job in batch]
     for f in futures:
         f.result()
     return len(batch) / (time.perf_counter() - t0)

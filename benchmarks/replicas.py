@@ -237,7 +237,7 @@ class TimedStream:
 
     def __init__(self, url: str, vessel_id: str, token: str) -> None:
         self.address = f"{url.replace('http://', 'ws://', 1)}/v1/vessels/{vessel_id}/stream"
-        # the token in a subprotocol, not in the URL (service.routes.stream)
+        # the token in a subprotocol, not in the URL (service.api.routes.stream)
         self.subprotocols = [Subprotocol("asv-twin"), Subprotocol(f"bearer.{token}")]
         self.messages: list[tuple[float, dict[str, Any]]] = []
         self.error: BaseException | None = None

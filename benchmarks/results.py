@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from twin_core.report import choose_episodes
-from twin_core.tables import identification_lines
+from twin_core.experiments.report import choose_episodes
+from twin_core.experiments.tables import identification_lines
 
 ROOT = Path(__file__).resolve().parent.parent
 RUNS = ROOT / "runs" / "results"
@@ -141,7 +141,7 @@ def _fmt(value: Any, spec: str) -> str:
 
 def _asv_twin() -> list[str]:
     exe = Path(sys.executable).parent / "asv-twin"
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "twin_core.cli"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "twin_core.cli.main"]
 
 
 def run_table(t: Table, episodes: int, ray: bool, reuse: bool) -> tuple[str, list[dict[str, Any]], float]:

@@ -39,9 +39,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from clients.constants import TARGET_TTL_S
-from clients.gateway import GatewayClient
 from clients.local_service import LocalService
 from clients.local_signalk import SignalKServer, StreamRecorder
+from clients.service_client import ServiceClient
 
 USERS = {"twin": ("twin-pw", "readwrite"), "bench": ("bench-pw", "readonly")}
 M_PER_DEG_LAT = 111_320.0
@@ -51,7 +51,7 @@ def _revisions(url: str, vessel_id: str, token: str, stop: threading.Event, out:
     """(revision, updated_at) of every revision that states a current (one the gateway writes
     back), as the service's history lists them (polled)."""
     seen: set[int] = set()
-    with GatewayClient(url, token, retry=None) as gw:
+    with ServiceClient(url, token, retry=None) as gw:
         while not stop.wait(0.5):
             try:
                 items = gw.twin_history(vessel_id, limit=1000)["items"]
@@ -73,7 +73,7 @@ def main() -> int:
     data = Path(tempfile.mkdtemp(prefix="asv-bench-sk-"))
     svc = LocalService(data, env={"ASV_TWIN_UPDATE_INTERVAL_S": str(args.interval_s)}).start()
     try:
-        with GatewayClient(svc.url, svc.admin_token, retry=None) as admin:
+        with ServiceClient(svc.url, svc.admin_token, retry=None) as admin:
             token = str(admin.register("aava")["gateway_token"])
         recorder = StreamRecorder(
             sk,
@@ -94,7 +94,7 @@ def main() -> int:
         stop = threading.Event()
         poller = threading.Thread(target=_revisions, args=(svc.url, "aava", token, stop, revisions), daemon=True)
         poller.start()
-        cmd = [sys.executable, "-m", "twin_core.cli", "gateway-signalk", "--url", sk.url, "--user", "twin"]
+        cmd = [sys.executable, "-m", "twin_core.cli.main", "gateway-signalk", "--url", sk.url, "--user", "twin"]
         cmd += ["--vessel", "aava", "--token", token, "--twin-url", svc.url, "--publish"]
         gateway = subprocess.Popen(
             cmd,
@@ -110,7 +110,7 @@ def main() -> int:
         stop.set()
         poller.join(5)
         values = recorder.stop()
-        with GatewayClient(svc.url, token, retry=None) as gw:
+        with ServiceClient(svc.url, token, retry=None) as gw:
             samples = gw.get_telemetry("aava", limit=10_000)["items"]
             targets = {t["target_id"] for t in gw.get_targets("aava")["targets"]}
             knowledge = gw.get_twin("aava").get("knowledge")

@@ -361,8 +361,8 @@ def gateway_nmea(args: argparse.Namespace) -> int:
     import threading
 
     from clients.ais import AisTracker
-    from clients.gateway import GatewayClient
     from clients.nmea import NmeaGateway, NmeaParser, open_source, summary
+    from clients.service_client import ServiceClient
 
     if not args.token:
         print(f"gateway-nmea: give --token or set {TOKEN_ENV} (the vessel's gateway token)", file=sys.stderr)
@@ -372,7 +372,7 @@ def gateway_nmea(args: argparse.Namespace) -> int:
         source = open_source(args.source, once=args.once, log=_say)
         tracker = AisTracker(own_mmsi=args.own_mmsi, ttl_s=args.target_ttl_s)
         parser = NmeaParser(actuators, max_age_s=args.max_age_s, on_ais=tracker.feed, assume_date=args.date)
-        client = GatewayClient(args.url, args.token)
+        client = ServiceClient(args.url, args.token)
         gateway = NmeaGateway(
             client,
             args.vessel,

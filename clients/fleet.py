@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from clients.constants import DEFAULT_SIMULATED_SENSORS
-from clients.gateway import GatewayClient, ServiceError
+from clients.service_client import ServiceClient, ServiceError
 from clients.simulated_vessel import (
     FoulingSchedule,
     LatLonClient,
@@ -49,7 +49,7 @@ class FleetVessel:
 
 
 def register(
-    admin: GatewayClient, vessel_id: str, replace: bool = True, origin: tuple[float, float] | None = None
+    admin: ServiceClient, vessel_id: str, replace: bool = True, origin: tuple[float, float] | None = None
 ) -> str:
     """Register ``vessel_id`` (with its NED ``origin``, lat/lon deg, if given) and return its
     gateway token; an existing one is deleted first (its token is not recoverable) when ``replace``."""
@@ -103,7 +103,7 @@ def sail_fleet(
     sail ``duration_s`` of vessel time at ``speedup`` times wall time (0: as fast as it computes),
     polling the twin every ``poll_s`` of vessel time (and following it unless not ``follow_twin``).
     Returns when all are done; a vessel that failed has its ``error`` set (nothing is raised)."""
-    admin = GatewayClient(url, admin_token)
+    admin = ServiceClient(url, admin_token)
     fleet = [FleetVessel(vid, cfg) for vid, cfg in vessels]
     row_lock = threading.Lock()  # one vessel's row at a time on the console
 

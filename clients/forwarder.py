@@ -2,7 +2,7 @@
 
 :class:`Forwarder` takes the samples a gateway's mapping completed, a few at a time, and posts a
 batch every ``batch_size`` samples or every ``batch_interval_s`` of wall time, through
-:class:`clients.gateway.GatewayClient`. If the vessel has no origin, it is set from the first
+:class:`clients.service_client.ServiceClient`. If the vessel has no origin, it is set from the first
 sample's position (before that sample is posted). The targets updated since the last post go with
 each batch (once the vessel has an origin), at most MAX_TARGETS_PER_POST in one request. A batch
 not acknowledged in full (after the client's retries) stops the gateway with the service's message
@@ -25,7 +25,7 @@ from clients.constants import MAX_TARGETS_PER_POST, NMEA_BATCH_INTERVAL_S, NMEA_
 from clients.telemetry_mapping import Sample
 
 if TYPE_CHECKING:  # (types only: the asv-twin command line imports this module without httpx)
-    from clients.gateway import GatewayClient
+    from clients.service_client import ServiceClient
 
 
 @dataclass
@@ -68,7 +68,7 @@ class Forwarder:
 
     def __init__(
         self,
-        client: GatewayClient,
+        client: ServiceClient,
         vessel_id: str,
         targets: TargetTable,
         batch_size: int = NMEA_BATCH_SIZE,
@@ -147,7 +147,7 @@ class Forwarder:
         """The report's error for an exception a run stopped on (None: not one of the service's)."""
         import httpx
 
-        from clients.gateway import ServiceError
+        from clients.service_client import ServiceError
 
         if isinstance(exc, ServiceError):
             return f"{self.doing}: {exc.status}: {exc.message}"

@@ -33,7 +33,7 @@ own (seeded by the vessel's seed; four draws per sample whichever sensors are fi
 noise of the states is the same with or without them. :func:`samples_to_sensors` gives their
 (n, 4) array, NaN where a sample has none, beside :func:`samples_to_arrays`.
 
-It speaks HTTP only through :mod:`clients.gateway` (see :func:`run_vessel`).
+It speaks HTTP only through :mod:`clients.service_client` (see :func:`run_vessel`).
 """
 
 from __future__ import annotations
@@ -277,7 +277,7 @@ class SimulatedVessel:
 
 class RecordingClient:
     """A gateway client that keeps every sample it posts in ``sent`` (for scoring the twin against
-    them); the calls go on to ``client`` (a :class:`clients.gateway.GatewayClient`)."""
+    them); the calls go on to ``client`` (a :class:`clients.service_client.ServiceClient`)."""
 
     def __init__(self, client: Any) -> None:
         self.client = client
@@ -289,11 +289,11 @@ class RecordingClient:
         return self.client.post_telemetry(vessel_id, samples)
 
     def get_twin(self, vessel_id: str, etag: str | None = None) -> dict[str, Any] | None:
-        """The client's :meth:`~clients.gateway.GatewayClient.get_twin`."""
+        """The client's :meth:`~clients.service_client.ServiceClient.get_twin`."""
         return self.client.get_twin(vessel_id, etag)
 
     def get_weights(self, vessel_id: str) -> dict[str, Any]:
-        """The client's :meth:`~clients.gateway.GatewayClient.get_weights`."""
+        """The client's :meth:`~clients.service_client.ServiceClient.get_weights`."""
         return self.client.get_weights(vessel_id)
 
 
@@ -364,7 +364,7 @@ def run_vessel(
     should_stop: Callable[[], bool] | None = None,
 ) -> RunReport:
     """Sail ``duration_s`` of vessel time, posting telemetry through ``client``
-    (:class:`clients.gateway.GatewayClient`) every ``batch_s`` and taking the twin's model and
+    (:class:`clients.service_client.ServiceClient`) every ``batch_s`` and taking the twin's model and
     weights every ``twin_poll_s``. ``speedup`` paces vessel time at that multiple of wall time
     (0 = as fast as it computes)."""
     report = RunReport(vessel_id)

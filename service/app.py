@@ -1,8 +1,8 @@
 """The FastAPI application: ``service.app:app`` (settings from the environment), or
 :func:`create_app` with explicit settings. This module only assembles: the container and the
-dependencies are in :mod:`service.deps`, the routes in :mod:`service.routes`, the refusal
-handlers in :mod:`service.errors`, the OpenAPI document in :mod:`service.openapi`, the
-middleware in :mod:`service.middleware`."""
+dependencies are in :mod:`service.api.deps`, the routes in :mod:`service.api.routes`, the refusal
+handlers in :mod:`service.api.errors`, the OpenAPI document in :mod:`service.api.openapi`, the
+middleware in :mod:`service.api.middleware`."""
 
 from __future__ import annotations
 
@@ -12,12 +12,12 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 
-from service import log_redaction
-from service.deps import Services, admin_token
-from service.errors import add_refusal_handlers
-from service.middleware import ObserveMiddleware
-from service.openapi import service_openapi
-from service.routes import ops, simulate, stream, targets, telemetry, tokens, twin, vessels
+from service.api import log_redaction
+from service.api.deps import Services, admin_token
+from service.api.errors import add_refusal_handlers
+from service.api.middleware import ObserveMiddleware
+from service.api.openapi import service_openapi
+from service.api.routes import ops, simulate, stream, targets, telemetry, tokens, twin, vessels
 from service.settings import Settings
 
 DESCRIPTION = (

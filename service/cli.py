@@ -21,9 +21,9 @@ def serve(args: argparse.Namespace) -> int:
     settings); the exit code."""
     import uvicorn
 
-    from service.leases import StoreInUse, StoreLock
-    from service.log_redaction import uvicorn_log_config
+    from service.api.log_redaction import uvicorn_log_config
     from service.settings import Settings
+    from service.store.leases import StoreInUse, StoreLock
 
     if args.host:
         os.environ["ASV_TWIN_HOST"] = args.host
@@ -44,7 +44,7 @@ def serve(args: argparse.Namespace) -> int:
         host=settings.host,
         port=settings.port,
         log_level=args.log_level,
-        log_config=uvicorn_log_config(),  # (tokens redacted from every record: service.log_redaction)
+        log_config=uvicorn_log_config(),  # (tokens redacted from every record: service.api.log_redaction)
         timeout_graceful_shutdown=10,
     )
     return 0

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from twin_core import metrics as metrics_mod
+from twin_core import episode_metrics as metrics_mod
 from twin_core.colav import APFConfig, ObstacleField
 from twin_core.disturbances import Disturbance
 from twin_core.guidance import GuidanceOutput, LOSConfig, LOSGuidance, WaypointEvent

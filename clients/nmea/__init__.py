@@ -16,7 +16,7 @@
     picks one from ``--source``).
 :mod:`clients.nmea.gateway`
     :class:`NmeaGateway` posts the samples and the AIS targets (:class:`clients.ais.AisTracker`)
-    through :class:`clients.gateway.GatewayClient`; :func:`summary` reports the run.
+    through :class:`clients.service_client.ServiceClient`; :func:`summary` reports the run.
 """
 
 from clients.nmea.gateway import GatewayReport, NmeaGateway, summary

@@ -21,7 +21,7 @@ from clients.nmea.sources import Line, Source
 
 if TYPE_CHECKING:  # (types only: the asv-twin command line imports this module without pyais or httpx)
     from clients.ais import AisTracker
-    from clients.gateway import GatewayClient
+    from clients.service_client import ServiceClient
 
 __all__ = ["GatewayReport", "NmeaGateway", "summary"]
 
@@ -34,7 +34,7 @@ class NmeaGateway:
 
     def __init__(
         self,
-        client: GatewayClient,
+        client: ServiceClient,
         vessel_id: str,
         parser: NmeaParser,
         tracker: AisTracker,

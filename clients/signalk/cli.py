@@ -61,7 +61,7 @@ def gateway_signalk(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from clients.gateway import GatewayClient
+    from clients.service_client import ServiceClient
     from clients.signalk import (
         SignalKAuth,
         SignalKGateway,
@@ -86,7 +86,7 @@ def gateway_signalk(args: argparse.Namespace) -> int:
         actuators = actuator_map(args)
         ssl_context = ssl_context_for(args.url, args.ca_file, args.insecure)
         mapping = SignalKMapping(actuators, args.max_age_s, args.target_ttl_s)
-        client = GatewayClient(args.twin_url, args.token)
+        client = ServiceClient(args.twin_url, args.token)
         gateway = SignalKGateway(
             client, args.vessel, mapping, batch_size=args.batch_size, batch_interval_s=args.batch_interval_s, log=_say
         )

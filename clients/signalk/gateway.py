@@ -23,7 +23,7 @@ from clients.signalk.mapping import REFUSALS, SELF_PATHS, TARGET_PATHS, SignalKM
 from clients.telemetry_mapping import ABSENT_INPUTS, MAPPING_APPROXIMATIONS, MAPPING_DROPS
 
 if TYPE_CHECKING:
-    from clients.gateway import GatewayClient
+    from clients.service_client import ServiceClient
 
 
 def subscriptions() -> list[dict[str, Any]]:
@@ -40,7 +40,7 @@ class SignalKGateway:
 
     def __init__(
         self,
-        client: GatewayClient,
+        client: ServiceClient,
         vessel_id: str,
         mapping: SignalKMapping,
         batch_size: int = NMEA_BATCH_SIZE,

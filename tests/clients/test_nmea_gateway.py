@@ -1,4 +1,4 @@
-"""clients.nmea.gateway: the gateway loop through the real GatewayClient to a stand-in of the
+"""clients.nmea.gateway: the gateway loop through the real ServiceClient to a stand-in of the
 service's HTTP on loopback (tests/clients/http_stub.py): the origin, the batches, the AIS targets,
 the errors it reports and the summary it prints."""
 
@@ -13,9 +13,9 @@ import pytest
 
 from clients.ais import AisTracker
 from clients.constants import MAX_TARGETS_PER_POST
-from clients.gateway import GatewayClient, RetryPolicy
 from clients.nmea import FileSource, Line, NmeaGateway, NmeaParser, Source, TcpSource, summary
 from clients.nmea.sources import LineStream
+from clients.service_client import RetryPolicy, ServiceClient
 from tests.clients.http_stub import Reply, Request, StubServer
 from tests.clients.nmea_lines import LAT0, LON0, T0, ais_line, hdt, hms, rmc, track
 
@@ -68,7 +68,7 @@ class ListSource(Source):
 
 
 def gateway(url: str, batch_size: int = 2, batch_interval_s: float = 3600.0, retry: RetryPolicy = FAST):
-    client = GatewayClient(url, "gw-token", retry=retry)
+    client = ServiceClient(url, "gw-token", retry=retry)
     tracker = AisTracker()
     parser = NmeaParser(on_ais=tracker.feed)
     logged: list[str] = []

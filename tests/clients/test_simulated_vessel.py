@@ -2,7 +2,7 @@
 measurement noise (seeded, of TelemetryNoise's standard deviations), the optional sensors (the
 speed log and the anemometer: calm-water identities, by hand in wind and current, their noise,
 withheld when configured), the fouling of the hull, and run_vessel / LatLonClient /
-RecordingClient posting through the real GatewayClient to a stand-in of the service's HTTP on
+RecordingClient posting through the real ServiceClient to a stand-in of the service's HTTP on
 loopback."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from clients.gateway import GatewayClient
+from clients.service_client import ServiceClient
 from clients.simulated_vessel import (
     SAMPLE_FIELDS,
     FoulingSchedule,
@@ -153,7 +153,7 @@ class TwinService:
 def test_run_vessel_posts_each_second_and_follows_the_twin():
     service = TwinService()
     polled: list[object] = []
-    with StubServer(service) as server, GatewayClient(server.url, "gw") as client:
+    with StubServer(service) as server, ServiceClient(server.url, "gw") as client:
         recorder = RecordingClient(client)
         vessel = SimulatedVessel(SimulatedVesselConfig(seed=3, rate_hz=10.0, disturbances="off"))
         report = run_vessel(recorder, "v-3", vessel, 5.0, twin_poll_s=2.0, on_poll=lambda _v, twin: polled.append(twin))
@@ -181,7 +181,7 @@ def test_latlon_client_posts_lat_lon_about_the_origin():
     origin = (63.44, 10.4)
     _v, samples = sail(SimulatedVesselConfig(seed=6, rate_hz=2.0, noise=False, origin=origin), 2)
     ok = lambda r: Reply(202, {"accepted": len(r.body["samples"]), "duplicates": 0, "last_t": None})  # noqa: E731
-    with StubServer(ok) as server, GatewayClient(server.url) as client:
+    with StubServer(ok) as server, ServiceClient(server.url) as client:
         gateway = LatLonClient(client, origin)
         assert gateway.post_telemetry("v-6", samples)["accepted"] == 4
         assert gateway.batch_size == client.batch_size  # the rest passes through

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from clients import local_ray
-from clients.gateway import GatewayClient
 from clients.local_ray import RayCluster
 from clients.local_service import LocalService
+from clients.service_client import ServiceClient
 
 ServiceFactory = Callable[..., LocalService]
 
@@ -57,9 +57,9 @@ def store_env(request: pytest.FixtureRequest) -> dict[str, str]:
 
 
 @pytest.fixture(scope="module")
-def admin(service: LocalService) -> Iterator[GatewayClient]:
+def admin(service: LocalService) -> Iterator[ServiceClient]:
     """A client with the admin token of the module's ``service`` (no retries: a refusal shows)."""
-    with GatewayClient(service.url, service.admin_token, retry=None) as client:
+    with ServiceClient(service.url, service.admin_token, retry=None) as client:
         yield client
 
 

@@ -116,7 +116,7 @@ class StreamRecorder:
     def __init__(self, url: str, vessel_id: str, token: str) -> None:
         base = url.replace("http://", "ws://", 1)
         self.address = f"{base}/v1/vessels/{vessel_id}/stream"
-        # the token in a subprotocol, not in the URL (service.routes.stream)
+        # the token in a subprotocol, not in the URL (service.api.routes.stream)
         self.subprotocols = [Subprotocol("asv-twin"), Subprotocol(f"bearer.{token}")]
         self.messages: list[dict[str, Any]] = []
         self.error: BaseException | None = None

@@ -1,5 +1,5 @@
-"""The fleet dashboard: one Rerun recording for the fleet (service.rerun_sink), its default layout
-(service.dashboard), and, in a real headless Chromium, the web viewer drawing our data from a
+"""The fleet dashboard: one Rerun recording for the fleet (service.views.rerun), its default layout
+(service.views.rerun_layout), and, in a real headless Chromium, the web viewer drawing our data from a
 running service (the pieces are in benchmarks/dashboard.py, which also makes the README's
 screenshot).
 
@@ -26,9 +26,9 @@ from benchmarks.dashboard import (
     screenshot_when_rendered,
     serve_env,
 )
-from service.dashboard import fleet_blueprint
-from service.metrics import Metrics
-from service.rerun_sink import CURRENT_ARROW_M_PER_MPS, WIND_ARROW_M_PER_MPS, RerunSink, cross_track_errors
+from service.views.prometheus import Metrics
+from service.views.rerun import CURRENT_ARROW_M_PER_MPS, WIND_ARROW_M_PER_MPS, RerunSink, cross_track_errors
+from service.views.rerun_layout import fleet_blueprint
 from tests.support import wait_until
 from twin_core.guidance import LOSGuidance, Route
 from twin_core.vessel import PARAM_NAMES
@@ -234,8 +234,8 @@ def test_the_web_viewer_draws_the_fleet_from_a_running_service(tmp_path, service
     the map and each vessel's colour on the map and in the plots. The same viewer pointed at a
     server with nothing in it does not pass the check (it is our data that shows, not the viewer's UI)."""
     from clients.fleet import sail_fleet
-    from clients.gateway import GatewayClient
     from clients.local_service import free_port
+    from clients.service_client import ServiceClient
 
     binary = _chromium_or_skip()
     grpc_port = free_port()
@@ -244,7 +244,7 @@ def test_the_web_viewer_draws_the_fleet_from_a_running_service(tmp_path, service
     svc = service_factory(env=serve_env(grpc_port))
     fleet = sail_fleet(svc.url, svc.admin_token, vessels, 40.0, speedup=0.0, follow_twin=False)
     assert [fv.error for fv in fleet] == [None, None]
-    with GatewayClient(svc.url, svc.admin_token) as admin:
+    with ServiceClient(svc.url, svc.admin_token) as admin:
         wait_until(
             lambda: min(admin.get_twin(v)["t_s"] or 0.0 for v, _ in vessels) >= 39.0,
             60,

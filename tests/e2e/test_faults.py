@@ -308,8 +308,8 @@ def test_model_nan_estimator_and_nmpc_faults_stay_with_their_vessel(service_fact
 def test_stream_hub_drops_the_oldest_for_a_client_that_does_not_keep_up():
     import asyncio
 
-    from service.metrics import Metrics
-    from service.stream import StreamHub
+    from service.views.fanout import StreamHub
+    from service.views.prometheus import Metrics
 
     async def scenario() -> tuple[list[int], float]:
         metrics = Metrics()

@@ -12,7 +12,7 @@ import threading
 import numpy as np
 import pytest
 
-from clients.gateway import GatewayClient, ServiceError
+from clients.service_client import ServiceClient, ServiceError
 from tests.support import wait_until
 from twin_core.geodesy import Origin, geodetic_to_ned, ned_to_geodetic, reexpress
 
@@ -83,7 +83,7 @@ def straight_samples(n: int, origin: Origin | None, t0: float = 1000.0, speed: f
     return out
 
 
-def twin_at(gw: GatewayClient, vessel_id: str, t_s: float) -> dict:
+def twin_at(gw: ServiceClient, vessel_id: str, t_s: float) -> dict:
     """The vessel's twin once a revision has seen the sample at ``t_s``."""
     return wait_until(
         lambda: (lambda tw: tw if tw["t_s"] == t_s else None)(gw.get_twin(vessel_id)),
@@ -340,7 +340,7 @@ def test_the_prediction_keeps_clear_of_a_target(service, admin):
 
 def test_a_store_of_the_previous_version_gains_the_origin_column(tmp_path):
     """Upgrading keeps every vessel: make_engine adds the nullable columns an older store lacks."""
-    from service.db import make_engine
+    from service.store.tables import make_engine
 
     path = tmp_path / "old.db"
     db = sqlite3.connect(path)

@@ -16,7 +16,7 @@ import pynmea2
 import pytest
 from pyais import encode_dict
 
-from clients.gateway import GatewayClient
+from clients.service_client import ServiceClient
 from tests.support import wait_until
 from twin_core.geodesy import Origin, geodetic_to_ned, ned_to_geodetic
 
@@ -110,7 +110,7 @@ def service(module_service_factory):
 
 
 def test_gateway_nmea_file_into_the_service(service, tmp_path):
-    with GatewayClient(service.url, service.admin_token, retry=None) as admin:
+    with ServiceClient(service.url, service.admin_token, retry=None) as admin:
         created = admin.register("nmea-1")
     token = created["gateway_token"]
     t0 = math.floor(time.time()) - 1800.0 + 0.5
@@ -118,7 +118,7 @@ def test_gateway_nmea_file_into_the_service(service, tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "twin_core.cli",
+        "twin_core.cli.main",
         "gateway-nmea",
         "--source",
         str(tmp_path / "log.nmea"),
@@ -140,7 +140,7 @@ def test_gateway_nmea_file_into_the_service(service, tmp_path):
     assert f"samples posted: {N_FIXES} in 5 batches, acknowledged {N_FIXES} ({N_FIXES} new, 0 already stored)" in out
     assert "bad_checksum 1" in out and "partial 2" in out and "not_nmea 1" in out and "blank 1" in out
 
-    with GatewayClient(service.url, token) as gw:
+    with ServiceClient(service.url, token) as gw:
         vessel = gw.get_vessel("nmea-1")
         stored = gw.all_telemetry("nmea-1")
         targets = gw.get_targets("nmea-1")["targets"]
@@ -179,7 +179,7 @@ def test_gateway_nmea_file_into_the_service(service, tmp_path):
 
 
 def test_gateway_nmea_unacknowledged_batch_exits_1(service, tmp_path):
-    with GatewayClient(service.url, service.admin_token, retry=None) as admin:
+    with ServiceClient(service.url, service.admin_token, retry=None) as admin:
         token = admin.register("nmea-2")["gateway_token"]
     # a log from 2 hours in the future: beyond the service's allowed clock skew
     write_log(tmp_path / "future.nmea", math.floor(time.time()) + 7200.0)
@@ -187,7 +187,7 @@ def test_gateway_nmea_unacknowledged_batch_exits_1(service, tmp_path):
         [
             sys.executable,
             "-m",
-            "twin_core.cli",
+            "twin_core.cli.main",
             "gateway-nmea",
             "--source",
             str(tmp_path / "future.nmea"),
@@ -209,7 +209,7 @@ def test_gateway_nmea_unacknowledged_batch_exits_1(service, tmp_path):
 def test_gateway_nmea_tcp_stream_until_sigterm(service, tmp_path):
     """A TCP NMEA server that sends 10 fixes and stays connected: the command posts them on time,
     and on SIGTERM posts the fix still pending, says so and exits 0."""
-    with GatewayClient(service.url, service.admin_token, retry=None) as admin:
+    with ServiceClient(service.url, service.admin_token, retry=None) as admin:
         token = admin.register("nmea-3", origin=(ORIGIN.lat_deg, ORIGIN.lon_deg))["gateway_token"]
     write_log(tmp_path / "log.nmea", math.floor(time.time()) - 900.0)
     blocks = (tmp_path / "log.nmea").read_bytes().split(b"$GPRMC")[1:11]  # 10 fix blocks
@@ -228,7 +228,7 @@ def test_gateway_nmea_tcp_stream_until_sigterm(service, tmp_path):
         [
             sys.executable,
             "-m",
-            "twin_core.cli",
+            "twin_core.cli.main",
             "gateway-nmea",
             "--source",
             f"tcp://127.0.0.1:{server.server_address[1]}",
@@ -246,7 +246,7 @@ def test_gateway_nmea_tcp_stream_until_sigterm(service, tmp_path):
         text=True,
     )
     try:
-        with GatewayClient(service.url, token) as gw:
+        with ServiceClient(service.url, token) as gw:
             wait_until(lambda: gw.get_vessel("nmea-3")["telemetry_count"] >= 9, 120, "the gateway's first 9 fixes", 0.1)
             assert gw.get_vessel("nmea-3")["telemetry_count"] == 9  # the 10th fix waits for a newer one
             proc.send_signal(signal.SIGTERM)

@@ -22,9 +22,9 @@ import httpx
 import pytest
 
 from clients import fleet, local_ray
-from clients.gateway import GatewayClient
 from clients.local_ray import RayCluster
 from clients.local_service import LocalService
+from clients.service_client import ServiceClient
 from clients.simulated_vessel import (
     FoulingSchedule,
     RecordingClient,
@@ -225,7 +225,7 @@ def test_the_default_service_on_a_two_cpu_cluster_learns_a_fouled_hull(
     env = {"ASV_TWIN_EXECUTOR": "ray", "ASV_TWIN_RAY_ADDRESS": small_head.address, **small_head.env()}
     svc: LocalService = module_service_factory(env=env, name="small-ray")  # default workers: 3
     vid = "small-1"
-    with GatewayClient(svc.url, svc.admin_token, retry=None) as admin:
+    with ServiceClient(svc.url, svc.admin_token, retry=None) as admin:
         gw = admin.with_token(fleet.register(admin, vid))
         sim = SimulatedVessel(
             SimulatedVesselConfig(seed=5, disturbances="off", fouling=FoulingSchedule(steps=((0.0, 0.3),)))

@@ -11,7 +11,7 @@ from pathlib import Path
 import httpx
 
 from clients.local_service import LocalService, wait_ready
-from service.readiness import BUILDING_RETRY_AFTER_S
+from service.compute.readiness import BUILDING_RETRY_AFTER_S
 from twin_core.compiled import default_cache_dir
 from twin_core.nmpc import NMPCConfig, get_shift, get_solver, shift_cache_path, solver_cache_path
 

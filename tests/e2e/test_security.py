@@ -17,9 +17,9 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 from websockets.typing import Subprotocol
 
-from clients.gateway import GatewayClient
 from clients.local_service import LocalService, free_port, wait_healthy
-from service.auth import hash_token
+from clients.service_client import ServiceClient
+from service.api.auth import hash_token
 from tests.support import wait_until
 
 NO_LIMITS = {"ASV_TWIN_RATE_LIMIT_PER_S": "0", "ASV_TWIN_AUTH_FAILURES_PER_S": "0"}
@@ -62,7 +62,7 @@ def service(module_service_factory, store_env):
 @pytest.fixture(scope="module")
 def fleet(service):
     """Vessels sec-a and sec-b with their gateway tokens, a reader of sec-a, a fleet reader."""
-    with GatewayClient(service.url, service.admin_token, retry=None) as admin:
+    with ServiceClient(service.url, service.admin_token, retry=None) as admin:
         tokens = {v: admin.register(v)["gateway_token"] for v in ("sec-a", "sec-b")}
         tokens["reader-a"] = admin.create_read_token("sec-a", "dashboard a")["token"]
         tokens["reader-fleet"] = admin.create_read_token(None, "prometheus")["token"]
@@ -145,7 +145,7 @@ def test_websocket_refusals_and_reader_access(service, fleet):
 
 
 def test_rotation_and_revocation_take_effect_at_once(service, fleet):
-    with GatewayClient(service.url, service.admin_token, retry=None) as admin:
+    with ServiceClient(service.url, service.admin_token, retry=None) as admin:
         old = admin.register("sec-rot")["gateway_token"]
         reader = admin.create_read_token("sec-rot", "to revoke")
     head = lambda t: {"Authorization": f"Bearer {t}"}  # noqa: E731
@@ -261,7 +261,7 @@ def test_rate_limits_answer_429_with_retry_after(service_factory):
 
 # --- no secret in any log ------------------------------------------------------------------------
 def subprotocols(token: str) -> list[Subprotocol]:
-    """The stream's subprotocols that carry a token (service.routes.stream)."""
+    """The stream's subprotocols that carry a token (service.api.routes.stream)."""
     return [Subprotocol("asv-twin"), Subprotocol(f"bearer.{token}")]
 
 
@@ -333,7 +333,7 @@ def test_no_token_in_the_log_at_any_level(tmp_path, launch):
 
         wait_healthy(url, 180, proc)
     try:
-        with GatewayClient(url, admin_token, retry=None) as admin:
+        with ServiceClient(url, admin_token, retry=None) as admin:
             tokens = {v: admin.register(v)["gateway_token"] for v in ("sec-a", "sec-b")}
             tokens["reader-a"] = admin.create_read_token("sec-a", "dashboard a")["token"]
         tokens["admin"] = admin_token

@@ -13,8 +13,8 @@ import httpx
 import numpy as np
 import pytest
 
-from clients.gateway import GatewayClient, ServiceError
 from clients.local_service import LocalService
+from clients.service_client import ServiceClient, ServiceError
 from clients.simulated_vessel import (
     FoulingSchedule,
     RecordingClient,
@@ -45,7 +45,7 @@ def sample(t: float, **over) -> dict:
     return s
 
 
-def new_vessel(admin: GatewayClient, vessel_id: str) -> GatewayClient:
+def new_vessel(admin: ServiceClient, vessel_id: str) -> ServiceClient:
     created = admin.register(vessel_id)
     assert created["vessel_id"] == vessel_id and created["revision"] == 1
     assert created["gateway_token"].startswith("gw_")
@@ -97,7 +97,7 @@ def drift_service(module_service_factory):
 
 @pytest.fixture(scope="module")
 def drift_admin(drift_service):
-    with GatewayClient(drift_service.url, drift_service.admin_token, retry=None) as client:
+    with ServiceClient(drift_service.url, drift_service.admin_token, retry=None) as client:
         yield client
 
 
@@ -255,7 +255,7 @@ def test_rerun_fleet_recording(tmp_path):
 
     svc = LocalService(tmp_path / "svc", env={**FAST_TWIN, "ASV_TWIN_RERUN": "save"})
     with svc:
-        admin = GatewayClient(svc.url, svc.admin_token)
+        admin = ServiceClient(svc.url, svc.admin_token)
         gw = admin.with_token(admin.register("rr-1", origin=(63.43, 10.39))["gateway_token"])
         sim = SimulatedVessel(SimulatedVesselConfig(seed=8, disturbances="off"))
         gw.put_route("rr-1", sim.route.waypoints, sim.route.speeds)
@@ -342,12 +342,12 @@ def test_a_failing_vessel_never_stops_the_others(service, admin):
 def test_async_client_and_openapi(service, admin):
     import asyncio
 
-    from clients.gateway import AsyncGatewayClient
+    from clients.service_client import AsyncServiceClient
 
     async def run() -> tuple[dict, dict, dict]:
-        async with AsyncGatewayClient(service.url, service.admin_token) as a:
+        async with AsyncServiceClient(service.url, service.admin_token) as a:
             created = await a.register("async-1")
-        async with AsyncGatewayClient(service.url, created["gateway_token"], batch_size=40) as g:
+        async with AsyncServiceClient(service.url, created["gateway_token"], batch_size=40) as g:
             ack = await g.post_telemetry("async-1", [sample(0.1 * k) for k in range(100)])  # 3 requests
             page = await g.get_telemetry("async-1", limit=1000)
             twin = await g.get_twin("async-1")
@@ -379,7 +379,7 @@ def test_async_client_and_openapi(service, admin):
     assert httpx.get(f"{service.url}/docs").status_code == 200
 
 
-def test_gateway_client_retries_then_reports():
+def test_service_client_retries_then_reports():
     """The retry policy, against a transport that answers 503 (Retry-After 0) twice, then 202;
     and a 422 that is not retried but raised with the service's message."""
     calls = []
@@ -392,9 +392,9 @@ def test_gateway_client_retries_then_reports():
             return httpx.Response(422, json={"detail": [], "message": "samples[0].t: Input should be >= 0"})
         return httpx.Response(202, json={"accepted": 1, "duplicates": 0, "last_t": 1.0})
 
-    from clients.gateway import RetryPolicy
+    from clients.service_client import RetryPolicy
 
-    with GatewayClient(
+    with ServiceClient(
         "http://127.0.0.1:9",
         "tok",
         retry=RetryPolicy(attempts=4, backoff_s=0.0),

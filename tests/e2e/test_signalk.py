@@ -22,9 +22,9 @@ from collections.abc import Iterator
 import pynmea2
 import pytest
 
-from clients.gateway import GatewayClient
 from clients.local_signalk import OWN_MMSI, SignalKServer, StreamRecorder, nmea_tcp_provider
 from clients.nmea import NmeaParser
+from clients.service_client import ServiceClient
 from tests.support import wait_until
 from twin_core.geodesy import Origin, ned_to_geodetic
 
@@ -42,7 +42,7 @@ def service(module_service_factory):
 
 
 def register(service, vessel_id: str) -> str:
-    with GatewayClient(service.url, service.admin_token, retry=None) as admin:
+    with ServiceClient(service.url, service.admin_token, retry=None) as admin:
         return str(admin.register(vessel_id)["gateway_token"])
 
 
@@ -52,7 +52,7 @@ class Gateway:
     def __init__(
         self, sk: SignalKServer, service, vessel_id: str, token: str, user: str, *extra: str, as_token: bool = False
     ) -> None:
-        cmd = [sys.executable, "-m", "twin_core.cli", "gateway-signalk", "--url", sk.url]
+        cmd = [sys.executable, "-m", "twin_core.cli.main", "gateway-signalk", "--url", sk.url]
         cmd += ["--vessel", vessel_id, "--token", token, "--twin-url", service.url, "--batch-interval-s", "0.5", *extra]
         if as_token:  # the user's token given (as a device token is), no login
             env = {**os.environ, "SIGNALK_TOKEN": sk.token(user)}
@@ -69,7 +69,7 @@ class Gateway:
 
 
 def stored(service, vessel_id: str, token: str) -> list[dict]:
-    with GatewayClient(service.url, token, retry=None) as gw:
+    with ServiceClient(service.url, token, retry=None) as gw:
         return gw.get_telemetry(vessel_id, limit=10_000)["items"]
 
 
@@ -139,11 +139,11 @@ def test_aava_through_the_server_gives_its_fixes_headings_and_ais_vessels(servic
         for ctx, path, t, _v, _at, _src in values
         if ctx != recorder.self_context and path == "navigation.position" and t < cutoff
     }
-    with GatewayClient(service.url, token, retry=None) as gw:
+    with ServiceClient(service.url, token, retry=None) as gw:
         targets = {t["target_id"] for t in gw.get_targets("aava")["targets"]}
     assert len(ais) >= 10 and ais <= targets, sorted(ais - targets)
     # GET twin says what it cannot know of a vessel that reports no actuators
-    with GatewayClient(service.url, token, retry=None) as gw:
+    with ServiceClient(service.url, token, retry=None) as gw:
         twin = wait_until(lambda: gw.get_twin("aava").get("knowledge"), 120, "a pass over aava's samples")
     assert twin["hull"]["known"] is False and "actuators" in twin["hull"]["how"]
 

@@ -13,9 +13,9 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.app import create_app
-from service.db import make_engine
-from service.repository import Repository
 from service.settings import Settings
+from service.store.repository import Repository
+from service.store.tables import make_engine
 
 ADMIN = "adm_test-admin-token"
 

@@ -1,12 +1,12 @@
-"""service.auth: who a token is (TokenBook over the real repository's lookup, with its cache and
+"""service.api.auth: who a token is (TokenBook over the real repository's lookup, with its cache and
 what forgetting does) and what each principal may do (Principal)."""
 
 from __future__ import annotations
 
 import pytest
 
-from service.auth import Principal, TokenBook, hash_token, new_gateway_token, new_read_token
-from service.repository import Repository
+from service.api.auth import Principal, TokenBook, hash_token, new_gateway_token, new_read_token
+from service.store.repository import Repository
 from twin_core.twin import TwinRevision
 from twin_core.vessel import VesselParams
 

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from service.scheduler import FIRST_WINDOW_S
+from service.compute.scheduler import FIRST_WINDOW_S
 from tests.service.conftest import STORES, Api, samples
 from tests.support import wait_until
 

@@ -1,4 +1,4 @@
-"""service.scheduler.Scheduler on backlogs and late data (no threads, no processes; the wall time
+"""service.compute.scheduler.Scheduler on backlogs and late data (no threads, no processes; the wall time
 is an argument): where a pass's window ends, catch-up passes one update interval at a time in
 vessel-time order, never back, live streams as before, and a catch-up's estimation waiting for
 its slot. The worker's part (the window read up to the first sample at or after the pass time)
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.scheduler import FIRST_WINDOW_S, STALL_S, Dispatch, Scheduler
+from service.compute.scheduler import FIRST_WINDOW_S, STALL_S, Dispatch, Scheduler
 
 
 def scheduler(workers: int = 3, share: float = 0.5, gap: float = 1.0, interval: float = 10.0) -> Scheduler:

@@ -1,4 +1,4 @@
-"""service.log_redaction: what a log record may not carry (tokens in queries, headers,
+"""service.api.log_redaction: what a log record may not carry (tokens in queries, headers,
 subprotocols, the service's token formats, a chosen admin token) is redacted, idempotently, with
 the record's shape kept (uvicorn's access formatter unpacks its arguments)."""
 
@@ -10,7 +10,7 @@ import logging
 import pytest
 from uvicorn.logging import AccessFormatter
 
-from service.log_redaction import REDACTED, RedactSecrets, install, redact, uvicorn_log_config
+from service.api.log_redaction import REDACTED, RedactSecrets, install, redact, uvicorn_log_config
 
 GW = "gw_" + "A1b2C3d4E5f6G7h8I9j0K1l2M3n4O5p6Q7r8S9t0U1v"
 

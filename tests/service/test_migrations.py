@@ -1,5 +1,5 @@
-"""The store's schema migrations (service.migrations, run by service.db.make_engine), on SQLite
-and on PostgreSQL: an empty store migrated matches service.db.metadata exactly (the test that
+"""The store's schema migrations (service.store.migrations, run by service.store.tables.make_engine), on SQLite
+and on PostgreSQL: an empty store migrated matches service.store.tables.metadata exactly (the test that
 keeps the tables and the revisions in step); revision 0001 is the schema commit 8701d73 made; a
 store made by that code (tests/service/data: dumps of one, made once with its code) upgrades and
 keeps every row; a store older than the sensor fields gains them; one made by the code of the
@@ -28,10 +28,10 @@ from alembic.script import ScriptDirectory
 from sqlalchemy import create_engine, inspect, make_url, text
 from sqlalchemy.engine import Engine
 
-from service import migrations
-from service.db import MIGRATION_LOCK_KEY, make_engine, metadata
-from service.records import StoredSample, TargetReport
-from service.repository import Repository
+from service.store import migrations
+from service.store.records import StoredSample, TargetReport
+from service.store.repository import Repository
+from service.store.tables import MIGRATION_LOCK_KEY, make_engine, metadata
 from twin_core.geodesy import Origin
 
 DATA = Path(__file__).parent / "data"
@@ -98,7 +98,7 @@ def current(engine: Engine) -> str | None:
 
 
 def schema_diff(engine: Engine) -> list[Any]:
-    """What autogenerate finds between the store and service.db.metadata (empty: in step)."""
+    """What autogenerate finds between the store and service.store.tables.metadata (empty: in step)."""
     with engine.connect() as conn:
         return list(compare_metadata(MigrationContext.configure(conn), metadata))
 

@@ -1,4 +1,4 @@
-"""service.ratelimit.RateLimiter with an injected clock: token-bucket arithmetic by hand (a burst,
+"""service.api.ratelimit.RateLimiter with an injected clock: token-bucket arithmetic by hand (a burst,
 refill at the rate, the wait until the next request may go), keys apart, off at rate 0, the
 Retry-After rounding, and pruning when there are too many keys."""
 
@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from service.ratelimit import RateLimiter
+from service.api.ratelimit import RateLimiter
 
 
 class Clock:

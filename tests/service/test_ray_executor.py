@@ -1,4 +1,4 @@
-"""service.ray_executor on a real local Ray (the ``ray_local`` fixture, two CPUs): a pass on an
+"""service.compute.ray_executor on a real local Ray (the ``ray_local`` fixture, two CPUs): a pass on an
 actor is the pass in this process, a call's own exception is the future's, the calls wait for a
 free actor and run oldest first, a call whose actor is killed -9 during it runs again (counted)
 on the restarted actor, and on a cluster smaller than the actors ask for the calls go to those
@@ -16,9 +16,9 @@ import numpy as np
 import psutil
 import pytest
 
-from service import compute
-from service.ray_executor import RayExecutor, cpus_per_actor
-from tests.service.test_compute import job
+from service.compute import passes
+from service.compute.ray_executor import RayExecutor, cpus_per_actor
+from tests.service.test_passes import job
 from tests.support import wait_until
 
 pytestmark = pytest.mark.slow
@@ -28,15 +28,15 @@ pytestmark = pytest.mark.slow
 def executor(ray_local: None) -> Iterator[tuple[RayExecutor, list[int]]]:
     """Two actors without policies (the twin's own estimators; one CPU each), and its retry count."""
     retries: list[int] = []
-    ex = RayExecutor(2, compute.ProcessSetup(nice=0), on_retry=lambda: retries.append(1))
+    ex = RayExecutor(2, passes.ProcessSetup(nice=0), on_retry=lambda: retries.append(1))
     yield ex, retries
     ex.shutdown(cancel_futures=True)
 
 
 def test_a_pass_on_an_actor_is_the_pass_here(executor: tuple[RayExecutor, list[int]]):
     ex, retries = executor
-    remote = ex.submit(compute.twin_pass, job()).result(timeout=120)
-    here = compute.twin_pass(job())
+    remote = ex.submit(passes.twin_pass, job()).result(timeout=120)
+    here = passes.twin_pass(job())
     assert remote.revision is not None and here.revision is not None
     assert remote.revision.to_dict() == here.revision.to_dict() and remote.position == here.position
     assert remote.prediction is not None and here.prediction is not None
@@ -102,7 +102,7 @@ def free_cpus(cpus: float) -> None:
 
 def test_on_a_cluster_short_of_cpus_the_calls_go_to_the_actors_that_are_up(ray_local: None):
     free_cpus(2.0)
-    ex = RayExecutor(3, compute.ProcessSetup(nice=0), cpus_per_actor=1.0)  # three of one CPU on two: one waits
+    ex = RayExecutor(3, passes.ProcessSetup(nice=0), cpus_per_actor=1.0)  # three of one CPU on two: one waits
     try:
         assert ex.submit(math.sqrt, 16.0).result(timeout=120) == 4.0
         wait_until(lambda: ex.counts() == (2, 1), 120, "two actors up, one waiting for a CPU")
@@ -121,7 +121,7 @@ def test_auto_sizing_shares_the_free_cpus_among_the_actors(ray_local: None):
     assert cpus_per_actor(None, 4) == 0.5 and cpus_per_actor(None, 3) == 0.66
     assert cpus_per_actor(None, 500) == 0.0  # (under a hundredth each: none, they share the cores)
     assert cpus_per_actor(0.25, 4) == 0.25 and cpus_per_actor(2.0, 4) == 2.0  # a setting is taken as it is
-    ex = RayExecutor(4, compute.ProcessSetup(nice=0), cpus_per_actor=cpus_per_actor(None, 4))
+    ex = RayExecutor(4, passes.ProcessSetup(nice=0), cpus_per_actor=cpus_per_actor(None, 4))
     try:
         wait_until(lambda: ex.counts() == (4, 0), 120, "all four actors up on two CPUs")
         assert ex.cpus_per_actor == 0.5

@@ -7,7 +7,7 @@ from __future__ import annotations
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
-from service.readiness import BUILDING_RETRY_AFTER_S, Readiness
+from service.compute.readiness import BUILDING_RETRY_AFTER_S, Readiness
 from tests.service.conftest import Api, refused, samples
 
 SIMULATE = {"state": {"x": 0.0, "y": 0.0, "psi": 0.0, "u": 2.0, "v": 0.0, "r": 0.0}, "inputs": [[100.0, 0.0]] * 5}

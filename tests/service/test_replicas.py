@@ -13,11 +13,11 @@ from typing import Any
 import pytest
 from sqlalchemy import delete, select, update
 
-from service.changes import Change
-from service.db import leases, make_engine
-from service.leases import LeaseLost, LeaseStore, StoreInUse, StoreLock
-from service.records import IngestResult
-from service.repository import OriginMoved, Repository
+from service.store.changes import Change
+from service.store.leases import LeaseLost, LeaseStore, StoreInUse, StoreLock
+from service.store.records import IngestResult
+from service.store.repository import OriginMoved, Repository
+from service.store.tables import leases, make_engine
 from tests.service.conftest import Api, samples
 from tests.support import wait_until
 from twin_core.geodesy import Origin

@@ -1,7 +1,7 @@
-"""service.repository.Repository on a real SQLite file: vessels, telemetry (idempotent, paged,
+"""service.store.repository.Repository on a real SQLite file: vessels, telemetry (idempotent, paged,
 the pass window, the optional sensor fields, a store of the previous version), revisions, targets
 (the newest report of each, stale counting), tokens, the origin move; every row comes back as a
-typed record of service.records."""
+typed record of service.store.records."""
 
 from __future__ import annotations
 
@@ -9,8 +9,15 @@ import numpy as np
 import pytest
 from sqlalchemy.exc import IntegrityError
 
-from service.records import IngestResult, ReadTokenRecord, RevisionRecord, StoredSample, TargetReport, VesselRecord
-from service.repository import Repository, UnknownVessel
+from service.store.records import (
+    IngestResult,
+    ReadTokenRecord,
+    RevisionRecord,
+    StoredSample,
+    TargetReport,
+    VesselRecord,
+)
+from service.store.repository import Repository, UnknownVessel
 from twin_core.geodesy import Origin
 from twin_core.telemetry import SAMPLE_COLUMNS, TelemetryWindow
 from twin_core.twin import TwinRevision

@@ -1,4 +1,4 @@
-"""service.scheduler.Scheduler on its own (no threads, no processes; the wall time is an
+"""service.compute.scheduler.Scheduler on its own (no threads, no processes; the wall time is an
 argument): when a vessel is due, one pass in flight per vessel, the estimation slots and share,
 the deferred estimations longest-waiting first and their catch-up passes. Expectations by hand.
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import pytest
 
-from service.scheduler import STALL_S, Dispatch, Scheduler
+from service.compute.scheduler import STALL_S, Dispatch, Scheduler
 
 
 def scheduler(workers: int = 3, share: float = 0.5, gap: float = 1.0, interval: float = 10.0) -> Scheduler:

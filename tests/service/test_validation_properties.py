@@ -1,5 +1,5 @@
-"""Properties of the telemetry validation layer (service.schemas.Sample, TelemetryBatch, LIMITS)
-and of service.errors.format_loc, without a server: what is inside the limits validates (heading
+"""Properties of the telemetry validation layer (service.api.schemas.Sample, TelemetryBatch, LIMITS)
+and of service.api.errors.format_loc, without a server: what is inside the limits validates (heading
 and wind angle wrapped), what is outside fails naming ``samples[i].<field>`` (the optional sensor
 fields too), t must increase and may not run ahead of ``max_t``, and no input makes the parser
 raise anything but a ValidationError."""
@@ -14,8 +14,8 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
-from service.errors import format_loc, name_error
-from service.schemas import LIMITS, Sample, TelemetryBatch
+from service.api.errors import format_loc, name_error
+from service.api.schemas import LIMITS, Sample, TelemetryBatch
 
 FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")  # a sample with its position as x/y
 REQUIRED = FIELDS[:7]  # tau_u and tau_r may be left out (a vessel that does not report its actuators)

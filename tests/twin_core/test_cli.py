@@ -15,7 +15,7 @@ BIN = Path(sys.executable).parent
 
 def _run(*args, timeout=300):
     exe = BIN / "asv-twin"
-    cmd = [str(exe), *args] if exe.exists() else [sys.executable, "-m", "twin_core.cli", *args]
+    cmd = [str(exe), *args] if exe.exists() else [sys.executable, "-m", "twin_core.cli.main", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 

@@ -27,7 +27,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 def _asv_twin(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     exe = BIN / "asv-twin"
-    cmd = [str(exe), *args] if exe.exists() else [sys.executable, "-m", "twin_core.cli", *args]
+    cmd = [str(exe), *args] if exe.exists() else [sys.executable, "-m", "twin_core.cli.main", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 

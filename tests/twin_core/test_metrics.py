@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from twin_core.metrics import aggregate, episode_metrics
+from twin_core.episode_metrics import aggregate, episode_metrics
 
 
 def _episode(cte, goal=True, infeasible=0):
@@ -70,7 +70,7 @@ TARGET = np.stack([np.full(T.size, 400.0), 320.0 - 4.0 * T], axis=1)
 
 
 def test_give_way_passing_astern_with_a_starboard_turn_is_compliant():
-    from twin_core.metrics import give_way_compliance
+    from twin_core.episode_metrics import give_way_compliance
 
     # north at 5 m/s, 40 deg to starboard from t = 30 s to 70 s, then back towards the route
     course = np.where(T < 30, 0.0, np.where(T < 70, 40.0, -30.0))
@@ -83,7 +83,7 @@ def test_give_way_passing_astern_with_a_starboard_turn_is_compliant():
 
 
 def test_give_way_by_slowing_down_is_compliant_and_crab_is_no_course_change():
-    from twin_core.metrics import give_way_compliance
+    from twin_core.episode_metrics import give_way_compliance
 
     # straight north, slowing from 5 to 2.5 m/s so the target crosses first; the heading is
     # crabbed 10 deg to port (into a current), the course over ground stays north
@@ -96,7 +96,7 @@ def test_give_way_by_slowing_down_is_compliant_and_crab_is_no_course_change():
 
 
 def test_give_way_crossing_ahead_or_turning_to_port_is_not_compliant():
-    from twin_core.metrics import give_way_compliance
+    from twin_core.episode_metrics import give_way_compliance
 
     ahead = _track(np.zeros(T.size), 5.0, x0=100.0)  # at x = 400 at t = 60 s, the target still 80 m east
     r = give_way_compliance(ahead, TARGET, (0.0, -4.0), 0.0)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from twin_core import twin as tw
-from twin_core.benchmarking import bench_obstacles
 from twin_core.environment import Environment, EnvironmentBatch, WindCoefficients
+from twin_core.experiments.nmpc_benchmark import bench_obstacles
 from twin_core.nmpc.controller import environment_parameters
 from twin_core.nmpc.dynamics import casadi_environment_derivative
 from twin_core.twin.prediction import is_calm, model_disturbance
@@ -23,7 +23,7 @@ STEADY_5 = 50.0 * 5.0 + 135.0 * 5.0**2  # Telemetron's surge damping at 5 m/s th
 
 
 def _heading_reversal(mpc, with_obstacles):
-    """The benchmark's loop (twin_core.benchmarking.heading_reversal_run), recording the states
+    """The benchmark's loop (twin_core.experiments.nmpc_benchmark.heading_reversal_run), recording the states
     and the applied inputs."""
     truth = VesselParams.telemetron()
     x = np.array([0.0, 0.0, 0.0, 5.0, 0.0, 0.0])

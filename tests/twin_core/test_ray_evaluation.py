@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from twin_core.cli import main
+from twin_core.cli.main import main
 from twin_core.rl.env import EnvConfig
 from twin_core.rl.evaluation import EvalSpec, evaluate
 

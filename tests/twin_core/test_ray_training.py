@@ -17,7 +17,7 @@ from gymnasium import spaces
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from twin_core.cli import build_parser, main
+from twin_core.cli.main import build_parser, main
 from twin_core.rl.env import EnvConfig
 from twin_core.rl.ray_vec_env import EnvWorkerDied, RayVecEnv
 from twin_core.rl.training import PPOConfig, TrainConfig, _model_and_env, subproc_start_method, train

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import yaml
 
-from twin_core.cli import main
-from twin_core.report import (
+from twin_core.cli.main import main
+from twin_core.experiments.report import (
     ReportError,
     choose_episodes,
     load_training_curves,
@@ -33,7 +33,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 def _asv_twin(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     exe = BIN / "asv-twin"
-    cmd = [str(exe), *args] if exe.exists() else [sys.executable, "-m", "twin_core.cli", *args]
+    cmd = [str(exe), *args] if exe.exists() else [sys.executable, "-m", "twin_core.cli.main", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 
@@ -165,7 +165,7 @@ def test_rolling_mean_and_std_by_hand():
 
 @pytest.mark.slow
 def test_trajectory_csv_round_trips_against_the_episode(evaluated, tmp_path):
-    from twin_core.report import episode_writer
+    from twin_core.experiments.report import episode_writer
 
     episodes = []
     write = episode_writer(tmp_path)

@@ -21,7 +21,7 @@ BIN = Path(sys.executable).parent
 
 def _asv_twin(*args, timeout=600):
     exe = BIN / "asv-twin"
-    cmd = [str(exe), *args] if exe.exists() else [sys.executable, "-m", "twin_core.cli", *args]
+    cmd = [str(exe), *args] if exe.exists() else [sys.executable, "-m", "twin_core.cli.main", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 

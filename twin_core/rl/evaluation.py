@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from twin_core import metrics as metrics_mod
+from twin_core import episode_metrics as metrics_mod
 from twin_core.identification import LeastSquaresEstimator, episode_telemetry, open_loop_error, relative_errors
 from twin_core.nmpc import NMPC, NMPC_RETRIES, NMPC_SOLVERS, NMPCRetry, NMPCSolver
 from twin_core.rl.env import DRAWN_TRUTH, EnvConfig, TwinEnv, draw_scenario
