@@ -14,7 +14,7 @@ class Track:
 
     The motion is periodic in heading, so one period is tabulated (the heading, velocity and input
     fields as ready JSON fragments, the position offsets as floats) and a sample costs one string
-    format of t, x and y: about 0.1 ms per 100-sample body, far below the HTTP client's cost."""
+    format of t, x and y, far below the HTTP client's cost (docs/design-notes.md)."""
 
     U = 5.0
     R_AMP = 0.03

@@ -134,7 +134,7 @@ def load_or_build(path: Path, build: Callable[[], Any], what: str) -> Any:
 
 class Buffered:
     """A CasADi Function evaluated on buffers bound once (CasADi's FunctionBuffer: no argument
-    conversion per call, a few microseconds where a call with numpy arrays takes tens): ``inputs``
+    conversion per call; what it saves: docs/design-notes.md): ``inputs``
     and ``outputs`` hold each argument's and result's nonzeros (column-major), by name; set the
     inputs, :meth:`evaluate`, read the outputs (overwritten by the next evaluation)."""
 

@@ -33,8 +33,8 @@ WORKER_ENV = {
 }
 
 #: what this process's calls send inline with the call, not through the object store (bytes): a
-#: twin pass's telemetry window is about 300 kB (Ray's default, 100 kB, put it in the store: the
-#: round trip of a call measured 4.8 ms with it, 2.8 ms inline, on 2 cores)
+#: twin pass's telemetry window is about 300 kB, which Ray's default (100 kB) puts in the store,
+#: the slower round trip (docs/design-notes.md, twin_core.ray_cluster)
 INLINE_ARGS_BYTES = 1 << 20
 
 _JOINED: dict[str, str] = {}

@@ -45,10 +45,8 @@ class SimulationConfig:
     record_predictions: bool = True
     #: scale the APF field weights with the heading weight (Q_psi + W_psi) relative to the manual
     #: baseline's (1 for the baseline), so that a retuned, stiffer heading weight does not weaken
-    #: collision avoidance against it. Off by default: on crossing give-way episodes with the DRL
-    #: weights it widened the mean CPA from 34 m (40 episodes, off) to 76 m (100 episodes, on), but
-    #: the vessel then slowed and turned to port first in 41% of them (COLREG compliance 95% -> 59%)
-    #: and failed more solves (41 vs 18).
+    #: collision avoidance against it. Off by default: with the DRL weights it widens the CPA but
+    #: costs COLREG compliance and solves (docs/design-notes.md, twin_core.simulation).
     apf_follows_heading_weight: bool = False
 
 

@@ -19,6 +19,12 @@ import secrets
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
+
+from service.store.records import TokenRole
+
+#: who a token is: the admin, a vessel's gateway or a read-only reader
+Role = Literal["admin", "gateway", "reader"]
 
 
 def new_gateway_token() -> str:
@@ -42,7 +48,7 @@ class Principal:
     a gateway or a one-vessel reader (None: the admin, or a fleet reader), and ``key``, the
     token's hash (what the rate limit counts by)."""
 
-    role: str  # "admin" | "gateway" | "reader"
+    role: Role
     vessel_id: str | None = None  # the gateway's or reader's vessel; None: admin, or a fleet reader
     key: str = ""  # the token's hash: what rate limits count by
 
@@ -64,7 +70,7 @@ class TokenBook:
     """Who a bearer token is. Gateway and reader hashes come from the store (cached here; every
     change of a token, this replica's or another's, goes through :meth:`forget`)."""
 
-    def __init__(self, admin_token: str, lookup: Callable[[str], tuple[str, str | None] | None]) -> None:
+    def __init__(self, admin_token: str, lookup: Callable[[str], tuple[TokenRole, str | None] | None]) -> None:
         self._admin_hash = hash_token(admin_token)
         self._lookup = lookup  # token_hash -> (role, vessel_id) | None
         self._cache: dict[str, Principal] = {}

@@ -32,10 +32,11 @@ from service.compute.worker import TwinWorker
 from service.settings import Settings
 from service.store.changes import ChangeListener
 from service.store.directory import VesselDirectory
+from service.store.errors import store_error_reason
 from service.store.leases import LeaseKeeper, LeaseStore, StoreLock, default_replica_id
 from service.store.records import RevisionRecord, VesselRecord
 from service.store.replication import Replication
-from service.store.repository import Repository, store_error_reason
+from service.store.repositories import Store
 from service.store.tables import make_engine
 from service.store.writer import TelemetryWriter
 from service.views.fanout import StreamHub
@@ -60,7 +61,7 @@ class Services:
 
     settings: Settings
     engine: Engine
-    repo: Repository
+    store: Store
     directory: VesselDirectory
     writer: TelemetryWriter
     tokens: TokenBook
@@ -102,26 +103,26 @@ class Services:
             settings.sqlite_busy_timeout_s,
             settings.sqlite_max_bytes,
         )
-        repo = Repository(engine, replica_id)
+        store = Store(engine, replica_id)
         metrics = Metrics()
         hub = StreamHub(loop, metrics, settings.stream_queue_size)
         rerun = RerunSink(settings.rerun, settings.data_dir, metrics, settings.rerun_grpc_port)
-        directory = VesselDirectory(repo)
-        writer = TelemetryWriter(repo)
-        worker = TwinWorker(settings, repo, metrics, hub, rerun, directory, writer, processes=worker_processes)
-        tokens = TokenBook(admin_token(settings), repo.token_owner)
+        directory = VesselDirectory(store)
+        writer = TelemetryWriter(store)
+        worker = TwinWorker(settings, store, metrics, hub, rerun, directory, writer, processes=worker_processes)
+        tokens = TokenBook(admin_token(settings), store.tokens.owner)
         ttl_s = settings.lease_ttl_s
         # (SQLite: this is the only replica, under the store's lock)
         lease_store = LeaseStore(engine, replica_id, ttl_s, exclusive=store_lock is not None)
         keeper = LeaseKeeper(lease_store, worker.take, worker.drop, ttl_s / 5.0, time.time(), worker.statuses)
         listener = None
         if engine.dialect.name == "postgresql":
-            replication = Replication(repo, directory, tokens, worker, hub)
+            replication = Replication(store, directory, tokens, worker, hub)
             listener = ChangeListener(engine.url, replica_id, replication.apply, replication.resync)
         services = cls(
             settings,
             engine,
-            repo,
+            store,
             directory,
             writer,
             tokens,
@@ -137,7 +138,7 @@ class Services:
             store_lock,
             RequestSlots(settings.request_slots, metrics),
         )
-        for v in repo.list_vessels():
+        for v in store.vessels.list():
             if v.route:
                 rerun.submit(v.vessel_id, "route", {**v.route, "origin": v.origin_dict})
         worker.start()

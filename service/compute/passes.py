@@ -8,11 +8,12 @@ they load no policies: :func:`init_process` is what names them.
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -26,7 +27,9 @@ from twin_core.twin import Prediction, TwinRevision
 from twin_core.whatif import WhatIf
 from twin_core.whatif import simulate as whatif_simulate
 
-_PROCESS: dict[str, Any] = {}
+if TYPE_CHECKING:
+    from twin_core.nmpc import NMPC
+    from twin_core.rl.policy import DRLEstimator, WeightsAdvisor
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,17 @@ class ProcessSetup:
         return CompileConfig() if self.cache_dir is None else CompileConfig(cache_dir=Path(self.cache_dir))
 
 
+@dataclass
+class _ProcessState:
+    """What this process was told when it started (:func:`init_process`; None: nothing). What it
+    loads from it (the policies, the NMPC) is loaded on first use, once: the cached functions below."""
+
+    setup: ProcessSetup | None = None
+
+
+_PROCESS = _ProcessState()
+
+
 def init_process(setup: ProcessSetup | None = None, die_with_parent: bool = True) -> None:
     """Process initializer: one torch thread, a lower CPU priority than the API's, and what
     ``setup`` says (policies, solver, cache); ``die_with_parent``: a worker process of the API's
@@ -71,13 +85,12 @@ def init_process(setup: ProcessSetup | None = None, die_with_parent: bool = True
         os.nice(setup.nice)
     except OSError:
         pass
-    _PROCESS["setup"] = setup
+    _PROCESS.setup = setup
     use_compile_config(setup.compile_config())
 
 
 def _setup() -> ProcessSetup:
-    setup: ProcessSetup = _PROCESS.get("setup") or ProcessSetup(nice=0)
-    return setup
+    return _PROCESS.setup or ProcessSetup(nice=0)
 
 
 def _die_with_parent() -> None:
@@ -121,35 +134,33 @@ def _one_torch_thread() -> None:
     torch.set_num_threads(1)
 
 
-def _weights_advisor():
-    if "weights_advisor" not in _PROCESS:
-        from twin_core.rl.policy import WeightsAdvisor
+@functools.cache
+def _weights_advisor() -> WeightsAdvisor | None:
+    """The weights policy of the setup, loaded once (None: none there)."""
+    from twin_core.rl.policy import WeightsAdvisor
 
-        _one_torch_thread()
-        path = _setup().weights_policy
-        _PROCESS["weights_advisor"] = WeightsAdvisor(path) if path and os.path.exists(path) else None
-    return _PROCESS["weights_advisor"]
-
-
-def _drl_estimator():
-    if "drl_estimator" not in _PROCESS:
-        from twin_core.rl.policy import DRLEstimator
-
-        _one_torch_thread()
-        path = _setup().model_policy
-        _PROCESS["drl_estimator"] = DRLEstimator(path) if path and os.path.exists(path) else None
-    return _PROCESS["drl_estimator"]
+    _one_torch_thread()
+    path = _setup().weights_policy
+    return WeightsAdvisor(path) if path and os.path.exists(path) else None
 
 
-def _nmpc():
-    if "nmpc" not in _PROCESS:
-        from twin_core.nmpc import NMPC, NMPCConfig
+@functools.cache
+def _drl_estimator() -> DRLEstimator | None:
+    """The DRL model estimator of the setup, loaded once (None: none there)."""
+    from twin_core.rl.policy import DRLEstimator
 
-        setup = _setup()
-        _PROCESS["nmpc"] = NMPC(
-            NMPCConfig.of_solver(setup.nmpc_solver, cache_dir=str(setup.compile_config().cache_dir))
-        )
-    return _PROCESS["nmpc"]
+    _one_torch_thread()
+    path = _setup().model_policy
+    return DRLEstimator(path) if path and os.path.exists(path) else None
+
+
+@functools.cache
+def _nmpc() -> NMPC:
+    """The NMPC of the setup's solver, built (or loaded from the cache) once."""
+    from twin_core.nmpc import NMPC, NMPCConfig
+
+    setup = _setup()
+    return NMPC(NMPCConfig.of_solver(setup.nmpc_solver, cache_dir=str(setup.compile_config().cache_dir)))
 
 
 def warm_up() -> bool:

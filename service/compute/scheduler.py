@@ -23,7 +23,7 @@ The rules:
   failed: a failed catch-up pass skips its own window only (live, a failed pass skips to the
   newest sample). Late data (older than what a revision has seen) are stored and read by the
   later passes' windows, in t order; they make no pass of their own;
-* estimations are the costly part of a pass (about 1 s against 50 ms): at most
+* estimations are the costly part of a pass (docs/design-notes.md: their cost): at most
   ``estimation_slots`` passes in flight may estimate (one in three worker processes, at least
   one), and after an estimation of e s the next may start (1 / ``estimation_share`` - 1) e
   later (no wait when the share is 1);

@@ -41,7 +41,7 @@ from service.settings import Settings
 from service.store.directory import VesselDirectory
 from service.store.leases import LeaseLost
 from service.store.records import INVALID_REVISION, RevisionRecord
-from service.store.repository import Repository
+from service.store.repositories import Store
 from service.store.writer import TelemetryWriter
 from service.views.fanout import StreamHub
 from service.views.prometheus import Metrics
@@ -72,7 +72,7 @@ class TwinWorker:
     def __init__(
         self,
         settings: Settings,
-        repo: Repository,
+        store: Store,
         metrics: Metrics,
         hub: StreamHub | None,
         rerun: RerunSink,
@@ -81,7 +81,7 @@ class TwinWorker:
         processes: bool = True,
     ) -> None:
         self.settings = settings
-        self.repo = repo
+        self.store = store
         self.directory = directory
         self.writer = writer  # the store's writer thread (revisions are written in its turn)
         self.metrics = metrics
@@ -120,7 +120,7 @@ class TwinWorker:
         self._thread = threading.Thread(target=self._loop, name="twin-scheduler", daemon=True)
         # finished passes are published (stored, streamed, logged) on a thread of their own: a
         # done-callback runs on the process pool's manager thread, which meanwhile feeds no work
-        # to the processes (publishing there held a hundred vessels' passes up by seconds)
+        # to the processes (docs/design-notes.md, service.compute.worker)
         self._finished: queue.Queue[tuple[str, Future[PassResult]] | None] = queue.Queue()
         self._publisher = threading.Thread(target=self._publish_loop, name="twin-publisher", daemon=True)
 
@@ -194,8 +194,8 @@ class TwinWorker:
         """This replica now runs the vessel (its lease): resumed from the store (its newest
         sample and the newest one its latest revision has seen; whatever that has not seen is
         due at once)."""
-        last_t = self.repo.last_sample_t(vessel_id)
-        rev = self.repo.latest_revision(vessel_id)
+        last_t = self.store.telemetry.last_t(vessel_id)
+        rev = self.store.revisions.latest(vessel_id)
         with self._lock:
             self.scheduler.resume(vessel_id, last_t, rev.t_s if rev else None)
             self.metrics.set("asv_twin_vessels", len(self.scheduler.work))
@@ -356,19 +356,19 @@ class TwinWorker:
             first_needed = w is not None and w.processed_t is None
         first_t = None
         if first_needed:  # no revision has seen data yet: the backlog starts at the first sample
-            first = self.repo.telemetry_page(vessel_id, None, None, 1)
+            first = self.store.telemetry.page(vessel_id, None, None, 1)
             first_t = first[0].t if first else None
         with self._lock:
             pass_t = self.scheduler.catch_up_until(vessel_id, first_t) if vessel_id in self.scheduler.work else None
         end_t = None
         if pass_t is not None:  # (t > the float before pass_t: t >= pass_t)
-            end = self.repo.telemetry_page(vessel_id, math.nextafter(pass_t, -math.inf), None, 1)
+            end = self.store.telemetry.page(vessel_id, math.nextafter(pass_t, -math.inf), None, 1)
             end_t = end[0].t if end else None
         with self._lock:
             self.scheduler.started(vessel_id, end_t)
         if end_t is None:
-            return self.repo.telemetry_window(vessel_id, since=last_t - self.settings.window_s - 1.0)
-        return self.repo.telemetry_window(vessel_id, since=end_t - self.settings.window_s - 1.0, until=end_t)
+            return self.store.telemetry.window(vessel_id, since=last_t - self.settings.window_s - 1.0)
+        return self.store.telemetry.window(vessel_id, since=end_t - self.settings.window_s - 1.0, until=end_t)
 
     def _enqueue_finished(self, vessel_id: str, fut: Future[PassResult]) -> None:
         self._finished.put((vessel_id, fut))
@@ -427,7 +427,7 @@ class TwinWorker:
         prediction = None if result.prediction is None else result.prediction.to_dict()
         try:
             stored = self.writer.call(
-                lambda: self.repo.add_revision(vessel_id, body, twin.t_s, prediction, fenced=True)
+                lambda: self.store.revisions.add(vessel_id, body, twin.t_s, prediction, fenced=True)
             ).result(timeout=60)
         except LeaseLost as exc:  # another replica runs the vessel now: this pass is not its
             log.warning("pass of vessel %s not stored: %s", vessel_id, exc)

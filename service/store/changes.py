@@ -25,6 +25,7 @@ import logging
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import psycopg
@@ -37,12 +38,23 @@ log = logging.getLogger("asv_twin.changes")
 CHANNEL = "asv_twin_changes"
 
 
+class ChangeKind(StrEnum):
+    """What a change is about; its payload's ``data`` per kind: ``telemetry`` (``last_t``),
+    ``revision`` (``revision``), ``token`` (``token_hash``, when a read-only token went)."""
+
+    VESSEL = "vessel"
+    TARGETS = "targets"
+    TOKEN = "token"
+    TELEMETRY = "telemetry"
+    REVISION = "revision"
+
+
 @dataclass(frozen=True, slots=True)
 class Change:
     """One change (module docstring): ``kind``, the vessel, the replica it came from and what
     else its kind carries (``revision``, ``last_t``, ``token_hash``)."""
 
-    kind: str
+    kind: ChangeKind
     vessel_id: str | None
     origin: str
     data: dict[str, Any] = field(default_factory=dict)
@@ -58,7 +70,11 @@ class Change:
         if not isinstance(body, dict) or "k" not in body or "o" not in body:
             raise ValueError(f"not a change: {payload[:200]!r}")
         kind, vessel_id, origin = body.pop("k"), body.pop("v", None), body.pop("o")
-        return cls(str(kind), vessel_id, str(origin), body)
+        try:
+            known = ChangeKind(kind)
+        except ValueError:
+            raise ValueError(f"a change of unknown kind {kind!r}") from None
+        return cls(known, vessel_id, str(origin), body)
 
 
 def notify(conn: Connection, change: Change) -> None:

@@ -9,17 +9,17 @@ from __future__ import annotations
 import threading
 
 from service.store.records import RevisionRecord, TargetReport, VesselRecord
-from service.store.repository import Repository
+from service.store.repositories import Store
 
 
 class VesselDirectory:
     """The registered vessels, their latest revisions and target reports, in memory (records
     are immutable, so a reader never sees one half-updated)."""
 
-    def __init__(self, repo: Repository) -> None:
-        self.repo = repo
+    def __init__(self, store: Store) -> None:
+        self.store = store
         self._lock = threading.Lock()
-        self._vessels: dict[str, VesselRecord] = {v.vessel_id: v for v in repo.list_vessels()}
+        self._vessels: dict[str, VesselRecord] = {v.vessel_id: v for v in store.vessels.list()}
         self._twins: dict[str, RevisionRecord] = {}
         #: per vessel, the newest revision number another replica announced: a cached one older
         #: than it is a miss (a read of the store that raced the announcement cannot stick)
@@ -46,7 +46,7 @@ class VesselDirectory:
     def reload_vessel(self, vessel_id: str) -> VesselRecord | None:
         """Another replica registered, changed or deleted the vessel: read it again (its targets
         too, which an origin change re-expresses); the record now, None if it is gone."""
-        vessel = self.repo.get_vessel(vessel_id)
+        vessel = self.store.vessels.get(vessel_id)
         if vessel is None:
             self.remove(vessel_id)
             return None
@@ -69,7 +69,7 @@ class VesselDirectory:
     def reload(self) -> None:
         """Read every vessel again and forget every cached revision and target (after changes
         may have been missed)."""
-        fresh = {v.vessel_id: v for v in self.repo.list_vessels()}
+        fresh = {v.vessel_id: v for v in self.store.vessels.list()}
         with self._lock:
             self._vessels = fresh
             self._twins.clear()
@@ -84,7 +84,7 @@ class VesselDirectory:
         """The stored target reports of the vessel (the newest of each target)."""
         rows = self._targets.get(vessel_id)
         if rows is None:
-            rows = self.repo.list_targets(vessel_id)
+            rows = self.store.targets.list(vessel_id)
             self.put_targets(vessel_id, rows)
         return rows
 
@@ -100,7 +100,7 @@ class VesselDirectory:
         if row is not None and row.revision < self._announced.get(vessel_id, 0):
             row = None
         if row is None and vessel_id in self._vessels:
-            row = self.repo.latest_revision(vessel_id)
+            row = self.store.revisions.latest(vessel_id)
             if row is not None:
                 self.set_twin(vessel_id, row)
         return row

@@ -16,7 +16,7 @@ Each replica (:class:`LeaseKeeper`, a thread) every ``renew_s``:
 A replica that dies (kill -9) stops renewing: its leases expire after ``ttl_s`` and the others
 claim them at their next tick; the vessel is due at once (whatever its revisions have not seen).
 A replica that lost a lease while a pass was in flight (it stalled past ``ttl_s``) cannot store
-that pass: :meth:`service.store.repository.Repository.add_revision` checks the owner in the revision's
+that pass: :meth:`service.store.revisions.RevisionRepository.add` checks the owner in the revision's
 transaction (the fence). A replica that stops cleanly gives its leases back at once.
 
 SQLite is for one process: :class:`StoreLock` refuses a second replica on the same file (the

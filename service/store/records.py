@@ -1,13 +1,13 @@
 """The rows the store holds, as the layers above it see them: typed, immutable records.
 
-The repository (:mod:`service.store.repository`) returns these and the directory
+The repository (:mod:`service.store.repositories`) returns these and the directory
 (:mod:`service.store.directory`) caches them; the worker, the routes, :mod:`service.compute.obstacles` and
 :mod:`service.api.positions` read them. Units as in the tables of :mod:`service.store.tables`: times in
 seconds (``created_at``, ``updated_at``, ``received_at``: unix time; ``t``, ``t_s``: the
 vessel's telemetry clock), positions in NED metres about the vessel's origin, angles in rad.
 
 The one hot path that does not make records is the telemetry window of a pass
-(:meth:`service.store.repository.Repository.telemetry_window`, an ``(n, 14)`` array in
+(:meth:`service.store.telemetry.TelemetryRepository.window`, an ``(n, 14)`` array in
 :data:`twin_core.telemetry.SAMPLE_COLUMNS` order, NaN for the sensor fields a sample lacks).
 """
 
@@ -16,11 +16,14 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
+from typing import Any, Literal, NamedTuple
 
 from twin_core.geodesy import Origin
 from twin_core.telemetry import SAMPLE_COLUMNS
 from twin_core.twin import TwinRevision
+
+#: who a stored token is: a vessel's gateway, or a read-only token (one vessel's or the fleet's)
+TokenRole = Literal["gateway", "reader"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -235,6 +238,15 @@ class StoredSample:
 
 
 assert tuple(StoredSample.__dataclass_fields__) == tuple(SAMPLE_COLUMNS), "StoredSample follows the sample layout"
+
+
+class TelemetryBatch(NamedTuple):
+    """One vessel's telemetry rows to store, and the origin they were converted from lat/lon
+    about (None: sent as x/y)."""
+
+    vessel_id: str
+    rows: Sequence[TelemetryRow]
+    about: Origin | None = None
 
 
 @dataclass(frozen=True, slots=True)

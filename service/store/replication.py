@@ -8,9 +8,9 @@ import logging
 
 from service.api.auth import TokenBook
 from service.compute.worker import TwinWorker
-from service.store.changes import Change
+from service.store.changes import Change, ChangeKind
 from service.store.directory import VesselDirectory
-from service.store.repository import Repository
+from service.store.repositories import Store
 from service.views.fanout import StreamHub
 from service.views.twin import stored_prediction_message, twin_stream_message
 
@@ -21,9 +21,9 @@ class Replication:
     """Applies changes (module docstring) to the parts of one replica."""
 
     def __init__(
-        self, repo: Repository, directory: VesselDirectory, tokens: TokenBook, worker: TwinWorker, hub: StreamHub
+        self, store: Store, directory: VesselDirectory, tokens: TokenBook, worker: TwinWorker, hub: StreamHub
     ) -> None:
-        self.repo = repo
+        self.store = store
         self.directory = directory
         self.tokens = tokens
         self.worker = worker
@@ -32,20 +32,18 @@ class Replication:
     def apply(self, change: Change) -> None:
         """One change of another replica."""
         vid = change.vessel_id
-        if change.kind == "telemetry" and vid is not None:
+        if change.kind == ChangeKind.TELEMETRY and vid is not None:
             self.worker.notify(vid, float(change.data["last_t"]))
-        elif change.kind == "revision" and vid is not None:
+        elif change.kind == ChangeKind.REVISION and vid is not None:
             self._revision(vid, int(change.data["revision"]))
-        elif change.kind == "vessel" and vid is not None:
+        elif change.kind == ChangeKind.VESSEL and vid is not None:
             if self.directory.reload_vessel(vid) is None:  # deleted
                 self.tokens.forget(vessel_id=vid)
                 self.worker.remove_vessel(vid)
-        elif change.kind == "token":
+        elif change.kind == ChangeKind.TOKEN:
             self.tokens.forget(token_hash=change.data.get("token_hash"), vessel_id=vid)
-        elif change.kind == "targets" and vid is not None:
+        elif change.kind == ChangeKind.TARGETS and vid is not None:
             self.directory.forget_targets(vid)
-        else:
-            log.warning("ignored a change of unknown kind %r", change.kind)
 
     def _revision(self, vessel_id: str, revision: int) -> None:
         """Another replica's worker stored revision ``revision``: the directory's is stale; this
@@ -55,14 +53,14 @@ class Replication:
         self.directory.announce(vessel_id, revision)
         if not self.hub.watched(vessel_id):
             return
-        rows = self.repo.revision_history(vessel_id, revision - 1, 1)
+        rows = self.store.revisions.history(vessel_id, revision - 1, 1)
         if not rows or rows[0].revision != revision:
             return  # (deleted meanwhile)
         record = rows[0]
         vessel = self.directory.vessel(vessel_id)
         origin = vessel.origin if vessel is not None else None
         self.hub.publish_threadsafe(vessel_id, twin_stream_message(record, origin))
-        stored = self.repo.latest_prediction(vessel_id)
+        stored = self.store.revisions.latest_prediction(vessel_id)
         if stored is not None and stored[0] == revision:
             self.hub.publish_threadsafe(vessel_id, stored_prediction_message(revision, stored[1], origin))
 
@@ -74,5 +72,5 @@ class Replication:
         self.tokens.forget_all()
         for vid in self.directory.vessel_ids():
             if self.worker.runs(vid):
-                self.worker.notify(vid, self.repo.last_sample_t(vid))
+                self.worker.notify(vid, self.store.telemetry.last_t(vid))
         log.info("resynchronised with the store after a lost LISTEN connection")

@@ -3,8 +3,8 @@ telemetry batch waiting at a moment is committed in one transaction (group commi
 hands its rows over and gets its acknowledgement once that transaction is on disk. An error in
 the transaction fails every batch in it (none is acknowledged, so the gateways send them again).
 Revisions go through the same thread, between groups: with one writer in the process no write
-waits on SQLite's lock (its busy handler backs off by up to 100 ms at a time, and a revision
-writer competing with a hundred group commits a second waited seconds for its turn)."""
+waits on SQLite's lock, whose busy handler backs off by up to 100 ms at a time (what a second
+writer cost: docs/design-notes.md)."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Future
 from typing import Any
 
-from service.store.records import TelemetryRow
-from service.store.repository import Repository
+from service.store.records import TelemetryBatch, TelemetryRow
+from service.store.repositories import Store
 from twin_core.geodesy import Origin
 
 log = logging.getLogger("asv_twin.ingest")
@@ -25,10 +25,11 @@ log = logging.getLogger("asv_twin.ingest")
 class TelemetryWriter:
     """The writer thread (module docstring); ``max_group``: batches committed together at most."""
 
-    def __init__(self, repo: Repository, max_group: int = 64) -> None:
-        self.repo = repo
+    def __init__(self, store: Store, max_group: int = 64) -> None:
+        self.store = store
         self.max_group = max_group
-        self._queue: queue.Queue = queue.Queue()
+        #: telemetry batches and calls in turn, each with its future; None: close
+        self._queue: queue.Queue[tuple[TelemetryBatch | Callable[[], Any], Future] | None] = queue.Queue()
         self._thread = threading.Thread(target=self._run, name="store-writer", daemon=True)
         self._thread.start()
 
@@ -37,13 +38,13 @@ class TelemetryWriter:
         ``about``: the origin they were converted from lat/lon about); the future's result is an
         IngestResult (or the batch's exception: UnknownVessel, OriginMoved)."""
         fut: Future = Future()
-        self._queue.put(("telemetry", (vessel_id, rows) if about is None else (vessel_id, rows, about), fut))
+        self._queue.put((TelemetryBatch(vessel_id, rows, about), fut))
         return fut
 
     def call(self, fn: Callable[[], Any]) -> Future:
         """Any other write, run on the writer thread in turn (``fn()``'s result or exception)."""
         fut: Future = Future()
-        self._queue.put(("call", fn, fut))
+        self._queue.put((fn, fut))
         return fut
 
     def close(self, timeout_s: float = 10.0) -> None:
@@ -51,9 +52,9 @@ class TelemetryWriter:
         self._queue.put(None)
         self._thread.join(timeout=timeout_s)
 
-    def _commit(self, group: list[tuple[tuple[str, Sequence[TelemetryRow]], Future]]) -> None:
+    def _commit(self, group: list[tuple[TelemetryBatch, Future]]) -> None:
         try:
-            results = self.repo.insert_telemetry_many([b for b, _f in group])
+            results = self.store.telemetry.insert_many([b for b, _f in group])
         except Exception as exc:  # noqa: BLE001 - reported to every waiting request
             log.error("telemetry transaction of %d batches failed: %s", len(group), exc)
             for _b, fut in group:
@@ -72,8 +73,8 @@ class TelemetryWriter:
             pending = None
             if item is None:
                 return
-            kind, payload, fut = item
-            if kind == "call":
+            payload, fut = item
+            if not isinstance(payload, TelemetryBatch):  # a call
                 try:
                     fut.set_result(payload())
                 except Exception as exc:  # noqa: BLE001
@@ -88,8 +89,9 @@ class TelemetryWriter:
                 if nxt is None:  # closing: commit what is here, then stop
                     self._commit(group)
                     return
-                if nxt[0] != "telemetry":  # a call: after this group
+                batch, batch_fut = nxt
+                if not isinstance(batch, TelemetryBatch):  # a call: after this group
                     pending = nxt
                     break
-                group.append((nxt[1], nxt[2]))
+                group.append((batch, batch_fut))
             self._commit(group)

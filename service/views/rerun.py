@@ -40,7 +40,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, assert_never, get_args
 
 import numpy as np
 
@@ -82,10 +82,30 @@ ENVIRONMENT_SERIES = {
 #: the arrows at the vessel on the NED map: metres of map per m/s of current and of true wind
 CURRENT_ARROW_M_PER_MPS = 200.0
 WIND_ARROW_M_PER_MPS = 10.0
+#: what :meth:`RerunSink.submit` takes: a vessel's route, or one of its revisions
+RerunKind = Literal["route", "revision"]
+RERUN_KINDS: tuple[RerunKind, ...] = get_args(RerunKind)
+
+
+def rerun_kind(kind: str) -> RerunKind:
+    """``kind`` as a :data:`RerunKind`; ValueError, naming the kinds, for another."""
+    for known in RERUN_KINDS:
+        if kind == known:
+            return known
+    raise ValueError(f"unknown Rerun message kind {kind!r}: one of {', '.join(RERUN_KINDS)}")
 
 
 def _ui(points: float) -> float:
     return -abs(points)  # Rerun: a negative radius is in UI points, so lines stay visible at any zoom
+
+
+@dataclass(frozen=True)
+class _Message:
+    """One update of a vessel, queued for the sink thread (:meth:`RerunSink.submit`)."""
+
+    vessel_id: str
+    kind: RerunKind
+    payload: dict[str, Any]
 
 
 @dataclass
@@ -133,7 +153,7 @@ class RerunSink:
         self._vessels: dict[str, _Vessel] = {}
         self._fleet_origin: Origin | None = None
         self._blueprint_key: Any = None
-        self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
+        self._queue: queue.Queue[_Message | None] = queue.Queue(maxsize=queue_size)  # None: stop
         self._thread: threading.Thread | None = None
         if mode != "off":
             self._thread = threading.Thread(target=self._run, name="rerun-sink", daemon=True)
@@ -149,14 +169,16 @@ class RerunSink:
         """The recording's file in ``save`` mode."""
         return self.dir / f"{RECORDING_ID}.rrd"
 
-    def submit(self, vessel_id: str, kind: str, payload: dict[str, Any]) -> None:
+    def submit(self, vessel_id: str, kind: RerunKind, payload: dict[str, Any]) -> None:
         """Queue an update of the vessel: ``kind`` ``route`` (payload: ``Route.to_dict()`` and the
         vessel's ``origin``) or ``revision`` (the stored revision body, its number, the pass's
-        prediction, trail, origin and targets). Dropped and counted if the queue is full."""
+        prediction, trail, origin and targets). Dropped and counted if the queue is full;
+        ValueError for another kind (whatever the mode)."""
+        message = _Message(vessel_id, rerun_kind(kind), payload)
         if not self.enabled:
             return
         try:
-            self._queue.put_nowait((vessel_id, kind, payload))
+            self._queue.put_nowait(message)
         except queue.Full:
             self.metrics.inc("asv_twin_rerun_dropped_total")
 
@@ -165,7 +187,7 @@ class RerunSink:
         if self._thread is None:
             return
         try:
-            self._queue.put((None, "stop", {}), timeout=2.0)
+            self._queue.put(None, timeout=2.0)  # stop
         except queue.Full:
             pass
         self._thread.join(timeout=10.0)
@@ -184,15 +206,15 @@ class RerunSink:
         except Exception:
             log.exception("the Rerun sink %r could not start; Rerun logging is off", self.mode)
         while True:
-            vessel_id, kind, payload = self._queue.get()
-            if kind == "stop":
+            message = self._queue.get()
+            if message is None:  # close()
                 return
             if self._rec is None:
                 continue
             try:
-                self._handle(vessel_id, kind, payload)
+                self._handle(message.vessel_id, message.kind, message.payload)
             except Exception:
-                log.exception("Rerun logging for vessel %s failed", vessel_id)
+                log.exception("Rerun logging for vessel %s failed", message.vessel_id)
 
     def _open(self) -> None:
         import rerun as rr
@@ -217,7 +239,8 @@ class RerunSink:
         rec.send_recording_name("asv-twin fleet")
         self._rec = rec
 
-    def _handle(self, vessel_id: str, kind: str, payload: dict[str, Any]) -> None:
+    def _handle(self, vessel_id: str, kind: RerunKind, payload: dict[str, Any]) -> None:
+        kind = rerun_kind(kind)  # (before anything is logged)
         v = self._vessels.get(vessel_id)
         new = v is None
         if v is None:
@@ -225,7 +248,7 @@ class RerunSink:
             self._log_styles(v)
         before = (v.origin, v.route, v.anchor)
         self._set_origin(v, Origin.from_dict(payload.get("origin")))
-        getattr(self, f"_log_{kind}")(v, payload)
+        self._log(v, kind, payload)
         if new or (v.origin, v.route, v.anchor) != before:  # what the layout depends on
             self._send_blueprint_if_changed()
 
@@ -302,6 +325,16 @@ class RerunSink:
         )
 
     # --- logging -----------------------------------------------------------------------------------
+    def _log(self, v: _Vessel, kind: RerunKind, payload: dict[str, Any]) -> None:
+        """A message of ``kind`` for vessel ``v``: its route or a revision."""
+        match kind:
+            case "route":
+                self._log_route(v, payload)
+            case "revision":
+                self._log_revision(v, payload)
+            case _:
+                assert_never(kind)
+
     def _log_styles(self, v: _Vessel) -> None:
         """A new vessel's series: names and its colour (static, once)."""
         import rerun as rr

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import asyncio
 import socket
-import time
+from types import SimpleNamespace
 
 import httpx
 import pytest
 
+from clients import service_client
 from clients.constants import MAX_TELEMETRY_PAGE
 from clients.service_client import AsyncServiceClient, RetryPolicy, ServiceClient, ServiceError, batches
 from tests.clients.http_stub import Reply, Request, StubServer
@@ -126,19 +127,24 @@ def test_retries_run_out_with_the_last_answer():
         assert len(server.requests) == 3
 
 
-def test_retry_after_is_honoured_and_capped():
+def test_retry_after_is_the_wait_before_the_next_try_capped_at_max_backoff(monkeypatch):
+    """After a 429 the client sleeps what its Retry-After says (with no backoff of its own it would
+    not wait at all), at most ``max_backoff_s``, then tries again: the sleeps it asks for are
+    recorded (not timed) and the stub server sees the second try."""
+    slept: list[float] = []
+    monkeypatch.setattr(service_client, "time", SimpleNamespace(sleep=slept.append))
     _q, answer = scripted(Reply(429, headers={"Retry-After": "0.3"}), Reply(200, {"status": "ok"}))
     no_backoff = RetryPolicy(attempts=2, backoff_s=0.0, max_backoff_s=5.0)
     with StubServer(answer) as server, ServiceClient(server.url, retry=no_backoff) as client:
-        start = time.monotonic()
-        client.healthz()
-        assert time.monotonic() - start >= 0.3  # without the header it would not have waited
+        assert client.healthz() == {"status": "ok"}
+        assert server.paths() == ["GET /healthz"] * 2
+    assert slept == [0.3]
     _q, answer = scripted(Reply(429, headers={"Retry-After": "30"}), Reply(200, {"status": "ok"}))
     capped = RetryPolicy(attempts=2, backoff_s=0.0, max_backoff_s=0.05)
     with StubServer(answer) as server, ServiceClient(server.url, retry=capped) as client:
-        start = time.monotonic()
-        client.healthz()
-        assert time.monotonic() - start < 5.0 and len(server.requests) == 2
+        assert client.healthz() == {"status": "ok"}
+        assert server.paths() == ["GET /healthz"] * 2
+    assert slept == [0.3, 0.05]
 
 
 def test_dropped_connections_are_retried_and_an_absent_service_raises():

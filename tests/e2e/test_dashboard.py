@@ -1,7 +1,7 @@
 """The fleet dashboard: one Rerun recording for the fleet (service.views.rerun), its default layout
 (service.views.rerun_layout), and, in a real headless Chromium, the web viewer drawing our data from a
-running service (the pieces are in benchmarks/dashboard.py, which also makes the README's
-screenshot).
+running service (the browser, the viewer and the check are clients.dashboard_browser's, which
+benchmarks/dashboard.py also makes the README's screenshot with).
 
 The browser test needs Chromium (``apt-get install -y chromium``; or ``ASV_TWIN_CHROMIUM``). Without
 it the test is skipped, unless ``CI`` or ``ASV_TWIN_REQUIRE_BROWSER`` is set (1/true): then it fails.
@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from benchmarks.dashboard import (
+from clients.dashboard_browser import (
     HeadlessChromium,
+    Palette,
     WebViewer,
     check_dashboard,
     chromium_binary,
@@ -28,7 +29,7 @@ from benchmarks.dashboard import (
 )
 from service.views.prometheus import Metrics
 from service.views.rerun import CURRENT_ARROW_M_PER_MPS, WIND_ARROW_M_PER_MPS, RerunSink, cross_track_errors
-from service.views.rerun_layout import fleet_blueprint
+from service.views.rerun_layout import PREDICTION_COLOR, ROUTE_COLOR, fleet_blueprint, vessel_color
 from tests.support import wait_until
 from twin_core.guidance import LOSGuidance, Route
 from twin_core.vessel import PARAM_NAMES
@@ -202,6 +203,15 @@ def test_a_wind_arrow_points_downwind(tmp_path):
     assert np.allclose(wind, [[0.0, 10.0 * WIND_ARROW_M_PER_MPS]])  # from north: toward south, down in the view
 
 
+def test_an_unknown_kind_fails_clearly_before_anything_is_logged(tmp_path):
+    sink = RerunSink("off", tmp_path, Metrics())
+    sink._rec = rec = _Recording()
+    for call in (sink.submit, sink._handle):
+        with pytest.raises(ValueError, match="unknown Rerun message kind 'styles': one of route, revision"):
+            call("a", "styles", {})
+    assert not sink._vessels and not rec.logged
+
+
 def test_save_mode_writes_one_fleet_file_and_keeps_the_previous(tmp_path):
     for _ in range(2):
         sink = RerunSink("save", tmp_path, Metrics())
@@ -240,6 +250,7 @@ def test_the_web_viewer_draws_the_fleet_from_a_running_service(tmp_path, service
     binary = _chromium_or_skip()
     grpc_port = free_port()
     vessels = demo_fleet(2, with_origin=1)
+    colors = Palette(ROUTE_COLOR, PREDICTION_COLOR, [vessel_color(i) for i in range(len(vessels))])
     started = time.monotonic()
     svc = service_factory(env=serve_env(grpc_port))
     fleet = sail_fleet(svc.url, svc.admin_token, vessels, 40.0, speedup=0.0, follow_twin=False)
@@ -256,16 +267,16 @@ def test_the_web_viewer_draws_the_fleet_from_a_running_service(tmp_path, service
     with HeadlessChromium(binary) as chromium:
         with WebViewer(f"rerun+http://127.0.0.1:{free_port()}/proxy") as empty:  # a server nobody serves
             empty_png, empty_check, _ = screenshot_when_rendered(
-                chromium, empty.url, len(vessels), timeout_s=60, accept=lambda c: c.distinct_colors >= 200
+                chromium, empty.url, colors, timeout_s=60, accept=lambda c: c.distinct_colors >= 200
             )
             time.sleep(3.0)
-            empty_check = check_dashboard(chromium.screenshot(), len(vessels))
+            empty_check = check_dashboard(chromium.screenshot(), colors)
         (tmp_path / "empty.png").write_bytes(empty_png)
         assert not empty_check.ok() and empty_check.route_px_map == 0, empty_check
 
         with WebViewer(f"rerun+http://127.0.0.1:{grpc_port}/proxy") as viewer:
             try:
-                png, check, seen = screenshot_when_rendered(chromium, viewer.url, len(vessels), timeout_s=120)
+                png, check, seen = screenshot_when_rendered(chromium, viewer.url, colors, timeout_s=120)
             except TimeoutError as exc:
                 (tmp_path / "dashboard.png").write_bytes(exc.png)  # type: ignore[attr-defined]
                 raise AssertionError(f"{exc} (screenshot: {tmp_path / 'dashboard.png'})") from exc

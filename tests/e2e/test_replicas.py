@@ -229,7 +229,10 @@ def samples_of(body: bytes) -> list[dict[str, Any]]:
 
 
 # --- 1a. the directory ----------------------------------------------------------------------------
-def test_registration_route_origin_and_deletion_on_one_are_seen_by_the_other_within_1_s(replicas):
+def test_registration_route_origin_and_deletion_on_one_are_seen_by_the_other(replicas):
+    """Each change made on A is seen on B (and one made on B on A), however long that takes (the
+    waits only bound a hang); how soon is printed, not asserted (the 1 s target is
+    benchmarks/replicas.py's to measure)."""
     a, b = replicas
     admin = a.admin_token
     vid = "dir-1"
@@ -381,7 +384,10 @@ def test_a_stream_on_a_replica_that_fell_behind_gets_each_revision_once(replicas
 
 
 # --- 1d. tokens -----------------------------------------------------------------------------------
-def test_a_token_rotated_or_revoked_on_one_is_refused_by_the_other_within_1_s(replicas):
+def test_a_token_rotated_or_revoked_on_one_is_refused_by_the_other(replicas):
+    """A gateway token rotated on either replica, and a read-only token revoked on A, are refused
+    by the other, which had them cached, however long that takes (the waits only bound a hang);
+    how soon is printed, not asserted (the 1 s target is benchmarks/replicas.py's to measure)."""
     a, b = replicas
     admin = a.admin_token
     vid = "tok-1"

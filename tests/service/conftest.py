@@ -14,14 +14,14 @@ from fastapi.testclient import TestClient
 
 from service.app import create_app
 from service.settings import Settings
-from service.store.repository import Repository
+from service.store.repositories import Store
 from service.store.tables import make_engine
 
 ADMIN = "adm_test-admin-token"
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
-def repo(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Repository]:
+def repo(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Store]:
     """The repository on a fresh store: a SQLite file under the test's tmp_path, and a fresh
     database on the session's PostgreSQL cluster (every repository test runs on both)."""
     if request.param == "sqlite":
@@ -29,7 +29,7 @@ def repo(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Repository]
     else:
         url = request.getfixturevalue("postgres").database()
     engine = make_engine(url)
-    yield Repository(engine)
+    yield Store(engine)
     engine.dispose()
 
 

@@ -49,15 +49,15 @@ def history_t(api: Api, vessel_id: str) -> list[float]:
 def spy_windows(api: Api, monkeypatch: pytest.MonkeyPatch) -> list[tuple[float | None, np.ndarray]]:
     """Every window the worker reads from now on: (its until, its sample times)."""
     seen: list[tuple[float | None, np.ndarray]] = []
-    repo = api.services.worker.repo
-    read = repo.telemetry_window
+    repo = api.services.worker.store
+    read = repo.telemetry.window
 
     def spy(vessel_id: str, since: float, until: float | None = None) -> np.ndarray:
         rows = read(vessel_id, since, until)
         seen.append((until, rows[:, 0].copy()))
         return rows
 
-    monkeypatch.setattr(repo, "telemetry_window", spy)
+    monkeypatch.setattr(repo.telemetry, "window", spy)
     return seen
 
 

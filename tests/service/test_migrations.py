@@ -7,14 +7,13 @@ replica tables before Alembic is adopted; replicas starting at once migrate one 
 
 The dumps: a vessel (origin, name), four samples (two without sensor fields, one with all four,
 one with u_w only), revisions 1 and 2, an AIS target, a vessel's and a fleet read token; made by
-``make_engine`` and ``Repository`` of commit 8701d73, then SQLite's ``iterdump`` and
+``make_engine`` and ``Store`` of commit 8701d73, then SQLite's ``iterdump`` and
 ``pg_dump --inserts --no-owner --no-privileges``."""
 
 from __future__ import annotations
 
 import sqlite3
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -30,8 +29,9 @@ from sqlalchemy.engine import Engine
 
 from service.store import migrations
 from service.store.records import StoredSample, TargetReport
-from service.store.repository import Repository
+from service.store.repositories import Store
 from service.store.tables import MIGRATION_LOCK_KEY, make_engine, metadata
+from tests.support import wait_until
 from twin_core.geodesy import Origin
 
 DATA = Path(__file__).parent / "data"
@@ -163,35 +163,38 @@ def test_a_store_of_commit_8701d73_upgrades_and_keeps_every_row(url: str, engine
     assert current(engine) == HEAD
     assert set(inspect(engine).get_table_names()) >= NEW_TABLES
     assert schema_diff(engine) == []
-    repo = Repository(engine)
-    vessel = repo.get_vessel("legacy-1")
-    assert vessel is not None and [v.vessel_id for v in repo.list_vessels()] == ["legacy-1"]
+    repo = Store(engine)
+    vessel = repo.vessels.get("legacy-1")
+    assert vessel is not None and [v.vessel_id for v in repo.vessels.list()] == ["legacy-1"]
     assert (vessel.name, vessel.model, vessel.origin) == ("Old Store", "telemetron", Origin(63.4305, 10.3951))
     assert vessel.params["m11"] == 3980.0
-    assert repo.telemetry_page("legacy-1", None, None, 10) == [
+    assert repo.telemetry.page("legacy-1", None, None, 10) == [
         StoredSample(1.0, 2.0, -1.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0),
         StoredSample(1.5, 3.0, -1.5, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0),
         StoredSample(2.0, 4.0, -2.0, 0.1, 5.0, 0.1, 0.01, 3000.0, 10.0, 4.8, 0.2, 7.5, -1.25),
         StoredSample(2.5, 5.0, -2.5, 0.1, 5.0, 0.1, 0.01, 3000.0, 10.0, 4.9, None, None, None),
     ]
-    history = repo.revision_history("legacy-1", None, 10)
+    history = repo.revisions.history("legacy-1", None, 10)
     assert [(r.revision, r.t_s) for r in history] == [(1, None), (2, 2.5)]
     assert history[1].body["position"] == {"x": 5.0, "y": -2.5, "psi": 0.1}
     assert history[1].twin.to_dict() == history[0].twin.to_dict()  # both parse (the same model)
-    assert repo.list_targets("legacy-1") == [TargetReport("257000001", 2.0, 100.0, -50.0, 3.5, 1.2, 24.0, "FERRY")]
-    assert repo.token_owner("gatewayhash-legacy-1") == ("gateway", "legacy-1")
-    assert repo.token_owner("readhash-legacy-1") == ("reader", "legacy-1")
-    assert repo.token_owner("readhash-fleet") == ("reader", None)
-    assert [(t.token_id, t.label) for t in repo.list_read_tokens()] == [("a" * 32, "bridge display"), ("b" * 32, None)]
+    assert repo.targets.list("legacy-1") == [TargetReport("257000001", 2.0, 100.0, -50.0, 3.5, 1.2, 24.0, "FERRY")]
+    assert repo.tokens.owner("gatewayhash-legacy-1") == ("gateway", "legacy-1")
+    assert repo.tokens.owner("readhash-legacy-1") == ("reader", "legacy-1")
+    assert repo.tokens.owner("readhash-fleet") == ("reader", None)
+    assert [(t.token_id, t.label) for t in repo.tokens.list_readers()] == [
+        ("a" * 32, "bridge display"),
+        ("b" * 32, None),
+    ]
     # and it takes new rows, sensor fields and all; a vessel's delete still cascades
-    repo.insert_telemetry_many([("legacy-1", [(3.0, 6.0, -3.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0, 5.0, 0.1, 6.0, 1.0)])])
-    assert repo.telemetry_page("legacy-1", 2.5, None, 10)[0].wind_angle_rad == 1.0
+    repo.telemetry.insert_many([("legacy-1", [(3.0, 6.0, -3.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0, 5.0, 0.1, 6.0, 1.0)])])
+    assert repo.telemetry.page("legacy-1", 2.5, None, 10)[0].wind_angle_rad == 1.0
     # and, since 0004, samples without inputs (absent, not 0) and the heading-from-COG flag
     row = (3.5, 6.0, -3.0, 0.1, 5.0, 0.0, 0.0, None, None, None, None, None, None, 1.0)
-    repo.insert_telemetry_many([("legacy-1", [row])])
-    assert repo.telemetry_page("legacy-1", 3.0, None, 10) == [StoredSample(*row)]
-    assert repo.delete_vessel("legacy-1") is True
-    assert repo.list_targets("legacy-1") == [] and repo.list_read_tokens()[0].vessel_id is None
+    repo.telemetry.insert_many([("legacy-1", [row])])
+    assert repo.telemetry.page("legacy-1", 3.0, None, 10) == [StoredSample(*row)]
+    assert repo.vessels.delete("legacy-1") is True
+    assert repo.targets.list("legacy-1") == [] and repo.tokens.list_readers()[0].vessel_id is None
 
 
 #: the telemetry table of a store older than the sensor fields (SQLite's, as it was made)
@@ -227,14 +230,14 @@ def test_a_store_older_than_the_sensor_fields_gains_them(url: str, engines: list
         "heading_from_cog",  # (0004)
     ]
     assert schema_diff(engine) == []
-    repo = Repository(engine)
-    assert repo.telemetry_page("legacy-1", None, None, 10) == [
+    repo = Store(engine)
+    assert repo.telemetry.page("legacy-1", None, None, 10) == [
         StoredSample(1.0, 2.0, -1.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0)
     ]
-    repo.insert_telemetry_many(
+    repo.telemetry.insert_many(
         [("legacy-1", [(2.0, 4.0, -2.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0, 4.8, -0.2, 7.5, -1.0)])]
     )
-    assert repo.telemetry_window("legacy-1", since=0.0)[1, 9:13].tolist() == [4.8, -0.2, 7.5, -1.0]
+    assert repo.telemetry.window("legacy-1", since=0.0)[1, 9:13].tolist() == [4.8, -0.2, 7.5, -1.0]
     opened(engines, url)  # and again: nothing left to add
     assert current(engine) == HEAD
 
@@ -247,11 +250,11 @@ def test_a_store_with_the_replica_tables_made_before_alembic_is_stamped_at_0002(
     with plain.begin() as conn:  # (vessel_leases.status came with 0003, telemetry.heading_from_cog with 0004)
         conn.execute(text("ALTER TABLE vessel_leases DROP COLUMN status"))
         conn.execute(text("ALTER TABLE telemetry DROP COLUMN heading_from_cog"))
-    Repository(plain).create_read_token("c" * 32, "h", None, "kept")
+    Store(plain).tokens.create_reader("c" * 32, "h", None, "kept")
     engine = opened(engines, url)
     assert current(engine) == HEAD
     assert schema_diff(engine) == []
-    assert Repository(engine).token_owner("h") == ("reader", None)
+    assert Store(engine).tokens.owner("h") == ("reader", None)
 
 
 def test_replicas_starting_at_once_on_one_store_both_succeed(url: str, engines: list[Engine]):
@@ -274,7 +277,23 @@ def test_replicas_starting_at_once_on_one_store_both_succeed(url: str, engines: 
     assert current(engines[0]) == HEAD and schema_diff(engines[0]) == []
 
 
-def test_postgresql_migrates_under_the_advisory_lock(postgres: Any, engines: list[Engine]):
+def waiting_for_the_migration_lock(conn: psycopg.Connection[Any]) -> int:
+    """The sessions of this database that wait for the advisory lock MIGRATION_LOCK_KEY (a
+    bigint key: its high 32 bits in ``classid``, its low ones in ``objid``, ``objsubid`` 1)."""
+    row = conn.execute(
+        "SELECT count(*) FROM pg_locks l JOIN pg_database d ON d.oid = l.database"
+        " WHERE l.locktype = 'advisory' AND NOT l.granted AND d.datname = current_database()"
+        " AND l.classid::bigint = %s AND l.objid::bigint = %s AND l.objsubid = 1",
+        (MIGRATION_LOCK_KEY >> 32, MIGRATION_LOCK_KEY & 0xFFFF_FFFF),
+    ).fetchone()
+    assert row is not None
+    return int(row[0])
+
+
+def test_postgresql_migration_waits_for_the_advisory_lock_another_replica_holds(postgres: Any, engines: list[Engine]):
+    """While another session holds the migration lock, a replica starting on the store waits for
+    it (PostgreSQL shows its session waiting for that lock) and has migrated nothing; once the lock
+    is let go it migrates to the head."""
     url = postgres.database()
     done = threading.Event()
 
@@ -286,8 +305,8 @@ def test_postgresql_migrates_under_the_advisory_lock(postgres: Any, engines: lis
         other.execute("SELECT pg_advisory_lock(%s)", (MIGRATION_LOCK_KEY,))
         thread = threading.Thread(target=start)
         thread.start()
-        time.sleep(0.5)
-        assert not done.is_set()  # waits for the other replica's migration
+        wait_until(lambda: waiting_for_the_migration_lock(other) == 1, 60, "the replica waiting for the lock")
+        assert not done.is_set()  # (it waits for the lock: make_engine has not returned)
         assert other.execute("SELECT to_regclass('public.alembic_version')").fetchone() == (None,)
         other.execute("SELECT pg_advisory_unlock(%s)", (MIGRATION_LOCK_KEY,))
         thread.join(30)

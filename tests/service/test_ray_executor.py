@@ -1,7 +1,8 @@
 """service.compute.ray_executor on a real local Ray (the ``ray_local`` fixture, two CPUs): a pass on an
-actor is the pass in this process, a call's own exception is the future's, the calls wait for a
-free actor and run oldest first, a call whose actor is killed -9 during it runs again (counted)
-on the restarted actor, and on a cluster smaller than the actors ask for the calls go to those
+actor is the pass in this process, a call's own exception is the future's, the calls wait here for a
+free actor and the actor freed first takes the oldest (calls that finish when the test lets them:
+tests.support.gated), a call whose actor is killed -9 during it runs again (counted) on the other
+actor and the killed one is restarted, and on a cluster smaller than the actors ask for the calls go to those
 that are up (auto sizing: a share of the free CPUs each, so that all start)."""
 
 from __future__ import annotations
@@ -9,17 +10,16 @@ from __future__ import annotations
 import math
 import os
 import signal
-import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
-import psutil
 import pytest
 
 from service.compute import passes
 from service.compute.ray_executor import RayExecutor, cpus_per_actor
 from tests.service.test_passes import job
-from tests.support import wait_until
+from tests.support import Gates, gated, wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -51,42 +51,59 @@ def test_the_calls_own_exception_is_the_futures(executor: tuple[RayExecutor, lis
     assert ex.submit(math.sqrt, 4.0).result(timeout=120) == 2.0 and retries == []
 
 
-def test_more_calls_than_actors_wait_and_all_finish_oldest_first(executor: tuple[RayExecutor, list[int]]):
+@pytest.fixture()
+def gates(tmp_path: Path) -> Iterator[Gates]:
+    """Calls that say when they start and finish when the test lets them (tests.support.gated),
+    sent to the actors by value; any still waiting are let go at the end."""
+    with Gates.by_value():
+        gates = Gates(tmp_path)
+        yield gates
+        gates.release()
+
+
+def test_more_calls_than_actors_wait_here_and_the_actor_freed_first_takes_the_oldest(
+    executor: tuple[RayExecutor, list[int]], gates: Gates
+):
+    """Six calls on two actors: two run, the other four wait in the executor (their futures not
+    running: not handed to an actor), and each time an actor is freed it takes the oldest waiting
+    call. The calls are let finish one at a time, call 1 first: had the calls been queued on the
+    actors in turn, call 3 would start next (on call 1's actor), not call 2."""
     ex, _ = executor
     ex.pids()  # both made
-    done: list[int] = []
-    futures = []
-    for i in range(6):
-        fut = ex.submit(time.sleep, 0.2)
-        fut.add_done_callback(lambda _f, i=i: done.append(i))
-        futures.append(fut)
-    for fut in futures:
-        assert fut.result(timeout=120) is None
-    # two at a time: each pair finishes before the next pair starts
-    assert sorted(done[:2]) == [0, 1] and sorted(done[2:4]) == [2, 3] and sorted(done[4:]) == [4, 5]
+    futures = [ex.submit(gated, str(gates.folder), str(i)) for i in range(6)]
+    wait_until(lambda: len(gates.started()) >= 2, 120, "two calls running")
+    finished: list[int] = []
+    running, waiting = [0, 1], [2, 3, 4, 5]
+    for released in (1, 0, 2, 3, 4, 5):
+        assert sorted(gates.started(), key=int) == [str(i) for i in sorted(finished + running)]
+        assert [f.running() for f in futures] == [i in running for i in range(6)]
+        (pid,) = gates.started()[str(released)]
+        gates.release(str(released))
+        assert futures[released].result(timeout=120) == str(released)
+        running.remove(released)
+        finished.append(released)
+        if waiting:
+            oldest = waiting.pop(0)
+            wait_until(lambda key=str(oldest): key in gates.started(), 120, f"call {oldest} running")
+            assert gates.started()[str(oldest)] == [pid]  # on the actor just freed
+            running.append(oldest)
+    assert finished == [1, 0, 2, 3, 4, 5] and running == []
 
 
-def busy_actor_pids() -> list[int]:
-    """This process's Ray actors in a call (Ray titles such a process ``ray::ComputeActor.call``)."""
-    out = []
-    for p in psutil.Process().children(recursive=True):
-        try:
-            if " ".join(p.cmdline()).startswith("ray::ComputeActor.call"):
-                out.append(p.pid)
-        except psutil.Error:
-            pass
-    return out
-
-
-def test_a_call_whose_actor_is_killed_runs_again_on_the_restarted_actor(executor: tuple[RayExecutor, list[int]]):
+def test_a_call_whose_actor_is_killed_runs_again_on_the_other_actor_and_the_killed_one_restarts(
+    executor: tuple[RayExecutor, list[int]], gates: Gates
+):
     ex, retries = executor
     pids = ex.pids()
-    fut = ex.submit(time.sleep, 30.0)
-    busy = wait_until(busy_actor_pids, 120, "the call running on an actor", step_s=0.05)
-    killed = pids.index(busy[0])
-    os.kill(busy[0], signal.SIGKILL)
-    assert fut.result(timeout=180) is None  # ran again (on the other actor, free at once)
-    assert retries == [1]
+    fut = ex.submit(gated, str(gates.folder), "long")
+    (busy,) = wait_until(lambda: gates.started().get("long"), 120, "the call running on an actor", step_s=0.05)
+    killed = pids.index(busy)
+    os.kill(busy, signal.SIGKILL)
+    wait_until(lambda: len(gates.started()["long"]) == 2, 180, "the call started again")
+    assert set(gates.started()["long"]) == {pids[killed], pids[1 - killed]}  # ran again on the other actor, free at once
+    assert retries == [1] and not fut.done()
+    gates.release("long")
+    assert fut.result(timeout=180) == "long"
     # the killed actor came back (Ray restarts it) and answers again
     restarted = ex.pids()
     assert restarted[killed] != pids[killed] and restarted[1 - killed] == pids[1 - killed]

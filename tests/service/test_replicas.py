@@ -13,10 +13,11 @@ from typing import Any
 import pytest
 from sqlalchemy import delete, select, update
 
-from service.store.changes import Change
+from service.store.changes import Change, ChangeKind
+from service.store.errors import OriginMoved
 from service.store.leases import LeaseLost, LeaseStore, StoreInUse, StoreLock
 from service.store.records import IngestResult
-from service.store.repository import OriginMoved, Repository
+from service.store.repositories import Store
 from service.store.tables import leases, make_engine
 from tests.service.conftest import Api, samples
 from tests.support import wait_until
@@ -97,7 +98,7 @@ def test_telemetry_posted_to_both_replicas_is_stored_once(pair: tuple[Api, Api])
     assert accepted == 50 and duplicates == 50 + 45
     for api in pair:
         assert api.get("/v1/vessels/v1").json()["telemetry_count"] == 50
-    assert [s.t for s in a.services.repo.telemetry_page("v1", None, None, 100)] == [s["t"] for s in batch]
+    assert [s.t for s in a.services.store.telemetry.page("v1", None, None, 100)] == [s["t"] for s in batch]
 
 
 @slow
@@ -112,12 +113,12 @@ def test_lat_lon_converted_about_an_origin_another_replica_just_moved_is_convert
     point = {"t": 1.0, "lat": 0.001, "lon": 0.0, "psi": 0.0, "u": 1.0, "v": 0.0, "r": 0.0, "tau_u": 0.0, "tau_r": 0.0}
     r = b.telemetry("g", [point])
     assert r.status_code == 202 and r.json()["accepted"] == 1, r.text
-    stored = a.services.repo.telemetry_page("g", None, None, 10)
+    stored = a.services.store.telemetry.page("g", None, None, 10)
     assert [(s.x, s.y) for s in stored] == [pytest.approx((0.0, 0.0), abs=1e-6)]  # on the new origin itself
     assert b.services.directory.vessel("g").origin == Origin(0.001, 0.0)  # (read again)
     # the store's own check: a batch converted about the replaced origin is refused, alone
     rows = [(2.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)]
-    moved, ok = a.services.repo.insert_telemetry_many([("g", rows, Origin(0.0, 0.0)), ("g", rows, Origin(0.001, 0.0))])
+    moved, ok = a.services.store.telemetry.insert_many([("g", rows, Origin(0.0, 0.0)), ("g", rows, Origin(0.001, 0.0))])
     assert isinstance(moved, OriginMoved) and isinstance(ok, IngestResult) and ok.accepted == 1
 
 
@@ -141,7 +142,7 @@ def test_the_replicas_share_the_vessels_and_each_vessel_runs_on_one(pair: tuple[
     owners = a.services.leases.store.owners()
     assert sorted(owners) == ids and {owners[vid] for vid in ids} == {"r1", "r2"}
     for vid in ids:
-        numbers = [r.revision for r in a.services.repo.revision_history(vid, None, 100)]
+        numbers = [r.revision for r in a.services.store.revisions.history(vid, None, 100)]
         assert numbers == list(range(1, len(numbers) + 1))
         # GET twin on either replica: the same revision; the worker's status on its runner only
         wait_until(
@@ -172,9 +173,9 @@ def test_a_stream_on_one_replica_gets_every_revision_the_other_makes(pair: tuple
         for k in range(3):  # three passes on the maker (its update interval: 10 s of vessel time)
             assert maker.telemetry("v1", samples(110, t0=11.0 * k)).status_code == 202
             wait_until(
-                lambda k=k: maker.services.repo.latest_revision_number("v1") >= k + 2, 60, f"pass {k + 1} stored"
+                lambda k=k: maker.services.store.revisions.latest_number("v1") >= k + 2, 60, f"pass {k + 1} stored"
             )
-        last = maker.services.repo.latest_revision_number("v1")
+        last = maker.services.store.revisions.latest_number("v1")
         got: list[dict[str, Any]] = []
         while not any(m["type"] == "twin" and m["revision"] == last for m in got):
             got.append(ws.receive_json())
@@ -182,7 +183,7 @@ def test_a_stream_on_one_replica_gets_every_revision_the_other_makes(pair: tuple
     assert twins == list(range(2, last + 1))  # every revision, once, in order
     predictions = [m for m in got if m["type"] == "prediction"]
     assert predictions and all(m["revision"] in twins and len(m["states"]) > 1 for m in predictions)
-    stored = maker.services.repo.latest_prediction("v1")
+    stored = maker.services.store.revisions.latest_prediction("v1")
     assert stored is not None and stored[0] == last
 
 
@@ -204,8 +205,8 @@ def test_an_expired_lease_is_claimed_and_the_old_holder_cannot_store(postgres: A
     for url in (postgres.database(), f"sqlite:///{tmp_path / 'store.db'}"):
         engine = make_engine(url)
         try:
-            repo = {name: Repository(engine, name) for name in ("r1", "r2")}
-            repo["r1"].create_vessel(
+            repo = {name: Store(engine, name) for name in ("r1", "r2")}
+            repo["r1"].vessels.create(
                 "v", None, "telemetron", {}, "h" * 64, TwinRevision.initial(VesselParams.telemetron())
             )
             s1, s2 = LeaseStore(engine, "r1", 60.0), LeaseStore(engine, "r2", 60.0)
@@ -217,18 +218,18 @@ def test_an_expired_lease_is_claimed_and_the_old_holder_cannot_store(postgres: A
             assert s1.vessel_count() == 1 and s1.owners() == {"v": None}
             assert s1.claim(5) == ["v"] and s2.claim(5) == []  # held: not claimable
             assert s1.renew() == {"v"} and s2.renew() == set()
-            assert repo["r1"].add_revision("v", {"x": 1}, 1.0, fenced=True) is not None
+            assert repo["r1"].revisions.add("v", {"x": 1}, 1.0, fenced=True) is not None
             with engine.begin() as conn:  # r1's lease runs out (it stopped renewing)
                 conn.execute(update(leases).values(expires_at=0.0))
             assert s2.claim(5) == ["v"]
             with pytest.raises(LeaseLost):
-                repo["r1"].add_revision("v", {"x": 2}, 2.0, fenced=True)
-            stored = repo["r2"].add_revision("v", {"x": 2}, 2.0, fenced=True)
+                repo["r1"].revisions.add("v", {"x": 2}, 2.0, fenced=True)
+            stored = repo["r2"].revisions.add("v", {"x": 2}, 2.0, fenced=True)
             assert stored is not None and stored[0] == 3
             assert s1.renew() == set() and s2.owners() == {"v": "r2"}
             s2.release(["v"])
             assert s2.owners() == {"v": None} and s1.claim(1, "v") == ["v"]
-            assert repo["r1"].delete_vessel("v")
+            assert repo["r1"].vessels.delete("v")
             with engine.connect() as conn:
                 assert conn.execute(select(leases)).all() == []
             s1.retire()
@@ -244,7 +245,7 @@ def test_sqlite_refuses_a_second_replica(make_api: Callable[..., Api], tmp_path:
 
 
 def test_a_change_survives_its_notification() -> None:
-    change = Change("telemetry", "v1", "r1", {"last_t": 12.5})
+    change = Change(ChangeKind.TELEMETRY, "v1", "r1", {"last_t": 12.5})
     assert Change.parse(change.payload()) == change
     with pytest.raises(ValueError):
         Change.parse('{"v": "x"}')

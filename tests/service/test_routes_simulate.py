@@ -58,10 +58,10 @@ def with_environment(api: Api, vessel_id: str, environment: Environment) -> int:
     """Store the next revision of the vessel with ``environment`` (as the twin's pass would) and
     make it the directory's latest; its number."""
     svc = api.services
-    body = {**svc.repo.latest_revision(vessel_id).body, "environment": environment.to_dict()}
-    stored = svc.repo.add_revision(vessel_id, body, None)
+    body = {**svc.store.revisions.latest(vessel_id).body, "environment": environment.to_dict()}
+    stored = svc.store.revisions.add(vessel_id, body, None)
     assert stored is not None
-    svc.directory.set_twin(vessel_id, svc.repo.latest_revision(vessel_id))
+    svc.directory.set_twin(vessel_id, svc.store.revisions.latest(vessel_id))
     return stored[0]
 
 
@@ -120,10 +120,10 @@ def test_the_environment_is_documented_in_the_openapi_document(api: Api):
 
 def test_a_stored_revision_without_an_environment_shows_calm_water(api: Api):
     api.register("old")
-    body = {k: v for k, v in api.services.repo.latest_revision("old").body.items() if k != "environment"}
+    body = {k: v for k, v in api.services.store.revisions.latest("old").body.items() if k != "environment"}
     body["params"] = {**body["params"], "m11": -1.0}  # no valid twin: shown as stored
-    api.services.repo.add_revision("old", body, None)
-    api.services.directory.set_twin("old", api.services.repo.latest_revision("old"))
+    api.services.store.revisions.add("old", body, None)
+    api.services.directory.set_twin("old", api.services.store.revisions.latest("old"))
     assert api.get("/v1/vessels/old/twin").json()["environment"] == CALM
     r = refused(api.post("/v1/vessels/old/simulate", {"state": REST, "inputs": [[0, 0]]}), 409, "twin")
     assert "m11 must be positive" in r["message"]

@@ -76,7 +76,7 @@ def test_expired_reports_stop_counting_and_are_forgotten_at_the_next_post(make_a
     assert ack == {"accepted": 2, "stale": 0, "active": 1}
     listed = api.get("/v1/vessels/v/targets").json()
     assert [(t["target_id"], t["age_s"], t["active"]) for t in listed["targets"]] == [("new", 50.0, True)]
-    assert [r.target_id for r in api.services.repo.list_targets("v")] == ["new"]
+    assert [r.target_id for r in api.services.store.targets.list("v")] == ["new"]
 
 
 def test_targets_in_lat_lon_about_the_origin(api: Api):

@@ -21,7 +21,7 @@ M_PER_DEG_LON = 111_319.5
 
 
 def stored(api: Api, vessel_id: str) -> int:
-    return api.services.repo.telemetry_stats(vessel_id)[0]
+    return api.services.store.telemetry.stats(vessel_id)[0]
 
 
 def test_a_batch_is_acknowledged_with_its_counts_and_resent_as_duplicates(api: Api):
@@ -187,7 +187,7 @@ def test_sensor_fields_are_stored_and_served_back_null_where_absent(api: Api):
     assert r.json() == {"accepted": 1, "duplicates": 1, "last_t": 4.0}
     items = api.get("/v1/vessels/s/telemetry", params={"until": 0.0}, token=gw).json()["items"]
     assert sensors_of(items[0]) == LOG_AND_WIND
-    window = api.services.repo.telemetry_window("s", since=0.0)  # what the worker's pass reads
+    window = api.services.store.telemetry.window("s", since=0.0)  # what the worker's pass reads
     assert window.shape == (5, 14) and window[0, 9:13].tolist() == [4.8, -0.2, 7.5, -0.5]
     assert window[4, 9:11].tolist() == [1.0, 0.5] and math.isnan(window[4, 11])
 
@@ -209,7 +209,7 @@ def test_samples_without_inputs_are_stored_as_absent_and_the_flag_as_sent(api: A
         (None, None, True),
         (3000.0, 0.0, False),
     ]
-    window = api.services.repo.telemetry_window("n", since=0.0)  # absent, never 0: NaN to the twin
+    window = api.services.store.telemetry.window("n", since=0.0)  # absent, never 0: NaN to the twin
     assert np.isnan(window[0, 7:9]).all() and window[1, 7] == 3000.0 and np.isnan(window[1, 8])
     assert window[:, 13].tolist()[2] == 1.0 and np.isnan(window[[0, 1, 3], 13]).all()
 

@@ -192,11 +192,11 @@ def test_a_stored_revision_that_is_no_valid_twin_is_shown_as_stored_and_fails_it
     """A body written behind the service's back (a negative mass): GET shows it as stored; the
     prediction is refused naming the twin; a pass from it fails, counted in the worker's status."""
     gw = api.register("bad")
-    body = api.services.repo.latest_revision("bad").body
+    body = api.services.store.revisions.latest("bad").body
     corrupt = {**body, "params": {**body["params"], "m11": -1.0}}
-    assert api.services.repo.add_revision("bad", corrupt, None) is not None  # revision 2, not in the directory
+    assert api.services.store.revisions.add("bad", corrupt, None) is not None  # revision 2, not in the directory
     api.services.directory.remove("bad")
-    api.services.directory.put_vessel(api.services.repo.get_vessel("bad"))
+    api.services.directory.put_vessel(api.services.store.vessels.get("bad"))
     twin = api.get("/v1/vessels/bad/twin").json()
     assert twin["revision"] == 2 and twin["params"] == {**GROUPED_TELEMETRON, "m11": -1.0}
     assert twin["disturbance_estimate"] == [0.0, 0.0, 0.0] and twin["prediction_error"] == {}

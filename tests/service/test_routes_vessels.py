@@ -113,7 +113,7 @@ def test_delete_removes_the_vessel_and_its_tokens(api: Api):
     refused(api.get("/v1/vessels/gone", token=gw), 401, "authorization")
     refused(api.get("/v1/vessels/gone", token=reader), 401, "authorization")
     refused(api.delete("/v1/vessels/gone"), 404, "vessel_id")
-    assert api.services.repo.telemetry_stats("gone") == (0, None)
+    assert api.services.store.telemetry.stats("gone") == (0, None)
     api.register("gone")  # the id is free again, with revision 1 and no telemetry
     assert api.get("/v1/vessels/gone").json()["telemetry_count"] == 0
 

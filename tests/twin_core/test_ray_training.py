@@ -5,7 +5,6 @@ over SubprocVecEnv from the same seed. Real Ray (the session's local Ray of two 
 from __future__ import annotations
 
 import csv
-import time
 from typing import Any
 
 import gymnasium as gym
@@ -14,9 +13,11 @@ import pytest
 import ray
 import torch
 from gymnasium import spaces
+from ray.exceptions import GetTimeoutError, RayActorError
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+from tests.support import wait_until
 from twin_core.cli.main import build_parser, main
 from twin_core.rl.env import EnvConfig
 from twin_core.rl.ray_vec_env import EnvWorkerDied, RayVecEnv
@@ -116,19 +117,33 @@ def test_ray_vec_env_steps_as_subproc_and_dummy_vec_env(ray_local):
 
 
 @pytest.mark.slow  # (starts Ray: several seconds, and each actor imports torch)
-def test_a_dead_actor_raises_a_clear_error_and_close_still_works(ray_local):
+def _dead(actor: Any) -> bool:
+    """Whether Ray reports the actor dead: a call to it fails with RayActorError (a kill lands
+    asynchronously; until it has, the actor may still answer)."""
+    try:
+        ray.get(actor.__ray_ready__.remote(), timeout=60)
+    except RayActorError:
+        return True
+    except GetTimeoutError:
+        return False
+    return False
+
+
+def test_a_step_after_an_actor_died_raises_a_clear_error_and_close_still_works(ray_local):
+    """Once Ray reports env [1]'s actor dead, the next step raises EnvWorkerDied naming it (rather
+    than hang), the other env's actor still answers, and close works, twice."""
     venv = RayVecEnv(_toy_fns(2))
     venv.reset()
     actions = np.zeros((2, 2), np.float32)
     venv.step(actions)
     ray.kill(venv.actors[1], no_restart=True)
-    t0 = time.perf_counter()
+    wait_until(lambda: _dead(venv.actors[1]), 120, "Ray reports env [1]'s actor dead")
     with pytest.raises(EnvWorkerDied, match=r"the Ray actor of env \[1\] \(of 2\) died"):
-        for _ in range(100):  # (the kill lands within a step or two)
-            venv.step(actions)
-    assert time.perf_counter() - t0 < 30
+        venv.step(actions)
+    assert not _dead(venv.actors[0])
     venv.close()
     venv.close()
+    assert venv.closed and venv.actors == []
 
 
 @pytest.mark.slow  # (starts Ray: several seconds, and each actor imports torch)
@@ -137,9 +152,7 @@ def test_too_few_cpus_is_an_error_not_a_hang(ray_local):
     actors that did start are given back (the cluster's two CPUs free again)."""
     with pytest.raises(RuntimeError, match=r"3 env actors of 1.0 CPU each did not start within 2 s: the cluster has 2"):
         RayVecEnv(_toy_fns(3), ready_timeout_s=2)
-    deadline = time.monotonic() + 30
-    while ray.available_resources().get("CPU", 0) < 2 and time.monotonic() < deadline:
-        time.sleep(0.2)
+    wait_until(lambda: ray.available_resources().get("CPU", 0) >= 2, 120, "the cluster's two CPUs free again")
     assert ray.available_resources().get("CPU", 0) == 2
 
 

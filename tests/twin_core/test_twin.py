@@ -304,6 +304,46 @@ def test_at_sea_a_proposal_wins_when_better_replay_by_replay():
     assert tw.steps.select(_estimation({"published": floor, "ls": [0.5 * e for e in floor]}, False), cfg) == "ls"
 
 
+def test_names_are_enums_stored_as_their_strings():
+    """The proposals' names and the models' sources are StrEnums: a revision's JSON holds their
+    strings, read back as the enums; a name no version wrote makes no valid revision (ValueError)."""
+    import json
+
+    from twin_core.twin.state import PUBLISHED, Candidates, EstimationRecord, ModelSource, Proposal, ProposalName
+
+    assert {p: p.source for p in ProposalName} == {
+        "least_squares": "least_squares",
+        "least_squares_from_registered": "least_squares",
+        "drl": "drl",
+        "sea": "sea",
+        "sea_fresh": "sea",
+    }
+    hull = VesselParams.telemetron()
+    record = EstimationRecord(
+        "model_m",
+        {PUBLISHED: 2.0, ProposalName.SEA_FRESH: 1.0},
+        300.0,
+        {ProposalName.DRL: "ValueError: no route"},
+        {ProposalName.SEA_FRESH: hull},
+        {ProposalName.SEA_FRESH: 2},
+    )
+    rev = dataclasses.replace(
+        tw.TwinRevision.initial(hull),
+        estimator=ModelSource.SEA,
+        candidates=Candidates(record),
+        pending=Proposal(hull, ProposalName.SEA_FRESH.source, None, 10.0, 1.0),
+    )
+    body = json.dumps(rev.to_dict())
+    assert '"estimator": "sea"' in body and '"scores_m": {"published": 2.0, "sea_fresh": 1.0}' in body
+    assert '"errors": {"drl": "ValueError: no route"}' in body and '"source": "sea"' in body
+    again = tw.TwinRevision.from_dict(json.loads(body))
+    assert again.estimator is ModelSource.SEA and again.pending.source is ModelSource.SEA
+    assert [type(k) for k in again.candidates.estimation.params] == [ProposalName]
+    assert json.dumps(again.to_dict()) == body
+    with pytest.raises(ValueError, match="kalman"):
+        tw.TwinRevision.from_dict({**json.loads(body), "estimator": "kalman"})
+
+
 def test_a_prediction_with_weights_that_stop_the_sqp_is_solved_by_the_retry(mpc, fouled):
     """The naive tuning (Q = R = W = I) stops the exact-Hessian SQP without a QP after its first
     solve; the prediction's solves are retried (counted), none fails, and the boat sails on."""

@@ -7,6 +7,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from twin_core.guidance import Route
 from twin_core.telemetry import TelemetryWindow
 from twin_core.vessel import PARAM_NAMES, VesselParams
 
@@ -44,6 +45,7 @@ class RouteEstimator(Protocol):
     """An estimator that may need the route the window was sailed on (a DRL policy whose
     observation is eq. 11): :class:`twin_core.rl.policy.DRLEstimator`."""
 
-    def estimate(self, window: TelemetryWindow, route: Any) -> Estimate:
-        """The estimate from ``window`` (any rate) sailed along ``route``."""
+    def estimate(self, window: TelemetryWindow, route: Route) -> Estimate:
+        """The estimate from ``window`` (any rate) sailed along ``route`` (the vessel's route, as
+        the twin's pass has it: :attr:`twin_core.twin.VesselContext.route`)."""
         ...

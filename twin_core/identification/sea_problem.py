@@ -50,6 +50,19 @@ ROBUST_SCALE = 3.0
 
 
 @dataclass(frozen=True)
+class SeaValues:
+    """A window's unknowns at one point of its problem (:meth:`SeaProblem.values`): the hull (14),
+    the wind coefficients (3), the current over ground per block (B, 2; NED), the bias per block
+    (B, 3) and the wave drift's heading harmonics (6)."""
+
+    hull: np.ndarray
+    wind: np.ndarray
+    current: np.ndarray
+    bias: np.ndarray
+    drift: np.ndarray
+
+
+@dataclass(frozen=True)
 class SeaData:
     """One window as the residuals need it: ``idx`` (k, h+1) the samples of each interval and
     ``w`` (k, h+1) their trapezoid weights (s); per interval the increments of the low-passed
@@ -225,8 +238,8 @@ class SeaProblem:
         walk_c = est.current_walk_mps * math.sqrt(est.block_s)
         self.walk = np.concatenate([np.full(2, walk_c), np.asarray(est.bias_walk) * math.sqrt(est.block_s)])
 
-    def values(self, z: np.ndarray) -> dict[str, np.ndarray]:
-        """The unknowns by name: hull (14), wind (3), current (B, 2), bias (B, 3), wave drift (6)."""
+    def values(self, z: np.ndarray) -> SeaValues:
+        """The unknowns at ``z``: hull (14), wind (3), current (B, 2), bias (B, 3), wave drift (6)."""
         x = self.x0 + z * self.scale
         hull = self.mean[:N_PARAMS].copy()
         nf = int(self.free.sum())
@@ -241,18 +254,18 @@ class SeaProblem:
         bias = x[k + 2 * b : k + 5 * b].reshape(b, 3)
         drift = self.mean[POSTERIOR_DRIFT].copy()
         drift[self.drift_free] = x[k + 5 * b :]
-        return {"hull": hull, "wind": wind, "current": current, "bias": bias, "drift": drift}
+        return SeaValues(hull=hull, wind=wind, current=current, bias=bias, drift=drift)
 
-    def _equation(self, v: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _equation(self, v: SeaValues) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The integrated, low-passed eq. (4) per interval and axis (k, 3) (N s, N m s), its
         regressors in the 14 hull parameters (k, 3, 14) and its derivative in each block's current
         (k, 3, B, 2). Every term is computed on the measured samples and then low-passed (the
         equation is linear in the parameters, so the filtered equation holds exactly, whatever
         the nonlinear damping does with the waves' fast motion)."""
         d = self.data
-        p = v["hull"]
+        p = v.hull
         nu, psi = d.nu, d.psi  # (n, 3), (n,)
-        cur = v["current"][d.block]  # (n, 2)
+        cur = v.current[d.block]  # (n, 2)
         uc, vc = current_body((cur[:, 0], cur[:, 1]), psi, np.sin, np.cos)
         u, vv = nu[:, 0], nu[:, 1]
         ur, vr = u - uc, vv - vc
@@ -264,10 +277,10 @@ class SeaProblem:
         reg[:, 1, 2] += dnu[:, 2]
         reg[:, 2, 3] += dnu[:, 1]
         reg[:, 2, 4] += dnu[:, 2]
-        force = reg @ p - self.occupancy @ v["bias"]
-        force = force - np.einsum("kac,ac->ka", d.drift_int, v["drift"].reshape(3, 2))
+        force = reg @ p - self.occupancy @ v.bias
+        force = force - np.einsum("kac,ac->ka", d.drift_int, v.drift.reshape(3, 2))
         if d.wind_reg is not None:
-            force = force - d.integrate(d.wind_reg) * v["wind"]
+            force = force - d.integrate(d.wind_reg) * v.wind
         force[:, 0] -= d.int_tau[:, 0]
         force[:, 2] -= d.int_tau[:, 1]
         # d(D(nu_r) nu_r)/d(current): -D'(u_r) du_c/dc (surge), -D'(v_r) dv_c/dc (sway)
@@ -284,7 +297,7 @@ class SeaProblem:
             d_current[:, :, b, :] = (operator[:, first:end] @ flat[first:end]).reshape(-1, 3, 2)
         return force, reg, d_current
 
-    def _log_model(self, v: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _log_model(self, v: SeaValues) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The body-frame current (k, 2) the blocks' currents give over each interval (what the
         log measures), and its derivatives in them (k, B, 2) for u and v."""
         d = self.data
@@ -292,17 +305,17 @@ class SeaProblem:
         share = d.onehot[d.idx] / d.idx.shape[1]  # (k, h+1, B)
         du = np.stack([np.einsum("kj,kjb->kb", c, share), np.einsum("kj,kjb->kb", sn, share)], axis=-1)
         dv = np.stack([np.einsum("kj,kjb->kb", -sn, share), np.einsum("kj,kjb->kb", c, share)], axis=-1)
-        cur = v["current"]
+        cur = v.current
         return np.stack([np.einsum("kbc,bc->k", du, cur), np.einsum("kbc,bc->k", dv, cur)], axis=1), du, dv
 
-    def log_residuals(self, v: dict[str, np.ndarray]) -> np.ndarray | None:
+    def log_residuals(self, v: SeaValues) -> np.ndarray | None:
         """(k, 2) model minus log per interval (m/s; NaN where the log has no transverse axis);
         None without a log."""
         if self.data.log_current is None:
             return None
         return np.asarray(self._log_model(v)[0] - self.data.log_current)
 
-    def equation_residuals(self, v: dict[str, np.ndarray]) -> np.ndarray:
+    def equation_residuals(self, v: SeaValues) -> np.ndarray:
         """(k * 3,) the integrated eq. (4) per interval and axis (N s, N m s)."""
         return self._equation(v)[0].reshape(-1)
 
@@ -346,7 +359,7 @@ class SeaProblem:
             w_log = np.sqrt(self.weights_log)
             rows_r.append(((model - d.log_current) / scale * w_log)[ok])
             rows_j.append((jl / scale[..., None] * w_log[..., None])[ok])
-        env = np.concatenate([v["current"], v["bias"]], axis=1)
+        env = np.concatenate([v.current, v.bias], axis=1)
         rows_r.append((np.diff(env, axis=0) / self.walk).reshape(-1))
         jw = np.zeros((b - 1, 5, self.size))
         for comp in range(5):
@@ -356,7 +369,7 @@ class SeaProblem:
                 jw[blk, comp, col + stride * (blk + 1)] = 1.0 / self.walk[comp]
                 jw[blk, comp, col + stride * blk] = -1.0 / self.walk[comp]
         rows_j.append(jw.reshape(-1, self.size))
-        x = np.concatenate([v["hull"], v["wind"], v["current"][0], v["bias"][0], v["drift"]])
+        x = np.concatenate([v.hull, v.wind, v.current[0], v.bias[0], v.drift])
         rows_r.append(np.linalg.solve(self.chol, x - self.mean))
         dx = np.zeros((N_POSTERIOR, self.size))
         dx[np.flatnonzero(self.free), np.arange(nf)] = 1.0
@@ -458,27 +471,27 @@ class SeaProblem:
         where += [int(i) for i in np.arange(N_PARAMS + 8, N_POSTERIOR)[self.drift_free]]
         cov = np.diag(np.diag(self.cov)).copy()
         cov[np.ix_(where, where)] = cov_x[np.ix_(keep, keep)]
-        mean = np.concatenate([v["hull"], v["wind"], v["current"][-1], v["bias"][-1], v["drift"]])
+        mean = np.concatenate([v.hull, v.wind, v.current[-1], v.bias[-1], v.drift])
         cov = 0.5 * (cov + cov.T)  # (symmetric to the last digit: stored as its upper triangle)
         posterior = SeaPosterior(mean, cov, self.data.t_to_s)
-        hull = admissible(v["hull"], self.est.prior)
+        hull = admissible(v.hull, self.est.prior)
         std = np.sqrt(np.maximum(np.diag(cov)[:N_PARAMS], 0.0))
         identified = self.free & (std < self.est.identified_ratio * self.est.hull_prior_std())
-        nu_r = relative_velocities(self.data, v["current"])
+        nu_r = relative_velocities(self.data, v.current)
         force_rel_std = damping_force_std(cov[:N_PARAMS, :N_PARAMS], nu_r) / np.maximum(
             damping_force_rms(hull.to_vector(), nu_r), 1e-9
         )
         wind = latest_wind(self.data.winds, window.t_s)
         environment = Environment(
-            current_ne_mps=(float(v["current"][-1, 0]), float(v["current"][-1, 1])),
+            current_ne_mps=(float(v.current[-1, 0]), float(v.current[-1, 1])),
             current_std_mps=float(np.sqrt(max(float(np.mean(np.diag(cov)[POSTERIOR_CURRENT])), 0.0))),
-            wind_coefficients=self.est.coefficients.with_vector(np.maximum(v["wind"], 0.0)),
-            bias_force=(float(v["bias"][-1, 0]), float(v["bias"][-1, 1]), float(v["bias"][-1, 2])),
+            wind_coefficients=self.est.coefficients.with_vector(np.maximum(v.wind, 0.0)),
+            bias_force=(float(v.bias[-1, 0]), float(v.bias[-1, 1]), float(v.bias[-1, 2])),
             wind_speed_mps=wind[0],
             wind_from_rad=wind[1],
-            wave_drift=tuple(float(h) for h in v["drift"]),
+            wave_drift=tuple(float(h) for h in v.drift),
         )
-        track = EnvironmentTrack(self.data.t_from_s, self.est.block_s, v["current"].copy(), v["bias"].copy())
+        track = EnvironmentTrack(self.data.t_from_s, self.est.block_s, v.current.copy(), v.bias.copy())
         return SeaEstimate(
             hull,
             std,

@@ -7,7 +7,7 @@ environment (current over ground, true wind velocity, wind coefficients and area
 :meth:`NMPC.set_environment`, the equations in :mod:`twin_core.nmpc.dynamics`), the
 references psi_des/u_des per stage, and the obstacle slots. Changing any of them never
 rebuilds or recompiles the solver. A calm environment (no current, no wind known, the default)
-is the model plus d alone, as before the environment was part of the prediction.
+is the model plus d alone.
 
 Decision variables per stage k: the state X_k (6) and the *normalised* input U_k = tau_k / tau_scale
 (2; tau_scale = the largest admissible |tau_u|, |tau_r|), so that R weighs inputs of order one.

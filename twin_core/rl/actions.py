@@ -40,8 +40,8 @@ class WeightBounds:
     """Lower and upper bounds of the 8 weight actions (eq. 17-19), around the manual baseline.
 
     Baseline: Q_psi 8, Q_u 1, Q_r 40, R 0.05 / 0.5, W_psi 2, W_u 0.5, W_r 10. The bounds reach
-    about 25x above and 8x below it where a sweep over seeded scenarios showed the cost
-    surface moving (heading weight up, yaw-rate and yaw-moment weights down all cut the CTE).
+    about 25x above and 8x below it: where a sweep over seeded scenarios moved the closed-loop
+    cost (docs/design-notes.md, twin_core.rl.actions).
     """
 
     lower: tuple[float, ...] = (1.0, 0.2, 1.0, 0.005, 0.005, 0.0, 0.0, 0.0)

@@ -16,8 +16,7 @@ Where the truth comes from (``identification``):
 * ``"none"``: the true vessel is Telemetron, and so is the model's original (weights training);
 * ``"off-centre"``: the truth is Telemetron and the NMPC's original model is a wrong one
   (:data:`OFF_CENTRE_FACTORS` x Telemetron: the actions are centred off the truth). Not the
-  paper's setting (this project called it ``paper`` until that was found out; a card that says
-  ``paper`` still loads as ``off-centre``);
+  paper's setting (a card that says ``paper``, its former name, still loads as ``off-centre``);
 * ``"truth-centred"``: the paper's setting as its eq. (26)-(27) are written: the truth is drawn
   per episode as in ``drift`` and the original of the actions *is* the truth, so the zero action
   is the exact model and the agent's error is how far it strays from it;

@@ -15,11 +15,10 @@ code importable (the project installed on every node). An actor that dies (its n
 out of memory) makes the next step raise :class:`EnvWorkerDied` naming it, rather than hang; an
 exception inside an env's ``step``/``reset`` is raised in the driver as the env raised it.
 
-The price: a step is one Ray actor call per env, about 1-3 ms of Ray's own round trip on 2 cores
-(the longer the env's step, the longer; SubprocVecEnv's pipes cost a fraction of that), so Ray
-pays where K exceeds one machine's cores, not below (benchmarks/ray_training.py). Ray's Compiled
-Graphs cut the round trip to ~0.5 ms there, but each of their actors polls a whole core while it
-waits (4.9 CPU-s in 5 s idle, measured), which the learner's updates would compete with.
+The price: a step is one Ray actor call per env, a dearer round trip than SubprocVecEnv's pipes,
+so Ray pays where K exceeds one machine's cores, not below (benchmarks/ray_training.py). Not Ray's
+Compiled Graphs: their actors poll a whole core while they wait, which the learner's updates
+would compete with (figures: docs/design-notes.md, twin_core.rl.ray_vec_env).
 """
 
 from __future__ import annotations

@@ -94,7 +94,7 @@ def _make_env(cfg: EnvConfig, rank: int, seed: int) -> Callable[[], TwinEnv]:
 
 
 def make_vec_env(cfg: EnvConfig, n_envs: int, seed: int, ray_address: str | None = None) -> Any:
-    """K workers in subprocesses (an env step costs ~1 ms, well above SubprocVecEnv's overhead), or,
+    """K workers in subprocesses (an env step, an NMPC solve, costs well above their overhead), or,
     given ``ray_address`` (``HOST:PORT``, or ``"local"`` for a Ray of this process's own), K Ray
     actors of one CPU each on that cluster (:class:`~twin_core.rl.ray_vec_env.RayVecEnv`, also for
     K = 1), so that K can exceed this machine's cores. Either way the same seed gives the same envs."""

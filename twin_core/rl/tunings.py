@@ -6,7 +6,7 @@ take either:
 
 * ``baseline``: the manual tuning of this project (:meth:`NMPCWeights.baseline`): a heading
   weight 8, surge 1, yaw rate 40, small input weights 0.05 / 0.5, slack weights 2 / 0.5 / 10,
-  found by a sweep over seeded scenarios; it reaches every goal in calm water;
+  found by a sweep over seeded scenarios;
 * ``naive``: the first guess of an engineer who has not tuned this vessel yet (:func:`naive`),
   the role of the paper's poorly tuned manual baseline in its Table 1;
 * ``mid``: the centre of the action space of the weights policy (``models/weights.zip``, the
@@ -42,14 +42,8 @@ def naive() -> NMPCWeights:
     while the errors are in SI units, so the guess reads as "a heading error of 1 rad costs as
     much as full thrust" -- plausible on paper, and nothing in it was chosen by running the vessel.
 
-    How it fails on our NMPC (``benchmarks/naive_solvers.py``): not by the closed loop it would
-    give, but by the solver. With these weights the Lagrangian's Hessian turns indefinite after
-    the first step, and the exact-Hessian SQP (CasADi 3.8 ``sqpmethod``, eigen-clip
-    convexification) stops before its first QP; every later solve fails the same way, the NMPC
-    runs out its last plan and then holds zero thrust, and the boat drifts to a stop. A
-    Gauss-Newton SQP or IPOPT solve the same OCP with these weights and reach the goals. A poor
-    tuning breaking the solver is the failure the paper's Fig. 3 describes for its early training
-    (solver errors); PPO from here must find weights that keep the solver alive and track well."""
+    It breaks the exact-Hessian SQP (its solves fail, not its closed loop), the paper's early-training
+    solver errors; how: docs/design-notes.md (twin_core.rl.tunings), ``benchmarks/naive_solvers.py``."""
     return NMPCWeights(Q=(1.0,) * 6, R=(1.0, 1.0), W=(1.0,) * 6)
 
 

@@ -45,10 +45,13 @@ from twin_core.identification.estimate import RouteEstimator
 from twin_core.nmpc import NMPCWeights
 from twin_core.telemetry import TelemetryWindow, contiguous_tail, decimate, identifiable_tail, since
 from twin_core.twin.state import (
+    PUBLISHED,
     Candidates,
     Knowledge,
+    ModelSource,
     PredictionError,
     Proposal,
+    ProposalName,
     TwinConfig,
     TwinRevision,
     Uncertainty,
@@ -109,7 +112,7 @@ class _Published:
     """The model the pass publishes, as it stands after each step."""
 
     params: VesselParams
-    estimator: str
+    estimator: ModelSource
     uncertainty: Uncertainty | None
     observation: Observation
     reference_error_m: float | None
@@ -119,7 +122,7 @@ class _Published:
 
 def _publish(
     params: VesselParams,
-    source: str,
+    source: ModelSource,
     uncertainty: Uncertainty | None,
     full: TelemetryWindow,
     cfg: TwinConfig,
@@ -155,7 +158,7 @@ def _with_excitation(uncertainty: Uncertainty | None, estimation: Estimation) ->
 def _outcome(
     published: _Published,
     estimation: Estimation,
-    best: str | None,
+    best: ProposalName | None,
     full: TelemetryWindow,
     cfg: TwinConfig,
     t_last: float,
@@ -174,7 +177,7 @@ def _outcome(
             env = estimation.environments[best]
             published = _publish(proposal.params, proposal.source, proposal.uncertainty, full, cfg, env)
     elif no_reference:
-        published = dataclasses.replace(published, reference_error_m=estimation.scores["published"])
+        published = dataclasses.replace(published, reference_error_m=estimation.scores[PUBLISHED])
     return dataclasses.replace(published, uncertainty=_with_excitation(published.uncertainty, estimation)), pending
 
 
@@ -244,7 +247,9 @@ def update(
     wanted = ((due or published.drift) and pending is None) or budget.force
     if window.span_s >= cfg.min_window_s and budget.allow and wanted:
         last_estimation = float(window.t_s[-1])
-        sea = SeaContext(published.environment, previous.posterior, published.drift, published.estimator == "sea")
+        sea = SeaContext(
+            published.environment, previous.posterior, published.drift, published.estimator == ModelSource.SEA
+        )
         estimation = estimate(window, published.params, cfg, vessel.registered, tools.drl_estimator, vessel.route, sea)
         candidates = dataclasses.replace(candidates, estimation=estimation.record())
         best = select(estimation, cfg)

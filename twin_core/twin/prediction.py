@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -26,8 +26,10 @@ from twin_core.twin.state import TwinRevision
 from twin_core.vessel import step_many
 from twin_core.whatif import MAX_SUBSTEP_S
 
-#: what drives a predicted trajectory (never the vessel's own inputs, which it may not report)
-INPUT_MODELS = {
+#: what drives a predicted trajectory (never the vessel's own inputs, which it may not report): the
+#: route with LOS guidance, or holding the start state's heading and speed
+InputModel = Literal["route", "hold"]
+INPUT_MODELS: dict[InputModel, str] = {
     "route": "the NMPC on the twin's model following the route (LOS guidance)",
     "hold": "the NMPC on the twin's model holding the heading and speed of the start state",
 }
@@ -46,7 +48,7 @@ class Prediction:
     #: solves the first solver failed and the retry solver solved again (NMPCConfig.retry)
     solver_retries: int = 0
     #: what drove it: a key of :data:`INPUT_MODELS`
-    input_model: str = "hold"
+    input_model: InputModel = "hold"
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -150,5 +152,5 @@ def predict(
         states, inputs = np.array(trajectory), np.array(applied)
     t = t_s + dt * np.arange(len(states))
     status = first.status if first.success else f"failed: {first.status}"
-    model = "hold" if route is None else "route"
+    model: InputModel = "hold" if route is None else "route"
     return Prediction(t, np.asarray(states), np.asarray(inputs), status, failures, solves, retries, model)

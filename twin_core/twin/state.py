@@ -9,7 +9,8 @@ stored by earlier versions.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from enum import StrEnum
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -21,8 +22,68 @@ from twin_core.vessel import PARAM_NAMES, VesselParams
 
 #: the hull's axes, as the damping force's uncertainty names them
 AXES = ("surge", "sway", "yaw")
-#: the prediction errors a twin can be scored by (see :attr:`TwinConfig.score`)
-SCORES = ("with_disturbance_m", "model_m")
+#: the prediction errors a twin can be scored by (see :attr:`TwinConfig.score`): the model and the
+#: observer's disturbance estimate, or the model alone
+Score = Literal["with_disturbance_m", "model_m"]
+SCORES: tuple[Score, ...] = get_args(Score)
+
+
+def score_named(name: str) -> Score:
+    """``name`` as a :data:`Score` (ValueError for another)."""
+    for score in SCORES:
+        if name == score:
+            return score
+    raise ValueError(f"score must be 'with_disturbance_m' or 'model_m', got {name!r}")
+
+
+class ModelSource(StrEnum):
+    """Where the published model came from (:attr:`TwinRevision.estimator`, a proposal's
+    ``source``): the registered model, or the estimator of the proposal it was published from (its
+    family: both least-squares fits are ``least_squares``, both joint fits ``sea``)."""
+
+    NOMINAL = "nominal"
+    LEAST_SQUARES = "least_squares"
+    SEA = "sea"
+    DRL = "drl"
+
+
+class ProposalName(StrEnum):
+    """The proposals of an estimation (the keys of its scores, parameters, errors and outliers):
+    the estimator, and the model it started from."""
+
+    #: least squares with the published model as its prior
+    LEAST_SQUARES = "least_squares"
+    #: least squares with the registered clean-hull model as its prior
+    LEAST_SQUARES_FROM_REGISTERED = "least_squares_from_registered"
+    #: the DRL model estimator along the route
+    DRL = "drl"
+    #: the joint hull-and-environment estimator, continued from its posterior
+    SEA = "sea"
+    #: the joint estimator afresh from the published model (without a posterior, or on drift)
+    SEA_FRESH = "sea_fresh"
+
+    @property
+    def source(self) -> ModelSource:
+        """The estimator it names (its family)."""
+        return _SOURCES[self]
+
+
+_SOURCES = {
+    ProposalName.LEAST_SQUARES: ModelSource.LEAST_SQUARES,
+    ProposalName.LEAST_SQUARES_FROM_REGISTERED: ModelSource.LEAST_SQUARES,
+    ProposalName.DRL: ModelSource.DRL,
+    ProposalName.SEA: ModelSource.SEA,
+    ProposalName.SEA_FRESH: ModelSource.SEA,
+}
+#: the published model's key beside the proposals' in an estimation's scores (and replays)
+PUBLISHED: Literal["published"] = "published"
+#: what an estimation scores: the published model and the proposals
+Scored = ProposalName | Literal["published"]
+
+
+def scored_named(name: str) -> Scored:
+    """``name`` as a :data:`Scored` key (ValueError for another)."""
+    return PUBLISHED if name == PUBLISHED else ProposalName(name)
 
 
 @dataclass(frozen=True)
@@ -74,7 +135,7 @@ class TwinConfig:
     max_gap_s: float = 5.0  # a longer gap in the telemetry starts a new window
     #: which prediction error drift detection and model selection use: "with_disturbance_m" (the
     #: model and the observer's disturbance estimate, what the NMPC predicts) or "model_m"
-    score: str = "model_m"
+    score: Score = "model_m"
 
     def __post_init__(self) -> None:
         if self.validation_s < 0.0:
@@ -91,8 +152,7 @@ class TwinConfig:
         ):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        if self.score not in SCORES:
-            raise ValueError(f"score must be 'with_disturbance_m' or 'model_m', got {self.score!r}")
+        score_named(self.score)
         if self.min_window_s > self.window_s:
             raise ValueError("min_window_s must not exceed window_s")
 
@@ -160,7 +220,7 @@ class PredictionError:
     window held no whole replay."""
 
     horizon_s: float
-    score: str
+    score: Score
     position_m: float | None
     model_m: float | None
     with_disturbance_m: float | None
@@ -186,7 +246,7 @@ class PredictionError:
             return None
         return cls(
             horizon_s=float(data["horizon_s"]),
-            score=str(data.get("score", "model_m")),
+            score=score_named(str(data.get("score", "model_m"))),
             position_m=data.get("position_m"),
             model_m=data.get("model_m"),
             with_disturbance_m=data.get("with_disturbance_m"),
@@ -202,7 +262,7 @@ class Proposal:
     the window it was fitted to."""
 
     params: VesselParams
-    source: str
+    source: ModelSource
     uncertainty: Uncertainty | None
     fitted_until_t_s: float
     in_sample_m: float | None
@@ -224,7 +284,7 @@ class Proposal:
             return None
         return cls(
             params=VesselParams.from_dict(data["params"]),
-            source=str(data["source"]),
+            source=ModelSource(data["source"]),
             uncertainty=Uncertainty.from_dict(data.get("uncertainty")),
             fitted_until_t_s=float(data["fitted_until_t_s"]),
             in_sample_m=data.get("in_sample_m"),
@@ -236,7 +296,7 @@ class Validation:
     """The verdict on a :class:`Proposal`: its error and the published model's on the
     ``window_s`` of newer telemetry (m), and whether it was published."""
 
-    source: str
+    source: ModelSource
     proposal_m: float | None
     published_m: float | None
     window_s: float
@@ -256,7 +316,7 @@ class Validation:
     def from_dict(cls, data: dict[str, Any]) -> Validation:
         """The inverse of :meth:`to_dict`."""
         return cls(
-            source=str(data["source"]),
+            source=ModelSource(data["source"]),
             proposal_m=data.get("proposal_m"),
             published_m=data.get("published_m"),
             window_s=float(data["window_s"]),
@@ -271,12 +331,12 @@ class EstimationRecord:
     the estimators that failed (name -> error); ``outliers``: per joint fit, the residuals its
     robust loss down-weighted (a position jump, a spiking log)."""
 
-    score: str
-    scores_m: dict[str, float | None]
+    score: Score
+    scores_m: dict[Scored, float | None]
     window_s: float
-    errors: dict[str, str]
-    params: dict[str, VesselParams]
-    outliers: dict[str, int] = field(default_factory=dict)
+    errors: dict[ProposalName, str]
+    params: dict[ProposalName, VesselParams]
+    outliers: dict[ProposalName, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON, by field name (params by estimator, then by parameter name)."""
@@ -293,12 +353,12 @@ class EstimationRecord:
     def from_dict(cls, data: dict[str, Any]) -> EstimationRecord:
         """The inverse of :meth:`to_dict`."""
         return cls(
-            score=str(data["score"]),
-            scores_m=dict(data.get("scores_m") or {}),
+            score=score_named(str(data["score"])),
+            scores_m={scored_named(k): v for k, v in (data.get("scores_m") or {}).items()},
             window_s=float(data.get("window_s", 0.0)),
-            errors=dict(data.get("errors") or {}),
-            params={k: VesselParams.from_dict(p) for k, p in (data.get("params") or {}).items()},
-            outliers={k: int(v) for k, v in (data.get("outliers") or {}).items()},
+            errors={ProposalName(k): v for k, v in (data.get("errors") or {}).items()},
+            params={ProposalName(k): VesselParams.from_dict(p) for k, p in (data.get("params") or {}).items()},
+            outliers={ProposalName(k): int(v) for k, v in (data.get("outliers") or {}).items()},
         )
 
 
@@ -311,7 +371,7 @@ class Candidates:
     validation: Validation | None = None
 
     @property
-    def errors(self) -> dict[str, str]:
+    def errors(self) -> dict[ProposalName, str]:
         """The estimators that failed in the latest estimation (name -> error)."""
         return {} if self.estimation is None else self.estimation.errors
 
@@ -333,7 +393,8 @@ class Candidates:
 
 
 #: the parts of the vessel the twin may or may not know from its telemetry
-KNOWLEDGE_PARTS = ("hull", "current", "wind")
+KnowledgePart = Literal["hull", "current", "wind"]
+KNOWLEDGE_PARTS: tuple[KnowledgePart, ...] = get_args(KnowledgePart)
 
 
 @dataclass(frozen=True)
@@ -342,8 +403,8 @@ class Knowledge:
     telemetry, and how or why not (``how[part]``: one sentence each), and the input model of its
     predictions (``inputs``: what drives a predicted trajectory)."""
 
-    known: dict[str, bool]
-    how: dict[str, str]
+    known: dict[KnowledgePart, bool]
+    how: dict[KnowledgePart, str]
     inputs: str
 
     def to_dict(self) -> dict[str, Any]:
@@ -377,7 +438,7 @@ class TwinRevision:
     params: VesselParams
     weights: NMPCWeights
     disturbance_estimate: np.ndarray
-    estimator: str = "nominal"
+    estimator: ModelSource = ModelSource.NOMINAL
     uncertainty: Uncertainty | None = None
     prediction_error: PredictionError | None = None
     drift_detected: bool = False
@@ -423,7 +484,7 @@ class TwinRevision:
             params=VesselParams.from_dict(data["params"]),
             weights=NMPCWeights(Q=w["Q"], R=w["R"], W=w["W"]),
             disturbance_estimate=np.asarray(data.get("disturbance_estimate", [0.0, 0.0, 0.0]), float),
-            estimator=data.get("estimator", "nominal"),
+            estimator=ModelSource(data.get("estimator", ModelSource.NOMINAL)),
             uncertainty=Uncertainty.from_dict(data.get("uncertainty")),
             prediction_error=PredictionError.from_dict(data.get("prediction_error")),
             drift_detected=bool(data.get("drift_detected", False)),

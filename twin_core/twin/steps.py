@@ -28,7 +28,19 @@ from twin_core.nmpc import NMPCWeights
 from twin_core.observer import DisturbanceObserver
 from twin_core.telemetry import TelemetryWindow, decimate, since, tail
 from twin_core.twin.prediction import INPUT_MODELS
-from twin_core.twin.state import EstimationRecord, Knowledge, Proposal, TwinConfig, TwinRevision, Validation
+from twin_core.twin.state import (
+    PUBLISHED,
+    EstimationRecord,
+    Knowledge,
+    ModelSource,
+    Proposal,
+    ProposalName,
+    Score,
+    Scored,
+    TwinConfig,
+    TwinRevision,
+    Validation,
+)
 from twin_core.vessel import VesselParams
 
 
@@ -59,16 +71,16 @@ def prediction_errors(
     window: TelemetryWindow,
     cfg: TwinConfig,
     d_hat: np.ndarray | None = None,
-    keys: Sequence[str] = ("model_m", "with_disturbance_m"),
+    keys: Sequence[Score] = ("model_m", "with_disturbance_m"),
     environment: Environment | None = None,
     track: EnvironmentTrack | None = None,
-) -> dict[str, float | None]:
+) -> dict[Score, float | None]:
     """Mean end-position errors (m) of ``cfg.prediction_horizon_s`` open-loop replays on the window:
     the model in the twin's ``environment`` (``model_m``, the twin-fidelity measure: the what-if
     replay, with the current, wind and wave drift the twin estimated, :func:`without_bias`) and the
     model with the observer's disturbance estimate held over each replay instead
     (``with_disturbance_m``). None where the window holds no whole replay."""
-    out: dict[str, float | None] = {}
+    out: dict[Score, float | None] = {}
     for key in keys:
         errors = replay_errors(params, window, cfg, key, d_hat, environment, track)
         out[key] = float(np.mean(errors)) if errors.size else None
@@ -79,7 +91,7 @@ def replay_errors(
     params: VesselParams,
     window: TelemetryWindow,
     cfg: TwinConfig,
-    key: str,
+    key: Score,
     d_hat: np.ndarray | None = None,
     environment: Environment | None = None,
     track: EnvironmentTrack | None = None,
@@ -131,7 +143,7 @@ class Observation:
 
     disturbance: np.ndarray
     recent: TelemetryWindow
-    errors: dict[str, float | None]
+    errors: dict[Score, float | None]
 
     def score(self, cfg: TwinConfig) -> float | None:
         """The error ``cfg.score`` names (m)."""
@@ -274,32 +286,32 @@ class Estimation:
     (``scores``, key ``published``; None: no finite replay), and the estimators that failed;
     ``environments``: the environment each proposal was scored in (and is published with)."""
 
-    proposals: dict[str, Estimate]
-    scores: dict[str, float | None]
-    failures: dict[str, str]
+    proposals: dict[ProposalName, Estimate]
+    scores: dict[Scored, float | None]
+    failures: dict[ProposalName, str]
     window_s: float
-    score: str
-    environments: dict[str, Environment] = dataclasses.field(default_factory=dict)
+    score: Score
+    environments: dict[ProposalName, Environment] = dataclasses.field(default_factory=dict)
     #: the window was at sea (:func:`at_sea`): only joint fits proposed, scored along their tracks
     at_sea: bool = False
     #: in calm water, the joint fit that carries the posterior on without competing
     carried: SeaEstimate | None = None
     #: at sea, each replay's error (m) behind ``scores`` (same keys; the replays are the same ones)
-    replays: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    replays: dict[Scored, np.ndarray] = dataclasses.field(default_factory=dict)
 
     @property
     def least_squares(self) -> Estimate | None:
         """The fit from the published model (what the window excites is judged on it; at sea,
         where least squares does not run, the joint fit's)."""
-        for name in ("least_squares", "sea", "sea_fresh"):
+        for name in (ProposalName.LEAST_SQUARES, ProposalName.SEA, ProposalName.SEA_FRESH):
             if name in self.proposals:
                 return self.proposals[name]
         return None
 
-    def posterior(self, chosen: str | None) -> SeaPosterior | None:
+    def posterior(self, chosen: ProposalName | None) -> SeaPosterior | None:
         """The joint estimator's posterior to carry on: that of the chosen proposal when it is a
         joint one, else the continued one's (information accumulates whatever is published)."""
-        for name in (chosen, "sea", "sea_fresh"):
+        for name in (chosen, ProposalName.SEA, ProposalName.SEA_FRESH):
             est = self.proposals.get(name) if name else None
             if isinstance(est, SeaEstimate):
                 return est.posterior
@@ -309,7 +321,7 @@ class Estimation:
         """What the revision keeps of it."""
         joint = {k: e for k, e in self.proposals.items() if isinstance(e, SeaEstimate)}
         if self.carried is not None:
-            joint.setdefault("sea", self.carried)
+            joint.setdefault(ProposalName.SEA, self.carried)
         return EstimationRecord(
             self.score,
             self.scores,
@@ -320,7 +332,12 @@ class Estimation:
         )
 
 
-def _propose(name: str, run: Callable[[], Estimate], proposals: dict[str, Estimate], failures: dict[str, str]) -> None:
+def _propose(
+    name: ProposalName,
+    run: Callable[[], Estimate],
+    proposals: dict[ProposalName, Estimate],
+    failures: dict[ProposalName, str],
+) -> None:
     # one estimator's failure (an exception, a non-finite model) leaves the others to compete
     try:
         est = run()
@@ -347,9 +364,9 @@ class SeaContext:
 
 def _sea_proposals(
     window: TelemetryWindow, published: VesselParams, cfg: TwinConfig, sea: SeaContext
-) -> tuple[dict[str, Estimate], dict[str, str]]:
-    proposals: dict[str, Estimate] = {}
-    failures: dict[str, str] = {}
+) -> tuple[dict[ProposalName, Estimate], dict[ProposalName, str]]:
+    proposals: dict[ProposalName, Estimate] = {}
+    failures: dict[ProposalName, str] = {}
 
     def joint(posterior: SeaPosterior | None) -> Callable[[], Estimate]:
         coefficients = sea.environment.wind_coefficients
@@ -358,9 +375,9 @@ def _sea_proposals(
         ).update(window)
 
     if sea.posterior is not None:
-        _propose("sea", joint(sea.posterior), proposals, failures)
+        _propose(ProposalName.SEA, joint(sea.posterior), proposals, failures)
     if sea.posterior is None or sea.drift:
-        _propose("sea_fresh", joint(None), proposals, failures)
+        _propose(ProposalName.SEA_FRESH, joint(None), proposals, failures)
     return proposals, failures
 
 
@@ -389,23 +406,23 @@ def estimate(
     # benchmark least squares then met ratio <= 0.1 180-240 s after the step; the continued joint
     # fit, held by its arrival cost, had published a yaw damping 37% off there); the joint fit
     # carries its posterior on, so that information accumulates for the sea
-    proposals: dict[str, Estimate] = {}
+    proposals: dict[ProposalName, Estimate] = {}
 
     def least_squares(prior: VesselParams) -> Callable[[], Estimate]:
         return lambda: LeastSquaresEstimator(prior=prior, prior_rel_std=cfg.prior_rel_std).update(window)
 
-    _propose("least_squares", least_squares(published), proposals, failures)
+    _propose(ProposalName.LEAST_SQUARES, least_squares(published), proposals, failures)
     if registered is not None and not np.allclose(registered.to_vector(), published.to_vector()):
-        _propose("least_squares_from_registered", least_squares(registered), proposals, failures)
+        _propose(ProposalName.LEAST_SQUARES_FROM_REGISTERED, least_squares(registered), proposals, failures)
     if drl is not None and route is not None:
         estimator = drl
 
         def run_drl() -> Estimate:
             return estimator.estimate(window, route)
 
-        _propose("drl", run_drl, proposals, failures)
+        _propose(ProposalName.DRL, run_drl, proposals, failures)
     # (after drift the fresh fit's: the continued one still leans on the hull before it)
-    carried = joints.get("sea_fresh", joint)
+    carried = joints.get(ProposalName.SEA_FRESH, joint)
     return dataclasses.replace(
         _scored(window, published, cfg, sea, proposals, failures),
         carried=carried if isinstance(carried, SeaEstimate) else None,
@@ -429,8 +446,8 @@ def _scored(
     published: VesselParams,
     cfg: TwinConfig,
     sea: SeaContext,
-    proposals: dict[str, Estimate],
-    failures: dict[str, str],
+    proposals: dict[ProposalName, Estimate],
+    failures: dict[ProposalName, str],
     tracks: bool = False,
 ) -> Estimation:
     """The proposals and the published model scored on ``window`` (with ``tracks``, the joint fits
@@ -444,7 +461,11 @@ def _scored(
         name: (est.environment if isinstance(est, SeaEstimate) else alone) for name, est in proposals.items()
     }
     # a published joint fit is scored along the window's environment too (the widest track)
-    joint_tracks = [e.track for e in (proposals.get("sea_fresh"), proposals.get("sea")) if isinstance(e, SeaEstimate)]
+    joint_tracks = [
+        e.track
+        for e in (proposals.get(ProposalName.SEA_FRESH), proposals.get(ProposalName.SEA))
+        if isinstance(e, SeaEstimate)
+    ]
     published_track = joint_tracks[0] if joint_tracks and sea.published_joint and tracks else None
 
     def replayed(params: VesselParams, environment: Environment, track: EnvironmentTrack | None) -> np.ndarray:
@@ -455,15 +476,15 @@ def _scored(
             return sea_replay_errors(params, window, without_bias(environment), track)
         return replay_errors(params, window, cfg, cfg.score, None, environment, track)
 
-    replays = {"published": replayed(published, sea.environment, published_track)}
+    replays: dict[Scored, np.ndarray] = {PUBLISHED: replayed(published, sea.environment, published_track)}
     for name, est in proposals.items():
         track = est.track if isinstance(est, SeaEstimate) and tracks else None
         replays[name] = replayed(est.params, environments[name], track)
     # a model whose replay is not finite scores as no score at all
-    scores: dict[str, float | None] = {}
-    for name, errors in replays.items():
+    scores: dict[Scored, float | None] = {}
+    for key, errors in replays.items():
         mean = float(np.mean(errors)) if errors.size else None
-        scores[name] = mean if mean is not None and math.isfinite(mean) else None
+        scores[key] = mean if mean is not None and math.isfinite(mean) else None
     return Estimation(
         proposals,
         scores,
@@ -476,7 +497,7 @@ def _scored(
     )
 
 
-def select(estimation: Estimation, cfg: TwinConfig) -> str | None:
+def select(estimation: Estimation, cfg: TwinConfig) -> ProposalName | None:
     """The proposal that replaces the published model: in calm water the one whose score is
     furthest below its bar, the published model's score times ``min_improvement``. At sea every
     model's error sits on the waves' floor (a better hull lowers it by little, and the waves move
@@ -485,16 +506,17 @@ def select(estimation: Estimation, cfg: TwinConfig) -> str | None:
     replay (:func:`significantly_better`), the continued joint estimate too (a fit whose
     arrival cost carried a false confidence on was otherwise published unless it was worse); of
     those, the lowest score. Any finite score beats a published model without one."""
-    finite = {k: v for k, v in estimation.scores.items() if k in estimation.proposals and v is not None}
+    # (the proposals in the order they were scored)
+    finite = {k: v for k in estimation.proposals if (v := estimation.scores.get(k)) is not None}
     if not finite:
         return None
-    current = estimation.scores["published"]
+    current = estimation.scores[PUBLISHED]
     if current is None:
         return min(finite, key=finite.__getitem__)
     if estimation.at_sea:
-        published = estimation.replays["published"]
+        published = estimation.replays[PUBLISHED]
 
-        def acceptable(name: str) -> bool:
+        def acceptable(name: ProposalName) -> bool:
             return significantly_better(estimation.replays[name], published, cfg)
 
         passing = {k: v for k, v in finite.items() if acceptable(k)}
@@ -519,13 +541,10 @@ def significantly_better(errors_m: np.ndarray, published_m: np.ndarray, cfg: Twi
     return mean < 0.0 and mean <= -cfg.significance_at_sea * se
 
 
-def source_of(proposal: str) -> str:
+def source_of(proposal: ProposalName) -> ModelSource:
     """The estimator a proposal names (both least-squares fits are ``least_squares``, both joint
-    fits ``sea``)."""
-    for family in ("least_squares", "sea"):
-        if proposal.startswith(family):
-            return family
-    return proposal
+    fits ``sea``): :attr:`ProposalName.source`."""
+    return proposal.source
 
 
 # ---------------------------------------------------------------------------------------------

@@ -61,7 +61,7 @@ async def simulate_vessel(vessel: Vessel, svc: Svc, body: SimulateIn) -> dict[st
         if body.state is not None:
             state, sample_t = _state_ned(body.state, origin, vid), None
         else:
-            last = await asyncio.to_thread(svc.repo.latest_sample, vid)
+            last = await asyncio.to_thread(svc.store.telemetry.latest, vid)
             if last is None:
                 raise FieldError(
                     409, "state", f"vessel {vid!r} has sent no telemetry yet: give the state to start from"

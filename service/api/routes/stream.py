@@ -66,7 +66,7 @@ async def stream(websocket: WebSocket, vessel_id: str) -> None:
             except (ValueError, AttributeError, TypeError):
                 await websocket.send_json({"type": "error", "message": 'send {"since": <revision number>}'})
                 continue
-            rows = await asyncio.to_thread(svc.repo.revision_history, vessel_id, since, 1000)
+            rows = await asyncio.to_thread(svc.store.revisions.history, vessel_id, since, 1000)
             origin = current_origin(svc, vessel_id)
             for r in rows:
                 await websocket.send_json(twin_stream_message(r, origin))

@@ -54,15 +54,15 @@ def _store_targets(
 ) -> tuple[int, int, list[TargetReport], float | None]:
     """Keep the newest reports, forget those older than the expiry: (accepted, stale, the stored
     reports, the vessel time they count to)."""
-    accepted, stale = svc.repo.upsert_targets(vid, reports)
+    accepted, stale = svc.store.targets.upsert(vid, reports)
     now_t = _vessel_time(svc, vid)
     if now_t is not None:
-        svc.repo.delete_targets_before(vid, now_t - svc.settings.target_ttl_s)
-    return accepted, stale, svc.repo.list_targets(vid), now_t
+        svc.store.targets.delete_before(vid, now_t - svc.settings.target_ttl_s)
+    return accepted, stale, svc.store.targets.list(vid), now_t
 
 
 def _vessel_time(svc: Services, vessel_id: str) -> float | None:
-    last = svc.repo.latest_sample(vessel_id)
+    last = svc.store.telemetry.latest(vessel_id)
     return last.t if last is not None else None
 
 

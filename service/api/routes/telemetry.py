@@ -26,8 +26,8 @@ from service.api.errors import FieldError
 from service.api.openapi import ERRORS, telemetry_body_schema
 from service.api.positions import add_latlon, ned_positions
 from service.api.schemas import ErrorOut, IngestResponse, Sample, TelemetryBatch, TelemetryPage
+from service.store.errors import OriginMoved, UnknownVessel
 from service.store.records import IngestResult, VesselRecord
-from service.store.repository import OriginMoved, UnknownVessel
 from twin_core.geodesy import Origin
 
 router = APIRouter(responses=ERRORS)
@@ -118,7 +118,7 @@ async def _store_samples(
 async def _store_latlon(svc: Services, vessel: VesselRecord, samples: Sequence[Sample]) -> IngestResult:
     """Samples with lat/lon, converted about the vessel's origin and stored, under its lock (this
     replica's PUT .../origin waits); if another replica moved the origin meanwhile, converted
-    again about the new one (:class:`service.store.repository.OriginMoved`)."""
+    again about the new one (:class:`service.store.errors.OriginMoved`)."""
     vessel_id = vessel.vessel_id
     for _attempt in range(3):
         async with origin_lock(svc, vessel_id):
@@ -145,6 +145,6 @@ def get_telemetry(
     """Samples with ``since < t <= until``, oldest first (with lat/lon when the vessel has an
     origin, else null; the sensor fields ``u_w``, ``v_w``, ``wind_speed_mps``, ``wind_angle_rad``
     null where a sample had none); ``next_since`` continues the listing (null on the last page)."""
-    page = svc.repo.telemetry_page(vessel.vessel_id, since, until, limit)
+    page = svc.store.telemetry.page(vessel.vessel_id, since, until, limit)
     items = add_latlon([s.to_dict() for s in page], vessel.origin)
     return {"items": items, "next_since": items[-1]["t"] if len(items) == limit else None}

@@ -25,7 +25,7 @@ def rotate_gateway_token(access: WritableVessel, svc: Svc) -> dict[str, Any]:
     if who.role not in ("admin", "gateway"):
         raise FieldError(403, "authorization", "a read-only token cannot rotate the gateway token")
     token = new_gateway_token()
-    if not svc.repo.set_gateway_token(vid, hash_token(token)):
+    if not svc.store.tokens.set_gateway(vid, hash_token(token)):
         raise FieldError(404, "vessel_id", f"vessel {vid!r} is not registered")
     svc.tokens.forget(vessel_id=vid)
     # (read-only tokens of the vessel were dropped from the cache too; the store still has them)
@@ -39,20 +39,20 @@ def create_read_token(body: ReadTokenCreate, svc: Svc, _admin: Admin) -> dict[st
     if body.vessel_id is not None and svc.directory.vessel(body.vessel_id) is None:
         raise FieldError(404, "vessel_id", f"vessel {body.vessel_id!r} is not registered")
     token = new_read_token()
-    record = svc.repo.create_read_token(uuid.uuid4().hex, hash_token(token), body.vessel_id, body.label)
+    record = svc.store.tokens.create_reader(uuid.uuid4().hex, hash_token(token), body.vessel_id, body.label)
     return {**record.to_out(), "token": token}
 
 
 @router.get("/v1/tokens", response_model=list[ReadTokenOut])
 def list_read_tokens(svc: Svc, _admin: Admin) -> list[dict[str, Any]]:
     """Every read-only token (never the token itself), oldest first."""
-    return [r.to_out() for r in svc.repo.list_read_tokens()]
+    return [r.to_out() for r in svc.store.tokens.list_readers()]
 
 
 @router.delete("/v1/tokens/{token_id}", status_code=204)
 def revoke_read_token(token_id: Annotated[str, Path(pattern=r"^[0-9a-f]{32}$")], svc: Svc, _admin: Admin) -> Response:
     """Revoke a read-only token at once; 404 naming ``token_id`` if there is none."""
-    token_hash = svc.repo.delete_read_token(token_id)
+    token_hash = svc.store.tokens.delete_reader(token_id)
     if token_hash is None:
         raise FieldError(404, "token_id", f"no read-only token {token_id!r}")
     svc.tokens.forget(token_hash=token_hash)

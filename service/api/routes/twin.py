@@ -60,7 +60,7 @@ def twin_history(
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> dict[str, Any]:
     """Revisions numbered after ``since``, oldest first; ``next_since`` continues the listing."""
-    rows = svc.repo.revision_history(vessel.vessel_id, since, limit)
+    rows = svc.store.revisions.history(vessel.vessel_id, since, limit)
     items = [revision_view(r, vessel.origin) for r in rows]
     return {"items": items, "next_since": items[-1]["revision"] if len(items) == limit else None}
 
@@ -105,7 +105,7 @@ async def get_prediction(
             422, "horizon", f"{horizon} steps of 1 s is over the cap of {cap} (ASV_TWIN_MAX_PREDICTION_HORIZON_S)"
         )
     rev = await asyncio.to_thread(latest_revision, svc, vid)
-    last = await asyncio.to_thread(svc.repo.latest_sample, vid)
+    last = await asyncio.to_thread(svc.store.telemetry.latest, vid)
     if last is None:
         raise FieldError(
             409, "telemetry", f"vessel {vid!r} has sent no telemetry yet; a prediction starts from the latest sample"

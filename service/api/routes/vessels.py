@@ -36,7 +36,7 @@ router = APIRouter(responses=ERRORS)
 def vessel_out(svc: Services, v: VesselRecord) -> dict[str, Any]:
     """The VesselOut body of a vessel: its record (the route with ``waypoints_latlon`` too when
     it has an origin), the telemetry stored (count, newest t) and its latest revision's number."""
-    count, last_t = svc.repo.telemetry_stats(v.vessel_id)
+    count, last_t = svc.store.telemetry.stats(v.vessel_id)
     route = v.route
     if route and v.origin is not None:
         route = {**route, "waypoints_latlon": latlon_list(route["waypoints"], v.origin)}
@@ -50,7 +50,7 @@ def vessel_out(svc: Services, v: VesselRecord) -> dict[str, Any]:
         "created_at": v.created_at,
         "telemetry_count": count,
         "last_t": last_t,
-        "revision": svc.repo.latest_revision_number(v.vessel_id),
+        "revision": svc.store.revisions.latest_number(v.vessel_id),
     }
 
 
@@ -66,7 +66,7 @@ def create_vessel(body: VesselCreate, svc: Svc, _admin: Admin) -> dict[str, Any]
         raise FieldError(422, "params", str(exc)) from exc
     token = new_gateway_token()
     try:
-        v = svc.repo.create_vessel(
+        v = svc.store.vessels.create(
             body.vessel_id,
             body.name,
             body.model,
@@ -85,7 +85,7 @@ def create_vessel(body: VesselCreate, svc: Svc, _admin: Admin) -> dict[str, Any]
 @router.get("/v1/vessels", response_model=list[VesselOut])
 def list_vessels(svc: Svc, who: Who) -> list[dict[str, Any]]:
     """The vessels this token may read."""
-    return [vessel_out(svc, v) for v in svc.repo.list_vessels() if who.may_read(v.vessel_id)]
+    return [vessel_out(svc, v) for v in svc.store.vessels.list() if who.may_read(v.vessel_id)]
 
 
 @router.get("/v1/vessels/{vessel_id}", response_model=VesselOut)
@@ -98,7 +98,7 @@ def get_vessel(vessel: Vessel, svc: Svc) -> dict[str, Any]:
 def delete_vessel(vessel_id: VesselId, svc: Svc, _admin: Admin) -> Response:
     """The vessel, its telemetry, revisions and tokens (the admin); 404 naming ``vessel_id`` if
     it is not registered."""
-    if not svc.repo.delete_vessel(vessel_id):
+    if not svc.store.vessels.delete(vessel_id):
         raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} is not registered")
     svc.tokens.forget(vessel_id=vessel_id)
     svc.directory.remove(vessel_id)
@@ -130,10 +130,10 @@ def put_route(body: RouteIn, access: WritableVessel, svc: Svc) -> dict[str, Any]
     except ValueError as exc:
         raise FieldError(422, "waypoints", str(exc)) from exc
     try:
-        svc.repo.set_route(vid, route.to_dict())
+        svc.store.vessels.set_route(vid, route.to_dict())
     except OperationalError as exc:
         raise store_refusal(svc, exc, "the route") from exc
-    updated = svc.repo.get_vessel(vid)
+    updated = svc.store.vessels.get(vid)
     if updated is None:  # deleted meanwhile
         raise FieldError(404, "vessel_id", f"vessel {vid!r} is not registered")
     svc.directory.put_vessel(updated)
@@ -158,14 +158,14 @@ async def put_origin(body: OriginIn, access: WritableVessel, svc: Svc) -> dict[s
         old = current_origin(svc, vessel_id, vessel)
         move = None if old is None or old == new else (lambda x, y: reexpress(x, y, old, new))
         try:
-            ok = await asyncio.wrap_future(svc.writer.call(lambda: svc.repo.set_origin(vessel_id, new, move)))
+            ok = await asyncio.wrap_future(svc.writer.call(lambda: svc.store.vessels.set_origin(vessel_id, new, move)))
         except OperationalError as exc:
             raise store_refusal(svc, exc, "the origin") from exc
-        updated = await asyncio.to_thread(svc.repo.get_vessel, vessel_id) if ok else None
+        updated = await asyncio.to_thread(svc.store.vessels.get, vessel_id) if ok else None
         if updated is None:
             raise FieldError(404, "vessel_id", f"vessel {vessel_id!r} is not registered")
         svc.directory.put_vessel(updated)
-        svc.directory.put_targets(vessel_id, await asyncio.to_thread(svc.repo.list_targets, vessel_id))
+        svc.directory.put_targets(vessel_id, await asyncio.to_thread(svc.store.targets.list, vessel_id))
     if updated.route:
         svc.rerun.submit(vessel_id, "route", {**updated.route, "origin": updated.origin_dict})
     return await asyncio.to_thread(vessel_out, svc, updated)

@@ -1,4 +1,4 @@
-"""The tables of several replicas on one store (issue 15): ``twin_predictions`` (each vessel's
+"""The tables of several replicas on one store: ``twin_predictions`` (each vessel's
 latest prediction, for the replicas that did not make it), ``replicas`` (heartbeats) and
 ``vessel_leases`` (which replica runs each vessel's passes, until when).
 
