@@ -16,7 +16,7 @@ STATIONARY_SOG_KN = 0.2
 #: the largest |latitude| and |longitude| [deg]
 LAT_LIMIT_DEG = 90.0
 LON_LIMIT_DEG = 180.0
-#: the service's ranges of the optional sensor fields (service.api.schemas.LIMITS): surge and |sway|
+#: the service's ranges of the optional sensor fields (service.api.schemas.common.LIMITS): surge and |sway|
 #: through the water [m/s], apparent wind speed [m/s]
 U_W_RANGE_MPS = (-10.0, 30.0)
 V_W_LIMIT_MPS = 15.0

@@ -27,7 +27,7 @@ from service.api.auth import Principal, TokenBook
 from service.api.errors import FieldError
 from service.api.ratelimit import RateLimiter
 from service.api.request_slots import RequestSlots
-from service.api.schemas import VESSEL_ID_PATTERN
+from service.api.schemas.common import VESSEL_ID_PATTERN
 from service.compute.worker import TwinWorker
 from service.settings import Settings
 from service.store.changes import ChangeListener

@@ -10,7 +10,8 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
-from service.api.schemas import ErrorOut, TelemetryBatch
+from service.api.schemas.common import ErrorOut
+from service.api.schemas.telemetry import TelemetryBatch
 
 #: every refusal has the ErrorOut body; a 422 or 4xx names the field in ``message``
 ERRORS: dict[int | str, dict[str, Any]] = {

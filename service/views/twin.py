@@ -22,7 +22,7 @@ def twin_message(record: RevisionRecord, origin: Origin | None = None) -> dict[s
     ``drift_detected``, ``estimator_errors`` (name -> error of the estimators that failed in
     the latest estimation; the others competed) and ``environment`` (current over ground, true
     wind, wind coefficients, bias force: :meth:`twin_core.environment.Environment.to_dict`,
-    documented in :class:`service.api.schemas_environment.EnvironmentOut`) and ``knowledge`` (which
+    documented in :class:`service.api.schemas.twin.EnvironmentOut`) and ``knowledge`` (which
     parts of the vessel its telemetry lets the twin know, and how; the input model of its
     predictions; null before the first pass). A stored body that is no
     valid twin state is shown as it is stored (:func:`stored_message`)."""

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import httpx
 import pytest
 
-from service.api.schemas import LIMITS
+from service.api.schemas.common import LIMITS
 
 FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")
 MAX_BODY = 8 * 1024 * 1024  # Settings.max_body_bytes (default)
@@ -223,7 +223,7 @@ ROWS += [
         Row(lambda: _ts(time.time() + 7200.0)(), 422, "samples[0].t", contains="future"), id="t-two-hours-in-the-future"
     ),
     pytest.param(Row(_ts(1.0, 2.0e10), 422, "samples[1].t", contains="less than or equal to"), id="t-beyond-limit"),
-    # physical ranges (service.api.schemas.LIMITS)
+    # physical ranges (service.api.schemas.common.LIMITS)
     pytest.param(
         Row(_with(0, u=80.0), 422, "samples[0].u", contains=f"less than or equal to {LIMITS['u'][1]:g}"), id="u-80-mps"
     ),

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from service.api.schemas_environment import EnvironmentOut
+from service.api.schemas.twin import EnvironmentOut
 from tests.service.conftest import STORES, Api, refused, samples
 from twin_core.environment import Environment, WindCoefficients
 from twin_core.geodesy import Origin, geodetic_to_ned

@@ -1,4 +1,4 @@
-"""Properties of the telemetry validation layer (service.api.schemas.Sample, TelemetryBatch, LIMITS)
+"""Properties of the telemetry validation layer (service.api.schemas.telemetry.Sample, TelemetryBatch, LIMITS)
 and of service.api.errors.format_loc, without a server: what is inside the limits validates (heading
 and wind angle wrapped), what is outside fails naming ``samples[i].<field>`` (the optional sensor
 fields too), t must increase and may not run ahead of ``max_t``, and no input makes the parser
@@ -15,7 +15,8 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 
 from service.api.errors import format_loc, name_error
-from service.api.schemas import LIMITS, Sample, TelemetryBatch
+from service.api.schemas.common import LIMITS
+from service.api.schemas.telemetry import Sample, TelemetryBatch
 
 FIELDS = ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r")  # a sample with its position as x/y
 REQUIRED = FIELDS[:7]  # tau_u and tau_r may be left out (a vessel that does not report its actuators)

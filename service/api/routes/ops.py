@@ -2,22 +2,21 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from fastapi import APIRouter
 from fastapi.responses import JSONResponse, PlainTextResponse
 
 from service.api.deps import Svc, Who
 from service.api.errors import FieldError
 from service.api.openapi import ERRORS
+from service.api.schemas.common import HealthOut
 
 router = APIRouter(responses=ERRORS)
 
 
-@router.get("/healthz")
-def healthz() -> dict[str, Any]:
+@router.get("/healthz", response_model=HealthOut)
+def healthz() -> HealthOut:
     """Liveness, without a token (says nothing about the vessels)."""
-    return {"status": "ok"}
+    return HealthOut()
 
 
 @router.get(

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-from typing import Any
 
 import numpy as np
 from fastapi import APIRouter
@@ -15,7 +14,8 @@ from service.api.deps import Svc, Vessel, current_origin, latest_revision, origi
 from service.api.errors import FieldError
 from service.api.openapi import ERRORS
 from service.api.positions import latlon_of_states
-from service.api.schemas_whatif import SimulateIn, SimulateOut, StateIn
+from service.api.schemas.twin import EnvironmentOut, WindOut
+from service.api.schemas.whatif import SimulateIn, SimulateOut, StateIn
 from service.compute.jobs import SimulateJob
 from service.store.records import INVALID_REVISION
 from twin_core.environment import Environment
@@ -32,7 +32,7 @@ router = APIRouter(responses=ERRORS)
         503: {"description": "every request slot of this replica is busy (Retry-After)"},
     },
 )
-async def simulate_vessel(vessel: Vessel, svc: Svc, body: SimulateIn) -> dict[str, Any]:
+async def simulate_vessel(vessel: Vessel, svc: Svc, body: SimulateIn) -> SimulateOut:
     """A what-if replay with the latest revision's model and environment: from ``state`` (default:
     the latest stored sample) each input row held for ``dt`` s, saturated to the hull's limits,
     with the request's ``wind`` (one held, or one per row) and ``current`` in place of the
@@ -80,17 +80,17 @@ async def simulate_vessel(vessel: Vessel, svc: Svc, body: SimulateIn) -> dict[st
             f"the replay of the twin of {vid!r} does not stay finite from this state (try a smaller dt)",
         )
     states = result.states.tolist()
-    return {
-        "vessel_id": vid,
-        "revision": rev.revision,
-        "dt_s": body.dt,
-        "sample_t": sample_t,
-        "t": result.t_s.tolist(),
-        "states": states,
-        "geodetic": latlon_of_states(states, origin),
-        "environment": result.environment.to_dict(),
-        "winds": None if winds is None else [{"speed_mps": s, "from_rad": f} for s, f in winds.tolist()],
-    }
+    return SimulateOut(
+        vessel_id=vid,
+        revision=rev.revision,
+        dt_s=body.dt,
+        sample_t=sample_t,
+        t=result.t_s.tolist(),
+        states=states,
+        geodetic=latlon_of_states(states, origin),
+        environment=EnvironmentOut.model_validate(result.environment.to_dict()),
+        winds=None if winds is None else [WindOut(speed_mps=s, from_rad=f) for s, f in winds.tolist()],
+    )
 
 
 def _state_ned(state: StateIn, origin: Origin | None, vessel_id: str) -> list[float]:

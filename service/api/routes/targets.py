@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-from typing import Any
 
 from fastapi import APIRouter
 from sqlalchemy.exc import IntegrityError, OperationalError
@@ -12,7 +11,7 @@ from service.api.deps import Services, Svc, Vessel, WritableVessel, current_orig
 from service.api.errors import FieldError
 from service.api.openapi import ERRORS
 from service.api.positions import add_latlon, ned_positions
-from service.api.schemas import TargetsAck, TargetsIn, TargetsOut
+from service.api.schemas.targets import TargetOut, TargetsAck, TargetsIn, TargetsOut
 from service.compute.obstacles import is_active
 from service.store.records import TargetReport
 
@@ -20,7 +19,7 @@ router = APIRouter(responses=ERRORS)
 
 
 @router.post("/v1/vessels/{vessel_id}/targets", status_code=202, response_model=TargetsAck)
-async def post_targets(body: TargetsIn, access: WritableVessel, svc: Svc) -> dict[str, Any]:
+async def post_targets(body: TargetsIn, access: WritableVessel, svc: Svc) -> TargetsAck:
     """Reports of other ships (AIS targets; x/y, or lat/lon about the vessel's origin: 422 naming
     ``targets[i].lat`` for a vessel without one), on the vessel's telemetry clock. Each target
     keeps its newest report; the NMPC's predictions keep clear of those reported within
@@ -42,11 +41,8 @@ async def post_targets(body: TargetsIn, access: WritableVessel, svc: Svc) -> dic
             raise store_refusal(svc, exc, "the targets") from exc
     svc.directory.put_targets(vid, rows)
     t_ref = now_t if now_t is not None else max(r.t for r in rows)
-    return {
-        "accepted": accepted,
-        "stale": stale,
-        "active": sum(is_active(r, t_ref, svc.settings.target_ttl_s) for r in rows),
-    }
+    active = sum(is_active(r, t_ref, svc.settings.target_ttl_s) for r in rows)
+    return TargetsAck(accepted=accepted, stale=stale, active=active)
 
 
 def _store_targets(
@@ -67,7 +63,7 @@ def _vessel_time(svc: Services, vessel_id: str) -> float | None:
 
 
 @router.get("/v1/vessels/{vessel_id}/targets", response_model=TargetsOut)
-def get_targets(vessel: Vessel, svc: Svc) -> dict[str, Any]:
+def get_targets(vessel: Vessel, svc: Svc) -> TargetsOut:
     """The vessel's AIS targets (the newest report of each, with lat/lon when it has an origin),
     their age at the vessel's latest sample (or at the newest report, before any telemetry), and
     whether predictions still keep clear of them."""
@@ -79,4 +75,5 @@ def get_targets(vessel: Vessel, svc: Svc) -> dict[str, Any]:
     out = []
     if t_ref is not None:
         out = [r.to_dict() | {"age_s": t_ref - r.t, "active": is_active(r, t_ref, ttl)} for r in rows]
-    return {"vessel_id": vid, "t_s": now_t, "ttl_s": ttl, "targets": add_latlon(out, vessel.origin)}
+    targets = [TargetOut.model_validate(d) for d in add_latlon(out, vessel.origin)]
+    return TargetsOut(vessel_id=vid, t_s=now_t, ttl_s=ttl, targets=targets)

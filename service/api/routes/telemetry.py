@@ -25,7 +25,8 @@ from service.api.deps import (
 from service.api.errors import FieldError
 from service.api.openapi import ERRORS, telemetry_body_schema
 from service.api.positions import add_latlon, ned_positions
-from service.api.schemas import ErrorOut, IngestResponse, Sample, TelemetryBatch, TelemetryPage
+from service.api.schemas.common import ErrorOut
+from service.api.schemas.telemetry import IngestResponse, Sample, SampleOut, TelemetryBatch, TelemetryPage
 from service.store.errors import OriginMoved, UnknownVessel
 from service.store.records import IngestResult, VesselRecord
 from twin_core.geodesy import Origin
@@ -141,10 +142,11 @@ def get_telemetry(
     since: Annotated[float | None, Query(allow_inf_nan=False)] = None,
     until: Annotated[float | None, Query(allow_inf_nan=False)] = None,
     limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
-) -> dict[str, Any]:
+) -> TelemetryPage:
     """Samples with ``since < t <= until``, oldest first (with lat/lon when the vessel has an
     origin, else null; the sensor fields ``u_w``, ``v_w``, ``wind_speed_mps``, ``wind_angle_rad``
     null where a sample had none); ``next_since`` continues the listing (null on the last page)."""
     page = svc.store.telemetry.page(vessel.vessel_id, since, until, limit)
     items = add_latlon([s.to_dict() for s in page], vessel.origin)
-    return {"items": items, "next_since": items[-1]["t"] if len(items) == limit else None}
+    next_since = items[-1]["t"] if len(items) == limit else None
+    return TelemetryPage(items=[SampleOut.model_validate(s) for s in items], next_since=next_since)

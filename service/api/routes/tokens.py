@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import uuid
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Path, Response
 
@@ -11,13 +11,13 @@ from service.api.auth import hash_token, new_gateway_token, new_read_token
 from service.api.deps import Admin, Svc, WritableVessel
 from service.api.errors import FieldError
 from service.api.openapi import ERRORS
-from service.api.schemas import GatewayTokenOut, ReadTokenCreate, ReadTokenCreated, ReadTokenOut
+from service.api.schemas.tokens import GatewayTokenOut, ReadTokenCreate, ReadTokenCreated, ReadTokenOut
 
 router = APIRouter(responses=ERRORS)
 
 
 @router.post("/v1/vessels/{vessel_id}/token", response_model=GatewayTokenOut)
-def rotate_gateway_token(access: WritableVessel, svc: Svc) -> dict[str, Any]:
+def rotate_gateway_token(access: WritableVessel, svc: Svc) -> GatewayTokenOut:
     """A new gateway token for the vessel (the admin, or the vessel's gateway itself; 403 naming
     ``authorization`` for a read-only token); the old one stops working at once."""
     who, vessel = access
@@ -29,24 +29,24 @@ def rotate_gateway_token(access: WritableVessel, svc: Svc) -> dict[str, Any]:
         raise FieldError(404, "vessel_id", f"vessel {vid!r} is not registered")
     svc.tokens.forget(vessel_id=vid)
     # (read-only tokens of the vessel were dropped from the cache too; the store still has them)
-    return {"vessel_id": vid, "gateway_token": token}
+    return GatewayTokenOut(vessel_id=vid, gateway_token=token)
 
 
 @router.post("/v1/tokens", status_code=201, response_model=ReadTokenCreated)
-def create_read_token(body: ReadTokenCreate, svc: Svc, _admin: Admin) -> dict[str, Any]:
+def create_read_token(body: ReadTokenCreate, svc: Svc, _admin: Admin) -> ReadTokenCreated:
     """A read-only token for one vessel (``vessel_id``; 404 naming it if it is not registered)
     or for the whole fleet (no ``vessel_id``); the token is in the answer, once."""
     if body.vessel_id is not None and svc.directory.vessel(body.vessel_id) is None:
         raise FieldError(404, "vessel_id", f"vessel {body.vessel_id!r} is not registered")
     token = new_read_token()
     record = svc.store.tokens.create_reader(uuid.uuid4().hex, hash_token(token), body.vessel_id, body.label)
-    return {**record.to_out(), "token": token}
+    return ReadTokenCreated(**record.to_out(), token=token)
 
 
 @router.get("/v1/tokens", response_model=list[ReadTokenOut])
-def list_read_tokens(svc: Svc, _admin: Admin) -> list[dict[str, Any]]:
+def list_read_tokens(svc: Svc, _admin: Admin) -> list[ReadTokenOut]:
     """Every read-only token (never the token itself), oldest first."""
-    return [r.to_out() for r in svc.store.tokens.list_readers()]
+    return [ReadTokenOut(**r.to_out()) for r in svc.store.tokens.list_readers()]
 
 
 @router.delete("/v1/tokens/{token_id}", status_code=204)

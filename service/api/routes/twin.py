@@ -22,7 +22,8 @@ from service.api.deps import (
 from service.api.errors import FieldError
 from service.api.openapi import ERRORS
 from service.api.positions import latlon_of_states
-from service.api.schemas import Page, PredictionOut, TwinOut, WeightsOut
+from service.api.schemas.common import Page
+from service.api.schemas.twin import PredictionOut, TwinOut, WeightsOut
 from service.compute.jobs import PredictionJob
 from service.compute.obstacles import active_ships
 from service.store.records import INVALID_REVISION
@@ -58,15 +59,15 @@ def twin_history(
     svc: Svc,
     since: Annotated[int | None, Query(ge=0)] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-) -> dict[str, Any]:
+) -> Page:
     """Revisions numbered after ``since``, oldest first; ``next_since`` continues the listing."""
     rows = svc.store.revisions.history(vessel.vessel_id, since, limit)
     items = [revision_view(r, vessel.origin) for r in rows]
-    return {"items": items, "next_since": items[-1]["revision"] if len(items) == limit else None}
+    return Page(items=items, next_since=items[-1]["revision"] if len(items) == limit else None)
 
 
 @router.get("/v1/vessels/{vessel_id}/weights", response_model=WeightsOut)
-def get_weights(vessel: Vessel, svc: Svc) -> dict[str, Any]:
+def get_weights(vessel: Vessel, svc: Svc) -> WeightsOut:
     """The NMPC weights the latest revision recommends: the diagonals of Q (6), R (2), W (6)."""
     rev = latest_revision(svc, vessel.vessel_id)
     try:
@@ -75,7 +76,7 @@ def get_weights(vessel: Vessel, svc: Svc) -> dict[str, Any]:
     except INVALID_REVISION:  # shown as stored
         stored = rev.body["weights"]
         q, r, w_ = stored["Q"], stored["R"], stored["W"]
-    return {"vessel_id": vessel.vessel_id, "revision": rev.revision, "Q": q, "R": r, "W": w_}
+    return WeightsOut(vessel_id=vessel.vessel_id, revision=rev.revision, Q=q, R=r, W=w_)
 
 
 @router.get(
@@ -89,7 +90,7 @@ async def get_prediction(
     horizon: Annotated[
         int, Query(ge=1, description="steps of 1 s, at most ASV_TWIN_MAX_PREDICTION_HORIZON_S (600)")
     ] = 10,
-) -> dict[str, Any]:
+) -> PredictionOut:
     """The NMPC's predicted trajectory (``horizon`` steps of 1 s) from the latest sample with the
     twin's current model, weights and disturbance estimate, keeping clear of the vessel's AIS
     targets that have not expired; with lat/lon of each state when the vessel has an origin.
@@ -134,12 +135,12 @@ async def get_prediction(
         ) from exc
     svc.worker.count_solves(prediction.solves, prediction.solver_failures, prediction.solver_retries)
     result = prediction.to_dict()
-    return {
-        "vessel_id": vid,
-        "revision": rev.revision,
-        "horizon": horizon,
-        "dt_s": 1.0,
+    return PredictionOut(
+        vessel_id=vid,
+        revision=rev.revision,
+        horizon=horizon,
+        dt_s=1.0,
         **result,
-        "geodetic": latlon_of_states(result["states"], vessel.origin),
-        "targets": [t.to_dict() for t in targets],
-    }
+        geodetic=latlon_of_states(result["states"], vessel.origin),
+        targets=[t.to_dict() for t in targets],
+    )

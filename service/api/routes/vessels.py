@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-from typing import Any
 
 from fastapi import APIRouter, Response
 from sqlalchemy.exc import IntegrityError, OperationalError
@@ -23,7 +22,7 @@ from service.api.deps import (
 )
 from service.api.errors import FieldError
 from service.api.openapi import ERRORS
-from service.api.schemas import OriginIn, RouteIn, VesselCreate, VesselCreated, VesselOut
+from service.api.schemas.vessels import OriginIn, RouteIn, VesselCreate, VesselCreated, VesselOut
 from service.store.records import VesselRecord
 from twin_core.geodesy import Origin, geodetic_to_ned, latlon_list, reexpress
 from twin_core.guidance import Route
@@ -33,29 +32,29 @@ from twin_core.vessel import VesselParams
 router = APIRouter(responses=ERRORS)
 
 
-def vessel_out(svc: Services, v: VesselRecord) -> dict[str, Any]:
+def vessel_out(svc: Services, v: VesselRecord) -> VesselOut:
     """The VesselOut body of a vessel: its record (the route with ``waypoints_latlon`` too when
     it has an origin), the telemetry stored (count, newest t) and its latest revision's number."""
     count, last_t = svc.store.telemetry.stats(v.vessel_id)
     route = v.route
     if route and v.origin is not None:
         route = {**route, "waypoints_latlon": latlon_list(route["waypoints"], v.origin)}
-    return {
-        "vessel_id": v.vessel_id,
-        "name": v.name,
-        "model": v.model,
-        "params": v.params,
-        "route": route,
-        "origin": v.origin_dict,
-        "created_at": v.created_at,
-        "telemetry_count": count,
-        "last_t": last_t,
-        "revision": svc.store.revisions.latest_number(v.vessel_id),
-    }
+    return VesselOut(
+        vessel_id=v.vessel_id,
+        name=v.name,
+        model=v.model,
+        params=v.params,
+        route=route,
+        origin=v.origin_dict,
+        created_at=v.created_at,
+        telemetry_count=count,
+        last_t=last_t,
+        revision=svc.store.revisions.latest_number(v.vessel_id),
+    )
 
 
 @router.post("/v1/vessels", status_code=201, response_model=VesselCreated)
-def create_vessel(body: VesselCreate, svc: Svc, _admin: Admin) -> dict[str, Any]:
+def create_vessel(body: VesselCreate, svc: Svc, _admin: Admin) -> VesselCreated:
     """Register a vessel (the admin): its model is the Telemetron's with ``params`` overriding
     by name (422 naming ``params`` if that is no valid model), its first revision that model;
     409 naming ``vessel_id`` if it exists. The gateway token is in the answer, once."""
@@ -79,17 +78,17 @@ def create_vessel(body: VesselCreate, svc: Svc, _admin: Admin) -> dict[str, Any]
         raise FieldError(409, "vessel_id", f"vessel {body.vessel_id!r} already exists") from exc
     svc.directory.put_vessel(v)
     svc.leases.offer(body.vessel_id)  # (this replica runs it if below its share, else another does)
-    return {**vessel_out(svc, v), "gateway_token": token}
+    return VesselCreated(**dict(vessel_out(svc, v)), gateway_token=token)
 
 
 @router.get("/v1/vessels", response_model=list[VesselOut])
-def list_vessels(svc: Svc, who: Who) -> list[dict[str, Any]]:
+def list_vessels(svc: Svc, who: Who) -> list[VesselOut]:
     """The vessels this token may read."""
     return [vessel_out(svc, v) for v in svc.store.vessels.list() if who.may_read(v.vessel_id)]
 
 
 @router.get("/v1/vessels/{vessel_id}", response_model=VesselOut)
-def get_vessel(vessel: Vessel, svc: Svc) -> dict[str, Any]:
+def get_vessel(vessel: Vessel, svc: Svc) -> VesselOut:
     """One vessel (refusals as :func:`service.api.deps.authorize`)."""
     return vessel_out(svc, vessel)
 
@@ -107,7 +106,7 @@ def delete_vessel(vessel_id: VesselId, svc: Svc, _admin: Admin) -> Response:
 
 
 @router.put("/v1/vessels/{vessel_id}/route", response_model=VesselOut)
-def put_route(body: RouteIn, access: WritableVessel, svc: Svc) -> dict[str, Any]:
+def put_route(body: RouteIn, access: WritableVessel, svc: Svc) -> VesselOut:
     """The vessel's route (the admin or its gateway): waypoints in m, or in lat/lon for a vessel
     with an origin (422 naming ``waypoints_latlon`` for one without); 422 naming ``waypoints``
     for a route twin_core refuses; 503 naming ``store`` if the store cannot take it now."""
@@ -142,7 +141,7 @@ def put_route(body: RouteIn, access: WritableVessel, svc: Svc) -> dict[str, Any]
 
 
 @router.put("/v1/vessels/{vessel_id}/origin", response_model=VesselOut)
-async def put_origin(body: OriginIn, access: WritableVessel, svc: Svc) -> dict[str, Any]:
+async def put_origin(body: OriginIn, access: WritableVessel, svc: Svc) -> VesselOut:
     """Where the vessel's NED frame is (the admin or the vessel's gateway; 403 naming
     ``authorization`` for a read-only token). A vessel without an origin gets one: its x/y stay
     as they are and gain lat/lon. A vessel that had one is moved to the new frame: its stored

@@ -22,8 +22,8 @@ from pydantic import (
     model_validator,
 )
 
-from service.api.schemas import LIMITS, POSITION_SCHEMA, wrap_pi
-from service.api.schemas_environment import EnvironmentOut, WindOut
+from service.api.schemas.common import LIMITS, POSITION_SCHEMA, bounded, one_position, wrap_pi
+from service.api.schemas.twin import EnvironmentOut, WindOut
 
 #: the most input rows (steps) of one replay, and the range of the step (s)
 MAX_STEPS = 600
@@ -38,11 +38,6 @@ def _wrapped(v: float) -> float:
     return v if -math.pi <= v < math.pi else wrap_pi(v)
 
 
-def _limited(name: str, required: bool = True, description: str | None = None) -> Any:
-    lo, hi = LIMITS[name]
-    return Field(... if required else None, ge=lo, le=hi, allow_inf_nan=False, description=description)
-
-
 class StateIn(BaseModel):
     """Where the replay starts: the position (NED ``x``/``y`` m, or ``lat``/``lon`` deg for a
     vessel with an origin), the heading and the body velocities, ``u``, ``v`` over ground (as in
@@ -50,14 +45,14 @@ class StateIn(BaseModel):
 
     model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra=POSITION_SCHEMA)
 
-    x: float = _limited("x", required=False, description="m north of the vessel's origin")
-    y: float = _limited("y", required=False, description="m east of the vessel's origin")
-    lat: float = _limited("lat", required=False, description="deg north (instead of x, y: needs an origin)")
-    lon: float = _limited("lon", required=False, description="deg east")
-    psi: float = _limited("psi", description="rad, clockwise from north; within [-2 pi, 2 pi], wrapped to [-pi, pi)")
-    u: float = _limited("u", description="m/s: surge velocity over ground, body frame")
-    v: float = _limited("v", description="m/s: sway velocity over ground, body frame, positive to starboard")
-    r: float = _limited("r", description="rad/s: yaw rate, positive turning to starboard")
+    x: float = bounded("x", required=False, description="m north of the vessel's origin")
+    y: float = bounded("y", required=False, description="m east of the vessel's origin")
+    lat: float = bounded("lat", required=False, description="deg north (instead of x, y: needs an origin)")
+    lon: float = bounded("lon", required=False, description="deg east")
+    psi: float = bounded("psi", description="rad, clockwise from north; within [-2 pi, 2 pi], wrapped to [-pi, pi)")
+    u: float = bounded("u", description="m/s: surge velocity over ground, body frame")
+    v: float = bounded("v", description="m/s: sway velocity over ground, body frame, positive to starboard")
+    r: float = bounded("r", description="rad/s: yaw rate, positive turning to starboard")
 
     @field_validator("psi")
     @classmethod
@@ -155,17 +150,8 @@ class SimulateIn(BaseModel):
         # messages start with the field they name (service.api.errors.name_error)
         if isinstance(self.wind, list) and len(self.wind) != len(self.inputs):
             raise ValueError(f"wind: a list needs one wind per input row ({len(self.inputs)}), got {len(self.wind)}")
-        s = self.state
-        if s is not None:
-            xy, geo = (s.x is not None, s.y is not None), (s.lat is not None, s.lon is not None)
-            if any(geo) and any(xy):
-                raise ValueError(f"state.{'lat' if geo[0] else 'lon'}: give x and y, or lat and lon, not both")
-            if any(geo) and not all(geo):
-                raise ValueError(f"state.{'lon' if geo[0] else 'lat'}: Field required (lat and lon come together)")
-            if not any(geo) and not all(xy):
-                raise ValueError(
-                    f"state.{'y' if xy[0] else 'x'}: Field required (a position is x and y, or lat and lon)"
-                )
+        if self.state is not None:
+            one_position(self.state, "state.")
         return self
 
 
