@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
 
@@ -17,19 +16,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def serve(args: argparse.Namespace) -> int:
-    """Run the service under uvicorn until it is stopped (``--host``/``--port`` override the
-    settings); the exit code."""
+    """Run the service under uvicorn until it is stopped (``--host``/``--port`` in place of the
+    settings' ``host``/``port``); the exit code."""
     import uvicorn
 
     from service.api.log_redaction import uvicorn_log_config
+    from service.app import create_app
     from service.settings import Settings
     from service.store.leases import StoreInUse, StoreLock
 
-    if args.host:
-        os.environ["ASV_TWIN_HOST"] = args.host
-    if args.port:
-        os.environ["ASV_TWIN_PORT"] = str(args.port)
-    settings = Settings()
+    overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v}
+    settings = Settings(**overrides)
     sqlite_path = settings.sqlite_path()
     if sqlite_path is not None:  # a clear refusal, before uvicorn starts (the app takes the lock itself)
         lock = StoreLock(sqlite_path)
@@ -40,7 +37,7 @@ def serve(args: argparse.Namespace) -> int:
             return 2
         lock.release()
     uvicorn.run(
-        "service.app:app",
+        create_app(settings),
         host=settings.host,
         port=settings.port,
         log_level=args.log_level,

@@ -20,6 +20,7 @@ import shutil
 import tempfile
 import threading
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,17 +33,27 @@ COMPILER = "gcc"
 COMPILER_FLAGS = ("-O2",)
 
 
-def default_jit() -> bool:
-    """JIT compilation where a compiler is there, unless ``ASV_TWIN_NMPC_JIT`` says 0/false/off."""
+def _jit_from_environment() -> bool:
     env = os.environ.get("ASV_TWIN_NMPC_JIT")
     if env is not None:
         return env.strip().lower() not in ("0", "false", "no", "off", "")
     return shutil.which(COMPILER) is not None
 
 
-def default_cache_dir() -> Path:
-    """Where compiled functions are cached: ``ASV_TWIN_CACHE_DIR``, else ~/.cache/asv-twin."""
+def _cache_dir_from_environment() -> Path:
     return Path(os.environ.get("ASV_TWIN_CACHE_DIR") or Path.home() / ".cache" / "asv-twin")
+
+
+@dataclass(frozen=True)
+class CompileConfig:
+    """Whether to compile (``jit``: gcc through CasADi's JIT; default: where gcc is, unless
+    ``ASV_TWIN_NMPC_JIT`` says 0/false/off) and where the compiled functions are cached
+    (``cache_dir``; default ``ASV_TWIN_CACHE_DIR``, else ~/.cache/asv-twin). The library's one
+    reader of the environment: the configs that compile (the NMPC's, the replay kernel's) take
+    their defaults from here."""
+
+    jit: bool = field(default_factory=_jit_from_environment)
+    cache_dir: Path = field(default_factory=_cache_dir_from_environment)
 
 
 def jit_options(name: str) -> dict[str, Any]:

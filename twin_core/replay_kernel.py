@@ -12,13 +12,12 @@ from the on-disk cache keyed by its generated code (:mod:`twin_core.compiled`).
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from twin_core.compiled import Buffered, code_key, default_cache_dir, default_jit, jit_options, load_or_build
+from twin_core.compiled import Buffered, CompileConfig, code_key, jit_options, load_or_build
 from twin_core.environment import EnvironmentBatch
 from twin_core.vessel import N_PARAMS, VesselParams, wrap_angle
 
@@ -29,14 +28,6 @@ CHUNK_STEPS = 25
 #: the wind coefficients with their areas and length (6), the wave drift's harmonics (6), the
 #: model's parameters (N_PARAMS)
 HELD_SIZE = 3 + 2 + 2 + 6 + 6 + N_PARAMS
-
-
-@dataclass(frozen=True)
-class CompileConfig:
-    """Whether to compile (default: where gcc is) and where the compiled functions are cached."""
-
-    jit: bool = field(default_factory=default_jit)
-    cache_dir: Path = field(default_factory=default_cache_dir)
 
 
 def _graph(steps: int) -> Any:

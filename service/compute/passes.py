@@ -20,9 +20,10 @@ import numpy as np
 from service.compute.jobs import PassJob, PassResult, PredictionJob, SimulateJob
 from service.settings import Settings
 from twin_core.colav import TargetShip
+from twin_core.compiled import CompileConfig
 from twin_core.guidance import Route
 from twin_core.nmpc import NMPCSolver
-from twin_core.replay_kernel import CompileConfig, use_compile_config
+from twin_core.replay_kernel import use_compile_config
 from twin_core.twin import Prediction, TwinRevision
 from twin_core.whatif import WhatIf
 from twin_core.whatif import simulate as whatif_simulate
@@ -36,14 +37,15 @@ if TYPE_CHECKING:
 class ProcessSetup:
     """What a compute process is told when it starts (it pickles to a spawned process or a Ray
     actor): where the policies are (loaded on first use; None: none), its CPU niceness, the
-    NMPC's solver for predictions and where the compiled solvers are cached (None: the
-    library's default, ``~/.cache/asv-twin``)."""
+    NMPC's solver for predictions, where the compiled solvers are cached (None: the library's
+    default, ``~/.cache/asv-twin``) and the faults injected (:mod:`service.compute.faults`)."""
 
     weights_policy: str | None = None
     model_policy: str | None = None
     nice: int = 10
     nmpc_solver: NMPCSolver = "rti"
     cache_dir: str | None = None
+    faults: str = ""
 
     @classmethod
     def of(cls, settings: Settings, nice: int | None = None) -> ProcessSetup:
@@ -54,6 +56,7 @@ class ProcessSetup:
             settings.worker_nice if nice is None else nice,
             settings.nmpc_solver,
             str(settings.cache_dir) if settings.cache_dir else None,
+            settings.faults,
         )
 
     def compile_config(self) -> CompileConfig:
@@ -87,6 +90,9 @@ def init_process(setup: ProcessSetup | None = None, die_with_parent: bool = True
         pass
     _PROCESS.setup = setup
     use_compile_config(setup.compile_config())
+    from service.compute import faults
+
+    faults.configure(faults.parse(setup.faults))
 
 
 def _setup() -> ProcessSetup:
@@ -121,7 +127,7 @@ def _checked_prediction(
     from service.compute import faults
     from twin_core.twin import predict
 
-    faults.check("nmpc", vessel_id)
+    faults.check(faults.FaultKind.NMPC, vessel_id)
     pred = predict(_nmpc(), revision, state, t_s, route, horizon, targets=targets)
     if not (np.all(np.isfinite(pred.states)) and np.all(np.isfinite(pred.inputs))):
         raise FloatingPointError(f"the predicted trajectory is not finite (solver: {pred.solver_status})")

@@ -32,7 +32,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from service.compute import passes
+from service.compute import faults, passes
 from service.compute.jobs import PassJob, PassResult, PredictionJob, SimulateJob
 from service.compute.obstacles import active_ships
 from service.compute.readiness import Readiness
@@ -117,6 +117,7 @@ class TwinWorker:
             self._pool = self._new_pool(settings.workers)
         else:  # one thread for both: the NMPC solver of compute is one object per process
             self._pool = self._prediction_pool = ThreadPoolExecutor(1, thread_name_prefix="twin-compute")
+            faults.configure(faults.parse(settings.faults))  # (the passes run in this process)
         self._thread = threading.Thread(target=self._loop, name="twin-scheduler", daemon=True)
         # finished passes are published (stored, streamed, logged) on a thread of their own: a
         # done-callback runs on the process pool's manager thread, which meanwhile feeds no work

@@ -316,10 +316,19 @@ def test_stream_hub_drops_the_oldest_for_a_client_that_does_not_keep_up():
         hub = StreamHub(asyncio.get_running_loop(), metrics, queue_size=4)
         q = hub.subscribe("v")
         other = hub.subscribe("w")
-        publisher = threading.Thread(target=lambda: [hub.publish_threadsafe("v", {"n": n}) for n in range(100)])
+        loop = asyncio.get_running_loop()
+        handed: asyncio.Future[None] = loop.create_future()
+
+        def publish() -> None:
+            for n in range(100):
+                hub.publish_threadsafe("v", {"n": n})
+            # (the loop runs what a thread hands it in order: once this has run, so have the 100)
+            loop.call_soon_threadsafe(handed.set_result, None)
+
+        publisher = threading.Thread(target=publish)
         publisher.start()
         publisher.join()
-        await asyncio.sleep(0.05)
+        await handed
         got = [q.get_nowait()["n"] for _ in range(q.qsize())]
         assert other.empty()
         return got, metrics.get("asv_twin_stream_messages_dropped_total")

@@ -12,7 +12,7 @@ import httpx
 
 from clients.local_service import LocalService, wait_ready
 from service.compute.readiness import BUILDING_RETRY_AFTER_S
-from twin_core.compiled import default_cache_dir
+from twin_core.compiled import CompileConfig
 from twin_core.nmpc import NMPCConfig, get_shift, get_solver, shift_cache_path, solver_cache_path
 
 
@@ -26,7 +26,7 @@ def _seeded_cache(cache: Path) -> list[Path]:
     get_solver(cfg), get_solver(retry), get_shift(cfg)  # (compiled into the default cache, or loaded)
     copied = []
     for source in (solver_cache_path(cfg), solver_cache_path(retry), shift_cache_path(cfg)):
-        assert source.parent == default_cache_dir() and source.exists()
+        assert source.parent == CompileConfig().cache_dir and source.exists()
         copied.append(Path(shutil.copy2(source, cache / source.name)))
     return copied
 

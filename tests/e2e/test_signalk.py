@@ -252,17 +252,22 @@ def test_our_nmea_through_the_server_gives_the_samples_gateway_nmea_gives(servic
     sail(feed, origin, 0, 4)  # the gateway connects meanwhile
     wait_until(lambda: stored(service, "nmea-sk", token), 60, "the first samples through the server")
     sail(feed, origin, 4, 24)
-    time.sleep(1.0)
-    rc, out, err = gateway.stop()
-    assert rc == 0, out + err
-    through_sk = {round(s["t"], 2): s for s in stored(service, "nmea-sk", token)}
     parser = NmeaParser()
     direct = {round(s["t"], 2): s for line in feed.lines for s in parser.feed(line)}
-    common = sorted(set(through_sk) & set(direct))
+
+    def through_sk() -> dict[float, dict]:
+        return {round(s["t"], 2): s for s in stored(service, "nmea-sk", token)}
+
+    # the samples the assertion below needs have come through the server (not a time to let them)
+    wait_until(lambda: len(set(through_sk()) & set(direct)) >= 20, 60, "20 of the fixes through the server stored")
+    rc, out, err = gateway.stop()
+    assert rc == 0, out + err
+    stored_sk = through_sk()
+    common = sorted(set(stored_sk) & set(direct))
     assert len(common) >= 20
     keys = ("psi", "u", "v", "r", "tau_u", "tau_r", "u_w", "wind_speed_mps", "wind_angle_rad")
     for t in common:
-        a, b = through_sk[t], direct[t]
+        a, b = stored_sk[t], direct[t]
         assert (a["lat"], a["lon"]) == pytest.approx((b["lat"], b["lon"]), abs=1e-6)
         for key in keys:
             assert a[key] == pytest.approx(b[key], abs=1e-4), (t, key, a[key], b[key])

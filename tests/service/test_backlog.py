@@ -81,10 +81,11 @@ def test_a_backlog_posted_at_once_makes_one_revision_per_interval_in_order(
     worker = api.services.worker
     status = worker.status("bk-1")
     assert status is not None and status.lag_s == pytest.approx(150.0 - 131.6) and not status.in_flight
-    # the rest (within an interval of the newest sample) is live: it waits for the live gap
+    # the rest (within an interval of the newest sample) is live: it waits for the live gap (asked
+    # at the wall time of the last pass, not at the clock's now: a slow machine may be past the gap)
     with worker._lock:
         assert worker.scheduler.catch_up_until("bk-1") is None
-        assert not worker.scheduler.due("bk-1", time.monotonic())
+        assert not worker.scheduler.due("bk-1", worker.scheduler.work["bk-1"].last_pass_wall)
 
 
 def test_late_data_make_no_pass_and_the_next_window_reads_them(

@@ -100,10 +100,8 @@ def test_a_call_whose_actor_is_killed_runs_again_on_the_other_actor_and_the_kill
     killed = pids.index(busy)
     os.kill(busy, signal.SIGKILL)
     wait_until(lambda: len(gates.started()["long"]) == 2, 180, "the call started again")
-    assert set(gates.started()["long"]) == {
-        pids[killed],
-        pids[1 - killed],
-    }  # ran again on the other actor, free at once
+    # ran again, on the other actor (free at once)
+    assert set(gates.started()["long"]) == {pids[killed], pids[1 - killed]}
     assert retries == [1] and not fut.done()
     gates.release("long")
     assert fut.result(timeout=180) == "long"

@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from twin_core.compiled import code_key, default_jit, jit_options
+from twin_core.compiled import CompileConfig, code_key, jit_options
 from twin_core.environment import Environment, EnvironmentBatch
-from twin_core.replay_kernel import CompileConfig, ReplayKernel, _graph, held_values, replay_kernel
+from twin_core.replay_kernel import ReplayKernel, _graph, held_values, replay_kernel
 from twin_core.vessel import VesselParams, step_many
 
 
@@ -58,7 +58,7 @@ def _numpy(params, x0, tau, dt, d, env):
     return np.stack(out, axis=1)
 
 
-NO_COMPILER = pytest.mark.skipif(not default_jit(), reason="no gcc: nothing is compiled or cached")
+NO_COMPILER = pytest.mark.skipif(not CompileConfig().jit, reason="no gcc: nothing is compiled or cached")
 
 
 @pytest.mark.parametrize("jit", [pytest.param(True, marks=NO_COMPILER), False])

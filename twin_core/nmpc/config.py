@@ -11,7 +11,7 @@ from typing import Any, Literal
 import numpy as np
 
 from twin_core.arrays import Vector
-from twin_core.compiled import default_cache_dir, default_jit
+from twin_core.compiled import CompileConfig
 from twin_core.vessel import VesselLimits
 
 #: How a failed solve is retried (:attr:`NMPCConfig.retry`): the Gauss-Newton SQP, or not at all.
@@ -63,8 +63,12 @@ class NMPCWeights:
         return {"Q": list(self.Q), "R": list(self.R), "W": list(self.W)}
 
 
+def _default_jit() -> bool:
+    return CompileConfig().jit
+
+
 def _default_cache_dir() -> str:
-    return str(default_cache_dir())
+    return str(CompileConfig().cache_dir)
 
 
 @dataclass(frozen=True)
@@ -79,7 +83,7 @@ class NMPCConfig:
     #: step per control step from the shifted plan, full step, a second and third only where the
     #: convergence check asks: :class:`twin_core.nmpc.rti.RealTimeIteration`); "ipopt": the reference
     solver: Literal["sqp", "ipopt", "rti"] = "sqp"
-    jit: bool = field(default_factory=default_jit)
+    jit: bool = field(default_factory=_default_jit)
     slack_formulation: Literal["eliminated", "explicit"] = "eliminated"
     hessian: Literal["exact", "gauss-newton"] = "exact"
     max_iter: int = 50
