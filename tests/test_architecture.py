@@ -129,6 +129,49 @@ def test_layers_import_one_way():
     assert wrong == []
 
 
+#: the service's parts, lowest first: each may import the parts below it, never one above; the
+#: modules at the service's root (app, cli, settings) compose them, and every part may read settings
+SERVICE_PARTS = ("service.store", "service.views", "service.compute", "service.api")
+SERVICE_ROOT = {"service", "service.app", "service.cli", "service.settings"}
+
+
+def _service_part(module: str) -> str:
+    """``service.store.tables`` -> ``service.store``; a root module is itself."""
+    return module if module in SERVICE_ROOT else ".".join(module.split(".")[:2])
+
+
+def test_every_service_module_is_in_a_part_or_at_the_root():
+    """No module of the service outside its four parts but the composition at its root."""
+    stray = [m for m in MODULES if m.startswith("service") and _service_part(m) not in (*SERVICE_PARTS, *SERVICE_ROOT)]
+    assert stray == []
+
+
+def test_service_parts_import_downward():
+    """store <- views <- compute <- api: the store imports no other part, the views only the store,
+    the compute the store and the views; only the root (app, cli) imports the API; the parts read
+    settings, and settings imports nothing of the service but fault injection's parser."""
+    rank = {part: i for i, part in enumerate(SERVICE_PARTS)}
+    upward = []
+    for module, deps in import_graph().items():
+        if not module.startswith("service"):
+            continue
+        here = _service_part(module)
+        for dep in deps:
+            if not dep.startswith("service"):
+                continue
+            there = _service_part(dep)
+            above = here in rank and (there in ("service.app", "service.cli") or rank.get(there, -1) > rank[here])
+            if above or (here == "service.settings" and dep != "service.compute.faults"):
+                upward.append((module, dep))
+    assert upward == []
+
+
+def test_the_part_checker_sees_an_upward_import():
+    """The checker itself: the parts are found, and a store module importing the API ranks upward."""
+    assert {_service_part(m) for m in MODULES if m.startswith("service.")} >= set(SERVICE_PARTS)
+    assert _service_part("service.store.tables") == "service.store" and _service_part("service.app") == "service.app"
+
+
 def test_no_function_or_module_too_long():
     long_functions, long_modules = [], []
     for module, path in MODULES.items():

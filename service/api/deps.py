@@ -26,6 +26,7 @@ from sqlalchemy.engine import Engine
 from service.api.auth import Principal, TokenBook
 from service.api.errors import FieldError
 from service.api.ratelimit import RateLimiter
+from service.api.replication import Replication
 from service.api.request_slots import RequestSlots
 from service.api.schemas.common import VESSEL_ID_PATTERN
 from service.compute.worker import TwinWorker
@@ -35,7 +36,6 @@ from service.store.directory import VesselDirectory
 from service.store.errors import store_error_reason
 from service.store.leases import LeaseKeeper, LeaseStore, StoreLock, default_replica_id
 from service.store.records import RevisionRecord, VesselRecord
-from service.store.replication import Replication
 from service.store.repositories import Store
 from service.store.tables import make_engine
 from service.store.writer import TelemetryWriter

@@ -9,7 +9,7 @@ from typing import Any
 from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.api.errors import error_response
+from service.api.errors import FieldError, error_response
 from service.api.request_slots import costly_kind
 from service.settings import Settings
 
@@ -59,7 +59,8 @@ class ObserveMiddleware:
             if kind is not None and services is not None:
                 # (before the body is read or the token checked: a flood costs as little as it can)
                 if not services.worker.readiness.ready:
-                    refusal = services.worker.readiness.refusal(kind)
+                    readiness = services.worker.readiness
+                    refusal = FieldError(503, kind, readiness.not_ready_reason(), headers=readiness.retry_after())
                 elif services.request_slots.full:
                     refusal = services.request_slots.busy(kind)
             if refusal is not None:

@@ -49,7 +49,7 @@ class PassJob:
 @dataclass(frozen=True)
 class PassResult:
     """What a pass made: the new ``revision`` (None: nothing new to publish) with ``position``,
-    the last sample as :func:`service.api.positions.position_at` stores it; whether it ``estimated``
+    the last sample as :func:`service.views.positions.position_at` stores it; whether it ``estimated``
     (a new model fit); its ``prediction`` (None, with ``prediction_error`` saying why: the
     revision stands without one), the NMPC ``solves``, ``solver_failures`` and ``solver_retries`` of it; the
     ``trail`` of the path since the previous revision at about 1 Hz, [[t, x, y], ...] (s, m); the

@@ -193,8 +193,8 @@ def twin_pass(job: PassJob) -> PassResult:
     the ``position`` of the last sample (about the job's origin, with its lat/lon), whether it
     estimated, the prediction or why there is none, the trail since the previous revision and
     the compute time."""
-    from service.api.positions import position_at
     from service.compute.faults import FailingEstimator
+    from service.views.positions import position_at
     from twin_core.telemetry import TelemetryWindow
     from twin_core.twin import EstimationBudget, TwinTools, VesselContext, update
 

@@ -16,8 +16,6 @@ from collections.abc import Callable
 from concurrent.futures import Executor, Future
 from typing import Any
 
-from service.api.errors import FieldError
-
 #: what a client is told to wait while the solvers are built (s)
 BUILDING_RETRY_AFTER_S = 5
 
@@ -99,13 +97,10 @@ class Readiness:
         """The Retry-After header of a refusal before ready."""
         return {"Retry-After": str(BUILDING_RETRY_AFTER_S)}
 
-    def refusal(self, kind: str) -> FieldError:
-        """The 503 of a ``kind`` request (prediction, simulate) before the replica is ready."""
+    def not_ready_reason(self) -> str:
+        """Why a request that needs the solvers waits (the refusal's reason before ready)."""
         state = self.state()
-        return FieldError(
-            503,
-            kind,
+        return (
             f"this replica is not ready ({state['status']}): {state['detail']}; retry after "
-            f"{BUILDING_RETRY_AFTER_S} s or wait for /readyz",
-            headers=self.retry_after(),
+            f"{BUILDING_RETRY_AFTER_S} s or wait for /readyz"
         )

@@ -1,3 +1,4 @@
-"""Persistence: the tables (SQLite or PostgreSQL), their migrations, one repository per resource
-behind typed records, the writer thread of the hot writes, leases per vessel, change notices and
-their replication to the other replicas. Imports nothing of the API, the views or the compute."""
+"""Persistence: the tables (SQLite or PostgreSQL) and their migrations, one repository per
+resource behind typed records (:class:`service.store.repositories.Store`), the writer thread of
+the hot writes, the directory the hot paths read without a query, leases per vessel and the
+change notices the replicas send each other. The lowest part: it imports no other."""

@@ -2,7 +2,7 @@
 
 The repository (:mod:`service.store.repositories`) returns these and the directory
 (:mod:`service.store.directory`) caches them; the worker, the routes, :mod:`service.compute.obstacles` and
-:mod:`service.api.positions` read them. Units as in the tables of :mod:`service.store.tables`: times in
+:mod:`service.views.positions` read them. Units as in the tables of :mod:`service.store.tables`: times in
 seconds (``created_at``, ``updated_at``, ``received_at``: unix time; ``t``, ``t_s``: the
 vessel's telemetry clock), positions in NED metres about the vessel's origin, angles in rad.
 
@@ -105,7 +105,7 @@ class RevisionRecord:
 
     @property
     def position(self) -> dict[str, Any] | None:
-        """The last sample the revision has seen as :func:`service.api.positions.position_at` stored
+        """The last sample the revision has seen as :func:`service.views.positions.position_at` stored
         it (``t``, ``x``, ``y``, ``psi``, the ``origin`` x/y are about, and ``lat``/``lon`` when
         there was one), or None (revision 1)."""
         position: dict[str, Any] | None = self.body.get("position")

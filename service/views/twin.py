@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from service.api.positions import latlon_of_states, position_out
 from service.store.records import INVALID_REVISION, RevisionRecord
+from service.views.positions import latlon_of_states, position_out
 from twin_core.environment import Environment
 from twin_core.geodesy import Origin
 from twin_core.twin import Prediction

@@ -13,11 +13,11 @@ from fastapi import APIRouter
 from service.api.deps import Svc, Vessel, current_origin, latest_revision, origin_lock
 from service.api.errors import FieldError
 from service.api.openapi import ERRORS
-from service.api.positions import latlon_of_states
 from service.api.schemas.twin import EnvironmentOut, WindOut
 from service.api.schemas.whatif import SimulateIn, SimulateOut, StateIn
 from service.compute.jobs import SimulateJob
 from service.store.records import INVALID_REVISION
+from service.views.positions import latlon_of_states
 from twin_core.environment import Environment
 from twin_core.geodesy import Origin, geodetic_to_ned
 

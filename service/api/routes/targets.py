@@ -10,10 +10,11 @@ from sqlalchemy.exc import IntegrityError, OperationalError
 from service.api.deps import Services, Svc, Vessel, WritableVessel, current_origin, origin_lock, store_refusal
 from service.api.errors import FieldError
 from service.api.openapi import ERRORS
-from service.api.positions import add_latlon, ned_positions
+from service.api.positions import ned_positions
 from service.api.schemas.targets import TargetOut, TargetsAck, TargetsIn, TargetsOut
 from service.compute.obstacles import is_active
 from service.store.records import TargetReport
+from service.views.positions import add_latlon
 
 router = APIRouter(responses=ERRORS)
 

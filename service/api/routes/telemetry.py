@@ -24,11 +24,12 @@ from service.api.deps import (
 )
 from service.api.errors import FieldError
 from service.api.openapi import ERRORS, telemetry_body_schema
-from service.api.positions import add_latlon, ned_positions
+from service.api.positions import ned_positions
 from service.api.schemas.common import ErrorOut
 from service.api.schemas.telemetry import IngestResponse, Sample, SampleOut, TelemetryBatch, TelemetryPage
 from service.store.errors import OriginMoved, UnknownVessel
 from service.store.records import IngestResult, VesselRecord
+from service.views.positions import add_latlon
 from twin_core.geodesy import Origin
 
 router = APIRouter(responses=ERRORS)

@@ -21,12 +21,12 @@ from service.api.deps import (
 )
 from service.api.errors import FieldError
 from service.api.openapi import ERRORS
-from service.api.positions import latlon_of_states
 from service.api.schemas.common import Page
 from service.api.schemas.twin import PredictionOut, TwinOut, WeightsOut
 from service.compute.jobs import PredictionJob
 from service.compute.obstacles import active_ships
 from service.store.records import INVALID_REVISION
+from service.views.positions import latlon_of_states
 from service.views.twin import revision_view, twin_out
 from twin_core.guidance import Route
 
