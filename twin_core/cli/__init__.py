@@ -1,1 +1,3 @@
-"""``asv-twin``: the command line of the library (:mod:`.main`) and its identifier commands."""
+"""``asv-twin``: the command line of the library: :mod:`.main` (the parser and the entry point),
+:mod:`.simulate`, :mod:`.bench`, :mod:`.training`, :mod:`.evaluation` (the commands by group) and
+:mod:`.flags` (the flags they share)."""
