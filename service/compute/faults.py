@@ -12,7 +12,10 @@ in the tests (a model that blows up, a locked database, a full disk, a killed pr
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import Any
+
+from twin_core.guidance import Route
+from twin_core.identification.estimate import Estimate, RouteEstimator
+from twin_core.telemetry import TelemetryWindow
 
 
 class FaultKind(StrEnum):
@@ -59,17 +62,12 @@ def check(kind: FaultKind, vessel_id: str | None) -> None:
 class FailingEstimator:
     """An estimator that raises for the vessels ``estimator`` is injected for."""
 
-    def __init__(self, inner: Any, vessel_id: str | None) -> None:
+    def __init__(self, inner: RouteEstimator, vessel_id: str | None) -> None:
         self.inner = inner
         self.vessel_id = vessel_id
 
-    def update(self, window: Any) -> Any:
-        """The inner estimator's estimate, or InjectedFault for an injected vessel."""
-        check(FaultKind.ESTIMATOR, self.vessel_id)
-        return self.inner.update(window)
-
-    def estimate(self, window: Any, route: Any) -> Any:
-        """The inner estimator's :meth:`~twin_core.rl.policy.DRLEstimator.estimate`, or
+    def update(self, window: TelemetryWindow, route: Route) -> Estimate:
+        """The inner estimator's estimate (:meth:`~twin_core.rl.policy.DRLEstimator.update`), or
         InjectedFault for an injected vessel."""
         check(FaultKind.ESTIMATOR, self.vessel_id)
-        return self.inner.estimate(window, route)
+        return self.inner.update(window, route)

@@ -1,6 +1,7 @@
 """Model-parameter estimators behind one interface, and the twin-fidelity measures.
 
-``Estimator.update(window) -> Estimate`` (parameters + per-parameter standard deviation):
+``Estimator.update(window) -> Estimate`` (parameters + per-parameter standard deviation; one that
+needs the route, ``RouteEstimator.update(window, route)``):
 
 * :class:`~twin_core.identification.least_squares.LeastSquaresEstimator`: eq. (4) with a prior
   around the stale model, refined by output error;

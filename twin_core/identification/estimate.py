@@ -34,7 +34,8 @@ class Estimate:
 
 
 class Estimator(Protocol):
-    """Anything that estimates the model from a telemetry window (least squares, a DRL policy)."""
+    """Anything that estimates the model from a telemetry window (least squares, the joint
+    estimator at sea, an ``ls-correction`` DRL policy): ``update``, the one name of the role."""
 
     def update(self, window: TelemetryWindow) -> Estimate:
         """The estimate from ``window``; raises when it cannot make one (the caller reports it)."""
@@ -42,10 +43,10 @@ class Estimator(Protocol):
 
 
 class RouteEstimator(Protocol):
-    """An estimator that may need the route the window was sailed on (a DRL policy whose
+    """An :class:`Estimator` that may need the route the window was sailed on (a DRL policy whose
     observation is eq. 11): :class:`twin_core.rl.policy.DRLEstimator`."""
 
-    def estimate(self, window: TelemetryWindow, route: Route) -> Estimate:
+    def update(self, window: TelemetryWindow, route: Route) -> Estimate:
         """The estimate from ``window`` (any rate) sailed along ``route`` (the vessel's route, as
         the twin's pass has it: :attr:`twin_core.twin.VesselContext.route`)."""
         ...

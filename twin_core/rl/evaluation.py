@@ -333,7 +333,7 @@ def run_episode_task(
 def identify_episode(ep: Episode, spec: EvalSpec, cfg: EnvConfig, drl: DRLEstimator | None) -> dict[str, Any]:
     """Table 5's raw data of one episode: the truth, and from the episode's telemetry (replayed at
     ``spec.telemetry_rate_hz``, noisy unless ``spec.telemetry_noise`` is off) the estimates of
-    least squares, the DRL agent (as the service runs it: :meth:`DRLEstimator.estimate`) and the
+    least squares, the DRL agent (as the service runs it: :meth:`DRLEstimator.update`) and the
     null (the zero action's model), each with its twin fidelity; the stale and true models' too."""
     sc = ep.scenario
     truth = sc.true_params
@@ -352,7 +352,7 @@ def identify_episode(ep: Episode, spec: EvalSpec, cfg: EnvConfig, drl: DRLEstima
     out["null"] = {"estimate": null.to_vector().tolist()}
     models["null"] = null
     if drl is not None:
-        est = drl.estimate(window, sc.route, truth=truth, least_squares=ls)
+        est = drl.update(window, sc.route, truth=truth, least_squares=ls)
         out["drl"] = {"estimate": est.params.to_vector().tolist(), "std": est.std.tolist()}
         models["drl"] = est.params
     out["fidelity_m"] = {}

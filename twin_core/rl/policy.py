@@ -10,7 +10,7 @@
   previous estimate, and its action is the model by eq. (26)-(27); the estimate is the mean over
   the second half of the window, the uncertainty their standard deviation. An ``ls-correction``
   one (:mod:`twin_core.rl.identifier`) corrects the least-squares fit of the window once.
-  :meth:`DRLEstimator.estimate` takes a window at any rate, as the service and ``evaluate`` have it.
+  :meth:`DRLEstimator.update` takes a window at any rate, as the service and ``evaluate`` have it.
 
 Whatever uses a policy imports this module, never the trainer.
 """
@@ -111,10 +111,10 @@ class DRLEstimator:
 
             self.corrector = LSCorrectionIdentifier(policy, env_config)
 
-    def estimate(
+    def update(
         self,
         window: TelemetryWindow,
-        route: Route | None,
+        route: Route | None = None,
         truth: VesselParams | None = None,
         least_squares: Estimate | None = None,
     ) -> Estimate:
@@ -129,13 +129,11 @@ class DRLEstimator:
             raise ValueError("a closed-loop DRL estimator needs the route (its observation is eq. 11 along it)")
         w1 = resample_1hz(window)
         w1.path_observations = path_observations(route, w1)
-        return self.update(w1, truth)
+        return self._closed_loop(w1, truth)
 
-    def update(self, window: TelemetryWindow, truth: VesselParams | None = None) -> Estimate:
-        """The estimate over ``window`` (1 Hz, with its ``path_observations``; ValueError without;
-        an ``ls-correction`` policy takes any window); ``truth`` as in :meth:`estimate`."""
-        if self.corrector is not None:
-            return self.corrector.update(window)
+    def _closed_loop(self, window: TelemetryWindow, truth: VesselParams | None = None) -> Estimate:
+        """A ``closed-loop`` policy's estimate over ``window`` (1 Hz, with its
+        ``path_observations``; ValueError without); ``truth`` as in :meth:`update`."""
         if window.path_observations is None:
             raise ValueError("the DRL estimator needs the eq. (11) observations of the window (path_observations)")
         cfg = self.env_config

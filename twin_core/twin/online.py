@@ -181,6 +181,25 @@ def _outcome(
     return dataclasses.replace(published, uncertainty=_with_excitation(published.uncertainty, estimation)), pending
 
 
+def _observed(previous: TwinRevision, full: TelemetryWindow, cfg: TwinConfig) -> tuple[_Published, float | None]:
+    """Steps 1-2: the published model in its environment (with what the latest samples measure),
+    and with its disturbance observer, on the latest data; and where a drift's window starts."""
+    environment = refresh_environment(previous.environment, full)
+    observation = observe(previous.params, full, cfg, environment)
+    check = detect_drift(observation.score(cfg), previous, observation.recent, cfg)
+    reference = previous.reference_error_m
+    published = _Published(
+        params=previous.params,
+        estimator=previous.estimator,
+        uncertainty=previous.uncertainty,
+        observation=observation,
+        reference_error_m=reference if reference is not None else observation.score(cfg),
+        drift=check.drift,
+        environment=environment,
+    )
+    return published, check.window_start_t_s
+
+
 def update(
     previous: TwinRevision,
     telemetry: TelemetryWindow,
@@ -207,22 +226,8 @@ def update(
     full = window = _pass_window(previous, telemetry, cfg)
     knowledge = knowledge_of(tracked, full, cfg, routed)
 
-    # 1-2. the published model in its environment (with what the latest samples measure), and
-    # with its disturbance observer, on the latest data
-    environment = refresh_environment(previous.environment, full)
-    observation = observe(previous.params, full, cfg, environment)
-    check = detect_drift(observation.score(cfg), previous, observation.recent, cfg)
-    reference = previous.reference_error_m
-    published = _Published(
-        params=previous.params,
-        estimator=previous.estimator,
-        uncertainty=previous.uncertainty,
-        observation=observation,
-        reference_error_m=reference if reference is not None else observation.score(cfg),
-        drift=check.drift,
-        environment=environment,
-    )
-    window_start = check.window_start_t_s
+    published, window_start = _observed(previous, full, cfg)
+    environment = published.environment
     candidates, pending = previous.candidates, previous.pending
 
     # a proposal from an earlier pass, judged on the data that came after it was fitted
@@ -254,7 +259,9 @@ def update(
         candidates = dataclasses.replace(candidates, estimation=estimation.record())
         best = select(estimation, cfg)
         posterior = estimation.posterior(best)
-        published, pending = _outcome(published, estimation, best, full, cfg, t_last, reference is None, pending)
+        published, pending = _outcome(
+            published, estimation, best, full, cfg, t_last, previous.reference_error_m is None, pending
+        )
     if window_start is not None and window.t_s[-1] - window_start >= cfg.window_s:
         window_start = None  # the window holds only post-drift data anyway
 

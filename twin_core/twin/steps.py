@@ -418,7 +418,7 @@ def estimate(
         estimator = drl
 
         def run_drl() -> Estimate:
-            return estimator.estimate(window, route)
+            return estimator.update(window, route)
 
         _propose(ProposalName.DRL, run_drl, proposals, failures)
     # (after drift the fresh fit's: the continued one still leans on the hull before it)
