@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -30,6 +29,7 @@ from clients.constants import (
     TOKEN_ENV,
     URL_ENV,
 )
+from clients.settings import ClientSettings
 
 if TYPE_CHECKING:
     from clients.telemetry_mapping import ActuatorMap
@@ -70,10 +70,10 @@ def _sensors(text: str) -> tuple[str, ...]:
 def register_gateway_sim(sub: argparse._SubParsersAction) -> None:
     """Add ``asv-twin gateway-sim`` to the subcommands ``sub``."""
     p = sub.add_parser("gateway-sim", help="simulated fouling vessels that stream telemetry to a running service")
-    p.add_argument("--url", default=os.environ.get(URL_ENV, DEFAULT_URL))
+    p.add_argument("--url", default=ClientSettings.from_environment().url)
     p.add_argument(
         "--admin-token",
-        default=os.environ.get(ADMIN_TOKEN_ENV),
+        default=ClientSettings.from_environment().admin_token,
         help=f"registers the vessels (default {ADMIN_TOKEN_ENV})",
     )
     p.add_argument("--vessels", type=int, default=3)
@@ -266,11 +266,13 @@ def add_gateway_arguments(p: argparse.ArgumentParser, service_flag: str) -> None
         "--vessel", required=True, help="the vessel id (registered; without an origin, the first fix sets it)"
     )
     p.add_argument(
-        "--token", default=os.environ.get(TOKEN_ENV), help=f"the vessel's gateway token (default {TOKEN_ENV})"
+        "--token",
+        default=ClientSettings.from_environment().token,
+        help=f"the vessel's gateway token (default {TOKEN_ENV})",
     )
     p.add_argument(
         service_flag,
-        default=os.environ.get(URL_ENV, DEFAULT_URL),
+        default=ClientSettings.from_environment().url,
         help=f"the service (default {URL_ENV}, else {DEFAULT_URL})",
     )
     p.add_argument(

@@ -3,7 +3,7 @@ DevTools protocol (:class:`HeadlessChromium`), Rerun's web viewer served on loop
 service's gRPC server (:class:`WebViewer`), a pixel check of a screenshot for our data
 (:func:`check_dashboard`, :func:`screenshot_when_rendered`), the service settings that serve the
 recording (:func:`serve_env`) and a demo fleet to sail through it (:func:`demo_fleet`).
-benchmarks/dashboard.py makes the README's screenshot with them, tests/e2e/test_dashboard.py
+benchmarks/dashboard.py makes docs/dashboard.md's screenshot with them, tests/e2e/test_dashboard.py
 checks the viewer with them.
 
 The colours the check looks for are the dashboard's (service.views.rerun_layout: clients import
@@ -21,7 +21,6 @@ import base64
 import contextlib
 import io
 import json
-import os
 import queue
 import re
 import shutil
@@ -38,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from clients.local_service import free_port
+from clients.settings import ClientSettings
 
 RGB = tuple[int, int, int]
 
@@ -64,7 +64,7 @@ FAST_TWIN = {"ASV_TWIN_UPDATE_INTERVAL_S": "10", "ASV_TWIN_ESTIMATION_INTERVAL_S
 def chromium_binary() -> str | None:
     """The Chromium to run: ``ASV_TWIN_CHROMIUM`` (None where that file is missing), else the first
     of chromium, chromium-browser, google-chrome on the PATH; None without one."""
-    path = os.environ.get("ASV_TWIN_CHROMIUM")
+    path = ClientSettings.from_environment().chromium
     if path:
         return path if Path(path).exists() else None
     for name in ("chromium", "chromium-browser", "google-chrome"):

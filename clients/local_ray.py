@@ -28,6 +28,8 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+from clients.settings import ClientSettings
+
 
 def _free_port() -> int:
     with socket.socket() as s:
@@ -39,10 +41,10 @@ def cluster_token() -> str:
     """The token of a cluster started here: ``RAY_AUTH_TOKEN``, else the content of the file
     ``RAY_AUTH_TOKEN_PATH`` names, else a new one (256 random bits, hex, as ``ray get-auth-token
     --generate`` makes them). ValueError for a path that cannot be read or holds no token."""
-    token = os.environ.get("RAY_AUTH_TOKEN", "").strip()
-    if token:
-        return token
-    path = os.environ.get("RAY_AUTH_TOKEN_PATH")
+    settings = ClientSettings.from_environment()
+    if settings.ray_token:
+        return settings.ray_token
+    path = settings.ray_token_path
     if path:
         try:
             token = Path(path).expanduser().read_text().strip()

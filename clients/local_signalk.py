@@ -34,9 +34,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from clients.settings import SIGNALK_DIR_ENV, ClientSettings
+
 #: the version the project tests against (newer versions' dependencies are not all reachable)
 SIGNALK_VERSION = "2.23.0"
-SIGNALK_DIR_ENV = "ASV_TWIN_SIGNALK_DIR"
 DEFAULT_SIGNALK_DIR = Path.home() / ".cache" / "asv-twin" / f"signalk-server-{SIGNALK_VERSION}"
 #: the own vessel's MMSI on the test server
 OWN_MMSI = "230099999"
@@ -59,7 +60,7 @@ os.execv(argv[0], argv)
 
 def install_dir() -> Path:
     """The signalk-server install (its ``node_modules``), or RuntimeError saying how to install it."""
-    root = Path(os.environ.get(SIGNALK_DIR_ENV) or DEFAULT_SIGNALK_DIR)
+    root = ClientSettings.from_environment().signalk_dir or DEFAULT_SIGNALK_DIR
     if not (root / "node_modules" / ".bin" / "signalk-server").exists():
         raise RuntimeError(
             f"signalk-server {SIGNALK_VERSION} is not installed in {root}: npm install --prefix {root} "

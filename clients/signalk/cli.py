@@ -5,7 +5,6 @@ stopped, 1 failed (the reason on stderr), 2 bad arguments."""
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -13,11 +12,7 @@ from clients.cli import _say, actuator_map, add_gateway_arguments
 from clients.constants import (
     TOKEN_ENV,
 )
-
-#: the Signal K token's and password's environment variables (never on the command line: a
-#: process list shows it)
-SIGNALK_TOKEN_ENV = "SIGNALK_TOKEN"
-SIGNALK_PASSWORD_ENV = "SIGNALK_PASSWORD"
+from clients.settings import SIGNALK_PASSWORD_ENV, ClientSettings
 
 
 def register_gateway_signalk(sub: argparse._SubParsersAction) -> None:
@@ -53,7 +48,7 @@ def _password(args: argparse.Namespace) -> str | None:
     if args.password_file is not None:
         lines = args.password_file.read_text().splitlines()
         return lines[0] if lines else ""
-    return os.environ.get(SIGNALK_PASSWORD_ENV)
+    return ClientSettings.from_environment().signalk_password
 
 
 def gateway_signalk(args: argparse.Namespace) -> int:
@@ -81,7 +76,9 @@ def gateway_signalk(args: argparse.Namespace) -> int:
         if args.user and password is None:
             raise ValueError(f"--user {args.user!r} needs its password in {SIGNALK_PASSWORD_ENV} or --password-file")
         auth = SignalKAuth(
-            token=None if args.user else os.environ.get(SIGNALK_TOKEN_ENV), user=args.user, password=password
+            token=None if args.user else ClientSettings.from_environment().signalk_token,
+            user=args.user,
+            password=password,
         )
         actuators = actuator_map(args)
         ssl_context = ssl_context_for(args.url, args.ca_file, args.insecure)

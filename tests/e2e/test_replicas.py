@@ -1,4 +1,4 @@
-"""Several API replicas on one PostgreSQL database, as real processes (issue 15): two ``uvicorn
+"""Several API replicas on one PostgreSQL database, as real processes: two ``uvicorn
 service.app:app`` replicas (clients.local_service.LocalService, each with its own data dir and
 replica id, one admin token) on a fresh database of the session's throwaway cluster (the
 ``postgres`` fixture), then the docker-compose topology as processes (PostgreSQL, two replicas,

@@ -28,7 +28,7 @@ posterior covariance grows by ``exp(dt / forgetting_s)`` (and the environment's 
 over ``dt``), so a genuine change (fouling, a step) is followed within a few windows.
 
 Why an equation-error MHE and not an output-error one or an augmented EKF (measured on the drift
-benchmark's vessel, 10 Hz, light and heavy presets): see the README's "The twin at sea".
+benchmark's vessel, 10 Hz, light and heavy presets): see docs/twin-at-sea.md, "Why this estimator".
 """
 
 from __future__ import annotations
@@ -72,11 +72,11 @@ class SeaEstimator:
     prior_rel_std: float = 0.5
     #: a hull's mass and inertia are known far better than its damping (its displacement, its
     #: registered model); at sea, where the closed loop's answer to the waves correlates the
-    #: accelerations with the inputs, the fit otherwise drove them to their bounds
+    #: accelerations with the inputs, a looser prior lets the fit drive them to their bounds
     mass_prior_rel_std: float = 0.2
     #: fit the masses too (False: held where the arrival cost has them). At sea the heading and
-    #: speed loops answer the waves, so the accelerations correlate with the inputs' noise, and
-    #: equation-error least squares drove m33 to its bound on a zigzag in Hs 0.6 m
+    #: speed loops answer the waves, so the accelerations correlate with the inputs' noise, which can
+    #: drive an equation-error fit of the masses to their bounds (docs/design-notes.md)
     fit_masses: bool = True
     posterior: SeaPosterior | None = None
     coefficients: WindCoefficients = field(default_factory=WindCoefficients)
@@ -97,8 +97,8 @@ class SeaEstimator:
     min_new_s: float = 30.0
     #: the wind coefficients are fitted only in a window whose measured true wind is this strong
     #: (its median); in lighter air the wind's share of the air force (2 u V + V^2 in q-units) is
-    #: within the sensors' noise, and the coefficients fitted to it went to their bound (c_y 0 in
-    #: calm air): they stay where the arrival cost has them, and the force is applied with them
+    #: within the sensors' noise and a fit drives the coefficients to their bounds (docs/design-notes.md):
+    #: they stay where the arrival cost has them, and the force is applied with them
     min_wind_mps: float = 2.0
     log_std_mps: float = 0.05
     #: a parameter counts as determined when its posterior std is below this fraction of the prior's

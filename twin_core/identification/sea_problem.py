@@ -197,8 +197,8 @@ class SeaProblem:
         self.mean, self.cov = mean, cov
         self.with_wind = data.wind_reg is not None and median_wind(data.winds) >= est.min_wind_mps
         # the wave drift's surge and sway harmonics only with a log: without one, a current over
-        # ground and a force that turns with the heading push the hull alike at one speed (a calm
-        # 1 Hz voyage then showed a 0.13 m/s "current" beside 280 N of "drift"); the yaw pair always
+        # ground and a force that turns with the heading push the hull alike at one speed (they trade
+        # off: docs/design-notes.md); the yaw pair always
         self.drift_free = np.ones(6, bool) if data.log_current is not None else np.arange(6) >= 4
         b = data.n_blocks
         # unknowns: free hull parameters, (wind coefficients), current per block, bias per block,
@@ -433,8 +433,7 @@ class SeaProblem:
     def reweight(self, z: np.ndarray, sigma: np.ndarray) -> None:
         """Huber's weights at ``z`` (``ROBUST_SCALE`` sigmas) for the log rows. (The equation
         rows stay quadratic: after a genuine change of the hull its residuals are large for a
-        while, and down-weighting them held the surge damping at the old hull's 900 s after a
-        +30% step.)"""
+        while, and down-weighting them holds the damping at the old hull's: docs/design-notes.md.)"""
         v = self.values(z)
         log = self.log_residuals(v)
         if log is not None:

@@ -16,15 +16,15 @@ itself says:
 * reward: how much the action lowers the mean relative error against the truth, in percent
   points (the truth is known in training only), less ``force_weight`` times what it adds to the
   error of the damping force over the operating envelope (:func:`damping_force_error_pct`):
-  ``100 (e(p_ls) - e(p)) - w (f(p) - f(p_ls))``. Without that term the agent learned to move each
-  parameter toward the fleet's prior and broke the force balance least squares had fitted (its
-  30 s fidelity was twice the stale model's). One action per window, so an episode is one step (a
+  ``100 (e(p_ls) - e(p)) - w (f(p) - f(p_ls))``. The force term keeps the agent from moving each
+  parameter toward the fleet's prior at the cost of the force balance least squares fitted
+  (docs/design-notes.md). One action per window, so an episode is one step (a
   contextual bandit, which PPO's advantage handles as any episode).
 
 Training windows (:func:`build_samples`) are what ``asv-twin evaluate`` identifies from, on seeds of
 their own: a closed-loop episode of the baseline controller on a random scenario with a drawn
 truth, replayed at ``rate_hz`` with the measurement noise of :class:`TelemetryNoise`. Least squares
-costs about half a second a window, so the windows are fitted once, then reused by PPO.
+is the costly part of a sample, so the windows are fitted once, then reused by PPO.
 """
 
 from __future__ import annotations
@@ -86,8 +86,7 @@ def corrected(ls_params: VesselParams, action: np.ndarray, centre: VesselParams,
     relative error can score a correction of it, and one of +-alpha 1000 would wreck the model.
     m22 takes m11's correction (its own action is ignored): both are the rigid-body mass of a model
     without added mass, and a difference between them is a Munk moment (m22 - m11) u v of kN m at
-    speed -- the first agent, free to move them apart, made models whose 30 s fidelity was ten
-    times least squares'."""
+    speed, which wrecks the replays (docs/design-notes.md)."""
     a = np.clip(np.asarray(action, float).reshape(N_MODEL_ACTIONS), -1.0, 1.0)
     a[1] = a[0]  # m22 moves with m11: both are the rigid-body mass (apart, a Munk moment)
     scale = np.where(centre.to_vector() == 0.0, 0.0, centre_scale(centre))

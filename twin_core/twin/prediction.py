@@ -6,7 +6,7 @@ is not calm (it has a current, a known wind, a nonzero bias or a wave drift), it
 the residual force the joint estimator fitted beside the current, the wind and the drift, so ``d`` = the bias and the
 observer's ``disturbance_estimate`` is not added (it estimates the same residual, on top of a model
 with neither current nor wind: adding both would count it twice). In a calm environment (nothing
-estimated yet, or an estimate of none) ``d`` = the observer's ``disturbance_estimate``, as before.
+estimated yet, or an estimate of none) ``d`` = the observer's ``disturbance_estimate``.
 """
 
 from __future__ import annotations

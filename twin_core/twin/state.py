@@ -98,28 +98,27 @@ class TwinConfig:
     observer_settle_s: float = 30.0  # the disturbance observer starts this long before the error window
     min_window_s: float = 60.0  # no estimation on less
     estimation_interval_s: float = 60.0
-    #: faster telemetry is decimated to this before the pass (5 Hz: the least-squares fit is as good
-    #: as at 10 Hz on the simulated vessel, in a third of the time)
+    #: faster telemetry is decimated to this before the pass (a faster rate fits no better and costs
+    #: more: docs/design-notes.md)
     estimation_rate_hz: float = 5.0
     prediction_horizon_s: float = 30.0
     prediction_stride_s: float = 10.0
     #: drift: the published model's error on the latest data over its error when it was published
-    #: (the error of a right model varies about 2x with the manoeuvres in the window: a ratio of 1.5
-    #: flagged a model with 3% force error as drifted; a +30% fouling raises it 5-20x)
+    #: (a right model's error varies with the manoeuvres in the window, a fouling raises it far more:
+    #: docs/design-notes.md)
     drift_ratio: float = 2.0
     drift_min_error_m: float = 3.0  # ... and by at least this much
     #: a proposed model replaces the published one only if its error is below this fraction of it.
-    #: The candidates are scored on the window they were fitted to: on clean-hull data a fit to the
-    #: noise beat the true model by 5-10%, a real +30% fouling gives ratios of 0.05-0.2.
+    #: The candidates are scored on the window they were fitted to, where a fit to the noise beats the
+    #: true model by a little and a fouled hull's fit the stale model by far (docs/design-notes.md).
     min_improvement: float = 0.8
     #: at sea the replays judge by significance instead (twin_core.twin.steps.select): better
     #: replay by replay means the mean of the paired differences of the replays' errors at least
     #: this many standard errors below zero (counting overlapping replays as horizon / stride
-    #: times fewer); a proposal must be better, the continued joint estimate with a speed log only
-    #: not worse. The 30 s error of every model at sea is dominated by the wave motion no model
-    #: predicts (the true hull in the exact wind, current and mean wave drift replays 15.4 m off
-    #: under the light preset, benchmarks/at_sea_estimators.py): a better hull lowers the mean by
-    #: far less than 20%, while the waves move both models' errors alike
+    #: times fewer); every proposal, the continued joint estimate too, must be better. The 30 s error
+    #: of every model at sea is dominated by the wave motion no model predicts (docs/twin-at-sea.md,
+    #: "The floor"): a better hull lowers the mean by far less than ``min_improvement`` asks, while
+    #: the waves move both models' errors alike
     significance_at_sea: float = 2.0
     #: at sea (a current or a true wind of these or more, as the twin estimates or measures them)
     #: only the joint hull-and-environment estimator proposes hulls
@@ -128,9 +127,8 @@ class TwinConfig:
     prior_rel_std: float = 0.5
     #: > 0: a proposal is published only after it also predicts this much newer telemetry (which
     #: it was not fitted to) 20% better than the published model. 0 (default): published at once,
-    #: judged on its own window. On the drift benchmark (+30% step, calm water) validation over 60 s
-    #: delayed the targets from 190-250 s to 410-420 s after the step, and under light disturbances
-    #: it did not stop a distorted model either (it did predict the disturbed vessel better).
+    #: judged on its own window (validation delays a correction and does not stop a distorted model
+    #: under disturbances: docs/design-notes.md).
     validation_s: float = 0.0
     max_gap_s: float = 5.0  # a longer gap in the telemetry starts a new window
     #: which prediction error drift detection and model selection use: "with_disturbance_m" (the

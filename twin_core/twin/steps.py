@@ -60,7 +60,8 @@ class WeightsRecommender(Protocol):
 
 def observed_disturbance(params: VesselParams, window: TelemetryWindow) -> np.ndarray:
     """The disturbance observer's estimate (n, 3) at every sample of the window, run with ``params``
-    from a zero estimate at the window's start (it settles within about 10 s)."""
+    from a zero estimate at the window's start (a first-order lag of 1/K: 4 s at the default gains of
+    0.25/s, settled within about 10 s)."""
     observer = DisturbanceObserver(params)
     observer.reset(window.states[0, 3:])
     return observer.run(window.states[:, 3:], window.inputs, np.diff(window.t_s))
@@ -117,8 +118,8 @@ def without_bias(environment: Environment) -> Environment:
     """The environment a fidelity replay uses: the current, the wind and the mean wave drift (a
     force that turns with the heading, applied at each replay's), not the bias. The bias
     is a body-frame force at the heading it was estimated at; held over replays that start at
-    other headings it made them worse (calm-water drift benchmark: the twin's 30 s error over the
-    stale model's 0.25 with it, the hull within 5%), so it serves the NMPC's short horizon only."""
+    other headings it made them worse (docs/design-notes.md), so it serves the NMPC's short horizon
+    only."""
     return dataclasses.replace(environment, bias_force=(0.0, 0.0, 0.0))
 
 
@@ -402,10 +403,9 @@ def estimate(
     if joint is not None and at_sea(refresh_environment(joint.environment, window), cfg):
         # the hull-alone estimators would let the damping stand in for the environment
         return _scored(window, published, cfg, sea, joints, failures, tracks=True)
-    # in calm water the hulls compete as they did before the joint estimator (on the calm drift
-    # benchmark least squares then met ratio <= 0.1 180-240 s after the step; the continued joint
-    # fit, held by its arrival cost, had published a yaw damping 37% off there); the joint fit
-    # carries its posterior on, so that information accumulates for the sea
+    # in calm water the hull-alone fits compete (the continued joint fit, held by its arrival cost,
+    # publishes a worse hull there: docs/design-notes.md); the joint fit carries its posterior on,
+    # so that information accumulates for the sea
     proposals: dict[ProposalName, Estimate] = {}
 
     def least_squares(prior: VesselParams) -> Callable[[], Estimate]:
@@ -432,8 +432,8 @@ def estimate(
 def at_sea(environment: Environment, cfg: TwinConfig) -> bool:
     """A current of ``cfg.calm_current_mps`` or more (determined: its std below half of it), or a
     true wind of ``cfg.calm_wind_mps`` or more: then only the joint estimator proposes hulls
-    (least squares and the DRL policy model the hull alone: under the light preset their sway and
-    yaw damping came out 20-80% off), and it is scored along its environment track."""
+    (least squares and the DRL policy model the hull alone, so at sea the damping stands in for the
+    environment: docs/design-notes.md), and it is scored along its environment track."""
     current = math.hypot(*environment.current_ne_mps)
     wind = environment.wind_speed_mps or 0.0
     # (a current the data do not determine, e.g. straight ahead without a log, does not count)
@@ -471,7 +471,7 @@ def _scored(
     def replayed(params: VesselParams, environment: Environment, track: EnvironmentTrack | None) -> np.ndarray:
         # at sea the replays start from wave-filtered states and score 5, 10 and 30 s with the
         # heading (sea_replay_errors): from raw states the waves' motion, which no hull predicts,
-        # moved every model's error alike and the true hull scored 0.4 of the stale one's
+        # moves every model's error alike (docs/design-notes.md)
         if tracks:
             return sea_replay_errors(params, window, without_bias(environment), track)
         return replay_errors(params, window, cfg, cfg.score, None, environment, track)
@@ -503,9 +503,9 @@ def select(estimation: Estimation, cfg: TwinConfig) -> ProposalName | None:
     model's error sits on the waves' floor (a better hull lowers it by little, and the waves move
     every model's replays alike), so the replays (:func:`sea_replay_errors`) judge by
     significance: a proposal is published only when the evidence says it is better, replay by
-    replay (:func:`significantly_better`), the continued joint estimate too (a fit whose
-    arrival cost carried a false confidence on was otherwise published unless it was worse); of
-    those, the lowest score. Any finite score beats a published model without one."""
+    replay (:func:`significantly_better`), the continued joint estimate too (its arrival cost
+    can carry a false confidence on: docs/design-notes.md); of those, the lowest score. Any
+    finite score beats a published model without one."""
     # (the proposals in the order they were scored)
     finite = {k: v for k in estimation.proposals if (v := estimation.scores.get(k)) is not None}
     if not finite:
