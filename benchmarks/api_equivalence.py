@@ -55,7 +55,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
 import re
 import subprocess
 import sys
@@ -65,7 +64,9 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _revisions import ROOT, run_side, worktree
 
 #: the admin token of both apps
 ADMIN = "adm_api-equivalence-admin-token"
@@ -821,13 +822,9 @@ def _run_here(out: str) -> None:
 
 
 def _in(tree: Path, out: Path) -> dict[str, Any]:
-    """The sequence run in the checkout at ``tree`` (its code first on the path), read back."""
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--run", str(out)]
-    env = {**os.environ, "PYTHONPATH": str(tree)}
-    env = {k: v for k, v in env.items() if not k.startswith("ASV_TWIN_")}  # (the settings are the script's)
-    subprocess.run(cmd, cwd=tree, env=env, check=True, timeout=CHILD_TIMEOUT_S)
-    data: dict[str, Any] = json.loads(out.read_text())
-    return data
+    """The sequence run in the checkout at ``tree``, read back (the settings are the script's:
+    none from this environment)."""
+    return run_side(str(Path(__file__).resolve()), tree, out, CHILD_TIMEOUT_S, drop_prefix="ASV_TWIN_")
 
 
 # --- comparing ---------------------------------------------------------------------------------
@@ -951,21 +948,13 @@ def main() -> int:
     if args.run:
         _run_here(args.run)
         return 0
-    with tempfile.TemporaryDirectory() as tmp:
-        other = Path(tmp) / "other"
-        subprocess.run(
-            ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(other), args.against],
-            check=True,
-            stdout=subprocess.DEVNULL,
-        )
+    with worktree(args.against) as other:
         try:
-            theirs = _in(other, Path(tmp) / "theirs.json")
-            ours = _in(ROOT, Path(tmp) / "ours.json")
+            theirs = _in(other, other.parent / "theirs.json")
+            ours = _in(ROOT, other.parent / "ours.json")
         except (subprocess.CalledProcessError, subprocess.TimeoutExpired) as exc:
             print(f"a side did not finish: {exc}", file=sys.stderr)
             return 2
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(other)], check=False)
     if args.keep:
         Path(args.keep).mkdir(parents=True, exist_ok=True)
         for name, side in (("theirs", theirs), ("ours", ours)):

@@ -18,14 +18,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _revisions import ROOT, run_side, worktree
 
 
 def _passes() -> dict[str, list[dict[str, Any] | None]]:
@@ -125,10 +124,7 @@ def _run_here(out: str) -> None:
 
 def _in(tree: Path, out: Path) -> dict[str, Any]:
     """Both runs of the checkout at ``tree`` (its code first on the path), read back."""
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--run", str(out)]
-    subprocess.run(cmd, cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, check=True)
-    data: dict[str, Any] = json.loads(out.read_text())
-    return data
+    return run_side(str(Path(__file__).resolve()), tree, out)
 
 
 def _differences(a: Any, b: Any, path: str = "") -> list[str]:
@@ -156,14 +152,9 @@ def main() -> int:
     if args.run:
         _run_here(args.run)
         return 0
-    with tempfile.TemporaryDirectory() as tmp:
-        other = Path(tmp) / "other"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(other), args.against], check=True)
-        try:
-            theirs = _in(other, Path(tmp) / "theirs.json")
-            ours = _in(ROOT, Path(tmp) / "ours.json")
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(other)], check=False)
+    with worktree(args.against) as other:
+        theirs = _in(other, other.parent / "theirs.json")
+        ours = _in(ROOT, other.parent / "ours.json")
     print(f"compared: {theirs.pop('code')} ({args.against}) and {ours.pop('code')} (this checkout)")
     diffs = _differences(theirs, ours)
     revisions = sum(r is not None for case in ours["passes"].values() for r in case)

@@ -9,8 +9,6 @@ from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 from sqlalchemy.engine import make_url
 
-from service.compute import faults
-
 REPO_MODELS = Path(__file__).resolve().parent.parent / "models"
 
 
@@ -97,14 +95,9 @@ class Settings(BaseSettings):
     max_simulate_s: float = Field(default=600.0, gt=0, le=86_400)
     #: the longest on-demand prediction (steps of 1 s): 422 naming ``horizon`` beyond
     max_prediction_horizon_s: int = Field(default=600, ge=1, le=3600)
-    #: faults injected for tests and drills, ``kind:vessel_id,...`` (service.compute.faults); empty: none
+    #: faults injected for tests and drills, ``kind:vessel_id,...`` (service.compute.faults: the
+    #: worker refuses to start on an item that is no fault); empty: none
     faults: str = ""
-
-    @field_validator("faults")
-    @classmethod
-    def _fault_spec(cls, v: str) -> str:
-        faults.parse(v)  # (a ValueError naming the item that is no fault)
-        return v
 
     @field_validator("rerun")
     @classmethod

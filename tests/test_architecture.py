@@ -149,7 +149,7 @@ def test_every_service_module_is_in_a_part_or_at_the_root():
 def test_service_parts_import_downward():
     """store <- views <- compute <- api: the store imports no other part, the views only the store,
     the compute the store and the views; only the root (app, cli) imports the API; the parts read
-    settings, and settings imports nothing of the service but fault injection's parser."""
+    settings, and settings imports nothing of the service."""
     rank = {part: i for i, part in enumerate(SERVICE_PARTS)}
     upward = []
     for module, deps in import_graph().items():
@@ -161,7 +161,7 @@ def test_service_parts_import_downward():
                 continue
             there = _service_part(dep)
             above = here in rank and (there in ("service.app", "service.cli") or rank.get(there, -1) > rank[here])
-            if above or (here == "service.settings" and dep != "service.compute.faults"):
+            if above or here == "service.settings":
                 upward.append((module, dep))
     assert upward == []
 

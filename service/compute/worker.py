@@ -107,6 +107,7 @@ class TwinWorker:
         self._prediction_pool: Executor
         #: where the passes run, as /metrics labels them: local (processes or a thread here) or ray
         self.executor = settings.executor if processes else "local"
+        injected = faults.parse(settings.faults)  # (a ValueError naming an item that is no fault)
         if processes:
             # the passes are numpy-heavy loops: one BLAS/OpenMP thread each, or they take every core
             # from the API (spawned processes inherit the environment; it must be set before they start)
@@ -117,7 +118,7 @@ class TwinWorker:
             self._pool = self._new_pool(settings.workers)
         else:  # one thread for both: the NMPC solver of compute is one object per process
             self._pool = self._prediction_pool = ThreadPoolExecutor(1, thread_name_prefix="twin-compute")
-            faults.configure(faults.parse(settings.faults))  # (the passes run in this process)
+            faults.configure(injected)  # (the passes run in this process)
         self._thread = threading.Thread(target=self._loop, name="twin-scheduler", daemon=True)
         # finished passes are published (stored, streamed, logged) on a thread of their own: a
         # done-callback runs on the process pool's manager thread, which meanwhile feeds no work
