@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from twin_core.experiments.paper_tables import identification_lines
 from twin_core.experiments.report import choose_episodes
-from twin_core.experiments.tables import identification_lines
 
 ROOT = Path(__file__).resolve().parent.parent
 RUNS = ROOT / "runs" / "results"

@@ -70,8 +70,8 @@ def _unknown_controller(c: str) -> str | None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from twin_core.experiments.paper_tables import format_summary_md
     from twin_core.experiments.report import controller_dirnames, episode_writer
-    from twin_core.experiments.tables import format_summary_md
     from twin_core.rl.evaluation import EvalSpec, compare_spec, evaluate
 
     controllers = _controllers(args)

@@ -31,7 +31,7 @@ import numpy as np
 import yaml
 
 from twin_core.arrays import Vector
-from twin_core.experiments.tables import EPISODE_ROWS, format_summary_md, metric_table
+from twin_core.experiments.paper_tables import EPISODE_ROWS, format_summary_md, metric_table
 from twin_core.scenarios import Scenario
 
 if TYPE_CHECKING:
