@@ -146,13 +146,12 @@ def test_every_service_module_is_in_a_part_or_at_the_root():
     assert stray == []
 
 
-def test_service_parts_import_downward():
-    """store <- views <- compute <- api: the store imports no other part, the views only the store,
-    the compute the store and the views; only the root (app, cli) imports the API; the parts read
-    settings, and settings imports nothing of the service."""
+def upward_imports(graph: dict[str, set[str]]) -> list[tuple[str, str]]:
+    """The imports of the service that run upward: from a part to one above it, from a part to the
+    root's app or cli, and any import of the service by settings."""
     rank = {part: i for i, part in enumerate(SERVICE_PARTS)}
     upward = []
-    for module, deps in import_graph().items():
+    for module, deps in graph.items():
         if not module.startswith("service"):
             continue
         here = _service_part(module)
@@ -163,13 +162,31 @@ def test_service_parts_import_downward():
             above = here in rank and (there in ("service.app", "service.cli") or rank.get(there, -1) > rank[here])
             if above or here == "service.settings":
                 upward.append((module, dep))
-    assert upward == []
+    return upward
+
+
+def test_service_parts_import_downward():
+    """store <- views <- compute <- api: the store imports no other part, the views only the store,
+    the compute the store and the views; only the root (app, cli) imports the API; the parts read
+    settings, and settings imports nothing of the service."""
+    assert upward_imports(import_graph()) == []
 
 
 def test_the_part_checker_sees_an_upward_import():
-    """The checker itself: the parts are found, and a store module importing the API ranks upward."""
+    """The checker itself: the parts are found; a store module importing the API, views importing
+    the compute, and settings importing a part run upward; the API importing the store does not."""
     assert {_service_part(m) for m in MODULES if m.startswith("service.")} >= set(SERVICE_PARTS)
-    assert _service_part("service.store.tables") == "service.store" and _service_part("service.app") == "service.app"
+    graph = {
+        "service.store.tables": {"service.api.deps", "service.settings"},
+        "service.views.twin": {"service.compute.jobs", "service.store.records"},
+        "service.settings": {"service.compute.faults"},
+        "service.api.deps": {"service.store.tables", "service.views.twin", "service.compute.worker"},
+    }
+    assert upward_imports(graph) == [
+        ("service.store.tables", "service.api.deps"),
+        ("service.views.twin", "service.compute.jobs"),
+        ("service.settings", "service.compute.faults"),
+    ]
 
 
 def test_no_function_or_module_too_long():
