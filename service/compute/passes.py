@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from service.compute import faults
 from service.compute.jobs import PassJob, PassResult, PredictionJob, SimulateJob
 from service.settings import Settings
 from twin_core.colav import TargetShip
@@ -90,8 +91,6 @@ def init_process(setup: ProcessSetup | None = None, die_with_parent: bool = True
         pass
     _PROCESS.setup = setup
     use_compile_config(setup.compile_config())
-    from service.compute import faults
-
     faults.configure(faults.parse(setup.faults))
 
 
@@ -124,7 +123,6 @@ def _checked_prediction(
     targets: tuple[TargetShip, ...] = (),
 ) -> Prediction:
     """twin_core.twin.predict (``targets`` at ``t_s``), refusing a trajectory that is not finite."""
-    from service.compute import faults
     from twin_core.twin import predict
 
     faults.check(faults.FaultKind.NMPC, vessel_id)
@@ -193,7 +191,6 @@ def twin_pass(job: PassJob) -> PassResult:
     the ``position`` of the last sample (about the job's origin, with its lat/lon), whether it
     estimated, the prediction or why there is none, the trail since the previous revision and
     the compute time."""
-    from service.compute.faults import FailingEstimator
     from service.views.positions import position_at
     from twin_core.telemetry import TelemetryWindow
     from twin_core.twin import EstimationBudget, TwinTools, VesselContext, update
@@ -207,7 +204,7 @@ def twin_pass(job: PassJob) -> PassResult:
         TelemetryWindow.from_samples(samples),
         VesselContext(route=job.route, registered=job.registered),
         job.config,
-        TwinTools(FailingEstimator(drl, job.vessel_id) if drl is not None else None, _weights_advisor()),
+        TwinTools(faults.FailingEstimator(drl, job.vessel_id) if drl is not None else None, _weights_advisor()),
         EstimationBudget(allow=job.allow_estimation, force=job.force_estimation),
     )
     if rev is None:

@@ -240,7 +240,7 @@ class StoredSample:
 assert tuple(StoredSample.__dataclass_fields__) == tuple(SAMPLE_COLUMNS), "StoredSample follows the sample layout"
 
 
-class TelemetryBatch(NamedTuple):
+class IngestBatch(NamedTuple):
     """One vessel's telemetry rows to store, and the origin they were converted from lat/lon
     about (None: sent as x/y)."""
 

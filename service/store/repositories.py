@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from sqlalchemy.engine import Engine
 
-from service.store.resource import dialect_of
 from service.store.revisions import RevisionRepository
 from service.store.targets import TargetRepository
 from service.store.telemetry import TelemetryRepository
@@ -15,12 +14,10 @@ from service.store.vessels import VesselRepository
 
 class Store:
     """One object per process, safe to call from any thread; every write tells the other
-    replicas as ``replica_id`` (:mod:`service.store.changes`)."""
+    replicas as ``replica_id`` (:mod:`service.store.changes`); a ``ValueError`` for an engine
+    that is neither SQLite nor PostgreSQL."""
 
     def __init__(self, engine: Engine, replica_id: str = "") -> None:
-        dialect_of(engine)  # (SQLite or PostgreSQL, else a ValueError here)
-        self.engine = engine
-        self.replica_id = replica_id
         self.vessels = VesselRepository(engine, replica_id)
         self.targets = TargetRepository(engine, replica_id)
         self.tokens = TokenRepository(engine, replica_id)

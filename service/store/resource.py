@@ -14,11 +14,10 @@ from service.store.changes import Change, ChangeKind, notify
 
 #: the databases the store runs on
 Dialect = Literal["sqlite", "postgresql"]
-DIALECTS: tuple[Dialect, ...] = ("sqlite", "postgresql")
 
 
 def dialect_of(engine: Engine) -> Dialect:
-    """The engine's database, one of :data:`DIALECTS` (a ``ValueError`` for any other)."""
+    """The engine's database: SQLite or PostgreSQL (a ``ValueError`` for any other)."""
     name = engine.dialect.name
     if name == "sqlite":
         return "sqlite"

@@ -18,7 +18,7 @@ from sqlalchemy.exc import IntegrityError
 
 from service.store.changes import ChangeKind
 from service.store.errors import OriginMoved, UnknownVessel
-from service.store.records import IngestResult, StoredSample, TelemetryBatch, TelemetryRow
+from service.store.records import IngestBatch, IngestResult, StoredSample, TelemetryRow
 from service.store.resource import Resource, sqlite_connection
 from service.store.tables import telemetry, vessels
 from twin_core.telemetry import SAMPLE_COLUMNS
@@ -61,7 +61,7 @@ def _padded(row: TelemetryRow) -> TelemetryRow:
 class TelemetryRepository(Resource):
     """Telemetry rows of SAMPLE_COLUMNS per vessel (:class:`service.store.records.StoredSample`)."""
 
-    def insert_many(self, batches: Sequence[TelemetryBatch]) -> list[BatchResult]:
+    def insert_many(self, batches: Sequence[IngestBatch]) -> list[BatchResult]:
         """Rows of SAMPLE_COLUMNS per vessel (None for a sensor field the sample lacks; a row of
         the 9 required fields only has none), several batches in one transaction (one fsync),
         committed before this returns, each counted on its own: a (vessel, t) already stored is a
@@ -70,12 +70,11 @@ class TelemetryRepository(Resource):
         fails alone (:class:`OriginMoved`) if the vessel's origin is another one now, and an
         origin change waits for it (the vessel's row is shared-locked); on SQLite the one
         replica's lock per vessel (:func:`service.api.deps.origin_lock`) keeps the two apart."""
-        group = [TelemetryBatch(*b) for b in batches]
         if self.dialect == "sqlite":
-            return self._insert_sqlite(group, time.time())
-        return self._insert_postgresql(group, time.time())
+            return self._insert_sqlite(batches, time.time())
+        return self._insert_postgresql(batches, time.time())
 
-    def _insert_sqlite(self, batches: Sequence[TelemetryBatch], now: float) -> list[BatchResult]:
+    def _insert_sqlite(self, batches: Sequence[IngestBatch], now: float) -> list[BatchResult]:
         """SQLite: an executemany of tuples per batch on the DB-API connection, one commit."""
         raw = self.engine.raw_connection()
         try:
@@ -99,7 +98,7 @@ class TelemetryRepository(Resource):
         finally:
             raw.close()
 
-    def _insert_postgresql(self, batches: Sequence[TelemetryBatch], now: float) -> list[BatchResult]:
+    def _insert_postgresql(self, batches: Sequence[IngestBatch], now: float) -> list[BatchResult]:
         """PostgreSQL: the batches whose origin still holds, in one statement (each on its own
         if a vessel is gone); each row inserted counts for the first batch that holds it."""
         with self.engine.begin() as db:
@@ -195,7 +194,7 @@ class TelemetryRepository(Resource):
             raw.close()
 
 
-def _origins_moved(db: Connection, batches: Sequence[TelemetryBatch]) -> list[BatchResult | None]:
+def _origins_moved(db: Connection, batches: Sequence[IngestBatch]) -> list[BatchResult | None]:
     """Per batch, :class:`OriginMoved` if it was converted about an origin its vessel no longer
     has (the vessels' rows shared-locked until the transaction ends), else None."""
     results: list[BatchResult | None] = [None] * len(batches)
@@ -215,7 +214,7 @@ def _origins_moved(db: Connection, batches: Sequence[TelemetryBatch]) -> list[Ba
     return results
 
 
-def _insert_unnest(db: Connection, batches: Sequence[TelemetryBatch], now: float) -> set[tuple[str, float]]:
+def _insert_unnest(db: Connection, batches: Sequence[IngestBatch], now: float) -> set[tuple[str, float]]:
     """PostgreSQL: the batches' rows in one INSERT ... SELECT FROM unnest (:data:`_PG_INSERT`);
     the (vessel, t) of the rows inserted."""
     if not batches:
@@ -230,7 +229,7 @@ def _insert_unnest(db: Connection, batches: Sequence[TelemetryBatch], now: float
     return {(v, float(t)) for v, t in cur.all()}
 
 
-def _counted(batch: TelemetryBatch, stored: set[tuple[str, float]]) -> IngestResult:
+def _counted(batch: IngestBatch, stored: set[tuple[str, float]]) -> IngestResult:
     """The batch's accepted and duplicate rows: a row counts as accepted if its (vessel, t) was
     inserted and no earlier batch of the group has counted it (it is taken from ``stored``)."""
     accepted = 0

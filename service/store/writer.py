@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Future
 from typing import Any
 
-from service.store.records import TelemetryBatch, TelemetryRow
+from service.store.records import IngestBatch, TelemetryRow
 from service.store.repositories import Store
 from twin_core.geodesy import Origin
 
@@ -29,7 +29,7 @@ class TelemetryWriter:
         self.store = store
         self.max_group = max_group
         #: telemetry batches and calls in turn, each with its future; None: close
-        self._queue: queue.Queue[tuple[TelemetryBatch | Callable[[], Any], Future] | None] = queue.Queue()
+        self._queue: queue.Queue[tuple[IngestBatch | Callable[[], Any], Future] | None] = queue.Queue()
         self._thread = threading.Thread(target=self._run, name="store-writer", daemon=True)
         self._thread.start()
 
@@ -38,7 +38,7 @@ class TelemetryWriter:
         ``about``: the origin they were converted from lat/lon about); the future's result is an
         IngestResult (or the batch's exception: UnknownVessel, OriginMoved)."""
         fut: Future = Future()
-        self._queue.put((TelemetryBatch(vessel_id, rows, about), fut))
+        self._queue.put((IngestBatch(vessel_id, rows, about), fut))
         return fut
 
     def call(self, fn: Callable[[], Any]) -> Future:
@@ -52,7 +52,7 @@ class TelemetryWriter:
         self._queue.put(None)
         self._thread.join(timeout=timeout_s)
 
-    def _commit(self, group: list[tuple[TelemetryBatch, Future]]) -> None:
+    def _commit(self, group: list[tuple[IngestBatch, Future]]) -> None:
         try:
             results = self.store.telemetry.insert_many([b for b, _f in group])
         except Exception as exc:  # noqa: BLE001 - reported to every waiting request
@@ -74,7 +74,7 @@ class TelemetryWriter:
             if item is None:
                 return
             payload, fut = item
-            if not isinstance(payload, TelemetryBatch):  # a call
+            if not isinstance(payload, IngestBatch):  # a call
                 try:
                     fut.set_result(payload())
                 except Exception as exc:  # noqa: BLE001
@@ -90,7 +90,7 @@ class TelemetryWriter:
                     self._commit(group)
                     return
                 batch, batch_fut = nxt
-                if not isinstance(batch, TelemetryBatch):  # a call: after this group
+                if not isinstance(batch, IngestBatch):  # a call: after this group
                     pending = nxt
                     break
                 group.append((batch, batch_fut))

@@ -28,7 +28,7 @@ from sqlalchemy import create_engine, inspect, make_url, text
 from sqlalchemy.engine import Engine
 
 from service.store import migrations
-from service.store.records import StoredSample, TargetReport
+from service.store.records import IngestBatch, StoredSample, TargetReport
 from service.store.repositories import Store
 from service.store.tables import MIGRATION_LOCK_KEY, make_engine, metadata
 from tests.support import wait_until
@@ -187,11 +187,13 @@ def test_a_store_of_commit_8701d73_upgrades_and_keeps_every_row(url: str, engine
         ("b" * 32, None),
     ]
     # and it takes new rows, sensor fields and all; a vessel's delete still cascades
-    repo.telemetry.insert_many([("legacy-1", [(3.0, 6.0, -3.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0, 5.0, 0.1, 6.0, 1.0)])])
+    repo.telemetry.insert_many(
+        [IngestBatch("legacy-1", [(3.0, 6.0, -3.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0, 5.0, 0.1, 6.0, 1.0)])]
+    )
     assert repo.telemetry.page("legacy-1", 2.5, None, 10)[0].wind_angle_rad == 1.0
     # and, since 0004, samples without inputs (absent, not 0) and the heading-from-COG flag
     row = (3.5, 6.0, -3.0, 0.1, 5.0, 0.0, 0.0, None, None, None, None, None, None, 1.0)
-    repo.telemetry.insert_many([("legacy-1", [row])])
+    repo.telemetry.insert_many([IngestBatch("legacy-1", [row])])
     assert repo.telemetry.page("legacy-1", 3.0, None, 10) == [StoredSample(*row)]
     assert repo.vessels.delete("legacy-1") is True
     assert repo.targets.list("legacy-1") == [] and repo.tokens.list_readers()[0].vessel_id is None
@@ -235,7 +237,7 @@ def test_a_store_older_than_the_sensor_fields_gains_them(url: str, engines: list
         StoredSample(1.0, 2.0, -1.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0)
     ]
     repo.telemetry.insert_many(
-        [("legacy-1", [(2.0, 4.0, -2.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0, 4.8, -0.2, 7.5, -1.0)])]
+        [IngestBatch("legacy-1", [(2.0, 4.0, -2.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0, 4.8, -0.2, 7.5, -1.0)])]
     )
     assert repo.telemetry.window("legacy-1", since=0.0)[1, 9:13].tolist() == [4.8, -0.2, 7.5, -1.0]
     opened(engines, url)  # and again: nothing left to add

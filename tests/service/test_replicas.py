@@ -16,7 +16,7 @@ from sqlalchemy import delete, select, update
 from service.store.changes import Change, ChangeKind
 from service.store.errors import OriginMoved
 from service.store.leases import LeaseLost, LeaseStore, StoreInUse, StoreLock
-from service.store.records import IngestResult
+from service.store.records import IngestBatch, IngestResult
 from service.store.repositories import Store
 from service.store.tables import leases, make_engine
 from tests.service.conftest import Api, samples
@@ -118,7 +118,9 @@ def test_lat_lon_converted_about_an_origin_another_replica_just_moved_is_convert
     assert b.services.directory.vessel("g").origin == Origin(0.001, 0.0)  # (read again)
     # the store's own check: a batch converted about the replaced origin is refused, alone
     rows = [(2.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)]
-    moved, ok = a.services.store.telemetry.insert_many([("g", rows, Origin(0.0, 0.0)), ("g", rows, Origin(0.001, 0.0))])
+    moved, ok = a.services.store.telemetry.insert_many(
+        [IngestBatch("g", rows, Origin(0.0, 0.0)), IngestBatch("g", rows, Origin(0.001, 0.0))]
+    )
     assert isinstance(moved, OriginMoved) and isinstance(ok, IngestResult) and ok.accepted == 1
 
 

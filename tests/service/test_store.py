@@ -11,6 +11,7 @@ from sqlalchemy.exc import IntegrityError
 
 from service.store.errors import UnknownVessel
 from service.store.records import (
+    IngestBatch,
     IngestResult,
     ReadTokenRecord,
     RevisionRecord,
@@ -50,7 +51,7 @@ def test_vessels_create_get_list_delete(repo: Store):
     assert repo.vessels.get("c") is None
     with pytest.raises(IntegrityError):
         register(repo, "a")
-    repo.telemetry.insert_many([("a", rows(1.0))])
+    repo.telemetry.insert_many([IngestBatch("a", rows(1.0))])
     repo.targets.upsert("a", [target("t", 1.0)])
     repo.tokens.create_reader("0" * 32, "rh", "a", None)
     assert repo.vessels.delete("a") is True
@@ -62,20 +63,22 @@ def test_vessels_create_get_list_delete(repo: Store):
 def test_telemetry_is_idempotent_and_counts_duplicates(repo: Store):
     register(repo, "v")
     register(repo, "w")
-    assert repo.telemetry.insert_many([("v", rows(1.0, 2.0, 3.0))]) == [IngestResult(3, 0, 3.0)]
-    out = repo.telemetry.insert_many([("v", rows(2.0, 3.0, 4.0)), ("w", rows(2.0)), ("gone", rows(1.0))])
+    assert repo.telemetry.insert_many([IngestBatch("v", rows(1.0, 2.0, 3.0))]) == [IngestResult(3, 0, 3.0)]
+    out = repo.telemetry.insert_many(
+        [IngestBatch("v", rows(2.0, 3.0, 4.0)), IngestBatch("w", rows(2.0)), IngestBatch("gone", rows(1.0))]
+    )
     assert out[:2] == [IngestResult(1, 2, 4.0), IngestResult(1, 0, 2.0)]
     assert isinstance(out[2], UnknownVessel)  # fails alone: the other batches of the transaction are stored
     assert repo.telemetry.stats("v") == (4, 4.0) and repo.telemetry.stats("w") == (1, 2.0)
     # a duplicate keeps what was stored first
-    repo.telemetry.insert_many([("v", [(1.0, 99.0, 99.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)])])
+    repo.telemetry.insert_many([IngestBatch("v", [(1.0, 99.0, 99.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)])])
     assert repo.telemetry.page("v", None, 1.0, 10)[0].x == 2.0
 
 
 def test_telemetry_pages_and_the_latest_sample(repo: Store):
     register(repo, "v")
     assert repo.telemetry.latest("v") is None
-    repo.telemetry.insert_many([("v", rows(*[0.5 * k for k in range(10)]))])  # t = 0 .. 4.5
+    repo.telemetry.insert_many([IngestBatch("v", rows(*[0.5 * k for k in range(10)]))])  # t = 0 .. 4.5
     page = repo.telemetry.page("v", None, None, 3)
     assert [s.t for s in page] == [0.0, 0.5, 1.0]
     assert page[1] == StoredSample(0.5, 1.0, -0.5, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0)
@@ -103,7 +106,7 @@ def test_telemetry_pages_and_the_latest_sample(repo: Store):
 
 def test_the_pass_window_is_an_array_of_the_samples_from_since(repo: Store):
     register(repo, "v")
-    repo.telemetry.insert_many([("v", rows(3.0, 1.0, 2.0, 4.0))])  # stored by t whatever the order in
+    repo.telemetry.insert_many([IngestBatch("v", rows(3.0, 1.0, 2.0, 4.0))])  # stored by t whatever the order in
     window = repo.telemetry.window("v", since=2.0)
     assert window.shape == (3, 14) and window.dtype == np.float64
     assert window[:, 0].tolist() == [2.0, 3.0, 4.0] and window[:, 1].tolist() == [4.0, 6.0, 8.0]
@@ -121,7 +124,7 @@ SENSORS = [(4.8, -0.2, 7.5, -1.0), (4.9, None, None, None), (None, None, None, N
 def test_sensor_fields_are_stored_paged_and_in_the_window_as_nan_where_absent(repo: Store):
     register(repo, "v")
     with_sensors = [(*r, *s) for r, s in zip(rows(1.0, 2.0, 3.0), SENSORS, strict=True)]
-    assert repo.telemetry.insert_many([("v", with_sensors)]) == [IngestResult(3, 0, 3.0)]
+    assert repo.telemetry.insert_many([IngestBatch("v", with_sensors)]) == [IngestResult(3, 0, 3.0)]
     page = repo.telemetry.page("v", None, None, 10)
     assert page[0] == StoredSample(1.0, 2.0, -1.0, 0.1, 5.0, 0.0, 0.0, 3000.0, 0.0, 4.8, -0.2, 7.5, -1.0)
     assert (page[1].u_w, page[1].v_w, page[1].wind_speed_mps, page[1].wind_angle_rad) == (4.9, None, None, None)
@@ -137,7 +140,9 @@ def test_sensor_fields_are_stored_paged_and_in_the_window_as_nan_where_absent(re
     tw = TelemetryWindow.from_samples(window)  # what the worker's pass builds of it
     assert tw.sensors is not None and tw.sensor("u_w")[:2].tolist() == [4.8, 4.9] and not tw.has_log
     # a duplicate t keeps what was stored first, sensors included
-    assert repo.telemetry.insert_many([("v", [(*rows(1.0)[0], 1.0, 1.0, 1.0, 1.0)])]) == [IngestResult(0, 1, 1.0)]
+    assert repo.telemetry.insert_many([IngestBatch("v", [(*rows(1.0)[0], 1.0, 1.0, 1.0, 1.0)])]) == [
+        IngestResult(0, 1, 1.0)
+    ]
     assert repo.telemetry.page("v", None, 1.0, 10)[0].u_w == 4.8
 
 
@@ -197,7 +202,7 @@ def test_tokens(repo: Store):
 
 def test_an_origin_move_re_expresses_what_is_stored(repo: Store):
     register(repo, "v")
-    repo.telemetry.insert_many([("v", rows(1.0, 2.0))])  # (x, y) = (2, -1), (4, -2)
+    repo.telemetry.insert_many([IngestBatch("v", rows(1.0, 2.0))])  # (x, y) = (2, -1), (4, -2)
     repo.targets.upsert("v", [target("a", 1.0, x=10.0)])
     repo.vessels.set_route("v", {"waypoints": [[0.0, 0.0], [100.0, 0.0]], "speeds": [2.0]})
 
