@@ -70,10 +70,11 @@ def _sensors(text: str) -> tuple[str, ...]:
 def register_gateway_sim(sub: argparse._SubParsersAction) -> None:
     """Add ``asv-twin gateway-sim`` to the subcommands ``sub``."""
     p = sub.add_parser("gateway-sim", help="simulated fouling vessels that stream telemetry to a running service")
-    p.add_argument("--url", default=ClientSettings.from_environment().url)
+    env = ClientSettings.from_environment()
+    p.add_argument("--url", default=env.url)
     p.add_argument(
         "--admin-token",
-        default=ClientSettings.from_environment().admin_token,
+        default=env.admin_token,
         help=f"registers the vessels (default {ADMIN_TOKEN_ENV})",
     )
     p.add_argument("--vessels", type=int, default=3)
@@ -262,17 +263,18 @@ def add_gateway_arguments(p: argparse.ArgumentParser, service_flag: str) -> None
     """What every gateway command takes: the vessel, its gateway token, the service (as
     ``service_flag``), the batching, the readings' max age, the targets' expiry and the
     thrust/rudder map."""
+    env = ClientSettings.from_environment()
     p.add_argument(
         "--vessel", required=True, help="the vessel id (registered; without an origin, the first fix sets it)"
     )
     p.add_argument(
         "--token",
-        default=ClientSettings.from_environment().token,
+        default=env.token,
         help=f"the vessel's gateway token (default {TOKEN_ENV})",
     )
     p.add_argument(
         service_flag,
-        default=ClientSettings.from_environment().url,
+        default=env.url,
         help=f"the service (default {URL_ENV}, else {DEFAULT_URL})",
     )
     p.add_argument(
